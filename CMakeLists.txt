@@ -1,0 +1,59 @@
+cmake_minimum_required(VERSION 3.25)
+project(r2dlidar VERSION 0.1.0 LANGUAGES CXX)
+
+# Layers, each one library target (see README "Layout"):
+#   r2d_common     logging facade (spdlog)
+#   r2d_scip       SCIP 2.0 codec: standard library only
+#   r2d_transport  byte sources: serial, TCP, replay, recorder (Asio)
+#   r2d_utm30lx    UTM-30LX device driver (Asio)
+#   r2d_calib      geometry of the scan (Eigen)
+#   r2d_sim        UTM-30LX simulator (Asio, toml++)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE RelWithDebInfo CACHE STRING "Build type" FORCE)
+endif()
+
+option(R2D_WERROR "Treat warnings as errors (CI turns this on)" OFF)
+option(R2D_BUILD_TESTS "Build the test suite" ON)
+option(R2D_BUILD_INTEROP "Build the MRPT interoperability tests (needs libmrpt-hwdrivers-dev)" ON)
+option(R2D_BUILD_BENCH "Build the benchmarks" ON)
+
+add_compile_options(-Wall -Wextra -Wpedantic)
+if(R2D_WERROR)
+  add_compile_options(-Werror)
+endif()
+
+find_package(Threads REQUIRED)
+find_package(Boost 1.74 REQUIRED)
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(spdlog 1.10 REQUIRED)
+find_package(tomlplusplus 3 REQUIRED)
+find_package(nlohmann_json 3.11 REQUIRED)
+find_package(CLI11 2 REQUIRED)
+
+# Asio as used everywhere in the project: header-only Boost.Asio, no deprecated names.
+add_library(r2d_asio INTERFACE)
+target_link_libraries(r2d_asio INTERFACE Boost::headers Threads::Threads)
+target_compile_definitions(r2d_asio INTERFACE BOOST_ASIO_NO_DEPRECATED)
+
+add_subdirectory(common)
+add_subdirectory(drivers)
+add_subdirectory(calib)
+add_subdirectory(sim)
+add_subdirectory(daemon)
+add_subdirectory(tools)
+
+if(R2D_BUILD_BENCH)
+  add_subdirectory(bench)
+endif()
+
+if(R2D_BUILD_TESTS)
+  enable_testing()
+  find_package(Catch2 2 REQUIRED)
+  include(Catch)
+  add_subdirectory(tests)
+endif()

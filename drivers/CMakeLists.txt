@@ -1,0 +1,3 @@
+add_subdirectory(scip)
+add_subdirectory(transport)
+add_subdirectory(utm30lx)

@@ -1,0 +1,35 @@
+#!/usr/bin/env bash
+# Installs everything r2dlidar needs to build, run and test, from Debian 12 packages only.
+# Idempotent: packages already present are left alone, so a second run costs a dpkg query.
+# Run as root on a fresh Debian 12 (bookworm) machine.
+set -euo pipefail
+
+packages=(
+  build-essential cmake g++ pkg-config ninja-build
+  libeigen3-dev libboost-dev libnlopt-cxx-dev libnlopt-dev
+  libspdlog-dev libfmt-dev catch2 libsystemd-dev libtomlplusplus-dev
+  nlohmann-json3-dev libcli11-dev libusb-1.0-0-dev
+  # MRPT's independent SCIP 2.0 client, used by the interoperability tests.
+  libmrpt-hwdrivers-dev
+)
+
+missing=()
+for p in "${packages[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q 'install ok installed' || missing+=("$p")
+done
+
+if [ ${#missing[@]} -eq 0 ]; then
+  echo "setup: all ${#packages[@]} packages already installed"
+  exit 0
+fi
+
+if [ "$(id -u)" -ne 0 ]; then
+  echo "setup: missing packages: ${missing[*]}" >&2
+  echo "setup: run this script as root (sudo $0) to install them" >&2
+  exit 1
+fi
+
+echo "setup: installing ${missing[*]}"
+export DEBIAN_FRONTEND=noninteractive
+apt-get update -qq
+apt-get install -y -qq --no-install-recommends "${missing[@]}"
