@@ -46,6 +46,7 @@ add_subdirectory(calib)
 add_subdirectory(sim)
 add_subdirectory(daemon)
 add_subdirectory(tools)
+add_subdirectory(systemd)
 
 if(R2D_BUILD_BENCH)
   add_subdirectory(bench)

@@ -1,1 +1,1 @@
-# (filled in by its owner)
+# r2dlidard, the capture daemon, arrives with issue 5; this layer is empty until then.
