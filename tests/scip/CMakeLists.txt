@@ -1,1 +1,2 @@
-# (filled in by its owner)
+# The codec's tests link the codec alone: no Asio, no logging.
+r2d_add_test(test_scip SOURCES test_encoding.cpp test_commands.cpp test_decoder.cpp live_heap.cpp LIBS r2d_scip)

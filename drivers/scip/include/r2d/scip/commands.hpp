@@ -37,7 +37,7 @@ enum class Command : std::uint8_t {
     unknown,
 };
 
-/// The command's wire symbol ("MD", "TM1", "SCIP2.0"...).
+/// The command's wire symbol ("MD", "TM1", "SCIP2.0"...); empty for Command::unknown.
 [[nodiscard]] std::string_view symbol(Command c) noexcept;
 
 /// True for MD/MS/ME/GD/GS/GE.
@@ -107,7 +107,8 @@ struct ScanRequest {
 };
 
 /// Encoders: each returns the request with its LF terminator. `tag` is sent as ";tag" when not
-/// empty. Parameterless commands: scip20, vv, pp, ii, bm, qt, rs, rt, tm0, tm1, tm2.
+/// empty. Parameters are checked first, then the tag (validate_tag). Parameterless commands:
+/// scip20, vv, pp, ii, bm, qt, rs, rt, tm0, tm1, tm2; any other gives bad_parameter.
 [[nodiscard]] Encoded encode_simple(Command c, std::string_view tag = {});
 /// MD/MS/ME/GD/GS/GE.
 [[nodiscard]] Encoded encode_scan(const ScanRequest& r);
@@ -116,7 +117,8 @@ struct ScanRequest {
 [[nodiscard]] Encoded encode_ss(std::uint32_t bit_rate, std::string_view tag = {});
 /// CR: motor speed level 0..99 (00 default, 01-10 levels, 99 reset).
 [[nodiscard]] Encoded encode_cr(std::uint8_t speed_level, std::string_view tag = {});
-/// HS: 0 normal, 1 high sensitivity.
+/// HS: 0 normal, 1 high sensitivity; any single digit 0..9 is encodable so that invalid modes
+/// can be tested against the sensor.
 [[nodiscard]] Encoded encode_hs(std::uint8_t mode, std::string_view tag = {});
 /// DB: debug state code 0..99.
 [[nodiscard]] Encoded encode_db(std::uint8_t code, std::string_view tag = {});
@@ -136,8 +138,10 @@ struct ParsedRequest {
 };
 
 /// Splits a line (no terminator) into command, parameters and tag. Never fails: an unrecognised
-/// symbol gives Command::unknown; malformed parameters leave `scan`/`number` empty. The
-/// string_views point into `line`.
+/// symbol gives Command::unknown; the command is recognised by its symbol prefix alone, so
+/// "MD00" gives Command::md with `body` shorter than body_length() (the sensor answers such a
+/// request 0C/0D) and `scan` empty; non-numeric parameters also leave `scan`/`number` empty.
+/// Symbols are case-sensitive. `scan->tag` is a copy of `tag`. The string_views point into `line`.
 [[nodiscard]] ParsedRequest parse_request(std::string_view line) noexcept;
 
 /// Expected length of the command body (before ";tag") for commands with fixed-width

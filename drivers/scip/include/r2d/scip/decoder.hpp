@@ -55,14 +55,18 @@ struct Reply {
     [[nodiscard]] std::string_view info_value(std::string_view key) const noexcept;
 };
 
-/// Why bytes were rejected. After any error the decoder resynchronises: it discards the rest of
-/// the damaged block up to its empty line and then decodes the next block normally.
+/// Why bytes were rejected. One error is reported per damaged block (or per run of garbage
+/// between blocks), when the decoder is back in step: at the damaged block's empty line, or at
+/// the echo of the next block when that empty line was lost. The next block then decodes
+/// normally. A garbage run that never resynchronises is reported every
+/// Decoder::kMaxDiscardBytes.
 enum class DecodeErrorKind : std::uint8_t {
     bad_checksum,     ///< a status, timestamp or data line failed its checksum (strict on measurement data)
     malformed_line,   ///< a line of the wrong length or with characters outside the encoding
-    unexpected_echo,  ///< a block started with a line that is not the echo of a SCIP command (garbage)
-    oversize_line,    ///< a line longer than Decoder::kMaxLineBytes
-    truncated_block,  ///< the block ended (empty line) before its data was complete, or an echo arrived mid-block
+    unexpected_echo,  ///< garbage between blocks: lines that are no echo, or bytes glued before an echo
+    oversize_line,    ///< a line longer than Decoder::kMaxLineBytes (the first line of the damage)
+    truncated_block,  ///< the block ended (empty line) before its data was complete, or an echo
+                      ///< arrived before its empty line (the next block is then decoded from it)
 };
 [[nodiscard]] std::string_view to_string(DecodeErrorKind k) noexcept;
 
@@ -72,10 +76,26 @@ struct DecodeError {
     Command command = Command::unknown;  ///< the block's command when its echo was readable
     std::string echo;                    ///< the block's echo when readable
     std::string detail;                  ///< what exactly was wrong, for the log
-    std::size_t discarded_bytes = 0;     ///< bytes of the damaged block dropped (known once resynchronised)
+    std::size_t discarded_bytes = 0;     ///< bytes dropped for this error, LFs included
 };
 
-/// Incremental decoder. Typical use:
+/// Incremental decoder.
+///
+/// Framing rules it applies:
+/// - Lines end at LF only. The sensor never sends CR (reference §2.5), so a CR is an ordinary
+///   byte and makes its line fail (malformed, bad checksum, or garbage when on an echo).
+/// - A block starts with an echo and a valid status line. The echo of a command this codec does
+///   not know (e.g. "RB" answered "0E") gives a status reply with Command::unknown. Garbage glued
+///   in front of an untagged echo of a known command is reported, and the block decoded.
+/// - A block is delivered only once its empty line arrived. Empty lines between blocks are
+///   ignored silently.
+/// - Info lines accept the spec checksum and the tolerated variants (see InfoLine); status,
+///   timestamp and data lines must match the spec checksum exactly.
+///
+/// feed() is noexcept: it allocates only while its buffers grow to their working size and to
+/// describe an error; an allocation failure terminates.
+///
+/// Typical use:
 ///
 ///     std::string_view in = bytes;
 ///     while (!in.empty()) {
@@ -89,6 +109,10 @@ public:
     /// Longest line accepted (without LF). The longest valid UTM-30LX line is 65 bytes; echoes
     /// with a 16-character tag are 32.
     static constexpr std::size_t kMaxLineBytes = 128;
+    /// Damage that never resynchronises (endless garbage, no empty line, no echo) is reported
+    /// every time this many bytes have been discarded, so error counters keep moving while
+    /// memory stays bounded. A line without LF is cut after this many bytes.
+    static constexpr std::size_t kMaxDiscardBytes = 65536;
 
     enum class Outcome : std::uint8_t { need_more, reply, error };
     struct Result {
@@ -121,17 +145,66 @@ public:
     }
 
 private:
-    enum class State : std::uint8_t { echo, status, body, skip };
-    bool on_line(std::string_view line, Outcome& out);
-    bool finish_block(Outcome& out);
-    bool fail(DecodeErrorKind kind, std::string detail, Outcome& out);
+    /// Longest line taken as an echo inside a block (where it means the block was cut short) or
+    /// as the echo of a command this codec does not know (a 15-character MD body plus a
+    /// 16-character tag is 32). Between blocks, where the status line confirms it, the echo of a
+    /// known command may carry a longer (invalid, 0G-answered) tag, up to kMaxLineBytes.
+    static constexpr std::size_t kMaxEchoBytes = 48;
+    /// Bytes of an oversize line kept for recovering an echo glued to garbage.
+    static constexpr std::size_t kOversizeTailBytes = 32;
+
+    enum class State : std::uint8_t {
+        echo,       ///< between blocks: the next non-empty line is an echo candidate
+        status,     ///< candidate held, the status line decides whether a block starts
+        info,       ///< VV/PP/II lines until the empty line
+        timestamp,  ///< TM1 or scan block: the 4-character timer line
+        data,       ///< scan block: data lines until the empty line
+        end,        ///< only the empty line may follow
+        skip,       ///< damaged block: discard up to its empty line or the next echo
+    };
+
+    bool on_line(std::string_view line, std::size_t raw_bytes, bool oversize, Outcome& out);
+    bool on_echo_state(std::string_view line, std::size_t raw_bytes, bool oversize, Outcome& out);
+    bool on_status_state(std::string_view line, std::size_t raw_bytes, bool oversize, Outcome& out);
+    bool on_skip_state(std::string_view line, std::size_t raw_bytes, bool oversize, Outcome& out);
+    bool on_info_line(std::string_view line, std::size_t raw_bytes, bool oversize, Outcome& out);
+    bool on_timestamp_line(std::string_view line, std::size_t raw_bytes, bool oversize, Outcome& out);
+    bool on_data_line(std::string_view line, std::size_t raw_bytes, bool oversize, Outcome& out);
+    bool on_end_line(std::string_view line, std::size_t raw_bytes, bool oversize, Outcome& out);
+
+    void hold_candidate(std::string_view line, std::size_t raw_bytes, bool oversize);
+    void start_block(std::string_view echo, const ParsedRequest& parsed, Status status);
+    bool finish_scan(Outcome& out);
+    bool deliver(Outcome& out);
+    /// Opens a pending error for the current block (its bytes so far are counted).
+    void fail_block(DecodeErrorKind kind, std::string_view detail);
+    /// Opens (or extends) a pending unexpected-echo/oversize error for bytes outside a block.
+    void add_garbage(std::string_view line, std::size_t raw_bytes, bool oversize);
+    bool emit(Outcome& out);
+    /// The block was cut short by an echo-looking line: report it and start over from `line`.
+    bool restart_at_echo(std::string_view line, std::size_t raw_bytes, Outcome& out);
+    void append_partial(const char* bytes, std::size_t n);
+    void clear_partial() noexcept;
 
     State state_ = State::echo;
-    std::string line_;         ///< bytes of the current, incomplete line
+
+    std::string line_;           ///< the current incomplete line (its tail once oversize)
+    std::size_t line_bytes_ = 0; ///< bytes of the current incomplete line, stored or not
     bool line_oversize_ = false;
-    std::string joined_;       ///< scan block: data payloads joined before cutting into values
-    std::size_t block_bytes_ = 0;
-    bool have_timestamp_ = false;
+
+    std::string candidate_;      ///< an echo candidate waiting for its status line
+    std::size_t candidate_bytes_ = 0;
+    bool candidate_oversize_ = false;
+    bool candidate_echo_ = false;  ///< the candidate is a well-formed echo of a known command
+    ParsedRequest candidate_parsed_;
+
+    std::size_t block_bytes_ = 0;       ///< bytes of the block being decoded, echo included
+    std::size_t expected_chars_ = 0;    ///< scan block: data characters announced by the echo
+    std::string joined_;                ///< scan block: data payloads joined before cutting into values
+
+    bool pending_ = false;              ///< error_ describes damage not yet reported
+    std::size_t pending_bytes_ = 0;
+
     Reply reply_;
     DecodeError error_;
 };

@@ -1,0 +1,616 @@
+#include "r2d/scip/decoder.hpp"
+
+#include "r2d/scip/encoding.hpp"
+#include "r2d/scip/reply_encoder.hpp"
+
+#include <algorithm>
+#include <cstdio>
+#include <cstring>
+
+// Line handling in one place, so the choices are easy to review:
+// - A line ends at LF. A CR is an ordinary byte: the sensor sends LF only (reference §2.5), so a
+//   CR makes the status/timestamp/data line that carries it fail its length, charset or checksum
+//   test and the block is reported as damaged. Accepting CR would hide a transport that
+//   translates line endings, which would corrupt binary-looking data elsewhere too.
+// - Every error is reported once the decoder is back in step, i.e. at the damaged block's empty
+//   line or at the echo that starts the next block, so discarded_bytes is exact.
+// - Empty lines between blocks are ignored without an error: they carry no data and urg_library
+//   provokes them by sending a bare LF at open.
+
+namespace r2d::scip {
+
+namespace {
+
+constexpr bool is_printable(char c) noexcept {
+    const auto u = static_cast<unsigned char>(c);
+    return u >= 0x20 && u <= 0x7E;
+}
+
+bool all_printable(std::string_view s) noexcept {
+    for (const char c : s)
+        if (!is_printable(c)) return false;
+    return true;
+}
+
+constexpr bool is_status_char(char c) noexcept {
+    return (c >= '0' && c <= '9') || (c >= 'A' && c <= 'Z');
+}
+
+/// "XYs": two status characters and their checksum.
+bool is_status_line(std::string_view line) noexcept {
+    return line.size() == 3 && is_status_char(line[0]) && is_status_char(line[1]) &&
+           checksum(line.substr(0, 2)) == line[2];
+}
+
+/// A well-formed echo of a known command: right body length, numeric scan parameters.
+bool is_echo_line(std::string_view line, std::size_t max_bytes, ParsedRequest& parsed) noexcept {
+    if (line.size() < 2 || line.size() > max_bytes || !all_printable(line)) return false;
+    parsed = parse_request(line);
+    if (parsed.command == Command::unknown) return false;
+    if (parsed.body.size() != body_length(parsed.command)) return false;
+    if (is_scan_command(parsed.command) && !parsed.scan) return false;
+    return true;
+}
+
+/// Length of an untagged echo of a known command that ends `line` after some garbage, or 0.
+std::size_t glued_echo_length(std::string_view line, ParsedRequest& parsed) noexcept {
+    static constexpr std::size_t kLengths[] = {15, 12, 8, 7, 4, 3, 2};
+    for (const std::size_t n : kLengths) {
+        if (line.size() <= n) continue;
+        const std::string_view tail = line.substr(line.size() - n);
+        if (!all_printable(tail)) continue;
+        ParsedRequest p = parse_request(tail);
+        if (p.command == Command::unknown || p.has_tag || body_length(p.command) != n) continue;
+        if (is_scan_command(p.command) && !p.scan) continue;
+        if ((p.command == Command::ss || p.command == Command::cr || p.command == Command::hs ||
+             p.command == Command::db) &&
+            !p.number)
+            continue;
+        parsed = std::move(p);
+        return n;
+    }
+    return 0;
+}
+
+/// The first bytes of a line, non-printable ones escaped, for error details.
+std::string preview(std::string_view bytes) {
+    constexpr std::size_t kMax = 24;
+    std::string out = "'";
+    for (std::size_t i = 0; i < bytes.size() && i < kMax; ++i) {
+        const char c = bytes[i];
+        if (is_printable(c) && c != '\\' && c != '\'') {
+            out.push_back(c);
+        } else {
+            char buf[8];
+            std::snprintf(buf, sizeof buf, "\\x%02x", static_cast<unsigned>(static_cast<unsigned char>(c)));
+            out += buf;
+        }
+    }
+    out += bytes.size() > kMax ? "'..." : "'";
+    return out;
+}
+
+std::string sized(const char* what, std::size_t got, std::size_t want) {
+    char buf[160];
+    std::snprintf(buf, sizeof buf, "%s: %zu bytes, expected %zu", what, got, want);
+    return buf;
+}
+
+/// Decodes `count` fixed-width groups; false when a character lies outside 0x30..0x6F.
+/// The hot loop of the decoder: the validity test is folded into an OR over all characters.
+template <int Width, bool Intensity>
+bool decode_values(const char* in, std::size_t count, std::uint32_t* ranges,
+                   std::uint32_t* intensities) noexcept {
+    unsigned bad = 0;
+    auto group = [&bad](const char* c, int width) noexcept {
+        std::uint32_t v = 0;
+        for (int k = 0; k < width; ++k) {
+            const auto x = static_cast<std::uint8_t>(static_cast<unsigned char>(c[k]) - kEncodingOffset);
+            bad |= x;
+            v = (v << 6) | x;
+        }
+        return v;
+    };
+    for (std::size_t i = 0; i < count; ++i) {
+        ranges[i] = group(in, Width);
+        in += Width;
+        if constexpr (Intensity) {
+            intensities[i] = group(in, 3);
+            in += 3;
+        }
+    }
+    return (bad & 0xC0u) == 0;
+}
+
+}  // namespace
+
+std::string_view to_string(DecodeErrorKind k) noexcept {
+    switch (k) {
+        case DecodeErrorKind::bad_checksum: return "bad checksum";
+        case DecodeErrorKind::malformed_line: return "malformed line";
+        case DecodeErrorKind::unexpected_echo: return "unexpected echo";
+        case DecodeErrorKind::oversize_line: return "oversize line";
+        case DecodeErrorKind::truncated_block: return "truncated block";
+    }
+    return "?";
+}
+
+std::string_view Reply::info_value(std::string_view key) const noexcept {
+    for (const InfoLine& line : info)
+        if (line.key == key) return line.value;
+    return {};
+}
+
+void Decoder::reset() noexcept {
+    state_ = State::echo;
+    clear_partial();
+    candidate_.clear();
+    candidate_bytes_ = 0;
+    candidate_oversize_ = false;
+    candidate_echo_ = false;
+    block_bytes_ = 0;
+    expected_chars_ = 0;
+    joined_.clear();
+    pending_ = false;
+    pending_bytes_ = 0;
+}
+
+void Decoder::clear_partial() noexcept {
+    line_.clear();
+    line_bytes_ = 0;
+    line_oversize_ = false;
+}
+
+void Decoder::append_partial(const char* bytes, std::size_t n) {
+    if (!line_oversize_ && line_bytes_ + n <= kMaxLineBytes) {
+        line_.append(bytes, n);
+        line_bytes_ += n;
+        return;
+    }
+    // Oversize: keep only the tail, where an echo glued to the garbage would be.
+    line_oversize_ = true;
+    line_bytes_ += n;
+    if (n >= kOversizeTailBytes) {
+        line_.assign(bytes + n - kOversizeTailBytes, kOversizeTailBytes);
+    } else {
+        line_.append(bytes, n);
+        if (line_.size() > kOversizeTailBytes) line_.erase(0, line_.size() - kOversizeTailBytes);
+    }
+}
+
+Decoder::Result Decoder::feed(std::string_view bytes) noexcept {
+    const char* const begin = bytes.data();
+    const char* const end = begin + bytes.size();
+    const char* p = begin;
+    Outcome out = Outcome::need_more;
+    while (p < end) {
+        const auto avail = static_cast<std::size_t>(end - p);
+        const auto* lf = static_cast<const char*>(std::memchr(p, '\n', avail));
+        if (line_bytes_ == 0 && lf != nullptr && static_cast<std::size_t>(lf - p) <= kMaxLineBytes) {
+            // Fast path: a complete line inside the input, decoded in place.
+            const std::string_view line(p, static_cast<std::size_t>(lf - p));
+            p = lf + 1;
+            if (on_line(line, line.size() + 1, false, out))
+                return {out, static_cast<std::size_t>(p - begin)};
+            continue;
+        }
+        // A line split across chunks, or an oversize one.
+        std::size_t take = lf != nullptr ? static_cast<std::size_t>(lf - p) : avail;
+        bool forced_break = false;
+        if (line_bytes_ + take > kMaxDiscardBytes) {
+            take = kMaxDiscardBytes - line_bytes_;
+            forced_break = true;
+        }
+        append_partial(p, take);
+        p += take;
+        if (forced_break || lf == p) {
+            std::size_t raw = line_bytes_;
+            if (!forced_break) {
+                ++p;  // the LF
+                ++raw;
+            }
+            const bool oversize = line_oversize_;
+            // on_line may keep a view of the line only by copying it, so clearing after is safe.
+            const bool done = on_line(line_, raw, oversize, out);
+            clear_partial();
+            if (done) return {out, static_cast<std::size_t>(p - begin)};
+        }
+    }
+    return {Outcome::need_more, bytes.size()};
+}
+
+bool Decoder::on_line(std::string_view line, std::size_t raw_bytes, bool oversize, Outcome& out) {
+    bool done = false;
+    switch (state_) {
+        case State::echo: done = on_echo_state(line, raw_bytes, oversize, out); break;
+        case State::status: done = on_status_state(line, raw_bytes, oversize, out); break;
+        case State::info: done = on_info_line(line, raw_bytes, oversize, out); break;
+        case State::timestamp: done = on_timestamp_line(line, raw_bytes, oversize, out); break;
+        case State::data: done = on_data_line(line, raw_bytes, oversize, out); break;
+        case State::end: done = on_end_line(line, raw_bytes, oversize, out); break;
+        case State::skip: done = on_skip_state(line, raw_bytes, oversize, out); break;
+    }
+    if (!done && pending_ && pending_bytes_ >= kMaxDiscardBytes) {
+        // Still out of step after this much: report what was dropped so far and go on hunting.
+        if (state_ == State::skip) state_ = State::echo;
+        return emit(out);
+    }
+    return done;
+}
+
+// ---------------------------------------------------------------------------------------------
+// Between blocks
+
+void Decoder::hold_candidate(std::string_view line, std::size_t raw_bytes, bool oversize) {
+    candidate_.assign(line);
+    candidate_bytes_ = raw_bytes;
+    candidate_oversize_ = oversize;
+    candidate_echo_ = !oversize && is_echo_line(candidate_, kMaxLineBytes, candidate_parsed_);
+    state_ = State::status;
+}
+
+bool Decoder::on_echo_state(std::string_view line, std::size_t raw_bytes, bool oversize, Outcome& out) {
+    if (line.empty() && !oversize) {
+        if (!pending_) return false;  // a stray empty line between blocks
+        pending_bytes_ += raw_bytes;
+        return emit(out);
+    }
+    hold_candidate(line, raw_bytes, oversize);
+    // A well-formed echo ends a run of garbage: report the run now.
+    if (candidate_echo_ && pending_) return emit(out);
+    return false;
+}
+
+bool Decoder::on_status_state(std::string_view line, std::size_t raw_bytes, bool oversize, Outcome& out) {
+    if (!oversize && is_status_line(line)) {
+        const Status status = Status::of(line[0], line[1]);
+        if (candidate_echo_) {
+            block_bytes_ = candidate_bytes_ + raw_bytes;
+            start_block(candidate_, candidate_parsed_, status);
+            return false;
+        }
+        ParsedRequest parsed;
+        const std::size_t glued = glued_echo_length(candidate_, parsed);
+        if (glued > 0) {
+            // Garbage glued to an echo: the garbage is reported, the block is decoded.
+            const std::size_t echo_bytes = glued + 1;
+            const std::size_t garbage_bytes = candidate_bytes_ - echo_bytes;
+            add_garbage(std::string_view(candidate_).substr(0, candidate_.size() - glued),
+                        garbage_bytes, candidate_oversize_);
+            block_bytes_ = echo_bytes + raw_bytes;
+            start_block(std::string_view(candidate_).substr(candidate_.size() - glued), parsed, status);
+        } else if (!candidate_oversize_ && candidate_.size() <= kMaxEchoBytes && all_printable(candidate_)) {
+            // The echo of a command this codec does not know (e.g. RB answered 0E), or of a
+            // known one with bad parameters (e.g. "MD00" answered 0C).
+            block_bytes_ = candidate_bytes_ + raw_bytes;
+            start_block(candidate_, parse_request(candidate_), status);
+        } else {
+            // Unreadable echo: the status line shows a block follows; drop the whole block.
+            add_garbage(candidate_, candidate_bytes_ + raw_bytes, candidate_oversize_);
+            state_ = State::skip;
+            return false;
+        }
+        if (pending_ && state_ != State::skip) return emit(out);
+        return false;
+    }
+    if (line.empty() && !oversize) {
+        if (candidate_echo_) {
+            // An echo and then the block's end: the status line was lost.
+            block_bytes_ = candidate_bytes_;
+            reply_.command = candidate_parsed_.command;
+            reply_.echo.assign(candidate_);
+            fail_block(DecodeErrorKind::malformed_line, "echo followed by an empty line, no status line");
+            pending_bytes_ += raw_bytes;
+            state_ = State::echo;
+            return emit(out);
+        }
+        add_garbage(candidate_, candidate_bytes_ + raw_bytes, candidate_oversize_);
+        state_ = State::echo;
+        return emit(out);
+    }
+    if (candidate_echo_) {
+        block_bytes_ = candidate_bytes_;
+        reply_.command = candidate_parsed_.command;
+        reply_.echo.assign(candidate_);
+        if (!oversize && line.size() == 3 && is_status_char(line[0]) && is_status_char(line[1]))
+            fail_block(DecodeErrorKind::bad_checksum, "status line " + preview(line) + " fails its checksum");
+        else
+            fail_block(oversize ? DecodeErrorKind::oversize_line : DecodeErrorKind::malformed_line,
+                       "expected a status line after the echo, got " + preview(line));
+        state_ = State::skip;
+        return on_skip_state(line, raw_bytes, oversize, out);
+    }
+    // The candidate was garbage; the line that failed as its status may itself be an echo.
+    add_garbage(candidate_, candidate_bytes_, candidate_oversize_);
+    state_ = State::echo;
+    return on_echo_state(line, raw_bytes, oversize, out);
+}
+
+void Decoder::add_garbage(std::string_view line, std::size_t raw_bytes, bool oversize) {
+    if (!pending_) {
+        pending_ = true;
+        pending_bytes_ = 0;
+        error_.kind = oversize ? DecodeErrorKind::oversize_line : DecodeErrorKind::unexpected_echo;
+        error_.command = Command::unknown;
+        error_.echo.clear();
+        if (oversize)
+            error_.detail = "line longer than " + std::to_string(kMaxLineBytes) + " bytes outside a block";
+        else
+            error_.detail = "not the echo of a SCIP command: " + preview(line);
+    }
+    pending_bytes_ += raw_bytes;
+}
+
+void Decoder::fail_block(DecodeErrorKind kind, std::string_view detail) {
+    pending_ = true;
+    pending_bytes_ = block_bytes_;
+    error_.kind = kind;
+    error_.command = reply_.command;
+    error_.echo.assign(reply_.echo);
+    error_.detail.assign(detail);
+    state_ = State::skip;
+}
+
+bool Decoder::emit(Outcome& out) {
+    pending_ = false;
+    error_.discarded_bytes = pending_bytes_;
+    pending_bytes_ = 0;
+    out = Outcome::error;
+    return true;
+}
+
+bool Decoder::restart_at_echo(std::string_view line, std::size_t raw_bytes, Outcome& out) {
+    fail_block(DecodeErrorKind::truncated_block,
+               "the echo " + preview(line) + " arrived before the block's empty line");
+    hold_candidate(line, raw_bytes, false);
+    return emit(out);
+}
+
+bool Decoder::on_skip_state(std::string_view line, std::size_t raw_bytes, bool oversize, Outcome& out) {
+    if (line.empty() && !oversize) {
+        pending_bytes_ += raw_bytes;
+        state_ = State::echo;
+        return emit(out);
+    }
+    ParsedRequest parsed;
+    if (!oversize && is_echo_line(line, kMaxEchoBytes, parsed)) {
+        // The damaged block lost its empty line; this echo starts the next block.
+        hold_candidate(line, raw_bytes, false);
+        return emit(out);
+    }
+    pending_bytes_ += raw_bytes;
+    return false;
+}
+
+// ---------------------------------------------------------------------------------------------
+// Inside a block
+
+void Decoder::start_block(std::string_view echo, const ParsedRequest& parsed, Status status) {
+    reply_.kind = ReplyKind::status;
+    reply_.command = parsed.command;
+    reply_.echo.assign(echo);
+    reply_.tag.assign(parsed.tag);
+    reply_.status = status;
+    reply_.info.clear();
+    reply_.timestamp_ms = 0;
+    reply_.ranges_mm.clear();
+    reply_.intensities.clear();
+    joined_.clear();
+    expected_chars_ = 0;
+
+    const Command c = parsed.command;
+    if ((c == Command::vv || c == Command::pp || c == Command::ii) && status.accepted()) {
+        reply_.kind = ReplyKind::info;
+        state_ = State::info;
+    } else if (c == Command::tm1 && status.accepted()) {
+        reply_.kind = ReplyKind::time;
+        state_ = State::timestamp;
+    } else if ((is_continuous(c) && status.scan_data()) ||
+               (is_scan_command(c) && !is_continuous(c) && status.accepted())) {
+        reply_.kind = ReplyKind::scan;
+        if (!parsed.scan || parsed.scan->end_step < parsed.scan->start_step) {
+            const char* why = parsed.scan ? "scan echo has its end step before its start step"
+                                          : "scan echo has non-numeric parameters";
+            if (pending_) {
+                pending_bytes_ += block_bytes_;  // part of the garbage run already pending
+                state_ = State::skip;
+            } else {
+                fail_block(DecodeErrorKind::malformed_line, why);
+            }
+            return;
+        }
+        reply_.scan = *parsed.scan;
+        const std::size_t steps =
+            static_cast<std::size_t>(parsed.scan->end_step) - parsed.scan->start_step + 1;
+        const std::size_t cluster = std::max<std::size_t>(parsed.scan->cluster, 1);
+        const std::size_t values = (steps + cluster - 1) / cluster;
+        expected_chars_ = values * (static_cast<std::size_t>(distance_width(c)) + (has_intensity(c) ? 3 : 0));
+        joined_.reserve(expected_chars_);
+        state_ = State::timestamp;
+    } else {
+        state_ = State::end;
+    }
+    if (reply_.kind != ReplyKind::scan) {
+        reply_.scan = ScanRequest{};
+        reply_.scan.command = c;
+    }
+}
+
+bool Decoder::deliver(Outcome& out) {
+    state_ = State::echo;
+    out = Outcome::reply;
+    return true;
+}
+
+bool Decoder::on_info_line(std::string_view line, std::size_t raw_bytes, bool oversize, Outcome& out) {
+    if (oversize) {
+        fail_block(DecodeErrorKind::oversize_line, "info line longer than " + std::to_string(kMaxLineBytes) + " bytes");
+        pending_bytes_ += raw_bytes;
+        return false;
+    }
+    if (line.empty()) {
+        block_bytes_ += raw_bytes;
+        return deliver(out);
+    }
+    // KEY:VALUE;s by position: the checksum character may itself be ';' or ':'.
+    const std::size_t n = line.size();
+    const std::size_t colon = line.find(':');
+    if (n < 4 || colon == 0 || colon == std::string_view::npos || colon > n - 3 || line[n - 2] != ';') {
+        ParsedRequest parsed;
+        if (is_echo_line(line, kMaxEchoBytes, parsed)) return restart_at_echo(line, raw_bytes, out);
+        block_bytes_ += raw_bytes;
+        fail_block(DecodeErrorKind::malformed_line, "info line " + preview(line) + " is not KEY:VALUE;s");
+        return false;
+    }
+    const std::string_view key = line.substr(0, colon);
+    const std::string_view value = line.substr(colon + 1, n - 2 - (colon + 1));
+    const char sum = line[n - 1];
+    bool variant = false;
+    if (checksum(line.substr(0, n - 2)) != sum) {
+        variant = true;
+        bool matched = checksum(line.substr(0, n - 1)) == sum;  // urg_library: ';' included
+        if (!matched && reply_.command == Command::ii && key == "SCSP") {
+            // hokuyoaist: some UTM-30LX firmware sums SCSP only up to the "<-".
+            const std::size_t arrow = line.find("<-");
+            matched = arrow != std::string_view::npos && arrow < n - 2 && checksum(line.substr(0, arrow)) == sum;
+        }
+        if (!matched) {
+            block_bytes_ += raw_bytes;
+            fail_block(DecodeErrorKind::bad_checksum, "info line " + preview(line) + " fails its checksum");
+            return false;
+        }
+    }
+    InfoLine& info = reply_.info.emplace_back();
+    info.key.assign(key);
+    info.value.assign(value);
+    info.checksum_variant = variant;
+    block_bytes_ += raw_bytes;
+    return false;
+}
+
+bool Decoder::on_timestamp_line(std::string_view line, std::size_t raw_bytes, bool oversize, Outcome& out) {
+    if (oversize) {
+        fail_block(DecodeErrorKind::oversize_line, "timestamp line longer than " + std::to_string(kMaxLineBytes) + " bytes");
+        pending_bytes_ += raw_bytes;
+        return false;
+    }
+    if (line.empty()) {
+        block_bytes_ += raw_bytes;
+        fail_block(DecodeErrorKind::truncated_block, "block ended before its timestamp line");
+        state_ = State::echo;
+        return emit(out);
+    }
+    ParsedRequest parsed;
+    if (line.size() != 5 && is_echo_line(line, kMaxEchoBytes, parsed)) return restart_at_echo(line, raw_bytes, out);
+    block_bytes_ += raw_bytes;
+    if (line.size() != 5) {
+        fail_block(DecodeErrorKind::malformed_line, sized("timestamp line", line.size(), 5));
+        return false;
+    }
+    if (checksum(line.substr(0, 4)) != line[4]) {
+        fail_block(DecodeErrorKind::bad_checksum, "timestamp line " + preview(line) + " fails its checksum");
+        return false;
+    }
+    const auto stamp = decode(line.substr(0, 4));
+    if (!stamp) {
+        fail_block(DecodeErrorKind::malformed_line, "timestamp line " + preview(line) + " has characters outside the encoding");
+        return false;
+    }
+    reply_.timestamp_ms = *stamp;
+    state_ = reply_.kind == ReplyKind::scan ? State::data : State::end;
+    return false;
+}
+
+bool Decoder::on_data_line(std::string_view line, std::size_t raw_bytes, bool oversize, Outcome& out) {
+    const std::size_t n = line.size();
+    const std::size_t have = joined_.size();
+    if (!oversize && n == kDataLineChars + 1 && have % kDataLineChars == 0 &&
+        have + kDataLineChars <= expected_chars_) {
+        // The common case: a full 64-character line.
+        const std::string_view payload = line.substr(0, kDataLineChars);
+        block_bytes_ += raw_bytes;
+        if (checksum(payload) != line[kDataLineChars]) {
+            fail_block(DecodeErrorKind::bad_checksum, "data line " + std::to_string(have / kDataLineChars + 1) + " fails its checksum");
+            return false;
+        }
+        joined_.append(payload);
+        return false;
+    }
+    if (oversize) {
+        fail_block(DecodeErrorKind::oversize_line, "data line longer than " + std::to_string(kMaxLineBytes) + " bytes");
+        pending_bytes_ += raw_bytes;
+        return false;
+    }
+    if (n == 0) {
+        block_bytes_ += raw_bytes;
+        return finish_scan(out);
+    }
+    ParsedRequest parsed;
+    if (is_echo_line(line, kMaxEchoBytes, parsed)) return restart_at_echo(line, raw_bytes, out);
+    block_bytes_ += raw_bytes;
+    const std::size_t payload_chars = n - 1;
+    if (payload_chars == 0 || payload_chars > kDataLineChars || have % kDataLineChars != 0 ||
+        have + payload_chars > expected_chars_) {
+        char buf[160];
+        std::snprintf(buf, sizeof buf,
+                      "data line %zu has %zu characters; %zu of %zu received, lines carry 64",
+                      have / kDataLineChars + 1, payload_chars, have, expected_chars_);
+        fail_block(DecodeErrorKind::malformed_line, buf);
+        return false;
+    }
+    const std::string_view payload = line.substr(0, payload_chars);
+    if (checksum(payload) != line[payload_chars]) {
+        fail_block(DecodeErrorKind::bad_checksum, "data line " + std::to_string(have / kDataLineChars + 1) + " fails its checksum");
+        return false;
+    }
+    joined_.append(payload);
+    return false;
+}
+
+bool Decoder::finish_scan(Outcome& out) {
+    if (joined_.size() != expected_chars_) {
+        fail_block(DecodeErrorKind::truncated_block,
+                   sized("scan data ended early", joined_.size(), expected_chars_));
+        state_ = State::echo;
+        return emit(out);
+    }
+    const Command c = reply_.command;
+    const std::size_t per_value = static_cast<std::size_t>(distance_width(c)) + (has_intensity(c) ? 3 : 0);
+    const std::size_t values = expected_chars_ / per_value;
+    reply_.ranges_mm.resize(values);
+    bool ok = false;
+    if (has_intensity(c)) {
+        reply_.intensities.resize(values);
+        ok = decode_values<3, true>(joined_.data(), values, reply_.ranges_mm.data(), reply_.intensities.data());
+    } else if (distance_width(c) == 2) {
+        ok = decode_values<2, false>(joined_.data(), values, reply_.ranges_mm.data(), nullptr);
+    } else {
+        ok = decode_values<3, false>(joined_.data(), values, reply_.ranges_mm.data(), nullptr);
+    }
+    if (!ok) {
+        reply_.ranges_mm.clear();
+        reply_.intensities.clear();
+        fail_block(DecodeErrorKind::malformed_line, "scan data has characters outside the encoding");
+        state_ = State::echo;
+        return emit(out);
+    }
+    return deliver(out);
+}
+
+bool Decoder::on_end_line(std::string_view line, std::size_t raw_bytes, bool oversize, Outcome& out) {
+    if (line.empty() && !oversize) {
+        block_bytes_ += raw_bytes;
+        return deliver(out);
+    }
+    ParsedRequest parsed;
+    if (!oversize && is_echo_line(line, kMaxEchoBytes, parsed)) return restart_at_echo(line, raw_bytes, out);
+    if (oversize) {
+        fail_block(DecodeErrorKind::oversize_line, "line longer than " + std::to_string(kMaxLineBytes) + " bytes where the block's empty line was expected");
+    } else {
+        fail_block(DecodeErrorKind::malformed_line, "expected the block's empty line, got " + preview(line));
+    }
+    pending_bytes_ += raw_bytes;
+    return false;
+}
+
+}  // namespace r2d::scip
