@@ -1,1 +1,15 @@
-# (filled in by its owner)
+# The UTM-30LX simulator: a pure device core and scene (r2d_sim), its Asio transports, and the
+# r2dsim program.
+add_library(r2d_sim
+  src/scene.cpp
+  src/device.cpp
+  src/config.cpp
+  src/control.cpp
+  src/server.cpp)
+target_include_directories(r2d_sim PUBLIC include)
+target_link_libraries(r2d_sim
+  PUBLIC r2d_scip r2d_calib r2d_asio Eigen3::Eigen
+  PRIVATE r2d_common tomlplusplus::tomlplusplus nlohmann_json::nlohmann_json)
+
+add_executable(r2dsim r2dsim_main.cpp)
+target_link_libraries(r2dsim PRIVATE r2d_sim r2d_common CLI11::CLI11)

@@ -1,1 +1,17 @@
-# (filled in by its owner)
+# The simulator, its scene and the scan geometry of calib/ (kept here so calib needs no test
+# directory of its own yet).
+r2d_add_test(test_sim
+  SOURCES
+    test_scan_geometry.cpp
+    test_scene.cpp
+    test_device.cpp
+    test_faults.cpp
+    test_config.cpp
+    test_control.cpp
+    test_servers.cpp
+    test_r2dsim.cpp
+  LIBS r2d_sim r2d_calib r2d_scip r2d_common r2d_asio nlohmann_json::nlohmann_json)
+add_dependencies(test_sim r2dsim)
+target_compile_definitions(test_sim PRIVATE
+  R2DSIM_PATH="$<TARGET_FILE:r2dsim>"
+  R2D_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

@@ -1,0 +1,272 @@
+// The simulated UTM-30LX: a deterministic SCIP 2.0 state machine with no I/O and no clock.
+//
+// Simulated time (nanoseconds, any origin) is an input: feed requests with receive(bytes, now),
+// drain output with poll(now), and arm a timer for next_event_ns(). Each output chunk is one
+// whole reply block, to be written in one write(). The same config, seed, requests and times
+// give the same bytes, however often poll() is called: internal events (scan starts, block
+// emissions, re-plug) are processed in time order up to `now` before anything else happens.
+#pragma once
+
+#include "r2d/calib/scan_geometry.hpp"
+#include "r2d/scip/commands.hpp"
+#include "r2d/sim/scene.hpp"
+
+#include <cstdint>
+#include <map>
+#include <memory>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <utility>
+#include <vector>
+
+namespace r2d::sim {
+
+/// What VV, PP and II report (the capture's unit, firmware P.1.05, by default).
+struct Identity {
+    std::string vendor = "Hokuyo Automatic Co.,Ltd.";
+    std::string product = "SOKUIKI Sensor TOP-URG UTM-30LX";
+    std::string firmware = "P.1.05(17/Apr./2009)";
+    std::string protocol = "SCIP 2.0";
+    std::string serial = "00903971";
+    std::string model = "UTM-30LX(Hokuyo Automatic Co.,Ltd.)";
+    calib::PpValues pp;  ///< DMIN, DMAX, ARES, AMIN, AMAX, AFRT, SCAN
+    std::string ii_scsp = "Initial(2400[rpm])<-Default setting by user";
+    std::string ii_mesm = "CLASSIC";
+    std::string ii_sbps = "USB Full Speed";
+    std::string ii_stat = "Sensor works well.";
+    std::string ii_trouble_stat = "Trouble!! Error No. =[00->33]";
+};
+
+/// Which instant of the scan its timestamp marks (reference §6.2).
+enum class TimestampReference : std::uint8_t {
+    step0,  ///< the firing time of step 0 (spec p.12)
+    rear,   ///< the sensor's rear, -180 deg: 3.125 ms before step 0 (urg_node's reading)
+};
+
+struct Timing {
+    double scan_period_ms = 25.0;     ///< one scan per period; 25.05 is more realistic
+    double clock_gain = 1.00005;      ///< sensor timer ms per true ms
+    double reply_delay_ms = 0.5;      ///< mean delay between a request and its reply
+    double reply_jitter_ms = 0.4;     ///< uniform +- around the mean
+    double boot_delay_ms = 0.0;       ///< requests before power-up + this are ignored
+    std::uint32_t timer_start_ms = 0; ///< timer value at power-up (near 2^24 to test the wrap)
+    TimestampReference timestamp_reference = TimestampReference::step0;
+};
+
+/// Behaviours where the real sensor is unsure (reference §10.1).
+struct ProtocolOptions {
+    scip::Status scip20_status = scip::Status::of('0', '0');      ///< SCIP2.0 when already in 2.0
+    scip::Status tm_mode_status = scip::Status::of('0', 'E');     ///< other commands in TM adjust mode
+    bool tm1_answers_outside_adjust = false;  ///< false: TM1 outside adjust mode gets 04 (spec)
+    bool two_char_supported = true;           ///< GS/MS accepted (values above 4095 saturate)
+    bool ge_supported = true;                 ///< GE accepted
+    scip::Status unsupported_status = scip::Status::of('0', 'E');  ///< refused GS/MS/GE/RT/DB
+    scip::Status hs_status = scip::Status::of('0', '0');           ///< reply to HS0/HS1
+    scip::Status ss_already_set_status = scip::Status::of('0', '0');  ///< SS at the current rate
+    std::uint32_t initial_bit_rate = 115200;
+    bool rt_supported = false;
+    bool db_supported = false;
+    scip::Status repeated_command_status = scip::Status::of('0', 'B');  ///< same scan command again
+    bool cluster_floor = false;      ///< false: ceil((end-start+1)/cluster) values; true: floor
+    bool scsp_checksum_truncated = false;  ///< true: SCSP checksum over the text before "<-" ('K')
+    bool ii_time_scip4 = false;            ///< true: II TIME as 4 SCIP characters, not 6 hex digits
+};
+
+/// Faults active from power-up.
+struct InitialFaults {
+    double corrupt_rate = 0.0;
+    double drop_rate = 0.0;
+    bool trouble = false;
+};
+
+struct DeviceConfig {
+    Identity identity;
+    Timing timing;
+    ProtocolOptions protocol;
+    RangeModel range;  ///< dmin_mm/dmax_mm are overwritten from identity.pp
+    InitialFaults faults;
+    std::uint64_t seed = 1;
+};
+
+/// Exact fault and traffic counts since construction.
+struct Counters {
+    std::uint64_t scans_sent = 0;            ///< data blocks (99, or 00 for GD/GS/GE) emitted
+    std::uint64_t scans_corrupted = 0;       ///< of those, with one data-line checksum altered
+    std::uint64_t scans_damaged_by_drop = 0; ///< of those, with at least one byte dropped
+    std::uint64_t bytes_dropped = 0;
+    std::uint64_t garbage_bytes = 0;         ///< including each burst's closing LF
+    std::uint64_t garbage_bursts = 0;
+    std::uint64_t scans_stalled = 0;         ///< scans due during a stall, never emitted
+    std::uint64_t unplugs = 0;
+    std::uint64_t hw_fault_blocks = 0;       ///< blocks with status 21-98 and no data
+    std::uint64_t requests = 0;              ///< request lines answered
+    std::uint64_t requests_ignored = 0;      ///< while booting, stalled or unplugged
+    std::uint64_t input_lines_discarded = 0; ///< longer than kMaxRequestBytes
+};
+
+/// A scan block as emitted, for the ground-truth file and tests.
+struct ScanRecord {
+    std::uint64_t seq = 0;            ///< 0, 1, ... over all data blocks
+    std::uint32_t timestamp_ms = 0;   ///< the 24-bit stamp sent
+    scip::Command command = scip::Command::md;
+    int start_step = 0;
+    int end_step = 0;
+    int cluster = 1;
+    std::vector<std::uint32_t> ranges_mm;    ///< as encoded (before any fault on the bytes)
+    std::vector<std::uint32_t> intensities;  ///< ME/GE only
+    std::vector<std::optional<double>> truth_range_m;  ///< noiseless, per cluster
+    std::int64_t step0_ns = 0;        ///< firing time of step 0
+    bool corrupted = false;
+    bool damaged_by_drop = false;
+};
+
+enum class ChunkKind : std::uint8_t {
+    reply,    ///< a reply block (including MD/MS/ME acknowledgements)
+    scan,     ///< a scan data block (or a hardware-fault status block of a stream)
+    garbage,  ///< an injected garbage burst
+    unplug,   ///< no bytes: the device was unplugged; drop the connection / close the pty
+    replug,   ///< no bytes: the device is back (powered up again)
+};
+
+struct OutputChunk {
+    ChunkKind kind = ChunkKind::reply;
+    std::int64_t emit_ns = 0;
+    std::string bytes;                ///< write in ONE write()
+    std::optional<ScanRecord> scan;   ///< data blocks only
+};
+
+class Utm30lxDevice {
+public:
+    /// Longest request line kept (a tagged MD is 32 bytes); longer ones are discarded.
+    static constexpr std::size_t kMaxRequestBytes = 256;
+
+    /// Powers up at `power_up_ns`. `poses` gives the sensor pose at each beam's firing time.
+    /// Throws std::invalid_argument when identity.pp is not a valid geometry.
+    Utm30lxDevice(DeviceConfig config, Scene scene, std::shared_ptr<PoseSource> poses,
+                  std::int64_t power_up_ns = 0);
+
+    /// Bytes from the host at `now_ns` (non-decreasing across calls).
+    void receive(std::string_view bytes, std::int64_t now_ns);
+    /// Output due at or before `now_ns`, in order.
+    [[nodiscard]] std::vector<OutputChunk> poll(std::int64_t now_ns);
+    /// When poll() next has something to do; nullopt when idle.
+    [[nodiscard]] std::optional<std::int64_t> next_event_ns() const;
+    /// The host went away (TCP disconnect): stream stopped, laser off, queued output dropped.
+    void disconnect(std::int64_t now_ns);
+
+    // Fault injection, switchable at any time.
+    void set_corrupt_rate(double fraction_of_scans);
+    void set_drop_rate(double fraction_of_bytes);
+    void inject_garbage(std::size_t bytes, std::int64_t now_ns);
+    void stall(std::int64_t duration_ms, std::int64_t now_ns);
+    void unplug(std::int64_t duration_ms, std::int64_t now_ns);
+    /// Stream blocks carry `code` (21-97) and no data for `duration_ms`, then one 98 block.
+    void hw_fault(int code, std::int64_t duration_ms, std::int64_t now_ns);
+    void freeze_timestamp(std::int64_t duration_ms, std::int64_t now_ns);
+    void set_trouble(bool on);
+    /// All faults off (a pending re-plug still happens).
+    void clear_faults(std::int64_t now_ns);
+
+    [[nodiscard]] const Counters& counters() const noexcept { return counters_; }
+    [[nodiscard]] bool laser_on() const noexcept { return laser_on_; }
+    [[nodiscard]] bool streaming() const noexcept { return stream_.active; }
+    [[nodiscard]] bool plugged() const noexcept { return !unplugged_; }
+    [[nodiscard]] bool in_adjust_mode() const noexcept { return tm_mode_; }
+    /// The 24-bit sensor timer at `t_ns` (ms, wraps at 2^24).
+    [[nodiscard]] std::uint32_t timer_ms(std::int64_t t_ns) const;
+    /// Firing time of step 0 of scan k since power-up.
+    [[nodiscard]] std::int64_t scan_start_ns(std::int64_t k) const;
+    [[nodiscard]] const calib::ScanGeometry& geometry() const noexcept { return geometry_; }
+    [[nodiscard]] const DeviceConfig& config() const noexcept { return config_; }
+    [[nodiscard]] double corrupt_rate() const noexcept { return corrupt_rate_; }
+    [[nodiscard]] double drop_rate() const noexcept { return drop_rate_; }
+
+private:
+    struct Stream {
+        bool active = false;
+        scip::Command command = scip::Command::md;
+        std::string echo;
+        int start = 0, end = 0, cluster = 1, interval = 0, count = 0;
+        int consumed = 0;  ///< scans taken so far (sent, stalled or faulted)
+        std::int64_t next_k = 0;
+    };
+    struct PendingScan {
+        scip::Command command = scip::Command::md;
+        std::string echo;  ///< block echo (remaining count already in place)
+        int start = 0, end = 0, cluster = 1;
+        std::int64_t step0_ns = 0, emit_ns = 0;
+        bool single = false;     ///< GD/GS/GE: status 00
+        bool last_of_stream = false;
+    };
+
+    void power_up(std::int64_t t_ns);
+    void advance(std::int64_t now_ns);
+    [[nodiscard]] std::int64_t next_internal_event_ns() const;
+    void start_stream_scan(std::int64_t t_ns);
+    void emit_scan(const PendingScan& p);
+    void handle_line(std::string_view line, std::int64_t now_ns);
+    void handle_scan_command(const scip::ParsedRequest& req, std::string_view line, std::int64_t now_ns);
+    void handle_tm(const scip::ParsedRequest& req, std::string_view line, std::int64_t now_ns);
+    void handle_db(const scip::ParsedRequest& req, std::string_view line, std::int64_t now_ns);
+    void stop_stream(std::string_view line, std::int64_t now_ns);
+    std::string info_reply(std::string_view line, scip::Command c, std::int64_t now_ns) const;
+    void reply(std::string_view line, scip::Status status, std::int64_t now_ns,
+               std::int64_t not_before_ns = 0);
+    void schedule_reply(std::string bytes, std::int64_t now_ns, std::int64_t not_before_ns = 0);
+    void push(OutputChunk chunk);
+    [[nodiscard]] std::int64_t first_scan_after(std::int64_t t_ns) const;
+    [[nodiscard]] std::int64_t in_flight_emit_ns() const;
+    [[nodiscard]] bool stalled_at(std::int64_t t_ns) const noexcept {
+        return t_ns >= stall_from_ns_ && t_ns < stall_until_ns_;
+    }
+    /// Hardware-fault status for a block emitted at `t_ns`: 0 none, else 21..98.
+    int hw_status_for_block(std::int64_t t_ns);
+    void reset_timer(std::int64_t t_ns, std::uint32_t value_ms);
+
+    DeviceConfig config_;
+    calib::ScanGeometry geometry_;
+    Scene scene_;
+    std::shared_ptr<PoseSource> poses_;
+    Noise noise_;
+    Counters counters_;
+
+    // Device state.
+    std::int64_t ready_ns_ = 0;       ///< requests before this are ignored (booting)
+    std::int64_t scan_origin_ns_ = 0; ///< step 0 of scan 0
+    double scan_period_ns_ = 25e6;
+    std::int64_t sweep_ns_ = 0;       ///< step 0 -> AMAX firing time (18.75 ms)
+    std::int64_t timer_base_ns_ = 0;
+    std::uint32_t timer_base_ms_ = 0;
+    bool laser_on_ = false;
+    bool tm_mode_ = false;
+    std::uint32_t bit_rate_ = 115200;
+    Stream stream_;
+    std::vector<PendingScan> pending_;  ///< scans started (or GD scheduled), not yet emitted
+    std::string input_;
+    bool discarding_line_ = false;
+    std::int64_t last_reply_emit_ns_ = 0;
+    std::int64_t last_received_ns_ = 0;
+    /// Output sorted by emit time; insertion order among equal times (multimap guarantees it).
+    std::multimap<std::int64_t, OutputChunk> out_;
+    std::uint64_t scan_seq_ = 0;
+
+    // Faults.
+    double corrupt_rate_ = 0.0;
+    double drop_rate_ = 0.0;
+    bool trouble_ = false;
+    std::int64_t stall_from_ns_ = 0, stall_until_ns_ = 0;
+    bool unplugged_ = false;
+    std::int64_t replug_ns_ = 0;
+    std::int64_t freeze_from_ns_ = 0, freeze_until_ns_ = 0;
+    std::uint32_t frozen_ms_ = 0;
+    int hw_code_ = 0;                  ///< active fault status, 0 when none
+    std::int64_t hw_until_ns_ = 0;     ///< end of the active fault
+    int hw_then_code_ = 0;             ///< status after hw_until_ns_ (0: recover with 98)
+    bool hw_recovery_pending_ = false; ///< next block carries 98
+};
+
+/// Text of a scip::Command for logs and the truth file ("MD").
+[[nodiscard]] std::string command_name(scip::Command c);
+
+}  // namespace r2d::sim

@@ -1,0 +1,120 @@
+// r2dsim: the simulated UTM-30LX as a program.
+//
+//   r2dsim [--config FILE.toml] [--seed N] [--pty LINK] [--tcp HOST:PORT] [--no-tcp]
+//          [--control SOCKET] [--scan-truth FILE] [--log-level L]
+//
+// Prints one line "ready tcp=HOST:PORT pty=LINK control=SOCKET" (enabled transports only) to
+// stdout once everything listens. Exit codes: 0 after SIGINT/SIGTERM, 1 on a runtime failure
+// (cannot listen, cannot create the pty), 2 on a usage or configuration error.
+#include "r2d/common/log.hpp"
+#include "r2d/sim/config.hpp"
+#include "r2d/sim/server.hpp"
+
+#include <CLI/CLI.hpp>
+#include <boost/asio.hpp>
+
+#include <charconv>
+#include <csignal>
+#include <cstdio>
+#include <iostream>
+
+namespace {
+
+bool parse_host_port(const std::string& text, std::string& host, std::uint16_t& port) {
+    const auto colon = text.rfind(':');
+    if (colon == std::string::npos || colon == 0) return false;
+    host = text.substr(0, colon);
+    const std::string p = text.substr(colon + 1);
+    unsigned v = 0;
+    const auto [end, ec] = std::from_chars(p.data(), p.data() + p.size(), v);
+    if (p.empty() || ec != std::errc{} || end != p.data() + p.size() || v > 65535) return false;
+    port = static_cast<std::uint16_t>(v);
+    return true;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+    CLI::App app{"r2dsim: simulated Hokuyo UTM-30LX (SCIP 2.0) over a pty and/or TCP"};
+    std::string config_path, pty_link, tcp_spec = "127.0.0.1:10940", control_path, truth_path,
+                                        log_level = "info";
+    std::optional<std::uint64_t> seed;
+    bool no_tcp = false;
+    app.add_option("--config", config_path, "TOML configuration (see config/sim/utm30lx-room.toml)");
+    app.add_option("--seed", seed, "random seed (overrides the config's seed)");
+    app.add_option("--pty", pty_link, "publish a pseudo-terminal at this symlink path");
+    app.add_option("--tcp", tcp_spec, "TCP listen address HOST:PORT (port 0 picks a free one)")
+        ->capture_default_str();
+    app.add_flag("--no-tcp", no_tcp, "do not listen on TCP");
+    app.add_option("--control", control_path, "unix control socket path");
+    app.add_option("--scan-truth", truth_path, "write one JSON line of ground truth per scan block");
+    app.add_option("--log-level", log_level, "trace, debug, info, warn, error, critical, off")
+        ->capture_default_str();
+    try {
+        app.parse(argc, argv);
+    } catch (const CLI::ParseError& e) {
+        const int rc = app.exit(e);
+        return rc == 0 ? 0 : 2;
+    }
+
+    r2d::log::Level level{};
+    if (!r2d::log::parse_level(log_level, level)) {
+        std::cerr << "r2dsim: --log-level: unknown level '" << log_level << "'\n";
+        return 2;
+    }
+    r2d::log::set_level(level);
+    const r2d::log::Logger logger("r2dsim");
+
+    r2d::sim::SimConfig config;
+    if (!config_path.empty()) {
+        auto loaded = r2d::sim::load_config(config_path);
+        if (auto* err = std::get_if<r2d::sim::ConfigError>(&loaded)) {
+            std::cerr << "r2dsim: config error: " << err->message << '\n';
+            return 2;
+        }
+        config = std::get<r2d::sim::SimConfig>(std::move(loaded));
+    }
+    if (seed) config.device.seed = *seed;
+
+    r2d::sim::ServerOptions options;
+    if (!no_tcp) {
+        std::string host;
+        std::uint16_t port = 0;
+        if (!parse_host_port(tcp_spec, host, port)) {
+            std::cerr << "r2dsim: --tcp: expected HOST:PORT, got '" << tcp_spec << "'\n";
+            return 2;
+        }
+        options.tcp_host = host;
+        options.tcp_port = port;
+    }
+    if (!pty_link.empty()) options.pty_link = pty_link;
+    if (!control_path.empty()) options.control_path = control_path;
+    if (!truth_path.empty()) options.truth_path = truth_path;
+    if (!options.tcp_host && !options.pty_link) {
+        std::cerr << "r2dsim: no transport: --no-tcp needs --pty\n";
+        return 2;
+    }
+
+    std::signal(SIGPIPE, SIG_IGN);
+    try {
+        boost::asio::io_context io;
+        auto poses = std::make_shared<r2d::sim::StaticPose>(config.sensor_pose);
+        r2d::sim::Utm30lxDevice device(config.device, r2d::sim::Scene(config.room, config.boxes), poses);
+        r2d::sim::SimServer server(io, device, options);
+        boost::asio::signal_set signals(io, SIGINT, SIGTERM);
+        signals.async_wait([&](const boost::system::error_code& ec, int sig) {
+            if (ec) return;
+            logger.info("signal " + std::to_string(sig) + ": shutting down");
+            server.stop();
+            io.stop();
+        });
+        std::cout << server.ready_line() << std::endl;
+        logger.info(server.ready_line());
+        io.run();
+        server.stop();
+    } catch (const std::exception& e) {
+        std::cerr << "r2dsim: " << e.what() << '\n';
+        return 1;
+    }
+    return 0;
+}

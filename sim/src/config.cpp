@@ -1,0 +1,341 @@
+#include "r2d/sim/config.hpp"
+
+#include <toml++/toml.h>
+
+#include <cmath>
+#include <fstream>
+#include <set>
+#include <sstream>
+#include <stdexcept>
+
+namespace r2d::sim {
+
+namespace {
+
+struct Failure : std::runtime_error {
+    using std::runtime_error::runtime_error;
+};
+
+/// Reads one TOML table, remembering which keys were used so that the rest can be reported
+/// as unknown, and naming file:line:column and the dotted key in every error.
+class TableReader {
+public:
+    TableReader(const toml::table& table, std::string prefix, std::string_view file)
+        : table_(table), prefix_(std::move(prefix)), file_(file) {}
+
+    [[noreturn]] void fail(const toml::node& node, std::string_view key, std::string_view what) const {
+        fail_at(node.source(), key, what);
+    }
+    [[noreturn]] void fail_at(const toml::source_region& src, std::string_view key, std::string_view what) const {
+        std::ostringstream os;
+        os << file_ << ':' << src.begin.line << ':' << src.begin.column << ": key '" << full(key) << "': " << what;
+        throw Failure(os.str());
+    }
+    [[nodiscard]] std::string full(std::string_view key) const {
+        return prefix_.empty() ? std::string(key) : prefix_ + "." + std::string(key);
+    }
+
+    const toml::node* find(std::string_view key) {
+        used_.insert(std::string(key));
+        return table_.get(key);
+    }
+
+    void number(std::string_view key, double& out, double min, double max) {
+        const toml::node* n = find(key);
+        if (!n) return;
+        std::optional<double> v;
+        if (n->is_floating_point()) v = n->as_floating_point()->get();
+        else if (n->is_integer()) v = static_cast<double>(n->as_integer()->get());
+        if (!v) fail(*n, key, "expected a number");
+        if (!std::isfinite(*v) || *v < min || *v > max) {
+            std::ostringstream os;
+            os << "value " << *v << " is outside " << min << ".." << max;
+            fail(*n, key, os.str());
+        }
+        out = *v;
+    }
+    template <class Int>
+    void integer(std::string_view key, Int& out, std::int64_t min, std::int64_t max) {
+        const toml::node* n = find(key);
+        if (!n) return;
+        if (!n->is_integer()) fail(*n, key, "expected an integer");
+        const std::int64_t v = n->as_integer()->get();
+        if (v < min || v > max) {
+            std::ostringstream os;
+            os << "value " << v << " is outside " << min << ".." << max;
+            fail(*n, key, os.str());
+        }
+        out = static_cast<Int>(v);
+    }
+    void boolean(std::string_view key, bool& out) {
+        const toml::node* n = find(key);
+        if (!n) return;
+        if (!n->is_boolean()) fail(*n, key, "expected true or false");
+        out = n->as_boolean()->get();
+    }
+    void string(std::string_view key, std::string& out) {
+        const toml::node* n = find(key);
+        if (!n) return;
+        if (!n->is_string()) fail(*n, key, "expected a string");
+        const std::string& s = n->as_string()->get();
+        for (const char c : s)
+            if (static_cast<unsigned char>(c) < 0x20 || static_cast<unsigned char>(c) > 0x7E)
+                fail(*n, key, "only printable ASCII is allowed");
+        out = s;
+    }
+    /// One of `choices`; returns its index.
+    void choice(std::string_view key, std::initializer_list<std::string_view> choices, int& out) {
+        const toml::node* n = find(key);
+        if (!n) return;
+        if (n->is_string()) {
+            int i = 0;
+            for (const auto c : choices) {
+                if (n->as_string()->get() == c) {
+                    out = i;
+                    return;
+                }
+                ++i;
+            }
+        }
+        std::string what = "expected one of";
+        for (const auto c : choices) what += " \"" + std::string(c) + "\"";
+        fail(*n, key, what);
+    }
+    void status(std::string_view key, scip::Status& out) {
+        const toml::node* n = find(key);
+        if (!n) return;
+        const auto bad = [](char c) { return !((c >= '0' && c <= '9') || (c >= 'A' && c <= 'Z')); };
+        if (!n->is_string() || n->as_string()->get().size() != 2 || bad(n->as_string()->get()[0]) ||
+            bad(n->as_string()->get()[1]))
+            fail(*n, key, "expected a two-character status such as \"00\" or \"0E\"");
+        const std::string& s = n->as_string()->get();
+        out = scip::Status::of(s[0], s[1]);
+    }
+    template <int N>
+    void vector(std::string_view key, Eigen::Matrix<double, N, 1>& out) {
+        const toml::node* n = find(key);
+        if (!n) return;
+        const toml::array* a = n->as_array();
+        if (!a || a->size() != N) fail(*n, key, "expected an array of " + std::to_string(N) + " numbers");
+        for (int i = 0; i < N; ++i) {
+            const toml::node& e = *a->get(static_cast<std::size_t>(i));
+            if (e.is_floating_point()) out[i] = e.as_floating_point()->get();
+            else if (e.is_integer()) out[i] = static_cast<double>(e.as_integer()->get());
+            else fail(e, key, "expected an array of " + std::to_string(N) + " numbers");
+            if (!std::isfinite(out[i])) fail(e, key, "numbers must be finite");
+        }
+    }
+    /// A sub-table; nullptr when absent.
+    const toml::table* table(std::string_view key) {
+        const toml::node* n = find(key);
+        if (!n) return nullptr;
+        if (!n->is_table()) fail(*n, key, "expected a table");
+        return n->as_table();
+    }
+
+    /// Every key not read is an error.
+    void reject_unknown() const {
+        for (const auto& [k, v] : table_) {
+            if (used_.count(std::string(k.str())) == 0)
+                fail_at(k.source().begin.line ? k.source() : v.source(), k.str(), "unknown key");
+        }
+    }
+
+private:
+    const toml::table& table_;
+    std::string prefix_;
+    std::string_view file_;
+    std::set<std::string> used_;
+};
+
+void read_device(TableReader& r, DeviceConfig& d) {
+    Identity& id = d.identity;
+    r.string("vendor", id.vendor);
+    r.string("product", id.product);
+    r.string("firmware", id.firmware);
+    r.string("protocol", id.protocol);
+    r.string("serial", id.serial);
+    r.string("model", id.model);
+    r.integer("dmin_mm", id.pp.dmin_mm, 1, 262143);
+    r.integer("dmax_mm", id.pp.dmax_mm, 1, 262143);
+    r.integer("ares", id.pp.ares, 1, 65535);
+    r.integer("amin", id.pp.amin, 0, 9999);
+    r.integer("amax", id.pp.amax, 0, 9999);
+    r.integer("afrt", id.pp.afrt, 0, 9999);
+    r.integer("scan_rpm", id.pp.scan_rpm, 1, 100000);
+    r.string("ii_scsp", id.ii_scsp);
+    r.string("ii_mesm", id.ii_mesm);
+    r.string("ii_sbps", id.ii_sbps);
+    r.string("ii_stat", id.ii_stat);
+    r.string("ii_trouble_stat", id.ii_trouble_stat);
+}
+
+void read_timing(TableReader& r, Timing& t) {
+    r.number("scan_period_ms", t.scan_period_ms, 1.0, 10000.0);
+    r.number("clock_gain", t.clock_gain, 0.5, 2.0);
+    r.number("reply_delay_ms", t.reply_delay_ms, 0.0, 10000.0);
+    r.number("reply_jitter_ms", t.reply_jitter_ms, 0.0, 10000.0);
+    r.number("boot_delay_ms", t.boot_delay_ms, 0.0, 600000.0);
+    r.integer("timer_start_ms", t.timer_start_ms, 0, (1 << 24) - 1);
+    int ref = static_cast<int>(t.timestamp_reference);
+    r.choice("timestamp_reference", {"step0", "rear"}, ref);
+    t.timestamp_reference = static_cast<TimestampReference>(ref);
+}
+
+void read_protocol(TableReader& r, ProtocolOptions& p) {
+    r.status("scip20_status", p.scip20_status);
+    r.status("tm_mode_status", p.tm_mode_status);
+    r.boolean("tm1_answers_outside_adjust", p.tm1_answers_outside_adjust);
+    r.boolean("two_char_supported", p.two_char_supported);
+    r.boolean("ge_supported", p.ge_supported);
+    r.status("unsupported_status", p.unsupported_status);
+    r.status("hs_status", p.hs_status);
+    r.status("ss_already_set_status", p.ss_already_set_status);
+    r.integer("initial_bit_rate", p.initial_bit_rate, 1, 999999);
+    r.boolean("rt_supported", p.rt_supported);
+    r.boolean("db_supported", p.db_supported);
+    r.status("repeated_command_status", p.repeated_command_status);
+    int rule = p.cluster_floor ? 1 : 0;
+    r.choice("cluster_rule", {"ceil", "floor"}, rule);
+    p.cluster_floor = rule == 1;
+    int scsp = p.scsp_checksum_truncated ? 1 : 0;
+    r.choice("ii_scsp_checksum", {"full", "truncated"}, scsp);
+    p.scsp_checksum_truncated = scsp == 1;
+    int fmt = p.ii_time_scip4 ? 1 : 0;
+    r.choice("ii_time_format", {"hex6", "scip4"}, fmt);
+    p.ii_time_scip4 = fmt == 1;
+}
+
+void read_range(TableReader& r, RangeModel& m) {
+    r.number("sigma_mm", m.sigma_mm, 0.0, 10000.0);
+    r.number("max_range_m", m.max_range_m, 0.0, 1000.0);
+    r.number("intensity_gain", m.intensity_gain, 0.0, 1e9);
+    r.number("intensity_near_m", m.intensity_near_m, 0.001, 100.0);
+    r.integer("intensity_min", m.intensity_min, 0, 262143);
+    r.integer("intensity_max", m.intensity_max, 0, 262143);
+}
+
+void read_faults(TableReader& r, InitialFaults& f) {
+    r.number("corrupt_rate", f.corrupt_rate, 0.0, 1.0);
+    r.number("drop_rate", f.drop_rate, 0.0, 1.0);
+    r.boolean("trouble", f.trouble);
+}
+
+void read_room(TableReader& r, Room& room) {
+    r.vector<2>("min_xy_m", room.min_xy_m);
+    r.vector<2>("max_xy_m", room.max_xy_m);
+    r.number("height_m", room.height_m, 0.01, 1000.0);
+    r.number("ceiling_tilt_deg", room.ceiling_tilt_deg, -45.0, 45.0);
+    r.number("ceiling_tilt_axis_deg", room.ceiling_tilt_axis_deg, -360.0, 360.0);
+    r.number("floor_reflectivity", room.floor_reflectivity, 0.0, 1.0);
+    r.number("ceiling_reflectivity", room.ceiling_reflectivity, 0.0, 1.0);
+    r.number("wall_reflectivity", room.wall_reflectivity, 0.0, 1.0);
+}
+
+SimConfig read_root(const toml::table& root, std::string_view file) {
+    SimConfig cfg;
+    TableReader top(root, "", file);
+    top.integer("seed", cfg.device.seed, 0, std::numeric_limits<std::int64_t>::max());
+
+    const auto section = [&](std::string_view key, auto&& body) {
+        if (const toml::table* t = top.table(key)) {
+            TableReader r(*t, std::string(key), file);
+            body(r);
+            r.reject_unknown();
+        }
+    };
+    section("device", [&](TableReader& r) { read_device(r, cfg.device); });
+    section("timing", [&](TableReader& r) { read_timing(r, cfg.device.timing); });
+    section("protocol", [&](TableReader& r) { read_protocol(r, cfg.device.protocol); });
+    section("range", [&](TableReader& r) { read_range(r, cfg.device.range); });
+    section("faults", [&](TableReader& r) { read_faults(r, cfg.device.faults); });
+    Eigen::Vector3d position = cfg.sensor_pose.position_m;
+    Eigen::Vector3d rpy_deg(90.0, 0.0, 0.0);
+    const toml::node* sensor_node = nullptr;
+    section("sensor", [&](TableReader& r) {
+        sensor_node = r.find("position_m");
+        r.vector<3>("position_m", position);
+        r.vector<3>("rpy_deg", rpy_deg);
+    });
+    cfg.sensor_pose = Pose::from_rpy_deg(position, rpy_deg);
+
+    const toml::node* scene_node = root.get("scene");
+    section("scene", [&](TableReader& scene) {
+        if (const toml::table* room = scene.table("room")) {
+            TableReader r(*room, "scene.room", file);
+            read_room(r, cfg.room);
+            r.reject_unknown();
+            if ((cfg.room.max_xy_m.array() <= cfg.room.min_xy_m.array()).any())
+                r.fail(*room, "max_xy_m", "must exceed min_xy_m in x and y");
+        }
+        if (const toml::node* boxes = scene.find("box")) {
+            const toml::array* arr = boxes->as_array();
+            if (!arr || !arr->is_array_of_tables()) scene.fail(*boxes, "box", "expected [[scene.box]] tables");
+            for (std::size_t i = 0; i < arr->size(); ++i) {
+                const toml::table& bt = *arr->get(i)->as_table();
+                TableReader r(bt, "scene.box[" + std::to_string(i) + "]", file);
+                Box b;
+                r.vector<3>("min_m", b.min_m);
+                r.vector<3>("max_m", b.max_m);
+                r.number("reflectivity", b.reflectivity, 0.0, 1.0);
+                r.reject_unknown();
+                if ((b.max_m.array() <= b.min_m.array()).any())
+                    r.fail(bt, "max_m", "must exceed min_m on every axis");
+                cfg.boxes.push_back(b);
+            }
+        }
+    });
+    top.reject_unknown();
+
+    // Cross-key checks.
+    const auto geometry = calib::ScanGeometry::from_pp(cfg.device.identity.pp);
+    if (const auto* err = std::get_if<std::string>(&geometry)) {
+        const toml::node* dev = root.get("device");
+        TableReader r(root, "", file);
+        if (dev) r.fail(*dev, "device", *err);
+        throw Failure(std::string(file) + ": key 'device': " + *err);
+    }
+    if (cfg.device.range.intensity_min > cfg.device.range.intensity_max) {
+        TableReader r(root, "", file);
+        const toml::node* range = root.get("range");
+        if (range) r.fail(*range, "range.intensity_min", "must not exceed intensity_max");
+    }
+    const Scene scene(cfg.room, cfg.boxes);
+    if (!scene.contains(cfg.sensor_pose.position_m)) {
+        TableReader r(root, "", file);
+        const std::string what = "the sensor is outside the room or inside a box";
+        if (sensor_node) r.fail(*sensor_node, "sensor.position_m", what);
+        if (scene_node) r.fail(*scene_node, "sensor.position_m", what);
+        throw Failure(std::string(file) + ": key 'sensor.position_m': " + what);
+    }
+    return cfg;
+}
+
+}  // namespace
+
+std::variant<SimConfig, ConfigError> parse_config(std::string_view text, std::string_view source_name) {
+    try {
+        const toml::table root = toml::parse(text, source_name);
+        return read_root(root, source_name);
+    } catch (const toml::parse_error& e) {
+        std::ostringstream os;
+        os << source_name << ':' << e.source().begin.line << ':' << e.source().begin.column << ": "
+           << e.description();
+        return ConfigError{os.str()};
+    } catch (const Failure& e) {
+        return ConfigError{e.what()};
+    } catch (const std::exception& e) {
+        return ConfigError{std::string(source_name) + ": " + e.what()};
+    }
+}
+
+std::variant<SimConfig, ConfigError> load_config(const std::string& path) {
+    std::ifstream in(path, std::ios::binary);
+    if (!in) return ConfigError{path + ": cannot open the file"};
+    std::ostringstream ss;
+    ss << in.rdbuf();
+    if (in.bad()) return ConfigError{path + ": read error"};
+    return parse_config(ss.str(), path);
+}
+
+}  // namespace r2d::sim

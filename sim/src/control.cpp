@@ -1,0 +1,128 @@
+#include "r2d/sim/control.hpp"
+
+#include <nlohmann/json.hpp>
+
+#include <charconv>
+#include <cmath>
+#include <vector>
+
+namespace r2d::sim {
+
+namespace {
+
+std::vector<std::string_view> split_words(std::string_view s) {
+    std::vector<std::string_view> words;
+    std::size_t i = 0;
+    while (i < s.size()) {
+        while (i < s.size() && (s[i] == ' ' || s[i] == '\t')) ++i;
+        const std::size_t b = i;
+        while (i < s.size() && s[i] != ' ' && s[i] != '\t') ++i;
+        if (i > b) words.push_back(s.substr(b, i - b));
+    }
+    return words;
+}
+
+bool parse_int(std::string_view s, std::int64_t min, std::int64_t max, std::int64_t& out) {
+    std::int64_t v = 0;
+    const auto [end, ec] = std::from_chars(s.data(), s.data() + s.size(), v);
+    if (ec != std::errc{} || end != s.data() + s.size() || v < min || v > max) return false;
+    out = v;
+    return true;
+}
+
+bool parse_rate(std::string_view s, double& out) {
+    // from_chars for double is in libstdc++ 11+.
+    double v = 0;
+    const auto [end, ec] = std::from_chars(s.data(), s.data() + s.size(), v);
+    if (ec != std::errc{} || end != s.data() + s.size() || !std::isfinite(v) || v < 0 || v > 1) return false;
+    out = v;
+    return true;
+}
+
+constexpr std::int64_t kMaxDurationMs = 3'600'000;
+
+}  // namespace
+
+std::string stats_json(const Counters& c, const ControlContext& ctx) {
+    nlohmann::ordered_json j;
+    j["scans_sent"] = c.scans_sent;
+    j["scans_corrupted"] = c.scans_corrupted;
+    j["scans_damaged_by_drop"] = c.scans_damaged_by_drop;
+    j["bytes_dropped"] = c.bytes_dropped;
+    j["garbage_bytes"] = c.garbage_bytes;
+    j["garbage_bursts"] = c.garbage_bursts;
+    j["scans_stalled"] = c.scans_stalled;
+    j["unplugs"] = c.unplugs;
+    j["hw_fault_blocks"] = c.hw_fault_blocks;
+    j["clients"] = ctx.clients;
+    j["clients_total"] = ctx.clients_total;
+    j["clients_refused"] = ctx.clients_refused;
+    j["requests"] = c.requests;
+    j["requests_ignored"] = c.requests_ignored;
+    return j.dump();
+}
+
+std::string handle_control_request(std::string_view line, Utm30lxDevice& dev, std::int64_t now_ns,
+                                   const ControlContext& ctx) {
+    try {
+        if (!line.empty() && line.back() == '\r') line.remove_suffix(1);
+        if (line.size() > kMaxControlLineBytes) return "error: request too long";
+        const auto w = split_words(line);
+        if (w.empty()) return "error: empty request";
+        const std::string_view cmd = w[0];
+        const auto want_args = [&](std::size_t n) { return w.size() == n + 1; };
+        std::int64_t a = 0, b = 0;
+        double rate = 0;
+        if (cmd == "stats") {
+            if (!want_args(0)) return "error: usage: stats";
+            return "ok " + stats_json(dev.counters(), ctx);
+        }
+        if (cmd == "clear") {
+            if (!want_args(0)) return "error: usage: clear";
+            dev.clear_faults(now_ns);
+            return "ok";
+        }
+        if (cmd == "corrupt" || cmd == "drop") {
+            if (!want_args(1) || !parse_rate(w[1], rate))
+                return "error: usage: " + std::string(cmd) + " RATE (a number from 0 to 1)";
+            if (cmd == "corrupt") dev.set_corrupt_rate(rate);
+            else dev.set_drop_rate(rate);
+            return "ok";
+        }
+        if (cmd == "garbage") {
+            if (!want_args(1) || !parse_int(w[1], 1, 65536, a)) return "error: usage: garbage N (1..65536 bytes)";
+            dev.inject_garbage(static_cast<std::size_t>(a), now_ns);
+            return "ok";
+        }
+        if (cmd == "stall" || cmd == "unplug" || cmd == "freeze") {
+            if (!want_args(1) || !parse_int(w[1], 0, kMaxDurationMs, a))
+                return "error: usage: " + std::string(cmd) + " MS (0..3600000)";
+            if (cmd == "stall") dev.stall(a, now_ns);
+            else if (cmd == "unplug") {
+                if (!dev.plugged()) return "error: already unplugged";
+                dev.unplug(a, now_ns);
+            } else dev.freeze_timestamp(a, now_ns);
+            return "ok";
+        }
+        if (cmd == "hwfault") {
+            if (!want_args(2) || !parse_int(w[1], 21, 97, a) || !parse_int(w[2], 0, kMaxDurationMs, b))
+                return "error: usage: hwfault CODE MS (CODE 21..97, MS 0..3600000)";
+            dev.hw_fault(static_cast<int>(a), b, now_ns);
+            return "ok";
+        }
+        if (cmd == "trouble") {
+            if (!want_args(1) || (w[1] != "on" && w[1] != "off")) return "error: usage: trouble on|off";
+            dev.set_trouble(w[1] == "on");
+            return "ok";
+        }
+        std::string shown(cmd.substr(0, 32));
+        for (char& ch : shown)
+            if (static_cast<unsigned char>(ch) < 0x20 || static_cast<unsigned char>(ch) > 0x7E) ch = '?';
+        return "error: unknown request '" + shown +
+               "' (corrupt, drop, garbage, stall, unplug, hwfault, freeze, trouble, clear, stats)";
+    } catch (const std::exception& e) {
+        return std::string("error: ") + e.what();
+    }
+}
+
+}  // namespace r2d::sim

@@ -1,0 +1,120 @@
+// The TOML configuration: the shipped room file, every section, and errors with positions.
+#include "r2d/sim/config.hpp"
+
+#include <catch2/catch.hpp>
+
+#include <numbers>
+
+using namespace r2d::sim;
+
+namespace {
+const ConfigError& error_of(const std::variant<SimConfig, ConfigError>& r) {
+    REQUIRE(std::holds_alternative<ConfigError>(r));
+    return std::get<ConfigError>(r);
+}
+const SimConfig& config_of(const std::variant<SimConfig, ConfigError>& r) {
+    if (const auto* e = std::get_if<ConfigError>(&r)) FAIL(e->message);
+    return std::get<SimConfig>(r);
+}
+}  // namespace
+
+TEST_CASE("the shipped room configuration loads", "[sim][config]") {
+    const auto r = load_config(R2D_SOURCE_DIR "/config/sim/utm30lx-room.toml");
+    const SimConfig& c = config_of(r);
+    CHECK(c.room.max_xy_m.x() - c.room.min_xy_m.x() == 6.0);
+    CHECK(c.room.max_xy_m.y() - c.room.min_xy_m.y() == 8.0);
+    CHECK(c.room.height_m == 3.0);
+    CHECK(c.boxes.size() == 2);
+    CHECK(c.sensor_pose.position_m.z() == 1.0);
+    // Rolled 90 deg: the sensor's y axis (the scan's left) points up.
+    CHECK((c.sensor_pose.orientation * Eigen::Vector3d::UnitY()).z() == Approx(1.0));
+    CHECK(c.device.identity.pp.amax == 1080);
+    CHECK(c.device.range.sigma_mm == 10.0);
+}
+
+TEST_CASE("every section is read", "[sim][config]") {
+    const auto r = parse_config(R"(
+seed = 99
+[sensor]
+position_m = [0, 0, 1.5]
+rpy_deg = [0, 0, 90]
+[scene.room]
+min_xy_m = [-1, -2]
+max_xy_m = [1, 2]
+height_m = 2.5
+ceiling_tilt_deg = 5
+[[scene.box]]
+min_m = [0.5, 0.5, 0]
+max_m = [0.9, 0.9, 1]
+reflectivity = 0.2
+[range]
+sigma_mm = 3
+max_range_m = 20
+[device]
+serial = "H0902680"
+afrt = 562
+amax = 1100
+[timing]
+scan_period_ms = 25.05
+timer_start_ms = 16777000
+timestamp_reference = "rear"
+[protocol]
+tm_mode_status = "10"
+ii_time_format = "scip4"
+cluster_rule = "floor"
+rt_supported = true
+[faults]
+corrupt_rate = 0.01
+trouble = true
+)",
+                                "inline.toml");
+    const SimConfig& c = config_of(r);
+    CHECK(c.device.seed == 99);
+    CHECK(c.room.height_m == 2.5);
+    CHECK(c.room.ceiling_tilt_deg == 5);
+    REQUIRE(c.boxes.size() == 1);
+    CHECK(c.boxes[0].reflectivity == 0.2);
+    CHECK(c.device.range.sigma_mm == 3);
+    CHECK(c.device.identity.serial == "H0902680");
+    CHECK(c.device.identity.pp.afrt == 562);
+    CHECK(c.device.timing.scan_period_ms == 25.05);
+    CHECK(c.device.timing.timer_start_ms == 16777000);
+    CHECK(c.device.timing.timestamp_reference == TimestampReference::rear);
+    CHECK(c.device.protocol.tm_mode_status.text() == "10");
+    CHECK(c.device.protocol.ii_time_scip4);
+    CHECK(c.device.protocol.cluster_floor);
+    CHECK(c.device.protocol.rt_supported);
+    CHECK(c.device.faults.corrupt_rate == 0.01);
+    CHECK(c.device.faults.trouble);
+    CHECK((c.sensor_pose.orientation * Eigen::Vector3d::UnitX()).y() == Approx(1.0));
+}
+
+TEST_CASE("configuration errors name file:line:column and the key", "[sim][config]") {
+    struct Row {
+        const char* text;
+        const char* expected;
+    };
+    const Row rows[] = {
+        {"[timing]\nscan_period_msx = 25\n", "f.toml:2:1: key 'timing.scan_period_msx': unknown key"},
+        {"colour = 1\n", "f.toml:1:1: key 'colour': unknown key"},
+        {"[timing]\nscan_period_ms = \"fast\"\n", "f.toml:2:18: key 'timing.scan_period_ms': expected a number"},
+        {"[range]\nsigma_mm = -1\n", "f.toml:2:12: key 'range.sigma_mm': value -1 is outside 0..10000"},
+        {"[protocol]\nhs_status = \"0\"\n", "f.toml:2:13: key 'protocol.hs_status': expected a two-character status"},
+        {"[protocol]\ncluster_rule = \"round\"\n", "f.toml:2:16: key 'protocol.cluster_rule': expected one of \"ceil\" \"floor\""},
+        {"[sensor]\nposition_m = [1, 2]\n", "f.toml:2:14: key 'sensor.position_m': expected an array of 3 numbers"},
+        {"[sensor]\nposition_m = [9, 0, 1]\n", "f.toml:2:14: key 'sensor.position_m': the sensor is outside the room"},
+        {"[[scene.box]]\nmin_m = [0, 0, 0]\nmax_m = [1, 1, 1]\ncolour = 2\n", "f.toml:4:1: key 'scene.box[0].colour': unknown key"},
+        {"[device]\namax = 2000\n", "f.toml:1:1: key 'device': AMAX-AMIN must be below ARES"},
+        {"[timing]\ntimer_start_ms = 1.5\n", "f.toml:2:18: key 'timing.timer_start_ms': expected an integer"},
+        {"[timing\n", "f.toml:1:"},
+        {"seed = \n", "f.toml:1:"},
+    };
+    for (const Row& row : rows) {
+        INFO(row.text);
+        const auto result = parse_config(row.text, "f.toml");
+        CHECK_THAT(error_of(result).message, Catch::StartsWith(row.expected));
+    }
+    const auto missing = load_config("/nonexistent/x.toml");
+    CHECK_THAT(error_of(missing).message,
+               Catch::StartsWith("/nonexistent/x.toml: cannot open"));
+}

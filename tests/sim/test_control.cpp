@@ -1,0 +1,60 @@
+// The control protocol, without sockets.
+#include "sim_test_util.hpp"
+
+#include "r2d/sim/control.hpp"
+
+#include <catch2/catch.hpp>
+#include <nlohmann/json.hpp>
+
+using namespace r2d::sim;
+using namespace r2d::sim::test;
+
+TEST_CASE("control requests switch faults and report counters", "[sim][control]") {
+    Harness h;
+    const ControlContext ctx{1, 3, 2};
+    const auto req = [&](std::string_view line) { return handle_control_request(line, h.device, h.now, ctx); };
+    CHECK(req("corrupt 0.25") == "ok");
+    CHECK(h.device.corrupt_rate() == 0.25);
+    CHECK(req("drop 0.001\r") == "ok");
+    CHECK(h.device.drop_rate() == 0.001);
+    CHECK(req("garbage 10") == "ok");
+    CHECK(req("stall 5") == "ok");
+    CHECK(req("freeze 5") == "ok");
+    CHECK(req("hwfault 55 10") == "ok");
+    CHECK(req("trouble on") == "ok");
+    CHECK(req("trouble off") == "ok");
+    CHECK(req("clear") == "ok");
+    CHECK(h.device.corrupt_rate() == 0);
+    CHECK(req("unplug 100") == "ok");
+    CHECK(req("unplug 100") == "error: already unplugged");
+    const std::string stats = req("stats");
+    REQUIRE(stats.rfind("ok {", 0) == 0);
+    const auto j = nlohmann::json::parse(stats.substr(3));
+    for (const char* key : {"scans_sent", "scans_corrupted", "scans_damaged_by_drop", "bytes_dropped", "garbage_bytes",
+                            "garbage_bursts", "scans_stalled", "unplugs", "hw_fault_blocks", "clients"})
+        CHECK(j.contains(key));
+    CHECK(j["garbage_bytes"] == 11);
+    CHECK(j["garbage_bursts"] == 1);
+    CHECK(j["unplugs"] == 1);
+    CHECK(j["clients"] == 1);
+    CHECK(j["clients_total"] == 3);
+}
+
+TEST_CASE("bad control requests get an error, never a crash", "[sim][control]") {
+    Harness h;
+    const ControlContext ctx;
+    const char* bad[] = {"", "   ", "nonsense", "corrupt", "corrupt x", "corrupt 1.5", "corrupt -0.1",
+                         "corrupt nan", "drop 2", "garbage 0", "garbage 70000", "garbage -1", "stall",
+                         "stall 1e3", "stall 99999999999", "unplug -5", "hwfault 10 100", "hwfault 55",
+                         "hwfault 98 10", "freeze x", "trouble maybe", "stats now", "clear all",
+                         "corrupt 0.1 0.2", "\x01\x02\xff"};
+    for (const char* line : bad) {
+        INFO(line);
+        const std::string reply = handle_control_request(line, h.device, 0, ctx);
+        CHECK(reply.rfind("error: ", 0) == 0);
+        CHECK(reply.find('\n') == std::string::npos);
+    }
+    CHECK(handle_control_request(std::string(5000, 'a'), h.device, 0, ctx) == "error: request too long");
+    CHECK(h.device.counters().garbage_bursts == 0);
+    CHECK(h.device.plugged());
+}
