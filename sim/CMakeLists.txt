@@ -5,7 +5,8 @@ add_library(r2d_sim
   src/device.cpp
   src/config.cpp
   src/control.cpp
-  src/server.cpp)
+  src/server.cpp
+  src/control_client.cpp)
 target_include_directories(r2d_sim PUBLIC include)
 target_link_libraries(r2d_sim
   PUBLIC r2d_scip r2d_calib r2d_asio Eigen3::Eigen

@@ -2,12 +2,18 @@
 //
 //   r2dsim [--config FILE.toml] [--seed N] [--pty LINK] [--tcp HOST:PORT] [--no-tcp]
 //          [--control SOCKET] [--scan-truth FILE] [--log-level L]
+//   r2dsim ctl SOCKET REQUEST...
 //
 // Prints one line "ready tcp=HOST:PORT pty=LINK control=SOCKET" (enabled transports only) to
 // stdout once everything listens. Exit codes: 0 after SIGINT/SIGTERM, 1 on a runtime failure
 // (cannot listen, cannot create the pty), 2 on a usage or configuration error.
+//
+// `ctl` is the control client: it joins REQUEST's words with spaces, sends them as one line to
+// the control socket, prints the reply line and exits 0 on "ok...", 1 on "error: ..." or when
+// the socket cannot be reached, 2 on a usage error.
 #include "r2d/common/log.hpp"
 #include "r2d/sim/config.hpp"
+#include "r2d/sim/control_client.hpp"
 #include "r2d/sim/server.hpp"
 
 #include <CLI/CLI.hpp>
@@ -17,6 +23,7 @@
 #include <csignal>
 #include <cstdio>
 #include <iostream>
+#include <vector>
 
 namespace {
 
@@ -50,11 +57,24 @@ int main(int argc, char** argv) {
     app.add_option("--scan-truth", truth_path, "write one JSON line of ground truth per scan block");
     app.add_option("--log-level", log_level, "trace, debug, info, warn, error, critical, off")
         ->capture_default_str();
+    std::string ctl_socket;
+    std::vector<std::string> ctl_words;
+    CLI::App* ctl = app.add_subcommand("ctl", "send one request to a running r2dsim's control socket and print the reply");
+    ctl->add_option("socket", ctl_socket, "the control socket (r2dsim --control SOCKET)")->required();
+    ctl->add_option("request", ctl_words, "the request, e.g. 'corrupt 0.01' or: corrupt 0.01")->required();
+    // Everything after SOCKET is the request, even words that look like options ("stall -1").
+    ctl->prefix_command();
     try {
         app.parse(argc, argv);
     } catch (const CLI::ParseError& e) {
         const int rc = app.exit(e);
         return rc == 0 ? 0 : 2;
+    }
+    if (*ctl) {
+        for (const std::string& extra : ctl->remaining()) ctl_words.push_back(extra);
+        std::string request;
+        for (const std::string& w : ctl_words) request += (request.empty() ? "" : " ") + w;
+        return static_cast<int>(r2d::sim::send_control_request(ctl_socket, request, std::cout, std::cerr));
     }
 
     r2d::log::Level level{};

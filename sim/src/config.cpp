@@ -215,10 +215,54 @@ void read_range(TableReader& r, RangeModel& m) {
     r.integer("intensity_max", m.intensity_max, 0, 262143);
 }
 
-void read_faults(TableReader& r, InitialFaults& f) {
+constexpr std::int64_t kMaxFaultMs = 3'600'000;  // as the control socket accepts
+
+void read_schedule(TableReader& faults, std::string_view file, std::vector<ScheduledFault>& out) {
+    const toml::node* n = faults.find("schedule");
+    if (!n) return;
+    const toml::array* arr = n->as_array();
+    if (!arr || !arr->is_array_of_tables()) faults.fail(*n, "schedule", "expected [[faults.schedule]] tables");
+    for (std::size_t i = 0; i < arr->size(); ++i) {
+        const toml::table& t = *arr->get(i)->as_table();
+        TableReader r(t, "faults.schedule[" + std::to_string(i) + "]", file);
+        const auto require = [&](std::string_view key) {
+            if (!t.get(key)) r.fail(t, key, "missing (every schedule entry needs at_ms, kind and duration_ms)");
+        };
+        require("at_ms");
+        require("kind");
+        require("duration_ms");
+        ScheduledFault f;
+        r.integer("at_ms", f.at_ms, 0, 864'000'000);  // up to 10 days after start-up
+        int kind = 0;
+        r.choice("kind", {"stall", "unplug", "hwfault", "freeze"}, kind);
+        f.kind = static_cast<TimedFault>(kind);
+        r.integer("duration_ms", f.duration_ms, 0, kMaxFaultMs);
+        const toml::node* code = t.get("code");
+        if (f.kind == TimedFault::hwfault) {
+            if (!code) r.fail(t, "code", "missing (a hwfault entry needs a status code 21..97)");
+            r.integer("code", f.code, 21, 97);
+        } else if (code) {
+            r.find("code");
+            r.fail(*code, "code", "only a hwfault entry takes a code");
+        }
+        r.reject_unknown();
+        out.push_back(f);
+    }
+}
+
+void read_faults(TableReader& r, std::string_view file, InitialFaults& f) {
     r.number("corrupt_rate", f.corrupt_rate, 0.0, 1.0);
     r.number("drop_rate", f.drop_rate, 0.0, 1.0);
     r.boolean("trouble", f.trouble);
+    r.number("corrupt_status_rate", f.corrupt_status_rate, 0.0, 1.0);
+    r.number("corrupt_timestamp_rate", f.corrupt_timestamp_rate, 0.0, 1.0);
+    r.number("corrupt_info_rate", f.corrupt_info_rate, 0.0, 1.0);
+    r.number("truncate_rate", f.truncate_rate, 0.0, 1.0);
+    r.number("missing_empty_line_rate", f.missing_empty_line_rate, 0.0, 1.0);
+    r.boolean("intensity_quirk", f.intensity_quirk.enabled);
+    r.number("intensity_quirk_max_span_per_cluster_deg", f.intensity_quirk.max_span_per_cluster_deg, 0.25, 360.0);
+    r.status("intensity_quirk_status", f.intensity_quirk.status);
+    read_schedule(r, file, f.schedule);
 }
 
 void read_room(TableReader& r, Room& room) {
@@ -248,7 +292,7 @@ SimConfig read_root(const toml::table& root, std::string_view file) {
     section("timing", [&](TableReader& r) { read_timing(r, cfg.device.timing); });
     section("protocol", [&](TableReader& r) { read_protocol(r, cfg.device.protocol); });
     section("range", [&](TableReader& r) { read_range(r, cfg.device.range); });
-    section("faults", [&](TableReader& r) { read_faults(r, cfg.device.faults); });
+    section("faults", [&](TableReader& r) { read_faults(r, file, cfg.device.faults); });
     Eigen::Vector3d position = cfg.sensor_pose.position_m;
     Eigen::Vector3d rpy_deg(90.0, 0.0, 0.0);
     const toml::node* sensor_node = nullptr;

@@ -4,6 +4,7 @@
 
 #include <charconv>
 #include <cmath>
+#include <optional>
 #include <vector>
 
 namespace r2d::sim {
@@ -41,6 +42,14 @@ bool parse_rate(std::string_view s, double& out) {
 
 constexpr std::int64_t kMaxDurationMs = 3'600'000;
 
+std::optional<LineKind> parse_line_kind(std::string_view s) {
+    if (s == "data") return LineKind::data;
+    if (s == "status") return LineKind::status;
+    if (s == "timestamp") return LineKind::timestamp;
+    if (s == "info") return LineKind::info;
+    return std::nullopt;
+}
+
 }  // namespace
 
 std::string stats_json(const Counters& c, const ControlContext& ctx) {
@@ -59,6 +68,14 @@ std::string stats_json(const Counters& c, const ControlContext& ctx) {
     j["clients_refused"] = ctx.clients_refused;
     j["requests"] = c.requests;
     j["requests_ignored"] = c.requests_ignored;
+    j["status_lines_corrupted"] = c.status_lines_corrupted;
+    j["timestamp_lines_corrupted"] = c.timestamp_lines_corrupted;
+    j["info_lines_corrupted"] = c.info_lines_corrupted;
+    j["scans_truncated"] = c.scans_truncated;
+    j["bytes_truncated"] = c.bytes_truncated;
+    j["scans_missing_empty_line"] = c.scans_missing_empty_line;
+    j["intensity_requests_refused"] = c.intensity_requests_refused;
+    j["scheduled_faults_applied"] = c.scheduled_faults_applied;
     return j.dump();
 }
 
@@ -87,6 +104,25 @@ std::string handle_control_request(std::string_view line, Utm30lxDevice& dev, st
                 return "error: usage: " + std::string(cmd) + " RATE (a number from 0 to 1)";
             if (cmd == "corrupt") dev.set_corrupt_rate(rate);
             else dev.set_drop_rate(rate);
+            return "ok";
+        }
+        if (cmd == "corrupt_line") {
+            const auto kind = want_args(2) ? parse_line_kind(w[1]) : std::nullopt;
+            if (!kind || !parse_rate(w[2], rate))
+                return "error: usage: corrupt_line data|status|timestamp|info RATE (a number from 0 to 1)";
+            dev.set_line_corrupt_rate(*kind, rate);
+            return "ok";
+        }
+        if (cmd == "truncate" || cmd == "missing_empty_line") {
+            if (!want_args(1) || !parse_rate(w[1], rate))
+                return "error: usage: " + std::string(cmd) + " RATE (a number from 0 to 1)";
+            if (cmd == "truncate") dev.set_truncate_rate(rate);
+            else dev.set_missing_empty_line_rate(rate);
+            return "ok";
+        }
+        if (cmd == "intensity_quirk") {
+            if (!want_args(1) || (w[1] != "on" && w[1] != "off")) return "error: usage: intensity_quirk on|off";
+            dev.set_intensity_quirk(w[1] == "on");
             return "ok";
         }
         if (cmd == "garbage") {
@@ -119,7 +155,8 @@ std::string handle_control_request(std::string_view line, Utm30lxDevice& dev, st
         for (char& ch : shown)
             if (static_cast<unsigned char>(ch) < 0x20 || static_cast<unsigned char>(ch) > 0x7E) ch = '?';
         return "error: unknown request '" + shown +
-               "' (corrupt, drop, garbage, stall, unplug, hwfault, freeze, trouble, clear, stats)";
+               "' (corrupt, drop, garbage, stall, unplug, hwfault, freeze, trouble, corrupt_line, truncate, "
+               "missing_empty_line, intensity_quirk, clear, stats)";
     } catch (const std::exception& e) {
         return std::string("error: ") + e.what();
     }

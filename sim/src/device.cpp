@@ -8,6 +8,7 @@
 #include <cstdio>
 #include <limits>
 #include <stdexcept>
+#include <tuple>
 
 namespace r2d::sim {
 
@@ -43,6 +44,14 @@ Status length_status(std::size_t got, std::size_t want) {
 
 std::int64_t ms_to_ns(double ms) { return std::llround(ms * 1e6); }
 
+/// Moves a checksum character to another one of the checksum range 0x30..0x6F, so that the
+/// line fails its check and nothing else changes.
+void shift_checksum(std::string& bytes, std::size_t pos, Noise& noise) {
+    const int old = bytes[pos] - 0x30;
+    const int shift = 1 + static_cast<int>(noise.bits() % 63);
+    bytes[pos] = static_cast<char>(0x30 + (old + shift) % 64);
+}
+
 }  // namespace
 
 std::string command_name(Command c) {
@@ -70,6 +79,16 @@ Utm30lxDevice::Utm30lxDevice(DeviceConfig config, Scene scene, std::shared_ptr<P
     corrupt_rate_ = config_.faults.corrupt_rate;
     drop_rate_ = config_.faults.drop_rate;
     trouble_ = config_.faults.trouble;
+    corrupt_status_rate_ = config_.faults.corrupt_status_rate;
+    corrupt_timestamp_rate_ = config_.faults.corrupt_timestamp_rate;
+    corrupt_info_rate_ = config_.faults.corrupt_info_rate;
+    truncate_rate_ = config_.faults.truncate_rate;
+    missing_empty_line_rate_ = config_.faults.missing_empty_line_rate;
+    intensity_quirk_ = config_.faults.intensity_quirk.enabled;
+    schedule_ = config_.faults.schedule;
+    std::stable_sort(schedule_.begin(), schedule_.end(),
+                     [](const ScheduledFault& a, const ScheduledFault& b) { return a.at_ms < b.at_ms; });
+    schedule_origin_ns_ = power_up_ns;
     if (!poses_) poses_ = std::make_shared<StaticPose>(Pose{});
     power_up(power_up_ns);
 }
@@ -120,9 +139,14 @@ std::int64_t Utm30lxDevice::first_scan_after(std::int64_t t_ns) const {
 // ---------------------------------------------------------------------------------------------
 // Event processing
 
+std::int64_t Utm30lxDevice::next_schedule_ns() const {
+    if (schedule_next_ >= schedule_.size()) return kNever;
+    return schedule_origin_ns_ + schedule_[schedule_next_].at_ms * kNsPerMs;
+}
+
 std::int64_t Utm30lxDevice::next_internal_event_ns() const {
-    std::int64_t t = kNever;
-    if (unplugged_) return replug_ns_;
+    std::int64_t t = next_schedule_ns();
+    if (unplugged_) return std::min(t, replug_ns_);
     if (stream_.active) t = std::min(t, scan_start_ns(stream_.next_k));
     for (const PendingScan& p : pending_) t = std::min(t, p.emit_ns);
     return t;
@@ -132,6 +156,12 @@ void Utm30lxDevice::advance(std::int64_t now_ns) {
     for (;;) {
         const std::int64_t t = next_internal_event_ns();
         if (t > now_ns) return;
+        // A scheduled fault acts before anything else due at the same instant.
+        if (t == next_schedule_ns()) {
+            const ScheduledFault f = schedule_[schedule_next_++];
+            apply_scheduled(f, t);
+            continue;
+        }
         if (unplugged_) {
             unplugged_ = false;
             power_up(replug_ns_);
@@ -198,6 +228,7 @@ void Utm30lxDevice::emit_scan(const PendingScan& p) {
         bytes += '\n';
         scip::append_status_line(bytes, numeric_status(hw));
         bytes += '\n';
+        corrupt_lines(bytes, Shape::plain);
         ++counters_.hw_fault_blocks;
         push({ChunkKind::scan, p.emit_ns, std::move(bytes), std::nullopt});
         return;
@@ -267,11 +298,32 @@ void Utm30lxDevice::emit_scan(const PendingScan& p) {
         for (std::size_t i = data_begin; i < data_end; ++i)
             if (bytes[i] == '\n') checksum_pos.push_back(i - 1);
         const std::size_t pos = checksum_pos[noise_.bits() % checksum_pos.size()];
-        const int old = bytes[pos] - 0x30;
-        const int shift = 1 + static_cast<int>(noise_.bits() % 63);
-        bytes[pos] = static_cast<char>(0x30 + (old + shift) % 64);
+        shift_checksum(bytes, pos, noise_);
         rec.corrupted = true;
         ++counters_.scans_corrupted;
+    }
+    std::tie(rec.status_corrupted, rec.timestamp_corrupted) = corrupt_lines(bytes, Shape::timestamped);
+    if (truncate_rate_ > 0 && data_end > data_begin && noise_.uniform01() < truncate_rate_) {
+        // Cut inside one data line: at least one of its characters is sent, its checksum and
+        // LF are not, nor anything after it.
+        std::vector<std::size_t> line_begin, line_end;
+        for (std::size_t i = data_begin, b = data_begin; i < data_end; ++i) {
+            if (bytes[i] != '\n') continue;
+            line_begin.push_back(b);
+            line_end.push_back(i);
+            b = i + 1;
+        }
+        const std::size_t idx = noise_.bits() % line_begin.size();
+        const std::size_t length = line_end[idx] - line_begin[idx];  // >= 2: data and checksum
+        const std::size_t cut = line_begin[idx] + 1 + noise_.bits() % (length - 1);
+        counters_.bytes_truncated += bytes.size() - cut;
+        ++counters_.scans_truncated;
+        bytes.resize(cut);
+        rec.truncated = true;
+    } else if (missing_empty_line_rate_ > 0 && noise_.uniform01() < missing_empty_line_rate_) {
+        bytes.pop_back();  // "\n\n" becomes "\n"
+        ++counters_.scans_missing_empty_line;
+        rec.missing_empty_line = true;
     }
     if (drop_rate_ > 0) {
         std::string kept;
@@ -290,6 +342,42 @@ void Utm30lxDevice::emit_scan(const PendingScan& p) {
     }
     ++counters_.scans_sent;
     push({ChunkKind::scan, p.emit_ns, std::move(bytes), std::move(rec)});
+}
+
+std::pair<bool, bool> Utm30lxDevice::corrupt_lines(std::string& bytes, Shape shape) {
+    std::pair<bool, bool> hit{false, false};
+    const std::size_t echo_end = bytes.find('\n');
+    if (echo_end == std::string::npos) return hit;
+    const std::size_t status_end = bytes.find('\n', echo_end + 1);
+    if (status_end == std::string::npos || status_end == echo_end + 1) return hit;
+    if (corrupt_status_rate_ > 0 && noise_.uniform01() < corrupt_status_rate_) {
+        shift_checksum(bytes, status_end - 1, noise_);
+        ++counters_.status_lines_corrupted;
+        hit.first = true;
+    }
+    if (shape == Shape::timestamped && corrupt_timestamp_rate_ > 0) {
+        const std::size_t stamp_end = bytes.find('\n', status_end + 1);
+        if (stamp_end != std::string::npos && stamp_end > status_end + 1 &&
+            noise_.uniform01() < corrupt_timestamp_rate_) {
+            shift_checksum(bytes, stamp_end - 1, noise_);
+            ++counters_.timestamp_lines_corrupted;
+            hit.second = true;
+        }
+    }
+    if (shape == Shape::info && corrupt_info_rate_ > 0 && noise_.uniform01() < corrupt_info_rate_) {
+        std::vector<std::size_t> checksum_pos;
+        for (std::size_t b = status_end + 1; b < bytes.size();) {
+            const std::size_t e = bytes.find('\n', b);
+            if (e == std::string::npos || e == b) break;  // the closing empty line
+            checksum_pos.push_back(e - 1);
+            b = e + 1;
+        }
+        if (!checksum_pos.empty()) {
+            shift_checksum(bytes, checksum_pos[noise_.bits() % checksum_pos.size()], noise_);
+            ++counters_.info_lines_corrupted;
+        }
+    }
+    return hit;
 }
 
 void Utm30lxDevice::push(OutputChunk chunk) {
@@ -348,7 +436,8 @@ void Utm30lxDevice::receive(std::string_view bytes, std::int64_t now_ns) {
     }
 }
 
-void Utm30lxDevice::schedule_reply(std::string bytes, std::int64_t now_ns, std::int64_t not_before_ns) {
+void Utm30lxDevice::schedule_reply(std::string bytes, std::int64_t now_ns, std::int64_t not_before_ns, Shape shape) {
+    corrupt_lines(bytes, shape);
     const double jitter = config_.timing.reply_jitter_ms * (2.0 * noise_.uniform01() - 1.0);
     const double delay_ms = std::max(0.0, config_.timing.reply_delay_ms + jitter);
     std::int64_t t = now_ns + ms_to_ns(delay_ms);
@@ -417,7 +506,7 @@ void Utm30lxDevice::handle_line(std::string_view line, std::int64_t now_ns) {
         case Command::vv:
         case Command::pp:
         case Command::ii:
-            schedule_reply(info_reply(line, c, now_ns), now_ns);
+            schedule_reply(info_reply(line, c, now_ns), now_ns, 0, Shape::info);
             return;
         case Command::bm:
             if (trouble_) reply(line, code('0', '1'), now_ns);
@@ -508,7 +597,7 @@ void Utm30lxDevice::handle_tm(const scip::ParsedRequest& req, std::string_view l
             scip::append_status_line(out, code('0', '0'));
             scip::append_timestamp_line(out, timer_ms(now_ns));
             out += '\n';
-            schedule_reply(std::move(out), now_ns);
+            schedule_reply(std::move(out), now_ns, 0, Shape::timestamped);
             return;
         }
     }
@@ -591,6 +680,17 @@ void Utm30lxDevice::handle_scan_command(const scip::ParsedRequest& req, std::str
         if (!count) return reply(line, code('0', '7'), now_ns);
     }
     if (trouble_) return reply(line, code('5', '0'), now_ns);
+    if (intensity_quirk_ && scip::has_intensity(c)) {
+        // hokuyo_node's limit: span <= cluster x max_span_per_cluster_deg. Compared without
+        // division, so the boundary (380 steps at cluster 1 and 95 deg) is exact.
+        const IntensityQuirk& q = config_.faults.intensity_quirk;
+        const double span_x_ares = static_cast<double>(*end - *start) * 360.0;
+        const double limit_x_ares = std::max(1, *cluster) * q.max_span_per_cluster_deg * pp.ares;
+        if (span_x_ares > limit_x_ares) {
+            ++counters_.intensity_requests_refused;
+            return reply(line, q.status, now_ns);
+        }
+    }
 
     if (continuous) {
         if (stream_.active && stream_.command == c) return reply(line, opt.repeated_command_status, now_ns);
@@ -713,6 +813,10 @@ void Utm30lxDevice::inject_garbage(std::size_t n, std::int64_t now_ns) {
 
 void Utm30lxDevice::stall(std::int64_t duration_ms, std::int64_t now_ns) {
     advance(now_ns);
+    do_stall(duration_ms, now_ns);
+}
+
+void Utm30lxDevice::do_stall(std::int64_t duration_ms, std::int64_t now_ns) {
     stall_from_ns_ = now_ns;
     stall_until_ns_ = now_ns + std::max<std::int64_t>(0, duration_ms) * kNsPerMs;
     // Replies already queued are held until the stall ends, in order.
@@ -728,6 +832,10 @@ void Utm30lxDevice::stall(std::int64_t duration_ms, std::int64_t now_ns) {
 
 void Utm30lxDevice::unplug(std::int64_t duration_ms, std::int64_t now_ns) {
     advance(now_ns);
+    do_unplug(duration_ms, now_ns);
+}
+
+void Utm30lxDevice::do_unplug(std::int64_t duration_ms, std::int64_t now_ns) {
     if (unplugged_) return;
     ++counters_.unplugs;
     stream_ = Stream{};
@@ -741,6 +849,10 @@ void Utm30lxDevice::unplug(std::int64_t duration_ms, std::int64_t now_ns) {
 
 void Utm30lxDevice::hw_fault(int fault_code, std::int64_t duration_ms, std::int64_t now_ns) {
     advance(now_ns);
+    do_hw_fault(fault_code, duration_ms, now_ns);
+}
+
+void Utm30lxDevice::do_hw_fault(int fault_code, std::int64_t duration_ms, std::int64_t now_ns) {
     hw_code_ = std::clamp(fault_code, 21, 97);
     hw_until_ns_ = now_ns + std::max<std::int64_t>(0, duration_ms) * kNsPerMs;
     hw_then_code_ = 0;
@@ -748,6 +860,10 @@ void Utm30lxDevice::hw_fault(int fault_code, std::int64_t duration_ms, std::int6
 
 void Utm30lxDevice::freeze_timestamp(std::int64_t duration_ms, std::int64_t now_ns) {
     advance(now_ns);
+    do_freeze(duration_ms, now_ns);
+}
+
+void Utm30lxDevice::do_freeze(std::int64_t duration_ms, std::int64_t now_ns) {
     freeze_until_ns_ = 0;  // read the running timer, not a previous frozen value
     frozen_ms_ = timer_ms(now_ns);
     freeze_from_ns_ = now_ns;
@@ -756,11 +872,54 @@ void Utm30lxDevice::freeze_timestamp(std::int64_t duration_ms, std::int64_t now_
 
 void Utm30lxDevice::set_trouble(bool on) { trouble_ = on; }
 
+void Utm30lxDevice::set_line_corrupt_rate(LineKind kind, double f) {
+    f = std::clamp(f, 0.0, 1.0);
+    switch (kind) {
+        case LineKind::data: corrupt_rate_ = f; return;
+        case LineKind::status: corrupt_status_rate_ = f; return;
+        case LineKind::timestamp: corrupt_timestamp_rate_ = f; return;
+        case LineKind::info: corrupt_info_rate_ = f; return;
+    }
+}
+
+double Utm30lxDevice::line_corrupt_rate(LineKind kind) const noexcept {
+    switch (kind) {
+        case LineKind::data: return corrupt_rate_;
+        case LineKind::status: return corrupt_status_rate_;
+        case LineKind::timestamp: return corrupt_timestamp_rate_;
+        case LineKind::info: return corrupt_info_rate_;
+    }
+    return 0.0;
+}
+
+void Utm30lxDevice::set_truncate_rate(double f) { truncate_rate_ = std::clamp(f, 0.0, 1.0); }
+void Utm30lxDevice::set_missing_empty_line_rate(double f) { missing_empty_line_rate_ = std::clamp(f, 0.0, 1.0); }
+void Utm30lxDevice::set_intensity_quirk(bool on) { intensity_quirk_ = on; }
+
+void Utm30lxDevice::apply_scheduled(const ScheduledFault& f, std::int64_t t_ns) {
+    switch (f.kind) {
+        case TimedFault::stall: do_stall(f.duration_ms, t_ns); break;
+        case TimedFault::unplug:
+            if (unplugged_) return;  // already gone: nothing to carry out
+            do_unplug(f.duration_ms, t_ns);
+            break;
+        case TimedFault::hwfault: do_hw_fault(f.code, f.duration_ms, t_ns); break;
+        case TimedFault::freeze: do_freeze(f.duration_ms, t_ns); break;
+    }
+    ++counters_.scheduled_faults_applied;
+}
+
 void Utm30lxDevice::clear_faults(std::int64_t now_ns) {
     advance(now_ns);
     corrupt_rate_ = 0;
     drop_rate_ = 0;
     trouble_ = false;
+    corrupt_status_rate_ = 0;
+    corrupt_timestamp_rate_ = 0;
+    corrupt_info_rate_ = 0;
+    truncate_rate_ = 0;
+    missing_empty_line_rate_ = 0;
+    intensity_quirk_ = false;
     stall_until_ns_ = std::min(stall_until_ns_, now_ns);
     freeze_until_ns_ = std::min(freeze_until_ns_, now_ns);
     if (hw_code_ != 0) {

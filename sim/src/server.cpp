@@ -43,6 +43,10 @@ std::string truth_json_line(const ScanRecord& s, std::int64_t emit_ns) {
     j["damaged_by_drop"] = s.damaged_by_drop;
     j["step0_ns"] = s.step0_ns;
     j["emit_ns"] = emit_ns;
+    j["status_corrupted"] = s.status_corrupted;
+    j["timestamp_corrupted"] = s.timestamp_corrupted;
+    j["truncated"] = s.truncated;
+    j["missing_empty_line"] = s.missing_empty_line;
     return j.dump();
 }
 

@@ -6,6 +6,7 @@ r2d_add_test(test_sim
     test_scene.cpp
     test_device.cpp
     test_faults.cpp
+    test_line_faults.cpp
     test_config.cpp
     test_control.cpp
     test_servers.cpp

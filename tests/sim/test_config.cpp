@@ -118,3 +118,96 @@ TEST_CASE("configuration errors name file:line:column and the key", "[sim][confi
     CHECK_THAT(error_of(missing).message,
                Catch::StartsWith("/nonexistent/x.toml: cannot open"));
 }
+
+TEST_CASE("the line faults, the intensity quirk and the fault schedule are read", "[sim][config]") {
+    const auto r = parse_config(R"(
+[faults]
+corrupt_status_rate = 0.1
+corrupt_timestamp_rate = 0.2
+corrupt_info_rate = 0.3
+truncate_rate = 0.04
+missing_empty_line_rate = 0.05
+intensity_quirk = true
+intensity_quirk_max_span_per_cluster_deg = 190
+intensity_quirk_status = "0E"
+[[faults.schedule]]
+at_ms = 2000
+kind = "unplug"
+duration_ms = 1500
+[[faults.schedule]]
+at_ms = 500
+kind = "hwfault"
+code = 55
+duration_ms = 300
+[[faults.schedule]]
+at_ms = 0
+kind = "stall"
+duration_ms = 0
+[[faults.schedule]]
+at_ms = 9000
+kind = "freeze"
+duration_ms = 80
+)",
+                                "inline.toml");
+    const InitialFaults& f = config_of(r).device.faults;
+    CHECK(f.corrupt_status_rate == 0.1);
+    CHECK(f.corrupt_timestamp_rate == 0.2);
+    CHECK(f.corrupt_info_rate == 0.3);
+    CHECK(f.truncate_rate == 0.04);
+    CHECK(f.missing_empty_line_rate == 0.05);
+    CHECK(f.intensity_quirk.enabled);
+    CHECK(f.intensity_quirk.max_span_per_cluster_deg == 190.0);
+    CHECK(f.intensity_quirk.status.text() == "0E");
+    REQUIRE(f.schedule.size() == 4);  // in file order; the device sorts them
+    CHECK(f.schedule[0].at_ms == 2000);
+    CHECK(f.schedule[0].kind == TimedFault::unplug);
+    CHECK(f.schedule[0].duration_ms == 1500);
+    CHECK(f.schedule[1].kind == TimedFault::hwfault);
+    CHECK(f.schedule[1].code == 55);
+    CHECK(f.schedule[2].kind == TimedFault::stall);
+    CHECK(f.schedule[3].kind == TimedFault::freeze);
+
+    // The defaults: nothing on.
+    const InitialFaults d = config_of(parse_config("", "empty.toml")).device.faults;
+    CHECK(d.corrupt_status_rate == 0.0);
+    CHECK(d.truncate_rate == 0.0);
+    CHECK_FALSE(d.intensity_quirk.enabled);
+    CHECK(d.intensity_quirk.max_span_per_cluster_deg == 95.0);
+    CHECK(d.intensity_quirk.status.text() == "0A");
+    CHECK(d.schedule.empty());
+}
+
+TEST_CASE("fault schedule and line fault errors name file:line:column and the key", "[sim][config]") {
+    struct Row {
+        const char* text;
+        const char* expected;
+    };
+    const Row rows[] = {
+        {"[faults]\ntruncate_rate = 2\n", "f.toml:2:17: key 'faults.truncate_rate': value 2 is outside 0..1"},
+        {"[faults]\nintensity_quirk = 1\n", "f.toml:2:19: key 'faults.intensity_quirk': expected true or false"},
+        {"[faults]\nintensity_quirk_status = \"A\"\n", "f.toml:2:26: key 'faults.intensity_quirk_status': expected a two"},
+        {"[faults]\nschedule = 3\n", "f.toml:2:12: key 'faults.schedule': expected [[faults.schedule]] tables"},
+        {"[[faults.schedule]]\nat_ms = 1\nduration_ms = 5\n",
+         "f.toml:1:1: key 'faults.schedule[0].kind': missing"},
+        {"[[faults.schedule]]\nat_ms = 1\nkind = \"explode\"\nduration_ms = 5\n",
+         "f.toml:3:8: key 'faults.schedule[0].kind': expected one of \"stall\" \"unplug\" \"hwfault\" \"freeze\""},
+        {"[[faults.schedule]]\nat_ms = -1\nkind = \"stall\"\nduration_ms = 5\n",
+         "f.toml:2:9: key 'faults.schedule[0].at_ms': value -1 is outside 0..864000000"},
+        {"[[faults.schedule]]\nat_ms = 1\nkind = \"stall\"\nduration_ms = 3600001\n",
+         "f.toml:4:15: key 'faults.schedule[0].duration_ms': value 3600001 is outside 0..3600000"},
+        {"[[faults.schedule]]\nat_ms = 1\nkind = \"hwfault\"\nduration_ms = 5\n",
+         "f.toml:1:1: key 'faults.schedule[0].code': missing"},
+        {"[[faults.schedule]]\nat_ms = 1\nkind = \"hwfault\"\nduration_ms = 5\ncode = 98\n",
+         "f.toml:5:8: key 'faults.schedule[0].code': value 98 is outside 21..97"},
+        {"[[faults.schedule]]\nat_ms = 1\nkind = \"stall\"\nduration_ms = 5\ncode = 50\n",
+         "f.toml:5:8: key 'faults.schedule[0].code': only a hwfault entry takes a code"},
+        {"[[faults.schedule]]\nat_ms = 1\nkind = \"stall\"\nduration_ms = 5\n[[faults.schedule]]\nat_ms = 2\n"
+         "kind = \"freeze\"\nduration_ms = 5\nwhen = 3\n",
+         "f.toml:9:1: key 'faults.schedule[1].when': unknown key"},
+    };
+    for (const Row& row : rows) {
+        INFO(row.text);
+        const auto result = parse_config(row.text, "f.toml");
+        CHECK_THAT(error_of(result).message, Catch::StartsWith(row.expected));
+    }
+}

@@ -141,3 +141,48 @@ TEST_CASE("r2dsim: ready line, control socket, truth file, clean exit on SIGTERM
     CHECK_FALSE(exists(link));
     CHECK_FALSE(exists(sock));
 }
+
+TEST_CASE("r2dsim ctl: one request, the reply printed, exit 0 on ok and 1 on error", "[sim][r2dsim][ctl]") {
+    TempDir dir;
+    const std::string sock = dir.file("ctl.sock"), cfg = dir.file("scenario.toml");
+    // A scripted scenario without any control client: unplugged from 300 ms to 500 ms.
+    std::ofstream(cfg) << "[[faults.schedule]]\nat_ms = 300\nkind = \"unplug\"\nduration_ms = 200\n";
+    Process sim({"--config", cfg, "--tcp", "127.0.0.1:0", "--control", sock, "--log-level", "warn"});
+    REQUIRE_THAT(read_until(sim.out.fd, "\n", 10000), Catch::StartsWith("ready tcp="));
+
+    const auto ctl = [&](std::vector<std::string> args, std::string& out, std::string& err) {
+        args.insert(args.begin(), "ctl");
+        Process c(std::move(args));
+        const int rc = c.wait();
+        out = read_until(c.out.fd, "\x01never", 2000);
+        err = c.stderr_text();
+        return rc;
+    };
+    std::string out, err;
+    CHECK(ctl({sock, "corrupt_line status 0.5"}, out, err) == 0);
+    CHECK(out == "ok\n");
+    CHECK(err.empty());
+    CHECK(ctl({sock, "truncate", "0.25"}, out, err) == 0);  // words are joined
+    CHECK(out == "ok\n");
+    CHECK(ctl({sock, "stall", "-1"}, out, err) == 1);  // an option-like word is still the request
+    CHECK(out == "error: usage: stall MS (0..3600000)\n");
+    CHECK(ctl({sock, "bogus"}, out, err) == 1);
+    CHECK_THAT(out, Catch::StartsWith("error: unknown request 'bogus'"));
+    CHECK(ctl({dir.file("absent.sock"), "stats"}, out, err) == 1);
+    CHECK(out.empty());
+    CHECK_THAT(err, Catch::StartsWith("r2dsim ctl: cannot connect to " + dir.file("absent.sock") + ": "));
+    CHECK(ctl({sock, "stats\nclear"}, out, err) == 2);
+    CHECK_THAT(err, Catch::Contains("one line"));
+    CHECK(ctl({sock}, out, err) == 2);
+
+    // The scheduled unplug happened on its own; stats through the client.
+    REQUIRE(eventually([&] {
+        if (ctl({sock, "stats"}, out, err) != 0) return false;
+        const auto j = nlohmann::json::parse(out.substr(3));
+        return j["unplugs"] == 1 && j["scheduled_faults_applied"] == 1;
+    }, 10000));
+    CHECK_THAT(out, Catch::StartsWith("ok {\"scans_sent\":0,"));
+
+    ::kill(sim.pid, SIGTERM);
+    CHECK(sim.wait() == 0);
+}

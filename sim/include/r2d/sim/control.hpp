@@ -9,6 +9,12 @@
 //   hwfault CODE MS  stream blocks carry status CODE (21..97) without data for MS ms, then 98
 //   freeze MS        the timer stands still for MS ms
 //   trouble on|off   II STAT "Trouble!! Error No. =[00->33]", BM 01, scan commands 50
+//   corrupt_line KIND RATE  fraction 0..1 of blocks with one checksum of KIND altered:
+//                    data (= corrupt), status (any block), timestamp (scan blocks, TM1),
+//                    info (VV/PP/II: one KEY:value line)
+//   truncate RATE    fraction 0..1 of scan blocks cut inside a data line, the rest unsent
+//   missing_empty_line RATE  fraction 0..1 of scan blocks ending "\n" instead of "\n\n"
+//   intensity_quirk on|off   ME/GE wider than cluster x 95 deg refused (IntensityQuirk)
 //   clear            all faults off
 //   stats            counters as JSON
 #pragma once

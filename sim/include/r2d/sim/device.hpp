@@ -73,11 +73,48 @@ struct ProtocolOptions {
     bool ii_time_scip4 = false;            ///< true: II TIME as 4 SCIP characters, not 6 hex digits
 };
 
+/// The kinds of line whose checksum a fault can alter.
+enum class LineKind : std::uint8_t {
+    data,       ///< one data line of a scan block (the `corrupt` fault)
+    status,     ///< the status line of any reply or scan block
+    timestamp,  ///< the timestamp line of a scan data block or a TM1 reply
+    info,       ///< one KEY:value line of a VV, PP or II reply
+};
+
+/// The timed faults a start-up schedule can trigger.
+enum class TimedFault : std::uint8_t { stall, unplug, hwfault, freeze };
+
+/// One entry of the start-up fault schedule: `kind` for `duration_ms`, `at_ms` after power-up
+/// (the device's construction, not a later re-plug).
+struct ScheduledFault {
+    std::int64_t at_ms = 0;
+    TimedFault kind = TimedFault::stall;
+    std::int64_t duration_ms = 0;
+    int code = 0;  ///< hwfault only: status 21..97
+};
+
+/// Old USB firmware glitched in intensity mode when a cluster spanned too wide an angle
+/// (reference §5.3). hokuyo_node's rule: the scan's span (end - start steps) must not exceed
+/// cluster x max_span_per_cluster_deg (cluster 0 counts as 1). When enabled, ME/GE requests
+/// breaking it are refused with `status`.
+struct IntensityQuirk {
+    bool enabled = false;
+    double max_span_per_cluster_deg = 95.0;  ///< 190 for firmware 1.16.01(16/Nov./2009)
+    scip::Status status = scip::Status::of('0', 'A');  ///< "unable to create the data"
+};
+
 /// Faults active from power-up.
 struct InitialFaults {
-    double corrupt_rate = 0.0;
+    double corrupt_rate = 0.0;            ///< data lines (LineKind::data)
     double drop_rate = 0.0;
     bool trouble = false;
+    double corrupt_status_rate = 0.0;     ///< fraction of blocks with the status checksum altered
+    double corrupt_timestamp_rate = 0.0;  ///< fraction of timestamped blocks, timestamp checksum
+    double corrupt_info_rate = 0.0;       ///< fraction of VV/PP/II replies, one info line
+    double truncate_rate = 0.0;           ///< fraction of scan blocks cut inside a data line
+    double missing_empty_line_rate = 0.0; ///< fraction of scan blocks ending "\n", not "\n\n"
+    IntensityQuirk intensity_quirk;
+    std::vector<ScheduledFault> schedule;  ///< applied in at_ms order (file order on ties)
 };
 
 struct DeviceConfig {
@@ -103,6 +140,14 @@ struct Counters {
     std::uint64_t requests = 0;              ///< request lines answered
     std::uint64_t requests_ignored = 0;      ///< while booting, stalled or unplugged
     std::uint64_t input_lines_discarded = 0; ///< longer than kMaxRequestBytes
+    std::uint64_t status_lines_corrupted = 0;    ///< blocks (replies and scans) with a bad status checksum
+    std::uint64_t timestamp_lines_corrupted = 0; ///< blocks with a bad timestamp checksum
+    std::uint64_t info_lines_corrupted = 0;      ///< VV/PP/II replies with one bad info line
+    std::uint64_t scans_truncated = 0;           ///< scan blocks cut inside a data line
+    std::uint64_t bytes_truncated = 0;           ///< bytes of those blocks never sent
+    std::uint64_t scans_missing_empty_line = 0;  ///< scan blocks sent without their final LF
+    std::uint64_t intensity_requests_refused = 0;///< ME/GE refused by the intensity quirk
+    std::uint64_t scheduled_faults_applied = 0;  ///< start-up schedule entries carried out
 };
 
 /// A scan block as emitted, for the ground-truth file and tests.
@@ -117,8 +162,12 @@ struct ScanRecord {
     std::vector<std::uint32_t> intensities;  ///< ME/GE only
     std::vector<std::optional<double>> truth_range_m;  ///< noiseless, per cluster
     std::int64_t step0_ns = 0;        ///< firing time of step 0
-    bool corrupted = false;
+    bool corrupted = false;           ///< one data-line checksum altered
     bool damaged_by_drop = false;
+    bool status_corrupted = false;    ///< the status-line checksum altered
+    bool timestamp_corrupted = false; ///< the timestamp-line checksum altered
+    bool truncated = false;           ///< cut inside a data line, the rest not sent
+    bool missing_empty_line = false;  ///< the block's final LF not sent
 };
 
 enum class ChunkKind : std::uint8_t {
@@ -165,6 +214,15 @@ public:
     void hw_fault(int code, std::int64_t duration_ms, std::int64_t now_ns);
     void freeze_timestamp(std::int64_t duration_ms, std::int64_t now_ns);
     void set_trouble(bool on);
+    /// Fraction 0..1 of eligible blocks with one checksum of `kind` altered (data is the same
+    /// rate as set_corrupt_rate).
+    void set_line_corrupt_rate(LineKind kind, double fraction_of_blocks);
+    /// Fraction 0..1 of scan data blocks cut inside a data line, the rest of the block unsent.
+    void set_truncate_rate(double fraction_of_scans);
+    /// Fraction 0..1 of scan data blocks (not truncated) sent without their final LF.
+    void set_missing_empty_line_rate(double fraction_of_scans);
+    /// Switches the intensity-mode quirk (its limit and status stay as configured).
+    void set_intensity_quirk(bool on);
     /// All faults off (a pending re-plug still happens).
     void clear_faults(std::int64_t now_ns);
 
@@ -181,8 +239,14 @@ public:
     [[nodiscard]] const DeviceConfig& config() const noexcept { return config_; }
     [[nodiscard]] double corrupt_rate() const noexcept { return corrupt_rate_; }
     [[nodiscard]] double drop_rate() const noexcept { return drop_rate_; }
+    [[nodiscard]] double line_corrupt_rate(LineKind kind) const noexcept;
+    [[nodiscard]] double truncate_rate() const noexcept { return truncate_rate_; }
+    [[nodiscard]] double missing_empty_line_rate() const noexcept { return missing_empty_line_rate_; }
+    [[nodiscard]] bool intensity_quirk() const noexcept { return intensity_quirk_; }
 
 private:
+    /// Which lines besides echo and status a block carries, for the line checksum faults.
+    enum class Shape : std::uint8_t { plain, timestamped, info };
     struct Stream {
         bool active = false;
         scip::Command command = scip::Command::md;
@@ -213,8 +277,18 @@ private:
     std::string info_reply(std::string_view line, scip::Command c, std::int64_t now_ns) const;
     void reply(std::string_view line, scip::Status status, std::int64_t now_ns,
                std::int64_t not_before_ns = 0);
-    void schedule_reply(std::string bytes, std::int64_t now_ns, std::int64_t not_before_ns = 0);
+    void schedule_reply(std::string bytes, std::int64_t now_ns, std::int64_t not_before_ns = 0,
+                        Shape shape = Shape::plain);
     void push(OutputChunk chunk);
+    /// Status, timestamp and info checksum faults on a block; returns {status, timestamp} hit.
+    std::pair<bool, bool> corrupt_lines(std::string& bytes, Shape shape);
+    [[nodiscard]] std::int64_t next_schedule_ns() const;
+    void apply_scheduled(const ScheduledFault& f, std::int64_t t_ns);
+    // The timed faults without advance(), for the schedule (called from within advance()).
+    void do_stall(std::int64_t duration_ms, std::int64_t now_ns);
+    void do_unplug(std::int64_t duration_ms, std::int64_t now_ns);
+    void do_hw_fault(int code, std::int64_t duration_ms, std::int64_t now_ns);
+    void do_freeze(std::int64_t duration_ms, std::int64_t now_ns);
     [[nodiscard]] std::int64_t first_scan_after(std::int64_t t_ns) const;
     [[nodiscard]] std::int64_t in_flight_emit_ns() const;
     [[nodiscard]] bool stalled_at(std::int64_t t_ns) const noexcept {
@@ -264,6 +338,15 @@ private:
     std::int64_t hw_until_ns_ = 0;     ///< end of the active fault
     int hw_then_code_ = 0;             ///< status after hw_until_ns_ (0: recover with 98)
     bool hw_recovery_pending_ = false; ///< next block carries 98
+    double corrupt_status_rate_ = 0.0;
+    double corrupt_timestamp_rate_ = 0.0;
+    double corrupt_info_rate_ = 0.0;
+    double truncate_rate_ = 0.0;
+    double missing_empty_line_rate_ = 0.0;
+    bool intensity_quirk_ = false;
+    std::vector<ScheduledFault> schedule_;  ///< sorted by at_ms
+    std::size_t schedule_next_ = 0;
+    std::int64_t schedule_origin_ns_ = 0;   ///< the first power-up
 };
 
 /// Text of a scip::Command for logs and the truth file ("MD").
