@@ -1,0 +1,87 @@
+// The byte log: what a Recorder writes and a ReplayTransport reads. Format in docs/bytelog.md.
+#pragma once
+
+#include <cstdint>
+#include <cstdio>
+#include <memory>
+#include <string>
+#include <string_view>
+
+namespace r2d::transport {
+
+/// Record kinds of the byte log (the u8 after the timestamp).
+enum class RecordKind : std::uint8_t {
+    rx = 0,     ///< sensor -> host bytes, as one read returned them
+    tx = 1,     ///< host -> sensor bytes, as one write sent them
+    open = 2,   ///< the transport opened; payload: its name
+    close = 3,  ///< the transport closed or the stream ended; payload: the reason
+};
+[[nodiscard]] std::string_view to_string(RecordKind k) noexcept;
+
+/// One record.
+struct ByteLogRecord {
+    std::int64_t host_ns = 0;  ///< CLOCK_MONOTONIC when the operation completed
+    RecordKind kind = RecordKind::rx;
+    std::string bytes;
+};
+
+/// File constants.
+inline constexpr char kByteLogMagic[8] = {'R', '2', 'D', 'B', 'Y', 'T', 'E', 'S'};
+inline constexpr std::uint16_t kByteLogVersion = 1;
+/// Largest record accepted when reading; a bigger length field means a damaged file.
+inline constexpr std::uint32_t kByteLogMaxRecordBytes = 16u << 20;
+
+/// Appends records to a new log file. Errors are reported by return value and error(); a
+/// recording that cannot be written never disturbs the device it records.
+class ByteLogWriter {
+public:
+    ByteLogWriter() = default;
+    ~ByteLogWriter();
+    ByteLogWriter(const ByteLogWriter&) = delete;
+    ByteLogWriter& operator=(const ByteLogWriter&) = delete;
+
+    /// Creates (truncates) `path` and writes the header with `description` (at most 65535 bytes).
+    bool open(const std::string& path, std::string_view description);
+    bool append(std::int64_t host_ns, RecordKind kind, std::string_view bytes);
+    bool flush();
+    void close();
+    [[nodiscard]] bool is_open() const noexcept { return file_ != nullptr; }
+    /// Why the last operation failed ("bytelog out.r2dlog: write: No space left on device").
+    [[nodiscard]] const std::string& error() const noexcept { return error_; }
+    [[nodiscard]] std::uint64_t records_written() const noexcept { return records_; }
+
+private:
+    bool fail(std::string_view operation);
+    std::FILE* file_ = nullptr;
+    std::string path_;
+    std::string error_;
+    std::uint64_t records_ = 0;
+};
+
+/// Reads a log sequentially, validating the header and every record.
+class ByteLogReader {
+public:
+    ByteLogReader() = default;
+    ~ByteLogReader();
+    ByteLogReader(const ByteLogReader&) = delete;
+    ByteLogReader& operator=(const ByteLogReader&) = delete;
+
+    /// Opens `path` and checks magic and version.
+    bool open(const std::string& path);
+    enum class Next : std::uint8_t { record, end, error };
+    /// Reads the next record into `out`.
+    Next next(ByteLogRecord& out);
+    [[nodiscard]] const std::string& description() const noexcept { return description_; }
+    [[nodiscard]] const std::string& error() const noexcept { return error_; }
+    void close();
+
+private:
+    bool fail(std::string message);
+    std::FILE* file_ = nullptr;
+    std::string path_;
+    std::string description_;
+    std::string error_;
+    std::uint64_t offset_ = 0;
+};
+
+}  // namespace r2d::transport

@@ -1,0 +1,729 @@
+#include "r2d/utm30lx/driver.hpp"
+
+#include "r2d/common/log.hpp"
+#include "r2d/scip/decoder.hpp"
+#include "r2d/scip/encoding.hpp"
+
+#include <boost/asio/post.hpp>
+#include <boost/asio/steady_timer.hpp>
+
+#include <cmath>
+#include <mutex>
+#include <variant>
+
+namespace r2d::utm30lx {
+namespace asio = boost::asio;
+using transport::Error;
+using Clock = std::chrono::steady_clock;
+
+std::string_view to_string(State s) noexcept {
+    switch (s) {
+        case State::absent: return "absent";
+        case State::opening: return "opening";
+        case State::identifying: return "identifying";
+        case State::streaming: return "streaming";
+        case State::backoff: return "backoff";
+        case State::stopped: return "stopped";
+    }
+    return "?";
+}
+
+std::string validate(const DriverOptions& o) {
+    if (o.scan_command != scip::Command::me && o.scan_command != scip::Command::md)
+        return "scan command must be ME or MD";
+    if (o.cluster > 99) return "cluster must be 0..99";
+    if (o.interval > 9) return "interval must be 0..9";
+    if (o.start_step && o.end_step && *o.end_step < *o.start_step) return "end step is below start step";
+    if (o.tm_round_trips < 1 || o.tm_round_trips > 100) return "TM round trips must be 1..100";
+    if (static_cast<std::size_t>(o.tm_round_trips) < o.clock.min_samples)
+        return "TM round trips must be at least the clock model's min_samples";
+    if (o.request_timeout.count() <= 0 || o.stream_timeout.count() <= 0) return "timeouts must be positive";
+    if (o.backoff_initial.count() <= 0 || o.backoff_max < o.backoff_initial)
+        return "backoff must be positive with max >= initial";
+    if (o.clock_period.count() < 0) return "clock period must be >= 0";
+    return {};
+}
+
+namespace {
+/// How often the watchdog checks the deadline: fine enough for 100+ ms timeouts, cheap.
+constexpr auto kWatchdogTick = std::chrono::milliseconds(20);
+const std::string kSensorWorksWell = "Sensor works well.";
+}  // namespace
+
+struct Utm30lxDriver::Impl : std::enable_shared_from_this<Impl> {
+    enum class Phase : std::uint8_t {
+        idle, opening, drain, drain_tm2, vv, pp, ii, tm0, tm1, tm2, start_stream, streaming,
+        pause_qt, backoff, stopped,
+    };
+
+    Impl(asio::io_context& io_, std::unique_ptr<transport::Transport> t, DriverOptions o, ScanSink s,
+         StateSink ss)
+        : io(io_), tr(std::move(t)), opt(std::move(o)), on_scan(std::move(s)), on_state(std::move(ss)),
+          clock(opt.clock), watchdog(io_), retry_timer(io_), backoff(opt.backoff_initial) {
+        rx.resize(64 * 1024);
+        st.device = tr->name();
+    }
+
+    asio::io_context& io;
+    std::unique_ptr<transport::Transport> tr;
+    DriverOptions opt;
+    ScanSink on_scan;
+    StateSink on_state;
+    r2d::log::Logger log{"utm30lx"};
+    r2d::log::Throttle throttle{std::chrono::seconds(5)};
+    scip::Decoder decoder;
+    std::vector<char> rx;
+    ClockModel clock;
+    scip::TimestampExtender extender;
+    asio::steady_timer watchdog;
+    asio::steady_timer retry_timer;
+    std::uint64_t watchdog_gen = 0;
+    bool deadline_armed = false;
+    Clock::time_point deadline;
+    std::uint64_t gen = 0;
+    Phase phase = Phase::idle;
+    bool running = false;
+    bool stream_established = false;  ///< this connection reached streaming
+    bool had_loss = false;            ///< a loss or failure happened since the last stream start
+    int qt_attempts = 0;
+    bool tm2_tried = false;
+    std::vector<ClockSample> samples;
+    std::int64_t tm1_send_ns = 0;
+    std::uint64_t tm1_seq = 0;  ///< matches a TM1 write completion to the request it belongs to
+    bool tm1_written = false;   ///< the current TM1's write completion has run
+    /// A TM1 reply that arrived before its write completion ran: (receive time, sensor value).
+    std::optional<std::pair<std::int64_t, std::uint32_t>> tm1_early_reply;
+    std::int64_t last_clock_host_ns = 0;
+    std::int64_t stream_start_host_ns = 0;
+    std::chrono::milliseconds backoff;
+    std::shared_ptr<const calib::ScanGeometry> geometry;
+    scip::ScanRequest request;
+    std::string request_bytes;
+    double scan_period_ms = 25.0;
+    bool have_prev_stamp = false;
+    std::uint64_t prev_stamp = 0;
+    Scan scan;
+
+    mutable std::mutex mutex;
+    Status st;
+
+    template <class F>
+    void update(F&& f) {
+        std::lock_guard lock(mutex);
+        f(st);
+    }
+
+    /// Runs a handler body; nothing escapes. An unexpected exception ends the connection.
+    template <class F>
+    void guarded(const char* where, F&& f) noexcept {
+        try {
+            f();
+        } catch (const std::exception& e) {
+            log.error(std::string("internal error in ") + where + ": " + e.what());
+            try { lose(std::string("internal error: ") + e.what()); } catch (...) {}
+        } catch (...) {
+            log.error(std::string("internal error in ") + where);
+            try { lose("internal error"); } catch (...) {}
+        }
+    }
+
+    void set_state(State s, const std::string& reason) {
+        update([&](Status& x) {
+            x.state = s;
+            if (!reason.empty()) x.last_error = reason;
+        });
+        if (on_state) {
+            try {
+                on_state(s, reason);
+            } catch (...) {
+                log.error("state callback threw; ignored");
+            }
+        }
+    }
+
+    // ---- lifecycle --------------------------------------------------------------------------
+
+    void start() {
+        if (running) return;
+        running = true;
+        backoff = opt.backoff_initial;
+        if (const std::string e = validate(opt); !e.empty()) {
+            running = false;
+            phase = Phase::stopped;
+            set_state(State::stopped, "invalid options: " + e);
+            return;
+        }
+        // A stop() whose QT is still on its way left the transport open: start afresh.
+        if (tr->is_open()) tr->close();
+        start_watchdog();
+        open_transport();
+    }
+
+    void stop(bool send_qt) {
+        if (!running) return;
+        running = false;
+        ++gen;
+        deadline_armed = false;
+        retry_timer.cancel();
+        watchdog.cancel();
+        const bool connected = tr->is_open() && (phase >= Phase::drain && phase <= Phase::pause_qt);
+        phase = Phase::idle;
+        if (connected && send_qt) {
+            // Leave the sensor idle for the next client; close once the QT is out (or failed).
+            tr->async_write("QT\n", [self = shared_from_this()](const Error&, std::size_t, std::int64_t) {
+                if (!self->running) self->tr->close();
+            });
+        } else {
+            tr->close();
+        }
+        set_state(State::absent, "stopped by host");
+    }
+
+    void open_transport() {
+        ++gen;
+        phase = Phase::opening;
+        set_state(State::opening, {});
+        tr->async_open([self = shared_from_this(), g = gen](const Error& e) {
+            self->guarded("open", [&] { self->on_open(g, e); });
+        });
+    }
+
+    void on_open(std::uint64_t g, const Error& e) {
+        if (g != gen || !running) return;
+        if (e) {
+            update([](Status& x) { ++x.counters.open_failures; });
+            had_loss = true;
+            throttle.log(log, r2d::log::Level::warn, "open", e.message);
+            after_failure(e.message);
+            return;
+        }
+        log.info("opened " + tr->name());
+        decoder.reset();
+        extender.reset();
+        clock.reset();
+        geometry.reset();
+        stream_established = false;
+        qt_attempts = 0;
+        tm2_tried = false;
+        update([](Status& x) {
+            ++x.connection;
+            x.clock_valid = false;
+            x.drift_ppm.reset();
+        });
+        set_state(State::identifying, {});
+        start_read(g);
+        // A bare LF first ends any half-written command a previous client left in the sensor.
+        send("\nQT\n", Phase::drain);
+    }
+
+    /// Ends the connection (or attempt) and schedules the next one.
+    void lose(const std::string& reason) {
+        if (!running) return;
+        const bool was_connected = phase >= Phase::drain && phase <= Phase::pause_qt;
+        if (was_connected) {
+            update([&](Status& x) {
+                if (stream_established) ++x.counters.connection_losses;
+                else ++x.counters.handshake_failures;
+            });
+        }
+        const std::string text = reason.rfind(tr->name(), 0) == 0 ? reason : tr->name() + ": " + reason;
+        throttle.log(log, r2d::log::Level::warn, "loss", text);
+        ++gen;
+        deadline_armed = false;
+        tr->close();
+        decoder.reset();
+        had_loss = true;
+        after_failure(reason);
+    }
+
+    void after_failure(const std::string& reason) {
+        if (!opt.reconnect || !tr->reopenable()) {
+            phase = Phase::stopped;
+            running = false;
+            watchdog.cancel();
+            set_state(State::stopped, reason);
+            return;
+        }
+        phase = Phase::backoff;
+        set_state(State::backoff, reason);
+        retry_timer.expires_after(backoff);
+        retry_timer.async_wait([self = shared_from_this(), g = gen](const boost::system::error_code& ec) {
+            if (ec || g != self->gen || !self->running) return;
+            self->guarded("retry", [&] { self->open_transport(); });
+        });
+        backoff = std::min(backoff * 2, opt.backoff_max);
+    }
+
+    // ---- timers -----------------------------------------------------------------------------
+
+    void start_watchdog() { arm_watchdog(++watchdog_gen); }
+
+    void arm_watchdog(std::uint64_t g) {
+        watchdog.expires_after(kWatchdogTick);
+        watchdog.async_wait([self = shared_from_this(), g](const boost::system::error_code& ec) {
+            // A stale generation belongs to a watchdog replaced by stop() + start().
+            if (ec || g != self->watchdog_gen || !self->running) return;
+            self->guarded("watchdog", [&] { self->on_tick(); });
+            if (self->running && g == self->watchdog_gen) self->arm_watchdog(g);
+        });
+    }
+
+    void arm_deadline(std::chrono::milliseconds d) {
+        deadline = Clock::now() + d;
+        deadline_armed = true;
+    }
+
+    void on_tick() {
+        if (!deadline_armed || Clock::now() < deadline) return;
+        deadline_armed = false;
+        update([](Status& x) { ++x.counters.timeouts; });
+        switch (phase) {
+            case Phase::drain:
+                if (++qt_attempts < 3) {
+                    log.debug("no QT reply yet, sending QT again");
+                    send("QT\n", Phase::drain);
+                    return;
+                }
+                lose("no reply to QT (" + std::to_string(qt_attempts) + " attempts)");
+                return;
+            case Phase::streaming:
+                lose("no data for " + std::to_string(opt.stream_timeout.count()) + " ms");
+                return;
+            default:
+                lose("timeout waiting for the " + phase_reply_name() + " reply");
+                return;
+        }
+    }
+
+    std::string phase_reply_name() const {
+        switch (phase) {
+            case Phase::drain: return "QT";
+            case Phase::drain_tm2: return "TM2";
+            case Phase::vv: return "VV";
+            case Phase::pp: return "PP";
+            case Phase::ii: return "II";
+            case Phase::tm0: return "TM0";
+            case Phase::tm1: return "TM1";
+            case Phase::tm2: return "TM2";
+            case Phase::start_stream: return std::string(scip::symbol(opt.scan_command));
+            case Phase::pause_qt: return "QT (clock pause)";
+            default: return "?";
+        }
+    }
+
+    // ---- I/O --------------------------------------------------------------------------------
+
+    void send(std::string bytes, Phase next) {
+        phase = next;
+        arm_deadline(opt.request_timeout);
+        if (next == Phase::tm1) {
+            ++tm1_seq;
+            tm1_written = false;
+            tm1_early_reply.reset();
+        }
+        tr->async_write(std::move(bytes), [self = shared_from_this(), g = gen, next, seq = tm1_seq](
+                                              const Error& e, std::size_t, std::int64_t host_ns) {
+            if (g != self->gen) return;
+            self->guarded("write", [&] {
+                if (e) {
+                    if (!transport::is_aborted(e.code)) self->lose(e.message);
+                    return;
+                }
+                // The write completion is the moment the request left: the TM1 send time.
+                // Only this time enters the clock model, so that a replay (which hands back the
+                // recorded completion time) reproduces the estimate exactly.
+                if (next == Phase::tm1 && self->phase == Phase::tm1 && seq == self->tm1_seq) {
+                    self->tm1_send_ns = host_ns;
+                    self->tm1_written = true;
+                    if (self->tm1_early_reply) {
+                        const auto [recv_ns, value] = *self->tm1_early_reply;
+                        self->tm1_early_reply.reset();
+                        self->on_tm1_sample(recv_ns, value);
+                    }
+                }
+            });
+        });
+    }
+
+    void start_read(std::uint64_t g) {
+        tr->async_read_some(std::span<char>(rx.data(), rx.size()),
+                            [self = shared_from_this(), g](const Error& e, std::size_t n, std::int64_t t) {
+                                self->guarded("read", [&] { self->on_read(g, e, n, t); });
+                            });
+    }
+
+    void on_read(std::uint64_t g, const Error& e, std::size_t n, std::int64_t host_ns) {
+        if (g != gen || !running) return;
+        if (n > 0) {
+            update([n](Status& x) { x.counters.bytes_received += n; });
+            if (phase == Phase::streaming) arm_deadline(opt.stream_timeout);
+            std::string_view in(rx.data(), n);
+            while (!in.empty()) {
+                const auto r = decoder.feed(in);
+                in.remove_prefix(r.consumed);
+                if (r.outcome == scip::Decoder::Outcome::reply) on_reply(decoder.reply(), host_ns);
+                else if (r.outcome == scip::Decoder::Outcome::error) on_decode_error(decoder.error());
+                if (g != gen || !running) return;  // the reply ended this connection
+                if (r.consumed == 0 && r.outcome == scip::Decoder::Outcome::need_more) break;
+            }
+        }
+        if (e) {
+            if (transport::is_aborted(e.code)) return;
+            lose(e.code == transport::eof_error() ? "end of stream (device gone)" : e.message);
+            return;
+        }
+        start_read(g);
+    }
+
+    // ---- protocol ---------------------------------------------------------------------------
+
+    void fail(const std::string& reason) { lose(reason); }
+
+    void count_variants(const scip::Reply& r) {
+        std::size_t variants = 0;
+        for (const auto& line : r.info) {
+            if (line.checksum_variant) {
+                ++variants;
+                log.debug(std::string(scip::symbol(r.command)) + " line " + line.key +
+                          ": checksum matches a tolerated variant, not the spec rule");
+            }
+        }
+        if (variants > 0) update([variants](Status& x) { x.counters.info_checksum_variants += variants; });
+    }
+
+    std::string refused(const scip::Reply& r) const {
+        return std::string(scip::symbol(r.command)) + " refused with status " + std::string(r.status.text()) +
+               " (" + std::string(scip::status_meaning(r.command, r.status)) + ")";
+    }
+
+    void on_reply(const scip::Reply& r, std::int64_t host_ns) {
+        switch (phase) {
+            case Phase::drain:
+                if (r.command != scip::Command::qt) return;  // stream leftovers: drained
+                if (r.status.accepted()) {
+                    send("VV\n", Phase::vv);
+                } else if (!tm2_tried) {
+                    // A previous client may have left the sensor in time-adjust mode, where QT is
+                    // refused (0E or 10): leave it and try again.
+                    tm2_tried = true;
+                    log.info("QT refused (" + std::string(r.status.text()) + "), sending TM2 first");
+                    send("TM2\n", Phase::drain_tm2);
+                } else {
+                    fail(refused(r));
+                }
+                return;
+            case Phase::drain_tm2:
+                if (r.command == scip::Command::tm2) send("QT\n", Phase::drain);
+                return;
+            case Phase::vv:
+                if (r.command != scip::Command::vv) return;
+                if (!r.status.accepted()) return fail(refused(r));
+                count_variants(r);
+                update([&](Status& x) {
+                    x.identity.vendor = r.info_value("VEND");
+                    x.identity.product = r.info_value("PROD");
+                    x.identity.firmware = r.info_value("FIRM");
+                    x.identity.protocol = r.info_value("PROT");
+                    x.identity.serial = r.info_value("SERI");
+                });
+                send("PP\n", Phase::pp);
+                return;
+            case Phase::pp:
+                if (r.command != scip::Command::pp) return;
+                if (!r.status.accepted()) return fail(refused(r));
+                count_variants(r);
+                if (!configure_from_pp(r)) return;
+                send("II\n", Phase::ii);
+                return;
+            case Phase::ii: {
+                if (r.command != scip::Command::ii) return;
+                if (!r.status.accepted()) return fail(refused(r));
+                count_variants(r);
+                const std::string stat(r.info_value("STAT"));
+                if (stat != kSensorWorksWell) log.warn("II STAT is \"" + stat + "\", not \"" + kSensorWorksWell + "\"");
+                update([&](Status& x) { x.identity.sensor_status = stat; });
+                begin_clock_burst();
+                return;
+            }
+            case Phase::tm0:
+                if (r.command != scip::Command::tm0) return;
+                // 02: already in adjust mode, which is where we want to be.
+                if (!r.status.accepted() && r.status != scip::Status::of('0', '2')) return fail(refused(r));
+                send("TM1\n", Phase::tm1);
+                return;
+            case Phase::tm1:
+                if (r.command != scip::Command::tm1) return;
+                if (r.kind != scip::ReplyKind::time) return fail(refused(r));
+                if (!tm1_written) {
+                    tm1_early_reply.emplace(host_ns, r.timestamp_ms);  // completes in the write handler
+                    return;
+                }
+                on_tm1_sample(host_ns, r.timestamp_ms);
+                return;
+            case Phase::tm2:
+                if (r.command != scip::Command::tm2) return;
+                // 03: not in adjust mode; harmless here.
+                if (!r.status.accepted() && r.status != scip::Status::of('0', '3')) return fail(refused(r));
+                if (!finish_clock_burst(host_ns)) return;
+                send(request_bytes, Phase::start_stream);
+                return;
+            case Phase::start_stream:
+                if (r.command != opt.scan_command) return;
+                if (r.kind == scip::ReplyKind::status && r.status.accepted()) {
+                    begin_streaming(host_ns);
+                    return;
+                }
+                if (r.kind == scip::ReplyKind::scan) {  // acknowledgement lost; the stream runs
+                    begin_streaming(host_ns);
+                    on_stream_reply(r, host_ns);
+                    return;
+                }
+                return fail(refused(r));
+            case Phase::streaming:
+            case Phase::pause_qt:
+                if (phase == Phase::pause_qt && r.command == scip::Command::qt) {
+                    begin_clock_burst();
+                    return;
+                }
+                on_stream_reply(r, host_ns);
+                return;
+            default:
+                return;
+        }
+    }
+
+    void on_tm1_sample(std::int64_t receive_ns, std::uint32_t value) {
+        samples.push_back({tm1_send_ns, receive_ns, extender.extend(value)});
+        if (static_cast<int>(samples.size()) < opt.tm_round_trips) send("TM1\n", Phase::tm1);
+        else send("TM2\n", Phase::tm2);
+    }
+
+    bool configure_from_pp(const scip::Reply& r) {
+        auto g = calib::ScanGeometry::from_pp([&r](std::string_view key) { return r.info_value(key); });
+        if (auto* err = std::get_if<std::string>(&g)) {
+            fail("PP reply unusable: " + *err);
+            return false;
+        }
+        auto geo = std::make_shared<const calib::ScanGeometry>(std::get<calib::ScanGeometry>(std::move(g)));
+        const auto& pp = geo->pp();
+        scip::ScanRequest req;
+        req.command = opt.scan_command;
+        req.start_step = opt.start_step.value_or(static_cast<std::uint16_t>(pp.amin));
+        req.end_step = opt.end_step.value_or(static_cast<std::uint16_t>(pp.amax));
+        req.cluster = opt.cluster;
+        req.interval = opt.interval;
+        req.count = 0;
+        if (req.start_step < pp.amin || req.end_step > pp.amax || req.end_step < req.start_step) {
+            fail("requested steps " + std::to_string(req.start_step) + ".." + std::to_string(req.end_step) +
+                 " are outside the sensor's " + std::to_string(pp.amin) + ".." + std::to_string(pp.amax));
+            return false;
+        }
+        auto enc = scip::encode_scan(req);
+        if (auto* ee = std::get_if<scip::EncodeError>(&enc)) {
+            fail("cannot encode the scan request: " + std::string(scip::to_string(*ee)));
+            return false;
+        }
+        request = req;
+        request_bytes = std::get<std::string>(std::move(enc));
+        geometry = std::move(geo);
+        scan_period_ms = geometry->scan_period_s() * 1000.0;
+        update([&](Status& x) {
+            x.pp = pp;
+            x.identity.model = r.info_value("MODL");
+        });
+        return true;
+    }
+
+    void begin_clock_burst() {
+        samples.clear();
+        send("TM0\n", Phase::tm0);
+    }
+
+    bool finish_clock_burst(std::int64_t host_ns) {
+        const auto est = clock.add_burst(samples);
+        if (!est) {
+            if (!clock.valid()) {
+                fail("clock burst: fewer than " + std::to_string(opt.clock.min_samples) +
+                     " TM1 round trips passed the RTT filter");
+                return false;
+            }
+            log.warn("clock burst rejected (round trips too slow); keeping the previous estimate");
+        } else {
+            log.debug("clock offset " + std::to_string(est->offset_ns) + " ns, spread " +
+                      std::to_string(est->spread_ns) + " ns, min RTT " + std::to_string(est->min_rtt_ns) +
+                      " ns, " + std::to_string(est->samples_used) + " round trips");
+            update([&](Status& x) {
+                ++x.counters.clock_bursts;
+                x.clock_valid = true;
+                x.clock_offset_ns = est->offset_ns;
+                x.clock_spread_ns = est->spread_ns;
+                x.clock_min_rtt_ns = est->min_rtt_ns;
+                x.drift_ppm = clock.drift_ppm();
+            });
+        }
+        last_clock_host_ns = host_ns;
+        return true;
+    }
+
+    void begin_streaming(std::int64_t host_ns) {
+        phase = Phase::streaming;
+        arm_deadline(opt.stream_timeout);
+        have_prev_stamp = false;  // the pause is no gap
+        if (!stream_established) {
+            stream_established = true;
+            stream_start_host_ns = host_ns;
+            if (had_loss) {
+                had_loss = false;
+                update([](Status& x) { ++x.counters.reconnects; });
+            }
+            log.info("streaming " + std::string(scip::symbol(opt.scan_command)) + " from " + tr->name());
+            set_state(State::streaming, {});
+        }
+    }
+
+    void on_stream_reply(const scip::Reply& r, std::int64_t host_ns) {
+        if (r.command != opt.scan_command) {
+            log.debug("ignoring a " + std::string(scip::symbol(r.command)) + " reply while streaming");
+            return;
+        }
+        if (r.kind == scip::ReplyKind::scan) {
+            on_scan_block(r, host_ns);
+        } else if (!r.status.accepted()) {
+            const auto num = r.status.number();
+            const std::string text = "stream block with status " + std::string(r.status.text()) + " (" +
+                                     std::string(scip::status_meaning(r.command, r.status)) + ")";
+            if (num && *num >= 50 && *num <= 97) {
+                update([](Status& x) { ++x.counters.hw_fault_blocks; });
+                throttle.log(log, r2d::log::Level::warn, "hwfault", text);
+            } else if (num && *num == 98) {
+                update([](Status& x) { ++x.counters.recovery_blocks; });
+                throttle.log(log, r2d::log::Level::info, "recovery", text);
+            } else {
+                update([](Status& x) { ++x.counters.other_status_blocks; });
+                throttle.log(log, r2d::log::Level::warn, "status", text);
+            }
+        }
+        if (phase == Phase::streaming) {
+            if (host_ns - stream_start_host_ns >=
+                std::chrono::duration_cast<std::chrono::nanoseconds>(opt.good_stream).count())
+                backoff = opt.backoff_initial;
+            if (opt.clock_period.count() > 0 &&
+                host_ns - last_clock_host_ns >=
+                    std::chrono::duration_cast<std::chrono::nanoseconds>(opt.clock_period).count()) {
+                log.debug("pausing the stream to re-estimate the clock");
+                send("QT\n", Phase::pause_qt);
+            }
+        }
+    }
+
+    void on_scan_block(const scip::Reply& r, std::int64_t host_ns) {
+        const std::uint64_t stamp = extender.extend(r.timestamp_ms);
+        if (have_prev_stamp && stamp == prev_stamp) {
+            update([](Status& x) { ++x.counters.stuck_stamps; });
+            throttle.log(log, r2d::log::Level::warn, "stuck",
+                         "scan stamp " + std::to_string(r.timestamp_ms) + " repeated: scan dropped");
+            return;
+        }
+        const std::uint8_t cluster = r.scan.cluster == 0 ? 1 : r.scan.cluster;
+        const std::size_t expected =
+            r.scan.end_step >= r.scan.start_step
+                ? (static_cast<std::size_t>(r.scan.end_step - r.scan.start_step) + cluster) / cluster
+                : 0;
+        if (r.ranges_mm.size() != expected ||
+            (scip::has_intensity(r.command) && r.intensities.size() != expected)) {
+            update([](Status& x) { ++x.counters.dropped_malformed; });
+            throttle.log(log, r2d::log::Level::warn, "count",
+                         "scan with " + std::to_string(r.ranges_mm.size()) + " values, expected " +
+                             std::to_string(expected) + ": dropped");
+            return;
+        }
+        if (have_prev_stamp && stamp > prev_stamp) {
+            const double expected_ms = scan_period_ms * (1 + request.interval);
+            const auto periods = std::llround(static_cast<double>(stamp - prev_stamp) / expected_ms);
+            if (periods > 1) update([periods](Status& x) { x.counters.missed_scans += static_cast<std::uint64_t>(periods - 1); });
+        }
+        have_prev_stamp = true;
+        prev_stamp = stamp;
+
+        std::int64_t step0 = clock.sensor_to_host_ns(stamp);
+        if (opt.stamp_at_rear) step0 -= geometry->step_time_offset_ns(geometry->pp().afrt - geometry->pp().ares / 2.0);
+        std::uint64_t seq = 0;
+        std::uint64_t connection = 0;
+        update([&](Status& x) {
+            seq = x.counters.scans_ok++;
+            connection = x.connection;
+        });
+        scan.seq = seq;
+        scan.connection = connection;
+        scan.command = r.command;
+        scan.sensor_stamp_raw_ms = r.timestamp_ms;
+        scan.sensor_stamp_ms = stamp;
+        scan.host_receive_ns = host_ns;
+        scan.host_step0_ns = step0;
+        scan.step_period_ns = geometry->step_period_s() * 1e9;
+        scan.start_step = r.scan.start_step;
+        scan.end_step = r.scan.end_step;
+        scan.cluster = cluster;
+        scan.ranges_mm.assign(r.ranges_mm.begin(), r.ranges_mm.end());
+        scan.intensities.assign(r.intensities.begin(), r.intensities.end());
+        scan.geometry = geometry;
+        if (on_scan) {
+            try {
+                on_scan(scan);
+            } catch (const std::exception& e) {
+                throttle.log(log, r2d::log::Level::error, "sink", std::string("scan sink threw: ") + e.what());
+            } catch (...) {
+                throttle.log(log, r2d::log::Level::error, "sink", "scan sink threw");
+            }
+        }
+    }
+
+    void on_decode_error(const scip::DecodeError& e) {
+        if (phase == Phase::drain || phase == Phase::drain_tm2) {
+            log.debug("drained: " + std::string(scip::to_string(e.kind)) + ": " + e.detail);
+            return;
+        }
+        const char* key = "decode";
+        update([&](Status& x) {
+            switch (e.kind) {
+                case scip::DecodeErrorKind::bad_checksum: ++x.counters.dropped_checksum; key = "checksum"; break;
+                case scip::DecodeErrorKind::malformed_line: ++x.counters.dropped_malformed; key = "malformed"; break;
+                case scip::DecodeErrorKind::truncated_block: ++x.counters.dropped_truncated; key = "truncated"; break;
+                case scip::DecodeErrorKind::unexpected_echo:
+                case scip::DecodeErrorKind::oversize_line: ++x.counters.garbage_errors; key = "garbage"; break;
+            }
+        });
+        throttle.log(log, r2d::log::Level::warn, key,
+                     std::string(scip::to_string(e.kind)) + (e.echo.empty() ? "" : " in " + e.echo) + ": " +
+                         e.detail + " (dropped)");
+    }
+};
+
+Utm30lxDriver::Utm30lxDriver(asio::io_context& io, std::unique_ptr<transport::Transport> transport,
+                             DriverOptions options, ScanSink on_scan, StateSink on_state)
+    : impl_(std::make_shared<Impl>(io, std::move(transport), std::move(options), std::move(on_scan),
+                                   std::move(on_state))) {}
+
+Utm30lxDriver::~Utm30lxDriver() {
+    // Pending handlers hold the Impl; they see running == false and do nothing.
+    impl_->guarded("destructor", [&] { impl_->stop(false); });
+    impl_->on_scan = nullptr;
+    impl_->on_state = nullptr;
+}
+
+void Utm30lxDriver::start() {
+    impl_->guarded("start", [&] { impl_->start(); });
+}
+
+void Utm30lxDriver::stop() {
+    impl_->guarded("stop", [&] { impl_->stop(true); });
+}
+
+Status Utm30lxDriver::status() const {
+    std::lock_guard lock(impl_->mutex);
+    return impl_->st;
+}
+
+transport::Transport& Utm30lxDriver::transport() noexcept { return *impl_->tr; }
+
+}  // namespace r2d::utm30lx

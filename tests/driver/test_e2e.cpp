@@ -1,0 +1,447 @@
+// End to end: the real driver against the real simulator program (r2dsim), over a pty and over
+// TCP. (a) a clean run of 1,000 scans equals the simulator's ground truth; (b) injected faults
+// (1% corrupted checksums, garbage, hardware status, stalls, three unplug/re-plug cycles) are
+// survived and counted exactly; (c) a recorded live session replays to the same decoded scans.
+#include "driver_harness.hpp"
+#include "scripted_sensor.hpp"
+#include "sim_process.hpp"
+
+#include "r2d/transport/recorder.hpp"
+#include "r2d/transport/replay.hpp"
+#include "r2d/transport/serial.hpp"
+#include "r2d/transport/tcp.hpp"
+
+#include <boost/asio/executor_work_guard.hpp>
+#include <boost/asio/post.hpp>
+#include <catch2/catch.hpp>
+
+#include <fstream>
+#include <map>
+#include <mutex>
+#include <set>
+#include <thread>
+
+using namespace r2d;
+using r2d::test::ScanRecord;
+using r2d::test::SimProcess;
+using r2d::test::TempPath;
+using utm30lx::State;
+namespace asio = boost::asio;
+
+namespace {
+
+enum class Link { pty, tcp };
+
+const char* link_name(Link l) { return l == Link::pty ? "pty" : "tcp"; }
+
+/// The driver on its own io thread, collecting every scan; status() is read from the test thread.
+class LiveDriver {
+public:
+    using Factory = std::function<std::unique_ptr<transport::Transport>(asio::io_context&)>;
+    LiveDriver(const Factory& make, utm30lx::DriverOptions options)
+        : work_(asio::make_work_guard(io_)),
+          driver_(io_, make(io_), options, [this](const utm30lx::Scan& s) {
+              std::lock_guard lock(mutex_);
+              scans_.push_back(r2d::test::record_of(s));
+          }) {
+        driver_.start();
+        thread_ = std::thread([this] { io_.run(); });
+    }
+    ~LiveDriver() { stop(); }
+    LiveDriver(const LiveDriver&) = delete;
+    LiveDriver& operator=(const LiveDriver&) = delete;
+
+    void stop() {
+        if (!thread_.joinable()) return;
+        asio::post(io_, [this] { driver_.stop(); });
+        std::this_thread::sleep_for(std::chrono::milliseconds(200));  // let the QT go out
+        work_.reset();
+        io_.stop();
+        thread_.join();
+    }
+    [[nodiscard]] utm30lx::Status status() const { return driver_.status(); }
+    [[nodiscard]] std::vector<ScanRecord> scans() const {
+        std::lock_guard lock(mutex_);
+        return scans_;
+    }
+    /// Polls `pred(status)` every 20 ms for at most `limit`.
+    bool wait(const std::function<bool(const utm30lx::Status&)>& pred, std::chrono::milliseconds limit) const {
+        const auto end = std::chrono::steady_clock::now() + limit;
+        while (std::chrono::steady_clock::now() < end) {
+            if (pred(status())) return true;
+            std::this_thread::sleep_for(std::chrono::milliseconds(20));
+        }
+        return pred(status());
+    }
+    bool wait_scans(std::uint64_t n, std::chrono::milliseconds limit) const {
+        return wait([n](const utm30lx::Status& s) { return s.counters.scans_ok >= n; }, limit);
+    }
+
+private:
+    asio::io_context io_;
+    asio::executor_work_guard<asio::io_context::executor_type> work_;
+    utm30lx::Utm30lxDriver driver_;
+    mutable std::mutex mutex_;
+    std::vector<ScanRecord> scans_;
+    std::thread thread_;
+};
+
+/// Files of one simulator run.
+struct SimRun {
+    TempPath pty{"r2d-e2e-pty"};
+    TempPath control{"r2d-e2e-ctl"};
+    TempPath truth{"r2d-e2e-truth"};
+    std::unique_ptr<SimProcess> sim;
+
+    SimRun(Link link, unsigned seed) {
+        std::vector<std::string> args{"--config", R2D_SOURCE_DIR "/config/sim/utm30lx-room.toml",
+                                      "--seed", std::to_string(seed), "--control", control.str(),
+                                      "--scan-truth", truth.str(), "--log-level", "warn"};
+        if (link == Link::pty) {
+            args.insert(args.end(), {"--pty", pty.str(), "--no-tcp"});
+        } else {
+            args.insert(args.end(), {"--tcp", "127.0.0.1:0"});
+        }
+        sim = std::make_unique<SimProcess>(args);
+    }
+
+    LiveDriver::Factory transport(Link link, const std::string& record_path = {}) const {
+        const std::string port = link == Link::tcp ? sim->tcp_port() : std::string();
+        const std::string path = pty.str();
+        return [link, port, path, record_path](asio::io_context& io) -> std::unique_ptr<transport::Transport> {
+            std::unique_ptr<transport::Transport> t;
+            if (link == Link::pty) t = std::make_unique<transport::SerialTransport>(io, path);
+            else t = std::make_unique<transport::TcpTransport>(io, "127.0.0.1", port);
+            if (!record_path.empty()) t = std::make_unique<transport::Recorder>(std::move(t), record_path);
+            return t;
+        };
+    }
+};
+
+struct TruthBlock {
+    std::uint64_t seq = 0;
+    std::uint32_t timestamp_ms = 0;
+    bool corrupted = false;
+    std::vector<std::uint32_t> ranges_mm;
+    std::vector<std::uint32_t> intensities;
+};
+
+std::vector<TruthBlock> read_truth(const std::string& path) {
+    std::vector<TruthBlock> out;
+    std::ifstream in(path);
+    std::string line;
+    while (std::getline(in, line)) {
+        if (line.empty()) continue;
+        const auto j = nlohmann::json::parse(line);
+        TruthBlock b;
+        b.seq = j.at("seq").get<std::uint64_t>();
+        b.timestamp_ms = j.at("timestamp_ms").get<std::uint32_t>();
+        b.corrupted = j.at("corrupted").get<bool>();
+        b.ranges_mm = j.at("ranges_mm").get<std::vector<std::uint32_t>>();
+        if (j.contains("intensities") && j.at("intensities").is_array())
+            b.intensities = j.at("intensities").get<std::vector<std::uint32_t>>();
+        out.push_back(std::move(b));
+    }
+    return out;
+}
+
+utm30lx::DriverOptions e2e_options() {
+    utm30lx::DriverOptions o;
+    o.scan_command = scip::Command::me;
+    // Generous timeouts: the test machine may be loaded (ctest -j2 on 2 cores).
+    o.stream_timeout = std::chrono::milliseconds(1000);
+    o.request_timeout = std::chrono::milliseconds(1000);
+    o.clock_period = std::chrono::milliseconds(5000);
+    o.backoff_initial = std::chrono::milliseconds(100);
+    o.backoff_max = std::chrono::milliseconds(1000);
+    return o;
+}
+
+std::uint64_t u(const nlohmann::json& j, const char* k) { return j.at(k).get<std::uint64_t>(); }
+
+void clean_run(Link link) {
+    SimRun run(link, 11);
+    LiveDriver d(run.transport(link), e2e_options());
+    REQUIRE(d.wait_scans(1000, std::chrono::seconds(90)));
+    d.stop();
+    const auto st = d.status();
+    const auto stats = run.sim->stats();
+    const auto scans = d.scans();
+    INFO(link_name(link) << ": " << st.last_error);
+    CHECK(st.counters.dropped_checksum == 0);
+    CHECK(st.counters.dropped_malformed == 0);
+    CHECK(st.counters.dropped_truncated == 0);
+    CHECK(st.counters.garbage_errors == 0);
+    CHECK(st.counters.stuck_stamps == 0);
+    CHECK(st.counters.missed_scans == 0);
+    CHECK(st.counters.connection_losses == 0);
+    CHECK(st.counters.timeouts == 0);
+    CHECK(st.counters.clock_bursts >= 5);  // re-estimated every 5 s over 25 s
+    CHECK(u(stats, "scans_corrupted") == 0);
+
+    // Every decoded scan equals the block the simulator says it sent with that stamp.
+    const auto truth = read_truth(run.truth.str());
+    std::map<std::uint32_t, const TruthBlock*> by_stamp;
+    for (const auto& b : truth) {
+        CHECK(by_stamp.count(b.timestamp_ms) == 0);  // stamps never repeat on one connection
+        by_stamp[b.timestamp_ms] = &b;
+    }
+    REQUIRE(scans.size() >= 1000);
+    std::size_t matched = 0;
+    for (const auto& s : scans) {
+        const auto it = by_stamp.find(s.raw_stamp_ms);
+        REQUIRE(it != by_stamp.end());
+        CHECK(s.ranges_mm == it->second->ranges_mm);
+        CHECK(s.intensities == it->second->intensities);
+        ++matched;
+    }
+    CHECK(matched == scans.size());
+    // Every block sent was decoded, except those still in flight when the driver stopped.
+    CHECK(truth.size() >= scans.size());
+    CHECK(truth.size() <= scans.size() + 20);
+    // Host time of step 0 advances by whole scan periods. The tolerance covers the millisecond
+    // quantisation, the 50 ppm gain and the offset change at each re-estimation, which grows when
+    // a loaded machine delays the TM1 round trips; it is not a timing requirement.
+    for (std::size_t k = 1; k < scans.size(); ++k) {
+        const auto dt = scans[k].host_step0_ns - scans[k - 1].host_step0_ns;
+        const auto periods = std::llround(static_cast<double>(scans[k].stamp_ms - scans[k - 1].stamp_ms) / 25.0);
+        CHECK(std::llabs(dt - periods * 25'000'000) <= 5'000'000);
+        // The block arrives after its sweep (18.75 ms after step 0), never before step 0.
+        CHECK(scans[k].host_receive_ns > scans[k].host_step0_ns);
+    }
+    std::uint64_t max_gap_ms = 0;
+    for (std::size_t k = 1; k < scans.size(); ++k)
+        max_gap_ms = std::max<std::uint64_t>(max_gap_ms, scans[k].stamp_ms - scans[k - 1].stamp_ms);
+    std::printf("e2e %s clean: %zu scans, clock offset %.6f s, spread %.3f ms, min RTT %.3f ms, drift %s ppm, "
+                "bursts %llu, longest stamp gap (clock pause) %llu ms\n",
+                link_name(link), scans.size(), static_cast<double>(st.clock_offset_ns) / 1e9,
+                static_cast<double>(st.clock_spread_ns) / 1e6, static_cast<double>(st.clock_min_rtt_ns) / 1e6,
+                st.drift_ppm ? std::to_string(*st.drift_ppm).c_str() : "n/a",
+                static_cast<unsigned long long>(st.counters.clock_bursts),
+                static_cast<unsigned long long>(max_gap_ms));
+}
+
+void fault_run(Link link) {
+    SimRun run(link, 12);
+    LiveDriver d(run.transport(link), e2e_options());
+    REQUIRE(d.wait_scans(40, std::chrono::seconds(20)));
+    auto ctl = [&](const std::string& req) {
+        const std::string r = run.sim->control(req);
+        INFO(req << " -> " << r);
+        REQUIRE(r.rfind("ok", 0) == 0);
+    };
+
+    // Phase A, on one connection: 1% corrupted checksums, garbage bursts, hardware-fault status
+    // blocks and a short stall (below the stream timeout), for 500 scans.
+    ctl("corrupt 0.01");
+    for (int i = 0; i < 6; ++i) {
+        const auto before = d.status().counters.scans_ok;
+        ctl("garbage " + std::to_string(20 + 15 * i));
+        if (i == 2) ctl("hwfault 52 200");
+        if (i == 4) ctl("stall 300");
+        REQUIRE(d.wait_scans(before + 80, std::chrono::seconds(20)));
+    }
+    // At 1% a few hundred scans could, rarely, carry no corruption at all: keep going (bounded)
+    // until a handful were sent, so the exact comparison below always compares something.
+    for (int i = 0; i < 200 && u(run.sim->stats(), "scans_corrupted") < 3; ++i)
+        std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    // Quiesce: no new corruption, then let the blocks already sent arrive.
+    ctl("corrupt 0");
+    const auto quiet_from = d.status().counters.scans_ok;
+    REQUIRE(d.wait_scans(quiet_from + 20, std::chrono::seconds(10)));
+    const auto a_stats = run.sim->stats();
+    const auto a = d.status();
+    const auto a_scans = d.scans();
+    {
+        INFO(link_name(link) << " phase A: sim " << a_stats.dump());
+        CHECK(a.counters.connection_losses == 0);
+        CHECK(a.counters.timeouts == 0);
+        // Exact: every corrupted block the simulator wrote was dropped for its checksum, and
+        // nothing else was dropped.
+        CHECK(u(a_stats, "scans_corrupted") >= 1);
+        CHECK(a.counters.dropped_checksum == u(a_stats, "scans_corrupted"));
+        CHECK(a.counters.dropped_malformed == 0);
+        CHECK(a.counters.dropped_truncated == 0);
+        // One garbage error per burst.
+        CHECK(a.counters.garbage_errors == u(a_stats, "garbage_bursts"));
+        CHECK(u(a_stats, "garbage_bursts") == 6);
+        // Status blocks: the simulator counts 21-98 together.
+        CHECK(a.counters.hw_fault_blocks + a.counters.recovery_blocks + a.counters.other_status_blocks ==
+              u(a_stats, "hw_fault_blocks"));
+        CHECK(a.counters.hw_fault_blocks >= 1);
+        CHECK(a.counters.missed_scans >= u(a_stats, "scans_stalled"));
+    }
+    // Per block: of everything the simulator wrote in phase A, a block was decoded (with its
+    // exact ranges and intensities) if and only if it was not corrupted.
+    {
+        const auto truth = read_truth(run.truth.str());
+        std::map<std::uint32_t, const ScanRecord*> decoded;
+        for (const auto& s : a_scans) decoded[s.raw_stamp_ms] = &s;
+        REQUIRE(!a_scans.empty());
+        const std::uint32_t first = a_scans.front().raw_stamp_ms;
+        const std::uint32_t last = a_scans.back().raw_stamp_ms;
+        std::size_t corrupted = 0, delivered = 0;
+        for (const auto& b : truth) {
+            if (b.timestamp_ms < first || b.timestamp_ms > last) continue;
+            const auto it = decoded.find(b.timestamp_ms);
+            if (b.corrupted) {
+                ++corrupted;
+                CHECK(it == decoded.end());
+            } else {
+                ++delivered;
+                REQUIRE(it != decoded.end());
+                CHECK(it->second->ranges_mm == b.ranges_mm);
+                CHECK(it->second->intensities == b.intensities);
+            }
+        }
+        CHECK(corrupted == a.counters.dropped_checksum);
+        CHECK(delivered == a_scans.size());
+    }
+
+    // Phase B: a stall longer than the stream timeout, then three unplug/re-plug cycles. Each
+    // must end in streaming again.
+    std::uint64_t reconnects = a.counters.reconnects;
+    auto recovered = [&](std::uint64_t after) {
+        return d.wait([&](const utm30lx::Status& s) {
+            return s.counters.reconnects > after && s.state == State::streaming;
+        }, std::chrono::seconds(30));
+    };
+    // A frozen timer: repeated stamps are dropped and counted, the stream goes on.
+    ctl("freeze 400");
+    REQUIRE(d.wait([](const utm30lx::Status& s) { return s.counters.stuck_stamps >= 8; }, std::chrono::seconds(10)));
+    REQUIRE(d.wait_scans(d.status().counters.scans_ok + 20, std::chrono::seconds(10)));
+    CHECK(d.status().counters.connection_losses == 0);
+    ctl("stall 2500");
+    REQUIRE(recovered(reconnects));
+    reconnects = d.status().counters.reconnects;
+    CHECK(d.status().counters.timeouts >= 1);
+    for (int cycle = 0; cycle < 3; ++cycle) {
+        const auto before = d.status().counters.scans_ok;
+        ctl("unplug 700");
+        REQUIRE(recovered(reconnects));
+        reconnects = d.status().counters.reconnects;
+        REQUIRE(d.wait_scans(before + 40, std::chrono::seconds(20)));
+    }
+    const auto b_stats = run.sim->stats();
+    const auto b = d.status();
+    // Phase C: dropped bytes (damaged blocks of every kind); only robustness is asserted here,
+    // because one lost LF can merge two blocks into one error.
+    {
+        const auto before = d.status();
+        ctl("drop 0.0003");
+        REQUIRE(d.wait_scans(before.counters.scans_ok + 80, std::chrono::seconds(30)));
+        ctl("drop 0");
+        REQUIRE(d.wait_scans(d.status().counters.scans_ok + 40, std::chrono::seconds(30)));
+        const auto c = d.status();
+        const auto c_stats = run.sim->stats();
+        INFO("phase C: sim " << c_stats.dump());
+        const auto errors = [](const utm30lx::Counters& k) {
+            return k.dropped_checksum + k.dropped_malformed + k.dropped_truncated + k.garbage_errors;
+        };
+        CHECK(u(c_stats, "scans_damaged_by_drop") >= 1);
+        CHECK(errors(c.counters) > errors(before.counters));
+        CHECK(c.state == State::streaming);
+    }
+    d.stop();
+    INFO(link_name(link) << " phase B: sim " << b_stats.dump() << " last error: " << b.last_error);
+    CHECK(u(b_stats, "unplugs") == 3);
+    CHECK(b.counters.reconnects == 4);
+    CHECK(b.counters.connection_losses == 4);  // the long stall and three unplugs
+    CHECK(b.connection >= 5);
+    // Nothing was corrupted after phase A, so the checksum count did not move.
+    CHECK(b.counters.dropped_checksum == a.counters.dropped_checksum);
+    CHECK(b.counters.dropped_malformed == 0);
+    CHECK(run.sim->running());
+    std::printf("e2e %s faults: %llu scans, %llu checksum drops (= sim), %llu garbage, %llu hw/98 blocks, "
+                "%llu stuck stamps, %llu timeouts, %llu losses, %llu reconnects, %llu open failures, %llu handshake failures\n",
+                link_name(link), static_cast<unsigned long long>(b.counters.scans_ok),
+                static_cast<unsigned long long>(b.counters.dropped_checksum),
+                static_cast<unsigned long long>(b.counters.garbage_errors),
+                static_cast<unsigned long long>(b.counters.hw_fault_blocks + b.counters.recovery_blocks),
+                static_cast<unsigned long long>(b.counters.stuck_stamps),
+                static_cast<unsigned long long>(b.counters.timeouts),
+                static_cast<unsigned long long>(b.counters.connection_losses),
+                static_cast<unsigned long long>(b.counters.reconnects),
+                static_cast<unsigned long long>(b.counters.open_failures),
+                static_cast<unsigned long long>(b.counters.handshake_failures));
+}
+
+void record_replay(Link link) {
+    SimRun run(link, 13);
+    TempPath log("r2d-e2e-rec");
+    auto opts = e2e_options();
+    opts.clock_period = std::chrono::milliseconds(2000);  // the recording includes re-estimations
+    std::vector<ScanRecord> live;
+    utm30lx::Counters live_counters;
+    {
+        LiveDriver d(run.transport(link, log.str()), opts);
+        REQUIRE(d.wait_scans(40, std::chrono::seconds(20)));
+        REQUIRE(run.sim->control("corrupt 0.03") == "ok");
+        REQUIRE(run.sim->control("garbage 25") == "ok");
+        REQUIRE(d.wait_scans(240, std::chrono::seconds(30)));
+        d.stop();
+        live = d.scans();
+        live_counters = d.status().counters;
+    }
+    auto ropts = opts;
+    ropts.reconnect = false;
+    r2d::test::DriverHarness h([&](asio::io_context& io) {
+        return std::make_unique<transport::ReplayTransport>(io, log.str(), transport::ReplayPacing::fast);
+    }, ropts);
+    REQUIRE(h.run(std::chrono::seconds(60)));
+    INFO(link_name(link));
+    REQUIRE(live.size() >= 240);
+    CHECK(h.scans.size() == live.size());
+    CHECK(h.scans == live);  // stamps, host times, ranges, intensities: bit for bit
+    const auto rc = h.status().counters;
+    CHECK(rc.dropped_checksum == live_counters.dropped_checksum);
+    CHECK(rc.garbage_errors == live_counters.garbage_errors);
+    CHECK(rc.clock_bursts == live_counters.clock_bursts);
+    CHECK(h.transport<transport::ReplayTransport>().stats().write_mismatches == 0);
+    std::printf("e2e %s record/replay: %zu scans identical, %llu checksum drops, %llu clock bursts\n",
+                link_name(link), live.size(), static_cast<unsigned long long>(rc.dropped_checksum),
+                static_cast<unsigned long long>(rc.clock_bursts));
+}
+
+}  // namespace
+
+TEST_CASE("e2e pty: 1000 clean scans equal the simulator's truth", "[driver][e2e][pty]") { clean_run(Link::pty); }
+TEST_CASE("e2e tcp: 1000 clean scans equal the simulator's truth", "[driver][e2e][tcp]") { clean_run(Link::tcp); }
+TEST_CASE("e2e pty: faults are survived and counted exactly", "[driver][e2e][pty][faults]") { fault_run(Link::pty); }
+TEST_CASE("e2e tcp: faults are survived and counted exactly", "[driver][e2e][tcp][faults]") { fault_run(Link::tcp); }
+TEST_CASE("e2e pty: record then replay reproduces the decoded scans", "[driver][e2e][pty][replay]") { record_replay(Link::pty); }
+TEST_CASE("e2e tcp: record then replay reproduces the decoded scans", "[driver][e2e][tcp][replay]") { record_replay(Link::tcp); }
+
+TEST_CASE("e2e r2dscan streams the simulator and exits 0 after --seconds", "[driver][e2e][tool]") {
+    SimRun run(Link::tcp, 14);
+    const std::string cmd = std::string(R2DSCAN_PATH) + " --tcp 127.0.0.1:" + run.sim->tcp_port() +
+                            " --seconds 2 --intensity --log-level warn 2>&1";
+    FILE* p = ::popen(cmd.c_str(), "r");
+    REQUIRE(p);
+    std::string out;
+    char buf[512];
+    while (std::fgets(buf, sizeof buf, p)) out += buf;
+    const int rc = ::pclose(p);
+    INFO(out);
+    CHECK(WIFEXITED(rc));
+    CHECK(WEXITSTATUS(rc) == 0);
+    CHECK(out.find("t=1s streaming rate=") != std::string::npos);
+    CHECK(out.find("t=2s streaming") != std::string::npos);
+    CHECK(out.find("r540=") != std::string::npos);
+    CHECK(out.find("summary: done after 2 s") != std::string::npos);
+}
+
+TEST_CASE("e2e r2dscan fails clearly when the device does not exist", "[driver][e2e][tool]") {
+    const std::string cmd = std::string(R2DSCAN_PATH) +
+                            " --device /dev/nonexistent-r2d --seconds 5 --connect-timeout 1 --log-level off 2>&1";
+    FILE* p = ::popen(cmd.c_str(), "r");
+    REQUIRE(p);
+    std::string out;
+    char buf[512];
+    while (std::fgets(buf, sizeof buf, p)) out += buf;
+    const int rc = ::pclose(p);
+    INFO(out);
+    CHECK(WEXITSTATUS(rc) == 1);
+    CHECK(out.find("r2dscan: no scan stream within 1 s") != std::string::npos);
+    CHECK(out.find("/dev/nonexistent-r2d: open: No such file or directory") != std::string::npos);
+}

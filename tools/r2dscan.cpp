@@ -1,0 +1,269 @@
+// r2dscan: stream a UTM-30LX (real, simulated or recorded) through the driver and print one line
+// per second: scan rate, sensor stamp, host time of step 0, clock offset, a few ranges, counters.
+#include "r2d/common/log.hpp"
+#include "r2d/transport/bytelog.hpp"
+#include "r2d/transport/recorder.hpp"
+#include "r2d/transport/replay.hpp"
+#include "r2d/transport/serial.hpp"
+#include "r2d/transport/tcp.hpp"
+#include "r2d/utm30lx/driver.hpp"
+
+#include <CLI/CLI.hpp>
+#include <boost/asio/io_context.hpp>
+#include <boost/asio/signal_set.hpp>
+#include <boost/asio/steady_timer.hpp>
+
+#include <cinttypes>
+#include <csignal>
+#include <cstdio>
+#include <memory>
+#include <optional>
+#include <string>
+
+namespace asio = boost::asio;
+using namespace r2d;
+
+namespace {
+
+struct Options {
+    std::string device;
+    std::string tcp;
+    std::string replay;
+    std::string record;
+    double seconds = 0;
+    bool intensity = false;
+    std::string log_level = "info";
+    std::string pacing = "recorded";
+    double connect_timeout_s = 10;
+    double clock_period_s = 60;
+    int stream_timeout_ms = 250;
+    int cluster = 1;
+};
+
+std::string range_text(const utm30lx::Scan& s, int step) {
+    if (step < s.start_step || step > s.end_step) return "-";
+    const std::size_t i = static_cast<std::size_t>((step - s.start_step) / s.cluster);
+    if (i >= s.ranges_mm.size()) return "-";
+    const std::uint32_t mm = s.ranges_mm[i];
+    const std::uint32_t dmin = s.geometry ? static_cast<std::uint32_t>(s.geometry->pp().dmin_mm) : 23;
+    if (mm < dmin) return "err" + std::to_string(mm);
+    char buf[32];
+    std::snprintf(buf, sizeof buf, "%.3fm", mm / 1000.0);
+    return buf;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+    Options o;
+    CLI::App app{"Stream UTM-30LX scans through the r2dlidar driver and print one line per second."};
+    auto* dev = app.add_option("--device", o.device, "serial device or pty, e.g. /dev/ttyACM0");
+    auto* tcp = app.add_option("--tcp", o.tcp, "HOST:PORT of an Ethernet unit or the simulator");
+    auto* rep = app.add_option("--replay", o.replay, "byte log recorded with --record")->check(CLI::ExistingFile);
+    dev->excludes(tcp)->excludes(rep);
+    tcp->excludes(dev)->excludes(rep);
+    rep->excludes(dev)->excludes(tcp);
+    app.add_option("--record", o.record, "write every byte exchanged to this byte log (docs/bytelog.md)");
+    app.add_option("--seconds", o.seconds, "stop after this many seconds (0: until SIGINT/SIGTERM)")
+        ->check(CLI::NonNegativeNumber);
+    app.add_flag("--intensity", o.intensity, "stream ME (ranges + intensities) instead of MD");
+    app.add_option("--log-level", o.log_level, "trace, debug, info, warn, error, critical, off");
+    app.add_option("--pacing", o.pacing, "replay speed: recorded or fast")->check(CLI::IsMember({"recorded", "fast"}));
+    app.add_option("--connect-timeout", o.connect_timeout_s,
+                   "fail when no scan stream is established within this many seconds")
+        ->check(CLI::PositiveNumber);
+    app.add_option("--clock-period", o.clock_period_s, "clock re-estimation period in s (0: never)")
+        ->check(CLI::NonNegativeNumber);
+    app.add_option("--stream-timeout-ms", o.stream_timeout_ms, "no data for this long is a device loss")
+        ->check(CLI::Range(20, 60000));
+    app.add_option("--cluster", o.cluster, "steps merged per value")->check(CLI::Range(1, 99));
+    auto* intensity_flag = app.get_option("--intensity");
+    auto* clock_flag = app.get_option("--clock-period");
+    auto* cluster_flag = app.get_option("--cluster");
+    CLI11_PARSE(app, argc, argv);
+
+    if (o.device.empty() && o.tcp.empty() && o.replay.empty()) {
+        std::fprintf(stderr, "r2dscan: one of --device, --tcp or --replay is required (see --help)\n");
+        return 2;
+    }
+    r2d::log::Level level{};
+    if (!r2d::log::parse_level(o.log_level, level)) {
+        std::fprintf(stderr, "r2dscan: --log-level: unknown level \"%s\"\n", o.log_level.c_str());
+        return 2;
+    }
+    r2d::log::set_level(level);
+
+    // A replay reproduces the recorded conversation only when the driver asks the same questions
+    // at the same moments, so the options that shape the conversation travel in the log header
+    // ("driver scan=ME cluster=1 clock_period_ms=60000") and are applied unless given explicitly.
+    if (!o.replay.empty()) {
+        transport::ByteLogReader header;
+        if (!header.open(o.replay)) {
+            std::fprintf(stderr, "r2dscan: --replay: %s\n", header.error().c_str());
+            return 1;
+        }
+        const std::string& d = header.description();
+        const auto at = d.find("driver ");
+        if (at != std::string::npos) {
+            std::string rest = d.substr(at + 7);
+            rest = rest.substr(0, rest.find(';'));
+            std::size_t pos = 0;
+            while (pos < rest.size()) {
+                auto sp = rest.find(' ', pos);
+                if (sp == std::string::npos) sp = rest.size();
+                const std::string kv = rest.substr(pos, sp - pos);
+                pos = sp + 1;
+                const auto eq = kv.find('=');
+                if (eq == std::string::npos) continue;
+                const std::string k = kv.substr(0, eq);
+                const std::string v = kv.substr(eq + 1);
+                try {
+                    if (k == "scan" && intensity_flag->count() == 0) o.intensity = v == "ME";
+                    else if (k == "cluster" && cluster_flag->count() == 0) o.cluster = std::stoi(v);
+                    else if (k == "clock_period_ms" && clock_flag->count() == 0) o.clock_period_s = std::stod(v) / 1000.0;
+                } catch (const std::exception&) {
+                    std::fprintf(stderr, "r2dscan: --replay: ignoring the malformed recorded option \"%s\"\n", kv.c_str());
+                }
+            }
+        }
+    }
+
+    asio::io_context io;
+    std::unique_ptr<transport::Transport> tr;
+    if (!o.device.empty()) {
+        tr = std::make_unique<transport::SerialTransport>(io, o.device);
+    } else if (!o.tcp.empty()) {
+        std::string host, port;
+        if (!transport::split_host_port(o.tcp, host, port)) {
+            std::fprintf(stderr, "r2dscan: --tcp: \"%s\" is not HOST:PORT\n", o.tcp.c_str());
+            return 2;
+        }
+        tr = std::make_unique<transport::TcpTransport>(io, host, port);
+    } else {
+        tr = std::make_unique<transport::ReplayTransport>(
+            io, o.replay, o.pacing == "fast" ? transport::ReplayPacing::fast : transport::ReplayPacing::recorded);
+    }
+    if (!o.record.empty()) {
+        const std::string note = std::string("driver scan=") + (o.intensity ? "ME" : "MD") +
+                                 " cluster=" + std::to_string(o.cluster) + " clock_period_ms=" +
+                                 std::to_string(static_cast<std::int64_t>(o.clock_period_s * 1000));
+        auto rec = std::make_unique<transport::Recorder>(std::move(tr), o.record, note);
+        if (!rec->log_ok()) {
+            std::fprintf(stderr, "r2dscan: --record: %s\n", rec->log_error().c_str());
+            return 1;
+        }
+        tr = std::move(rec);
+    }
+
+    utm30lx::DriverOptions dopt;
+    dopt.scan_command = o.intensity ? scip::Command::me : scip::Command::md;
+    dopt.cluster = static_cast<std::uint8_t>(o.cluster);
+    dopt.clock_period = std::chrono::milliseconds(static_cast<std::int64_t>(o.clock_period_s * 1000));
+    dopt.stream_timeout = std::chrono::milliseconds(o.stream_timeout_ms);
+    if (!o.replay.empty()) dopt.reconnect = false;  // a replay ends; nothing to reconnect to
+
+    std::optional<utm30lx::Scan> last;
+    std::uint64_t scans_in_period = 0;
+    bool ever_streamed = false;
+    utm30lx::Utm30lxDriver driver(
+        io, std::move(tr), dopt,
+        [&](const utm30lx::Scan& s) {
+            last = s;
+            ++scans_in_period;
+        },
+        [&](utm30lx::State s, const std::string&) {
+            if (s == utm30lx::State::streaming) ever_streamed = true;
+            if (s == utm30lx::State::stopped) io.stop();
+        });
+
+    int exit_code = 0;
+    std::string exit_reason;
+    asio::signal_set signals(io, SIGINT, SIGTERM);
+    signals.async_wait([&](const boost::system::error_code& ec, int sig) {
+        if (ec) return;
+        exit_reason = std::string("signal ") + (sig == SIGINT ? "SIGINT" : "SIGTERM");
+        io.stop();
+    });
+
+    const auto t0 = std::chrono::steady_clock::now();
+    asio::steady_timer tick(io);
+    int second = 0;
+    std::function<void()> arm;
+    arm = [&] {
+        tick.expires_at(t0 + std::chrono::seconds(second + 1));
+        tick.async_wait([&](const boost::system::error_code& ec) {
+            if (ec) return;
+            ++second;
+            const auto st = driver.status();
+            const auto& c = st.counters;
+            char line[512];
+            if (last) {
+                const double offset_s = static_cast<double>(st.clock_offset_ns) / 1e9;
+                std::snprintf(line, sizeof line,
+                              "t=%ds %s rate=%" PRIu64 "/s stamp=%" PRIu64 "ms step0=%.6fs offset=%+.6fs "
+                              "spread=%.2fms drift=%s r180=%s r540=%s r900=%s ok=%" PRIu64 " cks=%" PRIu64
+                              " mal=%" PRIu64 " trunc=%" PRIu64 " garb=%" PRIu64 " hw=%" PRIu64 " stuck=%" PRIu64
+                              " miss=%" PRIu64 " to=%" PRIu64 " lost=%" PRIu64 " rc=%" PRIu64,
+                              second, std::string(utm30lx::to_string(st.state)).c_str(), scans_in_period,
+                              last->sensor_stamp_ms, static_cast<double>(last->host_step0_ns) / 1e9, offset_s,
+                              static_cast<double>(st.clock_spread_ns) / 1e6,
+                              st.drift_ppm ? (std::to_string(static_cast<int>(std::lround(*st.drift_ppm))) + "ppm").c_str()
+                                           : "n/a",
+                              range_text(*last, 180).c_str(), range_text(*last, 540).c_str(),
+                              range_text(*last, 900).c_str(), c.scans_ok, c.dropped_checksum, c.dropped_malformed,
+                              c.dropped_truncated, c.garbage_errors, c.hw_fault_blocks, c.stuck_stamps,
+                              c.missed_scans, c.timeouts, c.connection_losses, c.reconnects);
+            } else {
+                std::snprintf(line, sizeof line, "t=%ds %s no scans yet%s%s", second,
+                              std::string(utm30lx::to_string(st.state)).c_str(),
+                              st.last_error.empty() ? "" : ": ", st.last_error.c_str());
+            }
+            std::printf("%s\n", line);
+            std::fflush(stdout);
+            scans_in_period = 0;
+            if (!ever_streamed && second >= o.connect_timeout_s) {
+                exit_code = 1;
+                exit_reason = "no scan stream within " + std::to_string(static_cast<int>(o.connect_timeout_s)) +
+                              " s" + (st.last_error.empty() ? "" : " (last error: " + st.last_error + ")");
+                io.stop();
+                return;
+            }
+            if (o.seconds > 0 && second >= o.seconds) {
+                exit_reason = "done after " + std::to_string(second) + " s";
+                io.stop();
+                return;
+            }
+            arm();
+        });
+    };
+    arm();
+
+    driver.start();
+    io.run();
+
+    const auto st = driver.status();
+    if (exit_reason.empty()) {
+        // The driver stopped by itself: a replay ended, or the options were refused.
+        if (st.state == utm30lx::State::stopped && ever_streamed && !o.replay.empty()) {
+            exit_reason = "replay finished";
+        } else {
+            exit_code = 1;
+            exit_reason = st.last_error.empty() ? "driver stopped" : st.last_error;
+        }
+    }
+    // Leave the sensor idle: QT goes out, then the transport closes.
+    driver.stop();
+    io.restart();
+    io.run_for(std::chrono::milliseconds(200));
+
+    const auto& c = st.counters;
+    std::printf("summary: %s; scans=%" PRIu64 " checksum=%" PRIu64 " malformed=%" PRIu64 " truncated=%" PRIu64
+                " garbage=%" PRIu64 " hw_fault_blocks=%" PRIu64 " missed=%" PRIu64 " timeouts=%" PRIu64
+                " losses=%" PRIu64 " reconnects=%" PRIu64 " clock_bursts=%" PRIu64 " offset=%+.6fs spread=%.3fms\n",
+                exit_reason.c_str(), c.scans_ok, c.dropped_checksum, c.dropped_malformed, c.dropped_truncated,
+                c.garbage_errors, c.hw_fault_blocks, c.missed_scans, c.timeouts, c.connection_losses, c.reconnects,
+                c.clock_bursts, static_cast<double>(st.clock_offset_ns) / 1e9,
+                static_cast<double>(st.clock_spread_ns) / 1e6);
+    if (exit_code != 0) std::fprintf(stderr, "r2dscan: %s\n", exit_reason.c_str());
+    return exit_code;
+}
