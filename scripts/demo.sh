@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The main job, for now: start a simulated UTM-30LX and stream its scans through the driver,
 # one line per second (rate, sensor stamp, host time of step 0, clock offset, a few ranges,
-# counters). Assumes scripts/setup.sh has installed the dependencies.
+# counters). Installs missing dependencies first (scripts/setup.sh, idempotent).
 #
 #   scripts/demo.sh [SECONDS] [--pty] [-- extra r2dscan options]
 #
@@ -25,6 +25,7 @@ while [ $# -gt 0 ]; do
   shift
 done
 
+bash "$root/scripts/setup.sh"
 if [ ! -f "$build/build.ninja" ]; then
   cmake -S "$root" -B "$build" -G Ninja
 fi

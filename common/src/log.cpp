@@ -53,7 +53,7 @@ struct Output {
         auto sink = std::make_shared<spdlog::sinks::stderr_sink_mt>();
         logger = std::make_shared<spdlog::logger>("r2d", std::move(sink));
         // journald stamps each line itself; under a terminal the time is still useful.
-        logger->set_pattern("%H:%M:%S.%e %^%l%$ [%n] %v");
+        logger->set_pattern("%H:%M:%S.%e %^%l%$ %v");
         logger->set_level(spdlog::level::trace);
         logger->flush_on(spdlog::level::warn);
     }
