@@ -4,7 +4,10 @@
 // survived and counted exactly; (c) a recorded live session replays to the same decoded scans.
 #include "driver_harness.hpp"
 #include "scripted_sensor.hpp"
-#include "sim_process.hpp"
+
+#include "support/child_process.hpp"
+#include "support/scan_truth.hpp"
+#include "support/sim_process.hpp"
 
 #include "r2d/transport/recorder.hpp"
 #include "r2d/transport/replay.hpp"
@@ -14,8 +17,8 @@
 #include <boost/asio/executor_work_guard.hpp>
 #include <boost/asio/post.hpp>
 #include <catch2/catch.hpp>
+#include <nlohmann/json.hpp>
 
-#include <fstream>
 #include <map>
 #include <mutex>
 #include <set>
@@ -23,7 +26,9 @@
 
 using namespace r2d;
 using r2d::test::ScanRecord;
-using r2d::test::SimProcess;
+using r2d::test_support::ExitStatus;
+using r2d::test_support::SimProcess;
+using r2d::test_support::TruthScan;
 using r2d::test::TempPath;
 using utm30lx::State;
 namespace asio = boost::asio;
@@ -102,11 +107,11 @@ struct SimRun {
         } else {
             args.insert(args.end(), {"--tcp", "127.0.0.1:0"});
         }
-        sim = std::make_unique<SimProcess>(args);
+        sim = std::make_unique<SimProcess>(R2DSIM_PATH, args);
     }
 
     LiveDriver::Factory transport(Link link, const std::string& record_path = {}) const {
-        const std::string port = link == Link::tcp ? sim->tcp_port() : std::string();
+        const std::string port = link == Link::tcp ? std::to_string(sim->ready().tcp_port) : std::string();
         const std::string path = pty.str();
         return [link, port, path, record_path](asio::io_context& io) -> std::unique_ptr<transport::Transport> {
             std::unique_ptr<transport::Transport> t;
@@ -118,32 +123,11 @@ struct SimRun {
     }
 };
 
-struct TruthBlock {
-    std::uint64_t seq = 0;
-    std::uint32_t timestamp_ms = 0;
-    bool corrupted = false;
-    std::vector<std::uint32_t> ranges_mm;
-    std::vector<std::uint32_t> intensities;
-};
-
-std::vector<TruthBlock> read_truth(const std::string& path) {
-    std::vector<TruthBlock> out;
-    std::ifstream in(path);
-    std::string line;
-    while (std::getline(in, line)) {
-        if (line.empty()) continue;
-        const auto j = nlohmann::json::parse(line);
-        TruthBlock b;
-        b.seq = j.at("seq").get<std::uint64_t>();
-        b.timestamp_ms = j.at("timestamp_ms").get<std::uint32_t>();
-        b.corrupted = j.at("corrupted").get<bool>();
-        b.ranges_mm = j.at("ranges_mm").get<std::vector<std::uint32_t>>();
-        if (j.contains("intensities") && j.at("intensities").is_array())
-            b.intensities = j.at("intensities").get<std::vector<std::uint32_t>>();
-        out.push_back(std::move(b));
-    }
-    return out;
+/// The truth file holds the values as sent (int64); the driver decodes them to uint32.
+std::vector<std::uint32_t> as_u32(const std::vector<std::int64_t>& values) {
+    return {values.begin(), values.end()};
 }
+std::uint32_t stamp_of(const TruthScan& b) { return static_cast<std::uint32_t>(b.timestamp_ms); }
 
 utm30lx::DriverOptions e2e_options() {
     utm30lx::DriverOptions o;
@@ -155,6 +139,11 @@ utm30lx::DriverOptions e2e_options() {
     o.backoff_initial = std::chrono::milliseconds(100);
     o.backoff_max = std::chrono::milliseconds(1000);
     return o;
+}
+
+/// Runs r2dscan to its end; a run still going after 30 s is killed and fails the exit check.
+r2d::test_support::ProgramResult run_r2dscan(const std::vector<std::string>& args) {
+    return r2d::test_support::run_program(R2DSCAN_PATH, args, std::chrono::seconds(30));
 }
 
 std::uint64_t u(const nlohmann::json& j, const char* k) { return j.at(k).get<std::uint64_t>(); }
@@ -180,19 +169,19 @@ void clean_run(Link link) {
     CHECK(u(stats, "scans_corrupted") == 0);
 
     // Every decoded scan equals the block the simulator says it sent with that stamp.
-    const auto truth = read_truth(run.truth.str());
-    std::map<std::uint32_t, const TruthBlock*> by_stamp;
+    const auto truth = r2d::test_support::read_truth_file(run.truth.str());
+    std::map<std::uint32_t, const TruthScan*> by_stamp;
     for (const auto& b : truth) {
-        CHECK(by_stamp.count(b.timestamp_ms) == 0);  // stamps never repeat on one connection
-        by_stamp[b.timestamp_ms] = &b;
+        CHECK(by_stamp.count(stamp_of(b)) == 0);  // stamps never repeat on one connection
+        by_stamp[stamp_of(b)] = &b;
     }
     REQUIRE(scans.size() >= 1000);
     std::size_t matched = 0;
     for (const auto& s : scans) {
         const auto it = by_stamp.find(s.raw_stamp_ms);
         REQUIRE(it != by_stamp.end());
-        CHECK(s.ranges_mm == it->second->ranges_mm);
-        CHECK(s.intensities == it->second->intensities);
+        CHECK(s.ranges_mm == as_u32(it->second->ranges_mm));
+        CHECK(s.intensities == as_u32(it->second->intensities));
         ++matched;
     }
     CHECK(matched == scans.size());
@@ -274,7 +263,7 @@ void fault_run(Link link) {
     // Per block: of everything the simulator wrote in phase A, a block was decoded (with its
     // exact ranges and intensities) if and only if it was not corrupted.
     {
-        const auto truth = read_truth(run.truth.str());
+        const auto truth = r2d::test_support::read_truth_file(run.truth.str());
         std::map<std::uint32_t, const ScanRecord*> decoded;
         for (const auto& s : a_scans) decoded[s.raw_stamp_ms] = &s;
         REQUIRE(!a_scans.empty());
@@ -282,16 +271,16 @@ void fault_run(Link link) {
         const std::uint32_t last = a_scans.back().raw_stamp_ms;
         std::size_t corrupted = 0, delivered = 0;
         for (const auto& b : truth) {
-            if (b.timestamp_ms < first || b.timestamp_ms > last) continue;
-            const auto it = decoded.find(b.timestamp_ms);
+            if (stamp_of(b) < first || stamp_of(b) > last) continue;
+            const auto it = decoded.find(stamp_of(b));
             if (b.corrupted) {
                 ++corrupted;
                 CHECK(it == decoded.end());
             } else {
                 ++delivered;
                 REQUIRE(it != decoded.end());
-                CHECK(it->second->ranges_mm == b.ranges_mm);
-                CHECK(it->second->intensities == b.intensities);
+                CHECK(it->second->ranges_mm == as_u32(b.ranges_mm));
+                CHECK(it->second->intensities == as_u32(b.intensities));
             }
         }
         CHECK(corrupted == a.counters.dropped_checksum);
@@ -414,17 +403,11 @@ TEST_CASE("e2e tcp: record then replay reproduces the decoded scans", "[driver][
 
 TEST_CASE("e2e r2dscan streams the simulator and exits 0 after --seconds", "[driver][e2e][tool]") {
     SimRun run(Link::tcp, 14);
-    const std::string cmd = std::string(R2DSCAN_PATH) + " --tcp 127.0.0.1:" + run.sim->tcp_port() +
-                            " --seconds 2 --intensity --log-level warn 2>&1";
-    FILE* p = ::popen(cmd.c_str(), "r");
-    REQUIRE(p);
-    std::string out;
-    char buf[512];
-    while (std::fgets(buf, sizeof buf, p)) out += buf;
-    const int rc = ::pclose(p);
+    const auto scan = run_r2dscan({"--tcp", "127.0.0.1:" + std::to_string(run.sim->ready().tcp_port), "--seconds", "2",
+                                   "--intensity", "--log-level", "warn"});
+    const std::string out = scan.stdout_text + scan.stderr_text;
     INFO(out);
-    CHECK(WIFEXITED(rc));
-    CHECK(WEXITSTATUS(rc) == 0);
+    CHECK(scan.status == ExitStatus::exited(0));
     CHECK(out.find("t=1s streaming rate=") != std::string::npos);
     CHECK(out.find("t=2s streaming") != std::string::npos);
     CHECK(out.find("r540=") != std::string::npos);
@@ -432,16 +415,11 @@ TEST_CASE("e2e r2dscan streams the simulator and exits 0 after --seconds", "[dri
 }
 
 TEST_CASE("e2e r2dscan fails clearly when the device does not exist", "[driver][e2e][tool]") {
-    const std::string cmd = std::string(R2DSCAN_PATH) +
-                            " --device /dev/nonexistent-r2d --seconds 5 --connect-timeout 1 --log-level off 2>&1";
-    FILE* p = ::popen(cmd.c_str(), "r");
-    REQUIRE(p);
-    std::string out;
-    char buf[512];
-    while (std::fgets(buf, sizeof buf, p)) out += buf;
-    const int rc = ::pclose(p);
+    const auto scan = run_r2dscan({"--device", "/dev/nonexistent-r2d", "--seconds", "5", "--connect-timeout", "1",
+                                   "--log-level", "off"});
+    const std::string out = scan.stdout_text + scan.stderr_text;
     INFO(out);
-    CHECK(WEXITSTATUS(rc) == 1);
+    CHECK(scan.status == ExitStatus::exited(1));
     CHECK(out.find("r2dscan: no scan stream within 1 s") != std::string::npos);
     CHECK(out.find("/dev/nonexistent-r2d: open: No such file or directory") != std::string::npos);
 }

@@ -11,11 +11,10 @@ r2d_add_test(test_interop
   SOURCES
     test_mrpt_interop.cpp
     mrpt_session.cpp
-    scan_truth.cpp
     scip_wire.cpp
-    sim_process.cpp
     tcp_tap.cpp
   LIBS
+    r2d_test_support
     mrpt::hwdrivers
     nlohmann_json::nlohmann_json
     Threads::Threads)

@@ -24,10 +24,11 @@
 //   recurses until the stack overflows: hence the watchdog and the abandon path of run_mrpt().
 
 #include "mrpt_session.hpp"
-#include "scan_truth.hpp"
 #include "scip_wire.hpp"
-#include "sim_process.hpp"
 #include "tcp_tap.hpp"
+
+#include "support/scan_truth.hpp"
+#include "support/sim_process.hpp"
 
 #include <catch2/catch.hpp>
 
@@ -57,7 +58,7 @@ namespace {
 
 using r2d::interop::MrptRun;
 using r2d::interop::ObservedScan;
-using r2d::interop::TruthScan;
+using r2d::test_support::TruthScan;
 
 constexpr std::size_t kWantedScans = 40;
 constexpr auto kMrptBudget = std::chrono::seconds(60);
@@ -445,21 +446,21 @@ void run_scenario(const Scenario& scenario) {
         args.insert(args.end(), {"--pty", (dir.path / "ttyUTM").string(), "--no-tcp"});
     }
 
-    r2d::interop::SimProcess sim(R2DSIM_PATH, args, kSimReadyTimeout);
+    r2d::test_support::SimProcess sim(R2DSIM_PATH, args, kSimReadyTimeout);
     r2d::interop::MrptTarget target;
     std::unique_ptr<r2d::interop::TcpTap> tap;
     if (scenario.over_tcp) {
-        REQUIRE(sim.endpoints().tcp_port != 0);
-        REQUIRE(sim.endpoints().pty_path.empty());
-        tap = std::make_unique<r2d::interop::TcpTap>(sim.endpoints().tcp_host,
-                                                     sim.endpoints().tcp_port);
+        REQUIRE(sim.ready().tcp_port != 0);
+        REQUIRE(sim.ready().pty_path.empty());
+        tap = std::make_unique<r2d::interop::TcpTap>(sim.ready().tcp_host,
+                                                     sim.ready().tcp_port);
         target.tcp_host = "127.0.0.1";
         target.tcp_port = tap->port();
     } else {
-        REQUIRE_FALSE(sim.endpoints().pty_path.empty());
-        REQUIRE(sim.endpoints().tcp_port == 0);
+        REQUIRE_FALSE(sim.ready().pty_path.empty());
+        REQUIRE(sim.ready().tcp_port == 0);
         // MRPT opens the stable symlink, as a user would with a udev name.
-        target.serial_path = sim.endpoints().pty_path;
+        target.serial_path = sim.ready().pty_path;
     }
 
     // MRPT reads a block until its empty line: a simulator that never ends one would keep
@@ -488,7 +489,7 @@ void run_scenario(const Scenario& scenario) {
         connections = tap->connections();
         for (const auto& error : tap->errors()) std::cerr << "[interop] tap: " << error << '\n';
     }
-    const std::string sim_end = sim.stop(std::chrono::milliseconds(5000));
+    const std::string sim_end = sim.stop(std::chrono::milliseconds(5000)).description;
     std::cerr << "[interop] MRPT sent: " << join(run.sent_commands, ", ") << '\n';
 
     INFO("r2dsim ended: " << sim_end);
@@ -515,7 +516,7 @@ void run_scenario(const Scenario& scenario) {
     expected_requests.insert(expected_requests.end(), {"QT", "QT"});
     CHECK(run.sent_commands == expected_requests);
 
-    const auto truth = r2d::interop::read_truth_file(truth_path);
+    const auto truth = r2d::test_support::read_truth_file(truth_path);
     REQUIRE(truth.size() >= run.scans.size());
     check_observations_against_truth(scenario, run, truth);
     if (scenario.over_tcp) check_wire(scenario, run, connections);

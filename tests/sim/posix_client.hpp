@@ -1,6 +1,8 @@
 // Plain POSIX clients for the end-to-end tests (deliberately not the project's driver).
 #pragma once
 
+#include "support/control.hpp"
+
 #include <catch2/catch.hpp>
 
 #include <arpa/inet.h>
@@ -130,14 +132,10 @@ inline std::string read_until(int fd, std::string_view needle, int timeout_ms = 
     return all;
 }
 
-/// Sends one control request and returns its reply line (without LF).
+/// Sends one control request through the simulator's own client and returns its reply line
+/// (without LF); throws when there is no reply.
 inline std::string control(const std::string& socket_path, const std::string& line) {
-    Fd fd(unix_connect(socket_path));
-    REQUIRE(fd.fd >= 0);
-    write_all(fd.fd, line + "\n");
-    std::string reply = read_until(fd.fd, "\n");
-    if (!reply.empty() && reply.back() == '\n') reply.pop_back();
-    return reply;
+    return r2d::test_support::control_request(socket_path, line);
 }
 
 inline bool exists(const std::string& path) {

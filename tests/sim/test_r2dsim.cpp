@@ -1,61 +1,37 @@
 // The r2dsim program: its CLI contract, config errors, control socket and truth file.
 #include "posix_client.hpp"
 
+#include "support/child_process.hpp"
+#include "support/scan_truth.hpp"
+#include "support/sim_process.hpp"
+
 #include "r2d/scip/decoder.hpp"
 
 #include <nlohmann/json.hpp>
 
-#include <csignal>
 #include <fstream>
 #include <regex>
-#include <sys/wait.h>
 #include <vector>
 
 using namespace r2d::sim::test;
+using r2d::test_support::ExitStatus;
+using r2d::test_support::ProgramResult;
+using r2d::test_support::run_program;
+using r2d::test_support::SimProcess;
+using r2d::test_support::StopResult;
 
 namespace {
 
-struct Process {
-    pid_t pid = -1;
-    Fd out, err;
+/// Runs r2dsim to its end (at most 10 s; a program still running then is killed).
+ProgramResult run_r2dsim(const std::vector<std::string>& args) { return run_program(R2DSIM_PATH, args); }
 
-    explicit Process(std::vector<std::string> args) {
-        int o[2], e[2];
-        REQUIRE(::pipe2(o, O_CLOEXEC) == 0);
-        REQUIRE(::pipe2(e, O_CLOEXEC) == 0);
-        args.insert(args.begin(), R2DSIM_PATH);
-        pid = ::fork();
-        REQUIRE(pid >= 0);
-        if (pid == 0) {
-            ::dup2(o[1], 1);
-            ::dup2(e[1], 2);
-            std::vector<char*> argv;
-            for (auto& a : args) argv.push_back(a.data());
-            argv.push_back(nullptr);
-            ::execv(argv[0], argv.data());
-            ::_exit(127);
-        }
-        ::close(o[1]);
-        ::close(e[1]);
-        out.reset(o[0]);
-        err.reset(e[0]);
-    }
-    ~Process() {
-        if (pid > 0) {
-            ::kill(pid, SIGKILL);
-            ::waitpid(pid, nullptr, 0);
-        }
-    }
-    /// Exit code, or -1 when it did not exit within the timeout.
-    int wait(int timeout_ms = 10000) {
-        int status = 0;
-        const bool done = eventually([&] { return ::waitpid(pid, &status, WNOHANG) == pid; }, timeout_ms);
-        if (!done) return -1;
-        pid = -1;
-        return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
-    }
-    std::string stderr_text() { return read_until(err.fd, "\x01never", 3000); }
-};
+/// SIGTERM must end the simulator by itself, with exit code 0, well within the grace period.
+void check_clean_exit_on_sigterm(SimProcess& sim) {
+    const StopResult end = sim.stop(std::chrono::seconds(10));
+    INFO("r2dsim ended: " << end.description);
+    CHECK(end.how == StopResult::How::ended_on_sigterm);
+    CHECK(end.status == ExitStatus::exited(0));
+}
 
 }  // namespace
 
@@ -63,35 +39,36 @@ TEST_CASE("r2dsim: config errors exit 2 naming file:line:column and the key", "[
     TempDir dir;
     const std::string cfg = dir.file("bad.toml");
     std::ofstream(cfg) << "seed = 3\n[timing]\nscan_period_ms = 25\n  bogus_key = 1\n";
-    Process p({"--config", cfg, "--tcp", "127.0.0.1:0"});
-    CHECK(p.wait() == 2);
-    CHECK_THAT(p.stderr_text(), Catch::Contains(cfg + ":4:3: key 'timing.bogus_key': unknown key"));
+    const auto p = run_r2dsim({"--config", cfg, "--tcp", "127.0.0.1:0"});
+    CHECK(p.status == ExitStatus::exited(2));
+    CHECK_THAT(p.stderr_text, Catch::Contains(cfg + ":4:3: key 'timing.bogus_key': unknown key"));
 
     std::ofstream(cfg, std::ios::trunc) << "[range]\nsigma_mm = \"x\"\n";
-    Process q({"--config", cfg});
-    CHECK(q.wait() == 2);
-    CHECK_THAT(q.stderr_text(), Catch::Contains(cfg + ":2:12: key 'range.sigma_mm': expected a number"));
+    const auto q = run_r2dsim({"--config", cfg});
+    CHECK(q.status == ExitStatus::exited(2));
+    CHECK_THAT(q.stderr_text, Catch::Contains(cfg + ":2:12: key 'range.sigma_mm': expected a number"));
 
-    Process missing({"--config", dir.file("none.toml")});
-    CHECK(missing.wait() == 2);
-    Process bad_tcp({"--tcp", "localhost"});
-    CHECK(bad_tcp.wait() == 2);
-    Process no_transport({"--no-tcp"});
-    CHECK(no_transport.wait() == 2);
-    Process bad_option({"--frobnicate"});
-    CHECK(bad_option.wait() == 2);
+    CHECK(run_r2dsim({"--config", dir.file("none.toml")}).status == ExitStatus::exited(2));
+    CHECK(run_r2dsim({"--tcp", "localhost"}).status == ExitStatus::exited(2));
+    CHECK(run_r2dsim({"--no-tcp"}).status == ExitStatus::exited(2));
+    CHECK(run_r2dsim({"--frobnicate"}).status == ExitStatus::exited(2));
 }
 
 TEST_CASE("r2dsim: ready line, control socket, truth file, clean exit on SIGTERM", "[sim][r2dsim]") {
     TempDir dir;
     const std::string link = dir.file("tty"), sock = dir.file("ctl.sock"), truth = dir.file("truth.jsonl");
-    Process p({"--config", R2D_SOURCE_DIR "/config/sim/utm30lx-room.toml", "--seed", "5", "--tcp", "127.0.0.1:0",
-               "--pty", link, "--control", sock, "--scan-truth", truth, "--log-level", "warn"});
-    const std::string ready = read_until(p.out.fd, "\n", 10000);
+    SimProcess p(R2DSIM_PATH,
+                 {"--config", R2D_SOURCE_DIR "/config/sim/utm30lx-room.toml", "--seed", "5", "--tcp", "127.0.0.1:0",
+                  "--pty", link, "--control", sock, "--scan-truth", truth, "--log-level", "warn"},
+                 std::chrono::seconds(10));
+    // The ready line is the first thing on stdout, exactly in this form.
+    CHECK(p.stdout_before_ready().empty());
+    const std::string& ready = p.ready().text;
     std::smatch m;
-    const std::regex re("ready tcp=127\\.0\\.0\\.1:([0-9]+) pty=" + link + " control=" + sock + "\n");
+    const std::regex re("ready tcp=127\\.0\\.0\\.1:([0-9]+) pty=" + link + " control=" + sock);
     REQUIRE(std::regex_match(ready, m, re));
     const auto port = static_cast<std::uint16_t>(std::stoi(m[1]));
+    CHECK(p.ready().tcp_port == port);
     CHECK(exists(link));
 
     // Bad control requests are answered, and the socket keeps working.
@@ -106,7 +83,7 @@ TEST_CASE("r2dsim: ready line, control socket, truth file, clean exit on SIGTERM
         CHECK_THAT(replies, Catch::Contains("\nerror: request too long\n"));
         CHECK_THAT(replies, Catch::Contains("\nerror: usage: stall MS"));
     }
-    CHECK(control(sock, "corrupt 1") == "ok");
+    CHECK(p.control("corrupt 1") == "ok");
 
     Fd t(tcp_connect(port));
     REQUIRE(t.fd >= 0);
@@ -123,21 +100,18 @@ TEST_CASE("r2dsim: ready line, control socket, truth file, clean exit on SIGTERM
     dec.feed_all(bytes, sink);
     CHECK(sink.replies == 1);          // the acknowledgement
     CHECK(sink.checksum_errors == 2);  // both scans corrupted
-    std::vector<nlohmann::json> lines;
+    std::vector<r2d::test_support::TruthScan> lines;
     REQUIRE(eventually([&] {
-        std::ifstream in(truth);
-        lines.clear();
-        for (std::string l; std::getline(in, l);) lines.push_back(nlohmann::json::parse(l));
+        lines = r2d::test_support::read_truth_file(truth);
         return lines.size() == 2;
     }));
-    CHECK(lines[0]["corrupted"] == true);
-    CHECK(lines[1]["ranges_mm"].size() == 1081);
-    const auto stats = nlohmann::json::parse(control(sock, "stats").substr(3));
+    CHECK(lines[0].corrupted);
+    CHECK(lines[1].ranges_mm.size() == 1081);
+    const auto stats = p.stats();
     CHECK(stats["scans_sent"] == 2);
     CHECK(stats["scans_corrupted"] == 2);
 
-    ::kill(p.pid, SIGTERM);
-    CHECK(p.wait() == 0);
+    check_clean_exit_on_sigterm(p);
     CHECK_FALSE(exists(link));
     CHECK_FALSE(exists(sock));
 }
@@ -147,42 +121,42 @@ TEST_CASE("r2dsim ctl: one request, the reply printed, exit 0 on ok and 1 on err
     const std::string sock = dir.file("ctl.sock"), cfg = dir.file("scenario.toml");
     // A scripted scenario without any control client: unplugged from 300 ms to 500 ms.
     std::ofstream(cfg) << "[[faults.schedule]]\nat_ms = 300\nkind = \"unplug\"\nduration_ms = 200\n";
-    Process sim({"--config", cfg, "--tcp", "127.0.0.1:0", "--control", sock, "--log-level", "warn"});
-    REQUIRE_THAT(read_until(sim.out.fd, "\n", 10000), Catch::StartsWith("ready tcp="));
+    SimProcess sim(R2DSIM_PATH, {"--config", cfg, "--tcp", "127.0.0.1:0", "--control", sock, "--log-level", "warn"},
+                   std::chrono::seconds(10));
+    REQUIRE_THAT(sim.ready().text, Catch::StartsWith("ready tcp="));
 
     const auto ctl = [&](std::vector<std::string> args, std::string& out, std::string& err) {
         args.insert(args.begin(), "ctl");
-        Process c(std::move(args));
-        const int rc = c.wait();
-        out = read_until(c.out.fd, "\x01never", 2000);
-        err = c.stderr_text();
-        return rc;
+        const ProgramResult c = run_r2dsim(args);
+        out = c.stdout_text;
+        err = c.stderr_text;
+        return c.status;
     };
+    const auto exit_code = ExitStatus::exited;
     std::string out, err;
-    CHECK(ctl({sock, "corrupt_line status 0.5"}, out, err) == 0);
+    CHECK(ctl({sock, "corrupt_line status 0.5"}, out, err) == exit_code(0));
     CHECK(out == "ok\n");
     CHECK(err.empty());
-    CHECK(ctl({sock, "truncate", "0.25"}, out, err) == 0);  // words are joined
+    CHECK(ctl({sock, "truncate", "0.25"}, out, err) == exit_code(0));  // words are joined
     CHECK(out == "ok\n");
-    CHECK(ctl({sock, "stall", "-1"}, out, err) == 1);  // an option-like word is still the request
+    CHECK(ctl({sock, "stall", "-1"}, out, err) == exit_code(1));  // an option-like word is still the request
     CHECK(out == "error: usage: stall MS (0..3600000)\n");
-    CHECK(ctl({sock, "bogus"}, out, err) == 1);
+    CHECK(ctl({sock, "bogus"}, out, err) == exit_code(1));
     CHECK_THAT(out, Catch::StartsWith("error: unknown request 'bogus'"));
-    CHECK(ctl({dir.file("absent.sock"), "stats"}, out, err) == 1);
+    CHECK(ctl({dir.file("absent.sock"), "stats"}, out, err) == exit_code(1));
     CHECK(out.empty());
     CHECK_THAT(err, Catch::StartsWith("r2dsim ctl: cannot connect to " + dir.file("absent.sock") + ": "));
-    CHECK(ctl({sock, "stats\nclear"}, out, err) == 2);
+    CHECK(ctl({sock, "stats\nclear"}, out, err) == exit_code(2));
     CHECK_THAT(err, Catch::Contains("one line"));
-    CHECK(ctl({sock}, out, err) == 2);
+    CHECK(ctl({sock}, out, err) == exit_code(2));
 
     // The scheduled unplug happened on its own; stats through the client.
     REQUIRE(eventually([&] {
-        if (ctl({sock, "stats"}, out, err) != 0) return false;
+        if (ctl({sock, "stats"}, out, err) != exit_code(0)) return false;
         const auto j = nlohmann::json::parse(out.substr(3));
         return j["unplugs"] == 1 && j["scheduled_faults_applied"] == 1;
     }, 10000));
     CHECK_THAT(out, Catch::StartsWith("ok {\"scans_sent\":0,"));
 
-    ::kill(sim.pid, SIGTERM);
-    CHECK(sim.wait() == 0);
+    check_clean_exit_on_sigterm(sim);
 }

@@ -1,11 +1,11 @@
-#pragma once
 // Reader for r2dsim's --scan-truth file: one JSON object per scan block the simulator sent.
+#pragma once
 
 #include <cstdint>
 #include <string>
 #include <vector>
 
-namespace r2d::interop {
+namespace r2d::test_support {
 
 /// One line of the truth file.
 struct TruthScan {
@@ -26,4 +26,4 @@ struct TruthScan {
 /// ignored. Throws std::runtime_error with the line number on a malformed line.
 std::vector<TruthScan> read_truth_file(const std::string& path);
 
-}  // namespace r2d::interop
+}  // namespace r2d::test_support

@@ -1,4 +1,4 @@
-#include "scan_truth.hpp"
+#include "support/scan_truth.hpp"
 
 #include <nlohmann/json.hpp>
 
@@ -7,7 +7,7 @@
 #include <sstream>
 #include <stdexcept>
 
-namespace r2d::interop {
+namespace r2d::test_support {
 
 std::vector<TruthScan> read_truth_file(const std::string& path) {
     std::ifstream file(path, std::ios::binary);
@@ -55,4 +55,4 @@ std::vector<TruthScan> read_truth_file(const std::string& path) {
     return scans;
 }
 
-}  // namespace r2d::interop
+}  // namespace r2d::test_support

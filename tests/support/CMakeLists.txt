@@ -1,0 +1,18 @@
+# Support code shared by the tests that run the real r2dsim program: the child process (spawn,
+# ready line, stdout drain, SIGTERM then SIGKILL), control requests through the simulator's own
+# client (r2d::sim::send_control_request) and the scan-truth reader. No MRPT here: test_sim and
+# test_driver link it too.
+find_package(Threads REQUIRED)
+
+add_library(r2d_test_support STATIC
+  child_process.cpp
+  sim_process.cpp
+  control.cpp
+  scan_truth.cpp)
+# Included as "support/<name>.hpp".
+target_include_directories(r2d_test_support PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/..)
+target_link_libraries(r2d_test_support
+  PUBLIC nlohmann_json::nlohmann_json Threads::Threads
+  PRIVATE r2d_sim)
+
+r2d_add_test(test_support SOURCES test_support.cpp LIBS r2d_test_support)
