@@ -94,29 +94,12 @@ void SerialTransport::async_open(OpenHandler handler) {
 }
 
 void SerialTransport::async_read_some(std::span<char> buffer, IoHandler handler) {
-    if (!stream_.is_open()) {
-        asio::post(io_, [this, handler = std::move(handler)]() {
-            handler(make_error(name_, "read", std::make_error_code(std::errc::bad_file_descriptor)), 0,
-                    monotonic_now_ns());
-        });
-        return;
-    }
-    stream_.async_read_some(asio::buffer(buffer.data(), buffer.size()),
-                            [this, handler = std::move(handler)](const boost::system::error_code& ec,
-                                                                 std::size_t n) {
-                                if (ec) handler(make_error(name_, "read", ec), n, monotonic_now_ns());
-                                else handler(Error{}, n, monotonic_now_ns());
-                            });
+    if (!stream_.is_open()) return detail::fail_later(io_.get_executor(), name_, "read", std::errc::bad_file_descriptor, std::move(handler));
+    detail::read_some(stream_, name_, buffer, std::move(handler));
 }
 
 void SerialTransport::async_write(std::string bytes, IoHandler handler) {
-    if (!stream_.is_open()) {
-        asio::post(io_, [this, handler = std::move(handler)]() {
-            handler(make_error(name_, "write", std::make_error_code(std::errc::bad_file_descriptor)), 0,
-                    monotonic_now_ns());
-        });
-        return;
-    }
+    if (!stream_.is_open()) return detail::fail_later(io_.get_executor(), name_, "write", std::errc::bad_file_descriptor, std::move(handler));
     writes_->push(stream_, name_, std::move(bytes), std::move(handler));
 }
 

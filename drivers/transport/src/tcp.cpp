@@ -101,29 +101,12 @@ void TcpTransport::async_open(OpenHandler handler) {
 }
 
 void TcpTransport::async_read_some(std::span<char> buffer, IoHandler handler) {
-    if (!is_open()) {
-        asio::post(io_, [this, handler = std::move(handler)]() {
-            handler(make_error(name_, "read", std::make_error_code(std::errc::not_connected)), 0,
-                    monotonic_now_ns());
-        });
-        return;
-    }
-    socket_.async_read_some(asio::buffer(buffer.data(), buffer.size()),
-                            [this, handler = std::move(handler)](const boost::system::error_code& ec,
-                                                                 std::size_t n) {
-                                if (ec) handler(make_error(name_, "read", ec), n, monotonic_now_ns());
-                                else handler(Error{}, n, monotonic_now_ns());
-                            });
+    if (!is_open()) return detail::fail_later(io_.get_executor(), name_, "read", std::errc::not_connected, std::move(handler));
+    detail::read_some(socket_, name_, buffer, std::move(handler));
 }
 
 void TcpTransport::async_write(std::string bytes, IoHandler handler) {
-    if (!is_open()) {
-        asio::post(io_, [this, handler = std::move(handler)]() {
-            handler(make_error(name_, "write", std::make_error_code(std::errc::not_connected)), 0,
-                    monotonic_now_ns());
-        });
-        return;
-    }
+    if (!is_open()) return detail::fail_later(io_.get_executor(), name_, "write", std::errc::not_connected, std::move(handler));
     writes_->push(socket_, name_, std::move(bytes), std::move(handler));
 }
 

@@ -1,5 +1,6 @@
-// Serialises async writes on one asio stream: asio::async_write calls must not overlap, but the
-// Transport contract lets callers queue several.
+// What the serial and TCP transports share on their asio streams: the read completion in the
+// Transport convention, the failure of an operation on a closed stream, and a write queue
+// (asio::async_write calls must not overlap, but the Transport contract lets callers queue several).
 #pragma once
 
 #include "r2d/transport/transport.hpp"
@@ -9,9 +10,31 @@
 
 #include <deque>
 #include <memory>
+#include <span>
 #include <string>
+#include <system_error>
 
 namespace r2d::transport::detail {
+
+/// Completes `handler` with `errc` on a later turn of `ex`, never inline: the caller may still be
+/// inside its own completion handler. `name` must outlive the posted handler.
+inline void fail_later(const boost::asio::any_io_executor& ex, const std::string& name, const char* operation,
+                       std::errc errc, Transport::IoHandler handler) {
+    boost::asio::post(ex, [&name, operation, errc, handler = std::move(handler)]() {
+        handler(make_error(name, operation, std::make_error_code(errc)), 0, monotonic_now_ns());
+    });
+}
+
+/// One async_read_some on `stream`, completed with the device name in any error and the host
+/// time of the completion. `name` must outlive the operation (it is the transport's member).
+template <class Stream>
+void read_some(Stream& stream, const std::string& name, std::span<char> buffer, Transport::IoHandler handler) {
+    stream.async_read_some(boost::asio::buffer(buffer.data(), buffer.size()),
+                           [&name, handler = std::move(handler)](const boost::system::error_code& ec, std::size_t n) {
+                               if (ec) handler(make_error(name, "read", ec), n, monotonic_now_ns());
+                               else handler(Error{}, n, monotonic_now_ns());
+                           });
+}
 
 template <class Stream>
 class WriteQueue {
