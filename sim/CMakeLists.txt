@@ -6,10 +6,13 @@ add_library(r2d_sim
   src/config.cpp
   src/control.cpp
   src/server.cpp
-  src/control_client.cpp)
+  src/control_client.cpp
+  src/ptu_device.cpp
+  src/ptu_control.cpp
+  src/ptu_server.cpp)
 target_include_directories(r2d_sim PUBLIC include)
 target_link_libraries(r2d_sim
-  PUBLIC r2d_scip r2d_calib r2d_asio Eigen3::Eigen
+  PUBLIC r2d_scip r2d_ptu r2d_calib r2d_asio Eigen3::Eigen
   PRIVATE r2d_common tomlplusplus::tomlplusplus nlohmann_json::nlohmann_json)
 
 add_executable(r2dsim r2dsim_main.cpp)

@@ -2,7 +2,12 @@
 //
 //   r2dsim [--config FILE.toml] [--seed N] [--pty LINK] [--tcp HOST:PORT] [--no-tcp]
 //          [--control SOCKET] [--scan-truth FILE] [--log-level L]
+//          [--ptu-pty LINK] [--ptu-tcp HOST:PORT] [--ptu-truth FILE]
 //   r2dsim ctl SOCKET REQUEST...
+//
+// The PTU-D48E runs beside the UTM-30LX on the same clock when --ptu-pty, --ptu-tcp or the
+// config's `[ptu] enabled = true` asks for it (then also on `[ptu] tcp`, 127.0.0.1:4000 by
+// default); the ready line then ends with ptu_tcp=HOST:PORT and/or ptu_pty=LINK.
 //
 // Prints one line "ready tcp=HOST:PORT pty=LINK control=SOCKET" (enabled transports only) to
 // stdout once everything listens. Exit codes: 0 after SIGINT/SIGTERM, 1 on a runtime failure
@@ -14,6 +19,8 @@
 #include "r2d/common/log.hpp"
 #include "r2d/sim/config.hpp"
 #include "r2d/sim/control_client.hpp"
+#include "r2d/sim/ptu_control.hpp"
+#include "r2d/sim/ptu_server.hpp"
 #include "r2d/sim/server.hpp"
 
 #include <CLI/CLI.hpp>
@@ -57,6 +64,10 @@ int main(int argc, char** argv) {
     app.add_option("--scan-truth", truth_path, "write one JSON line of ground truth per scan block");
     app.add_option("--log-level", log_level, "trace, debug, info, warn, error, critical, off")
         ->capture_default_str();
+    std::string ptu_pty, ptu_tcp, ptu_truth;
+    app.add_option("--ptu-pty", ptu_pty, "run the PTU-D48E and publish its pty at this symlink path");
+    app.add_option("--ptu-tcp", ptu_tcp, "run the PTU-D48E on TCP HOST:PORT (port 0 picks a free one)");
+    app.add_option("--ptu-truth", ptu_truth, "write the PTU's exact trajectory, one JSON line per [ptu] truth_period_ms");
     std::string ctl_socket;
     std::vector<std::string> ctl_words;
     CLI::App* ctl = app.add_subcommand("ctl", "send one request to a running r2dsim's control socket and print the reply");
@@ -115,22 +126,64 @@ int main(int argc, char** argv) {
         return 2;
     }
 
+    const bool ptu_enabled = config.ptu.enabled || !ptu_pty.empty() || !ptu_tcp.empty();
+    r2d::sim::PtuServerOptions ptu_options;
+    if (ptu_enabled) {
+        if (!config.ptu.seed_given) config.ptu.device.seed = r2d::sim::derived_ptu_seed(config.device.seed);
+        const std::string spec = !ptu_tcp.empty() ? ptu_tcp : (config.ptu.enabled ? config.ptu.tcp : std::string());
+        if (!spec.empty()) {
+            std::string host;
+            std::uint16_t port = 0;
+            if (!parse_host_port(spec, host, port)) {
+                std::cerr << "r2dsim: " << (ptu_tcp.empty() ? "[ptu] tcp" : "--ptu-tcp") << ": expected HOST:PORT, got '"
+                          << spec << "'\n";
+                return 2;
+            }
+            ptu_options.tcp_host = host;
+            ptu_options.tcp_port = port;
+        }
+        if (!ptu_pty.empty()) ptu_options.pty_link = ptu_pty;
+        if (!ptu_truth.empty()) ptu_options.truth_path = ptu_truth;
+        ptu_options.truth_period_ms = config.ptu.truth_period_ms;
+    } else if (!ptu_truth.empty()) {
+        std::cerr << "r2dsim: --ptu-truth needs the PTU (--ptu-pty, --ptu-tcp or [ptu] enabled)\n";
+        return 2;
+    }
+    r2d::sim::PtuServer* ptu_server = nullptr;
+    options.control_hook = [&ptu_server](std::string_view line, std::int64_t) -> std::optional<std::string> {
+        if (!r2d::sim::is_ptu_request(line)) return std::nullopt;
+        if (!ptu_server) return std::string("error: the PTU is not running (--ptu-pty, --ptu-tcp or [ptu] enabled)");
+        return ptu_server->handle_control(line);
+    };
+
     std::signal(SIGPIPE, SIG_IGN);
     try {
         boost::asio::io_context io;
         auto poses = std::make_shared<r2d::sim::StaticPose>(config.sensor_pose);
         r2d::sim::Utm30lxDevice device(config.device, r2d::sim::Scene(config.room, config.boxes), poses);
         r2d::sim::SimServer server(io, device, options);
+        std::optional<r2d::sim::PtuDevice> ptu_device;
+        std::optional<r2d::sim::PtuServer> ptu;
+        if (ptu_enabled) {
+            ptu_device.emplace(config.ptu.device, server.now_ns());
+            ptu.emplace(io, *ptu_device, ptu_options, server.epoch());
+            ptu_server = &*ptu;
+        }
         boost::asio::signal_set signals(io, SIGINT, SIGTERM);
         signals.async_wait([&](const boost::system::error_code& ec, int sig) {
             if (ec) return;
             logger.info("signal " + std::to_string(sig) + ": shutting down");
+            ptu_server = nullptr;
+            if (ptu) ptu->stop();
             server.stop();
             io.stop();
         });
-        std::cout << server.ready_line() << std::endl;
-        logger.info(server.ready_line());
+        const std::string ready = server.ready_line() + (ptu ? ptu->ready_fields() : std::string());
+        std::cout << ready << std::endl;
+        logger.info(ready);
         io.run();
+        ptu_server = nullptr;
+        if (ptu) ptu->stop();
         server.stop();
     } catch (const std::exception& e) {
         std::cerr << "r2dsim: " << e.what() << '\n';

@@ -276,6 +276,72 @@ void read_room(TableReader& r, Room& room) {
     r.number("wall_reflectivity", room.wall_reflectivity, 0.0, 1.0);
 }
 
+void read_ptu_axis(TableReader& r, std::string_view axis, PtuAxisConfig& a) {
+    const std::string x(axis);
+    constexpr std::int64_t kBig = 100'000'000;
+    r.number(x + "_resolution_arcsec", a.eighth_arcsec, 0.001, 3600.0);
+    int mode = static_cast<int>(a.step_mode);
+    r.choice(x + "_step_mode", {"full", "half", "quarter", "eighth", "auto"}, mode);
+    a.step_mode = static_cast<ptu::StepMode>(mode);
+    r.integer(x + "_min", a.min_counts, -kBig, kBig);
+    r.integer(x + "_max", a.max_counts, -kBig, kBig);
+    r.integer(x + "_user_min", a.user_min_counts, -kBig, kBig);
+    r.integer(x + "_user_max", a.user_max_counts, -kBig, kBig);
+    r.integer(x + "_max_speed", a.upper_speed, 1, kBig);
+    r.integer(x + "_min_speed", a.lower_speed, 0, kBig);
+    r.integer(x + "_speed", a.speed, 0, kBig);
+    r.integer(x + "_acceleration", a.acceleration, 1, kBig);
+    r.integer(x + "_base_speed", a.base_speed, 0, kBig);
+    r.integer(x + "_reset_speed", a.reset_speed, 1, kBig);
+}
+
+void read_ptu(TableReader& r, PtuSection& p) {
+    r.boolean("enabled", p.enabled);
+    r.string("tcp", p.tcp);
+    r.number("truth_period_ms", p.truth_period_ms, 1.0, 60000.0);
+    PtuConfig& d = p.device;
+    r.number("baud", d.baud, 50.0, 1'000'000.0);
+    read_ptu_axis(r, "pan", d.pan);
+    read_ptu_axis(r, "tilt", d.tilt);
+    int limits = static_cast<int>(d.limits);
+    r.choice("limits", {"factory", "disabled", "user"}, limits);
+    d.limits = static_cast<ptu::LimitMode>(limits);
+    int wrap = static_cast<int>(d.wrap);
+    r.choice("wrap", {"unbounded", "modulo", "symmetric", "int16"}, wrap);
+    d.wrap = static_cast<PtuWrapMode>(wrap);
+    r.boolean("pce_enforces_pan_limits", d.pce_enforces_pan_limits);
+    r.boolean("po_from_target", d.po_from_target);
+    r.boolean("echo", d.echo);
+    int fb = d.feedback == ptu::Feedback::verbose ? 0 : 1;
+    r.choice("feedback", {"verbose", "terse"}, fb);
+    d.feedback = fb == 0 ? ptu::Feedback::verbose : ptu::Feedback::terse;
+    const auto lines = [&](std::string_view key, std::string& out) {
+        const toml::node* n = r.find(key);
+        if (!n) return;
+        const toml::array* a = n->as_array();
+        if (!a) r.fail(*n, key, "expected an array of strings (one per line)");
+        std::string text;
+        for (const toml::node& e : *a) {
+            if (!e.is_string()) r.fail(e, key, "expected an array of strings (one per line)");
+            for (const char c : e.as_string()->get())
+                if (static_cast<unsigned char>(c) < 0x20 || static_cast<unsigned char>(c) > 0x7E)
+                    r.fail(e, key, "only printable ASCII is allowed");
+            text += e.as_string()->get() + "\r\n";
+        }
+        out = text;
+    };
+    lines("banner", d.banner);
+    lines("power_up_text", d.power_up_text);
+    r.string("version", d.version);
+    r.string("unit_status", d.unit_status);
+    r.string("network_info", d.network_info);
+    r.number("latency_ms", d.latency_ms, 0.0, 10000.0);
+    r.number("latency_jitter_ms", d.latency_jitter_ms, 0.0, 10000.0);
+    r.number("encoder_quantum_counts", d.encoder_quantum_counts, 0.0, 1'000'000.0);
+    if (r.find("seed")) p.seed_given = true;
+    r.integer("seed", d.seed, 0, std::numeric_limits<std::int64_t>::max());
+}
+
 SimConfig read_root(const toml::table& root, std::string_view file) {
     SimConfig cfg;
     TableReader top(root, "", file);
@@ -289,6 +355,7 @@ SimConfig read_root(const toml::table& root, std::string_view file) {
         }
     };
     section("device", [&](TableReader& r) { read_device(r, cfg.device); });
+    section("ptu", [&](TableReader& r) { read_ptu(r, cfg.ptu); });
     section("timing", [&](TableReader& r) { read_timing(r, cfg.device.timing); });
     section("protocol", [&](TableReader& r) { read_protocol(r, cfg.device.protocol); });
     section("range", [&](TableReader& r) { read_range(r, cfg.device.range); });

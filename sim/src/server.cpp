@@ -402,8 +402,10 @@ struct SimServer::Impl {
                     const char ch = conn->buf[i];
                     if (ch == '\n') {
                         if (!conn->discarding) {
+                            std::optional<std::string> hooked;
+                            if (options.control_hook) hooked = options.control_hook(conn->line, now_ns());
                             const std::string reply =
-                                handle_control_request(conn->line, device, now_ns(), context());
+                                hooked ? *hooked : handle_control_request(conn->line, device, now_ns(), context());
                             control_send(conn, reply + "\n");
                             pump();
                         }
@@ -502,6 +504,7 @@ std::uint16_t SimServer::tcp_port() const {
 std::string SimServer::pty_slave_path() const { return impl_->pty_slave; }
 ControlContext SimServer::control_context() const { return impl_->context(); }
 std::int64_t SimServer::now_ns() const { return impl_->now_ns(); }
+std::chrono::steady_clock::time_point SimServer::epoch() const { return impl_->epoch; }
 
 std::string SimServer::ready_line() const {
     std::string line = "ready";

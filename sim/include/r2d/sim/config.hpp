@@ -5,6 +5,7 @@
 #pragma once
 
 #include "r2d/sim/device.hpp"
+#include "r2d/sim/ptu_device.hpp"
 #include "r2d/sim/scene.hpp"
 
 #include <string>
@@ -14,7 +15,20 @@
 
 namespace r2d::sim {
 
+/// The `[ptu]` section: whether r2dsim runs the PTU-D48E, where, and the device itself.
+struct PtuSection {
+    bool enabled = false;                  ///< also enabled by --ptu-tcp / --ptu-pty
+    std::string tcp = "127.0.0.1:4000";    ///< used when enabled by the config
+    double truth_period_ms = 5.0;
+    bool seed_given = false;               ///< false: the PTU seed derives from the top-level seed
+    PtuConfig device;
+};
+
+/// The PTU's seed when `[ptu] seed` is absent: derived from the rig's one seed.
+[[nodiscard]] inline std::uint64_t derived_ptu_seed(std::uint64_t seed) { return seed ^ 0x5054552D44343845ull; }
+
 struct SimConfig {
+    PtuSection ptu;
     DeviceConfig device;
     Room room;
     std::vector<Box> boxes;

@@ -11,6 +11,7 @@
 
 #include <chrono>
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <optional>
 #include <string>
@@ -23,6 +24,9 @@ struct ServerOptions {
     std::uint16_t tcp_port = 10940;           ///< 0 picks a free port
     std::optional<std::string> control_path;  ///< unix stream socket
     std::optional<std::string> truth_path;    ///< ground truth, one JSON line per scan block
+    /// Consulted first for every control request: a value is the reply, nullopt passes the
+    /// request on to handle_control_request (r2dsim routes `ptu ...` requests to the PTU here).
+    std::function<std::optional<std::string>(std::string_view line, std::int64_t now_ns)> control_hook;
 };
 
 /// Runs the device on real time and connects it to its transports. Construction opens every
@@ -45,6 +49,8 @@ public:
     [[nodiscard]] ControlContext control_context() const;
     /// Simulated time now.
     [[nodiscard]] std::int64_t now_ns() const;
+    /// The steady_clock (CLOCK_MONOTONIC) instant of simulated time 0.
+    [[nodiscard]] std::chrono::steady_clock::time_point epoch() const;
 
     struct Impl;
 

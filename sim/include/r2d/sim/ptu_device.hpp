@@ -1,0 +1,253 @@
+// The simulated FLIR PTU-D48E: a deterministic ASCII-protocol state machine with a motion model,
+// no I/O and no clock (the same design as Utm30lxDevice).
+//
+// Simulated time (ns) is an input: receive(bytes, now), poll(now) -> the bytes that have finished
+// crossing the serial line by `now`, next_event_ns() for the next byte or internal event. Every
+// byte takes 10/baud s on the line (8N1), so a reply of n bytes starting at T has its last byte
+// at T + n*10/baud. The motion model is a pure function of time: pan_counts_at(t) etc. are exact
+// (before encoder quantisation), valid for any t the core has advanced to or beyond with no
+// command executed in between. Reference: shared/reference/ptu-d48e.md (§9 is the checklist).
+#pragma once
+
+#include "r2d/ptu/commands.hpp"
+
+#include <cstdint>
+#include <deque>
+#include <optional>
+#include <random>
+#include <string>
+#include <string_view>
+#include <vector>
+
+namespace r2d::sim {
+
+/// How the pan count reads under continuous pan (PCE) (§9.1; real behaviour unverified).
+enum class PtuWrapMode : std::uint8_t {
+    unbounded,  ///< counts without bound
+    modulo,     ///< 0 .. turn-1 (turn = 56000 at 1/8 step)
+    symmetric,  ///< -turn/2 .. turn/2-1
+    int16,      ///< a 16-bit two's-complement counter
+};
+
+/// One axis. Counts, speeds and accelerations are in positions of `step_mode` (the resolution
+/// is `eighth_arcsec` x 8, 4, 2, 1 for full, half, quarter, eighth/auto).
+struct PtuAxisConfig {
+    double eighth_arcsec = 23.142857;  ///< arc-seconds per position at 1/8 step
+    ptu::StepMode step_mode = ptu::StepMode::eighth;
+    std::int64_t min_counts = -27067;  ///< factory limits (PN/PX), enforced under LE
+    std::int64_t max_counts = 27067;
+    std::int64_t user_min_counts = -27067;  ///< PNU/PXU, enforced under LU
+    std::int64_t user_max_counts = 27067;
+    std::int64_t upper_speed = 12000;  ///< PU: the maximum speed
+    std::int64_t lower_speed = 0;      ///< PL
+    std::int64_t speed = 1000;         ///< PS
+    std::int64_t acceleration = 2000;  ///< PA (also the deceleration)
+    std::int64_t base_speed = 0;       ///< PB: jumped to at once from rest, then ramped
+    std::int64_t reset_speed = 4000;   ///< RPS/RTS: speed of the homing move of a reset
+};
+
+struct PtuConfig {
+    PtuAxisConfig pan;
+    PtuAxisConfig tilt{11.571429, ptu::StepMode::eighth, -27999, 9333, -27999, 9333,
+                       12000, 0, 1000, 2000, 0, 4000};
+    double baud = 9600.0;            ///< 10 bits per byte on the line
+    bool echo = true;                ///< factory echo (EE)
+    ptu::Feedback feedback = ptu::Feedback::verbose;  ///< factory feedback (FV)
+    ptu::LimitMode limits = ptu::LimitMode::factory;
+    PtuWrapMode wrap = PtuWrapMode::symmetric;        ///< the pan count under PCE
+    bool pce_enforces_pan_limits = false;             ///< PN/PX still apply under PCE
+    bool po_from_target = false;  ///< PO adds to the target (true) or the actual position (false)
+    double encoder_quantum_counts = 1.0;  ///< PP/TP report round(p / q) * q
+    double latency_ms = 0.0;         ///< from a command's delimiter to its execution
+    double latency_jitter_ms = 0.0;  ///< uniform +- around latency_ms
+    /// Sent on every TCP connect (< 0.6 s at 9600 baud: keep it under ~500 bytes).
+    std::string banner = "FLIR PAN-TILT UNIT PTU-D48E * Teledyne FLIR\r\n"
+                         "Pan-Tilt Controller v3.5.2, (C)2010-2022 Teledyne FLIR\r\n"
+                         "Initializing...\r\n";
+    /// Sent on the pty at power-up and after a re-plug.
+    std::string power_up_text = "FLIR PAN-TILT UNIT PTU-D48E\r\nInitializing...\r\n";
+    std::string version = "Pan-Tilt Controller v3.5.2, (C)2010-2022 Teledyne FLIR, All Rights Reserved";
+    std::string unit_status = "13.2,99,97,104";  ///< O: volts, head, pan motor, tilt motor degF
+    std::string network_info = "IP: 127.0.0.1";  ///< NI
+    std::uint64_t seed = 1;
+};
+
+struct PtuCounters {
+    std::uint64_t commands = 0;        ///< tokens executed (including refused ones)
+    std::uint64_t replies_lost = 0;    ///< responses (echo and reply) never sent
+    std::uint64_t garbage_bytes = 0;   ///< injected bytes, closing CR LF included
+    std::uint64_t stalls = 0;
+    std::uint64_t unplugs = 0;
+    std::uint64_t limit_events = 0;    ///< !P/!T sent on their own (real or spurious)
+    std::uint64_t commands_ignored = 0;///< arrived while stalled or unplugged
+    std::uint64_t input_discarded = 0; ///< oversize tokens
+};
+
+enum class PtuChunkKind : std::uint8_t {
+    data,    ///< bytes to write
+    unplug,  ///< no bytes: close the pty / drop the TCP client, refuse new ones
+    replug,  ///< no bytes: the link is back
+};
+
+/// Which host links a chunk is for: the TCP banner is for TCP only, the power-up text for the
+/// pty only, everything else for both (one unit behind two links, like the UTM's servers).
+enum class PtuLink : std::uint8_t { both, serial, tcp };
+
+struct PtuChunk {
+    PtuChunkKind kind = PtuChunkKind::data;
+    PtuLink link = PtuLink::both;
+    std::int64_t emit_ns = 0;  ///< when the last byte of `bytes` finished on the line
+    std::string bytes;
+};
+
+/// Exact state of one axis at an instant.
+struct PtuAxisSample {
+    double counts = 0.0;          ///< unwrapped, unquantised
+    double velocity_pos_per_s = 0.0;
+};
+
+class PtuDevice {
+public:
+    static constexpr std::size_t kMaxTokenBytes = 64;
+
+    explicit PtuDevice(PtuConfig config, std::int64_t power_up_ns = 0);
+
+    /// Bytes from the host at `now_ns` (non-decreasing).
+    void receive(std::string_view bytes, std::int64_t now_ns);
+    /// Output that has crossed the line by `now_ns`, in order.
+    [[nodiscard]] std::vector<PtuChunk> poll(std::int64_t now_ns);
+    [[nodiscard]] std::optional<std::int64_t> next_event_ns() const;
+    /// A TCP client connected: the banner goes out.
+    void connect(std::int64_t now_ns);
+    /// The pty appeared (power-up or re-plug): the power-up text goes out.
+    void serial_attached(std::int64_t now_ns);
+    /// The host went away: pending input and unsent output are dropped; motion continues.
+    void disconnect(std::int64_t now_ns);
+
+    // Faults.
+    void set_lost_reply_rate(double fraction);
+    void inject_garbage(std::size_t bytes, std::int64_t now_ns);
+    void stall(std::int64_t duration_ms, std::int64_t now_ns);
+    void unplug(std::int64_t duration_ms, std::int64_t now_ns);
+    void limit_event(ptu::Axis axis, std::int64_t now_ns);
+    void clear_faults(std::int64_t now_ns);
+
+    // The motion model, exact, in counts of the axis's current step mode.
+    [[nodiscard]] PtuAxisSample sample(ptu::Axis axis, std::int64_t t_ns) const;
+    [[nodiscard]] double pan_counts_at(std::int64_t t_ns) const { return sample(ptu::Axis::pan, t_ns).counts; }
+    [[nodiscard]] double tilt_counts_at(std::int64_t t_ns) const { return sample(ptu::Axis::tilt, t_ns).counts; }
+    [[nodiscard]] double pan_rad_at(std::int64_t t_ns) const;
+    [[nodiscard]] double tilt_rad_at(std::int64_t t_ns) const;
+    /// Arc-seconds per position now.
+    [[nodiscard]] double resolution_arcsec(ptu::Axis axis) const;
+    /// What PP/TP would report at `t_ns` (quantised, wrapped).
+    [[nodiscard]] std::int64_t reported_position(ptu::Axis axis, std::int64_t t_ns) const;
+
+    [[nodiscard]] const PtuCounters& counters() const noexcept { return counters_; }
+    [[nodiscard]] const PtuConfig& config() const noexcept { return config_; }
+    [[nodiscard]] bool plugged() const noexcept { return !unplugged_; }
+    [[nodiscard]] bool echo_on() const noexcept { return echo_; }
+    [[nodiscard]] ptu::Feedback feedback() const noexcept { return feedback_; }
+    [[nodiscard]] bool continuous_pan() const noexcept { return continuous_; }
+    [[nodiscard]] ptu::ControlMode control_mode() const noexcept { return control_; }
+    [[nodiscard]] double lost_reply_rate() const noexcept { return lost_rate_; }
+
+    /// One phase of a motion: from `t_s` (s after the motion's start) the axis is at `p`,
+    /// moving at `v` with constant acceleration `a`. The last phase has a == 0 and lasts forever.
+    struct Phase {
+        double t_s = 0.0, p = 0.0, v = 0.0, a = 0.0;
+    };
+    struct Motion {
+        std::int64_t t0_ns = 0;
+        std::vector<Phase> phases{Phase{}};
+        [[nodiscard]] PtuAxisSample at(std::int64_t t_ns) const;
+        /// End of the last accelerated phase (t0 when still); nullopt if it keeps moving.
+        [[nodiscard]] std::optional<std::int64_t> end_ns() const;
+    };
+    /// A trapezoidal move from (p0, v0) to `target` at cruise speed `speed`, acceleration
+    /// `accel`, base speed `base` (jumped to from below, and from which the axis stops).
+    [[nodiscard]] static Motion plan_move(std::int64_t t0_ns, double p0, double v0, double target,
+                                          double speed, double accel, double base);
+    /// A ramp at `accel` from v0 to the signed velocity `velocity`, held afterwards.
+    [[nodiscard]] static Motion plan_velocity(std::int64_t t0_ns, double p0, double v0, double velocity,
+                                              double accel);
+
+private:
+    struct AxisState {
+        PtuAxisConfig cfg;
+        std::deque<Motion> history;  ///< motions by start time; back() is the current one
+        std::deque<double> arcsec;   ///< arc-seconds per count of each history entry
+        double target = 0.0;            ///< the position target (PO query), unwrapped counts
+        std::int64_t velocity_cmd = 0;  ///< signed PS in CV mode
+        std::optional<double> slaved_target;  ///< S mode: held until A or I
+        std::optional<std::int64_t> limit_hit_ns;  ///< when the motion crosses a limit
+        std::int64_t limit_hit_bound = 0;
+        char hold_power = 'R', move_power = 'R';
+    };
+    struct Token {
+        std::string text;  ///< as received, without delimiter
+        char delimiter = ' ';
+        std::int64_t exec_ns = 0;
+    };
+
+    void advance(std::int64_t now_ns);
+    void execute(const Token& t, std::int64_t now_ns);
+    /// The response text (without echo / leading LF); empty optional = no response.
+    std::string respond(const Token& t, std::int64_t now_ns, std::int64_t& busy_until_ns);
+    std::string respond_extra(std::string_view upper, std::int64_t now_ns);
+    void send(std::string_view bytes, std::int64_t now_ns, PtuLink link = PtuLink::both);
+    AxisState& axis(ptu::Axis a) { return a == ptu::Axis::pan ? pan_ : tilt_; }
+    const AxisState& axis(ptu::Axis a) const { return a == ptu::Axis::pan ? pan_ : tilt_; }
+    [[nodiscard]] bool limits_apply(ptu::Axis a) const;
+    [[nodiscard]] std::int64_t min_bound(ptu::Axis a) const;
+    [[nodiscard]] std::int64_t max_bound(ptu::Axis a) const;
+    [[nodiscard]] double turn_counts() const;
+    [[nodiscard]] std::int64_t wrap(double counts) const;
+    /// Checks and starts a position move; returns an error text or "".
+    std::string move_to(ptu::Axis a, double target, std::int64_t now_ns);
+    void replan(ptu::Axis a, std::int64_t now_ns);
+    void halt(ptu::Axis a, std::int64_t now_ns);
+    void set_motion(ptu::Axis a, Motion m);
+    void set_step_mode(ptu::Axis a, ptu::StepMode mode, std::int64_t now_ns);
+    std::string set_speed(ptu::Axis a, std::int64_t value, std::int64_t now_ns);
+    [[nodiscard]] std::int64_t motion_end_ns(std::int64_t now_ns) const;
+    std::int64_t reset(ptu::ResetTarget target, std::int64_t now_ns);
+    double uniform01();
+
+    PtuConfig config_;
+    PtuCounters counters_;
+    std::mt19937_64 rng_;
+    double byte_ns_ = 0.0;
+
+    AxisState pan_, tilt_;
+    bool echo_ = true;
+    ptu::Feedback feedback_ = ptu::Feedback::verbose;
+    ptu::LimitMode limits_ = ptu::LimitMode::factory;
+    ptu::ControlMode control_ = ptu::ControlMode::independent;
+    bool continuous_ = false;
+    bool slaved_ = false;
+
+    std::string input_;
+    bool discarding_ = false;
+    std::deque<Token> pending_;       ///< parsed, not yet executed (exec_ns non-decreasing)
+    std::int64_t busy_until_ns_ = 0;  ///< A / reset in progress: later commands wait
+    struct TxByte {
+        char c;
+        std::int64_t done_ns;
+        PtuLink link;
+    };
+    std::deque<TxByte> tx_;
+    double line_free_ns_ = 0.0;       ///< when the last queued byte finishes
+
+    double lost_rate_ = 0.0;
+    std::int64_t stall_until_ns_ = 0;
+    bool unplugged_ = false;
+    std::int64_t replug_ns_ = 0;
+    std::vector<PtuChunk> events_out_;  ///< unplug/replug markers due, in order
+    std::int64_t last_now_ns_ = 0;
+};
+
+/// Name of a wrap mode for configs and docs ("symmetric").
+[[nodiscard]] std::string_view to_string(PtuWrapMode m) noexcept;
+
+}  // namespace r2d::sim

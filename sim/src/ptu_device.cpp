@@ -1,0 +1,875 @@
+#include "r2d/sim/ptu_device.hpp"
+
+#include "r2d/ptu/reply_format.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+namespace r2d::sim {
+
+namespace fmt = ptu::reply;
+using ptu::Axis;
+using ptu::Command;
+
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+constexpr std::int64_t kNever = std::numeric_limits<std::int64_t>::max();
+/// Positions further than this outside a limit count as crossing it (floating-point slack
+/// for a move that ends exactly on the limit).
+constexpr double kLimitSlackCounts = 1e-6;
+/// Motions older than this (before the current one) are forgotten.
+constexpr std::int64_t kHistoryNs = 20'000'000'000;
+
+double step_factor(ptu::StepMode m) {
+    switch (m) {
+        case ptu::StepMode::full: return 8.0;
+        case ptu::StepMode::half: return 4.0;
+        case ptu::StepMode::quarter: return 2.0;
+        case ptu::StepMode::eighth:
+        case ptu::StepMode::automatic: break;
+    }
+    return 1.0;
+}
+
+std::string upper(std::string_view s) {
+    std::string u(s);
+    for (char& c : u)
+        if (c >= 'a' && c <= 'z') c = static_cast<char>(c - 'a' + 'A');
+    return u;
+}
+
+double sgn(double x) { return x > 0 ? 1.0 : (x < 0 ? -1.0 : 0.0); }
+
+std::int64_t to_ns(double s) { return static_cast<std::int64_t>(std::llround(s * 1e9)); }
+
+/// Smallest tau in (0, dur] where p + v tau + a tau^2 / 2 reaches `b` from the inside.
+std::optional<double> first_reach(double p, double v, double a, double dur, double b) {
+    const double c = p - b;
+    std::optional<double> best;
+    const auto consider = [&](double tau) {
+        if (tau > 1e-12 && tau <= dur && (!best || tau < *best)) best = tau;
+    };
+    if (a == 0.0) {
+        if (v != 0.0) consider(-c / v);
+    } else {
+        const double disc = v * v - 2.0 * a * c;
+        if (disc >= 0.0) {
+            const double r = std::sqrt(disc);
+            consider((-v - r) / a);
+            consider((-v + r) / a);
+        }
+    }
+    return best;
+}
+
+}  // namespace
+
+std::string_view to_string(PtuWrapMode m) noexcept {
+    switch (m) {
+        case PtuWrapMode::unbounded: return "unbounded";
+        case PtuWrapMode::modulo: return "modulo";
+        case PtuWrapMode::symmetric: return "symmetric";
+        case PtuWrapMode::int16: return "int16";
+    }
+    return "?";
+}
+
+// ---- motion ---------------------------------------------------------------------------------
+
+PtuAxisSample PtuDevice::Motion::at(std::int64_t t_ns) const {
+    const double dt = std::max(0.0, static_cast<double>(t_ns - t0_ns) * 1e-9);
+    const Phase* ph = &phases.front();
+    for (const Phase& p : phases) {
+        if (p.t_s <= dt) ph = &p;
+        else break;
+    }
+    const double tau = dt - ph->t_s;
+    return {ph->p + ph->v * tau + 0.5 * ph->a * tau * tau, ph->v + ph->a * tau};
+}
+
+std::optional<std::int64_t> PtuDevice::Motion::end_ns() const {
+    if (phases.back().v != 0.0) return std::nullopt;
+    return t0_ns + to_ns(phases.back().t_s);
+}
+
+PtuDevice::Motion PtuDevice::plan_move(std::int64_t t0_ns, double p0, double v0, double target, double speed,
+                                       double accel, double base) {
+    Motion m;
+    m.t0_ns = t0_ns;
+    m.phases.clear();
+    double t = 0.0, p = p0, v = v0;
+    const auto push = [&](double dur, double a) {
+        if (dur <= 0.0) return;
+        m.phases.push_back({t, p, v, a});
+        p += v * dur + 0.5 * a * dur * dur;
+        v += a * dur;
+        t += dur;
+    };
+    const double A = accel > 0.0 ? accel : 1.0;
+    const double V = std::max(speed, 0.0);
+    const double B = std::clamp(base, 0.0, V);
+    double d = target - p;
+    // Moving away from the target, or too fast to stop before it: stop first, then come back.
+    if (v != 0.0 && (v * d < 0.0 || d == 0.0 || v * v / (2.0 * A) > std::abs(d) + 1e-9)) {
+        push(std::abs(v) / A, -sgn(v) * A);
+        v = 0.0;
+        d = target - p;
+    }
+    if (std::abs(d) < 1e-9 || V <= 0.0) {
+        m.phases.push_back({t, V <= 0.0 ? p : target, 0.0, 0.0});
+        return m;
+    }
+    const double s = sgn(d), D = std::abs(d);
+    double u = std::abs(v);
+    if (u < B) {
+        u = B;  // the base speed is reached at once
+        v = s * B;
+    }
+    if (u > V) {
+        const double d1 = (u * u - V * V) / (2.0 * A), d3 = (V * V - B * B) / (2.0 * A);
+        const double d2 = std::max(0.0, D - d1 - d3);
+        push((u - V) / A, -s * A);
+        v = s * V;
+        if (V > 0.0) push(d2 / V, 0.0);
+        push((V - B) / A, -s * A);
+    } else {
+        const double w = std::min(std::sqrt(A * D + 0.5 * (u * u + B * B)), V);
+        const double d1 = (w * w - u * u) / (2.0 * A), d3 = (w * w - B * B) / (2.0 * A);
+        const double d2 = std::max(0.0, D - d1 - d3);
+        push((w - u) / A, s * A);
+        v = s * w;
+        push(d2 / w, 0.0);
+        push((w - B) / A, -s * A);
+    }
+    m.phases.push_back({t, target, 0.0, 0.0});
+    return m;
+}
+
+PtuDevice::Motion PtuDevice::plan_velocity(std::int64_t t0_ns, double p0, double v0, double velocity,
+                                           double accel) {
+    Motion m;
+    m.t0_ns = t0_ns;
+    m.phases.clear();
+    const double A = accel > 0.0 ? accel : 1.0;
+    const double dur = std::abs(velocity - v0) / A;
+    double t = 0.0, p = p0;
+    if (dur > 0.0) {
+        const double a = sgn(velocity - v0) * A;
+        m.phases.push_back({0.0, p0, v0, a});
+        p += v0 * dur + 0.5 * a * dur * dur;
+        t = dur;
+    }
+    m.phases.push_back({t, p, velocity, 0.0});
+    return m;
+}
+
+// ---- construction and I/O -------------------------------------------------------------------
+
+PtuDevice::PtuDevice(PtuConfig config, std::int64_t power_up_ns)
+    : config_(std::move(config)), rng_(config_.seed) {
+    byte_ns_ = 10.0e9 / (config_.baud > 0.0 ? config_.baud : 9600.0);
+    pan_.cfg = config_.pan;
+    tilt_.cfg = config_.tilt;
+    for (AxisState* a : {&pan_, &tilt_}) {
+        Motion still;
+        still.t0_ns = power_up_ns;
+        a->history.push_back(still);
+        a->arcsec.push_back(a->cfg.eighth_arcsec * step_factor(a->cfg.step_mode));
+    }
+    echo_ = config_.echo;
+    feedback_ = config_.feedback;
+    limits_ = config_.limits;
+    line_free_ns_ = static_cast<double>(power_up_ns);
+    last_now_ns_ = power_up_ns;
+}
+
+double PtuDevice::uniform01() { return static_cast<double>(rng_() >> 11) * 0x1.0p-53; }
+
+void PtuDevice::receive(std::string_view bytes, std::int64_t now_ns) {
+    advance(now_ns);
+    if (unplugged_) return;
+    for (const char c : bytes) {
+        if (c == ' ' || c == '\r' || c == '\n') {
+            if (discarding_) {
+                discarding_ = false;
+                ++counters_.input_discarded;
+                continue;
+            }
+            if (input_.empty()) continue;
+            if (now_ns < stall_until_ns_) {
+                ++counters_.commands_ignored;
+                input_.clear();
+                continue;
+            }
+            Token t;
+            t.text = std::move(input_);
+            input_.clear();
+            t.delimiter = c;
+            double latency_ms = config_.latency_ms;
+            if (config_.latency_jitter_ms > 0.0) latency_ms += (2.0 * uniform01() - 1.0) * config_.latency_jitter_ms;
+            t.exec_ns = now_ns + to_ns(std::max(0.0, latency_ms) * 1e-3);
+            if (!pending_.empty()) t.exec_ns = std::max(t.exec_ns, pending_.back().exec_ns);
+            pending_.push_back(std::move(t));
+        } else if (!discarding_) {
+            if (input_.size() >= kMaxTokenBytes) {
+                input_.clear();
+                discarding_ = true;
+            } else {
+                input_ += c;
+            }
+        }
+    }
+    advance(now_ns);
+}
+
+void PtuDevice::send(std::string_view bytes, std::int64_t at_ns, PtuLink link) {
+    if (unplugged_ || bytes.empty()) return;
+    double start = std::max(static_cast<double>(at_ns), line_free_ns_);
+    if (at_ns < stall_until_ns_) start = std::max(start, static_cast<double>(stall_until_ns_));
+    for (const char c : bytes) {
+        start += byte_ns_;
+        tx_.push_back({c, static_cast<std::int64_t>(std::llround(start)), link});
+    }
+    line_free_ns_ = start;
+}
+
+std::vector<PtuChunk> PtuDevice::poll(std::int64_t now_ns) {
+    advance(now_ns);
+    std::vector<PtuChunk> out;
+    const auto take_bytes = [&](std::int64_t until_ns) {
+        PtuChunk c;
+        while (!tx_.empty() && tx_.front().done_ns <= until_ns) {
+            if (!c.bytes.empty() && c.link != tx_.front().link) {
+                out.push_back(std::move(c));
+                c = PtuChunk{};
+            }
+            c.link = tx_.front().link;
+            c.bytes += tx_.front().c;
+            c.emit_ns = tx_.front().done_ns;
+            tx_.pop_front();
+        }
+        if (!c.bytes.empty()) out.push_back(std::move(c));
+    };
+    std::size_t i = 0;
+    for (; i < events_out_.size() && events_out_[i].emit_ns <= now_ns; ++i) {
+        take_bytes(events_out_[i].emit_ns);
+        out.push_back(events_out_[i]);
+    }
+    events_out_.erase(events_out_.begin(), events_out_.begin() + static_cast<std::ptrdiff_t>(i));
+    take_bytes(now_ns);
+    for (AxisState* a : {&pan_, &tilt_}) {
+        while (a->history.size() > 1 && a->history[1].t0_ns < now_ns - kHistoryNs) {
+            a->history.pop_front();
+            a->arcsec.pop_front();
+        }
+    }
+    return out;
+}
+
+std::optional<std::int64_t> PtuDevice::next_event_ns() const {
+    std::int64_t best = kNever;
+    if (!tx_.empty()) best = std::min(best, tx_.front().done_ns);
+    if (!pending_.empty()) best = std::min(best, std::max(pending_.front().exec_ns, busy_until_ns_));
+    for (const AxisState* a : {&pan_, &tilt_})
+        if (a->limit_hit_ns) best = std::min(best, *a->limit_hit_ns);
+    if (unplugged_) best = std::min(best, replug_ns_);
+    if (!events_out_.empty()) best = std::min(best, events_out_.front().emit_ns);
+    if (best == kNever) return std::nullopt;
+    return best;
+}
+
+void PtuDevice::advance(std::int64_t now_ns) {
+    while (true) {
+        std::int64_t best = kNever;
+        int which = -1;
+        if (!pending_.empty()) {
+            best = std::max(pending_.front().exec_ns, busy_until_ns_);
+            which = 0;
+        }
+        for (int k = 0; k < 2; ++k) {
+            const AxisState& a = k == 0 ? pan_ : tilt_;
+            if (a.limit_hit_ns && *a.limit_hit_ns < best) {
+                best = *a.limit_hit_ns;
+                which = 1 + k;
+            }
+        }
+        if (unplugged_ && replug_ns_ < best) {
+            best = replug_ns_;
+            which = 3;
+        }
+        if (which < 0 || best > now_ns) break;
+        if (which == 0) {
+            const Token t = std::move(pending_.front());
+            pending_.pop_front();
+            execute(t, best);
+        } else if (which == 3) {
+            unplugged_ = false;
+            line_free_ns_ = static_cast<double>(best);
+            events_out_.push_back({PtuChunkKind::replug, PtuLink::both, best, {}});
+        } else {
+            const Axis ax = which == 1 ? Axis::pan : Axis::tilt;
+            AxisState& a = axis(ax);
+            Motion still;
+            still.t0_ns = best;
+            still.phases = {Phase{0.0, static_cast<double>(a.limit_hit_bound), 0.0, 0.0}};
+            a.limit_hit_ns.reset();
+            a.target = static_cast<double>(a.limit_hit_bound);
+            a.velocity_cmd = 0;
+            if (a.history.back().t0_ns == best) {
+                a.history.back() = still;
+            } else {
+                a.history.push_back(still);
+                a.arcsec.push_back(a.arcsec.back());
+            }
+            ++counters_.limit_events;
+            send(fmt::limit_event_line(ax), best);
+        }
+    }
+    last_now_ns_ = std::max(last_now_ns_, now_ns);
+}
+
+void PtuDevice::connect(std::int64_t now_ns) {
+    advance(now_ns);
+    send(config_.banner, now_ns, PtuLink::tcp);
+}
+
+void PtuDevice::serial_attached(std::int64_t now_ns) {
+    advance(now_ns);
+    send(config_.power_up_text, now_ns, PtuLink::serial);
+}
+
+void PtuDevice::disconnect(std::int64_t now_ns) {
+    advance(now_ns);
+    input_.clear();
+    discarding_ = false;
+    pending_.clear();
+    tx_.clear();
+    line_free_ns_ = static_cast<double>(now_ns);
+}
+
+// ---- faults ---------------------------------------------------------------------------------
+
+void PtuDevice::set_lost_reply_rate(double fraction) { lost_rate_ = std::clamp(fraction, 0.0, 1.0); }
+
+void PtuDevice::inject_garbage(std::size_t n, std::int64_t now_ns) {
+    advance(now_ns);
+    std::string bytes;
+    bytes.reserve(n + 2);
+    for (std::size_t i = 0; i < n; ++i) {
+        auto b = static_cast<unsigned>(rng_() % 255u);
+        if (b >= '\n') ++b;  // never LF, so the burst is one line
+        bytes += static_cast<char>(b);
+    }
+    bytes += "\r\n";
+    if (!unplugged_) counters_.garbage_bytes += bytes.size();
+    send(bytes, now_ns);
+}
+
+void PtuDevice::stall(std::int64_t duration_ms, std::int64_t now_ns) {
+    advance(now_ns);
+    ++counters_.stalls;
+    stall_until_ns_ = std::max(stall_until_ns_, now_ns + duration_ms * 1'000'000);
+    double s = static_cast<double>(stall_until_ns_);
+    bool moved = false;
+    for (TxByte& b : tx_) {
+        if (b.done_ns <= now_ns) continue;
+        s += byte_ns_;
+        b.done_ns = static_cast<std::int64_t>(std::llround(s));
+        moved = true;
+    }
+    if (moved) line_free_ns_ = s;
+}
+
+void PtuDevice::unplug(std::int64_t duration_ms, std::int64_t now_ns) {
+    advance(now_ns);
+    if (unplugged_) return;
+    ++counters_.unplugs;
+    while (!tx_.empty() && tx_.back().done_ns > now_ns) tx_.pop_back();
+    input_.clear();
+    discarding_ = false;
+    pending_.clear();
+    unplugged_ = true;
+    replug_ns_ = now_ns + std::max<std::int64_t>(duration_ms, 0) * 1'000'000;
+    events_out_.push_back({PtuChunkKind::unplug, PtuLink::both, now_ns, {}});
+}
+
+void PtuDevice::limit_event(Axis ax, std::int64_t now_ns) {
+    advance(now_ns);
+    if (unplugged_) return;
+    ++counters_.limit_events;
+    send(fmt::limit_event_line(ax), now_ns);
+}
+
+void PtuDevice::clear_faults(std::int64_t now_ns) {
+    advance(now_ns);
+    lost_rate_ = 0.0;
+    stall_until_ns_ = std::min(stall_until_ns_, now_ns);
+}
+
+// ---- the motion model -----------------------------------------------------------------------
+
+PtuAxisSample PtuDevice::sample(Axis ax, std::int64_t t_ns) const {
+    const AxisState& a = axis(ax);
+    for (std::size_t i = a.history.size(); i-- > 0;)
+        if (a.history[i].t0_ns <= t_ns) return a.history[i].at(t_ns);
+    return a.history.front().at(t_ns);
+}
+
+double PtuDevice::pan_rad_at(std::int64_t t_ns) const {
+    const AxisState& a = pan_;
+    std::size_t i = a.history.size();
+    while (i-- > 1)
+        if (a.history[i].t0_ns <= t_ns) break;
+    return a.history[i].at(t_ns).counts * a.arcsec[i] * kPi / (180.0 * 3600.0);
+}
+
+double PtuDevice::tilt_rad_at(std::int64_t t_ns) const {
+    const AxisState& a = tilt_;
+    std::size_t i = a.history.size();
+    while (i-- > 1)
+        if (a.history[i].t0_ns <= t_ns) break;
+    return a.history[i].at(t_ns).counts * a.arcsec[i] * kPi / (180.0 * 3600.0);
+}
+
+double PtuDevice::resolution_arcsec(Axis ax) const { return axis(ax).arcsec.back(); }
+
+double PtuDevice::turn_counts() const { return std::round(1296000.0 / resolution_arcsec(Axis::pan)); }
+
+std::int64_t PtuDevice::wrap(double counts) const {
+    const double q = config_.encoder_quantum_counts > 0.0 ? config_.encoder_quantum_counts : 1.0;
+    auto c = static_cast<std::int64_t>(std::llround(std::round(counts / q) * q));
+    if (!continuous_) return c;
+    const auto turn = static_cast<std::int64_t>(turn_counts());
+    switch (config_.wrap) {
+        case PtuWrapMode::unbounded: return c;
+        case PtuWrapMode::modulo: return ((c % turn) + turn) % turn;
+        case PtuWrapMode::symmetric: {
+            std::int64_t m = ((c % turn) + turn) % turn;
+            if (m >= turn / 2) m -= turn;
+            return m;
+        }
+        case PtuWrapMode::int16: return static_cast<std::int16_t>(static_cast<std::uint16_t>(c & 0xFFFF));
+    }
+    return c;
+}
+
+std::int64_t PtuDevice::reported_position(Axis ax, std::int64_t t_ns) const {
+    const double c = sample(ax, t_ns).counts;
+    if (ax == Axis::tilt) {
+        const double q = config_.encoder_quantum_counts > 0.0 ? config_.encoder_quantum_counts : 1.0;
+        return static_cast<std::int64_t>(std::llround(std::round(c / q) * q));
+    }
+    return wrap(c);
+}
+
+bool PtuDevice::limits_apply(Axis ax) const {
+    if (limits_ == ptu::LimitMode::disabled) return false;
+    if (ax == Axis::pan && continuous_ && !config_.pce_enforces_pan_limits) return false;
+    return true;
+}
+std::int64_t PtuDevice::min_bound(Axis ax) const {
+    const AxisState& a = axis(ax);
+    return limits_ == ptu::LimitMode::user ? a.cfg.user_min_counts : a.cfg.min_counts;
+}
+std::int64_t PtuDevice::max_bound(Axis ax) const {
+    const AxisState& a = axis(ax);
+    return limits_ == ptu::LimitMode::user ? a.cfg.user_max_counts : a.cfg.max_counts;
+}
+
+void PtuDevice::set_motion(Axis ax, Motion m) {
+    AxisState& a = axis(ax);
+    if (a.history.back().t0_ns == m.t0_ns) {
+        a.history.back() = std::move(m);
+    } else {
+        a.history.push_back(std::move(m));
+        a.arcsec.push_back(a.arcsec.back());
+    }
+    a.limit_hit_ns.reset();
+    if (!limits_apply(ax)) return;
+    // The first outward crossing of a limit from inside it stops the axis there with !P / !T.
+    const Motion& cur = a.history.back();
+    const double lo = static_cast<double>(min_bound(ax)) - kLimitSlackCounts;
+    const double hi = static_cast<double>(max_bound(ax)) + kLimitSlackCounts;
+    const double p0 = cur.phases.front().p;
+    if (p0 < lo || p0 > hi) return;
+    for (std::size_t i = 0; i < cur.phases.size(); ++i) {
+        const Phase& ph = cur.phases[i];
+        const double dur = i + 1 < cur.phases.size() ? cur.phases[i + 1].t_s - ph.t_s
+                                                      : std::numeric_limits<double>::infinity();
+        const auto up = first_reach(ph.p, ph.v, ph.a, dur, hi);
+        const auto down = first_reach(ph.p, ph.v, ph.a, dur, lo);
+        if (!up && !down) continue;
+        const bool upper_first = up && (!down || *up < *down);
+        a.limit_hit_ns = cur.t0_ns + to_ns(ph.t_s + (upper_first ? *up : *down));
+        a.limit_hit_bound = upper_first ? max_bound(ax) : min_bound(ax);
+        return;
+    }
+}
+
+void PtuDevice::replan(Axis ax, std::int64_t now_ns) {
+    AxisState& a = axis(ax);
+    const PtuAxisSample s = sample(ax, now_ns);
+    const double base = static_cast<double>(std::min(a.cfg.base_speed, a.cfg.speed));
+    set_motion(ax, plan_move(now_ns, s.counts, s.velocity_pos_per_s, a.target, static_cast<double>(a.cfg.speed),
+                             static_cast<double>(a.cfg.acceleration), base));
+}
+
+void PtuDevice::halt(Axis ax, std::int64_t now_ns) {
+    AxisState& a = axis(ax);
+    const PtuAxisSample s = sample(ax, now_ns);
+    Motion m = plan_velocity(now_ns, s.counts, s.velocity_pos_per_s, 0.0, static_cast<double>(a.cfg.acceleration));
+    a.target = m.at(kNever / 2).counts;
+    a.velocity_cmd = 0;
+    a.slaved_target.reset();
+    set_motion(ax, std::move(m));
+}
+
+std::string PtuDevice::move_to(Axis ax, double target, std::int64_t now_ns) {
+    AxisState& a = axis(ax);
+    if (limits_apply(ax)) {
+        if (target > static_cast<double>(max_bound(ax))) return fmt::max_position_error(ax, max_bound(ax));
+        if (target < static_cast<double>(min_bound(ax))) return fmt::min_position_error(ax, min_bound(ax));
+    }
+    if (slaved_) {
+        a.slaved_target = target;
+        return {};
+    }
+    a.target = target;
+    a.velocity_cmd = 0;
+    replan(ax, now_ns);
+    return {};
+}
+
+std::string PtuDevice::set_speed(Axis ax, std::int64_t value, std::int64_t now_ns) {
+    AxisState& a = axis(ax);
+    if (control_ == ptu::ControlMode::velocity) {
+        const std::int64_t mag = value < 0 ? -value : value;
+        if (mag > a.cfg.upper_speed) return fmt::max_speed_error(ax, a.cfg.upper_speed);
+        if (mag != 0 && mag < a.cfg.lower_speed) return fmt::min_speed_error(a.cfg.lower_speed);
+        a.velocity_cmd = value;
+        const PtuAxisSample s = sample(ax, now_ns);
+        set_motion(ax, plan_velocity(now_ns, s.counts, s.velocity_pos_per_s, static_cast<double>(value),
+                                     static_cast<double>(a.cfg.acceleration)));
+        a.target = s.counts;
+        return {};
+    }
+    if (value > a.cfg.upper_speed) return fmt::max_speed_error(ax, a.cfg.upper_speed);
+    if (value < a.cfg.lower_speed) return fmt::min_speed_error(a.cfg.lower_speed);
+    a.cfg.speed = value;
+    // PS applies on the fly: a move in progress continues at the new speed.
+    const Motion& cur = a.history.back();
+    if (!cur.end_ns() || *cur.end_ns() > now_ns) replan(ax, now_ns);
+    return {};
+}
+
+void PtuDevice::set_step_mode(Axis ax, ptu::StepMode mode, std::int64_t now_ns) {
+    AxisState& a = axis(ax);
+    const double k = step_factor(a.cfg.step_mode) / step_factor(mode);
+    const PtuAxisSample s = sample(ax, now_ns);
+    const auto scale = [k](std::int64_t& v) { v = static_cast<std::int64_t>(std::llround(static_cast<double>(v) * k)); };
+    for (std::int64_t* v : {&a.cfg.min_counts, &a.cfg.max_counts, &a.cfg.user_min_counts, &a.cfg.user_max_counts,
+                            &a.cfg.upper_speed, &a.cfg.lower_speed, &a.cfg.speed, &a.cfg.acceleration,
+                            &a.cfg.base_speed, &a.cfg.reset_speed})
+        scale(*v);
+    a.cfg.step_mode = mode;
+    // The axis stops where it is (the manual asks for a reset after a step-mode change).
+    Motion still;
+    still.t0_ns = now_ns;
+    still.phases = {Phase{0.0, s.counts * k, 0.0, 0.0}};
+    a.target = s.counts * k;
+    a.velocity_cmd = 0;
+    a.slaved_target.reset();
+    a.history.push_back(still);
+    a.arcsec.push_back(a.cfg.eighth_arcsec * step_factor(mode));
+    a.limit_hit_ns.reset();
+}
+
+std::int64_t PtuDevice::motion_end_ns(std::int64_t now_ns) const {
+    std::int64_t end = now_ns;
+    for (const AxisState* a : {&pan_, &tilt_}) {
+        std::optional<std::int64_t> e = a->history.back().end_ns();
+        if (a->limit_hit_ns) e = e ? std::min(*e, *a->limit_hit_ns) : *a->limit_hit_ns;
+        if (e) end = std::max(end, *e);
+    }
+    return end;
+}
+
+std::int64_t PtuDevice::reset(ptu::ResetTarget target, std::int64_t now_ns) {
+    std::int64_t end = now_ns;
+    for (const Axis ax : {Axis::tilt, Axis::pan}) {
+        if ((target == ptu::ResetTarget::pan && ax == Axis::tilt) ||
+            (target == ptu::ResetTarget::tilt && ax == Axis::pan))
+            continue;
+        AxisState& a = axis(ax);
+        const PtuAxisSample s = sample(ax, now_ns);
+        double home = 0.0;
+        if (ax == Axis::pan && continuous_ && config_.wrap != PtuWrapMode::unbounded)
+            home = std::round(s.counts / turn_counts()) * turn_counts();
+        a.target = home;
+        a.velocity_cmd = 0;
+        a.slaved_target.reset();
+        set_motion(ax, plan_move(now_ns, s.counts, s.velocity_pos_per_s, home,
+                                 static_cast<double>(std::max<std::int64_t>(a.cfg.reset_speed, 1)),
+                                 static_cast<double>(a.cfg.acceleration), 0.0));
+        if (const auto e = a.history.back().end_ns()) end = std::max(end, *e);
+    }
+    return end;
+}
+
+// ---- commands -------------------------------------------------------------------------------
+
+void PtuDevice::execute(const Token& t, std::int64_t now_ns) {
+    ++counters_.commands;
+    const bool echo_before = echo_;
+    std::int64_t emit_at = now_ns;
+    const std::string response = respond(t, now_ns, emit_at);
+    busy_until_ns_ = std::max(busy_until_ns_, emit_at);
+    if (lost_rate_ > 0.0 && uniform01() < lost_rate_) {
+        ++counters_.replies_lost;
+        return;
+    }
+    if (echo_before) send(t.text + t.delimiter, now_ns);
+    send((t.delimiter == '\r' ? "\n" : "") + response, emit_at);
+}
+
+std::string PtuDevice::respond(const Token& t, std::int64_t now_ns, std::int64_t& emit_at) {
+    const ptu::Request req = ptu::parse_request(t.text);
+    if (req.command == Command::unknown) return respond_extra(upper(t.text), now_ns);
+    const ptu::Feedback fb = feedback_;
+    const Axis ax = ptu::axis_of(req.command).value_or(Axis::pan);
+    AxisState& a = axis(ax);
+    const bool query = !req.argument;
+    const std::int64_t arg = req.argument.value_or(0);
+    const auto result = [](const std::string& error) {
+        return error.empty() ? fmt::ok_line() : fmt::error_line(error);
+    };
+    switch (req.command) {
+        case Command::pp:
+        case Command::tp: {
+            if (query) return fmt::value_line(fmt::position(ax, reported_position(ax, now_ns), fb));
+            double target = static_cast<double>(arg);
+            if (ax == Axis::pan && continuous_ && config_.wrap != PtuWrapMode::unbounded) {
+                if (limits_apply(ax)) {
+                    if (arg > max_bound(ax)) return fmt::error_line(fmt::max_position_error(ax, max_bound(ax)));
+                    if (arg < min_bound(ax)) return fmt::error_line(fmt::min_position_error(ax, min_bound(ax)));
+                }
+                // The count wraps: go the short way to the position that reads `arg`.
+                const double period = config_.wrap == PtuWrapMode::int16 ? 65536.0 : turn_counts();
+                const double cur = sample(ax, now_ns).counts;
+                const double reads = static_cast<double>(wrap(cur)) + (cur - std::round(cur));
+                double delta = std::fmod(static_cast<double>(arg) - reads, period);
+                if (delta >= period / 2) delta -= period;
+                if (delta < -period / 2) delta += period;
+                target = cur + delta;
+                if (slaved_) {
+                    a.slaved_target = target;
+                    return fmt::ok_line();
+                }
+                a.target = target;
+                a.velocity_cmd = 0;
+                replan(ax, now_ns);
+                return fmt::ok_line();
+            }
+            return result(move_to(ax, target, now_ns));
+        }
+        case Command::po:
+        case Command::to: {
+            if (query) {
+                const double tgt = a.slaved_target.value_or(a.target);
+                return fmt::value_line(fmt::target_position(ax, ax == Axis::pan ? wrap(tgt) : std::llround(tgt), fb));
+            }
+            const double from = config_.po_from_target ? a.target : sample(ax, now_ns).counts;
+            return result(move_to(ax, std::round(from) + static_cast<double>(arg), now_ns));
+        }
+        case Command::pr:
+        case Command::tr: return fmt::value_line(fmt::resolution(resolution_arcsec(ax), fb));
+        case Command::ps:
+        case Command::ts:
+            if (query)
+                return fmt::value_line(fmt::desired_speed(
+                    ax, control_ == ptu::ControlMode::velocity ? a.velocity_cmd : a.cfg.speed, fb));
+            return result(set_speed(ax, arg, now_ns));
+        case Command::pd:
+        case Command::td:
+            if (query) {
+                const double v = sample(ax, now_ns).velocity_pos_per_s;
+                return fmt::value_line(fmt::current_speed(
+                    ax, std::llround(control_ == ptu::ControlMode::velocity ? v : std::abs(v)), fb));
+            }
+            return result(set_speed(ax, (control_ == ptu::ControlMode::velocity ? a.velocity_cmd : a.cfg.speed) + arg,
+                                    now_ns));
+        case Command::pa:
+        case Command::ta:
+            if (query) return fmt::value_line(fmt::acceleration(ax, a.cfg.acceleration, fb));
+            if (arg < 1) return fmt::error_line(fmt::illegal_argument());
+            a.cfg.acceleration = arg;  // used from the next move on (not on the fly)
+            return fmt::ok_line();
+        case Command::pb:
+        case Command::tb:
+            if (query) return fmt::value_line(fmt::base_speed(ax, a.cfg.base_speed, fb));
+            if (arg > a.cfg.upper_speed) return fmt::error_line(fmt::max_speed_error(ax, a.cfg.upper_speed));
+            if (arg < 0) return fmt::error_line(fmt::min_speed_error(0));
+            a.cfg.base_speed = arg;
+            return fmt::ok_line();
+        case Command::pu:
+        case Command::tu: {
+            if (query) return fmt::value_line(fmt::upper_speed(ax, a.cfg.upper_speed, fb));
+            const PtuAxisConfig& factory = ax == Axis::pan ? config_.pan : config_.tilt;
+            const auto hw_max = static_cast<std::int64_t>(std::llround(
+                static_cast<double>(factory.upper_speed) * step_factor(factory.step_mode) / step_factor(a.cfg.step_mode)));
+            if (arg > hw_max) return fmt::error_line(fmt::max_speed_error(ax, hw_max));
+            if (arg < a.cfg.lower_speed) return fmt::error_line(fmt::min_speed_error(a.cfg.lower_speed));
+            a.cfg.upper_speed = arg;
+            return fmt::ok_line();
+        }
+        case Command::pl:
+        case Command::tl:
+            if (query) return fmt::value_line(fmt::lower_speed(ax, a.cfg.lower_speed, fb));
+            if (arg < 0) return fmt::error_line(fmt::min_speed_error(0));
+            if (arg > a.cfg.upper_speed) return fmt::error_line(fmt::max_speed_error(ax, a.cfg.upper_speed));
+            a.cfg.lower_speed = arg;
+            return fmt::ok_line();
+        case Command::pn:
+        case Command::tn: return fmt::value_line(fmt::min_position(ax, min_bound(ax), fb));
+        case Command::px:
+        case Command::tx: return fmt::value_line(fmt::max_position(ax, max_bound(ax), fb));
+        case Command::pnu:
+        case Command::tnu:
+            if (query) return fmt::value_line(fmt::min_position(ax, a.cfg.user_min_counts, fb));
+            a.cfg.user_min_counts = arg;
+            return fmt::ok_line();
+        case Command::pxu:
+        case Command::txu:
+            if (query) return fmt::value_line(fmt::max_position(ax, a.cfg.user_max_counts, fb));
+            a.cfg.user_max_counts = arg;
+            return fmt::ok_line();
+        case Command::a:
+            if (slaved_) {
+                for (const Axis x : {Axis::pan, Axis::tilt}) {
+                    AxisState& s = axis(x);
+                    if (!s.slaved_target) continue;
+                    s.target = *s.slaved_target;
+                    s.slaved_target.reset();
+                    s.velocity_cmd = 0;
+                    replan(x, now_ns);
+                }
+            }
+            emit_at = motion_end_ns(now_ns);
+            return fmt::ok_line();
+        case Command::h: halt(Axis::pan, now_ns); halt(Axis::tilt, now_ns); return fmt::ok_line();
+        case Command::hp: halt(Axis::pan, now_ns); return fmt::ok_line();
+        case Command::ht: halt(Axis::tilt, now_ns); return fmt::ok_line();
+        case Command::i:
+            slaved_ = false;
+            for (const Axis x : {Axis::pan, Axis::tilt}) {
+                AxisState& s = axis(x);
+                if (!s.slaved_target) continue;
+                s.target = *s.slaved_target;
+                s.slaved_target.reset();
+                replan(x, now_ns);
+            }
+            return fmt::ok_line();
+        case Command::s: slaved_ = true; return fmt::ok_line();
+        case Command::r: emit_at = reset(ptu::ResetTarget::both, now_ns); return fmt::reset_line(ptu::ResetTarget::both);
+        case Command::rs:
+            emit_at = reset(ptu::ResetTarget::both_at_once, now_ns);
+            return fmt::reset_line(ptu::ResetTarget::both_at_once);
+        case Command::rp: emit_at = reset(ptu::ResetTarget::pan, now_ns); return fmt::reset_line(ptu::ResetTarget::pan);
+        case Command::rt: emit_at = reset(ptu::ResetTarget::tilt, now_ns); return fmt::reset_line(ptu::ResetTarget::tilt);
+        case Command::l: return fmt::value_line(fmt::limit_mode(limits_));
+        case Command::le:
+        case Command::ld:
+        case Command::lu:
+            limits_ = req.command == Command::le   ? ptu::LimitMode::factory
+                      : req.command == Command::ld ? ptu::LimitMode::disabled
+                                                   : ptu::LimitMode::user;
+            for (const Axis x : {Axis::pan, Axis::tilt}) set_motion(x, axis(x).history.back());
+            return fmt::ok_line();
+        case Command::c: return fmt::value_line(fmt::control_mode(control_));
+        case Command::ci:
+        case Command::cv: {
+            const auto mode = req.command == Command::ci ? ptu::ControlMode::independent : ptu::ControlMode::velocity;
+            if (mode != control_) {
+                control_ = mode;
+                halt(Axis::pan, now_ns);
+                halt(Axis::tilt, now_ns);
+            }
+            return fmt::ok_line();
+        }
+        case Command::pc: return fmt::value_line(fmt::continuous_pan(continuous_));
+        case Command::pce:
+        case Command::pcd:
+            continuous_ = req.command == Command::pce;
+            set_motion(Axis::pan, pan_.history.back());
+            return fmt::ok_line();
+        case Command::e: return fmt::value_line(fmt::echo(echo_));
+        case Command::ee: echo_ = true; return fmt::ok_line();
+        case Command::ed: echo_ = false; return fmt::ok_line();
+        case Command::f: return fmt::value_line(fmt::feedback(feedback_));
+        case Command::ft: feedback_ = ptu::Feedback::terse; return fmt::ok_line();
+        case Command::fv: feedback_ = ptu::Feedback::verbose; return fmt::ok_line();
+        case Command::v: return fmt::value_line(config_.version);
+        case Command::o: return fmt::value_line(config_.unit_status);
+        case Command::wp:
+        case Command::wt: return fmt::value_line(fmt::step_mode(ax, a.cfg.step_mode));
+        case Command::wpf: case Command::wtf: set_step_mode(ax, ptu::StepMode::full, now_ns); return fmt::ok_line();
+        case Command::wph: case Command::wth: set_step_mode(ax, ptu::StepMode::half, now_ns); return fmt::ok_line();
+        case Command::wpq: case Command::wtq: set_step_mode(ax, ptu::StepMode::quarter, now_ns); return fmt::ok_line();
+        case Command::wpe: case Command::wte: set_step_mode(ax, ptu::StepMode::eighth, now_ns); return fmt::ok_line();
+        case Command::wpa: case Command::wta: set_step_mode(ax, ptu::StepMode::automatic, now_ns); return fmt::ok_line();
+        case Command::unknown: break;
+    }
+    return fmt::error_line(fmt::illegal_command());
+}
+
+std::string PtuDevice::respond_extra(std::string_view u, std::int64_t now_ns) {
+    (void)now_ns;
+    const auto is = [&](std::string_view s) { return u == s; };
+    if (is("CEC") || is("CED") || is("RD") || is("RE") || is("RQ") || is("DS") || is("DR") || is("DF"))
+        return fmt::ok_line();
+    if (u.size() >= 2 && u.front() == '@' && u[1] == '(') return fmt::ok_line();
+    if (is("NI")) return fmt::value_line(config_.network_info);
+    if (is("VV")) return fmt::value_line("v3.5.2");
+    if (is("VM")) return fmt::value_line("PTU-D48E");
+    if (is("VS")) return fmt::value_line("00000001");
+    if (u.size() >= 2 && (u[0] == 'P' || u[0] == 'T') && (u[1] == 'H' || u[1] == 'M')) {
+        AxisState& a = axis(u[0] == 'P' ? Axis::pan : Axis::tilt);
+        const bool hold = u[1] == 'H';
+        const std::string word = u[0] == 'P' ? "Pan" : "Tilt";
+        if (u.size() == 2) {
+            const char m = hold ? a.hold_power : a.move_power;
+            const char* name = m == 'L' ? "LOW" : m == 'H' ? "HIGH" : m == 'O' ? "OFF" : "REGULAR";
+            return fmt::value_line(word + " in " + name + (hold ? " hold" : " move") + " power mode");
+        }
+        if (u.size() == 3) {
+            const char m = u[2];
+            if (hold && (m == 'L' || m == 'R' || m == 'O')) {
+                a.hold_power = m;
+                return fmt::ok_line();
+            }
+            if (!hold && (m == 'L' || m == 'R' || m == 'H')) {
+                a.move_power = m;
+                return fmt::ok_line();
+            }
+        }
+        return fmt::error_line(fmt::illegal_command());
+    }
+    if (u.size() >= 3 && (u.substr(0, 3) == "RPS" || u.substr(0, 3) == "RTS")) {
+        AxisState& a = axis(u[1] == 'P' ? Axis::pan : Axis::tilt);
+        const std::string_view digits = u.substr(3);
+        if (digits.empty()) return fmt::value_line(std::to_string(a.cfg.reset_speed));
+        std::int64_t v = 0;
+        for (const char c : digits) {
+            if (c < '0' || c > '9' || v > 1'000'000) return fmt::error_line(fmt::illegal_argument());
+            v = v * 10 + (c - '0');
+        }
+        if (v > a.cfg.upper_speed) return fmt::error_line(fmt::max_speed_error(u[1] == 'P' ? Axis::pan : Axis::tilt, a.cfg.upper_speed));
+        a.cfg.reset_speed = v;
+        return fmt::ok_line();
+    }
+    return fmt::error_line(fmt::illegal_command());
+}
+
+}  // namespace r2d::sim

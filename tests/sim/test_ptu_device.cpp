@@ -1,0 +1,394 @@
+// The simulated PTU-D48E core: exact reply bytes, modes, limits, the trapezoidal motion model,
+// continuous pan and velocity mode, line pacing, faults. Reference: ptu-d48e.md §2, §4, §5, §9.
+#include "ptu_test_util.hpp"
+
+#include "r2d/ptu/decoder.hpp"
+
+#include <catch2/catch.hpp>
+
+#include <cmath>
+
+using namespace r2d::sim;
+using namespace r2d::sim::test;
+using r2d::ptu::Axis;
+
+namespace {
+
+/// Echo off, then the requested feedback mode, with the set-up replies discarded.
+PtuHarness quiet(bool terse, PtuConfig cfg = fast_ptu_config()) {
+    PtuHarness h(std::move(cfg));
+    h.send("ED ");
+    h.send(terse ? "FT " : "FV ");
+    return h;
+}
+
+}  // namespace
+
+TEST_CASE("ptu sim: factory defaults are echo on and verbose; delimiters decide the leading LF", "[sim][ptu]") {
+    PtuHarness h;
+    CHECK(h.send("PP ") == "PP * Current Pan position is 0\r\n");
+    CHECK(h.send("pp\r") == "pp\r\n* Current Pan position is 0\r\n");
+    CHECK(h.send("Tp\n") == "Tp\n* Current Tilt position is 0\r\n");
+    CHECK(h.send("E ") == "E * Echoing ON\r\n");
+    CHECK(h.send("F ") == "F * ASCII verbose mode\r\n");
+    CHECK(h.send("ED ") == "ED *\r\n");  // echoed: echo was on when it arrived
+    CHECK(h.send("E ") == "* Echoing OFF\r\n");
+    CHECK(h.send("PP\r") == "\n* Current Pan position is 0\r\n");
+    CHECK(h.send("PP\n") == "* Current Pan position is 0\r\n");
+    CHECK(h.send("FT ") == "*\r\n");
+    CHECK(h.send("F ") == "* ASCII terse mode\r\n");
+    CHECK(h.send("PP ") == "* 0\r\n");
+    CHECK(h.send("EE ") == "*\r\n");
+    CHECK(h.send("PR ") == "PR * 23.142857\r\n");
+}
+
+TEST_CASE("ptu sim: several commands in one write and tokens split across writes", "[sim][ptu]") {
+    PtuHarness h = quiet(true);
+    CHECK(h.send("PR TR  PN ") == "* 23.142857\r\n* 11.571429\r\n* -27067\r\n");
+    CHECK(h.send("T") == "");
+    CHECK(h.send("X") == "");
+    CHECK(h.send(" ") == "* 9333\r\n");
+}
+
+TEST_CASE("ptu sim: exact texts of every query, verbose and terse", "[sim][ptu]") {
+    struct Row {
+        const char* request;
+        const char* verbose;
+        const char* terse;
+    };
+    const Row rows[] = {
+        {"PP", "* Current Pan position is 0", "* 0"},
+        {"TP", "* Current Tilt position is 0", "* 0"},
+        {"PO", "* Target Pan position is 0", "* 0"},
+        {"TO", "* Target Tilt position is 0", "* 0"},
+        {"PR", "* 23.142857 seconds arc per position", "* 23.142857"},
+        {"TR", "* 11.571429 seconds arc per position", "* 11.571429"},
+        {"PS", "* Target Pan speed is 1000 positions/sec", "* 1000"},
+        {"TS", "* Target Tilt speed is 1000 positions/sec", "* 1000"},
+        {"PD", "* Current Pan speed is 0 positions/sec", "* 0"},
+        {"PA", "* Pan acceleration is 2000 positions/sec^2", "* 2000"},
+        {"TA", "* Tilt acceleration is 2000 positions/sec^2", "* 2000"},
+        {"PB", "* Current Pan base speed is 0 positions/sec", "* 0"},
+        {"PU", "* Maximum Pan speed is 12000 positions/sec", "* 12000"},
+        {"TU", "* Maximum Tilt speed is 12000 positions/sec", "* 12000"},
+        {"PL", "* Minimum Pan speed is 0 positions/sec", "* 0"},
+        {"PN", "* Minimum Pan position is -27067", "* -27067"},
+        {"PX", "* Maximum Pan position is 27067", "* 27067"},
+        {"TN", "* Minimum Tilt position is -27999", "* -27999"},
+        {"TX", "* Maximum Tilt position is 9333", "* 9333"},
+        {"PNU", "* Minimum Pan position is -27067", "* -27067"},
+        {"TXU", "* Maximum Tilt position is 9333", "* 9333"},
+        {"L", "* Limit bounds are ENABLED (soft limits enabled)", "* Limit bounds are ENABLED (soft limits enabled)"},
+        {"C", "* Independent speed control mode", "* Independent speed control mode"},
+        {"PC", "* Continuous pan rotation is DISABLED", "* Continuous pan rotation is DISABLED"},
+        {"WP", "* Pan in Eighth step mode", "* Pan in Eighth step mode"},
+        {"O", "* 13.2,99,97,104", "* 13.2,99,97,104"},
+        {"PH", "* Pan in REGULAR hold power mode", "* Pan in REGULAR hold power mode"},
+        {"TM", "* Tilt in REGULAR move power mode", "* Tilt in REGULAR move power mode"},
+        {"NI", "* IP: 127.0.0.1", "* IP: 127.0.0.1"},
+        {"XYZ", "! Illegal Command Entered", "! Illegal Command Entered"},
+    };
+    for (const bool terse : {false, true}) {
+        PtuHarness h = quiet(terse);
+        for (const Row& r : rows) {
+            INFO(r.request << (terse ? " terse" : " verbose"));
+            CHECK(h.send(std::string(r.request) + " ") == std::string(terse ? r.terse : r.verbose) + "\r\n");
+            CHECK(h.send(std::string(r.request) + "\r") == "\n" + std::string(terse ? r.terse : r.verbose) + "\r\n");
+        }
+    }
+}
+
+TEST_CASE("ptu sim: every set command and E-series extra answers *", "[sim][ptu]") {
+    PtuHarness h = quiet(true);
+    for (const char* cmd : {"PS2000", "TS2000", "PA3000", "TA3000", "PB100", "TB100", "PU4000", "TU4000", "PL0",
+                            "PNU-20000", "PXU20000", "TNU-1000", "TXU1000", "LU", "LE", "LD", "CI", "CV", "CI",
+                            "PCE", "PCD", "I", "S", "I", "HP", "HT", "H", "CEC", "PHL", "THR", "PML", "TMH",
+                            "RPS4000", "RTS4000", "RD", "DS", "WPA", "WTA", "WPE", "WTE", "@(9600,0,F)", "FV", "FT"}) {
+        INFO(cmd);
+        CHECK(h.send(std::string(cmd) + " ") == "*\r\n");
+    }
+    CHECK(h.send("PA ") == "* 3000\r\n");
+    CHECK(h.send("PNU ") == "* -20000\r\n");
+    CHECK(h.send("PH ") == "* Pan in LOW hold power mode\r\n");
+    CHECK(h.send("V ").rfind("* Pan-Tilt Controller v3.5.2", 0) == 0);
+    CHECK(h.send("RPS ") == "* 4000\r\n");
+}
+
+TEST_CASE("ptu sim: limits refuse targets with the exact texts and nothing moves", "[sim][ptu][limits]") {
+    PtuHarness h = quiet(false);
+    CHECK(h.send("PP30000 ") == "! Maximum allowable Pan position is 27067\r\n");
+    CHECK(h.send("PP-30000 ") == "! Minimum allowable Pan position is -27067\r\n");
+    CHECK(h.send("TP9334 ") == "! Maximum allowable Tilt position is 9333\r\n");
+    CHECK(h.send("TP-28000 ") == "! Minimum allowable Tilt position is -27999\r\n");
+    CHECK(h.send("PO30000 ") == "! Maximum allowable Pan position is 27067\r\n");
+    h.run(500);
+    CHECK(h.device.pan_counts_at(h.now) == 0.0);
+    CHECK(h.device.tilt_counts_at(h.now) == 0.0);
+    CHECK(h.send("PS12001 ") == "! Pan speed cannot exceed 12000 positions/sec\r\n");
+    CHECK(h.send("PS-1 ") == "! Motor speed cannot be less than 0 pos/sec\r\n");
+    CHECK(h.send("PU12001 ") == "! Pan speed cannot exceed 12000 positions/sec\r\n");
+    CHECK(h.send("PS ") == "* Target Pan speed is 1000 positions/sec\r\n");
+    // User limits with LU, and nothing enforced after LD (L then says DISABLED).
+    CHECK(h.send("PXU1000 LU ") == "*\r\n*\r\n");
+    CHECK(h.send("PX ") == "* Maximum Pan position is 1000\r\n");
+    CHECK(h.send("L ") == "* Limit bounds are USER DEFINED (user limits enabled)\r\n");
+    CHECK(h.send("PP1001 ") == "! Maximum allowable Pan position is 1000\r\n");
+    CHECK(h.send("LD ") == "*\r\n");
+    CHECK(h.send("L ") == "* Limit bounds are DISABLED (hard limits only: use care)\r\n");
+    CHECK(h.send("PP30000 ") == "*\r\n");
+}
+
+TEST_CASE("ptu sim: a trapezoidal move ends at the computed time; PP mid-move is intermediate", "[sim][ptu][motion]") {
+    PtuHarness h = quiet(true);
+    // 5000 counts at 1000 pos/s, 2000 pos/s^2: 0.5 s ramps, end at 5000/1000 + 1000/2000 = 5.5 s.
+    const std::int64_t t0 = h.now;
+    CHECK(h.send("PS1000 PA2000 PP5000 ", 0) == "");
+    h.run(200);  // t0 + 0.2 s: in the ramp, 0.5 * 2000 * 0.2^2 = 40 counts
+    CHECK(h.device.pan_counts_at(t0 + 200 * kPtuMs) == Approx(40.0).margin(1e-6));
+    CHECK(h.send("PP ", 1) == "* 40\r\n");
+    CHECK(h.send("PD ", 1) == "* 402\r\n");  // 2000 * 0.201 s
+    CHECK(h.device.pan_counts_at(t0 + 3000 * kPtuMs) == Approx(250.0 + 2500.0).margin(1e-6));
+    CHECK(h.device.sample(Axis::pan, t0 + 3000 * kPtuMs).velocity_pos_per_s == Approx(1000.0));
+    CHECK(h.device.pan_counts_at(t0 + 5499 * kPtuMs) < 5000.0);
+    CHECK(h.device.pan_counts_at(t0 + 5500 * kPtuMs) == Approx(5000.0).margin(1e-6));
+    CHECK(h.device.sample(Axis::pan, t0 + 5600 * kPtuMs).velocity_pos_per_s == 0.0);
+    CHECK(h.device.pan_rad_at(t0 + 6000 * kPtuMs) == Approx(5000 * 23.142857 / 3600 * M_PI / 180).epsilon(1e-12));
+    // A triangle: 500 counts never reach 1000 pos/s (peak sqrt(2000 * 500) = 1000 exactly at the
+    // limit; 400 counts peak at 894 pos/s and end at 2 * 0.447 s).
+    const std::int64_t t1 = h.now + 6000 * kPtuMs;
+    h.run(6000);
+    CHECK(h.send("TP400 ", 0) == "");
+    const double half_s = std::sqrt(400.0 / 2000.0);
+    CHECK(h.device.sample(Axis::tilt, t1 + static_cast<std::int64_t>(half_s * 1e9)).velocity_pos_per_s ==
+          Approx(2000 * half_s).epsilon(1e-6));
+    CHECK(h.device.tilt_counts_at(t1 + static_cast<std::int64_t>(2 * half_s * 1e9) + 1000) == Approx(400.0).margin(1e-6));
+}
+
+TEST_CASE("ptu sim: A answers when motion ends and holds later commands", "[sim][ptu][motion]") {
+    PtuHarness h = quiet(true);
+    const std::int64_t t0 = h.now;
+    CHECK(h.send("PP2000 TP-1000 A PP ", 10) == "*\r\n*\r\n");
+    // pan: 2000 counts at 1000/2000 -> 2.5 s; tilt: 1000 counts -> 1.5 s.
+    std::string out = h.run(2480);
+    CHECK(out.empty());
+    out = h.run(100);
+    CHECK(out == "*\r\n* 2000\r\n");
+    CHECK(h.now - t0 >= 2500 * kPtuMs);
+    // PO offsets from the current position; in slaved mode targets wait for A.
+    CHECK(h.send("PO500 A ", 1100) == "*\r\n*\r\n");
+    CHECK(h.send("PP ") == "* 2500\r\n");
+    CHECK(h.send("S PP0 PP ", 100) == "*\r\n*\r\n* 2500\r\n");
+    CHECK(h.send("PO ") == "* 0\r\n");
+    CHECK(h.send("A PP ", 3100) == "*\r\n* 0\r\n");
+    CHECK(h.send("I ") == "*\r\n");
+}
+
+TEST_CASE("ptu sim: halt decelerates; reset homes and replies with the limit pieces", "[sim][ptu][motion]") {
+    PtuHarness h = quiet(true);
+    h.send("PP20000 ", 2000);  // cruising at 1000 pos/s
+    const double before = h.device.pan_counts_at(h.now);
+    CHECK(h.send("H ", 1000) == "*\r\n");
+    // From 1000 pos/s at 2000 pos/s^2: 0.5 s and 250 counts.
+    CHECK(h.device.pan_counts_at(h.now) == Approx(before + 250.0).margin(1.5));
+    CHECK(h.device.sample(Axis::pan, h.now).velocity_pos_per_s == 0.0);
+    CHECK(h.send("RS ", 3000) == "!T!T!P!P*\r\n");
+    CHECK(h.device.pan_counts_at(h.now) == 0.0);
+    CHECK(h.send("RT ", 10) == "!T!T*\r\n");
+    CHECK(h.send("RP ", 10) == "!P!P*\r\n");
+}
+
+TEST_CASE("ptu sim: CV makes PS a signed velocity; without PCE the pan stops at its limit with !P",
+          "[sim][ptu][velocity]") {
+    PtuHarness h = quiet(true);
+    CHECK(h.send("CV PS-2000 ", 1500) == "*\r\n*\r\n");
+    CHECK(h.send("C ") == "* Pure velocity speed control mode\r\n");
+    CHECK(h.send("PS ") == "* -2000\r\n");
+    CHECK(h.send("PD ") == "* -2000\r\n");
+    CHECK(h.device.sample(Axis::pan, h.now).velocity_pos_per_s == -2000.0);
+    CHECK(h.send("PS12001 ") == "! Pan speed cannot exceed 12000 positions/sec\r\n");
+    // From -1000 at 0.5 s, -27067 is reached at 0.5 + 26067 / 2000 = 13.53 s.
+    const std::string out = h.run(13000);
+    CHECK(out == "!P\r\n");
+    CHECK(h.device.pan_counts_at(h.now) == -27067.0);
+    CHECK(h.device.counters().limit_events == 1);
+    CHECK(h.send("PP ") == "* -27067\r\n");
+}
+
+TEST_CASE("ptu sim: PCE pans without end and the count wraps as configured", "[sim][ptu][velocity]") {
+    for (const PtuWrapMode mode : {PtuWrapMode::symmetric, PtuWrapMode::modulo, PtuWrapMode::unbounded,
+                                   PtuWrapMode::int16}) {
+        PtuConfig cfg = fast_ptu_config();
+        cfg.wrap = mode;
+        PtuHarness h = quiet(true, cfg);
+        INFO(to_string(mode));
+        CHECK(h.send("PCE CV PA12000 PS12000 ", 0) == "");
+        h.run(6000);  // a 1 s ramp (6000 counts) then 12000 pos/s: 6000 + 5 * 12000 = 66000
+        const double exact = h.device.pan_counts_at(h.now);
+        CHECK(exact == Approx(66000.0).margin(1e-3));
+        const std::string pp = h.send("PP ", 1);
+        const double at = h.device.pan_counts_at(h.now - kPtuMs);  // PP sampled when it executed
+        const auto reads = static_cast<long long>(std::llround(at));
+        long long expected = reads;
+        if (mode == PtuWrapMode::symmetric) expected = ((reads % 56000) + 56000) % 56000 - (((reads % 56000) + 56000) % 56000 >= 28000 ? 56000 : 0);
+        if (mode == PtuWrapMode::modulo) expected = reads % 56000;
+        if (mode == PtuWrapMode::int16) expected = static_cast<std::int16_t>(reads & 0xFFFF);
+        CHECK(pp.find(std::to_string(expected)) != std::string::npos);
+        CHECK(h.send("PC ") .find("ENABLED") != std::string::npos);
+    }
+}
+
+TEST_CASE("ptu sim: PCE with CI targets go the short way when the count wraps", "[sim][ptu]") {
+    PtuHarness h = quiet(true);
+    CHECK(h.send("PCE PS12000 PA12000 PP27000 A ", 4000) == "*\r\n*\r\n*\r\n*\r\n*\r\n");
+    CHECK(h.send("PP-27000 A PP ", 2000) == "*\r\n*\r\n* -27000\r\n");
+    // 2000 counts forward across the wrap, not 54000 back.
+    CHECK(h.device.pan_counts_at(h.now) == Approx(29000.0).margin(1e-6));
+}
+
+TEST_CASE("ptu sim: bytes are paced at the baud rate", "[sim][ptu][baud]") {
+    PtuConfig cfg;  // 9600 baud
+    PtuDevice dev(cfg, 0);
+    dev.receive("PP ", 1000);
+    const std::string reply = "PP * Current Pan position is 0\r\n";  // echo + reply
+    const double byte_ns = 10e9 / 9600;
+    const auto last_ns = 1000 + static_cast<std::int64_t>(std::llround(reply.size() * byte_ns));
+    std::string got;
+    for (auto& c : dev.poll(1000 + static_cast<std::int64_t>(byte_ns) - 1)) got += c.bytes;
+    CHECK(got.empty());
+    for (auto& c : dev.poll(1000 + static_cast<std::int64_t>(std::llround(byte_ns)))) got += c.bytes;
+    CHECK(got == "P");
+    std::vector<PtuChunk> rest = dev.poll(last_ns - 1);
+    for (auto& c : rest) got += c.bytes;
+    CHECK(got.size() == reply.size() - 1);
+    rest = dev.poll(last_ns);
+    REQUIRE(rest.size() == 1);
+    CHECK(rest[0].emit_ns == last_ns);
+    got += rest[0].bytes;
+    CHECK(got == reply);
+    // n bytes take n * 10 / 9600 s: 32 bytes, 33.333 ms.
+    CHECK(static_cast<double>(last_ns - 1000) == Approx(32 * 10 / 9600.0 * 1e9).margin(1));
+    CHECK(dev.next_event_ns() == std::nullopt);
+}
+
+TEST_CASE("ptu sim: latency and encoder quantisation", "[sim][ptu]") {
+    PtuConfig cfg = fast_ptu_config();
+    cfg.latency_ms = 20.0;
+    cfg.encoder_quantum_counts = 8.0;
+    PtuHarness h(cfg);
+    CHECK(h.send("ED FT ", 50) == "ED *\r\n*\r\n");
+    CHECK(h.send("PP ", 19) == "");
+    CHECK(h.run(2) == "* 0\r\n");
+    h.send("PP100 ", 3000);
+    CHECK(h.send("PP ", 25) == "* 104\r\n");  // 100 / 8 = 12.5 -> 13 * 8
+}
+
+TEST_CASE("ptu sim: faults and their counters", "[sim][ptu][faults]") {
+    PtuHarness h = quiet(true);
+    const auto base = h.device.counters().commands;
+    h.device.set_lost_reply_rate(1.0);
+    CHECK(h.send("PP ") == "");
+    CHECK(h.device.counters().replies_lost == 1);
+    h.device.clear_faults(h.now);
+    CHECK(h.send("PP ") == "* 0\r\n");
+    CHECK(h.device.counters().commands == base + 2);
+
+    h.device.inject_garbage(40, h.now);
+    const std::string g = h.run(5);
+    REQUIRE(g.size() == 42);
+    CHECK(g.substr(40) == "\r\n");
+    CHECK(g.substr(0, 40).find('\n') == std::string::npos);
+    CHECK(h.device.counters().garbage_bytes == 42);
+
+    h.device.stall(100, h.now);
+    CHECK(h.send("PP ", 150) == "");
+    CHECK(h.device.counters().stalls == 1);
+    CHECK(h.device.counters().commands_ignored == 1);
+    CHECK(h.send("PP ") == "* 0\r\n");
+
+    h.device.limit_event(Axis::tilt, h.now);
+    CHECK(h.run(1) == "!T\r\n");
+    CHECK(h.device.counters().limit_events == 1);
+
+    h.device.unplug(200, h.now);
+    CHECK_FALSE(h.device.plugged());
+    CHECK(h.send("PP ", 50) == "");
+    auto chunks = h.chunks(0.1);
+    const auto all = h.chunks(200);
+    std::vector<PtuChunkKind> kinds;
+    for (const auto& c : chunks) kinds.push_back(c.kind);
+    for (const auto& c : all) kinds.push_back(c.kind);
+    CHECK(h.device.plugged());
+    CHECK(h.device.counters().unplugs == 1);
+    CHECK(std::count(kinds.begin(), kinds.end(), PtuChunkKind::replug) == 1);
+    CHECK(h.send("PP ") == "* 0\r\n");
+}
+
+TEST_CASE("ptu sim: the unplug marker comes before the re-plug", "[sim][ptu][faults]") {
+    PtuHarness h = quiet(true);
+    h.device.unplug(10, h.now);
+    const auto c = h.chunks(20);
+    REQUIRE(c.size() == 2);
+    CHECK(c[0].kind == PtuChunkKind::unplug);
+    CHECK(c[1].kind == PtuChunkKind::replug);
+    CHECK(c[1].emit_ns - c[0].emit_ns == 10 * kPtuMs);
+}
+
+TEST_CASE("ptu sim: the codec's decoder reads every reply the simulator writes", "[sim][ptu][codec]") {
+    PtuHarness h;  // factory modes: echo on, verbose
+    r2d::ptu::Decoder dec;
+    struct Sink {
+        std::vector<r2d::ptu::Reply> replies;
+        std::vector<r2d::ptu::Event> events;
+        int errors = 0;
+        void on_reply(const r2d::ptu::Reply& r) { replies.push_back(r); }
+        void on_event(const r2d::ptu::Event& e) { events.push_back(e); }
+        void on_error(const r2d::ptu::DecodeError&) { ++errors; }
+    } sink;
+    h.device.connect(h.now);
+    dec.feed_all(h.run(5), sink);
+    CHECK(sink.replies.empty());
+    CHECK(sink.events.size() == 3);
+    CHECK(sink.errors == 0);
+    const std::string cmds = "PP\rPR\rL\rE\rF\rC\rPC\rWP\rO\rPA\rPD\rPU\rPX\rPP99999\rRT\r";
+    dec.expect(cmds);
+    dec.feed_all(h.send(cmds, 20), sink);
+    CHECK(sink.errors == 0);
+    REQUIRE(sink.replies.size() == 15);
+    CHECK(sink.replies[0].position_counts == 0);
+    CHECK(sink.replies[1].resolution_arcsec_per_position == Approx(23.142857));
+    CHECK(sink.replies[2].limit_mode == r2d::ptu::LimitMode::factory);
+    CHECK(sink.replies[3].echo_on == true);
+    CHECK(sink.replies[4].feedback == r2d::ptu::Feedback::verbose);
+    CHECK(sink.replies[5].control_mode == r2d::ptu::ControlMode::independent);
+    CHECK(sink.replies[6].continuous_pan == false);
+    CHECK(sink.replies[7].step_mode == r2d::ptu::StepMode::eighth);
+    CHECK(sink.replies[8].unit_status.has_value());
+    CHECK(sink.replies[9].acceleration_pos_per_s2 == 2000);
+    CHECK(sink.replies[10].speed_pos_per_s == 0);
+    CHECK(sink.replies[11].speed_pos_per_s == 12000);
+    CHECK(sink.replies[12].position_counts == 27067);
+    CHECK(sink.replies[13].error.error == r2d::ptu::DeviceError::max_position);
+    CHECK(sink.replies[13].error.bound == 27067);
+    CHECK(sink.replies[14].limit_hits.size() == 2);
+    for (const auto& r : sink.replies) CHECK(r.echoed);
+}
+
+TEST_CASE("ptu sim: the TCP banner is done within 0.6 s at 9600 baud and is for TCP only", "[sim][ptu][baud]") {
+    PtuDevice dev(PtuConfig{}, 0);
+    dev.connect(0);
+    dev.serial_attached(0);
+    std::string tcp, serial;
+    std::int64_t banner_end_ns = 0;
+    for (auto& c : dev.poll(2'000'000'000)) {
+        if (c.link == PtuLink::tcp) {
+            tcp += c.bytes;
+            banner_end_ns = c.emit_ns;
+        }
+        if (c.link == PtuLink::serial) serial += c.bytes;
+    }
+    CHECK(tcp == PtuConfig{}.banner);
+    CHECK(serial == PtuConfig{}.power_up_text);
+    CHECK(banner_end_ns < 600'000'000);
+    CHECK(tcp.find("PAN-TILT") != std::string::npos);
+    CHECK(tcp.rfind("Initializing...\r\n") == tcp.size() - 17);
+}
