@@ -1,0 +1,1032 @@
+#include "r2d/ptu_d48e/driver.hpp"
+
+#include "r2d/common/log.hpp"
+
+#include <boost/asio/steady_timer.hpp>
+
+#include <cmath>
+#include <deque>
+#include <mutex>
+#include <variant>
+#include <vector>
+
+namespace r2d::ptu_d48e {
+namespace asio = boost::asio;
+using transport::Error;
+using Clock = std::chrono::steady_clock;
+using std::chrono::milliseconds;
+
+namespace {
+constexpr double kPi = 3.14159265358979323846;
+/// Arc-seconds in a turn.
+constexpr double kArcsecPerTurn = 1'296'000.0;
+constexpr auto kDrainTick = milliseconds(25);
+
+std::int64_t to_ns(milliseconds d) { return std::chrono::duration_cast<std::chrono::nanoseconds>(d).count(); }
+
+/// Radians per count from PR. The unit prints the resolution rounded (23.142857 for 162/7);
+/// when a whole number of counts makes one turn, that exact value is used so that the count
+/// wrap at one turn unwraps without a residue.
+double rad_per_count_of(double arcsec) {
+    const double per_turn = kArcsecPerTurn / arcsec;
+    const double whole = std::round(per_turn);
+    if (whole > 0 && std::abs(per_turn - whole) < 1e-3) return 2.0 * kPi / whole;
+    return arcsec / 3600.0 * kPi / 180.0;
+}
+
+std::string strip_delimiter(std::string s) {
+    while (!s.empty() && (s.back() == ' ' || s.back() == '\r' || s.back() == '\n')) s.pop_back();
+    return s;
+}
+}  // namespace
+
+std::string_view to_string(State s) noexcept {
+    switch (s) {
+        case State::absent: return "absent";
+        case State::opening: return "opening";
+        case State::identifying: return "identifying";
+        case State::ready: return "ready";
+        case State::backoff: return "backoff";
+        case State::stopped: return "stopped";
+    }
+    return "?";
+}
+
+std::string_view to_string(CommandErrorKind k) noexcept {
+    switch (k) {
+        case CommandErrorKind::none: return "none";
+        case CommandErrorKind::device: return "device";
+        case CommandErrorKind::timeout: return "timeout";
+        case CommandErrorKind::disconnected: return "disconnected";
+        case CommandErrorKind::bad_reply: return "bad_reply";
+        case CommandErrorKind::invalid: return "invalid";
+        case CommandErrorKind::stopped: return "stopped";
+    }
+    return "?";
+}
+
+std::string CommandResult::describe() const {
+    switch (error) {
+        case CommandErrorKind::none: return command + " ok" + (text.empty() ? "" : ": " + text);
+        case CommandErrorKind::device: return command + " refused by the unit: " + text;
+        case CommandErrorKind::timeout: return command + ": no reply (" + text + ")";
+        case CommandErrorKind::disconnected: return command + ": connection lost (" + text + ")";
+        case CommandErrorKind::bad_reply: return command + ": unusable reply: " + text;
+        case CommandErrorKind::invalid: return command + ": not sent: " + text;
+        case CommandErrorKind::stopped: return command + ": driver stopped";
+    }
+    return command;
+}
+
+std::string validate(const DriverOptions& o) {
+    if (o.query_timeout.count() <= 0 || o.poll_timeout.count() <= 0 || o.await_timeout.count() <= 0 || o.reset_timeout.count() <= 0)
+        return "timeouts must be positive";
+    if (o.banner_quiet.count() < 0 || o.banner_max < o.banner_quiet) return "banner drain: need 0 <= quiet <= max";
+    if (o.poll_period.count() < 0) return "poll period must be >= 0";
+    if (o.max_sample_rtt.count() <= 0) return "max sample RTT must be positive";
+    if (o.backoff_initial.count() <= 0 || o.backoff_max < o.backoff_initial)
+        return "backoff must be positive with max >= initial";
+    if (o.pan_count_modulus < 0) return "pan count modulus must be >= 0";
+    if (o.model.degree < 1 || o.model.degree > 2) return "model degree must be 1 or 2";
+    if (o.model.fit_samples < static_cast<std::size_t>(o.model.degree) + 1) return "model needs degree+1 fit samples";
+    for (const auto& v : {o.pan_speed, o.tilt_speed, o.pan_base_speed, o.tilt_base_speed})
+        if (v && *v < 0) return "speeds must be >= 0";
+    for (const auto& v : {o.pan_acceleration, o.tilt_acceleration})
+        if (v && *v < 1) return "accelerations must be >= 1";
+    return {};
+}
+
+PollStamp poll_stamp(std::int64_t write_done_ns, std::int64_t reply_done_ns, std::size_t request_bytes,
+                     std::size_t reply_bytes, unsigned request_baud, unsigned reply_baud) noexcept {
+    std::int64_t lo = write_done_ns, hi = reply_done_ns;
+    // 8N1: ten bit times per byte.
+    if (request_baud > 0) lo += static_cast<std::int64_t>(request_bytes) * (10'000'000'000LL / request_baud);
+    if (reply_baud > 0) hi -= static_cast<std::int64_t>(reply_bytes) * (10'000'000'000LL / reply_baud);
+    // The link was a little faster than assumed, or the write completion ran late: the bounds
+    // crossed. Their midpoint is still the best estimate; there is no interval left.
+    if (hi < lo) {
+        const std::int64_t mid = lo + (hi - lo) / 2;
+        return {mid, 0};
+    }
+    return {lo + (hi - lo) / 2, (hi - lo) / 2};
+}
+
+struct PtuDriver::Impl : std::enable_shared_from_this<Impl> {
+    enum class Origin : std::uint8_t { user, handshake, poll };
+    enum class Phase : std::uint8_t { idle, opening, drain, handshake, ready, backoff, stopped };
+
+    struct Step {
+        std::function<ptu::Encoded()> build;
+        milliseconds timeout;
+        /// Reads what the reply says (handshake queries).
+        std::function<void(const ptu::Reply&)> on_reply;
+    };
+    struct Cmd {
+        std::vector<Step> steps;
+        std::size_t next = 0;
+        Completion done;
+        /// Runs after the last step succeeded; returns true when it takes over the completion.
+        std::function<bool(const CommandResult&)> finish;
+        Origin origin = Origin::user;
+        std::optional<Axis> poll_axis;
+        bool essential = true;  ///< handshake: a failure ends the attempt
+    };
+    struct InFlight {
+        std::shared_ptr<Cmd> cmd;
+        std::string bytes;
+        std::uint64_t seq = 0;
+        int attempt = 1;
+        std::optional<std::int64_t> write_done_ns;
+        /// A poll reply that arrived before the write completion ran: (reply ns, counts, bytes).
+        std::optional<std::tuple<std::int64_t, std::int64_t, std::size_t>> early;
+    };
+    struct Waiter {
+        Axis axis;
+        std::int64_t target;
+        Completion done;
+        std::string command;
+        Clock::time_point deadline;
+    };
+
+    Impl(asio::io_context& io_, std::unique_ptr<transport::Transport> t, DriverOptions o, StateSink ss, LimitSink ls)
+        : io(io_), tr(std::move(t)), opt(std::move(o)), on_state(std::move(ss)), on_limit(std::move(ls)),
+          drain_timer(io_), deadline_timer(io_), poll_timer(io_), retry_timer(io_), backoff(opt.backoff_initial) {
+        rx.resize(4096);
+        st.device = tr->name();
+        PanModelOptions mo = opt.model;
+        mo.count_modulus = opt.pan_count_modulus;
+        model = PanModel(mo);
+    }
+
+    asio::io_context& io;
+    std::unique_ptr<transport::Transport> tr;
+    DriverOptions opt;
+    StateSink on_state;
+    LimitSink on_limit;
+    r2d::log::Logger log{"ptu"};
+    r2d::log::Throttle throttle{std::chrono::seconds(5)};
+    ptu::Decoder decoder;
+    std::vector<char> rx;
+    asio::steady_timer drain_timer, deadline_timer, poll_timer, retry_timer;
+    std::uint64_t gen = 0;      ///< connection attempt; stale handlers compare it
+    std::uint64_t seq = 0;      ///< command sends
+    Phase phase = Phase::idle;
+    bool running = false;
+    bool had_loss = false;
+    bool ready_once = false;    ///< this connection reached ready
+    Clock::time_point open_time, last_rx_time, ready_time;
+    milliseconds backoff;
+
+    std::deque<std::shared_ptr<Cmd>> handshake_queue, user_queue;
+    std::optional<InFlight> in_flight;
+    std::optional<Waiter> waiter;
+    bool poll_due_pan = false, poll_due_tilt = false;
+    Axis last_poll_axis = Axis::tilt;
+    Clock::time_point next_poll;
+    double pan_rad_per_count = 0.0, tilt_rad_per_count = 0.0;
+    std::optional<std::int32_t> desired_pan_velocity;
+
+    mutable std::mutex mutex;  // guards st and model
+    Status st;
+    PanModel model;
+
+    template <class F>
+    void update(F&& f) {
+        std::lock_guard lock(mutex);
+        f(st);
+    }
+
+    template <class F>
+    void guarded(const char* where, F&& f) noexcept {
+        try {
+            f();
+        } catch (const std::exception& e) {
+            log.error(std::string("internal error in ") + where + ": " + e.what());
+            try { lose(std::string("internal error: ") + e.what()); } catch (...) {}
+        } catch (...) {
+            log.error(std::string("internal error in ") + where);
+            try { lose("internal error"); } catch (...) {}
+        }
+    }
+
+    template <class F, class... A>
+    void call_user(const char* what, const F& f, A&&... a) noexcept {
+        if (!f) return;
+        try {
+            f(std::forward<A>(a)...);
+        } catch (const std::exception& e) {
+            throttle.log(log, r2d::log::Level::error, what, std::string(what) + " callback threw: " + e.what());
+        } catch (...) {
+            throttle.log(log, r2d::log::Level::error, what, std::string(what) + " callback threw");
+        }
+    }
+
+    void set_state(State s, const std::string& reason) {
+        update([&](Status& x) {
+            x.state = s;
+            if (!reason.empty()) x.last_error = reason;
+        });
+        call_user("state", on_state, s, reason);
+    }
+
+    bool connected() const { return phase == Phase::drain || phase == Phase::handshake || phase == Phase::ready; }
+
+    // ---- lifecycle ----------------------------------------------------------------------------
+
+    void start() {
+        if (running) return;
+        if (const std::string e = validate(opt); !e.empty()) {
+            phase = Phase::stopped;
+            set_state(State::stopped, "invalid options: " + e);
+            return;
+        }
+        running = true;
+        backoff = opt.backoff_initial;
+        if (tr->is_open()) tr->close();
+        open_transport();
+    }
+
+    void stop() {
+        if (!running) return;
+        running = false;
+        ++gen;
+        cancel_timers();
+        tr->close();
+        phase = Phase::idle;
+        fail_all(CommandErrorKind::stopped, "stopped by host");
+        set_state(State::absent, "stopped by host");
+    }
+
+    void cancel_timers() {
+        drain_timer.cancel();
+        deadline_timer.cancel();
+        poll_timer.cancel();
+        retry_timer.cancel();
+    }
+
+    void fail_all(CommandErrorKind kind, const std::string& why) {
+        if (in_flight) {
+            auto cmd = in_flight->cmd;
+            const std::string text = strip_delimiter(in_flight->bytes);
+            in_flight.reset();
+            complete(cmd, failure(kind, text, why));
+        }
+        auto q = std::move(user_queue);
+        user_queue.clear();
+        handshake_queue.clear();
+        for (auto& c : q) complete(c, failure(kind, describe_cmd(*c), why));
+        if (waiter) {
+            Waiter w = std::move(*waiter);
+            waiter.reset();
+            call_user("completion", w.done, failure(kind, w.command, why));
+        }
+    }
+
+    static CommandResult failure(CommandErrorKind kind, std::string command, std::string text) {
+        CommandResult r;
+        r.error = kind;
+        r.command = std::move(command);
+        r.text = std::move(text);
+        r.device.error = ptu::DeviceError::none;
+        return r;
+    }
+
+    std::string describe_cmd(const Cmd& c) const {
+        if (c.next < c.steps.size()) {
+            try {
+                auto e = c.steps[c.next].build();
+                if (auto* s = std::get_if<std::string>(&e)) return strip_delimiter(*s);
+            } catch (...) {}
+        }
+        return "command";
+    }
+
+    void open_transport() {
+        ++gen;
+        phase = Phase::opening;
+        set_state(State::opening, {});
+        tr->async_open([self = shared_from_this(), g = gen](const Error& e) {
+            self->guarded("open", [&] { self->on_open(g, e); });
+        });
+    }
+
+    void on_open(std::uint64_t g, const Error& e) {
+        if (g != gen || !running) return;
+        if (e) {
+            update([](Status& x) { ++x.counters.open_failures; });
+            had_loss = true;
+            throttle.log(log, r2d::log::Level::warn, "open", e.message);
+            after_failure(e.message);
+            return;
+        }
+        log.info("opened " + tr->name());
+        decoder.reset();
+        decoder.set_echo_mode(ptu::EchoMode::unknown);
+        ready_once = false;
+        update([](Status& x) {
+            ++x.connection;
+            x.unit_valid = false;
+        });
+        set_state(State::identifying, {});
+        phase = Phase::drain;
+        open_time = last_rx_time = Clock::now();
+        start_read(g);
+        arm_drain(g);
+    }
+
+    void lose(const std::string& reason) {
+        if (!running) return;
+        if (connected()) {
+            update([&](Status& x) {
+                if (ready_once) ++x.counters.connection_losses;
+                else ++x.counters.handshake_failures;
+            });
+        }
+        const std::string text = reason.rfind(tr->name(), 0) == 0 ? reason : tr->name() + ": " + reason;
+        throttle.log(log, r2d::log::Level::warn, "loss", text);
+        ++gen;
+        cancel_timers();
+        tr->close();
+        decoder.reset();
+        had_loss = true;
+        // The command in flight is lost with the connection; queued user commands wait for the
+        // next one. A wait for a tilt target goes on (its own deadline still applies).
+        if (in_flight) {
+            auto cmd = in_flight->cmd;
+            const std::string cmd_text = strip_delimiter(in_flight->bytes);
+            in_flight.reset();
+            if (cmd->origin == Origin::user) complete(cmd, failure(CommandErrorKind::disconnected, cmd_text, reason));
+        }
+        handshake_queue.clear();
+        after_failure(reason);
+    }
+
+    void after_failure(const std::string& reason) {
+        if (!opt.reconnect || !tr->reopenable()) {
+            phase = Phase::stopped;
+            running = false;
+            fail_all(CommandErrorKind::disconnected, reason);
+            set_state(State::stopped, reason);
+            return;
+        }
+        phase = Phase::backoff;
+        set_state(State::backoff, reason);
+        retry_timer.expires_after(backoff);
+        retry_timer.async_wait([self = shared_from_this(), g = gen](const boost::system::error_code& ec) {
+            if (ec || g != self->gen || !self->running) return;
+            self->guarded("retry", [&] { self->open_transport(); });
+        });
+        backoff = std::min(backoff * 2, opt.backoff_max);
+    }
+
+    // ---- banner drain -------------------------------------------------------------------------
+
+    void arm_drain(std::uint64_t g) {
+        drain_timer.expires_after(kDrainTick);
+        drain_timer.async_wait([self = shared_from_this(), g](const boost::system::error_code& ec) {
+            if (ec || g != self->gen || !self->running || self->phase != Phase::drain) return;
+            self->guarded("drain", [&] {
+                const auto now = Clock::now();
+                if (now - self->last_rx_time >= self->opt.banner_quiet || now - self->open_time >= self->opt.banner_max)
+                    self->begin_handshake();
+                else
+                    self->arm_drain(g);
+            });
+        });
+    }
+
+    void begin_handshake() {
+        phase = Phase::handshake;
+        // A banner line cut short must not swallow the first reply.
+        decoder.reset();
+        using namespace ptu;
+        auto q = [this](std::function<Encoded()> b, std::function<void(const Reply&)> on_reply, bool essential) {
+            auto c = std::make_shared<Cmd>();
+            c->steps.push_back({std::move(b), opt.query_timeout, std::move(on_reply)});
+            c->origin = Origin::handshake;
+            c->essential = essential;
+            handshake_queue.push_back(std::move(c));
+        };
+        // Echo may still be on: the decoder strips it, so ED's own reply is read normally.
+        q([] { return encode_echo(false); }, {}, false);
+        q([] { return encode_feedback(Feedback::terse); }, {}, false);
+        q([] { return encode_control_mode(ControlMode::independent); }, {}, false);
+        q([] { return query_version(); }, [this](const Reply& r) { update([&](Status& x) { x.unit.version = r.text; }); }, false);
+        auto res = [this](Axis a) {
+            return [this, a](const Reply& r) {
+                const double arcsec = *r.resolution_arcsec_per_position;
+                if (a == Axis::pan) pan_rad_per_count = rad_per_count_of(arcsec);
+                else tilt_rad_per_count = rad_per_count_of(arcsec);
+                update([&](Status& x) {
+                    (a == Axis::pan ? x.unit.pan_resolution_arcsec : x.unit.tilt_resolution_arcsec) = arcsec;
+                });
+            };
+        };
+        q([] { return query_resolution(Axis::pan); }, res(Axis::pan), true);
+        q([] { return query_resolution(Axis::tilt); }, res(Axis::tilt), true);
+        auto field = [this](std::int64_t UnitInfo::*member, bool speed) {
+            return [this, member, speed](const Reply& r) {
+                const auto v = speed ? r.speed_pos_per_s : r.position_counts;
+                update([&](Status& x) { x.unit.*member = v.value_or(0); });
+            };
+        };
+        q([] { return query_min_position(Axis::pan); }, field(&UnitInfo::pan_min, false), true);
+        q([] { return query_max_position(Axis::pan); }, field(&UnitInfo::pan_max, false), true);
+        q([] { return query_min_position(Axis::tilt); }, field(&UnitInfo::tilt_min, false), true);
+        q([] { return query_max_position(Axis::tilt); }, field(&UnitInfo::tilt_max, false), true);
+        q([] { return query_upper_speed(Axis::pan); }, field(&UnitInfo::pan_speed_max, true), true);
+        q([] { return query_upper_speed(Axis::tilt); }, field(&UnitInfo::tilt_speed_max, true), true);
+        q([] { return query_lower_speed(Axis::pan); }, field(&UnitInfo::pan_speed_min, true), true);
+        q([] { return query_lower_speed(Axis::tilt); }, field(&UnitInfo::tilt_speed_min, true), true);
+        if (opt.pan_acceleration) q([v = *opt.pan_acceleration] { return encode_acceleration(Axis::pan, v); }, {}, false);
+        if (opt.tilt_acceleration) q([v = *opt.tilt_acceleration] { return encode_acceleration(Axis::tilt, v); }, {}, false);
+        if (opt.pan_base_speed) q([v = *opt.pan_base_speed] { return encode_base_speed(Axis::pan, v); }, {}, false);
+        if (opt.tilt_base_speed) q([v = *opt.tilt_base_speed] { return encode_base_speed(Axis::tilt, v); }, {}, false);
+        if (opt.pan_speed) q([v = *opt.pan_speed] { return encode_speed(Axis::pan, v); }, {}, false);
+        if (opt.tilt_speed) q([v = *opt.tilt_speed] { return encode_speed(Axis::tilt, v); }, {}, false);
+        if (opt.continuous_pan || desired_pan_velocity) q([] { return encode_continuous_pan(true); }, {}, false);
+        if (desired_pan_velocity) {
+            // The unit keeps turning through a link loss, but a power cycle would not: re-apply.
+            q([] { return encode_control_mode(ControlMode::velocity); }, {}, false);
+            q([v = *desired_pan_velocity] { return encode_velocity(Axis::pan, v); }, {}, false);
+        }
+        pump();
+    }
+
+    void become_ready() {
+        phase = Phase::ready;
+        ready_once = true;
+        ready_time = Clock::now();
+        update([](Status& x) { x.unit_valid = true; });
+        if (had_loss) {
+            had_loss = false;
+            update([](Status& x) { ++x.counters.reconnects; });
+        }
+        // A new resolution (first connect, or another unit) restarts the model.
+        {
+            std::lock_guard lock(mutex);
+            if (model.options().rad_per_count != pan_rad_per_count) {
+                PanModelOptions mo = opt.model;
+                mo.count_modulus = opt.pan_count_modulus;
+                mo.rad_per_count = pan_rad_per_count;
+                model = PanModel(mo);
+            }
+        }
+        const Status s = snapshot();
+        log.info("ready on " + tr->name() + ": PR " + std::to_string(s.unit.pan_resolution_arcsec) + " TR " +
+                 std::to_string(s.unit.tilt_resolution_arcsec) + " pan " + std::to_string(s.unit.pan_min) + ".." +
+                 std::to_string(s.unit.pan_max) + " tilt " + std::to_string(s.unit.tilt_min) + ".." +
+                 std::to_string(s.unit.tilt_max));
+        set_state(State::ready, {});
+        next_poll = Clock::now();
+        poll_due_pan = opt.poll;
+        arm_poll(gen);
+        pump();
+    }
+
+    Status snapshot() const {
+        std::lock_guard lock(mutex);
+        return st;
+    }
+
+    // ---- polling ------------------------------------------------------------------------------
+
+    bool spinning() const { return desired_pan_velocity && *desired_pan_velocity != 0; }
+
+    void arm_poll(std::uint64_t g) {
+        const auto period = opt.poll_period.count() > 0 ? opt.poll_period : milliseconds(20);
+        next_poll += period;
+        const auto now = Clock::now();
+        if (next_poll < now) next_poll = now + period;
+        poll_timer.expires_at(next_poll);
+        poll_timer.async_wait([self = shared_from_this(), g](const boost::system::error_code& ec) {
+            if (ec || g != self->gen || !self->running || self->phase != Phase::ready) return;
+            self->guarded("poll", [&] {
+                self->on_poll_tick();
+                self->arm_poll(g);
+            });
+        });
+    }
+
+    void on_poll_tick() {
+        if (waiter && Clock::now() >= waiter->deadline) {
+            Waiter w = std::move(*waiter);
+            waiter.reset();
+            call_user("completion", w.done, failure(CommandErrorKind::timeout, w.command, "axis not at its target in time"));
+        }
+        if (opt.poll) poll_due_pan = true;
+        if (opt.poll_tilt || (waiter && waiter->axis == Axis::tilt)) poll_due_tilt = true;
+        if (waiter && waiter->axis == Axis::pan) poll_due_pan = true;
+        pump();
+    }
+
+    // ---- sending ------------------------------------------------------------------------------
+
+    void pump() {
+        if (in_flight || !running) return;
+        if (phase == Phase::handshake) {
+            if (handshake_queue.empty()) {
+                become_ready();
+                return;
+            }
+            send(handshake_queue.front());
+            return;
+        }
+        if (phase != Phase::ready) return;
+        if (!user_queue.empty()) {
+            send(user_queue.front());
+            return;
+        }
+        if (poll_due_pan || poll_due_tilt) {
+            // Alternate when both are due: back-to-back pan polls must not starve tilt.
+            const Axis a = poll_due_pan && (!poll_due_tilt || last_poll_axis == Axis::tilt) ? Axis::pan : Axis::tilt;
+            last_poll_axis = a;
+            (a == Axis::pan ? poll_due_pan : poll_due_tilt) = false;
+            auto c = std::make_shared<Cmd>();
+            c->steps.push_back({[a] { return ptu::query_position(a); }, opt.poll_timeout, {}});
+            c->origin = Origin::poll;
+            c->poll_axis = a;
+            send(c);
+        }
+    }
+
+    void send(const std::shared_ptr<Cmd>& cmd) {
+        ptu::Encoded enc;
+        try {
+            enc = cmd->steps[cmd->next].build();
+        } catch (const std::exception& e) {
+            enc = ptu::EncodeError::bad_enum;
+            log.error(std::string("building a command failed: ") + e.what());
+        }
+        if (auto* err = std::get_if<ptu::EncodeError>(&enc)) {
+            pop_front_of(cmd);
+            complete(cmd, failure(CommandErrorKind::invalid, "command", std::string(ptu::to_string(*err))));
+            pump();
+            return;
+        }
+        InFlight f;
+        f.cmd = cmd;
+        f.bytes = std::get<std::string>(std::move(enc));
+        f.seq = ++seq;
+        in_flight = std::move(f);
+        transmit();
+    }
+
+    void transmit() {
+        InFlight& f = *in_flight;
+        f.write_done_ns.reset();
+        f.early.reset();
+        decoder.expect(f.bytes);
+        const auto timeout = f.cmd->steps[f.cmd->next].timeout;
+        deadline_timer.expires_after(timeout);
+        deadline_timer.async_wait([self = shared_from_this(), g = gen, s = f.seq, a = f.attempt](
+                                      const boost::system::error_code& ec) {
+            if (ec || g != self->gen || !self->running) return;
+            self->guarded("timeout", [&] { self->on_timeout(s, a); });
+        });
+        tr->async_write(f.bytes, [self = shared_from_this(), g = gen, s = f.seq, a = f.attempt](
+                                     const Error& e, std::size_t, std::int64_t host_ns) {
+            if (g != self->gen || !self->running) return;
+            self->guarded("write", [&] { self->on_written(s, a, e, host_ns); });
+        });
+    }
+
+    void on_written(std::uint64_t s, int attempt, const Error& e, std::int64_t host_ns) {
+        if (e) {
+            if (!transport::is_aborted(e.code)) lose(e.message);
+            return;
+        }
+        if (!in_flight || in_flight->seq != s || in_flight->attempt != attempt) {
+            if (pending_sample && pending_sample->seq == s) finish_sample(host_ns);
+            return;
+        }
+        in_flight->write_done_ns = host_ns;
+    }
+
+    void pop_front_of(const std::shared_ptr<Cmd>& cmd) {
+        auto& q = cmd->origin == Origin::handshake ? handshake_queue : user_queue;
+        if (!q.empty() && q.front() == cmd) q.pop_front();
+    }
+
+    void on_timeout(std::uint64_t s, int attempt) {
+        if (!in_flight || in_flight->seq != s || in_flight->attempt != attempt) return;
+        update([](Status& x) { ++x.counters.timeouts; });
+        const std::string text = strip_delimiter(in_flight->bytes);
+        if (attempt == 1) {
+            update([](Status& x) { ++x.counters.retries; });
+            throttle.log(log, r2d::log::Level::warn, "timeout", "no reply to " + text + ", sending it again");
+            decoder.clear_expected();
+            in_flight->attempt = 2;
+            transmit();
+            return;
+        }
+        auto cmd = in_flight->cmd;
+        in_flight.reset();
+        pop_front_of(cmd);
+        if (cmd->origin == Origin::user) complete(cmd, failure(CommandErrorKind::timeout, text, "no reply, twice"));
+        lose("no reply to " + text + " (twice)");
+    }
+
+    // ---- reading ------------------------------------------------------------------------------
+
+    struct Sink {
+        Impl& d;
+        std::int64_t host_ns;
+        void on_reply(const ptu::Reply& r) { d.on_reply(r, host_ns); }
+        void on_event(const ptu::Event& e) { d.on_event(e); }
+        void on_error(const ptu::DecodeError& e) { d.on_decode_error(e); }
+    };
+
+    void start_read(std::uint64_t g) {
+        tr->async_read_some(std::span<char>(rx.data(), rx.size()),
+                            [self = shared_from_this(), g](const Error& e, std::size_t n, std::int64_t t) {
+                                self->guarded("read", [&] { self->on_read(g, e, n, t); });
+                            });
+    }
+
+    void on_read(std::uint64_t g, const Error& e, std::size_t n, std::int64_t host_ns) {
+        if (g != gen || !running) return;
+        if (n > 0) {
+            update([n](Status& x) { x.counters.bytes_received += n; });
+            last_rx_time = Clock::now();
+            std::string_view in(rx.data(), n);
+            while (!in.empty()) {
+                const auto r = decoder.feed(in);
+                in.remove_prefix(r.consumed);
+                Sink sink{*this, host_ns};
+                if (r.outcome == ptu::Decoder::Outcome::reply) sink.on_reply(decoder.reply());
+                else if (r.outcome == ptu::Decoder::Outcome::event) sink.on_event(decoder.event());
+                else if (r.outcome == ptu::Decoder::Outcome::error) sink.on_error(decoder.error());
+                if (g != gen || !running) return;
+                if (r.consumed == 0 && r.outcome == ptu::Decoder::Outcome::need_more) break;
+            }
+        }
+        if (e) {
+            if (transport::is_aborted(e.code)) return;
+            lose(e.code == transport::eof_error() ? "end of stream (device gone)" : e.message);
+            return;
+        }
+        start_read(g);
+    }
+
+    void on_event(const ptu::Event& e) {
+        switch (e.kind) {
+            case ptu::EventKind::pan_limit:
+            case ptu::EventKind::tilt_limit: {
+                const Axis a = e.kind == ptu::EventKind::pan_limit ? Axis::pan : Axis::tilt;
+                update([a](Status& x) { ++(a == Axis::pan ? x.counters.pan_limit_events : x.counters.tilt_limit_events); });
+                throttle.log(log, r2d::log::Level::warn, a == Axis::pan ? "limitP" : "limitT",
+                             std::string(a == Axis::pan ? "pan" : "tilt") +
+                                 " axis hit a limit (!" + (a == Axis::pan ? "P" : "T") +
+                                 "): its position may be lost until a reset");
+                call_user("limit", on_limit, a);
+                return;
+            }
+            case ptu::EventKind::banner:
+                update([](Status& x) { ++x.counters.banner_lines; });
+                log.debug("banner: " + e.text);
+                return;
+            case ptu::EventKind::text:
+                update([](Status& x) { ++x.counters.unsolicited_lines; });
+                throttle.log(log, r2d::log::Level::info, "text", "unsolicited text from the unit: " + e.text);
+                return;
+        }
+    }
+
+    void on_decode_error(const ptu::DecodeError& e) {
+        update([](Status& x) { ++x.counters.decode_errors; });
+        throttle.log(log, r2d::log::Level::warn, "decode",
+                     std::string(ptu::to_string(e.kind)) +
+                         (e.request.text.empty() ? "" : " in the reply to " + e.request.text) + ": " + e.text);
+        // bad_value and mismatched_reply used up the in-flight command's expectation (so does an
+        // oversize reply line): that command got its only reply, unusable.
+        if (in_flight && !e.request.text.empty() && decoder.expected_count() == 0 &&
+            e.request.text == strip_delimiter(in_flight->bytes)) {
+            const std::string text = e.request.text;
+            auto cmd = in_flight->cmd;
+            finish_in_flight();
+            CommandResult r = failure(CommandErrorKind::bad_reply, text, std::string(ptu::to_string(e.kind)) + ": " + e.text);
+            step_failed(cmd, r);
+        }
+    }
+
+    void finish_in_flight() {
+        in_flight.reset();
+        deadline_timer.cancel();
+    }
+
+    struct PendingSample {
+        std::uint64_t seq;
+        std::int64_t reply_ns;
+        std::int64_t counts;
+        std::size_t request_bytes, reply_bytes;
+    };
+    std::optional<PendingSample> pending_sample;
+
+    void on_reply(const ptu::Reply& r, std::int64_t host_ns) {
+        if (!r.solicited || !in_flight) {
+            update([](Status& x) { ++x.counters.unsolicited_lines; });
+            throttle.log(log, r2d::log::Level::info, "unsolicited",
+                         "reply nothing was waiting for: " + std::string(r.kind == ptu::ReplyKind::error ? "! " : "* ") + r.text);
+            return;
+        }
+        InFlight f = std::move(*in_flight);
+        finish_in_flight();
+        auto cmd = f.cmd;
+        CommandResult res;
+        res.command = strip_delimiter(f.bytes);
+        res.text = r.text;
+        res.device = r.error;
+        if (r.kind == ptu::ReplyKind::error) {
+            res.error = CommandErrorKind::device;
+            update([](Status& x) { ++x.counters.device_errors; });
+            throttle.log(log, r2d::log::Level::warn, "device:" + res.command, res.describe());
+            step_failed(cmd, res);
+            return;
+        }
+        if (r.request.is_query() && r.kind != ptu::ReplyKind::value) {
+            res.error = CommandErrorKind::bad_reply;
+            res.text = "a bare '*' where a value was expected";
+            update([](Status& x) { ++x.counters.decode_errors; });
+            step_failed(cmd, res);
+            return;
+        }
+        update([](Status& x) { ++x.counters.commands_ok; });
+        if (r.position_counts) res.value = r.position_counts;
+        else if (r.speed_pos_per_s) res.value = r.speed_pos_per_s;
+        else if (r.acceleration_pos_per_s2) res.value = r.acceleration_pos_per_s2;
+
+        // Positions: the latest readings, the waiter, and the model's samples.
+        if (r.position_counts && (r.request.command == ptu::Command::pp || r.request.command == ptu::Command::tp)) {
+            const Axis a = r.request.command == ptu::Command::pp ? Axis::pan : Axis::tilt;
+            const std::size_t reply_bytes = (r.text.empty() ? 3 : r.text.size() + 4) + (r.echoed ? f.bytes.size() : 0);
+            on_position(a, *r.position_counts, f, host_ns, reply_bytes);
+        }
+        const auto& step = cmd->steps[cmd->next];
+        if (step.on_reply) step.on_reply(r);
+        step_succeeded(cmd, res);
+    }
+
+    void on_position(Axis a, std::int64_t counts, const InFlight& f, std::int64_t reply_ns, std::size_t reply_bytes) {
+        if (f.cmd->origin == Origin::poll) update([](Status& x) { ++x.counters.polls; });
+        if (a == Axis::tilt) {
+            update([&](Status& x) {
+                x.positions.tilt_counts = counts;
+                x.positions.tilt_host_ns = reply_ns;
+            });
+        }
+        if (waiter && waiter->axis == a && counts == waiter->target) {
+            Waiter w = std::move(*waiter);
+            waiter.reset();
+            CommandResult ok;
+            ok.command = w.command;
+            ok.value = counts;
+            ok.device.error = ptu::DeviceError::none;
+            call_user("completion", w.done, ok);
+        }
+        if (a == Axis::tilt) return;
+        if (f.attempt > 1) {
+            // After a timeout the reply may belong to the first attempt: its instant is unknown.
+            update([](Status& x) { ++x.counters.samples_rejected; });
+            return;
+        }
+        pending_sample = PendingSample{f.seq, reply_ns, counts, f.bytes.size(), reply_bytes};
+        if (f.write_done_ns) finish_sample(*f.write_done_ns);
+        // else: the write completion has not run yet; it finishes the sample.
+    }
+
+    void finish_sample(std::int64_t write_done_ns) {
+        const PendingSample p = *pending_sample;
+        pending_sample.reset();
+        const std::int64_t rtt = p.reply_ns - write_done_ns;
+        const PollStamp stamp = poll_stamp(write_done_ns, p.reply_ns, p.request_bytes, p.reply_bytes,
+                                           opt.request_paced ? opt.link_baud : 0, opt.link_baud);
+        std::lock_guard lock(mutex);
+        st.positions.pan_counts = p.counts;
+        st.positions.pan_host_ns = stamp.host_ns;
+        if (rtt < 0 || rtt > to_ns(opt.max_sample_rtt)) {
+            ++st.counters.samples_rejected;
+            return;
+        }
+        const auto added = model.add({stamp.host_ns, p.counts, stamp.halfwidth_ns});
+        if (added == PanModel::AddResult::rejected) {
+            ++st.counters.samples_rejected;
+            return;
+        }
+        if (added == PanModel::AddResult::restarted) ++st.counters.model_restarts;
+        ++st.counters.samples_used;
+    }
+
+    void step_succeeded(const std::shared_ptr<Cmd>& cmd, const CommandResult& res) {
+        if (++cmd->next < cmd->steps.size()) {
+            pump();
+            return;
+        }
+        pop_front_of(cmd);
+        if (cmd->origin == Origin::poll && opt.poll_period.count() == 0 && opt.poll) poll_due_pan = true;
+        bool taken = false;
+        if (cmd->finish) {
+            try {
+                taken = cmd->finish(res);
+            } catch (...) {
+                taken = false;
+            }
+        }
+        if (!taken) complete(cmd, res);
+        pump();
+    }
+
+    void step_failed(const std::shared_ptr<Cmd>& cmd, const CommandResult& res) {
+        pop_front_of(cmd);
+        if (cmd->origin == Origin::handshake) {
+            if (cmd->essential) {
+                lose("handshake: " + res.describe());
+                return;
+            }
+            log.warn("handshake: " + res.describe() + " (continuing)");
+            update([&](Status& x) { x.last_error = res.describe(); });
+        }
+        complete(cmd, res);
+        pump();
+    }
+
+    void complete(const std::shared_ptr<Cmd>& cmd, const CommandResult& res) {
+        if (cmd->origin == Origin::user) call_user("completion", cmd->done, res);
+    }
+
+    // ---- commands -----------------------------------------------------------------------------
+
+    void enqueue(std::shared_ptr<Cmd> c) {
+        if (phase == Phase::stopped) {
+            complete(c, failure(CommandErrorKind::stopped, describe_cmd(*c), "driver stopped"));
+            return;
+        }
+        user_queue.push_back(std::move(c));
+        pump();
+    }
+
+    std::shared_ptr<Cmd> make(std::vector<Step> steps, Completion done) {
+        auto c = std::make_shared<Cmd>();
+        c->steps = std::move(steps);
+        c->done = std::move(done);
+        return c;
+    }
+
+    std::optional<std::int32_t> counts_of(Axis a, double degrees) const {
+        const double rpc = a == Axis::pan ? pan_rad_per_count : tilt_rad_per_count;
+        if (!(rpc > 0.0)) return std::nullopt;
+        const double c = std::round(degrees * kPi / 180.0 / rpc);
+        if (!(std::abs(c) < 2e9)) return std::nullopt;
+        return static_cast<std::int32_t>(c);
+    }
+
+    void move_to(Axis axis, std::function<std::optional<std::int32_t>()> target, bool await, Completion done) {
+        auto c = std::make_shared<Cmd>();
+        auto target_counts = std::make_shared<std::int32_t>(0);
+        c->steps.push_back({[axis, target, target_counts]() -> ptu::Encoded {
+                                const auto t = target();
+                                if (!t) return ptu::EncodeError::bad_enum;
+                                *target_counts = *t;
+                                return ptu::encode_position(axis, *t);
+                            },
+                            opt.query_timeout, {}});
+        c->done = std::move(done);
+        if (await) {
+            c->finish = [this, c_weak = std::weak_ptr<Cmd>(c), axis, target_counts](const CommandResult& r) {
+                auto self_cmd = c_weak.lock();
+                if (!self_cmd) return false;
+                if (spinning()) {
+                    // A would block the link, and never answer while pan turns: wait by polling.
+                    if (waiter) {
+                        Waiter old = std::move(*waiter);
+                        waiter.reset();
+                        call_user("completion", old.done, failure(CommandErrorKind::invalid, old.command, "superseded by " + r.command));
+                    }
+                    waiter = Waiter{axis, *target_counts, self_cmd->done, r.command, Clock::now() + opt.await_timeout};
+                    (axis == Axis::pan ? poll_due_pan : poll_due_tilt) = true;
+                    return true;
+                }
+                auto a = make({{[] { return ptu::encode_await(); }, opt.await_timeout, {}}}, self_cmd->done);
+                user_queue.push_front(a);
+                return true;
+            };
+        }
+        enqueue(std::move(c));
+    }
+};
+
+PtuDriver::PtuDriver(asio::io_context& io, std::unique_ptr<transport::Transport> transport, DriverOptions options,
+                     StateSink on_state, LimitSink on_limit)
+    : impl_(std::make_shared<Impl>(io, std::move(transport), std::move(options), std::move(on_state),
+                                   std::move(on_limit))) {}
+
+PtuDriver::~PtuDriver() {
+    impl_->guarded("destructor", [&] { impl_->stop(); });
+    impl_->on_state = nullptr;
+    impl_->on_limit = nullptr;
+}
+
+void PtuDriver::start() {
+    impl_->guarded("start", [&] { impl_->start(); });
+}
+void PtuDriver::stop() {
+    impl_->guarded("stop", [&] { impl_->stop(); });
+}
+
+Status PtuDriver::status() const { return impl_->snapshot(); }
+
+std::optional<PanEstimate> PtuDriver::pan_at(std::int64_t host_ns) const {
+    std::lock_guard lock(impl_->mutex);
+    return impl_->model.at(host_ns);
+}
+
+transport::Transport& PtuDriver::transport() noexcept { return *impl_->tr; }
+
+void PtuDriver::move_to(Axis axis, std::int32_t counts, bool await, Completion done) {
+    impl_->guarded("move_to", [&] {
+        impl_->move_to(axis, [counts]() -> std::optional<std::int32_t> { return counts; }, await, std::move(done));
+    });
+}
+
+void PtuDriver::move_to_deg(Axis axis, double degrees, bool await, Completion done) {
+    impl_->guarded("move_to_deg", [&] {
+        auto* d = impl_.get();
+        impl_->move_to(axis, [d, axis, degrees] { return d->counts_of(axis, degrees); }, await, std::move(done));
+    });
+}
+
+void PtuDriver::set_speed(Axis axis, std::int32_t v, Completion done) {
+    impl_->guarded("set_speed", [&] {
+        impl_->enqueue(impl_->make({{[axis, v] { return ptu::encode_speed(axis, v); }, impl_->opt.query_timeout, {}}},
+                                   std::move(done)));
+    });
+}
+
+void PtuDriver::set_acceleration(Axis axis, std::int32_t v, Completion done) {
+    impl_->guarded("set_acceleration", [&] {
+        impl_->enqueue(impl_->make(
+            {{[axis, v] { return ptu::encode_acceleration(axis, v); }, impl_->opt.query_timeout, {}}}, std::move(done)));
+    });
+}
+
+void PtuDriver::pan_continuous(double deg_per_s, Completion done) {
+    impl_->guarded("pan_continuous", [&] {
+        auto* d = impl_.get();
+        const auto t = d->opt.query_timeout;
+        auto velocity = std::make_shared<std::int32_t>(0);
+        auto c = d->make({{[] { return ptu::encode_continuous_pan(true); }, t, {}},
+                          {[] { return ptu::encode_control_mode(ptu::ControlMode::velocity); }, t, {}},
+                          {[d, deg_per_s, velocity]() -> ptu::Encoded {
+                               const auto v = d->counts_of(Axis::pan, deg_per_s);
+                               if (!v) return ptu::EncodeError::bad_enum;
+                               *velocity = *v;
+                               return ptu::encode_velocity(Axis::pan, *v);
+                           },
+                           t, {}}},
+                         std::move(done));
+        c->finish = [d, velocity](const CommandResult&) {
+            d->desired_pan_velocity = *velocity;
+            d->update([&](Status& x) { x.pan_velocity = *velocity; });
+            return false;
+        };
+        d->enqueue(std::move(c));
+    });
+}
+
+void PtuDriver::halt(Completion done) {
+    impl_->guarded("halt", [&] {
+        auto* d = impl_.get();
+        const auto t = d->opt.query_timeout;
+        auto c = d->make({{[] { return ptu::encode_halt(); }, t, {}},
+                          {[] { return ptu::encode_control_mode(ptu::ControlMode::independent); }, t, {}}},
+                         std::move(done));
+        // Forget the velocity at once: a reconnect before H goes out must not restart the spin.
+        d->desired_pan_velocity.reset();
+        d->update([](Status& x) { x.pan_velocity.reset(); });
+        d->enqueue(std::move(c));
+    });
+}
+
+void PtuDriver::reset(ptu::ResetTarget target, Completion done) {
+    impl_->guarded("reset", [&] {
+        impl_->enqueue(impl_->make({{[target] { return ptu::encode_reset(target); }, impl_->opt.reset_timeout, {}}},
+                                   std::move(done)));
+    });
+}
+
+void PtuDriver::raw(const std::string& request, milliseconds timeout, Completion done) {
+    impl_->guarded("raw", [&] {
+        std::string bytes = request;
+        while (!bytes.empty() && (bytes.back() == ' ' || bytes.back() == '\r' || bytes.back() == '\n')) bytes.pop_back();
+        const bool valid = !bytes.empty() && bytes.find_first_of(" \r\n") == std::string::npos;
+        bytes += ' ';
+        impl_->enqueue(impl_->make({{[bytes, valid]() -> ptu::Encoded {
+                                         if (!valid) return ptu::EncodeError::bad_mnemonic;
+                                         return bytes;
+                                     },
+                                     timeout, {}}},
+                                   std::move(done)));
+    });
+}
+
+}  // namespace r2d::ptu_d48e

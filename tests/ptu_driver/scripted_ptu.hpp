@@ -1,0 +1,230 @@
+// A scripted PTU-D48E peer for the driver's unit tests: a Transport that answers each request
+// token with the reference's texts (shared/reference/ptu-d48e.md §2.5/§2.6), with the factory
+// defaults a driver must change (echo on, verbose), and with faults the test scripts: lost
+// replies, device errors, unsolicited text, limit events, unplugging, refused opens.
+// Host times are deterministic: a write completes at monotonic_now_ns(), its reply is stamped
+// `reply_latency_ns` later, and the unit "reads" its position `read_delay_ns` after the write.
+#pragma once
+
+#include "r2d/ptu/commands.hpp"
+#include "r2d/transport/transport.hpp"
+
+#include <boost/asio/error.hpp>
+#include <boost/asio/io_context.hpp>
+#include <boost/asio/post.hpp>
+
+#include <cctype>
+#include <cmath>
+#include <deque>
+#include <functional>
+#include <map>
+#include <memory>
+#include <string>
+#include <vector>
+
+namespace r2d::test {
+
+class ScriptedPtu final : public transport::Transport {
+public:
+    struct Shared {
+        // Device state.
+        bool echo = true;
+        bool verbose = true;
+        std::string banner = "FLIR Pan-Tilt Unit PAN-TILT controller\r\n* Firmware v3.5.2\r\nInitializing...\r\n";
+        std::int64_t pan_min = -27067, pan_max = 27067, tilt_min = -27999, tilt_max = 9333;
+        /// Pan counts at a host time; default: still at 0.
+        std::function<std::int64_t(std::int64_t host_ns)> pan_counts = [](std::int64_t) { return 0; };
+        std::int64_t tilt_counts = 0;
+        std::int64_t tilt_target = 0;
+        int tilt_polls_to_arrive = 3;  ///< TP queries until the tilt reaches a new target
+        // Faults and overrides.
+        std::map<std::string, int> drop_replies;         ///< token -> replies to lose
+        std::map<std::string, std::string> errors;        ///< token -> `! text`
+        std::map<std::string, std::string> overrides;     ///< token -> raw reply bytes
+        std::string after_next_reply;                     ///< bytes sent right after the next reply
+        int refuse_opens = 0;
+        // Timing.
+        std::int64_t reply_latency_ns = 12'000'000;
+        std::int64_t read_delay_ns = 4'000'000;
+        // What happened.
+        std::vector<std::string> received;  ///< tokens in order, as sent (no delimiter)
+        int opens = 0;
+        std::vector<std::int64_t> write_ns;  ///< completion time of each write
+    };
+
+    ScriptedPtu(boost::asio::io_context& io, std::shared_ptr<Shared> s) : io_(io), s_(std::move(s)) {}
+    ~ScriptedPtu() override { close(); }
+
+    [[nodiscard]] const std::string& name() const noexcept override { return name_; }
+    void async_open(OpenHandler h) override {
+        boost::asio::post(io_, [this, h = std::move(h)] {
+            if (s_->refuse_opens > 0) {
+                --s_->refuse_opens;
+                h(transport::make_error(name_, "open", std::make_error_code(std::errc::connection_refused)));
+                return;
+            }
+            open_ = true;
+            ++s_->opens;
+            s_->echo = true;  // a new connection of this peer starts from the factory defaults
+            s_->verbose = true;
+            if (!s_->banner.empty()) push(s_->banner, transport::monotonic_now_ns());
+            h(transport::Error{});
+        });
+    }
+    void async_read_some(std::span<char> buf, IoHandler h) override {
+        buf_ = buf;
+        reader_ = std::move(h);
+        deliver();
+    }
+    void async_write(std::string bytes, IoHandler h) override {
+        const std::int64_t now = transport::monotonic_now_ns();
+        s_->write_ns.push_back(now);
+        const std::size_t n = bytes.size();
+        boost::asio::post(io_, [h = std::move(h), n, now, open = open_, this] {
+            if (!open) h(transport::make_error(name_, "write", std::make_error_code(std::errc::bad_file_descriptor)), 0, now);
+            else h(transport::Error{}, n, now);
+        });
+        if (!open_) return;
+        pending_ += bytes;
+        std::size_t start = 0;
+        for (std::size_t i = 0; i < pending_.size(); ++i) {
+            const char c = pending_[i];
+            if (c != ' ' && c != '\r' && c != '\n') continue;
+            if (i > start) answer(pending_.substr(start, i - start), pending_.substr(start, i + 1 - start), now);
+            start = i + 1;
+        }
+        pending_.erase(0, start);
+    }
+    void close() noexcept override {
+        if (!open_) return;
+        open_ = false;
+        chunks_.clear();
+        if (reader_) {
+            auto h = std::move(reader_);
+            reader_ = nullptr;
+            boost::asio::post(io_, [h = std::move(h), this] {
+                h(transport::make_error(name_, "read", boost::system::error_code(boost::asio::error::operation_aborted)), 0,
+                  transport::monotonic_now_ns());
+            });
+        }
+    }
+    [[nodiscard]] bool is_open() const noexcept override { return open_; }
+
+    /// The device goes away: the pending read ends with end of stream.
+    void unplug() {
+        if (!open_) return;
+        open_ = false;
+        chunks_.clear();
+        if (reader_) {
+            auto h = std::move(reader_);
+            reader_ = nullptr;
+            boost::asio::post(io_, [h = std::move(h), this] { h(transport::make_error(name_, "read", transport::eof_error()), 0, transport::monotonic_now_ns()); });
+        }
+    }
+    /// Bytes the unit sends on its own (limit events, text).
+    void inject(const std::string& bytes) { push(bytes, transport::monotonic_now_ns()); }
+
+private:
+    static std::string upper(std::string t) {
+        for (auto& c : t) c = static_cast<char>(std::toupper(static_cast<unsigned char>(c)));
+        return t;
+    }
+
+    std::string body(const std::string& tok, std::int64_t write_ns) {
+        using namespace r2d::ptu;
+        const Request req = parse_request(tok);
+        const bool v = s_->verbose;
+        auto val = [&](const std::string& words, std::int64_t x, const std::string& unit = {}) {
+            return v ? "* " + words + " " + std::to_string(x) + unit + "\r\n" : "* " + std::to_string(x) + "\r\n";
+        };
+        switch (req.command) {
+            case Command::ed: s_->echo = false; return "*\r\n";
+            case Command::ee: s_->echo = true; return "*\r\n";
+            case Command::ft: s_->verbose = false; return "*\r\n";
+            case Command::fv: s_->verbose = true; return "*\r\n";
+            case Command::pr: return v ? "* 23.142857 seconds arc per position\r\n" : "* 23.142857\r\n";
+            case Command::tr: return v ? "* 11.571429 seconds arc per position\r\n" : "* 11.571429\r\n";
+            case Command::pn: return val("Minimum Pan position is", s_->pan_min);
+            case Command::px: return val("Maximum Pan position is", s_->pan_max);
+            case Command::tn: return val("Minimum Tilt position is", s_->tilt_min);
+            case Command::tx: return val("Maximum Tilt position is", s_->tilt_max);
+            case Command::pu: return val("Maximum Pan speed is", 12000, " positions/sec");
+            case Command::tu: return val("Maximum Tilt speed is", 12000, " positions/sec");
+            case Command::pl: return val("Minimum Pan speed is", 0, " positions/sec");
+            case Command::tl: return val("Minimum Tilt speed is", 0, " positions/sec");
+            case Command::v: return "* Pan-Tilt Controller v3.5.2, (C)2010-2022 Teledyne FLIR\r\n";
+            case Command::pp:
+                if (req.argument) {
+                    if (*req.argument > s_->pan_max) return "! Maximum allowable Pan position is " + std::to_string(s_->pan_max) + "\r\n";
+                    return "*\r\n";
+                }
+                return val("Current Pan position is", s_->pan_counts(write_ns + s_->read_delay_ns));
+            case Command::tp:
+                if (req.argument) {
+                    if (*req.argument > s_->tilt_max) return "! Maximum allowable Tilt position is " + std::to_string(s_->tilt_max) + "\r\n";
+                    if (*req.argument < s_->tilt_min) return "! Minimum allowable Tilt position is " + std::to_string(s_->tilt_min) + "\r\n";
+                    s_->tilt_target = *req.argument;
+                    polls_left_ = s_->tilt_polls_to_arrive;
+                    return "*\r\n";
+                }
+                if (s_->tilt_counts != s_->tilt_target && --polls_left_ <= 0) s_->tilt_counts = s_->tilt_target;
+                return val("Current Tilt position is", s_->tilt_counts);
+            case Command::a:
+                s_->tilt_counts = s_->tilt_target;
+                return "*\r\n";
+            case Command::unknown: return "! Illegal Command Entered\r\n";
+            default: return "*\r\n";
+        }
+    }
+
+    void answer(const std::string& tok, const std::string& with_delim, std::int64_t write_ns) {
+        const std::string key = upper(tok);
+        s_->received.push_back(tok);
+        std::string out = s_->echo ? with_delim : std::string{};
+        std::string reply;
+        if (auto it = s_->overrides.find(key); it != s_->overrides.end()) reply = it->second;
+        else if (auto e = s_->errors.find(key); e != s_->errors.end()) reply = "! " + e->second + "\r\n";
+        else reply = body(tok, write_ns);
+        if (auto d = s_->drop_replies.find(key); d != s_->drop_replies.end() && d->second > 0) {
+            --d->second;
+            return;  // lost: not even the echo
+        }
+        out += reply;
+        out += s_->after_next_reply;
+        s_->after_next_reply.clear();
+        push(out, write_ns + s_->reply_latency_ns);
+    }
+
+    void push(const std::string& bytes, std::int64_t host_ns) {
+        chunks_.push_back({bytes, host_ns});
+        deliver();
+    }
+
+    void deliver() {
+        if (!reader_ || chunks_.empty() || !open_) return;
+        auto h = std::move(reader_);
+        reader_ = nullptr;
+        Chunk c = std::move(chunks_.front());
+        chunks_.pop_front();
+        const std::size_t n = std::min(c.bytes.size(), buf_.size());
+        std::copy_n(c.bytes.data(), n, buf_.data());
+        if (n < c.bytes.size()) chunks_.push_front({c.bytes.substr(n), c.host_ns});
+        boost::asio::post(io_, [h = std::move(h), n, t = c.host_ns] { h(transport::Error{}, n, t); });
+    }
+
+    struct Chunk {
+        std::string bytes;
+        std::int64_t host_ns;
+    };
+    boost::asio::io_context& io_;
+    std::shared_ptr<Shared> s_;
+    std::string name_ = "scripted ptu";
+    bool open_ = false;
+    std::string pending_;
+    std::deque<Chunk> chunks_;
+    std::span<char> buf_;
+    IoHandler reader_;
+    int polls_left_ = 0;
+};
+
+}  // namespace r2d::test

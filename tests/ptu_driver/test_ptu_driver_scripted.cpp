@@ -1,0 +1,398 @@
+// The PTU driver against a scripted peer: handshake from the factory defaults (echo on,
+// verbose) after a banner, limits read from the unit, polling stamps, retry once then
+// reconnect, typed `!` errors, limit events, unsolicited text, tilt moves with await.
+#include "scripted_ptu.hpp"
+
+#include "r2d/common/log.hpp"
+#include "r2d/ptu_d48e/driver.hpp"
+
+#include <boost/asio/io_context.hpp>
+#include <catch2/catch.hpp>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <functional>
+#include <memory>
+
+using namespace r2d;
+using namespace r2d::ptu_d48e;
+using r2d::test::ScriptedPtu;
+using namespace std::chrono_literals;
+
+namespace {
+
+class Harness {
+public:
+    explicit Harness(DriverOptions o = fast_options(), std::shared_ptr<ScriptedPtu::Shared> s = std::make_shared<ScriptedPtu::Shared>())
+        : shared(std::move(s)) {
+        auto t = std::make_unique<ScriptedPtu>(io, shared);
+        peer = t.get();
+        driver = std::make_unique<PtuDriver>(io, std::move(t), o,
+                                             [this](State st, const std::string&) { states.push_back(st); },
+                                             [this](Axis a) { limits.push_back(a); });
+    }
+    ~Harness() {
+        driver.reset();
+        io.restart();
+        io.poll();
+    }
+    static DriverOptions fast_options() {
+        DriverOptions o;
+        o.banner_quiet = 50ms;
+        o.banner_max = 500ms;
+        o.query_timeout = 200ms;
+        o.poll_timeout = 200ms;
+        o.poll_period = 20ms;
+        o.backoff_initial = 50ms;
+        o.backoff_max = 200ms;
+        o.max_sample_rtt = 100ms;
+        return o;
+    }
+    bool run_until(const std::function<bool()>& done, std::chrono::milliseconds limit = 10s) {
+        const auto end = std::chrono::steady_clock::now() + limit;
+        while (std::chrono::steady_clock::now() < end) {
+            io.restart();
+            io.run_for(5ms);
+            if (done()) return true;
+        }
+        return done();
+    }
+    bool start_ready() {
+        driver->start();
+        return run_until([&] { return driver->status().state == State::ready; });
+    }
+    std::size_t count_received(const std::string& tok) const {
+        return static_cast<std::size_t>(std::count(shared->received.begin(), shared->received.end(), tok));
+    }
+
+    boost::asio::io_context io;
+    std::shared_ptr<ScriptedPtu::Shared> shared;
+    ScriptedPtu* peer = nullptr;
+    std::unique_ptr<PtuDriver> driver;
+    std::vector<State> states;
+    std::vector<Axis> limits;
+};
+
+constexpr double kPi = 3.14159265358979323846;
+
+}  // namespace
+
+TEST_CASE("handshake: banner drained, echo and verbose turned off, everything read from the unit", "[ptu_driver]") {
+    log::Capture capture;
+    auto shared = std::make_shared<ScriptedPtu::Shared>();
+    shared->pan_min = -12345;
+    shared->tilt_max = 4321;
+    Harness h(Harness::fast_options(), shared);
+    REQUIRE(h.start_ready());
+    const Status s = h.driver->status();
+    CHECK(s.unit_valid);
+    CHECK(s.unit.pan_resolution_arcsec == Approx(23.142857));
+    CHECK(s.unit.tilt_resolution_arcsec == Approx(11.571429));
+    CHECK(s.unit.pan_min == -12345);  // never hard-coded
+    CHECK(s.unit.pan_max == 27067);
+    CHECK(s.unit.tilt_min == -27999);
+    CHECK(s.unit.tilt_max == 4321);
+    CHECK(s.unit.pan_speed_max == 12000);
+    CHECK(s.unit.version.find("Pan-Tilt Controller") != std::string::npos);
+    CHECK(s.counters.banner_lines >= 2);
+    CHECK(s.counters.decode_errors == 0);
+    CHECK_FALSE(h.shared->echo);
+    CHECK_FALSE(h.shared->verbose);
+    // The first three commands, in this order.
+    REQUIRE(h.shared->received.size() >= 3);
+    CHECK(h.shared->received[0] == "ED");
+    CHECK(h.shared->received[1] == "FT");
+    CHECK(h.shared->received[2] == "CI");
+    CHECK(h.count_received("PCE") == 1);
+    CHECK(h.states.front() == State::opening);
+}
+
+TEST_CASE("handshake with a verbose unit that keeps echoing still reads every value", "[ptu_driver]") {
+    log::Capture capture;
+    auto shared = std::make_shared<ScriptedPtu::Shared>();
+    // A unit that ignores ED and FT: echo and verbose stay on.
+    shared->overrides["ED"] = "*\r\n";
+    shared->overrides["FT"] = "*\r\n";
+    Harness h(Harness::fast_options(), shared);
+    REQUIRE(h.start_ready());
+    CHECK(h.shared->echo);
+    CHECK(h.shared->verbose);
+    const Status s = h.driver->status();
+    CHECK(s.unit.pan_max == 27067);
+    CHECK(s.unit.tilt_min == -27999);
+    CHECK(h.run_until([&] { return h.driver->status().positions.pan_counts.has_value(); }));
+}
+
+TEST_CASE("configured speeds and accelerations are sent after the queries", "[ptu_driver]") {
+    log::Capture capture;
+    DriverOptions o = Harness::fast_options();
+    o.pan_speed = 4000;
+    o.tilt_speed = 1500;
+    o.pan_acceleration = 3000;
+    o.tilt_acceleration = 2500;
+    Harness h(o);
+    REQUIRE(h.start_ready());
+    CHECK(h.count_received("PS4000") == 1);
+    CHECK(h.count_received("TS1500") == 1);
+    CHECK(h.count_received("PA3000") == 1);
+    CHECK(h.count_received("TA2500") == 1);
+}
+
+TEST_CASE("polling: each reply stamped at the midpoint of its interval, wire times removed", "[ptu_driver]") {
+    log::Capture capture;
+    auto shared = std::make_shared<ScriptedPtu::Shared>();
+    Harness h(Harness::fast_options(), shared);
+    REQUIRE(h.start_ready());
+    REQUIRE(h.run_until([&] { return h.driver->status().counters.polls >= 5; }));
+    const Status s = h.driver->status();
+    REQUIRE(s.positions.pan_counts);
+    CHECK(*s.positions.pan_counts == 0);
+    // The latest pan poll: its write time is in the peer's log; the reply is stamped 12 ms later.
+    // Terse reply "* 0\r\n" is 5 bytes, request "PP " 3.
+    bool matched = false;
+    const auto expect_for = [&](std::int64_t w) {
+        return poll_stamp(w, w + shared->reply_latency_ns, 3, 5, 9600, 9600).host_ns;
+    };
+    for (const auto w : shared->write_ns) matched = matched || (expect_for(w) == s.positions.pan_host_ns);
+    CHECK(matched);
+    CHECK(s.counters.samples_used >= 5);
+}
+
+TEST_CASE("the model follows a scripted constant-speed pan through the driver", "[ptu_driver]") {
+    log::Capture capture;
+    auto shared = std::make_shared<ScriptedPtu::Shared>();
+    const std::int64_t t0 = transport::monotonic_now_ns();
+    const double rate_counts_per_s = -20.0 * 3600.0 / (162.0 / 7.0);  // -20 deg/s
+    shared->pan_counts = [t0, rate_counts_per_s](std::int64_t t) {
+        const double c = std::floor(20000.0 + rate_counts_per_s * static_cast<double>(t - t0) * 1e-9 + 0.5);
+        double m = std::fmod(c + 28000.0, 56000.0);
+        if (m < 0) m += 56000.0;
+        return static_cast<std::int64_t>(m) - 28000;
+    };
+    // The unit reads its position exactly at the stamp the driver will compute.
+    shared->reply_latency_ns = 20'000'000;
+    const std::int64_t lo = 3 * 1'041'666, hi = 20'000'000 - 9 * 1'041'666;
+    shared->read_delay_ns = lo + (hi - lo) / 2;  // "* 19876\r\n": 9 bytes while the count keeps 5 digits
+    Harness h(Harness::fast_options(), shared);
+    REQUIRE(h.start_ready());
+    REQUIRE(h.run_until([&] { return h.driver->status().counters.samples_used >= 20; }));
+    const std::int64_t newest = h.driver->status().positions.pan_host_ns;
+    const auto e = h.driver->pan_at(newest - 50'000'000);
+    REQUIRE(e);
+    const double truth_counts = 20000.0 + rate_counts_per_s * static_cast<double>(newest - 50'000'000 - t0) * 1e-9;
+    const double truth_rad = truth_counts * 2 * kPi / 56000.0;
+    INFO("error " << wrap_pi(e->angle_rad - truth_rad) * 180 / kPi << " deg, sigma " << e->sigma_rad * 180 / kPi
+                  << " rate " << e->rate_rad_per_s * 180 / kPi << " samples " << e->samples_used << " rejected " << h.driver->status().counters.samples_rejected);
+    CHECK(std::abs(wrap_pi(e->angle_rad - truth_rad)) * 180 / kPi < 0.005);
+    CHECK(e->rate_rad_per_s * 180 / kPi == Approx(-20.0).epsilon(0.01));
+}
+
+TEST_CASE("a lost reply is retried once, two in a row reconnect", "[ptu_driver]") {
+    log::Capture capture;
+    auto shared = std::make_shared<ScriptedPtu::Shared>();
+    SECTION("one lost reply: retried, no reconnect") {
+        shared->drop_replies["PR"] = 1;
+        Harness h(Harness::fast_options(), shared);
+        REQUIRE(h.start_ready());
+        const Status s = h.driver->status();
+        CHECK(s.counters.timeouts == 1);
+        CHECK(s.counters.retries == 1);
+        CHECK(s.counters.connection_losses + s.counters.handshake_failures == 0);
+        CHECK(h.count_received("PR") == 2);
+        CHECK(shared->opens == 1);
+    }
+    SECTION("two lost replies: the connection is re-established") {
+        shared->drop_replies["PR"] = 2;
+        Harness h(Harness::fast_options(), shared);
+        REQUIRE(h.start_ready());
+        const Status s = h.driver->status();
+        CHECK(s.counters.timeouts == 2);
+        CHECK(s.counters.handshake_failures == 1);
+        CHECK(s.counters.reconnects == 1);
+        CHECK(shared->opens == 2);
+        CHECK(std::find(h.states.begin(), h.states.end(), State::backoff) != h.states.end());
+    }
+    SECTION("lost polls while ready: retry, then reconnect and polling resumes") {
+        Harness h(Harness::fast_options(), shared);
+        REQUIRE(h.start_ready());
+        REQUIRE(h.run_until([&] { return h.driver->status().counters.polls >= 3; }));
+        shared->drop_replies["PP"] = 2;
+        REQUIRE(h.run_until([&] { return h.driver->status().counters.reconnects == 1; }));
+        const auto polls = h.driver->status().counters.polls;
+        REQUIRE(h.run_until([&] { return h.driver->status().counters.polls >= polls + 3; }));
+        const Status s = h.driver->status();
+        CHECK(s.counters.connection_losses == 1);
+        CHECK(s.counters.timeouts == 2);
+        CHECK(s.connection == 2);
+    }
+}
+
+TEST_CASE("open failures back off and retry", "[ptu_driver]") {
+    log::Capture capture;
+    auto shared = std::make_shared<ScriptedPtu::Shared>();
+    shared->refuse_opens = 3;
+    Harness h(Harness::fast_options(), shared);
+    REQUIRE(h.start_ready());
+    CHECK(h.driver->status().counters.open_failures == 3);
+    CHECK(h.driver->status().counters.reconnects == 1);
+}
+
+TEST_CASE("unplug: end of stream, reconnect, ready again", "[ptu_driver]") {
+    log::Capture capture;
+    Harness h;
+    REQUIRE(h.start_ready());
+    REQUIRE(h.run_until([&] { return h.driver->status().counters.polls >= 2; }));
+    h.peer->unplug();
+    REQUIRE(h.run_until([&] {
+        const auto s = h.driver->status();
+        return s.counters.reconnects == 1 && s.state == State::ready;
+    }));
+    CHECK(h.driver->status().counters.connection_losses == 1);
+    CHECK(h.shared->opens == 2);
+}
+
+TEST_CASE("device (!) replies become typed errors naming the command and the unit's text", "[ptu_driver]") {
+    log::Capture capture;
+    Harness h;
+    REQUIRE(h.start_ready());
+    std::optional<CommandResult> result;
+    h.driver->move_to(Axis::tilt, 20000, false, [&](const CommandResult& r) { result = r; });
+    REQUIRE(h.run_until([&] { return result.has_value(); }));
+    CHECK(result->error == CommandErrorKind::device);
+    CHECK(result->command == "TP20000");
+    CHECK(result->text == "Maximum allowable Tilt position is 9333");
+    CHECK(result->device.error == ptu::DeviceError::max_position);
+    CHECK(result->device.axis == Axis::tilt);
+    CHECK(result->device.bound == 9333);
+    CHECK(result->describe() == "TP20000 refused by the unit: Maximum allowable Tilt position is 9333");
+    CHECK(h.driver->status().counters.device_errors == 1);
+    CHECK(h.driver->status().state == State::ready);  // not a connection fault
+    result.reset();
+    h.driver->raw("XYZZY", 200ms, [&](const CommandResult& r) { result = r; });
+    REQUIRE(h.run_until([&] { return result.has_value(); }));
+    CHECK(result->device.error == ptu::DeviceError::illegal_command);
+}
+
+TEST_CASE("reset: the limit pieces belong to the reply, not to limit events", "[ptu_driver]") {
+    log::Capture capture;
+    auto shared = std::make_shared<ScriptedPtu::Shared>();
+    shared->overrides["RS"] = "!T!T!P!P*\r\n";
+    Harness h(Harness::fast_options(), shared);
+    REQUIRE(h.start_ready());
+    std::optional<CommandResult> result;
+    h.driver->reset(ptu::ResetTarget::both_at_once, [&](const CommandResult& r) { result = r; });
+    REQUIRE(h.run_until([&] { return result.has_value(); }));
+    CHECK(result->ok());
+    CHECK(result->command == "RS");
+    CHECK(h.driver->status().counters.pan_limit_events == 0);
+    CHECK(h.driver->status().counters.tilt_limit_events == 0);
+}
+
+TEST_CASE("an essential handshake query refused ends the attempt", "[ptu_driver]") {
+    log::Capture capture;
+    auto shared = std::make_shared<ScriptedPtu::Shared>();
+    shared->errors["TR"] = "Illegal Command Entered";
+    DriverOptions o = Harness::fast_options();
+    o.reconnect = false;
+    Harness h(o, shared);
+    h.driver->start();
+    REQUIRE(h.run_until([&] { return h.driver->status().state == State::stopped; }));
+    const Status s = h.driver->status();
+    CHECK(s.counters.handshake_failures == 1);
+    CHECK(s.last_error.find("TR refused by the unit: Illegal Command Entered") != std::string::npos);
+}
+
+TEST_CASE("limit events are counted and reported, unsolicited text is counted", "[ptu_driver]") {
+    log::Capture capture;
+    Harness h;
+    REQUIRE(h.start_ready());
+    h.peer->inject("!P\r\n");
+    h.peer->inject("!T\r\n");
+    h.peer->inject("!P\r\n");
+    h.shared->after_next_reply = "independent (default) speed control mode\r\n";
+    REQUIRE(h.run_until([&] { return h.limits.size() == 3 && h.driver->status().counters.unsolicited_lines >= 1; }));
+    const Status s = h.driver->status();
+    CHECK(s.counters.pan_limit_events == 2);
+    CHECK(s.counters.tilt_limit_events == 1);
+    CHECK(h.limits[0] == Axis::pan);
+    CHECK(h.limits[1] == Axis::tilt);
+    CHECK(s.state == State::ready);
+    CHECK(capture.count("hit a limit", log::Level::warn) >= 1);
+}
+
+TEST_CASE("tilt move with await: A when pan is still, polling while pan spins", "[ptu_driver]") {
+    log::Capture capture;
+    Harness h;
+    REQUIRE(h.start_ready());
+    std::optional<CommandResult> moved;
+    h.driver->move_to(Axis::tilt, -2000, true, [&](const CommandResult& r) { moved = r; });
+    REQUIRE(h.run_until([&] { return moved.has_value(); }));
+    CHECK(moved->ok());
+    CHECK(h.count_received("TP-2000") == 1);
+    CHECK(h.count_received("A") == 1);
+
+    std::optional<CommandResult> spun;
+    h.driver->pan_continuous(20.0, [&](const CommandResult& r) { spun = r; });
+    REQUIRE(h.run_until([&] { return spun.has_value(); }));
+    REQUIRE(spun->ok());
+    CHECK(h.count_received("CV") == 1);
+    CHECK(h.count_received("PS3111") == 1);  // 20 deg/s at 23.142857"/count
+    CHECK(h.driver->status().pan_velocity == 3111);
+
+    moved.reset();
+    h.driver->move_to_deg(Axis::tilt, 10.0, true, [&](const CommandResult& r) { moved = r; });
+    REQUIRE(h.run_until([&] { return moved.has_value(); }));
+    CHECK(moved->ok());
+    CHECK(moved->value == 3111);  // 10 deg at 11.571429"/count
+    CHECK(h.count_received("A") == 1);  // no A while pan spins
+    CHECK(h.count_received("TP") >= 2);
+
+    std::optional<CommandResult> halted;
+    h.driver->halt([&](const CommandResult& r) { halted = r; });
+    REQUIRE(h.run_until([&] { return halted.has_value(); }));
+    CHECK(halted->ok());
+    CHECK(h.count_received("H") == 1);
+    CHECK_FALSE(h.driver->status().pan_velocity.has_value());
+}
+
+TEST_CASE("the pan velocity is re-applied after a reconnect", "[ptu_driver]") {
+    log::Capture capture;
+    Harness h;
+    REQUIRE(h.start_ready());
+    std::optional<CommandResult> spun;
+    h.driver->pan_continuous(-10.0, [&](const CommandResult& r) { spun = r; });
+    REQUIRE(h.run_until([&] { return spun.has_value(); }));
+    CHECK(h.count_received("PS-1556") == 1);
+    h.peer->unplug();
+    REQUIRE(h.run_until([&] { return h.driver->status().counters.reconnects == 1 && h.driver->status().state == State::ready; }));
+    CHECK(h.count_received("PS-1556") == 2);
+    CHECK(h.count_received("CV") == 2);
+}
+
+TEST_CASE("commands queued before ready run once ready, stop fails what is left", "[ptu_driver]") {
+    log::Capture capture;
+    Harness h;
+    std::optional<CommandResult> r1, r2;
+    h.driver->set_speed(Axis::pan, 2000, [&](const CommandResult& r) { r1 = r; });
+    h.driver->start();
+    REQUIRE(h.run_until([&] { return r1.has_value(); }));
+    CHECK(r1->ok());
+    CHECK(h.driver->status().state == State::ready);
+    h.shared->drop_replies["TA77"] = 5;
+    h.driver->set_acceleration(Axis::tilt, 77, [&](const CommandResult& r) { r2 = r; });
+    h.driver->stop();
+    REQUIRE(r2.has_value());
+    CHECK(r2->error == CommandErrorKind::stopped);
+    CHECK(h.driver->status().state == State::absent);
+}
+
+TEST_CASE("invalid options stop the driver with a reason", "[ptu_driver]") {
+    log::Capture capture;
+    DriverOptions o = Harness::fast_options();
+    o.pan_acceleration = 0;
+    Harness h(o);
+    h.driver->start();
+    CHECK(h.driver->status().state == State::stopped);
+    CHECK(h.driver->status().last_error.find("accelerations") != std::string::npos);
+}

@@ -1,0 +1,229 @@
+// End to end: the PTU driver against the real simulator program (r2dsim's PTU-D48E), over TCP
+// and over its pty: handshake from the factory defaults, continuous pan with phi(t) checked
+// against the truth file, a tilt move to a target and back with await while pan spins, and
+// faults (lost replies, an unplug, a limit event) recovered. Each run stays under ~20 s.
+#include "support/sim_process.hpp"
+
+#include "r2d/common/log.hpp"
+#include "r2d/ptu_d48e/driver.hpp"
+#include "r2d/transport/serial.hpp"
+#include "r2d/transport/tcp.hpp"
+
+#include <boost/asio/executor_work_guard.hpp>
+#include <boost/asio/io_context.hpp>
+#include <boost/asio/post.hpp>
+#include <catch2/catch.hpp>
+#include <nlohmann/json.hpp>
+
+#include <atomic>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <future>
+#include <thread>
+#include <unistd.h>
+
+using namespace r2d;
+using namespace r2d::ptu_d48e;
+using r2d::test_support::SimProcess;
+using namespace std::chrono_literals;
+namespace asio = boost::asio;
+
+namespace {
+constexpr double kPi = 3.14159265358979323846;
+
+std::string temp_path(const std::string& stem) {
+    static std::atomic<int> n{0};
+    return (std::filesystem::temp_directory_path() / (stem + "-" + std::to_string(::getpid()) + "-" + std::to_string(n++))).string();
+}
+
+/// The driver on its own io thread.
+class Live {
+public:
+    Live(std::function<std::unique_ptr<transport::Transport>(asio::io_context&)> make, DriverOptions o)
+        : work_(asio::make_work_guard(io_)), driver_(io_, make(io_), o, {}, [this](Axis) { ++limit_events; }) {
+        driver_.start();
+        thread_ = std::thread([this] { io_.run(); });
+    }
+    ~Live() {
+        std::promise<void> done;
+        asio::post(io_, [&] {
+            driver_.stop();
+            done.set_value();
+        });
+        done.get_future().wait_for(2s);
+        work_.reset();
+        io_.stop();
+        thread_.join();
+    }
+    Status status() const { return driver_.status(); }
+    bool wait(const std::function<bool(const Status&)>& pred, std::chrono::milliseconds limit) const {
+        const auto end = std::chrono::steady_clock::now() + limit;
+        while (std::chrono::steady_clock::now() < end) {
+            if (pred(status())) return true;
+            std::this_thread::sleep_for(20ms);
+        }
+        return pred(status());
+    }
+    /// Runs a command on the io thread and waits for its result.
+    CommandResult run(const std::function<void(PtuDriver&, PtuDriver::Completion)>& cmd, std::chrono::milliseconds limit = 15s) {
+        auto p = std::make_shared<std::promise<CommandResult>>();
+        auto f = p->get_future();
+        asio::post(io_, [this, cmd, p] { cmd(driver_, [p](const CommandResult& r) { p->set_value(r); }); });
+        if (f.wait_for(limit) != std::future_status::ready) return CommandResult{CommandErrorKind::timeout, "test", "no completion", {}, {}};
+        return f.get();
+    }
+    std::optional<PanEstimate> pan_at(std::int64_t t) const { return driver_.pan_at(t); }
+    std::atomic<int> limit_events{0};
+
+private:
+    asio::io_context io_;
+    asio::executor_work_guard<asio::io_context::executor_type> work_;
+    PtuDriver driver_;
+    std::thread thread_;
+};
+
+struct TruthLine {
+    std::int64_t host_ns;
+    double pan_rad;
+};
+
+std::vector<TruthLine> read_truth(const std::string& path) {
+    std::vector<TruthLine> out;
+    std::ifstream in(path);
+    for (std::string l; std::getline(in, l);) {
+        try {
+            const auto j = nlohmann::json::parse(l);
+            out.push_back({j.at("host_ns").get<std::int64_t>(), j.at("pan_rad").get<double>()});
+        } catch (const std::exception&) {
+            break;
+        }
+    }
+    return out;
+}
+
+double truth_at(const std::vector<TruthLine>& truth, std::int64_t t) {
+    auto it = std::lower_bound(truth.begin(), truth.end(), t, [](const TruthLine& a, std::int64_t x) { return a.host_ns < x; });
+    REQUIRE(it != truth.begin());
+    REQUIRE(it != truth.end());
+    const auto& b = *it;
+    const auto& a = *(it - 1);
+    const double f = static_cast<double>(t - a.host_ns) / static_cast<double>(b.host_ns - a.host_ns);
+    return a.pan_rad + f * wrap_pi(b.pan_rad - a.pan_rad);
+}
+
+DriverOptions e2e_options() {
+    DriverOptions o;
+    o.request_paced = false;  // r2dsim paces what the unit sends only
+    o.poll_period = 0ms;
+    o.backoff_initial = 100ms;
+    o.backoff_max = 500ms;
+    return o;
+}
+}  // namespace
+
+TEST_CASE("e2e: configure, pan continuously, tilt to a target and back, over TCP and pty", "[ptu_driver][e2e]") {
+    const bool use_pty = GENERATE(false, true);
+    INFO((use_pty ? "pty" : "tcp"));
+    const std::string truth_path = temp_path("ptu-truth");
+    const std::string link = temp_path("ptu-pty");
+    std::vector<std::string> args{"--no-tcp", "--pty", temp_path("utm-pty"), "--ptu-truth", truth_path, "--log-level", "warn"};
+    if (use_pty) {
+        args.push_back("--ptu-pty");
+        args.push_back(link);
+    } else {
+        args.push_back("--ptu-tcp");
+        args.push_back("127.0.0.1:0");
+    }
+    SimProcess sim(R2DSIM_PATH, args);
+    const std::string endpoint = sim.ready().field(use_pty ? "ptu_pty" : "ptu_tcp");
+    REQUIRE_FALSE(endpoint.empty());
+    DriverOptions o = e2e_options();
+    o.pan_acceleration = 4000;
+    o.tilt_speed = 4000;
+    Live live(
+        [&](asio::io_context& io) -> std::unique_ptr<transport::Transport> {
+            if (use_pty) return std::make_unique<transport::SerialTransport>(io, endpoint, transport::SerialOptions{9600, true});
+            std::string host, port;
+            REQUIRE(transport::split_host_port(endpoint, host, port));
+            return std::make_unique<transport::TcpTransport>(io, host, port);
+        },
+        o);
+    REQUIRE(live.wait([](const Status& s) { return s.state == State::ready; }, 10s));
+    const Status s0 = live.status();
+    CHECK(s0.unit.pan_resolution_arcsec == Approx(23.142857));
+    CHECK(s0.unit.tilt_max > s0.unit.tilt_min);
+
+    const auto spin = live.run([](PtuDriver& d, PtuDriver::Completion c) { d.pan_continuous(20.0, c); });
+    REQUIRE(spin.ok());
+    std::this_thread::sleep_for(2500ms);  // past the ramp
+    // Tilt to a target and back while pan spins (await by polling).
+    const auto there = live.run([](PtuDriver& d, PtuDriver::Completion c) { d.move_to_deg(Axis::tilt, -20.0, true, c); });
+    INFO(there.describe());
+    CHECK(there.ok());
+    CHECK(live.status().positions.tilt_counts == there.value);
+    const auto back = live.run([](PtuDriver& d, PtuDriver::Completion c) { d.move_to(Axis::tilt, 0, true, c); });
+    CHECK(back.ok());
+    CHECK(live.status().positions.tilt_counts == 0);
+
+    // phi(t) over one second, 100 ms in the past.
+    std::vector<std::pair<std::int64_t, PanEstimate>> evals;
+    const std::int64_t start = transport::monotonic_now_ns();
+    while (transport::monotonic_now_ns() < start + 1'200'000'000) {
+        const std::int64_t t = transport::monotonic_now_ns() - 100'000'000;
+        if (auto e = live.pan_at(t)) evals.emplace_back(t, *e);
+        std::this_thread::sleep_for(5ms);
+    }
+    const auto halted = live.run([](PtuDriver& d, PtuDriver::Completion c) { d.halt(c); });
+    CHECK(halted.ok());
+    const Status s1 = live.status();
+    CHECK(s1.counters.device_errors == 0);
+    CHECK(s1.counters.timeouts == 0);
+    sim.stop();
+    const auto truth = read_truth(truth_path);
+    std::filesystem::remove(truth_path);
+    REQUIRE(evals.size() > 50);
+    double sum_sq = 0;
+    for (const auto& [t, e] : evals) {
+        const double err = wrap_pi(e.angle_rad - truth_at(truth, t));
+        sum_sq += err * err;
+        CHECK(e.rate_rad_per_s * 180 / kPi == Approx(20.0).epsilon(0.02));
+    }
+    const double rms_deg = std::sqrt(sum_sq / static_cast<double>(evals.size())) * 180 / kPi;
+    INFO("phi(t) RMS error " << rms_deg << " deg over " << evals.size() << " instants");
+    CHECK(rms_deg < 0.05);  // generous on a loaded machine; the benchmark prints the real figure
+}
+
+TEST_CASE("e2e: lost replies, an unplug and a limit event are recovered and counted", "[ptu_driver][e2e]") {
+    log::Capture capture;
+    SimProcess sim(R2DSIM_PATH, {"--no-tcp", "--pty", temp_path("utm-pty"), "--ptu-tcp", "127.0.0.1:0", "--control",
+                                 temp_path("ctl"), "--log-level", "warn"});
+    std::string host, port;
+    REQUIRE(transport::split_host_port(sim.ready().field("ptu_tcp"), host, port));
+    DriverOptions o = e2e_options();
+    o.poll_period = 20ms;
+    Live live([&](asio::io_context& io) { return std::make_unique<transport::TcpTransport>(io, host, port); }, o);
+    REQUIRE(live.wait([](const Status& s) { return s.state == State::ready; }, 10s));
+    REQUIRE(live.wait([](const Status& s) { return s.counters.polls >= 10; }, 5s));
+
+    // 20% lost replies for a second: retries, perhaps reconnects, and polling goes on.
+    REQUIRE(sim.control("ptu lost_reply 0.2").rfind("ok", 0) == 0);
+    std::this_thread::sleep_for(1500ms);
+    REQUIRE(sim.control("ptu clear").rfind("ok", 0) == 0);
+    const auto polls = live.status().counters.polls;
+    REQUIRE(live.wait([&](const Status& s) { return s.state == State::ready && s.counters.polls >= polls + 10; }, 10s));
+    CHECK(live.status().counters.timeouts >= 1);
+    CHECK(live.status().counters.retries >= 1);
+
+    // Unplug for 500 ms: the connection drops, the driver reconnects.
+    const auto reconnects = live.status().counters.reconnects;
+    REQUIRE(sim.control("ptu unplug 500").rfind("ok", 0) == 0);
+    REQUIRE(live.wait([&](const Status& s) { return s.counters.reconnects > reconnects && s.state == State::ready; }, 15s));
+
+    // A spurious limit event.
+    REQUIRE(sim.control("ptu limit_event P").rfind("ok", 0) == 0);
+    REQUIRE(live.wait([](const Status& s) { return s.counters.pan_limit_events == 1; }, 5s));
+    CHECK(live.limit_events == 1);
+    const auto cmd = live.run([](PtuDriver& d, PtuDriver::Completion c) { d.move_to(Axis::tilt, 1000, true, c); });
+    CHECK(cmd.ok());
+}
