@@ -9,7 +9,8 @@ add_library(r2d_sim
   src/control_client.cpp
   src/ptu_device.cpp
   src/ptu_control.cpp
-  src/ptu_server.cpp)
+  src/ptu_server.cpp
+  src/device_link.cpp)
 target_include_directories(r2d_sim PUBLIC include)
 target_link_libraries(r2d_sim
   PUBLIC r2d_scip r2d_ptu r2d_calib r2d_asio Eigen3::Eigen

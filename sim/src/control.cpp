@@ -1,5 +1,7 @@
 #include "r2d/sim/control.hpp"
 
+#include "control_words.hpp"
+
 #include <nlohmann/json.hpp>
 
 #include <charconv>
@@ -11,25 +13,8 @@ namespace r2d::sim {
 
 namespace {
 
-std::vector<std::string_view> split_words(std::string_view s) {
-    std::vector<std::string_view> words;
-    std::size_t i = 0;
-    while (i < s.size()) {
-        while (i < s.size() && (s[i] == ' ' || s[i] == '\t')) ++i;
-        const std::size_t b = i;
-        while (i < s.size() && s[i] != ' ' && s[i] != '\t') ++i;
-        if (i > b) words.push_back(s.substr(b, i - b));
-    }
-    return words;
-}
-
-bool parse_int(std::string_view s, std::int64_t min, std::int64_t max, std::int64_t& out) {
-    std::int64_t v = 0;
-    const auto [end, ec] = std::from_chars(s.data(), s.data() + s.size(), v);
-    if (ec != std::errc{} || end != s.data() + s.size() || v < min || v > max) return false;
-    out = v;
-    return true;
-}
+using detail::parse_int;
+using detail::split_words;
 
 bool parse_rate(std::string_view s, double& out) {
     // from_chars for double is in libstdc++ 11+.

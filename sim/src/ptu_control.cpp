@@ -1,32 +1,19 @@
 #include "r2d/sim/ptu_control.hpp"
 
+#include "control_words.hpp"
+
 #include <nlohmann/json.hpp>
 
-#include <charconv>
 #include <cmath>
-#include <vector>
+#include <string>
 
 namespace r2d::sim {
 
 namespace {
 
-std::vector<std::string_view> words(std::string_view line) {
-    std::vector<std::string_view> out;
-    std::size_t i = 0;
-    while (i < line.size()) {
-        while (i < line.size() && (line[i] == ' ' || line[i] == '\t')) ++i;
-        const std::size_t start = i;
-        while (i < line.size() && line[i] != ' ' && line[i] != '\t') ++i;
-        if (i > start) out.push_back(line.substr(start, i - start));
-    }
-    return out;
-}
+using detail::parse_int;
 
-bool parse_int(std::string_view s, std::int64_t& v) {
-    const auto [end, ec] = std::from_chars(s.data(), s.data() + s.size(), v);
-    return !s.empty() && ec == std::errc{} && end == s.data() + s.size();
-}
-
+// std::stod, not control.cpp's from_chars: it also takes "+0.5" and hex, as PTU requests always have.
 bool parse_rate(std::string_view s, double& v) {
     try {
         std::size_t used = 0;
@@ -41,7 +28,7 @@ bool parse_rate(std::string_view s, double& v) {
 }  // namespace
 
 bool is_ptu_request(std::string_view line) noexcept {
-    const auto w = words(line);
+    const auto w = detail::split_words(line);
     return !w.empty() && w.front() == "ptu";
 }
 
@@ -63,7 +50,7 @@ std::string handle_ptu_control_request(std::string_view line, PtuDevice& device,
                                        std::uint64_t clients) {
     try {
         if (!line.empty() && line.back() == '\r') line.remove_suffix(1);
-        const auto w = words(line);
+        const auto w = detail::split_words(line);
         if (w.empty() || w[0] != "ptu") return "error: not a ptu request";
         if (w.size() < 2)
             return "error: expected 'ptu lost_reply|garbage|stall|unplug|limit_event|clear|stats ...'";
@@ -83,14 +70,14 @@ std::string handle_ptu_control_request(std::string_view line, PtuDevice& device,
         }
         if (verb == "garbage" && needs(1)) {
             std::int64_t n = 0;
-            if (!parse_int(w[2], n) || n < 1 || n > 65536)
+            if (!parse_int(w[2], 1, 65536, n))
                 return "error: ptu garbage: expected a byte count 1..65536, got '" + std::string(w[2]) + "'";
             device.inject_garbage(static_cast<std::size_t>(n), now_ns);
             return "ok";
         }
         if ((verb == "stall" || verb == "unplug") && needs(1)) {
             std::int64_t ms = 0;
-            if (!parse_int(w[2], ms) || ms < 1 || ms > 3'600'000)
+            if (!parse_int(w[2], 1, 3'600'000, ms))
                 return "error: ptu " + std::string(verb) + ": expected milliseconds 1..3600000, got '" +
                        std::string(w[2]) + "'";
             if (verb == "stall") device.stall(ms, now_ns);

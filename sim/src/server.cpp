@@ -1,15 +1,12 @@
 #include "r2d/sim/server.hpp"
 
-#include "r2d/common/log.hpp"
+#include "device_link.hpp"
 
 #include <nlohmann/json.hpp>
 
 #include <array>
-#include <cerrno>
 #include <cstdlib>
-#include <cstring>
 #include <deque>
-#include <fcntl.h>
 #include <fstream>
 #include <set>
 #include <stdexcept>
@@ -20,7 +17,6 @@
 namespace r2d::sim {
 
 namespace asio = boost::asio;
-using asio::ip::tcp;
 using local_stream = asio::local::stream_protocol;
 
 std::string truth_json_line(const ScanRecord& s, std::int64_t emit_ns) {
@@ -50,24 +46,7 @@ std::string truth_json_line(const ScanRecord& s, std::int64_t emit_ns) {
     return j.dump();
 }
 
-namespace {
-
-/// Output not yet taken by a slow reader is bounded; beyond this whole chunks are discarded
-/// (never part of one), like a sensor whose host does not read.
-constexpr std::size_t kMaxQueuedBytes = 1u << 20;
-
-std::string errno_text(int e) { return std::strerror(e); }
-
-}  // namespace
-
 struct SimServer::Impl {
-    struct TcpConn {
-        explicit TcpConn(asio::io_context& io) : socket(io) {}
-        tcp::socket socket;
-        std::array<char, 4096> buf{};
-        std::deque<std::string> queue;
-        std::size_t queued_bytes = 0;
-    };
     struct ControlConn {
         explicit ControlConn(asio::io_context& io) : socket(io) {}
         local_stream::socket socket;
@@ -78,29 +57,29 @@ struct SimServer::Impl {
     };
 
     Impl(asio::io_context& io_, Utm30lxDevice& dev, const ServerOptions& opt)
-        : io(io_), device(dev), options(opt), epoch(std::chrono::steady_clock::now()), timer(io_),
-          pty_sd(io_), pty_retry(io_), acceptor(io_), control_acceptor(io_) {}
+        : io(io_), device(dev), options(opt),
+          clock(io_, dev, std::chrono::steady_clock::now(), [this](OutputChunk& c) { dispatch(c); }),
+          link(io_, link_options(opt), link_hooks(), "sim"), control_acceptor(io_) {}
+
+    static detail::DeviceLinkOptions link_options(const ServerOptions& opt) {
+        detail::DeviceLinkOptions o = detail::link_endpoints(opt);
+        o.pty_baud = B115200;
+        o.read_buffer_bytes = 4096;
+        o.retry_pty_read = true;
+        return o;
+    }
+    detail::DeviceLinkHooks link_hooks() {
+        detail::DeviceLinkHooks h = detail::device_hooks(device, clock);
+        h.tcp_accepted = [this] { ++clients_total; };
+        h.tcp_refused = [this] { ++clients_refused; };
+        return h;
+    }
 
     asio::io_context& io;
     Utm30lxDevice& device;
     ServerOptions options;
-    std::chrono::steady_clock::time_point epoch;
-    asio::steady_timer timer;
-    log::Logger logger{"sim"};
-    bool stopped = false;
-
-    // pty
-    asio::posix::stream_descriptor pty_sd;
-    asio::steady_timer pty_retry;
-    int pty_slave_fd = -1;
-    std::string pty_slave;
-    std::array<char, 4096> pty_buf{};
-    std::string pty_pending;  ///< rest of a chunk the pty did not take at once
-    bool pty_waiting = false;
-
-    // TCP
-    tcp::acceptor acceptor;
-    std::shared_ptr<TcpConn> tcp_conn;
+    detail::DeviceClock<Utm30lxDevice, OutputChunk> clock;
+    detail::DeviceLink link;
     std::uint64_t clients_total = 0;
     std::uint64_t clients_refused = 0;
 
@@ -110,256 +89,17 @@ struct SimServer::Impl {
 
     std::ofstream truth;
 
-    std::int64_t now_ns() const {
-        return std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::steady_clock::now() - epoch)
-            .count();
-    }
+    std::int64_t now_ns() const { return clock.now_ns(); }
+    void pump() { clock.pump(); }
 
-    // ---- the device clock -----------------------------------------------------------------
-    void pump() {
-        if (stopped) return;
-        for (OutputChunk& chunk : device.poll(now_ns())) dispatch(chunk);
-        arm();
-    }
-    void arm() {
-        const auto next = device.next_event_ns();
-        if (!next) {
-            timer.cancel();
-            return;
-        }
-        timer.expires_at(epoch + std::chrono::nanoseconds(*next));
-        timer.async_wait([this](const boost::system::error_code& ec) {
-            if (!ec) pump();
-        });
-    }
-    void feed(std::string_view bytes) {
-        device.receive(bytes, now_ns());
-        pump();
-    }
     void dispatch(OutputChunk& chunk) {
-        switch (chunk.kind) {
-            case ChunkKind::unplug:
-                logger.info("unplugged: closing the pty and dropping the TCP client");
-                pty_close();
-                tcp_drop(false);
-                return;
-            case ChunkKind::replug:
-                logger.info("re-plugged");
-                if (options.pty_link) {
-                    try {
-                        pty_open();
-                    } catch (const std::exception& e) {
-                        logger.error(std::string("cannot re-create the pty: ") + e.what());
-                    }
-                }
-                return;
-            default:
-                break;
-        }
+        if (detail::apply_plug_change(link, chunk.kind)) return;
         bool written = false;
-        if (pty_sd.is_open()) written = pty_write(chunk.bytes) || written;
-        if (tcp_conn) written = tcp_write(chunk.bytes) || written;
+        written = link.write_pty(chunk.bytes) || written;
+        written = link.write_tcp(chunk.bytes) || written;
         if (written && chunk.scan && truth.is_open()) {
             truth << truth_json_line(*chunk.scan, chunk.emit_ns) << '\n';
             truth.flush();
-        }
-    }
-
-    // ---- pty ------------------------------------------------------------------------------
-    void pty_open() {
-        const int master = ::posix_openpt(O_RDWR | O_NOCTTY);
-        if (master < 0) throw std::runtime_error("posix_openpt: " + errno_text(errno));
-        char name[128];
-        if (::grantpt(master) != 0 || ::unlockpt(master) != 0 || ::ptsname_r(master, name, sizeof name) != 0) {
-            const int e = errno;
-            ::close(master);
-            throw std::runtime_error("cannot set up the pty: " + errno_text(e));
-        }
-        // Holding the slave open keeps the master readable when no client has it open, and
-        // keeps the raw settings; data then waits in the pty as in a real device's buffer.
-        const int slave = ::open(name, O_RDWR | O_NOCTTY | O_CLOEXEC);
-        if (slave < 0) {
-            const int e = errno;
-            ::close(master);
-            throw std::runtime_error(std::string("cannot open ") + name + ": " + errno_text(e));
-        }
-        termios tio{};
-        if (::tcgetattr(slave, &tio) == 0) {
-            ::cfmakeraw(&tio);
-            ::cfsetispeed(&tio, B115200);
-            ::cfsetospeed(&tio, B115200);
-            ::tcsetattr(slave, TCSANOW, &tio);
-        }
-        ::fcntl(master, F_SETFL, ::fcntl(master, F_GETFL) | O_NONBLOCK);
-        ::fcntl(master, F_SETFD, FD_CLOEXEC);
-        try {
-            publish_link(*options.pty_link, name);
-        } catch (...) {
-            ::close(slave);
-            ::close(master);
-            throw;
-        }
-        pty_slave_fd = slave;
-        pty_slave = name;
-        pty_pending.clear();
-        pty_waiting = false;
-        pty_sd.assign(master);
-        pty_read();
-    }
-    static void publish_link(const std::string& link, const std::string& target) {
-        struct stat st{};
-        if (::lstat(link.c_str(), &st) == 0 && !S_ISLNK(st.st_mode))
-            throw std::runtime_error(link + " exists and is not a symlink; refusing to replace it");
-        // Atomic replace: a client never sees the link missing or half-made while plugged.
-        const std::string tmp = link + ".tmp" + std::to_string(::getpid());
-        ::unlink(tmp.c_str());
-        if (::symlink(target.c_str(), tmp.c_str()) != 0 || ::rename(tmp.c_str(), link.c_str()) != 0) {
-            const int e = errno;
-            ::unlink(tmp.c_str());
-            throw std::runtime_error("cannot create the symlink " + link + ": " + errno_text(e));
-        }
-    }
-    void pty_close() {
-        if (!pty_sd.is_open()) return;
-        boost::system::error_code ec;
-        pty_sd.close(ec);  // the client now sees POLLHUP, read() 0 and write() EIO
-        if (pty_slave_fd >= 0) ::close(pty_slave_fd);
-        pty_slave_fd = -1;
-        pty_slave.clear();
-        pty_pending.clear();
-        pty_waiting = false;
-        pty_retry.cancel();
-        if (options.pty_link) ::unlink(options.pty_link->c_str());
-    }
-    void pty_read() {
-        pty_sd.async_read_some(asio::buffer(pty_buf), [this](const boost::system::error_code& ec, std::size_t n) {
-            if (ec == asio::error::operation_aborted || !pty_sd.is_open()) return;
-            if (ec) {
-                logger.warn("pty read: " + ec.message());
-                pty_retry.expires_after(std::chrono::milliseconds(50));
-                pty_retry.async_wait([this](const boost::system::error_code& e) {
-                    if (!e && pty_sd.is_open()) pty_read();
-                });
-                return;
-            }
-            feed(std::string_view(pty_buf.data(), n));
-            if (pty_sd.is_open()) pty_read();
-        });
-    }
-    bool pty_write(const std::string& bytes) {
-        if (!pty_pending.empty()) {
-            if (pty_pending.size() + bytes.size() > kMaxQueuedBytes) return false;
-            pty_pending += bytes;
-            return true;
-        }
-        const ssize_t n = ::write(pty_sd.native_handle(), bytes.data(), bytes.size());
-        std::size_t done = 0;
-        if (n < 0) {
-            if (errno != EAGAIN && errno != EWOULDBLOCK) {
-                logger.warn("pty write: " + errno_text(errno));
-                return false;
-            }
-        } else {
-            done = static_cast<std::size_t>(n);
-        }
-        if (done < bytes.size()) {
-            pty_pending.assign(bytes, done, std::string::npos);
-            pty_wait_writable();
-        }
-        return true;
-    }
-    void pty_wait_writable() {
-        if (pty_waiting) return;
-        pty_waiting = true;
-        pty_sd.async_wait(asio::posix::descriptor::wait_write, [this](const boost::system::error_code& ec) {
-            pty_waiting = false;
-            if (ec || !pty_sd.is_open()) return;
-            const ssize_t n = ::write(pty_sd.native_handle(), pty_pending.data(), pty_pending.size());
-            if (n > 0) pty_pending.erase(0, static_cast<std::size_t>(n));
-            if (!pty_pending.empty()) pty_wait_writable();
-        });
-    }
-
-    // ---- TCP ------------------------------------------------------------------------------
-    void tcp_listen() {
-        boost::system::error_code ec;
-        const auto address = asio::ip::make_address(*options.tcp_host, ec);
-        if (ec) throw std::runtime_error("bad TCP host '" + *options.tcp_host + "': " + ec.message());
-        const tcp::endpoint ep(address, options.tcp_port);
-        acceptor.open(ep.protocol());
-        acceptor.set_option(tcp::acceptor::reuse_address(true));
-        acceptor.bind(ep, ec);
-        if (ec)
-            throw std::runtime_error("cannot listen on " + *options.tcp_host + ":" +
-                                     std::to_string(options.tcp_port) + ": " + ec.message());
-        acceptor.listen();
-        tcp_accept();
-    }
-    void tcp_accept() {
-        acceptor.async_accept([this](const boost::system::error_code& ec, tcp::socket socket) {
-            if (ec == asio::error::operation_aborted || !acceptor.is_open()) return;
-            if (!ec) {
-                if (tcp_conn || !device.plugged()) {
-                    // One client at a time; an unplugged sensor has no listener either.
-                    ++clients_refused;
-                    boost::system::error_code ignored;
-                    socket.shutdown(tcp::socket::shutdown_both, ignored);
-                    socket.close(ignored);
-                } else {
-                    ++clients_total;
-                    tcp_conn = std::make_shared<TcpConn>(io);
-                    tcp_conn->socket = std::move(socket);
-                    boost::system::error_code ignored;
-                    tcp_conn->socket.set_option(tcp::no_delay(true), ignored);
-                    tcp_read(tcp_conn);
-                }
-            }
-            tcp_accept();
-        });
-    }
-    void tcp_read(const std::shared_ptr<TcpConn>& conn) {
-        conn->socket.async_read_some(asio::buffer(conn->buf),
-                                     [this, conn](const boost::system::error_code& ec, std::size_t n) {
-                                         if (conn != tcp_conn) return;
-                                         if (ec) {
-                                             tcp_drop(true);
-                                             return;
-                                         }
-                                         feed(std::string_view(conn->buf.data(), n));
-                                         if (conn == tcp_conn) tcp_read(conn);
-                                     });
-    }
-    bool tcp_write(const std::string& bytes) {
-        const auto conn = tcp_conn;
-        if (conn->queued_bytes + bytes.size() > kMaxQueuedBytes) return false;
-        conn->queue.push_back(bytes);
-        conn->queued_bytes += bytes.size();
-        if (conn->queue.size() == 1) tcp_write_front(conn);
-        return true;
-    }
-    void tcp_write_front(const std::shared_ptr<TcpConn>& conn) {
-        asio::async_write(conn->socket, asio::buffer(conn->queue.front()),
-                          [this, conn](const boost::system::error_code& ec, std::size_t) {
-                              if (conn != tcp_conn) return;
-                              if (ec) {
-                                  tcp_drop(true);
-                                  return;
-                              }
-                              conn->queued_bytes -= conn->queue.front().size();
-                              conn->queue.pop_front();
-                              if (!conn->queue.empty()) tcp_write_front(conn);
-                          });
-    }
-    /// `back_to_idle`: the host went away, so the sensor returns to idle (urg_sim's behaviour).
-    void tcp_drop(bool back_to_idle) {
-        if (!tcp_conn) return;
-        boost::system::error_code ignored;
-        tcp_conn->socket.shutdown(tcp::socket::shutdown_both, ignored);
-        tcp_conn->socket.close(ignored);
-        tcp_conn.reset();
-        if (back_to_idle) {
-            device.disconnect(now_ns());
-            pump();
         }
     }
 
@@ -448,21 +188,17 @@ struct SimServer::Impl {
 
     ControlContext context() const {
         ControlContext c;
-        c.clients = (tcp_conn ? 1 : 0) + (pty_sd.is_open() ? 1 : 0);
+        c.clients = link.clients();
         c.clients_total = clients_total;
         c.clients_refused = clients_refused;
         return c;
     }
 
     void stop() {
-        if (stopped) return;
-        stopped = true;
+        if (clock.stopped()) return;
+        clock.stop();
         boost::system::error_code ignored;
-        timer.cancel();
-        pty_close();
-        if (options.pty_link) ::unlink(options.pty_link->c_str());
-        tcp_drop(false);
-        acceptor.close(ignored);
+        link.close_all();
         for (const auto& c : control_conns) c->socket.close(ignored);
         control_conns.clear();
         if (control_acceptor.is_open()) {
@@ -481,8 +217,7 @@ SimServer::SimServer(asio::io_context& io, Utm30lxDevice& device, const ServerOp
             if (!impl_->truth) throw std::runtime_error("cannot write the truth file " + *options.truth_path);
         }
         if (options.control_path) impl_->control_listen();
-        if (options.tcp_host) impl_->tcp_listen();
-        if (options.pty_link) impl_->pty_open();
+        impl_->link.open_all();
     } catch (...) {
         impl_->stop();
         throw;
@@ -494,17 +229,12 @@ SimServer::~SimServer() { impl_->stop(); }
 
 void SimServer::stop() { impl_->stop(); }
 
-std::uint16_t SimServer::tcp_port() const {
-    boost::system::error_code ec;
-    if (!impl_->acceptor.is_open()) return 0;
-    const auto ep = impl_->acceptor.local_endpoint(ec);
-    return ec ? 0 : ep.port();
-}
+std::uint16_t SimServer::tcp_port() const { return impl_->link.tcp_port(); }
 
-std::string SimServer::pty_slave_path() const { return impl_->pty_slave; }
+std::string SimServer::pty_slave_path() const { return impl_->link.pty_slave(); }
 ControlContext SimServer::control_context() const { return impl_->context(); }
 std::int64_t SimServer::now_ns() const { return impl_->now_ns(); }
-std::chrono::steady_clock::time_point SimServer::epoch() const { return impl_->epoch; }
+std::chrono::steady_clock::time_point SimServer::epoch() const { return impl_->clock.epoch(); }
 
 std::string SimServer::ready_line() const {
     std::string line = "ready";
