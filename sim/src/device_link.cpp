@@ -113,7 +113,7 @@ void DeviceLink::pty_read() {
             });
             return;
         }
-        hooks_.received(std::string_view(pty_buf_.data(), n));
+        hooks_.received(std::string_view(pty_buf_.data(), n), LinkSource::pty);
         if (pty_sd_.is_open()) pty_read();
     });
 }
@@ -202,7 +202,7 @@ void DeviceLink::tcp_read(const std::shared_ptr<TcpConn>& conn) {
                                          tcp_drop(true);
                                          return;
                                      }
-                                     hooks_.received(std::string_view(conn->buf.data(), n));
+                                     hooks_.received(std::string_view(conn->buf.data(), n), LinkSource::tcp);
                                      if (conn == tcp_conn_) tcp_read(conn);
                                  });
 }

@@ -59,9 +59,11 @@ public:
             if (!ec) pump();
         });
     }
-    /// Bytes from the host, received now.
-    void feed(std::string_view bytes) {
-        device_.receive(bytes, now_ns());
+    /// Bytes from the host, received now; `extra` goes to the device's receive() after the
+    /// time (the PTU takes the link the bytes came from, so it answers on that link).
+    template <class... Extra>
+    void feed(std::string_view bytes, Extra... extra) {
+        device_.receive(bytes, now_ns(), extra...);
         pump();
     }
     void stop() {
@@ -89,8 +91,11 @@ struct DeviceLinkOptions {
     bool retry_pty_read = true;
 };
 
+/// Which of a device's two links bytes arrived on.
+enum class LinkSource : std::uint8_t { pty, tcp };
+
 struct DeviceLinkHooks {
-    std::function<void(std::string_view bytes)> received;  ///< bytes from the pty or the TCP client
+    std::function<void(std::string_view bytes, LinkSource from)> received;  ///< bytes from the pty or the TCP client
     std::function<bool()> accepting;                       ///< false: every TCP connection is refused
     std::function<void()> tcp_accepted;                    ///< after a client was taken
     std::function<void()> tcp_refused;                     ///< after a client was turned away
@@ -196,7 +201,7 @@ DeviceLinkOptions link_endpoints(const ServerOptionsT& server_options) {
 template <class Device, class Chunk>
 DeviceLinkHooks device_hooks(Device& device, DeviceClock<Device, Chunk>& clock) {
     DeviceLinkHooks h;
-    h.received = [&clock](std::string_view bytes) { clock.feed(bytes); };
+    h.received = [&clock](std::string_view bytes, LinkSource) { clock.feed(bytes); };
     h.accepting = [&device] { return device.plugged(); };
     h.host_went_away = [&device, &clock] {
         device.disconnect(clock.now_ns());

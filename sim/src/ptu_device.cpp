@@ -187,7 +187,7 @@ PtuDevice::PtuDevice(PtuConfig config, std::int64_t power_up_ns)
 
 double PtuDevice::uniform01() { return static_cast<double>(rng_() >> 11) * 0x1.0p-53; }
 
-void PtuDevice::receive(std::string_view bytes, std::int64_t now_ns) {
+void PtuDevice::receive(std::string_view bytes, std::int64_t now_ns, PtuLink from) {
     advance(now_ns);
     if (unplugged_) return;
     for (const char c : bytes) {
@@ -207,6 +207,7 @@ void PtuDevice::receive(std::string_view bytes, std::int64_t now_ns) {
             t.text = std::move(input_);
             input_.clear();
             t.delimiter = c;
+            t.link = from;
             double latency_ms = config_.latency_ms;
             if (config_.latency_jitter_ms > 0.0) latency_ms += (2.0 * uniform01() - 1.0) * config_.latency_jitter_ms;
             t.exec_ns = now_ns + to_ns(std::max(0.0, latency_ms) * 1e-3);
@@ -630,8 +631,8 @@ void PtuDevice::execute(const Token& t, std::int64_t now_ns) {
         ++counters_.replies_lost;
         return;
     }
-    if (echo_before) send(t.text + t.delimiter, now_ns);
-    send((t.delimiter == '\r' ? "\n" : "") + response, emit_at);
+    if (echo_before) send(t.text + t.delimiter, now_ns, t.link);
+    send((t.delimiter == '\r' ? "\n" : "") + response, emit_at, t.link);
 }
 
 std::string PtuDevice::respond(const Token& t, std::int64_t now_ns, std::int64_t& emit_at) {

@@ -46,6 +46,9 @@ struct PtuServer::Impl {
     }
     detail::DeviceLinkHooks link_hooks() {
         detail::DeviceLinkHooks h = detail::device_hooks(device, clock);
+        h.received = [this](std::string_view bytes, detail::LinkSource from) {
+            clock.feed(bytes, from == detail::LinkSource::tcp ? PtuLink::tcp : PtuLink::serial);
+        };
         // The banner goes out on every TCP connect.
         h.tcp_accepted = [this] {
             device.connect(now_ns());

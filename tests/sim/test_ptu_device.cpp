@@ -42,6 +42,30 @@ TEST_CASE("ptu sim: factory defaults are echo on and verbose; delimiters decide 
     CHECK(h.send("PR ") == "PR * 23.142857\r\n");
 }
 
+TEST_CASE("ptu sim: a command is answered on the link it came from", "[sim][ptu]") {
+    PtuHarness h;
+    auto link_bytes = [](const std::vector<PtuChunk>& chunks, PtuLink link) {
+        std::string out;
+        for (const auto& c : chunks)
+            if (c.kind == PtuChunkKind::data && c.link == link) out += c.bytes;
+        return out;
+    };
+    h.device.receive("PP ", h.now, PtuLink::tcp);
+    auto chunks = h.chunks(5);
+    CHECK(link_bytes(chunks, PtuLink::tcp) == "PP * Current Pan position is 0\r\n");
+    CHECK(link_bytes(chunks, PtuLink::serial).empty());
+    CHECK(link_bytes(chunks, PtuLink::both).empty());
+    h.device.receive("TP\r", h.now, PtuLink::serial);
+    chunks = h.chunks(5);
+    CHECK(link_bytes(chunks, PtuLink::serial) == "TP\r\n* Current Tilt position is 0\r\n");
+    CHECK(link_bytes(chunks, PtuLink::tcp).empty());
+    // Modes are the unit's, whichever link set them.
+    h.device.receive("ED ", h.now, PtuLink::tcp);
+    h.chunks(5);
+    h.device.receive("PP ", h.now, PtuLink::serial);
+    CHECK(link_bytes(h.chunks(5), PtuLink::serial) == "* Current Pan position is 0\r\n");
+}
+
 TEST_CASE("ptu sim: several commands in one write and tokens split across writes", "[sim][ptu]") {
     PtuHarness h = quiet(true);
     CHECK(h.send("PR TR  PN ") == "* 23.142857\r\n* 11.571429\r\n* -27067\r\n");

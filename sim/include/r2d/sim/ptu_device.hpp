@@ -113,7 +113,9 @@ public:
     explicit PtuDevice(PtuConfig config, std::int64_t power_up_ns = 0);
 
     /// Bytes from the host at `now_ns` (non-decreasing).
-    void receive(std::string_view bytes, std::int64_t now_ns);
+    /// Bytes from the host. A command is answered on the link it came from (`both` when the
+    /// caller does not say), so a TCP client's replies never reach a pty reader and back.
+    void receive(std::string_view bytes, std::int64_t now_ns, PtuLink from = PtuLink::both);
     /// Output that has crossed the line by `now_ns`, in order.
     [[nodiscard]] std::vector<PtuChunk> poll(std::int64_t now_ns);
     [[nodiscard]] std::optional<std::int64_t> next_event_ns() const;
@@ -188,6 +190,7 @@ private:
         std::string text;  ///< as received, without delimiter
         char delimiter = ' ';
         std::int64_t exec_ns = 0;
+        PtuLink link = PtuLink::both;  ///< where the command came from, and its reply goes
     };
 
     void advance(std::int64_t now_ns);
