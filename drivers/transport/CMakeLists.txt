@@ -7,4 +7,5 @@ add_library(r2d_transport
   src/replay.cpp
   src/recorder.cpp)
 target_include_directories(r2d_transport PUBLIC include)
-target_link_libraries(r2d_transport PUBLIC r2d_asio PRIVATE r2d_common)
+# PUBLIC r2d_common: connection.hpp (header-only, a template) logs through the facade.
+target_link_libraries(r2d_transport PUBLIC r2d_asio r2d_common)

@@ -1,6 +1,7 @@
 #include "r2d/ptu_d48e/driver.hpp"
 
 #include "r2d/common/log.hpp"
+#include "r2d/transport/connection.hpp"
 
 #include <boost/asio/steady_timer.hpp>
 
@@ -111,7 +112,7 @@ PollStamp poll_stamp(std::int64_t write_done_ns, std::int64_t reply_done_ns, std
     return {lo + (hi - lo) / 2, (hi - lo) / 2};
 }
 
-struct PtuDriver::Impl : std::enable_shared_from_this<Impl> {
+struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
     enum class Origin : std::uint8_t { user, handshake, poll };
     enum class Phase : std::uint8_t { idle, opening, drain, handshake, ready, backoff, stopped };
 
@@ -149,33 +150,25 @@ struct PtuDriver::Impl : std::enable_shared_from_this<Impl> {
     };
 
     Impl(asio::io_context& io_, std::unique_ptr<transport::Transport> t, DriverOptions o, StateSink ss, LimitSink ls)
-        : io(io_), tr(std::move(t)), opt(std::move(o)), on_state(std::move(ss)), on_limit(std::move(ls)),
-          drain_timer(io_), deadline_timer(io_), poll_timer(io_), retry_timer(io_), backoff(opt.backoff_initial) {
+        : Connection(io_, std::move(t), "ptu", {o.backoff_initial, o.backoff_max, o.reconnect}), io(io_),
+          opt(std::move(o)), on_state(std::move(ss)), on_limit(std::move(ls)), drain_timer(io_), deadline_timer(io_),
+          poll_timer(io_) {
         rx.resize(4096);
-        st.device = tr->name();
         PanModelOptions mo = opt.model;
         mo.count_modulus = opt.pan_count_modulus;
         model = PanModel(mo);
     }
 
     asio::io_context& io;
-    std::unique_ptr<transport::Transport> tr;
     DriverOptions opt;
     StateSink on_state;
     LimitSink on_limit;
-    r2d::log::Logger log{"ptu"};
-    r2d::log::Throttle throttle{std::chrono::seconds(5)};
     ptu::Decoder decoder;
     std::vector<char> rx;
-    asio::steady_timer drain_timer, deadline_timer, poll_timer, retry_timer;
-    std::uint64_t gen = 0;      ///< connection attempt; stale handlers compare it
+    asio::steady_timer drain_timer, deadline_timer, poll_timer;
     std::uint64_t seq = 0;      ///< command sends
     Phase phase = Phase::idle;
-    bool running = false;
-    bool had_loss = false;
-    bool ready_once = false;    ///< this connection reached ready
     Clock::time_point open_time, last_rx_time, ready_time;
-    milliseconds backoff;
 
     std::deque<std::shared_ptr<Cmd>> handshake_queue, user_queue;
     std::optional<InFlight> in_flight;
@@ -186,28 +179,7 @@ struct PtuDriver::Impl : std::enable_shared_from_this<Impl> {
     double pan_rad_per_count = 0.0, tilt_rad_per_count = 0.0;
     std::optional<std::int32_t> desired_pan_velocity;
 
-    mutable std::mutex mutex;  // guards st and model
-    Status st;
-    PanModel model;
-
-    template <class F>
-    void update(F&& f) {
-        std::lock_guard lock(mutex);
-        f(st);
-    }
-
-    template <class F>
-    void guarded(const char* where, F&& f) noexcept {
-        try {
-            f();
-        } catch (const std::exception& e) {
-            log.error(std::string("internal error in ") + where + ": " + e.what());
-            try { lose(std::string("internal error: ") + e.what()); } catch (...) {}
-        } catch (...) {
-            log.error(std::string("internal error in ") + where);
-            try { lose("internal error"); } catch (...) {}
-        }
-    }
+    PanModel model;  ///< guarded by the mutex, like st
 
     template <class F, class... A>
     void call_user(const char* what, const F& f, A&&... a) noexcept {
@@ -221,35 +193,17 @@ struct PtuDriver::Impl : std::enable_shared_from_this<Impl> {
         }
     }
 
-    void set_state(State s, const std::string& reason) {
-        update([&](Status& x) {
-            x.state = s;
-            if (!reason.empty()) x.last_error = reason;
-        });
-        call_user("state", on_state, s, reason);
-    }
+    // ---- lifecycle hooks (transport::Connection) -----------------------------------------------
 
+    void notify_state(State s, const std::string& reason) { call_user("state", on_state, s, reason); }
+    std::string validate_options() const { return validate(opt); }
+    void on_starting() {}
     bool connected() const { return phase == Phase::drain || phase == Phase::handshake || phase == Phase::ready; }
-
-    // ---- lifecycle ----------------------------------------------------------------------------
-
-    void start() {
-        if (running) return;
-        if (const std::string e = validate(opt); !e.empty()) {
-            phase = Phase::stopped;
-            set_state(State::stopped, "invalid options: " + e);
-            return;
-        }
-        running = true;
-        backoff = opt.backoff_initial;
-        if (tr->is_open()) tr->close();
-        open_transport();
-    }
+    void on_connection_ending() { cancel_timers(); }
+    void on_given_up(const std::string& reason) { fail_all(CommandErrorKind::disconnected, reason); }
 
     void stop() {
-        if (!running) return;
-        running = false;
-        ++gen;
+        if (!begin_stop()) return;
         cancel_timers();
         tr->close();
         phase = Phase::idle;
@@ -301,28 +255,10 @@ struct PtuDriver::Impl : std::enable_shared_from_this<Impl> {
         return "command";
     }
 
-    void open_transport() {
-        ++gen;
-        phase = Phase::opening;
-        set_state(State::opening, {});
-        tr->async_open([self = shared_from_this(), g = gen](const Error& e) {
-            self->guarded("open", [&] { self->on_open(g, e); });
-        });
-    }
-
-    void on_open(std::uint64_t g, const Error& e) {
-        if (g != gen || !running) return;
-        if (e) {
-            update([](Status& x) { ++x.counters.open_failures; });
-            had_loss = true;
-            throttle.log(log, r2d::log::Level::warn, "open", e.message);
-            after_failure(e.message);
-            return;
-        }
-        log.info("opened " + tr->name());
+    /// Opened: reset the per-connection state and drain the banner before the handshake.
+    void on_opened(std::uint64_t g) {
         decoder.reset();
         decoder.set_echo_mode(ptu::EchoMode::unknown);
-        ready_once = false;
         update([](Status& x) {
             ++x.connection;
             x.unit_valid = false;
@@ -334,21 +270,8 @@ struct PtuDriver::Impl : std::enable_shared_from_this<Impl> {
         arm_drain(g);
     }
 
-    void lose(const std::string& reason) {
-        if (!running) return;
-        if (connected()) {
-            update([&](Status& x) {
-                if (ready_once) ++x.counters.connection_losses;
-                else ++x.counters.handshake_failures;
-            });
-        }
-        const std::string text = reason.rfind(tr->name(), 0) == 0 ? reason : tr->name() + ": " + reason;
-        throttle.log(log, r2d::log::Level::warn, "loss", text);
-        ++gen;
-        cancel_timers();
-        tr->close();
+    void on_connection_lost(const std::string& reason) {
         decoder.reset();
-        had_loss = true;
         // The command in flight is lost with the connection; queued user commands wait for the
         // next one. A wait for a tilt target goes on (its own deadline still applies).
         if (in_flight) {
@@ -358,25 +281,6 @@ struct PtuDriver::Impl : std::enable_shared_from_this<Impl> {
             if (cmd->origin == Origin::user) complete(cmd, failure(CommandErrorKind::disconnected, cmd_text, reason));
         }
         handshake_queue.clear();
-        after_failure(reason);
-    }
-
-    void after_failure(const std::string& reason) {
-        if (!opt.reconnect || !tr->reopenable()) {
-            phase = Phase::stopped;
-            running = false;
-            fail_all(CommandErrorKind::disconnected, reason);
-            set_state(State::stopped, reason);
-            return;
-        }
-        phase = Phase::backoff;
-        set_state(State::backoff, reason);
-        retry_timer.expires_after(backoff);
-        retry_timer.async_wait([self = shared_from_this(), g = gen](const boost::system::error_code& ec) {
-            if (ec || g != self->gen || !self->running) return;
-            self->guarded("retry", [&] { self->open_transport(); });
-        });
-        backoff = std::min(backoff * 2, opt.backoff_max);
     }
 
     // ---- banner drain -------------------------------------------------------------------------
@@ -455,13 +359,9 @@ struct PtuDriver::Impl : std::enable_shared_from_this<Impl> {
 
     void become_ready() {
         phase = Phase::ready;
-        ready_once = true;
         ready_time = Clock::now();
         update([](Status& x) { x.unit_valid = true; });
-        if (had_loss) {
-            had_loss = false;
-            update([](Status& x) { ++x.counters.reconnects; });
-        }
+        note_established();
         // A new resolution (first connect, or another unit) restarts the model.
         {
             std::lock_guard lock(mutex);
@@ -482,11 +382,6 @@ struct PtuDriver::Impl : std::enable_shared_from_this<Impl> {
         poll_due_pan = opt.poll;
         arm_poll(gen);
         pump();
-    }
-
-    Status snapshot() const {
-        std::lock_guard lock(mutex);
-        return st;
     }
 
     // ---- polling ------------------------------------------------------------------------------
@@ -637,36 +532,13 @@ struct PtuDriver::Impl : std::enable_shared_from_this<Impl> {
         void on_error(const ptu::DecodeError& e) { d.on_decode_error(e); }
     };
 
-    void start_read(std::uint64_t g) {
-        tr->async_read_some(std::span<char>(rx.data(), rx.size()),
-                            [self = shared_from_this(), g](const Error& e, std::size_t n, std::int64_t t) {
-                                self->guarded("read", [&] { self->on_read(g, e, n, t); });
-                            });
-    }
+    void on_bytes_arrived() { last_rx_time = Clock::now(); }
 
-    void on_read(std::uint64_t g, const Error& e, std::size_t n, std::int64_t host_ns) {
-        if (g != gen || !running) return;
-        if (n > 0) {
-            update([n](Status& x) { x.counters.bytes_received += n; });
-            last_rx_time = Clock::now();
-            std::string_view in(rx.data(), n);
-            while (!in.empty()) {
-                const auto r = decoder.feed(in);
-                in.remove_prefix(r.consumed);
-                Sink sink{*this, host_ns};
-                if (r.outcome == ptu::Decoder::Outcome::reply) sink.on_reply(decoder.reply());
-                else if (r.outcome == ptu::Decoder::Outcome::event) sink.on_event(decoder.event());
-                else if (r.outcome == ptu::Decoder::Outcome::error) sink.on_error(decoder.error());
-                if (g != gen || !running) return;
-                if (r.consumed == 0 && r.outcome == ptu::Decoder::Outcome::need_more) break;
-            }
-        }
-        if (e) {
-            if (transport::is_aborted(e.code)) return;
-            lose(e.code == transport::eof_error() ? "end of stream (device gone)" : e.message);
-            return;
-        }
-        start_read(g);
+    void on_decoded(ptu::Decoder::Outcome outcome, std::int64_t host_ns) {
+        Sink sink{*this, host_ns};
+        if (outcome == ptu::Decoder::Outcome::reply) sink.on_reply(decoder.reply());
+        else if (outcome == ptu::Decoder::Outcome::event) sink.on_event(decoder.event());
+        else if (outcome == ptu::Decoder::Outcome::error) sink.on_error(decoder.error());
     }
 
     void on_event(const ptu::Event& e) {

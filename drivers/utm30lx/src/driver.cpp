@@ -3,6 +3,7 @@
 #include "r2d/common/log.hpp"
 #include "r2d/scip/decoder.hpp"
 #include "r2d/scip/encoding.hpp"
+#include "r2d/transport/connection.hpp"
 
 #include <boost/asio/post.hpp>
 #include <boost/asio/steady_timer.hpp>
@@ -50,7 +51,7 @@ constexpr auto kWatchdogTick = std::chrono::milliseconds(20);
 const std::string kSensorWorksWell = "Sensor works well.";
 }  // namespace
 
-struct Utm30lxDriver::Impl : std::enable_shared_from_this<Impl> {
+struct Utm30lxDriver::Impl : transport::Connection<Utm30lxDriver::Impl, Status> {
     enum class Phase : std::uint8_t {
         idle, opening, drain, drain_tm2, vv, pp, ii, tm0, tm1, tm2, start_stream, streaming,
         pause_qt, backoff, stopped,
@@ -58,33 +59,24 @@ struct Utm30lxDriver::Impl : std::enable_shared_from_this<Impl> {
 
     Impl(asio::io_context& io_, std::unique_ptr<transport::Transport> t, DriverOptions o, ScanSink s,
          StateSink ss)
-        : io(io_), tr(std::move(t)), opt(std::move(o)), on_scan(std::move(s)), on_state(std::move(ss)),
-          clock(opt.clock), watchdog(io_), retry_timer(io_), backoff(opt.backoff_initial) {
+        : Connection(io_, std::move(t), "utm30lx", {o.backoff_initial, o.backoff_max, o.reconnect}), io(io_),
+          opt(std::move(o)), on_scan(std::move(s)), on_state(std::move(ss)), clock(opt.clock), watchdog(io_) {
         rx.resize(64 * 1024);
-        st.device = tr->name();
     }
 
     asio::io_context& io;
-    std::unique_ptr<transport::Transport> tr;
     DriverOptions opt;
     ScanSink on_scan;
     StateSink on_state;
-    r2d::log::Logger log{"utm30lx"};
-    r2d::log::Throttle throttle{std::chrono::seconds(5)};
     scip::Decoder decoder;
     std::vector<char> rx;
     ClockModel clock;
     scip::TimestampExtender extender;
     asio::steady_timer watchdog;
-    asio::steady_timer retry_timer;
     std::uint64_t watchdog_gen = 0;
     bool deadline_armed = false;
     Clock::time_point deadline;
-    std::uint64_t gen = 0;
     Phase phase = Phase::idle;
-    bool running = false;
-    bool stream_established = false;  ///< this connection reached streaming
-    bool had_loss = false;            ///< a loss or failure happened since the last stream start
     int qt_attempts = 0;
     bool tm2_tried = false;
     std::vector<ClockSample> samples;
@@ -95,7 +87,6 @@ struct Utm30lxDriver::Impl : std::enable_shared_from_this<Impl> {
     std::optional<std::pair<std::int64_t, std::uint32_t>> tm1_early_reply;
     std::int64_t last_clock_host_ns = 0;
     std::int64_t stream_start_host_ns = 0;
-    std::chrono::milliseconds backoff;
     std::shared_ptr<const calib::ScanGeometry> geometry;
     scip::ScanRequest request;
     std::string request_bytes;
@@ -104,34 +95,16 @@ struct Utm30lxDriver::Impl : std::enable_shared_from_this<Impl> {
     std::uint64_t prev_stamp = 0;
     Scan scan;
 
-    mutable std::mutex mutex;
-    Status st;
+    // ---- lifecycle hooks (transport::Connection) -----------------------------------------------
 
-    template <class F>
-    void update(F&& f) {
-        std::lock_guard lock(mutex);
-        f(st);
-    }
+    std::string validate_options() const { return validate(opt); }
+    void on_starting() { start_watchdog(); }
+    bool connected() const { return phase >= Phase::drain && phase <= Phase::pause_qt; }
+    void on_connection_ending() { deadline_armed = false; }
+    void on_connection_lost(const std::string&) { decoder.reset(); }
+    void on_given_up(const std::string&) { watchdog.cancel(); }
 
-    /// Runs a handler body; nothing escapes. An unexpected exception ends the connection.
-    template <class F>
-    void guarded(const char* where, F&& f) noexcept {
-        try {
-            f();
-        } catch (const std::exception& e) {
-            log.error(std::string("internal error in ") + where + ": " + e.what());
-            try { lose(std::string("internal error: ") + e.what()); } catch (...) {}
-        } catch (...) {
-            log.error(std::string("internal error in ") + where);
-            try { lose("internal error"); } catch (...) {}
-        }
-    }
-
-    void set_state(State s, const std::string& reason) {
-        update([&](Status& x) {
-            x.state = s;
-            if (!reason.empty()) x.last_error = reason;
-        });
+    void notify_state(State s, const std::string& reason) {
         if (on_state) {
             try {
                 on_state(s, reason);
@@ -141,34 +114,13 @@ struct Utm30lxDriver::Impl : std::enable_shared_from_this<Impl> {
         }
     }
 
-    // ---- lifecycle --------------------------------------------------------------------------
-
-    void start() {
-        if (running) return;
-        running = true;
-        backoff = opt.backoff_initial;
-        if (const std::string e = validate(opt); !e.empty()) {
-            running = false;
-            phase = Phase::stopped;
-            set_state(State::stopped, "invalid options: " + e);
-            return;
-        }
-        // A stop() whose QT is still on its way left the transport open: start afresh.
-        if (tr->is_open()) tr->close();
-        start_watchdog();
-        open_transport();
-    }
-
     void stop(bool send_qt) {
-        if (!running) return;
-        running = false;
-        ++gen;
+        if (!begin_stop()) return;
         deadline_armed = false;
-        retry_timer.cancel();
         watchdog.cancel();
-        const bool connected = tr->is_open() && (phase >= Phase::drain && phase <= Phase::pause_qt);
+        const bool was_connected = tr->is_open() && connected();
         phase = Phase::idle;
-        if (connected && send_qt) {
+        if (was_connected && send_qt) {
             // Leave the sensor idle for the next client; close once the QT is out (or failed).
             tr->async_write("QT\n", [self = shared_from_this()](const Error&, std::size_t, std::int64_t) {
                 if (!self->running) self->tr->close();
@@ -179,30 +131,12 @@ struct Utm30lxDriver::Impl : std::enable_shared_from_this<Impl> {
         set_state(State::absent, "stopped by host");
     }
 
-    void open_transport() {
-        ++gen;
-        phase = Phase::opening;
-        set_state(State::opening, {});
-        tr->async_open([self = shared_from_this(), g = gen](const Error& e) {
-            self->guarded("open", [&] { self->on_open(g, e); });
-        });
-    }
-
-    void on_open(std::uint64_t g, const Error& e) {
-        if (g != gen || !running) return;
-        if (e) {
-            update([](Status& x) { ++x.counters.open_failures; });
-            had_loss = true;
-            throttle.log(log, r2d::log::Level::warn, "open", e.message);
-            after_failure(e.message);
-            return;
-        }
-        log.info("opened " + tr->name());
+    /// Opened: reset the per-connection state and begin the handshake.
+    void on_opened(std::uint64_t g) {
         decoder.reset();
         extender.reset();
         clock.reset();
         geometry.reset();
-        stream_established = false;
         qt_attempts = 0;
         tm2_tried = false;
         update([](Status& x) {
@@ -214,44 +148,6 @@ struct Utm30lxDriver::Impl : std::enable_shared_from_this<Impl> {
         start_read(g);
         // A bare LF first ends any half-written command a previous client left in the sensor.
         send("\nQT\n", Phase::drain);
-    }
-
-    /// Ends the connection (or attempt) and schedules the next one.
-    void lose(const std::string& reason) {
-        if (!running) return;
-        const bool was_connected = phase >= Phase::drain && phase <= Phase::pause_qt;
-        if (was_connected) {
-            update([&](Status& x) {
-                if (stream_established) ++x.counters.connection_losses;
-                else ++x.counters.handshake_failures;
-            });
-        }
-        const std::string text = reason.rfind(tr->name(), 0) == 0 ? reason : tr->name() + ": " + reason;
-        throttle.log(log, r2d::log::Level::warn, "loss", text);
-        ++gen;
-        deadline_armed = false;
-        tr->close();
-        decoder.reset();
-        had_loss = true;
-        after_failure(reason);
-    }
-
-    void after_failure(const std::string& reason) {
-        if (!opt.reconnect || !tr->reopenable()) {
-            phase = Phase::stopped;
-            running = false;
-            watchdog.cancel();
-            set_state(State::stopped, reason);
-            return;
-        }
-        phase = Phase::backoff;
-        set_state(State::backoff, reason);
-        retry_timer.expires_after(backoff);
-        retry_timer.async_wait([self = shared_from_this(), g = gen](const boost::system::error_code& ec) {
-            if (ec || g != self->gen || !self->running) return;
-            self->guarded("retry", [&] { self->open_transport(); });
-        });
-        backoff = std::min(backoff * 2, opt.backoff_max);
     }
 
     // ---- timers -----------------------------------------------------------------------------
@@ -345,34 +241,13 @@ struct Utm30lxDriver::Impl : std::enable_shared_from_this<Impl> {
         });
     }
 
-    void start_read(std::uint64_t g) {
-        tr->async_read_some(std::span<char>(rx.data(), rx.size()),
-                            [self = shared_from_this(), g](const Error& e, std::size_t n, std::int64_t t) {
-                                self->guarded("read", [&] { self->on_read(g, e, n, t); });
-                            });
+    void on_bytes_arrived() {
+        if (phase == Phase::streaming) arm_deadline(opt.stream_timeout);
     }
 
-    void on_read(std::uint64_t g, const Error& e, std::size_t n, std::int64_t host_ns) {
-        if (g != gen || !running) return;
-        if (n > 0) {
-            update([n](Status& x) { x.counters.bytes_received += n; });
-            if (phase == Phase::streaming) arm_deadline(opt.stream_timeout);
-            std::string_view in(rx.data(), n);
-            while (!in.empty()) {
-                const auto r = decoder.feed(in);
-                in.remove_prefix(r.consumed);
-                if (r.outcome == scip::Decoder::Outcome::reply) on_reply(decoder.reply(), host_ns);
-                else if (r.outcome == scip::Decoder::Outcome::error) on_decode_error(decoder.error());
-                if (g != gen || !running) return;  // the reply ended this connection
-                if (r.consumed == 0 && r.outcome == scip::Decoder::Outcome::need_more) break;
-            }
-        }
-        if (e) {
-            if (transport::is_aborted(e.code)) return;
-            lose(e.code == transport::eof_error() ? "end of stream (device gone)" : e.message);
-            return;
-        }
-        start_read(g);
+    void on_decoded(scip::Decoder::Outcome outcome, std::int64_t host_ns) {
+        if (outcome == scip::Decoder::Outcome::reply) on_reply(decoder.reply(), host_ns);
+        else if (outcome == scip::Decoder::Outcome::error) on_decode_error(decoder.error());
     }
 
     // ---- protocol ---------------------------------------------------------------------------
@@ -569,13 +444,9 @@ struct Utm30lxDriver::Impl : std::enable_shared_from_this<Impl> {
         phase = Phase::streaming;
         arm_deadline(opt.stream_timeout);
         have_prev_stamp = false;  // the pause is no gap
-        if (!stream_established) {
-            stream_established = true;
+        if (!established) {
+            note_established();
             stream_start_host_ns = host_ns;
-            if (had_loss) {
-                had_loss = false;
-                update([](Status& x) { ++x.counters.reconnects; });
-            }
             log.info("streaming " + std::string(scip::symbol(opt.scan_command)) + " from " + tr->name());
             set_state(State::streaming, {});
         }
@@ -606,7 +477,7 @@ struct Utm30lxDriver::Impl : std::enable_shared_from_this<Impl> {
         if (phase == Phase::streaming) {
             if (host_ns - stream_start_host_ns >=
                 std::chrono::duration_cast<std::chrono::nanoseconds>(opt.good_stream).count())
-                backoff = opt.backoff_initial;
+                backoff.reset();
             if (opt.clock_period.count() > 0 &&
                 host_ns - last_clock_host_ns >=
                     std::chrono::duration_cast<std::chrono::nanoseconds>(opt.clock_period).count()) {
@@ -719,10 +590,7 @@ void Utm30lxDriver::stop() {
     impl_->guarded("stop", [&] { impl_->stop(true); });
 }
 
-Status Utm30lxDriver::status() const {
-    std::lock_guard lock(impl_->mutex);
-    return impl_->st;
-}
+Status Utm30lxDriver::status() const { return impl_->snapshot(); }
 
 transport::Transport& Utm30lxDriver::transport() noexcept { return *impl_->tr; }
 
