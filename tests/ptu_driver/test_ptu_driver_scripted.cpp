@@ -238,6 +238,31 @@ TEST_CASE("open failures back off and retry", "[ptu_driver]") {
     CHECK(h.driver->status().counters.reconnects == 1);
 }
 
+TEST_CASE("a good connection resets the backoff that refused opens had grown", "[ptu_driver]") {
+    log::Capture capture;
+    auto shared = std::make_shared<ScriptedPtu::Shared>();
+    // 50, 100, 200, 400, 800, 1600 ms: without a reset the next delay would be the 3 s maximum.
+    shared->refuse_opens = 6;
+    DriverOptions o = Harness::fast_options();
+    o.backoff_max = 3000ms;
+    o.good_connection = 200ms;
+    Harness h(o, shared);
+    REQUIRE(h.start_ready());
+    const auto ready_at = std::chrono::steady_clock::now();
+    REQUIRE(h.run_until([&] {
+        return std::chrono::steady_clock::now() - ready_at > 400ms && h.driver->status().counters.polls >= 3;
+    }));
+    h.peer->unplug();
+    const auto unplugged_at = std::chrono::steady_clock::now();
+    REQUIRE(h.run_until([&] {
+        const auto s = h.driver->status();
+        return s.counters.reconnects == 2 && s.state == State::ready;
+    }));
+    // The first backoff (50 ms) plus the handshake, far below the 3 s it would otherwise wait.
+    CHECK(std::chrono::steady_clock::now() - unplugged_at < 2000ms);
+    CHECK(h.driver->status().counters.open_failures == 6);
+}
+
 TEST_CASE("unplug: end of stream, reconnect, ready again", "[ptu_driver]") {
     log::Capture capture;
     Harness h;

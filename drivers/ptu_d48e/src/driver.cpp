@@ -602,6 +602,9 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
                          "reply nothing was waiting for: " + std::string(r.kind == ptu::ReplyKind::error ? "! " : "* ") + r.text);
             return;
         }
+        // A connection that has answered for `good_connection` earns the next loss a fresh,
+        // short backoff, as the UTM-30LX driver does after a good stream.
+        if (phase == Phase::ready && Clock::now() - ready_time >= opt.good_connection) backoff.reset();
         InFlight f = std::move(*in_flight);
         finish_in_flight();
         auto cmd = f.cmd;
