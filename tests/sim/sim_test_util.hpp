@@ -1,6 +1,7 @@
 // Helpers shared by the simulator tests: a device on a hand-driven simulated clock.
 #pragma once
 
+#include "r2d/scip/encoding.hpp"
 #include "r2d/sim/device.hpp"
 
 #include <map>
@@ -101,5 +102,13 @@ inline std::vector<std::string> split_lines(const std::string& block) {
     }
     return lines;
 }
+
+/// A status, timestamp or data line (without LF) whose last character is the checksum of the rest.
+inline bool line_ok(const std::string& l) {
+    return !l.empty() && l.back() == scip::checksum(std::string_view(l).substr(0, l.size() - 1));
+}
+
+/// Bytes of a whole-scan MD block: echo, status, stamp, 50 full data lines + 43 chars, empty line.
+inline constexpr std::size_t kMdBlockBytes = 16 + 4 + 6 + 50 * 66 + 45 + 1;
 
 }  // namespace r2d::sim::test

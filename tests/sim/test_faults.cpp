@@ -16,11 +16,8 @@ namespace {
 int bad_data_lines(const std::string& block) {
     const auto lines = split_lines(block);
     int bad = 0;
-    for (std::size_t i = 3; i + 1 < lines.size(); ++i) {
-        const std::string& l = lines[i];
-        if (l.empty()) continue;
-        if (l.back() != checksum(std::string_view(l).substr(0, l.size() - 1))) ++bad;
-    }
+    for (std::size_t i = 3; i + 1 < lines.size(); ++i)
+        if (!lines[i].empty() && !line_ok(lines[i])) ++bad;
     return bad;
 }
 
@@ -59,7 +56,7 @@ TEST_CASE("drop: dropped bytes are counted exactly", "[sim][faults]") {
     h.device.set_drop_rate(0.0005);
     const auto chunks = stream(h, 1000);
     std::uint64_t missing = 0, damaged = 0;
-    const std::size_t full_size = 16 + 4 + 6 + 50 * 66 + 45 + 1;  // echo, status, stamp, data, empty line
+    const std::size_t full_size = kMdBlockBytes;
     for (const auto& c : chunks) {
         if (c.kind != ChunkKind::scan) continue;
         missing += full_size - c.bytes.size();

@@ -14,10 +14,6 @@ using r2d::scip::checksum;
 
 namespace {
 
-bool line_ok(const std::string& l) {
-    return !l.empty() && l.back() == checksum(std::string_view(l).substr(0, l.size() - 1));
-}
-
 /// "KEY:value;c": the checksum covers the text before the ';'.
 bool info_line_ok(const std::string& l) {
     return l.size() >= 3 && l[l.size() - 2] == ';' && l.back() == checksum(std::string_view(l).substr(0, l.size() - 2));
@@ -46,8 +42,6 @@ std::vector<OutputChunk> md_scans(double ms, F configure, Harness& h, const char
     h.device.receive(request, 0);
     return scans_of(h.chunks(ms));
 }
-
-constexpr std::size_t kMdBlockBytes = 16 + 4 + 6 + 50 * 66 + 45 + 1;  // echo, status, stamp, data, empty line
 
 }  // namespace
 
