@@ -6,8 +6,11 @@ project(r2dlidar VERSION 0.1.0 LANGUAGES CXX)
 #   r2d_scip       SCIP 2.0 codec: standard library only
 #   r2d_transport  byte sources: serial, TCP, replay, recorder (Asio)
 #   r2d_utm30lx    UTM-30LX device driver (Asio)
-#   r2d_calib      geometry of the scan (Eigen)
-#   r2d_sim        UTM-30LX simulator (Asio, toml++)
+#   r2d_ptu        PTU-D48E ASCII codec: standard library only
+#   r2d_ptu_d48e   PTU-D48E device driver and pan-angle model (Asio)
+#   r2d_calib      rig model, sweeps and the calibration estimators (Eigen, NLopt, nanoflann)
+#   r2d_sim_core   scene, device and rig simulators (no I/O)
+#   r2d_sim        r2dsim's servers: pty, TCP, control socket (Asio, toml++)
 
 set(CMAKE_CXX_STANDARD 20)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -26,6 +29,11 @@ add_compile_options(-Wall -Wextra -Wpedantic)
 if(R2D_WERROR)
   add_compile_options(-Werror)
 endif()
+# GCC 12 at -O3 reports impossible std::string copies in inlined libstdc++ code (GCC bug 105329):
+# a false positive that would make a Release build with R2D_WERROR fail.
+if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_CXX_COMPILER_VERSION VERSION_LESS 13)
+  add_compile_options(-Wno-restrict)
+endif()
 
 find_package(Threads REQUIRED)
 find_package(Boost 1.74 REQUIRED)
@@ -34,6 +42,8 @@ find_package(spdlog 1.10 REQUIRED)
 find_package(tomlplusplus 3 REQUIRED)
 find_package(nlohmann_json 3.11 REQUIRED)
 find_package(CLI11 2 REQUIRED)
+find_package(NLopt 2.7 REQUIRED)
+find_package(nanoflann 1.4 REQUIRED)
 
 # Asio as used everywhere in the project: header-only Boost.Asio, no deprecated names.
 add_library(r2d_asio INTERFACE)

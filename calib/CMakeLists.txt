@@ -1,6 +1,11 @@
 # Geometry of the scan (beam angles, directions and firing times read from PP) and the rig's
 # forward model (the kinematic chain of calibration.md §2.2). The single source of this geometry
 # for the simulator, the driver and the calibration. Eigen only: no I/O.
-add_library(r2d_calib src/scan_geometry.cpp src/rig_model.cpp)
+add_library(r2d_calib
+  src/scan_geometry.cpp
+  src/rig_model.cpp
+  src/sweep.cpp
+  src/levenberg_marquardt.cpp
+  src/params.cpp)
 target_include_directories(r2d_calib PUBLIC include)
-target_link_libraries(r2d_calib PUBLIC Eigen3::Eigen)
+target_link_libraries(r2d_calib PUBLIC Eigen3::Eigen PRIVATE NLopt::nlopt nanoflann::nanoflann)

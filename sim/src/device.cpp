@@ -277,7 +277,7 @@ void Utm30lxDevice::emit_scan(const PendingScan& p) {
         rec.truth_range_m.push_back(m.truth_range_m);
     }
 
-    std::int64_t stamp_at = p.step0_ns;
+    std::int64_t stamp_at = p.step0_ns + std::llround(config_.timing.stamp_latency_ms * 1e6);
     if (config_.timing.timestamp_reference == TimestampReference::rear)
         stamp_at += std::llround(geometry_.rear_time_offset_s() * 1e9);
     rec.timestamp_ms = timer_ms(stamp_at);

@@ -165,8 +165,8 @@ Measurement measure(const std::optional<Hit>& hit, const RangeModel& model, Nois
         m.range_mm = kNoObjectCode;
         return m;
     }
-    m.truth_range_m = hit->range_m;
-    const double noisy_mm = hit->range_m * 1000.0 + model.sigma_mm * noise.gaussian();
+    m.truth_range_m = hit->range_m - model.range_offset_m;
+    const double noisy_mm = *m.truth_range_m * 1000.0 + model.sigma_mm * noise.gaussian();
     const double rounded_mm = std::round(noisy_mm);
     if (rounded_mm < static_cast<double>(model.dmin_mm)) {
         m.range_mm = kTooNearCode;

@@ -52,6 +52,9 @@ struct Timing {
     double boot_delay_ms = 0.0;       ///< requests before power-up + this are ignored
     std::uint32_t timer_start_ms = 0; ///< timer value at power-up (near 2^24 to test the wrap)
     TimestampReference timestamp_reference = TimestampReference::step0;
+    /// δt: the stamp is taken this much after the instant it names (calibration.md §2.2: the
+    /// true firing of step 0 is stamp − δt). Negative values stamp early.
+    double stamp_latency_ms = 0.0;
 };
 
 /// Behaviours where the real sensor is unsure (reference §10.1).

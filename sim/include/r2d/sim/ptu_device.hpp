@@ -134,6 +134,11 @@ public:
     void limit_event(ptu::Axis axis, std::int64_t now_ns);
     void clear_faults(std::int64_t now_ns);
 
+    /// Executes everything due by `now_ns` (commands, limit stops, a re-plug) without draining
+    /// output: poll() still returns it. A pose source calls this before sampling the motion at a
+    /// ray's instant, so a command due before that instant has taken effect.
+    void advance_to(std::int64_t now_ns) { advance(now_ns); }
+
     // The motion model, exact, in counts of the axis's current step mode.
     [[nodiscard]] PtuAxisSample sample(ptu::Axis axis, std::int64_t t_ns) const;
     [[nodiscard]] double pan_counts_at(std::int64_t t_ns) const { return sample(ptu::Axis::pan, t_ns).counts; }

@@ -114,6 +114,8 @@ struct RangeModel {
     std::uint32_t intensity_max = 16000;
     std::uint32_t dmin_mm = 23;   ///< below: error code 4 (out of range at the near end)
     std::uint32_t dmax_mm = 60000;
+    /// δρ: the sensor reads the true distance minus this (calibration.md §2.2: ρ' = ρ + δρ).
+    double range_offset_m = 0.0;
 };
 
 /// UTM-30LX distance error codes used by the model (reference §5.2).
@@ -124,7 +126,8 @@ inline constexpr std::uint32_t kTooNearCode = 4;   ///< object nearer than DMIN
 struct Measurement {
     std::uint32_t range_mm = kNoObjectCode;  ///< distance, or an error code 1..5
     std::uint32_t intensity = 0;
-    std::optional<double> truth_range_m;     ///< noiseless range; nullopt when there is no return
+    /// The noiseless reading (distance − range offset); nullopt when there is no return.
+    std::optional<double> truth_range_m;
 };
 
 /// Gaussian noise source with a fixed algorithm (Box-Muller over mt19937_64) so that the same
@@ -146,7 +149,7 @@ private:
     double spare_ = 0.0;
 };
 
-/// Applies the range model to a ray-cast result: noise, 1 mm quantisation, error codes for no
+/// Applies the range model to a ray-cast result: the range offset, noise, 1 mm quantisation, error codes for no
 /// return (1), beyond max range or DMAX (1) and nearer than DMIN (4), and an intensity that
 /// falls with range and incidence, clamped to [intensity_min, intensity_max]. Error-coded
 /// values carry intensity_min.

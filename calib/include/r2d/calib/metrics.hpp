@@ -1,0 +1,74 @@
+// Quality metrics of a corrected cloud (the paper's Figure 11 and calibration.md §7): deviation of
+// every point from its plane, its distribution (histogram and kernel density), the share within
+// ±15 mm, the systematic error (RMS of 10 cm cell means, which averages the noise away), and wall
+// thickness. No I/O.
+#pragma once
+
+#include "r2d/calib/planes.hpp"
+
+#include <Eigen/Core>
+
+#include <span>
+#include <vector>
+
+namespace r2d::calib {
+
+struct MetricsOptions {
+    double within_m = 0.015;        ///< the paper's ±15 mm band
+    double cell_m = 0.10;           ///< systematic error: cells of this size in the plane
+    int min_points_per_cell = 5;
+    double histogram_bin_m = 0.002;
+    double histogram_half_width_m = 0.10;  ///< histogram and density span ±this
+    int density_samples = 201;      ///< kernel density evaluated at this many points
+};
+
+/// Signed deviations (m) of the member points from a plane, and what they say.
+struct DeviationStats {
+    int points = 0;
+    double mean_m = 0.0;
+    double mean_abs_m = 0.0;
+    double rms_m = 0.0;
+    double within_fraction = 0.0;     ///< share with |dev| <= within_m
+    double systematic_rms_m = 0.0;    ///< RMS over cells of the cell mean deviation
+    int cells = 0;
+    double thickness_m = 0.0;         ///< P97.5 − P2.5 of the deviation (a wall's apparent thickness)
+};
+
+struct Histogram {
+    double min_m = 0.0;
+    double bin_m = 0.0;
+    std::vector<int> counts;          ///< bin i covers [min + i·bin, min + (i+1)·bin)
+    int below = 0, above = 0;         ///< outside the span
+};
+
+struct KernelDensity {
+    double bandwidth_m = 0.0;         ///< Gaussian kernel, Silverman's rule
+    std::vector<double> x_m;
+    std::vector<double> density;      ///< per metre; integrates to ~1 over the span
+};
+
+/// The deviation of `members` of `points_m` from `plane` (any plane: fitted or the truth).
+[[nodiscard]] DeviationStats deviation_stats(const Eigen::Ref<const Eigen::Matrix3Xd>& points_m,
+                                             std::span<const Eigen::Index> members, const FittedPlane& plane,
+                                             const MetricsOptions& options = {});
+
+struct PlaneMetrics {
+    FittedPlane plane;
+    DeviationStats stats;
+};
+
+struct QualityMetrics {
+    std::vector<PlaneMetrics> planes;  ///< every segment, in the segmentation's order
+    bool has_ceiling = false;
+    PlaneMetrics ceiling;              ///< the largest ceiling segment
+    Histogram ceiling_histogram;
+    KernelDensity ceiling_density;
+    double wall_thickness_m = 0.0;     ///< mean over walls (0 when none)
+};
+
+/// Metrics of a cloud over its segmentation (segment_planes).
+[[nodiscard]] QualityMetrics quality_metrics(const Eigen::Ref<const Eigen::Matrix3Xd>& points_m,
+                                             std::span<const PlaneSegment> segments,
+                                             const MetricsOptions& options = {});
+
+}  // namespace r2d::calib

@@ -1,0 +1,80 @@
+// The simulated rig: the UTM-30LX mounted on the PTU-D48E through the installation of
+// calibration.md §2.2 (calib/rig_model.hpp is the one forward model), placed in the room.
+//
+// Two ways to use it:
+//  - RigPose plugs the PTU's motion into the UTM-30LX device core: every beam is fired from the pose
+//    the PTU has at that beam's own instant on the shared simulated clock (r2dsim does this).
+//  - synthesize_sweep() produces a whole 360° sweep in process, with the same scene, range model
+//    and chain, for estimator tests and benchmarks that must not open a socket.
+// Pure: no I/O, no clock.
+#pragma once
+
+#include "r2d/calib/rig_model.hpp"
+#include "r2d/calib/sweep.hpp"
+#include "r2d/sim/ptu_device.hpp"
+#include "r2d/sim/scene.hpp"
+
+#include <Eigen/Geometry>
+
+#include <cstdint>
+
+namespace r2d::sim {
+
+/// Where the pan frame P stands in the room: the pan axis is vertical (world z), through
+/// `pan_origin_m`; `pan_zero_yaw_rad` is the world azimuth of P's x axis (pan 0).
+struct RigPlacement {
+    Eigen::Vector3d pan_origin_m{0.0, 0.0, 1.0};
+    double pan_zero_yaw_rad = 0.0;
+
+    [[nodiscard]] Eigen::Isometry3d world_from_pan() const;
+};
+
+/// The truth of one simulated rig: its installation and where it stands.
+struct RigTruth {
+    calib::RigInstallation installation;
+    RigPlacement placement;
+};
+
+/// The sensor pose at a simulated instant from the PTU's exact pan and tilt then (the encoder
+/// values, before quantisation; the tilt-zero error is part of the installation). The latency
+/// δt is not applied here: the device fires at the true times and stamps them δt late.
+class RigPose final : public PoseSource {
+public:
+    RigPose(PtuDevice& ptu, const RigTruth& truth) : ptu_(&ptu), truth_(truth) {}
+    /// Advances the PTU to `t_ns` (commands due by then take effect; its output stays queued for
+    /// its own poll) and returns world_from_pan · pan_from_sensor(φ(t), τ(t)).
+    [[nodiscard]] Pose pose_at(std::int64_t t_ns) override;
+    [[nodiscard]] const RigTruth& truth() const noexcept { return truth_; }
+
+private:
+    PtuDevice* ptu_;
+    RigTruth truth_;
+};
+
+/// Pose of the sensor frame N in the world for pan φ and commanded tilt τ.
+[[nodiscard]] Pose rig_sensor_pose(const RigTruth& truth, double pan_rad, double tilt_rad);
+
+/// An in-process 360° sweep: constant pan speed, per-ray timing, the sensor's range model.
+struct SweepSpec {
+    RigTruth rig;
+    RangeModel range;                  ///< σ, 1 mm quantisation, error codes; range_offset_m is set from rig
+    double pan_speed_rad_per_s = 20.0 * 3.141592653589793 / 180.0;  ///< signed
+    double pan_start_rad = 0.0;
+    double travel_rad = 2.0 * 3.141592653589793;  ///< scans are generated until this much pan travel
+    double tilt_rad = 0.0;             ///< commanded tilt, held
+    double scan_period_s = 0.025;
+    double start_time_s = 0.0;         ///< true firing time of the first scan's step 0
+    /// Pan angle reported per ray: round to the PTU's encoder positions (0 disables), plus
+    /// Gaussian noise of `pan_sigma_rad` (also the sigma the sweep reports).
+    double pan_quantum_rad = 0.0;
+    double pan_sigma_rad = 0.0;
+    std::uint64_t seed = 1;
+};
+
+/// Casts every ray of every scan at its true time (step i at t0 + i·T/ARES) from the true pose,
+/// and records what a host would know: range (distance − δρ, noisy, quantised, NaN for error
+/// codes), intensity, the reported time (stamp + i·T/ARES, i.e. late by δt), and the pan angle at
+/// that reported time (quantised/noisy as asked). Epoch 0; stamp_s = the reported stamp.
+[[nodiscard]] calib::Sweep synthesize_sweep(const Scene& scene, const SweepSpec& spec);
+
+}  // namespace r2d::sim

@@ -1,0 +1,69 @@
+#include "r2d/sim/rig.hpp"
+
+#include <cmath>
+#include <limits>
+
+namespace r2d::sim {
+
+Eigen::Isometry3d RigPlacement::world_from_pan() const {
+    Eigen::Isometry3d pose = Eigen::Isometry3d::Identity();
+    pose.linear() = Eigen::AngleAxisd(pan_zero_yaw_rad, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+    pose.translation() = pan_origin_m;
+    return pose;
+}
+
+Pose rig_sensor_pose(const RigTruth& truth, double pan_rad, double tilt_rad) {
+    const Eigen::Isometry3d world = truth.placement.world_from_pan() *
+                                    calib::pan_from_sensor(pan_rad, tilt_rad, truth.installation);
+    Pose pose;
+    pose.position_m = world.translation();
+    pose.orientation = Eigen::Quaterniond(world.linear());
+    return pose;
+}
+
+Pose RigPose::pose_at(std::int64_t t_ns) {
+    ptu_->advance_to(t_ns);
+    return rig_sensor_pose(truth_, ptu_->pan_rad_at(t_ns), ptu_->tilt_rad_at(t_ns));
+}
+
+calib::Sweep synthesize_sweep(const Scene& scene, const SweepSpec& spec) {
+    calib::Sweep sweep;
+    const calib::ScanGeometry geometry = calib::ScanGeometry::utm30lx().with_scan_period_s(spec.scan_period_s);
+    sweep.geometry = geometry;
+    const double speed = spec.pan_speed_rad_per_s;
+    const Eigen::Index scans =
+        speed == 0.0 ? 1
+                     : static_cast<Eigen::Index>(std::ceil(spec.travel_rad / (std::abs(speed) * spec.scan_period_s)));
+    sweep.resize(scans);
+    RangeModel model = spec.range;
+    model.range_offset_m = spec.rig.installation.range_offset_m;
+    Noise noise(spec.seed);
+    Noise pan_noise(spec.seed ^ 0x70616e6e6f697365ull);
+    const double latency = spec.rig.installation.latency_s;
+    const auto pan_at = [&](double t_s) { return spec.pan_start_rad + speed * (t_s - spec.start_time_s); };
+    const std::int32_t first = geometry.first_step();
+    for (Eigen::Index s = 0; s < scans; ++s) {
+        const double t0 = spec.start_time_s + static_cast<double>(s) * spec.scan_period_s;
+        sweep.scans[static_cast<std::size_t>(s)] = calib::SweepScan{static_cast<std::uint64_t>(s), t0 + latency};
+        for (std::int32_t step = first; step <= geometry.last_step(); ++step) {
+            const Eigen::Index k = sweep.index(s, step);
+            const double t_true = t0 + geometry.step_time_offset_s(step);
+            const Pose pose = rig_sensor_pose(spec.rig, pan_at(t_true), spec.tilt_rad);
+            const Measurement m = measure(scene.cast(pose.position_m, pose.orientation * geometry.direction(step)),
+                                          model, noise);
+            const bool ok = m.range_mm >= model.dmin_mm && m.range_mm <= model.dmax_mm;
+            sweep.range_m[k] = ok ? static_cast<double>(m.range_mm) / 1000.0 : std::numeric_limits<double>::quiet_NaN();
+            sweep.intensity[k] = static_cast<std::uint16_t>(std::min<std::uint32_t>(m.intensity, 0xffff));
+            sweep.time_s[k] = t_true + latency;
+            double pan = pan_at(t_true + latency);
+            if (spec.pan_quantum_rad > 0) pan = std::round(pan / spec.pan_quantum_rad) * spec.pan_quantum_rad;
+            if (spec.pan_sigma_rad > 0) pan += spec.pan_sigma_rad * pan_noise.gaussian();
+            sweep.pan_rad[k] = pan;
+            sweep.pan_sigma_rad[k] = spec.pan_sigma_rad;
+            sweep.tilt_rad[k] = spec.tilt_rad;
+        }
+    }
+    return sweep;
+}
+
+}  // namespace r2d::sim
