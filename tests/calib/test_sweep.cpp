@@ -1,0 +1,121 @@
+// The sweep data model and the simulated rig's in-process sweeps: sizes, checks, Separate(), the
+// pan rate, and the ground truth — every noiseless ray, projected with the true installation,
+// lies on the room surface it hit.
+#include "calib_scenes.hpp"
+
+#include "r2d/calib/sweep.hpp"
+
+#include <catch2/catch.hpp>
+
+#include <cmath>
+#include <limits>
+
+using namespace r2d::calib;
+using r2d::calib::test::deg;
+
+namespace {
+
+RigInstallation busy_installation() {
+    RigInstallation rig;
+    rig.alpha_rad = deg(3.75);
+    rig.gamma_rad = deg(-0.6);
+    rig.t_m = {0.021, -0.013, 0.0};
+    rig.range_offset_m = 0.012;
+    rig.latency_s = 0.004;
+    rig.tilt_lever_arm_m = {0.0, 0.0, 0.05};
+    rig.tilt_zero_error_rad = deg(0.2);
+    return rig;
+}
+
+// Distance of a pan-frame point (rig at (0,0,h)) to the nearest surface of the §3.1 room.
+double distance_to_room_m(const Eigen::Vector3d& p_pan, double h) {
+    const Eigen::Vector3d p = p_pan + Eigen::Vector3d(0, 0, h);
+    const double d[] = {std::abs(p.x() + 3.0), std::abs(p.x() - 3.0), std::abs(p.y() + 2.5),
+                        std::abs(p.y() - 2.5), std::abs(p.z()), std::abs(p.z() - 3.0)};
+    return *std::min_element(std::begin(d), std::end(d));
+}
+
+}  // namespace
+
+TEST_CASE("a synthetic 360 degree sweep has the shape the estimators expect") {
+    const Sweep sweep = test::sweep_of(test::analysis_room(), busy_installation(), 10.0);
+    REQUIRE(sweep.check() == std::nullopt);
+    CHECK(sweep.scan_count() == 720);
+    CHECK(sweep.ray_count() == 720 * 1081);
+    const SweepHalves halves = separate(sweep);
+    CHECK(halves.front.size() == 360);
+    CHECK(halves.followed.size() == 360);
+    CHECK(halves.travel_rad == Approx(deg(359.5)).margin(1e-9));
+    const Eigen::ArrayXd rate = sweep.pan_rate_rad_per_s();
+    CHECK(rate.minCoeff() == Approx(deg(20.0)).epsilon(1e-9));
+    CHECK(rate.maxCoeff() == Approx(deg(20.0)).epsilon(1e-9));
+    // Every step of the §3.1 room is within range: no NaN except below DMIN (none here).
+    Eigen::Index valid = 0;
+    for (Eigen::Index k = 0; k < sweep.ray_count(); ++k) valid += sweep.valid(k) ? 1 : 0;
+    CHECK(valid == sweep.ray_count());
+}
+
+TEST_CASE("noiseless rays projected with the true installation lie on the room's surfaces") {
+    const RigInstallation rig = busy_installation();
+    Sweep sweep = test::sweep_of(test::analysis_room(), rig, 0.0);
+    // 1 mm quantisation of the reading is all that is left: ≤ 0.5 mm along the ray.
+    double worst_m = 0.0;
+    for (Eigen::Index s = 0; s < sweep.scan_count(); s += 7) {
+        for (std::int32_t step = sweep.geometry.first_step(); step <= sweep.geometry.last_step(); ++step) {
+            const Eigen::Index k = sweep.index(s, step);
+            // The host's pan sample is at the reported time; the ray fired δt earlier.
+            const double pan_true = sweep.pan_rad[k] - rig.latency_s * deg(20.0);
+            const Eigen::Vector3d p =
+                point_in_pan(sweep.range_m[k], sweep.theta_rad(step), pan_true, sweep.tilt_rad[k], rig);
+            worst_m = std::max(worst_m, distance_to_room_m(p, 1.0));
+        }
+    }
+    CHECK(worst_m <= 0.0005 + 1e-9);
+    // The same rays projected as the ideal rig of eq. 1 miss the surfaces by centimetres.
+    double worst_ideal_m = 0.0;
+    for (Eigen::Index s = 0; s < sweep.scan_count(); s += 7)
+        for (std::int32_t step = sweep.geometry.first_step(); step <= sweep.geometry.last_step(); step += 10) {
+            const Eigen::Index k = sweep.index(s, step);
+            const Eigen::Vector3d p =
+                point_in_pan(sweep.range_m[k], sweep.theta_rad(step), sweep.pan_rad[k], 0.0, RigInstallation{});
+            worst_ideal_m = std::max(worst_ideal_m, distance_to_room_m(p, 1.0));
+        }
+    CHECK(worst_ideal_m > 0.1);
+}
+
+TEST_CASE("sweep checks name the violation") {
+    Sweep sweep = test::sweep_of(test::analysis_room(), RigInstallation{}, 10.0, 1, 1.0, 10.0);
+    REQUIRE(sweep.check() == std::nullopt);
+    SECTION("a range that is neither NaN nor positive") {
+        sweep.range_m[5] = -1.0;
+        CHECK_THAT(*sweep.check(), Catch::Contains("range_m of ray 5"));
+    }
+    SECTION("a non-finite time") {
+        sweep.time_s[1081 + 3] = std::numeric_limits<double>::infinity();
+        CHECK_THAT(*sweep.check(), Catch::Contains("time_s of ray 1084 (scan 1, step 3)"));
+    }
+    SECTION("a pan that reverses") {
+        const Eigen::Index k = sweep.index(4, 540);
+        sweep.pan_rad[k] = sweep.pan_rad[sweep.index(2, 540)];
+        CHECK_THAT(*sweep.check(), Catch::Contains("reverses"));
+    }
+    SECTION("arrays of the wrong size") {
+        sweep.tilt_rad.conservativeResize(10);
+        CHECK_THAT(*sweep.check(), Catch::Contains("tilt_rad: 10 values"));
+    }
+    SECTION("a negative pan sigma") {
+        sweep.pan_sigma_rad[0] = -1e-6;
+        CHECK_THAT(*sweep.check(), Catch::Contains("pan_sigma_rad of ray 0"));
+    }
+}
+
+TEST_CASE("separate() keeps whole scans and ignores travel beyond 360 degrees") {
+    const Sweep sweep = test::sweep_of(test::analysis_room(), RigInstallation{}, 10.0, 1, 1.0, 400.0);
+    const SweepHalves halves = separate(sweep);
+    CHECK(halves.front.size() == 360);
+    CHECK(halves.followed.size() == 360);
+    CHECK(static_cast<Eigen::Index>(halves.front.size() + halves.followed.size()) < sweep.scan_count());
+    CHECK(halves.followed.front() == 360);
+    const Sweep empty;
+    CHECK(separate(empty).front.empty());
+}
