@@ -2,12 +2,14 @@
 //
 //   r2dsim [--config FILE.toml] [--seed N] [--pty LINK] [--tcp HOST:PORT] [--no-tcp]
 //          [--control SOCKET] [--scan-truth FILE] [--log-level L]
-//          [--ptu-pty LINK] [--ptu-tcp HOST:PORT] [--ptu-truth FILE]
+//          [--ptu-pty LINK] [--ptu-tcp HOST:PORT] [--ptu-truth FILE] [--rig-truth FILE]
 //   r2dsim ctl SOCKET REQUEST...
 //
 // The PTU-D48E runs beside the UTM-30LX on the same clock when --ptu-pty, --ptu-tcp or the
 // config's `[ptu] enabled = true` asks for it (then also on `[ptu] tcp`, 127.0.0.1:4000 by
-// default); the ready line then ends with ptu_tcp=HOST:PORT and/or ptu_pty=LINK.
+// default); the ready line then ends with ptu_tcp=HOST:PORT and/or ptu_pty=LINK. With the PTU the
+// LIDAR is mounted on it (`[rig]`, see config/sim/rig.toml): every beam is fired from the pose the
+// PTU has at that beam's instant. --rig-truth writes the installation, the scene and the timing.
 //
 // Prints one line "ready tcp=HOST:PORT pty=LINK control=SOCKET" (enabled transports only) to
 // stdout once everything listens. Exit codes: 0 after SIGINT/SIGTERM, 1 on a runtime failure
@@ -21,6 +23,7 @@
 #include "r2d/sim/control_client.hpp"
 #include "r2d/sim/ptu_control.hpp"
 #include "r2d/sim/ptu_server.hpp"
+#include "r2d/sim/rig_truth.hpp"
 #include "r2d/sim/server.hpp"
 
 #include <CLI/CLI.hpp>
@@ -29,6 +32,7 @@
 #include <charconv>
 #include <csignal>
 #include <cstdio>
+#include <fstream>
 #include <iostream>
 #include <vector>
 
@@ -68,6 +72,8 @@ int main(int argc, char** argv) {
     app.add_option("--ptu-pty", ptu_pty, "run the PTU-D48E and publish its pty at this symlink path");
     app.add_option("--ptu-tcp", ptu_tcp, "run the PTU-D48E on TCP HOST:PORT (port 0 picks a free one)");
     app.add_option("--ptu-truth", ptu_truth, "write the PTU's exact trajectory, one JSON line per [ptu] truth_period_ms");
+    std::string rig_truth;
+    app.add_option("--rig-truth", rig_truth, "write the rig's ground truth (installation, scene, timing) as JSON");
     std::string ctl_socket;
     std::vector<std::string> ctl_words;
     CLI::App* ctl = app.add_subcommand("ctl", "send one request to a running r2dsim's control socket and print the reply");
@@ -149,6 +155,23 @@ int main(int argc, char** argv) {
         std::cerr << "r2dsim: --ptu-truth needs the PTU (--ptu-pty, --ptu-tcp or [ptu] enabled)\n";
         return 2;
     }
+    const bool mounted = r2d::sim::rig_mounted(config, ptu_enabled);
+    if (mounted && !ptu_enabled) {
+        std::cerr << "r2dsim: [rig] mounted = true needs the PTU (--ptu-pty, --ptu-tcp or [ptu] enabled)\n";
+        return 2;
+    }
+    if (mounted && !r2d::sim::Scene(config.room, config.boxes).contains(config.rig.truth.placement.pan_origin_m)) {
+        std::cerr << "r2dsim: the rig's pan axis origin (rig.pan_origin_m) is outside the room or inside a box\n";
+        return 2;
+    }
+    if (!rig_truth.empty()) {
+        std::ofstream out(rig_truth, std::ios::trunc);
+        out << r2d::sim::rig_truth_json(config, mounted, ptu_enabled) << '\n';
+        if (!out.flush()) {
+            std::cerr << "r2dsim: --rig-truth: cannot write '" << rig_truth << "'\n";
+            return 1;
+        }
+    }
     r2d::sim::PtuServer* ptu_server = nullptr;
     options.control_hook = [&ptu_server](std::string_view line, std::int64_t) -> std::optional<std::string> {
         if (!r2d::sim::is_ptu_request(line)) return std::nullopt;
@@ -159,13 +182,16 @@ int main(int argc, char** argv) {
     std::signal(SIGPIPE, SIG_IGN);
     try {
         boost::asio::io_context io;
-        auto poses = std::make_shared<r2d::sim::StaticPose>(config.sensor_pose);
+        // Both devices power up at simulated time 0, the instant the UTM's server starts the clock.
+        std::optional<r2d::sim::PtuDevice> ptu_device;
+        if (ptu_enabled) ptu_device.emplace(config.ptu.device, 0);
+        std::shared_ptr<r2d::sim::PoseSource> poses;
+        if (mounted) poses = std::make_shared<r2d::sim::RigPose>(*ptu_device, config.rig.truth);
+        else poses = std::make_shared<r2d::sim::StaticPose>(config.sensor_pose);
         r2d::sim::Utm30lxDevice device(config.device, r2d::sim::Scene(config.room, config.boxes), poses);
         r2d::sim::SimServer server(io, device, options);
-        std::optional<r2d::sim::PtuDevice> ptu_device;
         std::optional<r2d::sim::PtuServer> ptu;
         if (ptu_enabled) {
-            ptu_device.emplace(config.ptu.device, server.now_ns());
             ptu.emplace(io, *ptu_device, ptu_options, server.epoch());
             ptu_server = &*ptu;
         }

@@ -177,6 +177,7 @@ void read_timing(TableReader& r, Timing& t) {
     r.number("reply_jitter_ms", t.reply_jitter_ms, 0.0, 10000.0);
     r.number("boot_delay_ms", t.boot_delay_ms, 0.0, 600000.0);
     r.integer("timer_start_ms", t.timer_start_ms, 0, (1 << 24) - 1);
+    r.number("stamp_latency_ms", t.stamp_latency_ms, -1000.0, 1000.0);
     int ref = static_cast<int>(t.timestamp_reference);
     r.choice("timestamp_reference", {"step0", "rear"}, ref);
     t.timestamp_reference = static_cast<TimestampReference>(ref);
@@ -213,6 +214,44 @@ void read_range(TableReader& r, RangeModel& m) {
     r.number("intensity_near_m", m.intensity_near_m, 0.001, 100.0);
     r.integer("intensity_min", m.intensity_min, 0, 262143);
     r.integer("intensity_max", m.intensity_max, 0, 262143);
+    double offset_mm = m.range_offset_m * 1000.0;
+    r.number("offset_mm", offset_mm, -1000.0, 1000.0);
+    m.range_offset_m = offset_mm / 1000.0;
+}
+
+void read_rig(TableReader& r, RigSection& rig) {
+    rig.section_given = true;
+    if (r.find("mounted")) {
+        bool mounted = true;
+        r.boolean("mounted", mounted);
+        rig.mounted = mounted;
+    }
+    constexpr double kDeg = 3.141592653589793 / 180.0;
+    calib::RigInstallation& inst = rig.truth.installation;
+    const auto angle = [&](std::string_view key, double& out_rad, double limit_deg) {
+        double v = out_rad / kDeg;
+        r.number(key, v, -limit_deg, limit_deg);
+        out_rad = v * kDeg;
+    };
+    angle("alpha_deg", inst.alpha_rad, 45.0);
+    angle("gamma_deg", inst.gamma_rad, 45.0);
+    angle("psi_deg", inst.psi_rad, 180.0);
+    angle("tilt_zero_error_deg", inst.tilt_zero_error_rad, 45.0);
+    const auto millimetres = [&](std::string_view key, Eigen::Vector3d& out_m) {
+        Eigen::Vector3d mm = out_m * 1000.0;
+        const toml::node* n = r.find(key);
+        r.vector<3>(key, mm);
+        if (n && (mm.array().abs() > 1000.0).any()) r.fail(*n, key, "each component must be within -1000..1000 mm");
+        out_m = mm / 1000.0;
+    };
+    millimetres("t_mm", inst.t_m);
+    millimetres("tilt_lever_arm_mm", inst.tilt_lever_arm_m);
+    const toml::node* axis = r.find("tilt_axis");
+    r.vector<3>("tilt_axis", inst.tilt_axis);
+    if (axis && inst.tilt_axis.norm() < 1e-9) r.fail(*axis, "tilt_axis", "must not be the zero vector");
+    inst.tilt_axis.normalize();
+    r.vector<3>("pan_origin_m", rig.truth.placement.pan_origin_m);
+    angle("pan_zero_yaw_deg", rig.truth.placement.pan_zero_yaw_rad, 360.0);
 }
 
 constexpr std::int64_t kMaxFaultMs = 3'600'000;  // as the control socket accepts
@@ -360,10 +399,15 @@ SimConfig read_root(const toml::table& root, std::string_view file) {
     section("protocol", [&](TableReader& r) { read_protocol(r, cfg.device.protocol); });
     section("range", [&](TableReader& r) { read_range(r, cfg.device.range); });
     section("faults", [&](TableReader& r) { read_faults(r, file, cfg.device.faults); });
+    const toml::node* rig_node = root.get("rig");
+    section("rig", [&](TableReader& r) { read_rig(r, cfg.rig); });
+    cfg.rig.truth.installation.range_offset_m = cfg.device.range.range_offset_m;
+    cfg.rig.truth.installation.latency_s = cfg.device.timing.stamp_latency_ms / 1000.0;
     Eigen::Vector3d position = cfg.sensor_pose.position_m;
     Eigen::Vector3d rpy_deg(90.0, 0.0, 0.0);
     const toml::node* sensor_node = nullptr;
     section("sensor", [&](TableReader& r) {
+        cfg.rig.sensor_given = true;
         sensor_node = r.find("position_m");
         r.vector<3>("position_m", position);
         r.vector<3>("rpy_deg", rpy_deg);
@@ -418,6 +462,12 @@ SimConfig read_root(const toml::table& root, std::string_view file) {
         if (sensor_node) r.fail(*sensor_node, "sensor.position_m", what);
         if (scene_node) r.fail(*scene_node, "sensor.position_m", what);
         throw Failure(std::string(file) + ": key 'sensor.position_m': " + what);
+    }
+    if (cfg.rig.section_given && !scene.contains(cfg.rig.truth.placement.pan_origin_m)) {
+        TableReader r(root, "", file);
+        const toml::table& rig = *rig_node->as_table();
+        const toml::node* origin = rig.get("pan_origin_m");
+        r.fail(origin ? *origin : *rig_node, "rig.pan_origin_m", "the pan axis origin is outside the room or inside a box");
     }
     return cfg;
 }

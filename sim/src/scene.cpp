@@ -42,7 +42,7 @@ Scene::Scene(const Room& room, std::vector<Box> boxes) : room_(room), boxes_(std
 
 bool Scene::contains(const Eigen::Vector3d& p) const {
     for (const Plane& pl : planes_)
-        if (pl.normal.dot(p) < pl.offset) return false;
+        if (pl.normal.dot(p) < pl.offset_m) return false;
     for (const Box& b : boxes_)
         if ((p.array() > b.min_m.array()).all() && (p.array() < b.max_m.array()).all()) return false;
     return true;
@@ -65,7 +65,7 @@ std::optional<Hit> Scene::cast(const Eigen::Vector3d& origin, const Eigen::Vecto
     const Plane* exit_plane = nullptr;
     for (const Plane& pl : planes_) {
         const double along = pl.normal.dot(dir);
-        const double dist = pl.normal.dot(origin) - pl.offset;  // >= 0 inside
+        const double dist = pl.normal.dot(origin) - pl.offset_m;  // >= 0 inside
         if (std::abs(along) < kEpsilon) {
             if (dist < 0) {
                 t_exit = -1;  // parallel and outside: the ray never enters

@@ -13,6 +13,7 @@ r2d_add_test(test_sim
     test_r2dsim.cpp
     test_ptu_device.cpp
     test_ptu_r2dsim.cpp
+    test_rig_r2dsim.cpp
   LIBS r2d_sim r2d_ptu r2d_calib r2d_scip r2d_common r2d_asio r2d_test_support nlohmann_json::nlohmann_json)
 add_dependencies(test_sim r2dsim)
 target_compile_definitions(test_sim PRIVATE

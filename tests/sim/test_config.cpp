@@ -211,3 +211,74 @@ TEST_CASE("fault schedule and line fault errors name file:line:column and the ke
         CHECK_THAT(error_of(result).message, Catch::StartsWith(row.expected));
     }
 }
+
+TEST_CASE("the rig section: installation, placement, and when the LIDAR is mounted", "[sim][config][rig]") {
+    constexpr double kDeg = std::numbers::pi / 180.0;
+    const SimConfig c = config_of(parse_config(R"(
+[range]
+offset_mm = 15
+[timing]
+stamp_latency_ms = 3.5
+[rig]
+alpha_deg = 3.75
+gamma_deg = -0.5
+psi_deg = 0.25
+t_mm = [20, -10, 5]
+tilt_lever_arm_mm = [0, 0, 60]
+tilt_zero_error_deg = 0.3
+tilt_axis = [0, -2, 0]
+pan_origin_m = [0.5, -0.25, 1.2]
+pan_zero_yaw_deg = 30
+)", "rig.toml"));
+    const r2d::calib::RigInstallation& in = c.rig.truth.installation;
+    CHECK(in.alpha_rad == Approx(3.75 * kDeg));
+    CHECK(in.gamma_rad == Approx(-0.5 * kDeg));
+    CHECK(in.psi_rad == Approx(0.25 * kDeg));
+    CHECK(in.t_m.isApprox(Eigen::Vector3d(0.020, -0.010, 0.005)));
+    CHECK(in.tilt_lever_arm_m.isApprox(Eigen::Vector3d(0, 0, 0.060)));
+    CHECK(in.tilt_zero_error_rad == Approx(0.3 * kDeg));
+    CHECK(in.tilt_axis.isApprox(Eigen::Vector3d(0, -1, 0)));  // normalised
+    CHECK(in.range_offset_m == Approx(0.015));                // from [range] offset_mm
+    CHECK(in.latency_s == Approx(0.0035));                    // from [timing] stamp_latency_ms
+    CHECK(c.device.range.range_offset_m == Approx(0.015));
+    CHECK(c.device.timing.stamp_latency_ms == 3.5);
+    CHECK(c.rig.truth.placement.pan_origin_m.isApprox(Eigen::Vector3d(0.5, -0.25, 1.2)));
+    CHECK(c.rig.truth.placement.pan_zero_yaw_rad == Approx(30 * kDeg));
+    // A [rig] section mounts the LIDAR whenever the PTU runs.
+    CHECK(rig_mounted(c, true));
+    CHECK_FALSE(rig_mounted(c, false));
+
+    // Without [rig]: mounted when the PTU runs, unless [sensor] places the LIDAR.
+    const SimConfig bare = config_of(parse_config("", "empty.toml"));
+    CHECK(rig_mounted(bare, true));
+    CHECK_FALSE(rig_mounted(bare, false));
+    const SimConfig placed = config_of(parse_config("[sensor]\nposition_m = [0, 0, 1]\n", "s.toml"));
+    CHECK_FALSE(rig_mounted(placed, true));
+    const SimConfig forced = config_of(parse_config("[rig]\nmounted = false\n", "m.toml"));
+    CHECK_FALSE(rig_mounted(forced, true));
+    const SimConfig shipped = config_of(load_config(R2D_SOURCE_DIR "/config/sim/rig.toml"));
+    CHECK(rig_mounted(shipped, shipped.ptu.enabled));
+}
+
+TEST_CASE("rig section errors name file:line:column and the key", "[sim][config][rig]") {
+    struct Row {
+        const char* text;
+        const char* expected;
+    };
+    const Row rows[] = {
+        {"[rig]\nalpha_deg = 50\n", "f.toml:2:13: key 'rig.alpha_deg': value 50 is outside -45..45"},
+        {"[rig]\nt_mm = [0, 0]\n", "f.toml:2:8: key 'rig.t_mm': expected an array of 3 numbers"},
+        {"[rig]\nt_mm = [0, 2000, 0]\n", "f.toml:2:8: key 'rig.t_mm': each component must be within -1000..1000 mm"},
+        {"[rig]\ntilt_axis = [0, 0, 0]\n", "f.toml:2:13: key 'rig.tilt_axis': must not be the zero vector"},
+        {"[rig]\nmounted = 1\n", "f.toml:2:11: key 'rig.mounted': expected true or false"},
+        {"[rig]\nbias_deg = 1\n", "f.toml:2:1: key 'rig.bias_deg': unknown key"},
+        {"[rig]\npan_origin_m = [10, 0, 1]\n", "f.toml:2:16: key 'rig.pan_origin_m': the pan axis origin is outside the room"},
+        {"[range]\noffset_mm = 2000\n", "f.toml:2:13: key 'range.offset_mm': value 2000 is outside -1000..1000"},
+        {"[timing]\nstamp_latency_ms = \"late\"\n", "f.toml:2:20: key 'timing.stamp_latency_ms': expected a number"},
+    };
+    for (const Row& row : rows) {
+        INFO(row.text);
+        const auto result = parse_config(row.text, "f.toml");
+        CHECK_THAT(error_of(result).message, Catch::StartsWith(row.expected));
+    }
+}

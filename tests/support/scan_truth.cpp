@@ -46,6 +46,7 @@ std::vector<TruthScan> read_truth_file(const std::string& path) {
             }
             scan.corrupted = json.value("corrupted", false);
             scan.emit_ns = json.value("emit_ns", std::int64_t{0});
+            scan.step0_ns = json.value("step0_ns", std::int64_t{0});
             scans.push_back(std::move(scan));
         } catch (const std::exception& error) {
             throw std::runtime_error("scan-truth file " + path + " line " +

@@ -20,6 +20,7 @@ struct TruthScan {
     std::vector<double> truth_range_m;      ///< the scene's ideal range per value
     bool corrupted = false;
     std::int64_t emit_ns = 0;
+    std::int64_t step0_ns = 0;  ///< simulated firing time of step 0 (ns since r2dsim started)
 };
 
 /// Reads every complete line of `path`. A final line without its LF (still being written) is

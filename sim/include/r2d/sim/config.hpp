@@ -6,6 +6,7 @@
 
 #include "r2d/sim/device.hpp"
 #include "r2d/sim/ptu_device.hpp"
+#include "r2d/sim/rig.hpp"
 #include "r2d/sim/scene.hpp"
 
 #include <string>
@@ -27,13 +28,31 @@ struct PtuSection {
 /// The PTU's seed when `[ptu] seed` is absent: derived from the rig's one seed.
 [[nodiscard]] inline std::uint64_t derived_ptu_seed(std::uint64_t seed) { return seed ^ 0x5054552D44343845ull; }
 
+/// The `[rig]` section: the LIDAR mounted on the PTU through an installation (calibration.md §2.2).
+/// δρ and δt are the device's own `[range] offset_mm` and `[timing] stamp_latency_ms`; they are
+/// copied into `truth.installation` so the truth names every parameter.
+struct RigSection {
+    /// Absent: mounted when the PTU runs, unless `[sensor]` places the LIDAR (then static).
+    std::optional<bool> mounted;
+    bool section_given = false;
+    bool sensor_given = false;
+    RigTruth truth;
+};
+
 struct SimConfig {
     PtuSection ptu;
+    RigSection rig;
     DeviceConfig device;
     Room room;
     std::vector<Box> boxes;
     Pose sensor_pose = Pose::from_rpy_deg({0.0, 0.0, 1.0}, {90.0, 0.0, 0.0});
 };
+
+/// Whether the LIDAR rides on the PTU, for a PTU that runs (`ptu_enabled`) or not.
+[[nodiscard]] inline bool rig_mounted(const SimConfig& config, bool ptu_enabled) {
+    if (config.rig.mounted) return *config.rig.mounted;
+    return ptu_enabled && (config.rig.section_given || !config.rig.sensor_given);
+}
 
 /// A configuration error: "FILE:LINE:COLUMN: key 'a.b': what is wrong".
 struct ConfigError {

@@ -75,6 +75,15 @@ struct Hit {
     int index = 0;  ///< wall 0..3 (x-min, x-max, y-min, y-max) or box index
 };
 
+/// One plane of the room: inside when normal·p >= offset_m.
+struct RoomSurface {
+    Eigen::Vector3d normal;  ///< unit, pointing into the room
+    double offset_m = 0.0;
+    SurfaceKind kind = SurfaceKind::wall;
+    int index = 0;           ///< wall 0..3 (x-min, x-max, y-min, y-max); 0 for floor and ceiling
+    double reflectivity = 0.0;
+};
+
 class Scene {
 public:
     Scene(const Room& room, std::vector<Box> boxes);
@@ -90,15 +99,11 @@ public:
 
     [[nodiscard]] const Room& room() const noexcept { return room_; }
     [[nodiscard]] const std::vector<Box>& boxes() const noexcept { return boxes_; }
+    /// The room's six planes: floor, ceiling (tilted as configured), then the walls.
+    [[nodiscard]] const std::vector<RoomSurface>& surfaces() const noexcept { return planes_; }
 
 private:
-    struct Plane {
-        Eigen::Vector3d normal;  ///< unit, pointing into the room
-        double offset;           ///< inside when normal . p >= offset
-        SurfaceKind kind;
-        int index;
-        double reflectivity;
-    };
+    using Plane = RoomSurface;
     Room room_;
     std::vector<Box> boxes_;
     std::vector<Plane> planes_;
