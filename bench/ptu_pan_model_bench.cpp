@@ -1,12 +1,14 @@
-// Pan-angle model phi(t) against the simulator's truth: spawns r2dsim with its PTU-D48E on TCP,
-// pans continuously at a set speed with position polling over the 9600-baud paced link for N
+// Pan-angle model phi(t) against the simulator's truth: spawns r2dsim with its PTU-D48E on TCP or
+// on its pty, pans continuously at a set speed with position polling over the 9600-baud paced link for N
 // seconds, evaluates phi(t) every 1 ms at instants slightly in the past (a ray of a scan being
 // assembled) and at "now" (extrapolated past the newest sample), and compares with the truth
-// file. Prints RMS / P95 / max error in degrees and the mean reported sigma. No pass/fail.
+// file. Half-way through it tilts to -20° and back (awaited) while the pan spins. Prints RMS / P95 /
+// max error in degrees and the mean reported sigma. No pass/fail.
 //
-//   ptu_pan_model_bench [--seconds 60] [--speed-deg 20] [--poll-ms 0] [--degree 1]
+//   ptu_pan_model_bench [--link tcp|pty] [--seconds 60] [--speed-deg 20] [--poll-ms 0] [--degree 1]
 //                       [--fit-samples 12] [--delay-ms 150] [--sim PATH]
 #include "r2d/ptu_d48e/driver.hpp"
+#include "r2d/transport/serial.hpp"
 #include "r2d/transport/tcp.hpp"
 
 #include <boost/asio/io_context.hpp>
@@ -86,7 +88,7 @@ std::string arg_value(int argc, char** argv, const std::string& name, const std:
 int main(int argc, char** argv) {
     for (int i = 1; i < argc; ++i)
         if (std::string(argv[i]) == "--help" || std::string(argv[i]) == "-h") {
-            std::puts("ptu_pan_model_bench [--seconds 60] [--speed-deg 20] [--poll-ms 0] [--degree 1] [--fit-samples 12] "
+            std::puts("ptu_pan_model_bench [--link tcp|pty] [--seconds 60] [--speed-deg 20] [--poll-ms 0] [--degree 1] [--fit-samples 12] "
                       "[--delay-ms 150] [--sim PATH]");
             return 0;
         }
@@ -98,6 +100,13 @@ int main(int argc, char** argv) {
     const int delay_ms = std::stoi(arg_value(argc, argv, "--delay-ms", "150"));
     const std::string sim = arg_value(argc, argv, "--sim", R2DSIM_PATH);
     const std::string truth_path = "/tmp/ptu_pan_model_bench-" + std::to_string(::getpid()) + ".jsonl";
+    const std::string link = arg_value(argc, argv, "--link", "tcp");
+    if (link != "tcp" && link != "pty") {
+        std::fprintf(stderr, "--link: expected tcp or pty, got '%s'\n", link.c_str());
+        return 2;
+    }
+    const bool use_pty = link == "pty";
+    const std::string pty_path = "/tmp/ptu_pan_model_bench-" + std::to_string(::getpid()) + ".pty";
 
     // r2dsim with its stdout on a pipe for the ready line.
     int out_pipe[2];
@@ -107,8 +116,12 @@ int main(int argc, char** argv) {
         ::dup2(out_pipe[1], 1);
         ::close(out_pipe[0]);
         ::close(out_pipe[1]);
-        ::execl(sim.c_str(), sim.c_str(), "--tcp", "127.0.0.1:0", "--ptu-tcp", "127.0.0.1:0", "--ptu-truth",
-                truth_path.c_str(), "--log-level", "warn", static_cast<char*>(nullptr));
+        if (use_pty)
+            ::execl(sim.c_str(), sim.c_str(), "--tcp", "127.0.0.1:0", "--ptu-pty", pty_path.c_str(), "--ptu-truth",
+                    truth_path.c_str(), "--log-level", "warn", static_cast<char*>(nullptr));
+        else
+            ::execl(sim.c_str(), sim.c_str(), "--tcp", "127.0.0.1:0", "--ptu-tcp", "127.0.0.1:0", "--ptu-truth",
+                    truth_path.c_str(), "--log-level", "warn", static_cast<char*>(nullptr));
         std::perror("exec r2dsim");
         std::_Exit(127);
     }
@@ -116,29 +129,37 @@ int main(int argc, char** argv) {
     std::string line;
     char c;
     while (::read(out_pipe[0], &c, 1) == 1 && c != '\n') line += c;
-    const auto pos = line.find("ptu_tcp=");
+    const std::string field = use_pty ? "ptu_pty=" : "ptu_tcp=";
+    const auto pos = line.find(field);
     if (line.rfind("ready", 0) != 0 || pos == std::string::npos) {
-        std::fprintf(stderr, "r2dsim did not print a ready line with ptu_tcp= (got '%s')\n", line.c_str());
+        std::fprintf(stderr, "r2dsim did not print a ready line with %s (got '%s')\n", field.c_str(), line.c_str());
         ::kill(pid, SIGTERM);
         ::waitpid(pid, nullptr, 0);
         return 1;
     }
-    std::string endpoint = line.substr(pos + 8);
+    std::string endpoint = line.substr(pos + field.size());
     endpoint = endpoint.substr(0, endpoint.find(' '));
-    std::string host, port;
-    if (!transport::split_host_port(endpoint, host, port)) return 1;
-
+    std::unique_ptr<transport::Transport> byte_source;
     asio::io_context io;
+    if (use_pty) {
+        byte_source = std::make_unique<transport::SerialTransport>(io, endpoint, transport::SerialOptions{9600, true});
+    } else {
+        std::string host, port;
+        if (!transport::split_host_port(endpoint, host, port)) return 1;
+        byte_source = std::make_unique<transport::TcpTransport>(io, host, port);
+    }
+
     DriverOptions o;
     o.poll_period = std::chrono::milliseconds(poll_ms);
     o.request_paced = false;  // r2dsim paces only the unit's output
     o.model.degree = degree;
     o.model.fit_samples = static_cast<std::size_t>(fit_samples);
-    PtuDriver driver(io, std::make_unique<transport::TcpTransport>(io, host, port), o);
+    PtuDriver driver(io, std::move(byte_source), o);
     driver.start();
 
     std::vector<Eval> past, now_evals;
-    bool spinning = false;
+    bool spinning = false, tilt_started = false;
+    std::string tilt_report = "not run";
     std::int64_t measure_from = 0, end_ns = 0, next_eval = 0;
     asio::steady_timer timer(io);
     std::function<void()> tick = [&] {
@@ -151,6 +172,20 @@ int main(int argc, char** argv) {
             measure_from = now + 3'000'000'000LL;  // after the acceleration ramp
             end_ns = measure_from + static_cast<std::int64_t>(seconds * 1e9);
             next_eval = measure_from;
+        }
+        if (spinning && !tilt_started && now >= measure_from + static_cast<std::int64_t>(seconds * 0.5e9)) {
+            tilt_started = true;
+            const std::int64_t t0 = now;
+            driver.move_to_deg(Axis::tilt, -20.0, true, [&, t0](const CommandResult& there) {
+                const std::int64_t t1 = transport::monotonic_now_ns();
+                driver.move_to(Axis::tilt, 0, true, [&, t0, t1, there](const CommandResult& back) {
+                    const double s1 = static_cast<double>(t1 - t0) / 1e9;
+                    const double s2 = static_cast<double>(transport::monotonic_now_ns() - t1) / 1e9;
+                    tilt_report = "to -20 deg: " + std::string(there.ok() ? "ok" : there.describe()) + " in " +
+                                  std::to_string(s1) + " s, back to 0: " + (back.ok() ? "ok" : back.describe()) + " in " +
+                                  std::to_string(s2) + " s";
+                });
+            });
         }
         if (spinning && now >= measure_from) {
             // Every 1 ms of host time, `delay_ms` behind now (a ray whose scan has just arrived).
@@ -189,9 +224,10 @@ int main(int argc, char** argv) {
     }
     std::remove(truth_path.c_str());
 
-    std::printf("ptu_pan_model_bench: %.0f s at %.1f deg/s, poll period %d ms, degree %d, %d fit samples, "
+    std::printf("ptu_pan_model_bench: %s link, %.0f s at %.1f deg/s, poll period %d ms, degree %d, %d fit samples, "
                 "9600 baud paced replies\n",
-                seconds, speed_deg, poll_ms, degree, fit_samples);
+                link.c_str(), seconds, speed_deg, poll_ms, degree, fit_samples);
+    std::printf("tilt while panning: %s\n", tilt_report.c_str());
     std::printf("polls %llu, samples used %llu, rejected %llu (%.1f samples/s), timeouts %llu, model restarts %llu, "
                 "truth lines %zu\n",
                 static_cast<unsigned long long>(st.counters.polls), static_cast<unsigned long long>(st.counters.samples_used),
