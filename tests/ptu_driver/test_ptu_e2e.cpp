@@ -194,7 +194,7 @@ TEST_CASE("e2e: configure, pan continuously, tilt to a target and back, over TCP
     CHECK(rms_deg < 0.05);  // generous on a loaded machine; the benchmark prints the real figure
 }
 
-TEST_CASE("e2e: lost replies, an unplug and a limit event are recovered and counted", "[ptu_driver][e2e]") {
+TEST_CASE("e2e: lost replies, an unplug, garbage, a stall and a limit event are recovered and counted", "[ptu_driver][e2e]") {
     log::Capture capture;
     SimProcess sim(R2DSIM_PATH, {"--no-tcp", "--pty", temp_path("utm-pty"), "--ptu-tcp", "127.0.0.1:0", "--control",
                                  temp_path("ctl"), "--log-level", "warn"});
@@ -219,6 +219,29 @@ TEST_CASE("e2e: lost replies, an unplug and a limit event are recovered and coun
     const auto reconnects = live.status().counters.reconnects;
     REQUIRE(sim.control("ptu unplug 500").rfind("ok", 0) == 0);
     REQUIRE(live.wait([&](const Status& s) { return s.counters.reconnects > reconnects && s.state == State::ready; }, 15s));
+
+    // A garbage burst: counted as undecodable or unsolicited, the stream resynchronises at the
+    // next line end, and polling goes on without a reconnect.
+    {
+        const Status before = live.status();
+        REQUIRE(sim.control("ptu garbage 64").rfind("ok", 0) == 0);
+        REQUIRE(live.wait([&](const Status& s) {
+            return s.counters.decode_errors + s.counters.unsolicited_lines > before.counters.decode_errors + before.counters.unsolicited_lines &&
+                   s.counters.polls >= before.counters.polls + 20;
+        }, 10s));
+        CHECK(live.status().state == State::ready);
+    }
+
+    // A 1.5 s stall (commands ignored): the command in flight times out, is retried or the link
+    // reconnected, and polling resumes; every timeout is counted.
+    {
+        const Status before = live.status();
+        REQUIRE(sim.control("ptu stall 1500").rfind("ok", 0) == 0);
+        REQUIRE(live.wait([&](const Status& s) {
+            return s.counters.timeouts > before.counters.timeouts && s.state == State::ready &&
+                   s.counters.polls >= before.counters.polls + 20;
+        }, 15s));
+    }
 
     // A spurious limit event.
     REQUIRE(sim.control("ptu limit_event P").rfind("ok", 0) == 0);
