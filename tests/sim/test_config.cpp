@@ -16,6 +16,18 @@ const SimConfig& config_of(const std::variant<SimConfig, ConfigError>& r) {
     if (const auto* e = std::get_if<ConfigError>(&r)) FAIL(e->message);
     return std::get<SimConfig>(r);
 }
+/// One bad configuration "f.toml" and the start of the error it must give.
+struct ErrorRow {
+    const char* text;
+    const char* expected;
+};
+void check_error_rows(std::initializer_list<ErrorRow> rows) {
+    for (const ErrorRow& row : rows) {
+        INFO(row.text);
+        const auto result = parse_config(row.text, "f.toml");
+        CHECK_THAT(error_of(result).message, Catch::StartsWith(row.expected));
+    }
+}
 }  // namespace
 
 TEST_CASE("the shipped room configuration loads", "[sim][config]") {
@@ -90,11 +102,7 @@ trouble = true
 }
 
 TEST_CASE("configuration errors name file:line:column and the key", "[sim][config]") {
-    struct Row {
-        const char* text;
-        const char* expected;
-    };
-    const Row rows[] = {
+    check_error_rows({
         {"[timing]\nscan_period_msx = 25\n", "f.toml:2:1: key 'timing.scan_period_msx': unknown key"},
         {"colour = 1\n", "f.toml:1:1: key 'colour': unknown key"},
         {"[timing]\nscan_period_ms = \"fast\"\n", "f.toml:2:18: key 'timing.scan_period_ms': expected a number"},
@@ -108,12 +116,7 @@ TEST_CASE("configuration errors name file:line:column and the key", "[sim][confi
         {"[timing]\ntimer_start_ms = 1.5\n", "f.toml:2:18: key 'timing.timer_start_ms': expected an integer"},
         {"[timing\n", "f.toml:1:"},
         {"seed = \n", "f.toml:1:"},
-    };
-    for (const Row& row : rows) {
-        INFO(row.text);
-        const auto result = parse_config(row.text, "f.toml");
-        CHECK_THAT(error_of(result).message, Catch::StartsWith(row.expected));
-    }
+    });
     const auto missing = load_config("/nonexistent/x.toml");
     CHECK_THAT(error_of(missing).message,
                Catch::StartsWith("/nonexistent/x.toml: cannot open"));
@@ -178,11 +181,7 @@ duration_ms = 80
 }
 
 TEST_CASE("fault schedule and line fault errors name file:line:column and the key", "[sim][config]") {
-    struct Row {
-        const char* text;
-        const char* expected;
-    };
-    const Row rows[] = {
+    check_error_rows({
         {"[faults]\ntruncate_rate = 2\n", "f.toml:2:17: key 'faults.truncate_rate': value 2 is outside 0..1"},
         {"[faults]\nintensity_quirk = 1\n", "f.toml:2:19: key 'faults.intensity_quirk': expected true or false"},
         {"[faults]\nintensity_quirk_status = \"A\"\n", "f.toml:2:26: key 'faults.intensity_quirk_status': expected a two"},
@@ -204,12 +203,7 @@ TEST_CASE("fault schedule and line fault errors name file:line:column and the ke
         {"[[faults.schedule]]\nat_ms = 1\nkind = \"stall\"\nduration_ms = 5\n[[faults.schedule]]\nat_ms = 2\n"
          "kind = \"freeze\"\nduration_ms = 5\nwhen = 3\n",
          "f.toml:9:1: key 'faults.schedule[1].when': unknown key"},
-    };
-    for (const Row& row : rows) {
-        INFO(row.text);
-        const auto result = parse_config(row.text, "f.toml");
-        CHECK_THAT(error_of(result).message, Catch::StartsWith(row.expected));
-    }
+    });
 }
 
 TEST_CASE("the rig section: installation, placement, and when the LIDAR is mounted", "[sim][config][rig]") {
@@ -261,11 +255,7 @@ pan_zero_yaw_deg = 30
 }
 
 TEST_CASE("rig section errors name file:line:column and the key", "[sim][config][rig]") {
-    struct Row {
-        const char* text;
-        const char* expected;
-    };
-    const Row rows[] = {
+    check_error_rows({
         {"[rig]\nalpha_deg = 50\n", "f.toml:2:13: key 'rig.alpha_deg': value 50 is outside -45..45"},
         {"[rig]\nt_mm = [0, 0]\n", "f.toml:2:8: key 'rig.t_mm': expected an array of 3 numbers"},
         {"[rig]\nt_mm = [0, 2000, 0]\n", "f.toml:2:8: key 'rig.t_mm': each component must be within -1000..1000 mm"},
@@ -275,10 +265,5 @@ TEST_CASE("rig section errors name file:line:column and the key", "[sim][config]
         {"[rig]\npan_origin_m = [10, 0, 1]\n", "f.toml:2:16: key 'rig.pan_origin_m': the pan axis origin is outside the room"},
         {"[range]\noffset_mm = 2000\n", "f.toml:2:13: key 'range.offset_mm': value 2000 is outside -1000..1000"},
         {"[timing]\nstamp_latency_ms = \"late\"\n", "f.toml:2:20: key 'timing.stamp_latency_ms': expected a number"},
-    };
-    for (const Row& row : rows) {
-        INFO(row.text);
-        const auto result = parse_config(row.text, "f.toml");
-        CHECK_THAT(error_of(result).message, Catch::StartsWith(row.expected));
-    }
+    });
 }
