@@ -9,3 +9,7 @@ if(TARGET r2dsim)
   target_compile_definitions(ptu_pan_model_bench PRIVATE R2DSIM_PATH="$<TARGET_FILE:r2dsim>")
   add_dependencies(ptu_pan_model_bench r2dsim)
 endif()
+
+# Correction throughput (issue 4 item 9: >= 20 million points/s on one core).
+add_executable(calib_correction_bench calib_correction_bench.cpp)
+target_link_libraries(calib_correction_bench PRIVATE r2d_calib r2d_sim_core)
