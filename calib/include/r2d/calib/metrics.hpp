@@ -9,6 +9,7 @@
 #include <Eigen/Core>
 
 #include <span>
+#include <utility>
 #include <vector>
 
 namespace r2d::calib {
@@ -48,9 +49,32 @@ struct KernelDensity {
 };
 
 /// The deviation of `members` of `points_m` from `plane` (any plane: fitted or the truth).
+/// Columns that are not finite (NaN rays) are skipped; no members give points = 0. A member index
+/// outside the cloud throws std::invalid_argument (a caller's bug, not bad data). The cells of the
+/// systematic error tile the plane in the 2D coordinates of plane_basis().
 [[nodiscard]] DeviationStats deviation_stats(const Eigen::Ref<const Eigen::Matrix3Xd>& points_m,
                                              std::span<const Eigen::Index> members, const FittedPlane& plane,
                                              const MetricsOptions& options = {});
+
+/// The signed distances of the finite `members` of `points_m` from `plane`, in member order.
+[[nodiscard]] std::vector<double> deviations_m(const Eigen::Ref<const Eigen::Matrix3Xd>& points_m,
+                                              std::span<const Eigen::Index> members, const FittedPlane& plane);
+
+/// Two unit vectors that complete `normal` to a right-handed orthonormal basis (e1, e2, n): the
+/// plane's 2D coordinates. Deterministic for a normal.
+[[nodiscard]] std::pair<Eigen::Vector3d, Eigen::Vector3d> plane_basis(const Eigen::Vector3d& normal);
+
+/// Counts of the finite `values_m` in `bins` bins of `bin_m` from `min_m` (bin_m > 0 and bins >= 1,
+/// else every value is counted below or above).
+[[nodiscard]] Histogram histogram(std::span<const double> values_m, double min_m, double bin_m, int bins);
+
+/// The Gaussian kernel density of the finite `values_m` (Silverman's rule:
+/// h = 0.9·min(s, IQR/1.34)·n^(−1/5)) at `samples` points spanning [min_m, max_m]. The density is
+/// normalised by the count of all finite values, so it integrates to the share inside the span.
+/// Evaluated through a histogram of bins ≤ h/10 (a relative error ~1e-3, at
+/// O(bins·samples) instead of O(n·samples)). Fewer than 2 values or a zero spread: an empty result.
+[[nodiscard]] KernelDensity kernel_density(std::span<const double> values_m, double min_m, double max_m,
+                                           int samples);
 
 struct PlaneMetrics {
     FittedPlane plane;
