@@ -8,6 +8,7 @@ add_library(r2d_calib
   src/levenberg_marquardt.cpp
   src/params.cpp
   src/correction.cpp
-  src/metrics.cpp)
+  src/metrics.cpp
+  src/sweep_file.cpp)
 target_include_directories(r2d_calib PUBLIC include)
 target_link_libraries(r2d_calib PUBLIC Eigen3::Eigen PRIVATE NLopt::nlopt nanoflann::nanoflann)

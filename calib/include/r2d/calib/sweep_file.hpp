@@ -7,15 +7,27 @@
 #include "r2d/calib/rig_model.hpp"
 #include "r2d/calib/sweep.hpp"
 
+#include <cstddef>
 #include <cstdint>
 #include <iosfwd>
 #include <optional>
+#include <span>
 #include <string>
 #include <vector>
 
 namespace r2d::calib {
 
 inline constexpr int kSweepFileVersion = 1;
+/// The first line of every sweep file is "R2DSWEEP <version>".
+inline constexpr const char* kSweepFileMagic = "R2DSWEEP";
+/// Limits a reader enforces before it trusts a size (docs/sweep-file.md §Limits).
+inline constexpr std::uint64_t kSweepFileMaxScans = 100'000'000;
+inline constexpr std::size_t kSweepFileMaxHeaderLine = 4096;
+inline constexpr int kSweepFileMaxHeaderLines = 10'000;
+
+/// CRC-32 (IEEE 802.3, reflected polynomial 0xEDB88320, initial and final XOR 0xFFFFFFFF, as zlib's
+/// crc32) of `bytes`, continuing from `crc` (0 to start): the sweep file's checksum.
+[[nodiscard]] std::uint32_t sweep_file_crc32(std::span<const std::byte> bytes, std::uint32_t crc = 0) noexcept;
 
 /// What a sweep file says besides the rays.
 struct SweepFileMeta {
@@ -29,7 +41,9 @@ struct SweepFileMeta {
 };
 
 /// Writes `sweep` (which must pass Sweep::check()) and `meta`. Throws std::invalid_argument for a
-/// sweep that does not, std::runtime_error when the stream fails.
+/// sweep that does not or for meta text the header cannot carry (a newline or other control
+/// character, a note key that is empty or has spaces, a non-finite truth), std::runtime_error
+/// when the stream fails.
 void write_sweep(std::ostream& out, const Sweep& sweep, const SweepFileMeta& meta = {});
 
 struct SweepReadResult {
@@ -38,9 +52,12 @@ struct SweepReadResult {
     std::string error;               ///< what is wrong and where (line of the header or byte offset)
 };
 
-/// Reads a sweep file. Every malformed input — wrong magic, unsupported version, missing or
-/// malformed header keys, sizes that do not match, truncation, a bad checksum, values that fail
-/// Sweep::check() — gives an error, never an exception or a crash.
+/// Reads one sweep file from the stream's current position and stops after its checksum line (so a
+/// stream may carry several). Every malformed input — wrong magic, unsupported version, missing,
+/// duplicate, unknown or malformed header keys, sizes that do not match or exceed the limits,
+/// truncation, a bad checksum, values that fail Sweep::check() — gives an error, never an
+/// exception or a crash. Memory grows with the bytes actually read, never with a size the header
+/// claims.
 [[nodiscard]] SweepReadResult read_sweep(std::istream& in);
 
 }  // namespace r2d::calib
