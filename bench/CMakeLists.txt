@@ -9,3 +9,7 @@ if(TARGET r2dsim)
   target_compile_definitions(ptu_pan_model_bench PRIVATE R2DSIM_PATH="$<TARGET_FILE:r2dsim>")
   add_dependencies(ptu_pan_model_bench r2dsim)
 endif()
+
+# The bias stage (calib/bias.hpp) on one in-process 360° sweep: median ms per sweep.
+add_executable(calib_bias_bench calib_bias_bench.cpp)
+target_link_libraries(calib_bias_bench PRIVATE r2d_calib r2d_sim_core)

@@ -6,6 +6,7 @@ add_library(r2d_calib
   src/rig_model.cpp
   src/sweep.cpp
   src/levenberg_marquardt.cpp
-  src/params.cpp)
+  src/params.cpp
+  src/bias.cpp)
 target_include_directories(r2d_calib PUBLIC include)
 target_link_libraries(r2d_calib PUBLIC Eigen3::Eigen PRIVATE NLopt::nlopt nanoflann::nanoflann)

@@ -20,23 +20,54 @@ struct BiasOptions {
     /// ExtractRay's angle window: pairs with min <= |θ| <= max (the paper's analysis: 5°..60°).
     double min_abs_theta_deg = 5.0;
     double max_abs_theta_deg = 60.0;
+    /// Range gate on both readings of a pair (as reported, before δρ).
     double min_range_m = 0.3;
     double max_range_m = 30.0;
     /// Ceiling gate: both rays must lie above the LIDAR (cos component > 0) and their heights
-    /// (ρ·cos(θ±α) at the current α) must agree with the scan's robust ceiling height within this.
+    /// (ρ·cos(θ±α) at the current α, and the current ceiling lean) must agree with the scan's
+    /// median height within this. Lamps and clutter hanging below the ceiling fail it.
     double ceiling_gate_m = 0.15;
-    /// Robust loss scale on f (Huber), in metres; the first pass, tightened on a recompute.
+    /// Robust loss scale (Huber) on the noise-normalised pair residual f/√(cos²(θ−α)+cos²(θ+α)),
+    /// which has the range noise σ as its standard deviation; metres. Halved on each recompute.
     double huber_m = 0.05;
-    /// Validation: the line error E2 on scan_followed (RMS of f over its pairs at the estimated α)
-    /// must not exceed epsilon_m; otherwise recompute with tighter gates.
-    double epsilon_m = 0.03;
+    /// Validation on scan_followed. E2 (the paper's line error, RMS of f over scan_followed's
+    /// pairs at the front's α and tilt) contains the range noise (≈ 1.2σ: 12 mm at σ 10 mm, 36 mm
+    /// at σ 30 mm), so a fixed ε on it either rejects every noisy sensor or lets a wrong α through.
+    /// The test is therefore on the line error α_front adds over scan_followed's own best fit on
+    /// the same pairs, √(E2² − E_own²) ≈ |Δα|·RMS(∂f/∂α) (noise-free to first order): it must not
+    /// exceed epsilon_m, otherwise recompute with tighter gates (ceiling_gate_m and huber_m
+    /// halved) up to max_recomputes times, then fail. 5 mm is ≈ 0.08° of disagreement in the
+    /// §3.1 room.
+    double epsilon_m = 0.005;
     int max_recomputes = 3;
     /// Fix of flaw 1: estimate the ceiling's tilt (β, φ₀) relative to the pan axis jointly with α,
     /// so a half sweep is unbiased. Off = the paper as published.
     bool fit_ceiling_tilt = true;
+    /// With the tilt fitted, the variance of α grows by the factor (JᵀJ)⁻¹₀₀·(JᵀJ)₀₀ (1 on a
+    /// full revolution, ≈ 5.3 on a half); beyond this the scans' pan range cannot separate α from
+    /// the tilt and the estimate is reported as unobservable.
+    double max_variance_inflation = 100.0;
     /// Minimum pairs for an estimate (fewer: failure "too few ceiling pairs").
     int min_pairs = 200;
-    LmOptions lm;
+    /// Where the first ceiling gate is applied (the closed-form start takes over from there);
+    /// |α| up to ~10° converges from 0.
+    double initial_alpha_rad = 0.0;
+    /// A known range offset δρ added to every reading before the pair residual. Unknown at this
+    /// stage it stays 0, and the pair residual then carries −2·δρ·sin θ·sin α, which moves α by
+    /// ≈ δρ·sin α·cos θ / h (0.04° for δρ = 20 mm, α = 5°, h = 2 m); a pipeline that estimates δρ
+    /// later can rerun the stage with it.
+    double range_offset_m = 0.0;
+    /// The solver's settings: the closed-form start is already within 0.01° of the solution, so
+    /// tolerances far below the noise (1e-10 relative) end it in a few iterations.
+    LmOptions lm = default_lm_options();
+
+    [[nodiscard]] static LmOptions default_lm_options() {
+        LmOptions lm;
+        lm.gradient_tolerance = 1e-10;
+        lm.step_tolerance = 1e-10;
+        lm.cost_tolerance = 1e-12;
+        return lm;
+    }
 };
 
 struct BiasEstimate {
@@ -44,13 +75,19 @@ struct BiasEstimate {
     std::string failure;          ///< why not ok: no ceiling, clutter, validation failed, ...
     double alpha_rad = 0.0;
     double alpha_sigma_rad = 0.0;
-    double ceiling_tilt_rad = 0.0;          ///< β (fit_ceiling_tilt only)
-    double ceiling_tilt_azimuth_rad = 0.0;  ///< φ₀, in the pan frame
+    /// β and φ₀ (fit_ceiling_tilt only): the ceiling's upward normal leans by β toward azimuth φ₀
+    /// of the pan frame (the ceiling descends toward φ₀), so the scan at pan φ sees its ceiling
+    /// line turned by −β·cos(φ − φ₀) — calibration.md §4.4's convention: unfixed, a half sweep
+    /// from pan 0 is biased by −(2/π)·β·sin φ₀.
+    double ceiling_tilt_rad = 0.0;
+    double ceiling_tilt_azimuth_rad = 0.0;
     int pairs_used = 0;
     int pairs_rejected = 0;
     int recomputes = 0;
     int iterations = 0;
     double rms_f_m = 0.0;         ///< RMS of f on the estimation half at the solution
+    /// σ_α² with the tilt fitted over σ_α² were it known (fit_ceiling_tilt only; 1 otherwise).
+    double alpha_variance_inflation = 1.0;
 };
 
 struct BiasResult {
@@ -62,7 +99,9 @@ struct BiasResult {
     BiasEstimate followed;        ///< the same estimator on scan_followed (diagnostic)
     /// α_front − α_followed: with a tilted ceiling and fit_ceiling_tilt off it is −(4/π)·β·sin φ₀.
     double alpha_front_minus_followed_rad = 0.0;
-    double e2_m = 0.0;            ///< validation line error on scan_followed at α_front
+    double e2_m = 0.0;            ///< the paper's E2: RMS of f on scan_followed at α_front (and tilt)
+    /// What α_front adds to the line error on scan_followed: √(E2² − E_own²), the validated value.
+    double e2_excess_m = 0.0;
     int recomputes = 0;
 };
 

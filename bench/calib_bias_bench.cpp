@@ -1,0 +1,71 @@
+// The bias stage (find_bias_angle: Algorithm 1 with the ceiling-tilt fix) on one synthetic 360°
+// sweep of the calibration.md §3.1 room (720 scans × 1081 rays, σ 10 mm, α = 3.75°, ceiling tilted
+// 0.3°), timed on one thread. Prints the median and best wall time over the runs and the estimate.
+// Figures only, no pass/fail. Target (issue 4): < 50 ms per sweep.
+//
+//   calib_bias_bench [runs=20]
+#include "r2d/calib/bias.hpp"
+#include "r2d/sim/rig.hpp"
+#include "r2d/sim/scene.hpp"
+
+#include <time.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <numbers>
+#include <vector>
+
+int main(int argc, char** argv) {
+    using namespace r2d;
+    const int runs = argc > 1 ? std::max(1, std::atoi(argv[1])) : 20;
+    constexpr double kDeg = std::numbers::pi / 180.0;
+
+    sim::Room room;
+    room.min_xy_m = {-3.0, -2.5};
+    room.max_xy_m = {3.0, 2.5};
+    room.height_m = 3.0;
+    room.ceiling_tilt_deg = 0.3;
+    room.ceiling_tilt_axis_deg = 30.0;
+    const sim::Scene scene(room, {});
+    sim::SweepSpec spec;
+    spec.rig.installation.alpha_rad = 3.75 * kDeg;
+    spec.rig.placement.pan_origin_m = {0.0, 0.0, 1.0};
+    spec.range.sigma_mm = 10.0;
+    spec.seed = 7;
+    const calib::Sweep sweep = sim::synthesize_sweep(scene, spec);
+
+    // CPU time of this thread as well as wall time: on a shared machine the wall clock also
+    // counts the time other processes hold the core.
+    const auto thread_cpu_ms = [] {
+        timespec ts{};
+        clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+        return static_cast<double>(ts.tv_sec) * 1e3 + static_cast<double>(ts.tv_nsec) * 1e-6;
+    };
+    std::vector<double> ms, cpu_ms;
+    calib::BiasResult result;
+    for (int i = 0; i < runs; ++i) {
+        const double c0 = thread_cpu_ms();
+        const auto t0 = std::chrono::steady_clock::now();
+        result = calib::find_bias_angle(sweep);
+        const auto t1 = std::chrono::steady_clock::now();
+        cpu_ms.push_back(thread_cpu_ms() - c0);
+        ms.push_back(std::chrono::duration<double, std::milli>(t1 - t0).count());
+    }
+    std::sort(ms.begin(), ms.end());
+    std::sort(cpu_ms.begin(), cpu_ms.end());
+    std::printf("find_bias_angle on one 360 deg sweep (%lld scans, %lld rays), %d runs\n",
+                static_cast<long long>(sweep.scan_count()), static_cast<long long>(sweep.ray_count()), runs);
+    std::printf("  wall: median %.2f ms   best %.2f ms   worst %.2f ms   (target < 50 ms)\n", ms[ms.size() / 2],
+                ms.front(), ms.back());
+    std::printf("  thread CPU: median %.2f ms   best %.2f ms\n", cpu_ms[cpu_ms.size() / 2], cpu_ms.front());
+    std::printf("  ok %d  alpha %.5f deg (truth 3.75)  sigma %.5f deg  pairs front %d followed %d  recomputes %d\n",
+                result.ok ? 1 : 0, result.alpha_rad / kDeg, result.alpha_sigma_rad / kDeg, result.front.pairs_used,
+                result.followed.pairs_used, result.recomputes);
+    std::printf("  ceiling tilt %.4f deg toward %.2f deg  alpha_front - alpha_followed %.5f deg  E2 %.2f mm (excess %.3f mm)\n",
+                result.front.ceiling_tilt_rad / kDeg, result.front.ceiling_tilt_azimuth_rad / kDeg,
+                result.alpha_front_minus_followed_rad / kDeg, result.e2_m * 1000.0, result.e2_excess_m * 1000.0);
+    if (!result.ok) std::printf("  failure: %s\n", result.failure.c_str());
+    return 0;
+}

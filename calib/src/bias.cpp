@@ -1,0 +1,631 @@
+// The bias stage (Zeng et al. 2018, Algorithm 1) with calibration.md §4.4's flaw fixed.
+//
+// Algebra used throughout. With A = (d1 − d2)·cos θ and B = (d1 + d2)·sin θ the paper's residual is
+//     f(a) = d1·cos(θ−a) − d2·cos(θ+a) = cos a·A + sin a·B,   ∂f/∂a = −sin a·A + cos a·B,
+// so one pass over the pairs stores (A, B) and every later evaluation costs a few flops per pair.
+// A ceiling tilted relative to the pan axis turns the ceiling line of the scan at pan φ by
+// λ(φ) = −β·cos(φ − φ₀) = −(b_x·cos φ + b_y·sin φ), and a line turned by λ satisfies f(α + λ) = 0
+// exactly: the lean is indistinguishable from α within one scan, and only the pan dependence of λ
+// separates them. The model is therefore r = f(α − b_x·cos φ − b_y·sin φ), linear in (b_x, b_y)
+// inside the angle.
+#include "r2d/calib/bias.hpp"
+
+#include <Eigen/Cholesky>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <numbers>
+#include <limits>
+#include <optional>
+#include <string>
+#include <variant>
+
+namespace r2d::calib {
+namespace {
+
+constexpr double kPi = std::numbers::pi;
+
+/// α and the ceiling's lean (b_x, b_y) = β·(cos φ₀, sin φ₀).
+struct PairModel {
+    double alpha_rad = 0.0;
+    double bx = 0.0;
+    double by = 0.0;
+    [[nodiscard]] double effective_alpha(double cos_pan, double sin_pan) const noexcept {
+        return alpha_rad - bx * cos_pan - by * sin_pan;
+    }
+};
+
+/// The pairs of one extraction as the solver reads them: one contiguous array per quantity.
+struct PairArrays {
+    std::vector<double> a, b;          ///< A = (d1 − d2)·cos θ, B = (d1 + d2)·sin θ
+    // Single precision is ample for these (relative 6e-8 on a weight or a lean term), and the
+    // arrays are a third of the pass's memory traffic.
+    std::vector<float> weight;         ///< 1 / (cos²(θ−a) + cos²(θ+a)): f's variance is σ²/weight
+    std::vector<float> cos_pan, sin_pan;
+    Eigen::Index candidates = 0;       ///< pairs with both readings valid in the window
+
+    [[nodiscard]] std::size_t size() const noexcept { return a.size(); }
+    void clear() {
+        a.clear();
+        b.clear();
+        weight.clear();
+        cos_pan.clear();
+        sin_pan.clear();
+        candidates = 0;
+    }
+    void reserve(std::size_t n) {
+        a.reserve(n);
+        b.reserve(n);
+        weight.reserve(n);
+        cos_pan.reserve(n);
+        sin_pan.reserve(n);
+    }
+};
+
+/// Step offsets k (pair = AFRT−k, AFRT+k) of the angle window.
+struct Window {
+    std::int32_t k_min = 0;
+    std::int32_t k_max = -1;
+};
+
+std::optional<std::string> check_options(const BiasOptions& o) {
+    if (!(o.min_abs_theta_deg > 0.0) || !(o.max_abs_theta_deg >= o.min_abs_theta_deg) || !(o.max_abs_theta_deg < 90.0))
+        return "options: the angle window must satisfy 0 < min_abs_theta_deg <= max_abs_theta_deg < 90";
+    if (!(o.min_range_m >= 0.0) || !(o.max_range_m > o.min_range_m))
+        return "options: the range gate must satisfy 0 <= min_range_m < max_range_m";
+    if (!(o.ceiling_gate_m > 0.0) || !std::isfinite(o.ceiling_gate_m)) return "options: ceiling_gate_m must be finite and > 0";
+    if (!(o.huber_m > 0.0) || !std::isfinite(o.huber_m)) return "options: huber_m must be finite and > 0";
+    if (!(o.epsilon_m > 0.0)) return "options: epsilon_m must be > 0";
+    if (o.max_recomputes < 0) return "options: max_recomputes must be >= 0";
+    if (o.min_pairs < 4) return "options: min_pairs must be >= 4";
+    if (!(o.max_variance_inflation >= 1.0)) return "options: max_variance_inflation must be >= 1";
+    if (!std::isfinite(o.initial_alpha_rad) || std::abs(o.initial_alpha_rad) > 0.5)
+        return "options: initial_alpha_rad must be finite and within ±0.5 rad";
+    if (!std::isfinite(o.range_offset_m)) return "options: range_offset_m must be finite";
+    return std::nullopt;
+}
+
+std::variant<Window, std::string> window_of(const ScanGeometry& g, const BiasOptions& o) {
+    const double step_rad = 2.0 * kPi / g.pp().ares;
+    Window w;
+    w.k_min = static_cast<std::int32_t>(std::ceil(o.min_abs_theta_deg * kPi / 180.0 / step_rad - 1e-9));
+    w.k_max = static_cast<std::int32_t>(std::floor(o.max_abs_theta_deg * kPi / 180.0 / step_rad + 1e-9));
+    w.k_max = std::min({w.k_max, g.pp().afrt - g.first_step(), g.last_step() - g.pp().afrt});
+    w.k_min = std::max(w.k_min, 1);
+    if (w.k_max < w.k_min) return std::string("options: the angle window holds no symmetric step pair of this scan geometry");
+    return w;
+}
+
+/// sin and cos of a small angle (the ceiling lean, well below 0.1 rad) by their series, exact to
+/// rounding there; the library functions beyond.
+inline void small_sincos(double x, double& s, double& c) noexcept {
+    if (std::abs(x) > 0.1) {
+        s = std::sin(x);
+        c = std::cos(x);
+        return;
+    }
+    const double x2 = x * x;
+    s = x * (1.0 - x2 / 6.0 * (1.0 - x2 / 20.0 * (1.0 - x2 / 42.0 * (1.0 - x2 / 72.0))));
+    c = 1.0 - x2 / 2.0 * (1.0 - x2 / 12.0 * (1.0 - x2 / 30.0 * (1.0 - x2 / 56.0)));
+}
+
+/// Scratch space reused across scans and passes (no allocation per scan or per pair).
+struct Scratch {
+    std::vector<double> cos_theta, sin_theta, theta;
+    std::vector<double> z1, z2;            ///< heights at −θ and +θ; NaN: not usable
+    std::vector<std::uint8_t> bad1, bad2;  ///< a valid reading that is not on the ceiling
+    std::vector<int> near1, near2;         ///< steps to the nearest bad ray on that side
+    std::vector<double> heights;
+};
+
+/// Steps from each index to the nearest flagged one (a large value when there is none).
+void distance_to_flagged(const std::vector<std::uint8_t>& flag, std::vector<int>& out) {
+    const int n = static_cast<int>(flag.size());
+    constexpr int kFar = 1 << 20;
+    out.resize(flag.size());
+    int last = -kFar;
+    for (int j = 0; j < n; ++j) {
+        if (flag[static_cast<std::size_t>(j)]) last = j;
+        out[static_cast<std::size_t>(j)] = j - last;
+    }
+    last = 2 * kFar;
+    for (int j = n - 1; j >= 0; --j) {
+        if (flag[static_cast<std::size_t>(j)]) last = j;
+        out[static_cast<std::size_t>(j)] = std::min(out[static_cast<std::size_t>(j)], last - j);
+    }
+}
+
+/// ExtractRay. For each scan: the candidate pairs (both readings finite within the range gate,
+/// both above the LIDAR), the scan's median candidate height as its ceiling, and the pairs whose
+/// two heights are both within the gate of it and whose rays are not near a ray off the ceiling.
+///
+/// Why the edge guard: where the ceiling meets a wall (or a lamp's side), the first wall points
+/// lie less than the gate below the ceiling and pass it, each biasing its pair one way. Past an
+/// edge a vertical surface drops by at least 2·h·Δθ per step (dz/dθ = 2h/sin 2θ), so no more than
+/// gate/(2·h·Δθ) + 1 consecutive rays beyond it can pass; rays that close to a failing ray (on
+/// the same side, looking past the window's end too) are not used.
+///
+/// Heights use the model's α and lean at the scan's centre ray. Calls
+/// sink(scan, θ, cos θ, sin θ, d1, d2, cos(θ−a), cos(θ+a), pan offset from the centre ray) per
+/// accepted pair; the pan is at the pair's mean ray time, the mean of its two rays' pans. Returns
+/// the number of candidate pairs.
+template <typename Sink>
+Eigen::Index extract(const Sweep& sweep, std::span<const Eigen::Index> scans, const PairModel& model,
+                     const BiasOptions& o, const Window& w, Scratch& scratch, Sink&& sink) {
+    const ScanGeometry& g = sweep.geometry;
+    const std::int32_t afrt = g.pp().afrt;
+    const double step_rad = 2.0 * kPi / g.pp().ares;
+    // The guard needs rays beyond the window's end; its width depends on the scan's ceiling
+    // height, so look as far as the lowest ceiling the guard is sized for allows (capped).
+    constexpr int kMaxGuardSteps = 64;
+    const std::int32_t k_end = std::min({w.k_max + kMaxGuardSteps, afrt - g.first_step(), g.last_step() - afrt});
+    const auto n_k = static_cast<std::size_t>(k_end - w.k_min + 1);
+    const auto n_window = static_cast<std::size_t>(w.k_max - w.k_min + 1);
+    scratch.cos_theta.resize(n_k);
+    scratch.sin_theta.resize(n_k);
+    scratch.theta.resize(n_k);
+    scratch.z1.resize(n_k);
+    scratch.z2.resize(n_k);
+    scratch.bad1.resize(n_k);
+    scratch.bad2.resize(n_k);
+    scratch.heights.reserve(2 * n_window);
+    for (std::size_t j = 0; j < n_k; ++j) {
+        const double theta = g.angle_rad(afrt + w.k_min + static_cast<std::int32_t>(j));
+        scratch.theta[j] = theta;
+        scratch.cos_theta[j] = std::cos(theta);
+        scratch.sin_theta[j] = std::sin(theta);
+    }
+    const double* range = sweep.range_m.data();
+    const double* pan = sweep.pan_rad.data();
+    const double offset = o.range_offset_m;
+    const double lo = o.min_range_m, hi = o.max_range_m;
+    const double gate = o.ceiling_gate_m;
+    constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+    // Fewer candidates than this in a scan give no trustworthy median: the scan is skipped.
+    constexpr std::size_t kMinScanCandidates = 8;
+    Eigen::Index candidates = 0;
+    for (const Eigen::Index s : scans) {
+        const Eigen::Index centre = sweep.index(s, afrt);
+        const double pan_centre = pan[centre];
+        const double a = model.effective_alpha(std::cos(pan_centre), std::sin(pan_centre));
+        const double ca = std::cos(a), sa = std::sin(a);
+        scratch.heights.clear();
+        std::size_t scan_candidates = 0;
+        for (std::size_t j = 0; j < n_k; ++j) {
+            const Eigen::Index k = w.k_min + static_cast<Eigen::Index>(j);
+            const double r1 = range[centre - k], r2 = range[centre + k];
+            // NaN compares false: a missing return is never usable.
+            const bool ok1 = r1 >= lo && r1 <= hi, ok2 = r2 >= lo && r2 <= hi;
+            const double c1 = scratch.cos_theta[j] * ca + scratch.sin_theta[j] * sa;  // cos(θ−a)
+            const double c2 = scratch.cos_theta[j] * ca - scratch.sin_theta[j] * sa;  // cos(θ+a)
+            const double z1 = ok1 ? (c1 > 0.0 ? (r1 + offset) * c1 : -1.0) : kNaN;
+            const double z2 = ok2 ? (c2 > 0.0 ? (r2 + offset) * c2 : -1.0) : kNaN;
+            scratch.z1[j] = z1;
+            scratch.z2[j] = z2;
+            if (j < n_window && z1 > 0.0 && z2 > 0.0) {
+                ++scan_candidates;
+                // Every other pair is plenty for the median, at half the selection's cost.
+                if ((j & 1U) == 0) {
+                    scratch.heights.push_back(z1);
+                    scratch.heights.push_back(z2);
+                }
+            }
+        }
+        const std::size_t n_heights = scratch.heights.size();
+        candidates += static_cast<Eigen::Index>(scan_candidates);
+        if (scan_candidates < kMinScanCandidates || n_heights == 0) continue;
+        const auto mid = scratch.heights.begin() + static_cast<std::ptrdiff_t>(n_heights / 2);
+        std::nth_element(scratch.heights.begin(), mid, scratch.heights.end());
+        const double ceiling = *mid;
+        const int guard = std::min(kMaxGuardSteps, static_cast<int>(std::ceil(gate / (2.0 * ceiling * step_rad))) + 1);
+        // NaN (no reading) is neither good nor bad; everything else off the gate is bad.
+        for (std::size_t j = 0; j < n_k; ++j) {
+            scratch.bad1[j] = std::abs(scratch.z1[j] - ceiling) > gate ? 1 : 0;
+            scratch.bad2[j] = std::abs(scratch.z2[j] - ceiling) > gate ? 1 : 0;
+        }
+        distance_to_flagged(scratch.bad1, scratch.near1);
+        distance_to_flagged(scratch.bad2, scratch.near2);
+        for (std::size_t j = 0; j < n_window; ++j) {
+            const double z1 = scratch.z1[j], z2 = scratch.z2[j];
+            // NaN fails both tests.
+            if (!(std::abs(z1 - ceiling) <= gate && std::abs(z2 - ceiling) <= gate)) continue;
+            if (scratch.near1[j] <= guard || scratch.near2[j] <= guard) continue;
+            const Eigen::Index k = w.k_min + static_cast<Eigen::Index>(j);
+            const double r1 = range[centre - k] + offset, r2 = range[centre + k] + offset;
+            sink(s, scratch.theta[j], scratch.cos_theta[j], scratch.sin_theta[j], r1, r2, z1 / r1, z2 / r2,
+                 0.5 * (pan[centre - k] + pan[centre + k]) - pan_centre, pan_centre);
+        }
+    }
+    return candidates;
+}
+
+void extract_arrays(const Sweep& sweep, std::span<const Eigen::Index> scans, const PairModel& model,
+                    const BiasOptions& o, const Window& w, Scratch& scratch, PairArrays& out) {
+    out.clear();
+    out.reserve(scans.size() * static_cast<std::size_t>(w.k_max - w.k_min + 1));
+    // cos/sin of the scan's centre pan once per scan, and of the pair's small offset from it by
+    // series (the pan moves 0.375° during a scan at 20°/s).
+    Eigen::Index last_scan = -1;
+    double cos_centre = 1.0, sin_centre = 0.0;
+    out.candidates = extract(sweep, scans, model, o, w, scratch,
+                             [&](Eigen::Index s, double, double cos_theta, double sin_theta, double d1, double d2,
+                                 double c1, double c2, double pan_offset_rad, double pan_centre_rad) {
+                                 if (s != last_scan) {
+                                     last_scan = s;
+                                     cos_centre = std::cos(pan_centre_rad);
+                                     sin_centre = std::sin(pan_centre_rad);
+                                 }
+                                 double so = 0.0, co = 1.0;
+                                 small_sincos(pan_offset_rad, so, co);
+                                 out.a.push_back((d1 - d2) * cos_theta);
+                                 out.b.push_back((d1 + d2) * sin_theta);
+                                 out.weight.push_back(static_cast<float>(1.0 / (c1 * c1 + c2 * c2)));
+                                 out.cos_pan.push_back(static_cast<float>(cos_centre * co - sin_centre * so));
+                                 out.sin_pan.push_back(static_cast<float>(sin_centre * co + cos_centre * so));
+                             });
+}
+
+/// cos and sin of the pair's effective angle α − b_x·cos φ − b_y·sin φ.
+inline void effective_sincos(const PairModel& m, double ca, double sa, double cp, double sp, double& c,
+                             double& s) noexcept {
+    double sl = 0.0, cl = 1.0;
+    small_sincos(-(m.bx * cp + m.by * sp), sl, cl);
+    c = ca * cl - sa * sl;
+    s = sa * cl + ca * sl;
+}
+
+/// Closed-form start (calibration.md §4.1): to first order f ≈ A + tan(a)·B, so the weighted
+/// least squares of A + B·(t − b_x·cos φ − b_y·sin φ) gives t = tan α (exact for noise-free pairs
+/// of one α) and the lean scaled by sec²α.
+std::optional<PairModel> closed_form(const PairArrays& p, bool fit_tilt) {
+    const std::size_t n = p.size();
+    if (!fit_tilt) {
+        double sab = 0.0, sbb = 0.0;
+        for (std::size_t i = 0; i < n; ++i) {
+            sab += p.weight[i] * p.a[i] * p.b[i];
+            sbb += p.weight[i] * p.b[i] * p.b[i];
+        }
+        if (!(sbb > 0.0)) return std::nullopt;
+        return PairModel{std::atan(-sab / sbb), 0.0, 0.0};
+    }
+    Eigen::Matrix3d n3 = Eigen::Matrix3d::Zero();
+    Eigen::Vector3d r3 = Eigen::Vector3d::Zero();
+    for (std::size_t i = 0; i < n; ++i) {
+        const Eigen::Vector3d g(p.b[i], -p.b[i] * p.cos_pan[i], -p.b[i] * p.sin_pan[i]);
+        const double wi = p.weight[i];
+        n3.noalias() += wi * g * g.transpose();
+        r3.noalias() -= wi * p.a[i] * g;
+    }
+    const Eigen::LDLT<Eigen::Matrix3d> ldlt(n3);
+    if (ldlt.info() != Eigen::Success || !(ldlt.rcond() > 1e-12)) return std::nullopt;
+    const Eigen::Vector3d x = ldlt.solve(r3);
+    if (!x.allFinite()) return std::nullopt;
+    const double alpha = std::atan(x[0]);
+    const double c2 = std::cos(alpha) * std::cos(alpha);
+    return PairModel{alpha, x[1] * c2, x[2] * c2};
+}
+
+PairModel model_of(const Eigen::VectorXd& x) {
+    return x.size() == 3 ? PairModel{x[0], x[1], x[2]} : PairModel{x[0], 0.0, 0.0};
+}
+
+/// The LM problem: Huber loss on the noise-normalised residual u = f·√weight. The cost is the
+/// robust objective Σ 2·ρ(u) (u² inside the scale), its gradient Σ ψ(u)·∂u exactly, and JᵀWJ the
+/// IRLS curvature with w = min(1, k/|u|).
+LmFunction pair_problem(const PairArrays& p, double huber_m) {
+    return [&p, huber_m](const Eigen::VectorXd& x, bool with_jacobian, LmEvaluation& out) {
+        const bool tilt = x.size() == 3;
+        const PairModel m = model_of(x);
+        const double ca = std::cos(m.alpha_rad), sa = std::sin(m.alpha_rad);
+        const double k = huber_m, k2 = huber_m * huber_m;
+        const std::size_t n = p.size();
+        double cost = 0.0;
+        double h00 = 0, h01 = 0, h02 = 0, h11 = 0, h12 = 0, h22 = 0, g0 = 0, g1 = 0, g2 = 0;
+        for (std::size_t i = 0; i < n; ++i) {
+            double c = ca, s = sa;
+            if (tilt) effective_sincos(m, ca, sa, p.cos_pan[i], p.sin_pan[i], c, s);
+            const double f = c * p.a[i] + s * p.b[i];
+            const double w = p.weight[i];
+            const double u2 = w * f * f;
+            double hw = 1.0;
+            if (u2 <= k2) {
+                cost += u2;
+            } else {
+                const double au = std::sqrt(u2);
+                cost += 2.0 * k * au - k2;
+                hw = k / au;
+            }
+            if (!with_jacobian) continue;
+            const double ds = -s * p.a[i] + c * p.b[i];  // ∂f/∂α
+            const double ww = hw * w;
+            h00 += ww * ds * ds;
+            g0 += ww * ds * f;
+            if (tilt) {
+                const double d1 = -ds * p.cos_pan[i], d2 = -ds * p.sin_pan[i];
+                h01 += ww * ds * d1;
+                h02 += ww * ds * d2;
+                h11 += ww * d1 * d1;
+                h12 += ww * d1 * d2;
+                h22 += ww * d2 * d2;
+                g1 += ww * d1 * f;
+                g2 += ww * d2 * f;
+            }
+        }
+        out.cost = cost;
+        out.residuals = static_cast<Eigen::Index>(n);
+        if (with_jacobian) {
+            out.jtj(0, 0) = h00;
+            out.jtr(0) = g0;
+            if (tilt) {
+                out.jtj(0, 1) = out.jtj(1, 0) = h01;
+                out.jtj(0, 2) = out.jtj(2, 0) = h02;
+                out.jtj(1, 1) = h11;
+                out.jtj(1, 2) = out.jtj(2, 1) = h12;
+                out.jtj(2, 2) = h22;
+                out.jtr(1) = g1;
+                out.jtr(2) = g2;
+            }
+        }
+        return n > 0;
+    };
+}
+
+/// RMS of the raw f over the pairs at `m`.
+double rms_f(const PairArrays& p, const PairModel& m) {
+    const double ca = std::cos(m.alpha_rad), sa = std::sin(m.alpha_rad);
+    double sum = 0.0;
+    for (std::size_t i = 0; i < p.size(); ++i) {
+        double c = ca, s = sa;
+        effective_sincos(m, ca, sa, p.cos_pan[i], p.sin_pan[i], c, s);
+        const double f = c * p.a[i] + s * p.b[i];
+        sum += f * f;
+    }
+    return p.size() > 0 ? std::sqrt(sum / static_cast<double>(p.size())) : 0.0;
+}
+
+std::string too_few_pairs(const PairArrays& p, const BiasOptions& o) {
+    return "too few ceiling pairs: " + std::to_string(p.size()) + " of " + std::to_string(p.candidates) +
+           " candidate pairs in the window passed the ceiling gate (need " + std::to_string(o.min_pairs) +
+           "); is there a flat ceiling within " + std::to_string(o.max_range_m) + " m above the rig?";
+}
+
+/// The estimator on `scans` (inputs already checked). Keeps the final pairs in `pairs`.
+BiasEstimate estimate_impl(const Sweep& sweep, std::span<const Eigen::Index> scans, const BiasOptions& o,
+                           const Window& w, PairModel start, bool coarse_first, Scratch& scratch,
+                           PairArrays& pairs) {
+    BiasEstimate e;
+    const bool tilt = o.fit_ceiling_tilt;
+    // Below this change of the angle the ceiling gate selects the same pairs (3.5 mm at 3.5 m
+    // against a gate of centimetres), so there is nothing to re-extract.
+    constexpr double kRegateRad = 1e-3;
+    constexpr int kMaxGatePasses = 8;
+    const auto moved = [](const PairModel& a, const PairModel& b) {
+        return std::max({std::abs(a.alpha_rad - b.alpha_rad), std::abs(a.bx - b.bx), std::abs(a.by - b.by)});
+    };
+    const auto fill_counts = [&] {
+        e.pairs_used = static_cast<int>(pairs.size());
+        e.pairs_rejected = static_cast<int>(pairs.candidates - static_cast<Eigen::Index>(pairs.size()));
+    };
+    // Gate and closed form until the gate's angle is settled. From a far start (a 5° bias
+    // seen from 0) the first passes run on every 4th scan: they only have to bring the gate to
+    // within a hundredth of a degree, and a quarter of the pairs does that.
+    PairModel model = start;
+    std::vector<Eigen::Index> coarse;
+    if (coarse_first && scans.size() >= 40) {
+        coarse.reserve(scans.size() / 4 + 1);
+        for (std::size_t i = 0; i < scans.size(); i += 4) coarse.push_back(scans[i]);
+    }
+    bool use_coarse = !coarse.empty();
+    for (int pass = 0;; ++pass) {
+        extract_arrays(sweep, use_coarse ? std::span<const Eigen::Index>(coarse) : scans, model, o, w, scratch, pairs);
+        fill_counts();
+        if (static_cast<int>(pairs.size()) < o.min_pairs || pairs.size() < 4) {
+            if (use_coarse) {  // the full set decides whether there are too few
+                use_coarse = false;
+                continue;
+            }
+            e.failure = too_few_pairs(pairs, o);
+            return e;
+        }
+        const std::optional<PairModel> next = closed_form(pairs, tilt);
+        if (!next) {
+            if (use_coarse) {
+                use_coarse = false;
+                continue;
+            }
+            e.failure = "the closed-form start is singular: the pairs cannot separate α from the ceiling tilt";
+            return e;
+        }
+        const bool settled = moved(*next, model) < kRegateRad;
+        model = *next;
+        if (settled && use_coarse) {
+            use_coarse = false;  // settled on the subsample: one full extraction at its angle
+            continue;
+        }
+        if (settled) break;
+        if (pass + 1 >= kMaxGatePasses) {
+            e.failure = "the ceiling gate does not settle: the estimate keeps moving between passes";
+            return e;
+        }
+    }
+    // LM on the settled pairs; once more if it moved the gate's angle.
+    LmResult lm;
+    for (int round = 0; round < 2; ++round) {
+        Eigen::VectorXd x0 = tilt ? Eigen::Vector3d(model.alpha_rad, model.bx, model.by) : Eigen::VectorXd::Constant(1, model.alpha_rad);
+        lm = levenberg_marquardt(pair_problem(pairs, o.huber_m), x0, o.lm);
+        e.iterations += lm.iterations;
+        if (!lm.converged()) {
+            e.failure = "LM did not converge (" + std::string(to_string(lm.stop)) + ")";
+            return e;
+        }
+        const PairModel solved = model_of(lm.x);
+        const bool settled = moved(solved, model) < kRegateRad;
+        model = solved;
+        if (settled) break;
+        extract_arrays(sweep, scans, model, o, w, scratch, pairs);
+        fill_counts();
+        if (static_cast<int>(pairs.size()) < o.min_pairs) {
+            e.failure = too_few_pairs(pairs, o);
+            return e;
+        }
+    }
+    e.alpha_rad = model.alpha_rad;
+    const Eigen::MatrixXd cov = lm.covariance();
+    e.alpha_sigma_rad = std::sqrt(std::max(cov(0, 0), 0.0));
+    e.alpha_variance_inflation = lm.covariance_unscaled()(0, 0) * lm.jtj(0, 0);
+    if (tilt) {
+        e.ceiling_tilt_rad = std::hypot(model.bx, model.by);
+        e.ceiling_tilt_azimuth_rad = std::atan2(model.by, model.bx);
+    }
+    e.rms_f_m = rms_f(pairs, model);
+    if (!(e.alpha_variance_inflation <= o.max_variance_inflation)) {
+        e.failure = "α is unobservable together with the ceiling tilt: the scans' pan range inflates its variance " +
+                    std::to_string(e.alpha_variance_inflation) + "-fold (limit " +
+                    std::to_string(o.max_variance_inflation) + "); sweep further or turn fit_ceiling_tilt off";
+        return e;
+    }
+    e.ok = std::isfinite(e.alpha_rad) && std::isfinite(e.alpha_sigma_rad);
+    if (!e.ok) e.failure = "the estimate is not finite";
+    return e;
+}
+
+std::optional<std::string> check_scans(const Sweep& sweep, std::span<const Eigen::Index> scans) {
+    if (scans.empty()) return std::string("no scans to estimate from");
+    for (const Eigen::Index s : scans)
+        if (s < 0 || s >= sweep.scan_count())
+            return "scan index " + std::to_string(s) + " is outside the sweep's " + std::to_string(sweep.scan_count()) +
+                   " scans";
+    return std::nullopt;
+}
+
+PairModel model_of(const BiasEstimate& e) {
+    return PairModel{e.alpha_rad, e.ceiling_tilt_rad * std::cos(e.ceiling_tilt_azimuth_rad),
+                     e.ceiling_tilt_rad * std::sin(e.ceiling_tilt_azimuth_rad)};
+}
+
+}  // namespace
+
+double pair_residual(const RayPair& p, double alpha_rad) noexcept {
+    return p.d1_m * std::cos(p.theta_rad - alpha_rad) - p.d2_m * std::cos(p.theta_rad + alpha_rad);
+}
+
+double pair_residual_derivative(const RayPair& p, double alpha_rad) noexcept {
+    return p.d1_m * std::sin(p.theta_rad - alpha_rad) + p.d2_m * std::sin(p.theta_rad + alpha_rad);
+}
+
+std::vector<RayPair> extract_ceiling_pairs(const Sweep& sweep, std::span<const Eigen::Index> scans, double alpha_rad,
+                                           const BiasOptions& options) {
+    std::vector<RayPair> out;
+    if (check_options(options) || sweep.check() || check_scans(sweep, scans)) return out;
+    const auto w = window_of(sweep.geometry, options);
+    if (!std::holds_alternative<Window>(w)) return out;
+    Scratch scratch;
+    (void)extract(sweep, scans, PairModel{alpha_rad, 0.0, 0.0}, options, std::get<Window>(w), scratch,
+                  [&](Eigen::Index s, double theta, double, double, double d1, double d2, double, double,
+                      double pan_offset_rad, double pan_centre_rad) {
+                      out.push_back(RayPair{s, theta, d1, d2, pan_centre_rad + pan_offset_rad});
+                  });
+    return out;
+}
+
+BiasEstimate estimate_bias(const Sweep& sweep, std::span<const Eigen::Index> scans, const BiasOptions& options) {
+    BiasEstimate e;
+    if (auto bad = check_options(options)) {
+        e.failure = *bad;
+        return e;
+    }
+    if (sweep.scan_count() == 0) {
+        e.failure = "empty sweep: no scans";
+        return e;
+    }
+    if (auto bad = sweep.check()) {
+        e.failure = "invalid sweep: " + *bad;
+        return e;
+    }
+    if (auto bad = check_scans(sweep, scans)) {
+        e.failure = *bad;
+        return e;
+    }
+    const auto w = window_of(sweep.geometry, options);
+    if (const auto* bad = std::get_if<std::string>(&w)) {
+        e.failure = *bad;
+        return e;
+    }
+    Scratch scratch;
+    PairArrays pairs;
+    return estimate_impl(sweep, scans, options, std::get<Window>(w), PairModel{options.initial_alpha_rad, 0.0, 0.0},
+                         true, scratch, pairs);
+}
+
+BiasResult find_bias_angle(const Sweep& sweep, const BiasOptions& options) {
+    BiasResult r;
+    if (auto bad = check_options(options)) {
+        r.failure = *bad;
+        return r;
+    }
+    if (sweep.scan_count() == 0) {
+        r.failure = "empty sweep: no scans";
+        return r;
+    }
+    if (auto bad = sweep.check()) {
+        r.failure = "invalid sweep: " + *bad;
+        return r;
+    }
+    const auto window = window_of(sweep.geometry, options);
+    if (const auto* bad = std::get_if<std::string>(&window)) {
+        r.failure = *bad;
+        return r;
+    }
+    const Window& w = std::get<Window>(window);
+    const SweepHalves halves = separate(sweep);
+    const double travel_deg = halves.travel_rad * 180.0 / kPi;
+    if (halves.followed.empty()) {
+        r.failure = "scan_followed is empty: the sweep covers only " + std::to_string(travel_deg) +
+                    "° of pan, and Algorithm 1 validates on the second 180°";
+        return r;
+    }
+    Scratch scratch;
+    PairArrays front_pairs, followed_pairs;
+    BiasOptions o = options;
+    for (r.recomputes = 0;; ++r.recomputes) {
+        r.front = estimate_impl(sweep, halves.front, o, w, PairModel{o.initial_alpha_rad, 0.0, 0.0}, true, scratch,
+                                front_pairs);
+        r.front.recomputes = r.recomputes;
+        if (!r.front.ok) {
+            r.failure = "scan_front: " + r.front.failure;
+            return r;
+        }
+        // The followed half starts at the front's solution (one gate pass instead of two) and
+        // re-gates at its own.
+        r.followed = estimate_impl(sweep, halves.followed, o, w, model_of(r.front), false, scratch, followed_pairs);
+        r.followed.recomputes = r.recomputes;
+        if (!r.followed.ok) {
+            r.failure = "scan_followed (validation): " + r.followed.failure;
+            return r;
+        }
+        r.alpha_front_minus_followed_rad = r.front.alpha_rad - r.followed.alpha_rad;
+        // E2 on the followed half's own pairs (selected at its own α, so the pair set does not
+        // depend on the hypothesis under test), at the front's α and tilt.
+        r.e2_m = rms_f(followed_pairs, model_of(r.front));
+        r.e2_excess_m = std::sqrt(std::max(0.0, r.e2_m * r.e2_m - r.followed.rms_f_m * r.followed.rms_f_m));
+        if (r.e2_excess_m <= o.epsilon_m) break;
+        if (r.recomputes >= o.max_recomputes) {
+            r.failure = "validation failed: on scan_followed α_front adds a line error of " +
+                        std::to_string(r.e2_excess_m * 1000.0) + " mm (E2 " + std::to_string(r.e2_m * 1000.0) +
+                        " mm) > ε " + std::to_string(options.epsilon_m * 1000.0) + " mm after " +
+                        std::to_string(r.recomputes) + " recomputes; α_front − α_followed = " +
+                        std::to_string(r.alpha_front_minus_followed_rad * 180.0 / kPi) +
+                        "° (a ceiling that is not flat, or tilted with fit_ceiling_tilt off)";
+            return r;
+        }
+        o.ceiling_gate_m *= 0.5;
+        o.huber_m *= 0.5;
+    }
+    r.ok = true;
+    r.alpha_rad = r.front.alpha_rad;
+    r.alpha_sigma_rad = r.front.alpha_sigma_rad;
+    return r;
+}
+
+}  // namespace r2d::calib
