@@ -9,6 +9,7 @@ add_library(r2d_calib
   src/params.cpp
   src/correction.cpp
   src/metrics.cpp
-  src/sweep_file.cpp)
+  src/sweep_file.cpp
+  src/bias.cpp)
 target_include_directories(r2d_calib PUBLIC include)
 target_link_libraries(r2d_calib PUBLIC Eigen3::Eigen PRIVATE NLopt::nlopt nanoflann::nanoflann)
