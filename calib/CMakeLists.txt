@@ -12,6 +12,7 @@ add_library(r2d_calib
   src/sweep_file.cpp
   src/bias.cpp
   src/cloud_tools.cpp
-  src/planes.cpp)
+  src/planes.cpp
+  src/pipeline.cpp)
 target_include_directories(r2d_calib PUBLIC include)
 target_link_libraries(r2d_calib PUBLIC Eigen3::Eigen PRIVATE NLopt::nlopt nanoflann::nanoflann)

@@ -1,0 +1,307 @@
+// r2dcalib: offline calibration of a recorded sweep (docs/r2dcalib.md). Reads a sweep file
+// (docs/sweep-file.md), runs a pipeline (uncalibrated | paper | joint), prints the parameters
+// with their standard deviations in display units (and the truth beside them when the file
+// carries it) and the quality metrics, and writes the result as JSON.
+//
+// Exit codes: 0 calibrated, 1 the calibration failed (the JSON still says why), 2 usage,
+// 3 the sweep file cannot be opened, 4 it is not a valid sweep file, 5 --initial is unusable,
+// 6 the JSON cannot be written.
+#include "r2d/calib/params.hpp"
+#include "r2d/calib/pipeline.hpp"
+#include "r2d/calib/sweep_file.hpp"
+
+#include <CLI/CLI.hpp>
+#include <nlohmann/json.hpp>
+
+#include <cerrno>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <fstream>
+#include <numbers>
+#include <string>
+
+using namespace r2d::calib;
+using nlohmann::json;
+
+namespace {
+
+enum Exit : int {
+    kOk = 0,
+    kCalibrationFailed = 1,
+    kUsage = 2,
+    kCannotOpen = 3,
+    kBadSweepFile = 4,
+    kBadInitial = 5,
+    kCannotWrite = 6,
+};
+
+constexpr int kResultVersion = 1;
+
+json vec_json(const Eigen::Vector3d& v) { return json::array({v.x(), v.y(), v.z()}); }
+
+json installation_json(const RigInstallation& r) {
+    return {{"alpha_rad", r.alpha_rad},
+            {"gamma_rad", r.gamma_rad},
+            {"psi_rad", r.psi_rad},
+            {"t_m", vec_json(r.t_m)},
+            {"range_offset_m", r.range_offset_m},
+            {"latency_s", r.latency_s},
+            {"tilt_lever_arm_m", vec_json(r.tilt_lever_arm_m)},
+            {"tilt_zero_error_rad", r.tilt_zero_error_rad},
+            {"tilt_axis", vec_json(r.tilt_axis)}};
+}
+
+// The "installation" object of a result (or of a hand-written file) back into a RigInstallation;
+// absent keys keep their defaults, unknown keys and wrong types are errors.
+std::optional<std::string> installation_from_json(const json& j, RigInstallation& r) {
+    if (!j.is_object()) return "\"installation\" is not an object";
+    for (const auto& [key, value] : j.items()) {
+        const auto number = [&](double& out) -> std::optional<std::string> {
+            if (!value.is_number() || !std::isfinite(value.get<double>())) return key + " is not a finite number";
+            out = value.get<double>();
+            return std::nullopt;
+        };
+        const auto vector = [&](Eigen::Vector3d& out) -> std::optional<std::string> {
+            if (!value.is_array() || value.size() != 3) return key + " is not an array of 3 numbers";
+            for (int i = 0; i < 3; ++i) {
+                const json& x = value[static_cast<std::size_t>(i)];
+                if (!x.is_number() || !std::isfinite(x.get<double>())) return key + " is not an array of 3 finite numbers";
+                out[i] = x.get<double>();
+            }
+            return std::nullopt;
+        };
+        std::optional<std::string> e;
+        if (key == "alpha_rad") e = number(r.alpha_rad);
+        else if (key == "gamma_rad") e = number(r.gamma_rad);
+        else if (key == "psi_rad") e = number(r.psi_rad);
+        else if (key == "t_m") e = vector(r.t_m);
+        else if (key == "range_offset_m") e = number(r.range_offset_m);
+        else if (key == "latency_s") e = number(r.latency_s);
+        else if (key == "tilt_lever_arm_m") e = vector(r.tilt_lever_arm_m);
+        else if (key == "tilt_zero_error_rad") e = number(r.tilt_zero_error_rad);
+        else if (key == "tilt_axis") e = vector(r.tilt_axis);
+        else e = "unknown key \"" + key + "\"";
+        if (e) return e;
+    }
+    if (r.tilt_axis.norm() == 0.0) return std::string("tilt_axis is zero");
+    return std::nullopt;
+}
+
+json stats_json(const DeviationStats& s) {
+    return {{"points", s.points},
+            {"mean_mm", s.mean_m * 1e3},
+            {"mean_abs_dev_mm", s.mean_abs_m * 1e3},
+            {"rms_mm", s.rms_m * 1e3},
+            {"within_15mm_pct", s.within_fraction * 100.0},
+            {"systematic_rms_mm", s.systematic_rms_m * 1e3},
+            {"cells", s.cells},
+            {"thickness_mm", s.thickness_m * 1e3}};
+}
+
+json plane_json(const PlaneMetrics& p) {
+    return {{"kind", std::string(to_string(p.plane.kind))},
+            {"normal", vec_json(p.plane.normal)},
+            {"offset_m", p.plane.offset_m},
+            {"stats", stats_json(p.stats)}};
+}
+
+json metrics_json(const QualityMetrics& q) {
+    json planes = json::array();
+    for (const PlaneMetrics& p : q.planes) planes.push_back(plane_json(p));
+    json m = {{"planes", planes}, {"wall_thickness_mm", q.wall_thickness_m * 1e3}, {"has_ceiling", q.has_ceiling}};
+    if (q.has_ceiling) {
+        m["ceiling"] = plane_json(q.ceiling);
+        m["ceiling_histogram"] = {{"min_mm", q.ceiling_histogram.min_m * 1e3},
+                                  {"bin_mm", q.ceiling_histogram.bin_m * 1e3},
+                                  {"counts", q.ceiling_histogram.counts},
+                                  {"below", q.ceiling_histogram.below},
+                                  {"above", q.ceiling_histogram.above}};
+        json x = json::array(), f = json::array();
+        for (std::size_t i = 0; i < q.ceiling_density.x_m.size(); ++i) {
+            x.push_back(q.ceiling_density.x_m[i] * 1e3);
+            f.push_back(q.ceiling_density.density[i] * 1e-3);  // per mm
+        }
+        m["ceiling_density"] = {{"bandwidth_mm", q.ceiling_density.bandwidth_m * 1e3}, {"x_mm", x}, {"density_per_mm", f}};
+    }
+    return m;
+}
+
+json result_json(const std::string& path, const Sweep& sweep, const SweepFileMeta& meta, const PipelineOutcome& out,
+                 Eigen::Index valid_rays) {
+    const CalibrationResult& r = out.result;
+    json params = json::object();
+    for (const ParamEstimate& e : r.params) {
+        const double scale = display_scale(e.param);
+        json p = {{"unit", std::string(display_unit(e.param))},
+                  {"value", e.value * scale},
+                  {"sigma", e.sigma * scale},
+                  {"value_si", e.value},
+                  {"sigma_si", e.sigma},
+                  {"estimated", e.estimated},
+                  {"observable", e.observable}};
+        if (meta.truth) {
+            p["truth"] = get(*meta.truth, e.param) * scale;
+            p["error"] = (e.value - get(*meta.truth, e.param)) * scale;
+        }
+        params[std::string(name(e.param))] = p;
+    }
+    json cov_params = json::array();
+    for (const Param p : r.covariance_params) cov_params.push_back(std::string(name(p)));
+    json cov = json::array();
+    for (Eigen::Index i = 0; i < r.covariance.rows(); ++i) {
+        json row = json::array();
+        for (Eigen::Index j = 0; j < r.covariance.cols(); ++j) row.push_back(r.covariance(i, j));
+        cov.push_back(row);
+    }
+    json diagnostics = json::object();
+    for (const auto& [key, value] : r.diagnostics) diagnostics[key] = value;
+    json j = {{"format", "r2dcalib-result"},
+              {"version", kResultVersion},
+              {"input",
+               {{"file", path},
+                {"scans", sweep.scan_count()},
+                {"steps", sweep.steps_per_scan()},
+                {"rays", sweep.ray_count()},
+                {"valid_rays", valid_rays},
+                {"source", meta.source},
+                {"device", meta.device},
+                {"created_utc", meta.created_utc}}},
+              {"pipeline", r.pipeline},
+              {"ok", r.ok},
+              {"seconds", r.seconds},
+              {"iterations", r.iterations},
+              {"params", params},
+              {"installation", installation_json(r.installation)},
+              {"covariance", {{"params", cov_params}, {"matrix_si", cov}}},
+              {"diagnostics", diagnostics}};
+    if (!r.ok) j["failure"] = r.failure;
+    if (meta.truth) j["truth"] = installation_json(*meta.truth);
+    if (r.ok) j["metrics"] = metrics_json(out.metrics);
+    return j;
+}
+
+void print_result(std::FILE* human, const std::string& path, const Sweep& sweep, const SweepFileMeta& meta, const PipelineOutcome& out,
+                  Eigen::Index valid_rays) {
+    const CalibrationResult& r = out.result;
+    std::fprintf(human, "%s: %lld scans x %lld steps, %lld rays (%lld valid)%s%s\n", path.c_str(),
+                static_cast<long long>(sweep.scan_count()), static_cast<long long>(sweep.steps_per_scan()),
+                static_cast<long long>(sweep.ray_count()), static_cast<long long>(valid_rays),
+                meta.source.empty() ? "" : ", from ", meta.source.c_str());
+    if (!r.ok) {
+        std::fprintf(human, "pipeline %s FAILED after %.2f s: %s\n", r.pipeline.c_str(), r.seconds, r.failure.c_str());
+    } else {
+        std::fprintf(human, "pipeline %s: ok in %.2f s (%d iterations)\n", r.pipeline.c_str(), r.seconds, r.iterations);
+    }
+    std::fprintf(human, "\n  %-9s %14s %12s", "parameter", "estimate", "sigma");
+    if (meta.truth) std::fprintf(human, " %12s %12s", "truth", "error");
+    std::fprintf(human, "  unit\n");
+    for (const ParamEstimate& e : r.params) {
+        const double scale = display_scale(e.param);
+        const char* unit = display_unit(e.param).data();
+        std::fprintf(human, "  %-9s %14.5f", std::string(name(e.param)).c_str(), e.value * scale);
+        if (!e.observable) std::fprintf(human, " %12s", "unobserv.");
+        else if (!e.estimated) std::fprintf(human, " %12s", "held");
+        else std::fprintf(human, " %12.5f", e.sigma * scale);
+        if (meta.truth) {
+            const double truth = get(*meta.truth, e.param);
+            std::fprintf(human, " %12.5f %12.5f", truth * scale, (e.value - truth) * scale);
+        }
+        std::fprintf(human, "  %s\n", unit);
+    }
+    if (!r.diagnostics.empty()) {
+        std::fprintf(human, "\n  diagnostics:");
+        for (const auto& [key, value] : r.diagnostics) std::fprintf(human, " %s=%.6g", key.c_str(), value);
+        std::fprintf(human, "\n");
+    }
+    if (!r.ok) return;
+    const QualityMetrics& q = out.metrics;
+    std::fprintf(human, "\n  quality (sweep corrected with this result, %zu planes):\n", q.planes.size());
+    std::fprintf(human, "  %-8s %9s %10s %9s %9s %8s %11s %10s\n", "plane", "points", "mean|dev|", "rms", "in±15mm", "cells",
+                "systematic", "thickness");
+    const auto row = [human](const char* label, const DeviationStats& s) {
+        std::fprintf(human, "  %-8s %9d %7.2f mm %6.2f mm %8.1f%% %8d %8.2f mm %7.2f mm\n", label, s.points, s.mean_abs_m * 1e3,
+                    s.rms_m * 1e3, s.within_fraction * 100.0, s.cells, s.systematic_rms_m * 1e3, s.thickness_m * 1e3);
+    };
+    if (q.has_ceiling) row("CEILING", q.ceiling.stats);
+    for (const PlaneMetrics& p : q.planes) row(std::string(to_string(p.plane.kind)).c_str(), p.stats);
+    if (q.wall_thickness_m > 0.0) std::fprintf(human, "  mean wall thickness %.2f mm\n", q.wall_thickness_m * 1e3);
+    if (!q.has_ceiling) std::fprintf(human, "  no ceiling found\n");
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+    std::string sweep_path, pipeline_name = "paper", json_path, initial_path;
+    CLI::App app{"Calibrate the rig from a recorded sweep file (docs/r2dcalib.md)."};
+    app.add_option("sweep", sweep_path, "the sweep file (docs/sweep-file.md)")->required();
+    app.add_option("--pipeline", pipeline_name, "uncalibrated | paper | joint")
+        ->check(CLI::IsMember({"uncalibrated", "paper", "joint"}))
+        ->capture_default_str();
+    app.add_option("--json", json_path, "write the result as JSON to this file ('-' for stdout)");
+    app.add_option("--initial", initial_path,
+                   "initial installation: a JSON file with an \"installation\" object (e.g. an earlier result)");
+    try {
+        app.parse(argc, argv);
+    } catch (const CLI::ParseError& e) {
+        const int code = app.exit(e);
+        return code == 0 ? kOk : kUsage;
+    }
+    const Pipeline pipeline = *pipeline_from_name(pipeline_name);
+
+    RigInstallation initial;
+    if (!initial_path.empty()) {
+        std::ifstream in(initial_path);
+        if (!in) {
+            std::fprintf(stderr, "r2dcalib: cannot open --initial %s: %s\n", initial_path.c_str(), std::strerror(errno));
+            return kBadInitial;
+        }
+        const json j = json::parse(in, nullptr, false);
+        if (j.is_discarded() || !j.is_object() || !j.contains("installation")) {
+            std::fprintf(stderr, "r2dcalib: --initial %s: not JSON with an \"installation\" object\n", initial_path.c_str());
+            return kBadInitial;
+        }
+        if (auto e = installation_from_json(j["installation"], initial)) {
+            std::fprintf(stderr, "r2dcalib: --initial %s: %s\n", initial_path.c_str(), e->c_str());
+            return kBadInitial;
+        }
+    }
+
+    std::ifstream file(sweep_path, std::ios::binary);
+    if (!file) {
+        std::fprintf(stderr, "r2dcalib: cannot open %s: %s\n", sweep_path.c_str(), std::strerror(errno));
+        return kCannotOpen;
+    }
+    SweepReadResult read = read_sweep(file);
+    if (!read.sweep) {
+        std::fprintf(stderr, "r2dcalib: %s is not a valid sweep file: %s\n", sweep_path.c_str(), read.error.c_str());
+        return kBadSweepFile;
+    }
+    const Sweep& sweep = *read.sweep;
+    Eigen::Index valid = 0;
+    for (Eigen::Index k = 0; k < sweep.ray_count(); ++k) valid += sweep.valid(k) ? 1 : 0;
+
+    const PipelineOutcome out = run_pipeline(pipeline, sweep, initial);
+    // With the JSON on stdout, the human report goes to stderr.
+    print_result(json_path == "-" ? stderr : stdout, sweep_path, sweep, read.meta, out, valid);
+
+    if (!json_path.empty()) {
+        const std::string text = result_json(sweep_path, sweep, read.meta, out, valid).dump(2) + "\n";
+        if (json_path == "-") {
+            std::fwrite(text.data(), 1, text.size(), stdout);
+        } else {
+            std::ofstream o(json_path, std::ios::binary | std::ios::trunc);
+            o << text;
+            o.close();
+            if (!o) {
+                std::fprintf(stderr, "r2dcalib: cannot write %s: %s\n", json_path.c_str(), std::strerror(errno));
+                return kCannotWrite;
+            }
+        }
+    }
+    if (!out.result.ok) {
+        std::fprintf(stderr, "r2dcalib: calibration failed: %s\n", out.result.failure.c_str());
+        return kCalibrationFailed;
+    }
+    return kOk;
+}
