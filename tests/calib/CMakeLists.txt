@@ -5,3 +5,8 @@ r2d_add_test(test_calib_correction SOURCES test_correction.cpp LIBS r2d_calib r2
 r2d_add_test(test_calib_metrics SOURCES test_metrics.cpp LIBS r2d_calib)
 r2d_add_test(test_calib_sweep_file SOURCES test_sweep_file.cpp LIBS r2d_calib r2d_sim_core)
 r2d_add_test(test_calib_planes SOURCES test_planes.cpp LIBS r2d_calib r2d_sim_core)
+r2d_add_test(test_calib_pipeline SOURCES test_pipeline.cpp LIBS r2d_calib r2d_sim_core)
+# r2dcalib, the program, on a sweep file written in process.
+r2d_add_test(test_r2dcalib SOURCES test_r2dcalib.cpp LIBS r2d_calib r2d_sim_core nlohmann_json::nlohmann_json)
+target_compile_definitions(test_r2dcalib PRIVATE R2DCALIB_PATH="$<TARGET_FILE:r2dcalib>")
+add_dependencies(test_r2dcalib r2dcalib)

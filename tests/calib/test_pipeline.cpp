@@ -1,0 +1,154 @@
+// The pipelines end to end on in-process sweeps of the §3.1 room: each recovers the installation
+// within a few of its own reported standard deviations, reports its diagnostics, measures its
+// quality on the corrected sweep, and turns bad input into ok = false with a reason.
+#include "calib_scenes.hpp"
+
+#include "r2d/calib/pipeline.hpp"
+
+#include <catch2/catch.hpp>
+
+#include <cmath>
+#include <limits>
+
+using namespace r2d::calib;
+using r2d::calib::test::deg;
+using r2d::calib::test::to_deg;
+
+namespace {
+
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+constexpr double kSigmaMm = 10.0;
+
+RigInstallation truth() {
+    RigInstallation rig;
+    rig.alpha_rad = deg(3.0);
+    rig.gamma_rad = deg(-0.5);
+    rig.t_m = {0.018, -0.012, 0.0};
+    return rig;
+}
+
+const Sweep& room_sweep() {
+    static const Sweep sweep = test::sweep_of(test::analysis_room(), truth(), kSigmaMm, 3);
+    return sweep;
+}
+
+// |estimate − truth| within `k` reported sigmas, for an estimated, observable parameter.
+void check_recovered(const CalibrationResult& r, Param p, double k = 5.0) {
+    const ParamEstimate& e = r.estimate(p);
+    const double scale = display_scale(p);
+    INFO(name(p) << ": estimate " << e.value * scale << " truth " << get(truth(), p) * scale << " sigma "
+                 << e.sigma * scale << " " << display_unit(p));
+    REQUIRE(e.estimated);
+    REQUIRE(e.observable);
+    REQUIRE(e.sigma > 0.0);
+    CHECK(std::abs(e.value - get(truth(), p)) < k * e.sigma);
+}
+
+}  // namespace
+
+TEST_CASE("pipeline names") {
+    for (const Pipeline p : {Pipeline::uncalibrated, Pipeline::paper, Pipeline::joint})
+        CHECK(pipeline_from_name(to_string(p)) == p);
+    CHECK_FALSE(pipeline_from_name("zeng"));
+    CHECK_FALSE(pipeline_from_name(""));
+}
+
+TEST_CASE("bad input is a failed result with a reason, for every pipeline") {
+    Sweep empty;
+    Sweep no_returns = test::sweep_of(test::analysis_room(), truth(), kSigmaMm, 4, 1.0, 20.0);
+    no_returns.range_m.setConstant(kNaN);
+    Sweep bad_time = test::sweep_of(test::analysis_room(), truth(), kSigmaMm, 4, 1.0, 20.0);
+    bad_time.time_s[100] = kNaN;
+    Sweep wrong_size = bad_time;
+    wrong_size.time_s[100] = 0.0;
+    wrong_size.pan_rad.conservativeResize(10);
+    RigInstallation nan_initial;
+    nan_initial.gamma_rad = kNaN;
+
+    struct Case {
+        const char* legend;
+        const Sweep* sweep;
+        RigInstallation initial;
+        const char* reason;
+    };
+    const Case cases[] = {
+        {"no scans", &empty, {}, "too few valid rays"},
+        {"no returns", &no_returns, {}, "too few valid rays: 0"},
+        {"NaN ray time", &bad_time, {}, "invalid sweep: time_s of ray 100"},
+        {"arrays of the wrong size", &wrong_size, {}, "invalid sweep: pan_rad"},
+        {"NaN initial", &room_sweep(), nan_initial, "initial installation"},
+    };
+    for (const Case& c : cases)
+        for (const Pipeline p : {Pipeline::uncalibrated, Pipeline::paper, Pipeline::joint}) {
+            PipelineOutcome out;
+            REQUIRE_NOTHROW(out = run_pipeline(p, *c.sweep, c.initial));
+            INFO(c.legend << ", " << to_string(p) << ": " << out.result.failure);
+            CHECK_FALSE(out.result.ok);
+            CHECK(out.result.pipeline == to_string(p));
+            CHECK(out.result.failure.find(c.reason) != std::string::npos);
+            CHECK(out.result.params.size() == kAllParams.size());
+        }
+}
+
+TEST_CASE("uncalibrated: the initial installation as is, and its metrics show the error") {
+    const PipelineOutcome out = run_pipeline(Pipeline::uncalibrated, room_sweep(), RigInstallation{});
+    REQUIRE(out.result.ok);
+    CHECK(out.result.installation.alpha_rad == 0.0);
+    for (const ParamEstimate& e : out.result.params) CHECK_FALSE(e.estimated);
+    REQUIRE(out.metrics.has_ceiling);
+    // 3° of α tilts each half's ceiling by ±3° against the other: far beyond the noise.
+    const double noise_floor_m = kSigmaMm * 1e-3 * std::sqrt(2.0 / std::numbers::pi);
+    CHECK(out.metrics.ceiling.stats.mean_abs_m > 2.0 * noise_floor_m);
+}
+
+TEST_CASE("paper: α from the bias stage, γ and t from Alismail, within their sigmas; front/followed diagnostics") {
+    const PipelineOutcome out = run_pipeline(Pipeline::paper, room_sweep(), RigInstallation{});
+    INFO(out.result.failure);
+    REQUIRE(out.result.ok);
+    CHECK(out.result.pipeline == "paper");
+    REQUIRE(out.bias);
+    CHECK(out.bias->ok);
+    check_recovered(out.result, Param::alpha);
+    CHECK(out.result.installation.alpha_rad == out.bias->alpha_rad);
+    check_recovered(out.result, Param::gamma);
+    check_recovered(out.result, Param::tx);
+    check_recovered(out.result, Param::ty);
+    for (const char* key : {"alpha_front_deg", "alpha_followed_deg", "alpha_front_minus_followed_deg", "e2_mm"})
+        CHECK(out.result.diagnostic(key).has_value());
+    const double front = *out.result.diagnostic("alpha_front_deg");
+    const double followed = *out.result.diagnostic("alpha_followed_deg");
+    CHECK(*out.result.diagnostic("alpha_front_minus_followed_deg") == Approx(front - followed).margin(1e-12));
+    CHECK(front == Approx(to_deg(out.result.estimate(Param::alpha).value)).margin(1e-12));
+    REQUIRE(out.metrics.has_ceiling);
+    CHECK(out.result.seconds > 0.0);
+}
+
+TEST_CASE("joint: every observable parameter within its sigma, and the ceiling at the noise floor") {
+    const PipelineOutcome out = run_pipeline(Pipeline::joint, room_sweep(), RigInstallation{});
+    INFO(out.result.failure);
+    REQUIRE(out.result.ok);
+    CHECK(out.result.pipeline == "joint");
+    for (const Param p : {Param::alpha, Param::gamma, Param::tx, Param::ty}) check_recovered(out.result, p);
+    CHECK_FALSE(out.planes.empty());
+    REQUIRE(out.metrics.has_ceiling);
+    // The corrected ceiling's mean |deviation| from its own fitted plane is the noise's σ·√(2/π)
+    // (the 1 mm quantisation adds 1/12 mm² of variance: negligible); 5% covers what the
+    // plane fit and the residual calibration error leave.
+    const double floor_m = kSigmaMm * 1e-3 * std::sqrt(2.0 / std::numbers::pi);
+    CHECK(out.metrics.ceiling.stats.mean_abs_m == Approx(floor_m).epsilon(0.05));
+    CHECK(out.metrics.ceiling.stats.within_fraction > 0.84);
+}
+
+TEST_CASE("a ceiling-only scene: the paper pipeline does not invent γ and t") {
+    const Sweep sweep =
+        test::sweep_of(test::ceiling_only_room(), truth(), kSigmaMm, 5, test::kCeilingOnlyRigHeightM);
+    const PipelineOutcome out = run_pipeline(Pipeline::paper, sweep, RigInstallation{});
+    INFO(out.result.failure);
+    if (out.result.ok)
+        for (const Param p : {Param::gamma, Param::tx, Param::ty}) {
+            INFO(name(p));
+            CHECK_FALSE(out.result.estimate(p).observable);
+        }
+    else
+        CHECK_FALSE(out.result.failure.empty());
+}
