@@ -32,6 +32,32 @@ const Sweep& room_sweep() {
     return sweep;
 }
 
+// What range noise alone leaves on the §3.1 room's ceiling (2 m above the rig, flat): a reading's
+// noise σ along the ray is σ·cos(incidence) along the normal, so over the ceiling's rays the mean
+// |deviation| is σ·√(2/π)·mean(cos) and the share within ±15 mm mean(erf(15 mm/(√2·σ·cos))).
+struct NoiseFloor {
+    double mean_abs_m = 0.0;
+    double within_fraction = 0.0;
+};
+NoiseFloor ceiling_noise_floor(const Sweep& sweep, const RigInstallation& rig) {
+    const double sigma_m = kSigmaMm * 1e-3;
+    double sum_cos = 0.0, sum_within = 0.0;
+    int n = 0;
+    for (Eigen::Index s = 0; s < sweep.scan_count(); ++s)
+        for (std::int32_t step = sweep.geometry.first_step(); step <= sweep.geometry.last_step(); ++step) {
+            const Eigen::Index k = sweep.index(s, step);
+            if (!sweep.valid(k)) continue;
+            const Ray ray = ray_in_pan(sweep.theta_rad(step), sweep.pan_rad[k], sweep.tilt_rad[k], rig);
+            const Eigen::Vector3d p = ray.origin_m + (sweep.range_m[k] + rig.range_offset_m) * ray.direction;
+            if (std::abs(p.z() - 2.0) > 0.06 || ray.direction.z() <= 0.0) continue;
+            const double c = ray.direction.z();
+            sum_cos += c;
+            sum_within += std::erf(0.015 / (std::sqrt(2.0) * sigma_m * c));
+            ++n;
+        }
+    return {sigma_m * std::sqrt(2.0 / std::numbers::pi) * sum_cos / n, sum_within / n};
+}
+
 // |estimate − truth| within `k` reported sigmas, for an estimated, observable parameter.
 void check_recovered(const CalibrationResult& r, Param p, double k = 5.0) {
     const ParamEstimate& e = r.estimate(p);
@@ -90,15 +116,31 @@ TEST_CASE("bad input is a failed result with a reason, for every pipeline") {
         }
 }
 
-TEST_CASE("uncalibrated: the initial installation as is, and its metrics show the error") {
-    const PipelineOutcome out = run_pipeline(Pipeline::uncalibrated, room_sweep(), RigInstallation{});
-    REQUIRE(out.result.ok);
-    CHECK(out.result.installation.alpha_rad == 0.0);
-    for (const ParamEstimate& e : out.result.params) CHECK_FALSE(e.estimated);
-    REQUIRE(out.metrics.has_ceiling);
-    // 3° of α tilts each half's ceiling by ±3° against the other: far beyond the noise.
-    const double noise_floor_m = kSigmaMm * 1e-3 * std::sqrt(2.0 / std::numbers::pi);
-    CHECK(out.metrics.ceiling.stats.mean_abs_m > 2.0 * noise_floor_m);
+TEST_CASE("uncalibrated: the initial installation as is, and its metrics tell a wrong one from the truth") {
+    const PipelineOutcome zero = run_pipeline(Pipeline::uncalibrated, room_sweep(), RigInstallation{});
+    REQUIRE(zero.result.ok);
+    CHECK(zero.result.installation.alpha_rad == 0.0);
+    for (const ParamEstimate& e : zero.result.params) CHECK_FALSE(e.estimated);
+    REQUIRE(zero.metrics.has_ceiling);
+
+    // Corrected with the truth, the ceiling is at the noise floor (5% covers the plane fit and
+    // the 1 mm quantisation), and so is the share inside ±15 mm (its binomial standard error is
+    // < 0.1%; 1% covers the same).
+    const PipelineOutcome exact = run_pipeline(Pipeline::uncalibrated, room_sweep(), truth());
+    REQUIRE(exact.result.ok);
+    REQUIRE(exact.metrics.has_ceiling);
+    const DeviationStats& at_truth = exact.metrics.ceiling.stats;
+    const NoiseFloor floor = ceiling_noise_floor(room_sweep(), truth());
+    CHECK(at_truth.mean_abs_m == Approx(floor.mean_abs_m).epsilon(0.05));
+    CHECK(at_truth.within_fraction == Approx(floor.within_fraction).margin(0.01));
+
+    // With α = 3° uncorrected the two half sweeps see the ceiling ±α·r apart; the segmentation's
+    // 6 cm gate keeps only the nearer part of it, but what is kept is still far off the floor:
+    // many times the standard error of a mean |dev| (σ·0.6/√n, < 0.1 mm here).
+    const DeviationStats& wrong = zero.metrics.ceiling.stats;
+    const double se_m = 0.6 * kSigmaMm * 1e-3 / std::sqrt(static_cast<double>(wrong.points));
+    CHECK(wrong.mean_abs_m > at_truth.mean_abs_m + 20.0 * se_m);
+    CHECK(wrong.thickness_m > at_truth.thickness_m + 0.01);
 }
 
 TEST_CASE("paper: α from the bias stage, γ and t from Alismail, within their sigmas; front/followed diagnostics") {
@@ -131,12 +173,11 @@ TEST_CASE("joint: every observable parameter within its sigma, and the ceiling a
     for (const Param p : {Param::alpha, Param::gamma, Param::tx, Param::ty}) check_recovered(out.result, p);
     CHECK_FALSE(out.planes.empty());
     REQUIRE(out.metrics.has_ceiling);
-    // The corrected ceiling's mean |deviation| from its own fitted plane is the noise's σ·√(2/π)
-    // (the 1 mm quantisation adds 1/12 mm² of variance: negligible); 5% covers what the
-    // plane fit and the residual calibration error leave.
-    const double floor_m = kSigmaMm * 1e-3 * std::sqrt(2.0 / std::numbers::pi);
-    CHECK(out.metrics.ceiling.stats.mean_abs_m == Approx(floor_m).epsilon(0.05));
-    CHECK(out.metrics.ceiling.stats.within_fraction > 0.84);
+    // The corrected ceiling's mean |deviation| from its own fitted plane is at the noise floor
+    // within 5% (the issue's target), and so is the share within ±15 mm.
+    const NoiseFloor floor = ceiling_noise_floor(room_sweep(), truth());
+    CHECK(out.metrics.ceiling.stats.mean_abs_m == Approx(floor.mean_abs_m).epsilon(0.05));
+    CHECK(out.metrics.ceiling.stats.within_fraction == Approx(floor.within_fraction).margin(0.01));
 }
 
 TEST_CASE("a ceiling-only scene: the paper pipeline does not invent γ and t") {
