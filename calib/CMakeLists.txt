@@ -8,6 +8,8 @@ add_library(r2d_calib
   src/levenberg_marquardt.cpp
   src/params.cpp
   src/cloud_tools.cpp
-  src/planes.cpp)
+  src/planes.cpp
+  src/alismail.cpp
+  src/joint.cpp)
 target_include_directories(r2d_calib PUBLIC include)
 target_link_libraries(r2d_calib PUBLIC Eigen3::Eigen PRIVATE NLopt::nlopt nanoflann::nanoflann)

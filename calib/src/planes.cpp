@@ -188,15 +188,17 @@ std::vector<PlaneSegment> segment_planes(const Eigen::Ref<const Eigen::Matrix3Xd
         std::vector<Moments> moments(planes.size());
         for (Eigen::Index i : valid) {
             const Eigen::Vector3d p = points_m.col(i);
-            int best = -1;
+            int best = -1, within = 0;
             double best_dist = gate;
             for (std::size_t k = 0; k < planes.size(); ++k) {
                 const double dist = std::abs(planes[k].distance_m(p));
+                within += dist <= gate ? 1 : 0;
                 if (dist <= best_dist) {
                     best_dist = dist;
                     best = static_cast<int>(k);
                 }
             }
+            if (options.exclude_ambiguous && within > 1) best = -1;
             owner[static_cast<std::size_t>(i)] = best;
             if (best >= 0) moments[static_cast<std::size_t>(best)].add(p);
         }

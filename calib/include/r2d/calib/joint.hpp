@@ -24,6 +24,11 @@ struct JointOptions {
     double gamma_bound_deg = 3.0;
     double t_bound_m = 0.1;
     double drho_bound_m = 0.05;
+    /// Global start budget: rays per half sweep in its nearest-neighbour consistency cost, and
+    /// the evaluations of DIRECT-L and of BOBYQA.
+    int global_points_per_half = 4000;
+    int global_evaluations = 300;
+    int local_evaluations = 120;
     double min_range_m = 0.3;
     double max_range_m = 30.0;
     double huber_m = 0.03;           ///< robust loss scale on point-to-plane distances

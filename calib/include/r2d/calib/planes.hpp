@@ -53,6 +53,10 @@ struct SegmentOptions {
     double vertical_tolerance_deg = 10.0;    ///< wall: normal within this of horizontal
     int max_planes = 12;
     std::uint64_t seed = 1;           ///< for any random sampling (deterministic for a seed)
+    /// Leave out points within inlier_distance_m of two planes (along the room's edges and
+    /// corners), whose membership the noise decides: an estimator fitting to the planes would
+    /// see their misassignment as a bias.
+    bool exclude_ambiguous = false;
 };
 
 /// Segments the valid columns of `points_m` (finite) into planes, largest first, each refitted

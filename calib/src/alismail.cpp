@@ -1,0 +1,276 @@
+#include "r2d/calib/alismail.hpp"
+
+#include "cloud_tools.hpp"
+#include "r2d/calib/planes.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <numbers>
+#include <string>
+
+namespace r2d::calib {
+
+namespace {
+
+constexpr double kRadToDeg = 180.0 / std::numbers::pi;
+
+/// A correspondence between a point of cloud 2 and its unique nearest neighbour of cloud 1,
+/// with the cloud-1 normal and planarity weight frozen for the inner solve.
+struct Pair {
+    Eigen::Index i1 = 0;
+    Eigen::Index i2 = 0;
+    Eigen::Vector3d normal = Eigen::Vector3d::UnitZ();
+    double weight = 0.0;
+};
+
+std::string check_params(const std::vector<Param>& params) {
+    if (params.empty()) return "no parameters to estimate";
+    for (std::size_t i = 0; i < params.size(); ++i)
+        for (std::size_t j = i + 1; j < params.size(); ++j)
+            if (params[i] == params[j]) return "parameter " + std::string(name(params[i])) + " listed twice";
+    return {};
+}
+
+/// Unique nearest-neighbour pairs: each point of cloud 2 proposes its nearest cloud-1 point;
+/// each cloud-1 point keeps only its closest proposer, within the distance gate.
+std::vector<Pair> associate(const Eigen::Matrix3Xd& x1, const Eigen::Matrix3Xd& x2, const detail::CloudIndex& index1,
+                            const std::vector<detail::NormalEstimate>& normals1, double max_dist_sq) {
+    const Eigen::Index n1 = x1.cols();
+    std::vector<Eigen::Index> best2(static_cast<std::size_t>(n1), -1);
+    std::vector<double> best_d2(static_cast<std::size_t>(n1), std::numeric_limits<double>::infinity());
+    for (Eigen::Index j = 0; j < x2.cols(); ++j) {
+        std::uint32_t i = 0;
+        double d2 = 0.0;
+        if (index1.knn(x2.col(j).data(), 1, &i, &d2) != 1) continue;
+        if (d2 > max_dist_sq) continue;
+        if (d2 < best_d2[i]) {
+            best_d2[i] = d2;
+            best2[i] = j;
+        }
+    }
+    std::vector<Pair> pairs;
+    pairs.reserve(static_cast<std::size_t>(n1));
+    for (Eigen::Index i = 0; i < n1; ++i) {
+        const Eigen::Index j = best2[static_cast<std::size_t>(i)];
+        const detail::NormalEstimate& ne = normals1[static_cast<std::size_t>(i)];
+        if (j < 0 || !(ne.planarity > 0.0)) continue;
+        pairs.push_back(Pair{i, j, ne.normal, ne.planarity});
+    }
+    return pairs;
+}
+
+/// Columns of kAllParams for `params`.
+std::vector<int> columns_of(std::span<const Param> params) {
+    std::vector<int> cols;
+    for (Param p : params) cols.push_back(static_cast<int>(p));
+    return cols;
+}
+
+/// JᵀJ of the pair residuals when the per-pair normals are replaced by `normals` (pairs whose
+/// entry is zero are skipped): the observability of the scene, free of the noise that
+/// per-point normals put into the Jacobian.
+Eigen::MatrixXd pair_information(const std::vector<Pair>& pairs, const std::vector<Eigen::Vector3d>& normals,
+                                 const detail::RaySet& r1, const detail::RaySet& r2, const RigInstallation& rig,
+                                 std::span<const Param> params, Eigen::Index& count) {
+    const auto p = static_cast<Eigen::Index>(params.size());
+    const std::vector<int> cols = columns_of(params);
+    const detail::RayChain chain(rig);
+    Eigen::MatrixXd jtj = Eigen::MatrixXd::Zero(p, p);
+    Eigen::Matrix<double, 3, 6> j1, j2;
+    Eigen::VectorXd row(p);
+    count = 0;
+    for (std::size_t k = 0; k < pairs.size(); ++k) {
+        const Eigen::Vector3d& n = normals[k];
+        if (n.isZero()) continue;
+        const Pair& pr = pairs[k];
+        (void)chain.point(r1.range_m[pr.i1], r1.theta_rad[pr.i1], r1.pan_rad[pr.i1], r1.tilt_rad[pr.i1],
+                          r1.rate_rad_per_s[pr.i1], j1);
+        (void)chain.point(r2.range_m[pr.i2], r2.theta_rad[pr.i2], r2.pan_rad[pr.i2], r2.tilt_rad[pr.i2],
+                          r2.rate_rad_per_s[pr.i2], j2);
+        const Eigen::Matrix<double, 1, 6> full = n.transpose() * (j1 - j2);
+        for (Eigen::Index c = 0; c < p; ++c) row[c] = full[cols[static_cast<std::size_t>(c)]];
+        jtj.noalias() += row * row.transpose();
+        ++count;
+    }
+    return jtj;
+}
+
+}  // namespace
+
+CalibrationResult alismail_calibrate(const Sweep& sweep, const RigInstallation& initial,
+                                     const AlismailOptions& options) {
+    const auto start = std::chrono::steady_clock::now();
+    CalibrationResult result = make_result("alismail", initial);
+    auto fail = [&](std::string why) {
+        result.ok = false;
+        result.failure = std::move(why);
+        result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+        return result;
+    };
+    if (std::string why = detail::sweep_problem(sweep); !why.empty()) return fail(why);
+    if (std::string why = check_params(options.params); !why.empty()) return fail(why);
+    if (options.normals_k < 3) return fail("normals_k must be at least 3");
+    if (!(options.max_neighbor_dist_sq_m2 > 0.0)) return fail("max_neighbor_dist_sq_m2 must be positive");
+    if (!(options.min_range_m >= 0.0) || !(options.max_range_m > options.min_range_m))
+        return fail("range gates must satisfy 0 <= min_range_m < max_range_m");
+
+    const SweepHalves halves = separate(sweep);
+    if (halves.front.empty() || halves.followed.empty())
+        return fail("the method needs two half sweeps (a 360° pan); the sweep travels " +
+                    std::to_string(halves.travel_rad * kRadToDeg) + "°");
+    const Eigen::ArrayXd rate = sweep.pan_rate_rad_per_s();
+    const detail::RaySet r1 = detail::select_rays(sweep, halves.front, options.min_range_m, options.max_range_m,
+                                                  options.max_points_per_half, rate);
+    const detail::RaySet r2 = detail::select_rays(sweep, halves.followed, options.min_range_m, options.max_range_m,
+                                                  options.max_points_per_half, rate);
+    const Eigen::Index min_points = std::max<Eigen::Index>(1000, 10 * options.normals_k);
+    if (r1.size() < min_points || r2.size() < min_points)
+        return fail("too few valid rays within the range gates: " + std::to_string(r1.size()) + " and " +
+                    std::to_string(r2.size()) + " in the two halves (need " + std::to_string(min_points) + ")");
+
+    RigInstallation rig = initial;
+    std::vector<Param> active = options.params;
+    std::vector<bool> observable(options.params.size(), true);
+    Eigen::Matrix3Xd x1, x2;
+    LmResult lm;
+    std::size_t pair_count = 0;
+    bool converged = false;
+    int outer = 0;
+    Eigen::VectorXd sensitivity = Eigen::VectorXd::Zero(static_cast<Eigen::Index>(options.params.size()));
+
+    for (outer = 0; outer < std::max(1, options.max_outer_iterations); ++outer) {
+        detail::project(r1, rig, x1);
+        detail::project(r2, rig, x2);
+        const detail::CloudIndex index1(x1);
+        const std::vector<detail::NormalEstimate> normals1 = detail::adaptive_normals(x1, index1, options.normals_k);
+        const std::vector<Pair> pairs = associate(x1, x2, index1, normals1, options.max_neighbor_dist_sq_m2);
+        pair_count = pairs.size();
+        const std::size_t min_pairs = std::max<std::size_t>(200, 20 * options.params.size());
+        if (pairs.size() < min_pairs)
+            return fail("too few correspondences between the half sweeps: " + std::to_string(pairs.size()) +
+                        " (need " + std::to_string(min_pairs) + "); is the scene within max_neighbor_dist?");
+
+        if (outer == 0) {
+            // What the scene can determine, from the pairs with the normals of its planes: a
+            // per-point normal carries noise, which would lend a ceiling-only scene spurious
+            // information about γ and t.
+            SegmentOptions so;
+            so.min_points = std::max(200, static_cast<int>(x1.cols() / 200));
+            const std::vector<PlaneSegment> segs = segment_planes(x1, so);
+            std::vector<Eigen::Vector3d> plane_normal(static_cast<std::size_t>(x1.cols()), Eigen::Vector3d::Zero());
+            for (const PlaneSegment& s : segs)
+                for (Eigen::Index m : s.members) plane_normal[static_cast<std::size_t>(m)] = s.plane.normal;
+            std::vector<Eigen::Vector3d> pair_normals(pairs.size(), Eigen::Vector3d::Zero());
+            for (std::size_t k = 0; k < pairs.size(); ++k)
+                pair_normals[k] = plane_normal[static_cast<std::size_t>(pairs[k].i1)];
+            Eigen::Index used = 0;
+            const Eigen::MatrixXd info = pair_information(pairs, pair_normals, r1, r2, rig, options.params, used);
+            const detail::Observability obs =
+                detail::assess_observability(info, used, options.params, 0.5);
+            observable = obs.observable;
+            sensitivity = obs.sensitivity;
+            active.clear();
+            for (std::size_t i = 0; i < options.params.size(); ++i)
+                if (observable[i]) active.push_back(options.params[i]);
+            result.diagnostics.emplace_back("planes_for_observability", static_cast<double>(segs.size()));
+            if (active.empty()) break;
+        }
+
+        const std::vector<int> cols = columns_of(active);
+        const auto p = static_cast<Eigen::Index>(active.size());
+        const RigInstallation base = rig;
+        const LmFunction problem = [&](const Eigen::VectorXd& x, bool with_jacobian, LmEvaluation& out) {
+            RigInstallation trial = base;
+            unpack(trial, active, x);
+            const detail::RayChain chain(trial);
+            Eigen::Matrix<double, 3, 6> j1, j2;
+            Eigen::VectorXd row(p);
+            double cost = 0.0;
+            for (const Pair& pr : pairs) {
+                const Eigen::Vector3d p1 = chain.point(r1.range_m[pr.i1], r1.theta_rad[pr.i1], r1.pan_rad[pr.i1],
+                                                       r1.tilt_rad[pr.i1], r1.rate_rad_per_s[pr.i1], j1);
+                const Eigen::Vector3d p2 = chain.point(r2.range_m[pr.i2], r2.theta_rad[pr.i2], r2.pan_rad[pr.i2],
+                                                       r2.tilt_rad[pr.i2], r2.rate_rad_per_s[pr.i2], j2);
+                const double e = pr.weight * pr.normal.dot(p1 - p2);
+                cost += e * e;
+                if (with_jacobian) {
+                    const Eigen::Matrix<double, 1, 6> full = pr.weight * pr.normal.transpose() * (j1 - j2);
+                    for (Eigen::Index c = 0; c < p; ++c) row[c] = full[cols[static_cast<std::size_t>(c)]];
+                    out.jtj.noalias() += row * row.transpose();
+                    out.jtr.noalias() += row * e;
+                }
+            }
+            out.cost = cost;
+            out.residuals = static_cast<Eigen::Index>(pairs.size());
+            return std::isfinite(cost);
+        };
+        lm = levenberg_marquardt(problem, pack(rig, active), options.lm);
+        if (lm.stop == LmStop::invalid_start) return fail("the residuals cannot be evaluated at the start");
+        const Eigen::VectorXd before = pack(rig, active);
+        unpack(rig, active, lm.x);
+        // §5.6: stop when the rotation and the translation both change less than their tolerances.
+        double rotation_change_deg = 0.0, translation_change_m = 0.0, latency_change_s = 0.0;
+        for (Eigen::Index c = 0; c < p; ++c) {
+            const double d = std::abs(lm.x[c] - before[c]);
+            switch (active[static_cast<std::size_t>(c)]) {
+                case Param::alpha:
+                case Param::gamma: rotation_change_deg = std::max(rotation_change_deg, d * kRadToDeg); break;
+                case Param::tx:
+                case Param::ty:
+                case Param::drho: translation_change_m = std::max(translation_change_m, d); break;
+                case Param::latency: latency_change_s = std::max(latency_change_s, d); break;
+            }
+        }
+        if (rotation_change_deg < options.rotation_tolerance_deg &&
+            translation_change_m < options.translation_tolerance_m && latency_change_s < 1e-6) {
+            converged = true;
+            ++outer;
+            break;
+        }
+    }
+
+    result.installation = rig;
+    result.iterations = outer;
+    if (!active.empty()) {
+        const Eigen::MatrixXd cov_active = lm.covariance();
+        // Covariance over all requested parameters: unobservable rows and columns stay zero.
+        const auto n = static_cast<Eigen::Index>(options.params.size());
+        Eigen::MatrixXd cov = Eigen::MatrixXd::Zero(n, n);
+        std::vector<Eigen::Index> pos;
+        for (std::size_t i = 0; i < options.params.size(); ++i)
+            if (observable[i]) pos.push_back(static_cast<Eigen::Index>(i));
+        for (std::size_t a = 0; a < pos.size(); ++a)
+            for (std::size_t b = 0; b < pos.size(); ++b)
+                cov(pos[a], pos[b]) = cov_active(static_cast<Eigen::Index>(a), static_cast<Eigen::Index>(b));
+        detail::fill_estimates(result, options.params, cov, observable);
+        result.diagnostics.emplace_back("rms_residual_mm", 1000.0 * std::sqrt(lm.residual_variance()));
+        result.diagnostics.emplace_back("inner_lm_stop", static_cast<double>(lm.stop));
+    } else {
+        detail::fill_estimates(result, options.params, Eigen::MatrixXd::Zero(static_cast<Eigen::Index>(options.params.size()),
+                                                                            static_cast<Eigen::Index>(options.params.size())),
+                               observable);
+    }
+    for (std::size_t i = 0; i < options.params.size(); ++i)
+        result.diagnostics.emplace_back("sensitivity_" + std::string(name(options.params[i])),
+                                        sensitivity[static_cast<Eigen::Index>(i)]);
+    result.diagnostics.emplace_back("pairs", static_cast<double>(pair_count));
+    result.diagnostics.emplace_back("points_per_half", static_cast<double>(std::min(r1.size(), r2.size())));
+    result.diagnostics.emplace_back("converged", converged ? 1.0 : 0.0);
+    if (active.empty()) {
+        return fail("the scene determines none of the requested parameters (" + [&] {
+            std::string s;
+            for (Param q : options.params) s += (s.empty() ? "" : ", ") + std::string(name(q));
+            return s;
+        }() + " unobservable)");
+    }
+    if (!converged)
+        return fail("no convergence in " + std::to_string(outer) + " outer iterations (last inner stop: " +
+                    std::string(to_string(lm.stop)) + ")");
+    result.ok = true;
+    result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    return result;
+}
+
+}  // namespace r2d::calib

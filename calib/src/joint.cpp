@@ -1,0 +1,425 @@
+#include "r2d/calib/joint.hpp"
+
+#include "cloud_tools.hpp"
+
+#include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
+#include <nlopt.hpp>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <numbers>
+#include <string>
+
+namespace r2d::calib {
+
+namespace {
+
+constexpr double kRadToDeg = 180.0 / std::numbers::pi;
+
+/// The self-consistency cost of the global start: the two half sweeps, thinned, must describe
+/// the same surfaces, so each point of the second half should have a close neighbour in the
+/// first. Cost: the mean squared nearest-neighbour distance, truncated at `cap_m` (a half's
+/// point beyond the other's coverage adds a constant). It grows with any misalignment from the
+/// sampling floor, without the saturation of a voxel test, and needs no normals.
+class HalfConsistency {
+public:
+    HalfConsistency(const detail::RaySet& first, const detail::RaySet& second, const RigInstallation& base,
+                    std::vector<Param> vars, double cap_m)
+        : first_(first), second_(second), base_(base), vars_(std::move(vars)), cap_sq_(cap_m * cap_m) {}
+
+    double operator()(const std::vector<double>& x) {
+        ++evaluations;
+        RigInstallation rig = base_;
+        for (std::size_t i = 0; i < vars_.size(); ++i) set(rig, vars_[i], x[i]);
+        detail::project(first_, rig, x1_);
+        detail::project(second_, rig, x2_);
+        const detail::CloudIndex index(x1_);
+        double total = 0.0;
+        for (Eigen::Index j = 0; j < x2_.cols(); ++j) {
+            std::uint32_t i = 0;
+            double d2 = cap_sq_;
+            if (index.knn(x2_.col(j).data(), 1, &i, &d2) != 1) d2 = cap_sq_;
+            total += std::min(d2, cap_sq_);
+        }
+        return total / static_cast<double>(std::max<Eigen::Index>(x2_.cols(), 1));
+    }
+    int evaluations = 0;
+
+private:
+    const detail::RaySet& first_;
+    const detail::RaySet& second_;
+    RigInstallation base_;
+    std::vector<Param> vars_;
+    double cap_sq_;
+    Eigen::Matrix3Xd x1_, x2_;
+};
+
+/// One plane of the LM: a reference normal with a tangent basis (the unknowns are two tangent
+/// components and an offset change) and the rays that belong to it.
+struct PlaneUnknown {
+    Eigen::Vector3d n0, e1, e2;
+    double d0 = 0.0;
+    std::vector<Eigen::Index> members;  // indices into the RaySet
+    PlaneKind kind = PlaneKind::other;
+};
+
+/// The plane block eliminated: S = A − B·D⁻¹·Bᵀ for the first `pc` rows of `jtj`.
+Eigen::MatrixXd schur_calibration(const Eigen::MatrixXd& jtj, Eigen::Index pc) {
+    const Eigen::Index np = jtj.rows() - pc;
+    if (np == 0) return jtj;
+    const Eigen::MatrixXd a = jtj.topLeftCorner(pc, pc);
+    const Eigen::MatrixXd b = jtj.topRightCorner(pc, np);
+    const Eigen::MatrixXd d = jtj.bottomRightCorner(np, np);
+    // D is block diagonal and positive definite for planes with ≥ 3 spread points; a tiny ridge
+    // keeps a degenerate plane from poisoning the calibration block.
+    Eigen::MatrixXd dr = d;
+    dr.diagonal().array() += 1e-12 * (d.diagonal().array().abs().maxCoeff() + 1.0);
+    const Eigen::LDLT<Eigen::MatrixXd> ldlt(dr);
+    return a - b * ldlt.solve(b.transpose());
+}
+
+Eigen::MatrixXd pinv_spd(const Eigen::MatrixXd& a) {
+    if (a.rows() == 0) return a;
+    Eigen::VectorXd d(a.rows());
+    for (Eigen::Index i = 0; i < a.rows(); ++i) d[i] = a(i, i) > 0 ? 1.0 / std::sqrt(a(i, i)) : 0.0;
+    const Eigen::MatrixXd c = d.asDiagonal() * a * d.asDiagonal();
+    Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eig(c);
+    const double lmax = std::max(eig.eigenvalues().maxCoeff(), 1e-300);
+    Eigen::VectorXd inv(a.rows());
+    for (Eigen::Index i = 0; i < a.rows(); ++i)
+        inv[i] = eig.eigenvalues()[i] > 1e-12 * lmax ? 1.0 / eig.eigenvalues()[i] : 0.0;
+    return d.asDiagonal() * (eig.eigenvectors() * inv.asDiagonal() * eig.eigenvectors().transpose()) * d.asDiagonal();
+}
+
+}  // namespace
+
+JointResult joint_calibrate(const Sweep& sweep, const RigInstallation& initial, const JointOptions& options) {
+    const auto start = std::chrono::steady_clock::now();
+    JointResult out;
+    CalibrationResult& result = out.result;
+    result = make_result("joint", initial);
+    auto fail = [&](std::string why) {
+        result.ok = false;
+        result.failure = std::move(why);
+        result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+        return out;
+    };
+    if (std::string why = detail::sweep_problem(sweep); !why.empty()) return fail(why);
+    if (options.params.empty()) return fail("no parameters to estimate");
+    for (std::size_t i = 0; i < options.params.size(); ++i)
+        for (std::size_t j = i + 1; j < options.params.size(); ++j)
+            if (options.params[i] == options.params[j])
+                return fail("parameter " + std::string(name(options.params[i])) + " listed twice");
+    if (!(options.min_range_m >= 0.0) || !(options.max_range_m > options.min_range_m))
+        return fail("range gates must satisfy 0 <= min_range_m < max_range_m");
+    if (!(options.huber_m > 0.0)) return fail("huber_m must be positive");
+
+    const Eigen::ArrayXd rate = sweep.pan_rate_rad_per_s();
+    const std::vector<Eigen::Index> scans = all_scans(sweep);
+    const detail::RaySet rays =
+        detail::select_rays(sweep, scans, options.min_range_m, options.max_range_m, options.max_points, rate);
+    constexpr Eigen::Index kMinRays = 2000;
+    if (rays.size() < kMinRays)
+        return fail("too few valid rays within the range gates: " + std::to_string(rays.size()) + " (need " +
+                    std::to_string(kMinRays) + ")");
+
+    // The parameters: δt is a gauge under a constant pan speed (it only shifts the pan zero).
+    std::vector<Param> candidates;
+    std::vector<std::string> gauge_notes;
+    for (Param p : options.params) {
+        if (p == Param::latency) {
+            const double lo = rays.rate_rad_per_s.minCoeff(), hi = rays.rate_rad_per_s.maxCoeff();
+            const double scale = std::max(std::abs(lo), std::abs(hi));
+            if (!(scale > 0.0) || hi - lo <= 0.01 * scale) {
+                gauge_notes.emplace_back("latency: constant pan speed, δt only shifts the pan zero (a gauge)");
+                result.diagnostics.emplace_back("latency_gauge", 1.0);
+                continue;
+            }
+        }
+        candidates.push_back(p);
+    }
+
+    RigInstallation rig = initial;
+    // 1. Bounded global start on the self-consistency cost (NLopt DIRECT-L, then BOBYQA).
+    if (options.global_start) {
+        std::vector<Param> vars;
+        std::vector<double> lower, upper, x;
+        for (Param p : candidates) {
+            double bound = 0.0;
+            switch (p) {
+                case Param::alpha: bound = options.alpha_bound_deg / kRadToDeg; break;
+                case Param::gamma: bound = options.gamma_bound_deg / kRadToDeg; break;
+                case Param::tx:
+                case Param::ty: bound = options.t_bound_m; break;
+                default: break;
+            }
+            if (!(bound > 0.0)) continue;
+            vars.push_back(p);
+            x.push_back(get(rig, p));
+            lower.push_back(get(rig, p) - bound);
+            upper.push_back(get(rig, p) + bound);
+        }
+        if (!vars.empty()) {
+            const SweepHalves halves = separate(sweep);
+            const detail::RaySet h1 = detail::select_rays(sweep, halves.front, options.min_range_m,
+                                                          options.max_range_m, options.global_points_per_half, rate);
+            const detail::RaySet h2 = detail::select_rays(sweep, halves.followed, options.min_range_m,
+                                                          options.max_range_m, options.global_points_per_half, rate);
+            if (h1.size() < 100 || h2.size() < 100)
+                return fail("the global start needs both half sweeps of a 360° pan (travel " +
+                            std::to_string(halves.travel_rad * kRadToDeg) + "°)");
+            HalfConsistency cost(h1, h2, rig, vars, 0.5);
+            auto f = [](const std::vector<double>& v, std::vector<double>& /*grad*/, void* data) {
+                return (*static_cast<HalfConsistency*>(data))(v);
+            };
+            try {
+                nlopt::opt global(nlopt::GN_DIRECT_L, static_cast<unsigned>(vars.size()));
+                global.set_lower_bounds(lower);
+                global.set_upper_bounds(upper);
+                global.set_min_objective(f, &cost);
+                global.set_maxeval(options.global_evaluations);
+                double best = 0.0;
+                std::vector<double> xg = x;
+                (void)global.optimize(xg, best);
+                for (std::size_t i = 0; i < vars.size(); ++i) set(rig, vars[i], xg[i]);
+                nlopt::opt local(nlopt::LN_BOBYQA, static_cast<unsigned>(vars.size()));
+                local.set_lower_bounds(lower);
+                local.set_upper_bounds(upper);
+                local.set_min_objective(f, &cost);
+                std::vector<double> steps;
+                for (std::size_t i = 0; i < vars.size(); ++i) steps.push_back(0.02 * (upper[i] - lower[i]));
+                local.set_initial_step(steps);
+                local.set_maxeval(options.local_evaluations);
+                local.set_xtol_abs(1e-5);
+                (void)local.optimize(xg, best);
+                for (std::size_t i = 0; i < vars.size(); ++i) set(rig, vars[i], xg[i]);
+            } catch (const std::exception&) {
+                // NLopt stops by exception on roundoff-limited progress; its last point stands.
+                result.diagnostics.emplace_back("global_start_exception", 1.0);
+            }
+            result.diagnostics.emplace_back("global_start_evaluations", cost.evaluations);
+        }
+    }
+    const RigInstallation after_global = rig;
+
+    // 2. Planes on the improved cloud, then LM on every candidate and the planes; re-segment and
+    //    repeat while the parameters still move.
+    Eigen::Matrix3Xd points;
+    std::vector<Param> active = candidates;
+    std::vector<bool> observable(candidates.size(), true);
+    Eigen::VectorXd sensitivity = Eigen::VectorXd::Zero(static_cast<Eigen::Index>(candidates.size()));
+    LmResult lm;
+    std::vector<PlaneUnknown> planes;
+    double huber = options.huber_m;
+    int total_iterations = 0;
+    bool converged = false;
+    constexpr int kOuter = 4;
+    for (int outer = 0; outer < kOuter; ++outer) {
+        detail::project(rays, rig, points);
+        SegmentOptions so;
+        so.inlier_distance_m = outer == 0 ? 0.08 : std::max(3.0 * huber, 0.04);
+        so.min_points = std::max(500, static_cast<int>(rays.size() / 400));
+        so.exclude_ambiguous = true;
+        const std::vector<PlaneSegment> segs = segment_planes(points, so);
+        if (segs.empty()) return fail("no planes found in the scene");
+        planes.clear();
+        for (const PlaneSegment& s : segs) {
+            PlaneUnknown u;
+            u.n0 = s.plane.normal;
+            u.e1 = u.n0.unitOrthogonal();
+            u.e2 = u.n0.cross(u.e1);
+            u.d0 = s.plane.offset_m;
+            u.members = s.members;
+            u.kind = s.plane.kind;
+            planes.push_back(std::move(u));
+        }
+        const auto nplanes = static_cast<Eigen::Index>(planes.size());
+
+        auto make_problem = [&](const std::vector<Param>& calib, const RigInstallation& base) {
+            const auto pc = static_cast<Eigen::Index>(calib.size());
+            std::vector<int> cols;
+            for (Param p : calib) cols.push_back(static_cast<int>(p));
+            return [&, calib, cols, pc, base](const Eigen::VectorXd& x, bool with_jacobian, LmEvaluation& ev) {
+                RigInstallation trial = base;
+                unpack(trial, calib, x.head(pc));
+                const detail::RayChain chain(trial);
+                Eigen::Matrix<double, 3, 6> j;
+                double cost = 0.0;
+                Eigen::Index count = 0;
+                Eigen::VectorXd row(pc + 3);
+                std::vector<Eigen::Index> idx(static_cast<std::size_t>(pc + 3));
+                for (Eigen::Index c = 0; c < pc; ++c) idx[static_cast<std::size_t>(c)] = c;
+                for (Eigen::Index k = 0; k < nplanes; ++k) {
+                    const PlaneUnknown& pl = planes[static_cast<std::size_t>(k)];
+                    const Eigen::Index o = pc + 3 * k;
+                    const double a = x[o], b = x[o + 1];
+                    const Eigen::Vector3d m = pl.n0 + a * pl.e1 + b * pl.e2;
+                    const double mn = m.norm();
+                    const Eigen::Vector3d n = m / mn;
+                    const double d = pl.d0 + x[o + 2];
+                    const Eigen::Vector3d dna = (pl.e1 - n * n.dot(pl.e1)) / mn;
+                    const Eigen::Vector3d dnb = (pl.e2 - n * n.dot(pl.e2)) / mn;
+                    for (int q = 0; q < 3; ++q) idx[static_cast<std::size_t>(pc + q)] = o + q;
+                    for (Eigen::Index r : pl.members) {
+                        const Eigen::Vector3d p =
+                            with_jacobian ? chain.point(rays.range_m[r], rays.theta_rad[r], rays.pan_rad[r],
+                                                        rays.tilt_rad[r], rays.rate_rad_per_s[r], j)
+                                          : chain.point(rays.range_m[r], rays.theta_rad[r], rays.pan_rad[r],
+                                                        rays.tilt_rad[r], rays.rate_rad_per_s[r]);
+                        const double res = n.dot(p) - d;
+                        const double ares = std::abs(res);
+                        // Huber: quadratic within the scale, linear beyond (IRLS weight h/|r|).
+                        const double w = ares <= huber ? 1.0 : huber / ares;
+                        cost += ares <= huber ? res * res : 2.0 * huber * ares - huber * huber;
+                        ++count;
+                        if (!with_jacobian) continue;
+                        const Eigen::Matrix<double, 1, 6> full = n.transpose() * j;
+                        for (Eigen::Index c = 0; c < pc; ++c) row[c] = full[cols[static_cast<std::size_t>(c)]];
+                        row[pc] = dna.dot(p);
+                        row[pc + 1] = dnb.dot(p);
+                        row[pc + 2] = -1.0;
+                        for (Eigen::Index u = 0; u < pc + 3; ++u) {
+                            const Eigen::Index iu = idx[static_cast<std::size_t>(u)];
+                            ev.jtr[iu] += w * row[u] * res;
+                            for (Eigen::Index v = 0; v <= u; ++v)
+                                ev.jtj(iu, idx[static_cast<std::size_t>(v)]) += w * row[u] * row[v];
+                        }
+                    }
+                }
+                if (with_jacobian) ev.jtj = ev.jtj.selfadjointView<Eigen::Lower>();
+                ev.cost = cost;
+                ev.residuals = count;
+                return count > 0 && std::isfinite(cost);
+            };
+        };
+
+        if (outer == 0) {
+            // Observability at the start of the LM, the planes eliminated.
+            const LmFunction probe = make_problem(candidates, rig);
+            const auto pc = static_cast<Eigen::Index>(candidates.size());
+            LmEvaluation ev;
+            Eigen::VectorXd x0 = Eigen::VectorXd::Zero(pc + 3 * nplanes);
+            x0.head(pc) = pack(rig, candidates);
+            ev.jtj.setZero(x0.size(), x0.size());
+            ev.jtr.setZero(x0.size());
+            if (!probe(x0, true, ev)) return fail("the residuals cannot be evaluated at the start");
+            const detail::Observability obs = detail::assess_observability(
+                schur_calibration(ev.jtj, pc), ev.residuals, candidates, options.unobservable_share);
+            observable = obs.observable;
+            sensitivity = obs.sensitivity;
+            active.clear();
+            for (std::size_t i = 0; i < candidates.size(); ++i) {
+                if (observable[i]) active.push_back(candidates[i]);
+                // What the scene cannot determine keeps the prior's value, whatever the global
+                // start did with it.
+                else set(rig, candidates[i], get(initial, candidates[i]));
+            }
+            result.diagnostics.emplace_back("planes", static_cast<double>(nplanes));
+            if (active.empty()) break;
+        }
+        const auto pc = static_cast<Eigen::Index>(active.size());
+        Eigen::VectorXd x0 = Eigen::VectorXd::Zero(pc + 3 * nplanes);
+        x0.head(pc) = pack(rig, active);
+        const LmFunction problem = make_problem(active, rig);
+        lm = levenberg_marquardt(problem, x0, options.lm);
+        total_iterations += lm.iterations;
+        if (lm.stop == LmStop::invalid_start) return fail("the residuals cannot be evaluated at the start");
+        const Eigen::VectorXd before = pack(rig, active);
+        unpack(rig, active, lm.x.head(pc));
+        // Refine the planes for the report.
+        for (Eigen::Index k = 0; k < nplanes; ++k) {
+            PlaneUnknown& pl = planes[static_cast<std::size_t>(k)];
+            const Eigen::Index o = pc + 3 * k;
+            const Eigen::Vector3d m = pl.n0 + lm.x[o] * pl.e1 + lm.x[o + 1] * pl.e2;
+            pl.n0 = m.normalized();
+            pl.d0 += lm.x[o + 2];
+        }
+        // The robust scale follows the residuals (1.345σ̂ is Huber's 95%-efficiency choice), never
+        // above the configured scale.
+        huber = std::min(options.huber_m, std::max(1.345 * std::sqrt(lm.residual_variance()), 1e-4));
+        // Converged when re-segmenting no longer moves any parameter by more than a tenth of its
+        // σ (or by less than the absolute tolerances of §5.6).
+        const Eigen::MatrixXd cov_now = pinv_spd(schur_calibration(lm.jtj, pc)) * lm.residual_variance();
+        bool settled = lm.converged();
+        double worst = 0.0;
+        for (Eigen::Index c = 0; c < pc; ++c) {
+            const double d = std::abs(lm.x[c] - before[c]);
+            const double sigma = std::sqrt(std::max(cov_now(c, c), 0.0));
+            double absolute = 1e-5;
+            switch (active[static_cast<std::size_t>(c)]) {
+                case Param::alpha:
+                case Param::gamma: absolute = 1e-4 / kRadToDeg; break;
+                case Param::latency: absolute = 1e-6; break;
+                default: break;
+            }
+            worst = std::max(worst, sigma > 0 ? d / sigma : 0.0);
+            if (d > std::max(0.1 * sigma, absolute)) settled = false;
+        }
+        result.diagnostics.emplace_back("outer_" + std::to_string(outer) + "_change_sigmas", worst);
+        if (outer > 0 && settled) {
+            converged = true;
+            break;
+        }
+    }
+
+    result.installation = rig;
+    result.iterations = total_iterations;
+    detail::project(rays, rig, points);
+    const auto n = static_cast<Eigen::Index>(candidates.size());
+    Eigen::MatrixXd cov = Eigen::MatrixXd::Zero(n, n);
+    if (!active.empty()) {
+        const auto pc = static_cast<Eigen::Index>(active.size());
+        const Eigen::Index dof = lm.residuals - lm.x.size();
+        const double variance = dof > 0 ? lm.cost / static_cast<double>(dof) : 0.0;
+        const Eigen::MatrixXd cov_active = pinv_spd(schur_calibration(lm.jtj, pc)) * variance;
+        std::vector<Eigen::Index> pos;
+        for (std::size_t i = 0; i < candidates.size(); ++i)
+            if (observable[i]) pos.push_back(static_cast<Eigen::Index>(i));
+        for (std::size_t a = 0; a < pos.size(); ++a)
+            for (std::size_t b = 0; b < pos.size(); ++b)
+                cov(pos[a], pos[b]) = cov_active(static_cast<Eigen::Index>(a), static_cast<Eigen::Index>(b));
+        result.diagnostics.emplace_back("rms_residual_mm", 1000.0 * std::sqrt(variance));
+        result.diagnostics.emplace_back("residuals", static_cast<double>(lm.residuals));
+    }
+    detail::fill_estimates(result, candidates, cov, observable);
+    for (Param p : options.params)
+        if (std::find(candidates.begin(), candidates.end(), p) == candidates.end())
+            for (ParamEstimate& e : result.params)
+                if (e.param == p) e.observable = false;
+    for (std::size_t i = 0; i < candidates.size(); ++i)
+        result.diagnostics.emplace_back("sensitivity_" + std::string(name(candidates[i])),
+                                        sensitivity[static_cast<Eigen::Index>(i)]);
+    for (Param p : {Param::alpha, Param::gamma, Param::tx, Param::ty})
+        result.diagnostics.emplace_back("global_start_" + std::string(name(p)) + "_" + std::string(display_unit(p)),
+                                        get(after_global, p) * display_scale(p));
+    for (const PlaneUnknown& pl : planes) {
+        FittedPlane f;
+        f.normal = pl.n0;
+        f.offset_m = pl.d0;
+        f.points = static_cast<int>(pl.members.size());
+        f.kind = pl.kind;
+        double ss = 0.0;
+        for (Eigen::Index r : pl.members) {
+            const double e = f.distance_m(points.col(r));
+            ss += e * e;
+        }
+        f.rms_m = pl.members.empty() ? 0.0 : std::sqrt(ss / static_cast<double>(pl.members.size()));
+        out.planes.push_back(f);
+    }
+    std::string unobservable;
+    for (const ParamEstimate& e : result.params)
+        if (!e.observable && std::find(options.params.begin(), options.params.end(), e.param) != options.params.end())
+            unobservable += (unobservable.empty() ? "" : ", ") + std::string(name(e.param));
+    if (active.empty()) return fail("the scene determines none of the requested parameters (" + unobservable +
+                                    " unobservable)");
+    if (!converged)
+        return fail("no convergence after re-segmenting " + std::to_string(kOuter) + " times (last LM stop: " +
+                    std::string(to_string(lm.stop)) + ")");
+    result.ok = true;
+    result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    return out;
+}
+
+}  // namespace r2d::calib
