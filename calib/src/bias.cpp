@@ -396,9 +396,9 @@ BiasEstimate estimate_impl(const Sweep& sweep, std::span<const Eigen::Index> sca
                            PairArrays& pairs) {
     BiasEstimate e;
     const bool tilt = o.fit_ceiling_tilt;
-    // Below this change of the angle the ceiling gate selects the same pairs (3.5 mm at 3.5 m
-    // against a gate of centimetres), so there is nothing to re-extract.
-    constexpr double kRegateRad = 1e-3;
+    // Below this change of the angle the ceiling gate selects nearly the same pairs (a tenth of
+    // the gate at 4 m), so there is nothing to re-extract.
+    const double regate_rad = 0.1 * o.ceiling_gate_m / 4.0;
     constexpr int kMaxGatePasses = 8;
     const auto moved = [](const PairModel& a, const PairModel& b) {
         return std::max({std::abs(a.alpha_rad - b.alpha_rad), std::abs(a.bx - b.bx), std::abs(a.by - b.by)});
@@ -437,22 +437,26 @@ BiasEstimate estimate_impl(const Sweep& sweep, std::span<const Eigen::Index> sca
             e.failure = "the closed-form start is singular: the pairs cannot separate α from the ceiling tilt";
             return e;
         }
-        const bool settled = moved(*next, model) < kRegateRad;
+        const bool settled = moved(*next, model) < regate_rad;
         model = *next;
         if (settled && use_coarse) {
             use_coarse = false;  // settled on the subsample: one full extraction at its angle
             continue;
         }
         if (settled) break;
-        if (pass + 1 >= kMaxGatePasses) {
-            e.failure = "the ceiling gate does not settle: the estimate keeps moving between passes";
-            return e;
-        }
+        // Clutter at the gate's edge can make the pair set flip between passes; the robust LM
+        // and the validation deal with what is left.
+        if (pass + 1 >= kMaxGatePasses && !use_coarse) break;
     }
     // LM on the settled pairs; once more if it moved the gate's angle.
     LmResult lm;
     for (int round = 0; round < 2; ++round) {
-        Eigen::VectorXd x0 = tilt ? Eigen::Vector3d(model.alpha_rad, model.bx, model.by) : Eigen::VectorXd::Constant(1, model.alpha_rad);
+        Eigen::VectorXd x0(tilt ? 3 : 1);
+        x0[0] = model.alpha_rad;
+        if (tilt) {
+            x0[1] = model.bx;
+            x0[2] = model.by;
+        }
         lm = levenberg_marquardt(pair_problem(pairs, o.huber_m), x0, o.lm);
         e.iterations += lm.iterations;
         if (!lm.converged()) {
@@ -460,7 +464,7 @@ BiasEstimate estimate_impl(const Sweep& sweep, std::span<const Eigen::Index> sca
             return e;
         }
         const PairModel solved = model_of(lm.x);
-        const bool settled = moved(solved, model) < kRegateRad;
+        const bool settled = moved(solved, model) < regate_rad;
         model = solved;
         if (settled) break;
         extract_arrays(sweep, scans, model, o, w, scratch, pairs);
@@ -477,6 +481,11 @@ BiasEstimate estimate_impl(const Sweep& sweep, std::span<const Eigen::Index> sca
     if (tilt) {
         e.ceiling_tilt_rad = std::hypot(model.bx, model.by);
         e.ceiling_tilt_azimuth_rad = std::atan2(model.by, model.bx);
+        if (e.ceiling_tilt_rad > 0.0) {
+            const Eigen::Vector2d dbeta(model.bx / e.ceiling_tilt_rad, model.by / e.ceiling_tilt_rad);
+            e.ceiling_tilt_sigma_rad =
+                std::sqrt(std::max(0.0, dbeta.dot(cov.block<2, 2>(1, 1) * dbeta)));
+        }
     }
     e.rms_f_m = rms_f(pairs, model);
     if (!(e.alpha_variance_inflation <= o.max_variance_inflation)) {
@@ -580,20 +589,23 @@ BiasResult find_bias_angle(const Sweep& sweep, const BiasOptions& options) {
     const Window& w = std::get<Window>(window);
     const SweepHalves halves = separate(sweep);
     const double travel_deg = halves.travel_rad * 180.0 / kPi;
-    if (halves.followed.empty()) {
-        r.failure = "scan_followed is empty: the sweep covers only " + std::to_string(travel_deg) +
-                    "° of pan, and Algorithm 1 validates on the second 180°";
-        return r;
-    }
     Scratch scratch;
     PairArrays front_pairs, followed_pairs;
     BiasOptions o = options;
     for (r.recomputes = 0;; ++r.recomputes) {
-        r.front = estimate_impl(sweep, halves.front, o, w, PairModel{o.initial_alpha_rad, 0.0, 0.0}, true, scratch,
+        // A recompute starts at the previous solution: a tight gate is only meaningful near it.
+        const bool first = r.recomputes == 0;
+        r.front = estimate_impl(sweep, halves.front, o, w,
+                                first ? PairModel{o.initial_alpha_rad, 0.0, 0.0} : model_of(r.front), first, scratch,
                                 front_pairs);
         r.front.recomputes = r.recomputes;
         if (!r.front.ok) {
             r.failure = "scan_front: " + r.front.failure;
+            return r;
+        }
+        if (halves.followed.empty()) {
+            r.failure = "scan_followed is empty: the sweep covers only " + std::to_string(travel_deg) +
+                        "° of pan, and Algorithm 1 validates on the second 180°";
             return r;
         }
         // The followed half starts at the front's solution (one gate pass instead of two) and

@@ -81,6 +81,7 @@ struct BiasEstimate {
     /// from pan 0 is biased by −(2/π)·β·sin φ₀.
     double ceiling_tilt_rad = 0.0;
     double ceiling_tilt_azimuth_rad = 0.0;
+    double ceiling_tilt_sigma_rad = 0.0;    ///< 1σ of β from the same covariance
     int pairs_used = 0;
     int pairs_rejected = 0;
     int recomputes = 0;
