@@ -63,6 +63,7 @@ int main(int argc, char** argv) {
     std::printf("  ok %d  alpha %.5f deg (truth 3.75)  sigma %.5f deg  pairs front %d followed %d  recomputes %d\n",
                 result.ok ? 1 : 0, result.alpha_rad / kDeg, result.alpha_sigma_rad / kDeg, result.front.pairs_used,
                 result.followed.pairs_used, result.recomputes);
+    std::printf("  LM iterations front %d followed %d\n", result.front.iterations, result.followed.iterations);
     std::printf("  ceiling tilt %.4f deg toward %.2f deg  alpha_front - alpha_followed %.5f deg  E2 %.2f mm (excess %.3f mm)\n",
                 result.front.ceiling_tilt_rad / kDeg, result.front.ceiling_tilt_azimuth_rad / kDeg,
                 result.alpha_front_minus_followed_rad / kDeg, result.e2_m * 1000.0, result.e2_excess_m * 1000.0);

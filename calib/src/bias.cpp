@@ -590,19 +590,37 @@ BiasResult find_bias_angle(const Sweep& sweep, const BiasOptions& options) {
     const SweepHalves halves = separate(sweep);
     const double travel_deg = halves.travel_rad * 180.0 / kPi;
     Scratch scratch;
-    PairArrays front_pairs, followed_pairs;
+    // One pair buffer for both halves: the front's pairs are done with once it is estimated, and
+    // the followed half's stay for E2.
+    PairArrays pairs;
     BiasOptions o = options;
+    const auto validation_failure = [&] {
+        return "validation failed: on scan_followed α_front adds a line error of " +
+               std::to_string(r.e2_excess_m * 1000.0) + " mm (E2 " + std::to_string(r.e2_m * 1000.0) + " mm) > ε " +
+               std::to_string(options.epsilon_m * 1000.0) + " mm after " + std::to_string(r.recomputes) +
+               " recomputes; α_front − α_followed = " + std::to_string(r.alpha_front_minus_followed_rad * 180.0 / kPi) +
+               "° (a ceiling that is not flat, or tilted with fit_ceiling_tilt off)";
+    };
     for (r.recomputes = 0;; ++r.recomputes) {
         // A recompute starts at the previous solution: a tight gate is only meaningful near it.
         const bool first = r.recomputes == 0;
-        r.front = estimate_impl(sweep, halves.front, o, w,
-                                first ? PairModel{o.initial_alpha_rad, 0.0, 0.0} : model_of(r.front), first, scratch,
-                                front_pairs);
-        r.front.recomputes = r.recomputes;
-        if (!r.front.ok) {
-            r.failure = "scan_front: " + r.front.failure;
+        BiasEstimate front = estimate_impl(sweep, halves.front, o, w,
+                                           first ? PairModel{o.initial_alpha_rad, 0.0, 0.0} : model_of(r.front), first,
+                                           scratch, pairs);
+        front.recomputes = r.recomputes;
+        if (!front.ok) {
+            if (first) {
+                r.front = front;
+                r.failure = "scan_front: " + front.failure;
+            } else {  // keep the last complete attempt's figures; say what the recompute hit
+                r.recomputes -= 1;
+                r.failure = validation_failure() + "; recompute " + std::to_string(r.recomputes + 1) +
+                            " (ceiling gate " + std::to_string(o.ceiling_gate_m) + " m) failed on scan_front: " +
+                            front.failure;
+            }
             return r;
         }
+        r.front = front;
         if (halves.followed.empty()) {
             r.failure = "scan_followed is empty: the sweep covers only " + std::to_string(travel_deg) +
                         "° of pan, and Algorithm 1 validates on the second 180°";
@@ -610,7 +628,7 @@ BiasResult find_bias_angle(const Sweep& sweep, const BiasOptions& options) {
         }
         // The followed half starts at the front's solution (one gate pass instead of two) and
         // re-gates at its own.
-        r.followed = estimate_impl(sweep, halves.followed, o, w, model_of(r.front), false, scratch, followed_pairs);
+        r.followed = estimate_impl(sweep, halves.followed, o, w, model_of(r.front), false, scratch, pairs);
         r.followed.recomputes = r.recomputes;
         if (!r.followed.ok) {
             r.failure = "scan_followed (validation): " + r.followed.failure;
@@ -619,16 +637,11 @@ BiasResult find_bias_angle(const Sweep& sweep, const BiasOptions& options) {
         r.alpha_front_minus_followed_rad = r.front.alpha_rad - r.followed.alpha_rad;
         // E2 on the followed half's own pairs (selected at its own α, so the pair set does not
         // depend on the hypothesis under test), at the front's α and tilt.
-        r.e2_m = rms_f(followed_pairs, model_of(r.front));
+        r.e2_m = rms_f(pairs, model_of(r.front));
         r.e2_excess_m = std::sqrt(std::max(0.0, r.e2_m * r.e2_m - r.followed.rms_f_m * r.followed.rms_f_m));
         if (r.e2_excess_m <= o.epsilon_m) break;
         if (r.recomputes >= o.max_recomputes) {
-            r.failure = "validation failed: on scan_followed α_front adds a line error of " +
-                        std::to_string(r.e2_excess_m * 1000.0) + " mm (E2 " + std::to_string(r.e2_m * 1000.0) +
-                        " mm) > ε " + std::to_string(options.epsilon_m * 1000.0) + " mm after " +
-                        std::to_string(r.recomputes) + " recomputes; α_front − α_followed = " +
-                        std::to_string(r.alpha_front_minus_followed_rad * 180.0 / kPi) +
-                        "° (a ceiling that is not flat, or tilted with fit_ceiling_tilt off)";
+            r.failure = validation_failure();
             return r;
         }
         o.ceiling_gate_m *= 0.5;

@@ -286,6 +286,13 @@ TEST_CASE("a ceiling tilted 0.5 degrees toward azimuth 90: the half-pan bias, th
         CHECK_FALSE(r.ok);
         CHECK_THAT(r.failure, Catch::Contains("validation failed"));
         CHECK(r.recomputes == o.max_recomputes);
+        // The other two remedies of §4.4: average the halves, or use the whole revolution.
+        const double mean_halves = 0.5 * (r.front.alpha_rad + r.followed.alpha_rad);
+        CHECK(std::abs(mean_halves - truth) < 5.0 * std::hypot(r.front.alpha_sigma_rad, r.followed.alpha_sigma_rad));
+        const BiasEstimate full = estimate_bias(sweep, all_scans(sweep), o);
+        REQUIRE(full.ok);
+        INFO("full revolution without the fit " << to_deg(full.alpha_rad) << " +- " << to_deg(full.alpha_sigma_rad));
+        CHECK(std::abs(full.alpha_rad - truth) < 5.0 * full.alpha_sigma_rad);
     }
     SECTION("with the tilt fitted scan_front alone is unbiased, and beta and phi0 are recovered") {
         const BiasResult r = find_bias_angle(sweep);

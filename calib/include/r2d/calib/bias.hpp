@@ -106,17 +106,22 @@ struct BiasResult {
     int recomputes = 0;
 };
 
-/// One symmetric pair: the rays at nominal −θ (d1) and +θ (d2) of one scan.
+/// One symmetric pair: the rays at nominal −θ (d1) and +θ (d2) of one scan (steps AFRT − k and
+/// AFRT + k; θ = ScanGeometry::angle_rad). With the chain of rig_model.hpp the ray at −θ fires at
+/// θ − α from the centreline, so under a level ceiling d1·cos(θ − α) = d2·cos(θ + α).
 struct RayPair {
     Eigen::Index scan = 0;
     double theta_rad = 0.0;       ///< > 0
-    double d1_m = 0.0;            ///< range at −θ
-    double d2_m = 0.0;            ///< range at +θ
-    double pan_rad = 0.0;         ///< pan at the pair's mean ray time
+    double d1_m = 0.0;            ///< reading at −θ (plus BiasOptions::range_offset_m)
+    double d2_m = 0.0;            ///< reading at +θ (plus BiasOptions::range_offset_m)
+    double pan_rad = 0.0;         ///< pan at the pair's mean ray time (the mean of its two rays')
 };
 
 /// ExtractRay: the symmetric pairs of `scans` that pass the angle, range and ceiling gates at
-/// `alpha_rad`.
+/// `alpha_rad` (level ceiling assumed): per scan, both heights within ceiling_gate_m of the scan's
+/// median height, and neither ray within gate/(2·h·Δθ) + 1 steps of a ray that fails the gate (a
+/// wall's or a lamp's first points lie just under the ceiling and would pass it). Empty when the
+/// sweep, the options or the scan indices are invalid (estimate_bias says why).
 [[nodiscard]] std::vector<RayPair> extract_ceiling_pairs(const Sweep& sweep, std::span<const Eigen::Index> scans,
                                                          double alpha_rad, const BiasOptions& options);
 
