@@ -205,8 +205,9 @@ Eigen::Index extract(const Sweep& sweep, std::span<const Eigen::Index> scans, co
             scratch.z2[j] = z2;
             if (j < n_window && z1 > 0.0 && z2 > 0.0) {
                 ++scan_candidates;
-                // Every other pair is plenty for the median, at half the selection's cost.
-                if ((j & 1U) == 0) {
+                // Every 4th pair (~110 heights a scan) is plenty for the median, at a quarter
+                // of the selection's cost.
+                if ((j & 3U) == 0) {
                     scratch.heights.push_back(z1);
                     scratch.heights.push_back(z2);
                 }

@@ -310,6 +310,32 @@ TEST_CASE("a ceiling tilted 0.5 degrees toward azimuth 90: the half-pan bias, th
     }
 }
 
+TEST_CASE("alpha = -10 degrees from a start at 0, panning the other way under a tilted ceiling") {
+    // The edge of the documented convergence range, with the pan decreasing (scan_front is
+    // [0°, −180°)) and a 0.3° ceiling tilt toward azimuth −60° (room tilt axis at 30°).
+    static const Sweep sweep = [] {
+        sim::Room room = test::ceiling_only_room().room();
+        room.ceiling_tilt_deg = 0.3;
+        room.ceiling_tilt_axis_deg = 30.0;
+        sim::SweepSpec spec;
+        spec.rig.installation = with_alpha(-10.0);
+        spec.rig.placement.pan_origin_m = {0.0, 0.0, test::kCeilingOnlyRigHeightM};
+        spec.range.sigma_mm = 10.0;
+        spec.pan_speed_rad_per_s = -deg(20.0);
+        spec.seed = 19;
+        return sim::synthesize_sweep(sim::Scene(room, {}), spec);
+    }();
+    const BiasResult r = find_bias_angle(sweep);
+    INFO(r.failure);
+    REQUIRE(r.ok);
+    INFO("alpha " << to_deg(r.alpha_rad) << " sigma " << to_deg(r.alpha_sigma_rad) << " beta "
+                  << to_deg(r.front.ceiling_tilt_rad) << " toward " << to_deg(r.front.ceiling_tilt_azimuth_rad));
+    CHECK(std::abs(r.alpha_rad - deg(-10.0)) < 5.0 * r.alpha_sigma_rad);
+    CHECK(std::abs(r.front.ceiling_tilt_rad - deg(0.3)) < 5.0 * r.front.ceiling_tilt_sigma_rad);
+    CHECK(std::abs(r.front.ceiling_tilt_azimuth_rad - deg(-60.0)) <
+          5.0 * r.front.ceiling_tilt_sigma_rad / deg(0.3));
+}
+
 TEST_CASE("sigma = 30 mm: alpha = -3 degrees within 5 sigma, sigma three times the 10 mm bound") {
     const Sweep& sweep = room_sigma30();
     const BiasResult r = find_bias_angle(sweep);
