@@ -409,8 +409,8 @@ BiasEstimate estimate_impl(const Sweep& sweep, std::span<const Eigen::Index> sca
         e.pairs_rejected = static_cast<int>(pairs.candidates - static_cast<Eigen::Index>(pairs.size()));
     };
     // Gate and closed form until the gate's angle is settled. From a far start (a 5° bias
-    // seen from 0) the first passes run on every 4th scan: they only have to bring the gate to
-    // within a hundredth of a degree, and a quarter of the pairs does that.
+    // seen from 0) the first passes run on every 4th scan: they only have to bring the gate's
+    // angle within regate_rad, and a quarter of the pairs does that.
     PairModel model = start;
     std::vector<Eigen::Index> coarse;
     if (coarse_first && scans.size() >= 40) {
@@ -447,7 +447,10 @@ BiasEstimate estimate_impl(const Sweep& sweep, std::span<const Eigen::Index> sca
         if (settled) break;
         // Clutter at the gate's edge can make the pair set flip between passes; the robust LM
         // and the validation deal with what is left.
-        if (pass + 1 >= kMaxGatePasses && !use_coarse) break;
+        if (pass + 1 >= kMaxGatePasses) {
+            if (!use_coarse) break;
+            use_coarse = false;
+        }
     }
     // LM on the settled pairs; once more if it moved the gate's angle.
     LmResult lm;

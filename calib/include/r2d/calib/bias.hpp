@@ -1,7 +1,9 @@
 // The bias stage: Zeng et al. 2018, Algorithm 1 ("FindBiasAngle"), with its two flaws fixed
 // (calibration.md §4). Pairs of rays at nominal −θ and +θ of one scan that both hit a flat
 // ceiling satisfy f(α) = d1·cos(θ−α) − d2·cos(θ+α) = 0; α is found by LM (levenberg_marquardt.hpp)
-// with the analytic Jacobian on scan_front and validated on scan_followed. No I/O.
+// with the analytic Jacobian on scan_front and validated on scan_followed. Flaw 1 (a ceiling tilted
+// relative to the pan axis biases a half sweep by −(2/π)·β·sin φ₀) is fixed by fitting the tilt;
+// flaw 2 (one pan angle per scan) by taking each pair's pan at its rays' mean time. No I/O.
 #pragma once
 
 #include "r2d/calib/levenberg_marquardt.hpp"
@@ -129,12 +131,19 @@ struct RayPair {
 [[nodiscard]] double pair_residual(const RayPair& p, double alpha_rad) noexcept;
 [[nodiscard]] double pair_residual_derivative(const RayPair& p, double alpha_rad) noexcept;
 
-/// The estimator on one set of scans (no validation).
+/// The estimator on one set of scans (no validation): ExtractRay at the current angle, the
+/// closed-form start, re-gating until the angle settles, then Huber-robust LM on α (and, with
+/// fit_ceiling_tilt, the ceiling lean b_x, b_y) with the analytic Jacobian; σ_α from the LM
+/// covariance (JᵀWJ)⁻¹·σ̂². On a half sweep with the tilt fitted σ_α is ≈ 2.3× the tilt-known
+/// value (alpha_variance_inflation ≈ 5.3), which is §3.3's 180° bound with the plane free.
 [[nodiscard]] BiasEstimate estimate_bias(const Sweep& sweep, std::span<const Eigen::Index> scans,
                                          const BiasOptions& options = {});
 
-/// Algorithm 1: Separate, estimate on scan_front, validate on scan_followed, recompute a bounded
-/// number of times, then accept or report failure (never a wrong α silently).
+/// Algorithm 1: Separate, estimate on scan_front, validate on scan_followed (the same estimator
+/// there gives α_followed and the pairs for E2), recompute with halved gates a bounded number of
+/// times, then accept α_front or report failure with the reason (never a wrong α silently).
+/// Known limit: an unknown range offset δρ moves α by ≈ δρ·sin α·cos θ / h (see
+/// BiasOptions::range_offset_m).
 [[nodiscard]] BiasResult find_bias_angle(const Sweep& sweep, const BiasOptions& options = {});
 
 }  // namespace r2d::calib
