@@ -205,8 +205,9 @@ Eigen::Index extract(const Sweep& sweep, std::span<const Eigen::Index> scans, co
             scratch.z2[j] = z2;
             if (j < n_window && z1 > 0.0 && z2 > 0.0) {
                 ++scan_candidates;
-                // Every other pair is plenty for the median, at half the selection's cost.
-                if ((j & 1U) == 0) {
+                // Every 4th pair (~110 heights a scan) is plenty for the median, at a quarter
+                // of the selection's cost.
+                if ((j & 3U) == 0) {
                     scratch.heights.push_back(z1);
                     scratch.heights.push_back(z2);
                 }
@@ -396,9 +397,9 @@ BiasEstimate estimate_impl(const Sweep& sweep, std::span<const Eigen::Index> sca
                            PairArrays& pairs) {
     BiasEstimate e;
     const bool tilt = o.fit_ceiling_tilt;
-    // Below this change of the angle the ceiling gate selects the same pairs (3.5 mm at 3.5 m
-    // against a gate of centimetres), so there is nothing to re-extract.
-    constexpr double kRegateRad = 1e-3;
+    // Below this change of the angle the ceiling gate selects nearly the same pairs (a tenth of
+    // the gate at 4 m), so there is nothing to re-extract.
+    const double regate_rad = 0.1 * o.ceiling_gate_m / 4.0;
     constexpr int kMaxGatePasses = 8;
     const auto moved = [](const PairModel& a, const PairModel& b) {
         return std::max({std::abs(a.alpha_rad - b.alpha_rad), std::abs(a.bx - b.bx), std::abs(a.by - b.by)});
@@ -408,8 +409,8 @@ BiasEstimate estimate_impl(const Sweep& sweep, std::span<const Eigen::Index> sca
         e.pairs_rejected = static_cast<int>(pairs.candidates - static_cast<Eigen::Index>(pairs.size()));
     };
     // Gate and closed form until the gate's angle is settled. From a far start (a 5° bias
-    // seen from 0) the first passes run on every 4th scan: they only have to bring the gate to
-    // within a hundredth of a degree, and a quarter of the pairs does that.
+    // seen from 0) the first passes run on every 4th scan: they only have to bring the gate's
+    // angle within regate_rad, and a quarter of the pairs does that.
     PairModel model = start;
     std::vector<Eigen::Index> coarse;
     if (coarse_first && scans.size() >= 40) {
@@ -437,22 +438,29 @@ BiasEstimate estimate_impl(const Sweep& sweep, std::span<const Eigen::Index> sca
             e.failure = "the closed-form start is singular: the pairs cannot separate α from the ceiling tilt";
             return e;
         }
-        const bool settled = moved(*next, model) < kRegateRad;
+        const bool settled = moved(*next, model) < regate_rad;
         model = *next;
         if (settled && use_coarse) {
             use_coarse = false;  // settled on the subsample: one full extraction at its angle
             continue;
         }
         if (settled) break;
+        // Clutter at the gate's edge can make the pair set flip between passes; the robust LM
+        // and the validation deal with what is left.
         if (pass + 1 >= kMaxGatePasses) {
-            e.failure = "the ceiling gate does not settle: the estimate keeps moving between passes";
-            return e;
+            if (!use_coarse) break;
+            use_coarse = false;
         }
     }
     // LM on the settled pairs; once more if it moved the gate's angle.
     LmResult lm;
     for (int round = 0; round < 2; ++round) {
-        Eigen::VectorXd x0 = tilt ? Eigen::Vector3d(model.alpha_rad, model.bx, model.by) : Eigen::VectorXd::Constant(1, model.alpha_rad);
+        Eigen::VectorXd x0(tilt ? 3 : 1);
+        x0[0] = model.alpha_rad;
+        if (tilt) {
+            x0[1] = model.bx;
+            x0[2] = model.by;
+        }
         lm = levenberg_marquardt(pair_problem(pairs, o.huber_m), x0, o.lm);
         e.iterations += lm.iterations;
         if (!lm.converged()) {
@@ -460,7 +468,7 @@ BiasEstimate estimate_impl(const Sweep& sweep, std::span<const Eigen::Index> sca
             return e;
         }
         const PairModel solved = model_of(lm.x);
-        const bool settled = moved(solved, model) < kRegateRad;
+        const bool settled = moved(solved, model) < regate_rad;
         model = solved;
         if (settled) break;
         extract_arrays(sweep, scans, model, o, w, scratch, pairs);
@@ -477,6 +485,11 @@ BiasEstimate estimate_impl(const Sweep& sweep, std::span<const Eigen::Index> sca
     if (tilt) {
         e.ceiling_tilt_rad = std::hypot(model.bx, model.by);
         e.ceiling_tilt_azimuth_rad = std::atan2(model.by, model.bx);
+        if (e.ceiling_tilt_rad > 0.0) {
+            const Eigen::Vector2d dbeta(model.bx / e.ceiling_tilt_rad, model.by / e.ceiling_tilt_rad);
+            e.ceiling_tilt_sigma_rad =
+                std::sqrt(std::max(0.0, dbeta.dot(cov.block<2, 2>(1, 1) * dbeta)));
+        }
     }
     e.rms_f_m = rms_f(pairs, model);
     if (!(e.alpha_variance_inflation <= o.max_variance_inflation)) {
@@ -580,25 +593,46 @@ BiasResult find_bias_angle(const Sweep& sweep, const BiasOptions& options) {
     const Window& w = std::get<Window>(window);
     const SweepHalves halves = separate(sweep);
     const double travel_deg = halves.travel_rad * 180.0 / kPi;
-    if (halves.followed.empty()) {
-        r.failure = "scan_followed is empty: the sweep covers only " + std::to_string(travel_deg) +
-                    "° of pan, and Algorithm 1 validates on the second 180°";
-        return r;
-    }
     Scratch scratch;
-    PairArrays front_pairs, followed_pairs;
+    // One pair buffer for both halves: the front's pairs are done with once it is estimated, and
+    // the followed half's stay for E2.
+    PairArrays pairs;
     BiasOptions o = options;
+    const auto validation_failure = [&] {
+        return "validation failed: on scan_followed α_front adds a line error of " +
+               std::to_string(r.e2_excess_m * 1000.0) + " mm (E2 " + std::to_string(r.e2_m * 1000.0) + " mm) > ε " +
+               std::to_string(options.epsilon_m * 1000.0) + " mm after " + std::to_string(r.recomputes) +
+               " recomputes; α_front − α_followed = " + std::to_string(r.alpha_front_minus_followed_rad * 180.0 / kPi) +
+               "° (a ceiling that is not flat, or tilted with fit_ceiling_tilt off)";
+    };
     for (r.recomputes = 0;; ++r.recomputes) {
-        r.front = estimate_impl(sweep, halves.front, o, w, PairModel{o.initial_alpha_rad, 0.0, 0.0}, true, scratch,
-                                front_pairs);
-        r.front.recomputes = r.recomputes;
-        if (!r.front.ok) {
-            r.failure = "scan_front: " + r.front.failure;
+        // A recompute starts at the previous solution: a tight gate is only meaningful near it.
+        const bool first = r.recomputes == 0;
+        BiasEstimate front = estimate_impl(sweep, halves.front, o, w,
+                                           first ? PairModel{o.initial_alpha_rad, 0.0, 0.0} : model_of(r.front), first,
+                                           scratch, pairs);
+        front.recomputes = r.recomputes;
+        if (!front.ok) {
+            if (first) {
+                r.front = front;
+                r.failure = "scan_front: " + front.failure;
+            } else {  // keep the last complete attempt's figures; say what the recompute hit
+                r.recomputes -= 1;
+                r.failure = validation_failure() + "; recompute " + std::to_string(r.recomputes + 1) +
+                            " (ceiling gate " + std::to_string(o.ceiling_gate_m) + " m) failed on scan_front: " +
+                            front.failure;
+            }
+            return r;
+        }
+        r.front = front;
+        if (halves.followed.empty()) {
+            r.failure = "scan_followed is empty: the sweep covers only " + std::to_string(travel_deg) +
+                        "° of pan, and Algorithm 1 validates on the second 180°";
             return r;
         }
         // The followed half starts at the front's solution (one gate pass instead of two) and
         // re-gates at its own.
-        r.followed = estimate_impl(sweep, halves.followed, o, w, model_of(r.front), false, scratch, followed_pairs);
+        r.followed = estimate_impl(sweep, halves.followed, o, w, model_of(r.front), false, scratch, pairs);
         r.followed.recomputes = r.recomputes;
         if (!r.followed.ok) {
             r.failure = "scan_followed (validation): " + r.followed.failure;
@@ -607,16 +641,11 @@ BiasResult find_bias_angle(const Sweep& sweep, const BiasOptions& options) {
         r.alpha_front_minus_followed_rad = r.front.alpha_rad - r.followed.alpha_rad;
         // E2 on the followed half's own pairs (selected at its own α, so the pair set does not
         // depend on the hypothesis under test), at the front's α and tilt.
-        r.e2_m = rms_f(followed_pairs, model_of(r.front));
+        r.e2_m = rms_f(pairs, model_of(r.front));
         r.e2_excess_m = std::sqrt(std::max(0.0, r.e2_m * r.e2_m - r.followed.rms_f_m * r.followed.rms_f_m));
         if (r.e2_excess_m <= o.epsilon_m) break;
         if (r.recomputes >= o.max_recomputes) {
-            r.failure = "validation failed: on scan_followed α_front adds a line error of " +
-                        std::to_string(r.e2_excess_m * 1000.0) + " mm (E2 " + std::to_string(r.e2_m * 1000.0) +
-                        " mm) > ε " + std::to_string(options.epsilon_m * 1000.0) + " mm after " +
-                        std::to_string(r.recomputes) + " recomputes; α_front − α_followed = " +
-                        std::to_string(r.alpha_front_minus_followed_rad * 180.0 / kPi) +
-                        "° (a ceiling that is not flat, or tilted with fit_ceiling_tilt off)";
+            r.failure = validation_failure();
             return r;
         }
         o.ceiling_gate_m *= 0.5;
