@@ -307,6 +307,34 @@ public:
         return got;
     }
 
+    // Exactly `n` bytes into `dst` (chunked, so the checksum runs on warm data); how many arrived.
+    std::uint64_t into(std::byte* dst, std::uint64_t n) {
+        constexpr std::uint64_t kChunk = 1U << 20;
+        std::uint64_t got = 0;
+        while (got < n && buf_ != nullptr) {
+            const std::uint64_t want = std::min(kChunk, n - got);
+            const auto r = buf_->sgetn(reinterpret_cast<char*>(dst + got), static_cast<std::streamsize>(want));
+            const auto read = static_cast<std::uint64_t>(std::max<std::streamsize>(r, 0));
+            crc_ = sweep_file_crc32({dst + got, read}, crc_);
+            offset_ += read;
+            got += read;
+            if (read < want) break;
+        }
+        return got;
+    }
+
+    // The bytes left in a seekable stream (a file, a string); nullopt for a pipe or socket.
+    std::optional<std::uint64_t> available() {
+        if (buf_ == nullptr) return std::nullopt;
+        const auto fail_pos = std::streambuf::pos_type(std::streambuf::off_type(-1));
+        const auto cur = buf_->pubseekoff(0, std::ios::cur, std::ios::in);
+        if (cur == fail_pos) return std::nullopt;
+        const auto end = buf_->pubseekoff(0, std::ios::end, std::ios::in);
+        buf_->pubseekpos(cur, std::ios::in);
+        if (end == fail_pos || end < cur) return std::nullopt;
+        return static_cast<std::uint64_t>(end - cur);
+    }
+
     [[nodiscard]] std::uint32_t crc() const noexcept { return crc_; }
     [[nodiscard]] std::uint64_t offset() const noexcept { return offset_; }
     [[nodiscard]] bool eof() const noexcept { return eof_; }
@@ -410,11 +438,12 @@ SweepReadResult read_sweep_unguarded(std::istream& in) {
         return fail(result, "header: data declares " + std::to_string(h.data_bytes) + " bytes, " + std::to_string(h.scans) +
                                 " scans of " + std::to_string(h.steps) + " steps need " + std::to_string(expected));
 
-    // The payload, chunk by chunk: a size the file does not back is found out as truncation.
+    // The payload. Where the stream can say how much it holds and it holds enough, the arrays are
+    // read straight into the sweep (one allocation, no copy). Otherwise (a pipe, or a file too
+    // short for its header) chunk by chunk into a buffer that grows with what arrives, so a size
+    // the data does not back is found out as truncation, not allocated.
     const std::uint64_t payload_start = reader.offset();
-    std::vector<std::byte> payload;
-    const std::uint64_t got = reader.bytes(payload, expected);
-    if (got < expected) {
+    const auto truncated = [&](std::uint64_t got) {
         std::uint64_t at = 0;
         const char* region = "data";
         for (const ArraySpec& a : kArrays) {
@@ -427,6 +456,50 @@ SweepReadResult read_sweep_unguarded(std::istream& in) {
         }
         return fail(result, "byte " + std::to_string(payload_start + got) + ": truncated in the data (array " + region + ", " +
                                 std::to_string(got) + " of " + std::to_string(expected) + " bytes)");
+    };
+    Sweep sweep;
+    sweep.geometry = g;
+    sweep.epoch_ns = h.epoch_ns;
+    std::vector<std::uint64_t> seq;
+    std::vector<double> stamp;
+    const auto available = reader.available();
+    const bool direct = available && *available >= expected;
+    if (direct) {
+        sweep.resize(static_cast<Eigen::Index>(h.scans));
+        seq.resize(h.scans);
+        stamp.resize(h.scans);
+        std::uint64_t got = 0;
+        const auto region = [&](auto* values, std::uint64_t count) {
+            const std::uint64_t bytes = count * sizeof(*values);
+            auto* raw = reinterpret_cast<std::byte*>(values);
+            const std::uint64_t n = reader.into(raw, bytes);
+            got += n;
+            if (n < bytes) return false;
+            if constexpr (std::endian::native != std::endian::little) read_le(raw, values, count);
+            return true;
+        };
+        bool complete = region(seq.data(), h.scans) && region(stamp.data(), h.scans);
+        for (Eigen::ArrayXd* a : {&sweep.range_m, &sweep.time_s, &sweep.pan_rad, &sweep.pan_sigma_rad, &sweep.tilt_rad})
+            complete = complete && region(a->data(), rays);
+        complete = complete && region(sweep.intensity.data(), rays);
+        if (!complete) return truncated(got);
+    } else {
+        std::vector<std::byte> payload;
+        const std::uint64_t got = reader.bytes(payload, expected);
+        if (got < expected) return truncated(got);
+        sweep.resize(static_cast<Eigen::Index>(h.scans));
+        seq.resize(h.scans);
+        stamp.resize(h.scans);
+        const std::byte* p = payload.data();
+        read_le(p, seq.data(), h.scans);
+        p += 8 * h.scans;
+        read_le(p, stamp.data(), h.scans);
+        p += 8 * h.scans;
+        for (Eigen::ArrayXd* a : {&sweep.range_m, &sweep.time_s, &sweep.pan_rad, &sweep.pan_sigma_rad, &sweep.tilt_rad}) {
+            read_le(p, a->data(), rays);
+            p += 8 * rays;
+        }
+        read_le(p, sweep.intensity.data(), rays);
     }
     const std::uint32_t computed = reader.crc();
 
@@ -451,24 +524,7 @@ SweepReadResult read_sweep_unguarded(std::istream& in) {
         return fail(result, buf);
     }
 
-    // Decode.
-    Sweep sweep;
-    sweep.geometry = g;
-    sweep.epoch_ns = h.epoch_ns;
-    sweep.resize(static_cast<Eigen::Index>(h.scans));
-    const std::byte* p = payload.data();
-    std::vector<std::uint64_t> seq(h.scans);
-    std::vector<double> stamp(h.scans);
-    read_le(p, seq.data(), h.scans);
-    p += 8 * h.scans;
-    read_le(p, stamp.data(), h.scans);
-    p += 8 * h.scans;
-    for (std::size_t s = 0; s < h.scans; ++s) sweep.scans[s] = {seq[s], stamp[s]};
-    for (Eigen::ArrayXd* a : {&sweep.range_m, &sweep.time_s, &sweep.pan_rad, &sweep.pan_sigma_rad, &sweep.tilt_rad}) {
-        read_le(p, a->data(), rays);
-        p += 8 * rays;
-    }
-    read_le(p, sweep.intensity.data(), rays);
+    for (std::size_t i = 0; i < h.scans; ++i) sweep.scans[i] = {seq[i], stamp[i]};
     if (auto e = sweep.check()) return fail(result, "invalid sweep: " + *e);
     result.meta = std::move(h.meta);
     result.sweep = std::move(sweep);
