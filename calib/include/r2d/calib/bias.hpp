@@ -1,7 +1,9 @@
 // The bias stage: Zeng et al. 2018, Algorithm 1 ("FindBiasAngle"), with its two flaws fixed
 // (calibration.md §4). Pairs of rays at nominal −θ and +θ of one scan that both hit a flat
 // ceiling satisfy f(α) = d1·cos(θ−α) − d2·cos(θ+α) = 0; α is found by LM (levenberg_marquardt.hpp)
-// with the analytic Jacobian on scan_front and validated on scan_followed. No I/O.
+// with the analytic Jacobian on scan_front and validated on scan_followed. Flaw 1 (a ceiling tilted
+// relative to the pan axis biases a half sweep by −(2/π)·β·sin φ₀) is fixed by fitting the tilt;
+// flaw 2 (one pan angle per scan) by taking each pair's pan at its rays' mean time. No I/O.
 #pragma once
 
 #include "r2d/calib/levenberg_marquardt.hpp"
@@ -20,23 +22,54 @@ struct BiasOptions {
     /// ExtractRay's angle window: pairs with min <= |θ| <= max (the paper's analysis: 5°..60°).
     double min_abs_theta_deg = 5.0;
     double max_abs_theta_deg = 60.0;
+    /// Range gate on both readings of a pair (as reported, before δρ).
     double min_range_m = 0.3;
     double max_range_m = 30.0;
     /// Ceiling gate: both rays must lie above the LIDAR (cos component > 0) and their heights
-    /// (ρ·cos(θ±α) at the current α) must agree with the scan's robust ceiling height within this.
+    /// (ρ·cos(θ±α) at the current α, and the current ceiling lean) must agree with the scan's
+    /// median height within this. Lamps and clutter hanging below the ceiling fail it.
     double ceiling_gate_m = 0.15;
-    /// Robust loss scale on f (Huber), in metres; the first pass, tightened on a recompute.
+    /// Robust loss scale (Huber) on the noise-normalised pair residual f/√(cos²(θ−α)+cos²(θ+α)),
+    /// which has the range noise σ as its standard deviation; metres. Halved on each recompute.
     double huber_m = 0.05;
-    /// Validation: the line error E2 on scan_followed (RMS of f over its pairs at the estimated α)
-    /// must not exceed epsilon_m; otherwise recompute with tighter gates.
-    double epsilon_m = 0.03;
+    /// Validation on scan_followed. E2 (the paper's line error, RMS of f over scan_followed's
+    /// pairs at the front's α and tilt) contains the range noise (≈ 1.2σ: 12 mm at σ 10 mm, 36 mm
+    /// at σ 30 mm), so a fixed ε on it either rejects every noisy sensor or lets a wrong α through.
+    /// The test is therefore on the line error α_front adds over scan_followed's own best fit on
+    /// the same pairs, √(E2² − E_own²) ≈ |Δα|·RMS(∂f/∂α) (noise-free to first order): it must not
+    /// exceed epsilon_m, otherwise recompute with tighter gates (ceiling_gate_m and huber_m
+    /// halved) up to max_recomputes times, then fail. 5 mm is ≈ 0.08° of disagreement in the
+    /// §3.1 room.
+    double epsilon_m = 0.005;
     int max_recomputes = 3;
     /// Fix of flaw 1: estimate the ceiling's tilt (β, φ₀) relative to the pan axis jointly with α,
     /// so a half sweep is unbiased. Off = the paper as published.
     bool fit_ceiling_tilt = true;
+    /// With the tilt fitted, the variance of α grows by the factor (JᵀJ)⁻¹₀₀·(JᵀJ)₀₀ (1 on a
+    /// full revolution, ≈ 5.3 on a half); beyond this the scans' pan range cannot separate α from
+    /// the tilt and the estimate is reported as unobservable.
+    double max_variance_inflation = 100.0;
     /// Minimum pairs for an estimate (fewer: failure "too few ceiling pairs").
     int min_pairs = 200;
-    LmOptions lm;
+    /// Where the first ceiling gate is applied (the closed-form start takes over from there);
+    /// |α| up to ~10° converges from 0.
+    double initial_alpha_rad = 0.0;
+    /// A known range offset δρ added to every reading before the pair residual. Unknown at this
+    /// stage it stays 0, and the pair residual then carries −2·δρ·sin θ·sin α, which moves α by
+    /// ≈ δρ·sin α·cos θ / h (0.04° for δρ = 20 mm, α = 5°, h = 2 m); a pipeline that estimates δρ
+    /// later can rerun the stage with it.
+    double range_offset_m = 0.0;
+    /// The solver's settings: the closed-form start is already within 0.01° of the solution, so
+    /// tolerances far below the noise (1e-10 relative) end it in a few iterations.
+    LmOptions lm = default_lm_options();
+
+    [[nodiscard]] static LmOptions default_lm_options() {
+        LmOptions lm;
+        lm.gradient_tolerance = 1e-10;
+        lm.step_tolerance = 1e-10;
+        lm.cost_tolerance = 1e-12;
+        return lm;
+    }
 };
 
 struct BiasEstimate {
@@ -44,13 +77,20 @@ struct BiasEstimate {
     std::string failure;          ///< why not ok: no ceiling, clutter, validation failed, ...
     double alpha_rad = 0.0;
     double alpha_sigma_rad = 0.0;
-    double ceiling_tilt_rad = 0.0;          ///< β (fit_ceiling_tilt only)
-    double ceiling_tilt_azimuth_rad = 0.0;  ///< φ₀, in the pan frame
+    /// β and φ₀ (fit_ceiling_tilt only): the ceiling's upward normal leans by β toward azimuth φ₀
+    /// of the pan frame (the ceiling descends toward φ₀), so the scan at pan φ sees its ceiling
+    /// line turned by −β·cos(φ − φ₀) — calibration.md §4.4's convention: unfixed, a half sweep
+    /// from pan 0 is biased by −(2/π)·β·sin φ₀.
+    double ceiling_tilt_rad = 0.0;
+    double ceiling_tilt_azimuth_rad = 0.0;
+    double ceiling_tilt_sigma_rad = 0.0;    ///< 1σ of β from the same covariance
     int pairs_used = 0;
     int pairs_rejected = 0;
     int recomputes = 0;
     int iterations = 0;
     double rms_f_m = 0.0;         ///< RMS of f on the estimation half at the solution
+    /// σ_α² with the tilt fitted over σ_α² were it known (fit_ceiling_tilt only; 1 otherwise).
+    double alpha_variance_inflation = 1.0;
 };
 
 struct BiasResult {
@@ -62,21 +102,28 @@ struct BiasResult {
     BiasEstimate followed;        ///< the same estimator on scan_followed (diagnostic)
     /// α_front − α_followed: with a tilted ceiling and fit_ceiling_tilt off it is −(4/π)·β·sin φ₀.
     double alpha_front_minus_followed_rad = 0.0;
-    double e2_m = 0.0;            ///< validation line error on scan_followed at α_front
+    double e2_m = 0.0;            ///< the paper's E2: RMS of f on scan_followed at α_front (and tilt)
+    /// What α_front adds to the line error on scan_followed: √(E2² − E_own²), the validated value.
+    double e2_excess_m = 0.0;
     int recomputes = 0;
 };
 
-/// One symmetric pair: the rays at nominal −θ (d1) and +θ (d2) of one scan.
+/// One symmetric pair: the rays at nominal −θ (d1) and +θ (d2) of one scan (steps AFRT − k and
+/// AFRT + k; θ = ScanGeometry::angle_rad). With the chain of rig_model.hpp the ray at −θ fires at
+/// θ − α from the centreline, so under a level ceiling d1·cos(θ − α) = d2·cos(θ + α).
 struct RayPair {
     Eigen::Index scan = 0;
     double theta_rad = 0.0;       ///< > 0
-    double d1_m = 0.0;            ///< range at −θ
-    double d2_m = 0.0;            ///< range at +θ
-    double pan_rad = 0.0;         ///< pan at the pair's mean ray time
+    double d1_m = 0.0;            ///< reading at −θ (plus BiasOptions::range_offset_m)
+    double d2_m = 0.0;            ///< reading at +θ (plus BiasOptions::range_offset_m)
+    double pan_rad = 0.0;         ///< pan at the pair's mean ray time (the mean of its two rays')
 };
 
 /// ExtractRay: the symmetric pairs of `scans` that pass the angle, range and ceiling gates at
-/// `alpha_rad`.
+/// `alpha_rad` (level ceiling assumed): per scan, both heights within ceiling_gate_m of the scan's
+/// median height, and neither ray within gate/(2·h·Δθ) + 1 steps of a ray that fails the gate (a
+/// wall's or a lamp's first points lie just under the ceiling and would pass it). Empty when the
+/// sweep, the options or the scan indices are invalid (estimate_bias says why).
 [[nodiscard]] std::vector<RayPair> extract_ceiling_pairs(const Sweep& sweep, std::span<const Eigen::Index> scans,
                                                          double alpha_rad, const BiasOptions& options);
 
@@ -84,12 +131,19 @@ struct RayPair {
 [[nodiscard]] double pair_residual(const RayPair& p, double alpha_rad) noexcept;
 [[nodiscard]] double pair_residual_derivative(const RayPair& p, double alpha_rad) noexcept;
 
-/// The estimator on one set of scans (no validation).
+/// The estimator on one set of scans (no validation): ExtractRay at the current angle, the
+/// closed-form start, re-gating until the angle settles, then Huber-robust LM on α (and, with
+/// fit_ceiling_tilt, the ceiling lean b_x, b_y) with the analytic Jacobian; σ_α from the LM
+/// covariance (JᵀWJ)⁻¹·σ̂². On a half sweep with the tilt fitted σ_α is ≈ 2.3× the tilt-known
+/// value (alpha_variance_inflation ≈ 5.3), which is §3.3's 180° bound with the plane free.
 [[nodiscard]] BiasEstimate estimate_bias(const Sweep& sweep, std::span<const Eigen::Index> scans,
                                          const BiasOptions& options = {});
 
-/// Algorithm 1: Separate, estimate on scan_front, validate on scan_followed, recompute a bounded
-/// number of times, then accept or report failure (never a wrong α silently).
+/// Algorithm 1: Separate, estimate on scan_front, validate on scan_followed (the same estimator
+/// there gives α_followed and the pairs for E2), recompute with halved gates a bounded number of
+/// times, then accept α_front or report failure with the reason (never a wrong α silently).
+/// Known limit: an unknown range offset δρ moves α by ≈ δρ·sin α·cos θ / h (see
+/// BiasOptions::range_offset_m).
 [[nodiscard]] BiasResult find_bias_angle(const Sweep& sweep, const BiasOptions& options = {});
 
 }  // namespace r2d::calib
