@@ -20,8 +20,8 @@ add_library(r2d_sim
   src/rig_truth.cpp)
 target_include_directories(r2d_sim PUBLIC include)
 target_link_libraries(r2d_sim
-  PUBLIC r2d_sim_core r2d_asio
-  PRIVATE r2d_common tomlplusplus::tomlplusplus nlohmann_json::nlohmann_json)
+  PUBLIC r2d_sim_core r2d_config r2d_asio
+  PRIVATE r2d_common nlohmann_json::nlohmann_json)
 
 add_executable(r2dsim r2dsim_main.cpp)
 target_link_libraries(r2dsim PRIVATE r2d_sim r2d_common CLI11::CLI11)

@@ -4,6 +4,8 @@
 //          [--control SOCKET] [--scan-truth FILE] [--log-level L]
 //          [--ptu-pty LINK] [--ptu-tcp HOST:PORT] [--ptu-truth FILE] [--rig-truth FILE]
 //   r2dsim ctl SOCKET REQUEST...
+//   r2dsim sweep --out FILE [--config FILE.toml] [--seed N] [--speed-deg 20] [--travel-deg 360]
+//                [--tilt-deg 0] [--no-quantise]
 //
 // The PTU-D48E runs beside the UTM-30LX on the same clock when --ptu-pty, --ptu-tcp or the
 // config's `[ptu] enabled = true` asks for it (then also on `[ptu] tcp`, 127.0.0.1:4000 by
@@ -18,6 +20,13 @@
 // `ctl` is the control client: it joins REQUEST's words with spaces, sends them as one line to
 // the control socket, prints the reply line and exits 0 on "ok...", 1 on "error: ..." or when
 // the socket cannot be reached, 2 on a usage error.
+//
+// `sweep` synthesises one sweep in process (no devices, no real time): the config's rig, room and
+// range model, a constant pan speed, every ray cast at its own instant, the pan angle per ray as the
+// PTU's encoder reports it (its resolution; --no-quantise: exact), and writes it as a sweep file
+// (docs/sweep-file.md) with the installation as its truth, for r2dcalib. Exit 0, 1 when the file
+// cannot be written, 2 on a usage or configuration error.
+#include "r2d/calib/sweep_file.hpp"
 #include "r2d/common/log.hpp"
 #include "r2d/sim/config.hpp"
 #include "r2d/sim/control_client.hpp"
@@ -37,6 +46,52 @@
 #include <vector>
 
 namespace {
+
+constexpr double kDegToRad = 3.14159265358979323846 / 180.0;
+
+struct SweepRequest {
+    std::string out;
+    double speed_deg = 20.0;
+    double travel_deg = 360.0;
+    double tilt_deg = 0.0;
+    bool no_quantise = false;
+};
+
+int write_synthetic_sweep(const r2d::sim::SimConfig& config, const SweepRequest& request) {
+    r2d::sim::SweepSpec spec;
+    spec.rig = config.rig.truth;
+    spec.range = config.device.range;
+    spec.pan_speed_rad_per_s = request.speed_deg * kDegToRad;
+    spec.travel_rad = request.travel_deg * kDegToRad;
+    spec.tilt_rad = request.tilt_deg * kDegToRad;
+    spec.scan_period_s = config.device.timing.scan_period_ms / 1000.0;
+    if (!request.no_quantise) spec.pan_quantum_rad = config.ptu.device.pan.arcsec_per_position() * kDegToRad / 3600.0;
+    spec.seed = config.device.seed;
+    const r2d::sim::Scene scene(config.room, config.boxes);
+    const r2d::calib::Sweep sweep = r2d::sim::synthesize_sweep(scene, spec);
+    r2d::calib::SweepFileMeta meta;
+    meta.source = "r2dsim sweep";
+    meta.device = config.device.identity.serial;
+    meta.truth = config.rig.truth.installation;
+    meta.notes.emplace_back("seed", std::to_string(config.device.seed));
+    meta.notes.emplace_back("pan_speed_deg_per_s", std::to_string(request.speed_deg));
+    meta.notes.emplace_back("range_sigma_mm", std::to_string(config.device.range.sigma_mm));
+    std::ofstream out(request.out, std::ios::binary | std::ios::trunc);
+    if (!out) {
+        std::cerr << "r2dsim sweep: cannot create '" << request.out << "'\n";
+        return 1;
+    }
+    try {
+        r2d::calib::write_sweep(out, sweep, meta);
+        out.flush();
+        if (!out) throw std::runtime_error("write error");
+    } catch (const std::exception& e) {
+        std::cerr << "r2dsim sweep: '" << request.out << "': " << e.what() << '\n';
+        return 1;
+    }
+    std::cout << "wrote " << request.out << ": " << sweep.scan_count() << " scans, " << sweep.ray_count() << " rays\n";
+    return 0;
+}
 
 bool parse_host_port(const std::string& text, std::string& host, std::uint16_t& port) {
     const auto colon = text.rfind(':');
@@ -81,6 +136,17 @@ int main(int argc, char** argv) {
     ctl->add_option("request", ctl_words, "the request, e.g. 'corrupt 0.01' or: corrupt 0.01")->required();
     // Everything after SOCKET is the request, even words that look like options ("stall -1").
     ctl->prefix_command();
+    SweepRequest sweep_request;
+    CLI::App* sweep = app.add_subcommand("sweep", "synthesise one sweep in process and write it as a sweep file");
+    sweep->add_option("--out", sweep_request.out, "the sweep file to write")->required();
+    sweep->add_option("--speed-deg", sweep_request.speed_deg, "pan speed, deg/s (signed)")
+        ->capture_default_str()->check(CLI::Range(-360.0, 360.0));
+    sweep->add_option("--travel-deg", sweep_request.travel_deg, "pan travel, deg")
+        ->capture_default_str()->check(CLI::Range(1.0, 3600.0));
+    sweep->add_option("--tilt-deg", sweep_request.tilt_deg, "commanded tilt, deg")
+        ->capture_default_str()->check(CLI::Range(-90.0, 90.0));
+    sweep->add_flag("--no-quantise", sweep_request.no_quantise, "report the exact pan angle, not the encoder's");
+    sweep->fallthrough();  // --config and --seed of r2dsim itself also work after "sweep"
     try {
         app.parse(argc, argv);
     } catch (const CLI::ParseError& e) {
@@ -112,6 +178,17 @@ int main(int argc, char** argv) {
         config = std::get<r2d::sim::SimConfig>(std::move(loaded));
     }
     if (seed) config.device.seed = *seed;
+    if (*sweep) {
+        if (sweep_request.speed_deg == 0.0) {
+            std::cerr << "r2dsim sweep: --speed-deg must not be 0\n";
+            return 2;
+        }
+        if (!r2d::sim::Scene(config.room, config.boxes).contains(config.rig.truth.placement.pan_origin_m)) {
+            std::cerr << "r2dsim sweep: the rig's pan axis origin (rig.pan_origin_m) is outside the room or inside a box\n";
+            return 2;
+        }
+        return write_synthetic_sweep(config, sweep_request);
+    }
 
     r2d::sim::ServerOptions options;
     if (!no_tcp) {

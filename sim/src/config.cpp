@@ -1,5 +1,7 @@
 #include "r2d/sim/config.hpp"
 
+#include "r2d/config/toml_reader.hpp"
+
 #include <toml++/toml.h>
 
 #include <cmath>
@@ -12,141 +14,20 @@ namespace r2d::sim {
 
 namespace {
 
-struct Failure : std::runtime_error {
-    using std::runtime_error::runtime_error;
-};
+using r2d::config::ConfigFailure;
+using r2d::config::TableReader;
 
-/// Reads one TOML table, remembering which keys were used so that the rest can be reported
-/// as unknown, and naming file:line:column and the dotted key in every error.
-class TableReader {
-public:
-    TableReader(const toml::table& table, std::string prefix, std::string_view file)
-        : table_(table), prefix_(std::move(prefix)), file_(file) {}
-
-    [[noreturn]] void fail(const toml::node& node, std::string_view key, std::string_view what) const {
-        fail_at(node.source(), key, what);
-    }
-    [[noreturn]] void fail_at(const toml::source_region& src, std::string_view key, std::string_view what) const {
-        std::ostringstream os;
-        os << file_ << ':' << src.begin.line << ':' << src.begin.column << ": key '" << full(key) << "': " << what;
-        throw Failure(os.str());
-    }
-    [[nodiscard]] std::string full(std::string_view key) const {
-        return prefix_.empty() ? std::string(key) : prefix_ + "." + std::string(key);
-    }
-
-    const toml::node* find(std::string_view key) {
-        used_.insert(std::string(key));
-        return table_.get(key);
-    }
-
-    void number(std::string_view key, double& out, double min, double max) {
-        const toml::node* n = find(key);
-        if (!n) return;
-        std::optional<double> v;
-        if (n->is_floating_point()) v = n->as_floating_point()->get();
-        else if (n->is_integer()) v = static_cast<double>(n->as_integer()->get());
-        if (!v) fail(*n, key, "expected a number");
-        if (!std::isfinite(*v) || *v < min || *v > max) {
-            std::ostringstream os;
-            os << "value " << *v << " is outside " << min << ".." << max;
-            fail(*n, key, os.str());
-        }
-        out = *v;
-    }
-    template <class Int>
-    void integer(std::string_view key, Int& out, std::int64_t min, std::int64_t max) {
-        const toml::node* n = find(key);
-        if (!n) return;
-        if (!n->is_integer()) fail(*n, key, "expected an integer");
-        const std::int64_t v = n->as_integer()->get();
-        if (v < min || v > max) {
-            std::ostringstream os;
-            os << "value " << v << " is outside " << min << ".." << max;
-            fail(*n, key, os.str());
-        }
-        out = static_cast<Int>(v);
-    }
-    void boolean(std::string_view key, bool& out) {
-        const toml::node* n = find(key);
-        if (!n) return;
-        if (!n->is_boolean()) fail(*n, key, "expected true or false");
-        out = n->as_boolean()->get();
-    }
-    void string(std::string_view key, std::string& out) {
-        const toml::node* n = find(key);
-        if (!n) return;
-        if (!n->is_string()) fail(*n, key, "expected a string");
-        const std::string& s = n->as_string()->get();
-        for (const char c : s)
-            if (static_cast<unsigned char>(c) < 0x20 || static_cast<unsigned char>(c) > 0x7E)
-                fail(*n, key, "only printable ASCII is allowed");
-        out = s;
-    }
-    /// One of `choices`; returns its index.
-    void choice(std::string_view key, std::initializer_list<std::string_view> choices, int& out) {
-        const toml::node* n = find(key);
-        if (!n) return;
-        if (n->is_string()) {
-            int i = 0;
-            for (const auto c : choices) {
-                if (n->as_string()->get() == c) {
-                    out = i;
-                    return;
-                }
-                ++i;
-            }
-        }
-        std::string what = "expected one of";
-        for (const auto c : choices) what += " \"" + std::string(c) + "\"";
-        fail(*n, key, what);
-    }
-    void status(std::string_view key, scip::Status& out) {
-        const toml::node* n = find(key);
-        if (!n) return;
-        const auto bad = [](char c) { return !((c >= '0' && c <= '9') || (c >= 'A' && c <= 'Z')); };
-        if (!n->is_string() || n->as_string()->get().size() != 2 || bad(n->as_string()->get()[0]) ||
-            bad(n->as_string()->get()[1]))
-            fail(*n, key, "expected a two-character status such as \"00\" or \"0E\"");
-        const std::string& s = n->as_string()->get();
-        out = scip::Status::of(s[0], s[1]);
-    }
-    template <int N>
-    void vector(std::string_view key, Eigen::Matrix<double, N, 1>& out) {
-        const toml::node* n = find(key);
-        if (!n) return;
-        const toml::array* a = n->as_array();
-        if (!a || a->size() != N) fail(*n, key, "expected an array of " + std::to_string(N) + " numbers");
-        for (int i = 0; i < N; ++i) {
-            const toml::node& e = *a->get(static_cast<std::size_t>(i));
-            if (e.is_floating_point()) out[i] = e.as_floating_point()->get();
-            else if (e.is_integer()) out[i] = static_cast<double>(e.as_integer()->get());
-            else fail(e, key, "expected an array of " + std::to_string(N) + " numbers");
-            if (!std::isfinite(out[i])) fail(e, key, "numbers must be finite");
-        }
-    }
-    /// A sub-table; nullptr when absent.
-    const toml::table* table(std::string_view key) {
-        const toml::node* n = find(key);
-        if (!n) return nullptr;
-        if (!n->is_table()) fail(*n, key, "expected a table");
-        return n->as_table();
-    }
-
-    /// Every key not read is an error.
-    void reject_unknown() const {
-        for (const auto& [k, v] : table_) {
-            if (used_.count(std::string(k.str())) == 0)
-                fail_at(k.source().begin.line ? k.source() : v.source(), k.str(), "unknown key");
-        }
-    }
-
-private:
-    const toml::table& table_;
-    std::string prefix_;
-    std::string_view file_;
-    std::set<std::string> used_;
-};
+/// A two-character SCIP status such as "00" or "0E".
+void read_status(TableReader& r, std::string_view key, scip::Status& out) {
+    const toml::node* n = r.find(key);
+    if (!n) return;
+    const auto bad = [](char c) { return !((c >= '0' && c <= '9') || (c >= 'A' && c <= 'Z')); };
+    if (!n->is_string() || n->as_string()->get().size() != 2 || bad(n->as_string()->get()[0]) ||
+        bad(n->as_string()->get()[1]))
+        r.fail(*n, key, "expected a two-character status such as \"00\" or \"0E\"");
+    const std::string& s = n->as_string()->get();
+    out = scip::Status::of(s[0], s[1]);
+}
 
 void read_device(TableReader& r, DeviceConfig& d) {
     Identity& id = d.identity;
@@ -184,18 +65,18 @@ void read_timing(TableReader& r, Timing& t) {
 }
 
 void read_protocol(TableReader& r, ProtocolOptions& p) {
-    r.status("scip20_status", p.scip20_status);
-    r.status("tm_mode_status", p.tm_mode_status);
+    read_status(r, "scip20_status", p.scip20_status);
+    read_status(r, "tm_mode_status", p.tm_mode_status);
     r.boolean("tm1_answers_outside_adjust", p.tm1_answers_outside_adjust);
     r.boolean("two_char_supported", p.two_char_supported);
     r.boolean("ge_supported", p.ge_supported);
-    r.status("unsupported_status", p.unsupported_status);
-    r.status("hs_status", p.hs_status);
-    r.status("ss_already_set_status", p.ss_already_set_status);
+    read_status(r, "unsupported_status", p.unsupported_status);
+    read_status(r, "hs_status", p.hs_status);
+    read_status(r, "ss_already_set_status", p.ss_already_set_status);
     r.integer("initial_bit_rate", p.initial_bit_rate, 1, 999999);
     r.boolean("rt_supported", p.rt_supported);
     r.boolean("db_supported", p.db_supported);
-    r.status("repeated_command_status", p.repeated_command_status);
+    read_status(r, "repeated_command_status", p.repeated_command_status);
     int rule = p.cluster_floor ? 1 : 0;
     r.choice("cluster_rule", {"ceil", "floor"}, rule);
     p.cluster_floor = rule == 1;
@@ -300,7 +181,7 @@ void read_faults(TableReader& r, std::string_view file, InitialFaults& f) {
     r.number("missing_empty_line_rate", f.missing_empty_line_rate, 0.0, 1.0);
     r.boolean("intensity_quirk", f.intensity_quirk.enabled);
     r.number("intensity_quirk_max_span_per_cluster_deg", f.intensity_quirk.max_span_per_cluster_deg, 0.25, 360.0);
-    r.status("intensity_quirk_status", f.intensity_quirk.status);
+    read_status(r, "intensity_quirk_status", f.intensity_quirk.status);
     read_schedule(r, file, f.schedule);
 }
 
@@ -448,7 +329,7 @@ SimConfig read_root(const toml::table& root, std::string_view file) {
         const toml::node* dev = root.get("device");
         TableReader r(root, "", file);
         if (dev) r.fail(*dev, "device", *err);
-        throw Failure(std::string(file) + ": key 'device': " + *err);
+        throw ConfigFailure(std::string(file) + ": key 'device': " + *err);
     }
     if (cfg.device.range.intensity_min > cfg.device.range.intensity_max) {
         TableReader r(root, "", file);
@@ -461,7 +342,7 @@ SimConfig read_root(const toml::table& root, std::string_view file) {
         const std::string what = "the sensor is outside the room or inside a box";
         if (sensor_node) r.fail(*sensor_node, "sensor.position_m", what);
         if (scene_node) r.fail(*scene_node, "sensor.position_m", what);
-        throw Failure(std::string(file) + ": key 'sensor.position_m': " + what);
+        throw ConfigFailure(std::string(file) + ": key 'sensor.position_m': " + what);
     }
     if (cfg.rig.section_given && !scene.contains(cfg.rig.truth.placement.pan_origin_m)) {
         TableReader r(root, "", file);
@@ -475,28 +356,13 @@ SimConfig read_root(const toml::table& root, std::string_view file) {
 }  // namespace
 
 std::variant<SimConfig, ConfigError> parse_config(std::string_view text, std::string_view source_name) {
-    try {
-        const toml::table root = toml::parse(text, source_name);
-        return read_root(root, source_name);
-    } catch (const toml::parse_error& e) {
-        std::ostringstream os;
-        os << source_name << ':' << e.source().begin.line << ':' << e.source().begin.column << ": "
-           << e.description();
-        return ConfigError{os.str()};
-    } catch (const Failure& e) {
-        return ConfigError{e.what()};
-    } catch (const std::exception& e) {
-        return ConfigError{std::string(source_name) + ": " + e.what()};
-    }
+    return config::parse_toml<SimConfig>(text, source_name, read_root);
 }
 
 std::variant<SimConfig, ConfigError> load_config(const std::string& path) {
-    std::ifstream in(path, std::ios::binary);
-    if (!in) return ConfigError{path + ": cannot open the file"};
-    std::ostringstream ss;
-    ss << in.rdbuf();
-    if (in.bad()) return ConfigError{path + ": read error"};
-    return parse_config(ss.str(), path);
+    auto text = config::read_config_file(path);
+    if (auto* err = std::get_if<ConfigError>(&text)) return *err;
+    return parse_config(std::get<std::string>(text), path);
 }
 
 }  // namespace r2d::sim

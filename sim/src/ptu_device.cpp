@@ -33,6 +33,12 @@ double step_factor(ptu::StepMode m) {
     return 1.0;
 }
 
+}  // namespace
+
+double PtuAxisConfig::arcsec_per_position() const { return eighth_arcsec * step_factor(step_mode); }
+
+namespace {
+
 std::string upper(std::string_view s) {
     std::string u(s);
     for (char& c : u)

@@ -5,11 +5,13 @@
 // the points lie on the room's planes, and the skew inside each scan is the commanded pan speed.
 #include "posix_client.hpp"
 
+#include "support/child_process.hpp"
 #include "support/scan_truth.hpp"
 #include "support/sim_process.hpp"
 
 #include "r2d/calib/rig_model.hpp"
 #include "r2d/calib/scan_geometry.hpp"
+#include "r2d/calib/sweep_file.hpp"
 
 #include <nlohmann/json.hpp>
 
@@ -219,4 +221,41 @@ ceiling_tilt_axis_deg = 30
         if (++fitted == 5) break;
     }
     CHECK(fitted == 5);
+}
+
+TEST_CASE("r2dsim sweep writes a synthetic sweep file with its truth", "[sim][rig][r2dsim]") {
+    using r2d::test_support::run_program;
+    TempDir dir;
+    const std::string out = dir.file("sweep.r2dsweep");
+    const auto ok = run_program(R2DSIM_PATH, {"sweep", "--config", R2D_SOURCE_DIR "/config/sim/rig.toml", "--out", out,
+                                              "--travel-deg", "20", "--seed", "5"},
+                                std::chrono::seconds(60));
+    INFO(ok.stderr_text);
+    REQUIRE(ok.status == r2d::test_support::ExitStatus::exited(0));
+    CHECK(ok.stdout_text.find("40 scans") != std::string::npos);  // 20° at 0.5° per scan
+    std::ifstream in(out, std::ios::binary);
+    const r2d::calib::SweepReadResult read = r2d::calib::read_sweep(in);
+    REQUIRE(read.error.empty());
+    REQUIRE(read.sweep);
+    const r2d::calib::Sweep& sweep = *read.sweep;
+    CHECK(sweep.scan_count() == 40);
+    REQUIRE(read.meta.truth);
+    CHECK(read.meta.truth->alpha_rad * 180 / std::numbers::pi == Approx(3.75));
+    CHECK(read.meta.truth->range_offset_m == Approx(0.008));
+    // The pan angle is the encoder's: whole positions of 23.142857".
+    const double quantum = 23.142857 * kArcsec;
+    for (Eigen::Index k = 0; k < sweep.ray_count(); k += 997) {
+        const double positions = sweep.pan_rad[k] / quantum;
+        CHECK(std::abs(positions - std::round(positions)) < 1e-6);
+    }
+
+    // Bad requests: a zero speed (usage, 2); an unwritable file (1).
+    const auto zero = run_program(R2DSIM_PATH, {"sweep", "--out", out, "--speed-deg", "0"});
+    CHECK(zero.status == r2d::test_support::ExitStatus::exited(2));
+    CHECK(zero.stderr_text.find("--speed-deg") != std::string::npos);
+    const auto unwritable = run_program(R2DSIM_PATH, {"sweep", "--out", dir.file("no/such/dir/x"), "--travel-deg", "5"});
+    CHECK(unwritable.status == r2d::test_support::ExitStatus::exited(1));
+    CHECK(unwritable.stderr_text.find("cannot create") != std::string::npos);
+    const auto bad_config = run_program(R2DSIM_PATH, {"sweep", "--out", out, "--config", dir.file("missing.toml")});
+    CHECK(bad_config.status == r2d::test_support::ExitStatus::exited(2));
 }

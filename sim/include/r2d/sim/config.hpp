@@ -4,6 +4,7 @@
 // every key.
 #pragma once
 
+#include "r2d/config/error.hpp"
 #include "r2d/sim/device.hpp"
 #include "r2d/sim/ptu_device.hpp"
 #include "r2d/sim/rig.hpp"
@@ -55,9 +56,7 @@ struct SimConfig {
 }
 
 /// A configuration error: "FILE:LINE:COLUMN: key 'a.b': what is wrong".
-struct ConfigError {
-    std::string message;
-};
+using ConfigError = config::ConfigError;
 
 /// Parses TOML text; `source_name` names it in errors (usually the file path).
 [[nodiscard]] std::variant<SimConfig, ConfigError> parse_config(std::string_view toml_text,

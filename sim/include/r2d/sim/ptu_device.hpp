@@ -44,6 +44,9 @@ struct PtuAxisConfig {
     std::int64_t acceleration = 2000;  ///< PA (also the deceleration)
     std::int64_t base_speed = 0;       ///< PB: jumped to at once from rest, then ramped
     std::int64_t reset_speed = 4000;   ///< RPS/RTS: speed of the homing move of a reset
+
+    /// Arc-seconds per position in `step_mode` (what PR/TR report at power-up).
+    [[nodiscard]] double arcsec_per_position() const;
 };
 
 struct PtuConfig {
