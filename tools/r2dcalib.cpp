@@ -223,8 +223,13 @@ void print_result(std::FILE* human, const std::string& path, const Sweep& sweep,
         std::fprintf(human, "  %-8s %9d %7.2f mm %6.2f mm %8.1f%% %8d %8.2f mm %7.2f mm\n", label, s.points, s.mean_abs_m * 1e3,
                     s.rms_m * 1e3, s.within_fraction * 100.0, s.cells, s.systematic_rms_m * 1e3, s.thickness_m * 1e3);
     };
-    if (q.has_ceiling) row("CEILING", q.ceiling.stats);
-    for (const PlaneMetrics& p : q.planes) row(std::string(to_string(p.plane.kind)).c_str(), p.stats);
+    for (const PlaneMetrics& p : q.planes) {
+        // The ceiling the metrics report (the largest) is marked.
+        const bool reported = q.has_ceiling && p.plane.kind == PlaneKind::ceiling && p.stats.points == q.ceiling.stats.points &&
+                              p.plane.offset_m == q.ceiling.plane.offset_m;
+        row((std::string(to_string(p.plane.kind)) + (reported ? "*" : "")).c_str(), p.stats);
+    }
+    if (q.has_ceiling) std::fprintf(human, "  * the ceiling of the ceiling metrics\n");
     if (q.wall_thickness_m > 0.0) std::fprintf(human, "  mean wall thickness %.2f mm\n", q.wall_thickness_m * 1e3);
     if (!q.has_ceiling) std::fprintf(human, "  no ceiling found\n");
 }

@@ -135,7 +135,7 @@ TEST_CASE("r2dcalib calibrates a synthetic sweep file and writes its result as J
         // The printed report carries the same parameters and the truth column.
         CHECK(run.output.find("alpha") != std::string::npos);
         CHECK(run.output.find("truth") != std::string::npos);
-        CHECK(run.output.find("CEILING") != std::string::npos);
+        CHECK(run.output.find("ceiling*") != std::string::npos);
 
         if (std::string_view(pipeline) == "paper") {
             CHECK(j["diagnostics"].contains("alpha_front_deg"));
