@@ -1,8 +1,10 @@
 // Correction: raw rays plus an installation (and the pan angle of every ray) to 3D points in the
 // pan frame, vectorised. The daemon runs this on every scan; the estimators and r2dcalib on
-// sweeps. The result equals rig_model's point_in_pan ray by ray (to rounding); the speed comes
-// from computing the beam fan once per installation and one tilt rotation per distinct tilt.
-// No I/O.
+// sweeps. The result equals rig_model's point_in_pan ray by ray (to rounding: ~1e-14 m); the
+// speed comes from computing the beam fan once per installation, one tilt rotation per distinct
+// tilt, and the pan's cos/sin by angle addition from one library call per 256 rays (a short
+// series for the small differences; any pan farther than 0.125 rad from the reference falls back
+// to std::cos/std::sin, so arbitrary pan angles stay exact). No I/O.
 #pragma once
 
 #include "r2d/calib/rig_model.hpp"
