@@ -311,6 +311,73 @@ PairModel model_of(const Eigen::VectorXd& x) {
     return x.size() == 3 ? PairModel{x[0], x[1], x[2]} : PairModel{x[0], 0.0, 0.0};
 }
 
+/// Sums of one evaluation: the robust cost and the upper triangle of JᵀWJ and JᵀWr.
+struct PairSums {
+    double cost = 0, h00 = 0, h01 = 0, h02 = 0, h11 = 0, h12 = 0, h22 = 0, g0 = 0, g1 = 0, g2 = 0;
+};
+
+/// One pass over the pairs, specialised so the loop body carries only what the model needs.
+/// `kSeries`: every pair's lean is below 0.1 rad (|b_x| + |b_y| is), so its sin/cos come from
+/// the series without a per-pair test.
+template <bool kTilt, bool kJacobian, bool kSeries>
+PairSums accumulate(const PairArrays& p, const PairModel& m, double huber_m) {
+    const double ca = std::cos(m.alpha_rad), sa = std::sin(m.alpha_rad);
+    const double k = huber_m, k2 = huber_m * huber_m;
+    const std::size_t n = p.size();
+    const double* pa = p.a.data();
+    const double* pb = p.b.data();
+    const float* pw = p.weight.data();
+    const float* pc = p.cos_pan.data();
+    const float* ps = p.sin_pan.data();
+    PairSums t;
+    for (std::size_t i = 0; i < n; ++i) {
+        double c = ca, s = sa;
+        if constexpr (kTilt) {
+            const double lean = -(m.bx * pc[i] + m.by * ps[i]);
+            double sl, cl;
+            if constexpr (kSeries) {
+                const double x2 = lean * lean;
+                sl = lean * (1.0 - x2 / 6.0 * (1.0 - x2 / 20.0 * (1.0 - x2 / 42.0 * (1.0 - x2 / 72.0))));
+                cl = 1.0 - x2 / 2.0 * (1.0 - x2 / 12.0 * (1.0 - x2 / 30.0 * (1.0 - x2 / 56.0)));
+            } else {
+                sl = std::sin(lean);
+                cl = std::cos(lean);
+            }
+            c = ca * cl - sa * sl;
+            s = sa * cl + ca * sl;
+        }
+        const double f = c * pa[i] + s * pb[i];
+        const double w = pw[i];
+        const double u2 = w * f * f;
+        // Outliers are rare: the square root only for them.
+        double hw = 1.0;
+        if (u2 <= k2) {
+            t.cost += u2;
+        } else {
+            const double au = std::sqrt(u2);
+            t.cost += 2.0 * k * au - k2;
+            hw = k / au;
+        }
+        if constexpr (kJacobian) {
+            const double ds = -s * pa[i] + c * pb[i];  // ∂f/∂α
+            const double ww = hw * w;
+            t.h00 += ww * ds * ds;
+            t.g0 += ww * ds * f;
+            if constexpr (kTilt) {
+                const double d1 = -ds * pc[i], d2 = -ds * ps[i];
+                t.h01 += ww * ds * d1;
+                t.h02 += ww * ds * d2;
+                t.h11 += ww * d1 * d1;
+                t.h12 += ww * d1 * d2;
+                t.h22 += ww * d2 * d2;
+                t.g1 += ww * d1 * f;
+                t.g2 += ww * d2 * f;
+            }
+        }
+    }
+    return t;
+}
+
 /// The LM problem: Huber loss on the noise-normalised residual u = f·√weight. The cost is the
 /// robust objective Σ 2·ρ(u) (u² inside the scale), its gradient Σ ψ(u)·∂u exactly, and JᵀWJ the
 /// IRLS curvature with w = min(1, k/|u|).
@@ -318,57 +385,29 @@ LmFunction pair_problem(const PairArrays& p, double huber_m) {
     return [&p, huber_m](const Eigen::VectorXd& x, bool with_jacobian, LmEvaluation& out) {
         const bool tilt = x.size() == 3;
         const PairModel m = model_of(x);
-        const double ca = std::cos(m.alpha_rad), sa = std::sin(m.alpha_rad);
-        const double k = huber_m, k2 = huber_m * huber_m;
-        const std::size_t n = p.size();
-        double cost = 0.0;
-        double h00 = 0, h01 = 0, h02 = 0, h11 = 0, h12 = 0, h22 = 0, g0 = 0, g1 = 0, g2 = 0;
-        for (std::size_t i = 0; i < n; ++i) {
-            double c = ca, s = sa;
-            if (tilt) effective_sincos(m, ca, sa, p.cos_pan[i], p.sin_pan[i], c, s);
-            const double f = c * p.a[i] + s * p.b[i];
-            const double w = p.weight[i];
-            const double u2 = w * f * f;
-            double hw = 1.0;
-            if (u2 <= k2) {
-                cost += u2;
-            } else {
-                const double au = std::sqrt(u2);
-                cost += 2.0 * k * au - k2;
-                hw = k / au;
-            }
-            if (!with_jacobian) continue;
-            const double ds = -s * p.a[i] + c * p.b[i];  // ∂f/∂α
-            const double ww = hw * w;
-            h00 += ww * ds * ds;
-            g0 += ww * ds * f;
-            if (tilt) {
-                const double d1 = -ds * p.cos_pan[i], d2 = -ds * p.sin_pan[i];
-                h01 += ww * ds * d1;
-                h02 += ww * ds * d2;
-                h11 += ww * d1 * d1;
-                h12 += ww * d1 * d2;
-                h22 += ww * d2 * d2;
-                g1 += ww * d1 * f;
-                g2 += ww * d2 * f;
-            }
-        }
-        out.cost = cost;
-        out.residuals = static_cast<Eigen::Index>(n);
+        const bool series = std::abs(m.bx) + std::abs(m.by) <= 0.1;
+        PairSums t;
+        if (!tilt) t = with_jacobian ? accumulate<false, true, true>(p, m, huber_m) : accumulate<false, false, true>(p, m, huber_m);
+        else if (series)
+            t = with_jacobian ? accumulate<true, true, true>(p, m, huber_m) : accumulate<true, false, true>(p, m, huber_m);
+        else
+            t = with_jacobian ? accumulate<true, true, false>(p, m, huber_m) : accumulate<true, false, false>(p, m, huber_m);
+        out.cost = t.cost;
+        out.residuals = static_cast<Eigen::Index>(p.size());
         if (with_jacobian) {
-            out.jtj(0, 0) = h00;
-            out.jtr(0) = g0;
+            out.jtj(0, 0) = t.h00;
+            out.jtr(0) = t.g0;
             if (tilt) {
-                out.jtj(0, 1) = out.jtj(1, 0) = h01;
-                out.jtj(0, 2) = out.jtj(2, 0) = h02;
-                out.jtj(1, 1) = h11;
-                out.jtj(1, 2) = out.jtj(2, 1) = h12;
-                out.jtj(2, 2) = h22;
-                out.jtr(1) = g1;
-                out.jtr(2) = g2;
+                out.jtj(0, 1) = out.jtj(1, 0) = t.h01;
+                out.jtj(0, 2) = out.jtj(2, 0) = t.h02;
+                out.jtj(1, 1) = t.h11;
+                out.jtj(1, 2) = out.jtj(2, 1) = t.h12;
+                out.jtj(2, 2) = t.h22;
+                out.jtr(1) = t.g1;
+                out.jtr(2) = t.g2;
             }
         }
-        return n > 0;
+        return p.size() > 0;
     };
 }
 

@@ -59,13 +59,14 @@ struct BiasOptions {
     /// ≈ δρ·sin α·cos θ / h (0.04° for δρ = 20 mm, α = 5°, h = 2 m); a pipeline that estimates δρ
     /// later can rerun the stage with it.
     double range_offset_m = 0.0;
-    /// The solver's settings: the closed-form start is already within 0.01° of the solution, so
-    /// tolerances far below the noise (1e-10 relative) end it in a few iterations.
+    /// The solver's settings: the closed-form start is already within 0.01° of the solution.
+    /// The gradient test stops when the remaining Newton step, scaled, is below 1e-6·√cost, i.e.
+    /// below 1e-6·√N·σ_α (N pairs; 0.0003σ_α at 70k pairs): far below the noise, two iterations.
     LmOptions lm = default_lm_options();
 
     [[nodiscard]] static LmOptions default_lm_options() {
         LmOptions lm;
-        lm.gradient_tolerance = 1e-10;
+        lm.gradient_tolerance = 1e-6;
         lm.step_tolerance = 1e-10;
         lm.cost_tolerance = 1e-12;
         return lm;
