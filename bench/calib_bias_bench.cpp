@@ -1,7 +1,8 @@
 // The bias stage (find_bias_angle: Algorithm 1 with the ceiling-tilt fix) on one synthetic 360°
 // sweep of the calibration.md §3.1 room (720 scans × 1081 rays, σ 10 mm, α = 3.75°, ceiling tilted
 // 0.3°), timed on one thread. Prints the median and best wall time over the runs and the estimate.
-// Figures only, no pass/fail. Target (issue 4): < 50 ms per sweep.
+// Figures only, no pass/fail. Target (issue 4): < 50 ms per sweep. The thread CPU time is printed
+// beside the wall time: on a shared machine the wall clock also counts other processes.
 //
 //   calib_bias_bench [runs=20]
 #include "r2d/calib/bias.hpp"

@@ -38,7 +38,7 @@ struct BiasOptions {
     /// The test is therefore on the line error α_front adds over scan_followed's own best fit on
     /// the same pairs, √(E2² − E_own²) ≈ |Δα|·RMS(∂f/∂α) (noise-free to first order): it must not
     /// exceed epsilon_m, otherwise recompute with tighter gates (ceiling_gate_m and huber_m
-    /// halved) up to max_recomputes times, then fail. 5 mm is ≈ 0.08° of disagreement in the
+    /// halved) up to max_recomputes times, then fail. 5 mm is ≈ 0.1° of disagreement in the
     /// §3.1 room.
     double epsilon_m = 0.005;
     int max_recomputes = 3;
