@@ -9,3 +9,7 @@ if(TARGET r2dsim)
   target_compile_definitions(ptu_pan_model_bench PRIVATE R2DSIM_PATH="$<TARGET_FILE:r2dsim>")
   add_dependencies(ptu_pan_model_bench r2dsim)
 endif()
+
+# Runtime of the Alismail and joint calibration stages on one synthetic 360° sweep.
+add_executable(calib_stage_bench calib_stage_bench.cpp)
+target_link_libraries(calib_stage_bench PRIVATE r2d_calib r2d_sim_core)

@@ -23,6 +23,7 @@ struct Pair {
     Eigen::Index i2 = 0;
     Eigen::Vector3d normal = Eigen::Vector3d::UnitZ();
     double weight = 0.0;
+    Eigen::Vector3d offset = Eigen::Vector3d::Zero();  // plane point − x1, frozen
 };
 
 std::string check_params(const std::vector<Param>& params) {
@@ -36,7 +37,8 @@ std::string check_params(const std::vector<Param>& params) {
 /// Unique nearest-neighbour pairs: each point of cloud 2 proposes its nearest cloud-1 point;
 /// each cloud-1 point keeps only its closest proposer, within the distance gate.
 std::vector<Pair> associate(const Eigen::Matrix3Xd& x1, const Eigen::Matrix3Xd& x2, const detail::CloudIndex& index1,
-                            const std::vector<detail::NormalEstimate>& normals1, double max_dist_sq) {
+                            const std::vector<detail::NormalEstimate>& normals1, double max_dist_sq,
+                            bool at_centroid) {
     const Eigen::Index n1 = x1.cols();
     std::vector<Eigen::Index> best2(static_cast<std::size_t>(n1), -1);
     std::vector<double> best_d2(static_cast<std::size_t>(n1), std::numeric_limits<double>::infinity());
@@ -56,7 +58,8 @@ std::vector<Pair> associate(const Eigen::Matrix3Xd& x1, const Eigen::Matrix3Xd& 
         const Eigen::Index j = best2[static_cast<std::size_t>(i)];
         const detail::NormalEstimate& ne = normals1[static_cast<std::size_t>(i)];
         if (j < 0 || !(ne.planarity > 0.0)) continue;
-        pairs.push_back(Pair{i, j, ne.normal, ne.planarity});
+        pairs.push_back(Pair{i, j, ne.normal, ne.planarity,
+                             at_centroid ? Eigen::Vector3d(ne.centroid - x1.col(i)) : Eigen::Vector3d::Zero()});
     }
     return pairs;
 }
@@ -138,6 +141,7 @@ CalibrationResult alismail_calibrate(const Sweep& sweep, const RigInstallation& 
     std::size_t pair_count = 0;
     bool converged = false;
     int outer = 0;
+    double last_change_sigmas = 0.0;
     Eigen::VectorXd sensitivity = Eigen::VectorXd::Zero(static_cast<Eigen::Index>(options.params.size()));
 
     for (outer = 0; outer < std::max(1, options.max_outer_iterations); ++outer) {
@@ -145,7 +149,8 @@ CalibrationResult alismail_calibrate(const Sweep& sweep, const RigInstallation& 
         detail::project(r2, rig, x2);
         const detail::CloudIndex index1(x1);
         const std::vector<detail::NormalEstimate> normals1 = detail::adaptive_normals(x1, index1, options.normals_k);
-        const std::vector<Pair> pairs = associate(x1, x2, index1, normals1, options.max_neighbor_dist_sq_m2);
+        const std::vector<Pair> pairs = associate(x1, x2, index1, normals1, options.max_neighbor_dist_sq_m2,
+                                                  options.residual_at_centroid);
         pair_count = pairs.size();
         const std::size_t min_pairs = std::max<std::size_t>(200, 20 * options.params.size());
         if (pairs.size() < min_pairs)
@@ -193,7 +198,7 @@ CalibrationResult alismail_calibrate(const Sweep& sweep, const RigInstallation& 
                                                        r1.tilt_rad[pr.i1], r1.rate_rad_per_s[pr.i1], j1);
                 const Eigen::Vector3d p2 = chain.point(r2.range_m[pr.i2], r2.theta_rad[pr.i2], r2.pan_rad[pr.i2],
                                                        r2.tilt_rad[pr.i2], r2.rate_rad_per_s[pr.i2], j2);
-                const double e = pr.weight * pr.normal.dot(p1 - p2);
+                const double e = pr.weight * pr.normal.dot(p1 + pr.offset - p2);
                 cost += e * e;
                 if (with_jacobian) {
                     const Eigen::Matrix<double, 1, 6> full = pr.weight * pr.normal.transpose() * (j1 - j2);
@@ -210,21 +215,27 @@ CalibrationResult alismail_calibrate(const Sweep& sweep, const RigInstallation& 
         if (lm.stop == LmStop::invalid_start) return fail("the residuals cannot be evaluated at the start");
         const Eigen::VectorXd before = pack(rig, active);
         unpack(rig, active, lm.x);
-        // §5.6: stop when the rotation and the translation both change less than their tolerances.
-        double rotation_change_deg = 0.0, translation_change_m = 0.0, latency_change_s = 0.0;
+        // §5.6: stop when the rotation and the translation both change less than their
+        // tolerances — or every parameter less than sigma_tolerance·σ, where re-association
+        // only re-draws the noise (1e-4° is 0.02σ of γ in a 6 × 5 m room at σ 10 mm).
+        const Eigen::MatrixXd cov_now = lm.covariance();
+        bool settled = true, within_sigma = true;
+        last_change_sigmas = 0.0;
         for (Eigen::Index c = 0; c < p; ++c) {
             const double d = std::abs(lm.x[c] - before[c]);
+            const double sigma = std::sqrt(std::max(cov_now(c, c), 0.0));
+            double tolerance = options.translation_tolerance_m;
             switch (active[static_cast<std::size_t>(c)]) {
                 case Param::alpha:
-                case Param::gamma: rotation_change_deg = std::max(rotation_change_deg, d * kRadToDeg); break;
-                case Param::tx:
-                case Param::ty:
-                case Param::drho: translation_change_m = std::max(translation_change_m, d); break;
-                case Param::latency: latency_change_s = std::max(latency_change_s, d); break;
+                case Param::gamma: tolerance = options.rotation_tolerance_deg / kRadToDeg; break;
+                case Param::latency: tolerance = 1e-6; break;
+                default: break;
             }
+            if (d >= tolerance) settled = false;
+            if (!(d < options.sigma_tolerance * sigma)) within_sigma = false;
+            last_change_sigmas = std::max(last_change_sigmas, sigma > 0 ? d / sigma : 0.0);
         }
-        if (rotation_change_deg < options.rotation_tolerance_deg &&
-            translation_change_m < options.translation_tolerance_m && latency_change_s < 1e-6) {
+        if (settled || within_sigma) {
             converged = true;
             ++outer;
             break;
@@ -266,8 +277,8 @@ CalibrationResult alismail_calibrate(const Sweep& sweep, const RigInstallation& 
         }() + " unobservable)");
     }
     if (!converged)
-        return fail("no convergence in " + std::to_string(outer) + " outer iterations (last inner stop: " +
-                    std::string(to_string(lm.stop)) + ")");
+        return fail("no convergence in " + std::to_string(outer) + " outer iterations (last change " +
+                    std::to_string(last_change_sigmas) + " sigma; inner stop: " + std::string(to_string(lm.stop)) + ")");
     result.ok = true;
     result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     return result;

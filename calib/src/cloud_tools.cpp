@@ -13,25 +13,34 @@ std::vector<NormalEstimate> adaptive_normals(const Eigen::Matrix3Xd& points, con
     const Eigen::Index n = points.cols();
     std::vector<NormalEstimate> out(static_cast<std::size_t>(n));
     const std::size_t kk = static_cast<std::size_t>(std::max(k, 3));
-    std::vector<std::uint32_t> idx(kk);
-    std::vector<double> d2(kk);
+    std::vector<std::uint32_t> idx(kk + 1);
+    std::vector<double> d2(kk + 1);
     for (Eigen::Index i = 0; i < n; ++i) {
-        const std::size_t found = index.knn(points.col(i).data(), kk, idx.data(), d2.data());
-        if (found < 3) continue;
-        // 1/distance weights; the point itself (distance 0) gets the weight of a neighbour at
-        // radius/k so it does not dominate.
-        const double radius = std::sqrt(d2[found - 1]);
+        // The point's own neighbourhood without the point itself: its normal must not depend
+        // on its own noise, which the residual n·(x1 − x2) also carries.
+        const std::size_t found = index.knn(points.col(i).data(), kk + 1, idx.data(), d2.data());
+        std::size_t m = 0;
+        for (std::size_t j = 0; j < found; ++j)
+            if (idx[j] != static_cast<std::uint32_t>(i)) {
+                idx[m] = idx[j];
+                d2[m] = d2[j];
+                ++m;
+            }
+        if (m > kk) m = kk;
+        if (m < 3) continue;
+        // 1/distance weights (a coincident neighbour gets the weight of one at radius/k).
+        const double radius = std::sqrt(d2[m - 1]);
         const double floor_m = std::max(radius / static_cast<double>(kk), 1e-9);
         double wsum = 0.0;
         Eigen::Vector3d mean = Eigen::Vector3d::Zero();
-        for (std::size_t j = 0; j < found; ++j) {
+        for (std::size_t j = 0; j < m; ++j) {
             const double w = 1.0 / std::max(std::sqrt(d2[j]), floor_m);
             mean += w * points.col(idx[j]);
             wsum += w;
         }
         mean /= wsum;
         Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
-        for (std::size_t j = 0; j < found; ++j) {
+        for (std::size_t j = 0; j < m; ++j) {
             const double w = 1.0 / std::max(std::sqrt(d2[j]), floor_m);
             const Eigen::Vector3d d = points.col(idx[j]) - mean;
             cov.noalias() += w * d * d.transpose();
@@ -45,6 +54,7 @@ std::vector<NormalEstimate> adaptive_normals(const Eigen::Matrix3Xd& points, con
         NormalEstimate& e = out[static_cast<std::size_t>(i)];
         e.normal = eig.eigenvectors().col(0).normalized();
         e.planarity = 2.0 * (l[1] - l[0]) / total;
+        e.centroid = mean;
     }
     return out;
 }

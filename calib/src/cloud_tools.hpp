@@ -56,6 +56,7 @@ private:
 struct NormalEstimate {
     Eigen::Vector3d normal = Eigen::Vector3d::UnitZ();
     double planarity = 0.0;  ///< 0: no normal (too few neighbours)
+    Eigen::Vector3d centroid = Eigen::Vector3d::Zero();  ///< weighted mean of the neighbourhood
 };
 
 /// Adaptive normals (calidar's compute_adaptive_normals): the neighbourhood of each point is its

@@ -9,7 +9,6 @@
 #include <catch2/catch.hpp>
 
 #include <cmath>
-#include <cstdlib>
 #include <limits>
 
 using namespace r2d::calib;
@@ -165,20 +164,5 @@ TEST_CASE("Alismail fails with a reason on bad sweeps") {
         const CalibrationResult r = alismail_calibrate(room_sweep(), paper_start(), o);
         CHECK_FALSE(r.ok);
         CHECK_FALSE(r.failure.empty());
-    }
-}
-
-TEST_CASE("scratch", "[.scratch]") {
-    const double sigma = std::getenv("SIG") ? std::atof(std::getenv("SIG")) : 10.0;
-    const Sweep s = test::sweep_of(test::analysis_room(), realistic_installation(), sigma, 11);
-    AlismailOptions o;
-    if (std::getenv("NPTS")) o.max_points_per_half = std::atoi(std::getenv("NPTS"));
-    if (std::getenv("DIST")) o.max_neighbor_dist_sq_m2 = std::atof(std::getenv("DIST"));
-    if (std::getenv("K")) o.normals_k = std::atoi(std::getenv("K"));
-    const CalibrationResult r = alismail_calibrate(s, std::getenv("TRUTH") ? realistic_installation() : paper_start(), o);
-    for (Param p : {Param::gamma, Param::tx, Param::ty}) {
-        const ParamEstimate& e = r.estimate(p);
-        WARN(name(p) << ": err " << (e.value - get(realistic_installation(), p)) * display_scale(p) << " sigma "
-                     << e.sigma * display_scale(p) << " t " << r.seconds << " it " << r.iterations);
     }
 }

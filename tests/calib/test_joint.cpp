@@ -152,12 +152,3 @@ TEST_CASE("joint fails with a reason on bad sweeps") {
         CHECK(jr.result.failure.find("invalid sweep") != std::string::npos);
     }
 }
-
-TEST_CASE("scratch", "[.scratch]") {
-    const JointResult jr = joint_calibrate(room_sweep(), RigInstallation{});
-    for (auto& [k, v] : jr.result.diagnostics) WARN(k << " = " << v);
-    for (const ParamEstimate& e : jr.result.params)
-        WARN(name(e.param) << " err " << (e.value - get(realistic_installation(), e.param)) * display_scale(e.param)
-                           << " sigma " << e.sigma * display_scale(e.param) << " obs " << e.observable);
-    WARN(jr.result.failure << " " << jr.result.seconds);
-}
