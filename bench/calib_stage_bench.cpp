@@ -3,7 +3,7 @@
 // few runs, with the errors against the truth and the reported σ. Run it on an idle core
 // (taskset -c 0). Figures only, no pass/fail.
 //
-//   calib_stage_bench [runs=5] [sigma_mm=10] [seed=1] [consistency_seeds=0]
+//   calib_stage_bench [runs=5] [sigma_mm=10] [seed=1] [consistency_seeds=0] [joint_max_points=default]
 //
 // With consistency_seeds = N > 0 it also runs both stages on N more sweeps (seeds 100…) and
 // prints, per parameter, the mean and RMS of (estimate − truth)/σ: a consistent σ gives a mean
@@ -87,6 +87,8 @@ int main(int argc, char** argv) {
     // The joint stage from zero (α 3.75°, t 22 mm, δρ 15 mm of error).
     const RigInstallation zero{};
 
+    JointOptions joint_options;
+    if (argc > 5) joint_options.max_points = std::atoi(argv[5]);
     std::vector<double> t_alismail, t_joint;
     CalibrationResult last_alismail;
     JointResult last_joint;
@@ -94,7 +96,7 @@ int main(int argc, char** argv) {
         auto a0 = std::chrono::steady_clock::now();
         last_alismail = alismail_calibrate(sweep, paper_start);
         auto a1 = std::chrono::steady_clock::now();
-        last_joint = joint_calibrate(sweep, zero);
+        last_joint = joint_calibrate(sweep, zero, joint_options);
         auto a2 = std::chrono::steady_clock::now();
         t_alismail.push_back(std::chrono::duration<double>(a1 - a0).count());
         t_joint.push_back(std::chrono::duration<double>(a2 - a1).count());
@@ -116,7 +118,7 @@ int main(int argc, char** argv) {
         for (int s = 0; s < seeds; ++s) {
             const Sweep sw = room_sweep(sigma_mm, 100 + static_cast<std::uint64_t>(s));
             const CalibrationResult a = alismail_calibrate(sw, paper_start);
-            const JointResult j = joint_calibrate(sw, zero);
+            const JointResult j = joint_calibrate(sw, zero, joint_options);
             a_ok += a.ok ? 1 : 0;
             j_ok += j.result.ok ? 1 : 0;
             for (int k = 0; k < 3; ++k) {

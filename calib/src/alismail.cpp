@@ -194,13 +194,22 @@ CalibrationResult alismail_calibrate(const Sweep& sweep, const RigInstallation& 
             Eigen::VectorXd row(p);
             double cost = 0.0;
             for (const Pair& pr : pairs) {
+                if (!with_jacobian) {
+                    const Eigen::Vector3d p1 = chain.point(r1.range_m[pr.i1], r1.theta_rad[pr.i1], r1.pan_rad[pr.i1],
+                                                           r1.tilt_rad[pr.i1], r1.rate_rad_per_s[pr.i1]);
+                    const Eigen::Vector3d p2 = chain.point(r2.range_m[pr.i2], r2.theta_rad[pr.i2], r2.pan_rad[pr.i2],
+                                                           r2.tilt_rad[pr.i2], r2.rate_rad_per_s[pr.i2]);
+                    const double e = pr.weight * pr.normal.dot(p1 + pr.offset - p2);
+                    cost += e * e;
+                    continue;
+                }
                 const Eigen::Vector3d p1 = chain.point(r1.range_m[pr.i1], r1.theta_rad[pr.i1], r1.pan_rad[pr.i1],
                                                        r1.tilt_rad[pr.i1], r1.rate_rad_per_s[pr.i1], j1);
                 const Eigen::Vector3d p2 = chain.point(r2.range_m[pr.i2], r2.theta_rad[pr.i2], r2.pan_rad[pr.i2],
                                                        r2.tilt_rad[pr.i2], r2.rate_rad_per_s[pr.i2], j2);
                 const double e = pr.weight * pr.normal.dot(p1 + pr.offset - p2);
                 cost += e * e;
-                if (with_jacobian) {
+                {
                     const Eigen::Matrix<double, 1, 6> full = pr.weight * pr.normal.transpose() * (j1 - j2);
                     for (Eigen::Index c = 0; c < p; ++c) row[c] = full[cols[static_cast<std::size_t>(c)]];
                     out.jtj.noalias() += row * row.transpose();

@@ -221,9 +221,27 @@ JointResult joint_calibrate(const Sweep& sweep, const RigInstallation& initial, 
         SegmentOptions so;
         so.inlier_distance_m = outer == 0 ? 0.08 : std::max(3.0 * huber, 0.04);
         so.min_points = std::max(500, static_cast<int>(rays.size() / 400));
-        so.exclude_ambiguous = true;
         const std::vector<PlaneSegment> segs = segment_planes(points, so);
         if (segs.empty()) return fail("no planes found in the scene");
+        // Rays along the room's edges belong to two planes within the gate, and which one the
+        // noisy point lands nearer is decided by its own range noise: a selection that biases δρ
+        // (−0.2 mm at σ 10 mm, measured). Decide it from the ray instead: where the ray meets its
+        // own plane, noise-free, is that spot within the gate of another plane?
+        const double edge_gate = so.inlier_distance_m;
+        const detail::RayChain edge_chain(rig);
+        auto near_edge = [&](Eigen::Index r, const FittedPlane& own) {
+            const Eigen::Vector3d p0 = edge_chain.point(rays.range_m[r], rays.theta_rad[r], rays.pan_rad[r],
+                                                        rays.tilt_rad[r], rays.rate_rad_per_s[r]);
+            const Eigen::Vector3d p1 = edge_chain.point(rays.range_m[r] + 1.0, rays.theta_rad[r], rays.pan_rad[r],
+                                                        rays.tilt_rad[r], rays.rate_rad_per_s[r]);
+            const Eigen::Vector3d u = p1 - p0;  // unit beam direction (the chain is affine in range)
+            const double nu = own.normal.dot(u);
+            if (std::abs(nu) < 1e-6) return true;
+            const Eigen::Vector3d q = p0 + u * ((own.offset_m - own.normal.dot(p0)) / nu);
+            for (const PlaneSegment& other : segs)
+                if (&other.plane != &own && std::abs(other.plane.distance_m(q)) <= edge_gate) return true;
+            return false;
+        };
         planes.clear();
         for (const PlaneSegment& s : segs) {
             PlaneUnknown u;
@@ -231,7 +249,9 @@ JointResult joint_calibrate(const Sweep& sweep, const RigInstallation& initial, 
             u.e1 = u.n0.unitOrthogonal();
             u.e2 = u.n0.cross(u.e1);
             u.d0 = s.plane.offset_m;
-            u.members = s.members;
+            u.members.reserve(s.members.size());
+            for (Eigen::Index r : s.members)
+                if (!near_edge(r, s.plane)) u.members.push_back(r);
             u.kind = s.plane.kind;
             planes.push_back(std::move(u));
         }

@@ -37,7 +37,9 @@ struct AlismailOptions {
     /// fraction of the parameter's σ: the unique nearest-neighbour association then only
     /// re-draws the noise, and can cycle at ~0.2σ without ever meeting 1e-4° (measured).
     double sigma_tolerance = 0.25;
-    LmOptions lm;
+    /// Inner solve: calidar's 50 iterations; the pairs are re-drawn by the outer loop anyway, so
+    /// a relative cost decrease below 1e-10 ends it.
+    LmOptions lm{.max_iterations = 50, .cost_tolerance = 1e-10};
 };
 
 /// Runs the method from `initial`; the result's pipeline is "alismail". Fails with a reason on

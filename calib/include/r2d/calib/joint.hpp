@@ -35,7 +35,9 @@ struct JointOptions {
     int max_points = 200000;         ///< rays used after uniform subsampling
     /// A parameter whose weak-direction share exceeds this is unobservable.
     double unobservable_share = 0.5;
-    LmOptions lm;
+    /// The re-segmenting outer loop re-solves anyway: a relative cost decrease below 1e-10 ends
+    /// an LM run.
+    LmOptions lm{.max_iterations = 50, .cost_tolerance = 1e-10};
 };
 
 struct JointResult {
