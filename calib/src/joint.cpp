@@ -161,15 +161,20 @@ JointResult joint_calibrate(const Sweep& sweep, const RigInstallation& initial, 
             lower.push_back(get(rig, p) - bound);
             upper.push_back(get(rig, p) + bound);
         }
+        const SweepHalves halves = separate(sweep);
+        const detail::RaySet h1 = detail::select_rays(sweep, halves.front, options.min_range_m, options.max_range_m,
+                                                      options.global_points_per_half, rate);
+        const detail::RaySet h2 = detail::select_rays(sweep, halves.followed, options.min_range_m,
+                                                      options.max_range_m, options.global_points_per_half, rate);
         if (!vars.empty()) {
-            const SweepHalves halves = separate(sweep);
-            const detail::RaySet h1 = detail::select_rays(sweep, halves.front, options.min_range_m,
-                                                          options.max_range_m, options.global_points_per_half, rate);
-            const detail::RaySet h2 = detail::select_rays(sweep, halves.followed, options.min_range_m,
-                                                          options.max_range_m, options.global_points_per_half, rate);
-            if (h1.size() < 100 || h2.size() < 100)
-                return fail("the global start needs both half sweeps of a 360° pan (travel " +
-                            std::to_string(halves.travel_rad * kRadToDeg) + "°)");
+            // The consistency cost needs both halves of a 360° pan; without them the LM starts
+            // from `initial` (reported as global_start_skipped).
+            if (h1.size() < 100 || h2.size() < 100) {
+                vars.clear();
+                result.diagnostics.emplace_back("global_start_skipped", 1.0);
+            }
+        }
+        if (!vars.empty()) {
             HalfConsistency cost(h1, h2, rig, vars, 0.5);
             auto f = [](const std::vector<double>& v, std::vector<double>& /*grad*/, void* data) {
                 return (*static_cast<HalfConsistency*>(data))(v);

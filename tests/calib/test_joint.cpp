@@ -103,6 +103,26 @@ TEST_CASE("joint converges from 5 degrees and 50 mm of initial error") {
     check_recovered(jr, room_sweep());
 }
 
+TEST_CASE("joint on half a pan: no global start (it needs both halves), LM from a close start") {
+    static const Sweep half = test::sweep_of(test::analysis_room(), realistic_installation(), 10.0, 24, 1.0, 180.0);
+    RigInstallation start = realistic_installation();
+    start.alpha_rad += deg(0.2);
+    start.t_m += Eigen::Vector3d(0.005, -0.005, 0.0);
+    start.range_offset_m = 0.0;
+    const JointResult jr = joint_calibrate(half, start);
+    const CalibrationResult& r = jr.result;
+    INFO(r.failure);
+    REQUIRE(r.ok);
+    CHECK(r.diagnostic("global_start_skipped").value_or(0.0) == 1.0);
+    for (Param p : {Param::alpha, Param::gamma, Param::tx, Param::ty, Param::drho}) {
+        const ParamEstimate& e = r.estimate(p);
+        INFO(name(p) << ": error " << (e.value - get(realistic_installation(), p)) * display_scale(p) << " sigma "
+                     << e.sigma * display_scale(p));
+        CHECK(e.observable);
+        CHECK(std::abs(e.value - get(realistic_installation(), p)) < 5.0 * e.sigma);
+    }
+}
+
 TEST_CASE("joint reports gamma and t unobservable where the scene cannot determine them") {
     for (const Sweep* s : {&ceiling_only_sweep(), &ceiling_floor_sweep()}) {
         RigInstallation start;  // zero: the priors the result must keep
