@@ -6,6 +6,9 @@
 
 #include "r2d/calib/alismail.hpp"
 
+// The estimators' shared chain with its analytic Jacobian (internal to r2d_calib).
+#include "../../calib/src/cloud_tools.hpp"
+
 #include <catch2/catch.hpp>
 
 #include <cmath>
@@ -164,5 +167,35 @@ TEST_CASE("Alismail fails with a reason on bad sweeps") {
         const CalibrationResult r = alismail_calibrate(room_sweep(), paper_start(), o);
         CHECK_FALSE(r.ok);
         CHECK_FALSE(r.failure.empty());
+    }
+}
+
+TEST_CASE("the estimators' ray chain matches rig_model's point_in_pan and its Jacobian matches finite differences") {
+    RigInstallation rig;
+    rig.alpha_rad = deg(2.0);
+    rig.gamma_rad = deg(-0.7);
+    rig.psi_rad = deg(0.3);
+    rig.t_m = {0.03, -0.02, 0.01};
+    rig.range_offset_m = 0.012;
+    rig.latency_s = 0.004;
+    rig.tilt_lever_arm_m = {0.0, 0.01, 0.05};
+    rig.tilt_zero_error_rad = deg(0.4);
+    const double range = 3.2, theta = deg(37.0), pan = deg(123.0), tilt = deg(5.0), rate = deg(20.0);
+    const detail::RayChain chain(rig);
+    Eigen::Matrix<double, 3, 6> j;
+    const Eigen::Vector3d p = chain.point(range, theta, pan, tilt, rate, j);
+    const Eigen::Vector3d expected = point_in_pan(range, theta, pan - rig.latency_s * rate, tilt, rig);
+    CHECK((p - expected).norm() < 1e-12);
+    CHECK((chain.point(range, theta, pan, tilt, rate) - p).norm() < 1e-12);
+    for (Param q : kAllParams) {
+        const double h = q == Param::latency ? 1e-6 : 1e-7;
+        RigInstallation plus = rig, minus = rig;
+        set(plus, q, get(rig, q) + h);
+        set(minus, q, get(rig, q) - h);
+        const Eigen::Vector3d numeric = (detail::RayChain(plus).point(range, theta, pan, tilt, rate) -
+                                         detail::RayChain(minus).point(range, theta, pan, tilt, rate)) /
+                                        (2 * h);
+        INFO(name(q));
+        CHECK((j.col(static_cast<int>(q)) - numeric).norm() < 1e-6 * std::max(1.0, numeric.norm()));
     }
 }
