@@ -32,7 +32,9 @@ struct JointOptions {
     double min_range_m = 0.3;
     double max_range_m = 30.0;
     double huber_m = 0.03;           ///< robust loss scale on point-to-plane distances
-    int max_points = 200000;         ///< rays used after uniform subsampling
+    /// Rays used after uniform subsampling: half of a 360° sweep keeps σ within ~2× of the
+    /// full-sweep CRB (measured) at ~3 s on a loaded core.
+    int max_points = 400000;
     /// A parameter whose weak-direction share exceeds this is unobservable.
     double unobservable_share = 0.5;
     /// The re-segmenting outer loop re-solves anyway: a relative cost decrease below 1e-10 ends
