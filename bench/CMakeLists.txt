@@ -17,3 +17,7 @@ target_link_libraries(calib_correction_bench PRIVATE r2d_calib r2d_sim_core)
 # The bias stage (calib/bias.hpp) on one in-process 360° sweep: median ms per sweep.
 add_executable(calib_bias_bench calib_bias_bench.cpp)
 target_link_libraries(calib_bias_bench PRIVATE r2d_calib r2d_sim_core)
+
+# Runtime of the Alismail and joint calibration stages on one synthetic 360° sweep.
+add_executable(calib_stage_bench calib_stage_bench.cpp)
+target_link_libraries(calib_stage_bench PRIVATE r2d_calib r2d_sim_core)

@@ -161,15 +161,20 @@ JointResult joint_calibrate(const Sweep& sweep, const RigInstallation& initial, 
             lower.push_back(get(rig, p) - bound);
             upper.push_back(get(rig, p) + bound);
         }
+        const SweepHalves halves = separate(sweep);
+        const detail::RaySet h1 = detail::select_rays(sweep, halves.front, options.min_range_m, options.max_range_m,
+                                                      options.global_points_per_half, rate);
+        const detail::RaySet h2 = detail::select_rays(sweep, halves.followed, options.min_range_m,
+                                                      options.max_range_m, options.global_points_per_half, rate);
         if (!vars.empty()) {
-            const SweepHalves halves = separate(sweep);
-            const detail::RaySet h1 = detail::select_rays(sweep, halves.front, options.min_range_m,
-                                                          options.max_range_m, options.global_points_per_half, rate);
-            const detail::RaySet h2 = detail::select_rays(sweep, halves.followed, options.min_range_m,
-                                                          options.max_range_m, options.global_points_per_half, rate);
-            if (h1.size() < 100 || h2.size() < 100)
-                return fail("the global start needs both half sweeps of a 360° pan (travel " +
-                            std::to_string(halves.travel_rad * kRadToDeg) + "°)");
+            // The consistency cost needs both halves of a 360° pan; without them the LM starts
+            // from `initial` (reported as global_start_skipped).
+            if (h1.size() < 100 || h2.size() < 100) {
+                vars.clear();
+                result.diagnostics.emplace_back("global_start_skipped", 1.0);
+            }
+        }
+        if (!vars.empty()) {
             HalfConsistency cost(h1, h2, rig, vars, 0.5);
             auto f = [](const std::vector<double>& v, std::vector<double>& /*grad*/, void* data) {
                 return (*static_cast<HalfConsistency*>(data))(v);
@@ -221,9 +226,27 @@ JointResult joint_calibrate(const Sweep& sweep, const RigInstallation& initial, 
         SegmentOptions so;
         so.inlier_distance_m = outer == 0 ? 0.08 : std::max(3.0 * huber, 0.04);
         so.min_points = std::max(500, static_cast<int>(rays.size() / 400));
-        so.exclude_ambiguous = true;
         const std::vector<PlaneSegment> segs = segment_planes(points, so);
         if (segs.empty()) return fail("no planes found in the scene");
+        // Rays along the room's edges belong to two planes within the gate, and which one the
+        // noisy point lands nearer is decided by its own range noise: a selection that biases δρ
+        // (−0.2 mm at σ 10 mm, measured). Decide it from the ray instead: where the ray meets its
+        // own plane, noise-free, is that spot within the gate of another plane?
+        const double edge_gate = so.inlier_distance_m;
+        const detail::RayChain edge_chain(rig);
+        auto near_edge = [&](Eigen::Index r, const FittedPlane& own) {
+            const Eigen::Vector3d p0 = edge_chain.point(rays.range_m[r], rays.theta_rad[r], rays.pan_rad[r],
+                                                        rays.tilt_rad[r], rays.rate_rad_per_s[r]);
+            const Eigen::Vector3d p1 = edge_chain.point(rays.range_m[r] + 1.0, rays.theta_rad[r], rays.pan_rad[r],
+                                                        rays.tilt_rad[r], rays.rate_rad_per_s[r]);
+            const Eigen::Vector3d u = p1 - p0;  // unit beam direction (the chain is affine in range)
+            const double nu = own.normal.dot(u);
+            if (std::abs(nu) < 1e-6) return true;
+            const Eigen::Vector3d q = p0 + u * ((own.offset_m - own.normal.dot(p0)) / nu);
+            for (const PlaneSegment& other : segs)
+                if (&other.plane != &own && std::abs(other.plane.distance_m(q)) <= edge_gate) return true;
+            return false;
+        };
         planes.clear();
         for (const PlaneSegment& s : segs) {
             PlaneUnknown u;
@@ -231,7 +254,9 @@ JointResult joint_calibrate(const Sweep& sweep, const RigInstallation& initial, 
             u.e1 = u.n0.unitOrthogonal();
             u.e2 = u.n0.cross(u.e1);
             u.d0 = s.plane.offset_m;
-            u.members = s.members;
+            u.members.reserve(s.members.size());
+            for (Eigen::Index r : s.members)
+                if (!near_edge(r, s.plane)) u.members.push_back(r);
             u.kind = s.plane.kind;
             planes.push_back(std::move(u));
         }
