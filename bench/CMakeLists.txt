@@ -9,3 +9,10 @@ if(TARGET r2dsim)
   target_compile_definitions(ptu_pan_model_bench PRIVATE R2DSIM_PATH="$<TARGET_FILE:r2dsim>")
   add_dependencies(ptu_pan_model_bench r2dsim)
 endif()
+
+# The calibration pipelines against the truth over random installations (issue 4 item 8), and the
+# speed of the stages on one sweep (item 9). One core, figures only.
+add_executable(calib_montecarlo calib_montecarlo.cpp)
+target_link_libraries(calib_montecarlo PRIVATE r2d_calib r2d_sim_core CLI11::CLI11 nlohmann_json::nlohmann_json)
+add_executable(calib_speed_bench calib_speed_bench.cpp)
+target_link_libraries(calib_speed_bench PRIVATE r2d_calib r2d_sim_core CLI11::CLI11)
