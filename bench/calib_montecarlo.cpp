@@ -606,12 +606,14 @@ int main(int argc, char** argv) {
         for (const std::string& p : pipelines) summary[key][p] = summarise(records[key][p], draw_records[key]);
     }
 
+    std::string sigma_list;
+    for (const double sigma : sigmas) sigma_list += (sigma_list.empty() ? "" : ", ") + sigma_key(sigma);
     std::printf("\ncalib_montecarlo: %d runs, seed %llu, σ %s mm, %d clutter boxes; rooms 4–8 × 3–6 m, ceiling "
                 "1.5–2.5 m above the LIDAR, tilt β ≤ 0.5°; α ~ U(±5°), γ ~ U(±1°), t ~ U(±30 mm), δρ ~ U(±20 mm);\n"
                 "720 scans at 20°/s, per-ray timing, pan quantised to 23.142857″; every pipeline from the zero "
                 "installation. Error statistics over converged runs; CRB of each run's own scene (all planes free, "
                 "box rays left out), RMS over runs.\n",
-                runs, static_cast<unsigned long long>(seed), pipelines_text.c_str(), boxes);
+                runs, static_cast<unsigned long long>(seed), sigma_list.c_str(), boxes);
     for (const double sigma : sigmas) {
         const std::string key = sigma_key(sigma);
         std::printf("\n=== σ = %s mm ===\n", key.c_str());
