@@ -349,12 +349,12 @@ struct DrawRecord {
     double predicted_diff_rad = kNaN;          ///< −(4/π)·β·sin φ₀ (calibration.md §4.4)
 };
 
-/// −(4/π)·β·sin φ₀ with φ₀ the azimuth in the pan frame toward which the ceiling rises.
+/// −(4/π)·β·sin φ₀ (calibration.md §4.4, for a sweep starting at pan 0) with the convention of
+/// bias.hpp: the ceiling's upward normal leans by β toward azimuth φ₀ of the pan frame.
 double predicted_front_minus_followed(const calib::FittedPlane& ceiling_pan) {
     const Eigen::Vector3d up = -ceiling_pan.normal;  // the normal points down to the rig
     const double beta = std::acos(std::clamp(up.z(), -1.0, 1.0));
-    // z = (c − n_x x − n_y y)/n_z on the plane n·p = c with n = up: it rises toward −(n_x, n_y).
-    const double phi0 = std::atan2(-up.y(), -up.x());
+    const double phi0 = std::atan2(up.y(), up.x());
     return -(4.0 / kPi) * beta * std::sin(phi0);
 }
 
