@@ -11,7 +11,6 @@ add_library(r2d_calib
   src/metrics.cpp
   src/cloud_tools.cpp
   src/planes.cpp
-
   src/bias.cpp)
 target_include_directories(r2d_calib PUBLIC include)
 target_link_libraries(r2d_calib PUBLIC Eigen3::Eigen PRIVATE NLopt::nlopt nanoflann::nanoflann)
