@@ -346,6 +346,9 @@ struct DrawRecord {
     std::array<double, 5> crb_sigma_si{kNaN, kNaN, kNaN, kNaN, kNaN};
     // The bias stage as published (no ceiling-tilt fit), for the front/followed diagnostic.
     std::optional<double> published_front_err_rad, published_diff_rad;
+    // The bias stage with the ceiling-tilt fit and the true δρ given (what is left without δρ's
+    // −2·δρ·sin θ·sin α in the pair residual).
+    std::optional<double> known_drho_front_err_rad;
     double predicted_diff_rad = kNaN;          ///< −(4/π)·β·sin φ₀ (calibration.md §4.4)
 };
 
@@ -583,6 +586,10 @@ int main(int argc, char** argv) {
             if (pub.front.ok) dr.published_front_err_rad = pub.front.alpha_rad - d.truth.installation.alpha_rad;
             if (pub.front.ok && pub.followed.ok) dr.published_diff_rad = pub.alpha_front_minus_followed_rad;
             dr.predicted_diff_rad = predicted_front_minus_followed(ceiling);
+            calib::BiasOptions known_drho;
+            known_drho.range_offset_m = d.truth.installation.range_offset_m;
+            const calib::BiasResult kd = calib::find_bias_angle(sweep, known_drho);
+            if (kd.front.ok) dr.known_drho_front_err_rad = kd.front.alpha_rad - d.truth.installation.alpha_rad;
             draw_records[key].push_back(dr);
 
             for (const std::string& p : pipelines) {
@@ -664,21 +671,25 @@ int main(int argc, char** argv) {
 
         if (summary[key].count("paper")) {
             const Summary& s = summary[key]["paper"];
-            std::vector<double> pub_front, pub_diff, pub_resid;
+            std::vector<double> pub_front, pub_diff, pub_resid, kd_front;
             for (const DrawRecord& dr : draw_records[key]) {
+                if (dr.known_drho_front_err_rad) kd_front.push_back(*dr.known_drho_front_err_rad / kDeg);
                 if (dr.published_front_err_rad) pub_front.push_back(*dr.published_front_err_rad / kDeg);
                 if (dr.published_diff_rad) {
                     pub_diff.push_back(*dr.published_diff_rad / kDeg);
                     pub_resid.push_back((*dr.published_diff_rad - dr.predicted_diff_rad) / kDeg);
                 }
             }
-            const ErrorStats pf = error_stats(pub_front), pd = error_stats(pub_diff), pr = error_stats(pub_resid);
+            const ErrorStats pf = error_stats(pub_front), pd = error_stats(pub_diff), pr = error_stats(pub_resid),
+                             kd = error_stats(kd_front);
             std::printf("\nbias stage (paper pipeline), α error in deg:\n");
             std::printf("  with the ceiling-tilt fit: α_front RMS %s max %s (n=%d); α_followed RMS %s max %s; "
                         "α_front−α_followed bias %s RMS %s\n",
                         fmt(s.front.rms).c_str(), fmt(s.front.max).c_str(), s.front.n, fmt(s.followed.rms).c_str(),
                         fmt(s.followed.max).c_str(), fmt(s.front_minus_followed.bias).c_str(),
                         fmt(s.front_minus_followed.rms).c_str());
+            std::printf("  with the tilt fit and the true δρ given: α_front RMS %s max %s (n=%d)\n", fmt(kd.rms).c_str(),
+                        fmt(kd.max).c_str(), kd.n);
             std::printf("  as published (no tilt fit):  α_front RMS %s max %s (n=%d); α_front−α_followed RMS %s, "
                         "its difference from −(4/π)·β·sin φ₀: RMS %s\n",
                         fmt(pf.rms).c_str(), fmt(pf.max).c_str(), pf.n, fmt(pd.rms).c_str(), fmt(pr.rms).c_str());
