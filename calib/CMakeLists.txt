@@ -9,8 +9,9 @@ add_library(r2d_calib
   src/params.cpp
   src/correction.cpp
   src/metrics.cpp
+  src/sweep_file.cpp
+  src/bias.cpp
   src/cloud_tools.cpp
-  src/planes.cpp
-  src/bias.cpp)
+  src/planes.cpp)
 target_include_directories(r2d_calib PUBLIC include)
 target_link_libraries(r2d_calib PUBLIC Eigen3::Eigen PRIVATE NLopt::nlopt nanoflann::nanoflann)
