@@ -101,18 +101,32 @@ int main(int argc, char** argv) {
     const double correct_s = time_median_s(reps, [&] { corrector.correct_sweep(sweep, points); });
     const double mpoints = static_cast<double>(sweep.ray_count()) / correct_s / 1e6;
 
-    const auto mark = [](bool pass) { return pass ? "PASS" : "MISS"; };
-    std::printf("\n%-44s %-14s %-10s %s\n", "stage", "median", "target", "");
-    std::printf("%-44s %-14s %-10s %s%s\n", "bias stage (find_bias_angle)", (std::to_string(bias_s * 1e3) + " ms").c_str(),
-                "< 50 ms", mark(bias_s < 0.050), bias_ok ? "" : "  (result not ok)");
-    std::printf("%-44s %-14s %-10s %s%s\n", "paper pipeline (bias + Alismail)",
-                (std::to_string(paper_s) + " s").c_str(), "< 3 s", mark(paper_s < 3.0), paper_ok ? "" : "  (result not ok)");
-    std::printf("%-44s %-14s %-10s %s%s\n", "joint pipeline", (std::to_string(joint_s) + " s").c_str(), "< 5 s",
-                mark(joint_s < 5.0), joint_ok ? "" : "  (result not ok)");
-    std::printf("%-44s %-14s %-10s %s\n", "joint pipeline + quality metrics (1 run)",
-                (std::to_string(joint_metrics_s) + " s").c_str(), "—", "");
-    std::printf("%-44s %-14s %-10s %s\n", "correction (Corrector::correct_sweep)",
-                (std::to_string(mpoints) + " M/s").c_str(), ">= 20 M/s", mark(mpoints >= 20.0));
+    // No verdict on the time of a stage whose result is not ok: a failure can be fast.
+    const auto mark = [](bool pass, bool ok = true) { return !ok ? "no verdict (result not ok)" : pass ? "PASS" : "MISS"; };
+    const auto ms = [](double s) {
+        char b[32];
+        std::snprintf(b, sizeof b, "%.1f ms", s * 1e3);
+        return std::string(b);
+    };
+    std::printf("\n%-44s %-12s %-11s %s\n", "stage", "median", "target", "");
+    std::printf("%-44s %-12s %-11s %s\n", "bias stage (find_bias_angle)", ms(bias_s).c_str(), "< 50 ms",
+                mark(bias_s < 0.050, bias_ok));
+    std::printf("%-44s %-12s %-11s %s\n", "paper pipeline (bias + Alismail)", ms(paper_s).c_str(), "< 3000 ms",
+                mark(paper_s < 3.0, paper_ok));
+    std::printf("%-44s %-12s %-11s %s\n", "joint pipeline", ms(joint_s).c_str(), "< 5000 ms",
+                mark(joint_s < 5.0, joint_ok));
+    std::printf("%-44s %-12s %-11s %s\n", "joint pipeline + quality metrics (1 run)", ms(joint_metrics_s).c_str(), "—",
+                "");
+    char rate[32];
+    std::snprintf(rate, sizeof rate, "%.1f M/s", mpoints);
+    std::printf("%-44s %-12s %-11s %s\n", "correction (Corrector::correct_sweep)", rate, ">= 20 M/s",
+                mark(mpoints >= 20.0));
+    // The machine is shared: the load says how much the medians are inflated.
+    if (std::FILE* f = std::fopen("/proc/loadavg", "r")) {
+        double load1 = 0;
+        if (std::fscanf(f, "%lf", &load1) == 1) std::printf("load average (1 min) at the end: %.2f\n", load1);
+        std::fclose(f);
+    }
     std::printf("(medians of %d / %d timed repetitions after one warm-up; load on the machine inflates them)\n", reps,
                 pipeline_reps);
     return 0;
