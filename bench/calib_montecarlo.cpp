@@ -431,6 +431,7 @@ struct Summary {
     int runs = 0, converged = 0, nees_runs = 0;
     double nees_mean = kNaN, nees_dof_mean = kNaN;
     double runtime_median_s = kNaN;
+    double iterations_median = kNaN;
     double ceil_mean_abs_mm = kNaN, ceil_rms_mm = kNaN, ceil_within_pct = kNaN, ceil_syst_mm = kNaN;
     double ceil_ratio_mean = kNaN, ceil_ratio_max = kNaN;  ///< mean |dev| / the run's floor
     ErrorStats front, followed, front_minus_followed;     ///< deg
@@ -443,15 +444,20 @@ Summary summarise(const std::vector<RunRecord>& runs, const std::vector<DrawReco
     std::array<std::vector<double>, 5> errs;
     std::array<double, 5> crb_var_sum{};
     std::array<std::vector<double>, 5> zs;
-    std::vector<double> nees, dof, secs, c_abs, c_rms, c_within, c_syst, ratio, front, followed, diff;
+    std::vector<double> nees, dof, secs, iters, c_abs, c_rms, c_within, c_syst, ratio, front, followed, diff;
     for (std::size_t r = 0; r < runs.size(); ++r) {
         const RunRecord& rec = runs[r];
         secs.push_back(rec.seconds);
+        // The bias stage's halves count whenever they produced an estimate (the later stage may fail).
+        if (rec.alpha_front_err_rad) front.push_back(*rec.alpha_front_err_rad / kDeg);
+        if (rec.alpha_followed_err_rad) followed.push_back(*rec.alpha_followed_err_rad / kDeg);
+        if (rec.front_minus_followed_rad) diff.push_back(*rec.front_minus_followed_rad / kDeg);
         if (!rec.ok) {
             s.failures.push_back("run " + std::to_string(r) + ": " + rec.failure);
             continue;
         }
         ++s.converged;
+        iters.push_back(rec.iterations);
         for (std::size_t i = 0; i < 5; ++i) {
             errs[i].push_back(rec.error_si[i] * calib::display_scale(kReported[i]));
             const double c = draws[r].crb_sigma_si[i] * calib::display_scale(kReported[i]);
@@ -468,9 +474,6 @@ Summary summarise(const std::vector<RunRecord>& runs, const std::vector<DrawReco
         c_within.push_back(rec.ceiling.within_pct);
         c_syst.push_back(rec.ceiling.systematic_mm);
         ratio.push_back(rec.ceiling.mean_abs_mm / draws[r].floor.mean_abs_mm);
-        if (rec.alpha_front_err_rad) front.push_back(*rec.alpha_front_err_rad / kDeg);
-        if (rec.alpha_followed_err_rad) followed.push_back(*rec.alpha_followed_err_rad / kDeg);
-        if (rec.front_minus_followed_rad) diff.push_back(*rec.front_minus_followed_rad / kDeg);
     }
     for (std::size_t i = 0; i < 5; ++i) {
         s.err[i] = error_stats(errs[i]);
@@ -481,6 +484,7 @@ Summary summarise(const std::vector<RunRecord>& runs, const std::vector<DrawReco
     s.nees_mean = mean_of(nees);
     s.nees_dof_mean = mean_of(dof);
     s.runtime_median_s = secs.empty() ? kNaN : median_of(secs);
+    s.iterations_median = iters.empty() ? kNaN : median_of(iters);
     s.ceil_mean_abs_mm = mean_of(c_abs);
     s.ceil_rms_mm = mean_of(c_rms);
     s.ceil_within_pct = mean_of(c_within);
@@ -631,7 +635,7 @@ int main(int argc, char** argv) {
             const Summary& s = summary[key][p];
             for (std::size_t i = 0; i < 5; ++i) {
                 const ErrorStats& e = s.err[i];
-                const bool held = s.estimated_runs[i] == 0;
+                const bool held = s.converged > 0 && s.estimated_runs[i] == 0;
                 std::printf("%s%s%s%s%s%s%s%s%s%s%s\n", pad(i == 0 ? p : "", 15).c_str(),
                             pad(param_key(kReported[i]), 11).c_str(), pad(fmt(e.bias), 11).c_str(),
                             pad(fmt(e.rms), 11).c_str(), pad(fmt(e.median), 11).c_str(), pad(fmt(e.p95), 11).c_str(),
@@ -640,8 +644,8 @@ int main(int argc, char** argv) {
                             held ? "  (not estimated)" : "");
             }
         }
-        std::printf("\n%s%s%s%s%s%s%s%s%s\n", pad("pipeline", 15).c_str(), pad("converged", 11).c_str(),
-                    pad("runtime s", 11).c_str(), pad("NEES/dof", 15).c_str(), pad("ceil |dev|", 12).c_str(),
+        std::printf("\n%s%s%s%s%s%s%s%s%s%s\n", pad("pipeline", 15).c_str(), pad("converged", 11).c_str(),
+                    pad("runtime s", 11).c_str(), pad("iter", 6).c_str(), pad("NEES/dof", 15).c_str(), pad("ceil |dev|", 12).c_str(),
                     pad("ceil RMS", 10).c_str(), pad("±15 mm %", 10).c_str(), pad("syst RMS", 10).c_str(),
                     "|dev|/floor mean, max");
         std::vector<double> f_abs, f_rms, f_within, f_syst;
@@ -651,7 +655,7 @@ int main(int argc, char** argv) {
             f_within.push_back(dr.floor.within_pct);
             f_syst.push_back(dr.floor.systematic_mm);
         }
-        std::printf("%s%s%s%s%s%s%s%s\n", pad("truth (floor)", 15).c_str(), pad("", 11).c_str(), pad("", 11).c_str(),
+        std::printf("%s%s%s%s%s%s%s%s\n", pad("truth (floor)", 15).c_str(), pad("", 11).c_str(), pad("", 17).c_str(),
                     pad("", 15).c_str(), pad(fmt(mean_of(f_abs), 2), 12).c_str(), pad(fmt(mean_of(f_rms), 2), 10).c_str(),
                     pad(fmt(mean_of(f_within), 1), 10).c_str(), fmt(mean_of(f_syst), 2).c_str());
         for (const std::string& p : pipelines) {
@@ -659,9 +663,10 @@ int main(int argc, char** argv) {
             const std::string nees = s.nees_runs ? fmt(s.nees_mean, 2) + "/" + fmt(s.nees_dof_mean, 0) + " (" +
                                                        std::to_string(s.nees_runs) + ")"
                                                  : "—";
-            std::printf("%s%s%s%s%s%s%s%s%s\n", pad(p, 15).c_str(),
+            std::printf("%s%s%s%s%s%s%s%s%s%s\n", pad(p, 15).c_str(),
                         pad(std::to_string(s.converged) + "/" + std::to_string(s.runs), 11).c_str(),
-                        pad(fmt(s.runtime_median_s, 2), 11).c_str(), pad(nees, 15).c_str(),
+                        pad(fmt(s.runtime_median_s, 2), 11).c_str(), pad(fmt(s.iterations_median, 0), 6).c_str(),
+                        pad(nees, 15).c_str(),
                         pad(fmt(s.ceil_mean_abs_mm, 2), 12).c_str(), pad(fmt(s.ceil_rms_mm, 2), 10).c_str(),
                         pad(fmt(s.ceil_within_pct, 1), 10).c_str(), pad(fmt(s.ceil_syst_mm, 2), 10).c_str(),
                         (fmt(s.ceil_ratio_mean, 3) + ", " + fmt(s.ceil_ratio_max, 3)).c_str());
@@ -794,6 +799,7 @@ int main(int argc, char** argv) {
                 j["ceiling_mean_abs_dev_mm"] = num_json(s.ceil_mean_abs_mm);
                 j["ceiling_within_15mm_pct"] = num_json(s.ceil_within_pct);
                 j["runtime_s_median"] = num_json(s.runtime_median_s);
+                j["iterations_median"] = num_json(s.iterations_median);
                 j["ceiling_rms_dev_mm"] = num_json(s.ceil_rms_mm);
                 j["ceiling_systematic_rms_mm"] = num_json(s.ceil_syst_mm);
                 j["ceiling_mean_abs_dev_over_floor_mean"] = num_json(s.ceil_ratio_mean);
