@@ -392,17 +392,29 @@ RunRecord run_one(const std::string& pipeline_name, const calib::Sweep& sweep, c
                 if (rec.estimated[i] && e.sigma > 0) rec.z[i] = rec.error_si[i] / e.sigma;
             }
     }
+    // NEES over the covariance's parameters that the result claims (estimated and observable):
+    // a parameter reported unobservable has no meaningful row.
     const auto m = static_cast<Eigen::Index>(result.covariance_params.size());
     if (rec.ok && m > 0 && result.covariance.rows() == m && result.covariance.cols() == m) {
-        Eigen::VectorXd e(m);
+        std::vector<Eigen::Index> claimed;
         for (Eigen::Index i = 0; i < m; ++i) {
             const Param p = result.covariance_params[static_cast<std::size_t>(i)];
-            e[i] = calib::get(result.installation, p) - calib::get(truth, p);
+            for (const calib::ParamEstimate& e : result.params)
+                if (e.param == p && e.estimated && e.observable) claimed.push_back(i);
         }
-        const Eigen::LDLT<Eigen::MatrixXd> ldlt(result.covariance);
-        if (ldlt.info() == Eigen::Success && ldlt.isPositive() && (ldlt.vectorD().array() > 0).all()) {
+        const auto n = static_cast<Eigen::Index>(claimed.size());
+        Eigen::VectorXd e(n);
+        Eigen::MatrixXd c(n, n);
+        for (Eigen::Index a = 0; a < n; ++a) {
+            const Param p = result.covariance_params[static_cast<std::size_t>(claimed[static_cast<std::size_t>(a)])];
+            e[a] = calib::get(result.installation, p) - calib::get(truth, p);
+            for (Eigen::Index b = 0; b < n; ++b)
+                c(a, b) = result.covariance(claimed[static_cast<std::size_t>(a)], claimed[static_cast<std::size_t>(b)]);
+        }
+        const Eigen::LDLT<Eigen::MatrixXd> ldlt(c);
+        if (n > 0 && ldlt.info() == Eigen::Success && ldlt.isPositive() && (ldlt.vectorD().array() > 0).all()) {
             rec.nees = e.dot(ldlt.solve(e));
-            rec.nees_dof = static_cast<int>(m);
+            rec.nees_dof = static_cast<int>(n);
         }
     }
     if (bias) {
