@@ -16,6 +16,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <ctime>
 #include <cstdio>
 #include <functional>
 #include <numbers>
@@ -33,16 +34,30 @@ double median_of(std::vector<double> v) {
     return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
 }
 
-/// Median wall time of `reps` calls, seconds (one untimed warm-up call first).
-double time_median_s(int reps, const std::function<void()>& f) {
+double process_cpu_s() {
+    timespec ts{};
+    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+    return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
+}
+
+/// Median wall time and median CPU time of this (single-threaded) process over `reps` calls,
+/// seconds (one untimed warm-up call first). On a shared machine the wall time includes waiting
+/// for a core; the CPU time is the one core's work.
+struct Timing {
+    double wall_s = 0.0;
+    double cpu_s = 0.0;
+};
+Timing time_median(int reps, const std::function<void()>& f) {
     f();
-    std::vector<double> t;
+    std::vector<double> wall, cpu;
     for (int i = 0; i < reps; ++i) {
         const auto t0 = std::chrono::steady_clock::now();
+        const double c0 = process_cpu_s();
         f();
-        t.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+        cpu.push_back(process_cpu_s() - c0);
+        wall.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
     }
-    return median_of(t);
+    return {median_of(wall), median_of(cpu)};
 }
 
 }  // namespace
@@ -83,44 +98,45 @@ int main(int argc, char** argv) {
 
     const calib::RigInstallation zero{};
     bool bias_ok = false, paper_ok = false, joint_ok = false;
-    const double bias_s = time_median_s(reps, [&] { bias_ok = calib::find_bias_angle(sweep).ok; });
+    const Timing bias = time_median(reps, [&] { bias_ok = calib::find_bias_angle(sweep).ok; });
     calib::PipelineOptions options;
     options.compute_metrics = false;
-    const double paper_s = time_median_s(pipeline_reps, [&] {
+    const Timing paper = time_median(pipeline_reps, [&] {
         paper_ok = calib::run_pipeline(calib::Pipeline::paper, sweep, zero, options).result.ok;
     });
-    const double joint_s = time_median_s(pipeline_reps, [&] {
+    const Timing joint = time_median(pipeline_reps, [&] {
         joint_ok = calib::run_pipeline(calib::Pipeline::joint, sweep, zero, options).result.ok;
     });
     options.compute_metrics = true;
-    const double joint_metrics_s = time_median_s(1, [&] {
-        (void)calib::run_pipeline(calib::Pipeline::joint, sweep, zero, options);
-    });
+    const Timing joint_metrics =
+        time_median(1, [&] { (void)calib::run_pipeline(calib::Pipeline::joint, sweep, zero, options); });
     const calib::Corrector corrector(sweep.geometry, truth);
     Eigen::Matrix3Xd points(3, sweep.ray_count());
-    const double correct_s = time_median_s(reps, [&] { corrector.correct_sweep(sweep, points); });
-    const double mpoints = static_cast<double>(sweep.ray_count()) / correct_s / 1e6;
+    const Timing correct = time_median(reps, [&] { corrector.correct_sweep(sweep, points); });
+    const double rays = static_cast<double>(sweep.ray_count());
 
     // No verdict on the time of a stage whose result is not ok: a failure can be fast.
-    const auto mark = [](bool pass, bool ok = true) { return !ok ? "no verdict (result not ok)" : pass ? "PASS" : "MISS"; };
+    const auto mark = [](bool pass, bool ok = true) { return !ok ? "no verdict (not ok)" : pass ? "PASS" : "MISS"; };
     const auto ms = [](double s) {
         char b[32];
         std::snprintf(b, sizeof b, "%.1f ms", s * 1e3);
         return std::string(b);
     };
-    std::printf("\n%-44s %-12s %-11s %s\n", "stage", "median", "target", "");
-    std::printf("%-44s %-12s %-11s %s\n", "bias stage (find_bias_angle)", ms(bias_s).c_str(), "< 50 ms",
-                mark(bias_s < 0.050, bias_ok));
-    std::printf("%-44s %-12s %-11s %s\n", "paper pipeline (bias + Alismail)", ms(paper_s).c_str(), "< 3000 ms",
-                mark(paper_s < 3.0, paper_ok));
-    std::printf("%-44s %-12s %-11s %s\n", "joint pipeline", ms(joint_s).c_str(), "< 5000 ms",
-                mark(joint_s < 5.0, joint_ok));
-    std::printf("%-44s %-12s %-11s %s\n", "joint pipeline + quality metrics (1 run)", ms(joint_metrics_s).c_str(), "—",
-                "");
-    char rate[32];
-    std::snprintf(rate, sizeof rate, "%.1f M/s", mpoints);
-    std::printf("%-44s %-12s %-11s %s\n", "correction (Corrector::correct_sweep)", rate, ">= 20 M/s",
-                mark(mpoints >= 20.0));
+    std::printf("\n%-42s %-11s %-11s %-11s %-20s %s\n", "stage", "wall", "CPU", "target", "wall", "CPU");
+    const auto row = [&](const char* stage, const Timing& t, double target_s, const char* target, bool ok) {
+        std::printf("%-42s %-11s %-11s %-11s %-20s %s\n", stage, ms(t.wall_s).c_str(), ms(t.cpu_s).c_str(), target,
+                    mark(t.wall_s < target_s, ok), mark(t.cpu_s < target_s, ok));
+    };
+    row("bias stage (find_bias_angle)", bias, 0.050, "< 50 ms", bias_ok);
+    row("paper pipeline (bias + Alismail)", paper, 3.0, "< 3000 ms", paper_ok);
+    row("joint pipeline", joint, 5.0, "< 5000 ms", joint_ok);
+    std::printf("%-42s %-11s %-11s %s\n", "joint pipeline + quality metrics (1 run)", ms(joint_metrics.wall_s).c_str(),
+                ms(joint_metrics.cpu_s).c_str(), "—");
+    char wall_rate[32], cpu_rate[32];
+    std::snprintf(wall_rate, sizeof wall_rate, "%.1f M/s", rays / correct.wall_s / 1e6);
+    std::snprintf(cpu_rate, sizeof cpu_rate, "%.1f M/s", rays / correct.cpu_s / 1e6);
+    std::printf("%-42s %-11s %-11s %-11s %-20s %s\n", "correction (Corrector::correct_sweep)", wall_rate, cpu_rate,
+                ">= 20 M/s", mark(rays / correct.wall_s / 1e6 >= 20.0), mark(rays / correct.cpu_s / 1e6 >= 20.0));
     // The machine is shared: the load says how much the medians are inflated.
     if (std::FILE* f = std::fopen("/proc/loadavg", "r")) {
         double load1 = 0;
