@@ -31,6 +31,7 @@
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
+#include <ctime>
 #include <fstream>
 #include <iostream>
 #include <limits>
@@ -52,6 +53,14 @@ constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
 /// The parameters drawn and reported (latency is not drawn: δt = 0, constant pan speed).
 constexpr std::array<Param, 5> kReported{Param::alpha, Param::gamma, Param::tx, Param::ty, Param::drho};
+
+/// CPU time of this (single-threaded) process: on a shared machine the wall time also counts
+/// the wait for a core.
+double process_cpu_s() {
+    timespec ts{};
+    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+    return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
+}
 
 std::string param_key(Param p) {
     return std::string(calib::name(p)) + "_" + std::string(calib::display_unit(p));
@@ -334,6 +343,7 @@ struct RunRecord {
     int nees_dof = 0;
     std::array<double, 5> z{kNaN, kNaN, kNaN, kNaN, kNaN};  ///< error / reported σ
     double seconds = 0.0;
+    double cpu_seconds = 0.0;
     int iterations = 0;
     CeilingRecord ceiling;
     // The paper pipeline's bias stage.
@@ -370,6 +380,7 @@ RunRecord run_one(const std::string& pipeline_name, const calib::Sweep& sweep, c
     calib::CalibrationResult result;
     std::optional<calib::BiasResult> bias;
     const auto t0 = std::chrono::steady_clock::now();
+    const double c0 = process_cpu_s();
     if (pipeline_name == "alismail_only") {
         // The paper's "Alismail only" row: γ, t_x, t_y from the zero installation, α left at 0.
         result = calib::alismail_calibrate(sweep, zero, options.alismail);
@@ -380,6 +391,7 @@ RunRecord run_one(const std::string& pipeline_name, const calib::Sweep& sweep, c
         bias = std::move(out.bias);
     }
     rec.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    rec.cpu_seconds = process_cpu_s() - c0;
     rec.ok = result.ok;
     rec.failure = result.failure;
     rec.iterations = result.iterations;
@@ -443,6 +455,7 @@ struct Summary {
     int runs = 0, converged = 0, nees_runs = 0;
     double nees_mean = kNaN, nees_dof_mean = kNaN;
     double runtime_median_s = kNaN;
+    double cpu_median_s = kNaN;
     double iterations_median = kNaN;
     double ceil_mean_abs_mm = kNaN, ceil_rms_mm = kNaN, ceil_within_pct = kNaN, ceil_syst_mm = kNaN;
     double ceil_ratio_mean = kNaN, ceil_ratio_max = kNaN;  ///< mean |dev| / the run's floor
@@ -456,10 +469,11 @@ Summary summarise(const std::vector<RunRecord>& runs, const std::vector<DrawReco
     std::array<std::vector<double>, 5> errs;
     std::array<double, 5> crb_var_sum{};
     std::array<std::vector<double>, 5> zs;
-    std::vector<double> nees, dof, secs, iters, c_abs, c_rms, c_within, c_syst, ratio, front, followed, diff;
+    std::vector<double> nees, dof, secs, cpu_secs, iters, c_abs, c_rms, c_within, c_syst, ratio, front, followed, diff;
     for (std::size_t r = 0; r < runs.size(); ++r) {
         const RunRecord& rec = runs[r];
         secs.push_back(rec.seconds);
+        cpu_secs.push_back(rec.cpu_seconds);
         // The bias stage's halves count whenever they produced an estimate (the later stage may fail).
         if (rec.alpha_front_err_rad) front.push_back(*rec.alpha_front_err_rad / kDeg);
         if (rec.alpha_followed_err_rad) followed.push_back(*rec.alpha_followed_err_rad / kDeg);
@@ -496,6 +510,7 @@ Summary summarise(const std::vector<RunRecord>& runs, const std::vector<DrawReco
     s.nees_mean = mean_of(nees);
     s.nees_dof_mean = mean_of(dof);
     s.runtime_median_s = secs.empty() ? kNaN : median_of(secs);
+    s.cpu_median_s = cpu_secs.empty() ? kNaN : median_of(cpu_secs);
     s.iterations_median = iters.empty() ? kNaN : median_of(iters);
     s.ceil_mean_abs_mm = mean_of(c_abs);
     s.ceil_rms_mm = mean_of(c_rms);
@@ -657,7 +672,7 @@ int main(int argc, char** argv) {
             }
         }
         std::printf("\n%s%s%s%s%s%s%s%s%s%s\n", pad("pipeline", 15).c_str(), pad("converged", 11).c_str(),
-                    pad("runtime s", 11).c_str(), pad("iter", 6).c_str(), pad("NEES/dof", 15).c_str(), pad("ceil |dev|", 12).c_str(),
+                    pad("wall/CPU s", 12).c_str(), pad("iter", 6).c_str(), pad("NEES/dof", 15).c_str(), pad("ceil |dev|", 12).c_str(),
                     pad("ceil RMS", 10).c_str(), pad("±15 mm %", 10).c_str(), pad("syst RMS", 10).c_str(),
                     "|dev|/floor mean, max");
         std::vector<double> f_abs, f_rms, f_within, f_syst;
@@ -667,7 +682,7 @@ int main(int argc, char** argv) {
             f_within.push_back(dr.floor.within_pct);
             f_syst.push_back(dr.floor.systematic_mm);
         }
-        std::printf("%s%s%s%s%s%s%s%s\n", pad("truth (floor)", 15).c_str(), pad("", 11).c_str(), pad("", 17).c_str(),
+        std::printf("%s%s%s%s%s%s%s%s\n", pad("truth (floor)", 15).c_str(), pad("", 11).c_str(), pad("", 18).c_str(),
                     pad("", 15).c_str(), pad(fmt(mean_of(f_abs), 2), 12).c_str(), pad(fmt(mean_of(f_rms), 2), 10).c_str(),
                     pad(fmt(mean_of(f_within), 1), 10).c_str(), fmt(mean_of(f_syst), 2).c_str());
         for (const std::string& p : pipelines) {
@@ -677,7 +692,8 @@ int main(int argc, char** argv) {
                                                  : "—";
             std::printf("%s%s%s%s%s%s%s%s%s%s\n", pad(p, 15).c_str(),
                         pad(std::to_string(s.converged) + "/" + std::to_string(s.runs), 11).c_str(),
-                        pad(fmt(s.runtime_median_s, 2), 11).c_str(), pad(fmt(s.iterations_median, 0), 6).c_str(),
+                        pad(fmt(s.runtime_median_s, 2) + "/" + fmt(s.cpu_median_s, 2), 12).c_str(),
+                        pad(fmt(s.iterations_median, 0), 6).c_str(),
                         pad(nees, 15).c_str(),
                         pad(fmt(s.ceil_mean_abs_mm, 2), 12).c_str(), pad(fmt(s.ceil_rms_mm, 2), 10).c_str(),
                         pad(fmt(s.ceil_within_pct, 1), 10).c_str(), pad(fmt(s.ceil_syst_mm, 2), 10).c_str(),
@@ -811,6 +827,7 @@ int main(int argc, char** argv) {
                 j["ceiling_mean_abs_dev_mm"] = num_json(s.ceil_mean_abs_mm);
                 j["ceiling_within_15mm_pct"] = num_json(s.ceil_within_pct);
                 j["runtime_s_median"] = num_json(s.runtime_median_s);
+                j["cpu_s_median"] = num_json(s.cpu_median_s);
                 j["iterations_median"] = num_json(s.iterations_median);
                 j["ceiling_rms_dev_mm"] = num_json(s.ceil_rms_mm);
                 j["ceiling_systematic_rms_mm"] = num_json(s.ceil_syst_mm);
