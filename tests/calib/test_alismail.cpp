@@ -6,10 +6,12 @@
 
 #include "r2d/calib/alismail.hpp"
 
+// The estimators' shared chain with its analytic Jacobian (internal to r2d_calib).
+#include "../../calib/src/cloud_tools.hpp"
+
 #include <catch2/catch.hpp>
 
 #include <cmath>
-#include <cstdlib>
 #include <limits>
 
 using namespace r2d::calib;
@@ -168,17 +170,32 @@ TEST_CASE("Alismail fails with a reason on bad sweeps") {
     }
 }
 
-TEST_CASE("scratch", "[.scratch]") {
-    const double sigma = std::getenv("SIG") ? std::atof(std::getenv("SIG")) : 10.0;
-    const Sweep s = test::sweep_of(test::analysis_room(), realistic_installation(), sigma, 11);
-    AlismailOptions o;
-    if (std::getenv("NPTS")) o.max_points_per_half = std::atoi(std::getenv("NPTS"));
-    if (std::getenv("DIST")) o.max_neighbor_dist_sq_m2 = std::atof(std::getenv("DIST"));
-    if (std::getenv("K")) o.normals_k = std::atoi(std::getenv("K"));
-    const CalibrationResult r = alismail_calibrate(s, std::getenv("TRUTH") ? realistic_installation() : paper_start(), o);
-    for (Param p : {Param::gamma, Param::tx, Param::ty}) {
-        const ParamEstimate& e = r.estimate(p);
-        WARN(name(p) << ": err " << (e.value - get(realistic_installation(), p)) * display_scale(p) << " sigma "
-                     << e.sigma * display_scale(p) << " t " << r.seconds << " it " << r.iterations);
+TEST_CASE("the estimators' ray chain matches rig_model's point_in_pan and its Jacobian matches finite differences") {
+    RigInstallation rig;
+    rig.alpha_rad = deg(2.0);
+    rig.gamma_rad = deg(-0.7);
+    rig.psi_rad = deg(0.3);
+    rig.t_m = {0.03, -0.02, 0.01};
+    rig.range_offset_m = 0.012;
+    rig.latency_s = 0.004;
+    rig.tilt_lever_arm_m = {0.0, 0.01, 0.05};
+    rig.tilt_zero_error_rad = deg(0.4);
+    const double range = 3.2, theta = deg(37.0), pan = deg(123.0), tilt = deg(5.0), rate = deg(20.0);
+    const detail::RayChain chain(rig);
+    Eigen::Matrix<double, 3, 6> j;
+    const Eigen::Vector3d p = chain.point(range, theta, pan, tilt, rate, j);
+    const Eigen::Vector3d expected = point_in_pan(range, theta, pan - rig.latency_s * rate, tilt, rig);
+    CHECK((p - expected).norm() < 1e-12);
+    CHECK((chain.point(range, theta, pan, tilt, rate) - p).norm() < 1e-12);
+    for (Param q : kAllParams) {
+        const double h = q == Param::latency ? 1e-6 : 1e-7;
+        RigInstallation plus = rig, minus = rig;
+        set(plus, q, get(rig, q) + h);
+        set(minus, q, get(rig, q) - h);
+        const Eigen::Vector3d numeric = (detail::RayChain(plus).point(range, theta, pan, tilt, rate) -
+                                         detail::RayChain(minus).point(range, theta, pan, tilt, rate)) /
+                                        (2 * h);
+        INFO(name(q));
+        CHECK((j.col(static_cast<int>(q)) - numeric).norm() < 1e-6 * std::max(1.0, numeric.norm()));
     }
 }
