@@ -12,6 +12,8 @@ project(r2dlidar VERSION 0.1.0 LANGUAGES CXX)
 #   r2d_config     TOML reading with file:line:column errors (toml++)
 #   r2d_sim_core   scene, device and rig simulators (no I/O)
 #   r2d_sim        r2dsim's servers: pty, TCP, control socket (Asio, toml++)
+#   r2d_calib_json the installation's JSON schema (nlohmann), shared by r2dcalib and the daemon
+#   r2d_daemon     r2dlidard's systemd side, atomic files, persisted calibration state (libsystemd)
 
 set(CMAKE_CXX_STANDARD 20)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -45,6 +47,9 @@ find_package(nlohmann_json 3.11 REQUIRED)
 find_package(CLI11 2 REQUIRED)
 find_package(NLopt 2.7 REQUIRED)
 find_package(nanoflann 1.4 REQUIRED)
+# libsystemd ships no CMake package: sd_notify, sd_watchdog_enabled, sd_listen_fds_with_names.
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
 
 # Asio as used everywhere in the project: header-only Boost.Asio, no deprecated names.
 add_library(r2d_asio INTERFACE)

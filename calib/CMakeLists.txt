@@ -18,3 +18,9 @@ add_library(r2d_calib
   src/pipeline.cpp)
 target_include_directories(r2d_calib PUBLIC include)
 target_link_libraries(r2d_calib PUBLIC Eigen3::Eigen PRIVATE NLopt::nlopt nanoflann::nanoflann)
+
+# The installation's JSON schema (r2dcalib's results, r2dlidard's state file): apart from
+# r2d_calib so that the estimators do not depend on nlohmann.
+add_library(r2d_calib_json src/json.cpp)
+target_include_directories(r2d_calib_json PUBLIC include)
+target_link_libraries(r2d_calib_json PUBLIC r2d_calib nlohmann_json::nlohmann_json)

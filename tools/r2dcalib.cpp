@@ -6,6 +6,7 @@
 // Exit codes: 0 calibrated, 1 the calibration failed (the JSON still says why), 2 usage,
 // 3 the sweep file cannot be opened, 4 it is not a valid sweep file, 5 --initial is unusable,
 // 6 the JSON cannot be written.
+#include "r2d/calib/json.hpp"
 #include "r2d/calib/params.hpp"
 #include "r2d/calib/pipeline.hpp"
 #include "r2d/calib/sweep_file.hpp"
@@ -38,56 +39,6 @@ enum Exit : int {
 
 constexpr int kResultVersion = 1;
 
-json vec_json(const Eigen::Vector3d& v) { return json::array({v.x(), v.y(), v.z()}); }
-
-json installation_json(const RigInstallation& r) {
-    return {{"alpha_rad", r.alpha_rad},
-            {"gamma_rad", r.gamma_rad},
-            {"psi_rad", r.psi_rad},
-            {"t_m", vec_json(r.t_m)},
-            {"range_offset_m", r.range_offset_m},
-            {"latency_s", r.latency_s},
-            {"tilt_lever_arm_m", vec_json(r.tilt_lever_arm_m)},
-            {"tilt_zero_error_rad", r.tilt_zero_error_rad},
-            {"tilt_axis", vec_json(r.tilt_axis)}};
-}
-
-// The "installation" object of a result (or of a hand-written file) back into a RigInstallation;
-// absent keys keep their defaults, unknown keys and wrong types are errors.
-std::optional<std::string> installation_from_json(const json& j, RigInstallation& r) {
-    if (!j.is_object()) return "\"installation\" is not an object";
-    for (const auto& [key, value] : j.items()) {
-        const auto number = [&](double& out) -> std::optional<std::string> {
-            if (!value.is_number() || !std::isfinite(value.get<double>())) return key + " is not a finite number";
-            out = value.get<double>();
-            return std::nullopt;
-        };
-        const auto vector = [&](Eigen::Vector3d& out) -> std::optional<std::string> {
-            if (!value.is_array() || value.size() != 3) return key + " is not an array of 3 numbers";
-            for (int i = 0; i < 3; ++i) {
-                const json& x = value[static_cast<std::size_t>(i)];
-                if (!x.is_number() || !std::isfinite(x.get<double>())) return key + " is not an array of 3 finite numbers";
-                out[i] = x.get<double>();
-            }
-            return std::nullopt;
-        };
-        std::optional<std::string> e;
-        if (key == "alpha_rad") e = number(r.alpha_rad);
-        else if (key == "gamma_rad") e = number(r.gamma_rad);
-        else if (key == "psi_rad") e = number(r.psi_rad);
-        else if (key == "t_m") e = vector(r.t_m);
-        else if (key == "range_offset_m") e = number(r.range_offset_m);
-        else if (key == "latency_s") e = number(r.latency_s);
-        else if (key == "tilt_lever_arm_m") e = vector(r.tilt_lever_arm_m);
-        else if (key == "tilt_zero_error_rad") e = number(r.tilt_zero_error_rad);
-        else if (key == "tilt_axis") e = vector(r.tilt_axis);
-        else e = "unknown key \"" + key + "\"";
-        if (e) return e;
-    }
-    if (r.tilt_axis.norm() == 0.0) return std::string("tilt_axis is zero");
-    return std::nullopt;
-}
-
 json stats_json(const DeviationStats& s) {
     return {{"points", s.points},
             {"mean_mm", s.mean_m * 1e3},
@@ -101,7 +52,7 @@ json stats_json(const DeviationStats& s) {
 
 json plane_json(const PlaneMetrics& p) {
     return {{"kind", std::string(to_string(p.plane.kind))},
-            {"normal", vec_json(p.plane.normal)},
+            {"normal", vec3_json(p.plane.normal)},
             {"offset_m", p.plane.offset_m},
             {"stats", stats_json(p.stats)}};
 }

@@ -1,0 +1,32 @@
+// The one JSON schema of a RigInstallation, shared by r2dcalib's result and --initial files and
+// r2dlidard's state file. SI units, named as in RigInstallation:
+//   {"alpha_rad": …, "gamma_rad": …, "psi_rad": …, "t_m": [x, y, z], "range_offset_m": …,
+//    "latency_s": …, "tilt_lever_arm_m": [x, y, z], "tilt_zero_error_rad": …, "tilt_axis": [x, y, z]}
+// A separate target (r2d_calib_json) so that r2d_calib itself does not depend on nlohmann.
+#pragma once
+
+#include "r2d/calib/rig_model.hpp"
+
+#include <nlohmann/json.hpp>
+
+#include <optional>
+#include <string>
+
+namespace r2d::calib {
+
+/// [x, y, z].
+[[nodiscard]] nlohmann::json vec3_json(const Eigen::Vector3d& v);
+
+/// Every field of `rig`. Non-finite values come out as JSON null (nlohmann's rendering of NaN),
+/// which installation_from_json rejects: check with is_finite(rig) before persisting.
+[[nodiscard]] nlohmann::json installation_json(const RigInstallation& rig);
+
+/// Reads an "installation" object into `rig`. Absent keys keep the values `rig` already has;
+/// unknown keys, wrong types, non-finite numbers and a zero tilt axis are errors. Returns the
+/// error (naming the key) and leaves `rig` unchanged on failure; std::nullopt on success.
+[[nodiscard]] std::optional<std::string> installation_from_json(const nlohmann::json& j, RigInstallation& rig);
+
+/// True when every number of `rig` is finite.
+[[nodiscard]] bool is_finite(const RigInstallation& rig) noexcept;
+
+}  // namespace r2d::calib
