@@ -195,7 +195,9 @@ TEST_CASE("StateStore: the alpha history keeps the newest N entries", "[state]")
         CHECK(j["alpha_history"][0]["unix_ns"] == 17);
     }
     SECTION("the default limit is 1000") {
-        CHECK(StateStore(StateStore::Options{dir.path()}).alpha_history_limit() == 1000);
+        StateStore::Options defaults;
+        defaults.directory = dir.path();
+        CHECK(StateStore(defaults).alpha_history_limit() == 1000);
         CalibrationState many;
         for (int i = 0; i < 1005; ++i) r2d::daemon::append_alpha(many, AlphaRecord{i, 0.0, 0.0, false, ""}, 1000);
         CHECK(many.alpha_history.size() == 1000);
@@ -252,14 +254,14 @@ TEST_CASE("StateStore: every kind of corrupt file gives the defaults, a warning 
          spoiled([](json& j) { j["calibration"]["pipeline"] = 3; }), "calibration.pipeline is not a string"},
         {"an array of the wrong length",
          spoiled([](json& j) { j["calibration"]["installation"]["t_m"] = json::array({1.0, 2.0}); }), "t_m is not an array of 3"},
-        {"a huge number (overflows to infinity)",
+        {"a number beyond double's range",
          [] {
              std::string s = sample_json().dump();
              const std::string key = "\"latency_s\":";
              const auto at = s.find(key);
              const auto end = s.find_first_of(",}", at);
              return s.substr(0, at + key.size()) + "1e999" + s.substr(end);
-         }, "latency_s is not a finite number"},
+         }, "number overflow"},
         {"a zero tilt axis",
          spoiled([](json& j) { j["calibration"]["installation"]["tilt_axis"] = json::array({0, 0, 0}); }), "tilt_axis is zero"},
         {"a missing installation key",
