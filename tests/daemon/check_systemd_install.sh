@@ -1,0 +1,123 @@
+#!/bin/bash
+# Checks what `cmake --install` puts in place for systemd (ctest runs it):
+#   check_systemd_install.sh install <build dir> <work dir> <configured bindir>
+#     installs the "systemd" component under a temporary prefix and checks that the units, the
+#     sysusers.d file and the udev rules land where systemd, systemd-sysusers and udev look,
+#     with the settings the daemon relies on, and that the udev rules are well formed.
+#   check_systemd_install.sh verify <build dir> <work dir> <configured bindir>
+#     `systemd-analyze verify` on the installed units (any message is a failure: verify exits 0
+#     on unknown keys and unparsable values), and `systemd-sysusers --dry-run` on the sysusers
+#     file. Exits 77 (ctest: skipped) when systemd-analyze is not installed.
+set -u
+mode=$1 build=$2 work=$3 bindir=$4
+
+failures=0
+fail() { echo "FAIL: $*"; failures=$((failures + 1)); }
+
+rm -rf "$work"
+mkdir -p "$work"
+prefix="$work/prefix"
+if ! "${CMAKE:-cmake}" --install "$build" --prefix "$prefix" --component systemd >"$work/install.log" 2>&1; then
+    cat "$work/install.log"
+    echo "FAIL: cmake --install"
+    exit 1
+fi
+service="$prefix/lib/systemd/system/r2dlidard.service"
+socket="$prefix/lib/systemd/system/r2dlidard.socket"
+sysusers="$prefix/lib/sysusers.d/r2dlidard.conf"
+rules="$prefix/lib/udev/rules.d/60-r2dlidard.rules"
+
+# has FILE LINE: the exact line (a setting) is in the file.
+has() { grep -qxF -- "$2" "$1" || fail "$(basename "$1") lacks the line: $2"; }
+lacks() { ! grep -qE -- "$2" "$1" || fail "$(basename "$1") must not match: $2"; }
+
+if [ "$mode" = install ]; then
+    for f in "$service" "$socket" "$sysusers" "$rules"; do
+        [ -f "$f" ] || fail "not installed: ${f#"$prefix"/}"
+    done
+    [ $failures -eq 0 ] || exit 1
+    [ ! -e "$prefix/lib/udev/rules.d/99-r2dlidar.rules" ] || fail "the old 99-r2dlidar.rules is still installed"
+
+    has "$service" "Type=notify"
+    has "$service" "ExecStart=$bindir/r2dlidard --config %E/r2dlidard/r2dlidard.toml"
+    has "$service" 'ExecReload=/bin/kill -HUP $MAINPID'
+    has "$service" "WatchdogSec=10s"
+    has "$service" "Restart=on-failure"
+    has "$service" "User=r2dlidard"
+    has "$service" "Group=r2dlidard"
+    has "$service" "SupplementaryGroups=dialout"
+    has "$service" "RuntimeDirectory=r2dlidard"
+    has "$service" "StateDirectory=r2dlidard"
+    has "$service" "ConfigurationDirectory=r2dlidard"
+    has "$service" "DevicePolicy=closed"
+    has "$service" "DeviceAllow=char-ttyACM rw"
+    has "$service" "DeviceAllow=char-ttyUSB rw"
+    lacks "$service" "^PrivateDevices="
+    for s in ProtectSystem=strict ProtectHome=yes PrivateTmp=yes NoNewPrivileges=yes ProtectKernelTunables=yes \
+             ProtectKernelModules=yes ProtectKernelLogs=yes ProtectControlGroups=yes RestrictNamespaces=yes \
+             LockPersonality=yes MemoryDenyWriteExecute=yes RestrictRealtime=yes SystemCallArchitectures=native \
+             CapabilityBoundingSet=; do
+        has "$service" "$s"
+    done
+    grep -qE '^RestrictAddressFamilies=.*AF_UNIX.*AF_INET.*AF_INET6' "$service" || fail "RestrictAddressFamilies"
+    has "$service" "WantedBy=multi-user.target"
+    lacks "$service" "@[A-Z_]+@"  # configure_file substituted everything
+
+    has "$socket" "ListenStream=/run/r2dlidard.sock"
+    has "$socket" "FileDescriptorName=control"
+    has "$socket" "SocketMode=0660"
+    has "$socket" "SocketGroup=r2dlidard"
+    has "$socket" "WantedBy=sockets.target"
+
+    grep -qE '^u[[:space:]]+r2dlidard[[:space:]]' "$sysusers" || fail "sysusers: no 'u r2dlidard' line"
+
+    # udev: join continuation lines, then every rule must be KEY[{attr}] OP "value" pairs.
+    joined=$(sed -e ':a' -e '/\\$/N; s/\\\n//; ta' "$rules" | grep -vE '^[[:space:]]*(#|$)')
+    pair='[A-Z_]+(\{[^}]+\})?(==|!=|=|\+=|-=|:=)"[^"]*"'
+    while IFS= read -r line; do
+        echo "$line" | grep -qE "^[[:space:]]*$pair([[:space:]]*,[[:space:]]*$pair)*[[:space:]]*\$" ||
+            fail "udev rule not well formed: $line"
+    done <<<"$joined"
+    for link in r2dlidard/lidar r2dlidard/ptu; do
+        rule=$(echo "$joined" | grep -F "SYMLINK+=\"$link\"") || { fail "no rule makes /dev/$link"; continue; }
+        for want in 'SUBSYSTEM=="tty"' 'TAG+="systemd"' 'ENV{ID_MM_DEVICE_IGNORE}="1"' 'GROUP="dialout"' 'MODE="0660"'; do
+            echo "$rule" | grep -qF "$want" || fail "the /dev/$link rule lacks $want"
+        done
+    done
+    echo "$joined" | grep -F 'SYMLINK+="r2dlidard/lidar"' | grep -qF 'ATTRS{idVendor}=="15d1"' ||
+        fail "the lidar rule does not match the Hokuyo's vendor id 15d1"
+    lacks "$rules" 'MODE="0666"'
+elif [ "$mode" = verify ]; then
+    if ! command -v systemd-analyze >/dev/null 2>&1; then
+        echo "systemd-analyze not installed: skipping the unit verification"
+        exit 77
+    fi
+    # verify insists that ExecStart= exists; the daemon is not installed by this component, so
+    # a copy of the service points at a stub in its place. Everything else is verified as is.
+    v="$work/verify"
+    mkdir -p "$v"
+    printf '#!/bin/sh\nexit 0\n' >"$v/r2dlidard"
+    chmod +x "$v/r2dlidard"
+    sed "s|^ExecStart=$bindir/r2dlidard |ExecStart=$v/r2dlidard |" "$service" >"$v/r2dlidard.service"
+    grep -q "^ExecStart=$v/r2dlidard " "$v/r2dlidard.service" || fail "could not point ExecStart= at the stub"
+    cp "$socket" "$v/r2dlidard.socket"
+    out=$(cd "$v" && systemd-analyze verify --man=no --generators=no ./r2dlidard.service ./r2dlidard.socket 2>&1)
+    rc=$?
+    if [ $rc -ne 0 ] || [ -n "$out" ]; then
+        echo "$out"
+        fail "systemd-analyze verify (exit $rc)"
+    fi
+    if command -v systemd-sysusers >/dev/null 2>&1; then
+        mkdir -p "$work/root/etc"
+        out=$(systemd-sysusers --dry-run --root="$work/root" "$sysusers" 2>&1)
+        rc=$?
+        echo "$out"
+        [ $rc -eq 0 ] || fail "systemd-sysusers --dry-run (exit $rc)"
+        echo "$out" | grep -q "r2dlidard" || fail "systemd-sysusers would not create r2dlidard"
+    fi
+else
+    echo "usage: $0 install|verify <build dir> <work dir> <bindir>"
+    exit 2
+fi
+
+[ $failures -eq 0 ] && echo "ok: $mode" || exit 1
