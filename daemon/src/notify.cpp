@@ -9,6 +9,7 @@
 #include <unistd.h>
 
 #include <cerrno>
+#include <cstddef>
 #include <cstdlib>
 #include <cstring>
 #include <ctime>
@@ -111,7 +112,7 @@ UnixListener& UnixListener::operator=(UnixListener&& o) noexcept {
 UnixListener::~UnixListener() { reset(); }
 
 int UnixListener::release() noexcept {
-    inherited_ = true;  // whoever holds the fd now owns the node's lifetime as well
+    // With fd_ at -1 the destructor neither closes nor unlinks: the new owner decides both.
     return std::exchange(fd_, -1);
 }
 

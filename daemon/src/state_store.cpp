@@ -199,6 +199,23 @@ ReadOutcome read_state_file(const std::filesystem::path& path) {
     return {ReadOutcome::ok, std::move(text)};
 }
 
+/// Renames a state file we cannot use to `<path>.<why>-<unix s>[-n]`: kept for a post-mortem,
+/// out of the way of the next save. Returns the phrase for the log message.
+std::string move_aside(const std::filesystem::path& path, std::string_view why, std::int64_t now_unix_ns,
+                       std::optional<std::filesystem::path>& moved_to) {
+    const std::string base = path.string() + "." + std::string(why) + "-" + std::to_string(now_unix_ns / 1'000'000'000);
+    std::string aside = base;
+    for (int i = 1; i < 1000; ++i) {
+        struct stat st {};
+        if (::lstat(aside.c_str(), &st) != 0 && errno == ENOENT) break;
+        aside = base + "-" + std::to_string(i);
+    }
+    if (::rename(path.c_str(), aside.c_str()) != 0)
+        return "could not move it aside to " + aside + " (" + std::strerror(errno) + "), so the next save replaces it";
+    moved_to = aside;
+    return "kept as " + aside;
+}
+
 }  // namespace
 
 // ---- state ---------------------------------------------------------------------------------
@@ -370,12 +387,14 @@ StateStore::Loaded StateStore::load(std::int64_t now_unix_ns) const {
             out.message = "no state file at " + path_.string() + ": starting from the default calibration";
             logger().info(out.message);
             return out;
-        case ReadOutcome::unreadable:
+        case ReadOutcome::unreadable: {
             out.source = Source::unreadable;
+            const std::string kept = move_aside(path_, "unreadable", now_unix_ns, out.moved_aside);
             out.message = "cannot read the state file " + path_.string() + " (" + read.text +
-                          "): starting from the default calibration";
+                          "): starting from the default calibration; " + kept;
             logger().warn(out.message);
             return out;
+        }
         case ReadOutcome::corrupt:
             problem = read.text;
             break;
@@ -399,22 +418,8 @@ StateStore::Loaded StateStore::load(std::int64_t now_unix_ns) const {
             break;
     }
 
-    // Corrupt: keep it for a post-mortem, out of the way of the next save.
     out.source = Source::corrupt;
-    const std::string base = path_.string() + ".corrupt-" + std::to_string(now_unix_ns / 1'000'000'000);
-    std::string aside = base;
-    for (int i = 1; i < 1000; ++i) {
-        struct stat st {};
-        if (::lstat(aside.c_str(), &st) != 0 && errno == ENOENT) break;
-        aside = base + "-" + std::to_string(i);
-    }
-    std::string kept;
-    if (::rename(path_.c_str(), aside.c_str()) == 0) {
-        out.moved_aside = aside;
-        kept = "kept as " + aside;
-    } else {
-        kept = "could not move it aside to " + aside + " (" + std::strerror(errno) + "), so the next save replaces it";
-    }
+    const std::string kept = move_aside(path_, "corrupt", now_unix_ns, out.moved_aside);
     out.message = "the state file " + path_.string() + " is unusable (" + problem +
                   "): starting from the default calibration; " + kept;
     logger().warn(out.message);

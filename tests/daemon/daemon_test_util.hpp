@@ -95,7 +95,8 @@ inline std::set<std::string> list_dir(const std::filesystem::path& dir) {
 
 /// Runs `body` in a child process as user "nobody" when this process is root (otherwise in a
 /// child as the same user) and returns what it wrote to its string, or std::nullopt when the
-/// child could not drop privileges. The directories the child must traverse need mode 0755
+/// child could not drop privileges (a container without CAP_SETUID: the caller skips with a
+/// warning); a child that crashes returns a text saying so, which fails the caller's checks. The directories the child must traverse need mode 0755
 /// (mkdtemp creates 0700).
 inline std::optional<std::string> run_unprivileged(const std::function<std::string()>& body) {
     int fds[2];
@@ -135,7 +136,8 @@ inline std::optional<std::string> run_unprivileged(const std::function<std::stri
     ::close(fds[0]);
     int status = 0;
     ::waitpid(pid, &status, 0);
-    if (!WIFEXITED(status) || WEXITSTATUS(status) != 0) return std::nullopt;
+    if (WIFEXITED(status) && WEXITSTATUS(status) == 3) return std::nullopt;
+    if (!WIFEXITED(status) || WEXITSTATUS(status) != 0) return "the child process failed (status " + std::to_string(status) + ")";
     return out;
 }
 

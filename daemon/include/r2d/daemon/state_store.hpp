@@ -2,7 +2,7 @@
 // ($STATE_DIRECTORY, /var/lib/r2dlidard) holding the current installation with its covariance,
 // when and by which pipeline it was established, the quality metrics, and the bounded history of
 // the online α estimates. Written atomically; a missing, unreadable or corrupt file never stops
-// the daemon: it starts from the defaults and says why, and a corrupt file is kept aside.
+// the daemon: it starts from the defaults and says why, and a file it cannot use is kept aside.
 //
 // The file (format "r2dlidard-state", version 1; SI units):
 //   {"format": "r2dlidard-state", "version": 1,
@@ -99,7 +99,8 @@ public:
     enum class Source {
         file,        ///< read from the file
         missing,     ///< no file: the defaults (first start), logged at info
-        unreadable,  ///< the file exists but cannot be read (permissions, I/O): the defaults, warned; the file is left alone
+        unreadable,  ///< the file exists but cannot be read (permissions, I/O): the defaults, warned; the file is
+                     ///< renamed aside to `<file>.unreadable-<unix s>`, so the next save does not destroy it
         corrupt,     ///< not a valid state file (garbage, truncated, wrong types, wrong version, a directory):
                      ///< the defaults, warned; the file is renamed aside to `<file>.corrupt-<unix s>`
     };
@@ -108,7 +109,7 @@ public:
         CalibrationState state;
         Source source = Source::missing;
         std::string message;                 ///< what happened, as logged ("" when read from the file)
-        std::optional<std::filesystem::path> moved_aside;  ///< where a corrupt file went
+        std::optional<std::filesystem::path> moved_aside;  ///< where a corrupt or unreadable file went
     };
 
     explicit StateStore(Options options);
