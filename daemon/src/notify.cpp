@@ -65,6 +65,14 @@ std::optional<std::chrono::microseconds> Notifier::watchdog_ping_interval() cons
     return *t / 2;
 }
 
+std::filesystem::path service_directory(const char* variable, const std::filesystem::path& fallback) {
+    const char* value = std::getenv(variable);
+    if (value == nullptr || *value == '\0') return fallback;
+    const std::string_view v(value);
+    const std::string_view first = v.substr(0, v.find(':'));
+    return first.empty() ? fallback : std::filesystem::path(first);
+}
+
 // ---- socket activation ---------------------------------------------------------------------
 
 std::variant<std::vector<ListenFd>, std::string> take_listen_fds() {

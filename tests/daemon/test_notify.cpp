@@ -402,3 +402,23 @@ TEST_CASE("the bind fallback does not unlink a node that replaced its own", "[no
     CHECK(can_connect(path.string()));
     ::close(other);
 }
+
+TEST_CASE("service_directory: systemd's directory variables, or the fallback", "[notify]") {
+    using r2d::daemon::service_directory;
+    {
+        ScopedEnv unset("STATE_DIRECTORY", std::nullopt);
+        CHECK(service_directory("STATE_DIRECTORY", "/tmp/state") == "/tmp/state");
+    }
+    {
+        ScopedEnv empty("STATE_DIRECTORY", "");
+        CHECK(service_directory("STATE_DIRECTORY", "/tmp/state") == "/tmp/state");
+    }
+    {
+        ScopedEnv one("STATE_DIRECTORY", "/var/lib/r2dlidard");
+        CHECK(service_directory("STATE_DIRECTORY", "/tmp/state") == "/var/lib/r2dlidard");
+    }
+    {
+        ScopedEnv several("RUNTIME_DIRECTORY", "/run/r2dlidard:/run/other");
+        CHECK(service_directory("RUNTIME_DIRECTORY", "/tmp/run") == "/run/r2dlidard");
+    }
+}

@@ -24,7 +24,8 @@ struct FileError {
 /// Writes `bytes` to `path` atomically with permissions `mode` (umask not applied). On success
 /// returns std::nullopt; on failure returns the error and leaves no temporary file behind (the
 /// target keeps its old content, except when only the final directory fsync failed: the new
-/// content is then in place but its durability is not guaranteed). Never throws for I/O.
+/// content is then in place but its durability is not guaranteed). A symbolic link at `path` is
+/// replaced by the file, not followed. Never throws for I/O.
 [[nodiscard]] std::optional<FileError> write_file_atomically(const std::filesystem::path& path, std::string_view bytes,
                                                              mode_t mode = 0644);
 

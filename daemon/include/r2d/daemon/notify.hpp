@@ -46,6 +46,12 @@ public:
     [[nodiscard]] std::optional<std::chrono::microseconds> watchdog_ping_interval() const;
 };
 
+/// The directory systemd created for the service from `variable` ("STATE_DIRECTORY",
+/// "RUNTIME_DIRECTORY", "CONFIGURATION_DIRECTORY", "LOGS_DIRECTORY"; systemd.exec(5)): its first
+/// entry when it lists several (colon-separated), or `fallback` when it is unset or empty (a run
+/// by hand, a test).
+[[nodiscard]] std::filesystem::path service_directory(const char* variable, const std::filesystem::path& fallback);
+
 /// A listening socket that systemd passed, with its FileDescriptorName=.
 struct ListenFd {
     int fd = -1;
