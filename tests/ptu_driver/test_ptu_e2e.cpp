@@ -184,11 +184,17 @@ TEST_CASE("e2e: configure, pan continuously, tilt to a target and back, over TCP
     std::filesystem::remove(truth_path);
     REQUIRE(evals.size() > 50);
     double sum_sq = 0;
+    double rate_sum = 0;
     for (const auto& [t, e] : evals) {
         const double err = wrap_pi(e.angle_rad - truth_at(truth, t));
         sum_sq += err * err;
-        CHECK(e.rate_rad_per_s * 180 / kPi == Approx(20.0).epsilon(0.02));
+        rate_sum += e.rate_rad_per_s;
+        // One fit spans ~0.13 s of host-stamped samples: a millisecond of scheduling delay on a
+        // loaded host moves its rate by a few per cent; a wrong model (units, wrap) by far more.
+        CHECK(e.rate_rad_per_s * 180 / kPi == Approx(20.0).epsilon(0.06));
     }
+    // Averaged over the second, the jitter cancels.
+    CHECK(rate_sum / static_cast<double>(evals.size()) * 180 / kPi == Approx(20.0).epsilon(0.01));
     const double rms_deg = std::sqrt(sum_sq / static_cast<double>(evals.size())) * 180 / kPi;
     INFO("phi(t) RMS error " << rms_deg << " deg over " << evals.size() << " instants");
     CHECK(rms_deg < 0.05);  // generous on a loaded machine; the benchmark prints the real figure
