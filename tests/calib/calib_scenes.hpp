@@ -15,6 +15,17 @@ namespace r2d::calib::test {
 inline double deg(double d) { return d * std::numbers::pi / 180.0; }
 inline double to_deg(double r) { return r * 180.0 / std::numbers::pi; }
 
+/// The estimator tests' installation: the paper's 3.75° bias, a tilted scan plane and a few
+/// centimetres of mount offset, a 15 mm range offset.
+inline RigInstallation realistic_installation() {
+    RigInstallation rig;
+    rig.alpha_rad = deg(3.75);
+    rig.gamma_rad = deg(0.5);
+    rig.t_m = {0.020, -0.010, 0.0};
+    rig.range_offset_m = 0.015;
+    return rig;
+}
+
 /// calibration.md §3.1: a 6 × 5 m room, the pan axis at its centre, the ceiling 2 m above the
 /// LIDAR and the floor 1 m below. Returns the scene; the rig stands at (0, 0, 1).
 inline sim::Scene analysis_room(double ceiling_tilt_deg = 0.0, double ceiling_tilt_axis_deg = 0.0) {

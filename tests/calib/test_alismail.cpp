@@ -16,17 +16,9 @@
 
 using namespace r2d::calib;
 using r2d::calib::test::deg;
+using r2d::calib::test::realistic_installation;
 
 namespace {
-
-RigInstallation realistic_installation() {
-    RigInstallation rig;
-    rig.alpha_rad = deg(3.75);
-    rig.gamma_rad = deg(0.5);
-    rig.t_m = {0.020, -0.010, 0.0};
-    rig.range_offset_m = 0.015;
-    return rig;
-}
 
 // The paper's start: α (and δρ) known from earlier stages, the mount offsets unknown.
 RigInstallation paper_start() {
