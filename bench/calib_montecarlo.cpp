@@ -562,6 +562,9 @@ int main(int argc, char** argv) {
     int boxes = 2;
     std::string json_path;
     app.add_option("--runs", runs, "random installations")->check(CLI::PositiveNumber);
+    int first_run = 0;
+    app.add_option("--first", first_run, "index of the first run (to repeat one run of a longer draw)")
+        ->check(CLI::NonNegativeNumber);
     app.add_option("--seed", seed, "seed of the draw (run i uses seed·1000003 + i)");
     app.add_option("--sigma", sigmas, "range noise σ in mm (repeatable; default 10 and 30)");
     app.add_option("--pipelines", pipelines_text,
@@ -590,7 +593,7 @@ int main(int argc, char** argv) {
     std::vector<Draw> draws;
     const auto wall0 = std::chrono::steady_clock::now();
 
-    for (int r = 0; r < runs; ++r) {
+    for (int r = first_run; r < first_run + runs; ++r) {
         const std::uint64_t run_seed = seed * 1000003ull + static_cast<std::uint64_t>(r);
         const Draw d = draw_run(run_seed, boxes);
         draws.push_back(d);

@@ -220,7 +220,8 @@ JointResult joint_calibrate(const Sweep& sweep, const RigInstallation& initial, 
     double huber = options.huber_m;
     int total_iterations = 0;
     bool converged = false;
-    constexpr int kOuter = 4;
+    constexpr int kOuter = 8;
+    Eigen::VectorXd two_ago;  // the calibration parameters two segmentations back
     for (int outer = 0; outer < kOuter; ++outer) {
         detail::project(rays, rig, points);
         SegmentOptions so;
@@ -387,6 +388,23 @@ JointResult joint_calibrate(const Sweep& sweep, const RigInstallation& initial, 
             converged = true;
             break;
         }
+        // Edge rays can flip between two planes from one segmentation to the next, so the fixed
+        // point may be a 2-cycle: back within a tenth of σ of the solution two segmentations ago,
+        // the two alternatives a fraction of σ apart. The choice between them is below the
+        // estimate's own uncertainty: accept, and say how far apart they are.
+        if (outer > 1 && lm.converged() && two_ago.size() == pc) {
+            bool cycle = worst < 0.5;
+            for (Eigen::Index c = 0; c < pc && cycle; ++c) {
+                const double sigma = std::sqrt(std::max(cov_now(c, c), 0.0));
+                if (std::abs(lm.x[c] - two_ago[c]) > 0.1 * sigma) cycle = false;
+            }
+            if (cycle) {
+                result.diagnostics.emplace_back("resegmentation_cycle_sigmas", worst);
+                converged = true;
+                break;
+            }
+        }
+        two_ago = before;
     }
 
     result.installation = rig;
