@@ -382,8 +382,14 @@ RunRecord run_one(const std::string& pipeline_name, const calib::Sweep& sweep, c
     const auto t0 = std::chrono::steady_clock::now();
     const double c0 = process_cpu_s();
     if (pipeline_name == "alismail_only") {
-        // The paper's "Alismail only" row: γ, t_x, t_y from the zero installation, α left at 0.
+        // The paper's "Alismail only" row as the paper's pipeline runs the stage: γ, t_x, t_y from
+        // the zero installation, α left at 0.
         result = calib::alismail_calibrate(sweep, zero, options.alismail);
+    } else if (pipeline_name == "alismail_4dof") {
+        // Alismail & Browning with the rotation about y (α) free as well (calidar's 4-DOF default).
+        calib::AlismailOptions four = options.alismail;
+        four.params = {Param::alpha, Param::gamma, Param::tx, Param::ty};
+        result = calib::alismail_calibrate(sweep, zero, four);
     } else {
         const auto p = calib::pipeline_from_name(pipeline_name);
         calib::PipelineOutcome out = calib::run_pipeline(*p, sweep, zero, options);
@@ -565,7 +571,8 @@ int main(int argc, char** argv) {
     app.add_option("--seed", seed, "seed of the draw (run i uses seed·1000003 + i)");
     app.add_option("--sigma", sigmas, "range noise σ in mm (repeatable; default 10 and 30)");
     app.add_option("--pipelines", pipelines_text,
-                   "comma-separated: uncalibrated, paper, joint, alismail_only (the paper's 'Alismail only')");
+                   "comma-separated: uncalibrated, paper, joint, alismail_only (γ, t_x, t_y with α at 0), "
+                   "alismail_4dof (α, γ, t_x, t_y)");
     app.add_option("--boxes", boxes, "clutter boxes per room")->check(CLI::NonNegativeNumber);
     app.add_option("--json", json_path, "write the summary as JSON");
     CLI11_PARSE(app, argc, argv);
@@ -576,7 +583,7 @@ int main(int argc, char** argv) {
         std::string item;
         while (std::getline(ss, item, ','))
             if (!item.empty()) {
-                if (item != "alismail_only" && !calib::pipeline_from_name(item)) {
+                if (item != "alismail_only" && item != "alismail_4dof" && !calib::pipeline_from_name(item)) {
                     std::cerr << "unknown pipeline '" << item << "'\n";
                     return 2;
                 }
@@ -760,6 +767,10 @@ int main(int argc, char** argv) {
         const Summary* s = find(s10, rows[i].first);
         std::printf("%s%s%s\n", pad(labels[i], 52).c_str(), pad(rows[i].second, 20).c_str(),
                     s ? (fmt(s->ceil_mean_abs_mm, 2) + " mm").c_str() : "—");
+        if (i == 1)
+            if (const Summary* f = find(s10, "alismail_4dof"))
+                std::printf("%s%s%s\n", pad("ceiling mean |dev|, Alismail only, 4-DOF (α free)", 52).c_str(),
+                            pad(rows[i].second, 20).c_str(), (fmt(f->ceil_mean_abs_mm, 2) + " mm").c_str());
     }
     if (const Summary* s = find(s10, "joint"))
         std::printf("%s%s%s\n", pad("ceiling mean |dev|, joint", 52).c_str(), pad("—", 20).c_str(),
