@@ -2,8 +2,7 @@
 // 1081-ray scan and correct_sweep on a 360° sweep of the §3.1 room, with a busy installation
 // (latency on, so the sweep path includes the pan-rate term). Prints figures; never fails on time.
 #include "r2d/calib/correction.hpp"
-#include "r2d/sim/rig.hpp"
-#include "r2d/sim/scene.hpp"
+#include "r2d/sim/reference_scenes.hpp"
 
 #include <algorithm>
 #include <chrono>
@@ -16,19 +15,6 @@ using Clock = std::chrono::steady_clock;
 
 namespace {
 
-double deg(double d) { return d * std::numbers::pi / 180.0; }
-
-calib::RigInstallation busy_installation() {
-    calib::RigInstallation rig;
-    rig.alpha_rad = deg(3.75);
-    rig.gamma_rad = deg(-0.6);
-    rig.t_m = {0.021, -0.013, 0.0};
-    rig.range_offset_m = 0.012;
-    rig.latency_s = 0.004;
-    rig.tilt_lever_arm_m = {0.0, 0.0, 0.05};
-    rig.tilt_zero_error_rad = deg(0.2);
-    return rig;
-}
 
 // Median of `repeats` timings of `body`, seconds.
 template <typename Body>
@@ -46,15 +32,9 @@ double median_seconds(int repeats, Body&& body) {
 }  // namespace
 
 int main() {
-    sim::Room room;
-    room.min_xy_m = {-3.0, -2.5};
-    room.max_xy_m = {3.0, 2.5};
-    room.height_m = 3.0;
-    sim::SweepSpec spec;
-    spec.rig.installation = busy_installation();
-    spec.range.sigma_mm = 10.0;
-    const calib::Sweep sweep = sim::synthesize_sweep(sim::Scene(room, {}), spec);
-    const calib::Corrector corrector(sweep.geometry, spec.rig.installation);
+    const calib::Sweep sweep =
+        sim::reference::sweep_of(sim::reference::analysis_room(), sim::reference::busy_installation(), 10.0);
+    const calib::Corrector corrector(sweep.geometry, sim::reference::busy_installation());
 
     // correct_scan: every scan of the sweep in turn, 20 passes per timing.
     const Eigen::Index steps = sweep.steps_per_scan();

@@ -10,8 +10,7 @@
 // near 0 and an RMS near 1.
 #include "r2d/calib/alismail.hpp"
 #include "r2d/calib/joint.hpp"
-#include "r2d/sim/rig.hpp"
-#include "r2d/sim/scene.hpp"
+#include "r2d/sim/reference_scenes.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -25,28 +24,10 @@ namespace {
 
 using namespace r2d::calib;
 
-double deg(double d) { return d * std::numbers::pi / 180.0; }
-
-RigInstallation truth_installation() {
-    RigInstallation rig;
-    rig.alpha_rad = deg(3.75);
-    rig.gamma_rad = deg(0.5);
-    rig.t_m = {0.020, -0.010, 0.0};
-    rig.range_offset_m = 0.015;
-    return rig;
-}
+RigInstallation truth_installation() { return r2d::sim::reference::realistic_installation(); }
 
 Sweep room_sweep(double sigma_mm, std::uint64_t seed) {
-    r2d::sim::Room room;
-    room.min_xy_m = {-3.0, -2.5};
-    room.max_xy_m = {3.0, 2.5};
-    room.height_m = 3.0;
-    r2d::sim::SweepSpec spec;
-    spec.rig.installation = truth_installation();
-    spec.rig.placement.pan_origin_m = {0.0, 0.0, 1.0};
-    spec.range.sigma_mm = sigma_mm;
-    spec.seed = seed;
-    return r2d::sim::synthesize_sweep(r2d::sim::Scene(room, {}), spec);
+    return r2d::sim::reference::sweep_of(r2d::sim::reference::analysis_room(), truth_installation(), sigma_mm, seed);
 }
 
 double median(std::vector<double> v) {

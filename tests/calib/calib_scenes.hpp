@@ -1,74 +1,8 @@
-// Scenes and sweeps the calibration tests share: the rooms of calibration.md §3.1 and §6 and the
-// degenerate ones, swept in process by the simulator's rig (sim/rig.hpp: the same forward model
-// and range model r2dsim uses, every ray at its own time). No I/O.
+// The calibration tests name the simulator's reference scenes test::...
 #pragma once
 
-#include "r2d/calib/rig_model.hpp"
-#include "r2d/calib/sweep.hpp"
-#include "r2d/sim/rig.hpp"
-#include "r2d/sim/scene.hpp"
-
-#include <numbers>
+#include "r2d/sim/reference_scenes.hpp"
 
 namespace r2d::calib::test {
-
-inline double deg(double d) { return d * std::numbers::pi / 180.0; }
-inline double to_deg(double r) { return r * 180.0 / std::numbers::pi; }
-
-/// The estimator tests' installation: the paper's 3.75° bias, a tilted scan plane and a few
-/// centimetres of mount offset, a 15 mm range offset.
-inline RigInstallation realistic_installation() {
-    RigInstallation rig;
-    rig.alpha_rad = deg(3.75);
-    rig.gamma_rad = deg(0.5);
-    rig.t_m = {0.020, -0.010, 0.0};
-    rig.range_offset_m = 0.015;
-    return rig;
-}
-
-/// calibration.md §3.1: a 6 × 5 m room, the pan axis at its centre, the ceiling 2 m above the
-/// LIDAR and the floor 1 m below. Returns the scene; the rig stands at (0, 0, 1).
-inline sim::Scene analysis_room(double ceiling_tilt_deg = 0.0, double ceiling_tilt_axis_deg = 0.0) {
-    sim::Room room;
-    room.min_xy_m = {-3.0, -2.5};
-    room.max_xy_m = {3.0, 2.5};
-    room.height_m = 3.0;
-    room.ceiling_tilt_deg = ceiling_tilt_deg;
-    room.ceiling_tilt_axis_deg = ceiling_tilt_axis_deg;
-    return sim::Scene(room, {});
-}
-
-/// Only a ceiling within range: walls and floor are farther than the sensor's 30 m (the rig
-/// stands 50 m up, the ceiling 2 m above it). γ and t cannot be observed here.
-inline sim::Scene ceiling_only_room() {
-    sim::Room room;
-    room.min_xy_m = {-1000.0, -1000.0};
-    room.max_xy_m = {1000.0, 1000.0};
-    room.height_m = 52.0;
-    return sim::Scene(room, {});
-}
-inline constexpr double kCeilingOnlyRigHeightM = 50.0;
-
-/// Ceiling and floor only (walls out of range): α observable, γ and t not.
-inline sim::Scene ceiling_and_floor_room() {
-    sim::Room room;
-    room.min_xy_m = {-1000.0, -1000.0};
-    room.max_xy_m = {1000.0, 1000.0};
-    room.height_m = 3.0;
-    return sim::Scene(room, {});
-}
-
-/// A 360° sweep at 20°/s (720 scans, ~780k rays) of `scene` by `installation` standing at
-/// (0, 0, rig_height_m), range noise `sigma_mm`, 1 mm quantisation, per-ray timing.
-inline Sweep sweep_of(const sim::Scene& scene, const RigInstallation& installation, double sigma_mm,
-                      std::uint64_t seed = 1, double rig_height_m = 1.0, double travel_deg = 360.0) {
-    sim::SweepSpec spec;
-    spec.rig.installation = installation;
-    spec.rig.placement.pan_origin_m = {0.0, 0.0, rig_height_m};
-    spec.range.sigma_mm = sigma_mm;
-    spec.travel_rad = deg(travel_deg);
-    spec.seed = seed;
-    return sim::synthesize_sweep(scene, spec);
-}
-
+using namespace r2d::sim::reference;
 }  // namespace r2d::calib::test

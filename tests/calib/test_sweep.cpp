@@ -11,21 +11,10 @@
 #include <limits>
 
 using namespace r2d::calib;
+using r2d::calib::test::busy_installation;
 using r2d::calib::test::deg;
 
 namespace {
-
-RigInstallation busy_installation() {
-    RigInstallation rig;
-    rig.alpha_rad = deg(3.75);
-    rig.gamma_rad = deg(-0.6);
-    rig.t_m = {0.021, -0.013, 0.0};
-    rig.range_offset_m = 0.012;
-    rig.latency_s = 0.004;
-    rig.tilt_lever_arm_m = {0.0, 0.0, 0.05};
-    rig.tilt_zero_error_rad = deg(0.2);
-    return rig;
-}
 
 // Distance of a pan-frame point (rig at (0,0,h)) to the nearest surface of the §3.1 room.
 double distance_to_room_m(const Eigen::Vector3d& p_pan, double h) {
