@@ -6,8 +6,7 @@
 //
 //   calib_bias_bench [runs=20]
 #include "r2d/calib/bias.hpp"
-#include "r2d/sim/rig.hpp"
-#include "r2d/sim/scene.hpp"
+#include "r2d/sim/reference_scenes.hpp"
 
 #include <time.h>
 
@@ -23,13 +22,7 @@ int main(int argc, char** argv) {
     const int runs = argc > 1 ? std::max(1, std::atoi(argv[1])) : 20;
     constexpr double kDeg = std::numbers::pi / 180.0;
 
-    sim::Room room;
-    room.min_xy_m = {-3.0, -2.5};
-    room.max_xy_m = {3.0, 2.5};
-    room.height_m = 3.0;
-    room.ceiling_tilt_deg = 0.3;
-    room.ceiling_tilt_axis_deg = 30.0;
-    const sim::Scene scene(room, {});
+    const sim::Scene scene = sim::reference::analysis_room(0.3, 30.0);
     sim::SweepSpec spec;
     spec.rig.installation.alpha_rad = 3.75 * kDeg;
     spec.rig.placement.pan_origin_m = {0.0, 0.0, 1.0};

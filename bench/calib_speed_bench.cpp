@@ -9,8 +9,7 @@
 #include "r2d/calib/correction.hpp"
 #include "r2d/calib/pipeline.hpp"
 #include "r2d/calib/rig_model.hpp"
-#include "r2d/sim/rig.hpp"
-#include "r2d/sim/scene.hpp"
+#include "r2d/sim/reference_scenes.hpp"
 
 #include <CLI/CLI.hpp>
 
@@ -73,13 +72,7 @@ int main(int argc, char** argv) {
     CLI11_PARSE(app, argc, argv);
 
     // calibration.md §3.1: 6 × 5 m, ceiling 2 m above the LIDAR, floor 1 m below; a 0.2° tilt.
-    sim::Room room;
-    room.min_xy_m = {-3.0, -2.5};
-    room.max_xy_m = {3.0, 2.5};
-    room.height_m = 3.0;
-    room.ceiling_tilt_deg = 0.2;
-    room.ceiling_tilt_axis_deg = 30.0;
-    const sim::Scene scene(room, {});
+    const sim::Scene scene = sim::reference::analysis_room(0.2, 30.0);
     sim::SweepSpec spec;
     spec.rig.placement.pan_origin_m = {0.0, 0.0, 1.0};
     calib::RigInstallation& truth = spec.rig.installation;

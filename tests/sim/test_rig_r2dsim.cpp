@@ -185,11 +185,9 @@ ceiling_tilt_axis_deg = 30
     double worst_m = 0.0, worst_unskewed_m = 0.0;
     int rays = 0, scans_used = 0;
     for (const auto& s : lidar_scans) {
-        double unused = 0.0;
         const int n = scan_residual(s, 1.0, worst_m);
         if (n == 0) continue;
         (void)scan_residual(s, 0.0, worst_unskewed_m);
-        (void)unused;
         rays += n;
         ++scans_used;
     }
