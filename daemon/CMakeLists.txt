@@ -4,8 +4,7 @@ add_library(r2d_daemon
   src/notify.cpp
   src/atomic_file.cpp
   src/state_store.cpp
-  src/worker.cpp
-  src/device_address.cpp)
+  src/worker.cpp)
 target_include_directories(r2d_daemon PUBLIC include)
 target_link_libraries(r2d_daemon
   PUBLIC r2d_calib r2d_transport r2d_asio nlohmann_json::nlohmann_json Eigen3::Eigen

@@ -1,5 +1,4 @@
-// The calibration worker and the device addresses of the configuration.
-#include "r2d/daemon/device_address.hpp"
+// The calibration worker.
 #include "r2d/daemon/worker.hpp"
 
 #include <catch2/catch.hpp>
@@ -57,37 +56,4 @@ TEST_CASE("a full queue refuses instead of blocking, and stop drops what waits")
     CHECK(stopped.get() == 2);
     CHECK(ran == 0);
     CHECK_FALSE(worker.submit("late", [] {}));
-}
-
-TEST_CASE("device addresses: serial paths and tcp endpoints, and what is wrong with bad ones") {
-    auto ok = [](std::string_view text) {
-        auto r = parse_device_address(text);
-        REQUIRE(std::holds_alternative<DeviceAddress>(r));
-        return std::get<DeviceAddress>(r);
-    };
-    auto bad = [](std::string_view text) {
-        auto r = parse_device_address(text);
-        REQUIRE(std::holds_alternative<std::string>(r));
-        return std::get<std::string>(r);
-    };
-    const DeviceAddress serial = ok("/dev/r2dlidard/lidar");
-    CHECK(serial.kind == DeviceAddress::Kind::serial);
-    CHECK(serial.path == "/dev/r2dlidard/lidar");
-    CHECK(serial.text() == "/dev/r2dlidard/lidar");
-    const DeviceAddress tcp = ok("tcp://127.0.0.1:10940");
-    CHECK(tcp.kind == DeviceAddress::Kind::tcp);
-    CHECK(tcp.host == "127.0.0.1");
-    CHECK(tcp.port == "10940");
-    CHECK(tcp.text() == "tcp://127.0.0.1:10940");
-    const DeviceAddress v6 = ok("tcp://[::1]:4000");
-    CHECK(v6.host == "::1");
-    CHECK(v6.text() == "tcp://[::1]:4000");
-    CHECK_THAT(bad("tcp://nohost"), Catch::Contains("tcp://HOST:PORT"));
-    CHECK_THAT(bad("tcp://host:0"), Catch::Contains("1..65535"));
-    CHECK_THAT(bad("tcp://host:70000"), Catch::Contains("1..65535"));
-    CHECK_THAT(bad("tcp://host:12a"), Catch::Contains("tcp://HOST:PORT"));
-    CHECK_THAT(bad("tcp://::1:4000"), Catch::Contains("tcp://[ADDR]:PORT"));
-    CHECK_THAT(bad("ttyACM0"), Catch::Contains("absolute device path"));
-    CHECK_THAT(bad(""), Catch::Contains("absolute device path"));
-    CHECK_THAT(bad("/dev/tty\nUSB0"), Catch::Contains("control character"));
 }
