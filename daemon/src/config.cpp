@@ -197,13 +197,11 @@ void read_online_bias(TableReader& r, OnlineBiasSection& s) {
     r.number("max_step_deg", s.max_step_deg, 0.001, 10.0);
     r.number("max_sigma_deg", s.max_sigma_deg, 0.0001, 1.0);
     r.integer("min_pairs", s.min_pairs, 1, 10'000'000);
+    // deadband_deg <= 1 < the default max_step_deg, so a conflict always involves max_step_deg.
     if (s.max_step_deg <= s.deadband_deg) {
-        const toml::node* n = node_of(r, "max_step_deg");
-        const std::string_view key = n ? "max_step_deg" : "deadband_deg";
         std::ostringstream os;
-        os << (n ? "must exceed deadband_deg (" : "must be below max_step_deg (")
-           << (n ? s.deadband_deg : s.max_step_deg) << ")";
-        r.fail(n ? *n : *node_of(r, "deadband_deg"), key, os.str());
+        os << "must exceed deadband_deg (" << s.deadband_deg << ")";
+        r.fail(*node_of(r, "max_step_deg"), "max_step_deg", os.str());
     }
 }
 

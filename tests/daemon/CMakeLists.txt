@@ -12,3 +12,7 @@ foreach(mode install verify)
                    ${CMAKE_CURRENT_BINARY_DIR}/systemd_${mode} ${CMAKE_INSTALL_FULL_BINDIR})
   set_tests_properties(systemd_${mode} PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 60)
 endforeach()
+
+# The configuration, and the shipped files read from the source tree.
+r2d_add_test(test_daemon_config SOURCES test_daemon_config.cpp LIBS r2d_daemon_config)
+target_compile_definitions(test_daemon_config PRIVATE R2D_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
