@@ -26,13 +26,14 @@ service="$prefix/lib/systemd/system/r2dlidard.service"
 socket="$prefix/lib/systemd/system/r2dlidard.socket"
 sysusers="$prefix/lib/sysusers.d/r2dlidard.conf"
 rules="$prefix/lib/udev/rules.d/60-r2dlidard.rules"
+config="$prefix/etc/r2dlidard/r2dlidard.toml"
 
 # has FILE LINE: the exact line (a setting) is in the file.
 has() { grep -qxF -- "$2" "$1" || fail "$(basename "$1") lacks the line: $2"; }
 lacks() { ! grep -qE -- "$2" "$1" || fail "$(basename "$1") must not match: $2"; }
 
 if [ "$mode" = install ]; then
-    for f in "$service" "$socket" "$sysusers" "$rules"; do
+    for f in "$service" "$socket" "$sysusers" "$rules" "$config"; do
         [ -f "$f" ] || fail "not installed: ${f#"$prefix"/}"
     done
     [ $failures -eq 0 ] || exit 1
@@ -87,6 +88,19 @@ if [ "$mode" = install ]; then
     echo "$joined" | grep -F 'SYMLINK+="r2dlidard/lidar"' | grep -qF 'ATTRS{idVendor}=="15d1"' ||
         fail "the lidar rule does not match the Hokuyo's vendor id 15d1"
     lacks "$rules" 'MODE="0666"'
+
+    # The configuration: the robot's file (its control socket is the socket unit's), and a
+    # reinstall keeps an edited one, putting the shipped default beside it.
+    has "$config" '[lidar]'
+    grep -qE '^socket = "/run/r2dlidard.sock"' "$config" || fail "r2dlidard.toml: not the robot's control socket"
+    echo '# edited by the operator' >>"$config"
+    if ! "${CMAKE:-cmake}" --install "$build" --prefix "$prefix" --component systemd >"$work/reinstall.log" 2>&1; then
+        cat "$work/reinstall.log"
+        fail "cmake --install (again)"
+    fi
+    has "$config" '# edited by the operator'
+    [ -f "$config.default" ] || fail "a reinstall did not put r2dlidard.toml.default beside the kept file"
+    grep -q '# edited by the operator' "$config.default" 2>/dev/null && fail "r2dlidard.toml.default is not the shipped file"
 elif [ "$mode" = verify ]; then
     if ! command -v systemd-analyze >/dev/null 2>&1; then
         echo "systemd-analyze not installed: skipping the unit verification"
