@@ -13,3 +13,7 @@ foreach(mode install verify)
   set_tests_properties(systemd_${mode} PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 60)
 endforeach()
 r2d_add_test(test_daemon_worker SOURCES test_worker.cpp LIBS r2d_daemon)
+
+# The configuration, and the shipped files read from the source tree.
+r2d_add_test(test_daemon_config SOURCES test_daemon_config.cpp LIBS r2d_daemon_config)
+target_compile_definitions(test_daemon_config PRIVATE R2D_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
