@@ -39,72 +39,11 @@ enum Exit : int {
 
 constexpr int kResultVersion = 1;
 
-json stats_json(const DeviationStats& s) {
-    return {{"points", s.points},
-            {"mean_mm", s.mean_m * 1e3},
-            {"mean_abs_dev_mm", s.mean_abs_m * 1e3},
-            {"rms_mm", s.rms_m * 1e3},
-            {"within_15mm_pct", s.within_fraction * 100.0},
-            {"systematic_rms_mm", s.systematic_rms_m * 1e3},
-            {"cells", s.cells},
-            {"thickness_mm", s.thickness_m * 1e3}};
-}
-
-json plane_json(const PlaneMetrics& p) {
-    return {{"kind", std::string(to_string(p.plane.kind))},
-            {"normal", vec3_json(p.plane.normal)},
-            {"offset_m", p.plane.offset_m},
-            {"stats", stats_json(p.stats)}};
-}
-
-json metrics_json(const QualityMetrics& q) {
-    json planes = json::array();
-    for (const PlaneMetrics& p : q.planes) planes.push_back(plane_json(p));
-    json m = {{"planes", planes}, {"wall_thickness_mm", q.wall_thickness_m * 1e3}, {"has_ceiling", q.has_ceiling}};
-    if (q.has_ceiling) {
-        m["ceiling"] = plane_json(q.ceiling);
-        m["ceiling_histogram"] = {{"min_mm", q.ceiling_histogram.min_m * 1e3},
-                                  {"bin_mm", q.ceiling_histogram.bin_m * 1e3},
-                                  {"counts", q.ceiling_histogram.counts},
-                                  {"below", q.ceiling_histogram.below},
-                                  {"above", q.ceiling_histogram.above}};
-        json x = json::array(), f = json::array();
-        for (std::size_t i = 0; i < q.ceiling_density.x_m.size(); ++i) {
-            x.push_back(q.ceiling_density.x_m[i] * 1e3);
-            f.push_back(q.ceiling_density.density[i] * 1e-3);  // per mm
-        }
-        m["ceiling_density"] = {{"bandwidth_mm", q.ceiling_density.bandwidth_m * 1e3}, {"x_mm", x}, {"density_per_mm", f}};
-    }
-    return m;
-}
-
 json result_json(const std::string& path, const Sweep& sweep, const SweepFileMeta& meta, const PipelineOutcome& out,
                  Eigen::Index valid_rays) {
     const CalibrationResult& r = out.result;
-    json params = json::object();
-    for (const ParamEstimate& e : r.params) {
-        const double scale = display_scale(e.param);
-        json p = {{"unit", std::string(display_unit(e.param))},
-                  {"value", e.value * scale},
-                  {"sigma", e.sigma * scale},
-                  {"value_si", e.value},
-                  {"sigma_si", e.sigma},
-                  {"estimated", e.estimated},
-                  {"observable", e.observable}};
-        if (meta.truth) {
-            p["truth"] = get(*meta.truth, e.param) * scale;
-            p["error"] = (e.value - get(*meta.truth, e.param)) * scale;
-        }
-        params[std::string(name(e.param))] = p;
-    }
-    json cov_params = json::array();
-    for (const Param p : r.covariance_params) cov_params.push_back(std::string(name(p)));
-    json cov = json::array();
-    for (Eigen::Index i = 0; i < r.covariance.rows(); ++i) {
-        json row = json::array();
-        for (Eigen::Index j = 0; j < r.covariance.cols(); ++j) row.push_back(r.covariance(i, j));
-        cov.push_back(row);
-    }
+    const json params = params_json(r, meta.truth ? &*meta.truth : nullptr);
+    const json covariance = covariance_json(r);
     json diagnostics = json::object();
     for (const auto& [key, value] : r.diagnostics) diagnostics[key] = value;
     json j = {{"format", "r2dcalib-result"},
@@ -124,7 +63,7 @@ json result_json(const std::string& path, const Sweep& sweep, const SweepFileMet
               {"iterations", r.iterations},
               {"params", params},
               {"installation", installation_json(r.installation)},
-              {"covariance", {{"params", cov_params}, {"matrix_si", cov}}},
+              {"covariance", covariance},
               {"diagnostics", diagnostics}};
     if (!r.ok) j["failure"] = r.failure;
     if (meta.truth) j["truth"] = installation_json(*meta.truth);

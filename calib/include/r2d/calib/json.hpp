@@ -5,6 +5,8 @@
 // A separate target (r2d_calib_json) so that r2d_calib itself does not depend on nlohmann.
 #pragma once
 
+#include "r2d/calib/metrics.hpp"
+#include "r2d/calib/params.hpp"
 #include "r2d/calib/rig_model.hpp"
 
 #include <nlohmann/json.hpp>
@@ -28,5 +30,15 @@ namespace r2d::calib {
 
 /// True when every number of `rig` is finite.
 [[nodiscard]] bool is_finite(const RigInstallation& rig) noexcept;
+
+/// The quality metrics as r2dcalib's result and r2dlidard's CALIBRATE result report them (mm, %):
+/// {"planes": [...], "wall_thickness_mm", "has_ceiling", "ceiling", "ceiling_histogram",
+/// "ceiling_density"}.
+[[nodiscard]] nlohmann::json metrics_json(const QualityMetrics& q);
+/// Every parameter of `r` by name: {"alpha": {"unit": "deg", "value", "sigma", "value_si",
+/// "sigma_si", "estimated", "observable"[, "truth", "error"]}, ...}; truth and error with `truth`.
+[[nodiscard]] nlohmann::json params_json(const CalibrationResult& r, const RigInstallation* truth = nullptr);
+/// {"params": ["alpha", ...], "matrix_si": [[...], ...]}.
+[[nodiscard]] nlohmann::json covariance_json(const CalibrationResult& r);
 
 }  // namespace r2d::calib
