@@ -94,15 +94,6 @@ std::string host_port_string(const std::string& host, std::uint16_t port) {
     return (v6 ? "[" + host + "]" : host) + ":" + std::to_string(port);
 }
 
-std::variant<ListenAddress, std::string> parse_listen_address(std::string_view text) {
-    auto hp = split_host_port(text, 0);
-    if (auto* err = std::get_if<std::string>(&hp)) return *err;
-    HostPort& h = std::get<HostPort>(hp);
-    if (h.host != "localhost" && !is_ipv4(h.host) && !is_ipv6(h.host))
-        return "'" + h.host + "' is not an IP address (or localhost)";
-    return ListenAddress{h.host, h.port};
-}
-
 /// The node of `key` in the reader's table (nullptr when absent); does not mark it as read.
 const toml::node* node_of(const TableReader& r, std::string_view key) { return r.table().get(key); }
 
@@ -366,6 +357,15 @@ std::variant<DeviceAddress, std::string> parse_device_address(std::string_view t
     return DeviceAddress::serial(std::string(text));
 }
 
+std::variant<ListenAddress, std::string> parse_listen_address(std::string_view text) {
+    auto hp = split_host_port(text, 0);
+    if (auto* err = std::get_if<std::string>(&hp)) return *err;
+    HostPort& h = std::get<HostPort>(hp);
+    if (h.host != "localhost" && !is_ipv4(h.host) && !is_ipv6(h.host))
+        return "'" + h.host + "' is not an IP address (or localhost)";
+    return ListenAddress{h.host, h.port};
+}
+
 std::string ListenAddress::to_string() const { return host_port_string(host, port); }
 
 bool ListenAddress::is_loopback() const noexcept {
@@ -493,6 +493,19 @@ nlohmann::json to_json(const DaemonConfig& c) {
         {"state", {{"directory", c.state.directory}, {"alpha_history", c.state.alpha_history}}},
         {"log", {{"level", log::to_string(c.log.level)}}},
     };
+}
+
+std::vector<std::string> changed_keys(const DaemonConfig& before, const DaemonConfig& after) {
+    std::vector<std::string> keys;
+    const auto walk = [&](const nlohmann::json& a, const nlohmann::json& b, const std::string& prefix, auto&& self) -> void {
+        for (const auto& [key, value] : a.items()) {
+            const nlohmann::json& other = b.at(key);
+            if (value.is_object()) self(value, other, prefix + key + ".", self);
+            else if (value != other) keys.push_back(prefix + key);
+        }
+    };
+    walk(to_json(before), to_json(after), "", walk);
+    return keys;
 }
 
 std::filesystem::path resolve_state_directory(const StateSection& state, const char* state_directory_env) {

@@ -138,6 +138,23 @@ TEST_CASE("the robot's shipped configuration spells out exactly the defaults", "
     CHECK(std::stoul(unit_setting(socket_unit, "SocketMode"), nullptr, 8) == c.control.socket_mode);
 }
 
+TEST_CASE("docs/config.md documents every key", "[daemon][config]") {
+    const std::string doc = read_file(R2D_SOURCE_DIR "/docs/config.md");
+    const auto check_keys = [&](const nlohmann::json& table, const std::string& prefix, auto&& self) -> void {
+        for (const auto& [key, value] : table.items()) {
+            if (value.is_object()) {
+                INFO(prefix + key);
+                CHECK(doc.find("`[" + prefix + key + "]`") != std::string::npos);
+                self(value, prefix + key + ".", self);
+            } else {
+                INFO(prefix + key);
+                CHECK(doc.find("\n| `" + key + "` |") != std::string::npos);
+            }
+        }
+    };
+    check_keys(to_json(DaemonConfig{}), "", check_keys);
+}
+
 TEST_CASE("the simulator's shipped configuration points at r2dsim", "[daemon][config]") {
     const DaemonConfig c = config_of(load_daemon_config(R2D_SOURCE_DIR "/config/sim/r2dlidard-sim.toml"));
     REQUIRE(c.lidar.device.is_tcp());
@@ -583,4 +600,22 @@ TEST_CASE("the state directory: configured, then $STATE_DIRECTORY, then /var/lib
     CHECK(resolve_state_directory(s, "/var/lib/a:/var/lib/b") == "/var/lib/a");
     s.directory = "/srv/r2d";
     CHECK(resolve_state_directory(s, "/var/lib/a") == "/srv/r2d");
+}
+
+TEST_CASE("changed_keys names what a reload changes", "[daemon][config]") {
+    const DaemonConfig a;
+    CHECK(changed_keys(a, a).empty());
+    const DaemonConfig b = parse_ok(R"(
+[lidar]
+device = "tcp://127.0.0.1:10940"
+[calibration.initial]
+alpha_deg = 1
+[log]
+level = "debug"
+)");
+    // The PTU's effective request_paced is unchanged (its device did not change).
+    CHECK(changed_keys(a, b) == std::vector<std::string>{"calibration.initial.alpha_deg", "lidar.device", "log.level"});
+    CHECK(changed_keys(b, a) == changed_keys(a, b));
+    const DaemonConfig c = parse_ok("[ptu]\ndevice = \"tcp://127.0.0.1:4000\"\n");
+    CHECK(changed_keys(a, c) == std::vector<std::string>{"ptu.device", "ptu.request_paced"});
 }

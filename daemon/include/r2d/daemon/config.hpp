@@ -21,6 +21,7 @@
 #include <string>
 #include <string_view>
 #include <variant>
+#include <vector>
 
 namespace r2d::daemon {
 
@@ -156,6 +157,10 @@ struct ListenAddress {
     [[nodiscard]] bool is_loopback() const noexcept;
 };
 
+/// Parses a listen address "HOST:PORT" (port 0 allowed); whether it is loopback is the caller's
+/// check. On failure, what is wrong (without the key or position).
+[[nodiscard]] std::variant<ListenAddress, std::string> parse_listen_address(std::string_view text);
+
 /// `[control]`: the control socket and its clients.
 struct ControlSection {
     std::string socket = "/run/r2dlidard.sock";  ///< bound when not socket-activated (systemd/r2dlidard.socket)
@@ -208,6 +213,10 @@ struct DaemonConfig {
 /// The effective configuration as JSON: the file's sections and keys (request_paced resolved,
 /// control.tcp "" when off, socket_mode as an octal string, the log level by name).
 [[nodiscard]] nlohmann::json to_json(const DaemonConfig& config);
+
+/// The dotted keys ("lidar.device", "calibration.initial.alpha_deg") whose effective values
+/// differ, sorted: what a reload (SIGHUP) changes.
+[[nodiscard]] std::vector<std::string> changed_keys(const DaemonConfig& before, const DaemonConfig& after);
 
 /// The state directory: `state.directory`, else the first entry of `state_directory_env`
 /// (pass getenv("STATE_DIRECTORY"); null or empty: unset), else /var/lib/r2dlidard.
