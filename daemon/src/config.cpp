@@ -275,8 +275,8 @@ void read_control(TableReader& r, ControlSection& s) {
             s.tcp = std::get<ListenAddress>(parsed);
             if (!s.tcp->is_loopback() && !s.allow_remote)
                 r.fail(*n, "tcp",
-                       "'" + s.tcp->host +
-                           "' is not a loopback address: anyone who reaches it steers the PTU; set allow_remote = true to permit it");
+                       "'" + s.tcp->host + "' is not a loopback address: anyone who reaches it steers the PTU; " +
+                           "set allow_remote = true to permit it");
         }
     }
     r.integer("max_clients", s.max_clients, 1, 1024);
@@ -340,7 +340,7 @@ std::string DeviceAddress::to_string() const {
 }
 
 std::variant<DeviceAddress, std::string> parse_device_address(std::string_view text) {
-    constexpr const char* expected = "expected a serial device path (/dev/…) or tcp://HOST:PORT";
+    constexpr const char* expected = "expected a serial device path (/dev/...) or tcp://HOST:PORT";
     if (text.empty()) return std::string("empty: ") + expected;
     if (text.substr(0, kTcpScheme.size()) == kTcpScheme) {
         const std::string_view rest = text.substr(kTcpScheme.size());

@@ -370,9 +370,9 @@ TEST_CASE("device strings", "[daemon][config]") {
     CHECK(ok("tcp://ptu-1.robot.lan:1").host == "ptu-1.robot.lan");
 
     const std::pair<const char*, const char*> bad[] = {
-        {"", "empty: expected a serial device path (/dev/…) or tcp://HOST:PORT"},
-        {"ttyUSB0", "a serial device must be an absolute path: expected a serial device path (/dev/…) or tcp://HOST:PORT"},
-        {"udp://1.2.3.4:5", "unknown scheme: expected a serial device path (/dev/…) or tcp://HOST:PORT"},
+        {"", "empty: expected a serial device path (/dev/...) or tcp://HOST:PORT"},
+        {"ttyUSB0", "a serial device must be an absolute path: expected a serial device path (/dev/...) or tcp://HOST:PORT"},
+        {"udp://1.2.3.4:5", "unknown scheme: expected a serial device path (/dev/...) or tcp://HOST:PORT"},
         {"tcp://nohost", "tcp://HOST:PORT: no port: expected HOST:PORT"},
         {"tcp://:4000", "tcp://HOST:PORT: no host: expected HOST:PORT"},
         {"tcp://host:", "tcp://HOST:PORT: no port: expected HOST:PORT"},
@@ -454,7 +454,7 @@ TEST_CASE("bad values name the file, line, column and key", "[daemon][config]") 
         {"\n[ptu]\n  device = \"tcp://127.0.0.1:70000\"\n",
          "f.toml:3:12: key 'ptu.device': tcp://HOST:PORT: port 70000 is outside 1..65535"},
         {"[ptu]\ndevice = \"dev/ttyUSB0\"\n",
-         "f.toml:2:10: key 'ptu.device': a serial device must be an absolute path: expected a serial device path (/dev/…) or "
+         "f.toml:2:10: key 'ptu.device': a serial device must be an absolute path: expected a serial device path (/dev/...) or "
          "tcp://HOST:PORT"},
         {"[lidar]\ndevice = \"/dev/tty\\u0001\"\n", "f.toml:2:10: key 'lidar.device': only printable ASCII is allowed"},
         // The control socket.
