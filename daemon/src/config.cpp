@@ -94,15 +94,6 @@ std::string host_port_string(const std::string& host, std::uint16_t port) {
     return (v6 ? "[" + host + "]" : host) + ":" + std::to_string(port);
 }
 
-std::variant<ListenAddress, std::string> parse_listen_address(std::string_view text) {
-    auto hp = split_host_port(text, 0);
-    if (auto* err = std::get_if<std::string>(&hp)) return *err;
-    HostPort& h = std::get<HostPort>(hp);
-    if (h.host != "localhost" && !is_ipv4(h.host) && !is_ipv6(h.host))
-        return "'" + h.host + "' is not an IP address (or localhost)";
-    return ListenAddress{h.host, h.port};
-}
-
 /// The node of `key` in the reader's table (nullptr when absent); does not mark it as read.
 const toml::node* node_of(const TableReader& r, std::string_view key) { return r.table().get(key); }
 
@@ -284,8 +275,8 @@ void read_control(TableReader& r, ControlSection& s) {
             s.tcp = std::get<ListenAddress>(parsed);
             if (!s.tcp->is_loopback() && !s.allow_remote)
                 r.fail(*n, "tcp",
-                       "'" + s.tcp->host +
-                           "' is not a loopback address: anyone who reaches it steers the PTU; set allow_remote = true to permit it");
+                       "'" + s.tcp->host + "' is not a loopback address: anyone who reaches it steers the PTU; " +
+                           "set allow_remote = true to permit it");
         }
     }
     r.integer("max_clients", s.max_clients, 1, 1024);
@@ -349,7 +340,7 @@ std::string DeviceAddress::to_string() const {
 }
 
 std::variant<DeviceAddress, std::string> parse_device_address(std::string_view text) {
-    constexpr const char* expected = "expected a serial device path (/dev/…) or tcp://HOST:PORT";
+    constexpr const char* expected = "expected a serial device path (/dev/...) or tcp://HOST:PORT";
     if (text.empty()) return std::string("empty: ") + expected;
     if (text.substr(0, kTcpScheme.size()) == kTcpScheme) {
         const std::string_view rest = text.substr(kTcpScheme.size());
@@ -364,6 +355,15 @@ std::variant<DeviceAddress, std::string> parse_device_address(std::string_view t
     if (text.find("://") != std::string_view::npos) return std::string("unknown scheme: ") + expected;
     if (text.front() != '/') return std::string("a serial device must be an absolute path: ") + expected;
     return DeviceAddress::serial(std::string(text));
+}
+
+std::variant<ListenAddress, std::string> parse_listen_address(std::string_view text) {
+    auto hp = split_host_port(text, 0);
+    if (auto* err = std::get_if<std::string>(&hp)) return *err;
+    HostPort& h = std::get<HostPort>(hp);
+    if (h.host != "localhost" && !is_ipv4(h.host) && !is_ipv6(h.host))
+        return "'" + h.host + "' is not an IP address (or localhost)";
+    return ListenAddress{h.host, h.port};
 }
 
 std::string ListenAddress::to_string() const { return host_port_string(host, port); }
@@ -493,6 +493,19 @@ nlohmann::json to_json(const DaemonConfig& c) {
         {"state", {{"directory", c.state.directory}, {"alpha_history", c.state.alpha_history}}},
         {"log", {{"level", log::to_string(c.log.level)}}},
     };
+}
+
+std::vector<std::string> changed_keys(const DaemonConfig& before, const DaemonConfig& after) {
+    std::vector<std::string> keys;
+    const auto walk = [&](const nlohmann::json& a, const nlohmann::json& b, const std::string& prefix, auto&& self) -> void {
+        for (const auto& [key, value] : a.items()) {
+            const nlohmann::json& other = b.at(key);
+            if (value.is_object()) self(value, other, prefix + key + ".", self);
+            else if (value != other) keys.push_back(prefix + key);
+        }
+    };
+    walk(to_json(before), to_json(after), "", walk);
+    return keys;
 }
 
 std::filesystem::path resolve_state_directory(const StateSection& state, const char* state_directory_env) {

@@ -138,6 +138,23 @@ TEST_CASE("the robot's shipped configuration spells out exactly the defaults", "
     CHECK(std::stoul(unit_setting(socket_unit, "SocketMode"), nullptr, 8) == c.control.socket_mode);
 }
 
+TEST_CASE("docs/config.md documents every key", "[daemon][config]") {
+    const std::string doc = read_file(R2D_SOURCE_DIR "/docs/config.md");
+    const auto check_keys = [&](const nlohmann::json& table, const std::string& prefix, auto&& self) -> void {
+        for (const auto& [key, value] : table.items()) {
+            if (value.is_object()) {
+                INFO(prefix + key);
+                CHECK(doc.find("`[" + prefix + key + "]`") != std::string::npos);
+                self(value, prefix + key + ".", self);
+            } else {
+                INFO(prefix + key);
+                CHECK(doc.find("\n| `" + key + "` |") != std::string::npos);
+            }
+        }
+    };
+    check_keys(to_json(DaemonConfig{}), "", check_keys);
+}
+
 TEST_CASE("the simulator's shipped configuration points at r2dsim", "[daemon][config]") {
     const DaemonConfig c = config_of(load_daemon_config(R2D_SOURCE_DIR "/config/sim/r2dlidard-sim.toml"));
     REQUIRE(c.lidar.device.is_tcp());
@@ -353,9 +370,9 @@ TEST_CASE("device strings", "[daemon][config]") {
     CHECK(ok("tcp://ptu-1.robot.lan:1").host == "ptu-1.robot.lan");
 
     const std::pair<const char*, const char*> bad[] = {
-        {"", "empty: expected a serial device path (/dev/…) or tcp://HOST:PORT"},
-        {"ttyUSB0", "a serial device must be an absolute path: expected a serial device path (/dev/…) or tcp://HOST:PORT"},
-        {"udp://1.2.3.4:5", "unknown scheme: expected a serial device path (/dev/…) or tcp://HOST:PORT"},
+        {"", "empty: expected a serial device path (/dev/...) or tcp://HOST:PORT"},
+        {"ttyUSB0", "a serial device must be an absolute path: expected a serial device path (/dev/...) or tcp://HOST:PORT"},
+        {"udp://1.2.3.4:5", "unknown scheme: expected a serial device path (/dev/...) or tcp://HOST:PORT"},
         {"tcp://nohost", "tcp://HOST:PORT: no port: expected HOST:PORT"},
         {"tcp://:4000", "tcp://HOST:PORT: no host: expected HOST:PORT"},
         {"tcp://host:", "tcp://HOST:PORT: no port: expected HOST:PORT"},
@@ -437,7 +454,7 @@ TEST_CASE("bad values name the file, line, column and key", "[daemon][config]") 
         {"\n[ptu]\n  device = \"tcp://127.0.0.1:70000\"\n",
          "f.toml:3:12: key 'ptu.device': tcp://HOST:PORT: port 70000 is outside 1..65535"},
         {"[ptu]\ndevice = \"dev/ttyUSB0\"\n",
-         "f.toml:2:10: key 'ptu.device': a serial device must be an absolute path: expected a serial device path (/dev/…) or "
+         "f.toml:2:10: key 'ptu.device': a serial device must be an absolute path: expected a serial device path (/dev/...) or "
          "tcp://HOST:PORT"},
         {"[lidar]\ndevice = \"/dev/tty\\u0001\"\n", "f.toml:2:10: key 'lidar.device': only printable ASCII is allowed"},
         // The control socket.
@@ -583,4 +600,22 @@ TEST_CASE("the state directory: configured, then $STATE_DIRECTORY, then /var/lib
     CHECK(resolve_state_directory(s, "/var/lib/a:/var/lib/b") == "/var/lib/a");
     s.directory = "/srv/r2d";
     CHECK(resolve_state_directory(s, "/var/lib/a") == "/srv/r2d");
+}
+
+TEST_CASE("changed_keys names what a reload changes", "[daemon][config]") {
+    const DaemonConfig a;
+    CHECK(changed_keys(a, a).empty());
+    const DaemonConfig b = parse_ok(R"(
+[lidar]
+device = "tcp://127.0.0.1:10940"
+[calibration.initial]
+alpha_deg = 1
+[log]
+level = "debug"
+)");
+    // The PTU's effective request_paced is unchanged (its device did not change).
+    CHECK(changed_keys(a, b) == std::vector<std::string>{"calibration.initial.alpha_deg", "lidar.device", "log.level"});
+    CHECK(changed_keys(b, a) == changed_keys(a, b));
+    const DaemonConfig c = parse_ok("[ptu]\ndevice = \"tcp://127.0.0.1:4000\"\n");
+    CHECK(changed_keys(a, c) == std::vector<std::string>{"ptu.device", "ptu.request_paced"});
 }
