@@ -1,4 +1,5 @@
 # r2dlidard's foundations that need no device: the systemd side (sd_notify, socket activation
+include(GNUInstallDirs)
 # with a bind fallback), atomic file replacement and the persisted calibration state.
 add_library(r2d_daemon
   src/notify.cpp
@@ -16,3 +17,13 @@ add_library(r2d_daemon_config src/config.cpp)
 target_include_directories(r2d_daemon_config PUBLIC include)
 target_link_libraries(r2d_daemon_config
   PUBLIC r2d_config r2d_calib r2d_common nlohmann_json::nlohmann_json Eigen3::Eigen)
+
+# r2dlidard: the daemon (daemon.cpp wires every component; main.cpp is its process shell).
+add_library(r2d_daemon_app src/daemon.cpp)
+target_include_directories(r2d_daemon_app PUBLIC include)
+target_link_libraries(r2d_daemon_app
+  PUBLIC r2d_daemon r2d_daemon_config r2d_daemon_control r2d_daemon_capture r2d_daemon_sched
+  PRIVATE r2d_calib_json r2d_utm30lx r2d_ptu_d48e r2d_transport r2d_common)
+add_executable(r2dlidard src/main.cpp)
+target_link_libraries(r2dlidard PRIVATE r2d_daemon_app r2d_common CLI11::CLI11)
+install(TARGETS r2dlidard RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR} COMPONENT daemon)

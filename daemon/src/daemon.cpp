@@ -1,0 +1,1024 @@
+#include "r2d/daemon/daemon.hpp"
+
+#include "r2d/calib/bias.hpp"
+#include "r2d/calib/json.hpp"
+#include "r2d/calib/pipeline.hpp"
+#include "r2d/common/log.hpp"
+#include "r2d/daemon/capture.hpp"
+#include "r2d/daemon/online_bias.hpp"
+#include "r2d/daemon/state_store.hpp"
+#include "r2d/daemon/sweep_scheduler.hpp"
+#include "r2d/daemon/worker.hpp"
+#include "r2d/ptu_d48e/driver.hpp"
+#include "r2d/transport/serial.hpp"
+#include "r2d/transport/tcp.hpp"
+#include "r2d/utm30lx/driver.hpp"
+
+#include <boost/asio/post.hpp>
+#include <boost/asio/steady_timer.hpp>
+
+#include <algorithm>
+#include <chrono>
+#include <filesystem>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <numbers>
+#include <sstream>
+#include <utility>
+
+namespace r2d::daemon {
+
+namespace {
+
+using nlohmann::json;
+using namespace std::chrono_literals;
+
+constexpr double kRadToDeg = 180.0 / std::numbers::pi;
+constexpr double kDegToRad = std::numbers::pi / 180.0;
+
+std::unique_ptr<transport::Transport> make_transport(boost::asio::io_context& io, const DeviceAddress& address,
+                                                     unsigned serial_baud) {
+    if (address.is_tcp())
+        return std::make_unique<transport::TcpTransport>(io, address.host, std::to_string(address.port));
+    transport::SerialOptions o;
+    o.baud = serial_baud;
+    return std::make_unique<transport::SerialTransport>(io, address.path, o);
+}
+
+utm30lx::DriverOptions lidar_options(const LidarSection& s) {
+    utm30lx::DriverOptions o;
+    o.scan_command = s.scan_command == ScanCommand::me ? scip::Command::me : scip::Command::md;
+    o.stamp_at_rear = s.stamp_at_rear;
+    o.clock_period = std::chrono::milliseconds(static_cast<std::int64_t>(std::llround(s.clock_period_s * 1000.0)));
+    o.stream_timeout = std::chrono::milliseconds(s.stream_timeout_ms);
+    o.request_timeout = std::chrono::milliseconds(s.request_timeout_ms);
+    o.backoff_initial = std::chrono::milliseconds(s.backoff_initial_ms);
+    o.backoff_max = std::chrono::milliseconds(s.backoff_max_ms);
+    return o;
+}
+
+ptu_d48e::DriverOptions ptu_options(const PtuSection& s) {
+    ptu_d48e::DriverOptions o;
+    o.link_baud = static_cast<unsigned>(s.baud);
+    o.request_paced = s.request_paced_effective();
+    o.poll_period = std::chrono::milliseconds(s.poll_period_ms);
+    o.query_timeout = std::chrono::milliseconds(s.query_timeout_ms);
+    o.backoff_initial = std::chrono::milliseconds(s.backoff_initial_ms);
+    o.backoff_max = std::chrono::milliseconds(s.backoff_max_ms);
+    return o;
+}
+
+BiasCorrectionMode correction_mode(const DaemonConfig& c) {
+    return c.correction.tilt_mode == TiltMode::tilt ? BiasCorrectionMode::tilt : BiasCorrectionMode::software;
+}
+
+SchedulerOptions scheduler_options(const DaemonConfig& c, const calib::RigInstallation& rig) {
+    SchedulerOptions o;
+    o.motion = c.scan.pattern == ScanPattern::continuous ? PanMotion::continuous : PanMotion::step_and_scan;
+    o.speed_deg_s = c.scan.speed_deg_s;
+    o.step_deg = c.scan.step_deg;
+    o.scans_per_step = c.scan.scans_per_step;
+    o.calibration_sweeps = c.calibration.sweeps;
+    o.correction = correction_mode(c);
+    o.tilt_zero_rad = rig.tilt_zero_error_rad;
+    return o;
+}
+
+OnlineBiasOptions online_options(const DaemonConfig& c, const calib::RigInstallation& rig) {
+    OnlineBiasOptions o;
+    o.deadband_rad = c.online_bias.deadband_deg * kDegToRad;
+    o.k_sigma = c.online_bias.k_sigma;
+    o.max_step_rad = c.online_bias.max_step_deg * kDegToRad;
+    o.max_sigma_rad = c.online_bias.max_sigma_deg * kDegToRad;
+    o.tilt_zero_rad = rig.tilt_zero_error_rad;
+    o.mode = correction_mode(c);
+    return o;
+}
+
+CaptureOptions capture_options(const DaemonConfig& c) {
+    CaptureOptions o;
+    // Step-and-scan rests the pan during each scan: no stall test there.
+    if (c.scan.pattern == ScanPattern::step) o.min_pan_rate_rad_per_s = 0.0;
+    return o;
+}
+
+std::int64_t unix_minus_monotonic_ns() {
+    const std::int64_t mono = transport::monotonic_now_ns();
+    return unix_now_ns() - mono;
+}
+
+/// Joins consecutive sweeps into one (the full calibration of several sweeps): every sweep is
+/// re-based to the first one's epoch. The pan is unwrapped continuously by the PTU model, so the
+/// joined sweep stays monotonic unless the model restarted between them (then check() says so).
+calib::Sweep join_sweeps(const std::vector<std::shared_ptr<const calib::Sweep>>& sweeps) {
+    calib::Sweep joined = *sweeps.front();
+    for (std::size_t i = 1; i < sweeps.size(); ++i) {
+        calib::Sweep next = *sweeps[i];
+        const double shift_s = static_cast<double>(next.epoch_ns - joined.epoch_ns) * 1e-9;
+        next.time_s += shift_s;
+        for (calib::SweepScan& s : next.scans) s.stamp_s += shift_s;
+        next.epoch_ns = joined.epoch_ns;
+        joined.append(next);
+    }
+    return joined;
+}
+
+double sigma_of(const calib::CalibrationResult& r, calib::Param p) {
+    for (const calib::ParamEstimate& e : r.params)
+        if (e.param == p) return e.sigma;
+    return 0.0;
+}
+
+double alpha_sigma_from_state(const CalibrationState& s) {
+    for (std::size_t i = 0; i < s.covariance_params.size(); ++i)
+        if (s.covariance_params[i] == calib::Param::alpha && s.covariance.rows() > static_cast<Eigen::Index>(i))
+            return std::sqrt(std::max(0.0, s.covariance(static_cast<Eigen::Index>(i), static_cast<Eigen::Index>(i))));
+    return 0.0;
+}
+
+}  // namespace
+
+// ---------------------------------------------------------------------------------------------
+
+struct Daemon::Impl final : ControlBackend {
+    enum class Mode : std::uint8_t { idle, capture, calibrate };
+
+    static std::string_view mode_name(Mode m) {
+        switch (m) {
+        case Mode::idle: return "idle";
+        case Mode::capture: return "capture";
+        case Mode::calibrate: return "calibrate";
+        }
+        return "?";
+    }
+
+    /// A full calibration: sweeps collected in calibrate mode, then the pipeline on the worker.
+    struct CalibrationRun {
+        bool active = false;     ///< collecting or running
+        bool running = false;    ///< the pipeline runs on the worker
+        int wanted = 0;
+        Mode then = Mode::capture;
+        std::int64_t started_unix_ns = 0;
+        std::vector<std::shared_ptr<const calib::Sweep>> sweeps;
+        std::uint64_t generation = 0;  ///< a cancelled run's late result is recognised by this
+    };
+
+    Impl(boost::asio::io_context& io, DaemonConfig config, std::string config_path)
+        : io_(io),
+          config_(std::move(config)),
+          config_path_(std::move(config_path)),
+          logger_("r2dlidard"),
+          status_timer_(io),
+          watchdog_timer_(io),
+          schedule_timer_(io),
+          stop_timer_(io),
+          alive_(std::make_shared<bool>(true)),
+          server_(io, *this, server_options(config_)),
+          worker_(8) {}
+
+    ~Impl() override {
+        worker_.stop();
+        *alive_ = false;
+    }
+
+    static ControlServerOptions server_options(const DaemonConfig& c) {
+        ControlServerOptions o;
+        o.max_request_bytes = static_cast<std::size_t>(c.control.max_request_bytes);
+        o.max_clients = static_cast<std::size_t>(c.control.max_clients);
+        o.max_queued_frames = static_cast<std::size_t>(c.control.client_queue_frames);
+        o.max_queued_bytes = static_cast<std::size_t>(c.control.client_queue_bytes);
+        return o;
+    }
+
+    // ---- start and stop ---------------------------------------------------------------------
+
+    std::optional<std::string> start(std::vector<ListenFd>& activated) {
+        log::set_level(config_.log.level);
+        auto listener = open_unix_listener(activated, "control", config_.control.socket,
+                                           static_cast<mode_t>(config_.control.socket_mode));
+        if (auto* error = std::get_if<std::string>(&listener)) return "control socket: " + *error;
+        UnixListener& unix_listener = std::get<UnixListener>(listener);
+        control_path_ = unix_listener.path();
+        const bool inherited = unix_listener.inherited();
+        if (auto error = server_.listen_unix_fd(unix_listener.release())) return "control socket: " + *error;
+        socket_unlink_path_ = inherited ? std::string() : control_path_;
+        logger_.info("control socket " + control_path_ + (inherited ? " (from systemd)" : ""));
+        if (config_.control.tcp) {
+            auto bound = server_.listen_tcp(config_.control.tcp->host, config_.control.tcp->port);
+            if (auto* error = std::get_if<std::string>(&bound)) return "control TCP listener: " + *error;
+            logger_.info("control TCP listener on " + config_.control.tcp->host + ":" +
+                         std::to_string(std::get<std::uint16_t>(bound)));
+        }
+
+        load_state();
+        make_devices();
+        set_mode(initial_mode(), "start");
+
+        notifier_.ready();
+        status_tick();
+        watchdog_tick();
+        arm_schedule();
+        return std::nullopt;
+    }
+
+    void stop(std::function<void()> on_stopped) {
+        if (stopping_) return;
+        stopping_ = true;
+        on_stopped_ = std::move(on_stopped);
+        notifier_.stopping();
+        logger_.info("stopping");
+        status_timer_.cancel();
+        schedule_timer_.cancel();
+        calibration_ = CalibrationRun{};
+        // The pan must not keep spinning without the daemon: halt it, then close the devices.
+        // A PTU that is not there (or does not answer) gets one second.
+        if (ptu_ && ptu_->status().state == ptu_d48e::State::ready) {
+            ptu_->halt([this, alive = alive_](const ptu_d48e::CommandResult& r) {
+                if (!*alive) return;
+                if (!r.ok()) logger_.warn("halt on stop: " + r.describe());
+                finish_stop();
+            });
+            stop_timer_.expires_after(1s);
+            stop_timer_.async_wait([this, alive = alive_](const boost::system::error_code& ec) {
+                if (!ec && *alive) finish_stop();
+            });
+        } else {
+            boost::asio::post(io_, [this, alive = alive_] {
+                if (*alive) finish_stop();
+            });
+        }
+    }
+
+    void finish_stop() {
+        if (stopped_) return;
+        stopped_ = true;
+        stop_timer_.cancel();
+        watchdog_timer_.cancel();
+        if (scheduler_) scheduler_->stop();
+        if (lidar_) lidar_->stop();
+        if (ptu_) ptu_->stop();
+        server_.stop();
+        // The running job (a calibration) finishes; queued sweeps are dropped; then the state.
+        worker_.stop();
+        if (auto error = store_->save(state_)) logger_.error("saving the state: " + error->message);
+        if (!socket_unlink_path_.empty()) ::unlink(socket_unlink_path_.c_str());
+        logger_.info("stopped");
+        if (on_stopped_) on_stopped_();
+    }
+
+    void reload() {
+        if (config_path_.empty()) {
+            logger_.warn("SIGHUP: no configuration file to reload");
+            return;
+        }
+        notifier_.reloading();
+        auto loaded = load_daemon_config(config_path_);
+        if (auto* error = std::get_if<config::ConfigError>(&loaded)) {
+            logger_.error("reload refused, the running configuration stays: " + error->message);
+            notifier_.ready();
+            return;
+        }
+        DaemonConfig next = std::get<DaemonConfig>(std::move(loaded));
+        const std::vector<std::string> changed = changed_keys(config_, next);
+        const auto section_changed = [&](std::string_view section) {
+            return std::any_of(changed.begin(), changed.end(), [&](const std::string& key) {
+                return key.compare(0, section.size() + 1, std::string(section) + ".") == 0;
+            });
+        };
+        const bool lidar_changed = section_changed("lidar");
+        const bool ptu_changed = section_changed("ptu");
+        const bool control_changed = section_changed("control");
+        if (changed.empty()) logger_.info("reload: the configuration is unchanged");
+        for (const std::string& key : changed) logger_.info("reload: " + key + " changed");
+        config_ = std::move(next);
+        log::set_level(config_.log.level);
+        if (control_changed)
+            logger_.warn("reload: [control] changes take effect at the next start (the socket stays open)");
+        if (lidar_changed) {
+            logger_.info("reload: [lidar] changed, reopening the LIDAR");
+            make_lidar();
+        }
+        if (ptu_changed) {
+            logger_.info("reload: [ptu] changed, reopening the PTU");
+            make_ptu();
+        } else if (scheduler_) {
+            const std::string error = scheduler_->set_options(scheduler_options(config_, installation_));
+            if (!error.empty()) logger_.error("reload: scan settings refused: " + error);
+        }
+        online_ = OnlineBias(online_options(config_, installation_), online_.alpha_rad(), online_.alpha_sigma_rad());
+        if (ptu_) online_.set_tilt_unit(tilt_unit());
+        make_recorder();
+        arm_schedule();
+        logger_.info("configuration reloaded from " + config_path_);
+        notifier_.ready();
+    }
+
+    // ---- state ------------------------------------------------------------------------------
+
+    void load_state() {
+        StateStore::Options o;
+        o.directory = resolve_state_directory(config_.state, std::getenv("STATE_DIRECTORY"));
+        o.alpha_history_limit = static_cast<std::size_t>(config_.state.alpha_history);
+        o.defaults.installation = config_.calibration.initial.to_installation();
+        std::error_code ec;
+        std::filesystem::create_directories(o.directory, ec);  // systemd's StateDirectory= does it for the service
+        if (ec) logger_.warn("state directory " + o.directory.string() + ": " + ec.message());
+        store_.emplace(o);
+        StateStore::Loaded loaded = store_->load();
+        state_ = std::move(loaded.state);
+        state_source_ = std::string(to_string(loaded.source));
+        if (!loaded.message.empty()) state_message_ = loaded.message;
+        installation_ = state_.installation;
+        online_ = OnlineBias(online_options(config_, installation_), installation_.alpha_rad,
+                             alpha_sigma_from_state(state_));
+        logger_.info("state " + store_->path().string() + ": " + state_source_ +
+                     (state_.calibrated() ? ", calibrated by " + state_.pipeline + " at " + iso8601_utc(state_.unix_ns)
+                                          : ", not calibrated") +
+                     ", α " + format_deg(installation_.alpha_rad));
+        ++calibration_version_;
+    }
+
+    /// Saves a copy of the state on the worker (fsync must not stall the capture path).
+    void save_state() {
+        if (!store_) return;
+        const StateStore* store = &*store_;
+        CalibrationState copy = state_;
+        if (!worker_.submit("save state", [this, store, copy = std::move(copy), alive = alive_]() {
+                auto error = store->save(copy);
+                if (error)
+                    boost::asio::post(io_, [this, alive, message = error->message] {
+                        if (*alive) logger_.error("saving the state: " + message);
+                    });
+            }))
+            logger_.warn("the worker is busy: the state is saved at the next change or at stop");
+    }
+
+    // ---- devices ----------------------------------------------------------------------------
+
+    void make_devices() {
+        make_recorder();
+        make_ptu();
+        make_lidar();
+        capture_.emplace(capture_options(config_), capture_sinks());
+        capture_->set_unix_offset_ns(unix_minus_monotonic_ns());
+        capture_->set_installation(installation_, calibration_version_);
+    }
+
+    void make_lidar() {
+        if (lidar_) lidar_->stop();
+        if (capture_) capture_->interrupt("LIDAR reopened");
+        lidar_.reset();
+        lidar_ = std::make_unique<utm30lx::Utm30lxDriver>(
+            io_, make_transport(io_, config_.lidar.device, 115200), lidar_options(config_.lidar),
+            [this](const utm30lx::Scan& scan) { on_scan(scan); },
+            [this](utm30lx::State state, const std::string& reason) { on_lidar_state(state, reason); });
+        lidar_->start();
+    }
+
+    void make_ptu() {
+        if (scheduler_) scheduler_->stop();
+        scheduler_.reset();
+        if (ptu_) ptu_->stop();
+        if (capture_) capture_->interrupt("PTU reopened");
+        ptu_.reset();
+        ptu_ = std::make_unique<ptu_d48e::PtuDriver>(
+            io_, make_transport(io_, config_.ptu.device, static_cast<unsigned>(config_.ptu.baud)),
+            ptu_options(config_.ptu),
+            [this](ptu_d48e::State state, const std::string& reason) { on_ptu_state(state, reason); });
+        SchedulerCallbacks callbacks;
+        callbacks.on_sweep = [this](const SweepEvent& e) {
+            if (e.kind == SweepEvent::Kind::interrupted)
+                logger_.info("scheduler: sweep " + std::to_string(e.index) + " interrupted: " + e.reason);
+        };
+        callbacks.on_tilt = [this](bool moving, double tilt_rad) {
+            if (moving && capture_) capture_->interrupt("tilt moving");
+            if (!moving) logger_.info("tilt at " + format_deg(tilt_rad));
+        };
+        callbacks.on_failure = [this](const std::string& what) {
+            throttle_.log(logger_, log::Level::warn, "scheduler", "scheduler: " + what);
+            publish_event({{"class", "DEVICE"}, {"device", "ptu"}, {"error", what}});
+        };
+        scheduler_ = std::make_unique<SweepScheduler>(io_, *ptu_, scheduler_options(config_, installation_),
+                                                      std::move(callbacks));
+        scheduler_->start(SchedulerMode::idle);
+        scheduler_->apply_alpha(installation_.alpha_rad);
+        apply_scheduler_mode();
+        ptu_->start();
+        pan_at_ = [ptu = ptu_.get()](std::int64_t host_ns) { return ptu->pan_at(host_ns); };
+    }
+
+    void make_recorder() {
+        recorder_.reset();
+        if (config_.record.directory.empty() || !config_.record.sweeps) return;
+        RecorderOptions o;
+        o.directory = config_.record.directory;
+        o.keep_files = config_.record.keep > 0 ? static_cast<std::size_t>(config_.record.keep) : SIZE_MAX;
+        o.source = std::string("r2dlidard ") + kRelease;
+        recorder_ = std::make_shared<SweepRecorder>(o);
+    }
+
+    std::optional<TiltAxisUnit> tilt_unit() const {
+        const ptu_d48e::Status s = ptu_->status();
+        if (!s.unit_valid) return std::nullopt;
+        return TiltAxisUnit{s.unit.tilt_resolution_arcsec, s.unit.tilt_min, s.unit.tilt_max};
+    }
+
+    void on_lidar_state(utm30lx::State state, const std::string& reason) {
+        if (state != utm30lx::State::streaming && capture_) capture_->interrupt("LIDAR " + std::string(to_string(state)));
+        if (state != utm30lx::State::streaming && scheduler_)
+            scheduler_->interrupt_sweep("LIDAR " + std::string(to_string(state)));
+        logger_.info("LIDAR " + std::string(to_string(state)) + (reason.empty() ? "" : ": " + reason));
+        publish_event({{"class", "DEVICE"}, {"device", "lidar"}, {"state", to_string(state)}, {"reason", reason}});
+        status_soon();
+    }
+
+    void on_ptu_state(ptu_d48e::State state, const std::string& reason) {
+        if (state != ptu_d48e::State::ready && capture_) capture_->interrupt("PTU " + std::string(to_string(state)));
+        // Forwarded through the queue: the scheduler must not issue commands from inside the
+        // driver's own state change.
+        boost::asio::post(io_, [this, alive = alive_, state] {
+            if (!*alive || !scheduler_ || !ptu_) return;
+            if (state == ptu_d48e::State::ready) online_.set_tilt_unit(tilt_unit());
+            scheduler_->on_ptu_state(state);
+        });
+        logger_.info("PTU " + std::string(to_string(state)) + (reason.empty() ? "" : ": " + reason));
+        publish_event({{"class", "DEVICE"}, {"device", "ptu"}, {"state", to_string(state)}, {"reason", reason}});
+        status_soon();
+    }
+
+    void on_scan(const utm30lx::Scan& scan) {
+        if (stopping_ || !capture_) return;
+        if (scheduler_) scheduler_->on_scan(scan.ray_host_ns(0));
+        const double tilt_rad = scheduler_ ? scheduler_->commanded_tilt_rad() : 0.0;
+        capture_->on_scan(scan, pan_at_, tilt_rad);
+    }
+
+    // ---- capture outputs --------------------------------------------------------------------
+
+    CapturePipeline::Sinks capture_sinks() {
+        CapturePipeline::Sinks s;
+        s.on_scan_frame = [this](CloudFramePtr f) { server_.publish_cloud(f); };
+        s.on_half_sweep = [this](CloudFramePtr f) { server_.publish_cloud(f); };
+        s.on_sweep = [this](std::shared_ptr<const calib::Sweep> sweep, const SweepInfo& info) {
+            on_sweep(std::move(sweep), info);
+        };
+        s.on_sweep_incomplete = [this](const SweepInfo& info) {
+            ++sweeps_incomplete_;
+            logger_.info("sweep " + std::to_string(info.id) + " incomplete: " + info.incomplete_reason);
+            publish_event({{"class", "SWEEP"},
+                           {"sweep", info.id},
+                           {"complete", false},
+                           {"reason", info.incomplete_reason},
+                           {"scans", info.scan_count}});
+        };
+        return s;
+    }
+
+    void on_sweep(std::shared_ptr<const calib::Sweep> sweep, const SweepInfo& info) {
+        ++sweeps_complete_;
+        publish_event({{"class", "SWEEP"}, {"sweep", info.id}, {"complete", true}, {"scans", info.scan_count}});
+        if (recorder_) record(sweep, info);
+        if (mode_ == Mode::calibrate && calibration_.active && !calibration_.running) {
+            collect_calibration_sweep(std::move(sweep), info);
+            return;
+        }
+        if (mode_ == Mode::capture && config_.online_bias.enabled) estimate_bias(std::move(sweep), info);
+    }
+
+    void record(const std::shared_ptr<const calib::Sweep>& sweep, const SweepInfo& info) {
+        const std::int64_t unix_ns = info.stamp_ns + unix_minus_monotonic_ns();
+        if (!worker_.submit("record sweep " + std::to_string(info.id),
+                            [this, recorder = recorder_, sweep, info, unix_ns, alive = alive_] {
+                                RecordResult r = recorder->record(*sweep, info, unix_ns);
+                                boost::asio::post(io_, [this, alive, r = std::move(r), id = info.id] {
+                                    if (!*alive) return;
+                                    if (r.path) logger_.info("sweep " + std::to_string(id) + " recorded: " + r.path->string());
+                                    else logger_.error("sweep " + std::to_string(id) + " not recorded: " + r.error);
+                                    for (const std::string& w : r.warnings) logger_.warn("recorder: " + w);
+                                });
+                            }))
+            logger_.warn("sweep " + std::to_string(info.id) + " not recorded: the worker is busy");
+    }
+
+    // ---- online bias ------------------------------------------------------------------------
+
+    void estimate_bias(std::shared_ptr<const calib::Sweep> sweep, const SweepInfo& info) {
+        if (info.tilts_rad.size() != 1) return;  // a complete sweep has one tilt; be safe
+        calib::BiasOptions options;
+        options.min_pairs = config_.online_bias.min_pairs;
+        // δρ from the last full calibration: the pair residual carries −2·δρ·sinθ·sinα otherwise.
+        options.range_offset_m = installation_.range_offset_m;
+        const double tilt_rad = info.tilts_rad.front();
+        if (!worker_.submit("bias " + std::to_string(info.id),
+                            [this, sweep = std::move(sweep), options, tilt_rad, id = info.id, alive = alive_] {
+                                calib::BiasResult result = calib::find_bias_angle(*sweep, options);
+                                boost::asio::post(io_, [this, alive, result = std::move(result), tilt_rad, id] {
+                                    if (*alive) on_bias(result, tilt_rad, id);
+                                });
+                            })) {
+            ++bias_skipped_busy_;
+            logger_.warn("sweep " + std::to_string(info.id) + ": no bias estimate, the worker is busy");
+        }
+    }
+
+    void on_bias(const calib::BiasResult& result, double tilt_rad, std::uint64_t sweep_id) {
+        if (stopping_ || mode_ == Mode::calibrate) return;  // a calibration supersedes it
+        const BiasDecision d = online_.update(result, tilt_rad);
+        last_bias_ = d;
+        last_bias_sweep_ = sweep_id;
+        AlphaRecord record;
+        record.unix_ns = unix_now_ns();
+        record.alpha_rad = d.verdict == BiasVerdict::rejected && d.alpha_measured_rad == 0.0 ? std::nan("")
+                                                                                            : d.alpha_measured_rad;
+        record.sigma_rad = std::isnan(record.alpha_rad) ? std::nan("") : d.alpha_measured_sigma_rad;
+        record.accepted = d.accepted();
+        record.reason = d.reason.empty() ? std::string(to_string(d.verdict)) : d.reason;
+        store_->append_alpha(state_, record);
+        logger_.info("sweep " + std::to_string(sweep_id) + " bias: " + d.describe());
+        publish_event({{"class", "BIAS"},
+                       {"sweep", sweep_id},
+                       {"verdict", to_string(d.verdict)},
+                       {"reason", d.reason},
+                       {"alpha_deg", d.alpha_rad * kRadToDeg},
+                       {"alpha_before_deg", d.alpha_before_rad * kRadToDeg},
+                       {"measured_deg", d.alpha_measured_rad * kRadToDeg},
+                       {"measured_sigma_deg", d.alpha_measured_sigma_rad * kRadToDeg},
+                       {"threshold_deg", d.threshold_rad * kRadToDeg},
+                       {"tilt_deg", tilt_rad * kRadToDeg},
+                       {"front_minus_followed_deg", result.alpha_front_minus_followed_rad * kRadToDeg}});
+        if (d.changed()) {
+            installation_.alpha_rad = d.alpha_rad;
+            state_.installation.alpha_rad = d.alpha_rad;
+            apply_installation();
+        }
+        save_state();
+    }
+
+    void apply_installation() {
+        ++calibration_version_;
+        if (capture_) capture_->set_installation(installation_, calibration_version_);
+        if (scheduler_) scheduler_->apply_alpha(installation_.alpha_rad);
+    }
+
+    // ---- full calibration -------------------------------------------------------------------
+
+    Mode initial_mode() const {
+        const StartMode m = config_.scan.start_mode;
+        if (m == StartMode::calibrate) return Mode::calibrate;
+        const RunAtStart r = config_.calibration.run_at_start;
+        if (r == RunAtStart::always || (r == RunAtStart::if_uncalibrated && !state_.calibrated()))
+            return Mode::calibrate;
+        return m == StartMode::idle ? Mode::idle : Mode::capture;
+    }
+
+    /// start_mode "calibrate" is one calibration, then idle (docs/config.md).
+    Mode after_start_calibration() const {
+        return config_.scan.start_mode == StartMode::capture ? Mode::capture : Mode::idle;
+    }
+
+    /// Enters a mode. Calibrate starts a calibration of `sweeps` (0: the configured count).
+    std::optional<std::string> set_mode(Mode m, const std::string& why, int sweeps = 0) {
+        if (m == Mode::calibrate) {
+            if (calibration_.running) return "a calibration is already running";
+            const Mode then = mode_ == Mode::calibrate ? calibration_.then
+                              : why == "start"         ? after_start_calibration()
+                                                       : mode_;
+            calibration_ = CalibrationRun{};
+            calibration_.active = true;
+            calibration_.wanted = sweeps > 0 ? sweeps : config_.calibration.sweeps;
+            calibration_.then = then == Mode::calibrate ? Mode::capture : then;
+            calibration_.started_unix_ns = unix_now_ns();
+            calibration_.generation = ++calibration_generation_;
+            logger_.info("calibration: collecting " + std::to_string(calibration_.wanted) + " sweep(s) (" + why + ")");
+            publish_calibration("collecting");
+        } else if (mode_ == Mode::calibrate && calibration_.active) {
+            cancel_calibration("mode " + std::string(mode_name(m)) + " (" + why + ")");
+        }
+        const Mode before = mode_;
+        mode_ = m;
+        apply_scheduler_mode();
+        // A sweep from before the change must not count for the calibration (nor for the bias).
+        if (capture_ && (before != m || m == Mode::calibrate)) capture_->restart();
+        if (before != m) logger_.info("mode " + std::string(mode_name(m)) + " (" + why + ")");
+        status_soon();
+        return std::nullopt;
+    }
+
+    void apply_scheduler_mode() {
+        if (!scheduler_) return;
+        // The daemon counts calibration sweeps from the capture pipeline's complete sweeps, so
+        // the scheduler simply keeps the capture motion going while the daemon calibrates.
+        scheduler_->set_mode(mode_ == Mode::idle ? SchedulerMode::idle : SchedulerMode::capture);
+    }
+
+    void collect_calibration_sweep(std::shared_ptr<const calib::Sweep> sweep, const SweepInfo& info) {
+        calibration_.sweeps.push_back(std::move(sweep));
+        logger_.info("calibration: sweep " + std::to_string(info.id) + " collected (" +
+                     std::to_string(calibration_.sweeps.size()) + "/" + std::to_string(calibration_.wanted) + ")");
+        publish_calibration("collecting");
+        if (static_cast<int>(calibration_.sweeps.size()) < calibration_.wanted) return;
+        run_calibration();
+    }
+
+    void run_calibration() {
+        calibration_.running = true;
+        const calib::Pipeline pipeline = config_.calibration.pipeline == CalibrationPipeline::joint
+                                             ? calib::Pipeline::joint
+                                             : calib::Pipeline::paper;
+        auto sweeps = std::move(calibration_.sweeps);
+        calibration_.sweeps.clear();
+        const calib::RigInstallation initial = installation_;
+        const std::uint64_t generation = calibration_.generation;
+        publish_calibration("running");
+        if (!worker_.submit("calibration", [this, pipeline, sweeps = std::move(sweeps), initial, generation,
+                                            alive = alive_] {
+                auto outcome = std::make_shared<calib::PipelineOutcome>();
+                calib::Sweep joined = join_sweeps(sweeps);
+                *outcome = calib::run_pipeline(pipeline, joined, initial);
+                boost::asio::post(io_, [this, alive, outcome, generation] {
+                    if (*alive) finish_calibration(*outcome, generation);
+                });
+            })) {
+            calibration_.running = false;
+            finish_calibration_failed("the worker is busy");
+        }
+    }
+
+    void finish_calibration(const calib::PipelineOutcome& outcome, std::uint64_t generation) {
+        if (generation != calibration_.generation || !calibration_.active) {
+            logger_.info("calibration: the result of a cancelled run is discarded");
+            return;
+        }
+        const calib::CalibrationResult& r = outcome.result;
+        last_calibration_ = {{"pipeline", r.pipeline},
+                             {"ok", r.ok},
+                             {"seconds", r.seconds},
+                             {"params", calib::params_json(r)},
+                             {"covariance", calib::covariance_json(r)}};
+        if (!r.ok) {
+            last_calibration_["failure"] = r.failure;
+            finish_calibration_failed(r.failure);
+            return;
+        }
+        json quality = calib::metrics_json(outcome.metrics);
+        last_calibration_["metrics"] = quality;
+        // Only what the pipeline estimated changes; the tilt axis, lever arm and the rest stay.
+        installation_ = r.installation;
+        record_calibration(state_, r, unix_now_ns(), quality);
+        state_.installation = installation_;
+        online_.reset(installation_.alpha_rad, sigma_of(r, calib::Param::alpha));
+        apply_installation();
+        save_state();
+        logger_.info("calibration (" + r.pipeline + ") done in " + std::to_string(r.seconds) + " s: α " +
+                     format_deg(installation_.alpha_rad) + " ± " + format_deg(sigma_of(r, calib::Param::alpha)));
+        json event = {{"class", "CALIBRATE"}, {"state", "done"}, {"result", last_calibration_}};
+        publish_event(event);
+        const Mode then = calibration_.then;
+        calibration_ = CalibrationRun{};
+        set_mode(then, "calibration done");
+    }
+
+    void finish_calibration_failed(const std::string& why) {
+        logger_.error("calibration failed: " + why);
+        publish_event({{"class", "CALIBRATE"}, {"state", "failed"}, {"reason", why}});
+        const Mode then = calibration_.then;
+        calibration_ = CalibrationRun{};
+        set_mode(then, "calibration failed");
+    }
+
+    void cancel_calibration(const std::string& why) {
+        logger_.info("calibration cancelled: " + why);
+        publish_event({{"class", "CALIBRATE"}, {"state", "cancelled"}, {"reason", why}});
+        calibration_ = CalibrationRun{};
+        ++calibration_generation_;
+    }
+
+    void publish_calibration(const char* state) {
+        publish_event({{"class", "CALIBRATE"},
+                       {"state", state},
+                       {"sweeps_done", calibration_.sweeps.size()},
+                       {"sweeps_wanted", calibration_.wanted},
+                       {"pipeline", to_string(config_.calibration.pipeline)}});
+    }
+
+    void arm_schedule() {
+        schedule_timer_.cancel();
+        if (config_.calibration.schedule_h <= 0.0) return;
+        schedule_timer_.expires_after(std::chrono::seconds(static_cast<std::int64_t>(config_.calibration.schedule_h * 3600.0)));
+        schedule_timer_.async_wait([this, alive = alive_](const boost::system::error_code& ec) {
+            if (ec || !*alive || stopping_) return;
+            if (mode_ == Mode::capture) set_mode(Mode::calibrate, "schedule");
+            arm_schedule();
+        });
+    }
+
+    // ---- status, watchdog -------------------------------------------------------------------
+
+    void status_soon() {
+        // A state change shows in systemctl status at once; the periodic tick does the rest.
+        if (!stopping_) notifier_.status(status_line());
+    }
+
+    void status_tick() {
+        if (stopping_) return;
+        const std::int64_t now = transport::monotonic_now_ns();
+        if (capture_) {
+            const std::uint64_t scans = capture_->counters().scans_in;
+            if (last_rate_ns_ != 0 && now > last_rate_ns_)
+                scan_rate_hz_ = static_cast<double>(scans - last_rate_scans_) * 1e9 / static_cast<double>(now - last_rate_ns_);
+            last_rate_scans_ = scans;
+            capture_->set_unix_offset_ns(unix_minus_monotonic_ns());
+        }
+        last_rate_ns_ = now;
+        notifier_.status(status_line());
+        server_.publish_status(status());
+        status_timer_.expires_after(1s);
+        status_timer_.async_wait([this, alive = alive_](const boost::system::error_code& ec) {
+            if (!ec && *alive) status_tick();
+        });
+    }
+
+    void watchdog_tick() {
+        const auto interval = notifier_.watchdog_ping_interval();
+        if (!interval || stopped_) return;
+        notifier_.watchdog();
+        watchdog_timer_.expires_after(*interval);
+        watchdog_timer_.async_wait([this, alive = alive_](const boost::system::error_code& ec) {
+            if (!ec && *alive) watchdog_tick();
+        });
+    }
+
+    std::string status_line() const {
+        std::ostringstream s;
+        s << mode_name(mode_);
+        if (mode_ == Mode::calibrate)
+            s << (calibration_.running ? " (running)" : " (" + std::to_string(calibration_.sweeps.size()) + "/" +
+                                                           std::to_string(calibration_.wanted) + " sweeps)");
+        s << "; lidar " << (lidar_ ? to_string(lidar_->status().state) : "none");
+        char rate[32];
+        std::snprintf(rate, sizeof rate, " %.1f Hz", scan_rate_hz_);
+        s << rate;
+        s << "; ptu " << (ptu_ ? to_string(ptu_->status().state) : "none");
+        s << "; α " << format_deg(installation_.alpha_rad);
+        s << "; sweeps " << sweeps_complete_ << " complete, " << sweeps_incomplete_ << " incomplete";
+        s << "; clients " << server_.client_count();
+        return s.str();
+    }
+
+    static std::string format_deg(double rad) {
+        char b[32];
+        std::snprintf(b, sizeof b, "%.4f°", rad * kRadToDeg);
+        return b;
+    }
+
+    json lidar_json() const {
+        json j = {{"device", "lidar"}, {"path", config_.lidar.device.to_string()}};
+        if (!lidar_) return j;
+        const utm30lx::Status s = lidar_->status();
+        const utm30lx::Counters& c = s.counters;
+        j["state"] = to_string(s.state);
+        j["last_error"] = s.last_error;
+        j["model"] = s.identity.model;
+        j["vendor"] = s.identity.vendor;
+        j["product"] = s.identity.product;
+        j["firmware"] = s.identity.firmware;
+        j["protocol"] = s.identity.protocol;
+        j["serial"] = s.identity.serial;
+        j["sensor_status"] = s.identity.sensor_status;
+        j["scan_rate_hz"] = scan_rate_hz_;
+        j["clock"] = {{"valid", s.clock_valid},
+                      {"offset_ns", s.clock_offset_ns},
+                      {"spread_ns", s.clock_spread_ns},
+                      {"drift_ppm", s.drift_ppm ? json(*s.drift_ppm) : json(nullptr)}};
+        j["counters"] = {{"scans", c.scans_ok},
+                         {"dropped_checksum", c.dropped_checksum},
+                         {"dropped_malformed", c.dropped_malformed},
+                         {"dropped_truncated", c.dropped_truncated},
+                         {"garbage", c.garbage_errors},
+                         {"hw_fault_blocks", c.hw_fault_blocks},
+                         {"missed_scans", c.missed_scans},
+                         {"timeouts", c.timeouts},
+                         {"connection_losses", c.connection_losses},
+                         {"open_failures", c.open_failures},
+                         {"reconnects", c.reconnects},
+                         {"bytes", c.bytes_received}};
+        return j;
+    }
+
+    json ptu_json() const {
+        json j = {{"device", "ptu"}, {"path", config_.ptu.device.to_string()}};
+        if (!ptu_) return j;
+        const ptu_d48e::Status s = ptu_->status();
+        const ptu_d48e::Counters& c = s.counters;
+        j["state"] = to_string(s.state);
+        j["last_error"] = s.last_error;
+        j["model"] = "PTU-D48E";
+        j["firmware"] = s.unit.version;
+        if (s.unit_valid)
+            j["unit"] = {{"pan_resolution_arcsec", s.unit.pan_resolution_arcsec},
+                         {"tilt_resolution_arcsec", s.unit.tilt_resolution_arcsec},
+                         {"tilt_min", s.unit.tilt_min},
+                         {"tilt_max", s.unit.tilt_max}};
+        const auto pan = ptu_->pan_at(transport::monotonic_now_ns());
+        if (pan) j["pan"] = {{"deg", pan->angle_rad * kRadToDeg}, {"rate_deg_s", pan->rate_rad_per_s * kRadToDeg},
+                             {"sigma_deg", pan->sigma_rad * kRadToDeg}};
+        j["counters"] = {{"commands", c.commands_ok},
+                         {"device_errors", c.device_errors},
+                         {"timeouts", c.timeouts},
+                         {"retries", c.retries},
+                         {"connection_losses", c.connection_losses},
+                         {"open_failures", c.open_failures},
+                         {"reconnects", c.reconnects},
+                         {"limit_events", c.pan_limit_events + c.tilt_limit_events},
+                         {"decode_errors", c.decode_errors},
+                         {"polls", c.polls},
+                         {"bytes", c.bytes_received}};
+        return j;
+    }
+
+    // ---- ControlBackend ---------------------------------------------------------------------
+
+    json version() override { return {{"release", kRelease}}; }
+
+    json status() override {
+        json j;
+        j["mode"] = mode_name(mode_);
+        j["devices"] = devices();
+        if (scheduler_) j["scheduler"] = scheduler_->status().describe();
+        if (capture_) {
+            const CaptureCounters& c = capture_->counters();
+            j["capture"] = {{"scans", c.scans_in},
+                            {"scans_published", c.scans_published},
+                            {"pan_misses", c.pan_misses},
+                            {"rays_valid", c.rays_valid},
+                            {"sweeps_complete", c.sweeps_complete},
+                            {"sweeps_incomplete", c.sweeps_incomplete},
+                            {"missed_scans", c.missed_scans}};
+            if (auto p = capture_->progress())
+                j["sweep"] = {{"id", p->id},
+                              {"half", p->half == SweepHalf::front ? "front" : "followed"},
+                              {"scans", p->scan_count},
+                              {"travel_deg", p->pan_travel_rad * kRadToDeg}};
+        }
+        j["calibration"] = {{"calibrated", state_.calibrated()},
+                            {"pipeline", state_.pipeline},
+                            {"time", state_.unix_ns ? json(iso8601_utc(state_.unix_ns)) : json(nullptr)},
+                            {"version", calibration_version_},
+                            {"installation", calib::installation_json(installation_)},
+                            {"alpha_deg", installation_.alpha_rad * kRadToDeg},
+                            {"alpha_sigma_deg", online_.alpha_sigma_rad() * kRadToDeg},
+                            {"state_file", store_ ? store_->path().string() : ""},
+                            {"state_loaded", state_source_}};
+        if (calibration_.active)
+            j["calibration"]["run"] = {{"state", calibration_.running ? "running" : "collecting"},
+                                       {"sweeps_done", calibration_.sweeps.size()},
+                                       {"sweeps_wanted", calibration_.wanted}};
+        if (last_bias_)
+            j["bias"] = {{"sweep", last_bias_sweep_},
+                         {"verdict", to_string(last_bias_->verdict)},
+                         {"reason", last_bias_->reason},
+                         {"measured_deg", last_bias_->alpha_measured_rad * kRadToDeg}};
+        const Worker::Stats w = worker_.stats();
+        j["worker"] = {{"queued", w.queued}, {"running", w.running_name}, {"done", w.done}, {"refused", w.refused}};
+        const ControlServerStats cs = server_.stats();
+        j["clients"] = cs.clients;
+        j["frames_dropped"] = cs.frames_dropped;
+        return j;
+    }
+
+    json devices() override { return json::array({lidar_json(), ptu_json()}); }
+
+    json config() override { return to_json(config_); }
+
+    Reply mode(const ModeRequest& request) override {
+        if (request.speed_deg_s) {
+            DaemonConfig next = config_;
+            next.scan.speed_deg_s = *request.speed_deg_s;
+            if (scheduler_) {
+                const std::string error = scheduler_->set_options(scheduler_options(next, installation_));
+                if (!error.empty()) return BackendError{"speed", error};
+            }
+            config_ = next;
+            if (capture_) capture_->restart();
+        }
+        if (request.mode) {
+            const Mode m = *request.mode == client::Mode::idle      ? Mode::idle
+                           : *request.mode == client::Mode::capture ? Mode::capture
+                                                                    : Mode::calibrate;
+            if (auto error = set_mode(m, "request")) return BackendError{"mode", *error};
+        }
+        return json{{"mode", mode_name(mode_)}, {"speed_deg_s", config_.scan.speed_deg_s}};
+    }
+
+    Reply calibrate(const CalibrateRequest& request) override {
+        switch (request.action) {
+        case client::CalibrateAction::start:
+            if (auto error = set_mode(Mode::calibrate, "request", request.sweeps.value_or(0)))
+                return BackendError{"action", *error};
+            return json{{"state", "collecting"}, {"sweeps_wanted", calibration_.wanted}};
+        case client::CalibrateAction::cancel:
+            if (!calibration_.active) return BackendError{"action", "no calibration is in progress"};
+            {
+                const Mode then = calibration_.then;
+                cancel_calibration("request");
+                set_mode(then, "calibration cancelled");
+            }
+            return json{{"state", "cancelled"}};
+        case client::CalibrateAction::query:
+            break;
+        }
+        json j = {{"state", calibration_.active ? (calibration_.running ? "running" : "collecting") : "idle"},
+                  {"sweeps_done", calibration_.sweeps.size()},
+                  {"sweeps_wanted", calibration_.wanted}};
+        if (!last_calibration_.is_null()) j["last"] = last_calibration_;
+        return j;
+    }
+
+    Reply ptu(const PtuRequest& request) override {
+        if (!ptu_ || ptu_->status().state != ptu_d48e::State::ready)
+            return BackendError{"", "the PTU is not ready (" + std::string(ptu_ ? to_string(ptu_->status().state) : "none") + ")"};
+        if (request.action == client::PtuAction::halt) {
+            if (mode_ != Mode::idle) set_mode(Mode::idle, "PTU halt");
+            ptu_->halt();
+            return json{{"action", "halt"}, {"mode", mode_name(mode_)}};
+        }
+        if (mode_ != Mode::idle)
+            return BackendError{"action", std::string("the scheduler moves the PTU in mode ") + std::string(mode_name(mode_)) +
+                                              ": set MODE idle first"};
+        if (request.speed_deg_s)
+            ptu_->set_speed(ptu::Axis::pan, static_cast<std::int32_t>(std::lround(
+                                                *request.speed_deg_s * 3600.0 / ptu_->status().unit.pan_resolution_arcsec)));
+        if (request.pan_deg) ptu_->move_to_deg(ptu::Axis::pan, *request.pan_deg, false);
+        if (request.tilt_deg) ptu_->move_to_deg(ptu::Axis::tilt, *request.tilt_deg, false);
+        json j = {{"action", "goto"}};
+        if (request.pan_deg) j["pan_deg"] = *request.pan_deg;
+        if (request.tilt_deg) j["tilt_deg"] = *request.tilt_deg;
+        return j;
+    }
+
+    void publish_event(const json& event) {
+        if (!stopped_) server_.publish_event(event);
+    }
+
+    // ---- members ----------------------------------------------------------------------------
+
+    boost::asio::io_context& io_;
+    DaemonConfig config_;
+    std::string config_path_;
+    log::Logger logger_;
+    log::Throttle throttle_;
+    Notifier notifier_;
+    boost::asio::steady_timer status_timer_, watchdog_timer_, schedule_timer_, stop_timer_;
+    std::shared_ptr<bool> alive_;  ///< false once destroyed: late completions and posts do nothing
+
+    std::optional<StateStore> store_;
+    CalibrationState state_;
+    std::string state_source_;
+    std::string state_message_;
+    calib::RigInstallation installation_;
+    std::uint64_t calibration_version_ = 0;
+
+    ControlServer server_;
+    std::string control_path_;
+    std::string socket_unlink_path_;
+
+    std::unique_ptr<utm30lx::Utm30lxDriver> lidar_;
+    std::unique_ptr<ptu_d48e::PtuDriver> ptu_;
+    std::unique_ptr<SweepScheduler> scheduler_;
+    std::optional<CapturePipeline> capture_;
+    PanAt pan_at_;
+    OnlineBias online_;
+    std::shared_ptr<SweepRecorder> recorder_;
+
+    Mode mode_ = Mode::idle;
+    CalibrationRun calibration_;
+    std::uint64_t calibration_generation_ = 0;
+    json last_calibration_;
+    std::optional<BiasDecision> last_bias_;
+    std::uint64_t last_bias_sweep_ = 0;
+    std::uint64_t sweeps_complete_ = 0, sweeps_incomplete_ = 0, bias_skipped_busy_ = 0;
+
+    std::int64_t last_rate_ns_ = 0;
+    std::uint64_t last_rate_scans_ = 0;
+    double scan_rate_hz_ = 0.0;
+
+    bool stopping_ = false;
+    bool stopped_ = false;
+    std::function<void()> on_stopped_;
+
+    Worker worker_;  ///< last: destroyed (joined) first, while everything its jobs touch exists
+};
+
+Daemon::Daemon(boost::asio::io_context& io, DaemonConfig config, std::string config_path)
+    : impl_(std::make_unique<Impl>(io, std::move(config), std::move(config_path))) {}
+
+Daemon::~Daemon() = default;
+
+std::optional<std::string> Daemon::start(std::vector<ListenFd>& activated) { return impl_->start(activated); }
+
+void Daemon::stop(std::function<void()> on_stopped) { impl_->stop(std::move(on_stopped)); }
+
+void Daemon::reload() { impl_->reload(); }
+
+}  // namespace r2d::daemon
