@@ -17,3 +17,13 @@ r2d_add_test(test_daemon_worker SOURCES test_worker.cpp LIBS r2d_daemon)
 # The configuration, and the shipped files read from the source tree.
 r2d_add_test(test_daemon_config SOURCES test_daemon_config.cpp LIBS r2d_daemon_config)
 target_compile_definitions(test_daemon_config PRIVATE R2D_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+
+# r2dlidard end to end on r2dsim's rig, with a client on the control socket and a NOTIFY_SOCKET
+# the test owns.
+r2d_add_test(test_r2dlidard_e2e SOURCES test_r2dlidard_e2e.cpp
+  LIBS r2d_client r2d_test_support nlohmann_json::nlohmann_json)
+add_dependencies(test_r2dlidard_e2e r2dsim r2dlidard)
+target_compile_definitions(test_r2dlidard_e2e PRIVATE
+  R2DSIM_PATH="$<TARGET_FILE:r2dsim>"
+  R2DLIDARD_PATH="$<TARGET_FILE:r2dlidard>"
+  R2D_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

@@ -5,6 +5,9 @@
 #pragma once
 
 #include <fcntl.h>
+#include <poll.h>
+#include <sys/socket.h>
+#include <sys/un.h>
 #include <grp.h>
 #include <pwd.h>
 #include <sys/stat.h>
@@ -12,6 +15,7 @@
 #include <unistd.h>
 
 #include <cstdlib>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <functional>
@@ -140,5 +144,58 @@ inline std::optional<std::string> run_unprivileged(const std::function<std::stri
     if (!WIFEXITED(status) || WEXITSTATUS(status) != 0) return "the child process failed (status " + std::to_string(status) + ")";
     return out;
 }
+
+inline sockaddr_un unix_address(const std::string& path) {
+    sockaddr_un a{};
+    a.sun_family = AF_UNIX;
+    std::memcpy(a.sun_path, path.data(), std::min(path.size(), sizeof(a.sun_path) - 1));
+    return a;
+}
+
+/// A bound unix socket of `type` at `path` (listening when a stream socket), or -1.
+inline int bound_socket(const std::string& path, int type) {
+    const int fd = ::socket(AF_UNIX, type | SOCK_CLOEXEC, 0);
+    if (fd < 0) return -1;
+    const sockaddr_un a = unix_address(path);
+    if (::bind(fd, reinterpret_cast<const sockaddr*>(&a), sizeof a) != 0) {
+        ::close(fd);
+        return -1;
+    }
+    if (type == SOCK_STREAM && ::listen(fd, 4) != 0) {
+        ::close(fd);
+        return -1;
+    }
+    return fd;
+}
+
+/// The notify socket the "service manager" (the test) reads.
+class NotifySocket {
+public:
+    explicit NotifySocket(const std::filesystem::path& path) : path_(path.string()), fd_(bound_socket(path_, SOCK_DGRAM)) {}
+    ~NotifySocket() {
+        if (fd_ >= 0) ::close(fd_);
+    }
+    NotifySocket(const NotifySocket&) = delete;
+    NotifySocket& operator=(const NotifySocket&) = delete;
+    [[nodiscard]] bool ok() const { return fd_ >= 0; }
+    [[nodiscard]] const std::string& path() const { return path_; }
+    /// The next datagram, or "<none>" after `timeout_ms`.
+    std::string receive(int timeout_ms = 2000) const {
+        pollfd p{fd_, POLLIN, 0};
+        if (::poll(&p, 1, timeout_ms) != 1) return "<none>";
+        char buf[4096];
+        const ssize_t n = ::recv(fd_, buf, sizeof buf, 0);
+        return n < 0 ? "<error>" : std::string(buf, static_cast<std::size_t>(n));
+    }
+    /// True when no datagram is waiting.
+    [[nodiscard]] bool empty() const {
+        pollfd p{fd_, POLLIN, 0};
+        return ::poll(&p, 1, 0) == 0;
+    }
+
+private:
+    std::string path_;
+    int fd_;
+};
 
 }  // namespace r2d::test

@@ -22,31 +22,11 @@ using r2d::daemon::take_listen_fds;
 using r2d::daemon::UnixListener;
 using r2d::test::ScopedEnv;
 using r2d::test::TempDir;
+using r2d::test::bound_socket;
+using r2d::test::NotifySocket;
+using r2d::test::unix_address;
 
 namespace {
-
-sockaddr_un unix_address(const std::string& path) {
-    sockaddr_un a{};
-    a.sun_family = AF_UNIX;
-    std::memcpy(a.sun_path, path.data(), std::min(path.size(), sizeof(a.sun_path) - 1));
-    return a;
-}
-
-/// A bound unix socket of `type` at `path` (listening when a stream socket), or -1.
-int bound_socket(const std::string& path, int type) {
-    const int fd = ::socket(AF_UNIX, type | SOCK_CLOEXEC, 0);
-    if (fd < 0) return -1;
-    const sockaddr_un a = unix_address(path);
-    if (::bind(fd, reinterpret_cast<const sockaddr*>(&a), sizeof a) != 0) {
-        ::close(fd);
-        return -1;
-    }
-    if (type == SOCK_STREAM && ::listen(fd, 4) != 0) {
-        ::close(fd);
-        return -1;
-    }
-    return fd;
-}
 
 bool can_connect(const std::string& path) {
     const int fd = ::socket(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0);
@@ -55,36 +35,6 @@ bool can_connect(const std::string& path) {
     ::close(fd);
     return ok;
 }
-
-/// The notify socket the "service manager" (the test) reads.
-class NotifySocket {
-public:
-    explicit NotifySocket(const std::filesystem::path& path) : path_(path.string()), fd_(bound_socket(path_, SOCK_DGRAM)) {}
-    ~NotifySocket() {
-        if (fd_ >= 0) ::close(fd_);
-    }
-    NotifySocket(const NotifySocket&) = delete;
-    NotifySocket& operator=(const NotifySocket&) = delete;
-    [[nodiscard]] bool ok() const { return fd_ >= 0; }
-    [[nodiscard]] const std::string& path() const { return path_; }
-    /// The next datagram, or "<none>" after 2 s.
-    std::string receive() const {
-        pollfd p{fd_, POLLIN, 0};
-        if (::poll(&p, 1, 2000) != 1) return "<none>";
-        char buf[4096];
-        const ssize_t n = ::recv(fd_, buf, sizeof buf, 0);
-        return n < 0 ? "<error>" : std::string(buf, static_cast<std::size_t>(n));
-    }
-    /// True when no datagram is waiting.
-    [[nodiscard]] bool empty() const {
-        pollfd p{fd_, POLLIN, 0};
-        return ::poll(&p, 1, 0) == 0;
-    }
-
-private:
-    std::string path_;
-    int fd_;
-};
 
 /// Puts `fd` at `target` for the scope, saving and restoring whatever the process had there.
 class FdSlot {
