@@ -28,3 +28,7 @@ target_link_libraries(calib_bias_bench PRIVATE r2d_calib r2d_sim_core)
 # Runtime of the Alismail and joint calibration stages on one synthetic 360° sweep.
 add_executable(calib_stage_bench calib_stage_bench.cpp)
 target_link_libraries(calib_stage_bench PRIVATE r2d_calib r2d_sim_core)
+
+# The daemon's capture pipeline: µs per 1081-ray scan (p50, p99, max).
+add_executable(capture_bench capture_bench.cpp)
+target_link_libraries(capture_bench PRIVATE r2d_daemon_capture r2d_sim_core)

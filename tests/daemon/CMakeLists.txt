@@ -12,3 +12,6 @@ foreach(mode install verify)
                    ${CMAKE_CURRENT_BINARY_DIR}/systemd_${mode} ${CMAKE_INSTALL_FULL_BINDIR})
   set_tests_properties(systemd_${mode} PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 60)
 endforeach()
+
+# The capture pipeline and the sweep recorder against the simulator's synthesised sweeps.
+r2d_add_test(test_daemon_capture SOURCES test_capture.cpp LIBS r2d_daemon_capture r2d_sim_core)

@@ -48,6 +48,8 @@ struct CloudFrame {
     std::uint64_t first_scan = 0;      ///< sequence numbers of the first and last scan included
     std::uint64_t last_scan = 0;
     std::uint64_t calibration_version = 0;  ///< increases whenever the applied correction changes
+    /// Half sweep: the correction changed within it; calibration_version is its first scan's.
+    bool calibration_changed = false;
     std::vector<CloudPoint> points;    ///< rays without a valid return are left out
 };
 
