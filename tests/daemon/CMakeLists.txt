@@ -27,3 +27,7 @@ target_compile_definitions(test_r2dlidard_e2e PRIVATE
   R2DSIM_PATH="$<TARGET_FILE:r2dsim>"
   R2DLIDARD_PATH="$<TARGET_FILE:r2dlidard>"
   R2D_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+
+
+# The capture pipeline and the sweep recorder against the simulator's synthesised sweeps.
+r2d_add_test(test_daemon_capture SOURCES test_capture.cpp LIBS r2d_daemon_capture r2d_sim_core)
