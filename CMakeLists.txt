@@ -13,7 +13,9 @@ project(r2dlidar VERSION 0.1.0 LANGUAGES CXX)
 #   r2d_sim_core   scene, device and rig simulators (no I/O)
 #   r2d_sim        r2dsim's servers: pty, TCP, control socket (Asio, toml++)
 #   r2d_calib_json the installation's JSON schema (nlohmann), shared by r2dcalib and the daemon
+#   r2d_client     the control/stream protocol: field table, CLOUD codec, requests, blocking client
 #   r2d_daemon     r2dlidard's systemd side, atomic files, persisted calibration state (libsystemd)
+#   r2d_daemon_control  the control server: the protocol on Asio unix/TCP sockets
 
 set(CMAKE_CXX_STANDARD 20)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -61,6 +63,7 @@ add_subdirectory(drivers)
 add_subdirectory(calib)
 add_subdirectory(config)
 add_subdirectory(sim)
+add_subdirectory(client)
 add_subdirectory(daemon)
 add_subdirectory(tools)
 add_subdirectory(systemd)

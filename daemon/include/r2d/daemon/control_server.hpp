@@ -1,0 +1,136 @@
+// r2dlidard's control and stream server (docs/protocol.md): newline-delimited JSON requests and
+// replies, and CLOUD frames, on the daemon's unix socket (and optionally TCP), all on the
+// daemon's single io_context. Requests are parsed and validated here (r2d/client/requests.hpp)
+// before the daemon sees them through ControlBackend; the daemon pushes clouds, status and
+// events through publish_*(). Each client has a bounded queue that drops whole oldest frames,
+// so a slow or stalled client never delays capture or the other clients.
+#pragma once
+
+#include "r2d/client/protocol.hpp"
+#include "r2d/client/requests.hpp"
+#include "r2d/daemon/cloud.hpp"
+
+#include <nlohmann/json.hpp>
+
+#include <cstddef>
+#include <cstdint>
+#include <memory>
+#include <optional>
+#include <string>
+#include <variant>
+
+namespace boost::asio {
+class io_context;
+}
+
+namespace r2d::daemon {
+
+using client::CalibrateRequest;
+using client::ModeRequest;
+using client::PtuRequest;
+
+/// A refusal by the daemon: the ERROR names `field` (may be "") and gives `reason`.
+struct BackendError {
+    std::string field;
+    std::string reason;
+};
+
+/// The daemon's answer to a command: the reply's members (the server adds "class" and "id"),
+/// or a refusal.
+using Reply = std::variant<nlohmann::json, BackendError>;
+
+/// What the server asks of the daemon. Called on the io_context's thread, one call at a time;
+/// calls must not block (start long work, answer at once, report progress with
+/// ControlServer::publish_event). An exception is answered with an ERROR and logged.
+class ControlBackend {
+public:
+    virtual ~ControlBackend() = default;
+    /// Members added to VERSION, e.g. {"release": "0.1.0"}.
+    virtual nlohmann::json version() = 0;
+    /// The daemon's status object: mode, devices' states and rates, calibration, ... .
+    virtual nlohmann::json status() = 0;
+    /// A JSON array of device objects (model, firmware, serial, path, state, rates, error counters).
+    virtual nlohmann::json devices() = 0;
+    /// The effective configuration as an object.
+    virtual nlohmann::json config() = 0;
+    virtual Reply mode(const ModeRequest& request) = 0;
+    virtual Reply calibrate(const CalibrateRequest& request) = 0;
+    virtual Reply ptu(const PtuRequest& request) = 0;
+};
+
+struct ControlServerOptions {
+    /// Requests longer than this (newline excluded) get an ERROR; the rest of the line is discarded.
+    std::size_t max_request_bytes = client::default_max_request_bytes;
+    /// Connections beyond this get an ERROR line and are closed.
+    std::size_t max_clients = 64;
+    /// Per-client queue bounds for CLOUD frames: when a new frame would exceed either, whole
+    /// oldest frames are dropped (never the one being written). One frame is always accepted, so
+    /// a frame larger than max_queued_bytes still goes out when the queue is otherwise empty.
+    std::size_t max_queued_frames = 8;
+    std::size_t max_queued_bytes = std::size_t{64} << 20;
+    /// Per-client bound for pushed STATUS and event objects (oldest dropped first).
+    std::size_t max_queued_messages = 256;
+    /// A client whose replies back up beyond this many is not read from until they drain (its
+    /// own backpressure; other clients are unaffected).
+    std::size_t max_pending_replies = 64;
+};
+
+/// Server-wide counters.
+struct ControlServerStats {
+    std::size_t clients = 0;            ///< connected now
+    std::size_t sessions_alive = 0;     ///< session objects alive (equals clients once closes settle; a leak check)
+    std::uint64_t clients_accepted = 0;
+    std::uint64_t clients_refused = 0;  ///< over max_clients
+    std::uint64_t requests = 0;
+    std::uint64_t errors = 0;           ///< ERROR objects sent
+    std::uint64_t frames_published = 0;
+    std::uint64_t frames_queued = 0;    ///< frame deliveries queued, summed over clients
+    std::uint64_t frames_dropped = 0;   ///< summed over clients
+    std::uint64_t bytes_dropped = 0;
+    std::uint64_t messages_dropped = 0;
+    std::uint64_t bytes_sent = 0;
+};
+
+class ControlServer {
+public:
+    /// `backend` must outlive the server. Nothing is accepted until listen_*().
+    ControlServer(boost::asio::io_context& io, ControlBackend& backend, ControlServerOptions options = {});
+    ~ControlServer();
+    ControlServer(const ControlServer&) = delete;
+    ControlServer& operator=(const ControlServer&) = delete;
+
+    /// Accepts on an already-listening unix stream socket (UnixListener::release() from
+    /// notify.hpp's open_unix_listener, possibly systemd's). Takes ownership of the fd. Returns
+    /// an error text when the fd cannot be adopted (the fd is then closed).
+    std::optional<std::string> listen_unix_fd(int fd);
+    /// Binds and listens on TCP (off by default in the daemon; 127.0.0.1 when on). Port 0 picks
+    /// one: the bound port is returned, or an error text.
+    std::variant<std::uint16_t, std::string> listen_tcp(const std::string& address, std::uint16_t port);
+
+    /// Pushes a frame to every client whose WATCH wants its kind (scans or sweeps). The payload
+    /// is encoded once per distinct field selection and shared between the queues. Call on the
+    /// io_context's thread.
+    void publish_cloud(const CloudFramePtr& frame);
+    /// Pushes a STATUS object (its "class" is set to STATUS) to clients watching status.
+    void publish_status(const nlohmann::json& status);
+    /// Pushes an event (an object with a string "class": CALIBRATE, BIAS, DEVICE, ...) to clients
+    /// watching events. One without a class is logged and not sent.
+    void publish_event(const nlohmann::json& event);
+
+    /// Closes the listeners and every connection (pending writes are abandoned).
+    void stop();
+
+    [[nodiscard]] ControlServerStats stats() const;
+    [[nodiscard]] std::size_t client_count() const;
+    [[nodiscard]] const ControlServerOptions& options() const noexcept;
+
+    struct Impl;
+
+private:
+    std::shared_ptr<Impl> impl_;
+};
+
+/// The CLOUD header for a frame with `layout` (the payload not included; "dropped" left out).
+[[nodiscard]] client::CloudHeader cloud_header(const CloudFrame& frame, const client::PointLayout& layout);
+
+}  // namespace r2d::daemon
