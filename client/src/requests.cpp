@@ -90,8 +90,12 @@ public:
         if (it == obj_.end()) return std::nullopt;
         const std::string reason = "must be an integer in [" + std::to_string(lo) + ", " + std::to_string(hi) + "]";
         if (!it->is_number_integer()) throw Refusal{key, reason};
-        if (it->is_number_unsigned() ? it->get<std::uint64_t>() > static_cast<std::uint64_t>(hi)
-                                     : (it->get<std::int64_t>() < lo || it->get<std::int64_t>() > hi))
+        // nlohmann keeps non-negative integers as unsigned: compare in the matching type.
+        const bool in_range = it->is_number_unsigned()
+                                  ? (lo <= 0 || it->get<std::uint64_t>() >= static_cast<std::uint64_t>(lo)) &&
+                                        it->get<std::uint64_t>() <= static_cast<std::uint64_t>(hi)
+                                  : it->get<std::int64_t>() >= lo && it->get<std::int64_t>() <= hi;
+        if (!in_range)
             throw Refusal{key, reason};
         return static_cast<int>(it->get<std::int64_t>());
     }

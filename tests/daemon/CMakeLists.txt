@@ -12,3 +12,8 @@ foreach(mode install verify)
                    ${CMAKE_CURRENT_BINARY_DIR}/systemd_${mode} ${CMAKE_INSTALL_FULL_BINDIR})
   set_tests_properties(systemd_${mode} PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 60)
 endforeach()
+
+# The control server in-process on a temporary socket with a scripted backend, through the
+# client library (docs/protocol.md).
+r2d_add_test(test_daemon_control_server SOURCES test_control_server.cpp
+             LIBS r2d_daemon_control r2d_daemon r2d_client r2d_asio r2d_common)
