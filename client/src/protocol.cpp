@@ -127,7 +127,9 @@ bool get_unsigned(const nlohmann::json& j, const char* key, T& out, std::string&
         if (required) error = std::string("missing \"") + key + "\"";
         return !required;
     }
-    if (!it->is_number_unsigned() || it->get<std::uint64_t>() > std::numeric_limits<T>::max()) {
+    // A JSON value built in memory from a signed int is number_integer even when positive.
+    const bool non_negative = it->is_number_unsigned() || (it->is_number_integer() && it->get<std::int64_t>() >= 0);
+    if (!non_negative || it->get<std::uint64_t>() > std::numeric_limits<T>::max()) {
         error = std::string("\"") + key + "\" must be an unsigned integer";
         return false;
     }

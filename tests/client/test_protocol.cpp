@@ -1,0 +1,364 @@
+// The protocol codec without sockets (client/include/r2d/client/protocol.hpp, requests.hpp,
+// connection.hpp's MessageDecoder): the CLOUD binary layout byte for byte, header round trips and
+// rejections, line framing under every chunking, request round trips, and stream decoding fed
+// byte by byte and in random pieces (the result must not depend on how the bytes arrive).
+#include "r2d/client/connection.hpp"
+#include "r2d/client/protocol.hpp"
+#include "r2d/client/requests.hpp"
+
+#include <catch2/catch.hpp>
+
+#include <random>
+
+using namespace r2d::client;
+using nlohmann::json;
+
+namespace {
+
+std::vector<Point> random_points(std::mt19937& rng, std::size_t n) {
+    std::uniform_real_distribution<float> u(-30.0F, 30.0F);
+    std::vector<Point> pts(n);
+    for (Point& p : pts) {
+        p = {u(rng), u(rng), u(rng), std::abs(u(rng)) * 100.0F, std::abs(u(rng)) * 1e-3F, static_cast<std::uint32_t>(rng()),
+             static_cast<std::uint16_t>(rng() % 1081)};
+    }
+    return pts;
+}
+
+CloudHeader header_for(const PointLayout& layout, std::size_t count) {
+    CloudHeader h;
+    h.kind = CloudKind::sweep;
+    h.sweep_id = 12;
+    h.half = SweepHalf::followed;
+    h.complete = false;
+    h.incomplete_reason = "lidar reconnected";
+    h.stamp_ns = 123456789012345;
+    h.stamp_unix_ns = 1797400000123456789;
+    h.first_scan = 1000;
+    h.last_scan = 1359;
+    h.calibration_version = 5;
+    h.layout = layout;
+    h.count = count;
+    h.bytes = count * layout.point_step;
+    h.dropped = 4;
+    return h;
+}
+
+std::vector<std::byte> bytes_of(const std::string& s) {
+    std::vector<std::byte> out(s.size());
+    std::memcpy(out.data(), s.data(), s.size());
+    return out;
+}
+
+}  // namespace
+
+TEST_CASE("the field table and the layouts of field selections", "[protocol][layout]") {
+    const PointLayout all = PointLayout::for_fields(FieldSet::all());
+    REQUIRE(all.fields.size() == 7);
+    const std::vector<std::pair<std::string, std::uint32_t>> offsets = {{"x", 0}, {"y", 4}, {"z", 8}, {"intensity", 12},
+                                                                        {"t", 16}, {"scan", 20}, {"beam", 24}};
+    for (std::size_t i = 0; i < offsets.size(); ++i) {
+        CHECK(all.fields[i].name == offsets[i].first);
+        CHECK(all.fields[i].offset == offsets[i].second);
+        CHECK(all.fields[i].count == 1);
+    }
+    CHECK(all.fields[5].datatype == Datatype::uint32);
+    CHECK(all.fields[6].datatype == Datatype::uint16);
+    CHECK(all.point_step == 28);
+
+    const auto layout_of = [](std::initializer_list<Field> fields) {
+        FieldSet s;
+        for (Field f : fields) s.insert(f);
+        return PointLayout::for_fields(s);
+    };
+    CHECK(layout_of({Field::x, Field::y, Field::z}).point_step == 12);
+    CHECK(layout_of({Field::beam}).point_step == 4);
+    const PointLayout xb = layout_of({Field::beam, Field::x});
+    REQUIRE(xb.fields.size() == 2);
+    CHECK(xb.fields[0].name == "x");
+    CHECK(xb.fields[1].offset == 4);
+    CHECK(xb.point_step == 8);
+    CHECK(layout_of({Field::x, Field::y, Field::z, Field::beam}).point_step == 16);
+
+    CHECK(field_from_name("intensity") == Field::intensity);
+    CHECK_FALSE(field_from_name("rgb").has_value());
+    CHECK(FieldSet::all().names().size() == 7);
+}
+
+TEST_CASE("the CLOUD payload is little-endian at the documented offsets, padding zero", "[protocol][layout]") {
+    const Point p{1.0F, -2.0F, 0.5F, 100.0F, 0.25F, 0x01020304U, 0x0A0BU};
+    std::vector<std::byte> out(28, std::byte{0xEE});
+    encode_points(PointLayout::for_fields(FieldSet::all()), std::span<const Point>(&p, 1), out.data());
+    const auto at = [&](std::size_t i) { return std::to_integer<unsigned>(out[i]); };
+    // 1.0f = 0x3F800000, -2.0f = 0xC0000000, 0.5f = 0x3F000000, 100.0f = 0x42C80000, 0.25f = 0x3E800000
+    CHECK((at(0) == 0x00 && at(1) == 0x00 && at(2) == 0x80 && at(3) == 0x3F));
+    CHECK((at(4) == 0x00 && at(7) == 0xC0));
+    CHECK((at(10) == 0x00 && at(11) == 0x3F));
+    CHECK((at(14) == 0xC8 && at(15) == 0x42));
+    CHECK((at(18) == 0x80 && at(19) == 0x3E));
+    CHECK((at(20) == 0x04 && at(21) == 0x03 && at(22) == 0x02 && at(23) == 0x01));
+    CHECK((at(24) == 0x0B && at(25) == 0x0A));
+    CHECK((at(26) == 0 && at(27) == 0));
+}
+
+TEST_CASE("points survive encode and decode for every field selection", "[protocol][layout]") {
+    std::mt19937 rng(7);
+    const auto pts = random_points(rng, 300);
+    for (std::uint32_t bits = 1; bits < (1U << field_count); ++bits) {
+        const FieldSet set = FieldSet::from_bits(bits);
+        const PointLayout layout = PointLayout::for_fields(set);
+        std::vector<std::byte> payload(pts.size() * layout.point_step);
+        encode_points(layout, std::span<const Point>(pts), payload.data());
+        const auto back = decode_points(header_for(layout, pts.size()), payload);
+        REQUIRE(back.size() == pts.size());
+        for (std::size_t i = 0; i < pts.size(); ++i) {
+            INFO("fields " << bits << " point " << i);
+            REQUIRE(back[i].x_m == (set.contains(Field::x) ? pts[i].x_m : 0.0F));
+            REQUIRE(back[i].y_m == (set.contains(Field::y) ? pts[i].y_m : 0.0F));
+            REQUIRE(back[i].z_m == (set.contains(Field::z) ? pts[i].z_m : 0.0F));
+            REQUIRE(back[i].intensity == (set.contains(Field::intensity) ? pts[i].intensity : 0.0F));
+            REQUIRE(back[i].t_s == (set.contains(Field::t) ? pts[i].t_s : 0.0F));
+            REQUIRE(back[i].scan == (set.contains(Field::scan) ? pts[i].scan : 0U));
+            REQUIRE(back[i].beam == (set.contains(Field::beam) ? pts[i].beam : 0U));
+        }
+    }
+}
+
+TEST_CASE("a decoder skips fields it does not know or whose type changed", "[protocol][layout]") {
+    // A newer daemon's layout: "ring" (unknown) first, and beam as uint32 (not what 1.0 says).
+    CloudHeader h;
+    h.layout.fields = {{"ring", 0, Datatype::uint8, 1}, {"x", 4, Datatype::float32, 1}, {"beam", 8, Datatype::uint32, 1}};
+    h.layout.point_step = 12;
+    h.count = 1;
+    h.bytes = 12;
+    std::vector<std::byte> payload(12);
+    const float x = 2.5F;
+    std::memcpy(payload.data() + 4, &x, 4);
+    payload[8] = std::byte{7};
+    const auto pts = decode_points(h, payload);
+    REQUIRE(pts.size() == 1);
+    CHECK(pts[0].x_m == 2.5F);
+    CHECK(pts[0].beam == 0);
+}
+
+TEST_CASE("CLOUD headers round-trip and bad ones are refused with a reason", "[protocol][header]") {
+    const CloudHeader h = header_for(PointLayout::for_fields(FieldSet::all()), 1081);
+    const json j = h.to_json();
+    CHECK(j["class"] == "CLOUD");
+    CHECK(j["frame"] == "r2d_pan");
+    CHECK(j["height"] == 1);
+    CHECK(j["width"] == 1081);
+    CHECK(j["is_bigendian"] == false);
+    CHECK(j["fields"][6]["datatype"] == 4);
+    CHECK_FALSE(h.to_json_without_dropped().contains("dropped"));
+    auto back = CloudHeader::from_json(j);
+    REQUIRE(std::holds_alternative<CloudHeader>(back));
+    const CloudHeader& b = std::get<CloudHeader>(back);
+    CHECK(b.kind == h.kind);
+    CHECK(b.sweep_id == 12);
+    CHECK(b.half == SweepHalf::followed);
+    CHECK_FALSE(b.complete);
+    CHECK(b.incomplete_reason == "lidar reconnected");
+    CHECK(b.stamp_ns == h.stamp_ns);
+    CHECK(b.stamp_unix_ns == h.stamp_unix_ns);
+    CHECK(b.first_scan == 1000);
+    CHECK(b.last_scan == 1359);
+    CHECK(b.calibration_version == 5);
+    CHECK(b.layout == h.layout);
+    CHECK(b.count == 1081);
+    CHECK(b.bytes == 1081 * 28);
+    CHECK(b.dropped == 4);
+
+    const auto refused = [&](const std::function<void(json&)>& change) {
+        json bad = j;
+        change(bad);
+        auto r = CloudHeader::from_json(bad);
+        if (auto* e = std::get_if<std::string>(&r)) {
+            CHECK_FALSE(e->empty());
+            return true;
+        }
+        return false;
+    };
+    CHECK(refused([](json& x) { x["bytes"] = 1081 * 28 + 1; }));
+    CHECK(refused([](json& x) { x["bytes"] = "30268"; }));
+    CHECK(refused([](json& x) { x.erase("count"); }));
+    CHECK(refused([](json& x) { x["count"] = -1; }));
+    CHECK(refused([](json& x) { x["kind"] = "frame"; }));
+    CHECK(refused([](json& x) { x["half"] = 1; }));
+    CHECK(refused([](json& x) { x["complete"] = "yes"; }));
+    CHECK(refused([](json& x) { x["fields"] = "x"; }));
+    CHECK(refused([](json& x) { x["fields"][6]["offset"] = 27; }));  // beam would end past point_step
+    CHECK(refused([](json& x) { x["fields"][0]["datatype"] = 9; }));
+    CHECK(refused([](json& x) { x["fields"][0]["count"] = 0; }));
+    CHECK(refused([](json& x) { x["is_bigendian"] = true; }));
+    CHECK(refused([](json& x) { x["class"] = "STATUS"; }));
+    CHECK(refused([](json& x) {
+        x["count"] = std::numeric_limits<std::uint64_t>::max() / 2;  // count * point_step overflows
+    }));
+    // Unknown members are a newer minor version's additions: accepted.
+    CHECK_FALSE(refused([](json& x) { x["colour"] = "blue"; }));
+}
+
+TEST_CASE("line framing: caps, CRLF, and the same lines whatever the chunking", "[protocol][framing]") {
+    constexpr std::size_t cap = 16;
+    const std::string stream = std::string("short\n") + std::string(cap, 'a') + "\n" + std::string(cap, 'b') + "\r\n" +
+                               std::string(cap + 1, 'c') + "\n" + std::string(cap + 1, 'd') + "\r\n" + std::string(200, 'e') +
+                               "\nafter\n\n" + "tail";
+    const std::vector<std::pair<std::string, bool>> expected = {{"short", false},         {std::string(cap, 'a'), false},
+                                                                {std::string(cap, 'b'), false}, {"", true},
+                                                                {"", true},               {"", true},
+                                                                {"after", false},         {"", false}};
+    const auto run = [&](const std::vector<std::size_t>& cuts) {
+        LineFramer framer(cap);
+        std::vector<std::pair<std::string, bool>> got;
+        std::size_t start = 0;
+        for (std::size_t k = 0; k <= cuts.size(); ++k) {
+            const std::size_t end = k < cuts.size() ? cuts[k] : stream.size();
+            std::span<const char> chunk(stream.data() + start, end - start);
+            while (!chunk.empty()) {
+                std::size_t used = 0;
+                auto line = framer.feed(chunk, used);
+                chunk = chunk.subspan(used);
+                if (line) got.emplace_back(line->text, line->too_long);
+            }
+            start = end;
+        }
+        CHECK(framer.pending() == std::string("tail").size());
+        return got;
+    };
+    CHECK(run({}) == expected);
+    std::vector<std::size_t> every_byte;
+    for (std::size_t i = 1; i < stream.size(); ++i) every_byte.push_back(i);
+    CHECK(run(every_byte) == expected);
+    std::mt19937 rng(3);
+    for (int trial = 0; trial < 50; ++trial) {
+        std::vector<std::size_t> cuts;
+        for (std::size_t at = 1 + rng() % 9; at < stream.size(); at += 1 + rng() % 9) cuts.push_back(at);
+        CHECK(run(cuts) == expected);
+    }
+}
+
+TEST_CASE("a too-long line is reported before its end arrives, and never buffered", "[protocol][framing]") {
+    LineFramer framer(8);
+    const std::string big(10'000, 'x');
+    std::size_t used = 0;
+    auto line = framer.feed(big, used);
+    REQUIRE(line);
+    CHECK(line->too_long);
+    CHECK(framer.pending() == 0);
+    // The rest of it is consumed without another report, then framing resumes.
+    std::string rest = big.substr(used) + "\nok\n";
+    std::span<const char> chunk(rest);
+    std::vector<std::string> lines;
+    while (!chunk.empty()) {
+        auto l = framer.feed(chunk, used);
+        chunk = chunk.subspan(used);
+        if (l) {
+            CHECK_FALSE(l->too_long);
+            lines.push_back(l->text);
+        }
+    }
+    CHECK(lines == std::vector<std::string>{"ok"});
+}
+
+TEST_CASE("every request type round-trips through to_json and parse_request", "[protocol][requests]") {
+    WatchRequest w;
+    w.scans = true;
+    w.events = true;
+    w.fields = FieldSet::from_bits(0b1000111);
+    ModeRequest m{Mode::calibrate, 12.5};
+    CalibrateRequest c{CalibrateAction::start, 3};
+    PtuRequest p{PtuAction::go_to, -45.0, 3.75, 10.0};
+    const std::vector<Request> requests = {VersionRequest{}, DevicesRequest{}, StatusRequest{}, ConfigRequest{}, w,
+                                           m, c, p, PtuRequest{PtuAction::halt, {}, {}, {}}, ModeRequest{{}, 1.0}};
+    for (const Request& r : requests) {
+        const std::string line = dump_line(to_json(r, json("req-1")));
+        INFO(line);
+        auto parsed = parse_request(line);
+        REQUIRE(std::holds_alternative<ParsedRequest>(parsed));
+        const ParsedRequest& pr = std::get<ParsedRequest>(parsed);
+        CHECK(pr.id == json("req-1"));
+        CHECK(request_class(pr.request) == request_class(r));
+        CHECK(dump_line(to_json(pr.request)) == dump_line(to_json(r)));
+    }
+    const auto watch = std::get<WatchRequest>(std::get<ParsedRequest>(parse_request(dump_line(to_json(w)))).request);
+    CHECK(watch.fields == w.fields);
+    CHECK(watch.fields.names() == std::vector<std::string>{"x", "y", "z", "beam"});
+}
+
+TEST_CASE("error objects name the request, the field and the reason", "[protocol][requests]") {
+    auto r = parse_request(R"({"class":"PTU","action":"goto","pan_deg":200,"id":5})");
+    REQUIRE(std::holds_alternative<RequestError>(r));
+    const json e = error_json(std::get<RequestError>(r));
+    CHECK(e["class"] == "ERROR");
+    CHECK(e["request"] == "PTU");
+    CHECK(e["field"] == "pan_deg");
+    CHECK(e["reason"] == "must be a number in [-180, 180]");
+    CHECK(e["message"] == "PTU: \"pan_deg\" must be a number in [-180, 180]");
+    CHECK(e["id"] == 5);
+    const json line_error = error_json(std::get<RequestError>(parse_request("{oops")));
+    CHECK_FALSE(line_error.contains("field"));
+    CHECK_FALSE(line_error.contains("request"));
+    CHECK(line_error["reason"].get<std::string>().rfind("malformed JSON", 0) == 0);
+}
+
+TEST_CASE("the stream decoder yields the same messages however the bytes arrive", "[protocol][decoder]") {
+    std::mt19937 rng(11);
+    const auto pts = random_points(rng, 1081);
+    const PointLayout layout = PointLayout::for_fields(FieldSet::all());
+    CloudHeader h = header_for(layout, pts.size());
+    std::vector<std::byte> payload(h.bytes);
+    encode_points(layout, std::span<const Point>(pts), payload.data());
+    // A payload byte equal to '\n' must not confuse the decoder: force one.
+    payload[5] = std::byte{'\n'};
+    std::vector<std::byte> stream = bytes_of(dump_line(json{{"class", "VERSION"}, {"proto_major", 1}, {"proto_minor", 0}}) + "\n" +
+                                             dump_line(h.to_json()) + "\n");
+    stream.insert(stream.end(), payload.begin(), payload.end());
+    const auto empty = header_for(layout, 0);
+    const auto tail = bytes_of(dump_line(empty.to_json()) + "\n" + dump_line(json{{"class", "STATUS"}, {"mode", "idle"}}) + "\n");
+    stream.insert(stream.end(), tail.begin(), tail.end());
+
+    const auto decode = [&](std::size_t max_chunk) {
+        MessageDecoder d;
+        std::vector<Message> out;
+        for (std::size_t at = 0; at < stream.size();) {
+            const std::size_t n = std::min<std::size_t>(stream.size() - at, 1 + rng() % max_chunk);
+            d.feed(std::span<const std::byte>(stream.data() + at, n));
+            at += n;
+            while (auto m = d.next()) out.push_back(std::move(*m));
+        }
+        return out;
+    };
+    for (std::size_t max_chunk : {std::size_t{1}, std::size_t{7}, std::size_t{4096}, stream.size()}) {
+        const auto msgs = decode(max_chunk);
+        REQUIRE(msgs.size() == 4);
+        CHECK(msgs[0].cls == "VERSION");
+        REQUIRE(msgs[1].cloud);
+        CHECK(msgs[1].cloud->payload == payload);
+        CHECK(msgs[1].cloud->header.dropped == 4);
+        REQUIRE(msgs[2].cloud);  // an empty cloud: a header and no payload
+        CHECK(msgs[2].cloud->payload.empty());
+        CHECK(msgs[3].cls == "STATUS");
+    }
+}
+
+TEST_CASE("the stream decoder refuses what is not the protocol", "[protocol][decoder]") {
+    const auto fails = [](const std::string& text, MessageDecoder d = MessageDecoder()) {
+        d.feed(bytes_of(text));
+        try {
+            while (d.next()) {
+            }
+        } catch (const ClientError& e) {
+            return e.kind() == ClientError::Kind::protocol;
+        }
+        return false;
+    };
+    CHECK(fails("not json\n"));
+    CHECK(fails("[1]\n"));
+    CHECK(fails("{\"no\":\"class\"}\n"));
+    CHECK(fails("{\"class\":\"CLOUD\",\"kind\":\"scan\"}\n"));
+    CHECK(fails(std::string(100, 'x'), MessageDecoder(64)));  // a line longer than the limit
+    json big = header_for(PointLayout::for_fields(FieldSet::all()), 1000).to_json();
+    CHECK(fails(dump_line(big) + "\n", MessageDecoder(1 << 20, 1000)));  // payload over the limit
+    CHECK_FALSE(fails("{\"class\":\"FUTURE\",\"x\":1}\n"));  // unknown classes are passed on
+}
