@@ -31,3 +31,9 @@ target_compile_definitions(test_r2dlidard_e2e PRIVATE
 
 # The capture pipeline and the sweep recorder against the simulator's synthesised sweeps.
 r2d_add_test(test_daemon_capture SOURCES test_capture.cpp LIBS r2d_daemon_capture r2d_sim_core)
+
+
+# The control server in-process on a temporary socket with a scripted backend, through the
+# client library (docs/protocol.md).
+r2d_add_test(test_daemon_control_server SOURCES test_control_server.cpp
+             LIBS r2d_daemon_control r2d_daemon r2d_client r2d_asio r2d_common)
