@@ -2,6 +2,7 @@
 // and over its pty: handshake from the factory defaults, continuous pan with phi(t) checked
 // against the truth file, a tilt move to a target and back with await while pan spins, and
 // faults (lost replies, an unplug, a limit event) recovered. Each run stays under ~20 s.
+#include "support/ptu_live.hpp"
 #include "support/sim_process.hpp"
 
 #include "r2d/common/log.hpp"
@@ -31,95 +32,11 @@ namespace asio = boost::asio;
 
 namespace {
 constexpr double kPi = 3.14159265358979323846;
-
-std::string temp_path(const std::string& stem) {
-    static std::atomic<int> n{0};
-    return (std::filesystem::temp_directory_path() / (stem + "-" + std::to_string(::getpid()) + "-" + std::to_string(n++))).string();
-}
-
-/// The driver on its own io thread.
-class Live {
-public:
-    Live(std::function<std::unique_ptr<transport::Transport>(asio::io_context&)> make, DriverOptions o)
-        : work_(asio::make_work_guard(io_)), driver_(io_, make(io_), o, {}, [this](Axis) { ++limit_events; }) {
-        driver_.start();
-        thread_ = std::thread([this] { io_.run(); });
-    }
-    ~Live() {
-        std::promise<void> done;
-        asio::post(io_, [&] {
-            driver_.stop();
-            done.set_value();
-        });
-        done.get_future().wait_for(2s);
-        work_.reset();
-        io_.stop();
-        thread_.join();
-    }
-    Status status() const { return driver_.status(); }
-    bool wait(const std::function<bool(const Status&)>& pred, std::chrono::milliseconds limit) const {
-        const auto end = std::chrono::steady_clock::now() + limit;
-        while (std::chrono::steady_clock::now() < end) {
-            if (pred(status())) return true;
-            std::this_thread::sleep_for(20ms);
-        }
-        return pred(status());
-    }
-    /// Runs a command on the io thread and waits for its result.
-    CommandResult run(const std::function<void(PtuDriver&, PtuDriver::Completion)>& cmd, std::chrono::milliseconds limit = 15s) {
-        auto p = std::make_shared<std::promise<CommandResult>>();
-        auto f = p->get_future();
-        asio::post(io_, [this, cmd, p] { cmd(driver_, [p](const CommandResult& r) { p->set_value(r); }); });
-        if (f.wait_for(limit) != std::future_status::ready) return CommandResult{CommandErrorKind::timeout, "test", "no completion", {}, {}};
-        return f.get();
-    }
-    std::optional<PanEstimate> pan_at(std::int64_t t) const { return driver_.pan_at(t); }
-    std::atomic<int> limit_events{0};
-
-private:
-    asio::io_context io_;
-    asio::executor_work_guard<asio::io_context::executor_type> work_;
-    PtuDriver driver_;
-    std::thread thread_;
-};
-
-struct TruthLine {
-    std::int64_t host_ns;
-    double pan_rad;
-};
-
-std::vector<TruthLine> read_truth(const std::string& path) {
-    std::vector<TruthLine> out;
-    std::ifstream in(path);
-    for (std::string l; std::getline(in, l);) {
-        try {
-            const auto j = nlohmann::json::parse(l);
-            out.push_back({j.at("host_ns").get<std::int64_t>(), j.at("pan_rad").get<double>()});
-        } catch (const std::exception&) {
-            break;
-        }
-    }
-    return out;
-}
-
-double truth_at(const std::vector<TruthLine>& truth, std::int64_t t) {
-    auto it = std::lower_bound(truth.begin(), truth.end(), t, [](const TruthLine& a, std::int64_t x) { return a.host_ns < x; });
-    REQUIRE(it != truth.begin());
-    REQUIRE(it != truth.end());
-    const auto& b = *it;
-    const auto& a = *(it - 1);
-    const double f = static_cast<double>(t - a.host_ns) / static_cast<double>(b.host_ns - a.host_ns);
-    return a.pan_rad + f * wrap_pi(b.pan_rad - a.pan_rad);
-}
-
-DriverOptions e2e_options() {
-    DriverOptions o;
-    o.request_paced = false;  // r2dsim paces what the unit sends only
-    o.poll_period = 0ms;
-    o.backoff_initial = 100ms;
-    o.backoff_max = 500ms;
-    return o;
-}
+using r2d::test_support::e2e_options;
+using r2d::test_support::Live;
+using r2d::test_support::read_truth;
+using r2d::test_support::temp_path;
+using r2d::test_support::truth_at;
 }  // namespace
 
 TEST_CASE("e2e: configure, pan continuously, tilt to a target and back, over TCP and pty", "[ptu_driver][e2e]") {

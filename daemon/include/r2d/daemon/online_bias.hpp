@@ -1,0 +1,137 @@
+// The online bias controller of r2dlidard (issue 5, item 5): after every complete 360° sweep the
+// daemon runs calib::find_bias_angle on a worker and hands the result here together with the tilt
+// the PTU was commanded to during that sweep. This decides whether the α in use changes: noise
+// alone must never move it (hysteresis on the two estimates' σ), a real step (a knocked mount)
+// moves it at once, bounded per sweep (rate limit), and a rejected sweep keeps the previous α and
+// says why. In "tilt" correction mode it also gives the PTU tilt command that brings the biased
+// centreline back onto the pan axis, quantised to the unit's tilt resolution. Pure logic: no I/O,
+// no Asio, no clock.
+#pragma once
+
+#include "r2d/calib/bias.hpp"
+
+#include <cstdint>
+#include <optional>
+#include <string>
+
+namespace r2d::daemon {
+
+/// How the estimated bias is corrected.
+enum class BiasCorrectionMode : std::uint8_t {
+    software,  ///< the tilt is left alone; α is applied in the projection
+    tilt,      ///< the PTU tilt is commanded to −α (quantised); the residual goes to the projection
+};
+[[nodiscard]] std::string_view to_string(BiasCorrectionMode m) noexcept;
+
+/// The tilt axis as the unit reports it (TR, TN, TX).
+struct TiltAxisUnit {
+    double resolution_arcsec = 0.0;  ///< arc-seconds per position (TR): 11.571429 at ⅛ step
+    std::int64_t min_counts = 0;     ///< TN
+    std::int64_t max_counts = 0;     ///< TX
+};
+
+/// The nearest tilt position to −α: round(−α / resolution), half-way away from zero. The tilt
+/// axis of rig_model.hpp's default (+y) turns the centreline the same way as +α, so a commanded
+/// tilt τ = −α cancels the bias. 0 when the resolution is not positive or α not finite.
+[[nodiscard]] std::int64_t tilt_command_counts(double alpha_rad, double tilt_resolution_arcsec) noexcept;
+
+/// A tilt command and what is left for software to correct.
+struct TiltCommand {
+    std::int64_t counts = 0;     ///< the position to command (within the unit's limits)
+    double tilt_rad = 0.0;       ///< counts · resolution
+    /// α + τ: the bias the centreline still has at this tilt (at most half a position unless
+    /// clamped). The projection corrects it through the forward model, which is given both α
+    /// and the commanded tilt.
+    double residual_rad = 0.0;
+    bool clamped = false;        ///< −α lay outside [TN, TX]; the command is the nearest limit
+};
+
+/// tilt_command_counts clamped to the unit's limits, with the residual. nullopt when the unit's
+/// figures are unusable (resolution not positive, min > max) or α is not finite.
+[[nodiscard]] std::optional<TiltCommand> quantise_tilt(double alpha_rad, const TiltAxisUnit& unit) noexcept;
+
+struct OnlineBiasOptions {
+    /// No change smaller than this is ever made, whatever the σ (0.01°).
+    double deadband_rad = 0.01 * 3.14159265358979323846 / 180.0;
+    /// Hysteresis: a measurement moves α only when it differs from the current α by more than
+    /// k_sigma·√(σ_new² + σ_current²) (and the deadband). With both σ honest the difference of
+    /// two estimates of one α has that standard deviation, so k = 3 moves on noise alone once
+    /// in ~370 sweeps for σ_current = 0 and never in practice (≈ 2·10⁻⁵) when both are known.
+    double k_sigma = 3.0;
+    /// At most this change per accepted sweep (2°): a wild measurement cannot throw the PTU far.
+    double max_step_rad = 2.0 * 3.14159265358979323846 / 180.0;
+    /// Estimates with a larger σ are rejected (0.05°): too few or too noisy ceiling pairs.
+    double max_sigma_rad = 0.05 * 3.14159265358979323846 / 180.0;
+    /// τ₀, the tilt stage's zero error if known (calibration): the true tilt is the commanded
+    /// one plus this. With the tilt axis along +y it is indistinguishable from α (rig_model.hpp),
+    /// so it is normally 0 and absorbed in α.
+    double tilt_zero_rad = 0.0;
+    BiasCorrectionMode mode = BiasCorrectionMode::software;
+};
+/// Checks the options; returns an error text or empty.
+[[nodiscard]] std::string validate(const OnlineBiasOptions& options);
+
+/// What happened to one sweep's estimate.
+enum class BiasVerdict : std::uint8_t {
+    applied,          ///< accepted, α moved to the measurement
+    rate_limited,     ///< accepted, α moved by max_step toward it
+    within_deadband,  ///< accepted as consistent with the current α, which is kept
+    rejected,         ///< not usable (stage failed, σ too large, bad input); α kept
+};
+[[nodiscard]] std::string_view to_string(BiasVerdict v) noexcept;
+
+struct BiasDecision {
+    BiasVerdict verdict = BiasVerdict::rejected;
+    /// Empty for `applied`; otherwise why α did not (fully) move: "no ceiling: …", "validation
+    /// failed: …", "σ too large: …", "within the deadband: …", "rate-limited: applied X° of Y°".
+    std::string reason;
+    double alpha_measured_rad = 0.0;   ///< α_eff − τ_commanded − τ₀ (0 when rejected early)
+    double alpha_measured_sigma_rad = 0.0;
+    double alpha_before_rad = 0.0;     ///< the α in use before this sweep
+    double alpha_rad = 0.0;            ///< the α to apply now
+    double threshold_rad = 0.0;        ///< max(deadband, k·√(σ_new² + σ_current²)) (0 if rejected early)
+    /// Tilt mode with a known tilt unit: the tilt to command for alpha_rad (+ τ₀).
+    std::optional<TiltCommand> tilt;
+
+    [[nodiscard]] bool accepted() const noexcept { return verdict != BiasVerdict::rejected; }
+    [[nodiscard]] bool changed() const noexcept { return alpha_rad != alpha_before_rad; }
+    /// One line for the log and STATUS.
+    [[nodiscard]] std::string describe() const;
+};
+
+/// The controller. Not thread-safe: use it from one thread (the daemon's io thread).
+class OnlineBias {
+public:
+    /// `alpha_rad`, `alpha_sigma_rad`: the α in use at start (the last full calibration's, or 0
+    /// with σ 0 when there is none: the first good sweep then sets it, unless within the deadband).
+    explicit OnlineBias(OnlineBiasOptions options = {}, double alpha_rad = 0.0, double alpha_sigma_rad = 0.0);
+
+    /// One sweep's bias stage, run on a sweep taken at commanded tilt `commanded_tilt_rad` (the
+    /// one the capture pipeline stamped its rays with; a sweep during which the tilt moved must
+    /// not be passed). Updates the current α and returns the decision. Never throws.
+    BiasDecision update(const calib::BiasResult& result, double commanded_tilt_rad);
+
+    /// α from the sweep's effective bias: α_measured = α_eff − τ − τ₀ (see the .cpp for why).
+    [[nodiscard]] double alpha_from_effective(double alpha_effective_rad, double commanded_tilt_rad) const noexcept;
+
+    /// After a full calibration (or a restart from the state file): α and its σ, as given.
+    void reset(double alpha_rad, double alpha_sigma_rad);
+    /// The tilt unit as the PTU reported it (on every connect); nullopt: unknown (no tilt commands).
+    void set_tilt_unit(std::optional<TiltAxisUnit> unit) { tilt_unit_ = unit; }
+    void set_mode(BiasCorrectionMode mode) { options_.mode = mode; }
+
+    [[nodiscard]] double alpha_rad() const noexcept { return alpha_rad_; }
+    [[nodiscard]] double alpha_sigma_rad() const noexcept { return alpha_sigma_rad_; }
+    /// The tilt command for the current α (tilt mode and a known unit), else nullopt.
+    [[nodiscard]] std::optional<TiltCommand> tilt_command() const noexcept;
+    [[nodiscard]] const OnlineBiasOptions& options() const noexcept { return options_; }
+    [[nodiscard]] const std::optional<TiltAxisUnit>& tilt_unit() const noexcept { return tilt_unit_; }
+
+private:
+    OnlineBiasOptions options_;
+    double alpha_rad_;
+    double alpha_sigma_rad_;
+    std::optional<TiltAxisUnit> tilt_unit_;
+};
+
+}  // namespace r2d::daemon
