@@ -604,3 +604,56 @@ TEST_CASE("driver stops on request with QT and can start again", "[driver][repla
     CHECK(h.transport<ReplayTransport>().stats().unexpected_writes == 0);
     CHECK(h.scans.back().ranges_mm == r2d::test::scripted_ranges(9, kSteps));
 }
+
+TEST_CASE("retry_now skips the backoff wait, and does nothing outside backoff", "[driver][replay][retry_now]") {
+    TempPath log("r2d-drv-retry-now");
+    {
+        Script s(log.str());
+        s.open();
+        auto req = s.handshake(5, kOffsetNs);
+        stream(s, req, 5);
+        s.close("Input/output error");  // unplugged
+        s.open();
+        req = s.handshake(5, kOffsetNs);
+        stream(s, req, 6, 5);
+        s.finish();
+    }
+    DriverOptions o = quick_options();
+    // A wait this long would outlast every run limit below: only retry_now() can end it.
+    o.backoff_initial = std::chrono::seconds(120);
+    o.backoff_max = std::chrono::seconds(120);
+    DriverHarness h(replay_of(log), o);
+
+    CHECK_FALSE(h.driver().retry_now());  // not started: stays absent
+    CHECK(h.status().state == State::absent);
+
+    bool retried_while_streaming = true;
+    State state_at_retry = State::absent;
+    h.on_scan = [&](const utm30lx::Scan& scan) {
+        if (scan.seq == 2) {
+            state_at_retry = h.status().state;
+            retried_while_streaming = h.driver().retry_now();
+        }
+    };
+    REQUIRE(h.run(std::chrono::seconds(20), [&] { return h.status().state == State::backoff; }));
+    CHECK(state_at_retry == State::streaming);
+    CHECK_FALSE(retried_while_streaming);
+    CHECK(h.status().connection == 1);
+    CHECK(h.status().counters.scans_ok == 5);
+
+    // Still waiting after a while: the backoff is real.
+    h.run_more(std::chrono::milliseconds(300));
+    CHECK(h.status().state == State::backoff);
+    CHECK(h.status().connection == 1);
+
+    REQUIRE(h.driver().retry_now());
+    CHECK(h.status().state == State::opening);
+    CHECK_FALSE(h.driver().retry_now());  // an open is in progress: no second one
+    REQUIRE(h.run_more(std::chrono::seconds(20), [&] { return h.status().counters.scans_ok == 11; }));
+    const auto st = h.status();
+    CHECK(st.connection == 2);
+    CHECK(st.counters.reconnects == 1);
+    CHECK(st.counters.open_failures == 0);
+    CHECK(h.transport<ReplayTransport>().stats().write_mismatches == 0);
+    CHECK(h.transport<ReplayTransport>().stats().unexpected_writes == 0);
+}

@@ -421,3 +421,54 @@ TEST_CASE("invalid options stop the driver with a reason", "[ptu_driver]") {
     CHECK(h.driver->status().state == State::stopped);
     CHECK(h.driver->status().last_error.find("accelerations") != std::string::npos);
 }
+
+TEST_CASE("retry_now ends the backoff wait at once and does nothing in other states", "[ptu_driver][retry_now]") {
+    log::Capture capture;
+    auto shared = std::make_shared<ScriptedPtu::Shared>();
+    shared->refuse_opens = 1;
+    DriverOptions o = Harness::fast_options();
+    // Longer than every run limit below: only retry_now() can end this wait.
+    o.backoff_initial = 120s;
+    o.backoff_max = 120s;
+    Harness h(o, shared);
+
+    CHECK_FALSE(h.driver->retry_now());  // not started
+    CHECK(h.driver->status().state == State::absent);
+    h.driver->start();
+    CHECK_FALSE(h.driver->retry_now());  // opening: never a second open
+    REQUIRE(h.run_until([&] { return h.driver->status().state == State::backoff; }));
+    CHECK(h.driver->status().counters.open_failures == 1);
+    h.run_until([] { return false; }, 300ms);
+    CHECK(h.driver->status().state == State::backoff);  // the wait is real
+    CHECK(shared->opens == 0);
+
+    REQUIRE(h.driver->retry_now());
+    CHECK_FALSE(h.driver->retry_now());
+    REQUIRE(h.run_until([&] { return h.driver->status().state == State::ready; }));
+    CHECK(shared->opens == 1);
+    CHECK(h.driver->status().counters.open_failures == 1);
+    CHECK(h.driver->status().counters.reconnects == 1);
+
+    SECTION("in ready it does nothing") {
+        REQUIRE(h.run_until([&] { return h.driver->status().counters.polls >= 2; }));
+        CHECK_FALSE(h.driver->retry_now());
+        h.run_until([] { return false; }, 200ms);
+        CHECK(h.driver->status().state == State::ready);
+        CHECK(shared->opens == 1);
+        CHECK(h.driver->status().counters.connection_losses == 0);
+    }
+    SECTION("after an unplug it reconnects at once") {
+        h.peer->unplug();
+        REQUIRE(h.run_until([&] { return h.driver->status().state == State::backoff; }));
+        REQUIRE(h.driver->retry_now());
+        REQUIRE(h.run_until([&] { return h.driver->status().state == State::ready; }));
+        CHECK(shared->opens == 2);
+        CHECK(h.driver->status().counters.reconnects == 2);
+    }
+    SECTION("after stop it does nothing") {
+        h.driver->stop();
+        CHECK_FALSE(h.driver->retry_now());
+        CHECK(h.driver->status().state == State::absent);
+        CHECK(shared->opens == 1);
+    }
+}

@@ -808,6 +808,12 @@ void PtuDriver::stop() {
     impl_->guarded("stop", [&] { impl_->stop(); });
 }
 
+bool PtuDriver::retry_now() {
+    bool opened = false;
+    impl_->guarded("retry_now", [&] { opened = impl_->retry_now(); });
+    return opened;
+}
+
 Status PtuDriver::status() const { return impl_->snapshot(); }
 
 std::optional<PanEstimate> PtuDriver::pan_at(std::int64_t host_ns) const {

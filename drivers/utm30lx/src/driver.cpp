@@ -590,6 +590,12 @@ void Utm30lxDriver::stop() {
     impl_->guarded("stop", [&] { impl_->stop(true); });
 }
 
+bool Utm30lxDriver::retry_now() {
+    bool opened = false;
+    impl_->guarded("retry_now", [&] { opened = impl_->retry_now(); });
+    return opened;
+}
+
 Status Utm30lxDriver::status() const { return impl_->snapshot(); }
 
 transport::Transport& Utm30lxDriver::transport() noexcept { return *impl_->tr; }

@@ -184,6 +184,10 @@ public:
     void start();
     /// Fails queued commands with `stopped`, closes the transport.
     void stop();
+    /// Skips the reconnect wait: in State::backoff, opens the transport now (e.g. when a USB
+    /// hotplug event says a USB-serial adapter arrived) and resets the backoff to its first
+    /// delay. No effect in any other state. Returns true when it started an open.
+    bool retry_now();
     [[nodiscard]] Status status() const;
 
     /// Pan angle at host time `host_ns` (CLOCK_MONOTONIC ns): nullopt before enough samples or

@@ -150,6 +150,19 @@ public:
         return true;
     }
 
+    /// In backoff: ends the wait and opens at once, with the backoff back at its first delay
+    /// (a device that just appeared may need a moment before its node opens; the next failure
+    /// then waits the short first delay, not the grown one). In every other state it does
+    /// nothing, so it never starts a second open beside one in progress. True when it opened.
+    bool retry_now() {
+        if (!running || derived().phase != Derived::Phase::backoff) return false;
+        // A wait that already expired and is queued sees the new generation and does nothing.
+        retry_timer.cancel();
+        backoff.reset();
+        open_transport();
+        return true;
+    }
+
     void open_transport() {
         ++gen;
         derived().phase = Derived::Phase::opening;

@@ -162,6 +162,10 @@ public:
     void start();
     /// Stops streaming (sends QT when connected, best effort), closes the transport.
     void stop();
+    /// Skips the reconnect wait: in State::backoff, opens the transport now (e.g. when a USB
+    /// hotplug event says the device is back) and resets the backoff to its first delay. No
+    /// effect in any other state. Returns true when it started an open. Use on the io thread.
+    bool retry_now();
     [[nodiscard]] Status status() const;
     /// The transport (e.g. to read a ReplayTransport's stats). Use on the io thread.
     [[nodiscard]] transport::Transport& transport() noexcept;
