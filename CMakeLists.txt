@@ -14,6 +14,7 @@ project(r2dlidar VERSION 0.1.0 LANGUAGES CXX)
 #   r2d_sim        r2dsim's servers: pty, TCP, control socket (Asio, toml++)
 #   r2d_calib_json the installation's JSON schema (nlohmann), shared by r2dcalib and the daemon
 #   r2d_daemon     r2dlidard's systemd side, atomic files, persisted calibration state (libsystemd)
+#   r2d_daemon_hotplug  USB hotplug monitor for r2dlidard (libusb-1.0)
 
 set(CMAKE_CXX_STANDARD 20)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -50,6 +51,8 @@ find_package(nanoflann 1.4 REQUIRED)
 # libsystemd ships no CMake package: sd_notify, sd_watchdog_enabled, sd_listen_fds_with_names.
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
+# libusb-1.0 for USB hotplug (r2d_daemon_hotplug); pkg-config only, like libsystemd.
+pkg_check_modules(LIBUSB REQUIRED IMPORTED_TARGET libusb-1.0)
 
 # Asio as used everywhere in the project: header-only Boost.Asio, no deprecated names.
 add_library(r2d_asio INTERFACE)

@@ -12,3 +12,7 @@ foreach(mode install verify)
                    ${CMAKE_CURRENT_BINARY_DIR}/systemd_${mode} ${CMAKE_INSTALL_FULL_BINDIR})
   set_tests_properties(systemd_${mode} PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 60)
 endforeach()
+
+# The USB hotplug monitor (libusb): the watch list, the bookkeeping, the life cycle with and
+# without USB access (whichever the machine gives, plus the forced unavailable paths).
+r2d_add_test(test_daemon_hotplug SOURCES test_hotplug.cpp LIBS r2d_daemon_hotplug r2d_common)
