@@ -17,7 +17,8 @@ add_library(r2d_sim
   src/ptu_control.cpp
   src/ptu_server.cpp
   src/device_link.cpp
-  src/rig_truth.cpp)
+  src/rig_truth.cpp
+  src/rig_control.cpp)
 target_include_directories(r2d_sim PUBLIC include)
 target_link_libraries(r2d_sim
   PUBLIC r2d_sim_core r2d_config r2d_asio

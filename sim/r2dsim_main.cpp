@@ -11,7 +11,9 @@
 // config's `[ptu] enabled = true` asks for it (then also on `[ptu] tcp`, 127.0.0.1:4000 by
 // default); the ready line then ends with ptu_tcp=HOST:PORT and/or ptu_pty=LINK. With the PTU the
 // LIDAR is mounted on it (`[rig]`, see config/sim/rig.toml): every beam is fired from the pose the
-// PTU has at that beam's instant. --rig-truth writes the installation, the scene and the timing.
+// PTU has at that beam's instant. --rig-truth writes the installation, the scene and the timing;
+// the control socket's `rig set` changes the installation mid-run and rewrites that file with
+// the history of installations (sim/README.md).
 //
 // Prints one line "ready tcp=HOST:PORT pty=LINK control=SOCKET" (enabled transports only) to
 // stdout once everything listens. Exit codes: 0 after SIGINT/SIGTERM, 1 on a runtime failure
@@ -32,15 +34,18 @@
 #include "r2d/sim/control_client.hpp"
 #include "r2d/sim/ptu_control.hpp"
 #include "r2d/sim/ptu_server.hpp"
+#include "r2d/sim/rig_control.hpp"
 #include "r2d/sim/rig_truth.hpp"
 #include "r2d/sim/server.hpp"
 
 #include <CLI/CLI.hpp>
 #include <boost/asio.hpp>
 
+#include <cerrno>
 #include <charconv>
 #include <csignal>
 #include <cstdio>
+#include <cstring>
 #include <fstream>
 #include <iostream>
 #include <vector>
@@ -103,6 +108,23 @@ bool parse_host_port(const std::string& text, std::string& host, std::uint16_t& 
     if (p.empty() || ec != std::errc{} || end != p.data() + p.size() || v > 65535) return false;
     port = static_cast<std::uint16_t>(v);
     return true;
+}
+
+/// Replaces `path` by `text` through a temporary file and a rename, so that a reader sees the
+/// old document or the new one, never a mix. Returns an error text, empty on success.
+std::string replace_file(const std::string& path, const std::string& text) {
+    const std::string tmp = path + ".tmp";
+    {
+        std::ofstream out(tmp, std::ios::trunc);
+        out << text;
+        if (!out.flush()) return "cannot write '" + tmp + "'";
+    }
+    if (std::rename(tmp.c_str(), path.c_str()) != 0) {
+        const std::string why = std::strerror(errno);
+        std::remove(tmp.c_str());
+        return "cannot replace '" + path + "': " + why;
+    }
+    return {};
 }
 
 }  // namespace
@@ -250,7 +272,18 @@ int main(int argc, char** argv) {
         }
     }
     r2d::sim::PtuServer* ptu_server = nullptr;
-    options.control_hook = [&ptu_server](std::string_view line, std::int64_t) -> std::optional<std::string> {
+    r2d::sim::RigPose* rig_pose = nullptr;
+    // Everything here runs on the one io thread (control socket and devices share `io`), so a
+    // `rig set` between two scans needs no lock; RigPose splits a scan at the change itself.
+    options.control_hook = [&](std::string_view line, std::int64_t now_ns) -> std::optional<std::string> {
+        if (r2d::sim::is_rig_request(line)) {
+            r2d::sim::RigChangeHook rewrite_truth;
+            if (!rig_truth.empty())
+                rewrite_truth = [&](const std::vector<r2d::sim::RigChange>& history) {
+                    return replace_file(rig_truth, r2d::sim::rig_truth_json(config, mounted, ptu_enabled, history) + "\n");
+                };
+            return r2d::sim::handle_rig_control_request(line, rig_pose, now_ns, rewrite_truth);
+        }
         if (!r2d::sim::is_ptu_request(line)) return std::nullopt;
         if (!ptu_server) return std::string("error: the PTU is not running (--ptu-pty, --ptu-tcp or [ptu] enabled)");
         return ptu_server->handle_control(line);
@@ -263,8 +296,11 @@ int main(int argc, char** argv) {
         std::optional<r2d::sim::PtuDevice> ptu_device;
         if (ptu_enabled) ptu_device.emplace(config.ptu.device, 0);
         std::shared_ptr<r2d::sim::PoseSource> poses;
-        if (mounted) poses = std::make_shared<r2d::sim::RigPose>(*ptu_device, config.rig.truth);
-        else poses = std::make_shared<r2d::sim::StaticPose>(config.sensor_pose);
+        if (mounted) {
+            auto rig = std::make_shared<r2d::sim::RigPose>(*ptu_device, config.rig.truth);
+            rig_pose = rig.get();
+            poses = std::move(rig);
+        } else poses = std::make_shared<r2d::sim::StaticPose>(config.sensor_pose);
         r2d::sim::Utm30lxDevice device(config.device, r2d::sim::Scene(config.room, config.boxes), poses);
         r2d::sim::SimServer server(io, device, options);
         std::optional<r2d::sim::PtuServer> ptu;
@@ -277,6 +313,7 @@ int main(int argc, char** argv) {
             if (ec) return;
             logger.info("signal " + std::to_string(sig) + ": shutting down");
             ptu_server = nullptr;
+            rig_pose = nullptr;
             if (ptu) ptu->stop();
             server.stop();
             io.stop();
@@ -286,6 +323,7 @@ int main(int argc, char** argv) {
         logger.info(ready);
         io.run();
         ptu_server = nullptr;
+        rig_pose = nullptr;
         if (ptu) ptu->stop();
         server.stop();
     } catch (const std::exception& e) {

@@ -1,6 +1,8 @@
 #include "r2d/sim/rig.hpp"
 
+#include <algorithm>
 #include <cmath>
+#include <iterator>
 #include <limits>
 
 namespace r2d::sim {
@@ -23,7 +25,36 @@ Pose rig_sensor_pose(const RigTruth& truth, double pan_rad, double tilt_rad) {
 
 Pose RigPose::pose_at(std::int64_t t_ns) {
     ptu_->advance_to(t_ns);
-    return rig_sensor_pose(truth_, ptu_->pan_rad_at(t_ns), ptu_->tilt_rad_at(t_ns));
+    if (history_.size() == 1) return rig_sensor_pose(truth_, ptu_->pan_rad_at(t_ns), ptu_->tilt_rad_at(t_ns));
+    const RigTruth then{installation_at(t_ns), truth_.placement};
+    return rig_sensor_pose(then, ptu_->pan_rad_at(t_ns), ptu_->tilt_rad_at(t_ns));
+}
+
+void append_rig_change(std::vector<RigChange>& history, const calib::RigInstallation& installation,
+                       std::int64_t from_ns, std::size_t max_entries) {
+    if (history.empty()) {
+        history.push_back({0, installation});
+        return;
+    }
+    from_ns = std::max(from_ns, history.back().from_ns);
+    if (history.size() > 1 && from_ns == history.back().from_ns) history.back().installation = installation;
+    else history.push_back({from_ns, installation});
+    while (history.size() > std::max<std::size_t>(max_entries, 2)) {
+        history.erase(history.begin());
+        history.front().from_ns = 0;
+    }
+}
+
+void RigPose::set_installation(const calib::RigInstallation& installation, std::int64_t from_ns) {
+    append_rig_change(history_, installation, from_ns, kMaxHistory);
+    truth_.installation = installation;
+}
+
+const calib::RigInstallation& RigPose::installation_at(std::int64_t t_ns) const noexcept {
+    // The last change at or before t_ns; the first installation covers everything before.
+    const auto it = std::upper_bound(history_.begin(), history_.end(), t_ns,
+                                     [](std::int64_t t, const RigChange& c) { return t < c.from_ns; });
+    return it == history_.begin() ? history_.front().installation : std::prev(it)->installation;
 }
 
 calib::Sweep synthesize_sweep(const Scene& scene, const SweepSpec& spec) {

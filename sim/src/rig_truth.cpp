@@ -1,5 +1,7 @@
 #include "r2d/sim/rig_truth.hpp"
 
+#include "rig_json.hpp"
+
 #include <nlohmann/json.hpp>
 
 #include <numbers>
@@ -37,12 +39,7 @@ const char* step_mode_name(ptu::StepMode m) {
 
 }  // namespace
 
-std::string rig_truth_json(const SimConfig& config, bool mounted, bool ptu_enabled) {
-    const calib::RigInstallation& inst = config.rig.truth.installation;
-    nlohmann::ordered_json j;
-    j["format"] = "r2dsim-rig-truth";
-    j["version"] = kRigTruthVersion;
-    j["mounted"] = mounted;
+nlohmann::ordered_json detail::installation_json(const calib::RigInstallation& inst) {
     nlohmann::ordered_json in;
     in["alpha_rad"] = inst.alpha_rad;
     in["gamma_rad"] = inst.gamma_rad;
@@ -60,7 +57,21 @@ std::string rig_truth_json(const SimConfig& config, bool mounted, bool ptu_enabl
     in["range_offset_mm"] = inst.range_offset_m * 1000.0;
     in["latency_ms"] = inst.latency_s * 1000.0;
     in["tilt_zero_error_deg"] = inst.tilt_zero_error_rad * kDeg;
-    j["installation"] = std::move(in);
+    return in;
+}
+
+std::string rig_truth_json(const SimConfig& config, bool mounted, bool ptu_enabled, const std::vector<RigChange>& history) {
+    nlohmann::ordered_json j;
+    j["format"] = "r2dsim-rig-truth";
+    j["version"] = kRigTruthVersion;
+    j["mounted"] = mounted;
+    j["installation"] = detail::installation_json(history.empty() ? config.rig.truth.installation : history.back().installation);
+    if (history.size() > 1) {
+        nlohmann::ordered_json h = nlohmann::ordered_json::array();
+        for (const RigChange& c : history)
+            h.push_back(nlohmann::ordered_json{{"from_ns", c.from_ns}, {"installation", detail::installation_json(c.installation)}});
+        j["history"] = std::move(h);
+    }
     const RigPlacement& place = config.rig.truth.placement;
     j["placement"] = {{"pan_origin_m", vec(place.pan_origin_m)}, {"pan_zero_yaw_rad", place.pan_zero_yaw_rad}};
     if (!mounted) {

@@ -19,3 +19,12 @@ add_dependencies(test_sim r2dsim)
 target_compile_definitions(test_sim PRIVATE
   R2DSIM_PATH="$<TARGET_FILE:r2dsim>"
   R2D_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+
+# The running rig's installation changed through the control socket (rig set / rig show).
+r2d_add_test(test_sim_rig_control
+  SOURCES test_rig_control.cpp
+  LIBS r2d_sim r2d_calib r2d_common r2d_asio r2d_test_support nlohmann_json::nlohmann_json)
+add_dependencies(test_sim_rig_control r2dsim)
+target_compile_definitions(test_sim_rig_control PRIVATE
+  R2DSIM_PATH="$<TARGET_FILE:r2dsim>"
+  R2D_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

@@ -17,6 +17,7 @@
 #include <Eigen/Geometry>
 
 #include <cstdint>
+#include <vector>
 
 namespace r2d::sim {
 
@@ -35,20 +36,49 @@ struct RigTruth {
     RigPlacement placement;
 };
 
+/// One installation of a running rig and the simulated instant from which beams use it.
+struct RigChange {
+    std::int64_t from_ns = 0;
+    calib::RigInstallation installation;
+};
+
+/// Appends a change to a history (RigPose's rule): `from_ns` earlier than the latest change is
+/// moved up to it, a second change at the same instant replaces the first, and beyond
+/// `max_entries` the oldest installation gives way to the next, which then covers from time 0.
+void append_rig_change(std::vector<RigChange>& history, const calib::RigInstallation& installation,
+                       std::int64_t from_ns, std::size_t max_entries);
+
 /// The sensor pose at a simulated instant from the PTU's exact pan and tilt then (the encoder
 /// values, before quantisation; the tilt-zero error is part of the installation). The latency
 /// δt is not applied here: the device fires at the true times and stamps them δt late.
+/// The installation may change while the rig runs (r2dsim's `rig set`): each beam is fired
+/// through the installation in force at its own instant, so a scan that straddles a change
+/// is split exactly at it, however late the device computes the scan.
 class RigPose final : public PoseSource {
 public:
-    RigPose(PtuDevice& ptu, const RigTruth& truth) : ptu_(&ptu), truth_(truth) {}
+    /// At most this many installations are kept; beyond it the oldest changes are merged away
+    /// (beams that old were fired long ago).
+    static constexpr std::size_t kMaxHistory = 4096;
+
+    RigPose(PtuDevice& ptu, const RigTruth& truth) : ptu_(&ptu), truth_(truth), history_{{0, truth.installation}} {}
     /// Advances the PTU to `t_ns` (commands due by then take effect; its output stays queued for
-    /// its own poll) and returns world_from_pan · pan_from_sensor(φ(t), τ(t)).
+    /// its own poll) and returns world_from_pan · pan_from_sensor(φ(t), τ(t)) through the
+    /// installation in force at `t_ns`.
     [[nodiscard]] Pose pose_at(std::int64_t t_ns) override;
+    /// The truth as it is now: the latest installation.
     [[nodiscard]] const RigTruth& truth() const noexcept { return truth_; }
+    /// Beams fired at or after `from_ns` go through `installation`; earlier beams keep theirs.
+    /// `from_ns` earlier than the latest change is moved up to it (time does not run back).
+    void set_installation(const calib::RigInstallation& installation, std::int64_t from_ns);
+    /// The installation beams fired at `t_ns` go through.
+    [[nodiscard]] const calib::RigInstallation& installation_at(std::int64_t t_ns) const noexcept;
+    /// Every installation so far, oldest first; the first is from simulated time 0.
+    [[nodiscard]] const std::vector<RigChange>& history() const noexcept { return history_; }
 
 private:
     PtuDevice* ptu_;
     RigTruth truth_;
+    std::vector<RigChange> history_;
 };
 
 /// Pose of the sensor frame N in the world for pan φ and commanded tilt τ.

@@ -6,8 +6,10 @@
 #pragma once
 
 #include "r2d/sim/config.hpp"
+#include "r2d/sim/rig.hpp"
 
 #include <string>
+#include <vector>
 
 namespace r2d::sim {
 
@@ -15,6 +17,10 @@ inline constexpr int kRigTruthVersion = 1;
 
 /// The truth document for `config` (the effective one, seeds and overrides applied).
 /// `mounted`: whether the LIDAR rides on the PTU; `ptu_enabled`: whether the PTU runs.
-[[nodiscard]] std::string rig_truth_json(const SimConfig& config, bool mounted, bool ptu_enabled);
+/// `history`: the running rig's installations (RigPose::history()); when given, "installation"
+/// is its latest, and with more than one entry (a `rig set` happened) "history" lists them all
+/// as {"from_ns", "installation"}, oldest first.
+[[nodiscard]] std::string rig_truth_json(const SimConfig& config, bool mounted, bool ptu_enabled,
+                                         const std::vector<RigChange>& history = {});
 
 }  // namespace r2d::sim
