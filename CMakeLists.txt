@@ -17,6 +17,8 @@ project(r2dlidar VERSION 0.1.0 LANGUAGES CXX)
 #   r2d_daemon     r2dlidard's systemd side, atomic files, persisted calibration state (libsystemd)
 #   r2d_daemon_control  the control server: the protocol on Asio unix/TCP sockets
 
+#   r2d_daemon_hotplug  USB hotplug monitor for r2dlidard (libusb-1.0)
+
 set(CMAKE_CXX_STANDARD 20)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
 set(CMAKE_CXX_EXTENSIONS OFF)
@@ -52,6 +54,8 @@ find_package(nanoflann 1.4 REQUIRED)
 # libsystemd ships no CMake package: sd_notify, sd_watchdog_enabled, sd_listen_fds_with_names.
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
+# libusb-1.0 for USB hotplug (r2d_daemon_hotplug); pkg-config only, like libsystemd.
+pkg_check_modules(LIBUSB REQUIRED IMPORTED_TARGET libusb-1.0)
 
 # Asio as used everywhere in the project: header-only Boost.Asio, no deprecated names.
 add_library(r2d_asio INTERFACE)

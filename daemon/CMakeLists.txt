@@ -57,3 +57,10 @@ target_include_directories(r2d_daemon_sched PUBLIC include)
 target_link_libraries(r2d_daemon_sched
   PUBLIC r2d_ptu_d48e r2d_calib r2d_asio
   PRIVATE r2d_common)
+
+# USB hotplug (libusb): its own target so that only what watches USB links libusb.
+add_library(r2d_daemon_hotplug src/hotplug.cpp)
+target_include_directories(r2d_daemon_hotplug PUBLIC include)
+target_link_libraries(r2d_daemon_hotplug
+  PUBLIC r2d_asio
+  PRIVATE r2d_common PkgConfig::LIBUSB)

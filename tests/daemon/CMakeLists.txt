@@ -48,3 +48,8 @@ if(TARGET r2dsim)
   add_dependencies(test_daemon_scheduler r2dsim)
   target_compile_definitions(test_daemon_scheduler PRIVATE R2DSIM_PATH="$<TARGET_FILE:r2dsim>")
 endif()
+
+
+# The USB hotplug monitor (libusb): the watch list, the bookkeeping, the life cycle with and
+# without USB access (whichever the machine gives, plus the forced unavailable paths).
+r2d_add_test(test_daemon_hotplug SOURCES test_hotplug.cpp LIBS r2d_daemon_hotplug r2d_common)
