@@ -16,8 +16,11 @@ project(r2dlidar VERSION 0.1.0 LANGUAGES CXX)
 #   r2d_client     the control/stream protocol: field table, CLOUD codec, requests, blocking client
 #   r2d_daemon     r2dlidard's systemd side, atomic files, persisted calibration state (libsystemd)
 #   r2d_daemon_control  the control server: the protocol on Asio unix/TCP sockets
-
+#   r2d_daemon_config   r2dlidard's configuration (docs/config.md)
+#   r2d_daemon_capture  the capture pipeline (scans + pan model -> corrected clouds, sweeps) and the recorder
+#   r2d_daemon_sched    the sweep scheduler and the online bias controller
 #   r2d_daemon_hotplug  USB hotplug monitor for r2dlidard (libusb-1.0)
+#   r2d_daemon_app      r2dlidard itself: every component wired on one io_context
 
 set(CMAKE_CXX_STANDARD 20)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)

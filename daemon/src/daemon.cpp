@@ -5,6 +5,7 @@
 #include "r2d/calib/pipeline.hpp"
 #include "r2d/common/log.hpp"
 #include "r2d/daemon/capture.hpp"
+#include "r2d/daemon/hotplug.hpp"
 #include "r2d/daemon/online_bias.hpp"
 #include "r2d/daemon/state_store.hpp"
 #include "r2d/daemon/sweep_scheduler.hpp"
@@ -213,6 +214,7 @@ struct Daemon::Impl final : ControlBackend {
 
         load_state();
         make_devices();
+        make_hotplug();
         set_mode(initial_mode(), "start");
 
         notifier_.ready();
@@ -255,6 +257,7 @@ struct Daemon::Impl final : ControlBackend {
         stopped_ = true;
         stop_timer_.cancel();
         watchdog_timer_.cancel();
+        if (hotplug_) hotplug_->stop();
         if (scheduler_) scheduler_->stop();
         if (lidar_) lidar_->stop();
         if (ptu_) ptu_->stop();
@@ -392,8 +395,12 @@ struct Daemon::Impl final : ControlBackend {
                 logger_.info("scheduler: sweep " + std::to_string(e.index) + " interrupted: " + e.reason);
         };
         callbacks.on_tilt = [this](bool moving, double tilt_rad) {
+            // The scans taken while the tilt moves have no known tilt: no sweep may contain them.
             if (moving && capture_) capture_->interrupt("tilt moving");
-            if (!moving) logger_.info("tilt at " + format_deg(tilt_rad));
+            if (!moving) {
+                if (capture_) capture_->restart();
+                logger_.info("tilt at " + format_deg(tilt_rad));
+            }
         };
         callbacks.on_failure = [this](const std::string& what) {
             throttle_.log(logger_, log::Level::warn, "scheduler", "scheduler: " + what);
@@ -406,6 +413,18 @@ struct Daemon::Impl final : ControlBackend {
         apply_scheduler_mode();
         ptu_->start();
         pan_at_ = [ptu = ptu_.get()](std::int64_t host_ns) { return ptu->pan_at(host_ns); };
+    }
+
+    /// USB arrivals skip the drivers' backoff; without USB access (a container, TCP devices) the
+    /// drivers' own periodic retry finds the devices.
+    void make_hotplug() {
+        hotplug_ = std::make_unique<HotplugMonitor>(io_, HotplugOptions{}, [this](const HotplugEvent& e) {
+            logger_.info("USB " + describe(e));
+            if (e.kind != HotplugEvent::Kind::arrived) return;
+            if (e.role == UsbRole::lidar && lidar_ && !config_.lidar.device.is_tcp()) lidar_->retry_now();
+            if (e.role == UsbRole::serial_adapter && ptu_ && !config_.ptu.device.is_tcp()) ptu_->retry_now();
+        });
+        logger_.info("USB hotplug " + hotplug_->status().describe());
     }
 
     void make_recorder() {
@@ -883,6 +902,7 @@ struct Daemon::Impl final : ControlBackend {
         j["worker"] = {{"queued", w.queued}, {"running", w.running_name}, {"done", w.done}, {"refused", w.refused}};
         const ControlServerStats cs = server_.stats();
         j["clients"] = cs.clients;
+        if (hotplug_) j["usb_hotplug"] = hotplug_->status().describe();
         j["frames_dropped"] = cs.frames_dropped;
         return j;
     }
@@ -990,6 +1010,7 @@ struct Daemon::Impl final : ControlBackend {
     PanAt pan_at_;
     OnlineBias online_;
     std::shared_ptr<SweepRecorder> recorder_;
+    std::unique_ptr<HotplugMonitor> hotplug_;
 
     Mode mode_ = Mode::idle;
     CalibrationRun calibration_;
