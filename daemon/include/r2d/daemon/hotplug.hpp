@@ -12,7 +12,18 @@
 // Where libusb cannot see devices (no /dev/bus/usb in a container or CI, libusb_init fails, no
 // hotplug capability) the monitor is "unavailable: <reason>": nothing runs, nothing throws, and
 // the daemon relies on the drivers' own periodic retry (backoff up to backoff_max, forever),
-// which is also what finds TCP devices.
+// which is also what finds TCP devices. No other retry helper is needed.
+//
+// Use (on the daemon's io thread):
+//
+//   HotplugMonitor usb(io, options, [&](const HotplugEvent& e) {
+//       if (e.kind != HotplugEvent::Kind::arrived) return;  // a loss shows up in the driver itself
+//       if (e.role == UsbRole::lidar) lidar.retry_now(); else ptu.retry_now();
+//   });
+//
+// The USB device arrives before udev has created its tty node (/dev/ttyACM0 and the
+// /dev/r2dlidard/ symlink follow when the kernel driver binds), so the first open may fail;
+// retry_now() resets the backoff, and the next attempt comes backoff_initial later.
 #pragma once
 
 #include <boost/asio/io_context.hpp>
@@ -129,8 +140,9 @@ struct HotplugStatus {
 
 /// Watches USB arrivals and departures of the devices on the watch list and calls `on_event` on
 /// the io_context's thread for each. Construct, stop() and destroy it on the io thread or while
-/// the io_context is not running; status() from any thread. The constructor never throws for a
-/// lack of USB: the monitor is then unavailable (status().reason says why, and it is logged).
+/// the io_context is not running; status() from any thread; the io_context must outlive it. The
+/// constructor never throws for a lack of USB: the monitor is then unavailable (status().reason
+/// says why, and it is logged).
 class HotplugMonitor {
 public:
     using Callback = std::function<void(const HotplugEvent&)>;
