@@ -7,6 +7,8 @@
 
 #include <catch2/catch.hpp>
 
+#include <unistd.h>
+
 #include <boost/asio/io_context.hpp>
 
 #include <chrono>
@@ -200,7 +202,7 @@ TEST_CASE("hotplug monitor disabled or without usbfs: unavailable with a reason,
     boost::asio::io_context io;
     int calls = 0;
     const auto count = [&](const HotplugEvent&) { ++calls; };
-    const std::filesystem::path file = std::filesystem::temp_directory_path() / "r2d-hotplug-not-a-dir";
+    const std::filesystem::path file = std::filesystem::temp_directory_path() / ("r2d-hotplug-not-a-dir-" + std::to_string(::getpid()));
     std::ofstream(file) << "x";
 
     struct Row {
