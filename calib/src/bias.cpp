@@ -1,4 +1,5 @@
-// The bias stage (Zeng et al. 2018, Algorithm 1) with calibration.md §4.4's flaw fixed.
+// The bias stage (Zeng et al. 2018, Algorithm 1) with calibration.md §4.4's flaw and the range
+// offset's fixed.
 //
 // Algebra used throughout. With A = (d1 − d2)·cos θ and B = (d1 + d2)·sin θ the paper's residual is
 //     f(a) = d1·cos(θ−a) − d2·cos(θ+a) = cos a·A + sin a·B,   ∂f/∂a = −sin a·A + cos a·B,
@@ -8,9 +9,17 @@
 // exactly: the lean is indistinguishable from α within one scan, and only the pan dependence of λ
 // separates them. The model is therefore r = f(α − b_x·cos φ − b_y·sin φ), linear in (b_x, b_y)
 // inside the angle.
+// The range offset: the readings plus δρ are the distances. With C = (d1 + d2)·cos θ and
+// D = (d1 − d2)·sin θ the pair's sum is g(a) = d1·cos(θ−a) + d2·cos(θ+a) = cos a·C + sin a·D,
+// which is 2h on a flat ceiling at distance h (within the scan plane) whatever the lean, since the
+// lean only moves a. A change Δ of δρ adds 2Δ·sin θ to B and 2Δ·cos θ to C and leaves A and D:
+// f gains 2Δ·sin θ·sin a (the paper's bias), g gains 2Δ·cos θ·cos a, which varies over the
+// window where 2h does not. The pairs are extracted at the current δρ (their "base"), and the
+// model's δρ enters as Δ = δρ − base.
 #include "r2d/calib/bias.hpp"
 
 #include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
 
 #include <algorithm>
 #include <cmath>
@@ -26,11 +35,14 @@ namespace {
 
 constexpr double kPi = std::numbers::pi;
 
-/// α and the ceiling's lean (b_x, b_y) = β·(cos φ₀, sin φ₀).
+/// α, the ceiling's lean (b_x, b_y) = β·(cos φ₀, sin φ₀), the range offset δρ added to every
+/// reading and the ceiling's distance h (only the pair sums see h).
 struct PairModel {
     double alpha_rad = 0.0;
     double bx = 0.0;
     double by = 0.0;
+    double drho_m = 0.0;
+    double height_m = 0.0;
     [[nodiscard]] double effective_alpha(double cos_pan, double sin_pan) const noexcept {
         return alpha_rad - bx * cos_pan - by * sin_pan;
     }
@@ -39,27 +51,39 @@ struct PairModel {
 /// The pairs of one extraction as the solver reads them: one contiguous array per quantity.
 struct PairArrays {
     std::vector<double> a, b;          ///< A = (d1 − d2)·cos θ, B = (d1 + d2)·sin θ
+    std::vector<double> c, d;          ///< C = (d1 + d2)·cos θ, D = (d1 − d2)·sin θ
     // Single precision is ample for these (relative 6e-8 on a weight or a lean term), and the
     // arrays are a third of the pass's memory traffic.
-    std::vector<float> weight;         ///< 1 / (cos²(θ−a) + cos²(θ+a)): f's variance is σ²/weight
+    std::vector<float> weight;         ///< 1 / (cos²(θ−a) + cos²(θ+a)): f's and g's variance is σ²/weight
     std::vector<float> cos_pan, sin_pan;
+    /// The pair's step offset from the window's start: sin θ and cos θ from the tables below
+    /// (the window holds a few hundred angles; double precision without per-pair storage).
+    std::vector<std::uint16_t> step;
+    std::vector<double> sin_theta, cos_theta;
+    double base_drho_m = 0.0;          ///< the δρ the readings were extracted with
     Eigen::Index candidates = 0;       ///< pairs with both readings valid in the window
 
     [[nodiscard]] std::size_t size() const noexcept { return a.size(); }
     void clear() {
         a.clear();
         b.clear();
+        c.clear();
+        d.clear();
         weight.clear();
         cos_pan.clear();
         sin_pan.clear();
+        step.clear();
         candidates = 0;
     }
     void reserve(std::size_t n) {
         a.reserve(n);
         b.reserve(n);
+        c.reserve(n);
+        d.reserve(n);
         weight.reserve(n);
         cos_pan.reserve(n);
         sin_pan.reserve(n);
+        step.reserve(n);
     }
 };
 
@@ -80,9 +104,12 @@ std::optional<std::string> check_options(const BiasOptions& o) {
     if (o.max_recomputes < 0) return "options: max_recomputes must be >= 0";
     if (o.min_pairs < 4) return "options: min_pairs must be >= 4";
     if (!(o.max_variance_inflation >= 1.0)) return "options: max_variance_inflation must be >= 1";
+    if (!(o.max_range_offset_variance_inflation >= 1.0))
+        return "options: max_range_offset_variance_inflation must be >= 1";
     if (!std::isfinite(o.initial_alpha_rad) || std::abs(o.initial_alpha_rad) > 0.5)
         return "options: initial_alpha_rad must be finite and within ±0.5 rad";
-    if (!std::isfinite(o.range_offset_m)) return "options: range_offset_m must be finite";
+    if (!std::isfinite(o.range_offset_m) || std::abs(o.range_offset_m) > 1.0)
+        return "options: range_offset_m must be finite and within ±1 m";
     return std::nullopt;
 }
 
@@ -93,6 +120,7 @@ std::variant<Window, std::string> window_of(const ScanGeometry& g, const BiasOpt
     w.k_max = static_cast<std::int32_t>(std::floor(o.max_abs_theta_deg * kPi / 180.0 / step_rad + 1e-9));
     w.k_max = std::min({w.k_max, g.pp().afrt - g.first_step(), g.last_step() - g.pp().afrt});
     w.k_min = std::max(w.k_min, 1);
+    w.k_max = std::min(w.k_max, w.k_min + 65535);  // PairArrays::step is 16 bits (ARES is 1440)
     if (w.k_max < w.k_min) return std::string("options: the angle window holds no symmetric step pair of this scan geometry");
     return w;
 }
@@ -147,9 +175,10 @@ void distance_to_flagged(const std::vector<std::uint8_t>& flag, std::vector<int>
 /// the same side, looking past the window's end too) are not used.
 ///
 /// Heights use the model's α and lean at the scan's centre ray. Calls
-/// sink(scan, θ, cos θ, sin θ, d1, d2, cos(θ−a), cos(θ+a), pan offset from the centre ray) per
-/// accepted pair; the pan is at the pair's mean ray time, the mean of its two rays' pans. Returns
-/// the number of candidate pairs.
+/// sink(scan, θ, cos θ, sin θ, d1, d2, cos(θ−a), cos(θ+a), pan offset from the centre ray, the
+/// scan's centre pan, j = the step offset from the window's start) per accepted pair; the pan is
+/// at the pair's mean ray time, the mean of its two rays' pans; the readings carry the model's δρ
+/// (heights and gate too). Returns the number of candidate pairs.
 template <typename Sink>
 Eigen::Index extract(const Sweep& sweep, std::span<const Eigen::Index> scans, const PairModel& model,
                      const BiasOptions& o, const Window& w, Scratch& scratch, Sink&& sink) {
@@ -178,7 +207,7 @@ Eigen::Index extract(const Sweep& sweep, std::span<const Eigen::Index> scans, co
     }
     const double* range = sweep.range_m.data();
     const double* pan = sweep.pan_rad.data();
-    const double offset = o.range_offset_m;
+    const double offset = model.drho_m;
     const double lo = o.min_range_m, hi = o.max_range_m;
     const double gate = o.ceiling_gate_m;
     constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
@@ -235,7 +264,7 @@ Eigen::Index extract(const Sweep& sweep, std::span<const Eigen::Index> scans, co
             const Eigen::Index k = w.k_min + static_cast<Eigen::Index>(j);
             const double r1 = range[centre - k] + offset, r2 = range[centre + k] + offset;
             sink(s, scratch.theta[j], scratch.cos_theta[j], scratch.sin_theta[j], r1, r2, z1 / r1, z2 / r2,
-                 0.5 * (pan[centre - k] + pan[centre + k]) - pan_centre, pan_centre);
+                 0.5 * (pan[centre - k] + pan[centre + k]) - pan_centre, pan_centre, j);
         }
     }
     return candidates;
@@ -244,14 +273,23 @@ Eigen::Index extract(const Sweep& sweep, std::span<const Eigen::Index> scans, co
 void extract_arrays(const Sweep& sweep, std::span<const Eigen::Index> scans, const PairModel& model,
                     const BiasOptions& o, const Window& w, Scratch& scratch, PairArrays& out) {
     out.clear();
-    out.reserve(scans.size() * static_cast<std::size_t>(w.k_max - w.k_min + 1));
+    const auto n_window = static_cast<std::size_t>(w.k_max - w.k_min + 1);
+    out.reserve(scans.size() * n_window);
+    out.base_drho_m = model.drho_m;
+    out.sin_theta.resize(n_window);
+    out.cos_theta.resize(n_window);
+    for (std::size_t j = 0; j < n_window; ++j) {
+        const double theta = sweep.geometry.angle_rad(sweep.geometry.pp().afrt + w.k_min + static_cast<std::int32_t>(j));
+        out.sin_theta[j] = std::sin(theta);
+        out.cos_theta[j] = std::cos(theta);
+    }
     // cos/sin of the scan's centre pan once per scan, and of the pair's small offset from it by
     // series (the pan moves 0.375° during a scan at 20°/s).
     Eigen::Index last_scan = -1;
     double cos_centre = 1.0, sin_centre = 0.0;
     out.candidates = extract(sweep, scans, model, o, w, scratch,
                              [&](Eigen::Index s, double, double cos_theta, double sin_theta, double d1, double d2,
-                                 double c1, double c2, double pan_offset_rad, double pan_centre_rad) {
+                                 double c1, double c2, double pan_offset_rad, double pan_centre_rad, std::size_t j) {
                                  if (s != last_scan) {
                                      last_scan = s;
                                      cos_centre = std::cos(pan_centre_rad);
@@ -261,6 +299,9 @@ void extract_arrays(const Sweep& sweep, std::span<const Eigen::Index> scans, con
                                  small_sincos(pan_offset_rad, so, co);
                                  out.a.push_back((d1 - d2) * cos_theta);
                                  out.b.push_back((d1 + d2) * sin_theta);
+                                 out.c.push_back((d1 + d2) * cos_theta);
+                                 out.d.push_back((d1 - d2) * sin_theta);
+                                 out.step.push_back(static_cast<std::uint16_t>(j));
                                  out.weight.push_back(static_cast<float>(1.0 / (c1 * c1 + c2 * c2)));
                                  out.cos_pan.push_back(static_cast<float>(cos_centre * co - sin_centre * so));
                                  out.sin_pan.push_back(static_cast<float>(sin_centre * co + cos_centre * so));
@@ -278,14 +319,18 @@ inline void effective_sincos(const PairModel& m, double ca, double sa, double cp
 
 /// Closed-form start (calibration.md §4.1): to first order f ≈ A + tan(a)·B, so the weighted
 /// least squares of A + B·(t − b_x·cos φ − b_y·sin φ) gives t = tan α (exact for noise-free pairs
-/// of one α) and the lean scaled by sec²α.
-std::optional<PairModel> closed_form(const PairArrays& p, bool fit_tilt) {
+/// of one α) and the lean scaled by sec²α. `delta_m` (Δ = δρ − the pairs' base) adds 2Δ·sin θ
+/// to B.
+std::optional<PairModel> closed_form_angle(const PairArrays& p, bool fit_tilt, double delta_m) {
     const std::size_t n = p.size();
+    const double two_delta = 2.0 * delta_m;
+    const auto b_of = [&](std::size_t i) { return p.b[i] + two_delta * p.sin_theta[p.step[i]]; };
     if (!fit_tilt) {
         double sab = 0.0, sbb = 0.0;
         for (std::size_t i = 0; i < n; ++i) {
-            sab += p.weight[i] * p.a[i] * p.b[i];
-            sbb += p.weight[i] * p.b[i] * p.b[i];
+            const double b = b_of(i);
+            sab += p.weight[i] * p.a[i] * b;
+            sbb += p.weight[i] * b * b;
         }
         if (!(sbb > 0.0)) return std::nullopt;
         return PairModel{std::atan(-sab / sbb), 0.0, 0.0};
@@ -293,7 +338,8 @@ std::optional<PairModel> closed_form(const PairArrays& p, bool fit_tilt) {
     Eigen::Matrix3d n3 = Eigen::Matrix3d::Zero();
     Eigen::Vector3d r3 = Eigen::Vector3d::Zero();
     for (std::size_t i = 0; i < n; ++i) {
-        const Eigen::Vector3d g(p.b[i], -p.b[i] * p.cos_pan[i], -p.b[i] * p.sin_pan[i]);
+        const double b = b_of(i);
+        const Eigen::Vector3d g(b, -b * p.cos_pan[i], -b * p.sin_pan[i]);
         const double wi = p.weight[i];
         n3.noalias() += wi * g * g.transpose();
         r3.noalias() -= wi * p.a[i] * g;
@@ -307,28 +353,138 @@ std::optional<PairModel> closed_form(const PairArrays& p, bool fit_tilt) {
     return PairModel{alpha, x[1] * c2, x[2] * c2};
 }
 
-PairModel model_of(const Eigen::VectorXd& x) {
-    return x.size() == 3 ? PairModel{x[0], x[1], x[2]} : PairModel{x[0], 0.0, 0.0};
+/// The pair sums at the angle and lean of `m`: y = cos a·(C + 2Δ·cos θ) + sin a·D = 2h is linear
+/// in (Δ, h), so their weighted least squares gives δρ and h exactly for noise-free pairs at the
+/// right angle (`fit_drho`), or h alone at m's δρ (the weighted mean of y/2, with its σ).
+struct SumFit {
+    double drho_m = 0.0;
+    double height_m = 0.0;
+    double height_sigma_m = 0.0;  ///< h alone only
+};
+std::optional<SumFit> closed_form_sums(const PairArrays& p, const PairModel& m, bool fit_drho) {
+    const std::size_t n = p.size();
+    if (n < 3) return std::nullopt;
+    const double ca = std::cos(m.alpha_rad), sa = std::sin(m.alpha_rad);
+    const double delta = fit_drho ? 0.0 : m.drho_m - p.base_drho_m;
+    double sw = 0.0, sx = 0.0, sy = 0.0, sxx = 0.0, sxy = 0.0, syy = 0.0;
+    for (std::size_t i = 0; i < n; ++i) {
+        double c = ca, s = sa;
+        effective_sincos(m, ca, sa, p.cos_pan[i], p.sin_pan[i], c, s);
+        const double cos_t = p.cos_theta[p.step[i]];
+        const double x = 2.0 * c * cos_t;  // ∂y/∂Δ
+        const double y = c * (p.c[i] + 2.0 * delta * cos_t) + s * p.d[i];
+        const double w = p.weight[i];
+        sw += w;
+        sx += w * x;
+        sy += w * y;
+        sxx += w * x * x;
+        sxy += w * x * y;
+        syy += w * y * y;
+    }
+    if (!(sw > 0.0)) return std::nullopt;
+    SumFit fit;
+    if (!fit_drho) {
+        const double mean = sy / sw;
+        // σ̂² of a unit-weight y: Σ w·(y − ȳ)² / (n − 1).
+        const double var = std::max(0.0, syy / sw - mean * mean) * sw / static_cast<double>(n - 1);
+        fit.drho_m = m.drho_m;
+        fit.height_m = 0.5 * mean;
+        fit.height_sigma_m = 0.5 * std::sqrt(var / sw);
+        return fit;
+    }
+    // y = 2h − Δ·x in least squares: Δ = −cov(x, y)/var(x), 2h = ȳ + Δ·x̄ (weighted).
+    const double mx = sx / sw, my = sy / sw;
+    const double vxx = sxx / sw - mx * mx, vxy = sxy / sw - mx * my;
+    // var(x)/mean(x²) is 1/(δρ's variance inflation) on the sums: below 1e-12 it is rounding.
+    if (!(vxx > 1e-12 * (sxx / sw))) return std::nullopt;
+    const double delta_fit = -vxy / vxx;
+    fit.drho_m = p.base_drho_m + delta_fit;
+    fit.height_m = 0.5 * (my + delta_fit * mx);
+    if (!std::isfinite(fit.drho_m) || !std::isfinite(fit.height_m)) return std::nullopt;
+    return fit;
 }
 
-/// Sums of one evaluation: the robust cost and the upper triangle of JᵀWJ and JᵀWr.
-struct PairSums {
-    double cost = 0, h00 = 0, h01 = 0, h02 = 0, h11 = 0, h12 = 0, h22 = 0, g0 = 0, g1 = 0, g2 = 0;
+/// Which unknowns the LM carries, in this order: α; (b_x, b_y) with the tilt; (δρ, h) with the
+/// range offset. "Full" indices 0..4 name α, b_x, b_y, δρ, h whatever is carried.
+struct Layout {
+    bool tilt = false;
+    bool range = false;
+    [[nodiscard]] Eigen::Index size() const noexcept { return 1 + (tilt ? 2 : 0) + (range ? 2 : 0); }
+    [[nodiscard]] Eigen::Index drho_index() const noexcept { return tilt ? 3 : 1; }
+    /// Index in x of full parameter `full`, or −1 when it is not carried.
+    [[nodiscard]] int column(int full) const noexcept {
+        if (full == 0) return 0;
+        if (full <= 2) return tilt ? full : -1;
+        return range ? static_cast<int>(drho_index()) + (full - 3) : -1;
+    }
+    [[nodiscard]] Eigen::VectorXd pack(const PairModel& m) const {
+        Eigen::VectorXd x(size());
+        x[0] = m.alpha_rad;
+        if (tilt) {
+            x[1] = m.bx;
+            x[2] = m.by;
+        }
+        if (range) {
+            x[drho_index()] = m.drho_m;
+            x[drho_index() + 1] = m.height_m;
+        }
+        return x;
+    }
+    /// The model of `x`; what x does not carry comes from `fixed`.
+    [[nodiscard]] PairModel unpack(const Eigen::VectorXd& x, const PairModel& fixed) const {
+        PairModel m = fixed;
+        m.alpha_rad = x[0];
+        m.bx = tilt ? x[1] : 0.0;
+        m.by = tilt ? x[2] : 0.0;
+        if (range) {
+            m.drho_m = x[drho_index()];
+            m.height_m = x[drho_index() + 1];
+        }
+        return m;
+    }
 };
+
+/// Sums of one evaluation: the robust cost and the upper triangle of JᵀWJ and JᵀWr over the
+/// full parameters (α, b_x, b_y, δρ, h).
+struct PairSums {
+    double cost = 0.0;
+    double h[5][5] = {};
+    double g[5] = {};
+};
+
+/// Huber: adds the robust cost of a squared normalised residual and returns its IRLS weight.
+inline double huber(double u2, double k, double k2, double& cost) noexcept {
+    // Outliers are rare: the square root only for them.
+    if (u2 <= k2) {
+        cost += u2;
+        return 1.0;
+    }
+    const double au = std::sqrt(u2);
+    cost += 2.0 * k * au - k2;
+    return k / au;
+}
 
 /// One pass over the pairs, specialised so the loop body carries only what the model needs.
 /// `kSeries`: every pair's lean is below 0.1 rad (|b_x| + |b_y| is), so its sin/cos come from
-/// the series without a per-pair test.
-template <bool kTilt, bool kJacobian, bool kSeries>
+/// the series without a per-pair test. `kRange`: δρ in f, and the pair sums g − 2h as a second
+/// residual of the same weight.
+template <bool kTilt, bool kRange, bool kJacobian, bool kSeries>
 PairSums accumulate(const PairArrays& p, const PairModel& m, double huber_m) {
     const double ca = std::cos(m.alpha_rad), sa = std::sin(m.alpha_rad);
     const double k = huber_m, k2 = huber_m * huber_m;
+    const double two_delta = 2.0 * (m.drho_m - p.base_drho_m);
+    const double two_h = 2.0 * m.height_m;
     const std::size_t n = p.size();
     const double* pa = p.a.data();
     const double* pb = p.b.data();
+    const double* pcs = p.c.data();
+    const double* pds = p.d.data();
     const float* pw = p.weight.data();
     const float* pc = p.cos_pan.data();
     const float* ps = p.sin_pan.data();
+    const std::uint16_t* pk = p.step.data();
+    const double* tsin = p.sin_theta.data();
+    const double* tcos = p.cos_theta.data();
     PairSums t;
     for (std::size_t i = 0; i < n; ++i) {
         double c = ca, s = sa;
@@ -346,82 +502,162 @@ PairSums accumulate(const PairArrays& p, const PairModel& m, double huber_m) {
             c = ca * cl - sa * sl;
             s = sa * cl + ca * sl;
         }
-        const double f = c * pa[i] + s * pb[i];
-        const double w = pw[i];
-        const double u2 = w * f * f;
-        // Outliers are rare: the square root only for them.
-        double hw = 1.0;
-        if (u2 <= k2) {
-            t.cost += u2;
-        } else {
-            const double au = std::sqrt(u2);
-            t.cost += 2.0 * k * au - k2;
-            hw = k / au;
+        double bb = pb[i], sin_t = 0.0, cos_t = 0.0;
+        if constexpr (kRange) {
+            sin_t = tsin[pk[i]];
+            cos_t = tcos[pk[i]];
+            bb += two_delta * sin_t;
         }
+        const double f = c * pa[i] + s * bb;
+        const double w = pw[i];
+        const double hw = huber(w * f * f, k, k2, t.cost);
         if constexpr (kJacobian) {
-            const double ds = -s * pa[i] + c * pb[i];  // ∂f/∂α
+            const double ds = -s * pa[i] + c * bb;  // ∂f/∂α
             const double ww = hw * w;
-            t.h00 += ww * ds * ds;
-            t.g0 += ww * ds * f;
+            t.h[0][0] += ww * ds * ds;
+            t.g[0] += ww * ds * f;
+            double j1 = 0.0, j2 = 0.0;
             if constexpr (kTilt) {
-                const double d1 = -ds * pc[i], d2 = -ds * ps[i];
-                t.h01 += ww * ds * d1;
-                t.h02 += ww * ds * d2;
-                t.h11 += ww * d1 * d1;
-                t.h12 += ww * d1 * d2;
-                t.h22 += ww * d2 * d2;
-                t.g1 += ww * d1 * f;
-                t.g2 += ww * d2 * f;
+                j1 = -ds * pc[i];
+                j2 = -ds * ps[i];
+                t.h[0][1] += ww * ds * j1;
+                t.h[0][2] += ww * ds * j2;
+                t.h[1][1] += ww * j1 * j1;
+                t.h[1][2] += ww * j1 * j2;
+                t.h[2][2] += ww * j2 * j2;
+                t.g[1] += ww * j1 * f;
+                t.g[2] += ww * j2 * f;
+            }
+            if constexpr (kRange) {
+                const double j3 = 2.0 * s * sin_t;  // ∂f/∂δρ
+                t.h[0][3] += ww * ds * j3;
+                if constexpr (kTilt) {
+                    t.h[1][3] += ww * j1 * j3;
+                    t.h[2][3] += ww * j2 * j3;
+                }
+                t.h[3][3] += ww * j3 * j3;
+                t.g[3] += ww * j3 * f;
+            }
+        }
+        if constexpr (kRange) {
+            const double cc = pcs[i] + two_delta * cos_t;
+            const double r = c * cc + s * pds[i] - two_h;  // g − 2h
+            const double hg = huber(w * r * r, k, k2, t.cost);
+            if constexpr (kJacobian) {
+                const double ds = -s * cc + c * pds[i];  // ∂g/∂α
+                const double j3 = 2.0 * c * cos_t;       // ∂g/∂δρ; ∂g/∂h = −2
+                const double ww = hg * w;
+                t.h[0][0] += ww * ds * ds;
+                t.g[0] += ww * ds * r;
+                if constexpr (kTilt) {
+                    const double j1 = -ds * pc[i], j2 = -ds * ps[i];
+                    t.h[0][1] += ww * ds * j1;
+                    t.h[0][2] += ww * ds * j2;
+                    t.h[1][1] += ww * j1 * j1;
+                    t.h[1][2] += ww * j1 * j2;
+                    t.h[2][2] += ww * j2 * j2;
+                    t.h[1][3] += ww * j1 * j3;
+                    t.h[2][3] += ww * j2 * j3;
+                    t.h[1][4] -= 2.0 * ww * j1;
+                    t.h[2][4] -= 2.0 * ww * j2;
+                    t.g[1] += ww * j1 * r;
+                    t.g[2] += ww * j2 * r;
+                }
+                t.h[0][3] += ww * ds * j3;
+                t.h[0][4] -= 2.0 * ww * ds;
+                t.h[3][3] += ww * j3 * j3;
+                t.h[3][4] -= 2.0 * ww * j3;
+                t.h[4][4] += 4.0 * ww;
+                t.g[3] += ww * j3 * r;
+                t.g[4] -= 2.0 * ww * r;
             }
         }
     }
     return t;
 }
 
-/// The LM problem: Huber loss on the noise-normalised residual u = f·√weight. The cost is the
-/// robust objective Σ 2·ρ(u) (u² inside the scale), its gradient Σ ψ(u)·∂u exactly, and JᵀWJ the
-/// IRLS curvature with w = min(1, k/|u|).
-LmFunction pair_problem(const PairArrays& p, double huber_m) {
-    return [&p, huber_m](const Eigen::VectorXd& x, bool with_jacobian, LmEvaluation& out) {
-        const bool tilt = x.size() == 3;
-        const PairModel m = model_of(x);
+template <bool kTilt, bool kRange>
+PairSums accumulate_as(const PairArrays& p, const PairModel& m, double huber_m, bool with_jacobian, bool series) {
+    if constexpr (kTilt) {
+        if (!series)
+            return with_jacobian ? accumulate<kTilt, kRange, true, false>(p, m, huber_m)
+                                 : accumulate<kTilt, kRange, false, false>(p, m, huber_m);
+    }
+    return with_jacobian ? accumulate<kTilt, kRange, true, true>(p, m, huber_m)
+                         : accumulate<kTilt, kRange, false, true>(p, m, huber_m);
+}
+
+/// The LM problem: Huber loss on the noise-normalised residuals u = f·√weight (and, with the
+/// range offset, (g − 2h)·√weight). The cost is the robust objective Σ 2·ρ(u) (u² inside the
+/// scale), its gradient Σ ψ(u)·∂u exactly, and JᵀWJ the IRLS curvature with w = min(1, k/|u|).
+/// `fixed` supplies what x does not carry (δρ when it is known).
+LmFunction pair_problem(const PairArrays& p, double huber_m, Layout layout, PairModel fixed) {
+    return [&p, huber_m, layout, fixed](const Eigen::VectorXd& x, bool with_jacobian, LmEvaluation& out) {
+        const PairModel m = layout.unpack(x, fixed);
         const bool series = std::abs(m.bx) + std::abs(m.by) <= 0.1;
         PairSums t;
-        if (!tilt) t = with_jacobian ? accumulate<false, true, true>(p, m, huber_m) : accumulate<false, false, true>(p, m, huber_m);
-        else if (series)
-            t = with_jacobian ? accumulate<true, true, true>(p, m, huber_m) : accumulate<true, false, true>(p, m, huber_m);
+        if (layout.tilt)
+            t = layout.range ? accumulate_as<true, true>(p, m, huber_m, with_jacobian, series)
+                             : accumulate_as<true, false>(p, m, huber_m, with_jacobian, series);
         else
-            t = with_jacobian ? accumulate<true, true, false>(p, m, huber_m) : accumulate<true, false, false>(p, m, huber_m);
+            t = layout.range ? accumulate_as<false, true>(p, m, huber_m, with_jacobian, series)
+                             : accumulate_as<false, false>(p, m, huber_m, with_jacobian, series);
         out.cost = t.cost;
-        out.residuals = static_cast<Eigen::Index>(p.size());
+        out.residuals = static_cast<Eigen::Index>(p.size()) * (layout.range ? 2 : 1);
         if (with_jacobian) {
-            out.jtj(0, 0) = t.h00;
-            out.jtr(0) = t.g0;
-            if (tilt) {
-                out.jtj(0, 1) = out.jtj(1, 0) = t.h01;
-                out.jtj(0, 2) = out.jtj(2, 0) = t.h02;
-                out.jtj(1, 1) = t.h11;
-                out.jtj(1, 2) = out.jtj(2, 1) = t.h12;
-                out.jtj(2, 2) = t.h22;
-                out.jtr(1) = t.g1;
-                out.jtr(2) = t.g2;
+            for (int a = 0; a < 5; ++a) {
+                const int ca = layout.column(a);
+                if (ca < 0) continue;
+                out.jtr(ca) = t.g[a];
+                for (int b = a; b < 5; ++b) {
+                    const int cb = layout.column(b);
+                    if (cb < 0) continue;
+                    out.jtj(ca, cb) = out.jtj(cb, ca) = t.h[a][b];
+                }
             }
         }
         return p.size() > 0;
     };
 }
 
-/// RMS of the raw f over the pairs at `m`.
-double rms_f(const PairArrays& p, const PairModel& m) {
+/// RMS of the raw f over the pairs at `m` (its δρ included), and of g − 2h.
+struct PairRms {
+    double f_m = 0.0;
+    double sum_m = 0.0;
+};
+PairRms pair_rms(const PairArrays& p, const PairModel& m) {
     const double ca = std::cos(m.alpha_rad), sa = std::sin(m.alpha_rad);
-    double sum = 0.0;
+    const double two_delta = 2.0 * (m.drho_m - p.base_drho_m);
+    double sum_f = 0.0, sum_g = 0.0;
     for (std::size_t i = 0; i < p.size(); ++i) {
         double c = ca, s = sa;
         effective_sincos(m, ca, sa, p.cos_pan[i], p.sin_pan[i], c, s);
-        const double f = c * p.a[i] + s * p.b[i];
-        sum += f * f;
+        const std::uint16_t k = p.step[i];
+        const double f = c * p.a[i] + s * (p.b[i] + two_delta * p.sin_theta[k]);
+        const double g = c * (p.c[i] + two_delta * p.cos_theta[k]) + s * p.d[i] - 2.0 * m.height_m;
+        sum_f += f * f;
+        sum_g += g * g;
     }
-    return p.size() > 0 ? std::sqrt(sum / static_cast<double>(p.size())) : 0.0;
+    if (p.size() == 0) return {};
+    const double n = static_cast<double>(p.size());
+    return {std::sqrt(sum_f / n), std::sqrt(sum_g / n)};
+}
+
+/// (M⁻¹)ᵢᵢ·Mᵢᵢ over the leading `size` × `size` block of M: the factor by which the variance of
+/// parameter i grows because the block's others are free. +∞ when the block is singular to
+/// rounding: a pseudo-inverse would report a dependent parameter as perfectly known.
+double variance_inflation(const Eigen::MatrixXd& m, Eigen::Index size, Eigen::Index i) {
+    constexpr double kInf = std::numeric_limits<double>::infinity();
+    const Eigen::MatrixXd block = m.topLeftCorner(size, size);
+    const Eigen::VectorXd diag = block.diagonal();
+    if (!(diag.array() > 0.0).all() || !block.allFinite()) return kInf;
+    const Eigen::VectorXd scale = diag.cwiseSqrt().cwiseInverse();
+    const Eigen::MatrixXd corr = scale.asDiagonal() * block * scale.asDiagonal();
+    const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eig(corr);
+    if (eig.info() != Eigen::Success || !(eig.eigenvalues().minCoeff() > 1e-13 * static_cast<double>(size)))
+        return kInf;
+    const Eigen::VectorXd row = eig.eigenvectors().row(i).transpose();
+    return row.cwiseAbs2().cwiseQuotient(eig.eigenvalues()).sum();
 }
 
 std::string too_few_pairs(const PairArrays& p, const BiasOptions& o) {
@@ -430,22 +666,45 @@ std::string too_few_pairs(const PairArrays& p, const BiasOptions& o) {
            "); is there a flat ceiling within " + std::to_string(o.max_range_m) + " m above the rig?";
 }
 
-/// The estimator on `scans` (inputs already checked). Keeps the final pairs in `pairs`.
+std::string sums_singular(const BiasOptions& o) {
+    return "δρ is unobservable together with the ceiling height: the angle window " +
+           std::to_string(o.min_abs_theta_deg) + "°.." + std::to_string(o.max_abs_theta_deg) +
+           "° holds too little variation of cos θ to separate them; widen the window or turn fit_range_offset off";
+}
+
+/// The estimator on `scans` (inputs already checked). Keeps the final pairs in `pairs`, and in
+/// `gate_model` (when given) the model the gate passes settled at, before δρ is fitted.
 BiasEstimate estimate_impl(const Sweep& sweep, std::span<const Eigen::Index> scans, const BiasOptions& o,
                            const Window& w, PairModel start, bool coarse_first, Scratch& scratch,
-                           PairArrays& pairs) {
+                           PairArrays& pairs, PairModel* gate_model = nullptr) {
     BiasEstimate e;
-    const bool tilt = o.fit_ceiling_tilt;
+    const Layout layout{o.fit_ceiling_tilt, o.fit_range_offset};
+    // The gate passes run at the given δρ, as the paper's estimator does; δρ is fitted after
+    // them, from settled pairs. The order matters under clutter within the gate: the sums take
+    // a low panel over part of the window for a range offset of decimetres, and a gate placed
+    // with that δρ would keep the clutter and cut the ceiling. The validation's recomputes
+    // (tighter gates from the gate model) remove such clutter as they did without δρ.
+    start.drho_m = o.range_offset_m;
     // Below this change of the angle the ceiling gate selects nearly the same pairs (a tenth of
-    // the gate at 4 m), so there is nothing to re-extract.
+    // the gate at 4 m), so there is nothing to re-extract; likewise a change of δρ below a tenth
+    // of the gate.
     const double regate_rad = 0.1 * o.ceiling_gate_m / 4.0;
     constexpr int kMaxGatePasses = 8;
     const auto moved = [](const PairModel& a, const PairModel& b) {
-        return std::max({std::abs(a.alpha_rad - b.alpha_rad), std::abs(a.bx - b.bx), std::abs(a.by - b.by)});
+        return std::max({std::abs(a.alpha_rad - b.alpha_rad), std::abs(a.bx - b.bx), std::abs(a.by - b.by),
+                         std::abs(a.drho_m - b.drho_m) / 4.0});
     };
     const auto fill_counts = [&] {
         e.pairs_used = static_cast<int>(pairs.size());
         e.pairs_rejected = static_cast<int>(pairs.candidates - static_cast<Eigen::Index>(pairs.size()));
+    };
+    // The closed form on the current pairs: the angle (and lean) at the pairs' δρ.
+    const auto closed_form = [&](const PairModel& at) -> std::optional<PairModel> {
+        std::optional<PairModel> next = closed_form_angle(pairs, layout.tilt, 0.0);
+        if (!next) return next;
+        next->drho_m = pairs.base_drho_m;
+        next->height_m = at.height_m;
+        return next;
     };
     // Gate and closed form until the gate's angle is settled. From a far start (a 5° bias
     // seen from 0) the first passes run on every 4th scan: they only have to bring the gate's
@@ -468,7 +727,7 @@ BiasEstimate estimate_impl(const Sweep& sweep, std::span<const Eigen::Index> sca
             e.failure = too_few_pairs(pairs, o);
             return e;
         }
-        const std::optional<PairModel> next = closed_form(pairs, tilt);
+        const std::optional<PairModel> next = closed_form(model);
         if (!next) {
             if (use_coarse) {
                 use_coarse = false;
@@ -491,22 +750,34 @@ BiasEstimate estimate_impl(const Sweep& sweep, std::span<const Eigen::Index> sca
             use_coarse = false;
         }
     }
-    // LM on the settled pairs; once more if it moved the gate's angle.
+    if (gate_model) *gate_model = model;
+    if (layout.range) {
+        // δρ and h from the sums at the settled angle, then the angle again with δρ's term in f
+        // (it moves α by ≈ Δ·sin α·cos θ / h): the LM's start.
+        const std::optional<SumFit> sums = closed_form_sums(pairs, model, true);
+        if (!sums) {
+            e.failure = sums_singular(o);
+            return e;
+        }
+        const std::optional<PairModel> angle = closed_form_angle(pairs, layout.tilt, sums->drho_m - pairs.base_drho_m);
+        if (!angle) {
+            e.failure = "the closed-form start is singular: the pairs cannot separate α from the ceiling tilt";
+            return e;
+        }
+        model = *angle;
+        model.drho_m = sums->drho_m;
+        model.height_m = sums->height_m;
+    }
+    // LM on the settled pairs; once more (re-gated at its angle and δρ) if it moved them.
     LmResult lm;
     for (int round = 0; round < 2; ++round) {
-        Eigen::VectorXd x0(tilt ? 3 : 1);
-        x0[0] = model.alpha_rad;
-        if (tilt) {
-            x0[1] = model.bx;
-            x0[2] = model.by;
-        }
-        lm = levenberg_marquardt(pair_problem(pairs, o.huber_m), x0, o.lm);
+        lm = levenberg_marquardt(pair_problem(pairs, o.huber_m, layout, model), layout.pack(model), o.lm);
         e.iterations += lm.iterations;
         if (!lm.converged()) {
             e.failure = "LM did not converge (" + std::string(to_string(lm.stop)) + ")";
             return e;
         }
-        const PairModel solved = model_of(lm.x);
+        const PairModel solved = layout.unpack(lm.x, model);
         const bool settled = moved(solved, model) < regate_rad;
         model = solved;
         if (settled) break;
@@ -520,8 +791,8 @@ BiasEstimate estimate_impl(const Sweep& sweep, std::span<const Eigen::Index> sca
     e.alpha_rad = model.alpha_rad;
     const Eigen::MatrixXd cov = lm.covariance();
     e.alpha_sigma_rad = std::sqrt(std::max(cov(0, 0), 0.0));
-    e.alpha_variance_inflation = lm.covariance_unscaled()(0, 0) * lm.jtj(0, 0);
-    if (tilt) {
+    e.alpha_variance_inflation = layout.tilt ? variance_inflation(lm.jtj, 3, 0) : 1.0;
+    if (layout.tilt) {
         e.ceiling_tilt_rad = std::hypot(model.bx, model.by);
         e.ceiling_tilt_azimuth_rad = std::atan2(model.by, model.bx);
         if (e.ceiling_tilt_rad > 0.0) {
@@ -530,14 +801,34 @@ BiasEstimate estimate_impl(const Sweep& sweep, std::span<const Eigen::Index> sca
                 std::sqrt(std::max(0.0, dbeta.dot(cov.block<2, 2>(1, 1) * dbeta)));
         }
     }
-    e.rms_f_m = rms_f(pairs, model);
+    e.range_offset_fitted = layout.range;
+    e.range_offset_m = model.drho_m;
+    if (layout.range) {
+        const Eigen::Index i = layout.drho_index();
+        e.range_offset_sigma_m = std::sqrt(std::max(cov(i, i), 0.0));
+        e.ceiling_height_m = model.height_m;
+        e.ceiling_height_sigma_m = std::sqrt(std::max(cov(i + 1, i + 1), 0.0));
+        e.range_offset_variance_inflation = variance_inflation(lm.jtj, layout.size(), i);
+    } else if (const std::optional<SumFit> h = closed_form_sums(pairs, model, false)) {
+        e.ceiling_height_m = h->height_m;
+        e.ceiling_height_sigma_m = h->height_sigma_m;
+    }
+    const PairRms rms = pair_rms(pairs, model);
+    e.rms_f_m = rms.f_m;
+    if (layout.range) e.rms_sum_m = rms.sum_m;
     if (!(e.alpha_variance_inflation <= o.max_variance_inflation)) {
         e.failure = "α is unobservable together with the ceiling tilt: the scans' pan range inflates its variance " +
                     std::to_string(e.alpha_variance_inflation) + "-fold (limit " +
                     std::to_string(o.max_variance_inflation) + "); sweep further or turn fit_ceiling_tilt off";
         return e;
     }
-    e.ok = std::isfinite(e.alpha_rad) && std::isfinite(e.alpha_sigma_rad);
+    if (!(e.range_offset_variance_inflation <= o.max_range_offset_variance_inflation)) {
+        e.failure = sums_singular(o) + " (its variance is inflated " + std::to_string(e.range_offset_variance_inflation) +
+                    "-fold, limit " + std::to_string(o.max_range_offset_variance_inflation) + ")";
+        return e;
+    }
+    e.ok = std::isfinite(e.alpha_rad) && std::isfinite(e.alpha_sigma_rad) && std::isfinite(e.range_offset_m) &&
+           std::isfinite(e.range_offset_sigma_m);
     if (!e.ok) e.failure = "the estimate is not finite";
     return e;
 }
@@ -553,7 +844,7 @@ std::optional<std::string> check_scans(const Sweep& sweep, std::span<const Eigen
 
 PairModel model_of(const BiasEstimate& e) {
     return PairModel{e.alpha_rad, e.ceiling_tilt_rad * std::cos(e.ceiling_tilt_azimuth_rad),
-                     e.ceiling_tilt_rad * std::sin(e.ceiling_tilt_azimuth_rad)};
+                     e.ceiling_tilt_rad * std::sin(e.ceiling_tilt_azimuth_rad), e.range_offset_m, e.ceiling_height_m};
 }
 
 }  // namespace
@@ -573,9 +864,10 @@ std::vector<RayPair> extract_ceiling_pairs(const Sweep& sweep, std::span<const E
     const auto w = window_of(sweep.geometry, options);
     if (!std::holds_alternative<Window>(w)) return out;
     Scratch scratch;
-    (void)extract(sweep, scans, PairModel{alpha_rad, 0.0, 0.0}, options, std::get<Window>(w), scratch,
+    (void)extract(sweep, scans, PairModel{alpha_rad, 0.0, 0.0, options.range_offset_m, 0.0}, options,
+                  std::get<Window>(w), scratch,
                   [&](Eigen::Index s, double theta, double, double, double d1, double d2, double, double,
-                      double pan_offset_rad, double pan_centre_rad) {
+                      double pan_offset_rad, double pan_centre_rad, std::size_t) {
                       out.push_back(RayPair{s, theta, d1, d2, pan_centre_rad + pan_offset_rad});
                   });
     return out;
@@ -606,7 +898,7 @@ BiasEstimate estimate_bias(const Sweep& sweep, std::span<const Eigen::Index> sca
     }
     Scratch scratch;
     PairArrays pairs;
-    return estimate_impl(sweep, scans, options, std::get<Window>(w), PairModel{options.initial_alpha_rad, 0.0, 0.0},
+    return estimate_impl(sweep, scans, options, std::get<Window>(w), PairModel{options.initial_alpha_rad, 0.0, 0.0, options.range_offset_m, 0.0},
                          true, scratch, pairs);
 }
 
@@ -636,6 +928,7 @@ BiasResult find_bias_angle(const Sweep& sweep, const BiasOptions& options) {
     // One pair buffer for both halves: the front's pairs are done with once it is estimated, and
     // the followed half's stay for E2.
     PairArrays pairs;
+    PairModel front_gate;
     BiasOptions o = options;
     const auto validation_failure = [&] {
         return "validation failed: on scan_followed α_front adds a line error of " +
@@ -645,11 +938,11 @@ BiasResult find_bias_angle(const Sweep& sweep, const BiasOptions& options) {
                "° (a ceiling that is not flat, or tilted with fit_ceiling_tilt off)";
     };
     for (r.recomputes = 0;; ++r.recomputes) {
-        // A recompute starts at the previous solution: a tight gate is only meaningful near it.
+        // A recompute starts where the previous attempt's gate passes settled: a tight gate is
+        // only meaningful near that (and not at its fitted δρ, see estimate_impl).
         const bool first = r.recomputes == 0;
-        BiasEstimate front = estimate_impl(sweep, halves.front, o, w,
-                                           first ? PairModel{o.initial_alpha_rad, 0.0, 0.0} : model_of(r.front), first,
-                                           scratch, pairs);
+        const PairModel start = first ? PairModel{o.initial_alpha_rad, 0.0, 0.0, o.range_offset_m, 0.0} : front_gate;
+        BiasEstimate front = estimate_impl(sweep, halves.front, o, w, start, first, scratch, pairs, &front_gate);
         front.recomputes = r.recomputes;
         if (!front.ok) {
             if (first) {
@@ -671,16 +964,17 @@ BiasResult find_bias_angle(const Sweep& sweep, const BiasOptions& options) {
         }
         // The followed half starts at the front's solution (one gate pass instead of two) and
         // re-gates at its own.
-        r.followed = estimate_impl(sweep, halves.followed, o, w, model_of(r.front), false, scratch, pairs);
+        r.followed = estimate_impl(sweep, halves.followed, o, w, front_gate, false, scratch, pairs);
         r.followed.recomputes = r.recomputes;
         if (!r.followed.ok) {
             r.failure = "scan_followed (validation): " + r.followed.failure;
             return r;
         }
         r.alpha_front_minus_followed_rad = r.front.alpha_rad - r.followed.alpha_rad;
-        // E2 on the followed half's own pairs (selected at its own α, so the pair set does not
-        // depend on the hypothesis under test), at the front's α and tilt.
-        r.e2_m = rms_f(pairs, model_of(r.front));
+        r.range_offset_front_minus_followed_m = r.front.range_offset_m - r.followed.range_offset_m;
+        // E2 on the followed half's own pairs (selected at its own α and δρ, so the pair set does
+        // not depend on the hypothesis under test), at the front's α, tilt and δρ.
+        r.e2_m = pair_rms(pairs, model_of(r.front)).f_m;
         r.e2_excess_m = std::sqrt(std::max(0.0, r.e2_m * r.e2_m - r.followed.rms_f_m * r.followed.rms_f_m));
         if (r.e2_excess_m <= o.epsilon_m) break;
         if (r.recomputes >= o.max_recomputes) {
@@ -693,6 +987,8 @@ BiasResult find_bias_angle(const Sweep& sweep, const BiasOptions& options) {
     r.ok = true;
     r.alpha_rad = r.front.alpha_rad;
     r.alpha_sigma_rad = r.front.alpha_sigma_rad;
+    r.range_offset_m = r.front.range_offset_m;
+    r.range_offset_sigma_m = r.front.range_offset_sigma_m;
     return r;
 }
 

@@ -1,9 +1,12 @@
-// The bias stage: Zeng et al. 2018, Algorithm 1 ("FindBiasAngle"), with its two flaws fixed
+// The bias stage: Zeng et al. 2018, Algorithm 1 ("FindBiasAngle"), with three flaws fixed
 // (calibration.md §4). Pairs of rays at nominal −θ and +θ of one scan that both hit a flat
 // ceiling satisfy f(α) = d1·cos(θ−α) − d2·cos(θ+α) = 0; α is found by LM (levenberg_marquardt.hpp)
 // with the analytic Jacobian on scan_front and validated on scan_followed. Flaw 1 (a ceiling tilted
 // relative to the pan axis biases a half sweep by −(2/π)·β·sin φ₀) is fixed by fitting the tilt;
-// flaw 2 (one pan angle per scan) by taking each pair's pan at its rays' mean time. No I/O.
+// flaw 2 (one pan angle per scan) by taking each pair's pan at its rays' mean time; flaw 3 (the
+// sensor's unknown range offset δρ puts −2·δρ·sin θ·sin α into f and moves α by
+// ≈ δρ·sin α·cos θ / h) by fitting δρ and the ceiling height h from the same pairs' sums,
+// (d1 + δρ)·cos(θ−α) + (d2 + δρ)·cos(θ+α) = 2h. No I/O.
 #pragma once
 
 #include "r2d/calib/levenberg_marquardt.hpp"
@@ -45,19 +48,35 @@ struct BiasOptions {
     /// Fix of flaw 1: estimate the ceiling's tilt (β, φ₀) relative to the pan axis jointly with α,
     /// so a half sweep is unbiased. Off = the paper as published.
     bool fit_ceiling_tilt = true;
-    /// With the tilt fitted, the variance of α grows by the factor (JᵀJ)⁻¹₀₀·(JᵀJ)₀₀ (1 on a
-    /// full revolution, ≈ 5.3 on a half); beyond this the scans' pan range cannot separate α from
-    /// the tilt and the estimate is reported as unobservable.
+    /// With the tilt fitted, the variance of α grows by the factor (JᵀJ)⁻¹₀₀·(JᵀJ)₀₀ over the
+    /// (α, tilt) block (1 on a full revolution, ≈ 5.3 on a half); beyond this the scans' pan
+    /// range cannot separate α from the tilt and the estimate is reported as unobservable.
     double max_variance_inflation = 100.0;
+    /// Fix of flaw 3: estimate the range offset δρ and the ceiling height h jointly with α (and
+    /// the tilt). The pairs' differences f carry α (and δρ through −2·δρ·sin θ·sin α); their sums
+    /// (d1 + δρ)·cos(θ−α) + (d2 + δρ)·cos(θ+α) − 2h carry δρ and h: the ceiling-tilt terms are odd
+    /// in ±θ and cancel there, and δρ is told from h by the variation of cos(θ−α) + cos(θ+α) ≈
+    /// 2·cos θ over the angle window (so α ≈ 0 is no degeneracy). Both residuals are normalised
+    /// by their noise, σ·√(cos²(θ−α) + cos²(θ+α)), and Huber-robust; their correlation within a
+    /// pair, (cos²(θ−α) − cos²(θ+α))/(cos²(θ−α) + cos²(θ+α)) (≤ 0.17 at |α| = 5°), is neglected,
+    /// which changes the reported σ_α by about a percent. Off = the paper as published (δρ is
+    /// then range_offset_m, and α carries its bias).
+    bool fit_range_offset = true;
+    /// With δρ and h fitted, the variance of δρ grows by the factor (JᵀJ)⁻¹·(JᵀJ) on its
+    /// diagonal (h and everything else free over h known): ≈ 30–45 for the default 5°–60°
+    /// window, ≈ 700 for 5°–30°, thousands below 20°. Beyond this the window cannot separate δρ
+    /// from the ceiling height and the estimate is reported as unobservable, not given.
+    double max_range_offset_variance_inflation = 1000.0;
     /// Minimum pairs for an estimate (fewer: failure "too few ceiling pairs").
     int min_pairs = 200;
     /// Where the first ceiling gate is applied (the closed-form start takes over from there);
     /// |α| up to ~10° converges from 0.
     double initial_alpha_rad = 0.0;
-    /// A known range offset δρ added to every reading before the pair residual. Unknown at this
-    /// stage it stays 0, and the pair residual then carries −2·δρ·sin θ·sin α, which moves α by
-    /// ≈ δρ·sin α·cos θ / h (0.04° for δρ = 20 mm, α = 5°, h = 2 m); a pipeline that estimates δρ
-    /// later can rerun the stage with it.
+    /// The range offset δρ added to every reading (the true distance is reading + δρ, as in
+    /// rig_model.hpp). With fit_range_offset off it is taken as known; unknown and left at 0 the
+    /// pair residual then carries −2·δρ·sin θ·sin α, which moves α by ≈ δρ·sin α·cos θ / h
+    /// (0.04° for δρ = 20 mm, α = 5°, h = 2 m). With fit_range_offset on it is only where the
+    /// first ceiling gate is applied (like initial_alpha_rad); the estimate does not depend on it.
     double range_offset_m = 0.0;
     /// The solver's settings: the closed-form start is already within 0.01° of the solution.
     /// The gradient test stops when the remaining Newton step, scaled, is below 1e-6·√cost, i.e.
@@ -69,6 +88,7 @@ struct BiasOptions {
         lm.gradient_tolerance = 1e-6;
         lm.step_tolerance = 1e-10;
         lm.cost_tolerance = 1e-12;
+        lm.max_iterations = 200;
         return lm;
     }
 };
@@ -85,12 +105,27 @@ struct BiasEstimate {
     double ceiling_tilt_rad = 0.0;
     double ceiling_tilt_azimuth_rad = 0.0;
     double ceiling_tilt_sigma_rad = 0.0;    ///< 1σ of β from the same covariance
+    /// δρ (fit_range_offset: estimated, with its 1σ from the same covariance; otherwise the
+    /// given range_offset_m and σ 0).
+    bool range_offset_fitted = false;
+    double range_offset_m = 0.0;
+    double range_offset_sigma_m = 0.0;
+    /// The ceiling's distance from the optical centre within the scan plane (≈ its height above
+    /// the LIDAR: 1/cos γ larger for an out-of-plane tilt γ), from the pairs' sums at δρ; fitted
+    /// with fit_range_offset, otherwise their weighted mean. Its 1σ alike.
+    double ceiling_height_m = 0.0;
+    double ceiling_height_sigma_m = 0.0;
+    /// σ_δρ² with h (and the rest) free over σ_δρ² were they known (fit_range_offset only; 1
+    /// otherwise): see max_range_offset_variance_inflation.
+    double range_offset_variance_inflation = 1.0;
     int pairs_used = 0;
     int pairs_rejected = 0;
     int recomputes = 0;
     int iterations = 0;
     double rms_f_m = 0.0;         ///< RMS of f on the estimation half at the solution
-    /// σ_α² with the tilt fitted over σ_α² were it known (fit_ceiling_tilt only; 1 otherwise).
+    double rms_sum_m = 0.0;       ///< RMS of the pair sums minus 2h there (fit_range_offset only)
+    /// σ_α² with the tilt fitted over σ_α² were it known (fit_ceiling_tilt only; 1 otherwise),
+    /// from the (α, tilt) block alone: δρ's share is in alpha_sigma_rad, not here.
     double alpha_variance_inflation = 1.0;
 };
 
@@ -99,11 +134,17 @@ struct BiasResult {
     std::string failure;
     double alpha_rad = 0.0;       ///< the accepted α (the front estimate)
     double alpha_sigma_rad = 0.0;
+    /// The accepted δρ (the front's; σ 0 when it was given, not fitted).
+    double range_offset_m = 0.0;
+    double range_offset_sigma_m = 0.0;
     BiasEstimate front;           ///< on scan_front
     BiasEstimate followed;        ///< the same estimator on scan_followed (diagnostic)
     /// α_front − α_followed: with a tilted ceiling and fit_ceiling_tilt off it is −(4/π)·β·sin φ₀.
     double alpha_front_minus_followed_rad = 0.0;
-    double e2_m = 0.0;            ///< the paper's E2: RMS of f on scan_followed at α_front (and tilt)
+    /// δρ_front − δρ_followed (fit_range_offset; a diagnostic like the α one, 0 otherwise).
+    double range_offset_front_minus_followed_m = 0.0;
+    /// The paper's E2: RMS of f on scan_followed at α_front (and the front's tilt and δρ).
+    double e2_m = 0.0;
     /// What α_front adds to the line error on scan_followed: √(E2² − E_own²), the validated value.
     double e2_excess_m = 0.0;
     int recomputes = 0;
@@ -132,19 +173,20 @@ struct RayPair {
 [[nodiscard]] double pair_residual(const RayPair& p, double alpha_rad) noexcept;
 [[nodiscard]] double pair_residual_derivative(const RayPair& p, double alpha_rad) noexcept;
 
-/// The estimator on one set of scans (no validation): ExtractRay at the current angle, the
-/// closed-form start, re-gating until the angle settles, then Huber-robust LM on α (and, with
-/// fit_ceiling_tilt, the ceiling lean b_x, b_y) with the analytic Jacobian; σ_α from the LM
-/// covariance (JᵀWJ)⁻¹·σ̂². On a half sweep with the tilt fitted σ_α is ≈ 2.3× the tilt-known
-/// value (alpha_variance_inflation ≈ 5.3), which is §3.3's 180° bound with the plane free.
+/// The estimator on one set of scans (no validation): ExtractRay at the current angle and δρ,
+/// the closed-form start, re-gating until they settle, then Huber-robust LM on α (and, with
+/// fit_ceiling_tilt, the ceiling lean b_x, b_y; with fit_range_offset, δρ and the ceiling
+/// height h) with the analytic Jacobian; σ from the LM covariance (JᵀWJ)⁻¹·σ̂². On a half
+/// sweep with the tilt fitted σ_α is ≈ 2.3× the tilt-known value (alpha_variance_inflation ≈
+/// 5.3), which is §3.3's 180° bound with the plane free; fitting δρ adds a few percent to it.
 [[nodiscard]] BiasEstimate estimate_bias(const Sweep& sweep, std::span<const Eigen::Index> scans,
                                          const BiasOptions& options = {});
 
 /// Algorithm 1: Separate, estimate on scan_front, validate on scan_followed (the same estimator
 /// there gives α_followed and the pairs for E2), recompute with halved gates a bounded number of
-/// times, then accept α_front or report failure with the reason (never a wrong α silently).
-/// Known limit: an unknown range offset δρ moves α by ≈ δρ·sin α·cos θ / h (see
-/// BiasOptions::range_offset_m).
+/// times, then accept α_front (and δρ_front) or report failure with the reason (never a wrong
+/// α silently). The validation uses the front's α, tilt and δρ. With fit_range_offset off, an
+/// unknown range offset δρ moves α by ≈ δρ·sin α·cos θ / h (BiasOptions::range_offset_m).
 [[nodiscard]] BiasResult find_bias_angle(const Sweep& sweep, const BiasOptions& options = {});
 
 }  // namespace r2d::calib
