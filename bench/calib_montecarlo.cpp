@@ -348,6 +348,9 @@ struct RunRecord {
     CeilingRecord ceiling;
     // The paper pipeline's bias stage.
     std::optional<double> alpha_front_err_rad, alpha_followed_err_rad, front_minus_followed_rad;
+    // Its range offset (BiasOptions::fit_range_offset): δρ_front − truth, over its σ, and
+    // δρ_front − δρ_followed.
+    std::optional<double> drho_front_err_m, drho_front_z, drho_front_minus_followed_m;
 };
 
 /// What a draw contributes regardless of the pipeline, per σ.
@@ -439,6 +442,12 @@ RunRecord run_one(const std::string& pipeline_name, const calib::Sweep& sweep, c
         if (bias->front.ok) rec.alpha_front_err_rad = bias->front.alpha_rad - truth.alpha_rad;
         if (bias->followed.ok) rec.alpha_followed_err_rad = bias->followed.alpha_rad - truth.alpha_rad;
         if (bias->front.ok && bias->followed.ok) rec.front_minus_followed_rad = bias->alpha_front_minus_followed_rad;
+        if (bias->front.ok && bias->front.range_offset_fitted) {
+            rec.drho_front_err_m = bias->front.range_offset_m - truth.range_offset_m;
+            if (bias->front.range_offset_sigma_m > 0)
+                rec.drho_front_z = *rec.drho_front_err_m / bias->front.range_offset_sigma_m;
+            if (bias->followed.ok) rec.drho_front_minus_followed_m = bias->range_offset_front_minus_followed_m;
+        }
     }
     rec.ceiling = ceiling_record(sweep, result.installation, ceiling_members, ceiling_plane);
     return rec;
@@ -466,6 +475,8 @@ struct Summary {
     double ceil_mean_abs_mm = kNaN, ceil_rms_mm = kNaN, ceil_within_pct = kNaN, ceil_syst_mm = kNaN;
     double ceil_ratio_mean = kNaN, ceil_ratio_max = kNaN;  ///< mean |dev| / the run's floor
     ErrorStats front, followed, front_minus_followed;     ///< deg
+    ErrorStats drho_front, drho_front_minus_followed;     ///< mm
+    double drho_front_z_rms = kNaN;                       ///< RMS of (δρ_front − truth)/σ
     std::vector<std::string> failures;
 };
 
@@ -476,6 +487,7 @@ Summary summarise(const std::vector<RunRecord>& runs, const std::vector<DrawReco
     std::array<double, 5> crb_var_sum{};
     std::array<std::vector<double>, 5> zs;
     std::vector<double> nees, dof, secs, cpu_secs, iters, c_abs, c_rms, c_within, c_syst, ratio, front, followed, diff;
+    std::vector<double> drho_front, drho_z2, drho_diff;
     for (std::size_t r = 0; r < runs.size(); ++r) {
         const RunRecord& rec = runs[r];
         secs.push_back(rec.seconds);
@@ -484,6 +496,9 @@ Summary summarise(const std::vector<RunRecord>& runs, const std::vector<DrawReco
         if (rec.alpha_front_err_rad) front.push_back(*rec.alpha_front_err_rad / kDeg);
         if (rec.alpha_followed_err_rad) followed.push_back(*rec.alpha_followed_err_rad / kDeg);
         if (rec.front_minus_followed_rad) diff.push_back(*rec.front_minus_followed_rad / kDeg);
+        if (rec.drho_front_err_m) drho_front.push_back(*rec.drho_front_err_m * 1e3);
+        if (rec.drho_front_z) drho_z2.push_back(*rec.drho_front_z * *rec.drho_front_z);
+        if (rec.drho_front_minus_followed_m) drho_diff.push_back(*rec.drho_front_minus_followed_m * 1e3);
         if (!rec.ok) {
             s.failures.push_back("run " + std::to_string(r) + ": " + rec.failure);
             continue;
@@ -527,6 +542,9 @@ Summary summarise(const std::vector<RunRecord>& runs, const std::vector<DrawReco
     s.front = error_stats(front);
     s.followed = error_stats(followed);
     s.front_minus_followed = error_stats(diff);
+    s.drho_front = error_stats(drho_front);
+    s.drho_front_minus_followed = error_stats(drho_diff);
+    if (!drho_z2.empty()) s.drho_front_z_rms = std::sqrt(mean_of(drho_z2));
     return s;
 }
 
@@ -623,11 +641,13 @@ int main(int argc, char** argv) {
                                                                                       static_cast<Eigen::Index>(i)));
             calib::BiasOptions published;
             published.fit_ceiling_tilt = false;
+            published.fit_range_offset = false;
             const calib::BiasResult pub = calib::find_bias_angle(sweep, published);
             if (pub.front.ok) dr.published_front_err_rad = pub.front.alpha_rad - d.truth.installation.alpha_rad;
             if (pub.front.ok && pub.followed.ok) dr.published_diff_rad = pub.alpha_front_minus_followed_rad;
             dr.predicted_diff_rad = predicted_front_minus_followed(ceiling);
             calib::BiasOptions known_drho;
+            known_drho.fit_range_offset = false;
             known_drho.range_offset_m = d.truth.installation.range_offset_m;
             const calib::BiasResult kd = calib::find_bias_angle(sweep, known_drho);
             if (kd.front.ok) dr.known_drho_front_err_rad = kd.front.alpha_rad - d.truth.installation.alpha_rad;
@@ -731,9 +751,15 @@ int main(int argc, char** argv) {
                         fmt(s.front.rms).c_str(), fmt(s.front.max).c_str(), s.front.n, fmt(s.followed.rms).c_str(),
                         fmt(s.followed.max).c_str(), fmt(s.front_minus_followed.bias).c_str(),
                         fmt(s.front_minus_followed.rms).c_str());
-            std::printf("  with the tilt fit and the true δρ given: α_front RMS %s max %s (n=%d)\n", fmt(kd.rms).c_str(),
-                        fmt(kd.max).c_str(), kd.n);
-            std::printf("  as published (no tilt fit):  α_front RMS %s max %s (n=%d); α_front−α_followed RMS %s, "
+            if (s.drho_front.n > 0)
+                std::printf("  its δρ_front (mm): bias %s RMS %s P95 %s max %s (n=%d), RMS(e/σ̂) %s; "
+                            "δρ_front−δρ_followed RMS %s mm\n",
+                            fmt(s.drho_front.bias).c_str(), fmt(s.drho_front.rms).c_str(), fmt(s.drho_front.p95).c_str(),
+                            fmt(s.drho_front.max).c_str(), s.drho_front.n, fmtg(s.drho_front_z_rms).c_str(),
+                            fmt(s.drho_front_minus_followed.rms).c_str());
+            std::printf("  with the tilt fit and the true δρ given (fit_range_offset off): α_front RMS %s max %s (n=%d)\n",
+                        fmt(kd.rms).c_str(), fmt(kd.max).c_str(), kd.n);
+            std::printf("  as published (no tilt fit, δρ unknown):  α_front RMS %s max %s (n=%d); α_front−α_followed RMS %s, "
                         "its difference from −(4/π)·β·sin φ₀: RMS %s\n",
                         fmt(pf.rms).c_str(), fmt(pf.max).c_str(), pf.n, fmt(pd.rms).c_str(), fmt(pr.rms).c_str());
         }
@@ -857,6 +883,11 @@ int main(int argc, char** argv) {
                     j["alpha_front_deg"] = stats_json(s.front);
                     j["alpha_followed_deg"] = stats_json(s.followed);
                     j["alpha_front_minus_followed_deg"] = stats_json(s.front_minus_followed);
+                }
+                if (s.drho_front.n > 0) {
+                    j["drho_front_mm"] = stats_json(s.drho_front);
+                    j["drho_front_z_rms"] = num_json(s.drho_front_z_rms);
+                    j["drho_front_minus_followed_mm"] = stats_json(s.drho_front_minus_followed);
                 }
                 out[key][p] = j;
             }

@@ -46,12 +46,13 @@ std::optional<std::string> check_input(const Sweep& sweep, const RigInstallation
 
 void add(CalibrationResult& r, std::string key, double value) { r.diagnostics.emplace_back(std::move(key), value); }
 
-// Zeng et al.: α from the bias stage (front, validated on followed), then Alismail & Browning for
-// the rest with α held there.
+// Zeng et al.: α (and, with BiasOptions::fit_range_offset, δρ) from the bias stage (front,
+// validated on followed), then Alismail & Browning for the rest with α and δρ held there.
 PipelineOutcome run_paper(const Sweep& sweep, const RigInstallation& initial, const PipelineOptions& options) {
     PipelineOutcome out;
     BiasOptions bias_options = options.bias;
-    // A range offset the caller already knows is part of the reading the pair residual needs.
+    // A range offset the caller already knows is part of the reading the pair residual needs
+    // (with fit_range_offset only where the first gate is placed).
     if (bias_options.range_offset_m == 0.0) bias_options.range_offset_m = initial.range_offset_m;
     const BiasResult bias = find_bias_angle(sweep, bias_options);
     out.bias = bias;
@@ -64,6 +65,17 @@ PipelineOutcome run_paper(const Sweep& sweep, const RigInstallation& initial, co
         add(r, "e2_excess_mm", bias.e2_excess_m * 1000.0);
         add(r, "bias_recomputes", bias.recomputes);
         add(r, "bias_pairs_used", bias.front.pairs_used);
+        if (bias.front.ok) {
+            add(r, "ceiling_height_m", bias.front.ceiling_height_m);
+            if (bias.front.range_offset_fitted) {
+                add(r, "drho_front_mm", bias.front.range_offset_m * 1000.0);
+                add(r, "drho_variance_inflation", bias.front.range_offset_variance_inflation);
+            }
+        }
+        if (bias.front.ok && bias.followed.ok && bias.front.range_offset_fitted) {
+            add(r, "drho_followed_mm", bias.followed.range_offset_m * 1000.0);
+            add(r, "drho_front_minus_followed_mm", bias.range_offset_front_minus_followed_m * 1000.0);
+        }
     };
     if (!bias.ok) {
         out.result = failed(Pipeline::paper, initial, "bias stage: " + bias.failure);
@@ -72,22 +84,33 @@ PipelineOutcome run_paper(const Sweep& sweep, const RigInstallation& initial, co
     }
     RigInstallation with_alpha = initial;
     with_alpha.alpha_rad = bias.alpha_rad;
+    // δρ likewise (the given one when the stage did not fit it): Alismail & Browning cannot
+    // observe it (both halves shift alike, calibration.md §3.2), so it is held there.
+    with_alpha.range_offset_m = bias.range_offset_m;
     AlismailOptions alismail = options.alismail;
     // α is the bias stage's, held: the paper's second step solves the mount offsets only.
     std::erase(alismail.params, Param::alpha);
+    if (bias.front.range_offset_fitted) std::erase(alismail.params, Param::drho);
     CalibrationResult r = alismail_calibrate(sweep, with_alpha, alismail);
     r.pipeline = std::string(to_string(Pipeline::paper));
     if (!r.ok && !r.failure.empty()) r.failure = "Alismail stage: " + r.failure;
-    // The α entry is the bias stage's estimate (its own σ; the two stages' covariance is not
-    // joint, so α is not in `covariance`).
-    for (ParamEstimate& e : r.params)
+    // The α (and fitted δρ) entries are the bias stage's estimates (their own σ; the two stages'
+    // covariance is not joint, so they are not in `covariance`).
+    for (ParamEstimate& e : r.params) {
         if (e.param == Param::alpha) {
             e.value = bias.alpha_rad;
             e.sigma = bias.alpha_sigma_rad;
             e.estimated = true;
             e.observable = true;
+        } else if (e.param == Param::drho && bias.front.range_offset_fitted) {
+            e.value = bias.range_offset_m;
+            e.sigma = bias.range_offset_sigma_m;
+            e.estimated = true;
+            e.observable = true;
         }
+    }
     r.installation.alpha_rad = bias.alpha_rad;
+    r.installation.range_offset_m = bias.range_offset_m;
     r.iterations += bias.front.iterations;
     bias_diagnostics(r);
     out.result = std::move(r);

@@ -1,8 +1,10 @@
 // The calibration pipelines as r2dcalib, the daemon and the Monte Carlo benchmark run them, from
 // one sweep and an initial installation (usually all zero):
 //   uncalibrated  the initial installation, reported as is (the baseline of every comparison)
-//   paper         Zeng et al.: the bias stage on scan_front validated on scan_followed, then
-//                 Alismail & Browning for γ, t_x, t_y with α held at the bias stage's value
+//   paper         Zeng et al.: the bias stage on scan_front validated on scan_followed (α, and
+//                 with BiasOptions::fit_range_offset the range offset δρ from the same ceiling
+//                 pairs, each with its σ), then Alismail & Browning for γ, t_x, t_y with α and δρ
+//                 held at the bias stage's values (the halves' self-consistency cannot see δρ)
 //   joint         the joint stage over every observable parameter
 // Each result carries its quality metrics on the sweep corrected with its own estimate. No I/O.
 #pragma once
