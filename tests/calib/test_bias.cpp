@@ -375,12 +375,17 @@ TEST_CASE("lamps and a low panel under the ceiling are rejected and alpha stays 
     }
 }
 
-TEST_CASE("a range offset of 20 mm: the predicted small bias without it, none with it given") {
+TEST_CASE("a range offset of 20 mm, fit_range_offset off: the predicted small bias without it, none with it given") {
     const Sweep& sweep = room_range_offset();
     const double truth = deg(5.0);
-    const BiasResult r = find_bias_angle(sweep);
+    BiasOptions off;
+    off.fit_range_offset = false;
+    const BiasResult r = find_bias_angle(sweep, off);
     INFO(r.failure);
     REQUIRE(r.ok);
+    CHECK_FALSE(r.front.range_offset_fitted);
+    CHECK(r.range_offset_m == 0.0);
+    CHECK(r.range_offset_sigma_m == 0.0);
     // The readings are δρ short: f carries −δρ·(cos(θ−α) − cos(θ+α)) = −2·δρ·sin θ·sin α.
     const std::vector<RayPair> pairs = extract_ceiling_pairs(sweep, separate(sweep).front, truth, BiasOptions{});
     const double predicted = predicted_shift_rad(
@@ -391,11 +396,96 @@ TEST_CASE("a range offset of 20 mm: the predicted small bias without it, none wi
     CHECK(std::abs(r.alpha_rad - truth - predicted) < 5.0 * r.alpha_sigma_rad);
     CHECK(std::abs(predicted) > 5.0 * r.alpha_sigma_rad);
     CHECK(std::abs(to_deg(predicted)) < 0.06);
-    BiasOptions known;
+    BiasOptions known = off;
     known.range_offset_m = kRangeOffsetM;
     const BiasResult k = find_bias_angle(sweep, known);
     REQUIRE(k.ok);
     CHECK(std::abs(k.alpha_rad - truth) < 5.0 * k.alpha_sigma_rad);
+    CHECK(k.range_offset_m == kRangeOffsetM);
+    // With the offset fitted (the default) the same sweep needs no δρ given.
+    const BiasResult fitted = find_bias_angle(sweep);
+    INFO(fitted.failure);
+    REQUIRE(fitted.ok);
+    INFO("fitted: alpha " << to_deg(fitted.alpha_rad) << " +- " << to_deg(fitted.alpha_sigma_rad) << " drho "
+                          << fitted.range_offset_m * 1e3 << " +- " << fitted.range_offset_sigma_m * 1e3 << " mm");
+    CHECK(std::abs(fitted.alpha_rad - truth) < 5.0 * fitted.alpha_sigma_rad);
+    CHECK(std::abs(fitted.range_offset_m - kRangeOffsetM) < 5.0 * fitted.range_offset_sigma_m);
+}
+
+namespace {
+
+/// The §3.1 room, α = 4°, range offset `drho_m`.
+Sweep room_with_offset(double drho_m, std::uint64_t seed) {
+    RigInstallation rig = with_alpha(4.0);
+    rig.range_offset_m = drho_m;
+    return test::sweep_of(test::analysis_room(), rig, 10.0, seed);
+}
+
+}  // namespace
+
+TEST_CASE("delta rho = +-15 mm, alpha = 4 degrees: alpha, delta rho and the ceiling height from scan_front within 5 sigma") {
+    const double truth = deg(4.0);
+    for (const double drho : {0.015, -0.015}) {
+        const Sweep sweep = room_with_offset(drho, drho > 0 ? 21 : 22);
+        INFO("truth drho " << drho * 1e3 << " mm");
+        const BiasResult r = find_bias_angle(sweep);
+        INFO(r.failure);
+        REQUIRE(r.ok);
+        INFO("alpha " << to_deg(r.alpha_rad) << " +- " << to_deg(r.alpha_sigma_rad) << " deg, drho "
+                      << r.range_offset_m * 1e3 << " +- " << r.range_offset_sigma_m * 1e3 << " mm (inflation "
+                      << r.front.range_offset_variance_inflation << "), h " << r.front.ceiling_height_m << " +- "
+                      << r.front.ceiling_height_sigma_m << " m, pairs " << r.front.pairs_used);
+        REQUIRE(r.front.range_offset_fitted);
+        CHECK(std::abs(r.alpha_rad - truth) < 5.0 * r.alpha_sigma_rad);
+        CHECK(std::abs(r.range_offset_m - drho) < 5.0 * r.range_offset_sigma_m);
+        // The room's ceiling is 2 m above the optical centre (no γ, no tilt).
+        CHECK(std::abs(r.front.ceiling_height_m - 2.0) < 5.0 * r.front.ceiling_height_sigma_m);
+        // σ_δρ: the sums' bound σ/√(2N) (h known) times √inflation; a few tenths of a mm here, far
+        // below what α needs (δρ·sin α·cos θ / h: 0.3 mm is 0.0003°).
+        const double h_known_bound = noise_m(10.0) / std::sqrt(2.0 * r.front.pairs_used);
+        CHECK(r.range_offset_sigma_m / (h_known_bound * std::sqrt(r.front.range_offset_variance_inflation)) ==
+              Approx(1.0).margin(0.15));
+        CHECK(r.range_offset_sigma_m < 0.0005);
+        CHECK(r.front.range_offset_variance_inflation > 10.0);
+        CHECK(r.front.range_offset_variance_inflation < 100.0);
+        // The followed half agrees, and E2 was taken at the front's δρ.
+        CHECK(std::abs(r.range_offset_front_minus_followed_m) <
+              5.0 * std::hypot(r.front.range_offset_sigma_m, r.followed.range_offset_sigma_m));
+        CHECK(r.e2_excess_m < BiasOptions{}.epsilon_m);
+
+        // Off (the paper as published), the same data show the bias δρ·sin α·cos θ / h that the
+        // fit removes: predicted from the pairs, many σ, of δρ's sign (the test can fail).
+        BiasOptions off;
+        off.fit_range_offset = false;
+        const BiasResult p = find_bias_angle(sweep, off);
+        REQUIRE(p.ok);
+        const std::vector<RayPair> pairs = extract_ceiling_pairs(sweep, separate(sweep).front, truth, off);
+        const double predicted = predicted_shift_rad(
+            pairs, truth, [&](const RayPair& q) { return -2.0 * drho * std::sin(q.theta_rad) * std::sin(truth); });
+        INFO("off: alpha " << to_deg(p.alpha_rad) << " +- " << to_deg(p.alpha_sigma_rad) << ", predicted bias "
+                           << to_deg(predicted));
+        CHECK(predicted * drho > 0.0);
+        CHECK(std::abs(predicted) > 8.0 * r.alpha_sigma_rad);
+        CHECK(std::abs(p.alpha_rad - truth - predicted) < 5.0 * p.alpha_sigma_rad);
+        CHECK(std::abs(p.alpha_rad - truth) > 5.0 * p.alpha_sigma_rad);
+    }
+}
+
+TEST_CASE("alpha = 0 is no degeneracy for delta rho: it comes from the sums") {
+    RigInstallation rig;
+    rig.range_offset_m = 0.015;
+    const Sweep sweep = test::sweep_of(test::ceiling_only_room(), rig, 10.0, 23, test::kCeilingOnlyRigHeightM, 180.0);
+    BiasOptions o;
+    o.fit_ceiling_tilt = false;  // half a revolution: estimate_bias on it alone
+    const BiasEstimate e = estimate_bias(sweep, all_scans(sweep), o);
+    INFO(e.failure);
+    REQUIRE(e.ok);
+    INFO("alpha " << to_deg(e.alpha_rad) << " +- " << to_deg(e.alpha_sigma_rad) << " drho " << e.range_offset_m * 1e3
+                  << " +- " << e.range_offset_sigma_m * 1e3 << " mm, inflation " << e.range_offset_variance_inflation);
+    CHECK(std::abs(e.alpha_rad) < 5.0 * e.alpha_sigma_rad);
+    CHECK(std::abs(e.range_offset_m - 0.015) < 5.0 * e.range_offset_sigma_m);
+    CHECK(e.range_offset_sigma_m < 0.0005);
+    CHECK(std::abs(e.ceiling_height_m - 2.0) < 5.0 * e.ceiling_height_sigma_m);
 }
 
 TEST_CASE("scan_followed that disagrees with scan_front: validation fails after the recomputes, with the reason") {
@@ -483,6 +573,29 @@ TEST_CASE("degenerate scenes and bad inputs are reported with a reason") {
         CHECK_FALSE(r.ok);
         CHECK_THAT(r.failure, Catch::Contains("scan_followed is empty"));
     }
+    SECTION("an angle window too narrow to tell delta rho from the ceiling height: unobservable, fine without the fit") {
+        const std::vector<Eigen::Index> front = separate(ceiling_only_5deg()).front;
+        BiasOptions o;
+        o.min_abs_theta_deg = 5.0;
+        o.max_abs_theta_deg = 12.0;  // cos θ varies by 2% over it
+        const BiasEstimate narrow = estimate_bias(ceiling_only_5deg(), front, o);
+        INFO("inflation " << narrow.range_offset_variance_inflation << " failure: " << narrow.failure);
+        CHECK_FALSE(narrow.ok);
+        CHECK_THAT(narrow.failure, Catch::Contains("δρ is unobservable"));
+        CHECK(narrow.range_offset_variance_inflation > o.max_range_offset_variance_inflation);
+        const BiasResult r = find_bias_angle(ceiling_only_5deg(), o);
+        CHECK_FALSE(r.ok);
+        CHECK_THAT(r.failure, Catch::Contains("δρ is unobservable"));
+        // The default window separates them with a modest inflation.
+        const BiasEstimate wide = estimate_bias(ceiling_only_5deg(), front);
+        REQUIRE(wide.ok);
+        CHECK(wide.range_offset_variance_inflation < 100.0);
+        // Without the fit the narrow window still gives α (at the given δρ).
+        o.fit_range_offset = false;
+        const BiasEstimate level = estimate_bias(ceiling_only_5deg(), front, o);
+        REQUIRE(level.ok);
+        CHECK(std::abs(level.alpha_rad - deg(5.0)) < 5.0 * level.alpha_sigma_rad);
+    }
     SECTION("out-of-range options and scan indices") {
         const Sweep& s = short_ceiling_sweep();
         BiasOptions o;
@@ -495,6 +608,12 @@ TEST_CASE("degenerate scenes and bad inputs are reported with a reason") {
         o = BiasOptions{};
         o.ceiling_gate_m = std::numeric_limits<double>::quiet_NaN();
         CHECK_THAT(find_bias_angle(s, o).failure, Catch::Contains("ceiling_gate_m"));
+        o = BiasOptions{};
+        o.max_range_offset_variance_inflation = 0.5;
+        CHECK_THAT(find_bias_angle(s, o).failure, Catch::Contains("max_range_offset_variance_inflation"));
+        o = BiasOptions{};
+        o.range_offset_m = std::numeric_limits<double>::infinity();
+        CHECK_THAT(find_bias_angle(s, o).failure, Catch::Contains("range_offset_m"));
         const std::vector<Eigen::Index> outside{0, 40};
         CHECK_THAT(estimate_bias(s, outside).failure, Catch::Contains("outside"));
         CHECK(extract_ceiling_pairs(s, outside, 0.0, BiasOptions{}).empty());
