@@ -2,7 +2,9 @@
 // sweep of the calibration.md §3.1 room (720 scans × 1081 rays, σ 10 mm, α = 3.75°, ceiling tilted
 // 0.3°), timed on one thread. Prints the median and best wall time over the runs and the estimate.
 // Figures only, no pass/fail. Target (issue 4): < 50 ms per sweep. The thread CPU time is printed
-// beside the wall time: on a shared machine the wall clock also counts other processes.
+// beside the wall time: on a shared machine the wall clock also counts other processes. The
+// default options (ceiling tilt and range offset fitted, δρ = 12 mm in the rig) are timed, then
+// the same with fit_range_offset off, to show what the extra unknowns cost.
 //
 //   calib_bias_bench [runs=20]
 #include "r2d/calib/bias.hpp"
@@ -25,6 +27,7 @@ int main(int argc, char** argv) {
     const sim::Scene scene = sim::reference::analysis_room(0.3, 30.0);
     sim::SweepSpec spec;
     spec.rig.installation.alpha_rad = 3.75 * kDeg;
+    spec.rig.installation.range_offset_m = 0.012;
     spec.rig.placement.pan_origin_m = {0.0, 0.0, 1.0};
     spec.range.sigma_mm = 10.0;
     spec.seed = 7;
@@ -37,20 +40,24 @@ int main(int argc, char** argv) {
         clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
         return static_cast<double>(ts.tv_sec) * 1e3 + static_cast<double>(ts.tv_nsec) * 1e-6;
     };
+    for (const bool fit_range_offset : {true, false}) {
+    calib::BiasOptions options;
+    options.fit_range_offset = fit_range_offset;
     std::vector<double> ms, cpu_ms;
     calib::BiasResult result;
     for (int i = 0; i < runs; ++i) {
         const double c0 = thread_cpu_ms();
         const auto t0 = std::chrono::steady_clock::now();
-        result = calib::find_bias_angle(sweep);
+        result = calib::find_bias_angle(sweep, options);
         const auto t1 = std::chrono::steady_clock::now();
         cpu_ms.push_back(thread_cpu_ms() - c0);
         ms.push_back(std::chrono::duration<double, std::milli>(t1 - t0).count());
     }
     std::sort(ms.begin(), ms.end());
     std::sort(cpu_ms.begin(), cpu_ms.end());
-    std::printf("find_bias_angle on one 360 deg sweep (%lld scans, %lld rays), %d runs\n",
-                static_cast<long long>(sweep.scan_count()), static_cast<long long>(sweep.ray_count()), runs);
+    std::printf("find_bias_angle on one 360 deg sweep (%lld scans, %lld rays), %d runs, fit_range_offset %s\n",
+                static_cast<long long>(sweep.scan_count()), static_cast<long long>(sweep.ray_count()), runs,
+                fit_range_offset ? "on (default)" : "off");
     std::printf("  wall: median %.2f ms   best %.2f ms   worst %.2f ms   (target < 50 ms)\n", ms[ms.size() / 2],
                 ms.front(), ms.back());
     std::printf("  thread CPU: median %.2f ms   best %.2f ms\n", cpu_ms[cpu_ms.size() / 2], cpu_ms.front());
@@ -61,6 +68,10 @@ int main(int argc, char** argv) {
     std::printf("  ceiling tilt %.4f deg toward %.2f deg  alpha_front - alpha_followed %.5f deg  E2 %.2f mm (excess %.3f mm)\n",
                 result.front.ceiling_tilt_rad / kDeg, result.front.ceiling_tilt_azimuth_rad / kDeg,
                 result.alpha_front_minus_followed_rad / kDeg, result.e2_m * 1000.0, result.e2_excess_m * 1000.0);
+    std::printf("  delta rho %.3f mm (truth 12, %s)  sigma %.3f mm  ceiling height %.4f m\n",
+                result.range_offset_m * 1000.0, fit_range_offset ? "fitted" : "held at 0",
+                result.range_offset_sigma_m * 1000.0, result.front.ceiling_height_m);
     if (!result.ok) std::printf("  failure: %s\n", result.failure.c_str());
+    }
     return 0;
 }

@@ -155,7 +155,13 @@ TEST_CASE("paper: α from the bias stage, γ and t from Alismail, within their s
     check_recovered(out.result, Param::gamma);
     check_recovered(out.result, Param::tx);
     check_recovered(out.result, Param::ty);
-    for (const char* key : {"alpha_front_deg", "alpha_followed_deg", "alpha_front_minus_followed_deg", "e2_mm"})
+    // δρ from the bias stage's pair sums (Alismail holds it: it cannot observe it).
+    check_recovered(out.result, Param::drho);
+    CHECK(out.result.installation.range_offset_m == out.bias->range_offset_m);
+    CHECK(out.result.estimate(Param::drho).sigma == out.bias->range_offset_sigma_m);
+    for (const Param p : out.result.covariance_params) CHECK(p != Param::drho);
+    for (const char* key : {"alpha_front_deg", "alpha_followed_deg", "alpha_front_minus_followed_deg", "e2_mm",
+                            "drho_front_mm", "drho_front_minus_followed_mm", "ceiling_height_m"})
         CHECK(out.result.diagnostic(key).has_value());
     const double front = *out.result.diagnostic("alpha_front_deg");
     const double followed = *out.result.diagnostic("alpha_followed_deg");

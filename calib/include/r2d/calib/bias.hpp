@@ -63,9 +63,17 @@ struct BiasOptions {
     /// then range_offset_m, and α carries its bias).
     bool fit_range_offset = true;
     /// With δρ and h fitted, the variance of δρ grows by the factor (JᵀJ)⁻¹·(JᵀJ) on its
-    /// diagonal (h and everything else free over h known): ≈ 30–45 for the default 5°–60°
-    /// window, ≈ 700 for 5°–30°, thousands below 20°. Beyond this the window cannot separate δρ
-    /// from the ceiling height and the estimate is reported as unobservable, not given.
+    /// diagonal (h and everything else free over h known): ≈ 25 for the default 5°–60° window
+    /// under an open ceiling, ≈ 45 in the §3.1 room (its walls cut the window at ≈ 51°), ≈ 34000
+    /// for 5°–12°. Beyond this the window cannot separate δρ from the ceiling height and the
+    /// estimate is reported as unobservable, not given. σ_δρ is then σ/√(2N)·√inflation: ≈ 0.18 mm
+    /// from scan_front of the §3.1 room at σ 10 mm.
+    ///
+    /// Known limit: the sums assume one ceiling distance h for all scans. A pan axis off the
+    /// optical centre (t) under a tilted ceiling, or γ with a tilted ceiling, makes h vary with
+    /// the pan by up to ≈ β·|t| + β·γ·h (≈ 0.5 mm for β 0.5°, |t| 40 mm, γ 1°), and flat clutter
+    /// within the ceiling gate looks like a height that varies with θ; both move δρ by more than
+    /// its σ (the Monte Carlo's δρ errors are ≈ 3× σ_δρ), though far less than α would notice.
     double max_range_offset_variance_inflation = 1000.0;
     /// Minimum pairs for an estimate (fewer: failure "too few ceiling pairs").
     int min_pairs = 200;
