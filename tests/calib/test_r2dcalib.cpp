@@ -140,6 +140,15 @@ TEST_CASE("r2dcalib calibrates a synthetic sweep file and writes its result as J
         if (std::string_view(pipeline) == "paper") {
             CHECK(j["diagnostics"].contains("alpha_front_deg"));
             CHECK(j["diagnostics"].contains("alpha_front_minus_followed_deg"));
+            CHECK(j["diagnostics"].contains("drho_front_mm"));
+            // δρ from the bias stage: estimated, with a sigma, in mm, the truth (0) within 5σ.
+            const auto& drho = j["params"]["drho"];
+            CHECK(drho["unit"] == "mm");
+            CHECK(drho["estimated"] == true);
+            const double drho_sigma = drho["sigma"].get<double>();
+            REQUIRE(drho_sigma > 0.0);
+            CHECK(std::abs(drho["value"].get<double>()) < 5.0 * drho_sigma);
+            CHECK(j["installation"]["range_offset_m"].get<double>() == Approx(drho["value_si"].get<double>()).margin(0.0));
             // A result is a valid --initial: the uncalibrated pipeline then reports it back.
             const fs::path again = dir.path / "again.json";
             const Run re = run_r2dcalib({sweep_path.string(), "--pipeline", "uncalibrated", "--initial",
