@@ -4,6 +4,7 @@
 #include <cmath>
 #include <cstdio>
 #include <limits>
+#include <mutex>
 #include <numbers>
 #include <utility>
 
@@ -97,12 +98,34 @@ struct CapturePipeline::Active {
     SweepHalf half = SweepHalf::front;
     std::shared_ptr<CloudFrame> half_frame;  ///< the half in progress (null: not publishing)
     std::size_t half_scans = 0;
-    std::shared_ptr<calib::Sweep> sweep;     ///< the raw rays (null: not assembling)
+    std::unique_ptr<calib::Sweep> sweep;     ///< the raw rays (null: not assembling)
     Eigen::Index sweep_capacity_scans = 0;   ///< the arrays' size in scans (>= sweep->scans.size())
 };
 
+// Spare buffers, returned by the deleters of the shared_ptrs the pipeline hands out. Those run
+// on whichever thread drops the last reference, hence the mutex.
+struct CapturePipeline::Pool {
+    std::mutex mutex;
+    std::vector<std::vector<CloudPoint>> points;
+    static constexpr std::size_t kSparePoints = 2;
+
+    Pool() { points.reserve(kSparePoints); }
+    void put_points(std::vector<CloudPoint>&& v) noexcept {
+        v.clear();
+        const std::lock_guard lock(mutex);
+        if (points.size() < kSparePoints) points.push_back(std::move(v));  // capacity reserved: no throw
+    }
+    std::vector<CloudPoint> take_points() noexcept {
+        const std::lock_guard lock(mutex);
+        if (points.empty()) return {};
+        std::vector<CloudPoint> v = std::move(points.back());
+        points.pop_back();
+        return v;
+    }
+};
+
 CapturePipeline::CapturePipeline(CaptureOptions options, Sinks sinks)
-    : options_(std::move(options)), sinks_(std::move(sinks)) {}
+    : options_(std::move(options)), sinks_(std::move(sinks)), pool_(std::make_shared<Pool>()) {}
 CapturePipeline::~CapturePipeline() = default;
 CapturePipeline::CapturePipeline(CapturePipeline&&) noexcept = default;
 CapturePipeline& CapturePipeline::operator=(CapturePipeline&&) noexcept = default;
@@ -203,13 +226,28 @@ void CapturePipeline::finish_half(bool complete, const std::string& reason) {
     if (sinks_.on_half_sweep) sinks_.on_half_sweep(std::move(frame));
 }
 
+std::shared_ptr<CloudFrame> CapturePipeline::new_half_frame(std::size_t reserve_points) {
+    if (!options_.recycle_buffers) {
+        auto frame = std::make_shared<CloudFrame>();
+        frame->points.reserve(reserve_points);
+        return frame;
+    }
+    std::shared_ptr<CloudFrame> frame(new CloudFrame, [pool = pool_](CloudFrame* f) {
+        pool->put_points(std::move(f->points));
+        delete f;
+    });
+    frame->points = pool_->take_points();
+    frame->points.reserve(reserve_points);
+    return frame;
+}
+
 void CapturePipeline::finish_sweep() {
     Active& a = *active_;
     finish_half(true, {});
     a.info.complete = true;
     ++counters_.sweeps_complete;
     last_sweep_scans_ = a.info.scan_count;
-    std::shared_ptr<calib::Sweep> sweep = std::move(a.sweep);
+    std::unique_ptr<calib::Sweep> sweep = std::move(a.sweep);
     const SweepInfo info = std::move(a.info);
     active_.reset();
     if (sweep) {
@@ -248,28 +286,32 @@ void CapturePipeline::start_sweep(const utm30lx::Scan& scan, double tilt_rad, do
     expected_scans = std::min(expected_scans, kMaxInitialSweepScans);
 
     if (options_.publish_half_sweeps) {
-        a.half_frame = std::make_shared<CloudFrame>();
         const std::size_t guess = last_half_points_ > 0
                                       ? last_half_points_ + last_half_points_ / 16
                                       : static_cast<std::size_t>(expected_scans / 2 + 1) * static_cast<std::size_t>(g.step_count());
-        a.half_frame->points.reserve(guess);
+        a.half_frame = new_half_frame(guess);
     }
     if (options_.assemble_sweeps) {
-        a.sweep = std::make_shared<calib::Sweep>();
+        // Fresh arrays per sweep: a spare of a handed-over sweep would have been shrunk to its
+        // scan count, and growing it again copies the rays (realloc), which costs more than the
+        // page faults it saves.
+        const Eigen::Index steps = g.step_count();
+        const Eigen::Index capacity = expected_scans;
+        a.sweep = std::make_unique<calib::Sweep>();
         calib::Sweep& s = *a.sweep;
         // The measured scan period (the clock model's), not SCAN's nominal 60/rpm.
         s.geometry = g.with_scan_period_s(period_s);
         s.epoch_ns = scan.host_step0_ns;
-        s.scans.reserve(static_cast<std::size_t>(expected_scans));
+        s.scans.reserve(static_cast<std::size_t>(capacity));
         // Uninitialised: every slot of a scan is written when the scan is appended.
-        const Eigen::Index n = expected_scans * g.step_count();
+        const Eigen::Index n = capacity * steps;
         s.range_m.resize(n);
         s.intensity.resize(n);
         s.time_s.resize(n);
         s.pan_rad.resize(n);
         s.pan_sigma_rad.resize(n);
         s.tilt_rad.resize(n);
-        a.sweep_capacity_scans = expected_scans;
+        a.sweep_capacity_scans = capacity;
     }
 }
 
@@ -281,12 +323,12 @@ void CapturePipeline::append_to_sweep(const utm30lx::Scan& scan, double tilt_rad
     if (index >= a.sweep_capacity_scans) {
         const Eigen::Index capacity = a.sweep_capacity_scans + a.sweep_capacity_scans / 2 + 16;
         const Eigen::Index n = capacity * steps;
-        grow_to(s.range_m, n);
-        grow_to(s.intensity, n);
-        grow_to(s.time_s, n);
-        grow_to(s.pan_rad, n);
-        grow_to(s.pan_sigma_rad, n);
-        grow_to(s.tilt_rad, n);
+        s.range_m.resize(n);
+        s.intensity.resize(n);
+        s.time_s.resize(n);
+        s.pan_rad.resize(n);
+        s.pan_sigma_rad.resize(n);
+        s.tilt_rad.resize(n);
         a.sweep_capacity_scans = capacity;
     }
     s.scans.push_back(calib::SweepScan{scan.seq, static_cast<double>(scan.host_step0_ns - s.epoch_ns) * 1e-9});
@@ -446,10 +488,8 @@ void CapturePipeline::on_scan(const utm30lx::Scan& scan, const PanAt& pan_at, do
         } else if (travel >= kHalfTurnRad && active_->half == SweepHalf::front) {
             finish_half(true, {});
             active_->half = SweepHalf::followed;
-            if (options_.publish_half_sweeps) {
-                active_->half_frame = std::make_shared<CloudFrame>();
-                active_->half_frame->points.reserve(last_half_points_ + last_half_points_ / 16);
-            }
+            if (options_.publish_half_sweeps)
+                active_->half_frame = new_half_frame(last_half_points_ + last_half_points_ / 16);
         }
     }
 

@@ -461,7 +461,7 @@ TEST_CASE("capture: faults mark the sweep in progress incomplete, the next one i
                 p.on_scan(st.scans[i],
                           [&](std::int64_t t) {
                               auto e = pan(t);
-                              if (i == kFault) e->sigma_rad = deg(1.0);
+                              if (i == kFault) e->sigma_rad = 2.0 * CaptureOptions{}.max_pan_sigma_rad;
                               return e;
                           },
                           st.tilt_rad);
@@ -628,6 +628,11 @@ TEST_CASE("capture: the scan quadratic reproduces the PTU's pan model far below 
     // quantised to the encoder's 1/8 step, each stamped at the midpoint of an interval of ±4 ms
     // in which the unit read the position (uniformly). The pan moves at 20°/s with a slow
     // oscillation of the speed (a real motor is not perfectly constant).
+    // The daemon asks right after the scan arrived (~20 ms after its last ray): the model's
+    // window is then its newest samples for every ray, one polynomial over the whole scan. Asked
+    // later (a backlog, a replay), the nearest samples differ from ray to ray and the model is
+    // piecewise: the harder case for one quadratic.
+    const std::int64_t lag_ns = GENERATE(as<std::int64_t>{}, 20'000'000, 500'000'000);
     ptu_d48e::PanModel model;
     const double rad_per_count = model.options().rad_per_count;
     std::mt19937_64 rng(7);
@@ -652,7 +657,7 @@ TEST_CASE("capture: the scan quadratic reproduces the PTU's pan model far below 
     for (int s = 40; s < 400; ++s) {
         const std::int64_t step0 = static_cast<std::int64_t>(s) * 25'000'000;
         // The driver answers a scan about 20 ms after its last ray (the block's transfer).
-        feed_until(step0 + 18'750'000 + 20'000'000);
+        feed_until(step0 + 18'750'000 + lag_ns);
         const auto at = [&](int step) { return step0 + std::llround(step * g.step_period_s() * 1e9); };
         const auto a = model.at(at(0)), b = model.at(at(540)), c = model.at(at(1080));
         REQUIRE((a && b && c));
@@ -673,12 +678,15 @@ TEST_CASE("capture: the scan quadratic reproduces the PTU's pan model far below 
     }
     const double rms_curve = std::sqrt(curve_truth_sq / static_cast<double>(rays));
     const double rms_model = std::sqrt(model_truth_sq / static_cast<double>(rays));
-    INFO("quadratic vs per-ray model: max " << worst_rad << " rad = " << worst_sigma << " sigma (mean sigma "
+    INFO("lag " << lag_ns / 1'000'000 << " ms: quadratic vs per-ray model: max " << worst_rad << " rad = " << worst_sigma << " sigma (mean sigma "
                                           << sigma_sum / static_cast<double>(rays) << " rad); rms vs truth: quadratic "
                                           << rms_curve << ", per-ray model " << rms_model);
-    // "Far below σ": a tenth of it adds at most 1% to the variance of the angle.
-    CHECK(worst_sigma < 0.1);
-    // And the quadratic is as close to the true trajectory as the model itself.
+    // Asked as the daemon asks, the quadratic is the model: "far below σ" (a tenth of it would
+    // add 1% to the angle's variance) with room to spare.
+    if (lag_ns == 20'000'000) CHECK(worst_sigma < 0.1);
+    // Asked late, the per-ray model itself steps by a fraction of σ where its window moves
+    // (~0.25σ here) and the quadratic passes between the steps; what matters is that it is as
+    // close to the true trajectory as the per-ray model.
     CHECK(rms_curve < rms_model * 1.01);
 }
 

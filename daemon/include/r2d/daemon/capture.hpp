@@ -64,9 +64,11 @@ struct CaptureOptions {
     /// The driver's `interval` (scans the sensor skips between transmitted scans): the sensor
     /// stamp then advances by interval + 1 periods per scan without anything being lost.
     std::uint32_t sensor_interval = 0;
-    /// A pan estimate less certain than this (1σ) counts as no estimate. The PTU model gives
-    /// ~1e-4 rad while it has fresh samples; it grows when it extrapolates.
-    double max_pan_sigma_rad = 0.05 * 3.14159265358979323846 / 180.0;
+    /// A pan estimate less certain than this (1σ) counts as no estimate: a sanity bound for a
+    /// model that lost track, not a quality gate. The PTU model's σ is dominated by the poll
+    /// stamps' uncertainty times the pan rate: ~0.05° at 20°/s with ±4 ms stamps (a 9600 baud
+    /// link), so the bound leaves a wide margin for faster pans and slower links.
+    double max_pan_sigma_rad = 0.5 * 3.14159265358979323846 / 180.0;
     /// Below this |rate| the pan counts as stopped: no sweep starts, and a sweep in progress is
     /// interrupted (pan_stopped) once it has been stopped for max_pan_stall_s. 0 disables the stall
     /// test (step-and-scan, where the pan rests during each scan).
@@ -76,6 +78,10 @@ struct CaptureOptions {
     bool assemble_sweeps = true;
     /// Publish half-sweep frames (~10 MB each at 20°/s).
     bool publish_half_sweeps = true;
+    /// Reuse the point buffers of half-sweep frames once their consumers release them (two
+    /// spares, ~11 MB each at 20°/s, which stay resident): fresh memory costs a page fault per
+    /// 4 KiB written, dear where page faults are (VMs, sandboxes). Sweeps are not recycled.
+    bool recycle_buffers = true;
     /// Evaluate pan_at once more per scan (at the quarter ray) and record how far the scan's
     /// quadratic is from it (CaptureCounters::pan_interpolation_*).
     bool check_pan_interpolation = true;
@@ -208,6 +214,8 @@ public:
 
 private:
     struct Active;
+    struct Pool;
+    [[nodiscard]] std::shared_ptr<CloudFrame> new_half_frame(std::size_t reserve_points);
     void fault(IncompleteReason reason, std::string detail);
     void start_sweep(const utm30lx::Scan& scan, double tilt_rad, double centre_rad, double rate_rad_per_s);
     void finish_half(bool complete, const std::string& reason);
@@ -237,6 +245,7 @@ private:
     double previous_centre_wrapped_rad_ = 0.0;
 
     std::unique_ptr<Active> active_;  ///< the sweep in progress; null when none
+    std::shared_ptr<Pool> pool_;      ///< shared with the deleters of handed-over sweeps and halves
     std::uint64_t next_sweep_id_ = 1;
     std::size_t last_half_points_ = 0;  ///< capacity hint for the next half
     std::size_t last_sweep_scans_ = 0;  ///< capacity hint for the next sweep
