@@ -507,7 +507,13 @@ void CapturePipeline::on_scan(const utm30lx::Scan& scan, const PanAt& pan_at, do
     range_m_.setConstant(kNaN);
     intensity_.setZero();
     const double dmin = g.pp().dmin_mm, dmax = g.pp().dmax_mm;
-    const std::size_t values = scan.ranges_mm.size();
+    // A partial last cluster (cluster > 1) may centre beyond the geometry's last step: it has no
+    // slot on the step grid and is dropped like an invalid reading.
+    const std::size_t sent = scan.ranges_mm.size();
+    const Eigen::Index first_centre = scan.start_step - first_step + (scan.cluster - 1) / 2;
+    const std::size_t placeable =
+        first_centre >= steps ? 0 : static_cast<std::size_t>((steps - 1 - first_centre) / scan.cluster + 1);
+    const std::size_t values = std::min(sent, placeable);
     const bool with_intensity = !scan.intensities.empty();
     std::size_t valid = 0;
     for (std::size_t i = 0; i < values; ++i) {
@@ -521,7 +527,7 @@ void CapturePipeline::on_scan(const utm30lx::Scan& scan, const PanAt& pan_at, do
         }
     }
     counters_.rays_valid += valid;
-    counters_.rays_invalid += values - valid;
+    counters_.rays_invalid += sent - valid;
     corrector_->correct_scan(range_m_, pan_true_rad_, tilt_rad, points_m_);
 
     // ---- the scan frame ----

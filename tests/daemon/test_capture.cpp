@@ -151,7 +151,7 @@ struct Collector {
     std::vector<std::pair<std::shared_ptr<const calib::Sweep>, SweepInfo>> sweeps;
     std::vector<SweepInfo> incomplete;
     double max_room_distance_m = 0.0;
-    bool keep_half_frames = false;
+    std::size_t keep_half_frames = 0;  // the first N half frames are kept (the rest recycle)
     bool measure = false;
 
     static FrameMeta meta(const daemon::CloudFrame& f) {
@@ -168,7 +168,7 @@ struct Collector {
         };
         s.on_half_sweep = [this](CloudFramePtr f) {
             halves.push_back(meta(*f));
-            if (keep_half_frames) half_frames.push_back(f);
+            if (half_frames.size() < keep_half_frames) half_frames.push_back(f);
         };
         s.on_sweep = [this](std::shared_ptr<const calib::Sweep> sw, const SweepInfo& info) {
             sweeps.emplace_back(std::move(sw), info);
@@ -251,7 +251,9 @@ TEST_CASE("capture: corrected scan points lie on the room's planes, deskewed ray
 TEST_CASE("capture: halves split at 180° of travel, sweeps at 360°, the sweep equals the synthesised rays") {
     const Stream& st = forward_stream();
     Collector c;
-    c.keep_half_frames = true;
+    // Only the first is kept: the later halves reuse released buffers, and their point counts
+    // below show a recycled buffer starts empty.
+    c.keep_half_frames = 1;
     CaptureOptions options;
     options.unix_offset_ns = 1'700'000'000'000'000'000;
     CapturePipeline pipeline(options, c.sinks());
@@ -600,6 +602,84 @@ TEST_CASE("capture: error codes and readings below DMIN or above DMAX are droppe
         static_cast<std::size_t>(std::count_if(st.scans[kEdited].ranges_mm.begin(), st.scans[kEdited].ranges_mm.end(),
                                                [](std::uint32_t r) { return r >= 23; }));
     CHECK(run->c.scans[kEdited].points == valid_truth - invalid_edited);
+}
+
+TEST_CASE("capture: malformed scans are rejected with a count, never a crash") {
+    const Stream& st = forward_stream();
+    const auto pan = truth_pan(st);
+    const utm30lx::Scan& good = st.scans[0];
+    std::vector<std::pair<const char*, utm30lx::Scan>> cases;
+    const auto add = [&](const char* name, auto&& edit) {
+        utm30lx::Scan s = good;
+        edit(s);
+        cases.emplace_back(name, std::move(s));
+    };
+    add("no geometry", [](utm30lx::Scan& s) { s.geometry.reset(); });
+    add("cluster 0", [](utm30lx::Scan& s) { s.cluster = 0; });
+    add("even cluster", [](utm30lx::Scan& s) {
+        s.cluster = 2;
+        s.ranges_mm.resize(541);
+        s.intensities.resize(541);
+    });
+    add("end beyond the geometry", [](utm30lx::Scan& s) {
+        s.end_step = 1081;
+        s.ranges_mm.push_back(1000);
+        s.intensities.push_back(0);
+    });
+    add("start after end", [](utm30lx::Scan& s) { s.start_step = 1080, s.end_step = 0; });
+    add("too many ranges", [](utm30lx::Scan& s) { s.ranges_mm.push_back(1000); });
+    add("no ranges", [](utm30lx::Scan& s) { s.ranges_mm.clear(); });
+    add("intensities do not match", [](utm30lx::Scan& s) { s.intensities.pop_back(); });
+    add("zero step period", [](utm30lx::Scan& s) { s.step_period_ns = 0.0; });
+    add("NaN step period", [](utm30lx::Scan& s) { s.step_period_ns = std::numeric_limits<double>::quiet_NaN(); });
+    for (const auto& [name, scan] : cases) {
+        INFO(name);
+        Collector c;
+        CapturePipeline pipeline(CaptureOptions{}, c.sinks());
+        pipeline.on_scan(scan, pan, st.tilt_rad);
+        CHECK(pipeline.counters().scans_rejected == 1);
+        CHECK(c.scans.empty());
+        pipeline.on_scan(st.scans[1], pan, st.tilt_rad);  // and the next good scan is fine
+        CHECK(c.scans.size() == 1);
+    }
+    // No pan source at all is a pan miss, not a crash.
+    Collector c;
+    CapturePipeline pipeline(CaptureOptions{}, c.sinks());
+    pipeline.on_scan(good, daemon::PanAt{}, st.tilt_rad);
+    CHECK(pipeline.counters().pan_misses == 1);
+}
+
+TEST_CASE("capture: clustered scans (odd cluster) without intensities (MD)") {
+    // Cluster 3 over steps 0..1080: value i covers steps 3i..3i+2 and stands for its centre step
+    // 3i+1; the last value (steps 1080..1082) centres beyond step 1080 and has no slot.
+    const Stream& st = forward_stream();
+    const auto pan = truth_pan(st);
+    Collector c;
+    c.measure = true;
+    CapturePipeline pipeline(CaptureOptions{}, c.sinks());
+    pipeline.set_installation(st.installation, 1);
+    for (std::size_t n = 0; n <= kScansPerSweep; ++n) {
+        utm30lx::Scan scan = st.scans[n];
+        scan.command = scip::Command::md;
+        scan.cluster = 3;
+        scan.intensities.clear();
+        std::vector<std::uint32_t> clustered;
+        for (std::size_t i = 0; i < 361; ++i) clustered.push_back(i < 360 ? scan.ranges_mm[3 * i + 1] : 1000u);
+        scan.ranges_mm = clustered;
+        pipeline.on_scan(scan, pan, st.tilt_rad);
+    }
+    CHECK(c.max_room_distance_m <= kQuantisationM + kFloatM);
+    REQUIRE(c.sweeps.size() == 1);
+    const calib::Sweep& sweep = *c.sweeps[0].first;
+    CHECK(!sweep.check());
+    bool layout = true;
+    for (std::int32_t step = 0; step <= 1080; ++step) {
+        const double r = sweep.range_m[sweep.index(3, step)];
+        const double truth = st.truth.range_m[st.truth.index(3, step)];
+        layout = layout && (step % 3 == 1 ? (r == truth || (std::isnan(r) && std::isnan(truth))) : std::isnan(r));
+        layout = layout && sweep.intensity[sweep.index(3, step)] == 0;
+    }
+    CHECK(layout);
 }
 
 TEST_CASE("capture: a new installation applies from the next scan and is carried by the frames") {
