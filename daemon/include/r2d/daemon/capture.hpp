@@ -141,9 +141,12 @@ struct SweepProgress {
 
 /// The pan angle over one scan: the quadratic through the pan model's answers at three ray times
 /// (in practice the first, middle and last ray), and its σ interpolated linearly between them.
-/// The PTU model is a local low-degree polynomial fit, so over the 19 ms of a scan a quadratic
-/// reproduces it far below its σ (tests/daemon/test_capture.cpp measures it), at 3 model
-/// evaluations per scan instead of one per ray.
+/// The PTU model is a local polynomial fit (degree ≤ 2) over its samples nearest to the asked
+/// time. Asked right after the scan arrived, as the daemon asks, those are its newest samples for
+/// every ray of the scan, so the quadratic is the model itself (to 1e-15 rad); asked late, the
+/// per-ray model steps by a fraction of σ where its window moves and the quadratic passes between
+/// the steps, as close to the true trajectory as the model (tests/daemon/test_capture.cpp
+/// measures both). 3 model evaluations per scan instead of 1081.
 class PanCurve {
 public:
     /// The three times must be strictly increasing.
