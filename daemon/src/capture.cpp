@@ -38,6 +38,9 @@ void grow_to(Array& a, Eigen::Index size) {
 
 }  // namespace
 
+static_assert(kIncompleteReasonCount == static_cast<std::size_t>(IncompleteReason::too_long) + 1,
+              "kIncompleteReasonCount must follow the enum");
+
 std::string_view to_string(IncompleteReason r) noexcept {
     switch (r) {
         case IncompleteReason::lost_scans: return "lost_scans";
@@ -50,6 +53,7 @@ std::string_view to_string(IncompleteReason r) noexcept {
         case IncompleteReason::bad_scan: return "bad_scan";
         case IncompleteReason::interrupted: return "interrupted";
         case IncompleteReason::restarted: return "restarted";
+        case IncompleteReason::too_long: return "too_long";
     }
     return "unknown";
 }
@@ -484,6 +488,11 @@ void CapturePipeline::on_scan(const utm30lx::Scan& scan, const PanAt& pan_at, do
         const double travel = std::abs(centre_rad - active_->start_centre_rad);
         if (travel >= kFullTurnRad) {
             finish_sweep();
+            start_sweep(scan, tilt_rad, centre_rad, rate);
+        } else if (active_->info.scan_count >= options_.max_sweep_scans) {
+            fault(IncompleteReason::too_long, std::to_string(active_->info.scan_count) + " scans for " +
+                                                  format_rad(travel) + " of pan travel (max_sweep_scans " +
+                                                  std::to_string(options_.max_sweep_scans) + ")");
             start_sweep(scan, tilt_rad, centre_rad, rate);
         } else if (travel >= kHalfTurnRad && active_->half == SweepHalf::front) {
             finish_half(true, {});

@@ -546,6 +546,19 @@ TEST_CASE("capture: faults mark the sweep in progress incomplete, the next one i
         check_interrupted(*run, IncompleteReason::pan_reversed, kFault + 1);
         CHECK(run->c.sweeps[0].second.pan_direction == -1);
     }
+    SECTION("a sweep longer than max_sweep_scans") {
+        CaptureOptions options;
+        options.max_sweep_scans = 300;
+        auto run = run_with([&](CapturePipeline& p) {
+            for (std::size_t i = 0; i < 700; ++i) p.on_scan(st.scans[i], pan, st.tilt_rad);
+        }, options);
+        REQUIRE(run->c.incomplete.size() == 2);
+        CHECK(*run->c.incomplete[0].reason == IncompleteReason::too_long);
+        CHECK(run->c.incomplete[0].scan_count == 300);
+        CHECK(run->c.incomplete[1].first_seq == 300);
+        CHECK(run->c.sweeps.empty());
+        CHECK(run->c.scans[300].sweep_id == 2);
+    }
     SECTION("the pan stops") {
         const std::int64_t stop_ns = st.scans[kFault].host_step0_ns;
         CaptureOptions stall_options;

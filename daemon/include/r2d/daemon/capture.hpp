@@ -51,8 +51,9 @@ enum class IncompleteReason : std::uint8_t {
     bad_scan,          ///< a malformed scan (sizes, steps outside the geometry, even cluster)
     interrupted,       ///< CapturePipeline::interrupt() (device state or mode change)
     restarted,         ///< CapturePipeline::restart() (e.g. the scheduler changed the tilt)
+    too_long,          ///< more than max_sweep_scans scans without completing 360°
 };
-inline constexpr std::size_t kIncompleteReasonCount = 10;
+inline constexpr std::size_t kIncompleteReasonCount = 11;
 [[nodiscard]] std::string_view to_string(IncompleteReason r) noexcept;
 
 /// Settings of the pipeline.
@@ -74,6 +75,10 @@ struct CaptureOptions {
     /// test (step-and-scan, where the pan rests during each scan).
     double min_pan_rate_rad_per_s = 0.5 * 3.14159265358979323846 / 180.0;
     double max_pan_stall_s = 0.25;
+    /// A sweep holds all its rays until 360° (45 KB per scan: 33 MB at 20°/s); a slower pan
+    /// ends it incomplete (too_long) at this many scans instead of growing without bound.
+    /// 4096 scans (~185 MB) completes at pan speeds down to 3.5°/s.
+    std::uint32_t max_sweep_scans = 4096;
     /// Build the calib::Sweep of every 360° pan (~33 MB per sweep) and hand it to on_sweep.
     bool assemble_sweeps = true;
     /// Publish half-sweep frames (~10 MB each at 20°/s).
