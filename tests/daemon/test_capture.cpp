@@ -546,6 +546,34 @@ TEST_CASE("capture: faults mark the sweep in progress incomplete, the next one i
         check_interrupted(*run, IncompleteReason::pan_reversed, kFault + 1);
         CHECK(run->c.sweeps[0].second.pan_direction == -1);
     }
+    SECTION("the pan model restarts (its unwrapped angle jumps by a turn)") {
+        auto run = run_with([&](CapturePipeline& p) {
+            for (std::size_t i = 0; i < kFaultStreamScans; ++i)
+                p.on_scan(st.scans[i],
+                          [&](std::int64_t t) {
+                              auto e = pan(t);
+                              if (i >= kFault) e->unwrapped_rad -= 2.0 * std::numbers::pi;
+                              return e;
+                          },
+                          st.tilt_rad);
+        });
+        check_interrupted(*run, IncompleteReason::no_pan, kFault);
+        CHECK(run->c.incomplete[0].incomplete_reason.find("restarted") != std::string::npos);
+    }
+    SECTION("the sensor's interval: stamps two periods apart are not lost scans") {
+        CaptureOptions options;
+        options.sensor_interval = 1;
+        auto run = run_with([&](CapturePipeline& p) {
+            for (std::size_t i = 0; i < kFaultStreamScans; ++i) {
+                utm30lx::Scan scan = st.scans[i];
+                scan.sensor_stamp_ms = 1000 + 50 * i;  // the sensor skips every other scan
+                p.on_scan(scan, pan, st.tilt_rad);
+            }
+        }, options);
+        CHECK(run->c.incomplete.empty());
+        CHECK(run->pipeline->counters().missed_scans == 0);
+        CHECK(run->c.sweeps.size() == 1);
+    }
     SECTION("a sweep longer than max_sweep_scans") {
         CaptureOptions options;
         options.max_sweep_scans = 300;
