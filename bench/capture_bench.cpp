@@ -171,6 +171,9 @@ int main(int argc, char** argv) {
     daemon::CaptureOptions fresh;
     fresh.recycle_buffers = false;
     configs.push_back({"full, half-frame buffers not recycled", fresh, true});
+    daemon::CaptureOptions small_pages;
+    small_pages.huge_pages = false;
+    configs.push_back({"full, no huge-page advice", small_pages, true});
     daemon::CaptureOptions halves_only;
     halves_only.assemble_sweeps = false;
     configs.push_back({"scan and half frames, no calib::Sweep", halves_only, true});

@@ -1,5 +1,7 @@
 #include "r2d/daemon/capture.hpp"
 
+#include <sys/mman.h>
+
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -34,6 +36,27 @@ std::string format_rad(double rad) {
 template <typename Array>
 void grow_to(Array& a, Eigen::Index size) {
     a.conservativeResize(size);
+}
+
+// Asks for transparent huge pages on the 2 MiB-aligned interior of a large buffer about to be
+// filled scan by scan: one fault per 2 MiB instead of one per 4 KiB. A hint; ignored where THP
+// is off ("never") or unsupported.
+void advise_huge_pages(const void* data, std::size_t bytes) noexcept {
+#ifdef MADV_HUGEPAGE
+    constexpr std::uintptr_t kHuge = std::uintptr_t{2} << 20;
+    const auto start = reinterpret_cast<std::uintptr_t>(data);
+    const std::uintptr_t begin = (start + kHuge - 1) & ~(kHuge - 1);
+    const std::uintptr_t end = (start + bytes) & ~(kHuge - 1);
+    if (end > begin) (void)::madvise(reinterpret_cast<void*>(begin), end - begin, MADV_HUGEPAGE);
+#else
+    (void)data;
+    (void)bytes;
+#endif
+}
+
+template <typename Array>
+void advise_huge_pages(const Array& a) noexcept {
+    advise_huge_pages(a.data(), static_cast<std::size_t>(a.size()) * sizeof(typename Array::Scalar));
 }
 
 }  // namespace
@@ -234,6 +257,7 @@ std::shared_ptr<CloudFrame> CapturePipeline::new_half_frame(std::size_t reserve_
     if (!options_.recycle_buffers) {
         auto frame = std::make_shared<CloudFrame>();
         frame->points.reserve(reserve_points);
+        if (options_.huge_pages) advise_huge_pages(frame->points.data(), frame->points.capacity() * sizeof(CloudPoint));
         return frame;
     }
     std::shared_ptr<CloudFrame> frame(new CloudFrame, [pool = pool_](CloudFrame* f) {
@@ -242,6 +266,7 @@ std::shared_ptr<CloudFrame> CapturePipeline::new_half_frame(std::size_t reserve_
     });
     frame->points = pool_->take_points();
     frame->points.reserve(reserve_points);
+    if (options_.huge_pages) advise_huge_pages(frame->points.data(), frame->points.capacity() * sizeof(CloudPoint));
     return frame;
 }
 
@@ -315,6 +340,14 @@ void CapturePipeline::start_sweep(const utm30lx::Scan& scan, double tilt_rad, do
         s.pan_rad.resize(n);
         s.pan_sigma_rad.resize(n);
         s.tilt_rad.resize(n);
+        if (options_.huge_pages) {
+            advise_huge_pages(s.range_m);
+            advise_huge_pages(s.intensity);
+            advise_huge_pages(s.time_s);
+            advise_huge_pages(s.pan_rad);
+            advise_huge_pages(s.pan_sigma_rad);
+            advise_huge_pages(s.tilt_rad);
+        }
         a.sweep_capacity_scans = capacity;
     }
 }
@@ -333,6 +366,14 @@ void CapturePipeline::append_to_sweep(const utm30lx::Scan& scan, double tilt_rad
         s.pan_rad.resize(n);
         s.pan_sigma_rad.resize(n);
         s.tilt_rad.resize(n);
+        if (options_.huge_pages) {
+            advise_huge_pages(s.range_m);
+            advise_huge_pages(s.intensity);
+            advise_huge_pages(s.time_s);
+            advise_huge_pages(s.pan_rad);
+            advise_huge_pages(s.pan_sigma_rad);
+            advise_huge_pages(s.tilt_rad);
+        }
         a.sweep_capacity_scans = capacity;
     }
     s.scans.push_back(calib::SweepScan{scan.seq, static_cast<double>(scan.host_step0_ns - s.epoch_ns) * 1e-9});

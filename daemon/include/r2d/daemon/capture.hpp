@@ -87,6 +87,9 @@ struct CaptureOptions {
     /// spares, ~11 MB each at 20°/s, which stay resident): fresh memory costs a page fault per
     /// 4 KiB written, dear where page faults are (VMs, sandboxes). Sweeps are not recycled.
     bool recycle_buffers = true;
+    /// madvise(MADV_HUGEPAGE) on the sweep arrays and half-frame buffers (Linux transparent huge
+    /// pages in "madvise" mode): one page fault per 2 MiB instead of per 4 KiB as they fill.
+    bool huge_pages = true;
     /// Evaluate pan_at once more per scan (at the quarter ray) and record how far the scan's
     /// quadratic is from it (CaptureCounters::pan_interpolation_*).
     bool check_pan_interpolation = true;
