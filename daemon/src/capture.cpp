@@ -358,14 +358,15 @@ void CapturePipeline::append_to_sweep(const utm30lx::Scan& scan, double tilt_rad
     const Eigen::Index steps = s.steps_per_scan();
     const Eigen::Index index = s.scan_count();
     if (index >= a.sweep_capacity_scans) {
+        // More scans than the pan rate at the start predicted: grow, keeping the rays so far.
         const Eigen::Index capacity = a.sweep_capacity_scans + a.sweep_capacity_scans / 2 + 16;
         const Eigen::Index n = capacity * steps;
-        s.range_m.resize(n);
-        s.intensity.resize(n);
-        s.time_s.resize(n);
-        s.pan_rad.resize(n);
-        s.pan_sigma_rad.resize(n);
-        s.tilt_rad.resize(n);
+        grow_to(s.range_m, n);
+        grow_to(s.intensity, n);
+        grow_to(s.time_s, n);
+        grow_to(s.pan_rad, n);
+        grow_to(s.pan_sigma_rad, n);
+        grow_to(s.tilt_rad, n);
         if (options_.huge_pages) {
             advise_huge_pages(s.range_m);
             advise_huge_pages(s.intensity);

@@ -329,6 +329,26 @@ TEST_CASE("capture: halves split at 180° of travel, sweeps at 360°, the sweep 
     CHECK(pipeline.progress()->id == 3);
 }
 
+TEST_CASE("capture: a sweep longer than the pan rate at its start predicted (the arrays grow)") {
+    // The model claims three times the real speed at every scan: the sweep's arrays are sized
+    // for a third of the scans it gets and grow (twice) on the way; the rays must survive that.
+    const Stream& st = forward_stream();
+    const auto pan = truth_pan(st);
+    Collector c;
+    CapturePipeline pipeline(CaptureOptions{}, c.sinks());
+    pipeline.set_installation(st.installation, 1);
+    for (std::size_t i = 0; i <= kScansPerSweep; ++i)
+        pipeline.on_scan(st.scans[i],
+                         [&](std::int64_t t) {
+                             auto e = pan(t);
+                             e->rate_rad_per_s *= 3.0;
+                             return e;
+                         },
+                         st.tilt_rad);
+    REQUIRE(c.sweeps.size() == 1);
+    check_sweep_equals_truth(*c.sweeps[0].first, st, 0, kScansPerSweep);
+}
+
 TEST_CASE("capture: the other pan direction") {
     const Stream& st = backward_stream();
     Collector c;
