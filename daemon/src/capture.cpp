@@ -246,7 +246,8 @@ void CapturePipeline::finish_half(bool complete, const std::string& reason) {
     std::shared_ptr<CloudFrame> frame = std::move(a.half_frame);
     frame->complete = complete;
     frame->incomplete_reason = complete ? std::string() : reason;
-    last_half_points_ = std::max(last_half_points_, frame->points.size());
+    // The next half's capacity hint: a complete half's size (an interrupted one says nothing).
+    if (complete) last_half_points_ = frame->points.size();
     if (complete) ++counters_.half_sweeps_complete;
     else ++counters_.half_sweeps_incomplete;
     a.half_scans = 0;
@@ -308,16 +309,18 @@ void CapturePipeline::start_sweep(const utm30lx::Scan& scan, double tilt_rad, do
     a.info.calibration_version_first = applied_version_;
 
     const double period_s = scan.step_period_ns * g.pp().ares * 1e-9;
-    Eigen::Index expected_scans = static_cast<Eigen::Index>(last_sweep_scans_);
-    if (std::abs(rate_rad_per_s) > 0.0)
-        expected_scans = static_cast<Eigen::Index>(std::ceil(kFullTurnRad / (std::abs(rate_rad_per_s) * period_s) * 1.05)) + 8;
-    if (expected_scans <= 0) expected_scans = 1024;
-    expected_scans = std::min(expected_scans, kMaxInitialSweepScans);
+    // Capacity from the pan rate (5% and 8 scans of margin), else the last sweep's length.
+    const double by_rate = kFullTurnRad / (std::abs(rate_rad_per_s) * period_s) * 1.05 + 8.0;
+    const bool rate_known = std::abs(rate_rad_per_s) > 0.0 && by_rate < static_cast<double>(kMaxInitialSweepScans);
+    Eigen::Index expected_scans = rate_known ? static_cast<Eigen::Index>(std::ceil(by_rate))
+                                             : static_cast<Eigen::Index>(last_sweep_scans_);
+    if (expected_scans <= 0 || expected_scans > kMaxInitialSweepScans)
+        expected_scans = std::abs(rate_rad_per_s) > 0.0 ? kMaxInitialSweepScans : 1024;
 
     if (options_.publish_half_sweeps) {
-        const std::size_t guess = last_half_points_ > 0
-                                      ? last_half_points_ + last_half_points_ / 16
-                                      : static_cast<std::size_t>(expected_scans / 2 + 1) * static_cast<std::size_t>(g.step_count());
+        const std::size_t guess = rate_known || last_half_points_ == 0
+                                      ? static_cast<std::size_t>(expected_scans / 2 + 1) * static_cast<std::size_t>(g.step_count())
+                                      : last_half_points_ + last_half_points_ / 16;
         a.half_frame = new_half_frame(guess);
     }
     if (options_.assemble_sweeps) {
