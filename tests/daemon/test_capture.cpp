@@ -764,7 +764,7 @@ TEST_CASE("capture: a new installation applies from the next scan and is carried
     CHECK(run->c.halves[0].complete);  // the mount parameters never interrupt a sweep
 }
 
-TEST_CASE("capture: the scan quadratic reproduces the PTU's pan model far below its sigma") {
+TEST_CASE("capture: the scan quadratic against the PTU pan model (exact when asked on time, as close to the truth when late)") {
     // The PTU driver's model fed as the driver feeds it: a position poll every 20 ms, counts
     // quantised to the encoder's 1/8 step, each stamped at the midpoint of an interval of ±4 ms
     // in which the unit read the position (uniformly). The pan moves at 20°/s with a slow
