@@ -1,9 +1,12 @@
 #include "r2d/daemon/capture.hpp"
 
+#include <sys/mman.h>
+
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <limits>
+#include <mutex>
 #include <numbers>
 #include <utility>
 
@@ -35,7 +38,31 @@ void grow_to(Array& a, Eigen::Index size) {
     a.conservativeResize(size);
 }
 
+// Asks for transparent huge pages on the 2 MiB-aligned interior of a large buffer about to be
+// filled scan by scan: one fault per 2 MiB instead of one per 4 KiB. A hint; ignored where THP
+// is off ("never") or unsupported.
+void advise_huge_pages(const void* data, std::size_t bytes) noexcept {
+#ifdef MADV_HUGEPAGE
+    constexpr std::uintptr_t kHuge = std::uintptr_t{2} << 20;
+    const auto start = reinterpret_cast<std::uintptr_t>(data);
+    const std::uintptr_t begin = (start + kHuge - 1) & ~(kHuge - 1);
+    const std::uintptr_t end = (start + bytes) & ~(kHuge - 1);
+    if (end > begin) (void)::madvise(reinterpret_cast<void*>(begin), end - begin, MADV_HUGEPAGE);
+#else
+    (void)data;
+    (void)bytes;
+#endif
+}
+
+template <typename Array>
+void advise_huge_pages(const Array& a) noexcept {
+    advise_huge_pages(a.data(), static_cast<std::size_t>(a.size()) * sizeof(typename Array::Scalar));
+}
+
 }  // namespace
+
+static_assert(kIncompleteReasonCount == static_cast<std::size_t>(IncompleteReason::too_long) + 1,
+              "kIncompleteReasonCount must follow the enum");
 
 std::string_view to_string(IncompleteReason r) noexcept {
     switch (r) {
@@ -49,6 +76,7 @@ std::string_view to_string(IncompleteReason r) noexcept {
         case IncompleteReason::bad_scan: return "bad_scan";
         case IncompleteReason::interrupted: return "interrupted";
         case IncompleteReason::restarted: return "restarted";
+        case IncompleteReason::too_long: return "too_long";
     }
     return "unknown";
 }
@@ -97,12 +125,34 @@ struct CapturePipeline::Active {
     SweepHalf half = SweepHalf::front;
     std::shared_ptr<CloudFrame> half_frame;  ///< the half in progress (null: not publishing)
     std::size_t half_scans = 0;
-    std::shared_ptr<calib::Sweep> sweep;     ///< the raw rays (null: not assembling)
+    std::unique_ptr<calib::Sweep> sweep;     ///< the raw rays (null: not assembling)
     Eigen::Index sweep_capacity_scans = 0;   ///< the arrays' size in scans (>= sweep->scans.size())
 };
 
+// Spare buffers, returned by the deleters of the shared_ptrs the pipeline hands out. Those run
+// on whichever thread drops the last reference, hence the mutex.
+struct CapturePipeline::Pool {
+    std::mutex mutex;
+    std::vector<std::vector<CloudPoint>> points;
+    static constexpr std::size_t kSparePoints = 2;
+
+    Pool() { points.reserve(kSparePoints); }
+    void put_points(std::vector<CloudPoint>&& v) noexcept {
+        v.clear();
+        const std::lock_guard lock(mutex);
+        if (points.size() < kSparePoints) points.push_back(std::move(v));  // capacity reserved: no throw
+    }
+    std::vector<CloudPoint> take_points() noexcept {
+        const std::lock_guard lock(mutex);
+        if (points.empty()) return {};
+        std::vector<CloudPoint> v = std::move(points.back());
+        points.pop_back();
+        return v;
+    }
+};
+
 CapturePipeline::CapturePipeline(CaptureOptions options, Sinks sinks)
-    : options_(std::move(options)), sinks_(std::move(sinks)) {}
+    : options_(std::move(options)), sinks_(std::move(sinks)), pool_(std::make_shared<Pool>()) {}
 CapturePipeline::~CapturePipeline() = default;
 CapturePipeline::CapturePipeline(CapturePipeline&&) noexcept = default;
 CapturePipeline& CapturePipeline::operator=(CapturePipeline&&) noexcept = default;
@@ -196,11 +246,29 @@ void CapturePipeline::finish_half(bool complete, const std::string& reason) {
     std::shared_ptr<CloudFrame> frame = std::move(a.half_frame);
     frame->complete = complete;
     frame->incomplete_reason = complete ? std::string() : reason;
-    last_half_points_ = std::max(last_half_points_, frame->points.size());
+    // The next half's capacity hint: a complete half's size (an interrupted one says nothing).
+    if (complete) last_half_points_ = frame->points.size();
     if (complete) ++counters_.half_sweeps_complete;
     else ++counters_.half_sweeps_incomplete;
     a.half_scans = 0;
     if (sinks_.on_half_sweep) sinks_.on_half_sweep(std::move(frame));
+}
+
+std::shared_ptr<CloudFrame> CapturePipeline::new_half_frame(std::size_t reserve_points) {
+    if (!options_.recycle_buffers) {
+        auto frame = std::make_shared<CloudFrame>();
+        frame->points.reserve(reserve_points);
+        if (options_.huge_pages) advise_huge_pages(frame->points.data(), frame->points.capacity() * sizeof(CloudPoint));
+        return frame;
+    }
+    std::shared_ptr<CloudFrame> frame(new CloudFrame, [pool = pool_](CloudFrame* f) {
+        pool->put_points(std::move(f->points));
+        delete f;
+    });
+    frame->points = pool_->take_points();
+    frame->points.reserve(reserve_points);
+    if (options_.huge_pages) advise_huge_pages(frame->points.data(), frame->points.capacity() * sizeof(CloudPoint));
+    return frame;
 }
 
 void CapturePipeline::finish_sweep() {
@@ -209,7 +277,7 @@ void CapturePipeline::finish_sweep() {
     a.info.complete = true;
     ++counters_.sweeps_complete;
     last_sweep_scans_ = a.info.scan_count;
-    std::shared_ptr<calib::Sweep> sweep = std::move(a.sweep);
+    std::unique_ptr<calib::Sweep> sweep = std::move(a.sweep);
     const SweepInfo info = std::move(a.info);
     active_.reset();
     if (sweep) {
@@ -241,35 +309,49 @@ void CapturePipeline::start_sweep(const utm30lx::Scan& scan, double tilt_rad, do
     a.info.calibration_version_first = applied_version_;
 
     const double period_s = scan.step_period_ns * g.pp().ares * 1e-9;
-    Eigen::Index expected_scans = static_cast<Eigen::Index>(last_sweep_scans_);
-    if (std::abs(rate_rad_per_s) > 0.0)
-        expected_scans = static_cast<Eigen::Index>(std::ceil(kFullTurnRad / (std::abs(rate_rad_per_s) * period_s) * 1.05)) + 8;
-    if (expected_scans <= 0) expected_scans = 1024;
-    expected_scans = std::min(expected_scans, kMaxInitialSweepScans);
+    // Capacity from the pan rate (5% and 8 scans of margin), else the last sweep's length.
+    const double by_rate = kFullTurnRad / (std::abs(rate_rad_per_s) * period_s) * 1.05 + 8.0;
+    const bool rate_known = std::abs(rate_rad_per_s) > 0.0 && by_rate < static_cast<double>(kMaxInitialSweepScans);
+    Eigen::Index expected_scans = rate_known ? static_cast<Eigen::Index>(std::ceil(by_rate))
+                                             : static_cast<Eigen::Index>(last_sweep_scans_);
+    if (expected_scans <= 0 || expected_scans > kMaxInitialSweepScans)
+        expected_scans = std::abs(rate_rad_per_s) > 0.0 ? kMaxInitialSweepScans : 1024;
 
     if (options_.publish_half_sweeps) {
-        a.half_frame = std::make_shared<CloudFrame>();
-        const std::size_t guess = last_half_points_ > 0
-                                      ? last_half_points_ + last_half_points_ / 16
-                                      : static_cast<std::size_t>(expected_scans / 2 + 1) * static_cast<std::size_t>(g.step_count());
-        a.half_frame->points.reserve(guess);
+        const std::size_t guess = rate_known || last_half_points_ == 0
+                                      ? static_cast<std::size_t>(expected_scans / 2 + 1) * static_cast<std::size_t>(g.step_count())
+                                      : last_half_points_ + last_half_points_ / 16;
+        a.half_frame = new_half_frame(guess);
     }
     if (options_.assemble_sweeps) {
-        a.sweep = std::make_shared<calib::Sweep>();
+        // Fresh arrays per sweep: a spare of a handed-over sweep would have been shrunk to its
+        // scan count, and growing it again copies the rays (realloc), which costs more than the
+        // page faults it saves.
+        const Eigen::Index steps = g.step_count();
+        const Eigen::Index capacity = expected_scans;
+        a.sweep = std::make_unique<calib::Sweep>();
         calib::Sweep& s = *a.sweep;
         // The measured scan period (the clock model's), not SCAN's nominal 60/rpm.
         s.geometry = g.with_scan_period_s(period_s);
         s.epoch_ns = scan.host_step0_ns;
-        s.scans.reserve(static_cast<std::size_t>(expected_scans));
+        s.scans.reserve(static_cast<std::size_t>(capacity));
         // Uninitialised: every slot of a scan is written when the scan is appended.
-        const Eigen::Index n = expected_scans * g.step_count();
+        const Eigen::Index n = capacity * steps;
         s.range_m.resize(n);
         s.intensity.resize(n);
         s.time_s.resize(n);
         s.pan_rad.resize(n);
         s.pan_sigma_rad.resize(n);
         s.tilt_rad.resize(n);
-        a.sweep_capacity_scans = expected_scans;
+        if (options_.huge_pages) {
+            advise_huge_pages(s.range_m);
+            advise_huge_pages(s.intensity);
+            advise_huge_pages(s.time_s);
+            advise_huge_pages(s.pan_rad);
+            advise_huge_pages(s.pan_sigma_rad);
+            advise_huge_pages(s.tilt_rad);
+        }
+        a.sweep_capacity_scans = capacity;
     }
 }
 
@@ -279,6 +361,7 @@ void CapturePipeline::append_to_sweep(const utm30lx::Scan& scan, double tilt_rad
     const Eigen::Index steps = s.steps_per_scan();
     const Eigen::Index index = s.scan_count();
     if (index >= a.sweep_capacity_scans) {
+        // More scans than the pan rate at the start predicted: grow, keeping the rays so far.
         const Eigen::Index capacity = a.sweep_capacity_scans + a.sweep_capacity_scans / 2 + 16;
         const Eigen::Index n = capacity * steps;
         grow_to(s.range_m, n);
@@ -287,6 +370,14 @@ void CapturePipeline::append_to_sweep(const utm30lx::Scan& scan, double tilt_rad
         grow_to(s.pan_rad, n);
         grow_to(s.pan_sigma_rad, n);
         grow_to(s.tilt_rad, n);
+        if (options_.huge_pages) {
+            advise_huge_pages(s.range_m);
+            advise_huge_pages(s.intensity);
+            advise_huge_pages(s.time_s);
+            advise_huge_pages(s.pan_rad);
+            advise_huge_pages(s.pan_sigma_rad);
+            advise_huge_pages(s.tilt_rad);
+        }
         a.sweep_capacity_scans = capacity;
     }
     s.scans.push_back(calib::SweepScan{scan.seq, static_cast<double>(scan.host_step0_ns - s.epoch_ns) * 1e-9});
@@ -443,13 +534,16 @@ void CapturePipeline::on_scan(const utm30lx::Scan& scan, const PanAt& pan_at, do
         if (travel >= kFullTurnRad) {
             finish_sweep();
             start_sweep(scan, tilt_rad, centre_rad, rate);
+        } else if (active_->info.scan_count >= options_.max_sweep_scans) {
+            fault(IncompleteReason::too_long, std::to_string(active_->info.scan_count) + " scans for " +
+                                                  format_rad(travel) + " of pan travel (max_sweep_scans " +
+                                                  std::to_string(options_.max_sweep_scans) + ")");
+            start_sweep(scan, tilt_rad, centre_rad, rate);
         } else if (travel >= kHalfTurnRad && active_->half == SweepHalf::front) {
             finish_half(true, {});
             active_->half = SweepHalf::followed;
-            if (options_.publish_half_sweeps) {
-                active_->half_frame = std::make_shared<CloudFrame>();
-                active_->half_frame->points.reserve(last_half_points_ + last_half_points_ / 16);
-            }
+            if (options_.publish_half_sweeps)
+                active_->half_frame = new_half_frame(last_half_points_ + last_half_points_ / 16);
         }
     }
 
@@ -467,7 +561,13 @@ void CapturePipeline::on_scan(const utm30lx::Scan& scan, const PanAt& pan_at, do
     range_m_.setConstant(kNaN);
     intensity_.setZero();
     const double dmin = g.pp().dmin_mm, dmax = g.pp().dmax_mm;
-    const std::size_t values = scan.ranges_mm.size();
+    // A partial last cluster (cluster > 1) may centre beyond the geometry's last step: it has no
+    // slot on the step grid and is dropped like an invalid reading.
+    const std::size_t sent = scan.ranges_mm.size();
+    const Eigen::Index first_centre = scan.start_step - first_step + (scan.cluster - 1) / 2;
+    const std::size_t placeable =
+        first_centre >= steps ? 0 : static_cast<std::size_t>((steps - 1 - first_centre) / scan.cluster + 1);
+    const std::size_t values = std::min(sent, placeable);
     const bool with_intensity = !scan.intensities.empty();
     std::size_t valid = 0;
     for (std::size_t i = 0; i < values; ++i) {
@@ -481,7 +581,7 @@ void CapturePipeline::on_scan(const utm30lx::Scan& scan, const PanAt& pan_at, do
         }
     }
     counters_.rays_valid += valid;
-    counters_.rays_invalid += values - valid;
+    counters_.rays_invalid += sent - valid;
     corrector_->correct_scan(range_m_, pan_true_rad_, tilt_rad, points_m_);
 
     // ---- the scan frame ----

@@ -151,7 +151,7 @@ struct Collector {
     std::vector<std::pair<std::shared_ptr<const calib::Sweep>, SweepInfo>> sweeps;
     std::vector<SweepInfo> incomplete;
     double max_room_distance_m = 0.0;
-    bool keep_half_frames = false;
+    std::size_t keep_half_frames = 0;  // the first N half frames are kept (the rest recycle)
     bool measure = false;
 
     static FrameMeta meta(const daemon::CloudFrame& f) {
@@ -168,7 +168,7 @@ struct Collector {
         };
         s.on_half_sweep = [this](CloudFramePtr f) {
             halves.push_back(meta(*f));
-            if (keep_half_frames) half_frames.push_back(f);
+            if (half_frames.size() < keep_half_frames) half_frames.push_back(f);
         };
         s.on_sweep = [this](std::shared_ptr<const calib::Sweep> sw, const SweepInfo& info) {
             sweeps.emplace_back(std::move(sw), info);
@@ -251,7 +251,9 @@ TEST_CASE("capture: corrected scan points lie on the room's planes, deskewed ray
 TEST_CASE("capture: halves split at 180° of travel, sweeps at 360°, the sweep equals the synthesised rays") {
     const Stream& st = forward_stream();
     Collector c;
-    c.keep_half_frames = true;
+    // Only the first is kept: the later halves reuse released buffers, and their point counts
+    // below show a recycled buffer starts empty.
+    c.keep_half_frames = 1;
     CaptureOptions options;
     options.unix_offset_ns = 1'700'000'000'000'000'000;
     CapturePipeline pipeline(options, c.sinks());
@@ -325,6 +327,26 @@ TEST_CASE("capture: halves split at 180° of travel, sweeps at 360°, the sweep 
     CHECK(pipeline.counters().half_sweeps_complete == 4);
     REQUIRE(pipeline.progress());
     CHECK(pipeline.progress()->id == 3);
+}
+
+TEST_CASE("capture: a sweep longer than the pan rate at its start predicted (the arrays grow)") {
+    // The model claims three times the real speed at every scan: the sweep's arrays are sized
+    // for a third of the scans it gets and grow (twice) on the way; the rays must survive that.
+    const Stream& st = forward_stream();
+    const auto pan = truth_pan(st);
+    Collector c;
+    CapturePipeline pipeline(CaptureOptions{}, c.sinks());
+    pipeline.set_installation(st.installation, 1);
+    for (std::size_t i = 0; i <= kScansPerSweep; ++i)
+        pipeline.on_scan(st.scans[i],
+                         [&](std::int64_t t) {
+                             auto e = pan(t);
+                             e->rate_rad_per_s *= 3.0;
+                             return e;
+                         },
+                         st.tilt_rad);
+    REQUIRE(c.sweeps.size() == 1);
+    check_sweep_equals_truth(*c.sweeps[0].first, st, 0, kScansPerSweep);
 }
 
 TEST_CASE("capture: the other pan direction") {
@@ -461,7 +483,7 @@ TEST_CASE("capture: faults mark the sweep in progress incomplete, the next one i
                 p.on_scan(st.scans[i],
                           [&](std::int64_t t) {
                               auto e = pan(t);
-                              if (i == kFault) e->sigma_rad = deg(1.0);
+                              if (i == kFault) e->sigma_rad = 2.0 * CaptureOptions{}.max_pan_sigma_rad;
                               return e;
                           },
                           st.tilt_rad);
@@ -544,6 +566,47 @@ TEST_CASE("capture: faults mark the sweep in progress incomplete, the next one i
         check_interrupted(*run, IncompleteReason::pan_reversed, kFault + 1);
         CHECK(run->c.sweeps[0].second.pan_direction == -1);
     }
+    SECTION("the pan model restarts (its unwrapped angle jumps by a turn)") {
+        auto run = run_with([&](CapturePipeline& p) {
+            for (std::size_t i = 0; i < kFaultStreamScans; ++i)
+                p.on_scan(st.scans[i],
+                          [&](std::int64_t t) {
+                              auto e = pan(t);
+                              if (i >= kFault) e->unwrapped_rad -= 2.0 * std::numbers::pi;
+                              return e;
+                          },
+                          st.tilt_rad);
+        });
+        check_interrupted(*run, IncompleteReason::no_pan, kFault);
+        CHECK(run->c.incomplete[0].incomplete_reason.find("restarted") != std::string::npos);
+    }
+    SECTION("the sensor's interval: stamps two periods apart are not lost scans") {
+        CaptureOptions options;
+        options.sensor_interval = 1;
+        auto run = run_with([&](CapturePipeline& p) {
+            for (std::size_t i = 0; i < kFaultStreamScans; ++i) {
+                utm30lx::Scan scan = st.scans[i];
+                scan.sensor_stamp_ms = 1000 + 50 * i;  // the sensor skips every other scan
+                p.on_scan(scan, pan, st.tilt_rad);
+            }
+        }, options);
+        CHECK(run->c.incomplete.empty());
+        CHECK(run->pipeline->counters().missed_scans == 0);
+        CHECK(run->c.sweeps.size() == 1);
+    }
+    SECTION("a sweep longer than max_sweep_scans") {
+        CaptureOptions options;
+        options.max_sweep_scans = 300;
+        auto run = run_with([&](CapturePipeline& p) {
+            for (std::size_t i = 0; i < 700; ++i) p.on_scan(st.scans[i], pan, st.tilt_rad);
+        }, options);
+        REQUIRE(run->c.incomplete.size() == 2);
+        CHECK(*run->c.incomplete[0].reason == IncompleteReason::too_long);
+        CHECK(run->c.incomplete[0].scan_count == 300);
+        CHECK(run->c.incomplete[1].first_seq == 300);
+        CHECK(run->c.sweeps.empty());
+        CHECK(run->c.scans[300].sweep_id == 2);
+    }
     SECTION("the pan stops") {
         const std::int64_t stop_ns = st.scans[kFault].host_step0_ns;
         CaptureOptions stall_options;
@@ -602,6 +665,84 @@ TEST_CASE("capture: error codes and readings below DMIN or above DMAX are droppe
     CHECK(run->c.scans[kEdited].points == valid_truth - invalid_edited);
 }
 
+TEST_CASE("capture: malformed scans are rejected with a count, never a crash") {
+    const Stream& st = forward_stream();
+    const auto pan = truth_pan(st);
+    const utm30lx::Scan& good = st.scans[0];
+    std::vector<std::pair<const char*, utm30lx::Scan>> cases;
+    const auto add = [&](const char* name, auto&& edit) {
+        utm30lx::Scan s = good;
+        edit(s);
+        cases.emplace_back(name, std::move(s));
+    };
+    add("no geometry", [](utm30lx::Scan& s) { s.geometry.reset(); });
+    add("cluster 0", [](utm30lx::Scan& s) { s.cluster = 0; });
+    add("even cluster", [](utm30lx::Scan& s) {
+        s.cluster = 2;
+        s.ranges_mm.resize(541);
+        s.intensities.resize(541);
+    });
+    add("end beyond the geometry", [](utm30lx::Scan& s) {
+        s.end_step = 1081;
+        s.ranges_mm.push_back(1000);
+        s.intensities.push_back(0);
+    });
+    add("start after end", [](utm30lx::Scan& s) { s.start_step = 1080, s.end_step = 0; });
+    add("too many ranges", [](utm30lx::Scan& s) { s.ranges_mm.push_back(1000); });
+    add("no ranges", [](utm30lx::Scan& s) { s.ranges_mm.clear(); });
+    add("intensities do not match", [](utm30lx::Scan& s) { s.intensities.pop_back(); });
+    add("zero step period", [](utm30lx::Scan& s) { s.step_period_ns = 0.0; });
+    add("NaN step period", [](utm30lx::Scan& s) { s.step_period_ns = std::numeric_limits<double>::quiet_NaN(); });
+    for (const auto& [name, scan] : cases) {
+        INFO(name);
+        Collector c;
+        CapturePipeline pipeline(CaptureOptions{}, c.sinks());
+        pipeline.on_scan(scan, pan, st.tilt_rad);
+        CHECK(pipeline.counters().scans_rejected == 1);
+        CHECK(c.scans.empty());
+        pipeline.on_scan(st.scans[1], pan, st.tilt_rad);  // and the next good scan is fine
+        CHECK(c.scans.size() == 1);
+    }
+    // No pan source at all is a pan miss, not a crash.
+    Collector c;
+    CapturePipeline pipeline(CaptureOptions{}, c.sinks());
+    pipeline.on_scan(good, daemon::PanAt{}, st.tilt_rad);
+    CHECK(pipeline.counters().pan_misses == 1);
+}
+
+TEST_CASE("capture: clustered scans (odd cluster) without intensities (MD)") {
+    // Cluster 3 over steps 0..1080: value i covers steps 3i..3i+2 and stands for its centre step
+    // 3i+1; the last value (steps 1080..1082) centres beyond step 1080 and has no slot.
+    const Stream& st = forward_stream();
+    const auto pan = truth_pan(st);
+    Collector c;
+    c.measure = true;
+    CapturePipeline pipeline(CaptureOptions{}, c.sinks());
+    pipeline.set_installation(st.installation, 1);
+    for (std::size_t n = 0; n <= kScansPerSweep; ++n) {
+        utm30lx::Scan scan = st.scans[n];
+        scan.command = scip::Command::md;
+        scan.cluster = 3;
+        scan.intensities.clear();
+        std::vector<std::uint32_t> clustered;
+        for (std::size_t i = 0; i < 361; ++i) clustered.push_back(i < 360 ? scan.ranges_mm[3 * i + 1] : 1000u);
+        scan.ranges_mm = clustered;
+        pipeline.on_scan(scan, pan, st.tilt_rad);
+    }
+    CHECK(c.max_room_distance_m <= kQuantisationM + kFloatM);
+    REQUIRE(c.sweeps.size() == 1);
+    const calib::Sweep& sweep = *c.sweeps[0].first;
+    CHECK(!sweep.check());
+    bool layout = true;
+    for (std::int32_t step = 0; step <= 1080; ++step) {
+        const double r = sweep.range_m[sweep.index(3, step)];
+        const double truth = st.truth.range_m[st.truth.index(3, step)];
+        layout = layout && (step % 3 == 1 ? (r == truth || (std::isnan(r) && std::isnan(truth))) : std::isnan(r));
+        layout = layout && sweep.intensity[sweep.index(3, step)] == 0;
+    }
+    CHECK(layout);
+}
+
 TEST_CASE("capture: a new installation applies from the next scan and is carried by the frames") {
     const Stream& st = forward_stream();
     const auto pan = truth_pan(st);
@@ -623,11 +764,16 @@ TEST_CASE("capture: a new installation applies from the next scan and is carried
     CHECK(run->c.halves[0].complete);  // the mount parameters never interrupt a sweep
 }
 
-TEST_CASE("capture: the scan quadratic reproduces the PTU's pan model far below its sigma") {
+TEST_CASE("capture: the scan quadratic against the PTU pan model (exact when asked on time, as close to the truth when late)") {
     // The PTU driver's model fed as the driver feeds it: a position poll every 20 ms, counts
     // quantised to the encoder's 1/8 step, each stamped at the midpoint of an interval of ±4 ms
     // in which the unit read the position (uniformly). The pan moves at 20°/s with a slow
     // oscillation of the speed (a real motor is not perfectly constant).
+    // The daemon asks right after the scan arrived (~20 ms after its last ray): the model's
+    // window is then its newest samples for every ray, one polynomial over the whole scan. Asked
+    // later (a backlog, a replay), the nearest samples differ from ray to ray and the model is
+    // piecewise: the harder case for one quadratic.
+    const std::int64_t lag_ns = GENERATE(as<std::int64_t>{}, 20'000'000, 500'000'000);
     ptu_d48e::PanModel model;
     const double rad_per_count = model.options().rad_per_count;
     std::mt19937_64 rng(7);
@@ -652,7 +798,7 @@ TEST_CASE("capture: the scan quadratic reproduces the PTU's pan model far below 
     for (int s = 40; s < 400; ++s) {
         const std::int64_t step0 = static_cast<std::int64_t>(s) * 25'000'000;
         // The driver answers a scan about 20 ms after its last ray (the block's transfer).
-        feed_until(step0 + 18'750'000 + 20'000'000);
+        feed_until(step0 + 18'750'000 + lag_ns);
         const auto at = [&](int step) { return step0 + std::llround(step * g.step_period_s() * 1e9); };
         const auto a = model.at(at(0)), b = model.at(at(540)), c = model.at(at(1080));
         REQUIRE((a && b && c));
@@ -673,12 +819,15 @@ TEST_CASE("capture: the scan quadratic reproduces the PTU's pan model far below 
     }
     const double rms_curve = std::sqrt(curve_truth_sq / static_cast<double>(rays));
     const double rms_model = std::sqrt(model_truth_sq / static_cast<double>(rays));
-    INFO("quadratic vs per-ray model: max " << worst_rad << " rad = " << worst_sigma << " sigma (mean sigma "
+    INFO("lag " << lag_ns / 1'000'000 << " ms: quadratic vs per-ray model: max " << worst_rad << " rad = " << worst_sigma << " sigma (mean sigma "
                                           << sigma_sum / static_cast<double>(rays) << " rad); rms vs truth: quadratic "
                                           << rms_curve << ", per-ray model " << rms_model);
-    // "Far below σ": a tenth of it adds at most 1% to the variance of the angle.
-    CHECK(worst_sigma < 0.1);
-    // And the quadratic is as close to the true trajectory as the model itself.
+    // Asked as the daemon asks, the quadratic is the model: "far below σ" (a tenth of it would
+    // add 1% to the angle's variance) with room to spare.
+    if (lag_ns == 20'000'000) CHECK(worst_sigma < 0.1);
+    // Asked late, the per-ray model itself steps by a fraction of σ where its window moves
+    // (~0.25σ here) and the quadratic passes between the steps; what matters is that it is as
+    // close to the true trajectory as the per-ray model.
     CHECK(rms_curve < rms_model * 1.01);
 }
 

@@ -51,8 +51,9 @@ enum class IncompleteReason : std::uint8_t {
     bad_scan,          ///< a malformed scan (sizes, steps outside the geometry, even cluster)
     interrupted,       ///< CapturePipeline::interrupt() (device state or mode change)
     restarted,         ///< CapturePipeline::restart() (e.g. the scheduler changed the tilt)
+    too_long,          ///< more than max_sweep_scans scans without completing 360°
 };
-inline constexpr std::size_t kIncompleteReasonCount = 10;
+inline constexpr std::size_t kIncompleteReasonCount = 11;
 [[nodiscard]] std::string_view to_string(IncompleteReason r) noexcept;
 
 /// Settings of the pipeline.
@@ -64,18 +65,31 @@ struct CaptureOptions {
     /// The driver's `interval` (scans the sensor skips between transmitted scans): the sensor
     /// stamp then advances by interval + 1 periods per scan without anything being lost.
     std::uint32_t sensor_interval = 0;
-    /// A pan estimate less certain than this (1σ) counts as no estimate. The PTU model gives
-    /// ~1e-4 rad while it has fresh samples; it grows when it extrapolates.
-    double max_pan_sigma_rad = 0.05 * 3.14159265358979323846 / 180.0;
+    /// A pan estimate less certain than this (1σ) counts as no estimate: a sanity bound for a
+    /// model that lost track, not a quality gate. The PTU model's σ is dominated by the poll
+    /// stamps' uncertainty times the pan rate: ~0.05° at 20°/s with ±4 ms stamps (a 9600 baud
+    /// link), so the bound leaves a wide margin for faster pans and slower links.
+    double max_pan_sigma_rad = 0.5 * 3.14159265358979323846 / 180.0;
     /// Below this |rate| the pan counts as stopped: no sweep starts, and a sweep in progress is
     /// interrupted (pan_stopped) once it has been stopped for max_pan_stall_s. 0 disables the stall
     /// test (step-and-scan, where the pan rests during each scan).
     double min_pan_rate_rad_per_s = 0.5 * 3.14159265358979323846 / 180.0;
     double max_pan_stall_s = 0.25;
+    /// A sweep holds all its rays until 360° (45 KB per scan: 33 MB at 20°/s); a slower pan
+    /// ends it incomplete (too_long) at this many scans instead of growing without bound.
+    /// 4096 scans (~185 MB) completes at pan speeds down to 3.5°/s.
+    std::uint32_t max_sweep_scans = 4096;
     /// Build the calib::Sweep of every 360° pan (~33 MB per sweep) and hand it to on_sweep.
     bool assemble_sweeps = true;
     /// Publish half-sweep frames (~10 MB each at 20°/s).
     bool publish_half_sweeps = true;
+    /// Reuse the point buffers of half-sweep frames once their consumers release them (two
+    /// spares, ~11 MB each at 20°/s, which stay resident): fresh memory costs a page fault per
+    /// 4 KiB written, dear where page faults are (VMs, sandboxes). Sweeps are not recycled.
+    bool recycle_buffers = true;
+    /// madvise(MADV_HUGEPAGE) on the sweep arrays and half-frame buffers (Linux transparent huge
+    /// pages in "madvise" mode): one page fault per 2 MiB instead of per 4 KiB as they fill.
+    bool huge_pages = true;
     /// Evaluate pan_at once more per scan (at the quarter ray) and record how far the scan's
     /// quadratic is from it (CaptureCounters::pan_interpolation_*).
     bool check_pan_interpolation = true;
@@ -135,9 +149,12 @@ struct SweepProgress {
 
 /// The pan angle over one scan: the quadratic through the pan model's answers at three ray times
 /// (in practice the first, middle and last ray), and its σ interpolated linearly between them.
-/// The PTU model is a local low-degree polynomial fit, so over the 19 ms of a scan a quadratic
-/// reproduces it far below its σ (tests/daemon/test_capture.cpp measures it), at 3 model
-/// evaluations per scan instead of one per ray.
+/// The PTU model is a local polynomial fit (degree ≤ 2) over its samples nearest to the asked
+/// time. Asked right after the scan arrived, as the daemon asks, those are its newest samples for
+/// every ray of the scan, so the quadratic is the model itself (to 1e-15 rad); asked late, the
+/// per-ray model steps by a fraction of σ where its window moves and the quadratic passes between
+/// the steps, as close to the true trajectory as the model (tests/daemon/test_capture.cpp
+/// measures both). 3 model evaluations per scan instead of 1081.
 class PanCurve {
 public:
     /// The three times must be strictly increasing.
@@ -208,6 +225,8 @@ public:
 
 private:
     struct Active;
+    struct Pool;
+    [[nodiscard]] std::shared_ptr<CloudFrame> new_half_frame(std::size_t reserve_points);
     void fault(IncompleteReason reason, std::string detail);
     void start_sweep(const utm30lx::Scan& scan, double tilt_rad, double centre_rad, double rate_rad_per_s);
     void finish_half(bool complete, const std::string& reason);
@@ -237,6 +256,7 @@ private:
     double previous_centre_wrapped_rad_ = 0.0;
 
     std::unique_ptr<Active> active_;  ///< the sweep in progress; null when none
+    std::shared_ptr<Pool> pool_;      ///< shared with the deleters of handed-over sweeps and halves
     std::uint64_t next_sweep_id_ = 1;
     std::size_t last_half_points_ = 0;  ///< capacity hint for the next half
     std::size_t last_sweep_scans_ = 0;  ///< capacity hint for the next sweep
