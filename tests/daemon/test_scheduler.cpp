@@ -311,7 +311,8 @@ TEST_CASE("step-and-scan: each step is reached and held for its scans, one way r
     for (const auto& p : plateaus) {
         INFO("plateau at " << p.counts << " for " << (p.to_ns - p.from_ns) / 1e6 << " ms");
         // Three scans stamped after the arrival: at least two scan periods of standing still.
-        if (p.to_ns - p.from_ns >= 50'000'000) held.push_back(p.counts);
+        // The truth's count is the axis' own, unwrapped: one turn is 56000 positions.
+        if (p.to_ns - p.from_ns >= 50'000'000) held.push_back(((p.counts + 28000) % 56000 + 56000) % 56000 - 28000);
     }
     const auto c = [](double d) { return static_cast<std::int64_t>(std::lround(d * 3600.0 / kPanArcsec)); };
     CHECK(held == std::vector<std::int64_t>{c(30.0), c(150.0), c(-90.0)});
