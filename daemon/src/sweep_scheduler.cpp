@@ -78,6 +78,7 @@ std::string validate(const SchedulerOptions& o) {
     if (o.progress_period.count() <= 0) return "progress_period must be > 0";
     if (!(o.at_speed_tolerance > 0.0) || !(o.at_speed_tolerance < 1.0)) return "at_speed_tolerance must be in (0, 1)";
     if (o.pan_fault_limit.count() <= 0) return "pan_fault_limit must be > 0";
+    if (o.pan_settle.count() < 0) return "pan_settle must be >= 0";
     if (o.retry_delay.count() <= 0) return "retry_delay must be > 0";
     return {};
 }
@@ -152,6 +153,7 @@ struct SweepScheduler::Impl : std::enable_shared_from_this<Impl> {
     double travel = 0.0;
     double last_angle = 0.0;
     std::int64_t pan_fault_since_ns = 0;  ///< 0: no fault
+    std::int64_t at_speed_since_ns = 0;   ///< 0: not (yet) at speed while no sweep runs
     std::uint64_t sweeps_completed = 0, sweeps_interrupted = 0;
 
     std::uint64_t failures = 0;
@@ -264,6 +266,7 @@ struct SweepScheduler::Impl : std::enable_shared_from_this<Impl> {
         log.info("sweep " + std::to_string(sweep_index) + " interrupted at " + fixed(to_deg(travel), 1) + "°: " + reason);
         emit(std::move(e));
         travel = 0.0;
+        at_speed_since_ns = 0;
     }
 
     /// A whole sweep ended at `host_ns`. Returns false when calibrate mode has just finished
@@ -335,6 +338,7 @@ struct SweepScheduler::Impl : std::enable_shared_from_this<Impl> {
         motion_steady = false;
         step_phase = StepPhase::none;
         pan_fault_since_ns = 0;
+        at_speed_since_ns = 0;
         if (!running || !ready) {
             publish();
             return;
@@ -537,7 +541,13 @@ struct SweepScheduler::Impl : std::enable_shared_from_this<Impl> {
         const double commanded = direction() * deg(opt.speed_deg_s);
         const bool at_speed = est && std::abs(est->rate_rad_per_s - commanded) <= opt.at_speed_tolerance * std::abs(commanded);
         if (!sweep_active) {
-            if (at_speed) start_sweep(now, est->angle_rad);
+            if (!at_speed) {
+                at_speed_since_ns = 0;
+            } else if (at_speed_since_ns == 0) {
+                at_speed_since_ns = now;
+            } else if (now - at_speed_since_ns >= std::chrono::nanoseconds(opt.pan_settle).count()) {
+                start_sweep(now, est->angle_rad);
+            }
             publish();
             return;
         }
@@ -732,6 +742,9 @@ void SweepScheduler::on_scan(std::int64_t first_ray_host_ns) {
     d.user("on_scan", [&] {
         if (!d.running || !d.ready || !d.moving_mode() || d.opt.motion != PanMotion::step_and_scan) return;
         if (d.step_phase != Impl::StepPhase::dwelling || d.tilt_moving || first_ray_host_ns < d.arrival_ns) return;
+        // A scan the pipeline cannot place (the pan model restarts after the link was busy with
+        // the move's await) does not count toward the dwell.
+        if (!d.ptu.pan_at(first_ray_host_ns)) return;
         if (++d.scans_at_step >= d.opt.scans_per_step) d.step_complete();
     });
 }

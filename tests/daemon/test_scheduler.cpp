@@ -174,17 +174,18 @@ private:
     Live live_;
 };
 
-/// True pan travel between two host instants (unwrapped over the truth lines), radians.
+/// True pan travel between two host instants (unwrapped over the truth lines, interpolated at
+/// both ends), radians.
 double true_travel(const std::vector<TruthLine>& truth, std::int64_t from_ns, std::int64_t to_ns) {
     double travel = 0.0;
-    const TruthLine* prev = nullptr;
+    double prev = test_support::truth_at(truth, from_ns);
     for (const auto& t : truth) {
-        if (t.host_ns < from_ns) continue;
-        if (t.host_ns > to_ns) break;
-        if (prev) travel += ptu_d48e::wrap_pi(t.pan_rad - prev->pan_rad);
-        prev = &t;
+        if (t.host_ns <= from_ns) continue;
+        if (t.host_ns >= to_ns) break;
+        travel += ptu_d48e::wrap_pi(t.pan_rad - prev);
+        prev = t.pan_rad;
     }
-    return travel;
+    return travel + ptu_d48e::wrap_pi(test_support::truth_at(truth, to_ns) - prev);
 }
 
 /// The truth lines in [from, to].
@@ -216,9 +217,13 @@ TEST_CASE("capture: continuous pan at the configured speed and direction, 360° 
     CHECK(done->travel_rad == Approx(-2.0 * kPi));
     const auto truth = b.truth();
     const double travel = to_deg(true_travel(truth, done->start_host_ns, done->host_ns));
-    INFO("true travel over the sweep " << travel << "°");
-    // The boundary instants are the pan model's (≪ 0.1°) plus its host-stamp jitter at 75°/s.
-    CHECK(travel == Approx(-360.0).margin(1.0));
+    INFO("true travel over the sweep " << travel << "°; at the start the scheduler had " << to_deg(done->start_pan_rad)
+         << "°, the truth " << to_deg(test_support::truth_at(truth, done->start_host_ns)) << "°; at the end the truth "
+         << to_deg(test_support::truth_at(truth, done->host_ns)) << "°");
+    // The boundary instants come from the pan model at the progress tick (extrapolated a poll
+    // ahead: a few hundredths of a degree, 0.04° seen at the start) and the overshoot back-dated
+    // at the model's rate; 0.3° is ~4 ms of host-stamp error at 75°/s.
+    CHECK(travel == Approx(-360.0).margin(0.3));
     // The unit turns at the commanded velocity (exact in the truth's profile) over the sweep.
     // (A sweep may start in the last few per cent of the ramp: the model's rate is within
     // at_speed_tolerance of the command by then.)
@@ -247,7 +252,7 @@ TEST_CASE("capture: continuous pan at the configured speed and direction, 360° 
     }
     REQUIRE(after);
     const auto truth2 = b.truth();
-    CHECK(to_deg(true_travel(truth2, after->start_host_ns, after->host_ns)) == Approx(-360.0).margin(1.0));
+    CHECK(to_deg(true_travel(truth2, after->start_host_ns, after->host_ns)) == Approx(-360.0).margin(0.3));
     CHECK(b.status().ptu_state == State::ready);
     CHECK(b.status().motion_steady);
 
@@ -391,6 +396,21 @@ TEST_CASE("tilt mode commands the tilt to the quantised -alpha (a tilt move inte
         std::this_thread::sleep_for(300ms);
         CHECK(b.rec.with([](const Recorder& r) { return r.tilts.size(); }) == tilt_events);
         CHECK(b.status().tilt_target_counts == -622);
+
+        // After a reconnect the tilt is commanded again (the driver does not re-apply positions;
+        // a power-cycled unit would have lost it), and reported moving until it is there.
+        const auto reconnects = b.live().status().counters.reconnects;
+        REQUIRE(b.control("ptu unplug 500").rfind("ok", 0) == 0);
+        REQUIRE(b.live().wait([&](const ptu_d48e::Status& s) { return s.state == State::ready && s.counters.reconnects > reconnects; }, 15s));
+        REQUIRE(b.wait_status([&](const SchedulerStatus& s) {
+            return s.ptu_state == State::ready && !s.tilt_moving && b.rec.with([](const Recorder& r) { return r.tilts.size(); }) >= tilt_events + 2;
+        }, 10s));
+        const auto again = b.rec.with([](const Recorder& r) { return r.tilts; });
+        CHECK(again[tilt_events].first == true);
+        CHECK(again.back().first == false);
+        CHECK(again.back().second == Approx(-622 * kTiltArcsec / 3600.0 * kPi / 180.0));
+        std::this_thread::sleep_for(100ms);
+        CHECK(b.truth().back().tilt_counts == -622);
         CHECK(b.rec.with([](const Recorder& r) { return r.failures; }).empty());
     }
     SECTION("software mode") {
@@ -416,4 +436,63 @@ TEST_CASE("tilt mode commands the tilt to the quantised -alpha (a tilt move inte
         CHECK(s.alpha_rad == deg(-1.0));
         CHECK(b.rec.with([](const Recorder& r) { return r.tilts.size(); }) == 0);
     }
+}
+
+TEST_CASE("a command the unit refuses is reported and retried, the mode kept; new options recover", "[daemon][scheduler][e2e]") {
+    SchedulerOptions o;
+    o.speed_deg_s = 80.0;  // 12444 positions/s > the unit's PU of 12000
+    o.retry_delay = 300ms;
+    Bench b(o);
+    b.on([](SweepScheduler& s) { s.start(SchedulerMode::capture); });
+    REQUIRE(b.wait_status([](const SchedulerStatus& s) { return s.command_failures >= 2; }, 15s));
+    const auto failures = b.rec.with([](const Recorder& r) { return r.failures; });
+    REQUIRE_FALSE(failures.empty());
+    INFO(failures.front());
+    CHECK(failures.front().rfind("continuous pan at 80.000°/s: ", 0) == 0);
+    CHECK(failures.front().find("cannot exceed 12000") != std::string::npos);
+    CHECK(b.status().mode == SchedulerMode::capture);
+    CHECK_FALSE(b.status().motion_steady);
+    CHECK(b.rec.sweep_count() == 0);
+
+    // A bad reload is refused and the running options stay; a good one recovers at once.
+    SchedulerOptions bad = o;
+    bad.scans_per_step = 0;
+    std::string refused;
+    b.on([&](SweepScheduler& s) { refused = s.set_options(bad); });
+    CHECK(refused == "scans_per_step must be >= 1");
+    SchedulerOptions good = o;
+    good.speed_deg_s = 60.0;
+    b.on([&](SweepScheduler& s) { CHECK(s.set_options(good).empty()); });
+    REQUIRE(b.rec.wait_sweep(SweepEvent::Kind::started, 0, 10s));
+    CHECK(b.live().status().pan_velocity == pan_counts_per_s(60.0));
+}
+
+TEST_CASE("with no PTU the scheduler stays in the requested mode and waits, without failures", "[daemon][scheduler]") {
+    // Nothing listens on port 1: the driver cycles through opening and backoff.
+    ptu_d48e::DriverOptions d = test_support::e2e_options();
+    Live live([](boost::asio::io_context& io) { return std::make_unique<transport::TcpTransport>(io, "127.0.0.1", "1"); }, d);
+    Recorder rec;
+    std::unique_ptr<SweepScheduler> sched;
+    SchedulerOptions o;
+    o.correction = BiasCorrectionMode::tilt;
+    live.on_io([&] {
+        sched = std::make_unique<SweepScheduler>(live.io(), live.driver(), o, rec.callbacks());
+        sched->start(SchedulerMode::capture);
+        sched->apply_alpha(deg(3.75));
+        sched->calibrate(2);
+    });
+    std::this_thread::sleep_for(1s);
+    const SchedulerStatus s = sched->status();
+    CHECK(s.mode == SchedulerMode::calibrate);
+    CHECK(s.after_calibration == SchedulerMode::capture);
+    CHECK(s.calibration_sweeps_wanted == 2);
+    CHECK(s.ptu_state != State::ready);
+    CHECK_FALSE(s.motion_steady);
+    CHECK_FALSE(s.tilt_known);
+    CHECK(s.alpha_rad == deg(3.75));
+    CHECK(s.command_failures == 0);
+    CHECK(rec.sweep_count() == 0);
+    CHECK(rec.with([](const Recorder& r) { return r.tilts.size(); }) == 0);
+    CHECK(live.status().counters.open_failures >= 1);
+    live.on_io([&] { sched.reset(); });
 }

@@ -60,7 +60,10 @@ struct SchedulerOptions {
     /// A continuous sweep starts once the pan model's rate is within this fraction of the
     /// commanded speed (one fit's rate scatters by a few per cent on a loaded host)...
     double at_speed_tolerance = 0.15;
-    /// ...and is interrupted when the rate has been off, or the pan angle unknown, this long.
+    /// ...and has stayed so this long: the pan model's linear fit spans ~12 polls (~0.5 s at
+    /// 9600 baud) and lags the angle while the pan still accelerates (1° at 75°/s).
+    std::chrono::milliseconds pan_settle{600};
+    /// A sweep is interrupted when the rate has been off, or the pan angle unknown, this long.
     std::chrono::milliseconds pan_fault_limit{500};
     /// A failed motion or tilt command is re-issued after this (while the PTU is ready; a
     /// reconnect re-issues at once).
@@ -156,7 +159,7 @@ public:
     void apply_alpha(double alpha_rad);
 
     /// A UTM-30LX scan whose first ray was at `first_ray_host_ns`: step-and-scan counts the scans
-    /// that began after the pan arrived at the step.
+    /// that began after the pan arrived at the step and whose pan angle the driver can give.
     void on_scan(std::int64_t first_ray_host_ns);
     /// The driver's state changes, forwarded by the daemon (from its StateSink: handled through
     /// the io queue, so commands are not issued from inside the driver's own state change).
