@@ -82,7 +82,7 @@ TEST_CASE("the tilt enters with the sign of rig_model.hpp: alpha_measured = alph
     CHECK(std::abs(effective_alpha_from_model(rig, cmd->tilt_rad)) <= arcsec(kTiltEighthArcsec) / 2.0 + 1e-12);
 }
 
-TEST_CASE("noise alone never moves the applied alpha; a wrong deadband or k would") {
+TEST_CASE("noise alone never moves the applied alpha, and a wrong deadband or k would") {
     struct Case {
         const char* name;
         double sigma_min_deg, sigma_max_deg;  // each sweep's σ, uniform in this range

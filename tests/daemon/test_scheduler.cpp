@@ -280,8 +280,8 @@ TEST_CASE("capture: continuous pan at the configured speed and direction, 360° 
     CHECK(b.status().command_failures == 0);
 }
 
-TEST_CASE("step-and-scan: each step is reached and held for its scans, one way round; an unplug mid-sweep is "
-          "recovered; idle halts",
+TEST_CASE("step-and-scan: each step is reached and held for its scans, one way round, an unplug mid-sweep is "
+          "recovered, idle halts",
           "[daemon][scheduler][e2e]") {
     SchedulerOptions o;
     o.motion = PanMotion::step_and_scan;
@@ -348,7 +348,7 @@ TEST_CASE("step-and-scan: each step is reached and held for its scans, one way r
     for (std::size_t i = t3.size() - 40; i < t3.size(); ++i) CHECK(t3[i].pan_vel_pos_per_s == 0.0);
 }
 
-TEST_CASE("tilt mode commands the tilt to the quantised -alpha (a tilt move interrupts the sweep); software mode "
+TEST_CASE("tilt mode commands the tilt to the quantised -alpha (a tilt move interrupts the sweep), software mode "
           "never touches it",
           "[daemon][scheduler][e2e]") {
     SECTION("tilt mode, while the pan turns") {
@@ -438,7 +438,7 @@ TEST_CASE("tilt mode commands the tilt to the quantised -alpha (a tilt move inte
     }
 }
 
-TEST_CASE("a command the unit refuses is reported and retried, the mode kept; new options recover", "[daemon][scheduler][e2e]") {
+TEST_CASE("a command the unit refuses is reported and retried with the mode kept, and new options recover", "[daemon][scheduler][e2e]") {
     SchedulerOptions o;
     o.speed_deg_s = 80.0;  // 12444 positions/s > the unit's PU of 12000
     o.retry_delay = 300ms;
@@ -494,5 +494,8 @@ TEST_CASE("with no PTU the scheduler stays in the requested mode and waits, with
     CHECK(rec.sweep_count() == 0);
     CHECK(rec.with([](const Recorder& r) { return r.tilts.size(); }) == 0);
     CHECK(live.status().counters.open_failures >= 1);
+    INFO(s.describe());
+    CHECK(s.describe().rfind("calibrate continuous (0/2 sweeps, then capture)", 0) == 0);
+    CHECK(s.describe().find(", tilt unknown") != std::string::npos);
     live.on_io([&] { sched.reset(); });
 }
