@@ -54,9 +54,12 @@ struct OnlineBiasOptions {
     /// No change smaller than this is ever made, whatever the σ (0.01°).
     double deadband_rad = 0.01 * 3.14159265358979323846 / 180.0;
     /// Hysteresis: a measurement moves α only when it differs from the current α by more than
-    /// k_sigma·√(σ_new² + σ_current²) (and the deadband). With both σ honest the difference of
-    /// two estimates of one α has that standard deviation, so k = 3 moves on noise alone once
-    /// in ~370 sweeps for σ_current = 0 and never in practice (≈ 2·10⁻⁵) when both are known.
+    /// k_sigma·√(σ_new² + σ_current²) (and the deadband). With both σ honest that is the
+    /// standard deviation of the difference of two estimates of one α, so where this term
+    /// dominates (σ above deadband/(k·√2) ≈ 0.0024°) noise alone moves α with probability
+    /// 2·(1 − Φ(k)) per sweep, 0.27% at k = 3, less when the α in use is closer to the truth
+    /// than its σ says. Below that the deadband holds: a half sweep at 10 mm range noise has
+    /// σ ≈ 0.0015°, and 0.01° is then ≥ 4.7σ of the difference (≈ 3·10⁻⁶ per sweep).
     double k_sigma = 3.0;
     /// At most this change per accepted sweep (2°): a wild measurement cannot throw the PTU far.
     double max_step_rad = 2.0 * 3.14159265358979323846 / 180.0;

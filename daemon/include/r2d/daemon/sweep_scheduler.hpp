@@ -155,7 +155,9 @@ public:
     std::string set_options(const SchedulerOptions& options);
 
     /// The α in use. Tilt mode: command the tilt to the quantised −(α + τ₀) (await; "tilt moving"
-    /// until it is there). Software mode: remembered only; the tilt is never touched.
+    /// until it is there; again after every reconnect). Software mode: remembered only; the tilt
+    /// is never touched (its position is read, TP, on every connect). α is 0 until the first
+    /// call: give it the stored α before start().
     void apply_alpha(double alpha_rad);
 
     /// A UTM-30LX scan whose first ray was at `first_ray_host_ns`: step-and-scan counts the scans
