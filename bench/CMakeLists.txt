@@ -28,3 +28,10 @@ target_link_libraries(calib_bias_bench PRIVATE r2d_calib r2d_sim_core)
 # Runtime of the Alismail and joint calibration stages on one synthetic 360° sweep.
 add_executable(calib_stage_bench calib_stage_bench.cpp)
 target_link_libraries(calib_stage_bench PRIVATE r2d_calib r2d_sim_core)
+
+# The control server's cloud stream to 1, 8 and 32 clients (frames/s, MB/s), and the protocol's
+# example client (docs/example_client.cpp), built here so that it keeps compiling.
+add_executable(control_stream_bench control_stream_bench.cpp)
+target_link_libraries(control_stream_bench PRIVATE r2d_daemon_control r2d_daemon r2d_client r2d_asio CLI11::CLI11)
+add_executable(example_client ${PROJECT_SOURCE_DIR}/docs/example_client.cpp)
+target_link_libraries(example_client PRIVATE r2d_client)

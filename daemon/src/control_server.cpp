@@ -150,8 +150,7 @@ public:
         if (closed_) return;
         closed_ = true;
         close_socket();
-        // A write in flight still refers to the queue's front: the queue goes with the session.
-        if (!writing_) queue_.clear();
+        queue_.clear();  // (an item in flight stays until its handler has run)
         if (auto server = server_.lock()) server->remove(id_);
     }
 
@@ -213,6 +212,7 @@ protected:
 
     void on_write_done(const error_code& ec, std::size_t bytes) {
         writing_ = false;
+        in_flight_.reset();
         if (closed_) return;
         if (ec) {
             if (ec != asio::error::operation_aborted)
@@ -222,7 +222,6 @@ protected:
         }
         bytes_sent_ += bytes;
         if (auto server = server_.lock()) server->stats.bytes_sent += bytes;
-        queue_.pop_front();
         write_next();
     }
 
@@ -250,7 +249,7 @@ private:
 
     /// Drops the oldest queued item of `kind` that is not being written; false when there is none.
     bool drop_oldest(OutItem::Kind kind) {
-        for (auto it = queue_.begin() + (writing_ ? 1 : 0); it != queue_.end(); ++it) {
+        for (auto it = queue_.begin(); it != queue_.end(); ++it) {
             if (it->kind != kind) continue;
             const std::size_t size = it->queued_bytes();
             account_removed(*it);
@@ -296,8 +295,12 @@ private:
             reported_messages_ = dropped_messages_;
             queue_.push_front(OutItem{OutItem::Kind::control, make_line(report), nullptr, {}});
         }
-        OutItem& item = queue_.front();
-        account_removed(item);  // in flight: no longer waiting, no longer droppable
+        // The item in flight leaves the queue: the write refers to its buffers, which must not
+        // move when the queue drops something (erasing inside a deque moves its elements).
+        in_flight_ = std::move(queue_.front());
+        queue_.pop_front();
+        OutItem& item = *in_flight_;
+        account_removed(item);  // no longer waiting, no longer droppable
         Buffers buffers;
         if (item.kind == OutItem::Kind::cloud) {
             item.suffix = ",\"dropped\":" + std::to_string(dropped_frames_) + "}\n";
@@ -384,7 +387,8 @@ private:
     std::shared_ptr<LiveCount> live_;
     client::LineFramer framer_;
     client::WatchRequest watch_{false, false, false, false, false, client::FieldSet::all()};
-    std::deque<OutItem> queue_;  ///< front is in flight while writing_
+    std::deque<OutItem> queue_;           ///< waiting to be written
+    std::optional<OutItem> in_flight_;    ///< being written (while writing_)
     bool writing_ = false;
     bool closed_ = false;
     bool read_eof_ = false;

@@ -493,6 +493,54 @@ TEST_CASE("a stalled client drops whole oldest frames, counted and reported, whi
     INFO("the stalled client received " << got << " of " << kFrames << " frames");
 }
 
+TEST_CASE("frames dropped while another is being written never corrupt the stream", "[control][queue]") {
+    // A reader that keeps up only partly, and a publisher that hands over frames as fast as it
+    // can: drops happen while writes are in flight. Every frame read must be whole and intact,
+    // and what was read plus what was reported dropped must be what was published.
+    // (The default queue of 8: with a short queue a deque happens to erase by moving the later
+    // elements, which hid a bug that a longer one exposed.)
+    ServerFixture f;
+    Connection c = f.connect();
+    ask(c, {{"class", "WATCH"}, {"scans", true}});
+    constexpr std::uint64_t kFrames = 3000;
+    std::thread publisher([&] {
+        for (std::uint64_t seq = 1; seq <= kFrames; ++seq) {
+            auto frame = make_frame(CloudKind::scan, seq, 1081);
+            f.on_io([&] { f.server().publish_cloud(frame); });
+        }
+    });
+    std::uint64_t got = 0;
+    std::uint64_t reported = 0;
+    std::uint64_t last_seq = 0;
+    std::uint64_t bad = 0;
+    std::string stream_error;
+    while (last_seq < kFrames) {
+        Message m;
+        try {
+            m = c.read(kReadLimit);
+        } catch (const ClientError& e) {  // a corrupted stream: ClientError(protocol)
+            stream_error = e.what();
+            break;
+        }
+        if (m.cls == "DROPPED") reported += m.json["frames"].get<std::uint64_t>();
+        if (!m.cloud) continue;
+        const std::uint64_t seq = m.cloud->header.first_scan;
+        const auto pts = m.cloud->points();
+        if (seq <= last_seq || pts.size() != 1081 || pts[1080].scan != seq || pts[1080].x_m != static_cast<float>(seq) + 0.001F * 1080.0F ||
+            m.cloud->header.dropped != reported)
+            ++bad;
+        last_seq = seq;
+        ++got;
+        // Read slower than the publisher now and then, so that the queue overflows mid-write.
+        if (got % 4 == 0) std::this_thread::sleep_for(1ms);
+    }
+    publisher.join();
+    REQUIRE(stream_error.empty());
+    CHECK(bad == 0);
+    CHECK(got + reported == kFrames);
+    CHECK(f.stats().frames_dropped == reported);
+}
+
 TEST_CASE("32 clients at once each receive every frame", "[control][clients]") {
     ControlServerOptions options;
     options.max_queued_frames = 64;  // more than the frames published: no drop is possible
