@@ -17,3 +17,8 @@ endforeach()
 # client library (docs/protocol.md).
 r2d_add_test(test_daemon_control_server SOURCES test_control_server.cpp
              LIBS r2d_daemon_control r2d_daemon r2d_client r2d_asio r2d_common)
+
+# r2dctl run as a program against the in-process control server.
+r2d_add_test(test_r2dctl SOURCES test_r2dctl.cpp LIBS r2d_daemon_control r2d_daemon r2d_client r2d_asio r2d_common)
+target_compile_definitions(test_r2dctl PRIVATE R2DCTL_PATH="$<TARGET_FILE:r2dctl>")
+add_dependencies(test_r2dctl r2dctl)

@@ -1,0 +1,262 @@
+// r2dctl: the command-line client of r2dlidard (docs/protocol.md), like gpsctl and gpspipe.
+//
+//   r2dctl [--socket PATH | --tcp HOST:PORT] [--timeout S] <command>
+//     status | devices | config            the daemon's object, pretty JSON (--compact: one line)
+//     watch [--scans] [--sweeps] [--status] [--events] [--fields x,y,z] [-n N]
+//                                          NDJSON to stdout, one object per line (CLOUD headers;
+//                                          payloads are skipped); -n stops after N clouds
+//     mode [idle|capture|calibrate] [--speed DEG_S]
+//     calibrate [--sweeps N] [--wait] | calibrate --query | calibrate --cancel
+//                                          --wait follows the progress (a bar on a terminal)
+//                                          until the result
+//     ptu goto [--pan DEG] [--tilt DEG] [--speed DEG_S] | ptu halt
+//
+// Exit codes: 0 done; 1 the daemon refused (its ERROR on stderr) or a calibration failed;
+// 2 bad usage; 3 cannot connect, or the connection broke; 4 no answer in time or a reply that is
+// not the protocol.
+#include "r2d/client/connection.hpp"
+
+#include <CLI/CLI.hpp>
+
+#include <unistd.h>
+
+#include <algorithm>
+#include <csignal>
+#include <cstdio>
+#include <iostream>
+#include <optional>
+#include <string>
+
+namespace rc = r2d::client;
+
+namespace {
+
+enum Exit : int { ok = 0, refused = 1, usage = 2, connection = 3, protocol = 4 };
+
+struct Options {
+    std::string socket_path{rc::default_socket_path};
+    std::string tcp;
+    double timeout_s = 5.0;
+    bool compact = false;
+};
+
+[[nodiscard]] std::chrono::milliseconds timeout_of(const Options& o) {
+    return std::chrono::milliseconds(static_cast<long long>(o.timeout_s * 1000.0));
+}
+
+rc::Connection connect(const Options& o) {
+    if (o.tcp.empty()) return rc::Connection::connect_unix(o.socket_path, timeout_of(o));
+    const auto colon = o.tcp.rfind(':');
+    if (colon == std::string::npos || colon + 1 == o.tcp.size()) throw CLI::ValidationError("--tcp", "expects HOST:PORT");
+    int port = 0;
+    try {
+        port = std::stoi(o.tcp.substr(colon + 1));
+    } catch (const std::exception&) {
+        port = -1;
+    }
+    if (port <= 0 || port > 65535) throw CLI::ValidationError("--tcp", "the port must be 1..65535");
+    return rc::Connection::connect_tcp(o.tcp.substr(0, colon), static_cast<std::uint16_t>(port), timeout_of(o));
+}
+
+/// Writes one line to stdout; false when stdout is gone (a closed pipe: `r2dctl watch | head`).
+bool emit(const std::string& line) {
+    if (std::fwrite(line.data(), 1, line.size(), stdout) != line.size() || std::fputc('\n', stdout) == EOF) return false;
+    return std::fflush(stdout) == 0;
+}
+
+void print(const Options& o, const nlohmann::json& j) {
+    emit(o.compact ? rc::dump_line(j) : j.dump(2, ' ', false, nlohmann::json::error_handler_t::replace));
+}
+
+/// Prints an ERROR reply on stderr; returns the exit code for it.
+int refused_by_daemon(const rc::Message& m) {
+    std::cerr << "r2dctl: the daemon refused: " << m.json.value("message", m.json.value("reason", std::string("?"))) << '\n';
+    return Exit::refused;
+}
+
+/// Sends a request and prints the answer (without the id).
+int simple(const Options& o, const rc::Request& r) {
+    rc::Connection c = connect(o);
+    rc::Message m = c.request(r, timeout_of(o));
+    if (m.cls == "ERROR") return refused_by_daemon(m);
+    m.json.erase("id");
+    print(o, m.json);
+    return Exit::ok;
+}
+
+int watch(const Options& o, const rc::WatchRequest& w, std::uint64_t clouds) {
+    rc::Connection c = connect(o);
+    const rc::Message answer = c.request(w, timeout_of(o));
+    if (answer.cls == "ERROR") return refused_by_daemon(answer);
+    std::uint64_t seen = 0;
+    for (;;) {
+        const rc::Message m = c.read();
+        if (!emit(rc::dump_line(m.json))) return Exit::ok;  // the reader went away
+        if (m.cloud && clouds > 0 && ++seen >= clouds) return Exit::ok;
+    }
+}
+
+void draw_progress(double fraction, const std::string& stage) {
+    constexpr int width = 30;
+    const int filled = static_cast<int>(std::clamp(fraction, 0.0, 1.0) * width + 0.5);
+    std::fprintf(stderr, "\r[%s%s] %3.0f%% %-24s", std::string(static_cast<std::size_t>(filled), '#').c_str(),
+                 std::string(static_cast<std::size_t>(width - filled), '-').c_str(), fraction * 100.0, stage.c_str());
+    std::fflush(stderr);
+}
+
+int calibrate(const Options& o, const rc::CalibrateRequest& r, bool wait) {
+    rc::Connection c = connect(o);
+    if (wait) {
+        rc::WatchRequest w;
+        w.events = true;
+        const rc::Message answer = c.request(w, timeout_of(o));
+        if (answer.cls == "ERROR") return refused_by_daemon(answer);
+    }
+    rc::Message m = c.request(r, timeout_of(o));
+    if (m.cls == "ERROR") return refused_by_daemon(m);
+    m.json.erase("id");
+    if (!wait) {
+        print(o, m.json);
+        return Exit::ok;
+    }
+    const bool bar = ::isatty(STDERR_FILENO) == 1;
+    for (;;) {
+        const rc::Message e = c.read();  // a calibration takes minutes: no timeout
+        if (e.cls != "CALIBRATE") continue;
+        const std::string state = e.json.value("state", std::string());
+        if (state == "progress") {
+            const double fraction = e.json.contains("progress") && e.json["progress"].is_number() ? e.json["progress"].get<double>() : 0.0;
+            if (bar) draw_progress(fraction, e.json.value("stage", std::string()));
+            else std::cerr << rc::dump_line(e.json) << '\n';
+            continue;
+        }
+        if (state == "result" || state == "failed" || state == "cancelled") {
+            if (bar) std::fputc('\n', stderr);
+            print(o, e.json);
+            return state == "result" && e.json.value("accepted", true) ? Exit::ok : Exit::refused;
+        }
+    }
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+    std::signal(SIGPIPE, SIG_IGN);  // a closed stdout is an error return, not a death
+    CLI::App app("r2dctl: control r2dlidard and read its stream (docs/protocol.md)");
+    app.require_subcommand(1);
+    Options o;
+    app.add_option("--socket", o.socket_path, "the daemon's unix socket")->capture_default_str();
+    app.add_option("--tcp", o.tcp, "connect over TCP instead (HOST:PORT)");
+    app.add_option("--timeout", o.timeout_s, "seconds to wait for an answer")->check(CLI::PositiveNumber)->capture_default_str();
+    app.add_flag("--compact", o.compact, "print JSON on one line");
+
+    auto* status = app.add_subcommand("status", "the daemon's status");
+    auto* devices = app.add_subcommand("devices", "the LIDAR and the PTU: model, firmware, state, rates, errors");
+    auto* config = app.add_subcommand("config", "the effective configuration");
+
+    auto* watch_cmd = app.add_subcommand("watch", "stream the daemon's objects as NDJSON (CLOUD headers, payloads skipped)");
+    rc::WatchRequest w;
+    std::vector<std::string> fields;
+    std::uint64_t clouds = 0;
+    watch_cmd->add_flag("--scans", w.scans, "a CLOUD per scan");
+    watch_cmd->add_flag("--sweeps", w.sweeps, "a CLOUD per half sweep");
+    watch_cmd->add_flag("--status", w.status, "pushed STATUS objects");
+    watch_cmd->add_flag("--events", w.events, "calibration, bias and device events");
+    watch_cmd->add_option("--fields", fields, "point fields (x,y,z,intensity,t,scan,beam)")->delimiter(',');
+    watch_cmd->add_option("-n,--count", clouds, "stop after this many clouds (0: never)");
+
+    auto* mode_cmd = app.add_subcommand("mode", "set the mode and/or the pan speed");
+    std::string mode_name;
+    std::optional<double> speed;
+    mode_cmd->add_option("mode", mode_name, "idle, capture or calibrate")->check(CLI::IsMember({"idle", "capture", "calibrate"}));
+    mode_cmd->add_option("--speed", speed, "continuous pan speed, deg/s");
+
+    auto* calibrate_cmd = app.add_subcommand("calibrate", "start a calibration (or query or cancel one)");
+    std::optional<int> sweeps;
+    bool wait = false;
+    bool query = false;
+    bool cancel = false;
+    calibrate_cmd->add_option("--sweeps", sweeps, "360 degree sweeps to record (1..100)");
+    auto* wait_flag = calibrate_cmd->add_flag("--wait", wait, "follow the progress until the result");
+    auto* query_flag = calibrate_cmd->add_flag("--query", query, "the calibration's state");
+    auto* cancel_flag = calibrate_cmd->add_flag("--cancel", cancel, "cancel the running calibration");
+    query_flag->excludes(cancel_flag)->excludes(wait_flag);
+    cancel_flag->excludes(wait_flag);
+
+    auto* ptu_cmd = app.add_subcommand("ptu", "move or halt the pan-tilt unit");
+    ptu_cmd->require_subcommand(1);
+    auto* ptu_goto = ptu_cmd->add_subcommand("goto", "go to a pan and/or tilt angle");
+    rc::PtuRequest go;
+    go.action = rc::PtuAction::go_to;
+    ptu_goto->add_option("--pan", go.pan_deg, "pan, degrees");
+    ptu_goto->add_option("--tilt", go.tilt_deg, "tilt, degrees");
+    ptu_goto->add_option("--speed", go.speed_deg_s, "slew speed, deg/s");
+    auto* ptu_halt = ptu_cmd->add_subcommand("halt", "stop both axes");
+
+    try {
+        app.parse(argc, argv);
+    } catch (const CLI::ParseError& e) {
+        return app.exit(e) == 0 ? Exit::ok : Exit::usage;
+    }
+
+    try {
+        if (*status) return simple(o, rc::StatusRequest{});
+        if (*devices) return simple(o, rc::DevicesRequest{});
+        if (*config) return simple(o, rc::ConfigRequest{});
+        if (*watch_cmd) {
+            if (!fields.empty()) {
+                w.fields = rc::FieldSet();
+                for (const std::string& name : fields) {
+                    const auto f = rc::field_from_name(name);
+                    if (!f) {
+                        std::cerr << "r2dctl: unknown field '" << name << "' (known: x, y, z, intensity, t, scan, beam)\n";
+                        return Exit::usage;
+                    }
+                    w.fields.insert(*f);
+                }
+            }
+            if (!w.scans && !w.sweeps && !w.status && !w.events) {
+                std::cerr << "r2dctl watch: name at least one of --scans, --sweeps, --status, --events\n";
+                return Exit::usage;
+            }
+            return watch(o, w, clouds);
+        }
+        if (*mode_cmd) {
+            rc::ModeRequest m;
+            if (!mode_name.empty()) m.mode = mode_name == "idle" ? rc::Mode::idle : mode_name == "capture" ? rc::Mode::capture : rc::Mode::calibrate;
+            m.speed_deg_s = speed;
+            if (!m.mode && !m.speed_deg_s) {
+                std::cerr << "r2dctl mode: give a mode, --speed or both\n";
+                return Exit::usage;
+            }
+            return simple(o, m);
+        }
+        if (*calibrate_cmd) {
+            rc::CalibrateRequest r;
+            r.action = query ? rc::CalibrateAction::query : cancel ? rc::CalibrateAction::cancel : rc::CalibrateAction::start;
+            r.sweeps = sweeps;
+            return calibrate(o, r, wait);
+        }
+        if (*ptu_goto) {
+            if (!go.pan_deg && !go.tilt_deg) {
+                std::cerr << "r2dctl ptu goto: give --pan, --tilt or both\n";
+                return Exit::usage;
+            }
+            return simple(o, go);
+        }
+        if (*ptu_halt) return simple(o, rc::PtuRequest{rc::PtuAction::halt, {}, {}, {}});
+    } catch (const CLI::ValidationError& e) {
+        std::cerr << "r2dctl: " << e.what() << '\n';
+        return Exit::usage;
+    } catch (const rc::ClientError& e) {
+        std::cerr << "r2dctl: " << e.what() << '\n';
+        switch (e.kind()) {
+        case rc::ClientError::Kind::connect:
+        case rc::ClientError::Kind::io:
+        case rc::ClientError::Kind::closed: return Exit::connection;
+        case rc::ClientError::Kind::timeout:
+        case rc::ClientError::Kind::protocol: return Exit::protocol;
+        }
+    }
+    return Exit::usage;
+}
