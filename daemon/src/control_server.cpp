@@ -273,13 +273,13 @@ private:
 
     void write_next() {
         if (closed_ || writing_) return;
-        if (queue_.empty()) {
-            if (read_eof_) close();
-            return;
-        }
         if (reading_paused_ && pending_replies_ <= options_.max_pending_replies / 2) {
             reading_paused_ = false;
             start_read();
+        }
+        if (queue_.empty()) {
+            if (read_eof_) close();
+            return;
         }
         if (dropped_frames_ != reported_frames_ || dropped_messages_ != reported_messages_) {
             // The drops are reported before the next thing this client reads, in order.

@@ -650,6 +650,29 @@ TEST_CASE("clients that vanish mid-line, mid-frame or after a half-close leave n
     CHECK(f.stats().clients_accepted == 3);
 }
 
+TEST_CASE("a client that sends requests without reading is paused, then answered in full", "[control][queue]") {
+    for (const std::size_t max_pending : {std::size_t{1}, std::size_t{4}, std::size_t{64}}) {
+        ControlServerOptions options;
+        options.max_pending_replies = max_pending;
+        ServerFixture f(options);
+        Connection c = f.connect();
+        constexpr int kRequests = 2000;  // ~70 KB of requests in one go, ~200 KB of answers
+        std::string batch;
+        for (int i = 0; i < kRequests; ++i) batch += json{{"class", "VERSION"}, {"id", i}}.dump() + "\n";
+        std::thread sender([&] { c.send_raw(batch); });
+        int answered = 0;
+        for (; answered < kRequests; ++answered) {
+            const Message m = c.read(kReadLimit);
+            INFO("max_pending_replies " << max_pending);
+            REQUIRE(m.json["id"] == answered);
+        }
+        sender.join();
+        CHECK(answered == kRequests);
+        // Paused or not, it is still served afterwards.
+        CHECK(c.request(r2d::client::StatusRequest{}).cls == "STATUS");
+    }
+}
+
 TEST_CASE("a frame larger than max_queued_bytes is still delivered when the queue is empty", "[control][queue]") {
     ControlServerOptions options;
     options.max_queued_bytes = 1000;
@@ -744,4 +767,41 @@ TEST_CASE("random and truncated lines never stop the server, and every connectio
     Connection c = f.connect();
     CHECK(c.request(r2d::client::StatusRequest{}).cls == "STATUS");
     CHECK(f.stats().clients_accepted == 41);
+}
+
+// The issue's acceptance run, 35 s of real time, so hidden from the default run:
+//   build/tests/daemon/test_daemon_control_server "[long]"
+TEST_CASE("a client stalled for 30 s at 40 Hz while another records: the recorder loses nothing", "[.][long][control][queue]") {
+    ServerFixture f;  // the daemon's default limits
+    Connection recorder = f.connect();
+    Connection stalled = f.connect();
+    ask(recorder, {{"class", "WATCH"}, {"scans", true}});
+    ask(stalled, {{"class", "WATCH"}, {"scans", true}});
+    constexpr std::uint64_t kFrames = 40 * 35;  // 35 s at 40 Hz
+    std::vector<std::uint64_t> recorded;
+    std::thread recording([&] {
+        while (recorded.size() < kFrames) recorded.push_back(next_cloud(recorder).cloud->header.first_scan);
+    });
+    const auto start = std::chrono::steady_clock::now();
+    for (std::uint64_t seq = 1; seq <= kFrames; ++seq) {
+        std::this_thread::sleep_until(start + std::chrono::microseconds(25'000 * seq));
+        f.on_io([&] { f.server().publish_cloud(make_frame(CloudKind::scan, seq, 1081)); });
+    }
+    recording.join();
+    REQUIRE(recorded.size() == kFrames);
+    for (std::uint64_t i = 0; i < kFrames; ++i) REQUIRE(recorded[i] == i + 1);
+    // The stalled one wakes up after 35 s: what it missed is counted and reported.
+    std::uint64_t got = 0;
+    std::uint64_t reported = 0;
+    for (std::uint64_t last = 0; last < kFrames;) {
+        const Message m = stalled.read(kReadLimit);
+        if (m.cls == "DROPPED") reported += m.json["frames"].get<std::uint64_t>();
+        if (!m.cloud) continue;
+        last = m.cloud->header.first_scan;
+        ++got;
+    }
+    CHECK(reported > 0);
+    CHECK(got + reported == kFrames);
+    CHECK(stalled.request(r2d::client::StatusRequest{}).json["client"]["dropped_frames"] == reported);
+    CHECK(f.stats().frames_dropped == reported);
 }
