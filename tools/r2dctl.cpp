@@ -10,10 +10,15 @@
 //                                          --wait follows the progress (a bar on a terminal)
 //                                          until the result
 //     ptu goto [--pan DEG] [--tilt DEG] [--speed DEG_S] | ptu halt
+//     record (--sweeps N | --scans N | --seconds S) -o FILE.ply|FILE.pcd [--ascii] [--fields ...]
+//                                          N 360° sweeps (both halves, from the next front
+//                                          half), N scans or S seconds of scans, into one PLY
+//                                          or PCD v0.7 file (binary unless --ascii)
 //
 // Exit codes: 0 done; 1 the daemon refused (its ERROR on stderr) or a calibration failed;
 // 2 bad usage; 3 cannot connect, or the connection broke; 4 no answer in time or a reply that is
 // not the protocol.
+#include "r2d/client/cloud_files.hpp"
 #include "r2d/client/connection.hpp"
 
 #include <CLI/CLI.hpp>
@@ -23,6 +28,7 @@
 #include <algorithm>
 #include <csignal>
 #include <cstdio>
+#include <fstream>
 #include <iostream>
 #include <optional>
 #include <string>
@@ -138,6 +144,89 @@ int calibrate(const Options& o, const rc::CalibrateRequest& r, bool wait) {
     }
 }
 
+struct RecordOptions {
+    std::uint64_t sweeps = 0;
+    std::uint64_t scans = 0;
+    double seconds = 0.0;
+    std::string output;
+    bool ascii = false;
+};
+
+int record(const Options& o, const RecordOptions& r, rc::FieldSet fields) {
+    const bool ply = r.output.size() > 4 && r.output.ends_with(".ply");
+    const bool pcd = r.output.size() > 4 && r.output.ends_with(".pcd");
+    if (!ply && !pcd) {
+        std::cerr << "r2dctl record: the output must end in .ply or .pcd\n";
+        return Exit::usage;
+    }
+    rc::Connection c = connect(o);
+    rc::WatchRequest w;
+    w.sweeps = r.sweeps > 0;
+    w.scans = !w.sweeps;
+    w.fields = fields;
+    const rc::Message answer = c.request(w, timeout_of(o));
+    if (answer.cls == "ERROR") return refused_by_daemon(answer);
+
+    std::vector<rc::Point> points;
+    std::uint64_t clouds = 0;
+    std::uint64_t incomplete = 0;
+    const std::uint64_t halves_wanted = 2 * r.sweeps;
+    const auto end = std::chrono::steady_clock::now() + std::chrono::duration_cast<std::chrono::steady_clock::duration>(std::chrono::duration<double>(r.seconds));
+    for (;;) {
+        if (r.seconds > 0) {
+            const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(end - std::chrono::steady_clock::now());
+            if (left.count() <= 0) break;
+            rc::Message m;
+            try {
+                m = c.read(left);
+            } catch (const rc::ClientError& e) {
+                if (e.kind() != rc::ClientError::Kind::timeout) throw;
+                break;
+            }
+            if (m.cls == "DROPPED") std::cerr << "r2dctl record: " << m.json.value("frames", 0) << " frames dropped (reading too slowly)\n";
+            if (!m.cloud) continue;
+            const auto pts = m.cloud->points();
+            points.insert(points.end(), pts.begin(), pts.end());
+            ++clouds;
+            continue;
+        }
+        const rc::Message m = c.read();
+        if (m.cls == "DROPPED") std::cerr << "r2dctl record: " << m.json.value("frames", 0) << " frames dropped (reading too slowly)\n";
+        if (!m.cloud) continue;
+        // A sweep starts with its front half: skip the followed half of a sweep already under way.
+        if (halves_wanted > 0 && clouds == 0 && m.cloud->header.half != rc::SweepHalf::front) continue;
+        if (!m.cloud->header.complete) ++incomplete;
+        const auto pts = m.cloud->points();
+        points.insert(points.end(), pts.begin(), pts.end());
+        ++clouds;
+        if (clouds >= (halves_wanted > 0 ? halves_wanted : r.scans)) break;
+    }
+    std::ofstream out(r.output, std::ios::binary | std::ios::trunc);
+    if (!out || !rc::write_cloud_file(out, ply ? rc::CloudFileFormat::ply : rc::CloudFileFormat::pcd, !r.ascii, points, fields)) {
+        std::cerr << "r2dctl record: cannot write " << r.output << '\n';
+        return Exit::refused;
+    }
+    std::cerr << "r2dctl record: " << points.size() << " points from " << clouds << (halves_wanted > 0 ? " half sweeps" : " scans") << " to "
+              << r.output << '\n';
+    if (incomplete > 0) std::cerr << "r2dctl record: warning: " << incomplete << " of them marked incomplete by the daemon\n";
+    return Exit::ok;
+}
+
+/// The field set named on the command line (all when none), or std::nullopt after a message.
+std::optional<rc::FieldSet> parse_fields(const std::vector<std::string>& names) {
+    if (names.empty()) return rc::FieldSet::all();
+    rc::FieldSet set;
+    for (const std::string& name : names) {
+        const auto f = rc::field_from_name(name);
+        if (!f) {
+            std::cerr << "r2dctl: unknown field '" << name << "' (known: x, y, z, intensity, t, scan, beam)\n";
+            return std::nullopt;
+        }
+        set.insert(*f);
+    }
+    return set;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -193,6 +282,18 @@ int main(int argc, char** argv) {
     ptu_goto->add_option("--speed", go.speed_deg_s, "slew speed, deg/s");
     auto* ptu_halt = ptu_cmd->add_subcommand("halt", "stop both axes");
 
+    auto* record_cmd = app.add_subcommand("record", "record sweeps or scans to a PLY or PCD file");
+    RecordOptions rec;
+    std::vector<std::string> record_fields;
+    auto* rec_sweeps = record_cmd->add_option("--sweeps", rec.sweeps, "360 degree sweeps (both halves)")->check(CLI::PositiveNumber);
+    auto* rec_scans = record_cmd->add_option("--scans", rec.scans, "scans")->check(CLI::PositiveNumber);
+    auto* rec_seconds = record_cmd->add_option("--seconds", rec.seconds, "seconds of scans")->check(CLI::PositiveNumber);
+    rec_sweeps->excludes(rec_scans)->excludes(rec_seconds);
+    rec_scans->excludes(rec_seconds);
+    record_cmd->add_option("-o,--output", rec.output, "FILE.ply or FILE.pcd")->required();
+    record_cmd->add_flag("--ascii", rec.ascii, "ASCII instead of binary");
+    record_cmd->add_option("--fields", record_fields, "point fields (default all)")->delimiter(',');
+
     try {
         app.parse(argc, argv);
     } catch (const CLI::ParseError& e) {
@@ -204,17 +305,9 @@ int main(int argc, char** argv) {
         if (*devices) return simple(o, rc::DevicesRequest{});
         if (*config) return simple(o, rc::ConfigRequest{});
         if (*watch_cmd) {
-            if (!fields.empty()) {
-                w.fields = rc::FieldSet();
-                for (const std::string& name : fields) {
-                    const auto f = rc::field_from_name(name);
-                    if (!f) {
-                        std::cerr << "r2dctl: unknown field '" << name << "' (known: x, y, z, intensity, t, scan, beam)\n";
-                        return Exit::usage;
-                    }
-                    w.fields.insert(*f);
-                }
-            }
+            const auto set = parse_fields(fields);
+            if (!set) return Exit::usage;
+            w.fields = *set;
             if (!w.scans && !w.sweeps && !w.status && !w.events) {
                 std::cerr << "r2dctl watch: name at least one of --scans, --sweeps, --status, --events\n";
                 return Exit::usage;
@@ -245,6 +338,15 @@ int main(int argc, char** argv) {
             return simple(o, go);
         }
         if (*ptu_halt) return simple(o, rc::PtuRequest{rc::PtuAction::halt, {}, {}, {}});
+        if (*record_cmd) {
+            if (rec.sweeps == 0 && rec.scans == 0 && rec.seconds <= 0) {
+                std::cerr << "r2dctl record: give --sweeps, --scans or --seconds\n";
+                return Exit::usage;
+            }
+            const auto set = parse_fields(record_fields);
+            if (!set) return Exit::usage;
+            return record(o, rec, *set);
+        }
     } catch (const CLI::ValidationError& e) {
         std::cerr << "r2dctl: " << e.what() << '\n';
         return Exit::usage;

@@ -2,13 +2,17 @@
 // connection.hpp's MessageDecoder): the CLOUD binary layout byte for byte, header round trips and
 // rejections, line framing under every chunking, request round trips, and stream decoding fed
 // byte by byte and in random pieces (the result must not depend on how the bytes arrive).
+#include "r2d/client/cloud_files.hpp"
 #include "r2d/client/connection.hpp"
 #include "r2d/client/protocol.hpp"
 #include "r2d/client/requests.hpp"
 
 #include <catch2/catch.hpp>
 
+#include <cstdlib>
+#include <functional>
 #include <random>
+#include <sstream>
 
 using namespace r2d::client;
 using nlohmann::json;
@@ -361,4 +365,60 @@ TEST_CASE("the stream decoder refuses what is not the protocol", "[protocol][dec
     json big = header_for(PointLayout::for_fields(FieldSet::all()), 1000).to_json();
     CHECK(fails(dump_line(big) + "\n", MessageDecoder(1 << 20, 1000)));  // payload over the limit
     CHECK_FALSE(fails("{\"class\":\"FUTURE\",\"x\":1}\n"));  // unknown classes are passed on
+}
+
+TEST_CASE("PLY and PCD files: the headers, and the values read back exactly", "[protocol][files]") {
+    std::mt19937 rng(5);
+    const auto pts = random_points(rng, 257);
+    const auto split = [](const std::string& text, const std::string& end_marker) {
+        const auto at = text.find(end_marker);
+        REQUIRE(at != std::string::npos);
+        return std::pair{text.substr(0, at + end_marker.size()), text.substr(at + end_marker.size())};
+    };
+    SECTION("binary PLY, all fields: 26 bytes a vertex, little-endian, no padding") {
+        std::ostringstream out;
+        REQUIRE(write_cloud_file(out, CloudFileFormat::ply, true, pts, FieldSet::all()));
+        const auto [header, body] = split(out.str(), "end_header\n");
+        CHECK(header.rfind("ply\nformat binary_little_endian 1.0\n", 0) == 0);
+        CHECK(header.find("element vertex 257\n") != std::string::npos);
+        CHECK(header.find("property float x\nproperty float y\nproperty float z\nproperty float intensity\nproperty float t\n"
+                          "property uint scan\nproperty ushort beam\nend_header\n") != std::string::npos);
+        REQUIRE(body.size() == 257 * 26);
+        const auto* b = reinterpret_cast<const std::byte*>(body.data());
+        CHECK(detail::load_le<float>(b + 26 * 100) == pts[100].x_m);
+        CHECK(detail::load_le<std::uint32_t>(b + 26 * 100 + 20) == pts[100].scan);
+        CHECK(detail::load_le<std::uint16_t>(b + 26 * 256 + 24) == pts[256].beam);
+    }
+    SECTION("ASCII PCD with x, y, z, beam") {
+        FieldSet set;
+        for (Field f : {Field::x, Field::y, Field::z, Field::beam}) set.insert(f);
+        std::ostringstream out;
+        REQUIRE(write_cloud_file(out, CloudFileFormat::pcd, false, pts, set));
+        const auto [header, body] = split(out.str(), "DATA ascii\n");
+        CHECK(header.find("VERSION 0.7\nFIELDS x y z beam\nSIZE 4 4 4 2\nTYPE F F F U\nCOUNT 1 1 1 1\nWIDTH 257\nHEIGHT 1\n"
+                          "VIEWPOINT 0 0 0 1 0 0 0\nPOINTS 257\nDATA ascii\n") != std::string::npos);
+        std::istringstream lines(body);
+        std::string line;
+        std::size_t i = 0;
+        for (; std::getline(lines, line); ++i) {
+            std::istringstream v(line);
+            std::string x, y, z;
+            unsigned beam = 0;
+            v >> x >> y >> z >> beam;
+            REQUIRE(i < pts.size());
+            REQUIRE(std::strtof(x.c_str(), nullptr) == pts[i].x_m);  // 9 digits: exact
+            REQUIRE(std::strtof(z.c_str(), nullptr) == pts[i].z_m);
+            REQUIRE(beam == pts[i].beam);
+        }
+        CHECK(i == pts.size());
+    }
+    SECTION("binary PCD and an empty cloud") {
+        std::ostringstream out;
+        REQUIRE(write_cloud_file(out, CloudFileFormat::pcd, true, pts, FieldSet::all()));
+        CHECK(split(out.str(), "DATA binary\n").second.size() == 257 * 26);
+        std::ostringstream empty;
+        REQUIRE(write_cloud_file(empty, CloudFileFormat::ply, false, std::span<const Point>(), FieldSet::all()));
+        CHECK(empty.str().find("element vertex 0\n") != std::string::npos);
+        CHECK(split(empty.str(), "end_header\n").second.empty());
+    }
 }

@@ -182,6 +182,48 @@ TEST_CASE("r2dctl calibrate --wait follows the events to the result", "[r2dctl]"
     CHECK(r.err.find("\"progress\"") != std::string::npos);  // not a terminal: progress as JSON lines
 }
 
+TEST_CASE("r2dctl record writes N scans or N sweeps to PLY and PCD", "[r2dctl]") {
+    ServerFixture f;
+    r2d::test::TempDir out;
+    std::atomic<bool> done{false};
+    std::thread publisher([&] {
+        // Scans, and a half sweep every 8 scans alternating followed/front (the first is a
+        // followed half, which a sweep recording must skip).
+        for (std::uint64_t seq = 1; !done; ++seq) {
+            f.on_io([&] {
+                f.server().publish_cloud(r2d::test::make_frame(r2d::daemon::CloudKind::scan, seq, 100));
+                if (seq % 8 == 0) {
+                    auto half = std::make_shared<r2d::daemon::CloudFrame>(*r2d::test::make_frame(r2d::daemon::CloudKind::half_sweep, seq, 50));
+                    half->half = (seq / 8) % 2 == 1 ? r2d::daemon::SweepHalf::followed : r2d::daemon::SweepHalf::front;
+                    f.server().publish_cloud(half);
+                }
+            });
+            std::this_thread::sleep_for(1ms);
+        }
+    });
+    const std::string pcd = (out / "scans.pcd").string();
+    Run r = r2dctl({"--socket", f.socket_path(), "record", "--scans", "3", "--ascii", "--fields", "x,y,z", "-o", pcd});
+    INFO(r.err);
+    CHECK(r.exit_code == 0);
+    const std::string pcd_text = r2d::test::read_file(pcd);
+    CHECK(pcd_text.find("FIELDS x y z\n") != std::string::npos);
+    CHECK(pcd_text.find("POINTS 300\n") != std::string::npos);
+
+    const std::string ply = (out / "sweeps.ply").string();
+    r = r2dctl({"--socket", f.socket_path(), "record", "--sweeps", "1", "-o", ply});
+    CHECK(r.exit_code == 0);
+    const std::string ply_text = r2d::test::read_file(ply);
+    CHECK(ply_text.find("element vertex 100\n") != std::string::npos);  // two halves of 50
+    const auto body = ply_text.substr(ply_text.find("end_header\n") + 11);
+    CHECK(body.size() == 100 * 26);
+    done = true;
+    publisher.join();
+
+    CHECK(r2dctl({"--socket", f.socket_path(), "record", "--scans", "1", "-o", (out / "x.las").string()}).exit_code == 2);
+    CHECK(r2dctl({"--socket", f.socket_path(), "record", "-o", ply}).exit_code == 2);
+    CHECK(r2dctl({"--socket", f.socket_path(), "record", "--scans", "1", "--seconds", "1", "-o", ply}).exit_code == 2);
+}
+
 TEST_CASE("r2dctl without a daemon exits 3 with a message", "[r2dctl]") {
     const Run r = r2dctl({"--socket", "/nonexistent/r2dlidard.sock", "status"});
     CHECK(r.exit_code == 3);
