@@ -292,7 +292,7 @@ TEST_CASE("the backend throwing is an ERROR, not a crash", "[control][errors]") 
     CHECK(c.request(r2d::client::StatusRequest{}).cls == "STATUS");
 }
 
-TEST_CASE("WATCH selects clouds by kind and by field; payloads decode to the published points", "[control][watch]") {
+TEST_CASE("WATCH selects clouds by kind and by field, and payloads decode to the published points", "[control][watch]") {
     ServerFixture f;
     Connection all = f.connect();
     Connection xyz_sweeps = f.connect();
@@ -585,7 +585,7 @@ TEST_CASE("32 clients at once each receive every frame", "[control][clients]") {
     CHECK(f.wait_all_closed());
 }
 
-TEST_CASE("clients over max_clients get an ERROR and are closed; the limit frees up again", "[control][clients]") {
+TEST_CASE("clients over max_clients get an ERROR and are closed, and the limit frees up again", "[control][clients]") {
     ControlServerOptions options;
     options.max_clients = 3;
     ServerFixture f(options);
