@@ -99,9 +99,11 @@ public:
     ControlServer(const ControlServer&) = delete;
     ControlServer& operator=(const ControlServer&) = delete;
 
-    /// Accepts on an already-listening unix stream socket (UnixListener::release() from
-    /// notify.hpp's open_unix_listener, possibly systemd's). Takes ownership of the fd. Returns
-    /// an error text when the fd cannot be adopted (the fd is then closed).
+    /// Accepts on an already-listening unix stream socket (from notify.hpp's open_unix_listener,
+    /// possibly systemd's). Takes ownership of the fd. Pass fcntl(listener.fd(), F_DUPFD_CLOEXEC, 3)
+    /// and keep the UnixListener, so that a node bound by the daemon is still unlinked at exit
+    /// (release() would give that up). Returns an error text when the fd cannot be adopted (the
+    /// fd is then closed).
     std::optional<std::string> listen_unix_fd(int fd);
     /// Binds and listens on TCP (off by default in the daemon; 127.0.0.1 when on). Port 0 picks
     /// one: the bound port is returned, or an error text.
