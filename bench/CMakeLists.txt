@@ -32,3 +32,10 @@ target_link_libraries(calib_stage_bench PRIVATE r2d_calib r2d_sim_core)
 # The daemon's capture pipeline: µs per 1081-ray scan (p50, p99, max).
 add_executable(capture_bench capture_bench.cpp)
 target_link_libraries(capture_bench PRIVATE r2d_daemon_capture r2d_sim_core)
+
+# The control server's cloud stream to 1, 8 and 32 clients (frames/s, MB/s), and the protocol's
+# example client (docs/example_client.cpp), built here so that it keeps compiling.
+add_executable(control_stream_bench control_stream_bench.cpp)
+target_link_libraries(control_stream_bench PRIVATE r2d_daemon_control r2d_daemon r2d_client r2d_asio CLI11::CLI11)
+add_executable(example_client ${PROJECT_SOURCE_DIR}/docs/example_client.cpp)
+target_link_libraries(example_client PRIVATE r2d_client)
