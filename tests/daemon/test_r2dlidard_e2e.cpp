@@ -16,7 +16,10 @@
 #include <catch2/catch.hpp>
 #include <nlohmann/json.hpp>
 
+#include <algorithm>
+#include <atomic>
 #include <chrono>
+#include <mutex>
 #include <cmath>
 #include <fstream>
 #include <sstream>
@@ -50,6 +53,46 @@ r2d::client::Message wait_for(r2d::client::Connection& c, std::chrono::seconds t
         if (pred(m)) return m;
     }
 }
+
+/// Reads the notify socket all the time, as systemd does: unix datagram queues are short
+/// (net.unix.max_dgram_qlen, often 10), and a sender blocks when the reader falls behind.
+class NotifyCollector {
+public:
+    explicit NotifyCollector(const NotifySocket& socket)
+        : thread_([this, &socket] {
+              while (!stop_) {
+                  std::string m = socket.receive(100);
+                  if (m == "<none>") continue;
+                  std::lock_guard lock(mutex_);
+                  messages_.push_back(std::move(m));
+              }
+          }) {}
+    ~NotifyCollector() {
+        stop_ = true;
+        thread_.join();
+    }
+    /// Waits until `count` messages containing `needle` have arrived (in all), up to `timeout`.
+    bool wait_for(const std::string& needle, std::size_t count, std::chrono::milliseconds timeout) {
+        const auto end = std::chrono::steady_clock::now() + timeout;
+        for (;;) {
+            if (this->count(needle) >= count) return true;
+            if (std::chrono::steady_clock::now() > end) return false;
+            std::this_thread::sleep_for(20ms);
+        }
+    }
+    std::size_t count(const std::string& needle) {
+        std::lock_guard lock(mutex_);
+        return static_cast<std::size_t>(std::count_if(messages_.begin(), messages_.end(), [&](const std::string& m) {
+            return m.find(needle) != std::string::npos;
+        }));
+    }
+
+private:
+    std::atomic<bool> stop_{false};
+    std::mutex mutex_;
+    std::vector<std::string> messages_;
+    std::thread thread_;
+};
 
 }  // namespace
 
@@ -85,26 +128,16 @@ TEST_CASE("r2dlidard on the simulated rig: calibrate, capture, follow a knocked 
                                                 r2d::test_support::Capture::stdout_only);
     }
 
+    NotifyCollector notifications(manager);
     // READY=1 comes once the configuration and the socket are up, before any device matters.
-    bool ready = false, status_seen = false;
-    for (int i = 0; i < 20 && !ready; ++i) {
-        const std::string m = manager.receive(1000);
-        if (m.find("READY=1") != std::string::npos) ready = true;
-        if (m.find("STATUS=") != std::string::npos) status_seen = true;
-    }
-    REQUIRE(ready);
+    REQUIRE(notifications.wait_for("READY=1", 1, 20s));
     auto client = r2d::client::Connection::connect_unix(socket);
     CHECK(client.version().at("class") == "VERSION");
-
-    // The watchdog pings at half of WATCHDOG_USEC, and STATUS= lines name the devices.
-    int watchdogs = 0;
-    for (int i = 0; i < 40 && (watchdogs < 2 || !status_seen); ++i) {
-        const std::string m = manager.receive(1000);
-        if (m.find("WATCHDOG=1") != std::string::npos) ++watchdogs;
-        if (m.find("STATUS=") != std::string::npos && m.find("lidar") != std::string::npos) status_seen = true;
-    }
-    CHECK(watchdogs >= 2);
-    CHECK(status_seen);
+    // The watchdog pings at half of WATCHDOG_USEC from the event loop, and STATUS= lines name
+    // the devices.
+    CHECK(notifications.wait_for("WATCHDOG=1", 3, 20s));
+    CHECK(notifications.wait_for("STATUS=", 1, 5s));
+    CHECK(notifications.count("lidar") >= 1);
 
     r2d::client::WatchRequest watch;
     watch.events = true;
@@ -159,7 +192,5 @@ TEST_CASE("r2dlidard on the simulated rig: calibrate, capture, follow a knocked 
     // 5. A clean stop.
     const auto stopped = daemon->stop(10s);
     CHECK(stopped.status == r2d::test_support::ExitStatus::exited(0));
-    bool stopping = false;
-    for (int i = 0; i < 50 && !stopping; ++i) stopping = manager.receive(200).find("STOPPING=1") != std::string::npos;
-    CHECK(stopping);
+    CHECK(notifications.wait_for("STOPPING=1", 1, 5s));
 }
