@@ -1,32 +1,39 @@
 #!/usr/bin/env bash
-# The main job on the simulator, for now (the daemon comes with issue 5): calibrate the simulated
-# rig. r2dsim synthesises one 360° sweep of config/sim/rig.toml's rig — a UTM-30LX with the
-# paper's 3.75° bias and a few millimetres of mount offset on a PTU-D48E panning at 20°/s, every
-# ray cast at its own instant, the pan angle as the PTU's encoder reports it — and writes it as a
-# sweep file; r2dcalib then runs the three pipelines (uncalibrated, paper, joint) on it and prints
-# each one's parameters with standard deviations beside the simulator's truth, and the ceiling's
-# quality metrics. Installs missing dependencies first (scripts/setup.sh, idempotent).
+# The main job on the simulator: r2dlidard calibrating and capturing with the simulated rig.
+#   1. r2dsim runs config/sim/rig.toml's rig in real time: a UTM-30LX with the paper's 3.75° bias,
+#      a few millimetres of mount offset and an 8 mm range offset, mounted on a PTU-D48E, both on
+#      TCP, every ray cast from the pose at its own instant; it writes the rig's truth.
+#   2. r2dlidard connects to both devices (the same daemon as on the robot, with a configuration
+#      that points it at the simulator).
+#   3. r2dctl asks for a calibration: one 360° sweep at 20°/s, then the joint pipeline; the
+#      recovered parameters are printed beside the simulator's truth.
+#   4. Capture: the online bias stage re-estimates α after every sweep (tilt mode: the PTU's tilt
+#      is set to −α); one whole sweep's corrected cloud is written as a binary PLY file.
+# Installs missing dependencies first (scripts/setup.sh, idempotent). About two minutes.
 #
-#   scripts/demo.sh [--seed N]
-#   scripts/demo.sh --stream [SECONDS] [--pty] [-- extra r2dscan options]
-#
-# --stream is the earlier demo: a simulated UTM-30LX streamed through the driver for SECONDS
-# (default 10), one line per second (rate, sensor stamp, host time of step 0, clock offset, a few
-# ranges, counters), over TCP or (--pty) a pseudo-terminal.
+#   scripts/demo.sh [--out DIR] [--speed DEG_S]
+#   scripts/demo.sh --offline [--seed N]      one synthetic sweep file, r2dcalib's three pipelines
+#   scripts/demo.sh --stream [SECONDS] [--pty] [-- extra r2dscan options]   the LIDAR alone
 set -euo pipefail
 
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 build="${R2D_BUILD_DIR:-$root/build}"
+out="$build/demo"
+speed=20
+job=daemon
 seconds=10
 use_pty=0
-stream=0
 seed=1
 extra=()
-usage="usage: demo.sh [--seed N] | demo.sh --stream [SECONDS] [--pty] [-- r2dscan options]"
+usage="usage: demo.sh [--out DIR] [--speed DEG_S] | demo.sh --offline [--seed N] | demo.sh --stream [SECONDS] [--pty] [-- r2dscan options]"
+number() { case "$2" in ''|*[!0-9.]*) echo "demo: $1 needs a number ($usage)" >&2; exit 2 ;; esac; }
 while [ $# -gt 0 ]; do
   case "$1" in
-    --stream) stream=1 ;;
-    --seed) shift; seed="${1:-}"; case "$seed" in ''|*[!0-9]*) echo "demo: --seed needs a number ($usage)" >&2; exit 2 ;; esac ;;
+    --offline) job=offline ;;
+    --stream) job=stream ;;
+    --out) shift; out="${1:-}"; [ -n "$out" ] || { echo "demo: --out needs a directory" >&2; exit 2; } ;;
+    --speed) shift; speed="${1:-}"; number --speed "$speed" ;;
+    --seed) shift; seed="${1:-}"; number --seed "$seed" ;;
     --pty) use_pty=1 ;;
     --) shift; extra=("$@"); break ;;
     ''|*[!0-9]*) echo "demo: unknown argument '$1' ($usage)" >&2; exit 2 ;;
@@ -40,7 +47,7 @@ if [ ! -f "$build/build.ninja" ]; then
   cmake -S "$root" -B "$build" -G Ninja
 fi
 
-if [ "$stream" = 0 ]; then
+if [ "$job" = offline ]; then
   cmake --build "$build" -j2 --target r2dsim r2dcalib
   work="$(mktemp -d "${TMPDIR:-/tmp}/r2d-demo.XXXXXX")"
   trap 'rm -rf "$work"' EXIT INT TERM
@@ -53,53 +60,109 @@ if [ "$stream" = 0 ]; then
   exit "$status"
 fi
 
-cmake --build "$build" -j2 --target r2dsim r2dscan
+if [ "$job" = stream ]; then
+  cmake --build "$build" -j2 --target r2dsim r2dscan
+else
+  cmake --build "$build" -j2 --target r2dsim r2dlidard r2dctl
+fi
 
 work="$(mktemp -d "${TMPDIR:-/tmp}/r2d-demo.XXXXXX")"
-sim_pid=""
+pids=()
+stop_all() {
+  # The daemon first (it halts the pan), then the simulator.
+  local pid
+  for pid in "${pids[@]}"; do
+    kill -0 "$pid" 2>/dev/null || continue
+    kill -TERM "$pid" 2>/dev/null || true
+    for _ in $(seq 100); do kill -0 "$pid" 2>/dev/null || break; sleep 0.1; done
+    kill -KILL "$pid" 2>/dev/null || true
+    wait "$pid" 2>/dev/null || true
+  done
+  pids=()
+}
 cleanup() {
-  if [ -n "$sim_pid" ] && kill -0 "$sim_pid" 2>/dev/null; then
-    kill -TERM "$sim_pid" 2>/dev/null || true
-    for _ in $(seq 50); do kill -0 "$sim_pid" 2>/dev/null || break; sleep 0.1; done
-    kill -KILL "$sim_pid" 2>/dev/null || true
-    wait "$sim_pid" 2>/dev/null || true
-  fi
+  stop_all
   rm -rf "$work"
 }
 trap cleanup EXIT INT TERM
 
-sim_args=(--config "$root/config/sim/utm30lx-room.toml")
-if [ "$use_pty" = 1 ]; then
-  sim_args+=(--pty "$work/utm30lx" --no-tcp)
-else
-  sim_args+=(--tcp 127.0.0.1:0)
+fail() {
+  echo "demo: $1; the logs:" >&2
+  for log in "$work"/*.log; do [ -f "$log" ] && { echo "--- $log" >&2; tail -n 40 "$log" >&2; }; done
+  exit 1
+}
+
+# Starts r2dsim and waits for its "ready ..." line on stdout (a regular file rather than a pipe,
+# so that nothing it prints later can hit a closed pipe).
+start_sim() {
+  "$build/sim/r2dsim" "$@" > "$work/r2dsim.stdout" 2> "$work/r2dsim.log" &
+  pids=("$!" "${pids[@]}")
+  ready=""
+  for _ in $(seq 100); do
+    ready="$(grep -m1 '^ready ' "$work/r2dsim.stdout" || true)"
+    [ -n "$ready" ] && break
+    kill -0 "${pids[0]}" 2>/dev/null || break
+    sleep 0.1
+  done
+  [ -n "$ready" ] || fail "r2dsim did not report ready within 10 s"
+  echo "demo: r2dsim $ready"
+}
+field() { sed -n "s/.* $1=\([^ ]*\).*/\1/p" <<<" $ready"; }
+
+if [ "$job" = stream ]; then
+  if [ "$use_pty" = 1 ]; then
+    start_sim --config "$root/config/sim/utm30lx-room.toml" --pty "$work/utm30lx" --no-tcp
+    target=(--device "$(field pty)")
+  else
+    start_sim --config "$root/config/sim/utm30lx-room.toml" --tcp 127.0.0.1:0
+    target=(--tcp "$(field tcp)")
+  fi
+  status=0
+  "$build/tools/r2dscan" "${target[@]}" --seconds "$seconds" --intensity "${extra[@]}" || status=$?
+  exit "$status"
 fi
 
-"$build/sim/r2dsim" "${sim_args[@]}" > "$work/stdout" 2> "$work/r2dsim.log" &
-sim_pid=$!
+# ---- the daemon on the simulated rig ------------------------------------------------------------
+start_sim --config "$root/config/sim/rig.toml" --tcp 127.0.0.1:0 --ptu-tcp 127.0.0.1:0 \
+  --rig-truth "$work/rig-truth.json" --log-level warn
+lidar="$(field tcp)"
+ptu="$(field ptu_tcp)"
+[ -n "$lidar" ] && [ -n "$ptu" ] || fail "r2dsim's ready line has no tcp= or ptu_tcp="
 
-# The simulator prints one "ready ..." line on stdout once it listens. (A regular file rather
-# than a pipe, so that nothing it prints later can hit a closed pipe.)
-ready=""
+# config/sim/r2dlidard-sim.toml with the ports this simulator got and a private socket and state.
+socket="$work/r2dlidard.sock"
+sed -e "s#tcp://127.0.0.1:10940#tcp://$lidar#" -e "s#tcp://127.0.0.1:4000#tcp://$ptu#" \
+    -e "s#^socket = .*#socket = \"$socket\"#" -e "s#^directory = \"/tmp/r2dlidard-sim\".*#directory = \"$work/state\"#" \
+    "$root/config/sim/r2dlidard-sim.toml" > "$work/r2dlidard.toml"
+sed -i -e 's/^run_at_start = .*/run_at_start = "never"/' "$work/r2dlidard.toml"
+# The demo asks for the calibration itself (config/sim/r2dlidard-sim.toml has no [scan] section).
+printf '\n[scan]\nstart_mode = "idle"\nspeed_deg_s = %s\n' "$speed" >> "$work/r2dlidard.toml"
+"$build/daemon/r2dlidard" --config "$work/r2dlidard.toml" --check-config > /dev/null 2> "$work/check.log" ||
+  fail "the generated configuration is not valid"
+
+"$build/daemon/r2dlidard" --config "$work/r2dlidard.toml" 2> "$work/r2dlidard.log" &
+pids=("$!" "${pids[@]}")
+ctl=("$build/tools/r2dctl" --socket "$socket")
 for _ in $(seq 100); do
-  ready="$(grep -m1 '^ready ' "$work/stdout" || true)"
-  [ -n "$ready" ] && break
-  if ! kill -0 "$sim_pid" 2>/dev/null; then break; fi
+  "${ctl[@]}" --timeout 1 status > /dev/null 2>&1 && break
+  kill -0 "${pids[0]}" 2>/dev/null || fail "r2dlidard ended"
   sleep 0.1
 done
-if [ -z "$ready" ]; then
-  echo "demo: r2dsim did not report ready within 10 s; its log:" >&2
-  cat "$work/r2dsim.log" >&2 || true
-  exit 1
-fi
-echo "demo: $ready"
+"${ctl[@]}" --timeout 1 status > /dev/null 2>&1 || fail "r2dlidard's control socket did not answer within 10 s"
+echo "demo: r2dlidard is up (control socket $socket); calibrating: one 360° sweep at ${speed}°/s, then the joint pipeline"
 
-if [ "$use_pty" = 1 ]; then
-  target=(--device "$(sed -n 's/.*pty=\([^ ]*\).*/\1/p' <<<"$ready")")
-else
-  target=(--tcp "$(sed -n 's/.*tcp=\([^ ]*\).*/\1/p' <<<"$ready")")
-fi
+echo
+"${ctl[@]}" calibrate --sweeps 1 --wait --truth "$work/rig-truth.json" || fail "the calibration failed"
 
-status=0
-"$build/tools/r2dscan" "${target[@]}" --seconds "$seconds" --intensity "${extra[@]}" || status=$?
-exit "$status"
+echo
+echo "demo: capture; recording one whole 360° sweep (both halves) of corrected points"
+"${ctl[@]}" mode capture > /dev/null
+mkdir -p "$out"
+"${ctl[@]}" record --sweeps 1 -o "$out/sweep.ply" || fail "recording failed"
+echo "demo: wrote $out/sweep.ply ($(du -h "$out/sweep.ply" | cut -f1)): x, y, z in the pan frame (m), intensity, t, scan, beam"
+# The recorded sweep's own online bias decision follows it within a moment.
+for _ in $(seq 50); do grep -q ' bias: ' "$work/r2dlidard.log" && break; sleep 0.1; done
+grep ' bias: ' "$work/r2dlidard.log" | sed -e 's/^.*\] /demo: online /' || echo "demo: no online bias decision yet"
+stop_all
+echo "demo: r2dlidard stopped cleanly (its log: the last lines)"
+tail -n 3 "$work/r2dlidard.log" | sed 's/^/  /'

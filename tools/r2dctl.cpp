@@ -110,7 +110,65 @@ void draw_progress(double fraction, const std::string& stage) {
     std::fflush(stderr);
 }
 
-int calibrate(const Options& o, const rc::CalibrateRequest& r, bool wait) {
+/// The result's parameters as a table, with the simulator's truth beside them when `truth` is an
+/// r2dsim rig-truth document ({"installation": {"alpha_deg", "gamma_deg", "psi_deg", "t_mm",
+/// "range_offset_mm", "latency_ms", ...}}).
+void print_summary(const nlohmann::json& result, const nlohmann::json* truth) {
+    const nlohmann::json& params = result.contains("parameters") ? result["parameters"] : nlohmann::json::object();
+    std::printf("%s calibration in %.1f s\n", result.value("pipeline", std::string("?")).c_str(), result.value("seconds", 0.0));
+    std::printf("  %-8s %14s %12s %5s", "param", "estimate", "sigma", "unit");
+    if (truth) std::printf(" %12s %12s", "truth", "error");
+    std::printf("\n");
+    const auto truth_of = [&](const std::string& name) -> std::optional<double> {
+        if (!truth || !truth->contains("installation")) return std::nullopt;
+        const nlohmann::json& in = (*truth)["installation"];
+        const auto number = [&](const char* key, int index = -1) -> std::optional<double> {
+            if (!in.contains(key)) return std::nullopt;
+            const nlohmann::json& v = index < 0 ? in[key] : in[key].at(static_cast<std::size_t>(index));
+            return v.is_number() ? std::optional<double>(v.get<double>()) : std::nullopt;
+        };
+        if (name == "alpha") return number("alpha_deg");
+        if (name == "gamma") return number("gamma_deg");
+        if (name == "tx") return number("t_mm", 0);
+        if (name == "ty") return number("t_mm", 1);
+        if (name == "drho") return number("range_offset_mm");
+        if (name == "latency") return number("latency_ms");
+        return std::nullopt;
+    };
+    for (const char* name : {"alpha", "gamma", "tx", "ty", "drho", "latency"}) {
+        if (!params.contains(name)) continue;
+        const nlohmann::json& p = params[name];
+        const bool estimated = p.value("estimated", false) && p.value("observable", true);
+        std::printf("  %-8s %14.4f %12s %5s", name, p.value("value", 0.0),
+                    estimated ? ("± " + std::to_string(p.value("sigma", 0.0)).substr(0, 8)).c_str()
+                              : (p.value("observable", true) ? "held" : "unobservable"),
+                    p.value("unit", std::string()).c_str());
+        if (const auto t = truth_of(name)) std::printf(" %12.4f %+12.4f", *t, p.value("value", 0.0) - *t);
+        std::printf("\n");
+    }
+    if (result.contains("metrics") && result["metrics"].contains("ceiling")) {
+        const nlohmann::json& c = result["metrics"]["ceiling"]["stats"];
+        std::printf("  ceiling: mean |dev| %.2f mm, RMS %.2f mm, %.1f%% within ±15 mm, systematic %.2f mm\n",
+                    c.value("mean_abs_dev_mm", 0.0), c.value("rms_mm", 0.0), c.value("within_15mm_pct", 0.0),
+                    c.value("systematic_rms_mm", 0.0));
+    }
+}
+
+int calibrate(const Options& o, const rc::CalibrateRequest& r, bool wait, bool summary, const std::string& truth_path) {
+    std::optional<nlohmann::json> truth;
+    if (!truth_path.empty()) {
+        std::ifstream in(truth_path);
+        nlohmann::json t = nlohmann::json::parse(in, nullptr, false);
+        if (!in.good() && !in.eof()) {
+            std::cerr << "r2dctl: cannot read " << truth_path << '\n';
+            return Exit::usage;
+        }
+        if (t.is_discarded() || !t.is_object() || !t.contains("installation")) {
+            std::cerr << "r2dctl: " << truth_path << " is not an r2dsim rig-truth file\n";
+            return Exit::usage;
+        }
+        truth = std::move(t);
+    }
     rc::Connection c = connect(o);
     if (wait) {
         rc::WatchRequest w;
@@ -138,7 +196,8 @@ int calibrate(const Options& o, const rc::CalibrateRequest& r, bool wait) {
         }
         if (state == "result" || state == "failed" || state == "cancelled") {
             if (bar) std::fputc('\n', stderr);
-            print(o, e.json);
+            if ((summary || truth) && state == "result") print_summary(e.json, truth ? &*truth : nullptr);
+            else print(o, e.json);
             return state == "result" && e.json.value("accepted", true) ? Exit::ok : Exit::refused;
         }
     }
@@ -171,6 +230,9 @@ int record(const Options& o, const RecordOptions& r, rc::FieldSet fields) {
     std::uint64_t clouds = 0;
     std::uint64_t incomplete = 0;
     const std::uint64_t halves_wanted = 2 * r.sweeps;
+    std::vector<rc::Point> pending;  // the front half of the sweep being recorded
+    bool have_front = false;
+    std::uint64_t front_sweep = 0;
     const auto end = std::chrono::steady_clock::now() + std::chrono::duration_cast<std::chrono::steady_clock::duration>(std::chrono::duration<double>(r.seconds));
     for (;;) {
         if (r.seconds > 0) {
@@ -191,15 +253,44 @@ int record(const Options& o, const RecordOptions& r, rc::FieldSet fields) {
             continue;
         }
         const rc::Message m = c.read();
-        if (m.cls == "DROPPED") std::cerr << "r2dctl record: " << m.json.value("frames", 0) << " frames dropped (reading too slowly)\n";
+        if (m.cls == "DROPPED") {
+            std::cerr << "r2dctl record: " << m.json.value("frames", 0) << " frames dropped (reading too slowly)\n";
+            pending.clear();  // a sweep with a dropped half is not whole
+            have_front = false;
+        }
         if (!m.cloud) continue;
-        // A sweep starts with its front half: skip the followed half of a sweep already under way.
-        if (halves_wanted > 0 && clouds == 0 && m.cloud->header.half != rc::SweepHalf::front) continue;
-        if (!m.cloud->header.complete) ++incomplete;
+        if (halves_wanted == 0) {
+            const auto pts = m.cloud->points();
+            points.insert(points.end(), pts.begin(), pts.end());
+            if (++clouds >= r.scans) break;
+            continue;
+        }
+        // Whole sweeps only: a complete front half, then the complete followed half of the same
+        // sweep. A half the daemon marked incomplete (a fault, a mode or tilt change) makes its
+        // sweep unusable: it is skipped and counted, and the next front half starts over.
+        const rc::CloudHeader& h = m.cloud->header;
+        if (h.half == rc::SweepHalf::front) {
+            pending.clear();
+            have_front = h.complete;
+            if (!h.complete) ++incomplete;
+            if (!have_front) continue;
+            front_sweep = h.sweep_id;
+            pending = m.cloud->points();
+            continue;
+        }
+        if (!have_front || h.sweep_id != front_sweep) continue;  // the followed half of a sweep under way
+        have_front = false;
+        if (!h.complete) {
+            ++incomplete;
+            pending.clear();
+            continue;
+        }
         const auto pts = m.cloud->points();
+        points.insert(points.end(), pending.begin(), pending.end());
         points.insert(points.end(), pts.begin(), pts.end());
-        ++clouds;
-        if (clouds >= (halves_wanted > 0 ? halves_wanted : r.scans)) break;
+        pending.clear();
+        clouds += 2;
+        if (clouds >= halves_wanted) break;
     }
     std::ofstream out(r.output, std::ios::binary | std::ios::trunc);
     if (!out || !rc::write_cloud_file(out, ply ? rc::CloudFileFormat::ply : rc::CloudFileFormat::pcd, !r.ascii, points, fields)) {
@@ -208,7 +299,9 @@ int record(const Options& o, const RecordOptions& r, rc::FieldSet fields) {
     }
     std::cerr << "r2dctl record: " << points.size() << " points from " << clouds << (halves_wanted > 0 ? " half sweeps" : " scans") << " to "
               << r.output << '\n';
-    if (incomplete > 0) std::cerr << "r2dctl record: warning: " << incomplete << " of them marked incomplete by the daemon\n";
+    if (incomplete > 0)
+        std::cerr << "r2dctl record: " << incomplete << (halves_wanted > 0 ? " half sweep(s)" : " cloud(s)")
+                  << " marked incomplete by the daemon skipped\n";
     return Exit::ok;
 }
 
@@ -269,6 +362,13 @@ int main(int argc, char** argv) {
     auto* wait_flag = calibrate_cmd->add_flag("--wait", wait, "follow the progress until the result");
     auto* query_flag = calibrate_cmd->add_flag("--query", query, "the calibration's state");
     auto* cancel_flag = calibrate_cmd->add_flag("--cancel", cancel, "cancel the running calibration");
+    bool summary = false;
+    std::string truth_path;
+    auto* summary_flag = calibrate_cmd->add_flag("--summary", summary, "with --wait: print the result as a table");
+    auto* truth_option = calibrate_cmd->add_option("--truth", truth_path,
+                                                   "with --wait: a simulator's rig truth (r2dsim --rig-truth) to print beside the result");
+    summary_flag->needs(wait_flag);
+    truth_option->needs(wait_flag);
     query_flag->excludes(cancel_flag)->excludes(wait_flag);
     cancel_flag->excludes(wait_flag);
 
@@ -328,7 +428,7 @@ int main(int argc, char** argv) {
             rc::CalibrateRequest r;
             r.action = query ? rc::CalibrateAction::query : cancel ? rc::CalibrateAction::cancel : rc::CalibrateAction::start;
             r.sweeps = sweeps;
-            return calibrate(o, r, wait);
+            return calibrate(o, r, wait, summary, truth_path);
         }
         if (*ptu_goto) {
             if (!go.pan_deg && !go.tilt_deg) {

@@ -404,7 +404,7 @@ struct Daemon::Impl final : ControlBackend {
         };
         callbacks.on_failure = [this](const std::string& what) {
             throttle_.log(logger_, log::Level::warn, "scheduler", "scheduler: " + what);
-            publish_event({{"class", "DEVICE"}, {"device", "ptu"}, {"error", what}});
+            publish_event({{"class", "DEVICE"}, {"name", "ptu"}, {"error", what}});
         };
         scheduler_ = std::make_unique<SweepScheduler>(io_, *ptu_, scheduler_options(config_, installation_),
                                                       std::move(callbacks));
@@ -448,7 +448,7 @@ struct Daemon::Impl final : ControlBackend {
         if (state != utm30lx::State::streaming && scheduler_)
             scheduler_->interrupt_sweep("LIDAR " + std::string(to_string(state)));
         logger_.info("LIDAR " + std::string(to_string(state)) + (reason.empty() ? "" : ": " + reason));
-        publish_event({{"class", "DEVICE"}, {"device", "lidar"}, {"state", to_string(state)}, {"reason", reason}});
+        publish_event({{"class", "DEVICE"}, {"name", "lidar"}, {"state", to_string(state)}, {"reason", reason}});
         status_soon();
     }
 
@@ -462,7 +462,7 @@ struct Daemon::Impl final : ControlBackend {
             scheduler_->on_ptu_state(state);
         });
         logger_.info("PTU " + std::string(to_string(state)) + (reason.empty() ? "" : ": " + reason));
-        publish_event({{"class", "DEVICE"}, {"device", "ptu"}, {"state", to_string(state)}, {"reason", reason}});
+        publish_event({{"class", "DEVICE"}, {"name", "ptu"}, {"state", to_string(state)}, {"reason", reason}});
         status_soon();
     }
 
@@ -557,6 +557,8 @@ struct Daemon::Impl final : ControlBackend {
         logger_.info("sweep " + std::to_string(sweep_id) + " bias: " + d.describe());
         publish_event({{"class", "BIAS"},
                        {"sweep", sweep_id},
+                       {"accepted", d.accepted()},
+                       {"changed", d.changed()},
                        {"verdict", to_string(d.verdict)},
                        {"reason", d.reason},
                        {"alpha_deg", d.alpha_rad * kRadToDeg},
@@ -610,7 +612,7 @@ struct Daemon::Impl final : ControlBackend {
             calibration_.started_unix_ns = unix_now_ns();
             calibration_.generation = ++calibration_generation_;
             logger_.info("calibration: collecting " + std::to_string(calibration_.wanted) + " sweep(s) (" + why + ")");
-            publish_calibration("collecting");
+            publish_calibration("sweep");
         } else if (mode_ == Mode::calibrate && calibration_.active) {
             cancel_calibration("mode " + std::string(mode_name(m)) + " (" + why + ")");
         }
@@ -635,13 +637,14 @@ struct Daemon::Impl final : ControlBackend {
         calibration_.sweeps.push_back(std::move(sweep));
         logger_.info("calibration: sweep " + std::to_string(info.id) + " collected (" +
                      std::to_string(calibration_.sweeps.size()) + "/" + std::to_string(calibration_.wanted) + ")");
-        publish_calibration("collecting");
+        publish_calibration("sweep");
         if (static_cast<int>(calibration_.sweeps.size()) < calibration_.wanted) return;
         run_calibration();
     }
 
     void run_calibration() {
         calibration_.running = true;
+        publish_calibration("solving");
         const calib::Pipeline pipeline = config_.calibration.pipeline == CalibrationPipeline::joint
                                              ? calib::Pipeline::joint
                                              : calib::Pipeline::paper;
@@ -649,7 +652,6 @@ struct Daemon::Impl final : ControlBackend {
         calibration_.sweeps.clear();
         const calib::RigInstallation initial = installation_;
         const std::uint64_t generation = calibration_.generation;
-        publish_calibration("running");
         if (!worker_.submit("calibration", [this, pipeline, sweeps = std::move(sweeps), initial, generation,
                                             alive = alive_] {
                 auto outcome = std::make_shared<calib::PipelineOutcome>();
@@ -691,7 +693,16 @@ struct Daemon::Impl final : ControlBackend {
         save_state();
         logger_.info("calibration (" + r.pipeline + ") done in " + std::to_string(r.seconds) + " s: α " +
                      format_deg(installation_.alpha_rad) + " ± " + format_deg(sigma_of(r, calib::Param::alpha)));
-        json event = {{"class", "CALIBRATE"}, {"state", "done"}, {"result", last_calibration_}};
+        json event = {{"class", "CALIBRATE"},
+                      {"state", "result"},
+                      {"accepted", true},
+                      {"pipeline", r.pipeline},
+                      {"seconds", r.seconds},
+                      {"alpha_deg", installation_.alpha_rad * kRadToDeg},
+                      {"parameters", last_calibration_["params"]},
+                      {"covariance", last_calibration_["covariance"]},
+                      {"installation", calib::installation_json(installation_)},
+                      {"metrics", quality}};
         publish_event(event);
         const Mode then = calibration_.then;
         calibration_ = CalibrationRun{};
@@ -700,7 +711,7 @@ struct Daemon::Impl final : ControlBackend {
 
     void finish_calibration_failed(const std::string& why) {
         logger_.error("calibration failed: " + why);
-        publish_event({{"class", "CALIBRATE"}, {"state", "failed"}, {"reason", why}});
+        publish_event({{"class", "CALIBRATE"}, {"state", "failed"}, {"accepted", false}, {"reason", why}});
         const Mode then = calibration_.then;
         calibration_ = CalibrationRun{};
         set_mode(then, "calibration failed");
@@ -713,11 +724,21 @@ struct Daemon::Impl final : ControlBackend {
         ++calibration_generation_;
     }
 
-    void publish_calibration(const char* state) {
+    /// Collecting sweep k of n is progress k/(n+1); solving is the last share.
+    double calibration_progress() const {
+        if (!calibration_.active || calibration_.wanted <= 0) return 0.0;
+        const double share = 1.0 / (calibration_.wanted + 1);
+        return calibration_.running ? calibration_.wanted * share
+                                    : static_cast<double>(calibration_.sweeps.size()) * share;
+    }
+
+    void publish_calibration(const char* stage) {
         publish_event({{"class", "CALIBRATE"},
-                       {"state", state},
-                       {"sweeps_done", calibration_.sweeps.size()},
-                       {"sweeps_wanted", calibration_.wanted},
+                       {"state", "progress"},
+                       {"stage", stage},
+                       {"sweep", calibration_.sweeps.size()},
+                       {"of", calibration_.wanted},
+                       {"progress", calibration_progress()},
                        {"pipeline", to_string(config_.calibration.pipeline)}});
     }
 
@@ -936,7 +957,7 @@ struct Daemon::Impl final : ControlBackend {
         case client::CalibrateAction::start:
             if (auto error = set_mode(Mode::calibrate, "request", request.sweeps.value_or(0)))
                 return BackendError{"action", *error};
-            return json{{"state", "collecting"}, {"sweeps_wanted", calibration_.wanted}};
+            return json{{"state", "started"}, {"sweeps", calibration_.wanted}};
         case client::CalibrateAction::cancel:
             if (!calibration_.active) return BackendError{"action", "no calibration is in progress"};
             {
@@ -948,9 +969,11 @@ struct Daemon::Impl final : ControlBackend {
         case client::CalibrateAction::query:
             break;
         }
-        json j = {{"state", calibration_.active ? (calibration_.running ? "running" : "collecting") : "idle"},
-                  {"sweeps_done", calibration_.sweeps.size()},
-                  {"sweeps_wanted", calibration_.wanted}};
+        json j = {{"state", calibration_.active ? "running" : "idle"},
+                  {"stage", calibration_.active ? (calibration_.running ? "solving" : "sweep") : ""},
+                  {"sweep", calibration_.sweeps.size()},
+                  {"of", calibration_.wanted},
+                  {"progress", calibration_progress()}};
         if (!last_calibration_.is_null()) j["last"] = last_calibration_;
         return j;
     }

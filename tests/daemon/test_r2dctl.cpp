@@ -188,13 +188,22 @@ TEST_CASE("r2dctl record writes N scans or N sweeps to PLY and PCD", "[r2dctl]")
     std::atomic<bool> done{false};
     std::thread publisher([&] {
         // Scans, and a half sweep every 8 scans alternating followed/front (the first is a
-        // followed half, which a sweep recording must skip).
+        // followed half, which a sweep recording must skip). Only every third sweep is whole:
+        // the others' followed halves are marked incomplete and carry 30 points instead of 50,
+        // so a recording that kept any part of them could not have 100 points.
         for (std::uint64_t seq = 1; !done; ++seq) {
             f.on_io([&] {
                 f.server().publish_cloud(r2d::test::make_frame(r2d::daemon::CloudKind::scan, seq, 100));
                 if (seq % 8 == 0) {
-                    auto half = std::make_shared<r2d::daemon::CloudFrame>(*r2d::test::make_frame(r2d::daemon::CloudKind::half_sweep, seq, 50));
-                    half->half = (seq / 8) % 2 == 1 ? r2d::daemon::SweepHalf::followed : r2d::daemon::SweepHalf::front;
+                    const std::uint64_t k = seq / 8;
+                    const bool whole = (k / 2) % 3 == 0;
+                    const bool bad = !whole && k % 2 == 1;
+                    auto half = std::make_shared<r2d::daemon::CloudFrame>(
+                        *r2d::test::make_frame(r2d::daemon::CloudKind::half_sweep, seq, bad ? 30 : 50));
+                    half->half = k % 2 == 1 ? r2d::daemon::SweepHalf::followed : r2d::daemon::SweepHalf::front;
+                    half->sweep_id = k / 2;
+                    half->complete = !bad;
+                    if (!half->complete) half->incomplete_reason = "lost scans";
                     f.server().publish_cloud(half);
                 }
             });
@@ -212,6 +221,7 @@ TEST_CASE("r2dctl record writes N scans or N sweeps to PLY and PCD", "[r2dctl]")
     const std::string ply = (out / "sweeps.ply").string();
     r = r2dctl({"--socket", f.socket_path(), "record", "--sweeps", "1", "-o", ply});
     CHECK(r.exit_code == 0);
+    INFO(r.err);
     const std::string ply_text = r2d::test::read_file(ply);
     CHECK(ply_text.find("element vertex 100\n") != std::string::npos);  // two halves of 50
     const auto body = ply_text.substr(ply_text.find("end_header\n") + 11);

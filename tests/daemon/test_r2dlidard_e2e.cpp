@@ -150,11 +150,12 @@ TEST_CASE("r2dlidard on the simulated rig: calibrate, capture, follow a knocked 
     const auto started = client.request(calibrate);
     REQUIRE(started.cls == "CALIBRATE");
     const auto done = wait_for(client, 240s, [](const r2d::client::Message& m) {
-        return m.cls == "CALIBRATE" && (m.json.value("state", "") == "done" || m.json.value("state", "") == "failed");
+        return m.cls == "CALIBRATE" && (m.json.value("state", "") == "result" || m.json.value("state", "") == "failed");
     });
     INFO(done.json.dump());
-    REQUIRE(done.json.at("state") == "done");
-    const json& params = done.json.at("result").at("params");
+    REQUIRE(done.json.at("state") == "result");
+    CHECK(done.json.at("accepted") == true);
+    const json& params = done.json.at("parameters");
     const double alpha_deg = params.at("alpha").at("value").get<double>();
     const double alpha_sigma_deg = params.at("alpha").at("sigma").get<double>();
     CHECK(std::abs(alpha_deg - alpha_truth_deg) < 0.01);
