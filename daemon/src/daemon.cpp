@@ -526,8 +526,10 @@ struct Daemon::Impl final : ControlBackend {
         if (info.tilts_rad.size() != 1) return;  // a complete sweep has one tilt; be safe
         calib::BiasOptions options;
         options.min_pairs = config_.online_bias.min_pairs;
-        // δρ from the last full calibration: the pair residual carries −2·δρ·sinθ·sinα otherwise.
+        // The pair residual carries −2·δρ·sinθ·sinα: δρ is either known from the last full
+        // calibration (which estimated it, σ ≈ 0.1 mm) or fitted from the pairs' sums here.
         options.range_offset_m = installation_.range_offset_m;
+        options.fit_range_offset = !range_offset_calibrated();
         const double tilt_rad = info.tilts_rad.front();
         if (!worker_.submit("bias " + std::to_string(info.id),
                             [this, sweep = std::move(sweep), options, tilt_rad, id = info.id, alive = alive_] {
@@ -574,6 +576,12 @@ struct Daemon::Impl final : ControlBackend {
             apply_installation();
         }
         save_state();
+    }
+
+    /// Whether the applied δρ comes from a calibration that estimated it.
+    bool range_offset_calibrated() const {
+        return std::find(state_.covariance_params.begin(), state_.covariance_params.end(), calib::Param::drho) !=
+               state_.covariance_params.end();
     }
 
     void apply_installation() {
