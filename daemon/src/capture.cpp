@@ -59,6 +59,15 @@ void advise_huge_pages(const Array& a) noexcept {
     advise_huge_pages(a.data(), static_cast<std::size_t>(a.size()) * sizeof(typename Array::Scalar));
 }
 
+void advise_huge_pages(const calib::Sweep& s) noexcept {
+    advise_huge_pages(s.range_m);
+    advise_huge_pages(s.intensity);
+    advise_huge_pages(s.time_s);
+    advise_huge_pages(s.pan_rad);
+    advise_huge_pages(s.pan_sigma_rad);
+    advise_huge_pages(s.tilt_rad);
+}
+
 }  // namespace
 
 static_assert(kIncompleteReasonCount == static_cast<std::size_t>(IncompleteReason::too_long) + 1,
@@ -343,14 +352,7 @@ void CapturePipeline::start_sweep(const utm30lx::Scan& scan, double tilt_rad, do
         s.pan_rad.resize(n);
         s.pan_sigma_rad.resize(n);
         s.tilt_rad.resize(n);
-        if (options_.huge_pages) {
-            advise_huge_pages(s.range_m);
-            advise_huge_pages(s.intensity);
-            advise_huge_pages(s.time_s);
-            advise_huge_pages(s.pan_rad);
-            advise_huge_pages(s.pan_sigma_rad);
-            advise_huge_pages(s.tilt_rad);
-        }
+        if (options_.huge_pages) advise_huge_pages(s);
         a.sweep_capacity_scans = capacity;
     }
 }
@@ -370,14 +372,7 @@ void CapturePipeline::append_to_sweep(const utm30lx::Scan& scan, double tilt_rad
         grow_to(s.pan_rad, n);
         grow_to(s.pan_sigma_rad, n);
         grow_to(s.tilt_rad, n);
-        if (options_.huge_pages) {
-            advise_huge_pages(s.range_m);
-            advise_huge_pages(s.intensity);
-            advise_huge_pages(s.time_s);
-            advise_huge_pages(s.pan_rad);
-            advise_huge_pages(s.pan_sigma_rad);
-            advise_huge_pages(s.tilt_rad);
-        }
+        if (options_.huge_pages) advise_huge_pages(s);
         a.sweep_capacity_scans = capacity;
     }
     s.scans.push_back(calib::SweepScan{scan.seq, static_cast<double>(scan.host_step0_ns - s.epoch_ns) * 1e-9});
