@@ -58,3 +58,13 @@ r2d_add_test(test_daemon_hotplug SOURCES test_hotplug.cpp LIBS r2d_daemon_hotplu
 r2d_add_test(test_r2dctl SOURCES test_r2dctl.cpp LIBS r2d_daemon_control r2d_daemon r2d_client r2d_asio r2d_common)
 target_compile_definitions(test_r2dctl PRIVATE R2DCTL_PATH="$<TARGET_FILE:r2dctl>")
 add_dependencies(test_r2dctl r2dctl)
+
+# r2dlidard under faults during capture (issue 5): r2dsim's fault injection through its control
+# socket; the daemon keeps running, reports, recovers, and marks interrupted sweeps incomplete.
+r2d_add_test(test_r2dlidard_faults SOURCES test_r2dlidard_faults.cpp
+  LIBS r2d_client r2d_test_support nlohmann_json::nlohmann_json)
+add_dependencies(test_r2dlidard_faults r2dsim r2dlidard)
+target_compile_definitions(test_r2dlidard_faults PRIVATE
+  R2DSIM_PATH="$<TARGET_FILE:r2dsim>"
+  R2DLIDARD_PATH="$<TARGET_FILE:r2dlidard>"
+  R2D_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
