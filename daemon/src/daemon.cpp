@@ -308,6 +308,9 @@ struct Daemon::Impl final : ControlBackend {
         } else if (scheduler_) {
             const std::string error = scheduler_->set_options(scheduler_options(config_, installation_));
             if (!error.empty()) logger_.error("reload: scan settings refused: " + error);
+            // As MODE speed_deg_s does: the sweep in progress must not span the pan's change of
+            // speed (the pan model lags while the pan accelerates).
+            else if (capture_ && (section_changed("scan") || section_changed("correction"))) capture_->restart();
         }
         online_ = OnlineBias(online_options(config_, installation_), online_.alpha_rad(), online_.alpha_sigma_rad());
         if (ptu_) online_.set_tilt_unit(tilt_unit());
@@ -966,11 +969,40 @@ struct Daemon::Impl final : ControlBackend {
         if (mode_ != Mode::idle)
             return BackendError{"action", std::string("the scheduler moves the PTU in mode ") + std::string(mode_name(mode_)) +
                                               ": set MODE idle first"};
+        // Targets beyond the unit's own limits are refused here (docs/protocol.md); what the
+        // unit still refuses (its `!` replies, e.g. a speed above its PU) comes back as a DEVICE
+        // error event, since the reply to the request has gone by then.
+        const ptu_d48e::Status ptu_status = ptu_->status();
+        if (ptu_status.unit_valid) {
+            const ptu_d48e::UnitInfo& u = ptu_status.unit;
+            const auto outside = [](double deg, std::int64_t min_counts, std::int64_t max_counts,
+                                    double arcsec) -> std::optional<std::string> {
+                const double min_deg = static_cast<double>(min_counts) * arcsec / 3600.0;
+                const double max_deg = static_cast<double>(max_counts) * arcsec / 3600.0;
+                if (deg >= min_deg && deg <= max_deg) return std::nullopt;
+                char b[96];
+                std::snprintf(b, sizeof b, "outside the PTU's limits [%.3f, %.3f]°", min_deg, max_deg);
+                return std::string(b);
+            };
+            if (request.pan_deg)
+                if (auto e = outside(*request.pan_deg, u.pan_min, u.pan_max, u.pan_resolution_arcsec))
+                    return BackendError{"pan_deg", *e};
+            if (request.tilt_deg)
+                if (auto e = outside(*request.tilt_deg, u.tilt_min, u.tilt_max, u.tilt_resolution_arcsec))
+                    return BackendError{"tilt_deg", *e};
+        }
+        const auto report = [this, alive = alive_](const ptu_d48e::CommandResult& r) {
+            if (!*alive || r.ok()) return;
+            logger_.error("PTU request: " + r.describe());
+            publish_event({{"class", "DEVICE"}, {"device", "ptu"}, {"error", r.describe()}});
+        };
         if (request.speed_deg_s)
-            ptu_->set_speed(ptu::Axis::pan, static_cast<std::int32_t>(std::lround(
-                                                *request.speed_deg_s * 3600.0 / ptu_->status().unit.pan_resolution_arcsec)));
-        if (request.pan_deg) ptu_->move_to_deg(ptu::Axis::pan, *request.pan_deg, false);
-        if (request.tilt_deg) ptu_->move_to_deg(ptu::Axis::tilt, *request.tilt_deg, false);
+            ptu_->set_speed(ptu::Axis::pan,
+                            static_cast<std::int32_t>(std::lround(*request.speed_deg_s * 3600.0 /
+                                                                  ptu_status.unit.pan_resolution_arcsec)),
+                            report);
+        if (request.pan_deg) ptu_->move_to_deg(ptu::Axis::pan, *request.pan_deg, false, report);
+        if (request.tilt_deg) ptu_->move_to_deg(ptu::Axis::tilt, *request.tilt_deg, false, report);
         json j = {{"action", "goto"}};
         if (request.pan_deg) j["pan_deg"] = *request.pan_deg;
         if (request.tilt_deg) j["tilt_deg"] = *request.tilt_deg;

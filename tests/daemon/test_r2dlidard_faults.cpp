@@ -267,9 +267,10 @@ TEST_CASE("faults: the PTU stalls mid-sweep", "[daemon][faults]") {
         INFO(s.dump());
         CHECK_FALSE(s.at("complete").get<bool>());
     }
-    // The pan model only learns of a stall when a poll goes unanswered: query_timeout_ms (1 s)
-    // plus one poll period (20 ms) after the stall began.
-    rig.check_no_complete_half_across(fault_ns, fault_end_ns, 1'020'000'000);
+    // The daemon can only learn of a stall when a position poll goes unanswered twice (the
+    // driver's poll_timeout, 300 ms, and one retry) after up to one poll period (20 ms): until
+    // then the pan model extrapolates, as it does between any two polls.
+    rig.check_no_complete_half_across(fault_ns, fault_end_ns, 620'000'000);
 }
 
 TEST_CASE("faults: checksum bursts on the LIDAR", "[daemon][faults]") {
@@ -318,23 +319,36 @@ TEST_CASE("faults: PTU error replies", "[daemon][faults]") {
     CHECK(counter(ptu_after_limit, "limit_events") > counter(FaultRig::device(before, "ptu"), "limit_events"));
     (void)rig.complete_sweep();
 
-    // A goto the unit refuses (tilt beyond its range) in idle mode: the `!` reply comes back as
-    // a DEVICE error event, the daemon goes on.
+    // In idle mode: a goto beyond the unit's own limits is an ERROR naming the field
+    // (docs/protocol.md), and a speed above the unit's PU gets its `!` reply, which comes back
+    // as a DEVICE error event; the daemon goes on.
     r2d::client::ModeRequest idle;
     idle.mode = r2d::client::Mode::idle;
     REQUIRE(rig.client().request(idle).cls == "MODE");
     const json unit = FaultRig::device(rig.alive_status(), "ptu").at("unit");
     const double tilt_max_deg = unit.at("tilt_max").get<double>() * unit.at("tilt_resolution_arcsec").get<double>() / 3600.0;
     REQUIRE(tilt_max_deg < 89.0);
-    r2d::client::PtuRequest go;
-    go.action = r2d::client::PtuAction::go_to;
-    go.tilt_deg = 89.5;
-    const Message accepted = rig.client().request(go);
-    INFO(accepted.json.dump());
+    r2d::client::PtuRequest beyond;
+    beyond.action = r2d::client::PtuAction::go_to;
+    beyond.tilt_deg = 89.5;
+    const Message beyond_reply = rig.client().request(beyond);
+    INFO(beyond_reply.json.dump());
+    CHECK(beyond_reply.cls == "ERROR");
+    CHECK(beyond_reply.json.value("field", "") == "tilt_deg");
+
+    // rig.toml's PTU: PU 12000 positions/s at 23.142857"/position, 77.1°/s.
+    r2d::client::PtuRequest too_fast;
+    too_fast.action = r2d::client::PtuAction::go_to;
+    too_fast.pan_deg = 10.0;
+    too_fast.speed_deg_s = 95.0;
+    const Message too_fast_reply = rig.client().request(too_fast);
+    INFO(too_fast_reply.json.dump());
+    CHECK(too_fast_reply.cls == "PTU");
     const Message refused = rig.next(10s, [](const Message& m) {
         return m.cls == "DEVICE" && m.json.value("device", "") == "ptu" && m.json.contains("error");
     });
     INFO(refused.json.dump());
+    CHECK(refused.json.at("error").get<std::string>().find("PS") != std::string::npos);
     const json after = rig.alive_status();
     const json& ptu_after = FaultRig::device(after, "ptu");
     CHECK(ptu_after.at("state") == "ready");
@@ -380,21 +394,26 @@ TEST_CASE("faults: a garbage state file", "[daemon][faults]") {
 
 TEST_CASE("faults: SIGHUP with a broken, then a valid changed configuration", "[daemon][faults]") {
     FaultRig rig;
-    (void)rig.complete_sweep();
+    const std::string config_path = (rig.dir() / "r2dlidard.toml").string();
+    wait_mid_sweep(rig);
     const std::size_t ready_before = rig.notifications().count("READY=1");
-    // A broken file: refused, the running configuration stays, READY again.
-    r2d::test::write_plain_file((rig.dir() / "r2dlidard.toml").string(),
+    // A broken file: refused, the running configuration stays, READY again, and the sweep in
+    // progress goes on undisturbed.
+    r2d::test::write_plain_file(config_path,
                                 r2d::test::daemon_config_text(rig.settings()) + "[scan\nspeed_deg_s = \n");
     REQUIRE(::kill(rig.daemon().pid(), SIGHUP) == 0);
     REQUIRE(rig.notifications().wait_for("RELOADING=1", 1, 10s));
     REQUIRE(rig.notifications().wait_for("READY=1", ready_before + 1, 10s));
-    json status = rig.alive_status();
+    (void)rig.alive_status();
     const json config_kept = rig.client().request(r2d::client::ConfigRequest{}).json;
-    INFO(config_kept.dump());
     CHECK(config_kept.at("config").at("scan").at("speed_deg_s").get<double>() == Approx(kSpeedDegS));
-    (void)rig.complete_sweep();
+    const Message undisturbed = rig.next(20s, [](const Message& m) { return m.cls == "SWEEP"; });
+    INFO(undisturbed.json.dump());
+    CHECK(undisturbed.json.at("complete").get<bool>());
 
-    // A valid change (another pan speed): applied.
+    // A valid change (another pan speed) mid-sweep: applied; the sweep in progress is cut
+    // (incomplete), the next ones are complete at the new speed.
+    rig.drain(1500ms);
     r2d::test::DaemonSettings changed = rig.settings();
     changed.speed_deg_s = 45.0;
     rig.write_config(changed);
@@ -402,12 +421,24 @@ TEST_CASE("faults: SIGHUP with a broken, then a valid changed configuration", "[
     REQUIRE(rig.notifications().wait_for("RELOADING=1", 2, 10s));
     REQUIRE(rig.notifications().wait_for("READY=1", ready_before + 2, 10s));
     const json config_new = rig.client().request(r2d::client::ConfigRequest{}).json;
-    INFO(config_new.dump());
     CHECK(config_new.at("config").at("scan").at("speed_deg_s").get<double>() == Approx(45.0));
+    const Message cut = rig.next(20s, [](const Message& m) { return m.cls == "SWEEP"; });
+    INFO(cut.json.dump());
+    CHECK_FALSE(cut.json.at("complete").get<bool>());
     (void)rig.complete_sweep(60s);
-    status = rig.alive_status();
+    const json status = rig.alive_status();
     const json& ptu = FaultRig::device(status, "ptu");
     INFO(ptu.dump());
     REQUIRE(ptu.contains("pan"));
+    // The pan model's rate against the commanded speed: the PTU runs at whole positions/s
+    // (23.14"), far inside 1°/s.
     CHECK(std::abs(ptu.at("pan").at("rate_deg_s").get<double>()) == Approx(45.0).margin(1.0));
+    // RELOADING=1 and READY=1 alternate: every reload ends READY.
+    const auto notes = rig.notifications().messages();
+    int reloading = 0;
+    for (const std::string& n : notes) {
+        if (n.find("RELOADING=1") != std::string::npos) ++reloading;
+        if (n.find("READY=1") != std::string::npos && reloading > 0) --reloading;
+    }
+    CHECK(reloading == 0);
 }
