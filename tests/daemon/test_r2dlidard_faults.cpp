@@ -15,6 +15,7 @@
 #include <catch2/catch.hpp>
 #include <nlohmann/json.hpp>
 
+#include <cmath>
 #include <csignal>
 #include <filesystem>
 #include <optional>
@@ -139,7 +140,14 @@ public:
             CHECK_FALSE(f.complete);
             CHECK_FALSE(f.reason.empty());
         }
-        INFO(overlapping << " half sweeps overlap the fault");
+        // The half in progress when the fault began was published, cut: incomplete, its rays
+        // starting before the fault and running up to it (within the detection grace).
+        const bool cut = std::any_of(frames_.begin(), frames_.end(), [&](const HalfFrame& f) {
+            return !f.complete && f.first_ns < begin_ns && f.last_ns > begin_ns - 500'000'000 &&
+                   f.last_ns < end_ns;
+        });
+        INFO(overlapping << " half sweeps overlap the fault, " << frames_.size() << " seen");
+        CHECK(cut);
     }
 
     r2d::test_support::SimProcess& sim() { return *sim_; }
@@ -262,15 +270,26 @@ TEST_CASE("faults: the PTU stalls mid-sweep", "[daemon][faults]") {
     CHECK(ptu_after.at("state") == "ready");
     // Reported: the unanswered queries count as timeouts (and the link may have been reopened).
     CHECK(counter(ptu_after, "timeouts") > counter(ptu_before, "timeouts"));
+    // A poll unanswered twice (2 × poll_timeout 300 ms, well inside the 1.5 s stall) is a lost
+    // link: the PTU left ready, and came back.
+    bool left_ready = false, back_ready = false;
+    for (const json& d : rig.events("DEVICE", from)) {
+        if (d.at("device") != "ptu" || !d.contains("state")) continue;
+        if (d.at("state") != "ready") left_ready = true;
+        else if (left_ready) back_ready = true;
+    }
+    CHECK(left_ready);
+    CHECK(back_ready);
     for (const json& s : rig.events("SWEEP", from)) {
         if (s.at("sweep") == whole.json.at("sweep")) break;
         INFO(s.dump());
         CHECK_FALSE(s.at("complete").get<bool>());
     }
-    // The daemon can only learn of a stall when a position poll goes unanswered twice (the
-    // driver's poll_timeout, 300 ms, and one retry) after up to one poll period (20 ms): until
-    // then the pan model extrapolates, as it does between any two polls.
-    rig.check_no_complete_half_across(fault_ns, fault_end_ns, 620'000'000);
+    // A stalled PTU goes on turning; the pan model extrapolates from its last position reply
+    // for up to max_extrapolation_ns (250 ms, pan_model.hpp) and then has no answer (no_pan).
+    // The last reply came at most a poll period (20 ms) plus its 9600 baud transfer (~15 ms)
+    // before the stall: no complete half may hold rays later than 300 ms into it.
+    rig.check_no_complete_half_across(fault_ns, fault_end_ns, 300'000'000);
 }
 
 TEST_CASE("faults: checksum bursts on the LIDAR", "[daemon][faults]") {
@@ -286,7 +305,8 @@ TEST_CASE("faults: checksum bursts on the LIDAR", "[daemon][faults]") {
     // nothing else may.
     const Message first = rig.next(20s, [](const Message& m) { return m.cls == "SWEEP"; });
     INFO(first.json.dump());
-    if (!first.json.at("complete").get<bool>()) CHECK(first.json.at("reason") == "lost_scans");
+    if (!first.json.at("complete").get<bool>())
+        CHECK(first.json.at("reason").get<std::string>().rfind("lost_scans", 0) == 0);
     const Message whole = rig.complete_sweep();
     const json after = rig.alive_status();
     const json& lidar_before = FaultRig::device(before, "lidar");
