@@ -17,6 +17,7 @@
 
 #include <cmath>
 #include <csignal>
+#include <cstdio>
 #include <filesystem>
 #include <optional>
 #include <time.h>
@@ -83,6 +84,13 @@ public:
     Message next(std::chrono::milliseconds timeout, const std::function<bool(const Message&)>& pred) {
         return r2d::test::wait_for(*client_, timeout, pred, [this](const Message& m) { keep(m); });
     }
+    /// The first event from index `from` on that satisfies `pred`, among those already read or
+    /// else the next ones (the daemon's order of events is not the test's business).
+    json event_since(std::size_t from, std::chrono::milliseconds timeout, const std::function<bool(const json&)>& pred) {
+        for (std::size_t i = from; i < events_.size(); ++i)
+            if (pred(events_[i])) return events_[i];
+        return next(timeout, [&](const Message& m) { return m.cls != "CLOUD" && pred(m.json); }).json;
+    }
     /// Reads everything for `duration` (no message needed).
     void drain(std::chrono::milliseconds duration) {
         const auto end = std::chrono::steady_clock::now() + duration;
@@ -128,7 +136,8 @@ public:
 
     /// No complete half sweep has rays on both sides of [begin_ns, end_ns], nor inside it
     /// after `grace_ns` (the time the daemon needs to notice the fault at all).
-    void check_no_complete_half_across(std::int64_t begin_ns, std::int64_t end_ns, std::int64_t grace_ns) const {
+    /// Returns the count of half sweeps that overlap the window.
+    std::size_t check_no_complete_half_across(std::int64_t begin_ns, std::int64_t end_ns, std::int64_t grace_ns) const {
         std::size_t overlapping = 0;
         for (const HalfFrame& f : frames_) {
             const bool across = f.first_ns < begin_ns && f.last_ns > end_ns;
@@ -148,6 +157,7 @@ public:
         });
         INFO(overlapping << " half sweeps overlap the fault, " << frames_.size() << " seen");
         CHECK(cut);
+        return overlapping;
     }
 
     r2d::test_support::SimProcess& sim() { return *sim_; }
@@ -192,10 +202,6 @@ std::uint64_t counter(const json& device, const std::string& name) {
     return device.at("counters").at(name).get<std::uint64_t>();
 }
 
-bool is_device_state(const Message& m, const std::string& device, const std::string& state) {
-    return m.cls == "DEVICE" && m.json.value("device", "") == device && m.json.value("state", "") == state;
-}
-
 /// Waits for a complete sweep, then until `into_s` into the next one: a fault then hits a sweep
 /// in progress.
 void wait_mid_sweep(FaultRig& rig, double into_s = 1.5) {
@@ -215,18 +221,20 @@ TEST_CASE("faults: a LIDAR unplugged mid-sweep", "[daemon][faults]") {
     const std::int64_t fault_end_ns = fault_ns + 1'500'000'000;
 
     // Reported: the LIDAR leaves streaming, and the sweep in progress ends incomplete.
-    const Message left = rig.next(10s, [](const Message& m) {
-        return m.cls == "DEVICE" && m.json.value("device", "") == "lidar" && m.json.value("state", "") != "streaming";
+    const json left = rig.event_since(from, 10s, [](const json& e) {
+        return e.at("class") == "DEVICE" && e.value("device", "") == "lidar" && e.value("state", "") != "streaming";
     });
-    INFO(left.json.dump());
-    const Message incomplete = rig.next(10s, [](const Message& m) {
-        return m.cls == "SWEEP" && !m.json.value("complete", true);
+    INFO(left.dump());
+    const json incomplete = rig.event_since(from, 10s, [](const json& e) {
+        return e.at("class") == "SWEEP" && !e.value("complete", true);
     });
-    INFO(incomplete.json.dump());
-    CHECK_FALSE(incomplete.json.value("reason", "").empty());
+    INFO(incomplete.dump());
+    CHECK_FALSE(incomplete.value("reason", "").empty());
     (void)rig.alive_status();
     // Recovered: streaming again, then a complete sweep.
-    (void)rig.next(20s, [](const Message& m) { return is_device_state(m, "lidar", "streaming"); });
+    (void)rig.event_since(from, 20s, [](const json& e) {
+        return e.at("class") == "DEVICE" && e.value("device", "") == "lidar" && e.value("state", "") == "streaming";
+    });
     const Message whole = rig.complete_sweep();
     const json after = rig.alive_status();
     const json& lidar_before = FaultRig::device(before, "lidar");
@@ -245,7 +253,15 @@ TEST_CASE("faults: a LIDAR unplugged mid-sweep", "[daemon][faults]") {
         INFO(s.dump());
         CHECK_FALSE(s.at("complete").get<bool>());
     }
-    rig.check_no_complete_half_across(fault_ns, fault_end_ns, 0);
+    const std::size_t overlapping = rig.check_no_complete_half_across(fault_ns, fault_end_ns, 0);
+    std::printf("unplug 1500 ms: connection_losses +%llu, open_failures +%llu, reconnects +%llu, sweeps_incomplete +%llu, "
+                "first incomplete reason \"%s\", %zu half sweeps overlapping\n",
+                static_cast<unsigned long long>(counter(lidar_after, "connection_losses") - counter(lidar_before, "connection_losses")),
+                static_cast<unsigned long long>(counter(lidar_after, "open_failures") - counter(lidar_before, "open_failures")),
+                static_cast<unsigned long long>(counter(lidar_after, "reconnects") - counter(lidar_before, "reconnects")),
+                static_cast<unsigned long long>(after.at("capture").at("sweeps_incomplete").get<std::uint64_t>() -
+                                                before.at("capture").at("sweeps_incomplete").get<std::uint64_t>()),
+                incomplete.value("reason", "").c_str(), overlapping);
 }
 
 TEST_CASE("faults: the PTU stalls mid-sweep", "[daemon][faults]") {
@@ -257,11 +273,11 @@ TEST_CASE("faults: the PTU stalls mid-sweep", "[daemon][faults]") {
     REQUIRE(rig.sim().control("ptu stall 1500").rfind("ok", 0) == 0);
     const std::int64_t fault_end_ns = fault_ns + 1'500'000'000;
 
-    const Message incomplete = rig.next(10s, [](const Message& m) {
-        return m.cls == "SWEEP" && !m.json.value("complete", true);
+    const json incomplete = rig.event_since(from, 10s, [](const json& e) {
+        return e.at("class") == "SWEEP" && !e.value("complete", true);
     });
-    INFO(incomplete.json.dump());
-    CHECK_FALSE(incomplete.json.value("reason", "").empty());
+    INFO(incomplete.dump());
+    CHECK_FALSE(incomplete.value("reason", "").empty());
     const Message whole = rig.complete_sweep();
     const json after = rig.alive_status();
     const json& ptu_before = FaultRig::device(before, "ptu");
@@ -289,7 +305,14 @@ TEST_CASE("faults: the PTU stalls mid-sweep", "[daemon][faults]") {
     // for up to max_extrapolation_ns (250 ms, pan_model.hpp) and then has no answer (no_pan).
     // The last reply came at most a poll period (20 ms) plus its 9600 baud transfer (~15 ms)
     // before the stall: no complete half may hold rays later than 300 ms into it.
-    rig.check_no_complete_half_across(fault_ns, fault_end_ns, 300'000'000);
+    const std::size_t overlapping = rig.check_no_complete_half_across(fault_ns, fault_end_ns, 300'000'000);
+    std::printf("ptu stall 1500 ms: timeouts +%llu, retries +%llu, connection_losses +%llu, reconnects +%llu, "
+                "first incomplete reason \"%s\", %zu half sweeps overlapping\n",
+                static_cast<unsigned long long>(counter(ptu_after, "timeouts") - counter(ptu_before, "timeouts")),
+                static_cast<unsigned long long>(counter(ptu_after, "retries") - counter(ptu_before, "retries")),
+                static_cast<unsigned long long>(counter(ptu_after, "connection_losses") - counter(ptu_before, "connection_losses")),
+                static_cast<unsigned long long>(counter(ptu_after, "reconnects") - counter(ptu_before, "reconnects")),
+                incomplete.value("reason", "").c_str(), overlapping);
 }
 
 TEST_CASE("faults: checksum bursts on the LIDAR", "[daemon][faults]") {
@@ -303,10 +326,9 @@ TEST_CASE("faults: checksum bursts on the LIDAR", "[daemon][faults]") {
     // The sweep in progress may stay complete: a dropped scan is a seq gap of one, and up to
     // max_missed_scans (2) in a row are allowed. Three or more in a row end it as lost_scans,
     // nothing else may.
-    const Message first = rig.next(20s, [](const Message& m) { return m.cls == "SWEEP"; });
-    INFO(first.json.dump());
-    if (!first.json.at("complete").get<bool>())
-        CHECK(first.json.at("reason").get<std::string>().rfind("lost_scans", 0) == 0);
+    const json first = rig.event_since(from, 20s, [](const json& e) { return e.at("class") == "SWEEP"; });
+    INFO(first.dump());
+    if (!first.at("complete").get<bool>()) CHECK(first.at("reason").get<std::string>().rfind("lost_scans", 0) == 0);
     const Message whole = rig.complete_sweep();
     const json after = rig.alive_status();
     const json& lidar_before = FaultRig::device(before, "lidar");
@@ -323,7 +345,10 @@ TEST_CASE("faults: checksum bursts on the LIDAR", "[daemon][faults]") {
         INFO(d.dump());
         CHECK(d.at("device") != "lidar");
     }
-    (void)whole;
+    std::printf("corrupt 0.2 for 1 s: dropped_checksum +%llu, sweep in progress %s%s%s, next sweep %llu complete\n",
+                static_cast<unsigned long long>(dropped), first.at("complete").get<bool>() ? "complete" : "incomplete",
+                first.contains("reason") ? ": " : "", first.value("reason", "").c_str(),
+                static_cast<unsigned long long>(whole.json.at("sweep").get<std::uint64_t>()));
 }
 
 TEST_CASE("faults: PTU error replies", "[daemon][faults]") {
