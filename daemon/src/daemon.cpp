@@ -391,7 +391,8 @@ struct Daemon::Impl final : ControlBackend {
         ptu_ = std::make_unique<ptu_d48e::PtuDriver>(
             io_, make_transport(io_, config_.ptu.device, static_cast<unsigned>(config_.ptu.baud)),
             ptu_options(config_.ptu),
-            [this](ptu_d48e::State state, const std::string& reason) { on_ptu_state(state, reason); });
+            [this](ptu_d48e::State state, const std::string& reason) { on_ptu_state(state, reason); },
+            [this](ptu::Axis axis) { on_ptu_limit(axis); });
         SchedulerCallbacks callbacks;
         callbacks.on_sweep = [this](const SweepEvent& e) {
             if (e.kind == SweepEvent::Kind::interrupted)
@@ -467,6 +468,16 @@ struct Daemon::Impl final : ControlBackend {
         logger_.info("PTU " + std::string(to_string(state)) + (reason.empty() ? "" : ": " + reason));
         publish_event({{"class", "DEVICE"}, {"device", "ptu"}, {"state", to_string(state)}, {"reason", reason}});
         status_soon();
+    }
+
+    /// A `!P` / `!T` outside a reset: the unit says the axis hit a limit and its position may be
+    /// lost until a reset, so the sweep in progress cannot be trusted whole; the next one starts
+    /// afresh (the pan model re-learns the position from the next polls).
+    void on_ptu_limit(ptu::Axis axis) {
+        const std::string what = std::string(axis == ptu::Axis::pan ? "pan" : "tilt") + " axis hit a limit";
+        if (capture_) capture_->interrupt("PTU " + what);
+        logger_.warn("PTU " + what);
+        publish_event({{"class", "DEVICE"}, {"device", "ptu"}, {"error", what}});
     }
 
     void on_scan(const utm30lx::Scan& scan) {

@@ -353,15 +353,26 @@ TEST_CASE("faults: checksum bursts on the LIDAR", "[daemon][faults]") {
 
 TEST_CASE("faults: PTU error replies", "[daemon][faults]") {
     FaultRig rig;
-    (void)rig.complete_sweep();
+    wait_mid_sweep(rig);
     const json before = rig.alive_status();
-    // A spurious limit event (!P) in the middle of the continuous pan.
+    const std::size_t from = rig.event_count();
+    // A spurious limit event (!P) in the middle of the continuous pan: the unit says the pan's
+    // position may be lost, so the sweep in progress is cut; reported as a DEVICE error.
     REQUIRE(rig.sim().control("ptu limit_event P").rfind("ok", 0) == 0);
-    rig.drain(500ms);
+    const json limit = rig.event_since(from, 10s, [](const json& e) {
+        return e.at("class") == "DEVICE" && e.value("device", "") == "ptu" && e.contains("error");
+    });
+    INFO(limit.dump());
+    CHECK(limit.at("error").get<std::string>().find("limit") != std::string::npos);
+    const json cut = rig.event_since(from, 10s, [](const json& e) { return e.at("class") == "SWEEP"; });
+    INFO(cut.dump());
+    CHECK_FALSE(cut.at("complete").get<bool>());
+    CHECK(cut.value("reason", "").find("limit") != std::string::npos);
     const json after_limit = rig.alive_status();
     const json& ptu_after_limit = FaultRig::device(after_limit, "ptu");
     INFO(ptu_after_limit.dump());
-    CHECK(counter(ptu_after_limit, "limit_events") > counter(FaultRig::device(before, "ptu"), "limit_events"));
+    CHECK(ptu_after_limit.at("state") == "ready");
+    CHECK(counter(ptu_after_limit, "limit_events") == counter(FaultRig::device(before, "ptu"), "limit_events") + 1);
     (void)rig.complete_sweep();
 
     // In idle mode: a goto beyond the unit's own limits is an ERROR naming the field
