@@ -308,6 +308,9 @@ struct Daemon::Impl final : ControlBackend {
         } else if (scheduler_) {
             const std::string error = scheduler_->set_options(scheduler_options(config_, installation_));
             if (!error.empty()) logger_.error("reload: scan settings refused: " + error);
+            // As MODE speed_deg_s does: the sweep in progress must not span the pan's change of
+            // speed (the pan model lags while the pan accelerates).
+            else if (capture_ && (section_changed("scan") || section_changed("correction"))) capture_->restart();
         }
         online_ = OnlineBias(online_options(config_, installation_), online_.alpha_rad(), online_.alpha_sigma_rad());
         if (ptu_) online_.set_tilt_unit(tilt_unit());
@@ -388,7 +391,8 @@ struct Daemon::Impl final : ControlBackend {
         ptu_ = std::make_unique<ptu_d48e::PtuDriver>(
             io_, make_transport(io_, config_.ptu.device, static_cast<unsigned>(config_.ptu.baud)),
             ptu_options(config_.ptu),
-            [this](ptu_d48e::State state, const std::string& reason) { on_ptu_state(state, reason); });
+            [this](ptu_d48e::State state, const std::string& reason) { on_ptu_state(state, reason); },
+            [this](ptu::Axis axis) { on_ptu_limit(axis); });
         SchedulerCallbacks callbacks;
         callbacks.on_sweep = [this](const SweepEvent& e) {
             if (e.kind == SweepEvent::Kind::interrupted)
@@ -404,7 +408,7 @@ struct Daemon::Impl final : ControlBackend {
         };
         callbacks.on_failure = [this](const std::string& what) {
             throttle_.log(logger_, log::Level::warn, "scheduler", "scheduler: " + what);
-            publish_event({{"class", "DEVICE"}, {"name", "ptu"}, {"error", what}});
+            publish_event({{"class", "DEVICE"}, {"device", "ptu"}, {"error", what}});
         };
         scheduler_ = std::make_unique<SweepScheduler>(io_, *ptu_, scheduler_options(config_, installation_),
                                                       std::move(callbacks));
@@ -448,7 +452,7 @@ struct Daemon::Impl final : ControlBackend {
         if (state != utm30lx::State::streaming && scheduler_)
             scheduler_->interrupt_sweep("LIDAR " + std::string(to_string(state)));
         logger_.info("LIDAR " + std::string(to_string(state)) + (reason.empty() ? "" : ": " + reason));
-        publish_event({{"class", "DEVICE"}, {"name", "lidar"}, {"state", to_string(state)}, {"reason", reason}});
+        publish_event({{"class", "DEVICE"}, {"device", "lidar"}, {"state", to_string(state)}, {"reason", reason}});
         status_soon();
     }
 
@@ -462,8 +466,18 @@ struct Daemon::Impl final : ControlBackend {
             scheduler_->on_ptu_state(state);
         });
         logger_.info("PTU " + std::string(to_string(state)) + (reason.empty() ? "" : ": " + reason));
-        publish_event({{"class", "DEVICE"}, {"name", "ptu"}, {"state", to_string(state)}, {"reason", reason}});
+        publish_event({{"class", "DEVICE"}, {"device", "ptu"}, {"state", to_string(state)}, {"reason", reason}});
         status_soon();
+    }
+
+    /// A `!P` / `!T` outside a reset: the unit says the axis hit a limit and its position may be
+    /// lost until a reset, so the sweep in progress cannot be trusted whole; the next one starts
+    /// afresh (the pan model re-learns the position from the next polls).
+    void on_ptu_limit(ptu::Axis axis) {
+        const std::string what = std::string(axis == ptu::Axis::pan ? "pan" : "tilt") + " axis hit a limit";
+        if (capture_) capture_->interrupt("PTU " + what);
+        logger_.warn("PTU " + what);
+        publish_event({{"class", "DEVICE"}, {"device", "ptu"}, {"error", what}});
     }
 
     void on_scan(const utm30lx::Scan& scan) {
@@ -997,11 +1011,40 @@ struct Daemon::Impl final : ControlBackend {
         if (mode_ != Mode::idle)
             return BackendError{"action", std::string("the scheduler moves the PTU in mode ") + std::string(mode_name(mode_)) +
                                               ": set MODE idle first"};
+        // Targets beyond the unit's own limits are refused here (docs/protocol.md); what the
+        // unit still refuses (its `!` replies, e.g. a speed above its PU) comes back as a DEVICE
+        // error event, since the reply to the request has gone by then.
+        const ptu_d48e::Status ptu_status = ptu_->status();
+        if (ptu_status.unit_valid) {
+            const ptu_d48e::UnitInfo& u = ptu_status.unit;
+            const auto outside = [](double deg, std::int64_t min_counts, std::int64_t max_counts,
+                                    double arcsec) -> std::optional<std::string> {
+                const double min_deg = static_cast<double>(min_counts) * arcsec / 3600.0;
+                const double max_deg = static_cast<double>(max_counts) * arcsec / 3600.0;
+                if (deg >= min_deg && deg <= max_deg) return std::nullopt;
+                char b[96];
+                std::snprintf(b, sizeof b, "outside the PTU's limits [%.3f, %.3f]°", min_deg, max_deg);
+                return std::string(b);
+            };
+            if (request.pan_deg)
+                if (auto e = outside(*request.pan_deg, u.pan_min, u.pan_max, u.pan_resolution_arcsec))
+                    return BackendError{"pan_deg", *e};
+            if (request.tilt_deg)
+                if (auto e = outside(*request.tilt_deg, u.tilt_min, u.tilt_max, u.tilt_resolution_arcsec))
+                    return BackendError{"tilt_deg", *e};
+        }
+        const auto report = [this, alive = alive_](const ptu_d48e::CommandResult& r) {
+            if (!*alive || r.ok()) return;
+            logger_.error("PTU request: " + r.describe());
+            publish_event({{"class", "DEVICE"}, {"device", "ptu"}, {"error", r.describe()}});
+        };
         if (request.speed_deg_s)
-            ptu_->set_speed(ptu::Axis::pan, static_cast<std::int32_t>(std::lround(
-                                                *request.speed_deg_s * 3600.0 / ptu_->status().unit.pan_resolution_arcsec)));
-        if (request.pan_deg) ptu_->move_to_deg(ptu::Axis::pan, *request.pan_deg, false);
-        if (request.tilt_deg) ptu_->move_to_deg(ptu::Axis::tilt, *request.tilt_deg, false);
+            ptu_->set_speed(ptu::Axis::pan,
+                            static_cast<std::int32_t>(std::lround(*request.speed_deg_s * 3600.0 /
+                                                                  ptu_status.unit.pan_resolution_arcsec)),
+                            report);
+        if (request.pan_deg) ptu_->move_to_deg(ptu::Axis::pan, *request.pan_deg, false, report);
+        if (request.tilt_deg) ptu_->move_to_deg(ptu::Axis::tilt, *request.tilt_deg, false, report);
         json j = {{"action", "goto"}};
         if (request.pan_deg) j["pan_deg"] = *request.pan_deg;
         if (request.tilt_deg) j["tilt_deg"] = *request.tilt_deg;
