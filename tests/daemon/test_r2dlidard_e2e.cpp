@@ -117,4 +117,17 @@ TEST_CASE("r2dlidard on the simulated rig: calibrate, capture, follow a knocked 
     const auto stopped = daemon->stop(10s);
     CHECK(stopped.status == r2d::test_support::ExitStatus::exited(0));
     CHECK(notifications.wait_for("STOPPING=1", 1, 5s));
+
+    // 6. The state file: the calibration (pipeline, parameters, covariance, quality) and the
+    //    bounded α history, with the online α it ended with.
+    const json state = json::parse(r2d::test::read_file(settings.state_directory + "/state.json"));
+    CHECK(state.at("format") == "r2dlidard-state");
+    const json& calibration = state.at("calibration");
+    CHECK(calibration.at("pipeline") == "joint");
+    CHECK(std::abs(calibration.at("installation").at("alpha_rad").get<double>() * 180.0 / std::numbers::pi - online_deg) < 1e-9);
+    CHECK(calibration.at("covariance").at("params").size() >= 5);
+    CHECK(calibration.at("quality").contains("ceiling"));
+    const json& history = state.at("alpha_history");
+    CHECK(history.size() >= 4);
+    CHECK(history.back().at("accepted") == true);
 }
