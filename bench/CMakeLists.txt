@@ -39,3 +39,14 @@ add_executable(control_stream_bench control_stream_bench.cpp)
 target_link_libraries(control_stream_bench PRIVATE r2d_daemon_control r2d_daemon r2d_client r2d_asio CLI11::CLI11)
 add_executable(example_client ${PROJECT_SOURCE_DIR}/docs/example_client.cpp)
 target_link_libraries(example_client PRIVATE r2d_client)
+
+# r2dlidard on r2dsim with one client (issue 5's benchmark line): scans/s, the daemon's CPU and
+# RSS, latency from the daemon's read of a scan's last byte to its frame at the client.
+if(TARGET r2dsim AND TARGET r2dlidard)
+  add_executable(daemon_bench daemon_bench.cpp)
+  target_link_libraries(daemon_bench PRIVATE r2d_client CLI11::CLI11)
+  target_compile_definitions(daemon_bench PRIVATE R2DSIM_PATH="$<TARGET_FILE:r2dsim>"
+    R2DLIDARD_PATH="$<TARGET_FILE:r2dlidard>" R2D_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+    R2D_BUILD_TYPE="$<IF:$<BOOL:${CMAKE_BUILD_TYPE}>,${CMAKE_BUILD_TYPE},multi-config>")
+  add_dependencies(daemon_bench r2dsim r2dlidard)
+endif()

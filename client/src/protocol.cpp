@@ -109,6 +109,7 @@ nlohmann::json CloudHeader::to_json_without_dropped() const {
         {"bytes", bytes},
     };
     if (!complete) j["incomplete_reason"] = incomplete_reason;
+    if (received_ns) j["received_ns"] = *received_ns;
     return j;
 }
 
@@ -192,6 +193,11 @@ std::variant<CloudHeader, std::string> CloudHeader::from_json(const nlohmann::js
         !get_unsigned(j, "count", h.count, error) || !get_unsigned(j, "bytes", h.bytes, error) ||
         !get_unsigned(j, "dropped", h.dropped, error, false))
         return error;
+    if (j.contains("received_ns")) {
+        std::int64_t received = 0;
+        if (!get_signed(j, "received_ns", received, error)) return error;
+        h.received_ns = received;
+    }
     if (const auto big = j.find("is_bigendian"); big != j.end() && big->is_boolean() && big->get<bool>())
         return std::string("big-endian payloads are not part of the protocol");
     const auto fields = j.find("fields");

@@ -593,6 +593,7 @@ void CapturePipeline::on_scan(const utm30lx::Scan& scan, const PanAt& pan_at, do
     frame->half = active_ ? active_->half : SweepHalf::front;
     frame->stamp_ns = stamp_ns;
     frame->stamp_unix_ns = stamp_ns + options_.unix_offset_ns;
+    frame->received_ns = scan.host_receive_ns;
     frame->first_scan = frame->last_scan = scan.seq;
     frame->calibration_version = applied_version_;
     frame->points.resize(valid);

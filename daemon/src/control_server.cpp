@@ -32,6 +32,7 @@ client::CloudHeader cloud_header(const CloudFrame& frame, const client::PointLay
     h.incomplete_reason = frame.complete ? std::string() : frame.incomplete_reason;
     h.stamp_ns = frame.stamp_ns;
     h.stamp_unix_ns = frame.stamp_unix_ns;
+    if (frame.kind == CloudKind::scan) h.received_ns = frame.received_ns;
     h.first_scan = frame.first_scan;
     h.last_scan = frame.last_scan;
     h.calibration_version = frame.calibration_version;

@@ -145,6 +145,31 @@ TEST_CASE("a decoder skips fields it does not know or whose type changed", "[pro
     CHECK(pts[0].beam == 0);
 }
 
+TEST_CASE("a scan frame's received_ns round-trips, on the wire and through the server's per-client prefix", "[protocol][header]") {
+    CloudHeader h = header_for(PointLayout::for_fields(FieldSet::all()), 1081);
+    h.kind = CloudKind::scan;
+    h.complete = true;
+    h.incomplete_reason.clear();
+    h.first_scan = h.last_scan = 51234;
+    h.received_ns = h.stamp_ns + 25'012'345;  // the last ray of a 25 ms scan, read a little later
+    const json j = h.to_json();
+    REQUIRE(j.contains("received_ns"));
+    CHECK(j["received_ns"] == *h.received_ns);
+    CHECK(h.to_json_without_dropped()["received_ns"] == *h.received_ns);
+    // Through text, as a client reads it.
+    auto back = CloudHeader::from_json(json::parse(j.dump()));
+    REQUIRE(std::holds_alternative<CloudHeader>(back));
+    const CloudHeader& b = std::get<CloudHeader>(back);
+    REQUIRE(b.received_ns.has_value());
+    CHECK(*b.received_ns == *h.received_ns);
+    CHECK(b.stamp_ns == h.stamp_ns);
+    // CLOCK_MONOTONIC can be small on a freshly booted host, and nothing forbids 0.
+    h.received_ns = 0;
+    auto zero = CloudHeader::from_json(h.to_json());
+    REQUIRE(std::holds_alternative<CloudHeader>(zero));
+    CHECK(std::get<CloudHeader>(zero).received_ns == std::optional<std::int64_t>(0));
+}
+
 TEST_CASE("CLOUD headers round-trip and bad ones are refused with a reason", "[protocol][header]") {
     const CloudHeader h = header_for(PointLayout::for_fields(FieldSet::all()), 1081);
     const json j = h.to_json();
@@ -172,6 +197,9 @@ TEST_CASE("CLOUD headers round-trip and bad ones are refused with a reason", "[p
     CHECK(b.count == 1081);
     CHECK(b.bytes == 1081 * 28);
     CHECK(b.dropped == 4);
+    // A sweep frame carries no received_ns, and none comes back.
+    CHECK_FALSE(j.contains("received_ns"));
+    CHECK_FALSE(b.received_ns.has_value());
 
     const auto refused = [&](const std::function<void(json&)>& change) {
         json bad = j;
@@ -196,6 +224,8 @@ TEST_CASE("CLOUD headers round-trip and bad ones are refused with a reason", "[p
     CHECK(refused([](json& x) { x["fields"][0]["count"] = 0; }));
     CHECK(refused([](json& x) { x["is_bigendian"] = true; }));
     CHECK(refused([](json& x) { x["class"] = "STATUS"; }));
+    CHECK(refused([](json& x) { x["received_ns"] = "123"; }));
+    CHECK(refused([](json& x) { x["received_ns"] = 1.5; }));
     CHECK(refused([](json& x) {
         x["count"] = std::numeric_limits<std::uint64_t>::max() / 2;  // count * point_step overflows
     }));

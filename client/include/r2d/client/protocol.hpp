@@ -118,6 +118,10 @@ struct CloudHeader {
     std::string incomplete_reason;  ///< "" when complete
     std::int64_t stamp_ns = 0;      ///< host CLOCK_MONOTONIC of the first ray
     std::int64_t stamp_unix_ns = 0;
+    /// Scan frames only: host CLOCK_MONOTONIC time at which the daemon's read completing the
+    /// scan's data block returned (the driver's Scan::host_receive_ns), ns. A client on the same
+    /// host subtracts it from its own CLOCK_MONOTONIC to get the daemon's delivery latency.
+    std::optional<std::int64_t> received_ns;
     std::uint64_t first_scan = 0;
     std::uint64_t last_scan = 0;
     std::uint64_t calibration_version = 0;

@@ -45,6 +45,9 @@ struct CloudFrame {
     std::string incomplete_reason;     ///< why not complete ("" when complete)
     std::int64_t stamp_ns = 0;         ///< host CLOCK_MONOTONIC time of the first ray, ns
     std::int64_t stamp_unix_ns = 0;    ///< the same instant on the system clock (UTC), ns
+    /// Scan frames: host CLOCK_MONOTONIC time at which the read that completed the scan's data
+    /// block returned (utm30lx::Scan::host_receive_ns), ns; 0 for half sweeps (not sent).
+    std::int64_t received_ns = 0;
     std::uint64_t first_scan = 0;      ///< sequence numbers of the first and last scan included
     std::uint64_t last_scan = 0;
     std::uint64_t calibration_version = 0;  ///< increases whenever the applied correction changes

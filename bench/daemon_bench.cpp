@@ -1,0 +1,347 @@
+// r2dlidard under load it is built for (issue 5, "Done when", the benchmark line): the real
+// r2dsim (config/sim/rig.toml, LIDAR and PTU on TCP), the real r2dlidard on it in capture mode
+// (20°/s continuous pan, ME scans, 40 Hz), and one client on its control socket that WATCHes
+// scan frames (and, with --sweeps, half-sweep frames too). After a warm-up it measures for
+// --seconds and prints:
+//   - scans/s delivered to the client (and frames the daemon dropped for it);
+//   - the daemon's CPU as % of one core (utime+stime of /proc/<pid>/stat over the window), and
+//     r2dsim's for comparison;
+//   - the daemon's RSS (VmRSS now and the largest sampled each second, VmHWM = the peak);
+//   - latency p50/p99/max: the client's CLOCK_MONOTONIC when a scan's CLOUD payload is complete
+//     minus the frame's received_ns, the daemon's CLOCK_MONOTONIC when its read completing that
+//     scan's data block returned. Same host, same clock. Not included: the kernel's delivery of
+//     the block's last bytes from r2dsim to the daemon's read (microseconds on loopback TCP; on
+//     the robot the USB-CDC transfer and the tty layer come before it as well).
+// Figures only, never pass/fail: the machine may be shared, hence the load averages printed.
+#include "r2d/client/connection.hpp"
+#include "r2d/client/requests.hpp"
+
+#include <CLI/CLI.hpp>
+
+#include <fcntl.h>
+#include <signal.h>
+#include <sys/stat.h>
+#include <sys/wait.h>
+#include <time.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <optional>
+#include <sstream>
+#include <stdexcept>
+#include <string>
+#include <thread>
+#include <vector>
+
+namespace {
+
+using namespace std::chrono_literals;
+
+std::int64_t monotonic_ns() {
+    timespec ts{};
+    ::clock_gettime(CLOCK_MONOTONIC, &ts);
+    return static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
+}
+
+std::string read_text(const std::string& path) {
+    std::ifstream in(path);
+    std::ostringstream s;
+    s << in.rdbuf();
+    return s.str();
+}
+
+std::string load_average() {
+    std::string s = read_text("/proc/loadavg");
+    // "0.52 0.58 0.59 1/345 12345": the three averages.
+    std::istringstream in(s);
+    std::string a, b, c;
+    in >> a >> b >> c;
+    return a + " " + b + " " + c;
+}
+
+/// utime + stime of a process, seconds (fields 14 and 15 of /proc/<pid>/stat, after the
+/// parenthesised command name, which may contain spaces).
+double cpu_seconds(pid_t pid) {
+    const std::string s = read_text("/proc/" + std::to_string(pid) + "/stat");
+    const auto close = s.rfind(')');
+    if (close == std::string::npos) throw std::runtime_error("cannot read /proc/" + std::to_string(pid) + "/stat");
+    std::istringstream in(s.substr(close + 2));
+    std::string field;
+    unsigned long long utime = 0, stime = 0;
+    // After ")": state(3) ppid(4) ... utime(14) stime(15): skip 11 fields.
+    for (int i = 3; i <= 13; ++i) in >> field;
+    in >> utime >> stime;
+    return static_cast<double>(utime + stime) / static_cast<double>(::sysconf(_SC_CLK_TCK));
+}
+
+/// A "VmRSS:"-style line of /proc/<pid>/status, in MiB (-1 when absent).
+double status_mib(pid_t pid, const std::string& key) {
+    std::istringstream in(read_text("/proc/" + std::to_string(pid) + "/status"));
+    std::string line;
+    while (std::getline(in, line)) {
+        if (line.rfind(key + ":", 0) == 0) return std::strtod(line.c_str() + key.size() + 1, nullptr) / 1024.0;  // kB
+    }
+    return -1.0;
+}
+
+/// A child process: stdout on a pipe (r2dsim's ready line) or to a file, stderr to a file.
+struct Child {
+    pid_t pid = -1;
+    int stdout_fd = -1;
+
+    Child(const std::vector<std::string>& argv, bool pipe_stdout, const std::string& log_path) {
+        int fds[2] = {-1, -1};
+        if (pipe_stdout && ::pipe2(fds, O_CLOEXEC) != 0) throw std::runtime_error("pipe failed");
+        pid = ::fork();
+        if (pid < 0) throw std::runtime_error("fork failed");
+        if (pid == 0) {
+            const int log = ::open(log_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+            if (log >= 0) ::dup2(log, 2);
+            ::dup2(pipe_stdout ? fds[1] : log, 1);
+            std::vector<char*> args;
+            for (const std::string& a : argv) args.push_back(const_cast<char*>(a.c_str()));
+            args.push_back(nullptr);
+            ::execv(args[0], args.data());
+            std::perror("exec");
+            ::_exit(127);
+        }
+        if (pipe_stdout) {
+            ::close(fds[1]);
+            stdout_fd = fds[0];
+        }
+    }
+    ~Child() { stop(); }
+    Child(const Child&) = delete;
+    Child& operator=(const Child&) = delete;
+
+    /// SIGTERM, then SIGKILL after 5 s. Returns the wait status.
+    int stop() {
+        if (pid <= 0) return 0;
+        ::kill(pid, SIGTERM);
+        int status = 0;
+        for (int i = 0; i < 500; ++i) {
+            if (::waitpid(pid, &status, WNOHANG) == pid) {
+                pid = -1;
+                return status;
+            }
+            std::this_thread::sleep_for(10ms);
+        }
+        ::kill(pid, SIGKILL);
+        ::waitpid(pid, &status, 0);
+        pid = -1;
+        return status;
+    }
+
+    /// One line from the stdout pipe (blocking), without its LF; "" at end of file.
+    std::string read_line() const {
+        std::string line;
+        char c = 0;
+        while (::read(stdout_fd, &c, 1) == 1 && c != '\n') line.push_back(c);
+        return line;
+    }
+};
+
+std::string field_of(const std::string& line, const std::string& key) {
+    const auto at = line.find(key + "=");
+    if (at == std::string::npos) return {};
+    const auto end = line.find(' ', at);
+    return line.substr(at + key.size() + 1, end == std::string::npos ? std::string::npos : end - at - key.size() - 1);
+}
+
+std::string port_of(const std::string& host_port) { return host_port.substr(host_port.rfind(':') + 1); }
+
+double percentile_ms(std::vector<std::int64_t> v, double q) {
+    if (v.empty()) return std::nan("");
+    std::sort(v.begin(), v.end());
+    const auto k = static_cast<std::size_t>(std::ceil(q * static_cast<double>(v.size()))) - 1;
+    return static_cast<double>(v[std::min(k, v.size() - 1)]) * 1e-6;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+    CLI::App app{"r2dlidard on r2dsim with one client: scans/s, daemon CPU and RSS, scan latency"};
+    double seconds = 60.0;
+    double warmup_s = 10.0;
+    bool sweeps = false;
+    bool online_bias = true;
+    std::string keep_dir;
+    app.add_option("--seconds", seconds, "measurement window after the warm-up, s")->check(CLI::Range(1.0, 3600.0));
+    app.add_option("--warmup", warmup_s, "capture time before the window opens, s")->check(CLI::Range(0.0, 600.0));
+    app.add_flag("--sweeps", sweeps, "also WATCH half-sweep frames");
+    app.add_option("--online-bias", online_bias, "[online_bias] enabled (true|false)");
+    app.add_option("--keep", keep_dir, "work in this directory and keep its logs (default: a temporary one, removed)");
+    CLI11_PARSE(app, argc, argv);
+
+    namespace fs = std::filesystem;
+    fs::path dir;
+    if (keep_dir.empty()) {
+        std::string pattern = (fs::temp_directory_path() / "r2d-daemon-bench-XXXXXX").string();
+        if (!::mkdtemp(pattern.data())) {
+            std::cerr << "mkdtemp failed\n";
+            return 1;
+        }
+        dir = pattern;
+    } else {
+        dir = keep_dir;
+        fs::create_directories(dir);
+    }
+    struct Cleanup {
+        fs::path dir;
+        bool remove;
+        ~Cleanup() {
+            std::error_code ec;
+            if (remove) fs::remove_all(dir, ec);
+        }
+    } cleanup{dir, keep_dir.empty()};
+
+    std::printf("daemon_bench: build type %s, %u hardware threads, load average at start %s\n", R2D_BUILD_TYPE,
+                std::thread::hardware_concurrency(), load_average().c_str());
+    std::printf("  setup: r2dsim (config/sim/rig.toml, TCP) + r2dlidard (capture, 20 deg/s, ME, run_at_start never, "
+                "online_bias %s), one client watching scans%s; warm-up %.0f s, window %.0f s\n",
+                online_bias ? "on" : "off", sweeps ? " and sweeps" : "", warmup_s, seconds);
+    std::fflush(stdout);
+
+    try {
+        Child sim({R2DSIM_PATH, "--config", R2D_SOURCE_DIR "/config/sim/rig.toml", "--tcp", "127.0.0.1:0", "--ptu-tcp",
+                   "127.0.0.1:0", "--log-level", "warn"},
+                  true, (dir / "r2dsim.log").string());
+        const std::string ready = sim.read_line();
+        if (ready.rfind("ready", 0) != 0) throw std::runtime_error("r2dsim printed no ready line (got '" + ready + "'); see its log");
+        // Whatever r2dsim prints later must not fill the pipe and block it.
+        std::thread drain([fd = sim.stdout_fd] {
+            char buf[4096];
+            while (::read(fd, buf, sizeof buf) > 0) {
+            }
+        });
+        drain.detach();
+
+        const std::string socket = (dir / "r2dlidard.sock").string();
+        std::ostringstream cfg;
+        cfg << "[lidar]\ndevice = \"tcp://127.0.0.1:" << port_of(field_of(ready, "tcp")) << "\"\nscan_command = \"me\"\n"
+            << "[ptu]\ndevice = \"tcp://127.0.0.1:" << port_of(field_of(ready, "ptu_tcp")) << "\"\n"
+            << "[scan]\npattern = \"continuous\"\nspeed_deg_s = 20.0\nstart_mode = \"capture\"\n"
+            << "[online_bias]\nenabled = " << (online_bias ? "true" : "false") << "\n"
+            << "[calibration]\nrun_at_start = \"never\"\n"
+            << "[control]\nsocket = \"" << socket << "\"\n"
+            << "[state]\ndirectory = \"" << (dir / "state").string() << "\"\n";
+        const std::string config_path = (dir / "r2dlidard.toml").string();
+        std::ofstream(config_path) << cfg.str();
+
+        // No NOTIFY_SOCKET: the daemon runs in the foreground as without systemd.
+        ::unsetenv("NOTIFY_SOCKET");
+        Child daemon({R2DLIDARD_PATH, "--config", config_path}, false, (dir / "r2dlidard.log").string());
+        std::optional<r2d::client::Connection> client;
+        for (int i = 0; i < 200 && !client; ++i) {
+            try {
+                client.emplace(r2d::client::Connection::connect_unix(socket, 2s));
+            } catch (const r2d::client::ClientError&) {
+                std::this_thread::sleep_for(50ms);
+            }
+        }
+        if (!client) throw std::runtime_error("cannot connect to r2dlidard at " + socket + "; see its log");
+
+        r2d::client::WatchRequest watch;
+        watch.scans = true;
+        watch.sweeps = sweeps;
+        watch.events = true;
+        if (client->request(watch).cls != "WATCH") throw std::runtime_error("WATCH refused");
+
+        // Warm-up: until the first scan frame, then warmup_s more (the devices connect, the
+        // PTU starts its pan, the first sweep's arrays fill).
+        const auto deadline_first = std::chrono::steady_clock::now() + 60s;
+        for (;;) {
+            if (std::chrono::steady_clock::now() > deadline_first) throw std::runtime_error("no scan frame within 60 s; see the logs");
+            const r2d::client::Message m = client->read(5s);
+            if (m.cls == "CLOUD" && m.cloud->header.kind == r2d::client::CloudKind::scan) break;
+        }
+        const auto warm_end = std::chrono::steady_clock::now() + std::chrono::duration<double>(warmup_s);
+        while (std::chrono::steady_clock::now() < warm_end) (void)client->read(5s);
+
+        const double cpu0 = cpu_seconds(daemon.pid);
+        const double sim_cpu0 = cpu_seconds(sim.pid);
+        const double self_cpu0 = cpu_seconds(::getpid());
+        const std::int64_t t0 = monotonic_ns();
+        const std::int64_t t_end = t0 + static_cast<std::int64_t>(seconds * 1e9);
+        std::vector<std::int64_t> latency_ns;
+        latency_ns.reserve(static_cast<std::size_t>(seconds * 45.0));
+        std::size_t scan_frames = 0, sweep_frames = 0, sweeps_done = 0, bias_events = 0, missing_received = 0;
+        std::uint64_t dropped0 = 0, dropped = 0;
+        bool dropped_known = false;
+        double rss_max_mib = 0.0;
+        std::int64_t next_sample = t0;
+        std::uint64_t last_seq = 0;
+        std::size_t seq_gaps = 0;
+        while (monotonic_ns() < t_end) {
+            const r2d::client::Message m = client->read(5s);
+            const std::int64_t now = monotonic_ns();  // the payload is complete: Connection::read returned it
+            if (m.cls == "CLOUD") {
+                const r2d::client::CloudHeader& h = m.cloud->header;
+                if (!dropped_known) {
+                    dropped0 = h.dropped;
+                    dropped_known = true;
+                }
+                dropped = h.dropped;
+                if (h.kind == r2d::client::CloudKind::scan) {
+                    ++scan_frames;
+                    if (last_seq != 0 && h.first_scan != last_seq + 1) ++seq_gaps;
+                    last_seq = h.first_scan;
+                    if (h.received_ns) latency_ns.push_back(now - *h.received_ns);
+                    else ++missing_received;
+                } else {
+                    ++sweep_frames;
+                }
+            } else if (m.cls == "SWEEP" && m.json.value("complete", false)) {
+                ++sweeps_done;
+            } else if (m.cls == "BIAS") {
+                ++bias_events;
+            }
+            if (now >= next_sample) {
+                rss_max_mib = std::max(rss_max_mib, status_mib(daemon.pid, "VmRSS"));
+                next_sample = now + 1'000'000'000;
+            }
+        }
+        const double wall_s = static_cast<double>(monotonic_ns() - t0) * 1e-9;
+        const double cpu = cpu_seconds(daemon.pid) - cpu0;
+        const double sim_cpu = cpu_seconds(sim.pid) - sim_cpu0;
+        const double self_cpu = cpu_seconds(::getpid()) - self_cpu0;
+        const double rss_mib = status_mib(daemon.pid, "VmRSS");
+        rss_max_mib = std::max(rss_max_mib, rss_mib);
+        const double hwm_mib = status_mib(daemon.pid, "VmHWM");
+
+        std::printf("  window %.1f s: %zu scan frames = %.2f scans/s delivered (%zu sequence gaps), %zu sweep frames, "
+                    "%zu complete 360 deg sweeps, %zu BIAS decisions; frames dropped for this client %llu\n",
+                    wall_s, scan_frames, static_cast<double>(scan_frames) / wall_s, seq_gaps, sweep_frames, sweeps_done,
+                    bias_events, static_cast<unsigned long long>(dropped - dropped0));
+        std::printf("  r2dlidard CPU: %.2f %% of one core (utime+stime %.2f s over %.1f s); r2dsim %.2f %%, this client %.2f %%\n",
+                    100.0 * cpu / wall_s, cpu, wall_s, 100.0 * sim_cpu / wall_s, 100.0 * self_cpu / wall_s);
+        std::printf("  r2dlidard RSS: VmRSS %.1f MiB at the end, %.1f MiB the largest sampled (1 Hz); VmHWM (peak) %.1f MiB\n",
+                    rss_mib, rss_max_mib, hwm_mib);
+        std::printf("  latency, the daemon's read completing a scan's block (received_ns) -> its CLOUD payload complete at the "
+                    "client, CLOCK_MONOTONIC, %zu scans: p50 %.3f ms, p99 %.3f ms, max %.3f ms%s\n",
+                    latency_ns.size(), percentile_ms(latency_ns, 0.50), percentile_ms(latency_ns, 0.99),
+                    latency_ns.empty() ? std::nan("") : static_cast<double>(*std::max_element(latency_ns.begin(), latency_ns.end())) * 1e-6,
+                    missing_received ? " (some scan frames had no received_ns)" : "");
+        std::printf("    not included: the kernel's delivery of the block's last bytes before the daemon's read returned "
+                    "(loopback TCP here: microseconds)\n");
+        client.reset();
+        const int status = daemon.stop();
+        std::printf("  r2dlidard stopped: %s; load average at the end %s\n",
+                    WIFEXITED(status) ? ("exit " + std::to_string(WEXITSTATUS(status))).c_str() : "killed", load_average().c_str());
+        if (!keep_dir.empty()) std::printf("  logs in %s\n", dir.c_str());
+        sim.stop();
+    } catch (const std::exception& e) {
+        std::fprintf(stderr, "daemon_bench: %s (logs in %s%s)\n", e.what(), dir.c_str(), keep_dir.empty() ? ", removed; use --keep DIR" : "");
+        return 1;
+    }
+    return 0;
+}
