@@ -44,7 +44,7 @@ target_link_libraries(example_client PRIVATE r2d_client)
 # RSS, latency from the daemon's read of a scan's last byte to its frame at the client.
 if(TARGET r2dsim AND TARGET r2dlidard)
   add_executable(daemon_bench daemon_bench.cpp)
-  target_link_libraries(daemon_bench PRIVATE r2d_client CLI11::CLI11)
+  target_link_libraries(daemon_bench PRIVATE r2d_client CLI11::CLI11 nlohmann_json::nlohmann_json)
   target_compile_definitions(daemon_bench PRIVATE R2DSIM_PATH="$<TARGET_FILE:r2dsim>"
     R2DLIDARD_PATH="$<TARGET_FILE:r2dlidard>" R2D_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
     R2D_BUILD_TYPE="$<IF:$<BOOL:${CMAKE_BUILD_TYPE}>,${CMAKE_BUILD_TYPE},multi-config>")

@@ -12,11 +12,17 @@
 //     scan's data block returned. Same host, same clock. Not included: the kernel's delivery of
 //     the block's last bytes from r2dsim to the daemon's read (microseconds on loopback TCP; on
 //     the robot the USB-CDC transfer and the tty layer come before it as well).
+//     With --sim-truth the bench bounds that part: r2dsim's --scan-truth gives each block's
+//     emit_ns (when the simulated sensor completes the block, ns since r2dsim's epoch) and its
+//     --ptu-truth lines give that epoch on CLOCK_MONOTONIC (host_ns - sim_ns), so
+//     received_ns - (epoch + emit_ns) is r2dsim's timer lateness + its write + the kernel's
+//     loopback delivery + the daemon's wake-up and read: an upper bound of what is left out.
 // Figures only, never pass/fail: the machine may be shared, hence the load averages printed.
 #include "r2d/client/connection.hpp"
 #include "r2d/client/requests.hpp"
 
 #include <CLI/CLI.hpp>
+#include <nlohmann/json.hpp>
 
 #include <fcntl.h>
 #include <signal.h>
@@ -175,10 +181,13 @@ int main(int argc, char** argv) {
     bool sweeps = false;
     bool online_bias = true;
     std::string keep_dir;
+    bool sim_truth = false;
     app.add_option("--seconds", seconds, "measurement window after the warm-up, s")->check(CLI::Range(1.0, 3600.0));
     app.add_option("--warmup", warmup_s, "capture time before the window opens, s")->check(CLI::Range(0.0, 600.0));
     app.add_flag("--sweeps", sweeps, "also WATCH half-sweep frames");
     app.add_option("--online-bias", online_bias, "[online_bias] enabled (true|false)");
+    app.add_flag("--sim-truth", sim_truth,
+                 "r2dsim writes its scan and PTU truth; bound the delivery before the daemon's read with it");
     app.add_option("--keep", keep_dir, "work in this directory and keep its logs (default: a temporary one, removed)");
     CLI11_PARSE(app, argc, argv);
 
@@ -212,9 +221,14 @@ int main(int argc, char** argv) {
     std::fflush(stdout);
 
     try {
-        Child sim({R2DSIM_PATH, "--config", R2D_SOURCE_DIR "/config/sim/rig.toml", "--tcp", "127.0.0.1:0", "--ptu-tcp",
-                   "127.0.0.1:0", "--log-level", "warn"},
-                  true, (dir / "r2dsim.log").string());
+        std::vector<std::string> sim_args{R2DSIM_PATH, "--config", R2D_SOURCE_DIR "/config/sim/rig.toml", "--tcp",
+                                          "127.0.0.1:0", "--ptu-tcp", "127.0.0.1:0", "--log-level", "warn"};
+        const std::string scan_truth_path = (dir / "scan-truth.jsonl").string();
+        const std::string ptu_truth_path = (dir / "ptu-truth.jsonl").string();
+        if (sim_truth) {
+            for (const char* a : {"--scan-truth", scan_truth_path.c_str(), "--ptu-truth", ptu_truth_path.c_str()}) sim_args.emplace_back(a);
+        }
+        Child sim(sim_args, true, (dir / "r2dsim.log").string());
         const std::string ready = sim.read_line();
         if (ready.rfind("ready", 0) != 0) throw std::runtime_error("r2dsim printed no ready line (got '" + ready + "'); see its log");
         // Whatever r2dsim prints later must not fill the pipe and block it.
@@ -273,6 +287,7 @@ int main(int argc, char** argv) {
         const std::int64_t t0 = monotonic_ns();
         const std::int64_t t_end = t0 + static_cast<std::int64_t>(seconds * 1e9);
         std::vector<std::int64_t> latency_ns;
+        std::vector<std::int64_t> received_in_window_ns;
         latency_ns.reserve(static_cast<std::size_t>(seconds * 45.0));
         std::size_t scan_frames = 0, sweep_frames = 0, sweeps_done = 0, bias_events = 0, missing_received = 0;
         std::uint64_t dropped0 = 0, dropped = 0;
@@ -295,7 +310,10 @@ int main(int argc, char** argv) {
                     ++scan_frames;
                     if (last_seq != 0 && h.first_scan != last_seq + 1) ++seq_gaps;
                     last_seq = h.first_scan;
-                    if (h.received_ns) latency_ns.push_back(now - *h.received_ns);
+                    if (h.received_ns) {
+                        latency_ns.push_back(now - *h.received_ns);
+                        received_in_window_ns.push_back(*h.received_ns);
+                    }
                     else ++missing_received;
                 } else {
                     ++sweep_frames;
@@ -333,6 +351,52 @@ int main(int argc, char** argv) {
                     missing_received ? " (some scan frames had no received_ns)" : "");
         std::printf("    not included: the kernel's delivery of the block's last bytes before the daemon's read returned "
                     "(loopback TCP here: microseconds)\n");
+        if (sim_truth) {
+            // The epoch from any PTU truth line, then every block's emission on CLOCK_MONOTONIC.
+            std::optional<std::int64_t> epoch_ns;
+            {
+                std::ifstream in(ptu_truth_path);
+                std::string line;
+                if (std::getline(in, line)) {
+                    const nlohmann::json j = nlohmann::json::parse(line);
+                    epoch_ns = j.at("host_ns").get<std::int64_t>() - j.at("sim_ns").get<std::int64_t>();
+                }
+            }
+            std::vector<std::int64_t> emit_host_ns;
+            {
+                std::ifstream in(scan_truth_path);
+                std::string line;
+                while (epoch_ns && std::getline(in, line)) {
+                    if (line.empty()) continue;
+                    try {
+                        emit_host_ns.push_back(*epoch_ns + nlohmann::json::parse(line).at("emit_ns").get<std::int64_t>());
+                    } catch (const nlohmann::json::exception&) {
+                        break;  // the last line, still being written
+                    }
+                }
+            }
+            std::sort(emit_host_ns.begin(), emit_host_ns.end());
+            // Each read completion belongs to the last block emitted before it (blocks are 25 ms
+            // apart, the delivery far shorter; a gap beyond one period means a lost match).
+            std::vector<std::int64_t> before_read_ns;
+            std::size_t unmatched = 0;
+            for (const std::int64_t r : received_in_window_ns) {
+                const auto it = std::upper_bound(emit_host_ns.begin(), emit_host_ns.end(), r);
+                if (it == emit_host_ns.begin() || r - *(it - 1) > 25'000'000) {
+                    ++unmatched;
+                    continue;
+                }
+                before_read_ns.push_back(r - *(it - 1));
+            }
+            if (!epoch_ns || before_read_ns.empty()) {
+                std::printf("    --sim-truth: no usable truth (%zu scan truth lines)\n", emit_host_ns.size());
+            } else {
+                std::printf("    bound of the part left out, r2dsim's scheduled emission of the block -> the daemon's read returned "
+                            "(%zu scans, %zu unmatched): p50 %.3f ms, p99 %.3f ms, max %.3f ms\n",
+                            before_read_ns.size(), unmatched, percentile_ms(before_read_ns, 0.50), percentile_ms(before_read_ns, 0.99),
+                            static_cast<double>(*std::max_element(before_read_ns.begin(), before_read_ns.end())) * 1e-6);
+            }
+        }
         client.reset();
         const int status = daemon.stop();
         std::printf("  r2dlidard stopped: %s; load average at the end %s\n",

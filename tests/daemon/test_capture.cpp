@@ -143,6 +143,7 @@ struct FrameMeta {
     std::size_t points;
     bool calibration_changed;
     std::uint64_t calibration_version;
+    std::int64_t received_ns;
 };
 
 struct Collector {
@@ -156,7 +157,7 @@ struct Collector {
 
     static FrameMeta meta(const daemon::CloudFrame& f) {
         return {f.kind, f.sweep_id, f.half, f.complete, f.incomplete_reason, f.first_scan, f.last_scan,
-                f.points.size(), f.calibration_changed, f.calibration_version};
+                f.points.size(), f.calibration_changed, f.calibration_version, f.received_ns};
     }
     CapturePipeline::Sinks sinks() {
         CapturePipeline::Sinks s;
@@ -270,6 +271,8 @@ TEST_CASE("capture: halves split at 180° of travel, sweeps at 360°, the sweep 
         INFO("scan " << i << " travel " << travel * 180 / std::numbers::pi << " deg");
         CHECK(c.scans[i].sweep_id == sweep);
         CHECK(c.scans[i].half == (travel < std::numbers::pi ? SweepHalf::front : SweepHalf::followed));
+        // The driver's read completion, passed through for the clients' latency (docs/protocol.md).
+        CHECK(c.scans[i].received_ns == st.scans[i].host_receive_ns);
     }
     CHECK(c.scans[kFirstFollowed - 1].half == SweepHalf::front);
     CHECK(c.scans[kFirstFollowed].half == SweepHalf::followed);
@@ -278,6 +281,7 @@ TEST_CASE("capture: halves split at 180° of travel, sweeps at 360°, the sweep 
     // ends in the third sweep's front half).
     REQUIRE(c.halves.size() == 4);
     CHECK(c.halves[0].first_scan == 0);
+    CHECK(c.halves[0].received_ns == 0);  // a half sweep has no single read completion
     CHECK(c.halves[0].last_scan == kFirstFollowed - 1);
     CHECK(c.halves[0].half == SweepHalf::front);
     CHECK(c.halves[1].first_scan == kFirstFollowed);
