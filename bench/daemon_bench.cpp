@@ -288,6 +288,8 @@ int main(int argc, char** argv) {
         const std::int64_t t_end = t0 + static_cast<std::int64_t>(seconds * 1e9);
         std::vector<std::int64_t> latency_ns;
         std::vector<std::int64_t> received_in_window_ns;
+        std::vector<std::int64_t> arrival_ns;     // the client's clock per latency sample
+        std::vector<std::int64_t> sweep_event_ns; // when SWEEP (complete) events arrived
         latency_ns.reserve(static_cast<std::size_t>(seconds * 45.0));
         std::size_t scan_frames = 0, sweep_frames = 0, sweeps_done = 0, bias_events = 0, missing_received = 0;
         std::uint64_t dropped0 = 0, dropped = 0;
@@ -312,6 +314,7 @@ int main(int argc, char** argv) {
                     last_seq = h.first_scan;
                     if (h.received_ns) {
                         latency_ns.push_back(now - *h.received_ns);
+                        arrival_ns.push_back(now);
                         received_in_window_ns.push_back(*h.received_ns);
                     }
                     else ++missing_received;
@@ -320,6 +323,7 @@ int main(int argc, char** argv) {
                 }
             } else if (m.cls == "SWEEP" && m.json.value("complete", false)) {
                 ++sweeps_done;
+                sweep_event_ns.push_back(now);
             } else if (m.cls == "BIAS") {
                 ++bias_events;
             }
@@ -349,6 +353,29 @@ int main(int argc, char** argv) {
                     latency_ns.size(), percentile_ms(latency_ns, 0.50), percentile_ms(latency_ns, 0.99),
                     latency_ns.empty() ? std::nan("") : static_cast<double>(*std::max_element(latency_ns.begin(), latency_ns.end())) * 1e-6,
                     missing_received ? " (some scan frames had no received_ns)" : "");
+        {
+            // Where the slow frames are: their time after the last sweep's end (the bias stage
+            // and the state file's write follow it).
+            std::vector<std::size_t> order(latency_ns.size());
+            for (std::size_t i = 0; i < order.size(); ++i) order[i] = i;
+            std::sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) { return latency_ns[a] > latency_ns[b]; });
+            std::size_t within_2s = 0;
+            const std::size_t worst = std::min<std::size_t>(order.size(), std::max<std::size_t>(1, latency_ns.size() / 100));
+            std::printf("    the slowest 1%% (%zu frames): ", worst);
+            for (std::size_t r = 0; r < worst; ++r) {
+                const std::size_t i = order[r];
+                const auto it = std::upper_bound(sweep_event_ns.begin(), sweep_event_ns.end(), arrival_ns[i]);
+                const bool near_sweep_end = it != sweep_event_ns.begin() && arrival_ns[i] - *(it - 1) < 2'000'000'000;
+                if (near_sweep_end) ++within_2s;
+                if (r < 8)
+                    std::printf("%.1f ms at t=%.1f s%s; ", static_cast<double>(latency_ns[i]) * 1e-6,
+                                static_cast<double>(arrival_ns[i] - t0) * 1e-9,
+                                near_sweep_end ? (" (" + std::to_string((arrival_ns[i] - *(it - 1)) / 1'000'000) + " ms after a SWEEP)").c_str() : "");
+            }
+            std::printf("\n    %zu of them within 2 s after a 360 deg sweep's end (SWEEP event at t=", within_2s);
+            for (const std::int64_t e : sweep_event_ns) std::printf("%.1f ", static_cast<double>(e - t0) * 1e-9);
+            std::printf("s)\n");
+        }
         std::printf("    not included: the kernel's delivery of the block's last bytes before the daemon's read returned "
                     "(loopback TCP here: microseconds)\n");
         if (sim_truth) {
