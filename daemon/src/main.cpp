@@ -13,7 +13,10 @@
 #include <boost/asio/io_context.hpp>
 #include <boost/asio/signal_set.hpp>
 
+#include <malloc.h>
+
 #include <csignal>
+#include <cstdlib>
 #include <cstdio>
 #include <iostream>
 #include <string>
@@ -28,6 +31,13 @@ int main(int argc, char** argv) {
     using namespace r2d;
     // Taken first, before anything opens a file descriptor (sd_listen_fds(3)).
     auto activated = daemon::take_listen_fds();
+    // A fixed mmap threshold: every block of 1 MiB and more (a sweep's ray arrays, ~6.6 MB each
+    // at 20°/s; the bias stage's pair arrays) is its own mapping, returned to the kernel when
+    // freed. glibc's default raises the threshold to the size of the largest block freed, after
+    // which the next sweep's arrays come from the heap and stay resident once freed: RSS then
+    // drifts from ~60 MB to ~85 MB (bench/daemon_bench). Costs one mmap/munmap per array per
+    // sweep. An operator's MALLOC_MMAP_THRESHOLD_ wins.
+    if (std::getenv("MALLOC_MMAP_THRESHOLD_") == nullptr) ::mallopt(M_MMAP_THRESHOLD, 1 << 20);
 
     CLI::App app{"r2dlidard: calibrated 3D scanning with a UTM-30LX on a PTU-D48E"};
     std::string config_path = "/etc/r2dlidard/r2dlidard.toml";
