@@ -86,6 +86,7 @@ inline daemon::CloudFramePtr make_frame(daemon::CloudKind kind, std::uint64_t se
     f->half = (seq / 360) % 2 == 0 ? daemon::SweepHalf::front : daemon::SweepHalf::followed;
     f->stamp_ns = static_cast<std::int64_t>(1'000'000'000 + seq * 25'000'000);
     f->stamp_unix_ns = f->stamp_ns + 1'700'000'000'000'000'000;
+    f->received_ns = f->stamp_ns + 26'000'000;  // the last ray of a 25 ms scan, read 1 ms later
     f->first_scan = seq;
     f->last_scan = seq;
     f->calibration_version = 3;

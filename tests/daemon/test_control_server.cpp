@@ -327,6 +327,7 @@ TEST_CASE("WATCH selects clouds by kind and by field, and payloads decode to the
     CHECK(h.bytes == 1081 * 28);
     CHECK(h.stamp_ns == scan->stamp_ns);
     CHECK(h.stamp_unix_ns == scan->stamp_unix_ns);
+    CHECK(h.received_ns == std::optional<std::int64_t>(scan->received_ns));
     CHECK(h.first_scan == 41);
     CHECK(h.calibration_version == 3);
     CHECK(h.complete);
@@ -342,6 +343,8 @@ TEST_CASE("WATCH selects clouds by kind and by field, and payloads decode to the
     CHECK(m.cloud->header.half == r2d::client::SweepHalf::followed);
     CHECK_FALSE(m.cloud->header.complete);
     CHECK(m.cloud->header.incomplete_reason == "3 scans lost");
+    CHECK_FALSE(m.cloud->header.received_ns.has_value());  // scan frames only
+    CHECK_FALSE(m.json.contains("received_ns"));
     check_points_equal(m.cloud->points(), *sweep);
 
     // The sweep watcher gets only the sweep, with x, y, z and beam: 3 floats and a uint16, 16 bytes.
