@@ -16,6 +16,9 @@
 #include "r2d/utm30lx/driver.hpp"
 
 #include <boost/asio/post.hpp>
+
+#include <fcntl.h>
+#include <unistd.h>
 #include <boost/asio/steady_timer.hpp>
 
 #include <algorithm>
@@ -24,6 +27,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
 #include <numbers>
 #include <sstream>
 #include <utility>
@@ -199,12 +203,13 @@ struct Daemon::Impl final : ControlBackend {
         auto listener = open_unix_listener(activated, "control", config_.control.socket,
                                            static_cast<mode_t>(config_.control.socket_mode));
         if (auto* error = std::get_if<std::string>(&listener)) return "control socket: " + *error;
-        UnixListener& unix_listener = std::get<UnixListener>(listener);
-        control_path_ = unix_listener.path();
-        const bool inherited = unix_listener.inherited();
-        if (auto error = server_.listen_unix_fd(unix_listener.release())) return "control socket: " + *error;
-        socket_unlink_path_ = inherited ? std::string() : control_path_;
-        logger_.info("control socket " + control_path_ + (inherited ? " (from systemd)" : ""));
+        // The server gets a duplicate; the listener stays here, so that a node we bound ourselves is
+        // unlinked when the daemon ends (and only if it is still ours: UnixListener checks).
+        listener_ = std::get<UnixListener>(std::move(listener));
+        const int fd = ::fcntl(listener_.fd(), F_DUPFD_CLOEXEC, 3);
+        if (fd < 0) return "control socket: dup: " + std::string(std::strerror(errno));
+        if (auto error = server_.listen_unix_fd(fd)) return "control socket: " + *error;
+        logger_.info("control socket " + listener_.path() + (listener_.inherited() ? " (from systemd)" : ""));
         if (config_.control.tcp) {
             auto bound = server_.listen_tcp(config_.control.tcp->host, config_.control.tcp->port);
             if (auto* error = std::get_if<std::string>(&bound)) return "control TCP listener: " + *error;
@@ -265,7 +270,6 @@ struct Daemon::Impl final : ControlBackend {
         // The running job (a calibration) finishes; queued sweeps are dropped; then the state.
         worker_.stop();
         if (auto error = store_->save(state_)) logger_.error("saving the state: " + error->message);
-        if (!socket_unlink_path_.empty()) ::unlink(socket_unlink_path_.c_str());
         logger_.info("stopped");
         if (on_stopped_) on_stopped_();
     }
@@ -334,7 +338,6 @@ struct Daemon::Impl final : ControlBackend {
         StateStore::Loaded loaded = store_->load();
         state_ = std::move(loaded.state);
         state_source_ = std::string(to_string(loaded.source));
-        if (!loaded.message.empty()) state_message_ = loaded.message;
         installation_ = state_.installation;
         online_ = OnlineBias(online_options(config_, installation_), installation_.alpha_rad,
                              alpha_sigma_from_state(state_));
@@ -497,7 +500,6 @@ struct Daemon::Impl final : ControlBackend {
             on_sweep(std::move(sweep), info);
         };
         s.on_sweep_incomplete = [this](const SweepInfo& info) {
-            ++sweeps_incomplete_;
             logger_.info("sweep " + std::to_string(info.id) + " incomplete: " + info.incomplete_reason);
             publish_event({{"class", "SWEEP"},
                            {"sweep", info.id},
@@ -509,7 +511,6 @@ struct Daemon::Impl final : ControlBackend {
     }
 
     void on_sweep(std::shared_ptr<const calib::Sweep> sweep, const SweepInfo& info) {
-        ++sweeps_complete_;
         publish_event({{"class", "SWEEP"}, {"sweep", info.id}, {"complete", true}, {"scans", info.scan_count}});
         if (recorder_) record(sweep, info);
         if (mode_ == Mode::calibrate && calibration_.active && !calibration_.running) {
@@ -552,7 +553,6 @@ struct Daemon::Impl final : ControlBackend {
                                     if (*alive) on_bias(result, tilt_rad, id);
                                 });
                             })) {
-            ++bias_skipped_busy_;
             logger_.warn("sweep " + std::to_string(info.id) + ": no bias estimate, the worker is busy");
         }
     }
@@ -823,7 +823,9 @@ struct Daemon::Impl final : ControlBackend {
         s << rate;
         s << "; ptu " << (ptu_ ? to_string(ptu_->status().state) : "none");
         s << "; α " << format_deg(installation_.alpha_rad);
-        s << "; sweeps " << sweeps_complete_ << " complete, " << sweeps_incomplete_ << " incomplete";
+        if (capture_)
+            s << "; sweeps " << capture_->counters().sweeps_complete << " complete, "
+              << capture_->counters().sweeps_incomplete << " incomplete";
         s << "; clients " << server_.client_count();
         return s.str();
     }
@@ -1069,13 +1071,11 @@ struct Daemon::Impl final : ControlBackend {
     std::optional<StateStore> store_;
     CalibrationState state_;
     std::string state_source_;
-    std::string state_message_;
     calib::RigInstallation installation_;
     std::uint64_t calibration_version_ = 0;
 
     ControlServer server_;
-    std::string control_path_;
-    std::string socket_unlink_path_;
+    UnixListener listener_;  ///< the control socket's listening fd (the server has a duplicate)
 
     std::unique_ptr<utm30lx::Utm30lxDriver> lidar_;
     std::unique_ptr<ptu_d48e::PtuDriver> ptu_;
@@ -1092,7 +1092,6 @@ struct Daemon::Impl final : ControlBackend {
     json last_calibration_;
     std::optional<BiasDecision> last_bias_;
     std::uint64_t last_bias_sweep_ = 0;
-    std::uint64_t sweeps_complete_ = 0, sweeps_incomplete_ = 0, bias_skipped_busy_ = 0;
 
     std::int64_t last_rate_ns_ = 0;
     std::uint64_t last_rate_scans_ = 0;

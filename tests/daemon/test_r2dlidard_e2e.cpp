@@ -13,6 +13,7 @@
 #include <nlohmann/json.hpp>
 
 #include <cmath>
+#include <filesystem>
 #include <vector>
 
 using namespace std::chrono_literals;
@@ -117,6 +118,7 @@ TEST_CASE("r2dlidard on the simulated rig: calibrate, capture, follow a knocked 
     const auto stopped = daemon->stop(10s);
     CHECK(stopped.status == r2d::test_support::ExitStatus::exited(0));
     CHECK(notifications.wait_for("STOPPING=1", 1, 5s));
+    CHECK_FALSE(std::filesystem::exists(socket));  // the node the daemon bound is removed at exit
 
     // 6. The state file: the calibration (pipeline, parameters, covariance, quality) and the
     //    bounded α history, with the online α it ended with.
