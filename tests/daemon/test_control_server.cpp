@@ -772,9 +772,9 @@ TEST_CASE("random and truncated lines never stop the server, and every connectio
     CHECK(f.stats().clients_accepted == 41);
 }
 
-// The issue's acceptance run, 35 s of real time, so hidden from the default run:
-//   build/tests/daemon/test_daemon_control_server "[long]"
-TEST_CASE("a client stalled for 30 s at 40 Hz while another records: the recorder loses nothing", "[.][long][control][queue]") {
+// The issue's acceptance run: 35 s of real time at the scanner's 40 Hz with the daemon's default
+// limits. catch_discover_tests makes it a ctest entry of its own, so it runs beside the others.
+TEST_CASE("a client stalled for 30 s at 40 Hz while another records: the recorder loses nothing", "[long][control][queue]") {
     ServerFixture f;  // the daemon's default limits
     Connection recorder = f.connect();
     Connection stalled = f.connect();
