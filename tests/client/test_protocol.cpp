@@ -6,10 +6,16 @@
 #include "r2d/client/connection.hpp"
 #include "r2d/client/protocol.hpp"
 #include "r2d/client/requests.hpp"
+#include "support/cloud_file_reader.hpp"
+#include "support/documented_cloud_file.hpp"
 
 #include <catch2/catch.hpp>
 
+#include <algorithm>
+#include <bit>
+#include <cmath>
 #include <cstdlib>
+#include <limits>
 #include <functional>
 #include <random>
 #include <sstream>
@@ -397,58 +403,89 @@ TEST_CASE("the stream decoder refuses what is not the protocol", "[protocol][dec
     CHECK_FALSE(fails("{\"class\":\"FUTURE\",\"x\":1}\n"));  // unknown classes are passed on
 }
 
-TEST_CASE("PLY and PCD files: the headers, and the values read back exactly", "[protocol][files]") {
-    std::mt19937 rng(5);
-    const auto pts = random_points(rng, 257);
-    const auto split = [](const std::string& text, const std::string& end_marker) {
-        const auto at = text.find(end_marker);
-        REQUIRE(at != std::string::npos);
-        return std::pair{text.substr(0, at + end_marker.size()), text.substr(at + end_marker.size())};
-    };
-    SECTION("binary PLY, all fields: 26 bytes a vertex, little-endian, no padding") {
-        std::ostringstream out;
-        REQUIRE(write_cloud_file(out, CloudFileFormat::ply, true, pts, FieldSet::all()));
-        const auto [header, body] = split(out.str(), "end_header\n");
-        CHECK(header.rfind("ply\nformat binary_little_endian 1.0\n", 0) == 0);
-        CHECK(header.find("element vertex 257\n") != std::string::npos);
-        CHECK(header.find("property float x\nproperty float y\nproperty float z\nproperty float intensity\nproperty float t\n"
-                          "property uint scan\nproperty ushort beam\nend_header\n") != std::string::npos);
-        REQUIRE(body.size() == 257 * 26);
-        const auto* b = reinterpret_cast<const std::byte*>(body.data());
-        CHECK(detail::load_le<float>(b + 26 * 100) == pts[100].x_m);
-        CHECK(detail::load_le<std::uint32_t>(b + 26 * 100 + 20) == pts[100].scan);
-        CHECK(detail::load_le<std::uint16_t>(b + 26 * 256 + 24) == pts[256].beam);
+namespace {
+
+/// Points whose floats are every kind of finite float32 (random bit patterns, both zeros,
+/// subnormals, the extremes, values needing all 9 significant digits) and integers at their
+/// limits: what an ASCII file with 9 significant digits must still give back bit for bit.
+std::vector<Point> hard_points(std::mt19937& rng, std::size_t random_count) {
+    using lim = std::numeric_limits<float>;
+    const std::vector<float> special = {0.0F,          -0.0F,       lim::denorm_min(), -lim::denorm_min(), lim::min(), lim::max(),
+                                        lim::lowest(), 0.1F,        1.0F / 3.0F,       16777216.0F,        -1.17549421e-38F,
+                                        3.40282326e38F, 1.00000012F, 123456.789F};
+    std::vector<Point> pts;
+    for (std::size_t i = 0; i < special.size(); ++i) {
+        const float a = special[i];
+        const float b = special[(i + 5) % special.size()];
+        pts.push_back({a, b, -a, b, a, i % 2 == 0 ? 0U : std::numeric_limits<std::uint32_t>::max(),
+                       static_cast<std::uint16_t>(i % 2 == 0 ? 65535 : 0)});
     }
-    SECTION("ASCII PCD with x, y, z, beam") {
-        FieldSet set;
-        for (Field f : {Field::x, Field::y, Field::z, Field::beam}) set.insert(f);
-        std::ostringstream out;
-        REQUIRE(write_cloud_file(out, CloudFileFormat::pcd, false, pts, set));
-        const auto [header, body] = split(out.str(), "DATA ascii\n");
-        CHECK(header.find("VERSION 0.7\nFIELDS x y z beam\nSIZE 4 4 4 2\nTYPE F F F U\nCOUNT 1 1 1 1\nWIDTH 257\nHEIGHT 1\n"
-                          "VIEWPOINT 0 0 0 1 0 0 0\nPOINTS 257\nDATA ascii\n") != std::string::npos);
-        std::istringstream lines(body);
-        std::string line;
-        std::size_t i = 0;
-        for (; std::getline(lines, line); ++i) {
-            std::istringstream v(line);
-            std::string x, y, z;
-            unsigned beam = 0;
-            v >> x >> y >> z >> beam;
-            REQUIRE(i < pts.size());
-            REQUIRE(std::strtof(x.c_str(), nullptr) == pts[i].x_m);  // 9 digits: exact
-            REQUIRE(std::strtof(z.c_str(), nullptr) == pts[i].z_m);
-            REQUIRE(beam == pts[i].beam);
+    const auto random_float = [&] {
+        for (;;) {
+            const float f = std::bit_cast<float>(static_cast<std::uint32_t>(rng()));
+            if (std::isfinite(f)) return f;
         }
-        CHECK(i == pts.size());
+    };
+    for (std::size_t i = 0; i < random_count; ++i)
+        pts.push_back({random_float(), random_float(), random_float(), random_float(), random_float(), static_cast<std::uint32_t>(rng()),
+                       static_cast<std::uint16_t>(rng())});
+    return pts;
+}
+
+}  // namespace
+
+// Every format and encoding x several field selections, read back by the independent reader of
+// tests/support (which shares no code with cloud_files.cpp): the header is the documented one
+// (docs/r2dctl.md, "Files") and every value of every point is the one written, bit for bit.
+TEST_CASE("PLY and PCD files, binary and ASCII, read back independently: documented headers, every value exact",
+          "[protocol][files]") {
+    std::mt19937 rng(5);
+    const auto pts = hard_points(rng, 2000);
+    namespace cf = r2d::test::cloud_file;
+    const std::vector<std::vector<Field>> selections = {
+        {Field::x, Field::y, Field::z, Field::intensity, Field::t, Field::scan, Field::beam},
+        {Field::x, Field::y, Field::z},
+        {Field::z, Field::scan, Field::beam},  // a 4-byte integer between a float and a 2-byte one: no padding
+        {Field::beam},
+        {Field::intensity, Field::t, Field::beam},
+    };
+    for (const CloudFileFormat format : {CloudFileFormat::ply, CloudFileFormat::pcd}) {
+        for (const bool binary : {true, false}) {
+            for (const auto& selection : selections) {
+                FieldSet set;
+                std::vector<std::string> chosen;
+                for (Field f : selection) {
+                    set.insert(f);
+                    chosen.emplace_back(field_name(f));
+                }
+                const std::vector<std::string> names = r2d::test::documented_order(chosen);
+                std::size_t packed_bytes = 0;  // the documented sizes ("F4", "U2", ...) summed
+                for (const auto& d : r2d::test::documented_file_fields)
+                    if (std::find(names.begin(), names.end(), d.name) != names.end()) packed_bytes += static_cast<std::size_t>(d.pcd_type[1] - '0');
+                for (const std::size_t count : {pts.size(), std::size_t{0}, std::size_t{1}}) {
+                    INFO((format == CloudFileFormat::ply ? "PLY " : "PCD ") << (binary ? "binary" : "ASCII") << ", " << names.size()
+                                                                            << " fields, " << count << " points");
+                    std::ostringstream out;
+                    const std::span<const Point> written(pts.data(), count);
+                    REQUIRE(write_cloud_file(out, format, binary, written, set));
+                    const auto read = cf::read_cloud_file(out.str());
+                    if (const auto* e = std::get_if<cf::ReadError>(&read)) FAIL("the reader refused the file: " << e->message());
+                    const cf::CloudFile& file = std::get<cf::CloudFile>(read);
+                    CHECK(file.format == (format == CloudFileFormat::ply ? cf::Format::ply : cf::Format::pcd));
+                    CHECK(r2d::test::check_documented_header(file, binary, names, count) == "");
+                    CHECK(r2d::test::compare_points(file.elements.at(0), 0, written) == "");
+                    // Packed without padding (unlike the wire's point_step), which the reader has
+                    // already required of the body's length; said here for the record.
+                    if (binary) CHECK(out.str().size() - file.header_bytes == count * packed_bytes);
+                }
+            }
+        }
     }
-    SECTION("binary PCD and an empty cloud") {
-        std::ostringstream out;
-        REQUIRE(write_cloud_file(out, CloudFileFormat::pcd, true, pts, FieldSet::all()));
-        CHECK(split(out.str(), "DATA binary\n").second.size() == 257 * 26);
-        std::ostringstream empty;
-        REQUIRE(write_cloud_file(empty, CloudFileFormat::ply, false, std::span<const Point>(), FieldSet::all()));
-        CHECK(empty.str().find("element vertex 0\n") != std::string::npos);
-        CHECK(split(empty.str(), "end_header\n").second.empty());
-    }
+}
+
+TEST_CASE("a file whose stream fails reports it", "[protocol][files]") {
+    std::ostringstream out;
+    out.setstate(std::ios::badbit);
+    const std::vector<Point> one(1);
+    CHECK_FALSE(write_cloud_file(out, CloudFileFormat::ply, true, one, FieldSet::all()));
 }

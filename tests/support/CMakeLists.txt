@@ -16,3 +16,9 @@ target_link_libraries(r2d_test_support
   PRIVATE r2d_sim)
 
 r2d_add_test(test_support SOURCES test_support.cpp LIBS r2d_test_support)
+
+# The independent PLY / PCD v0.7 reader that judges the files r2dctl record writes. Its own
+# library, without r2d_client (it must share nothing with the writer) and without r2d_sim.
+add_library(r2d_test_cloud_reader STATIC cloud_file_reader.cpp)
+target_include_directories(r2d_test_cloud_reader PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/..)
+r2d_add_test(test_cloud_file_reader SOURCES test_cloud_file_reader.cpp LIBS r2d_test_cloud_reader)
