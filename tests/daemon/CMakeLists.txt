@@ -54,8 +54,10 @@ endif()
 # without USB access (whichever the machine gives, plus the forced unavailable paths).
 r2d_add_test(test_daemon_hotplug SOURCES test_hotplug.cpp LIBS r2d_daemon_hotplug r2d_common)
 
-# r2dctl run as a program against the in-process control server.
-r2d_add_test(test_r2dctl SOURCES test_r2dctl.cpp LIBS r2d_daemon_control r2d_daemon r2d_client r2d_asio r2d_common)
+# r2dctl run as a program against the in-process control server; its files are read back by the
+# independent reader of tests/support. Holds the 36 s stalled-client acceptance run.
+r2d_add_test(test_r2dctl SOURCES test_r2dctl.cpp
+             LIBS r2d_daemon_control r2d_daemon r2d_client r2d_asio r2d_common r2d_test_cloud_reader)
 target_compile_definitions(test_r2dctl PRIVATE R2DCTL_PATH="$<TARGET_FILE:r2dctl>")
 add_dependencies(test_r2dctl r2dctl)
 
