@@ -1,7 +1,8 @@
 // The protocol codec without sockets (client/include/r2d/client/protocol.hpp, requests.hpp,
 // connection.hpp's MessageDecoder): the CLOUD binary layout byte for byte, header round trips and
 // rejections, line framing under every chunking, request round trips, and stream decoding fed
-// byte by byte and in random pieces (the result must not depend on how the bytes arrive).
+// byte by byte and in random pieces (the result must not depend on how the bytes arrive); and the
+// PLY / PCD files of cloud_files.hpp, read back by the independent reader of tests/support.
 #include "r2d/client/cloud_files.hpp"
 #include "r2d/client/connection.hpp"
 #include "r2d/client/protocol.hpp"

@@ -3,6 +3,8 @@
 // queue (a stalled client loses whole oldest frames, counted and reported, while a reader loses
 // nothing), 32 clients at once, the client limit, clients that vanish mid-line or mid-frame, and
 // random lines, after each of which the connection count must return to zero.
+// The issue's 30 s stalled-client acceptance run is in test_r2dctl.cpp, with r2dctl record as the
+// recorder.
 #include "control_test_util.hpp"
 
 #include <catch2/catch.hpp>
@@ -770,41 +772,4 @@ TEST_CASE("random and truncated lines never stop the server, and every connectio
     Connection c = f.connect();
     CHECK(c.request(r2d::client::StatusRequest{}).cls == "STATUS");
     CHECK(f.stats().clients_accepted == 41);
-}
-
-// The issue's acceptance run: 35 s of real time at the scanner's 40 Hz with the daemon's default
-// limits. catch_discover_tests makes it a ctest entry of its own, so it runs beside the others.
-TEST_CASE("a client stalled for 30 s at 40 Hz while another records: the recorder loses nothing", "[long][control][queue]") {
-    ServerFixture f;  // the daemon's default limits
-    Connection recorder = f.connect();
-    Connection stalled = f.connect();
-    ask(recorder, {{"class", "WATCH"}, {"scans", true}});
-    ask(stalled, {{"class", "WATCH"}, {"scans", true}});
-    constexpr std::uint64_t kFrames = 40 * 35;  // 35 s at 40 Hz
-    std::vector<std::uint64_t> recorded;
-    std::thread recording([&] {
-        while (recorded.size() < kFrames) recorded.push_back(next_cloud(recorder).cloud->header.first_scan);
-    });
-    const auto start = std::chrono::steady_clock::now();
-    for (std::uint64_t seq = 1; seq <= kFrames; ++seq) {
-        std::this_thread::sleep_until(start + std::chrono::microseconds(25'000 * seq));
-        f.on_io([&] { f.server().publish_cloud(make_frame(CloudKind::scan, seq, 1081)); });
-    }
-    recording.join();
-    REQUIRE(recorded.size() == kFrames);
-    for (std::uint64_t i = 0; i < kFrames; ++i) REQUIRE(recorded[i] == i + 1);
-    // The stalled one wakes up after 35 s: what it missed is counted and reported.
-    std::uint64_t got = 0;
-    std::uint64_t reported = 0;
-    for (std::uint64_t last = 0; last < kFrames;) {
-        const Message m = stalled.read(kReadLimit);
-        if (m.cls == "DROPPED") reported += m.json["frames"].get<std::uint64_t>();
-        if (!m.cloud) continue;
-        last = m.cloud->header.first_scan;
-        ++got;
-    }
-    CHECK(reported > 0);
-    CHECK(got + reported == kFrames);
-    CHECK(stalled.request(r2d::client::StatusRequest{}).json["client"]["dropped_frames"] == reported);
-    CHECK(f.stats().frames_dropped == reported);
 }

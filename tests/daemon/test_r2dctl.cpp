@@ -320,7 +320,7 @@ TEST_CASE("r2dctl record writes N scans, N sweeps or S seconds to PLY and PCD, r
 // order, with the published values; the stalled client's DROPPED reports plus the frames it got
 // add up to what was published, and STATUS says the same. catch_discover_tests makes this a
 // ctest entry of its own (it takes ~36 s).
-TEST_CASE("r2dctl record loses nothing while another client stalls for 30 s at 40 Hz; the stalled client's drops are reported",
+TEST_CASE("r2dctl record loses nothing while another client stalls for 30 s at 40 Hz, and the stalled client's drops are counted and reported",
           "[r2dctl][queue]") {
     ServerFixture f;  // the daemon's default limits
     r2d::test::TempDir out;
