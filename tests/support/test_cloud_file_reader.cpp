@@ -364,6 +364,20 @@ std::string pcd_header(const std::string& fields, const std::string& size, const
                        const std::string& whp = "WIDTH 2\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS 2\n", const std::string& data = "DATA ascii\n") {
     return "VERSION 0.7\nFIELDS " + fields + "\nSIZE " + size + "\nTYPE " + type + "\nCOUNT " + count + "\n" + whp + data;
 }
+/// Each case must be refused at its line (or byte) with its reason.
+void check_refused(const std::vector<Broken>& cases, cf::ReadResult (*read)(std::string_view)) {
+    for (const Broken& c : cases) {
+        INFO(c.what);
+        const auto r = read(c.text);
+        REQUIRE(std::holds_alternative<cf::ReadError>(r));
+        const cf::ReadError& e = std::get<cf::ReadError>(r);
+        INFO(e.message());
+        CHECK(e.line == c.line);
+        if (c.line == 0) CHECK(e.byte_offset == c.byte_offset);
+        CHECK(e.reason.find(c.reason) != std::string::npos);
+    }
+}
+
 const std::string pcd_ok = pcd_header("x c", "4 1", "F U", "1 1");
 const std::string pcd_bin = pcd_header("x c", "4 1", "F U", "1 1", "WIDTH 2\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS 2\n", "DATA binary\n");
 
@@ -426,16 +440,7 @@ TEST_CASE("broken PLY files are refused, each with its line and its reason", "[c
         {"binary: a negative list length", ply_bl + std::string("\xff", 1), 0, bl + 1, "negative list length -1"},
         {"binary: ends before a list length", ply_bl, 0, bl, "too few bytes: the file ends inside row 0 of element f (property l)"},
     };
-    for (const Broken& c : cases) {
-        INFO(c.what);
-        const auto r = cf::read_ply(c.text);
-        REQUIRE(std::holds_alternative<cf::ReadError>(r));
-        const cf::ReadError& e = std::get<cf::ReadError>(r);
-        INFO(e.message());
-        CHECK(e.line == c.line);
-        if (c.line == 0) CHECK(e.byte_offset == c.byte_offset);
-        CHECK(e.reason.find(c.reason) != std::string::npos);
-    }
+    check_refused(cases, cf::read_ply);
 }
 
 TEST_CASE("broken PCD files are refused, each with its line and its reason", "[cloud_file][pcd][errors]") {
@@ -484,14 +489,5 @@ TEST_CASE("broken PCD files are refused, each with its line and its reason", "[c
         {"binary: too few bytes", pcd_bin + std::string(9, '\0'), 0, pcd_bin.size() + 9, "too few bytes: 2 points of 5 bytes, the body has 9"},
         {"binary: trailing bytes", pcd_bin + std::string(12, '\0'), 0, pcd_bin.size() + 10, "2 trailing bytes after the last point"},
     };
-    for (const Broken& c : cases) {
-        INFO(c.what);
-        const auto r = cf::read_pcd(c.text);
-        REQUIRE(std::holds_alternative<cf::ReadError>(r));
-        const cf::ReadError& e = std::get<cf::ReadError>(r);
-        INFO(e.message());
-        CHECK(e.line == c.line);
-        if (c.line == 0) CHECK(e.byte_offset == c.byte_offset);
-        CHECK(e.reason.find(c.reason) != std::string::npos);
-    }
+    check_refused(cases, cf::read_pcd);
 }
