@@ -1,6 +1,7 @@
 // Point clouds to files that mapping tools read: PLY (ascii or binary little-endian; CloudCompare,
 // MeshLab, Open3D) and PCD v0.7 (ascii or binary; PCL), with the protocol's fields (x, y, z,
-// intensity, t as float32, scan as uint32, beam as uint16) or a subset of them.
+// intensity, t as float32, scan as uint32, beam as uint16) or a subset of them. The exact layout
+// is documented in docs/r2dctl.md ("Files written by record").
 #pragma once
 
 #include "r2d/client/protocol.hpp"
