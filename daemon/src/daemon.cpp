@@ -41,6 +41,7 @@ using namespace std::chrono_literals;
 
 constexpr double kRadToDeg = 180.0 / std::numbers::pi;
 constexpr double kDegToRad = std::numbers::pi / 180.0;
+constexpr const char* kCalibrationInProgress = "a calibration is already in progress (CALIBRATE cancel stops it)";
 
 std::unique_ptr<transport::Transport> make_transport(boost::asio::io_context& io, const DeviceAddress& address,
                                                      unsigned serial_baud) {
@@ -623,10 +624,9 @@ struct Daemon::Impl final : ControlBackend {
     /// Enters a mode. Calibrate starts a calibration of `sweeps` (0: the configured count).
     std::optional<std::string> set_mode(Mode m, const std::string& why, int sweeps = 0) {
         if (m == Mode::calibrate) {
-            if (calibration_.running) return "a calibration is already running";
-            const Mode then = mode_ == Mode::calibrate ? calibration_.then
-                              : why == "start"         ? after_start_calibration()
-                                                       : mode_;
+            // A run in progress is never restarted behind its requester's back (docs/protocol.md).
+            if (calibration_.active) return std::string(kCalibrationInProgress);
+            const Mode then = why == "start" ? after_start_calibration() : mode_;
             calibration_ = CalibrationRun{};
             calibration_.active = true;
             calibration_.wanted = sweeps > 0 ? sweeps : config_.calibration.sweeps;
@@ -837,7 +837,8 @@ struct Daemon::Impl final : ControlBackend {
     }
 
     json lidar_json() const {
-        json j = {{"device", "lidar"}, {"path", config_.lidar.device.to_string()}};
+        // "name" is the protocol's (docs/protocol.md, DEVICES); "device" as in the DEVICE events.
+        json j = {{"name", "lidar"}, {"device", "lidar"}, {"path", config_.lidar.device.to_string()}};
         if (!lidar_) return j;
         const utm30lx::Status s = lidar_->status();
         const utm30lx::Counters& c = s.counters;
@@ -871,7 +872,7 @@ struct Daemon::Impl final : ControlBackend {
     }
 
     json ptu_json() const {
-        json j = {{"device", "ptu"}, {"path", config_.ptu.device.to_string()}};
+        json j = {{"name", "ptu"}, {"device", "ptu"}, {"path", config_.ptu.device.to_string()}};
         if (!ptu_) return j;
         const ptu_d48e::Status s = ptu_->status();
         const ptu_d48e::Counters& c = s.counters;
@@ -957,12 +958,16 @@ struct Daemon::Impl final : ControlBackend {
     json config() override { return to_json(config_); }
 
     Reply mode(const ModeRequest& request) override {
+        // Refused before anything changes: a MODE that names both is done whole or not at all.
+        if (request.mode && *request.mode == client::Mode::calibrate && calibration_.active)
+            return BackendError{"mode", kCalibrationInProgress};
         if (request.speed_deg_s) {
+            if (auto error = pan_speed_refusal(*request.speed_deg_s)) return BackendError{"speed_deg_s", *error};
             DaemonConfig next = config_;
             next.scan.speed_deg_s = *request.speed_deg_s;
             if (scheduler_) {
                 const std::string error = scheduler_->set_options(scheduler_options(next, installation_));
-                if (!error.empty()) return BackendError{"speed", error};
+                if (!error.empty()) return BackendError{"speed_deg_s", error};
             }
             config_ = next;
             if (capture_) capture_->restart();
@@ -976,9 +981,22 @@ struct Daemon::Impl final : ControlBackend {
         return json{{"mode", mode_name(mode_)}, {"speed_deg_s", config_.scan.speed_deg_s}};
     }
 
+    /// A continuous pan speed above what the PTU says it can do (its PU), when it has said.
+    std::optional<std::string> pan_speed_refusal(double speed_deg_s) const {
+        if (!ptu_) return std::nullopt;
+        const ptu_d48e::Status s = ptu_->status();
+        if (!s.unit_valid || s.unit.pan_speed_max <= 0 || s.unit.pan_resolution_arcsec <= 0.0) return std::nullopt;
+        const double max_deg_s = static_cast<double>(s.unit.pan_speed_max) * s.unit.pan_resolution_arcsec / 3600.0;
+        if (speed_deg_s <= max_deg_s) return std::nullopt;
+        char b[96];
+        std::snprintf(b, sizeof b, "above the PTU's maximum pan speed %.3f deg/s", max_deg_s);
+        return std::string(b);
+    }
+
     Reply calibrate(const CalibrateRequest& request) override {
         switch (request.action) {
         case client::CalibrateAction::start:
+            if (calibration_.active) return BackendError{"action", kCalibrationInProgress};
             if (auto error = set_mode(Mode::calibrate, "request", request.sweeps.value_or(0)))
                 return BackendError{"action", *error};
             return json{{"state", "started"}, {"sweeps", calibration_.wanted}};

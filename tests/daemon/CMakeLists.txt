@@ -37,6 +37,20 @@ r2d_add_test(test_daemon_capture SOURCES test_capture.cpp LIBS r2d_daemon_captur
 # client library (docs/protocol.md).
 r2d_add_test(test_daemon_control_server SOURCES test_control_server.cpp
              LIBS r2d_daemon_control r2d_daemon r2d_client r2d_asio r2d_common)
+# docs/protocol.md as a table: every class answered with its id, every ERROR of the server and
+# the request parser with its request, field, reason and message.
+r2d_add_test(test_daemon_control_protocol SOURCES test_control_protocol.cpp
+             LIBS r2d_daemon_control r2d_daemon r2d_client r2d_asio r2d_common)
+
+# The refusals only the real daemon's backend produces (without devices, and on r2dsim's rig),
+# and a fuzz against the real r2dlidard process: alive, answering, no connection or fd leaked.
+r2d_add_test(test_r2dlidard_protocol SOURCES test_r2dlidard_protocol.cpp
+  LIBS r2d_client r2d_test_support nlohmann_json::nlohmann_json)
+add_dependencies(test_r2dlidard_protocol r2dsim r2dlidard)
+target_compile_definitions(test_r2dlidard_protocol PRIVATE
+  R2DSIM_PATH="$<TARGET_FILE:r2dsim>"
+  R2DLIDARD_PATH="$<TARGET_FILE:r2dlidard>"
+  R2D_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 
 
 # The online bias controller: pure decisions, plus the real bias stage on synthetic sweeps.

@@ -168,8 +168,8 @@ struct ControlSection {
     std::optional<ListenAddress> tcp;            ///< absent (tcp = ""): no TCP listener
     bool allow_remote = false;                   ///< permit a non-loopback tcp address
     int max_clients = 64;
-    int max_request_bytes = 4096;                ///< a longer request line closes the client
-    int client_queue_frames = 64;                ///< frames queued per client before it is dropped...
+    int max_request_bytes = 4096;                ///< a longer request line gets an ERROR (the client stays)
+    int client_queue_frames = 64;                ///< clouds queued per client beyond which its oldest are dropped...
     std::int64_t client_queue_bytes = 32LL << 20;  ///< ...or this many bytes
 };
 
