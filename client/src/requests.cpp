@@ -210,6 +210,10 @@ std::string strip_json_exception_prefix(const char* what) {
 
 std::variant<ParsedRequest, RequestError> parse_request(std::string_view line) noexcept {
     try {
+        // nlohmann's lexer takes a NUL byte for the end of its input, so a line with a valid
+        // request, a NUL and anything after it would pass as that request: not JSON, refused.
+        if (const auto nul = line.find('\0'); nul != std::string_view::npos)
+            return RequestError{"", "", "malformed JSON: a NUL byte at byte " + std::to_string(nul + 1), std::nullopt};
         nlohmann::json obj;
         try {
             obj = nlohmann::json::parse(line.begin(), line.end());

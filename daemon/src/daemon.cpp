@@ -1035,6 +1035,9 @@ struct Daemon::Impl final : ControlBackend {
         // unit still refuses (its `!` replies, e.g. a speed above its PU) comes back as a DEVICE
         // error event, since the reply to the request has gone by then.
         const ptu_d48e::Status ptu_status = ptu_->status();
+        // The speed is sent in positions/s: it needs the unit's resolution (known once ready).
+        if (request.speed_deg_s && !(ptu_status.unit_valid && ptu_status.unit.pan_resolution_arcsec > 0.0))
+            return BackendError{"speed_deg_s", "the PTU's pan resolution is not known yet"};
         if (ptu_status.unit_valid) {
             const ptu_d48e::UnitInfo& u = ptu_status.unit;
             const auto outside = [](double deg, std::int64_t min_counts, std::int64_t max_counts,

@@ -115,7 +115,11 @@ TEST_CASE("every ERROR of the protocol's table, with its request, field, reason 
     const std::vector<Case> cases = {
         // Not JSON, or not a request object.
         {R"({"class":"STATUS")", {"", "", "malformed JSON: ", true}},
-        {std::string("{\"class\":\"VERSION\"}\0", 20), {"", "", "malformed JSON: ", true}},  // a NUL after the object
+        // A NUL byte anywhere: nlohmann's parser would stop there and take what came before.
+        {std::string("{\"class\":\"VERSION\"}\0", 20), {"", "", "malformed JSON: a NUL byte at byte 20"}},
+        {std::string("{\"class\":\"PTU\",\"action\":\"halt\"}\0{\"class\":\"MODE\",\"mode\":\"capture\"}", 65),
+         {"", "", "malformed JSON: a NUL byte at byte 32"}},
+        {std::string("{\"class\":\"ST\0ATUS\"}", 19), {"", "", "malformed JSON: a NUL byte at byte 13"}},
         {"\xef\xbb\xbf\xff", {"", "", "malformed JSON: ", true}},
         {R"(17)", {"", "", "a request must be a JSON object with a \"class\""}},
         {R"(null)", {"", "", "a request must be a JSON object with a \"class\""}},

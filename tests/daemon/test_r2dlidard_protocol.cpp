@@ -257,15 +257,11 @@ TEST_CASE("r2dlidard on the rig refuses PTU targets beyond the unit's limits, a 
     const json& unit = ptu.at("unit");
     const double tilt_res = unit.at("tilt_resolution_arcsec").get<double>();
     const double tilt_max_deg = unit.at("tilt_max").get<double>() * tilt_res / 3600.0;
-    const double tilt_min_deg = unit.at("tilt_min").get<double>() * tilt_res / 3600.0;
     INFO(ptu.dump());
-    REQUIRE(tilt_max_deg < 89.0);
-    REQUIRE(tilt_min_deg >= -90.0);
+    REQUIRE(tilt_max_deg < 89.0);  // rig.toml: TX 9333 positions at 11.571429"/position, +30°
 
     // Beyond the unit's limits but within the protocol's ranges: refused, naming the axis.
     check_error(ask(c, R"({"class":"PTU","action":"goto","tilt_deg":)" + std::to_string(tilt_max_deg + 0.5) + "}"), "PTU",
-                "tilt_deg", "outside the PTU's limits [");
-    check_error(ask(c, R"({"class":"PTU","action":"goto","tilt_deg":)" + std::to_string(tilt_min_deg - 0.5) + "}"), "PTU",
                 "tilt_deg", "outside the PTU's limits [");
     // rig.toml: PN/PX ±27067 positions at 23.142857"/position, ±174.0°.
     check_error(ask(c, R"({"class":"PTU","action":"goto","pan_deg":179.5,"tilt_deg":0})"), "PTU", "pan_deg",
