@@ -396,14 +396,18 @@ private:
         return r;
     }
 
+    /// Of the right type; in the protocol's range four times in five (often within the PTU's
+    /// limits too, so that the daemon carries many of them out).
     json tame(const std::string& key) {
         static const std::vector<std::string> kFields = {"x", "y", "z", "intensity", "t", "scan", "beam"};
+        const bool in_range = pick(5) != 0;
+        const auto uniform = [&](double lo, double hi) { return std::uniform_real_distribution<double>(lo, hi)(rng_); };
         if (key == "mode") return std::vector<std::string>{"idle", "capture", "calibrate"}[pick(3)];
         if (key == "action") return std::vector<std::string>{"start", "cancel", "query", "goto", "halt"}[pick(5)];
-        if (key == "sweeps") return static_cast<int>(pick(4));
-        if (key == "speed_deg_s") return std::uniform_real_distribution<double>(-5.0, 110.0)(rng_);
-        if (key == "pan_deg") return std::uniform_real_distribution<double>(-190.0, 190.0)(rng_);
-        if (key == "tilt_deg") return std::uniform_real_distribution<double>(-95.0, 95.0)(rng_);
+        if (key == "sweeps") return in_range ? static_cast<int>(1 + pick(3)) : static_cast<int>(pick(300)) - 150;
+        if (key == "speed_deg_s") return in_range ? uniform(1.0, 90.0) : uniform(-5.0, 200.0);
+        if (key == "pan_deg") return in_range ? uniform(-175.0, 175.0) : uniform(-400.0, 400.0);
+        if (key == "tilt_deg") return in_range ? uniform(-40.0, 35.0) : uniform(-200.0, 200.0);
         if (key == "fields") {
             json f = json::array();
             for (std::size_t i = 0, n = pick(4); i < n; ++i) f.push_back(kFields[pick(kFields.size())]);
@@ -441,16 +445,24 @@ TEST_CASE("random, truncated and hostile lines never crash r2dlidard nor leak a 
     }
     REQUIRE(baseline > 0);
 
-    constexpr int kThreads = 6;
-    constexpr int kConnectionsPerThread = 25;
+    constexpr int kThreads = 8;
+    constexpr int kConnectionsPerThread = 150;
     std::mutex failures_mutex;
     std::vector<std::string> failures;
     std::atomic<int> checked{0};
     std::atomic<int> lines_sent{0};
+    std::atomic<int> failure_count{0};
     const auto fail = [&](const std::string& what) {
+        ++failure_count;
         std::lock_guard lock(failures_mutex);
-        failures.push_back(what);
+        if (failures.size() < 10) failures.push_back(what);  // the first few say enough
     };
+    // Two clients that watch everything and never read: their queues fill and drop meanwhile.
+    std::vector<Connection> stalled;
+    for (int i = 0; i < 2; ++i) {
+        stalled.push_back(d.connect());
+        stalled.back().send_raw(R"({"class":"WATCH","scans":true,"sweeps":true,"status":true,"events":true})" "\n");
+    }
     std::vector<std::thread> threads;
     for (int t = 0; t < kThreads; ++t) {
         threads.emplace_back([&, t] {
@@ -460,8 +472,12 @@ TEST_CASE("random, truncated and hostile lines never crash r2dlidard nor leak a 
                 try {
                     Connection c = d.connect();
                     std::string batch;
-                    const std::size_t lines = 1 + maker.pick(12);
+                    std::size_t lines = 1 + maker.pick(12);
                     for (std::size_t i = 0; i < lines; ++i) batch += maker.line() + "\n";
+                    if (maker.pick(25) == 0) {  // a 1 MiB line without JSON in sight
+                        batch = std::string(std::size_t{1} << 20, static_cast<char>('!' + maker.pick(90))) + "\n" + batch;
+                        ++lines;
+                    }
                     lines_sent += static_cast<int>(lines);
                     switch (maker.pick(5)) {
                     case 0: {  // half a line more, then gone without reading
@@ -504,7 +520,9 @@ TEST_CASE("random, truncated and hostile lines never crash r2dlidard nor leak a 
         });
     }
     for (auto& th : threads) th.join();
+    stalled.clear();
     for (const std::string& f : failures) FAIL_CHECK(f);
+    CHECK(failure_count == 0);
     CHECK(checked > 0);
     INFO(lines_sent << " lines on " << kThreads * kConnectionsPerThread << " connections, " << checked << " answered in full");
 
@@ -524,7 +542,7 @@ TEST_CASE("random, truncated and hostile lines never crash r2dlidard nor leak a 
     }
     INFO("STATUS server " << server.dump() << "; " << fds << " fds open, " << baseline << " before");
     CHECK(server.at("clients") == 1);
-    CHECK(server.at("clients_accepted") == 1 + kThreads * kConnectionsPerThread);
+    CHECK(server.at("clients_accepted") == 1 + 2 + kThreads * kConnectionsPerThread);
     CHECK(server.at("clients_refused") == 0);
     CHECK(fds == baseline);
     // And it still does its job: the PTU answers through it, a fresh client is served.
