@@ -196,6 +196,13 @@ PtuRequest parse_ptu(const nlohmann::json& obj) {
     return p;
 }
 
+/// Characters (code points) of valid UTF-8, as the parser leaves every string.
+std::size_t utf8_chars(const std::string& s) {
+    std::size_t n = 0;
+    for (const char c : s) n += (static_cast<unsigned char>(c) & 0xC0U) != 0x80U ? 1 : 0;
+    return n;
+}
+
 std::string strip_json_exception_prefix(const char* what) {
     std::string s(what);
     // nlohmann's messages start with "[json.exception.parse_error.101] ": keep the readable part.
@@ -224,7 +231,7 @@ std::variant<ParsedRequest, RequestError> parse_request(std::string_view line) n
 
         std::optional<nlohmann::json> id;
         if (const auto it = obj.find("id"); it != obj.end()) {
-            const bool ok = it->is_number_integer() || (it->is_string() && it->get_ref<const std::string&>().size() <= kMaxIdChars);
+            const bool ok = it->is_number_integer() || (it->is_string() && utf8_chars(it->get_ref<const std::string&>()) <= kMaxIdChars);
             if (!ok) return RequestError{"", "id", "must be an integer or a string of at most 64 characters", std::nullopt};
             id = *it;
         }

@@ -73,8 +73,11 @@ TEST_CASE("every request class is answered with its own class and the request's 
         {"CALIBRATE", R"({"class":"CALIBRATE","action":"query"})"},
         {"PTU", R"({"class":"PTU","action":"halt"})"},
     };
-    // An integer, a negative integer, a string of exactly 64 characters, the empty string.
-    const std::vector<json> ids = {json(7), json(-3), json(std::string(64, 'i')), json("")};
+    // An integer, a negative integer, strings of exactly 64 characters (ASCII, and two-byte
+    // UTF-8: 128 bytes), the empty string.
+    std::string accented;
+    for (int i = 0; i < 64; ++i) accented += "\xc3\xa9";
+    const std::vector<json> ids = {json(7), json(-3), json(std::string(64, 'i')), json(accented), json("")};
     for (const auto& [cls, line] : requests) {
         for (const json& id : ids) {
             json request = json::parse(line);
@@ -128,6 +131,8 @@ TEST_CASE("every ERROR of the protocol's table, with its request, field, reason 
         {R"({"class":"STATUS","id":[1]})", {"", "id", "must be an integer or a string of at most 64 characters"}},
         {R"({"class":"STATUS","id":null})", {"", "id", "must be an integer or a string of at most 64 characters"}},
         {R"({"class":"STATUS","id":")" + std::string(65, 'i') + R"("})",
+         {"", "id", "must be an integer or a string of at most 64 characters"}},
+        {R"({"class":"STATUS","id":")" + std::string(64, 'i') + "\xe2\x82\xac" + R"("})",  // 65 characters, 67 bytes
          {"", "id", "must be an integer or a string of at most 64 characters"}},
         // The class.
         {R"({"id":1})", {"", "class", "missing"}},

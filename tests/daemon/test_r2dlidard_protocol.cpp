@@ -53,11 +53,27 @@ bool is_answer(const Message& m) {
     return true;
 }
 
-/// Sends one line and returns its answer; what was pushed before it goes to `pushed`.
+/// Where `j` has a null ("" when nowhere): the protocol has none, an undefined value is left out.
+std::string first_null(const json& j, const std::string& path = "") {
+    if (j.is_null()) return path.empty() ? "(the message)" : path;
+    if (j.is_object()) {
+        for (const auto& [key, value] : j.items())
+            if (std::string p = first_null(value, path + "." + key); !p.empty()) return p;
+    } else if (j.is_array()) {
+        for (std::size_t i = 0; i < j.size(); ++i)
+            if (std::string p = first_null(j[i], path + "[" + std::to_string(i) + "]"); !p.empty()) return p;
+    }
+    return {};
+}
+
+/// Sends one line and returns its answer; what was pushed before it goes to `pushed`. Neither
+/// may carry a null.
 Message ask(Connection& c, const std::string& line, std::vector<Message>* pushed = nullptr) {
     c.send_raw(line + "\n");
     for (;;) {
         Message m = c.read(kReadLimit);
+        INFO(m.json.dump());
+        CHECK(first_null(m.json).empty());
         if (is_answer(m)) return m;
         if (pushed) pushed->push_back(std::move(m));
     }
@@ -257,6 +273,8 @@ TEST_CASE("r2dlidard on the rig refuses PTU targets beyond the unit's limits, a 
     const json& unit = ptu.at("unit");
     const double tilt_res = unit.at("tilt_resolution_arcsec").get<double>();
     const double tilt_max_deg = unit.at("tilt_max").get<double>() * tilt_res / 3600.0;
+    for (const char* line : {R"({"class":"STATUS"})", R"({"class":"CONFIG"})", R"({"class":"CALIBRATE","action":"query"})"})
+        (void)ask(c, line);  // answered, and without nulls (ask checks)
     INFO(ptu.dump());
     REQUIRE(tilt_max_deg < 89.0);  // rig.toml: TX 9333 positions at 11.571429"/position, +30°
 
@@ -501,8 +519,12 @@ TEST_CASE("random, truncated and hostile lines never crash r2dlidard nor leak a 
                         c.shutdown_send();
                         std::size_t answers = 0;
                         try {
-                            for (;;)
-                                if (is_answer(c.read(kReadLimit))) ++answers;
+                            for (;;) {
+                                const Message m = c.read(kReadLimit);
+                                if (const std::string null_at = first_null(m.json); !null_at.empty())
+                                    fail(where + ": a null at " + null_at + " in " + m.cls);
+                                if (is_answer(m)) ++answers;
+                            }
                         } catch (const ClientError& e) {
                             if (e.kind() != ClientError::Kind::closed) throw;
                         }
@@ -545,6 +567,7 @@ TEST_CASE("random, truncated and hostile lines never crash r2dlidard nor leak a 
     CHECK(server.at("clients_accepted") == 1 + 2 + kThreads * kConnectionsPerThread);
     CHECK(server.at("clients_refused") == 0);
     CHECK(fds == baseline);
+    (void)ask(c, R"({"class":"STATUS"})");  // no null in it (ask checks)
     // And it still does its job: the PTU answers through it, a fresh client is served.
     CHECK(d.device("ptu").value("state", "") == "ready");
     Connection fresh = d.connect();
