@@ -1,7 +1,9 @@
 // r2dlidard under load it is built for (issue 5, "Done when", the benchmark line): the real
 // r2dsim (config/sim/rig.toml, LIDAR and PTU on TCP), the real r2dlidard on it in capture mode
 // (20°/s continuous pan, ME scans, 40 Hz), and one client on its control socket that WATCHes
-// scan frames (and, with --sweeps, half-sweep frames too). After a warm-up it measures for
+// scan frames (and, with --sweeps, half-sweep frames too; with --sweeps-connection those come on a
+// second connection read by a second thread, as a mapping client that wants low scan latency
+// would do it). After a warm-up it measures for
 // --seconds and prints:
 //   - scans/s delivered to the client (and frames the daemon dropped for it);
 //   - the daemon's CPU as % of one core (utime+stime of /proc/<pid>/stat over the window), and
@@ -179,17 +181,21 @@ int main(int argc, char** argv) {
     double seconds = 60.0;
     double warmup_s = 10.0;
     bool sweeps = false;
+    bool sweeps_connection = false;
     bool online_bias = true;
     std::string keep_dir;
     bool sim_truth = false;
     app.add_option("--seconds", seconds, "measurement window after the warm-up, s")->check(CLI::Range(1.0, 3600.0));
     app.add_option("--warmup", warmup_s, "capture time before the window opens, s")->check(CLI::Range(0.0, 600.0));
     app.add_flag("--sweeps", sweeps, "also WATCH half-sweep frames");
+    app.add_flag("--sweeps-connection", sweeps_connection,
+                 "WATCH half-sweep frames on a second connection, read by its own thread (implies --sweeps)");
     app.add_option("--online-bias", online_bias, "[online_bias] enabled (true|false)");
     app.add_flag("--sim-truth", sim_truth,
                  "r2dsim writes its scan and PTU truth; bound the delivery before the daemon's read with it");
     app.add_option("--keep", keep_dir, "work in this directory and keep its logs (default: a temporary one, removed)");
     CLI11_PARSE(app, argc, argv);
+    if (sweeps_connection) sweeps = true;
 
     namespace fs = std::filesystem;
     fs::path dir;
@@ -216,8 +222,9 @@ int main(int argc, char** argv) {
     std::printf("daemon_bench: build type %s, %u hardware threads, load average at start %s\n", R2D_BUILD_TYPE,
                 std::thread::hardware_concurrency(), load_average().c_str());
     std::printf("  setup: r2dsim (config/sim/rig.toml, TCP) + r2dlidard (capture, 20 deg/s, ME, run_at_start never, "
-                "online_bias %s), one client watching scans%s; warm-up %.0f s, window %.0f s\n",
-                online_bias ? "on" : "off", sweeps ? " and sweeps" : "", warmup_s, seconds);
+                "online_bias %s), one client watching scans%s%s; warm-up %.0f s, window %.0f s\n",
+                online_bias ? "on" : "off", sweeps ? " and sweeps" : "", sweeps_connection ? " (on a second connection)" : "",
+                warmup_s, seconds);
     std::fflush(stdout);
 
     try {
@@ -266,9 +273,42 @@ int main(int argc, char** argv) {
 
         r2d::client::WatchRequest watch;
         watch.scans = true;
-        watch.sweeps = sweeps;
+        watch.sweeps = sweeps && !sweeps_connection;
         watch.events = true;
         if (client->request(watch).cls != "WATCH") throw std::runtime_error("WATCH refused");
+
+        // The second connection's frames, counted by its own reader thread.
+        std::atomic<std::size_t> second_sweep_frames{0};
+        std::atomic<std::uint64_t> second_dropped{0};
+        std::atomic<bool> second_stop{false};
+        std::thread second_reader;
+        if (sweeps_connection) {
+            auto second = r2d::client::Connection::connect_unix(socket, 2s);
+            r2d::client::WatchRequest w;
+            w.sweeps = true;
+            if (second.request(w).cls != "WATCH") throw std::runtime_error("WATCH refused on the second connection");
+            second_reader = std::thread([&, conn = std::move(second)]() mutable {
+                while (!second_stop) {
+                    try {
+                        const r2d::client::Message m = conn.read(200ms);
+                        if (m.cloud) {
+                            ++second_sweep_frames;
+                            second_dropped = m.cloud->header.dropped;
+                        }
+                    } catch (const r2d::client::ClientError& e) {
+                        if (e.kind() != r2d::client::ClientError::Kind::timeout) break;
+                    }
+                }
+            });
+        }
+        struct JoinSecond {
+            std::atomic<bool>& stop;
+            std::thread& t;
+            ~JoinSecond() {
+                stop = true;
+                if (t.joinable()) t.join();
+            }
+        } join_second{second_stop, second_reader};
 
         // Warm-up: until the first scan frame, then warmup_s more (the devices connect, the
         // PTU starts its pan, the first sweep's arrays fill).
@@ -291,6 +331,7 @@ int main(int argc, char** argv) {
         std::vector<std::int64_t> arrival_ns;     // the client's clock per latency sample
         std::vector<std::int64_t> sweep_event_ns; // when SWEEP (complete) events arrived
         latency_ns.reserve(static_cast<std::size_t>(seconds * 45.0));
+        const std::size_t second_frames0 = second_sweep_frames;
         std::size_t scan_frames = 0, sweep_frames = 0, sweeps_done = 0, bias_events = 0, missing_received = 0;
         std::uint64_t dropped0 = 0, dropped = 0;
         bool dropped_known = false;
@@ -333,6 +374,7 @@ int main(int argc, char** argv) {
             }
         }
         const double wall_s = static_cast<double>(monotonic_ns() - t0) * 1e-9;
+        if (sweeps_connection) sweep_frames = second_sweep_frames - second_frames0;
         const double cpu = cpu_seconds(daemon.pid) - cpu0;
         const double sim_cpu = cpu_seconds(sim.pid) - sim_cpu0;
         const double self_cpu = cpu_seconds(::getpid()) - self_cpu0;
@@ -424,6 +466,11 @@ int main(int argc, char** argv) {
                             static_cast<double>(*std::max_element(before_read_ns.begin(), before_read_ns.end())) * 1e-6);
             }
         }
+        if (sweeps_connection)
+            std::printf("  second connection: %zu sweep frames in the window, %llu frames dropped for it since it connected\n",
+                        sweep_frames, static_cast<unsigned long long>(second_dropped.load()));
+        second_stop = true;
+        if (second_reader.joinable()) second_reader.join();
         client.reset();
         const int status = daemon.stop();
         std::printf("  r2dlidard stopped: %s; load average at the end %s\n",

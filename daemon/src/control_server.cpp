@@ -10,6 +10,7 @@
 
 #include <unistd.h>
 
+#include <algorithm>
 #include <array>
 #include <chrono>
 #include <deque>
@@ -49,10 +50,26 @@ const log::Logger& logger() {
     return l;
 }
 
-/// A cloud encoded for one field selection, shared by every queue that carries it.
+/// A cloud for one field selection, shared by every queue that carries it. A small one (a scan)
+/// is encoded here once. A large one (a half sweep) keeps the frame instead, and each session
+/// encodes it chunk by chunk as it writes (ControlServerOptions::cloud_chunk_bytes): no
+/// payload-sized copy exists, and no handler runs for the whole frame's encoding.
 struct EncodedCloud {
     std::string header_prefix;  ///< the header line without its closing brace and newline
-    std::vector<std::byte> payload;
+    bool sweep = false;         ///< a half-sweep frame: scan frames may pass it while it waits
+    std::size_t payload_bytes = 0;   ///< count * point_step, what the client receives
+    std::vector<std::byte> payload;  ///< encoded now (not lazy)
+    CloudFramePtr frame;             ///< lazy: the points, encoded while writing
+    client::PointLayout layout;      ///< lazy: their layout
+
+    [[nodiscard]] bool lazy() const noexcept { return frame != nullptr; }
+    /// What the frame keeps in memory while it waits, the queue's byte bound: the encoded copy,
+    /// or the daemon's own points (sizeof(CloudPoint) each, whatever the fields) when lazy.
+    [[nodiscard]] std::size_t held_bytes() const noexcept {
+        return header_prefix.size() + (lazy() ? frame->points.size() * sizeof(CloudPoint) : payload.size());
+    }
+    /// What the client would have read (DROPPED's "bytes"): header and payload.
+    [[nodiscard]] std::size_t wire_bytes() const noexcept { return header_prefix.size() + payload_bytes; }
 };
 using EncodedCloudPtr = std::shared_ptr<const EncodedCloud>;
 
@@ -72,10 +89,11 @@ struct OutItem {
     std::shared_ptr<const std::string> line;  ///< reply, push, control
     EncodedCloudPtr cloud;                    ///< cloud
     std::string suffix;                       ///< cloud: ,"dropped":N}\n, made when writing starts
+    std::size_t next_point = 0;               ///< lazy cloud in flight: the first point not yet encoded
 
-    [[nodiscard]] std::size_t queued_bytes() const {
-        return kind == Kind::cloud ? cloud->header_prefix.size() + cloud->payload.size() : line->size();
-    }
+    [[nodiscard]] std::size_t queued_bytes() const { return kind == Kind::cloud ? cloud->held_bytes() : line->size(); }
+    /// Half-sweep frames that have not started are passed by scan frames and pushed objects.
+    [[nodiscard]] bool passable() const { return kind == Kind::cloud && cloud->sweep; }
 };
 
 /// Alive-session count, shared by the sessions so that it outlives the server when handlers
@@ -212,10 +230,10 @@ protected:
     }
 
     void on_write_done(const error_code& ec, std::size_t bytes) {
-        writing_ = false;
-        in_flight_.reset();
-        if (closed_) return;
-        if (ec) {
+        if (closed_ || ec) {
+            writing_ = false;
+            in_flight_.reset();
+            if (closed_) return;
             if (ec != asio::error::operation_aborted)
                 logger().debug("client " + std::to_string(id_) + ": write failed (" + ec.message() + "), closing");
             close();
@@ -223,6 +241,13 @@ protected:
         }
         bytes_sent_ += bytes;
         if (auto server = server_.lock()) server->stats.bytes_sent += bytes;
+        if (in_flight_->kind == OutItem::Kind::cloud && in_flight_->cloud->lazy() &&
+            in_flight_->next_point < in_flight_->cloud->frame->points.size()) {
+            start_write({next_chunk(*in_flight_), asio::const_buffer(), asio::const_buffer()});
+            return;
+        }
+        writing_ = false;
+        in_flight_.reset();
         write_next();
     }
 
@@ -252,7 +277,7 @@ private:
     bool drop_oldest(OutItem::Kind kind) {
         for (auto it = queue_.begin(); it != queue_.end(); ++it) {
             if (it->kind != kind) continue;
-            const std::size_t size = it->queued_bytes();
+            const std::size_t size = it->kind == OutItem::Kind::cloud ? it->cloud->wire_bytes() : it->line->size();
             account_removed(*it);
             queue_.erase(it);
             auto server = server_.lock();
@@ -296,21 +321,44 @@ private:
             reported_messages_ = dropped_messages_;
             queue_.push_front(OutItem{OutItem::Kind::control, make_line(report), nullptr, {}});
         }
+        // Scan frames and pushed objects pass the half-sweep frames waiting ahead of them (a
+        // half sweep takes ~10 ms to write: a scan behind it would wait that long); answers keep
+        // their place, and so does everything behind an answer (docs/protocol.md, "Order").
+        auto next = queue_.begin();
+        for (auto it = queue_.begin(); it != queue_.end(); ++it) {
+            if (it->passable()) continue;
+            if (it->kind != OutItem::Kind::reply) next = it;
+            break;
+        }
         // The item in flight leaves the queue: the write refers to its buffers, which must not
         // move when the queue drops something (erasing inside a deque moves its elements).
-        in_flight_ = std::move(queue_.front());
-        queue_.pop_front();
+        in_flight_ = std::move(*next);
+        queue_.erase(next);
         OutItem& item = *in_flight_;
         account_removed(item);  // no longer waiting, no longer droppable
         Buffers buffers;
         if (item.kind == OutItem::Kind::cloud) {
             item.suffix = ",\"dropped\":" + std::to_string(dropped_frames_) + "}\n";
-            buffers = {asio::buffer(item.cloud->header_prefix), asio::buffer(item.suffix), asio::buffer(item.cloud->payload)};
+            const asio::const_buffer payload = item.cloud->lazy() ? next_chunk(item) : asio::buffer(item.cloud->payload);
+            buffers = {asio::buffer(item.cloud->header_prefix), asio::buffer(item.suffix), payload};
         } else {
             buffers = {asio::buffer(*item.line), asio::const_buffer(), asio::const_buffer()};
         }
         writing_ = true;
         start_write(buffers);
+    }
+
+    /// Encodes the next chunk of a lazy cloud's points into this session's buffer (reused from
+    /// frame to frame, so its pages are touched once) and advances the item past them.
+    asio::const_buffer next_chunk(OutItem& item) {
+        const EncodedCloud& cloud = *item.cloud;
+        const std::size_t step = cloud.layout.point_step;
+        const std::size_t per_chunk = std::max<std::size_t>(1, options_.cloud_chunk_bytes / step);
+        const std::size_t n = std::min(per_chunk, cloud.frame->points.size() - item.next_point);
+        if (chunk_.size() < n * step) chunk_.resize(n * step);
+        client::encode_points(cloud.layout, std::span<const CloudPoint>(cloud.frame->points).subspan(item.next_point, n), chunk_.data());
+        item.next_point += n;
+        return asio::buffer(chunk_.data(), n * step);
     }
 
     void reply(const nlohmann::json& j) {
@@ -390,6 +438,7 @@ private:
     client::WatchRequest watch_{false, false, false, false, false, client::FieldSet::all()};
     std::deque<OutItem> queue_;           ///< waiting to be written
     std::optional<OutItem> in_flight_;    ///< being written (while writing_)
+    std::vector<std::byte> chunk_;        ///< a lazy cloud's chunk being written
     bool writing_ = false;
     bool closed_ = false;
     bool read_eof_ = false;
@@ -556,11 +605,18 @@ void ControlServer::publish_cloud(const CloudFramePtr& frame) {
             if (b == bits) cloud = c;
         if (!cloud) {
             auto made = std::make_shared<EncodedCloud>();
-            const auto layout = client::PointLayout::for_fields(w.fields);
+            auto layout = client::PointLayout::for_fields(w.fields);
             made->header_prefix = client::dump_line(cloud_header(*frame, layout).to_json_without_dropped());
             made->header_prefix.pop_back();  // the closing brace: each client appends its "dropped"
-            made->payload.resize(frame->points.size() * layout.point_step);
-            client::encode_points(layout, std::span<const CloudPoint>(frame->points), made->payload.data());
+            made->sweep = !is_scan;
+            made->payload_bytes = frame->points.size() * layout.point_step;
+            if (made->payload_bytes > impl_->options.cloud_chunk_bytes) {
+                made->frame = frame;
+                made->layout = std::move(layout);
+            } else {
+                made->payload.resize(made->payload_bytes);
+                client::encode_points(layout, std::span<const CloudPoint>(frame->points), made->payload.data());
+            }
             cloud = made;
             encoded.emplace_back(bits, cloud);
         }

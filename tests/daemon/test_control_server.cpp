@@ -10,6 +10,7 @@
 #include <sys/socket.h>
 
 #include <atomic>
+#include <optional>
 #include <random>
 #include <set>
 
@@ -807,4 +808,260 @@ TEST_CASE("a client stalled for 30 s at 40 Hz while another records: the recorde
     CHECK(got + reported == kFrames);
     CHECK(stalled.request(r2d::client::StatusRequest{}).json["client"]["dropped_frames"] == reported);
     CHECK(f.stats().frames_dropped == reported);
+}
+
+// ---- large frames (half sweeps): encoded chunk by chunk while written, scans pass them ----
+
+namespace {
+
+/// The payload a frame must arrive as for `fields`: the whole frame encoded at once by the
+/// client library's codec (the server encodes large frames chunk by chunk: they must agree).
+std::vector<std::byte> whole_payload(const r2d::daemon::CloudFrame& frame, r2d::client::FieldSet fields) {
+    const auto layout = r2d::client::PointLayout::for_fields(fields);
+    std::vector<std::byte> out(frame.points.size() * layout.point_step);
+    r2d::client::encode_points(layout, std::span<const r2d::daemon::CloudPoint>(frame.points), out.data());
+    return out;
+}
+
+/// The bytes DROPPED counts for a frame: its header line without "dropped" and the closing
+/// brace, and its payload.
+std::uint64_t wire_bytes(const r2d::daemon::CloudFrame& frame, r2d::client::FieldSet fields) {
+    const auto layout = r2d::client::PointLayout::for_fields(fields);
+    const std::string line = r2d::client::dump_line(r2d::daemon::cloud_header(frame, layout).to_json_without_dropped());
+    return line.size() - 1 + frame.points.size() * layout.point_step;
+}
+
+/// What a lazily encoded frame holds while it waits (the queue's byte bound): the same header
+/// prefix and the daemon's own points.
+std::uint64_t held_bytes(const r2d::daemon::CloudFrame& frame, r2d::client::FieldSet fields) {
+    const auto layout = r2d::client::PointLayout::for_fields(fields);
+    const std::string line = r2d::client::dump_line(r2d::daemon::cloud_header(frame, layout).to_json_without_dropped());
+    return line.size() - 1 + frame.points.size() * sizeof(r2d::daemon::CloudPoint);
+}
+
+r2d::client::FieldSet fields_of(std::initializer_list<r2d::client::Field> list) {
+    r2d::client::FieldSet s;
+    for (const auto f : list) s.insert(f);
+    return s;
+}
+
+json watch_sweeps(r2d::client::FieldSet fields, bool scans = false, bool events = false) {
+    return {{"class", "WATCH"}, {"sweeps", true}, {"scans", scans}, {"events", events}, {"fields", fields.names()}};
+}
+
+/// Waits until the server has handled `n` requests in all (a request sent by a client that is
+/// not reading cannot be confirmed by its answer).
+void wait_requests(ServerFixture& f, std::uint64_t n) {
+    REQUIRE(f.wait_until([n](const r2d::daemon::ControlServerStats& s) { return s.requests >= n; }));
+}
+
+}  // namespace
+
+TEST_CASE("400k-point half sweeps arrive byte-exact for several field selections and clients, one closing mid-frame",
+          "[control][large]") {
+    using r2d::client::Field;
+    ServerFixture f;
+    const std::vector<r2d::client::FieldSet> selections = {
+        r2d::client::FieldSet::all(), fields_of({Field::x, Field::y, Field::z}), fields_of({Field::beam}),
+        fields_of({Field::x, Field::y, Field::z, Field::intensity, Field::t}), r2d::client::FieldSet::all()};
+    std::vector<Connection> clients;
+    for (const auto& s : selections) {
+        clients.push_back(f.connect());
+        REQUIRE(ask(clients.back(), watch_sweeps(s, true)).cls == "WATCH");
+    }
+    std::optional<Connection> leaver(f.connect());
+    REQUIRE(ask(*leaver, watch_sweeps(r2d::client::FieldSet::all())).cls == "WATCH");
+
+    // 400 003 points: the chunks (9362 points of 28 bytes in 256 KiB) do not divide it.
+    const auto big1 = make_frame(CloudKind::half_sweep, 360, 400'003);
+    const auto scan = make_frame(CloudKind::scan, 361, 1081);
+    const auto big2 = make_frame(CloudKind::half_sweep, 720, 400'003);
+    f.on_io([&] {
+        f.server().publish_cloud(big1);
+        f.server().publish_cloud(scan);
+        f.server().publish_cloud(big2);
+    });
+    // The leaver reads part of the first frame's payload and closes; the others must not notice.
+    {
+        std::vector<char> part(200'000);
+        std::size_t got = 0;
+        while (got < part.size()) {
+            const ssize_t n = ::read(leaver->fd(), part.data() + got, part.size() - got);
+            REQUIRE(n > 0);
+            got += static_cast<std::size_t>(n);
+        }
+        leaver.reset();
+    }
+    for (std::size_t c = 0; c < clients.size(); ++c) {
+        INFO("client " << c << " fields " << json(selections[c].names()).dump());
+        std::vector<Message> got;
+        for (int k = 0; k < 3; ++k) got.push_back(next_cloud(clients[c]));
+        // The scan was published between the two big frames: it passes big2 (not started when
+        // big1 ended), never big1 (being written when it came).
+        REQUIRE(got[0].cloud->header.kind == r2d::client::CloudKind::sweep);
+        REQUIRE(got[1].cloud->header.kind == r2d::client::CloudKind::scan);
+        REQUIRE(got[2].cloud->header.kind == r2d::client::CloudKind::sweep);
+        CHECK(got[0].cloud->header.first_scan == 360);
+        CHECK(got[2].cloud->header.first_scan == 720);
+        CHECK(got[1].cloud->payload == whole_payload(*scan, selections[c]));
+        for (const int k : {0, 2}) {
+            const auto& frame = k == 0 ? *big1 : *big2;
+            CHECK(got[k].cloud->header.count == frame.points.size());
+            CHECK(got[k].cloud->header.layout == r2d::client::PointLayout::for_fields(selections[c]));
+            CHECK(got[k].cloud->payload == whole_payload(frame, selections[c]));
+            CHECK(got[k].cloud->header.dropped == 0);
+        }
+        if (c == 0) check_points_equal(got[2].cloud->points(), *big2);
+    }
+    // Nothing else is queued for them: the next message is the answer to a request.
+    for (auto& c : clients) CHECK(ask(c, {{"class", "VERSION"}}).cls == "VERSION");
+    REQUIRE(f.wait_until([&](const auto& s) { return s.clients == clients.size(); }));
+    CHECK(f.stats().frames_dropped == 0);
+    clients.clear();
+    CHECK(f.wait_all_closed());
+}
+
+TEST_CASE("a stalled client's half sweeps are dropped whole and reported, while a reader gets every one byte-exact",
+          "[control][large][queue]") {
+    ControlServerOptions options;
+    options.max_queued_frames = 3;
+    ServerFixture f(options);
+    const auto fields = r2d::client::FieldSet::all();
+    Connection reader = f.connect();
+    Connection stalled = f.connect();
+    REQUIRE(ask(reader, watch_sweeps(fields)).cls == "WATCH");
+    REQUIRE(ask(stalled, watch_sweeps(fields)).cls == "WATCH");
+
+    // 100k points (2.8 MB) is far more than the socket buffers hold: the stalled client's first
+    // frame stays in flight, the next ones wait, and beyond 3 waiting the oldest go.
+    constexpr int kFrames = 7;
+    std::vector<r2d::daemon::CloudFramePtr> frames;
+    for (int k = 0; k < kFrames; ++k) {
+        frames.push_back(make_frame(CloudKind::half_sweep, 360 * static_cast<std::uint64_t>(k + 1), 100'000));
+        f.on_io([&] { f.server().publish_cloud(frames.back()); });
+        const Message m = next_cloud(reader);  // the reader keeps up: its queue never fills
+        REQUIRE(m.cloud->header.first_scan == frames.back()->first_scan);
+        REQUIRE(m.cloud->payload == whole_payload(*frames.back(), fields));
+        REQUIRE(m.cloud->header.dropped == 0);
+    }
+    // Frame 0 in flight, 4..6 waiting, 1..3 dropped.
+    const auto during = f.stats();
+    CHECK(during.frames_dropped == 3);
+    CHECK(during.bytes_dropped == wire_bytes(*frames[1], fields) + wire_bytes(*frames[2], fields) + wire_bytes(*frames[3], fields));
+
+    const Message first = next_cloud(stalled);
+    CHECK(first.cloud->header.first_scan == frames[0]->first_scan);
+    CHECK(first.cloud->payload == whole_payload(*frames[0], fields));
+    CHECK(first.cloud->header.dropped == 0);  // the drops came after its header went out
+    const Message report = stalled.read(kReadLimit);
+    REQUIRE(report.cls == "DROPPED");
+    CHECK(report.json["frames"] == 3);
+    CHECK(report.json["bytes"] == during.bytes_dropped);
+    CHECK(report.json["total_frames"] == 3);
+    for (int k = 4; k < kFrames; ++k) {
+        const Message m = stalled.read(kReadLimit);
+        REQUIRE(m.cls == "CLOUD");
+        CHECK(m.cloud->header.first_scan == frames[static_cast<std::size_t>(k)]->first_scan);
+        CHECK(m.cloud->payload == whole_payload(*frames[static_cast<std::size_t>(k)], fields));
+        CHECK(m.cloud->header.dropped == 3);
+    }
+    const Message status = stalled.request(r2d::client::StatusRequest{});
+    CHECK(status.json["client"]["dropped_frames"] == 3);
+    CHECK(status.json["client"]["queued_frames"] == 0);
+    CHECK(status.json["client"]["queued_bytes"] == 0);
+}
+
+TEST_CASE("the queue's byte bound counts what a waiting half sweep holds (28 bytes a point), not its payload",
+          "[control][large][queue]") {
+    using r2d::client::Field;
+    const auto x_only = fields_of({Field::x});  // 4 bytes a point on the wire, 28 held
+    const auto probe = make_frame(CloudKind::half_sweep, 360, 100'000);
+    ControlServerOptions options;
+    options.max_queued_frames = 100;
+    // Room for two waiting frames by what they hold; by their payloads (0.4 MB each) it would
+    // be room for seventeen.
+    options.max_queued_bytes = held_bytes(*probe, x_only) * 5 / 2;
+    ServerFixture f(options);
+    Connection stalled = f.connect();
+    REQUIRE(ask(stalled, watch_sweeps(x_only)).cls == "WATCH");
+    // A receive buffer too small for one frame's payload, so the first stays in flight.
+    const int small = 16 * 1024;
+    ::setsockopt(stalled.fd(), SOL_SOCKET, SO_RCVBUF, &small, sizeof small);
+
+    constexpr int kFrames = 6;
+    std::vector<r2d::daemon::CloudFramePtr> frames;
+    for (int k = 0; k < kFrames; ++k) frames.push_back(make_frame(CloudKind::half_sweep, 360 * static_cast<std::uint64_t>(k + 1), 100'000));
+    for (const auto& frame : frames) f.on_io([&] { f.server().publish_cloud(frame); });
+    // Frame 0 in flight, 4 and 5 waiting, 1..3 dropped. Its STATUS is computed when the request
+    // is read and answered after the frames (answers do not pass them).
+    const std::uint64_t requests_before = f.stats().requests;
+    stalled.send({{"class", "STATUS"}});
+    wait_requests(f, requests_before + 1);
+    CHECK(f.stats().frames_dropped == 3);
+
+    const Message first = next_cloud(stalled);
+    CHECK(first.cloud->header.first_scan == frames[0]->first_scan);
+    CHECK(first.cloud->payload == whole_payload(*frames[0], x_only));
+    const Message report = stalled.read(kReadLimit);
+    REQUIRE(report.cls == "DROPPED");
+    CHECK(report.json["frames"] == 3);
+    CHECK(report.json["bytes"] == wire_bytes(*frames[1], x_only) + wire_bytes(*frames[2], x_only) + wire_bytes(*frames[3], x_only));
+    for (const std::size_t k : {4U, 5U}) {
+        const Message m = stalled.read(kReadLimit);
+        REQUIRE(m.cls == "CLOUD");
+        CHECK(m.cloud->header.first_scan == frames[k]->first_scan);
+        CHECK(m.cloud->payload == whole_payload(*frames[k], x_only));
+    }
+    const Message status = stalled.read(kReadLimit);
+    REQUIRE(status.cls == "STATUS");
+    CHECK(status.json["client"]["queued_frames"] == 2);
+    CHECK(status.json["client"]["queued_bytes"] == held_bytes(*frames[4], x_only) + held_bytes(*frames[5], x_only));
+    CHECK(status.json["client"]["dropped_frames"] == 3);
+}
+
+TEST_CASE("scan frames and pushed events pass waiting half sweeps; answers and what follows them keep their place",
+          "[control][large][order]") {
+    ServerFixture f;
+    Connection c = f.connect();
+    REQUIRE(ask(c, watch_sweeps(r2d::client::FieldSet::all(), true, true)).cls == "WATCH");
+    const int small = 16 * 1024;
+    ::setsockopt(c.fd(), SOL_SOCKET, SO_RCVBUF, &small, sizeof small);
+    const auto sweep = [](std::uint64_t seq) { return make_frame(CloudKind::half_sweep, seq, 100'000); };
+    const auto scan = [](std::uint64_t seq) { return make_frame(CloudKind::scan, seq, 1081); };
+    const auto publish = [&](const r2d::daemon::CloudFramePtr& frame) { f.on_io([&] { f.server().publish_cloud(frame); }); };
+    const auto event = [&](int n) { f.on_io([&] { f.server().publish_event({{"class", "SWEEP"}, {"n", n}}); }); };
+
+    // The client does not read while all of this is queued.
+    publish(sweep(1000));  // in flight: it started before anything else came
+    publish(sweep(2000));
+    publish(scan(10));
+    event(1);
+    publish(scan(11));
+    publish(sweep(3000));
+    publish(scan(12));
+    // An answer waits for the half sweeps queued before it, and what comes after it waits too.
+    const std::uint64_t requests_before = f.stats().requests;
+    c.send({{"class", "VERSION"}, {"id", 7}});
+    wait_requests(f, requests_before + 1);
+    publish(scan(13));
+    publish(sweep(4000));
+    event(2);
+
+    std::vector<std::string> order;
+    while (order.size() < 11) {
+        const Message m = c.read(kReadLimit);
+        if (m.cls == "CLOUD") {
+            const auto& h = m.cloud->header;
+            order.push_back((h.kind == r2d::client::CloudKind::scan ? "scan " : "sweep ") + std::to_string(h.first_scan));
+            if (h.kind == r2d::client::CloudKind::sweep) CHECK(m.cloud->payload == whole_payload(*sweep(h.first_scan), r2d::client::FieldSet::all()));
+        } else if (m.cls == "SWEEP") {
+            order.push_back("event " + std::to_string(m.json["n"].get<int>()));
+        } else {
+            order.push_back(m.cls);
+        }
+    }
+    const std::vector<std::string> expected = {"sweep 1000", "scan 10",    "event 1", "scan 11", "scan 12", "sweep 2000",
+                                               "sweep 3000", "VERSION",    "scan 13", "event 2", "sweep 4000"};
+    CHECK(order == expected);
+    CHECK(f.stats().frames_dropped == 0);
 }

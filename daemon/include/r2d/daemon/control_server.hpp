@@ -66,8 +66,16 @@ struct ControlServerOptions {
     /// Per-client queue bounds for CLOUD frames: when a new frame would exceed either, whole
     /// oldest frames are dropped (never the one being written). One frame is always accepted, so
     /// a frame larger than max_queued_bytes still goes out when the queue is otherwise empty.
+    /// The bytes are what the waiting frames hold in memory: header and encoded payload for a
+    /// frame encoded at once, header and sizeof(CloudPoint) per point for one encoded while
+    /// written (see cloud_chunk_bytes). A frame shared by several queues counts in each.
     std::size_t max_queued_frames = 8;
     std::size_t max_queued_bytes = std::size_t{64} << 20;
+    /// A frame whose payload is larger than this (a half sweep, not a scan) is not encoded at
+    /// publication: each client's session encodes it this many bytes at a time into a buffer
+    /// of its own, one write per chunk, so no payload-sized copy exists and the event loop is
+    /// never held for a whole frame. Smaller frames are encoded once and shared.
+    std::size_t cloud_chunk_bytes = std::size_t{256} << 10;
     /// Per-client bound for pushed STATUS and event objects (oldest dropped first).
     std::size_t max_queued_messages = 256;
     /// A client whose replies back up beyond this many is not read from until they drain (its
@@ -109,9 +117,10 @@ public:
     /// one: the bound port is returned, or an error text.
     std::variant<std::uint16_t, std::string> listen_tcp(const std::string& address, std::uint16_t port);
 
-    /// Pushes a frame to every client whose WATCH wants its kind (scans or sweeps). The payload
-    /// is encoded once per distinct field selection and shared between the queues. Call on the
-    /// io_context's thread.
+    /// Pushes a frame to every client whose WATCH wants its kind (scans or sweeps). A small
+    /// payload is encoded once per distinct field selection and shared between the queues; a
+    /// large one (over cloud_chunk_bytes) is encoded by each session as it writes it, from the
+    /// frame the queues share. Call on the io_context's thread.
     void publish_cloud(const CloudFramePtr& frame);
     /// Pushes a STATUS object (its "class" is set to STATUS) to clients watching status.
     void publish_status(const nlohmann::json& status);
