@@ -2,7 +2,9 @@
 // a scripted backend: every class and every error (docs/protocol.md), the per-client bounded
 // queue (a stalled client loses whole oldest frames, counted and reported, while a reader loses
 // nothing), 32 clients at once, the client limit, clients that vanish mid-line or mid-frame, and
-// random lines, after each of which the connection count must return to zero.
+// random lines, after each of which the connection count must return to zero. Half-sweep-sized
+// frames (encoded chunk by chunk while written): byte-exact for several field selections, dropped
+// whole when stalled, the byte bound, and which kinds pass which in a client's queue.
 #include "control_test_util.hpp"
 
 #include <catch2/catch.hpp>
