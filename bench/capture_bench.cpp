@@ -168,9 +168,9 @@ int main(int argc, char** argv) {
     daemon::CaptureOptions no_check;
     no_check.check_pan_interpolation = false;
     configs.push_back({"no interpolation check (3 pan_at per scan)", no_check, true});
-    daemon::CaptureOptions fresh;
-    fresh.recycle_buffers = false;
-    configs.push_back({"full, half-frame buffers not recycled", fresh, true});
+    daemon::CaptureOptions recycled;
+    recycled.recycle_buffers = true;
+    configs.push_back({"full, half-frame buffers recycled", recycled, true});
     daemon::CaptureOptions small_pages;
     small_pages.huge_pages = false;
     configs.push_back({"full, no huge-page advice", small_pages, true});

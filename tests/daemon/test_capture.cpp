@@ -256,6 +256,7 @@ TEST_CASE("capture: halves split at 180° of travel, sweeps at 360°, the sweep 
     // below show a recycled buffer starts empty.
     c.keep_half_frames = 1;
     CaptureOptions options;
+    options.recycle_buffers = true;
     options.unix_offset_ns = 1'700'000'000'000'000'000;
     CapturePipeline pipeline(options, c.sinks());
     pipeline.set_installation(st.installation, 3);

@@ -84,9 +84,13 @@ struct CaptureOptions {
     /// Publish half-sweep frames (~10 MB each at 20°/s).
     bool publish_half_sweeps = true;
     /// Reuse the point buffers of half-sweep frames once their consumers release them (two
-    /// spares, ~11 MB each at 20°/s, which stay resident): fresh memory costs a page fault per
-    /// 4 KiB written, dear where page faults are (VMs, sandboxes). Sweeps are not recycled.
-    bool recycle_buffers = true;
+    /// spares, ~11 MB each at 20°/s, which stay resident) instead of fresh memory, which costs
+    /// a page fault per 4 KiB written (per 2 MiB with huge_pages). Off by default: the control
+    /// server holds a half frame while it writes it to the clients, so the next half cannot take
+    /// that buffer and a recycled spare is one more 11 MB resident at every half's end (r2dlidard
+    /// with a sweep client, bench/daemon_bench --sweeps: VmHWM 70 MiB recycled, 56 MiB not, no
+    /// measurable CPU difference). Sweeps are not recycled.
+    bool recycle_buffers = false;
     /// madvise(MADV_HUGEPAGE) on the sweep arrays and half-frame buffers (Linux transparent huge
     /// pages in "madvise" mode): one page fault per 2 MiB instead of per 4 KiB as they fill.
     bool huge_pages = true;
