@@ -11,33 +11,42 @@
 //                                          until the result
 //     ptu goto [--pan DEG] [--tilt DEG] [--speed DEG_S] | ptu halt
 //     record (--sweeps N | --scans N | --seconds S) -o FILE.ply|FILE.pcd [--ascii] [--fields ...]
-//                                          N 360° sweeps (both halves, from the next front
-//                                          half), N scans or S seconds of scans, into one PLY
-//                                          or PCD v0.7 file (binary unless --ascii)
+//            [--no-gaps]                   N 360° sweeps (both halves, from the next front
+//                                          half), N scans or S seconds of scans, streamed into
+//                                          one PLY or PCD v0.7 file (binary unless --ascii);
+//                                          SIGINT/SIGTERM end it with what was recorded
 //
-// Exit codes: 0 done; 1 the daemon refused (its ERROR on stderr) or a calibration failed;
-// 2 bad usage; 3 cannot connect, or the connection broke; 4 no answer in time or a reply that is
-// not the protocol.
+// Exit codes: 0 done; 1 the daemon refused (its ERROR on stderr), a calibration failed, or the
+// file could not be written; 2 bad usage; 3 cannot connect, or the connection broke; 4 no answer
+// in time or a reply that is not the protocol; 5 record --no-gaps met a gap; 128 + the signal
+// number: record interrupted before anything was recorded (docs/r2dctl.md).
 #include "r2d/client/cloud_files.hpp"
 #include "r2d/client/connection.hpp"
 
 #include <CLI/CLI.hpp>
 
+#include <fcntl.h>
+#include <signal.h>
 #include <unistd.h>
 
 #include <algorithm>
+#include <cerrno>
 #include <csignal>
 #include <cstdio>
+#include <cstring>
 #include <fstream>
+#include <iomanip>
 #include <iostream>
 #include <optional>
+#include <span>
 #include <string>
+#include <variant>
 
 namespace rc = r2d::client;
 
 namespace {
 
-enum Exit : int { ok = 0, refused = 1, usage = 2, connection = 3, protocol = 4 };
+enum Exit : int { ok = 0, refused = 1, usage = 2, connection = 3, protocol = 4, gaps = 5 };
 
 struct Options {
     std::string socket_path{rc::default_socket_path};
@@ -209,7 +218,55 @@ struct RecordOptions {
     double seconds = 0.0;
     std::string output;
     bool ascii = false;
+    bool no_gaps = false;
 };
+
+/// SIGINT and SIGTERM during a recording: the first one asks the loop to stop (through a
+/// self-pipe, so a blocked read wakes at once) and restores the default action, so a second one
+/// ends the process there and then.
+class StopSignals {
+public:
+    StopSignals() {
+        if (::pipe2(pipe_, O_CLOEXEC | O_NONBLOCK) != 0) throw rc::ClientError(rc::ClientError::Kind::io, std::string("pipe: ") + std::strerror(errno));
+        wake_write_fd = pipe_[1];
+        received = 0;
+        struct sigaction sa{};
+        sa.sa_handler = &StopSignals::handle;
+        sigemptyset(&sa.sa_mask);
+        sa.sa_flags = SA_RESETHAND | SA_RESTART;
+        ::sigaction(SIGINT, &sa, &old_int_);
+        ::sigaction(SIGTERM, &sa, &old_term_);
+    }
+    StopSignals(const StopSignals&) = delete;
+    StopSignals& operator=(const StopSignals&) = delete;
+    ~StopSignals() {
+        ::sigaction(SIGINT, &old_int_, nullptr);
+        ::sigaction(SIGTERM, &old_term_, nullptr);
+        wake_write_fd = -1;
+        ::close(pipe_[0]);
+        ::close(pipe_[1]);
+    }
+    [[nodiscard]] int wake_fd() const noexcept { return pipe_[0]; }
+    /// The signal received, or 0.
+    [[nodiscard]] static int signal() noexcept { return received; }
+
+private:
+    static void handle(int sig) {
+        const int saved = errno;
+        received = sig;
+        const char byte = 1;
+        [[maybe_unused]] const ssize_t n = ::write(wake_write_fd, &byte, 1);
+        errno = saved;
+    }
+    static inline volatile std::sig_atomic_t received = 0;
+    static inline volatile std::sig_atomic_t wake_write_fd = -1;
+    int pipe_[2] = {-1, -1};
+    struct sigaction old_int_{};
+    struct sigaction old_term_{};
+};
+
+/// How a recording ended.
+enum class Ending : std::uint8_t { done, interrupted, gap, broken, write_failed };
 
 int record(const Options& o, const RecordOptions& r, rc::FieldSet fields) {
     const bool ply = r.output.size() > 4 && r.output.ends_with(".ply");
@@ -218,6 +275,16 @@ int record(const Options& o, const RecordOptions& r, rc::FieldSet fields) {
         std::cerr << "r2dctl record: the output must end in .ply or .pcd\n";
         return Exit::usage;
     }
+    // Before connecting: an output that cannot be written is known before anything is recorded.
+    auto opened = rc::CloudFileWriter::open(r.output, ply ? rc::CloudFileFormat::ply : rc::CloudFileFormat::pcd, !r.ascii, fields);
+    if (auto* error = std::get_if<std::string>(&opened)) {
+        std::cerr << "r2dctl record: " << *error << '\n';
+        return Exit::refused;
+    }
+    rc::CloudFileWriter& writer = std::get<rc::CloudFileWriter>(opened);
+    const StopSignals stop;
+    const auto started = std::chrono::steady_clock::now();
+
     rc::Connection c = connect(o);
     rc::WatchRequest w;
     w.sweeps = r.sweeps > 0;
@@ -226,56 +293,83 @@ int record(const Options& o, const RecordOptions& r, rc::FieldSet fields) {
     const rc::Message answer = c.request(w, timeout_of(o));
     if (answer.cls == "ERROR") return refused_by_daemon(answer);
 
-    std::vector<rc::Point> points;
-    std::uint64_t clouds = 0;
-    std::uint64_t incomplete = 0;
+    const bool by_sweeps = r.sweeps > 0;
     const std::uint64_t halves_wanted = 2 * r.sweeps;
-    std::vector<rc::Point> pending;  // the front half of the sweep being recorded
+    std::uint64_t clouds = 0;           // written: scans, or half sweeps (in pairs)
+    std::uint64_t dropped_frames = 0;   // DROPPED reports, summed
+    std::uint64_t gap_frames = 0;       // of those, reported after the first cloud was written or held
+    std::uint64_t incomplete = 0;       // half sweeps the daemon marked incomplete, skipped
+    std::uint64_t held_discarded = 0;   // complete front halves thrown away (a drop, or the end, before their followed half)
+    std::vector<rc::Point> pending;     // the front half of the sweep being recorded
     bool have_front = false;
     std::uint64_t front_sweep = 0;
-    const auto end = std::chrono::steady_clock::now() + std::chrono::duration_cast<std::chrono::steady_clock::duration>(std::chrono::duration<double>(r.seconds));
+    Ending ending = Ending::done;
+    std::string why;  // for broken and write_failed
+    int broken_code = Exit::connection;
+    const auto end = started + std::chrono::duration_cast<std::chrono::steady_clock::duration>(std::chrono::duration<double>(r.seconds));
+    const auto write = [&](std::span<const rc::Point> pts) {
+        if (auto e = writer.append(pts)) {
+            ending = Ending::write_failed;
+            why = *e;
+            return false;
+        }
+        return true;
+    };
+
     for (;;) {
+        if (StopSignals::signal() != 0) {
+            ending = Ending::interrupted;
+            break;
+        }
+        rc::Connection::Timeout left;
         if (r.seconds > 0) {
-            const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(end - std::chrono::steady_clock::now());
-            if (left.count() <= 0) break;
-            rc::Message m;
-            try {
-                m = c.read(left);
-            } catch (const rc::ClientError& e) {
-                if (e.kind() != rc::ClientError::Kind::timeout) throw;
+            left = std::chrono::duration_cast<std::chrono::milliseconds>(end - std::chrono::steady_clock::now());
+            if (left->count() <= 0) break;
+        }
+        std::optional<rc::Message> m;
+        try {
+            m = c.read_for(left, stop.wake_fd());
+        } catch (const rc::ClientError& e) {
+            ending = Ending::broken;
+            why = e.what();
+            broken_code = e.kind() == rc::ClientError::Kind::protocol ? Exit::protocol : Exit::connection;
+            break;
+        }
+        if (!m) continue;  // a signal (checked above) or the end of --seconds
+        if (m->cls == "DROPPED") {
+            const auto frames = m->json.value("frames", std::uint64_t{0});
+            dropped_frames += frames;
+            const bool in_file = clouds > 0 || have_front;
+            if (in_file) gap_frames += frames;
+            std::cerr << "r2dctl record: the daemon dropped " << frames << " frames (r2dctl read too slowly)"
+                      << (in_file ? ": the file has a gap here\n" : ", before the first recorded cloud\n");
+            if (have_front) ++held_discarded;  // a sweep with a dropped half is not whole
+            pending.clear();
+            have_front = false;
+            if (in_file && r.no_gaps) {
+                ending = Ending::gap;
                 break;
             }
-            if (m.cls == "DROPPED") std::cerr << "r2dctl record: " << m.json.value("frames", 0) << " frames dropped (reading too slowly)\n";
-            if (!m.cloud) continue;
-            const auto pts = m.cloud->points();
-            points.insert(points.end(), pts.begin(), pts.end());
+        }
+        if (!m->cloud) continue;
+        if (!by_sweeps) {
+            if (!write(m->cloud->points())) break;
             ++clouds;
-            continue;
-        }
-        const rc::Message m = c.read();
-        if (m.cls == "DROPPED") {
-            std::cerr << "r2dctl record: " << m.json.value("frames", 0) << " frames dropped (reading too slowly)\n";
-            pending.clear();  // a sweep with a dropped half is not whole
-            have_front = false;
-        }
-        if (!m.cloud) continue;
-        if (halves_wanted == 0) {
-            const auto pts = m.cloud->points();
-            points.insert(points.end(), pts.begin(), pts.end());
-            if (++clouds >= r.scans) break;
+            if (r.scans > 0 && clouds >= r.scans) break;
             continue;
         }
         // Whole sweeps only: a complete front half, then the complete followed half of the same
         // sweep. A half the daemon marked incomplete (a fault, a mode or tilt change) makes its
         // sweep unusable: it is skipped and counted, and the next front half starts over.
-        const rc::CloudHeader& h = m.cloud->header;
+        const rc::CloudHeader& h = m->cloud->header;
         if (h.half == rc::SweepHalf::front) {
+            if (have_front) ++held_discarded;  // its followed half never came
             pending.clear();
             have_front = h.complete;
             if (!h.complete) ++incomplete;
             if (!have_front) continue;
             front_sweep = h.sweep_id;
-            pending = m.cloud->points();
+            pending = m->cloud->points();
             continue;
         }
         if (!have_front || h.sweep_id != front_sweep) continue;  // the followed half of a sweep under way
@@ -285,23 +379,56 @@ int record(const Options& o, const RecordOptions& r, rc::FieldSet fields) {
             pending.clear();
             continue;
         }
-        const auto pts = m.cloud->points();
-        points.insert(points.end(), pending.begin(), pending.end());
-        points.insert(points.end(), pts.begin(), pts.end());
+        if (!write(pending) || !write(m->cloud->points())) break;
         pending.clear();
         clouds += 2;
         if (clouds >= halves_wanted) break;
     }
-    std::ofstream out(r.output, std::ios::binary | std::ios::trunc);
-    if (!out || !rc::write_cloud_file(out, ply ? rc::CloudFileFormat::ply : rc::CloudFileFormat::pcd, !r.ascii, points, fields)) {
-        std::cerr << "r2dctl record: cannot write " << r.output << '\n';
-        return Exit::refused;
+    if (have_front) ++held_discarded;  // interrupted or broken between the halves of a sweep
+
+    const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
+    const char* unit = by_sweeps ? " half sweeps" : " scans";
+    // Something recorded is kept whatever ended the run, except a failing disk.
+    bool written = false;
+    if (ending != Ending::write_failed && clouds > 0) {
+        if (auto e = writer.finish()) {
+            ending = Ending::write_failed;
+            why = *e;
+        } else {
+            written = true;
+        }
     }
-    std::cerr << "r2dctl record: " << points.size() << " points from " << clouds << (halves_wanted > 0 ? " half sweeps" : " scans") << " to "
-              << r.output << '\n';
-    if (incomplete > 0)
-        std::cerr << "r2dctl record: " << incomplete << (halves_wanted > 0 ? " half sweep(s)" : " cloud(s)")
-                  << " marked incomplete by the daemon skipped\n";
+    if (ending == Ending::write_failed) std::cerr << "r2dctl record: " << why << '\n';
+    if (written)
+        std::cerr << "r2dctl record: " << writer.points() << " points from " << clouds << unit << " written to " << r.output << '\n';
+    else
+        std::cerr << "r2dctl record: nothing written to " << r.output << " (" << clouds << unit << " recorded)\n";
+    std::cerr << "r2dctl record: " << dropped_frames << " frames dropped by the daemon";
+    if (gap_frames > 0) std::cerr << ": the file has gaps (" << gap_frames << " frames missing between recorded ones)\n";
+    else if (dropped_frames > 0) std::cerr << ", all before the first recorded cloud: no gaps\n";
+    else std::cerr << ": no gaps\n";
+    std::cerr << "r2dctl record: " << incomplete << " incomplete half sweeps skipped";
+    if (held_discarded > 0) std::cerr << ", " << held_discarded << " front halves discarded without their followed half";
+    std::cerr << '\n';
+    switch (ending) {
+    case Ending::done: return Exit::ok;
+    case Ending::write_failed: return Exit::refused;
+    case Ending::interrupted: {
+        const int sig = StopSignals::signal();
+        std::cerr << "r2dctl record: interrupted by " << (sig == SIGINT ? "SIGINT" : "SIGTERM") << " after " << std::fixed << std::setprecision(1)
+                  << seconds << " s"
+                  << (written ? (by_sweeps ? ": the file holds the whole sweeps recorded until then\n" : ": the file holds the whole scans recorded until then\n")
+                              : ": nothing recorded\n");
+        return written ? Exit::ok : 128 + sig;
+    }
+    case Ending::gap:
+        std::cerr << "r2dctl record: stopped at the first gap (--no-gaps)"
+                  << (written ? ": the file holds the gap-free part recorded before it\n" : "\n");
+        return Exit::gaps;
+    case Ending::broken:
+        std::cerr << "r2dctl record: " << why << (written ? ": the file holds what was recorded until then\n" : "\n");
+        return broken_code;
+    }
     return Exit::ok;
 }
 
@@ -393,6 +520,7 @@ int main(int argc, char** argv) {
     record_cmd->add_option("-o,--output", rec.output, "FILE.ply or FILE.pcd")->required();
     record_cmd->add_flag("--ascii", rec.ascii, "ASCII instead of binary");
     record_cmd->add_option("--fields", record_fields, "point fields (default all)")->delimiter(',');
+    record_cmd->add_flag("--no-gaps", rec.no_gaps, "stop at the first frame the daemon drops and exit 5 (the file keeps the gap-free part)");
 
     try {
         app.parse(argc, argv);

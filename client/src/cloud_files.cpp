@@ -1,7 +1,16 @@
 #include "r2d/client/cloud_files.hpp"
 
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <cerrno>
 #include <cstdio>
+#include <cstring>
+#include <random>
 #include <string>
+#include <utility>
 #include <vector>
 
 namespace r2d::client {
@@ -18,8 +27,57 @@ std::string_view ply_type(Datatype d) {
 
 char pcd_type(Datatype d) { return d == Datatype::float32 ? 'F' : 'U'; }
 
+std::vector<FieldInfo> chosen_fields(FieldSet fields) {
+    std::vector<FieldInfo> chosen;
+    for (const FieldInfo& f : field_table())
+        if (fields.contains(f.field)) chosen.push_back(f);
+    return chosen;
+}
+
+/// The file's header for `count` points: the one place the header format is written.
+std::string header_text(CloudFileFormat format, bool binary, std::uint64_t count, const std::vector<FieldInfo>& chosen) {
+    std::string out;
+    const std::string n = std::to_string(count);
+    if (format == CloudFileFormat::ply) {
+        out += "ply\nformat ";
+        out += binary ? "binary_little_endian" : "ascii";
+        out += " 1.0\ncomment r2dlidard cloud, frame ";
+        out += cloud_frame_id;
+        out += ", metres\nelement vertex " + n + '\n';
+        for (const FieldInfo& f : chosen) {
+            out += "property ";
+            out += ply_type(f.datatype);
+            out += ' ';
+            out += f.name;
+            out += '\n';
+        }
+        out += "end_header\n";
+        return out;
+    }
+    out += "# .PCD v0.7 - r2dlidard cloud, frame ";
+    out += cloud_frame_id;
+    out += ", metres\nVERSION 0.7\nFIELDS";
+    for (const FieldInfo& f : chosen) {
+        out += ' ';
+        out += f.name;
+    }
+    out += "\nSIZE";
+    for (const FieldInfo& f : chosen) out += ' ' + std::to_string(datatype_size(f.datatype));
+    out += "\nTYPE";
+    for (const FieldInfo& f : chosen) {
+        out += ' ';
+        out += pcd_type(f.datatype);
+    }
+    out += "\nCOUNT";
+    for (std::size_t i = 0; i < chosen.size(); ++i) out += " 1";
+    out += "\nWIDTH " + n + "\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS " + n + "\nDATA ";
+    out += binary ? "binary" : "ascii";
+    out += '\n';
+    return out;
+}
+
 /// The value of `f` as text: floats with 9 significant digits (they read back exactly).
-void append_text(std::string& line, const Point& p, Field f) {
+void append_text(std::string& line, bool first, const Point& p, Field f) {
     char buf[32];
     switch (f) {
     case Field::x: std::snprintf(buf, sizeof buf, "%.9g", static_cast<double>(p.x_m)); break;
@@ -30,70 +88,249 @@ void append_text(std::string& line, const Point& p, Field f) {
     case Field::scan: std::snprintf(buf, sizeof buf, "%u", static_cast<unsigned>(p.scan)); break;
     case Field::beam: std::snprintf(buf, sizeof buf, "%u", static_cast<unsigned>(p.beam)); break;
     }
-    if (!line.empty()) line += ' ';
+    if (!first) line += ' ';
     line += buf;
+}
+
+/// Appends the body rows of `points` to `out`: the one place the body format is written. Binary:
+/// both formats pack the fields of a point without padding, points one after another.
+void append_body(std::string& out, bool binary, std::span<const Point> points, const std::vector<FieldInfo>& chosen) {
+    if (!binary) {
+        for (const Point& p : points) {
+            bool first = true;
+            for (const FieldInfo& f : chosen) {
+                append_text(out, first, p, f.field);
+                first = false;
+            }
+            out += '\n';
+        }
+        return;
+    }
+    std::size_t step = 0;
+    for (const FieldInfo& f : chosen) step += datatype_size(f.datatype);
+    const std::size_t start = out.size();
+    out.resize(start + step * points.size());
+    auto* at = reinterpret_cast<std::byte*>(out.data() + start);
+    for (const Point& p : points) {
+        for (const FieldInfo& f : chosen) {
+            switch (f.field) {
+            case Field::x: detail::store_le<float>(at, p.x_m); break;
+            case Field::y: detail::store_le<float>(at, p.y_m); break;
+            case Field::z: detail::store_le<float>(at, p.z_m); break;
+            case Field::intensity: detail::store_le<float>(at, p.intensity); break;
+            case Field::t: detail::store_le<float>(at, p.t_s); break;
+            case Field::scan: detail::store_le<std::uint32_t>(at, p.scan); break;
+            case Field::beam: detail::store_le<std::uint16_t>(at, p.beam); break;
+            }
+            at += datatype_size(f.datatype);
+        }
+    }
+}
+
+constexpr std::size_t points_per_chunk = 4096;
+constexpr std::size_t flush_bytes = std::size_t{1} << 20;
+
+std::string failure(const std::string& what, const std::filesystem::path& path, int error) {
+    return what + " " + path.string() + ": " + std::strerror(error);
+}
+
+/// Writes all of `data` to `fd`; the errno of a failure, or 0.
+int write_all(int fd, const char* data, std::size_t size) {
+    while (size > 0) {
+        const ssize_t n = ::write(fd, data, size);
+        if (n < 0 && errno == EINTR) continue;
+        if (n < 0) return errno;
+        if (n == 0) return EIO;
+        data += n;
+        size -= static_cast<std::size_t>(n);
+    }
+    return 0;
+}
+
+/// A fresh file in `dir` named ".<base>.<random>.tmp", opened for writing with O_EXCL; -1 and
+/// errno on failure.
+int create_unique(const std::filesystem::path& dir, const std::string& base, mode_t mode, std::filesystem::path& created) {
+    static std::atomic<std::uint64_t> counter{0};
+    std::random_device rd;
+    for (int attempt = 0; attempt < 100; ++attempt) {
+        char tag[32];
+        std::snprintf(tag, sizeof tag, "%08x%04x", rd(), static_cast<unsigned>(counter++ & 0xffffU));
+        created = dir / ("." + base + "." + tag + ".tmp");
+        const int fd = ::open(created.c_str(), O_RDWR | O_CREAT | O_EXCL | O_CLOEXEC, mode);
+        if (fd >= 0 || errno != EEXIST) return fd;
+    }
+    errno = EEXIST;
+    return -1;
+}
+
+/// Copies `size` bytes of `from` (from offset 0) to the end of `to`; the errno of a failure, or 0.
+int copy_body(int from, int to, std::uint64_t size) {
+    off_t offset = 0;
+    bool kernel_copy = true;
+    std::vector<char> buf;
+    while (static_cast<std::uint64_t>(offset) < size) {
+        const std::size_t want = static_cast<std::size_t>(std::min<std::uint64_t>(size - static_cast<std::uint64_t>(offset), std::uint64_t{1} << 30));
+        if (kernel_copy) {
+            const ssize_t n = ::copy_file_range(from, &offset, to, nullptr, want, 0);
+            if (n > 0) continue;
+            if (n < 0 && errno == EINTR) continue;
+            // Not supported here (an old kernel, a file system without it): copy by hand.
+            if (n < 0 && (errno == EXDEV || errno == ENOSYS || errno == EINVAL || errno == EOPNOTSUPP)) {
+                kernel_copy = false;
+                buf.resize(flush_bytes);
+                continue;
+            }
+            return n < 0 ? errno : EIO;
+        }
+        const ssize_t n = ::pread(from, buf.data(), std::min(want, buf.size()), offset);
+        if (n < 0 && errno == EINTR) continue;
+        if (n <= 0) return n < 0 ? errno : EIO;
+        if (const int e = write_all(to, buf.data(), static_cast<std::size_t>(n))) return e;
+        offset += n;
+    }
+    return 0;
 }
 
 }  // namespace
 
 bool write_cloud_file(std::ostream& out, CloudFileFormat format, bool binary, std::span<const Point> points, FieldSet fields) {
-    std::vector<FieldInfo> chosen;
-    for (const FieldInfo& f : field_table())
-        if (fields.contains(f.field)) chosen.push_back(f);
-    if (format == CloudFileFormat::ply) {
-        out << "ply\nformat " << (binary ? "binary_little_endian" : "ascii") << " 1.0\n"
-            << "comment r2dlidard cloud, frame " << cloud_frame_id << ", metres\n"
-            << "element vertex " << points.size() << '\n';
-        for (const FieldInfo& f : chosen) out << "property " << ply_type(f.datatype) << ' ' << f.name << '\n';
-        out << "end_header\n";
-    } else {
-        out << "# .PCD v0.7 - r2dlidard cloud, frame " << cloud_frame_id << ", metres\nVERSION 0.7\nFIELDS";
-        for (const FieldInfo& f : chosen) out << ' ' << f.name;
-        out << "\nSIZE";
-        for (const FieldInfo& f : chosen) out << ' ' << datatype_size(f.datatype);
-        out << "\nTYPE";
-        for (const FieldInfo& f : chosen) out << ' ' << pcd_type(f.datatype);
-        out << "\nCOUNT";
-        for (std::size_t i = 0; i < chosen.size(); ++i) out << " 1";
-        out << "\nWIDTH " << points.size() << "\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS " << points.size() << "\nDATA "
-            << (binary ? "binary" : "ascii") << '\n';
-    }
-    if (binary) {
-        // Both formats pack the fields of a point without padding, points one after another.
-        std::size_t step = 0;
-        for (const FieldInfo& f : chosen) step += datatype_size(f.datatype);
-        std::vector<std::byte> buffer(step * std::min<std::size_t>(points.size(), 4096));
-        for (std::size_t start = 0; start < points.size(); start += 4096) {
-            const std::size_t n = std::min<std::size_t>(4096, points.size() - start);
-            std::byte* at = buffer.data();
-            for (std::size_t i = 0; i < n; ++i) {
-                const Point& p = points[start + i];
-                for (const FieldInfo& f : chosen) {
-                    switch (f.field) {
-                    case Field::x: detail::store_le<float>(at, p.x_m); break;
-                    case Field::y: detail::store_le<float>(at, p.y_m); break;
-                    case Field::z: detail::store_le<float>(at, p.z_m); break;
-                    case Field::intensity: detail::store_le<float>(at, p.intensity); break;
-                    case Field::t: detail::store_le<float>(at, p.t_s); break;
-                    case Field::scan: detail::store_le<std::uint32_t>(at, p.scan); break;
-                    case Field::beam: detail::store_le<std::uint16_t>(at, p.beam); break;
-                    }
-                    at += datatype_size(f.datatype);
-                }
-            }
-            out.write(reinterpret_cast<const char*>(buffer.data()), static_cast<std::streamsize>(n * step));
-        }
-    } else {
-        std::string line;
-        for (const Point& p : points) {
-            line.clear();
-            for (const FieldInfo& f : chosen) append_text(line, p, f.field);
-            line += '\n';
-            out << line;
-        }
+    const std::vector<FieldInfo> chosen = chosen_fields(fields);
+    out << header_text(format, binary, points.size(), chosen);
+    std::string chunk;
+    for (std::size_t start = 0; start < points.size(); start += points_per_chunk) {
+        chunk.clear();
+        append_body(chunk, binary, points.subspan(start, std::min(points_per_chunk, points.size() - start)), chosen);
+        out.write(chunk.data(), static_cast<std::streamsize>(chunk.size()));
     }
     out.flush();
     return static_cast<bool>(out);
+}
+
+std::variant<CloudFileWriter, std::string> CloudFileWriter::open(const std::filesystem::path& path, CloudFileFormat format, bool binary,
+                                                                  FieldSet fields) {
+    if (path.filename().empty()) return "cannot write " + path.string() + ": not a file name";
+    struct stat st{};
+    if (::stat(path.c_str(), &st) == 0 && S_ISDIR(st.st_mode)) return failure("cannot write", path, EISDIR);
+    const std::filesystem::path dir = path.has_parent_path() ? path.parent_path() : std::filesystem::path(".");
+    // The body needs no name: O_TMPFILE where the file system has it, else a name unlinked at once.
+    int fd = ::open(dir.c_str(), O_TMPFILE | O_RDWR | O_CLOEXEC, 0600);
+    if (fd < 0 && (errno == EOPNOTSUPP || errno == EISDIR || errno == EINVAL)) {
+        std::filesystem::path named;
+        fd = create_unique(dir, path.filename().string(), 0600, named);
+        if (fd >= 0) ::unlink(named.c_str());
+    }
+    if (fd < 0) return failure("cannot create a temporary file for", path, errno);
+    CloudFileWriter w;
+    w.path_ = path;
+    w.format_ = format;
+    w.binary_ = binary;
+    w.fields_ = fields;
+    w.body_fd_ = fd;
+    w.buffer_.reserve(flush_bytes + points_per_chunk * 128);
+    return w;
+}
+
+CloudFileWriter::CloudFileWriter(CloudFileWriter&& other) noexcept
+    : path_(std::move(other.path_)),
+      format_(other.format_),
+      binary_(other.binary_),
+      fields_(other.fields_),
+      body_fd_(std::exchange(other.body_fd_, -1)),
+      buffer_(std::move(other.buffer_)),
+      points_(other.points_),
+      error_(std::move(other.error_)),
+      finished_(other.finished_) {}
+
+CloudFileWriter& CloudFileWriter::operator=(CloudFileWriter&& other) noexcept {
+    if (this != &other) {
+        close_body();
+        path_ = std::move(other.path_);
+        format_ = other.format_;
+        binary_ = other.binary_;
+        fields_ = other.fields_;
+        body_fd_ = std::exchange(other.body_fd_, -1);
+        buffer_ = std::move(other.buffer_);
+        points_ = other.points_;
+        error_ = std::move(other.error_);
+        finished_ = other.finished_;
+    }
+    return *this;
+}
+
+CloudFileWriter::~CloudFileWriter() { close_body(); }
+
+void CloudFileWriter::close_body() noexcept {
+    if (body_fd_ >= 0) ::close(body_fd_);
+    body_fd_ = -1;
+}
+
+std::optional<std::string> CloudFileWriter::flush() {
+    if (buffer_.empty()) return std::nullopt;
+    if (const int e = write_all(body_fd_, buffer_.data(), buffer_.size())) {
+        error_ = failure("cannot write the body of", path_, e);
+        close_body();
+        return error_;
+    }
+    buffer_.clear();
+    return std::nullopt;
+}
+
+std::optional<std::string> CloudFileWriter::append(std::span<const Point> points) {
+    if (error_) return error_;
+    if (finished_) return "cannot append to " + path_.string() + ": the file is finished";
+    const std::vector<FieldInfo> chosen = chosen_fields(fields_);
+    for (std::size_t start = 0; start < points.size(); start += points_per_chunk) {
+        append_body(buffer_, binary_, points.subspan(start, std::min(points_per_chunk, points.size() - start)), chosen);
+        if (buffer_.size() >= flush_bytes)
+            if (auto e = flush()) return e;
+    }
+    points_ += points.size();
+    return std::nullopt;
+}
+
+std::optional<std::string> CloudFileWriter::finish() {
+    if (error_) return error_;
+    if (finished_) return "cannot finish " + path_.string() + " twice";
+    finished_ = true;
+    if (auto e = flush()) return e;
+    const off_t body_bytes = ::lseek(body_fd_, 0, SEEK_CUR);
+    if (body_bytes < 0) return error_ = failure("cannot measure the body of", path_, errno);
+
+    const std::filesystem::path dir = path_.has_parent_path() ? path_.parent_path() : std::filesystem::path(".");
+    std::filesystem::path temporary;
+    // 0666 and the umask: the permissions an ordinary new file gets.
+    const int fd = create_unique(dir, path_.filename().string(), 0666, temporary);
+    if (fd < 0) return error_ = failure("cannot create a temporary file for", path_, errno);
+    const auto fail = [&](const char* what, int e) {
+        ::close(fd);
+        ::unlink(temporary.c_str());
+        close_body();
+        error_ = failure(what, path_, e);
+        return error_;
+    };
+    const std::string header = header_text(format_, binary_, points_, chosen_fields(fields_));
+    if (const int e = write_all(fd, header.data(), header.size())) return fail("cannot write the header of", e);
+    if (const int e = copy_body(body_fd_, fd, static_cast<std::uint64_t>(body_bytes))) return fail("cannot copy the body of", e);
+    if (::fsync(fd) != 0) return fail("cannot sync", errno);
+    if (::close(fd) != 0) {
+        const int e = errno;
+        ::unlink(temporary.c_str());
+        close_body();
+        return error_ = failure("cannot close", path_, e);
+    }
+    if (::rename(temporary.c_str(), path_.c_str()) != 0) {
+        const int e = errno;
+        ::unlink(temporary.c_str());
+        close_body();
+        return error_ = failure("cannot rename the finished file to", path_, e);
+    }
+    close_body();
+    // The rename itself survives a power cut once the directory is synced.
+    if (const int dfd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC); dfd >= 0) {
+        ::fsync(dfd);
+        ::close(dfd);
+    }
+    return std::nullopt;
 }
 
 }  // namespace r2d::client

@@ -170,16 +170,16 @@ void Connection::send_raw(std::string_view bytes) {
     }
 }
 
-std::optional<Message> Connection::read_one(Timeout timeout) {
+std::optional<Message> Connection::read_one(Timeout timeout, int wake_fd) {
     const auto deadline = std::chrono::steady_clock::now() + timeout.value_or(std::chrono::milliseconds(0));
     std::byte buf[65536];
     for (;;) {
         if (auto msg = decoder_.next()) return msg;
-        pollfd p{fd_, POLLIN, 0};
-        const int r = ::poll(&p, 1, wait_ms(timeout, deadline));
+        pollfd p[2] = {{fd_, POLLIN, 0}, {wake_fd, POLLIN, 0}};
+        const int r = ::poll(p, wake_fd >= 0 ? 2 : 1, wait_ms(timeout, deadline));
         if (r < 0 && errno == EINTR) continue;
         if (r < 0) throw ClientError(ClientError::Kind::io, "poll: " + errno_text());
-        if (r == 0) return std::nullopt;
+        if (r == 0 || (wake_fd >= 0 && p[1].revents != 0)) return std::nullopt;
         const ssize_t n = ::recv(fd_, buf, sizeof buf, 0);
         if (n < 0 && (errno == EINTR || errno == EAGAIN)) continue;
         if (n < 0) throw ClientError(ClientError::Kind::io, "recv: " + errno_text());
@@ -196,6 +196,15 @@ Message Connection::read(Timeout timeout) {
     }
     if (auto m = read_one(timeout)) return std::move(*m);
     throw ClientError(ClientError::Kind::timeout, "no message from the daemon within " + std::to_string(timeout ? timeout->count() : 0) + " ms");
+}
+
+std::optional<Message> Connection::read_for(Timeout timeout, int wake_fd) {
+    if (!backlog_.empty()) {
+        Message m = std::move(backlog_.front());
+        backlog_.pop_front();
+        return m;
+    }
+    return read_one(timeout, wake_fd);
 }
 
 Message Connection::request(const Request& r, Timeout timeout) {

@@ -90,6 +90,10 @@ public:
     /// The next message (messages set aside by request() first). Throws ClientError(timeout)
     /// when none completes in time, ClientError(closed) at end of stream.
     Message read(Timeout timeout = std::nullopt);
+    /// Like read(), but returns std::nullopt instead of throwing when no message completes in
+    /// time, or as soon as `wake_fd` (when >= 0) is readable: a self-pipe or signalfd, which the
+    /// caller drains. For loops that must also react to signals or other events.
+    std::optional<Message> read_for(Timeout timeout, int wake_fd = -1);
     /// Sends `r` with a fresh "id" and returns the answer with that id (an object of the
     /// request's class, or an ERROR: check msg.cls); the messages that arrive meanwhile (clouds,
     /// pushed STATUS) are kept for read().
@@ -100,7 +104,7 @@ public:
 
 private:
     explicit Connection(int fd);
-    std::optional<Message> read_one(Timeout timeout);
+    std::optional<Message> read_one(Timeout timeout, int wake_fd = -1);
     int fd_ = -1;
     MessageDecoder decoder_;
     std::deque<Message> backlog_;
