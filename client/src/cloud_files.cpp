@@ -147,15 +147,19 @@ int write_all(int fd, const char* data, std::size_t size) {
     return 0;
 }
 
-/// A fresh file in `dir` named ".<base>.<random>.tmp", opened for writing with O_EXCL; -1 and
-/// errno on failure.
-int create_unique(const std::filesystem::path& dir, const std::string& base, mode_t mode, std::filesystem::path& created) {
+/// A name in `dir` for a temporary of `base`: ".<base>.<random>.tmp".
+std::filesystem::path temporary_name(const std::filesystem::path& dir, const std::string& base) {
     static std::atomic<std::uint64_t> counter{0};
-    std::random_device rd;
+    static thread_local std::random_device rd;
+    char tag[32];
+    std::snprintf(tag, sizeof tag, "%08x%04x", rd(), static_cast<unsigned>(counter++ & 0xffffU));
+    return dir / ("." + base + "." + tag + ".tmp");
+}
+
+/// A fresh file with a temporary name, opened for writing with O_EXCL; -1 and errno on failure.
+int create_unique(const std::filesystem::path& dir, const std::string& base, mode_t mode, std::filesystem::path& created) {
     for (int attempt = 0; attempt < 100; ++attempt) {
-        char tag[32];
-        std::snprintf(tag, sizeof tag, "%08x%04x", rd(), static_cast<unsigned>(counter++ & 0xffffU));
-        created = dir / ("." + base + "." + tag + ".tmp");
+        created = temporary_name(dir, base);
         const int fd = ::open(created.c_str(), O_RDWR | O_CREAT | O_EXCL | O_CLOEXEC, mode);
         if (fd >= 0 || errno != EEXIST) return fd;
     }
@@ -297,13 +301,20 @@ std::optional<std::string> CloudFileWriter::finish() {
     if (body_bytes < 0) return error_ = failure("cannot measure the body of", path_, errno);
 
     const std::filesystem::path dir = path_.has_parent_path() ? path_.parent_path() : std::filesystem::path(".");
+    // The finished file is unnamed too while it is written (O_TMPFILE where the file system has
+    // it), and gets a temporary name only for the link-and-rename at the end: a process killed
+    // while the body is copied leaves nothing behind.
     std::filesystem::path temporary;
-    // 0666 and the umask: the permissions an ordinary new file gets.
-    const int fd = create_unique(dir, path_.filename().string(), 0666, temporary);
+    bool named = false;
+    int fd = ::open(dir.c_str(), O_TMPFILE | O_WRONLY | O_CLOEXEC, 0666);  // 0666 and the umask: an ordinary new file
+    if (fd < 0 && (errno == EOPNOTSUPP || errno == EISDIR || errno == EINVAL)) {
+        fd = create_unique(dir, path_.filename().string(), 0666, temporary);
+        named = fd >= 0;
+    }
     if (fd < 0) return error_ = failure("cannot create a temporary file for", path_, errno);
     const auto fail = [&](const char* what, int e) {
-        ::close(fd);
-        ::unlink(temporary.c_str());
+        if (fd >= 0) ::close(fd);
+        if (named) ::unlink(temporary.c_str());
         close_body();
         error_ = failure(what, path_, e);
         return error_;
@@ -312,18 +323,24 @@ std::optional<std::string> CloudFileWriter::finish() {
     if (const int e = write_all(fd, header.data(), header.size())) return fail("cannot write the header of", e);
     if (const int e = copy_body(body_fd_, fd, static_cast<std::uint64_t>(body_bytes))) return fail("cannot copy the body of", e);
     if (::fsync(fd) != 0) return fail("cannot sync", errno);
-    if (::close(fd) != 0) {
-        const int e = errno;
-        ::unlink(temporary.c_str());
-        close_body();
-        return error_ = failure("cannot close", path_, e);
+    if (!named) {
+        // linkat() cannot replace a file: link under a temporary name, then rename over the target.
+        const std::string self = "/proc/self/fd/" + std::to_string(fd);
+        for (int attempt = 0; attempt < 100 && !named; ++attempt) {
+            const std::filesystem::path candidate = temporary_name(dir, path_.filename().string());
+            if (::linkat(AT_FDCWD, self.c_str(), AT_FDCWD, candidate.c_str(), AT_SYMLINK_FOLLOW) == 0) {
+                temporary = candidate;
+                named = true;
+            } else if (errno != EEXIST) {
+                return fail("cannot link the finished file next to", errno);
+            }
+        }
+        if (!named) return fail("cannot link the finished file next to", EEXIST);
     }
-    if (::rename(temporary.c_str(), path_.c_str()) != 0) {
-        const int e = errno;
-        ::unlink(temporary.c_str());
-        close_body();
-        return error_ = failure("cannot rename the finished file to", path_, e);
-    }
+    const int closed = ::close(fd);
+    fd = -1;
+    if (closed != 0) return fail("cannot close", errno);
+    if (::rename(temporary.c_str(), path_.c_str()) != 0) return fail("cannot rename the finished file to", errno);
     close_body();
     // The rename itself survives a power cut once the directory is synced.
     if (const int dfd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC); dfd >= 0) {

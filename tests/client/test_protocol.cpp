@@ -12,10 +12,16 @@
 
 #include <catch2/catch.hpp>
 
+#include <sys/stat.h>
+#include <unistd.h>
+
 #include <algorithm>
 #include <bit>
 #include <cmath>
 #include <cstdlib>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
 #include <limits>
 #include <functional>
 #include <random>
@@ -489,4 +495,172 @@ TEST_CASE("a file whose stream fails reports it", "[protocol][files]") {
     out.setstate(std::ios::badbit);
     const std::vector<Point> one(1);
     CHECK_FALSE(write_cloud_file(out, CloudFileFormat::ply, true, one, FieldSet::all()));
+}
+
+namespace {
+
+/// A temporary directory, removed with its contents.
+class ScratchDir {
+public:
+    ScratchDir() {
+        const char* base = std::getenv("TMPDIR");
+        std::string pattern = std::string(base && *base ? base : "/tmp") + "/r2d-client-test-XXXXXX";
+        if (!::mkdtemp(pattern.data())) throw std::runtime_error("mkdtemp failed");
+        path_ = pattern;
+    }
+    ScratchDir(const ScratchDir&) = delete;
+    ScratchDir& operator=(const ScratchDir&) = delete;
+    ~ScratchDir() {
+        std::error_code ec;
+        std::filesystem::permissions(path_, std::filesystem::perms::owner_all, std::filesystem::perm_options::add, ec);
+        std::filesystem::remove_all(path_, ec);
+    }
+    [[nodiscard]] std::filesystem::path operator/(const std::string& name) const { return path_ / name; }
+    /// The names in the directory, sorted: what a writer left behind.
+    [[nodiscard]] std::vector<std::string> names() const {
+        std::vector<std::string> out;
+        for (const auto& e : std::filesystem::directory_iterator(path_)) out.push_back(e.path().filename().string());
+        std::sort(out.begin(), out.end());
+        return out;
+    }
+
+private:
+    std::filesystem::path path_;
+};
+
+std::string file_bytes(const std::filesystem::path& p) {
+    std::ifstream in(p, std::ios::binary);
+    return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
+}
+
+CloudFileWriter open_writer(const std::filesystem::path& p, CloudFileFormat format, bool binary, FieldSet fields) {
+    auto opened = CloudFileWriter::open(p, format, binary, fields);
+    if (const auto* e = std::get_if<std::string>(&opened)) FAIL("open refused: " << *e);
+    return std::get<CloudFileWriter>(std::move(opened));
+}
+
+}  // namespace
+
+// The streaming writer and write_cloud_file share the header and body code; this holds them to
+// the same bytes however the points are cut into appends (empty ones, single points, pieces
+// larger than the encoder's 4096-point chunk and than its 1 MiB buffer), and the file is at the
+// target path only after finish().
+TEST_CASE("CloudFileWriter with many appends writes the bytes of write_cloud_file of the concatenation, in all four formats",
+          "[protocol][files]") {
+    std::mt19937 rng(11);
+    const auto pts = hard_points(rng, 60000);  // 1.5 MB binary with all fields: several flushes
+    namespace cf = r2d::test::cloud_file;
+    ScratchDir dir;
+    FieldSet some;
+    some.insert(Field::z);
+    some.insert(Field::scan);
+    some.insert(Field::beam);
+    for (const CloudFileFormat format : {CloudFileFormat::ply, CloudFileFormat::pcd}) {
+        for (const bool binary : {true, false}) {
+            for (const FieldSet fields : {FieldSet::all(), some}) {
+                const std::string name = std::string(format == CloudFileFormat::ply ? "f.ply" : "f.pcd");
+                INFO(name << (binary ? " binary" : " ASCII") << ", fields 0x" << std::hex << fields.bits());
+                const auto target = dir / name;
+                std::filesystem::remove(target);
+                CloudFileWriter w = open_writer(target, format, binary, fields);
+                std::uniform_int_distribution<std::size_t> piece(0, 9000);
+                std::size_t at = 0;
+                for (int k = 0; at < pts.size(); ++k) {
+                    const std::size_t n = std::min(pts.size() - at, k % 5 == 0 ? static_cast<std::size_t>(k % 3) : piece(rng));
+                    REQUIRE_FALSE(w.append(std::span<const Point>(pts).subspan(at, n)));
+                    at += n;
+                }
+                CHECK(w.points() == pts.size());
+                CHECK_FALSE(std::filesystem::exists(target));  // nothing at the target before finish()
+                REQUIRE_FALSE(w.finish());
+                std::ostringstream whole;
+                REQUIRE(write_cloud_file(whole, format, binary, pts, fields));
+                const std::string bytes = file_bytes(target);
+                CHECK(bytes.size() == whole.str().size());
+                CHECK(bytes == whole.str());
+                const auto read = cf::read_cloud_file(bytes);
+                if (const auto* e = std::get_if<cf::ReadError>(&read)) FAIL("the reader refused the file: " << e->message());
+                CHECK(std::get<cf::CloudFile>(read).elements.at(0).count == pts.size());
+                for (const std::string& left : dir.names()) CHECK(left[0] != '.');  // no temporaries left
+                CHECK(w.append(std::span<const Point>(pts).first(1)));  // finished: refused
+                CHECK(w.finish());
+            }
+            // No points at all: a valid empty file, as write_cloud_file writes it.
+            const auto empty = dir / (format == CloudFileFormat::ply ? "e.ply" : "e.pcd");
+            CloudFileWriter w = open_writer(empty, format, binary, FieldSet::all());
+            REQUIRE_FALSE(w.finish());
+            std::ostringstream none;
+            REQUIRE(write_cloud_file(none, format, binary, {}, FieldSet::all()));
+            CHECK(file_bytes(empty) == none.str());
+        }
+    }
+}
+
+TEST_CASE("CloudFileWriter replaces a file only when finished, and a writer dropped unfinished leaves nothing", "[protocol][files]") {
+    ScratchDir dir;
+    const auto target = dir / "keep.ply";
+    { std::ofstream(target) << "the previous recording\n"; }
+    const std::vector<Point> one(3);
+    {
+        CloudFileWriter w = open_writer(target, CloudFileFormat::ply, true, FieldSet::all());
+        REQUIRE_FALSE(w.append(one));
+    }  // destroyed without finish()
+    CHECK(file_bytes(target) == "the previous recording\n");
+    CHECK(dir.names() == std::vector<std::string>{"keep.ply"});
+
+    CloudFileWriter w = open_writer(target, CloudFileFormat::ply, true, FieldSet::all());
+    REQUIRE_FALSE(w.append(one));
+    CHECK(file_bytes(target) == "the previous recording\n");
+    REQUIRE_FALSE(w.finish());
+    std::ostringstream want;
+    REQUIRE(write_cloud_file(want, CloudFileFormat::ply, true, one, FieldSet::all()));
+    CHECK(file_bytes(target) == want.str());
+    CHECK(dir.names() == std::vector<std::string>{"keep.ply"});
+    // An ordinary new file's permissions (0666 less the umask), not a temporary's 0600.
+    const mode_t mask = ::umask(022);
+    ::umask(mask);
+    const auto perms = std::filesystem::status(target).permissions();
+    CHECK(static_cast<mode_t>(perms) == (0666 & ~mask));
+}
+
+TEST_CASE("CloudFileWriter errors name the path and the reason, and leave no file and no temporary", "[protocol][files]") {
+    ScratchDir dir;
+    const auto refused = [](const std::filesystem::path& p) {
+        auto opened = CloudFileWriter::open(p, CloudFileFormat::pcd, false, FieldSet::all());
+        return std::holds_alternative<std::string>(opened) ? std::get<std::string>(opened) : std::string();
+    };
+    std::string e = refused(dir / "missing" / "x.pcd");
+    CHECK(e.find((dir / "missing" / "x.pcd").string()) != std::string::npos);
+    CHECK(e.find(std::strerror(ENOENT)) != std::string::npos);
+    { std::ofstream(dir / "plain") << "x"; }
+    e = refused(dir / "plain" / "x.pcd");
+    CHECK(e.find(std::strerror(ENOTDIR)) != std::string::npos);
+    std::filesystem::create_directory(dir / "d.pcd");
+    e = refused(dir / "d.pcd");
+    CHECK(e.find(std::strerror(EISDIR)) != std::string::npos);
+    CHECK(dir.names() == std::vector<std::string>{"d.pcd", "plain"});
+    if (::geteuid() != 0) {  // root writes into a read-only directory all the same
+        std::filesystem::create_directory(dir / "ro");
+        std::filesystem::permissions(dir / "ro", std::filesystem::perms::owner_read | std::filesystem::perms::owner_exec);
+        e = refused(dir / "ro" / "x.pcd");
+        CHECK(e.find(std::strerror(EACCES)) != std::string::npos);
+        std::filesystem::permissions(dir / "ro", std::filesystem::perms::owner_all);
+        std::filesystem::remove(dir / "ro");
+    }
+
+    // The target turns into a non-empty directory while recording: finish() fails at the rename,
+    // names the path, and the finished temporary is removed.
+    const auto late = dir / "late.pcd";
+    CloudFileWriter w = open_writer(late, CloudFileFormat::pcd, true, FieldSet::all());
+    REQUIRE_FALSE(w.append(std::vector<Point>(10)));
+    std::filesystem::create_directory(late);
+    { std::ofstream(late / "inside") << "x"; }
+    const auto failed = w.finish();
+    REQUIRE(failed);
+    CHECK(failed->find(late.string()) != std::string::npos);
+    CHECK(failed->find("rename") != std::string::npos);
+    CHECK(dir.names() == std::vector<std::string>{"d.pcd", "late.pcd", "plain"});
+    CHECK(std::filesystem::is_directory(late));
+    CHECK(w.finish() == failed);  // the error repeats
+    CHECK(w.append(std::vector<Point>(1)) == failed);
 }

@@ -24,12 +24,14 @@ enum class CloudFileFormat : std::uint8_t { ply, pcd };
 bool write_cloud_file(std::ostream& out, CloudFileFormat format, bool binary, std::span<const Point> points, FieldSet fields);
 
 /// A cloud file written as points arrive, when the count is only known at the end (r2dctl
-/// record). The body goes to an unnamed temporary file in the target's directory; finish() writes
-/// the header with the final count to a second temporary there, appends the body, fsyncs it and
-/// renames it over the target. So the target path holds either what it held before or the whole
-/// new file, never a part of it, and a writer destroyed (or killed) before finish() leaves at
-/// most the second temporary (".NAME.XXXXXX.tmp", only while finish() runs). The directory must
-/// be writable. Memory: a write buffer of about 1 MiB, whatever the number of points.
+/// record). The body goes to an unnamed temporary file (O_TMPFILE) in the target's directory;
+/// finish() writes the header with the final count to a second unnamed temporary there, appends
+/// the body, fsyncs it, links it under a temporary name (".NAME.XXXXXXXXXXXX.tmp") and renames
+/// it over the target. So the target path holds either what it held before or the whole new
+/// file, never a part of it; a writer destroyed before finish() leaves nothing, and a process
+/// killed during finish() leaves nothing either except in the instant between link and rename
+/// (or, on a file system without O_TMPFILE, during the whole of finish()). The directory must be
+/// writable. Memory: a write buffer of about 1 MiB, whatever the number of points.
 class CloudFileWriter {
 public:
     /// Creates the body's temporary next to `path`. The error text names the path and the
