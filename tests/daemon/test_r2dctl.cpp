@@ -12,7 +12,12 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
+#include <csignal>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
 #include <span>
 #include <sstream>
 
@@ -28,9 +33,14 @@ struct Run {
     std::string err;
 };
 
-/// Runs r2dctl with `args` to the end, collecting stdout and stderr. `limit` bounds a hang only
-/// (r2dctl is killed after it, and the test fails on the exit code), it is not a measurement.
-Run r2dctl(const std::vector<std::string>& args, std::chrono::seconds limit = 30s) {
+/// r2dctl started with its stdout and stderr on pipes.
+struct Child {
+    pid_t pid = -1;
+    int out_fd = -1;
+    int err_fd = -1;
+};
+
+Child spawn(const std::vector<std::string>& args) {
     int out_pipe[2];
     int err_pipe[2];
     REQUIRE(::pipe(out_pipe) == 0);
@@ -52,8 +62,14 @@ Run r2dctl(const std::vector<std::string>& args, std::chrono::seconds limit = 30
     }
     ::close(out_pipe[1]);
     ::close(err_pipe[1]);
+    return {pid, out_pipe[0], err_pipe[0]};
+}
+
+/// Collects a child's stdout and stderr until it ends. `limit` bounds a hang only (the child is
+/// killed after it, and the test fails on the exit code), it is not a measurement.
+Run collect(Child child, std::chrono::seconds limit = 30s) {
     Run run;
-    pollfd fds[2] = {{out_pipe[0], POLLIN, 0}, {err_pipe[0], POLLIN, 0}};
+    pollfd fds[2] = {{child.out_fd, POLLIN, 0}, {child.err_fd, POLLIN, 0}};
     int open_fds = 2;
     char buf[4096];
     const auto end = std::chrono::steady_clock::now() + limit;
@@ -74,14 +90,20 @@ Run r2dctl(const std::vector<std::string>& args, std::chrono::seconds limit = 30
     }
     for (auto& p : fds)
         if (p.fd >= 0) {
-            ::kill(pid, SIGKILL);
+            ::kill(child.pid, SIGKILL);
             ::close(p.fd);
         }
     int status = 0;
-    ::waitpid(pid, &status, 0);
+    ::waitpid(child.pid, &status, 0);
     run.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
     return run;
 }
+
+/// Runs r2dctl with `args` to the end, collecting stdout and stderr.
+Run r2dctl(const std::vector<std::string>& args, std::chrono::seconds limit = 30s) { return collect(spawn(args), limit); }
+
+/// The summary line of a gap-free recording.
+constexpr const char* no_gaps_summary = "0 frames dropped by the daemon: no gaps";
 
 }  // namespace
 
@@ -271,7 +293,7 @@ TEST_CASE("r2dctl record writes N scans, N sweeps or S seconds to PLY and PCD, r
                 const Run r = r2dctl(args);
                 INFO(r.err);
                 REQUIRE(r.exit_code == 0);
-                CHECK(r.err.find("dropped") == std::string::npos);
+                CHECK(r.err.find(no_gaps_summary) != std::string::npos);
 
                 const cf::CloudFile file = read_back(path);
                 CHECK(file.format == (std::string(extension) == "ply" ? cf::Format::ply : cf::Format::pcd));
@@ -390,7 +412,7 @@ TEST_CASE("r2dctl record loses nothing while another client stalls for 30 s at 4
     stalled_reader.join();
     INFO(r.err);
     REQUIRE(r.exit_code == 0);
-    CHECK(r.err.find("dropped") == std::string::npos);
+    CHECK(r.err.find(no_gaps_summary) != std::string::npos);
 
     // The recording: every published scan once, in order, every value as published.
     const cf::CloudFile file = read_back(path);
@@ -423,4 +445,201 @@ TEST_CASE("r2dctl without a daemon exits 3 with a message", "[r2dctl]") {
     const Run r = r2dctl({"--socket", "/nonexistent/r2dlidard.sock", "status"});
     CHECK(r.exit_code == 3);
     CHECK(r.err.find("cannot connect") != std::string::npos);
+}
+
+namespace {
+
+/// The scans of a recording of scan frames of `points` points each: each block of rows must be
+/// one whole published scan with the published values (make_frame), in increasing order.
+/// Returns their sequence numbers.
+std::vector<std::uint64_t> recorded_scans(const cf::Element& e, std::size_t points) {
+    REQUIRE(e.count % points == 0);
+    std::vector<std::uint64_t> seqs;
+    for (std::size_t k = 0; k < e.count / points; ++k) {
+        const std::uint64_t seq = seq_at(e, k * points);
+        if (!seqs.empty()) REQUIRE(seq > seqs.back());
+        const auto frame = r2d::test::make_frame(r2d::daemon::CloudKind::scan, seq, points);
+        REQUIRE(r2d::test::compare_points(e, k * points, std::span<const r2d::daemon::CloudPoint>(frame->points)) == "");
+        seqs.push_back(seq);
+    }
+    return seqs;
+}
+
+/// Publishes scan frames of `points` points every `pace` until destroyed.
+class ScanPublisher {
+public:
+    ScanPublisher(ServerFixture& f, std::size_t points, std::chrono::microseconds pace)
+        : thread_([this, &f, points, pace] {
+              for (std::uint64_t seq = 1; !done_; ++seq) {
+                  f.on_io([&] { f.server().publish_cloud(r2d::test::make_frame(r2d::daemon::CloudKind::scan, seq, points)); });
+                  std::this_thread::sleep_for(pace);
+              }
+          }) {}
+    ScanPublisher(const ScanPublisher&) = delete;
+    ScanPublisher& operator=(const ScanPublisher&) = delete;
+    ~ScanPublisher() {
+        done_ = true;
+        thread_.join();
+    }
+
+private:
+    std::atomic<bool> done_{false};
+    std::thread thread_;
+};
+
+std::vector<std::string> names_in(const std::filesystem::path& dir) {
+    std::vector<std::string> out;
+    for (const auto& e : std::filesystem::directory_iterator(dir)) out.push_back(e.path().filename().string());
+    std::sort(out.begin(), out.end());
+    return out;
+}
+
+}  // namespace
+
+// SIGINT and SIGTERM end a recording cleanly: the file holds the whole scans received until
+// then, read back by the independent reader with every value as published, the summary says it
+// was interrupted and how many points it holds, and no temporary is left beside it. The
+// elapsed-time check only tells "stopped at the signal" from "ran its 30 s": it has a 15 s margin.
+TEST_CASE("r2dctl record --seconds 30 ends on SIGINT or SIGTERM with a valid file of the scans so far, exit 0", "[r2dctl][signal]") {
+    constexpr std::size_t kPoints = 100;
+    for (const int sig : {SIGINT, SIGTERM}) {
+        ServerFixture f;
+        r2d::test::TempDir out;
+        const ScanPublisher publisher(f, kPoints, 3ms);
+        const bool ascii = sig == SIGTERM;
+        const std::string name = sig == SIGINT ? "int.ply" : "term.pcd";
+        std::vector<std::string> args = {"--socket", f.socket_path(), "record", "--seconds", "30", "-o", (out / name).string()};
+        if (ascii) args.emplace_back("--ascii");
+        INFO("signal " << sig << ", " << name << (ascii ? " --ascii" : ""));
+        const Child child = spawn(args);
+        // r2dctl is the only client: once 300 frames went to its queue (more than the queue and
+        // the socket buffer hold), it has read some.
+        REQUIRE(f.wait_until([](const r2d::daemon::ControlServerStats& s) { return s.frames_queued >= 300; }));
+        const auto signalled = std::chrono::steady_clock::now();
+        REQUIRE(::kill(child.pid, sig) == 0);
+        const Run r = collect(child, 40s);
+        const auto took = std::chrono::steady_clock::now() - signalled;
+        INFO(r.err);
+        REQUIRE(r.exit_code == 0);
+        CHECK(took < 15s);
+        CHECK(r.err.find(sig == SIGINT ? "interrupted by SIGINT" : "interrupted by SIGTERM") != std::string::npos);
+        CHECK(r.err.find("the file holds the whole scans recorded until then") != std::string::npos);
+        CHECK(r.err.find(no_gaps_summary) != std::string::npos);
+        CHECK(r.err.find("0 incomplete half sweeps skipped") != std::string::npos);
+
+        const cf::CloudFile file = read_back((out / name).string());
+        const cf::Element& e = file.elements.at(0);
+        CHECK(r2d::test::check_documented_header(file, !ascii, {"x", "y", "z", "intensity", "t", "scan", "beam"}, e.count) == "");
+        const auto seqs = recorded_scans(e, kPoints);
+        REQUIRE_FALSE(seqs.empty());
+        CHECK(seqs.back() - seqs.front() + 1 == seqs.size());  // consecutive: nothing lost
+        CHECK(r.err.find(std::to_string(e.count) + " points from " + std::to_string(seqs.size()) + " scans written to") != std::string::npos);
+        CHECK(names_in(out.path()) == std::vector<std::string>{name});
+    }
+}
+
+// Interrupted before the first whole sweep: no file (one already at the path is left as it
+// was), "nothing recorded", and 128 + the signal, the shell's code for death by that signal.
+TEST_CASE("r2dctl record interrupted before anything was recorded writes nothing and exits 128 + the signal", "[r2dctl][signal]") {
+    for (const int sig : {SIGINT, SIGTERM}) {
+        ServerFixture f;  // publishes nothing: no sweep ever arrives
+        r2d::test::TempDir out;
+        const auto path = out / "before.ply";
+        { std::ofstream(path) << "an earlier recording\n"; }
+        const Child child = spawn({"--socket", f.socket_path(), "record", "--sweeps", "1", "-o", path.string()});
+        REQUIRE(f.wait_until([](const r2d::daemon::ControlServerStats& s) { return s.requests >= 1; }));  // its WATCH
+        REQUIRE(::kill(child.pid, sig) == 0);
+        const Run r = collect(child, 40s);
+        INFO(r.err);
+        CHECK(r.exit_code == 128 + sig);
+        CHECK(r.err.find("nothing recorded") != std::string::npos);
+        CHECK(r.err.find("nothing written to " + path.string()) != std::string::npos);
+        std::ifstream in(path);
+        std::string kept;
+        std::getline(in, kept);
+        CHECK(kept == "an earlier recording");
+        CHECK(names_in(out.path()) == std::vector<std::string>{"before.ply"});
+    }
+}
+
+// An output that cannot be written is refused before anything is recorded (before connecting,
+// so even without a daemon), with the path and the system's reason, exit 1, and nothing left.
+TEST_CASE("r2dctl record to an unwritable place: a clear error, exit 1, no stray temporaries", "[r2dctl]") {
+    ServerFixture f;
+    r2d::test::TempDir out;
+    { std::ofstream(out / "plain") << "x"; }
+    std::filesystem::create_directory(out / "dir.ply");
+    struct Case {
+        std::string path;
+        std::string reason;
+    };
+    std::vector<Case> cases = {{(out / "missing" / "x.ply").string(), std::strerror(ENOENT)},
+                               {(out / "plain" / "x.pcd").string(), std::strerror(ENOTDIR)},
+                               {(out / "dir.ply").string(), std::strerror(EISDIR)}};
+    if (::geteuid() != 0) {  // root writes into a read-only directory all the same
+        std::filesystem::create_directory(out / "ro");
+        std::filesystem::permissions(out / "ro", std::filesystem::perms::owner_read | std::filesystem::perms::owner_exec);
+        cases.push_back({(out / "ro" / "x.ply").string(), std::strerror(EACCES)});
+    }
+    const auto before = names_in(out.path());
+    for (const Case& c : cases) {
+        for (const std::string& socket : {f.socket_path(), std::string("/nonexistent/r2dlidard.sock")}) {
+            const Run r = r2dctl({"--socket", socket, "record", "--scans", "1", "-o", c.path});
+            INFO(c.path << " via " << socket << ": " << r.err);
+            CHECK(r.exit_code == 1);
+            CHECK(r.err.find(c.path) != std::string::npos);
+            CHECK(r.err.find(c.reason) != std::string::npos);
+        }
+    }
+    CHECK(names_in(out.path()) == before);
+    CHECK(std::filesystem::is_empty(out / "dir.ply"));
+    CHECK(f.stats().requests == 0);  // refused before connecting
+}
+
+// Frames the daemon drops are gaps in the file; the summary counts them, and the count is the
+// file's: the scans missing between the first and the last recorded one. r2dctl is stopped
+// (SIGSTOP) until its queue has dropped frames, then continued. Without --no-gaps it records its
+// N scans and exits 0; with --no-gaps it stops at the first DROPPED report and exits 5, the file
+// holding the consecutive scans before the gap.
+TEST_CASE("r2dctl record reports the frames the daemon dropped as gaps, and --no-gaps stops at the first with exit 5",
+          "[r2dctl][queue]") {
+    constexpr std::size_t kPoints = 300;
+    for (const bool no_gaps : {false, true}) {
+        ServerFixture f;
+        r2d::test::TempDir out;
+        const ScanPublisher publisher(f, kPoints, 2ms);
+        const std::string path = (out / "gaps.ply").string();
+        std::vector<std::string> args = {"--socket", f.socket_path(), "record", "--scans", "1000", "-o", path};
+        if (no_gaps) args.emplace_back("--no-gaps");
+        INFO((no_gaps ? "--no-gaps" : "gaps allowed"));
+        const Child child = spawn(args);
+        // Recording: 200 frames queued and not dropped are more than the queue (8) and the socket
+        // buffer (some 25 of these) hold, so r2dctl has read some before it is stopped.
+        REQUIRE(f.wait_until([](const r2d::daemon::ControlServerStats& s) { return s.frames_queued - s.frames_dropped >= 200; }));
+        REQUIRE(::kill(child.pid, SIGSTOP) == 0);
+        const bool dropped = f.wait_until([](const r2d::daemon::ControlServerStats& s) { return s.frames_dropped >= 20; });
+        REQUIRE(::kill(child.pid, SIGCONT) == 0);
+        REQUIRE(dropped);
+        const Run r = collect(child, 60s);
+        INFO(r.err);
+        const cf::CloudFile file = read_back(path);
+        const auto seqs = recorded_scans(file.elements.at(0), kPoints);
+        REQUIRE(seqs.size() >= 2);
+        const std::uint64_t missing = seqs.back() - seqs.front() + 1 - seqs.size();
+        CHECK(f.stats().frames_dropped >= missing);
+        if (!no_gaps) {
+            REQUIRE(r.exit_code == 0);
+            CHECK(seqs.size() == 1000);
+            CHECK(missing >= 20);
+            CHECK(r.err.find("the file has gaps (" + std::to_string(missing) + " frames missing between recorded ones)") != std::string::npos);
+            CHECK(r.err.find("the file has a gap here") != std::string::npos);  // the live warning
+        } else {
+            REQUIRE(r.exit_code == 5);
+            CHECK(missing == 0);  // the gap-free part before the first gap
+            CHECK(seqs.size() < 1000);
+            CHECK(r.err.find("stopped at the first gap (--no-gaps): the file holds the gap-free part recorded before it") != std::string::npos);
+            CHECK(r.err.find("the file has gaps (") != std::string::npos);
+        }
+        CHECK(names_in(out.path()) == std::vector<std::string>{"gaps.ply"});
+    }
 }
