@@ -37,6 +37,11 @@ target_link_libraries(capture_bench PRIVATE r2d_daemon_capture r2d_sim_core)
 # example client (docs/example_client.cpp), built here so that it keeps compiling.
 add_executable(control_stream_bench control_stream_bench.cpp)
 target_link_libraries(control_stream_bench PRIVATE r2d_daemon_control r2d_daemon r2d_client r2d_asio CLI11::CLI11)
+# Peak RSS of r2dctl record --seconds S at 40 Hz x 1081 points (--r2dctl compares builds).
+add_executable(record_rss_bench record_rss_bench.cpp)
+target_link_libraries(record_rss_bench PRIVATE r2d_daemon_control r2d_daemon r2d_client r2d_asio CLI11::CLI11)
+target_compile_definitions(record_rss_bench PRIVATE R2DCTL_PATH="$<TARGET_FILE:r2dctl>")
+add_dependencies(record_rss_bench r2dctl)
 add_executable(example_client ${PROJECT_SOURCE_DIR}/docs/example_client.cpp)
 target_link_libraries(example_client PRIVATE r2d_client)
 
