@@ -10,6 +10,7 @@
 // Figures only; nothing passes or fails.
 //
 //   control_stream_bench [--seconds S] [--clients 1,8,32] [--points 1081]
+#include "quiet_backend.hpp"
 #include "r2d/client/connection.hpp"
 #include "r2d/daemon/cloud.hpp"
 #include "r2d/daemon/control_server.hpp"
@@ -39,15 +40,7 @@ namespace {
 namespace asio = boost::asio;
 using Clock = std::chrono::steady_clock;
 
-struct QuietBackend : r2d::daemon::ControlBackend {
-    nlohmann::json version() override { return {{"release", "bench"}}; }
-    nlohmann::json status() override { return nlohmann::json::object(); }
-    nlohmann::json devices() override { return nlohmann::json::array(); }
-    nlohmann::json config() override { return nlohmann::json::object(); }
-    r2d::daemon::Reply mode(const r2d::daemon::ModeRequest&) override { return nlohmann::json::object(); }
-    r2d::daemon::Reply calibrate(const r2d::daemon::CalibrateRequest&) override { return nlohmann::json::object(); }
-    r2d::daemon::Reply ptu(const r2d::daemon::PtuRequest&) override { return nlohmann::json::object(); }
-};
+using r2d::bench::QuietBackend;
 
 std::vector<r2d::daemon::CloudFramePtr> make_frames(std::size_t count, std::size_t points) {
     std::vector<r2d::daemon::CloudFramePtr> frames;

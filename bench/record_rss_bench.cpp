@@ -4,6 +4,7 @@
 // size. Give --r2dctl to compare two builds (e.g. before and after streaming). Figures only.
 //
 //   record_rss_bench [--r2dctl PATH] [--seconds 60] [--ascii] [--format ply|pcd]
+#include "quiet_backend.hpp"
 #include "r2d/daemon/cloud.hpp"
 #include "r2d/daemon/control_server.hpp"
 #include "r2d/daemon/notify.hpp"
@@ -34,15 +35,7 @@ namespace {
 namespace asio = boost::asio;
 using Clock = std::chrono::steady_clock;
 
-struct QuietBackend : r2d::daemon::ControlBackend {
-    nlohmann::json version() override { return {{"release", "bench"}}; }
-    nlohmann::json status() override { return nlohmann::json::object(); }
-    nlohmann::json devices() override { return nlohmann::json::array(); }
-    nlohmann::json config() override { return nlohmann::json::object(); }
-    r2d::daemon::Reply mode(const r2d::daemon::ModeRequest&) override { return nlohmann::json::object(); }
-    r2d::daemon::Reply calibrate(const r2d::daemon::CalibrateRequest&) override { return nlohmann::json::object(); }
-    r2d::daemon::Reply ptu(const r2d::daemon::PtuRequest&) override { return nlohmann::json::object(); }
-};
+using r2d::bench::QuietBackend;
 
 r2d::daemon::CloudFramePtr scan_frame(std::uint64_t seq) {
     auto f = std::make_shared<r2d::daemon::CloudFrame>();

@@ -388,9 +388,10 @@ int record(const Options& o, const RecordOptions& r, rc::FieldSet fields) {
 
     const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
     const char* unit = by_sweeps ? " half sweeps" : " scans";
-    // Something recorded is kept whatever ended the run, except a failing disk.
+    // Something recorded is kept whatever ended the run, except a failing disk; a run that
+    // completed keeps its file even when empty (--seconds with no scan arriving).
     bool written = false;
-    if (ending != Ending::write_failed && clouds > 0) {
+    if (ending != Ending::write_failed && (clouds > 0 || ending == Ending::done)) {
         if (auto e = writer.finish()) {
             ending = Ending::write_failed;
             why = *e;

@@ -643,3 +643,79 @@ TEST_CASE("r2dctl record reports the frames the daemon dropped as gaps, and --no
         CHECK(names_in(out.path()) == std::vector<std::string>{"gaps.ply"});
     }
 }
+
+// Interrupted in the middle of --sweeps: the file holds whole sweeps only, each a front half and
+// the followed half of the same sweep, with the published values; a front half held when the
+// signal came is left out.
+TEST_CASE("r2dctl record --sweeps interrupted by SIGINT keeps whole sweeps only", "[r2dctl][signal]") {
+    constexpr std::size_t kHalfPoints = 50;
+    ServerFixture f;
+    r2d::test::TempDir out;
+    std::atomic<bool> done{false};
+    std::thread publisher([&] {
+        // Half sweeps alternating front (odd seq) and followed (even seq), sweep id (seq + 1) / 2.
+        for (std::uint64_t seq = 1; !done; ++seq) {
+            auto half = std::make_shared<r2d::daemon::CloudFrame>(*r2d::test::make_frame(r2d::daemon::CloudKind::half_sweep, seq, kHalfPoints));
+            half->half = seq % 2 == 1 ? r2d::daemon::SweepHalf::front : r2d::daemon::SweepHalf::followed;
+            half->sweep_id = (seq + 1) / 2;
+            f.on_io([&] { f.server().publish_cloud(half); });
+            std::this_thread::sleep_for(3ms);
+        }
+    });
+    const std::string path = (out / "sweeps.pcd").string();
+    const Child child = spawn({"--socket", f.socket_path(), "record", "--sweeps", "100000", "-o", path});
+    REQUIRE(f.wait_until([](const r2d::daemon::ControlServerStats& s) { return s.frames_queued >= 301; }));
+    REQUIRE(::kill(child.pid, SIGINT) == 0);
+    const Run r = collect(child, 40s);
+    done = true;
+    publisher.join();
+    INFO(r.err);
+    REQUIRE(r.exit_code == 0);
+    CHECK(r.err.find("the file holds the whole sweeps recorded until then") != std::string::npos);
+    const cf::CloudFile file = read_back(path);
+    const cf::Element& e = file.elements.at(0);
+    REQUIRE(e.count > 0);
+    REQUIRE(e.count % (2 * kHalfPoints) == 0);
+    std::uint64_t previous = 0;
+    for (std::size_t k = 0; k < e.count / (2 * kHalfPoints); ++k) {
+        const std::uint64_t front = seq_at(e, 2 * k * kHalfPoints);
+        REQUIRE(front % 2 == 1);  // a front half
+        REQUIRE(front > previous);
+        REQUIRE(seq_at(e, (2 * k + 1) * kHalfPoints) == front + 1);  // its own followed half
+        const auto a = r2d::test::make_frame(r2d::daemon::CloudKind::half_sweep, front, kHalfPoints);
+        const auto b = r2d::test::make_frame(r2d::daemon::CloudKind::half_sweep, front + 1, kHalfPoints);
+        REQUIRE(r2d::test::compare_points(e, 2 * k * kHalfPoints, std::span<const r2d::daemon::CloudPoint>(a->points)) == "");
+        REQUIRE(r2d::test::compare_points(e, (2 * k + 1) * kHalfPoints, std::span<const r2d::daemon::CloudPoint>(b->points)) == "");
+        previous = front;
+    }
+    CHECK(r.err.find(std::to_string(e.count) + " points from " + std::to_string(e.count / kHalfPoints) + " half sweeps written to") !=
+          std::string::npos);
+}
+
+// The client library's interruptible read that r2dctl record loops on.
+TEST_CASE("Connection::read_for returns a message, or nothing at its timeout or when the wake fd is readable", "[r2dctl][client]") {
+    ServerFixture f;
+    r2d::client::Connection c = f.connect();
+    r2d::client::WatchRequest w;
+    w.scans = true;
+    REQUIRE(c.request(w, 10s).cls == "WATCH");
+    int wake[2];
+    REQUIRE(::pipe(wake) == 0);
+    CHECK_FALSE(c.read_for(20ms, wake[0]));  // nothing published: the timeout
+    std::thread waker([&] {
+        std::this_thread::sleep_for(50ms);
+        const char byte = 1;
+        CHECK(::write(wake[1], &byte, 1) == 1);
+    });
+    CHECK_FALSE(c.read_for(std::nullopt, wake[0]));  // no timeout: only the wake fd ends it
+    waker.join();
+    char drained = 0;
+    CHECK(::read(wake[0], &drained, 1) == 1);
+    f.on_io([&] { f.server().publish_cloud(r2d::test::make_frame(r2d::daemon::CloudKind::scan, 7, 10)); });
+    const auto m = c.read_for(10s, wake[0]);
+    REQUIRE(m);
+    REQUIRE(m->cloud);
+    CHECK(m->cloud->header.first_scan == 7);
+    ::close(wake[0]);
+    ::close(wake[1]);
+}
