@@ -719,3 +719,25 @@ TEST_CASE("Connection::read_for returns a message, or nothing at its timeout or 
     ::close(wake[0]);
     ::close(wake[1]);
 }
+
+// The daemon goes away in the middle of a recording (its writes abandoned mid-frame): the file
+// is finished with the whole scans received until then, and the exit code is 3.
+TEST_CASE("r2dctl record whose connection breaks keeps the whole scans recorded and exits 3", "[r2dctl]") {
+    constexpr std::size_t kPoints = 1081;
+    ServerFixture f;
+    r2d::test::TempDir out;
+    const ScanPublisher publisher(f, kPoints, 3ms);
+    const std::string path = (out / "broken.ply").string();
+    const Child child = spawn({"--socket", f.socket_path(), "record", "--seconds", "30", "-o", path});
+    REQUIRE(f.wait_until([](const r2d::daemon::ControlServerStats& s) { return s.frames_queued >= 100; }));
+    f.on_io([&] { f.server().stop(); });
+    const Run r = collect(child, 40s);
+    INFO(r.err);
+    CHECK(r.exit_code == 3);
+    CHECK(r.err.find("the daemon closed the connection: the file holds what was recorded until then") != std::string::npos);
+    const cf::CloudFile file = read_back(path);
+    const auto seqs = recorded_scans(file.elements.at(0), kPoints);
+    REQUIRE_FALSE(seqs.empty());
+    CHECK(seqs.back() - seqs.front() + 1 == seqs.size());
+    CHECK(names_in(out.path()) == std::vector<std::string>{"broken.ply"});
+}
