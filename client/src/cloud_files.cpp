@@ -113,15 +113,7 @@ void append_body(std::string& out, bool binary, std::span<const Point> points, c
     auto* at = reinterpret_cast<std::byte*>(out.data() + start);
     for (const Point& p : points) {
         for (const FieldInfo& f : chosen) {
-            switch (f.field) {
-            case Field::x: detail::store_le<float>(at, p.x_m); break;
-            case Field::y: detail::store_le<float>(at, p.y_m); break;
-            case Field::z: detail::store_le<float>(at, p.z_m); break;
-            case Field::intensity: detail::store_le<float>(at, p.intensity); break;
-            case Field::t: detail::store_le<float>(at, p.t_s); break;
-            case Field::scan: detail::store_le<std::uint32_t>(at, p.scan); break;
-            case Field::beam: detail::store_le<std::uint16_t>(at, p.beam); break;
-            }
+            detail::store_field(at, f.field, p);
             at += datatype_size(f.datatype);
         }
     }

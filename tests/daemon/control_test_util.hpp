@@ -20,6 +20,7 @@
 #include <future>
 #include <memory>
 #include <stdexcept>
+#include <string>
 #include <thread>
 #include <vector>
 
@@ -173,5 +174,14 @@ private:
     daemon::UnixListener listener_;
     std::thread thread_;
 };
+
+/// Bounds a hang only: every read in the tests expects an answer well before it.
+inline constexpr std::chrono::seconds kReadLimit{10};
+
+/// Sends one raw line and returns the next message.
+inline client::Message ask_raw(client::Connection& c, const std::string& line) {
+    c.send_raw(line + "\n");
+    return c.read(kReadLimit);
+}
 
 }  // namespace r2d::test

@@ -18,17 +18,13 @@ using r2d::client::ClientError;
 using r2d::client::Connection;
 using r2d::client::Message;
 using r2d::daemon::ControlServerOptions;
+using r2d::test::ask_raw;
+using r2d::test::kReadLimit;
 using r2d::test::ServerFixture;
 using nlohmann::json;
 
 namespace {
 
-constexpr auto kReadLimit = 10s;  // bounds a hang only
-
-Message ask_raw(Connection& c, const std::string& line) {
-    c.send_raw(line + "\n");
-    return c.read(kReadLimit);
-}
 
 /// What an ERROR must carry: "" for `request` or `field` means the member must be absent.
 struct ExpectedError {

@@ -25,18 +25,13 @@ using r2d::client::Message;
 using r2d::daemon::CloudKind;
 using r2d::daemon::ControlServerOptions;
 using r2d::test::make_frame;
+using r2d::test::ask_raw;
+using r2d::test::kReadLimit;
 using r2d::test::ServerFixture;
 using nlohmann::json;
 
 namespace {
 
-constexpr auto kReadLimit = 10s;  // bounds a hang only
-
-/// Sends one raw line and returns the next message.
-Message ask_raw(Connection& c, const std::string& line) {
-    c.send_raw(line + "\n");
-    return c.read(kReadLimit);
-}
 
 Message ask(Connection& c, const json& request) {
     c.send(request);

@@ -166,6 +166,20 @@ template <class T>
         return std::bit_cast<T>(u);
     }
 }
+/// Stores `field` of point `p` little-endian at `at`, in the field table's datatype: the one
+/// place a point's fields become bytes (CLOUD payloads and binary PLY/PCD bodies).
+template <class P>
+inline void store_field(std::byte* at, Field field, const P& p) noexcept {
+    switch (field) {
+    case Field::x: store_le<float>(at, p.x_m); break;
+    case Field::y: store_le<float>(at, p.y_m); break;
+    case Field::z: store_le<float>(at, p.z_m); break;
+    case Field::intensity: store_le<float>(at, p.intensity); break;
+    case Field::t: store_le<float>(at, p.t_s); break;
+    case Field::scan: store_le<std::uint32_t>(at, p.scan); break;
+    case Field::beam: store_le<std::uint16_t>(at, p.beam); break;
+    }
+}
 }  // namespace detail
 
 /// Encodes points into `out` (points.size() * layout.point_step bytes, padding zeroed) for a
@@ -185,15 +199,7 @@ void encode_points(const PointLayout& layout, std::span<const P> points, std::by
         for (const Slot& s : slots) {
             if (!s.field) continue;
             std::byte* at = out + s.offset;
-            switch (*s.field) {
-            case Field::x: detail::store_le<float>(at, p.x_m); break;
-            case Field::y: detail::store_le<float>(at, p.y_m); break;
-            case Field::z: detail::store_le<float>(at, p.z_m); break;
-            case Field::intensity: detail::store_le<float>(at, p.intensity); break;
-            case Field::t: detail::store_le<float>(at, p.t_s); break;
-            case Field::scan: detail::store_le<std::uint32_t>(at, p.scan); break;
-            case Field::beam: detail::store_le<std::uint16_t>(at, p.beam); break;
-            }
+            detail::store_field(at, *s.field, p);
         }
         out += layout.point_step;
     }
