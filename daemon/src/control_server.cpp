@@ -13,6 +13,7 @@
 #include <algorithm>
 #include <array>
 #include <chrono>
+#include <cmath>
 #include <deque>
 #include <map>
 #include <span>
@@ -73,9 +74,28 @@ struct EncodedCloud {
 };
 using EncodedCloudPtr = std::shared_ptr<const EncodedCloud>;
 
+/// `j` without the object members that are null or a non-finite number (which would be dumped as
+/// null): the protocol has no nulls, an undefined value is left out (docs/protocol.md). Done here,
+/// where every JSON line the server sends is made, so no backend has to remember it.
+nlohmann::json without_nulls(nlohmann::json j) {
+    if (j.is_object()) {
+        for (auto it = j.begin(); it != j.end();) {
+            if (it->is_null() || (it->is_number_float() && !std::isfinite(it->get<double>()))) {
+                it = j.erase(it);
+            } else {
+                *it = without_nulls(std::move(*it));
+                ++it;
+            }
+        }
+    } else if (j.is_array()) {
+        for (nlohmann::json& element : j) element = without_nulls(std::move(element));
+    }
+    return j;
+}
+
 /// Line for a JSON object, newline included.
 std::shared_ptr<const std::string> make_line(const nlohmann::json& j) {
-    return std::make_shared<const std::string>(client::dump_line(j) + "\n");
+    return std::make_shared<const std::string>(client::dump_line(without_nulls(j)) + "\n");
 }
 
 struct OutItem {

@@ -130,24 +130,6 @@ calib::Sweep join_sweeps(const std::vector<std::shared_ptr<const calib::Sweep>>&
     return joined;
 }
 
-/// `j` without the object members that are null or a non-finite number (which would be dumped as
-/// null): the protocol has no nulls, an undefined value is left out (docs/protocol.md).
-json without_nulls(json j) {
-    if (j.is_object()) {
-        for (auto it = j.begin(); it != j.end();) {
-            if (it->is_null() || (it->is_number_float() && !std::isfinite(it->get<double>()))) {
-                it = j.erase(it);
-            } else {
-                *it = without_nulls(std::move(*it));
-                ++it;
-            }
-        }
-    } else if (j.is_array()) {
-        for (json& element : j) element = without_nulls(std::move(element));
-    }
-    return j;
-}
-
 double sigma_of(const calib::CalibrationResult& r, calib::Param p) {
     for (const calib::ParamEstimate& e : r.params)
         if (e.param == p) return e.sigma;
@@ -968,12 +950,12 @@ struct Daemon::Impl final : ControlBackend {
         j["clients"] = cs.clients;
         if (hotplug_) j["usb_hotplug"] = hotplug_->status().describe();
         j["frames_dropped"] = cs.frames_dropped;
-        return without_nulls(std::move(j));
+        return j;
     }
 
-    json devices() override { return without_nulls(json::array({lidar_json(), ptu_json()})); }
+    json devices() override { return json::array({lidar_json(), ptu_json()}); }
 
-    json config() override { return without_nulls(to_json(config_)); }
+    json config() override { return to_json(config_); }
 
     Reply mode(const ModeRequest& request) override {
         // Refused before anything changes: a MODE that names both is done whole or not at all.
@@ -1014,7 +996,6 @@ struct Daemon::Impl final : ControlBackend {
     Reply calibrate(const CalibrateRequest& request) override {
         switch (request.action) {
         case client::CalibrateAction::start:
-            if (calibration_.active) return BackendError{"action", kCalibrationInProgress};
             if (auto error = set_mode(Mode::calibrate, "request", request.sweeps.value_or(0)))
                 return BackendError{"action", *error};
             return json{{"state", "started"}, {"sweeps", calibration_.wanted}};
@@ -1035,7 +1016,7 @@ struct Daemon::Impl final : ControlBackend {
                   {"of", calibration_.wanted},
                   {"progress", calibration_progress()}};
         if (!last_calibration_.is_null()) j["last"] = last_calibration_;
-        return without_nulls(std::move(j));
+        return j;
     }
 
     Reply ptu(const PtuRequest& request) override {
@@ -1093,7 +1074,7 @@ struct Daemon::Impl final : ControlBackend {
     }
 
     void publish_event(const json& event) {
-        if (!stopped_) server_.publish_event(without_nulls(event));
+        if (!stopped_) server_.publish_event(event);
     }
 
     // ---- members ----------------------------------------------------------------------------

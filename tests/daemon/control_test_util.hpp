@@ -19,6 +19,7 @@
 #include <functional>
 #include <future>
 #include <memory>
+#include <optional>
 #include <stdexcept>
 #include <string>
 #include <thread>
@@ -33,10 +34,12 @@ struct FakeBackend : daemon::ControlBackend {
     std::vector<client::PtuRequest> ptu_requests;
     bool calibrating = false;
     bool throw_from_status = false;
+    std::optional<nlohmann::json> status_object;  ///< what status() answers instead, when set
 
     nlohmann::json version() override { return {{"release", "test-1.2.3"}}; }
     nlohmann::json status() override {
         if (throw_from_status) throw std::runtime_error("status exploded");
+        if (status_object) return *status_object;
         return {{"mode", "idle"}, {"calibrating", calibrating}};
     }
     nlohmann::json devices() override {

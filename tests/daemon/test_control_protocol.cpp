@@ -12,6 +12,7 @@
 #include <unistd.h>
 
 #include <cstdio>
+#include <limits>
 
 using namespace std::chrono_literals;
 using r2d::client::ClientError;
@@ -282,4 +283,41 @@ TEST_CASE("a backend that throws on a command is an internal error naming the cl
     check_error(m, {"STATUS", "", "internal error: status exploded"});
     CHECK(m.json.at("id") == 3);
     CHECK(ask_raw(c, R"({"class":"CONFIG"})").cls == "CONFIG");
+}
+
+TEST_CASE("no line the server sends carries a null: null and non-finite members are left out", "[control][protocol]") {
+    ServerFixture f;
+    const json with_nulls = {{"mode", "idle"},
+                             {"unset", nullptr},
+                             {"drift_ppm", std::numeric_limits<double>::quiet_NaN()},
+                             {"rate_hz", std::numeric_limits<double>::infinity()},
+                             {"nested", {{"time", nullptr}, {"kept", 1}}},
+                             {"list", json::array({json{{"gone", nullptr}, {"x", 2.5}}})}};
+    const json expected = {{"mode", "idle"}, {"nested", {{"kept", 1}}}, {"list", json::array({json{{"x", 2.5}}})}};
+    f.on_io([&] { f.backend.status_object = with_nulls; });
+    Connection c = f.connect();
+    const auto without_class_and_id = [](json j) {
+        j.erase("class");
+        j.erase("id");
+        return j;
+    };
+    // An answer (the server adds its own "client" and "server" members to STATUS).
+    json answer = without_class_and_id(ask_raw(c, R"({"class":"STATUS","id":1})").json);
+    answer.erase("client");
+    answer.erase("server");
+    CHECK(answer == expected);
+    // A pushed STATUS and a pushed event.
+    CHECK(ask_raw(c, R"({"class":"WATCH","status":true,"events":true})").cls == "WATCH");
+    f.on_io([&] {
+        f.server().publish_status(with_nulls);
+        json event = with_nulls;
+        event["class"] = "BIAS";
+        f.server().publish_event(event);
+    });
+    const Message pushed_status = c.read(kReadLimit);
+    CHECK(pushed_status.cls == "STATUS");
+    CHECK(without_class_and_id(pushed_status.json) == expected);
+    const Message event = c.read(kReadLimit);
+    CHECK(event.cls == "BIAS");
+    CHECK(without_class_and_id(event.json) == expected);
 }
