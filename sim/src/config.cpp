@@ -213,6 +213,15 @@ void read_ptu_axis(TableReader& r, std::string_view axis, PtuAxisConfig& a) {
     r.integer(x + "_acceleration", a.acceleration, 1, kBig);
     r.integer(x + "_base_speed", a.base_speed, 0, kBig);
     r.integer(x + "_reset_speed", a.reset_speed, 1, kBig);
+    r.integer(x + "_reset_seek", a.reset_seek_counts, -kBig, kBig);
+}
+
+/// A key whose value is one of `names`, stored as the enum of the same order.
+template <class Enum>
+void read_enum(TableReader& r, std::string_view key, std::initializer_list<std::string_view> names, Enum& out) {
+    int v = static_cast<int>(out);
+    r.choice(key, names, v);
+    out = static_cast<Enum>(v);
 }
 
 void read_ptu(TableReader& r, PtuSection& p) {
@@ -232,9 +241,16 @@ void read_ptu(TableReader& r, PtuSection& p) {
     r.boolean("pce_enforces_pan_limits", d.pce_enforces_pan_limits);
     r.boolean("po_from_target", d.po_from_target);
     r.boolean("echo", d.echo);
-    int fb = d.feedback == ptu::Feedback::verbose ? 0 : 1;
-    r.choice("feedback", {"verbose", "terse"}, fb);
-    d.feedback = fb == 0 ? ptu::Feedback::verbose : ptu::Feedback::terse;
+    r.boolean("tcp_echo", d.tcp_echo);
+    for (const auto& [key, fb] : {std::pair{"feedback", &d.feedback}, std::pair{"tcp_feedback", &d.tcp_feedback}}) {
+        bool verbose = *fb == ptu::Feedback::verbose;
+        read_enum(r, key, {"terse", "verbose"}, verbose);
+        *fb = verbose ? ptu::Feedback::verbose : ptu::Feedback::terse;
+    }
+    read_enum(r, "tcp_replies", {"whole", "paced"}, d.tcp_replies);
+    read_enum(r, "banner_on", {"every_connect", "first_connect", "never"}, d.banner_on);
+    read_enum(r, "pd_adds_to", {"desired", "current"}, d.pd_adds_to);
+    r.number("power_up_text_delay_ms", d.power_up_text_delay_ms, 0.0, 600000.0);
     const auto lines = [&](std::string_view key, std::string& out) {
         const toml::node* n = r.find(key);
         if (!n) return;

@@ -3,6 +3,7 @@
 #include <cerrno>
 #include <cstring>
 #include <fcntl.h>
+#include <poll.h>
 #include <stdexcept>
 #include <sys/stat.h>
 #include <unistd.h>
@@ -55,8 +56,9 @@ void DeviceLink::pty_open() {
         ::close(master);
         throw std::runtime_error("cannot set up the " + labelled("pty") + ": " + errno_text(e));
     }
-    // Holding the slave open keeps the master readable when no client has it open, and
-    // keeps the raw settings; data then waits in the pty as in a real device's buffer.
+    // Holding the slave open keeps the master readable when no client has it open; data then
+    // waits in the pty as in a real device's buffer. Without it the slave is opened once for
+    // the raw settings (the pty keeps them), and the master reports POLLHUP while nobody has it.
     const int slave = ::open(name, O_RDWR | O_NOCTTY | O_CLOEXEC);
     if (slave < 0) {
         const int e = errno;
@@ -79,7 +81,12 @@ void DeviceLink::pty_open() {
         ::close(master);
         throw;
     }
-    pty_slave_fd_ = slave;
+    if (options_.hold_pty_slave) {
+        pty_slave_fd_ = slave;
+    } else {
+        ::close(slave);
+        pty_slave_fd_ = -1;
+    }
     pty_slave_ = name;
     pty_pending_.clear();
     pty_waiting_ = false;
@@ -104,6 +111,10 @@ void DeviceLink::pty_close() {
 void DeviceLink::pty_read() {
     pty_sd_.async_read_some(asio::buffer(pty_buf_), [this](const boost::system::error_code& ec, std::size_t n) {
         if (ec == asio::error::operation_aborted || !pty_sd_.is_open()) return;
+        if (ec && !options_.hold_pty_slave && pty_unattended()) {
+            pty_unattended_read_retry();
+            return;
+        }
         if (ec) {
             logger_.warn(labelled("pty read: ") + ec.message());
             if (!options_.retry_pty_read) return;
@@ -118,8 +129,32 @@ void DeviceLink::pty_read() {
     });
 }
 
+bool DeviceLink::pty_unattended() const {
+    if (options_.hold_pty_slave || !pty_sd_.is_open()) return false;
+    pollfd p{const_cast<asio::posix::stream_descriptor&>(pty_sd_).native_handle(), POLLOUT, 0};
+    return ::poll(&p, 1, 0) == 1 && (p.revents & POLLHUP) != 0;
+}
+
+void DeviceLink::pty_unattended_read_retry() {
+    ::tcflush(pty_sd_.native_handle(), TCIOFLUSH);
+    pty_pending_.clear();
+    pty_retry_.expires_after(std::chrono::milliseconds(20));
+    pty_retry_.async_wait([this](const boost::system::error_code& e) {
+        if (e || !pty_sd_.is_open()) return;
+        if (pty_unattended()) {
+            pty_unattended_read_retry();
+        } else {
+            pty_read();
+        }
+    });
+}
+
 bool DeviceLink::write_pty(const std::string& bytes) {
     if (!pty_sd_.is_open()) return false;
+    if (pty_unattended()) {
+        pty_pending_.clear();
+        return false;
+    }
     if (!pty_pending_.empty()) {
         if (pty_pending_.size() + bytes.size() > kMaxQueuedBytes) return false;
         pty_pending_ += bytes;
@@ -148,6 +183,10 @@ void DeviceLink::pty_wait_writable() {
     pty_sd_.async_wait(asio::posix::descriptor::wait_write, [this](const boost::system::error_code& ec) {
         pty_waiting_ = false;
         if (ec || !pty_sd_.is_open()) return;
+        if (pty_unattended()) {
+            pty_pending_.clear();
+            return;
+        }
         const ssize_t n = ::write(pty_sd_.native_handle(), pty_pending_.data(), pty_pending_.size());
         if (n > 0) pty_pending_.erase(0, static_cast<std::size_t>(n));
         if (!pty_pending_.empty()) pty_wait_writable();

@@ -89,6 +89,11 @@ struct DeviceLinkOptions {
     std::string device_name;
     /// After a pty read error: try again in 50 ms (true) or stop reading the pty (false).
     bool retry_pty_read = true;
+    /// true: the server holds the pty slave open, so what the device sends while no program has
+    /// the port open waits in the pty for the next one (a device with its own buffer). false: a
+    /// port nobody has open delivers nothing, as a serial line does: such output is discarded,
+    /// and what a program left unread when it closed the port is flushed.
+    bool hold_pty_slave = true;
 };
 
 /// Which of a device's two links bytes arrived on.
@@ -121,8 +126,9 @@ public:
     /// Closes the pty, removes the symlink, drops the client, closes the listener.
     void close_all();
 
-    /// Sends `bytes` as one chunk; false when that link is closed, failed or has more than
-    /// 1 MiB waiting (the chunk is then dropped whole, never part of it).
+    /// Sends `bytes` as one chunk; false when that link is closed, failed, has more than 1 MiB
+    /// waiting, or (without a held slave) no program has the pty open: the chunk is then
+    /// dropped whole, never part of it.
     bool write_pty(const std::string& bytes);
     bool write_tcp(const std::string& bytes);
 
@@ -148,6 +154,10 @@ private:
     /// `host_went_away`: tells the device through the hook (a close on our side does not).
     void tcp_drop(bool host_went_away);
     void pty_read();
+    /// Without a held slave: true while no program has the port open.
+    [[nodiscard]] bool pty_unattended() const;
+    /// Nobody has the port open: drops what waits for a reader and polls for the next one.
+    void pty_unattended_read_retry();
     void pty_wait_writable();
     void tcp_accept();
     void tcp_read(const std::shared_ptr<TcpConn>& conn);

@@ -3,6 +3,7 @@
 #include "r2d/ptu/reply_format.hpp"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <limits>
 
@@ -71,6 +72,19 @@ std::optional<double> first_reach(double p, double v, double a, double dur, doub
 }
 
 }  // namespace
+
+std::string_view to_string(PtuTcpReplies m) noexcept { return m == PtuTcpReplies::whole ? "whole" : "paced"; }
+
+std::string_view to_string(PtuBannerOn m) noexcept {
+    switch (m) {
+        case PtuBannerOn::every_connect: return "every_connect";
+        case PtuBannerOn::first_connect: return "first_connect";
+        case PtuBannerOn::never: return "never";
+    }
+    return "?";
+}
+
+std::string_view to_string(PtuSpeedDelta m) noexcept { return m == PtuSpeedDelta::desired ? "desired" : "current"; }
 
 std::string_view to_string(PtuWrapMode m) noexcept {
     switch (m) {
@@ -175,7 +189,9 @@ PtuDevice::Motion PtuDevice::plan_velocity(std::int64_t t0_ns, double p0, double
 
 PtuDevice::PtuDevice(PtuConfig config, std::int64_t power_up_ns)
     : config_(std::move(config)), rng_(config_.seed) {
-    byte_ns_ = 10.0e9 / (config_.baud > 0.0 ? config_.baud : 9600.0);
+    const double byte_ns = 10.0e9 / (config_.baud > 0.0 ? config_.baud : 9600.0);
+    tx_serial_.byte_ns = byte_ns;
+    tx_tcp_.byte_ns = config_.tcp_replies == PtuTcpReplies::paced ? byte_ns : 0.0;
     pan_.cfg = config_.pan;
     tilt_.cfg = config_.tilt;
     for (AxisState* a : {&pan_, &tilt_}) {
@@ -184,10 +200,10 @@ PtuDevice::PtuDevice(PtuConfig config, std::int64_t power_up_ns)
         a->history.push_back(still);
         a->arcsec.push_back(a->cfg.eighth_arcsec * step_factor(a->cfg.step_mode));
     }
-    echo_ = config_.echo;
-    feedback_ = config_.feedback;
+    serial_modes_ = {config_.echo, config_.feedback};
+    tcp_modes_ = {config_.tcp_echo, config_.tcp_feedback};
     limits_ = config_.limits;
-    line_free_ns_ = static_cast<double>(power_up_ns);
+    tx_serial_.free_ns = tx_tcp_.free_ns = static_cast<double>(power_up_ns);
     last_now_ns_ = power_up_ns;
 }
 
@@ -196,22 +212,23 @@ double PtuDevice::uniform01() { return static_cast<double>(rng_() >> 11) * 0x1.0
 void PtuDevice::receive(std::string_view bytes, std::int64_t now_ns, PtuLink from) {
     advance(now_ns);
     if (unplugged_) return;
+    LinkInput& in = input(from);
     for (const char c : bytes) {
         if (c == ' ' || c == '\r' || c == '\n') {
-            if (discarding_) {
-                discarding_ = false;
+            if (in.discarding) {
+                in.discarding = false;
                 ++counters_.input_discarded;
                 continue;
             }
-            if (input_.empty()) continue;
+            if (in.text.empty()) continue;
             if (now_ns < stall_until_ns_) {
                 ++counters_.commands_ignored;
-                input_.clear();
+                in.text.clear();
                 continue;
             }
             Token t;
-            t.text = std::move(input_);
-            input_.clear();
+            t.text = std::move(in.text);
+            in.text.clear();
             t.delimiter = c;
             t.link = from;
             double latency_ms = config_.latency_ms;
@@ -219,12 +236,12 @@ void PtuDevice::receive(std::string_view bytes, std::int64_t now_ns, PtuLink fro
             t.exec_ns = now_ns + to_ns(std::max(0.0, latency_ms) * 1e-3);
             if (!pending_.empty()) t.exec_ns = std::max(t.exec_ns, pending_.back().exec_ns);
             pending_.push_back(std::move(t));
-        } else if (!discarding_) {
-            if (input_.size() >= kMaxTokenBytes) {
-                input_.clear();
-                discarding_ = true;
+        } else if (!in.discarding) {
+            if (in.text.size() >= kMaxTokenBytes) {
+                in.text.clear();
+                in.discarding = true;
             } else {
-                input_ += c;
+                in.text += c;
             }
         }
     }
@@ -233,31 +250,40 @@ void PtuDevice::receive(std::string_view bytes, std::int64_t now_ns, PtuLink fro
 
 void PtuDevice::send(std::string_view bytes, std::int64_t at_ns, PtuLink link) {
     if (unplugged_ || bytes.empty()) return;
-    double start = std::max(static_cast<double>(at_ns), line_free_ns_);
+    TxLane& l = lane(link);
+    double start = std::max(static_cast<double>(at_ns), l.free_ns);
     if (at_ns < stall_until_ns_) start = std::max(start, static_cast<double>(stall_until_ns_));
     for (const char c : bytes) {
-        start += byte_ns_;
-        tx_.push_back({c, static_cast<std::int64_t>(std::llround(start)), link});
+        start += l.byte_ns;
+        l.bytes.push_back({c, static_cast<std::int64_t>(std::llround(start)), link});
     }
-    line_free_ns_ = start;
+    l.free_ns = start;
+}
+
+void PtuDevice::send_unsolicited(std::string_view bytes, std::int64_t at_ns) {
+    send(bytes, at_ns, PtuLink::serial);
+    send(bytes, at_ns, PtuLink::tcp);
 }
 
 std::vector<PtuChunk> PtuDevice::poll(std::int64_t now_ns) {
     advance(now_ns);
     std::vector<PtuChunk> out;
     const auto take_bytes = [&](std::int64_t until_ns) {
-        PtuChunk c;
-        while (!tx_.empty() && tx_.front().done_ns <= until_ns) {
-            if (!c.bytes.empty() && c.link != tx_.front().link) {
-                out.push_back(std::move(c));
-                c = PtuChunk{};
+        for (TxLane* l : {&tx_serial_, &tx_tcp_}) {
+            PtuChunk c;
+            while (!l->bytes.empty() && l->bytes.front().done_ns <= until_ns) {
+                const TxByte& b = l->bytes.front();
+                if (!c.bytes.empty() && c.link != b.link) {
+                    out.push_back(std::move(c));
+                    c = PtuChunk{};
+                }
+                c.link = b.link;
+                c.bytes += b.c;
+                c.emit_ns = b.done_ns;
+                l->bytes.pop_front();
             }
-            c.link = tx_.front().link;
-            c.bytes += tx_.front().c;
-            c.emit_ns = tx_.front().done_ns;
-            tx_.pop_front();
+            if (!c.bytes.empty()) out.push_back(std::move(c));
         }
-        if (!c.bytes.empty()) out.push_back(std::move(c));
     };
     std::size_t i = 0;
     for (; i < events_out_.size() && events_out_[i].emit_ns <= now_ns; ++i) {
@@ -277,7 +303,8 @@ std::vector<PtuChunk> PtuDevice::poll(std::int64_t now_ns) {
 
 std::optional<std::int64_t> PtuDevice::next_event_ns() const {
     std::int64_t best = kNever;
-    if (!tx_.empty()) best = std::min(best, tx_.front().done_ns);
+    for (const TxLane* l : {&tx_serial_, &tx_tcp_})
+        if (!l->bytes.empty()) best = std::min(best, l->bytes.front().done_ns);
     if (!pending_.empty()) best = std::min(best, std::max(pending_.front().exec_ns, busy_until_ns_));
     for (const AxisState* a : {&pan_, &tilt_})
         if (a->limit_hit_ns) best = std::min(best, *a->limit_hit_ns);
@@ -313,7 +340,7 @@ void PtuDevice::advance(std::int64_t now_ns) {
             execute(t, best);
         } else if (which == 3) {
             unplugged_ = false;
-            line_free_ns_ = static_cast<double>(best);
+            tx_serial_.free_ns = tx_tcp_.free_ns = static_cast<double>(best);
             events_out_.push_back({PtuChunkKind::replug, PtuLink::both, best, {}});
         } else {
             const Axis ax = which == 1 ? Axis::pan : Axis::tilt;
@@ -331,7 +358,7 @@ void PtuDevice::advance(std::int64_t now_ns) {
                 a.arcsec.push_back(a.arcsec.back());
             }
             ++counters_.limit_events;
-            send(fmt::limit_event_line(ax), best);
+            send_unsolicited(fmt::limit_event_line(ax), best);
         }
     }
     last_now_ns_ = std::max(last_now_ns_, now_ns);
@@ -339,21 +366,23 @@ void PtuDevice::advance(std::int64_t now_ns) {
 
 void PtuDevice::connect(std::int64_t now_ns) {
     advance(now_ns);
-    send(config_.banner, now_ns, PtuLink::tcp);
+    const bool first = !banner_sent_;
+    banner_sent_ = true;
+    if (config_.banner_on == PtuBannerOn::every_connect || (first && config_.banner_on == PtuBannerOn::first_connect))
+        send(config_.banner, now_ns, PtuLink::tcp);
 }
 
 void PtuDevice::serial_attached(std::int64_t now_ns) {
     advance(now_ns);
-    send(config_.power_up_text, now_ns, PtuLink::serial);
+    send(config_.power_up_text, now_ns + to_ns(std::max(0.0, config_.power_up_text_delay_ms) * 1e-3), PtuLink::serial);
 }
 
 void PtuDevice::disconnect(std::int64_t now_ns) {
     advance(now_ns);
-    input_.clear();
-    discarding_ = false;
-    pending_.clear();
-    tx_.clear();
-    line_free_ns_ = static_cast<double>(now_ns);
+    tcp_input_ = {};
+    std::erase_if(pending_, [](const Token& t) { return t.link == PtuLink::tcp; });
+    tx_tcp_.bytes.clear();
+    tx_tcp_.free_ns = static_cast<double>(now_ns);
 }
 
 // ---- faults ---------------------------------------------------------------------------------
@@ -371,31 +400,37 @@ void PtuDevice::inject_garbage(std::size_t n, std::int64_t now_ns) {
     }
     bytes += "\r\n";
     if (!unplugged_) counters_.garbage_bytes += bytes.size();
-    send(bytes, now_ns);
+    send_unsolicited(bytes, now_ns);
 }
 
 void PtuDevice::stall(std::int64_t duration_ms, std::int64_t now_ns) {
     advance(now_ns);
     ++counters_.stalls;
     stall_until_ns_ = std::max(stall_until_ns_, now_ns + duration_ms * 1'000'000);
+    retime_after_stall(tx_serial_, now_ns);
+    retime_after_stall(tx_tcp_, now_ns);
+}
+
+void PtuDevice::retime_after_stall(TxLane& l, std::int64_t now_ns) {
     double s = static_cast<double>(stall_until_ns_);
     bool moved = false;
-    for (TxByte& b : tx_) {
+    for (TxByte& b : l.bytes) {
         if (b.done_ns <= now_ns) continue;
-        s += byte_ns_;
+        s += l.byte_ns;
         b.done_ns = static_cast<std::int64_t>(std::llround(s));
         moved = true;
     }
-    if (moved) line_free_ns_ = s;
+    if (moved) l.free_ns = s;
 }
 
 void PtuDevice::unplug(std::int64_t duration_ms, std::int64_t now_ns) {
     advance(now_ns);
     if (unplugged_) return;
     ++counters_.unplugs;
-    while (!tx_.empty() && tx_.back().done_ns > now_ns) tx_.pop_back();
-    input_.clear();
-    discarding_ = false;
+    for (TxLane* l : {&tx_serial_, &tx_tcp_})
+        while (!l->bytes.empty() && l->bytes.back().done_ns > now_ns) l->bytes.pop_back();
+    serial_input_ = {};
+    tcp_input_ = {};
     pending_.clear();
     unplugged_ = true;
     replug_ns_ = now_ns + std::max<std::int64_t>(duration_ms, 0) * 1'000'000;
@@ -406,7 +441,7 @@ void PtuDevice::limit_event(Axis ax, std::int64_t now_ns) {
     advance(now_ns);
     if (unplugged_) return;
     ++counters_.limit_events;
-    send(fmt::limit_event_line(ax), now_ns);
+    send_unsolicited(fmt::limit_event_line(ax), now_ns);
 }
 
 void PtuDevice::clear_faults(std::int64_t now_ns) {
@@ -603,33 +638,125 @@ std::int64_t PtuDevice::motion_end_ns(std::int64_t now_ns) const {
     return end;
 }
 
-std::int64_t PtuDevice::reset(ptu::ResetTarget target, std::int64_t now_ns) {
-    std::int64_t end = now_ns;
-    for (const Axis ax : {Axis::tilt, Axis::pan}) {
-        if ((target == ptu::ResetTarget::pan && ax == Axis::tilt) ||
-            (target == ptu::ResetTarget::tilt && ax == Axis::pan))
-            continue;
-        AxisState& a = axis(ax);
-        const PtuAxisSample s = sample(ax, now_ns);
-        double home = 0.0;
-        if (ax == Axis::pan && continuous_ && config_.wrap != PtuWrapMode::unbounded)
-            home = std::round(s.counts / turn_counts()) * turn_counts();
-        a.target = home;
-        a.velocity_cmd = 0;
-        a.slaved_target.reset();
-        set_motion(ax, plan_move(now_ns, s.counts, s.velocity_pos_per_s, home,
-                                 static_cast<double>(std::max<std::int64_t>(a.cfg.reset_speed, 1)),
-                                 static_cast<double>(a.cfg.acceleration), 0.0));
-        if (const auto e = a.history.back().end_ns()) end = std::max(end, *e);
+namespace {
+
+/// Appends `next` (which starts when `m` has come to rest, or later) to `m`: `m` rests until then.
+void append_motion(PtuDevice::Motion& m, const PtuDevice::Motion& next) {
+    const double offset_s = static_cast<double>(next.t0_ns - m.t0_ns) * 1e-9;
+    for (PtuDevice::Phase ph : next.phases) {
+        ph.t_s += offset_s;
+        m.phases.push_back(ph);
     }
-    return end;
+}
+
+}  // namespace
+
+std::int64_t PtuDevice::home(Axis ax, std::int64_t now_ns, std::int64_t start_ns) {
+    AxisState& a = axis(ax);
+    const PtuAxisSample s = sample(ax, now_ns);
+    double home = 0.0;
+    if (ax == Axis::pan && continuous_ && config_.wrap != PtuWrapMode::unbounded)
+        home = std::round(s.counts / turn_counts()) * turn_counts();
+    double index = home + static_cast<double>(a.cfg.reset_seek_counts);
+    if (limits_apply(ax)) index = std::clamp(index, static_cast<double>(min_bound(ax)), static_cast<double>(max_bound(ax)));
+    const auto accel = static_cast<double>(a.cfg.acceleration);
+    const auto speed = static_cast<double>(std::max<std::int64_t>(a.cfg.reset_speed, 1));
+    // Until its turn (R homes tilt first), the axis comes to rest where it is.
+    Motion m = plan_velocity(now_ns, s.counts, s.velocity_pos_per_s, 0.0, accel);
+    const std::int64_t seek_ns = std::max(start_ns, *m.end_ns());
+    const Motion seek = plan_move(seek_ns, m.at(seek_ns).counts, 0.0, index, speed, accel, 0.0);
+    append_motion(m, seek);
+    append_motion(m, plan_move(*seek.end_ns(), index, 0.0, home, speed, accel, 0.0));
+    a.target = home;
+    a.velocity_cmd = 0;
+    a.slaved_target.reset();
+    set_motion(ax, std::move(m));
+    return *a.history.back().end_ns();
+}
+
+std::int64_t PtuDevice::reset(ptu::ResetTarget target, std::int64_t now_ns) {
+    switch (target) {
+        case ptu::ResetTarget::pan: return home(Axis::pan, now_ns, now_ns);
+        case ptu::ResetTarget::tilt: return home(Axis::tilt, now_ns, now_ns);
+        case ptu::ResetTarget::both_at_once:
+            return std::max(home(Axis::tilt, now_ns, now_ns), home(Axis::pan, now_ns, now_ns));
+        case ptu::ResetTarget::both: break;
+    }
+    const std::int64_t tilt_done_ns = home(Axis::tilt, now_ns, now_ns);
+    return home(Axis::pan, now_ns, tilt_done_ns);
+}
+
+std::string PtuDevice::respond_b(std::string_view u, std::int64_t now_ns, ptu::Feedback fb) {
+    (void)fb;  // no verbose wording is known: both modes answer the four numbers
+    if (u == "B") {
+        const auto speed = [&](Axis x) {
+            return control_ == ptu::ControlMode::velocity ? axis(x).velocity_cmd : axis(x).cfg.speed;
+        };
+        return fmt::value_line(std::to_string(reported_position(Axis::pan, now_ns)) + "," +
+                               std::to_string(reported_position(Axis::tilt, now_ns)) + "," +
+                               std::to_string(speed(Axis::pan)) + "," + std::to_string(speed(Axis::tilt)));
+    }
+    std::array<std::int64_t, 4> v{};
+    std::size_t field = 0, pos = 1;
+    while (field < v.size()) {
+        const std::size_t comma = u.find(',', pos);
+        const std::string_view text = u.substr(pos, comma == std::string_view::npos ? std::string_view::npos : comma - pos);
+        const ptu::Request parsed = ptu::parse_request("PP" + std::string(text));
+        if (parsed.command != Command::pp || !parsed.argument) return fmt::error_line(fmt::illegal_argument());
+        v[field++] = *parsed.argument;
+        if (comma == std::string_view::npos) break;
+        pos = comma + 1;
+    }
+    if (field != v.size() || u.find(',', pos) != std::string_view::npos) return fmt::error_line(fmt::illegal_argument());
+    // Everything is checked before anything changes: a refused B moves nothing.
+    for (const Axis x : {Axis::pan, Axis::tilt}) {
+        const PtuAxisConfig& c = axis(x).cfg;
+        const std::int64_t speed = v[x == Axis::pan ? 2 : 3];
+        if (speed > c.upper_speed) return fmt::error_line(fmt::max_speed_error(x, c.upper_speed));
+        if (speed < c.lower_speed) return fmt::error_line(fmt::min_speed_error(c.lower_speed));
+        const std::int64_t p = v[x == Axis::pan ? 0 : 1];
+        if (!limits_apply(x)) continue;
+        if (p > max_bound(x)) return fmt::error_line(fmt::max_position_error(x, max_bound(x)));
+        if (p < min_bound(x)) return fmt::error_line(fmt::min_position_error(x, min_bound(x)));
+    }
+    for (const Axis x : {Axis::pan, Axis::tilt}) {
+        axis(x).cfg.speed = v[x == Axis::pan ? 2 : 3];
+        const std::string error = set_position(x, v[x == Axis::pan ? 0 : 1], now_ns);
+        if (!error.empty()) return fmt::error_line(error);
+    }
+    return fmt::ok_line();
+}
+
+std::string PtuDevice::set_position(Axis ax, std::int64_t arg, std::int64_t now_ns) {
+    if (!(ax == Axis::pan && continuous_ && config_.wrap != PtuWrapMode::unbounded))
+        return move_to(ax, static_cast<double>(arg), now_ns);
+    if (limits_apply(ax)) {
+        if (arg > max_bound(ax)) return fmt::max_position_error(ax, max_bound(ax));
+        if (arg < min_bound(ax)) return fmt::min_position_error(ax, min_bound(ax));
+    }
+    // The count wraps: go the short way to the position that reads `arg`.
+    AxisState& a = axis(ax);
+    const double period = config_.wrap == PtuWrapMode::int16 ? 65536.0 : turn_counts();
+    const double cur = sample(ax, now_ns).counts;
+    const double reads = static_cast<double>(wrap(cur)) + (cur - std::round(cur));
+    double delta = std::fmod(static_cast<double>(arg) - reads, period);
+    if (delta >= period / 2) delta -= period;
+    if (delta < -period / 2) delta += period;
+    if (slaved_) {
+        a.slaved_target = cur + delta;
+        return {};
+    }
+    a.target = cur + delta;
+    a.velocity_cmd = 0;
+    replan(ax, now_ns);
+    return {};
 }
 
 // ---- commands -------------------------------------------------------------------------------
 
 void PtuDevice::execute(const Token& t, std::int64_t now_ns) {
     ++counters_.commands;
-    const bool echo_before = echo_;
+    const bool echo_before = modes(t.link).echo;
     std::int64_t emit_at = now_ns;
     const std::string response = respond(t, now_ns, emit_at);
     busy_until_ns_ = std::max(busy_until_ns_, emit_at);
@@ -643,8 +770,13 @@ void PtuDevice::execute(const Token& t, std::int64_t now_ns) {
 
 std::string PtuDevice::respond(const Token& t, std::int64_t now_ns, std::int64_t& emit_at) {
     const ptu::Request req = ptu::parse_request(t.text);
-    if (req.command == Command::unknown) return respond_extra(upper(t.text), now_ns);
-    const ptu::Feedback fb = feedback_;
+    LinkModes& link_modes = modes(t.link);
+    const ptu::Feedback fb = link_modes.feedback;
+    if (req.command == Command::unknown) {
+        const std::string u = upper(t.text);
+        if (!u.empty() && u.front() == 'B') return respond_b(u, now_ns, fb);
+        return respond_extra(u, now_ns);
+    }
     const Axis ax = ptu::axis_of(req.command).value_or(Axis::pan);
     AxisState& a = axis(ax);
     const bool query = !req.argument;
@@ -654,33 +786,9 @@ std::string PtuDevice::respond(const Token& t, std::int64_t now_ns, std::int64_t
     };
     switch (req.command) {
         case Command::pp:
-        case Command::tp: {
+        case Command::tp:
             if (query) return fmt::value_line(fmt::position(ax, reported_position(ax, now_ns), fb));
-            double target = static_cast<double>(arg);
-            if (ax == Axis::pan && continuous_ && config_.wrap != PtuWrapMode::unbounded) {
-                if (limits_apply(ax)) {
-                    if (arg > max_bound(ax)) return fmt::error_line(fmt::max_position_error(ax, max_bound(ax)));
-                    if (arg < min_bound(ax)) return fmt::error_line(fmt::min_position_error(ax, min_bound(ax)));
-                }
-                // The count wraps: go the short way to the position that reads `arg`.
-                const double period = config_.wrap == PtuWrapMode::int16 ? 65536.0 : turn_counts();
-                const double cur = sample(ax, now_ns).counts;
-                const double reads = static_cast<double>(wrap(cur)) + (cur - std::round(cur));
-                double delta = std::fmod(static_cast<double>(arg) - reads, period);
-                if (delta >= period / 2) delta -= period;
-                if (delta < -period / 2) delta += period;
-                target = cur + delta;
-                if (slaved_) {
-                    a.slaved_target = target;
-                    return fmt::ok_line();
-                }
-                a.target = target;
-                a.velocity_cmd = 0;
-                replan(ax, now_ns);
-                return fmt::ok_line();
-            }
-            return result(move_to(ax, target, now_ns));
-        }
+            return result(set_position(ax, arg, now_ns));
         case Command::po:
         case Command::to: {
             if (query) {
@@ -700,13 +808,13 @@ std::string PtuDevice::respond(const Token& t, std::int64_t now_ns, std::int64_t
             return result(set_speed(ax, arg, now_ns));
         case Command::pd:
         case Command::td:
-            if (query) {
-                const double v = sample(ax, now_ns).velocity_pos_per_s;
-                return fmt::value_line(fmt::current_speed(
-                    ax, std::llround(control_ == ptu::ControlMode::velocity ? v : std::abs(v)), fb));
-            }
-            return result(set_speed(ax, (control_ == ptu::ControlMode::velocity ? a.velocity_cmd : a.cfg.speed) + arg,
-                                    now_ns));
+        {
+            const double v = sample(ax, now_ns).velocity_pos_per_s;
+            const std::int64_t current = std::llround(control_ == ptu::ControlMode::velocity ? v : std::abs(v));
+            if (query) return fmt::value_line(fmt::current_speed(ax, current, fb));
+            const std::int64_t desired = control_ == ptu::ControlMode::velocity ? a.velocity_cmd : a.cfg.speed;
+            return result(set_speed(ax, (config_.pd_adds_to == PtuSpeedDelta::current ? current : desired) + arg, now_ns));
+        }
         case Command::pa:
         case Command::ta:
             if (query) return fmt::value_line(fmt::acceleration(ax, a.cfg.acceleration, fb));
@@ -811,12 +919,12 @@ std::string PtuDevice::respond(const Token& t, std::int64_t now_ns, std::int64_t
             continuous_ = req.command == Command::pce;
             set_motion(Axis::pan, pan_.history.back());
             return fmt::ok_line();
-        case Command::e: return fmt::value_line(fmt::echo(echo_));
-        case Command::ee: echo_ = true; return fmt::ok_line();
-        case Command::ed: echo_ = false; return fmt::ok_line();
-        case Command::f: return fmt::value_line(fmt::feedback(feedback_));
-        case Command::ft: feedback_ = ptu::Feedback::terse; return fmt::ok_line();
-        case Command::fv: feedback_ = ptu::Feedback::verbose; return fmt::ok_line();
+        case Command::e: return fmt::value_line(fmt::echo(link_modes.echo));
+        case Command::ee: link_modes.echo = true; return fmt::ok_line();
+        case Command::ed: link_modes.echo = false; return fmt::ok_line();
+        case Command::f: return fmt::value_line(fmt::feedback(link_modes.feedback));
+        case Command::ft: link_modes.feedback = ptu::Feedback::terse; return fmt::ok_line();
+        case Command::fv: link_modes.feedback = ptu::Feedback::verbose; return fmt::ok_line();
         case Command::v: return fmt::value_line(config_.version);
         case Command::o: return fmt::value_line(config_.unit_status);
         case Command::wp:

@@ -42,6 +42,8 @@ struct PtuServer::Impl {
         o.read_buffer_bytes = 1024;
         o.device_name = "PTU";
         o.retry_pty_read = false;
+        // An RS-232 port delivers nothing to a program that was not there to receive it.
+        o.hold_pty_slave = false;
         return o;
     }
     detail::DeviceLinkHooks link_hooks() {

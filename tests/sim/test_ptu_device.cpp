@@ -59,11 +59,15 @@ TEST_CASE("ptu sim: a command is answered on the link it came from", "[sim][ptu]
     chunks = h.chunks(5);
     CHECK(link_bytes(chunks, PtuLink::serial) == "TP\r\n* Current Tilt position is 0\r\n");
     CHECK(link_bytes(chunks, PtuLink::tcp).empty());
-    // Modes are the unit's, whichever link set them.
-    h.device.receive("ED ", h.now, PtuLink::tcp);
+    // Each link has its own modes: ED on the serial line leaves the network interface's alone.
+    h.device.receive("EE ", h.now, PtuLink::tcp);
+    h.chunks(5);
+    h.device.receive("ED ", h.now, PtuLink::serial);
     h.chunks(5);
     h.device.receive("PP ", h.now, PtuLink::serial);
     CHECK(link_bytes(h.chunks(5), PtuLink::serial) == "* Current Pan position is 0\r\n");
+    h.device.receive("PP ", h.now, PtuLink::tcp);
+    CHECK(link_bytes(h.chunks(5), PtuLink::tcp) == "PP * Current Pan position is 0\r\n");
 }
 
 TEST_CASE("ptu sim: several commands in one write and tokens split across writes", "[sim][ptu]") {
@@ -415,4 +419,202 @@ TEST_CASE("ptu sim: the TCP banner is done within 0.6 s at 9600 baud and is for 
     CHECK(banner_end_ns < 600'000'000);
     CHECK(tcp.find("PAN-TILT") != std::string::npos);
     CHECK(tcp.rfind("Initializing...\r\n") == tcp.size() - 17);
+}
+
+namespace {
+
+/// The data bytes of `chunks` for one link.
+std::string bytes_for(const std::vector<PtuChunk>& chunks, PtuLink link) {
+    std::string out;
+    for (const auto& c : chunks)
+        if (c.kind == PtuChunkKind::data && c.link == link) out += c.bytes;
+    return out;
+}
+
+std::size_t chunk_count(const std::vector<PtuChunk>& chunks, PtuLink link) {
+    std::size_t n = 0;
+    for (const auto& c : chunks) n += c.kind == PtuChunkKind::data && c.link == link ? 1 : 0;
+    return n;
+}
+
+}  // namespace
+
+TEST_CASE("ptu sim: the network interface starts echo off and verbose, the serial line echo on", "[sim][ptu]") {
+    PtuHarness h(PtuConfig{});
+    h.device.receive("E ", h.now, PtuLink::tcp);
+    auto chunks = h.chunks(50);
+    CHECK(bytes_for(chunks, PtuLink::tcp) == "* Echoing OFF\r\n");
+    h.device.receive("ED\r", h.now, PtuLink::tcp);
+    CHECK(bytes_for(h.chunks(50), PtuLink::tcp) == "\n*\r\n");  // what PANTHYR accepts first
+    h.device.receive("E ", h.now, PtuLink::serial);
+    CHECK(bytes_for(h.chunks(50), PtuLink::serial) == "E * Echoing ON\r\n");
+    h.device.receive("F ", h.now, PtuLink::tcp);
+    CHECK(bytes_for(h.chunks(50), PtuLink::tcp) == "* ASCII verbose mode\r\n");
+    CHECK_FALSE(h.device.echo_on(PtuLink::tcp));
+    CHECK(h.device.echo_on(PtuLink::serial));
+
+    PtuConfig cfg;
+    cfg.tcp_echo = true;
+    cfg.tcp_feedback = r2d::ptu::Feedback::terse;
+    PtuHarness k(cfg);
+    k.device.receive("PP\r", k.now, PtuLink::tcp);
+    CHECK(bytes_for(k.chunks(50), PtuLink::tcp) == "PP\r\n* 0\r\n");
+}
+
+TEST_CASE("ptu sim: TCP replies go out whole when made; paced they trickle a byte at a time", "[sim][ptu][baud]") {
+    const std::string reply = "* Current Pan position is 0\r\n";
+    {
+        PtuDevice dev(PtuConfig{}, 0);  // 9600 baud on the line
+        dev.receive("PP ", 1000, PtuLink::tcp);
+        const auto chunks = dev.poll(1000);
+        REQUIRE(chunks.size() == 1);
+        CHECK(chunks[0].link == PtuLink::tcp);
+        CHECK(chunks[0].bytes == reply);
+        CHECK(chunks[0].emit_ns == 1000);
+        // The serial line is still paced.
+        dev.receive("PP ", 2000, PtuLink::serial);
+        CHECK(dev.poll(2000).empty());
+    }
+    {
+        PtuConfig cfg;
+        cfg.tcp_replies = PtuTcpReplies::paced;
+        PtuDevice dev(cfg, 0);
+        dev.receive("PP ", 0, PtuLink::tcp);
+        std::vector<PtuChunk> all;
+        for (std::int64_t t = 0; t <= 40 * kPtuMs; t += kPtuMs / 10)
+            for (auto& c : dev.poll(t)) all.push_back(std::move(c));
+        CHECK(bytes_for(all, PtuLink::tcp) == reply);
+        CHECK(chunk_count(all, PtuLink::tcp) == reply.size());  // 1.04 ms a byte, polled every 0.1 ms
+        CHECK(all.back().emit_ns == std::llround(reply.size() * 10e9 / 9600));
+    }
+}
+
+TEST_CASE("ptu sim: the banner on every connect, the first only, or never", "[sim][ptu]") {
+    const std::string banner = PtuConfig{}.banner;
+    for (const PtuBannerOn mode : {PtuBannerOn::every_connect, PtuBannerOn::first_connect, PtuBannerOn::never}) {
+        INFO(to_string(mode));
+        PtuConfig cfg;
+        cfg.banner_on = mode;
+        PtuDevice dev(cfg, 0);
+        dev.connect(0);
+        const std::string first = bytes_for(dev.poll(0), PtuLink::tcp);
+        dev.disconnect(kPtuMs);
+        dev.connect(2 * kPtuMs);
+        const std::string second = bytes_for(dev.poll(2 * kPtuMs), PtuLink::tcp);
+        CHECK(first == (mode == PtuBannerOn::never ? "" : banner));
+        CHECK(second == (mode == PtuBannerOn::every_connect ? banner : ""));
+    }
+}
+
+TEST_CASE("ptu sim: a TCP disconnect drops the network's input and output, not the line's", "[sim][ptu]") {
+    PtuConfig cfg;
+    cfg.latency_ms = 5.0;
+    PtuDevice dev(cfg, 0);
+    dev.receive("PP ", 0, PtuLink::serial);
+    dev.receive("TP ", 0, PtuLink::tcp);
+    dev.receive("P", 0, PtuLink::tcp);   // half a token on the network
+    dev.receive("T", 0, PtuLink::serial);
+    dev.disconnect(kPtuMs);
+    dev.receive("P ", 2 * kPtuMs, PtuLink::serial);  // completes the line's "TP"
+    std::vector<PtuChunk> all;
+    for (std::int64_t t = 0; t <= 200 * kPtuMs; t += kPtuMs)
+        for (auto& c : dev.poll(t)) all.push_back(std::move(c));
+    CHECK(bytes_for(all, PtuLink::tcp).empty());
+    CHECK(bytes_for(all, PtuLink::serial) == "PP * Current Pan position is 0\r\nTP * Current Tilt position is 0\r\n");
+}
+
+TEST_CASE("ptu sim: the power-up text goes out its configured delay after the pty appears", "[sim][ptu]") {
+    PtuConfig cfg;
+    cfg.power_up_text_delay_ms = 300.0;
+    PtuDevice dev(cfg, 0);
+    dev.serial_attached(0);
+    CHECK(dev.poll(299 * kPtuMs).empty());
+    std::string serial;
+    for (auto& c : dev.poll(2000 * kPtuMs)) serial += c.bytes;
+    CHECK(serial == cfg.power_up_text);
+}
+
+TEST_CASE("ptu sim: B sets both speeds and moves both axes; a refused B changes nothing", "[sim][ptu][motion]") {
+    PtuHarness h = quiet(true);
+    CHECK(h.send("B ") == "* 0,0,1000,1000\r\n");
+    CHECK(h.send("B2000,-1000,2000,3000 ") == "*\r\n");
+    CHECK(h.send("PS TS ") == "* 2000\r\n* 3000\r\n");
+    CHECK(h.send("A PP TP ", 3000) == "*\r\n* 2000\r\n* -1000\r\n");
+    CHECK(h.send("B ") == "* 2000,-1000,2000,3000\r\n");
+    // Refusals: a position or speed outside the limits, malformed arguments. Nothing moves.
+    CHECK(h.send("B30000,0,1000,1000 ") == "! Maximum allowable Pan position is 27067\r\n");
+    CHECK(h.send("B0,-30000,1000,1000 ") == "! Minimum allowable Tilt position is -27999\r\n");
+    CHECK(h.send("B0,0,13000,1000 ") == "! Pan speed cannot exceed 12000 positions/sec\r\n");
+    for (const char* bad : {"B0,0,1000 ", "B0,0,1000,1000,5 ", "B0,x,1000,1000 ", "B0,,1000,1000 ", "B0,0,1000,1000, "})
+        CHECK(h.send(bad) == "! Illegal argument\r\n");
+    CHECK(h.send("PS TS ") == "* 2000\r\n* 3000\r\n");
+    h.run(2000);
+    CHECK(h.send("PP TP ") == "* 2000\r\n* -1000\r\n");
+    CHECK(h.send("BOGUS ") == "! Illegal Command Entered\r\n");
+}
+
+TEST_CASE("ptu sim: the factory base speed is 1000 positions/s, jumped to from rest", "[sim][ptu][motion]") {
+    PtuHarness h(PtuConfig{});
+    h.send("ED FT ", 100);
+    CHECK(h.send("PB TB ", 100) == "* 1000\r\n* 1000\r\n");
+    const std::int64_t t0 = h.now;
+    h.device.receive("PS3000 PP10000 ", t0);
+    h.run(100);
+    // The move starts at 1000 pos/s (within the 8 bytes of "PS3000 " + "PP10000 " at 9600 baud).
+    const double v = h.device.sample(Axis::pan, t0 + 20 * kPtuMs).velocity_pos_per_s;
+    CHECK(v > 1000.0);
+    CHECK(v < 1000.0 + 2000.0 * 0.020);
+}
+
+TEST_CASE("ptu sim: a reset homes through the index as long as the motion model says", "[sim][ptu][motion]") {
+    // Defaults: reset speed 4000, PA 2000, index 5600 (pan) / 2800 (tilt) beyond home. Each leg is
+    // a triangle (peak sqrt(PA * d) below 4000): 2 * sqrt(d / PA) s, two legs per axis.
+    const double pan_s = 4.0 * std::sqrt(5600.0 / 2000.0), tilt_s = 4.0 * std::sqrt(2800.0 / 2000.0);
+    struct Case {
+        const char* command;
+        const char* reply;
+        double seconds;
+    };
+    for (const Case c : {Case{"R ", "!T!T!P!P*\r\n", pan_s + tilt_s}, Case{"RS ", "!T!T!P!P*\r\n", pan_s},
+                         Case{"RP ", "!P!P*\r\n", pan_s}, Case{"RT ", "!T!T*\r\n", tilt_s}}) {
+        INFO(c.command);
+        PtuConfig cfg;
+        cfg.baud = 1'000'000.0;
+        PtuHarness h(cfg);
+        h.send("ED FT ");
+        const std::int64_t t0 = h.now;
+        h.device.receive(c.command, t0);
+        h.device.receive("PP ", t0);  // waits for the reset
+        const auto done_ns = t0 + static_cast<std::int64_t>(c.seconds * 1e9);
+        CHECK(h.run((c.seconds - 0.01) * 1000.0).empty());
+        CHECK(h.run(50.0) == std::string(c.reply) + "* 0\r\n");
+        CHECK(std::abs(h.now - done_ns) < 60 * kPtuMs);
+        if (std::string(c.command) == "R ") {
+            // Tilt first: the pan waits at home until the tilt is done, then seeks its index.
+            CHECK(h.device.pan_counts_at(t0 + static_cast<std::int64_t>(0.9 * tilt_s * 1e9)) == 0.0);
+            CHECK(h.device.tilt_counts_at(t0 + static_cast<std::int64_t>(0.5 * tilt_s * 1e9)) == Approx(2800.0));
+            CHECK(h.device.pan_counts_at(t0 + static_cast<std::int64_t>((tilt_s + 0.5 * pan_s) * 1e9)) ==
+                  Approx(5600.0));
+        }
+    }
+}
+
+TEST_CASE("ptu sim: PD adds to the desired or to the current speed, as configured", "[sim][ptu]") {
+    for (const PtuSpeedDelta mode : {PtuSpeedDelta::desired, PtuSpeedDelta::current}) {
+        INFO(to_string(mode));
+        PtuConfig cfg = fast_ptu_config();
+        cfg.pd_adds_to = mode;
+        PtuHarness h = quiet(true, cfg);
+        // Ramping towards 4000 pos/s at 2000 pos/s^2: 0.5 s in, the axis turns at ~1000 pos/s.
+        CHECK(h.send("PS4000 PP40000 ", 500) == "*\r\n*\r\n");
+        CHECK(h.send("PD500 ") == "*\r\n");
+        const std::string ps = h.send("PS ");
+        if (mode == PtuSpeedDelta::desired) {
+            CHECK(ps == "* 4500\r\n");
+        } else {
+            const int speed = std::stoi(ps.substr(2));
+            CHECK(speed >= 1500);
+            CHECK(speed <= 1520);
+        }
+    }
 }

@@ -49,21 +49,38 @@ TEST_CASE("r2dsim ptu: TCP banner, commands, pty, control requests, truth file",
     REQUIRE(banner.size() >= 17);
     CHECK(banner.substr(banner.size() - 17) == "Initializing...\r\n");
     WARN("banner took " << banner_s << " s");  // < 0.6 s at 9600 baud; not asserted (loaded hosts)
+    // The network interface starts with echo off, and a reply comes whole, in one segment.
+    write_all(tcp.fd, "PP\r");
+    const ReadResult whole = read_once(tcp.fd, 3000);
+    CHECK(whole.bytes == "\n* Current Pan position is 0\r\n");
     write_all(tcp.fd, "ED ");
-    CHECK(read_until(tcp.fd, "\r\n") == "ED *\r\n");
+    CHECK(read_until(tcp.fd, "\r\n") == "*\r\n");
     write_all(tcp.fd, "FT PR\r");
     CHECK(read_until(tcp.fd, "23.142857\r\n") == "*\r\n\n* 23.142857\r\n");
     // One client at a time: a second connection is closed at once.
     Fd second(tcp_connect(port_of(ready.field("ptu_tcp"))));
     if (second.fd >= 0) CHECK(read_once(second.fd, 3000).eof);
 
-    // The pty is the same unit (same modes), after its power-up text.
+    // The pty: the power-up text went out before anybody had the port open, and the unit's own
+    // messages while it was closed are gone too: a program that opens it now reads nothing old.
     REQUIRE(eventually([&] { return exists(link); }));
+    CHECK(control(ctl, "ptu limit_event T") == "ok");
+    CHECK(read_until(tcp.fd, "!T\r\n") == "!T\r\n");
     Fd pty(open_tty(link));
     REQUIRE(pty.fd >= 0);
-    CHECK(read_until(pty.fd, "Initializing...\r\n", 3000).find("Initializing...") != std::string::npos);
+    CHECK(read_once(pty.fd, 300).timed_out);
+    // Its own modes: echo still on, terse from the TCP client's FT not applied here.
     write_all(pty.fd, "PS2000 PP200 ");
-    CHECK(read_until(pty.fd, "*\r\n*\r\n") == "*\r\n*\r\n");
+    CHECK(read_until(pty.fd, "PP200 *\r\n") == "PS2000 *\r\nPP200 *\r\n");
+    write_all(pty.fd, "ED FT ");
+    CHECK(read_until(pty.fd, "*\r\n*\r\n") == "ED *\r\n*\r\n");
+    // A reply the program never read is not kept for the next one to open the port.
+    write_all(pty.fd, "PR ");
+    pty.reset();
+    std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    pty.reset(open_tty(link));
+    REQUIRE(pty.fd >= 0);
+    CHECK(read_once(pty.fd, 300).timed_out);
 
     // Control requests.
     CHECK(control(ctl, "ptu garbage 10") == "ok");
@@ -81,12 +98,12 @@ TEST_CASE("r2dsim ptu: TCP banner, commands, pty, control requests, truth file",
     const std::string stats = control(ctl, "ptu stats");
     REQUIRE(stats.rfind("ok ", 0) == 0);
     const auto j = nlohmann::json::parse(stats.substr(3));
-    CHECK(j["commands"] == 6);
+    CHECK(j["commands"] == 10);
     CHECK(j["replies_lost"] == 1);
     CHECK(j["garbage_bytes"] == 12);
     CHECK(j["stalls"] == 1);
     CHECK(j["unplugs"] == 0);
-    CHECK(j["limit_events"] == 1);
+    CHECK(j["limit_events"] == 2);
     CHECK(j["clients"] == 2);
     // The UTM's own requests still work beside them.
     CHECK(control(ctl, "stats").rfind("ok {\"scans_sent\"", 0) == 0);

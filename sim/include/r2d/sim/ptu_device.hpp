@@ -2,9 +2,11 @@
 // no I/O and no clock (the same design as Utm30lxDevice).
 //
 // Simulated time (ns) is an input: receive(bytes, now), poll(now) -> the bytes that have finished
-// crossing the serial line by `now`, next_event_ns() for the next byte or internal event. Every
-// byte takes 10/baud s on the line (8N1), so a reply of n bytes starting at T has its last byte
-// at T + n*10/baud. The motion model is a pure function of time: pan_counts_at(t) etc. are exact
+// crossing their link by `now`, next_event_ns() for the next byte or internal event. On the
+// serial line every byte takes 10/baud s (8N1), so a reply of n bytes starting at T has its last
+// byte at T + n*10/baud; the network interface sends a reply whole when it is made (unless
+// configured to trickle like the line). Echo and feedback modes are kept per host link. The
+// motion model is a pure function of time: pan_counts_at(t) etc. are exact
 // (before encoder quantisation), valid for any t the core has advanced to or beyond with no
 // command executed in between. Reference: shared/reference/ptu-d48e.md (§9 is the checklist).
 #pragma once
@@ -29,6 +31,21 @@ enum class PtuWrapMode : std::uint8_t {
     int16,      ///< a 16-bit two's-complement counter
 };
 
+/// How the network interface sends a reply.
+enum class PtuTcpReplies : std::uint8_t {
+    whole,  ///< each piece of output in one write, when it is made
+    paced,  ///< every byte 10/baud s after the previous, as on the serial line
+};
+
+/// When a TCP client is sent the banner.
+enum class PtuBannerOn : std::uint8_t { every_connect, first_connect, never };
+
+/// What PD<delta> adds to.
+enum class PtuSpeedDelta : std::uint8_t {
+    desired,  ///< the desired speed PS (D300 manual 4.4.3)
+    current,  ///< the instantaneous speed (PTUFree's reading)
+};
+
 /// One axis. Counts, speeds and accelerations are in positions of `step_mode` (the resolution
 /// is `eighth_arcsec` x 8, 4, 2, 1 for full, half, quarter, eighth/auto).
 struct PtuAxisConfig {
@@ -42,8 +59,10 @@ struct PtuAxisConfig {
     std::int64_t lower_speed = 0;      ///< PL
     std::int64_t speed = 1000;         ///< PS
     std::int64_t acceleration = 2000;  ///< PA (also the deceleration)
-    std::int64_t base_speed = 0;       ///< PB: jumped to at once from rest, then ramped
+    std::int64_t base_speed = 1000;    ///< PB: jumped to at once from rest, then ramped
     std::int64_t reset_speed = 4000;   ///< RPS/RTS: speed of the homing move of a reset
+    /// A reset drives the axis to its home index this far beyond home, then back to 0.
+    std::int64_t reset_seek_counts = 5600;
 
     /// Arc-seconds per position in `step_mode` (what PR/TR report at power-up).
     [[nodiscard]] double arcsec_per_position() const;
@@ -52,10 +71,17 @@ struct PtuAxisConfig {
 struct PtuConfig {
     PtuAxisConfig pan;
     PtuAxisConfig tilt{11.571429, ptu::StepMode::eighth, -27999, 9333, -27999, 9333,
-                       12000, 0, 1000, 2000, 0, 4000};
-    double baud = 9600.0;            ///< 10 bits per byte on the line
-    bool echo = true;                ///< factory echo (EE)
-    ptu::Feedback feedback = ptu::Feedback::verbose;  ///< factory feedback (FV)
+                       12000, 0, 1000, 2000, 1000, 4000, 2800};
+    double baud = 9600.0;            ///< 10 bits per byte on the serial line
+    bool echo = true;                ///< factory echo (EE) of the serial link
+    ptu::Feedback feedback = ptu::Feedback::verbose;  ///< factory feedback (FV) of the serial link
+    bool tcp_echo = false;           ///< factory echo of the network interface
+    ptu::Feedback tcp_feedback = ptu::Feedback::verbose;
+    PtuTcpReplies tcp_replies = PtuTcpReplies::whole;
+    PtuBannerOn banner_on = PtuBannerOn::every_connect;
+    PtuSpeedDelta pd_adds_to = PtuSpeedDelta::desired;
+    /// The power-up text goes out this long after the pty appears (power-up or re-plug).
+    double power_up_text_delay_ms = 0.0;
     ptu::LimitMode limits = ptu::LimitMode::factory;
     PtuWrapMode wrap = PtuWrapMode::symmetric;        ///< the pan count under PCE
     bool pce_enforces_pan_limits = false;             ///< PN/PX still apply under PCE
@@ -92,8 +118,10 @@ enum class PtuChunkKind : std::uint8_t {
     replug,  ///< no bytes: the link is back
 };
 
-/// Which host links a chunk is for: the TCP banner is for TCP only, the power-up text for the
-/// pty only, everything else for both (one unit behind two links, like the UTM's servers).
+/// Which host link bytes came from or are for. A reply goes to the link its command came from;
+/// the unit's own messages (limit events, garbage) go out on each link as its own chunk.
+/// `both` is a command from an unnamed host (in-process tests): served with the serial link's
+/// modes and timing, and its reply is for both links.
 enum class PtuLink : std::uint8_t { both, serial, tcp };
 
 struct PtuChunk {
@@ -126,7 +154,8 @@ public:
     void connect(std::int64_t now_ns);
     /// The pty appeared (power-up or re-plug): the power-up text goes out.
     void serial_attached(std::int64_t now_ns);
-    /// The host went away: pending input and unsent output are dropped; motion continues.
+    /// The TCP client went away: its pending input and unsent output are dropped; motion
+    /// continues, and the serial link is untouched.
     void disconnect(std::int64_t now_ns);
 
     // Faults.
@@ -156,8 +185,9 @@ public:
     [[nodiscard]] const PtuCounters& counters() const noexcept { return counters_; }
     [[nodiscard]] const PtuConfig& config() const noexcept { return config_; }
     [[nodiscard]] bool plugged() const noexcept { return !unplugged_; }
-    [[nodiscard]] bool echo_on() const noexcept { return echo_; }
-    [[nodiscard]] ptu::Feedback feedback() const noexcept { return feedback_; }
+    /// The echo and feedback modes of a link (`both` reads the serial link's).
+    [[nodiscard]] bool echo_on(PtuLink link = PtuLink::serial) const noexcept { return modes(link).echo; }
+    [[nodiscard]] ptu::Feedback feedback(PtuLink link = PtuLink::serial) const noexcept { return modes(link).feedback; }
     [[nodiscard]] bool continuous_pan() const noexcept { return continuous_; }
     [[nodiscard]] ptu::ControlMode control_mode() const noexcept { return control_; }
     [[nodiscard]] double lost_reply_rate() const noexcept { return lost_rate_; }
@@ -194,6 +224,26 @@ private:
         std::int64_t limit_hit_bound = 0;
         char hold_power = 'R', move_power = 'R';
     };
+    struct LinkModes {
+        bool echo = true;
+        ptu::Feedback feedback = ptu::Feedback::verbose;
+    };
+    /// Input being tokenised on one link.
+    struct LinkInput {
+        std::string text;
+        bool discarding = false;
+    };
+    struct TxByte {
+        char c;
+        std::int64_t done_ns;
+        PtuLink link;
+    };
+    /// The bytes waiting to cross one link, in order; the serial lane also carries `both`.
+    struct TxLane {
+        std::deque<TxByte> bytes;
+        double free_ns = 0.0;  ///< when the last queued byte finishes
+        double byte_ns = 0.0;  ///< 0: a piece of output goes out whole
+    };
     struct Token {
         std::string text;  ///< as received, without delimiter
         char delimiter = ' ';
@@ -206,7 +256,20 @@ private:
     /// The response text (without echo / leading LF); empty optional = no response.
     std::string respond(const Token& t, std::int64_t now_ns, std::int64_t& busy_until_ns);
     std::string respond_extra(std::string_view upper, std::int64_t now_ns);
-    void send(std::string_view bytes, std::int64_t now_ns, PtuLink link = PtuLink::both);
+    /// Queues `bytes` for `link`; `both` from the unit itself goes out on each link.
+    void send(std::string_view bytes, std::int64_t now_ns, PtuLink link);
+    void send_unsolicited(std::string_view bytes, std::int64_t now_ns);
+    TxLane& lane(PtuLink link) { return link == PtuLink::tcp ? tx_tcp_ : tx_serial_; }
+    LinkModes& modes(PtuLink link) { return link == PtuLink::tcp ? tcp_modes_ : serial_modes_; }
+    const LinkModes& modes(PtuLink link) const { return link == PtuLink::tcp ? tcp_modes_ : serial_modes_; }
+    LinkInput& input(PtuLink link) { return link == PtuLink::tcp ? tcp_input_ : serial_input_; }
+    void retime_after_stall(TxLane& lane, std::int64_t now_ns);
+    /// PP/TP with an argument: checks and starts the move; returns an error text or "".
+    std::string set_position(ptu::Axis a, std::int64_t counts, std::int64_t now_ns);
+    /// B<p>,<t>,<ps>,<ts> and its query.
+    std::string respond_b(std::string_view upper, std::int64_t now_ns, ptu::Feedback fb);
+    /// The homing move of one axis: to its index and back to 0, starting at `start_ns`.
+    std::int64_t home(ptu::Axis a, std::int64_t now_ns, std::int64_t start_ns);
     AxisState& axis(ptu::Axis a) { return a == ptu::Axis::pan ? pan_ : tilt_; }
     const AxisState& axis(ptu::Axis a) const { return a == ptu::Axis::pan ? pan_ : tilt_; }
     [[nodiscard]] bool limits_apply(ptu::Axis a) const;
@@ -231,24 +294,17 @@ private:
     double byte_ns_ = 0.0;
 
     AxisState pan_, tilt_;
-    bool echo_ = true;
-    ptu::Feedback feedback_ = ptu::Feedback::verbose;
+    LinkModes serial_modes_, tcp_modes_;
     ptu::LimitMode limits_ = ptu::LimitMode::factory;
     ptu::ControlMode control_ = ptu::ControlMode::independent;
     bool continuous_ = false;
     bool slaved_ = false;
 
-    std::string input_;
-    bool discarding_ = false;
+    LinkInput serial_input_, tcp_input_;
     std::deque<Token> pending_;       ///< parsed, not yet executed (exec_ns non-decreasing)
     std::int64_t busy_until_ns_ = 0;  ///< A / reset in progress: later commands wait
-    struct TxByte {
-        char c;
-        std::int64_t done_ns;
-        PtuLink link;
-    };
-    std::deque<TxByte> tx_;
-    double line_free_ns_ = 0.0;       ///< when the last queued byte finishes
+    TxLane tx_serial_, tx_tcp_;
+    bool banner_sent_ = false;
 
     double lost_rate_ = 0.0;
     std::int64_t stall_until_ns_ = 0;
@@ -257,6 +313,11 @@ private:
     std::vector<PtuChunk> events_out_;  ///< unplug/replug markers due, in order
     std::int64_t last_now_ns_ = 0;
 };
+
+/// Names for configs and docs ("whole", "every_connect", "desired").
+[[nodiscard]] std::string_view to_string(PtuTcpReplies m) noexcept;
+[[nodiscard]] std::string_view to_string(PtuBannerOn m) noexcept;
+[[nodiscard]] std::string_view to_string(PtuSpeedDelta m) noexcept;
 
 /// Name of a wrap mode for configs and docs ("symmetric").
 [[nodiscard]] std::string_view to_string(PtuWrapMode m) noexcept;
