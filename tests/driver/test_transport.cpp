@@ -15,8 +15,10 @@
 
 #include <cerrno>
 #include <cstdio>
+#include <utility>
 #include <fcntl.h>
 #include <poll.h>
+#include <termios.h>
 #include <unistd.h>
 
 using namespace r2d::transport;
@@ -241,6 +243,27 @@ TEST_CASE("serial transport names the path in open errors", "[transport][serial]
     CHECK(err);
     CHECK(err.message.find(p.str()) != std::string::npos);
     CHECK_FALSE(file.is_open());
+}
+
+TEST_CASE("serial transport opens at every rate a PTU-D48E host port may run at", "[transport][serial]") {
+    // r2dlidard's [ptu] baud accepts these; a rate the transport refused would never open.
+    const unsigned baud = GENERATE(600u, 1200u, 2400u, 4800u, 9600u, 19200u, 38400u, 57600u, 115200u);
+    INFO(baud << " baud");
+    Pty pty;
+    asio::io_context io;
+    SerialTransport t(io, pty.slave, SerialOptions{baud, true});
+    bool opened = false;
+    Error err;
+    t.async_open([&](const Error& e) { err = e; opened = true; });
+    REQUIRE(run_until(io, opened));
+    CHECK_FALSE(err);
+    CHECK(t.is_open());
+    termios tio{};
+    REQUIRE(::tcgetattr(pty.master, &tio) == 0);
+    const std::pair<unsigned, speed_t> speeds[] = {{600, B600}, {1200, B1200}, {2400, B2400}, {4800, B4800}, {9600, B9600},
+                                                   {19200, B19200}, {38400, B38400}, {57600, B57600}, {115200, B115200}};
+    for (const auto& [rate, speed] : speeds)
+        if (rate == baud) CHECK(::cfgetospeed(&tio) == speed);
 }
 
 TEST_CASE("serial transport aborts pending operations on close", "[transport][serial]") {

@@ -17,6 +17,11 @@ namespace {
 
 speed_t to_speed(unsigned baud) {
     switch (baud) {
+        // The slow rates a PTU-D48E's host port can be set to (its manual lists them).
+        case 600: return B600;
+        case 1200: return B1200;
+        case 2400: return B2400;
+        case 4800: return B4800;
         case 9600: return B9600;
         case 19200: return B19200;
         case 38400: return B38400;
