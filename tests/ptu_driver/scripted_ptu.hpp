@@ -2,8 +2,9 @@
 // token with the reference's texts (shared/reference/ptu-d48e.md §2.5/§2.6), with the factory
 // defaults a driver must change (echo on, verbose), and with faults the test scripts: lost
 // replies, device errors, unsolicited text, limit events, unplugging, refused opens.
-// Host times are deterministic: a write completes at monotonic_now_ns(), its reply is stamped
-// `reply_latency_ns` later, and the unit "reads" its position `read_delay_ns` after the write.
+// Host times are deterministic: a write completes at monotonic_now_ns(), its reply's last byte is
+// stamped `reply_latency_ns` later (the bytes before it `reply_byte_ns` apart, as on a paced
+// line, or all at once), and the unit "reads" its position `read_delay_ns` after the write.
 #pragma once
 
 #include "r2d/ptu/commands.hpp"
@@ -12,14 +13,17 @@
 #include <boost/asio/error.hpp>
 #include <boost/asio/io_context.hpp>
 #include <boost/asio/post.hpp>
+#include <boost/asio/steady_timer.hpp>
 
 #include <cctype>
+#include <chrono>
 #include <cmath>
 #include <deque>
 #include <functional>
 #include <map>
 #include <memory>
 #include <string>
+#include <utility>
 #include <vector>
 
 namespace r2d::test {
@@ -43,8 +47,14 @@ public:
         std::map<std::string, std::string> overrides;     ///< token -> raw reply bytes
         std::string after_next_reply;                     ///< bytes sent right after the next reply
         int refuse_opens = 0;
+        /// For this long after each open the unit answers nothing (still powering up); then it
+        /// sends everything it owes, in order.
+        std::chrono::milliseconds busy_after_open{0};
         // Timing.
         std::int64_t reply_latency_ns = 12'000'000;
+        /// A reply's bytes arrive one by one this far apart, the last reply_latency_ns after the
+        /// write: a line paced at 9600 baud. 0: each reply arrives whole (a network interface).
+        std::int64_t reply_byte_ns = 1'041'666;
         std::int64_t read_delay_ns = 4'000'000;
         // What happened.
         std::vector<std::string> received;  ///< tokens in order, as sent (no delimiter)
@@ -52,7 +62,7 @@ public:
         std::vector<std::int64_t> write_ns;  ///< completion time of each write
     };
 
-    ScriptedPtu(boost::asio::io_context& io, std::shared_ptr<Shared> s) : io_(io), s_(std::move(s)) {}
+    ScriptedPtu(boost::asio::io_context& io, std::shared_ptr<Shared> s) : io_(io), s_(std::move(s)), busy_timer_(io) {}
     ~ScriptedPtu() override { close(); }
 
     [[nodiscard]] const std::string& name() const noexcept override { return name_; }
@@ -68,6 +78,16 @@ public:
             s_->echo = true;  // a new connection of this peer starts from the factory defaults
             s_->verbose = true;
             if (!s_->banner.empty()) push(s_->banner, transport::monotonic_now_ns());
+            if (s_->busy_after_open.count() > 0) {
+                busy_ = true;
+                busy_timer_.expires_after(s_->busy_after_open);
+                busy_timer_.async_wait([this](const boost::system::error_code& ec) {
+                    if (ec) return;
+                    busy_ = false;
+                    for (auto& [bytes, ns] : owed_) push(bytes, transport::monotonic_now_ns());
+                    owed_.clear();
+                });
+            }
             h(transport::Error{});
         });
     }
@@ -99,6 +119,9 @@ public:
         if (!open_) return;
         open_ = false;
         chunks_.clear();
+        owed_.clear();
+        busy_ = false;
+        busy_timer_.cancel();
         if (reader_) {
             auto h = std::move(reader_);
             reader_ = nullptr;
@@ -192,7 +215,18 @@ private:
         out += reply;
         out += s_->after_next_reply;
         s_->after_next_reply.clear();
-        push(out, write_ns + s_->reply_latency_ns);
+        const std::int64_t done_ns = write_ns + s_->reply_latency_ns;
+        if (busy_) {
+            owed_.emplace_back(out, done_ns);
+            return;
+        }
+        if (s_->reply_byte_ns <= 0) {
+            push(out, done_ns);
+            return;
+        }
+        const auto n = static_cast<std::int64_t>(out.size());
+        for (std::int64_t i = 0; i < n; ++i)
+            push(out.substr(static_cast<std::size_t>(i), 1), done_ns - (n - 1 - i) * s_->reply_byte_ns);
     }
 
     void push(const std::string& bytes, std::int64_t host_ns) {
@@ -225,6 +259,9 @@ private:
     std::span<char> buf_;
     IoHandler reader_;
     int polls_left_ = 0;
+    boost::asio::steady_timer busy_timer_;
+    bool busy_ = false;
+    std::vector<std::pair<std::string, std::int64_t>> owed_;  ///< replies held while busy
 };
 
 }  // namespace r2d::test

@@ -13,6 +13,7 @@
 #include <chrono>
 #include <cmath>
 #include <functional>
+#include <limits>
 #include <memory>
 
 using namespace r2d;
@@ -188,6 +189,89 @@ TEST_CASE("the model follows a scripted constant-speed pan through the driver", 
     CHECK(e->rate_rad_per_s * 180 / kPi == Approx(-20.0).epsilon(0.01));
 }
 
+TEST_CASE("a reply that arrives whole is stamped without the line's wire time", "[ptu_driver]") {
+    // A network interface that sends each reply in one segment, 1 ms after the request: the
+    // unit read its position within that millisecond. Taking the reply for a 9600 baud line's
+    // (its 9 bytes 9.4 ms on the wire) would stamp it before the request was even sent.
+    log::Capture capture;
+    auto shared = std::make_shared<ScriptedPtu::Shared>();
+    const std::int64_t t0 = transport::monotonic_now_ns();
+    const double rate_counts_per_s = 20.0 * 3600.0 / (162.0 / 7.0);
+    shared->pan_counts = [t0, rate_counts_per_s](std::int64_t t) {
+        return static_cast<std::int64_t>(std::floor(10000.0 + rate_counts_per_s * static_cast<double>(t - t0) * 1e-9 + 0.5));
+    };
+    shared->reply_byte_ns = 0;
+    shared->reply_latency_ns = 1'000'000;
+    shared->read_delay_ns = 500'000;  // the midpoint of write .. reply
+    DriverOptions o = Harness::fast_options();
+    o.request_paced = false;  // as the daemon sets it over TCP; the link rate stays 9600
+    Harness h(o, shared);
+    REQUIRE(h.start_ready());
+    REQUIRE(h.run_until([&] { return h.driver->status().counters.samples_used >= 20; }));
+    const Status s = h.driver->status();
+    const auto written = std::find_if(shared->write_ns.begin(), shared->write_ns.end(),
+                                      [&](std::int64_t w) { return w + 500'000 == s.positions.pan_host_ns; });
+    CHECK(written != shared->write_ns.end());
+    const std::int64_t at = s.positions.pan_host_ns - 50'000'000;
+    const auto e = h.driver->pan_at(at);
+    REQUIRE(e);
+    const double truth_rad = (10000.0 + rate_counts_per_s * static_cast<double>(at - t0) * 1e-9) * 2 * kPi / 56000.0;
+    INFO("error " << wrap_pi(e->angle_rad - truth_rad) * 180 / kPi << " deg");
+    CHECK(std::abs(wrap_pi(e->angle_rad - truth_rad)) * 180 / kPi < 0.005);
+}
+
+TEST_CASE("back-to-back polls on a link that answers at once stay min_poll_interval apart", "[ptu_driver]") {
+    // Unthrottled, a unit answering within 50 us would be polled ~20000 times a second, and
+    // the model's 12 samples would span under a millisecond.
+    log::Capture capture;
+    auto shared = std::make_shared<ScriptedPtu::Shared>();
+    shared->reply_byte_ns = 0;
+    shared->reply_latency_ns = 50'000;
+    DriverOptions o = Harness::fast_options();
+    o.poll_period = 0ms;
+    o.min_poll_interval = 5ms;
+    Harness h(o, shared);
+    REQUIRE(h.start_ready());
+    const std::uint64_t polls0 = h.driver->status().counters.polls;
+    const auto t0 = std::chrono::steady_clock::now();
+    h.run_until([] { return false; }, 500ms);
+    const double elapsed_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    const std::uint64_t polls = h.driver->status().counters.polls - polls0;
+    INFO(polls << " polls in " << elapsed_s << " s");
+    CHECK(polls >= static_cast<std::uint64_t>(elapsed_s / 0.005 * 0.5));
+    CHECK(static_cast<double>(polls) <= elapsed_s / 0.005 + 2);
+    // Consecutive PP writes at least 5 ms apart.
+    std::size_t close_pairs = 0;
+    std::int64_t last_pp = 0;
+    for (std::size_t i = 0; i < shared->received.size() && i < shared->write_ns.size(); ++i) {
+        if (shared->received[i] != "PP") continue;
+        if (last_pp != 0 && shared->write_ns[i] - last_pp < 5'000'000) ++close_pairs;
+        last_pp = shared->write_ns[i];
+    }
+    CHECK(close_pairs == 0);
+}
+
+TEST_CASE("on a paced line the next command waits for the reply's line end to clear", "[ptu_driver]") {
+    // The decoder completes a reply at its CR; the LF is then still on the wire for a byte time,
+    // and a command sent at once would be answered only after it: its reply would start a byte
+    // late, and the poll's stamp interval would be a byte wider than the unit's reading.
+    log::Capture capture;
+    auto shared = std::make_shared<ScriptedPtu::Shared>();
+    shared->reply_latency_ns = 200'000;
+    DriverOptions o = Harness::fast_options();
+    o.poll_period = 0ms;
+    o.min_poll_interval = 0ms;
+    Harness h(o, shared);
+    REQUIRE(h.start_ready());
+    const std::size_t from = shared->write_ns.size();
+    REQUIRE(h.run_until([&] { return shared->write_ns.size() >= from + 20; }));
+    std::int64_t closest = std::numeric_limits<std::int64_t>::max();
+    for (std::size_t i = from + 1; i < shared->write_ns.size(); ++i)
+        closest = std::min(closest, shared->write_ns[i] - shared->write_ns[i - 1]);
+    INFO("closest writes " << closest << " ns apart");
+    CHECK(closest >= 1'041'666);  // one byte at 9600 baud
+}
+
 TEST_CASE("a lost reply is retried once, two in a row reconnect", "[ptu_driver]") {
     log::Capture capture;
     auto shared = std::make_shared<ScriptedPtu::Shared>();
@@ -226,6 +310,30 @@ TEST_CASE("a lost reply is retried once, two in a row reconnect", "[ptu_driver]"
         CHECK(s.counters.timeouts == 2);
         CHECK(s.connection == 2);
     }
+}
+
+TEST_CASE("a unit too busy to answer the first command answers it twice: the second answer is not the next reply", "[ptu_driver]") {
+    // Still powering up when the port opens: ED times out, is sent again, and then the unit
+    // answers both EDs back to back. Taken for FT's reply, the second answer would put every
+    // later reply one command out of step (V's text read as PR's resolution).
+    log::Capture capture;
+    auto shared = std::make_shared<ScriptedPtu::Shared>();
+    shared->busy_after_open = 350ms;
+    shared->reply_byte_ns = 0;  // whole replies: nothing holds the next command back by chance
+    Harness h(Harness::fast_options(), shared);
+    REQUIRE(h.start_ready());
+    const Status s = h.driver->status();
+    INFO("last error: " << s.last_error);
+    CHECK(s.counters.handshake_failures == 0);
+    CHECK(s.connection == 1);
+    CHECK(s.counters.timeouts == 1);
+    CHECK(s.counters.retries == 1);
+    CHECK(s.counters.decode_errors == 0);
+    CHECK(s.counters.unsolicited_lines == 2);  // the banner's "* Firmware" line, the second "*" to ED
+    CHECK(h.count_received("ED") == 2);
+    CHECK(s.unit.pan_resolution_arcsec == Approx(23.142857));
+    CHECK(s.unit.version.find("Pan-Tilt Controller") != std::string::npos);
+    CHECK(s.unit.pan_max == 27067);
 }
 
 TEST_CASE("open failures back off and retry", "[ptu_driver]") {

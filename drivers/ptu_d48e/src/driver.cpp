@@ -82,8 +82,9 @@ std::string CommandResult::describe() const {
 std::string validate(const DriverOptions& o) {
     if (o.query_timeout.count() <= 0 || o.poll_timeout.count() <= 0 || o.await_timeout.count() <= 0 || o.reset_timeout.count() <= 0)
         return "timeouts must be positive";
+    if (o.resync_quiet.count() < 0) return "resync quiet time must be >= 0";
     if (o.banner_quiet.count() < 0 || o.banner_max < o.banner_quiet) return "banner drain: need 0 <= quiet <= max";
-    if (o.poll_period.count() < 0) return "poll period must be >= 0";
+    if (o.poll_period.count() < 0 || o.min_poll_interval.count() < 0) return "poll period and interval must be >= 0";
     if (o.max_sample_rtt.count() <= 0) return "max sample RTT must be positive";
     if (o.backoff_initial.count() <= 0 || o.backoff_max < o.backoff_initial)
         return "backoff must be positive with max >= initial";
@@ -97,12 +98,28 @@ std::string validate(const DriverOptions& o) {
     return {};
 }
 
+namespace {
+/// 8N1: ten bit times per byte.
+std::int64_t byte_ns_at(unsigned baud) { return baud > 0 ? 10'000'000'000LL / baud : 0; }
+
+/// Whether `bytes` that began arriving at `first_ns` and ended at `done_ns` crossed a line paced
+/// at `baud`: a paced reply spreads over its wire time (its bytes arrive in several reads), one
+/// sent whole arrives all at once. Unknown start: taken as paced.
+bool arrived_paced(std::optional<std::int64_t> first_ns, std::int64_t done_ns, std::size_t bytes, unsigned baud) {
+    if (baud == 0) return false;
+    if (!first_ns) return true;
+    return 2 * (done_ns - *first_ns) >= (static_cast<std::int64_t>(bytes) - 1) * byte_ns_at(baud);
+}
+}  // namespace
+
 PollStamp poll_stamp(std::int64_t write_done_ns, std::int64_t reply_done_ns, std::size_t request_bytes,
-                     std::size_t reply_bytes, unsigned request_baud, unsigned reply_baud) noexcept {
+                     std::size_t reply_bytes, unsigned request_baud, unsigned reply_baud,
+                     std::optional<std::int64_t> reply_first_ns) noexcept {
     std::int64_t lo = write_done_ns, hi = reply_done_ns;
-    // 8N1: ten bit times per byte.
-    if (request_baud > 0) lo += static_cast<std::int64_t>(request_bytes) * (10'000'000'000LL / request_baud);
-    if (reply_baud > 0) hi -= static_cast<std::int64_t>(reply_bytes) * (10'000'000'000LL / reply_baud);
+    lo += static_cast<std::int64_t>(request_bytes) * byte_ns_at(request_baud);
+    // A reply sent whole was made just before it arrived: no wire time to remove.
+    if (arrived_paced(reply_first_ns, reply_done_ns, reply_bytes, reply_baud))
+        hi -= static_cast<std::int64_t>(reply_bytes) * byte_ns_at(reply_baud);
     // The link was a little faster than assumed, or the write completion ran late: the bounds
     // crossed. Their midpoint is still the best estimate; there is no interval left.
     if (hi < lo) {
@@ -138,6 +155,8 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
         std::uint64_t seq = 0;
         int attempt = 1;
         std::optional<std::int64_t> write_done_ns;
+        /// When the first byte after the request's write arrived (the response's start).
+        std::optional<std::int64_t> first_rx_ns;
         /// A poll reply that arrived before the write completion ran: (reply ns, counts, bytes).
         std::optional<std::tuple<std::int64_t, std::int64_t, std::size_t>> early;
     };
@@ -152,7 +171,7 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
     Impl(asio::io_context& io_, std::unique_ptr<transport::Transport> t, DriverOptions o, StateSink ss, LimitSink ls)
         : Connection(io_, std::move(t), "ptu", {o.backoff_initial, o.backoff_max, o.reconnect}), io(io_),
           opt(std::move(o)), on_state(std::move(ss)), on_limit(std::move(ls)), drain_timer(io_), deadline_timer(io_),
-          poll_timer(io_) {
+          poll_timer(io_), hold_timer(io_) {
         rx.resize(4096);
         PanModelOptions mo = opt.model;
         mo.count_modulus = opt.pan_count_modulus;
@@ -166,6 +185,13 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
     ptu::Decoder decoder;
     std::vector<char> rx;
     asio::steady_timer drain_timer, deadline_timer, poll_timer;
+    /// Holds the next send back: until the line end of a paced reply is off the line, or a
+    /// due poll until min_poll_interval after the last one.
+    asio::steady_timer hold_timer;
+    std::optional<Clock::time_point> hold_armed_at;
+    Clock::time_point line_clear_at{}, last_poll_sent{};
+    /// A retried command was answered; the other attempt's reply may still come.
+    bool awaiting_duplicate = false;
     std::uint64_t seq = 0;      ///< command sends
     Phase phase = Phase::idle;
     Clock::time_point open_time, last_rx_time, ready_time;
@@ -215,6 +241,8 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
         drain_timer.cancel();
         deadline_timer.cancel();
         poll_timer.cancel();
+        hold_timer.cancel();
+        hold_armed_at.reset();
         retry_timer.cancel();
     }
 
@@ -258,6 +286,7 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
     /// Opened: reset the per-connection state and drain the banner before the handshake.
     void on_opened(std::uint64_t g) {
         decoder.reset();
+        awaiting_duplicate = false;
         decoder.set_echo_mode(ptu::EchoMode::unknown);
         update([](Status& x) {
             ++x.connection;
@@ -419,6 +448,17 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
 
     void pump() {
         if (in_flight || !running) return;
+        if (Clock::now() < line_clear_at) {
+            arm_hold(line_clear_at);
+            return;
+        }
+        if (awaiting_duplicate) {
+            if (const auto quiet_at = last_rx_time + opt.resync_quiet; Clock::now() < quiet_at) {
+                arm_hold(quiet_at);
+                return;
+            }
+            awaiting_duplicate = false;
+        }
         if (phase == Phase::handshake) {
             if (handshake_queue.empty()) {
                 become_ready();
@@ -433,6 +473,11 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
             return;
         }
         if (poll_due_pan || poll_due_tilt) {
+            if (const auto next = last_poll_sent + opt.min_poll_interval; Clock::now() < next) {
+                arm_hold(next);
+                return;
+            }
+            last_poll_sent = Clock::now();
             // Alternate when both are due: back-to-back pan polls must not starve tilt.
             const Axis a = poll_due_pan && (!poll_due_tilt || last_poll_axis == Axis::tilt) ? Axis::pan : Axis::tilt;
             last_poll_axis = a;
@@ -443,6 +488,20 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
             c->poll_axis = a;
             send(c);
         }
+    }
+
+    /// pump() again at `at` (or earlier, if an earlier hold is already armed).
+    void arm_hold(Clock::time_point at) {
+        if (hold_armed_at && *hold_armed_at <= at) return;
+        hold_armed_at = at;
+        hold_timer.expires_at(at);  // a later wait still pending ends with operation_aborted
+        hold_timer.async_wait([self = shared_from_this(), g = gen](const boost::system::error_code& ec) {
+            if (ec || g != self->gen || !self->running) return;
+            self->guarded("hold", [&] {
+                self->hold_armed_at.reset();
+                self->pump();
+            });
+        });
     }
 
     void send(const std::shared_ptr<Cmd>& cmd) {
@@ -470,6 +529,7 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
     void transmit() {
         InFlight& f = *in_flight;
         f.write_done_ns.reset();
+        f.first_rx_ns.reset();
         f.early.reset();
         decoder.expect(f.bytes);
         const auto timeout = f.cmd->steps[f.cmd->next].timeout;
@@ -532,7 +592,10 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
         void on_error(const ptu::DecodeError& e) { d.on_decode_error(e); }
     };
 
-    void on_bytes_arrived() { last_rx_time = Clock::now(); }
+    void on_bytes_arrived(std::int64_t host_ns) {
+        last_rx_time = Clock::now();
+        if (in_flight && !in_flight->first_rx_ns) in_flight->first_rx_ns = host_ns;
+    }
 
     void on_decoded(ptu::Decoder::Outcome outcome, std::int64_t host_ns) {
         Sink sink{*this, host_ns};
@@ -576,6 +639,7 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
             e.request.text == strip_delimiter(in_flight->bytes)) {
             const std::string text = e.request.text;
             auto cmd = in_flight->cmd;
+            if (in_flight->attempt > 1) awaiting_duplicate = true;
             finish_in_flight();
             CommandResult r = failure(CommandErrorKind::bad_reply, text, std::string(ptu::to_string(e.kind)) + ": " + e.text);
             step_failed(cmd, r);
@@ -592,6 +656,7 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
         std::int64_t reply_ns;
         std::int64_t counts;
         std::size_t request_bytes, reply_bytes;
+        std::optional<std::int64_t> first_rx_ns;
     };
     std::optional<PendingSample> pending_sample;
 
@@ -600,6 +665,11 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
             update([](Status& x) { ++x.counters.unsolicited_lines; });
             throttle.log(log, r2d::log::Level::info, "unsolicited",
                          "reply nothing was waiting for: " + std::string(r.kind == ptu::ReplyKind::error ? "! " : "* ") + r.text);
+            if (awaiting_duplicate) {
+                // The retried command's other reply: the link is in step again.
+                awaiting_duplicate = false;
+                pump();
+            }
             return;
         }
         // A connection that has answered for `good_connection` earns the next loss a fresh,
@@ -607,6 +677,15 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
         if (phase == Phase::ready && Clock::now() - ready_time >= opt.good_connection) backoff.reset();
         InFlight f = std::move(*in_flight);
         finish_in_flight();
+        if (f.attempt > 1) awaiting_duplicate = true;
+        // The bytes on the wire up to the reply's CR, where the decoder completes it ("*\r",
+        // "* <text>\r", after the echo if there was one).
+        const std::size_t reply_bytes = (r.text.empty() ? 2 : r.text.size() + 3) + (r.echoed ? f.bytes.size() : 0);
+        // On a paced line the LF behind that CR is still on the wire, and the unit can answer the
+        // next command only once it is out: that reply would start up to a byte late, widening a
+        // poll's stamp interval by a byte. The next send waits for the line to clear.
+        if (arrived_paced(f.first_rx_ns, host_ns, reply_bytes, opt.link_baud))
+            line_clear_at = Clock::now() + std::chrono::nanoseconds(byte_ns_at(opt.link_baud) * 9 / 8);
         auto cmd = f.cmd;
         CommandResult res;
         res.command = strip_delimiter(f.bytes);
@@ -634,7 +713,6 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
         // Positions: the latest readings, the waiter, and the model's samples.
         if (r.position_counts && (r.request.command == ptu::Command::pp || r.request.command == ptu::Command::tp)) {
             const Axis a = r.request.command == ptu::Command::pp ? Axis::pan : Axis::tilt;
-            const std::size_t reply_bytes = (r.text.empty() ? 3 : r.text.size() + 4) + (r.echoed ? f.bytes.size() : 0);
             on_position(a, *r.position_counts, f, host_ns, reply_bytes);
         }
         const auto& step = cmd->steps[cmd->next];
@@ -665,7 +743,7 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
             update([](Status& x) { ++x.counters.samples_rejected; });
             return;
         }
-        pending_sample = PendingSample{f.seq, reply_ns, counts, f.bytes.size(), reply_bytes};
+        pending_sample = PendingSample{f.seq, reply_ns, counts, f.bytes.size(), reply_bytes, f.first_rx_ns};
         if (f.write_done_ns) finish_sample(*f.write_done_ns);
         // else: the write completion has not run yet; it finishes the sample.
     }
@@ -675,7 +753,7 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
         pending_sample.reset();
         const std::int64_t rtt = p.reply_ns - write_done_ns;
         const PollStamp stamp = poll_stamp(write_done_ns, p.reply_ns, p.request_bytes, p.reply_bytes,
-                                           opt.request_paced ? opt.link_baud : 0, opt.link_baud);
+                                           opt.request_paced ? opt.link_baud : 0, opt.link_baud, p.first_rx_ns);
         std::lock_guard lock(mutex);
         st.positions.pan_counts = p.counts;
         st.positions.pan_host_ns = stamp.host_ns;

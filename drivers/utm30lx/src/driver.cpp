@@ -241,7 +241,7 @@ struct Utm30lxDriver::Impl : transport::Connection<Utm30lxDriver::Impl, Status> 
         });
     }
 
-    void on_bytes_arrived() {
+    void on_bytes_arrived(std::int64_t /*host_ns*/) {
         if (phase == Phase::streaming) arm_deadline(opt.stream_timeout);
     }
 

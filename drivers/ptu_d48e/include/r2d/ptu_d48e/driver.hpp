@@ -34,10 +34,20 @@ struct DriverOptions {
     std::chrono::milliseconds query_timeout{1000};
     std::chrono::milliseconds await_timeout{40'000};
     std::chrono::milliseconds reset_timeout{20'000};
+    /// After the reply to a command sent twice (its first reply timed out), the next command
+    /// waits until the link has been quiet this long, or the other attempt's reply came: a
+    /// unit that was only slow (busy powering up, say) answers both, and the second answer
+    /// must not be taken for the next command's.
+    std::chrono::milliseconds resync_quiet{100};
 
     /// Position polling (PP) while ready. Zero polls back to back (as fast as the link allows).
     bool poll = true;
     std::chrono::milliseconds poll_period{20};
+    /// Two polls are never sent closer together than this. Back-to-back polling on a link that
+    /// answers at once (a network interface sending whole replies) would otherwise poll
+    /// thousands of times a second: the model's fit_samples would then span a few milliseconds,
+    /// its rate noisy with the count quantisation, and its history less than the rays' delay.
+    std::chrono::milliseconds min_poll_interval{5};
     /// Reply timeout of a poll: short, so that a lost reply costs little of the model's samples.
     std::chrono::milliseconds poll_timeout{300};
     /// Also poll TP each cycle (it halves the pan sample rate on a 9600 baud link).
@@ -48,7 +58,8 @@ struct DriverOptions {
 
     /// Link rate used to remove the wire time from the stamp interval: the request is on the
     /// wire (bytes*10/baud) after its write completes, the reply was on it before its read
-    /// completed. 0: no correction (an unpaced link).
+    /// completed. A reply whose bytes arrive faster than this rate could carry them was sent
+    /// whole (a network interface): none is removed from it. 0: no correction (an unpaced link).
     unsigned link_baud = 9600;
     /// Whether the request also crosses the link at link_baud before the unit can read it (a
     /// real serial line: yes; r2dsim paces only what the unit sends, so its driver sets false).
@@ -236,8 +247,12 @@ struct PollStamp {
     std::int64_t halfwidth_ns = 0;
 };
 /// `request_baud` / `reply_baud`: the rates at which each direction is paced (0: not paced).
+/// `reply_first_ns`: when the first byte of the response (echo or reply) arrived, if known. A
+/// response whose `reply_bytes` all arrived in less than half the time `reply_baud` needs to
+/// carry them was not paced at that rate (e.g. a network interface that sends each reply in one
+/// segment): its wire time is not removed. Unknown: the reply is taken as paced.
 [[nodiscard]] PollStamp poll_stamp(std::int64_t write_done_ns, std::int64_t reply_done_ns,
                                    std::size_t request_bytes, std::size_t reply_bytes, unsigned request_baud,
-                                   unsigned reply_baud) noexcept;
+                                   unsigned reply_baud, std::optional<std::int64_t> reply_first_ns = std::nullopt) noexcept;
 
 }  // namespace r2d::ptu_d48e

@@ -62,7 +62,7 @@ struct ConnectionPolicy {
 ///   void on_connection_lost(const std::string& why); // lose(): after the transport closed
 ///   void on_given_up(const std::string& why);        // no reconnect: end what still waits
 ///   void notify_state(State, const std::string& why);// call the host's state callback
-///   void on_bytes_arrived();                         // a read returned bytes (deadlines)
+///   void on_bytes_arrived(std::int64_t host_ns);     // a read returned bytes (deadlines)
 ///   void on_decoded(Outcome, std::int64_t host_ns);  // one decoder outcome but need_more
 /// and the members `rx` (the read buffer, sized) and `decoder` (feed(in) -> {consumed, outcome}).
 /// All of it runs on the io thread, except snapshot().
@@ -227,7 +227,7 @@ public:
         if (g != gen || !running) return;
         if (n > 0) {
             update([n](StatusT& x) { x.counters.bytes_received += n; });
-            derived().on_bytes_arrived();
+            derived().on_bytes_arrived(host_ns);
             std::string_view in(derived().rx.data(), n);
             while (!in.empty()) {
                 const auto r = derived().decoder.feed(in);
