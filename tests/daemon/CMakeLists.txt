@@ -18,15 +18,25 @@ r2d_add_test(test_daemon_worker SOURCES test_worker.cpp LIBS r2d_daemon)
 r2d_add_test(test_daemon_config SOURCES test_daemon_config.cpp LIBS r2d_daemon_config)
 target_compile_definitions(test_daemon_config PRIVATE R2D_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 
+# A test that runs r2dsim and r2dlidard as programs: both built first, their paths and the source
+# tree (config/sim/rig.toml) compiled in. `name` is also the source file's name.
+function(r2d_add_daemon_sim_test name)
+  r2d_add_test(${name} SOURCES ${name}.cpp LIBS r2d_client r2d_test_support nlohmann_json::nlohmann_json)
+  add_dependencies(${name} r2dsim r2dlidard)
+  target_compile_definitions(${name} PRIVATE
+    R2DSIM_PATH="$<TARGET_FILE:r2dsim>"
+    R2DLIDARD_PATH="$<TARGET_FILE:r2dlidard>"
+    R2D_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+endfunction()
+
 # r2dlidard end to end on r2dsim's rig, with a client on the control socket and a NOTIFY_SOCKET
 # the test owns.
-r2d_add_test(test_r2dlidard_e2e SOURCES test_r2dlidard_e2e.cpp
-  LIBS r2d_client r2d_test_support nlohmann_json::nlohmann_json)
-add_dependencies(test_r2dlidard_e2e r2dsim r2dlidard)
-target_compile_definitions(test_r2dlidard_e2e PRIVATE
-  R2DSIM_PATH="$<TARGET_FILE:r2dsim>"
-  R2DLIDARD_PATH="$<TARGET_FILE:r2dlidard>"
-  R2D_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+r2d_add_daemon_sim_test(test_r2dlidard_e2e)
+
+# r2dlidard capturing with r2dsim's PTU in the most different plausible units (TCP echo on and
+# paced with a banner; the pty at 2400 baud with power-up text during the handshake; TCP terse,
+# no banner, jittered latency).
+r2d_add_daemon_sim_test(test_r2dlidard_ptu_variants)
 
 
 # The capture pipeline and the sweep recorder against the simulator's synthesised sweeps.
@@ -44,13 +54,7 @@ r2d_add_test(test_daemon_control_protocol SOURCES test_control_protocol.cpp
 
 # The refusals only the real daemon's backend produces (without devices, and on r2dsim's rig),
 # and a fuzz against the real r2dlidard process: alive, answering, no connection or fd leaked.
-r2d_add_test(test_r2dlidard_protocol SOURCES test_r2dlidard_protocol.cpp
-  LIBS r2d_client r2d_test_support nlohmann_json::nlohmann_json)
-add_dependencies(test_r2dlidard_protocol r2dsim r2dlidard)
-target_compile_definitions(test_r2dlidard_protocol PRIVATE
-  R2DSIM_PATH="$<TARGET_FILE:r2dsim>"
-  R2DLIDARD_PATH="$<TARGET_FILE:r2dlidard>"
-  R2D_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+r2d_add_daemon_sim_test(test_r2dlidard_protocol)
 
 
 # The online bias controller: pure decisions, plus the real bias stage on synthetic sweeps.
@@ -84,10 +88,4 @@ target_compile_definitions(test_r2dlidard_cli PRIVATE
 
 # r2dlidard under faults during capture (issue 5): r2dsim's fault injection through its control
 # socket; the daemon keeps running, reports, recovers, and marks interrupted sweeps incomplete.
-r2d_add_test(test_r2dlidard_faults SOURCES test_r2dlidard_faults.cpp
-  LIBS r2d_client r2d_test_support nlohmann_json::nlohmann_json)
-add_dependencies(test_r2dlidard_faults r2dsim r2dlidard)
-target_compile_definitions(test_r2dlidard_faults PRIVATE
-  R2DSIM_PATH="$<TARGET_FILE:r2dsim>"
-  R2DLIDARD_PATH="$<TARGET_FILE:r2dlidard>"
-  R2D_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+r2d_add_daemon_sim_test(test_r2dlidard_faults)

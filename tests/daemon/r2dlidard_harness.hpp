@@ -17,8 +17,10 @@
 #include <memory>
 #include <mutex>
 #include <sstream>
+#include <stdexcept>
 #include <string>
 #include <thread>
+#include <utility>
 #include <vector>
 
 namespace r2d::test {
@@ -42,6 +44,15 @@ inline r2d::client::Message wait_for(r2d::client::Connection& c, std::chrono::mi
         if (seen) seen(m);
         if (pred(m)) return m;
     }
+}
+
+/// The entry of STATUS's "devices" whose "device" is `name` ("lidar", "ptu"); fails the test
+/// when there is none.
+inline const nlohmann::json& device_status(const nlohmann::json& status, const std::string& name) {
+    for (const nlohmann::json& d : status.at("devices"))
+        if (d.at("device") == name) return d;
+    FAIL("no device " << name << " in " << status.dump());
+    throw std::logic_error("unreachable");
 }
 
 /// Reads the notify socket all the time, as systemd does: unix datagram queues are short
@@ -95,6 +106,8 @@ private:
 struct DaemonSettings {
     std::uint16_t lidar_port = 0;
     std::uint16_t ptu_port = 0;
+    std::string ptu_device;  ///< "" : tcp://127.0.0.1:ptu_port
+    unsigned ptu_baud = 0;   ///< 0: the default
     std::string socket;
     std::string state_directory;
     double speed_deg_s = 40.0;
@@ -108,8 +121,10 @@ struct DaemonSettings {
 inline std::string daemon_config_text(const DaemonSettings& s) {
     std::ostringstream cfg;
     cfg << "[lidar]\ndevice = \"tcp://127.0.0.1:" << s.lidar_port << "\"\n"
-        << "[ptu]\ndevice = \"tcp://127.0.0.1:" << s.ptu_port << "\"\n"
-        << "[scan]\nspeed_deg_s = " << std::to_string(s.speed_deg_s) << "\nstart_mode = \"" << s.start_mode << "\"\n"
+        << "[ptu]\ndevice = \""
+        << (s.ptu_device.empty() ? "tcp://127.0.0.1:" + std::to_string(s.ptu_port) : s.ptu_device) << "\"\n";
+    if (s.ptu_baud != 0) cfg << "baud = " << s.ptu_baud << "\n";
+    cfg << "[scan]\nspeed_deg_s = " << std::to_string(s.speed_deg_s) << "\nstart_mode = \"" << s.start_mode << "\"\n"
         << "[calibration]\npipeline = \"" << s.pipeline << "\"\nsweeps = " << s.calibration_sweeps
         << "\nrun_at_start = \"" << s.run_at_start << "\"\n";
     if (!s.tilt_mode.empty()) cfg << "[correction]\ntilt_mode = \"" << s.tilt_mode << "\"\n";
@@ -118,15 +133,45 @@ inline std::string daemon_config_text(const DaemonSettings& s) {
     return cfg.str();
 }
 
-/// r2dsim with config/sim/rig.toml on TCP (LIDAR, PTU) and a control socket, in `dir`.
+/// config/sim/rig.toml's text with keys of its [ptu] table set to other values: each `key`
+/// line is replaced by `key = value` (values as TOML text, on one line), or the line added to
+/// the table when the file has no such key.
+inline std::string rig_config_with_ptu(const std::string& source_dir,
+                                       const std::vector<std::pair<std::string, std::string>>& ptu_keys) {
+    std::istringstream in(read_file(source_dir + "/config/sim/rig.toml"));
+    std::vector<std::string> lines;
+    for (std::string l; std::getline(in, l);) lines.push_back(l);
+    const auto ptu = std::find(lines.begin(), lines.end(), "[ptu]");
+    if (ptu == lines.end()) throw std::runtime_error("config/sim/rig.toml has no [ptu] table");
+    const auto table_end = std::find_if(ptu + 1, lines.end(), [](const std::string& l) { return !l.empty() && l[0] == '['; });
+    std::vector<std::string> added;
+    for (const auto& [key, value] : ptu_keys) {
+        const auto it = std::find_if(ptu + 1, table_end, [&](const std::string& l) {
+            return l.rfind(key, 0) == 0 && l.find_first_not_of(' ', key.size()) != std::string::npos &&
+                   l[l.find_first_not_of(' ', key.size())] == '=';
+        });
+        if (it == table_end) added.push_back(key + " = " + value);
+        else *it = key + " = " + value;
+    }
+    lines.insert(ptu + 1, added.begin(), added.end());
+    std::string text;
+    for (const std::string& l : lines) text += l + "\n";
+    return text;
+}
+
+/// r2dsim with config/sim/rig.toml (or `config_path`) on TCP (LIDAR, PTU) and a control socket,
+/// in `dir`; `extra` arguments after those (e.g. --ptu-pty PATH).
 inline std::unique_ptr<r2d::test_support::SimProcess> start_rig_sim(const std::string& r2dsim_path,
                                                                     const std::string& source_dir,
-                                                                    const TempDir& dir) {
-    return std::make_unique<r2d::test_support::SimProcess>(
-        r2dsim_path,
-        std::vector<std::string>{"--config", source_dir + "/config/sim/rig.toml", "--tcp", "127.0.0.1:0",
-                                 "--ptu-tcp", "127.0.0.1:0", "--control", (dir / "sim.ctl").string(),
-                                 "--rig-truth", (dir / "rig-truth.json").string(), "--log-level", "warn"});
+                                                                    const TempDir& dir,
+                                                                    const std::string& config_path = {},
+                                                                    const std::vector<std::string>& extra = {}) {
+    std::vector<std::string> args{"--config", config_path.empty() ? source_dir + "/config/sim/rig.toml" : config_path,
+                                  "--tcp", "127.0.0.1:0", "--ptu-tcp", "127.0.0.1:0", "--control",
+                                  (dir / "sim.ctl").string(), "--rig-truth", (dir / "rig-truth.json").string(),
+                                  "--log-level", "warn"};
+    args.insert(args.end(), extra.begin(), extra.end());
+    return std::make_unique<r2d::test_support::SimProcess>(r2dsim_path, args);
 }
 
 /// Settings pointing at `sim`'s devices, the socket and state directory in `dir`.

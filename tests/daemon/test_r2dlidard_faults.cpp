@@ -117,12 +117,7 @@ public:
         return status.json;
     }
 
-    static const json& device(const json& status, const std::string& name) {
-        for (const json& d : status.at("devices"))
-            if (d.at("device") == name) return d;
-        FAIL("no device " << name << " in " << status.dump());
-        throw std::logic_error("unreachable");
-    }
+    static const json& device(const json& status, const std::string& name) { return r2d::test::device_status(status, name); }
 
     /// Events of `cls` seen so far from index `from` on.
     std::vector<json> events(const std::string& cls, std::size_t from = 0) const {
