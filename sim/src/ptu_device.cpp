@@ -696,18 +696,19 @@ std::string PtuDevice::respond_b(std::string_view u, std::int64_t now_ns, ptu::F
                                std::to_string(reported_position(Axis::tilt, now_ns)) + "," +
                                std::to_string(speed(Axis::pan)) + "," + std::to_string(speed(Axis::tilt)));
     }
+    // Exactly four signed integers separated by commas.
     std::array<std::int64_t, 4> v{};
     std::size_t field = 0, pos = 1;
-    while (field < v.size()) {
+    for (bool last = false; !last; ++field) {
         const std::size_t comma = u.find(',', pos);
-        const std::string_view text = u.substr(pos, comma == std::string_view::npos ? std::string_view::npos : comma - pos);
-        const ptu::Request parsed = ptu::parse_request("PP" + std::string(text));
-        if (parsed.command != Command::pp || !parsed.argument) return fmt::error_line(fmt::illegal_argument());
-        v[field++] = *parsed.argument;
-        if (comma == std::string_view::npos) break;
+        last = comma == std::string_view::npos;
+        const ptu::Request parsed = ptu::parse_request("PP" + std::string(u.substr(pos, last ? u.npos : comma - pos)));
+        if (field >= v.size() || parsed.command != Command::pp || !parsed.argument)
+            return fmt::error_line(fmt::illegal_argument());
+        v[field] = *parsed.argument;
         pos = comma + 1;
     }
-    if (field != v.size() || u.find(',', pos) != std::string_view::npos) return fmt::error_line(fmt::illegal_argument());
+    if (field != v.size()) return fmt::error_line(fmt::illegal_argument());
     // Everything is checked before anything changes: a refused B moves nothing.
     for (const Axis x : {Axis::pan, Axis::tilt}) {
         const PtuAxisConfig& c = axis(x).cfg;
@@ -774,7 +775,8 @@ std::string PtuDevice::respond(const Token& t, std::int64_t now_ns, std::int64_t
     const ptu::Feedback fb = link_modes.feedback;
     if (req.command == Command::unknown) {
         const std::string u = upper(t.text);
-        if (!u.empty() && u.front() == 'B') return respond_b(u, now_ns, fb);
+        if (!u.empty() && u.front() == 'B' && u.find_first_not_of("0123456789+-,", 1) == std::string::npos)
+            return respond_b(u, now_ns, fb);
         return respond_extra(u, now_ns);
     }
     const Axis ax = ptu::axis_of(req.command).value_or(Axis::pan);

@@ -52,7 +52,7 @@ TEST_CASE("ptu sim: a command is answered on the link it came from", "[sim][ptu]
     };
     h.device.receive("PP ", h.now, PtuLink::tcp);
     auto chunks = h.chunks(5);
-    CHECK(link_bytes(chunks, PtuLink::tcp) == "PP * Current Pan position is 0\r\n");
+    CHECK(link_bytes(chunks, PtuLink::tcp) == "* Current Pan position is 0\r\n");  // TCP: echo off
     CHECK(link_bytes(chunks, PtuLink::serial).empty());
     CHECK(link_bytes(chunks, PtuLink::both).empty());
     h.device.receive("TP\r", h.now, PtuLink::serial);
@@ -373,7 +373,10 @@ TEST_CASE("ptu sim: the codec's decoder reads every reply the simulator writes",
         void on_error(const r2d::ptu::DecodeError&) { ++errors; }
     } sink;
     h.device.connect(h.now);
-    dec.feed_all(h.run(5), sink);
+    std::string banner;
+    for (const auto& c : h.chunks(5))
+        if (c.link == PtuLink::tcp) banner += c.bytes;
+    dec.feed_all(banner, sink);
     CHECK(sink.replies.empty());
     CHECK(sink.events.size() == 3);
     CHECK(sink.errors == 0);
@@ -545,7 +548,7 @@ TEST_CASE("ptu sim: B sets both speeds and moves both axes; a refused B changes 
     CHECK(h.send("B30000,0,1000,1000 ") == "! Maximum allowable Pan position is 27067\r\n");
     CHECK(h.send("B0,-30000,1000,1000 ") == "! Minimum allowable Tilt position is -27999\r\n");
     CHECK(h.send("B0,0,13000,1000 ") == "! Pan speed cannot exceed 12000 positions/sec\r\n");
-    for (const char* bad : {"B0,0,1000 ", "B0,0,1000,1000,5 ", "B0,x,1000,1000 ", "B0,,1000,1000 ", "B0,0,1000,1000, "})
+    for (const char* bad : {"B0,0,1000 ", "B0,0,1000,1000,5 ", "B0,-,1000,1000 ", "B0,0,1000,1000+ ", "B0,,1000,1000 ", "B0,0,1000,1000, "})
         CHECK(h.send(bad) == "! Illegal argument\r\n");
     CHECK(h.send("PS TS ") == "* 2000\r\n* 3000\r\n");
     h.run(2000);
@@ -560,10 +563,9 @@ TEST_CASE("ptu sim: the factory base speed is 1000 positions/s, jumped to from r
     const std::int64_t t0 = h.now;
     h.device.receive("PS3000 PP10000 ", t0);
     h.run(100);
-    // The move starts at 1000 pos/s (within the 8 bytes of "PS3000 " + "PP10000 " at 9600 baud).
-    const double v = h.device.sample(Axis::pan, t0 + 20 * kPtuMs).velocity_pos_per_s;
-    CHECK(v > 1000.0);
-    CHECK(v < 1000.0 + 2000.0 * 0.020);
+    // The move starts at 1000 pos/s at once, then ramps at PA (2000 pos/s^2).
+    CHECK(h.device.sample(Axis::pan, t0 + 1000).velocity_pos_per_s == Approx(1000.0).margin(0.01));
+    CHECK(h.device.sample(Axis::pan, t0 + 20 * kPtuMs).velocity_pos_per_s == Approx(1040.0));
 }
 
 TEST_CASE("ptu sim: a reset homes through the index as long as the motion model says", "[sim][ptu][motion]") {
@@ -606,7 +608,7 @@ TEST_CASE("ptu sim: PD adds to the desired or to the current speed, as configure
         cfg.pd_adds_to = mode;
         PtuHarness h = quiet(true, cfg);
         // Ramping towards 4000 pos/s at 2000 pos/s^2: 0.5 s in, the axis turns at ~1000 pos/s.
-        CHECK(h.send("PS4000 PP40000 ", 500) == "*\r\n*\r\n");
+        CHECK(h.send("PS4000 PP20000 ", 500) == "*\r\n*\r\n");
         CHECK(h.send("PD500 ") == "*\r\n");
         const std::string ps = h.send("PS ");
         if (mode == PtuSpeedDelta::desired) {

@@ -63,9 +63,12 @@ TEST_CASE("r2dsim ptu: TCP banner, commands, pty, control requests, truth file",
 
     // The pty: the power-up text went out before anybody had the port open, and the unit's own
     // messages while it was closed are gone too: a program that opens it now reads nothing old.
+    // (A program that opens the port while the unit is still sending receives the rest: wait for
+    // the 46 bytes of power-up text and the 4 of the limit event to cross the 9600-baud line.)
     REQUIRE(eventually([&] { return exists(link); }));
     CHECK(control(ctl, "ptu limit_event T") == "ok");
     CHECK(read_until(tcp.fd, "!T\r\n") == "!T\r\n");
+    std::this_thread::sleep_for(std::chrono::milliseconds(150));
     Fd pty(open_tty(link));
     REQUIRE(pty.fd >= 0);
     CHECK(read_once(pty.fd, 300).timed_out);
