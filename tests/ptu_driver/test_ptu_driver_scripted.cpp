@@ -240,12 +240,13 @@ TEST_CASE("back-to-back polls on a link that answers at once stay min_poll_inter
     INFO(polls << " polls in " << elapsed_s << " s");
     CHECK(polls >= static_cast<std::uint64_t>(elapsed_s / 0.005 * 0.5));
     CHECK(static_cast<double>(polls) <= elapsed_s / 0.005 + 2);
-    // Consecutive PP writes at least 5 ms apart.
+    // Consecutive PP writes 5 ms apart (less the few microseconds between the driver's decision
+    // to send and the write).
     std::size_t close_pairs = 0;
     std::int64_t last_pp = 0;
     for (std::size_t i = 0; i < shared->received.size() && i < shared->write_ns.size(); ++i) {
         if (shared->received[i] != "PP") continue;
-        if (last_pp != 0 && shared->write_ns[i] - last_pp < 5'000'000) ++close_pairs;
+        if (last_pp != 0 && shared->write_ns[i] - last_pp < 4'900'000) ++close_pairs;
         last_pp = shared->write_ns[i];
     }
     CHECK(close_pairs == 0);
