@@ -22,7 +22,8 @@
 // - Latency 0, and a few ms with jitter, on each link (the stamps must not assume instant replies).
 // - PD's two readings: the driver pans with PS in velocity mode and never sends PD, so one
 //   variant per link with pd_adds_to = "current" checks that it does not depend on it.
-// Each variant takes two to three seconds of real time.
+// Each variant takes 2.5 to 4.5 s of real time (the 2400 baud ones longest: their handshake and
+// a fit window of polls take four times as long); the matrix about 45 s.
 #include "support/ptu_live.hpp"
 #include "support/sim_process.hpp"
 
@@ -210,7 +211,8 @@ PhiSamples sample_phi(const Live& live, std::chrono::milliseconds span) {
     return p;
 }
 
-void check_phi(const PhiSamples& p, const std::vector<r2d::test_support::TruthLine>& truth, const char* name) {
+void check_phi(const PhiSamples& p, const std::vector<r2d::test_support::TruthLine>& truth, const char* name,
+               double elapsed_s) {
     REQUIRE(p.evals.size() > 40);
     double sum_sq = 0.0, sum = 0.0, rate_sum = 0.0, worst_deg = 0.0, worst_rate_deg_s = kPanDegS;
     for (const auto& [t, e] : p.evals) {
@@ -225,8 +227,8 @@ void check_phi(const PhiSamples& p, const std::vector<r2d::test_support::TruthLi
     const double rms_deg = std::sqrt(sum_sq / static_cast<double>(p.evals.size())) * 180 / kPi;
     const double mean_rate_deg_s = rate_sum / static_cast<double>(p.evals.size()) * 180 / kPi;
     const double mean_deg = sum / static_cast<double>(p.evals.size()) * 180 / kPi;
-    std::printf("matrix: %-100s phi RMS %.4f deg, mean %+.4f deg, worst %.4f deg, mean rate %.3f deg/s\n", name, rms_deg,
-                mean_deg, worst_deg, mean_rate_deg_s);
+    std::printf("matrix: %-100s %.1f s, phi RMS %.4f deg, mean %+.4f deg, worst %.4f deg, mean rate %.3f deg/s\n", name,
+                elapsed_s, rms_deg, mean_deg, worst_deg, mean_rate_deg_s);
     INFO("phi(t) RMS error " << rms_deg << " deg, worst " << worst_deg << " deg over " << p.evals.size() << " instants");
     // As in the e2e test: one fit spans a few polls of host-stamped samples, so scheduling delay
     // moves its rate by a few per cent; a wrong model (units, wrap) by far more.
@@ -302,6 +304,7 @@ TEST_CASE("matrix: the driver reaches ready and behaves against every plausible 
     const Variant& v = all[index];
     INFO("variant " << index << ": " << v.name);
     log::Capture capture;
+    const auto t0 = std::chrono::steady_clock::now();
 
     const std::string dir = r2d::test_support::temp_path("ptu-matrix");
     std::filesystem::create_directories(dir);
@@ -350,5 +353,5 @@ TEST_CASE("matrix: the driver reaches ready and behaves against every plausible 
     sim.stop();
     const auto truth = r2d::test_support::read_truth(truth_path);
     std::filesystem::remove_all(dir);
-    check_phi(phi, truth, v.name);
+    check_phi(phi, truth, v.name, std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
 }
