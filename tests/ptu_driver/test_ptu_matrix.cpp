@@ -8,8 +8,8 @@
 // What varies, and why these combinations rather than the full product (which would take many
 // minutes of real time for little more coverage):
 // - The handshake's first replies are where the unit's modes matter: echo on or off at connect
-//   crossed with verbose or terse factory feedback, on both links, since each link has its own
-//   factory modes. Later replies are terse and echo-free in every variant.
+//   and verbose or terse factory feedback, three of the four combinations on each link (each link
+//   has its own factory modes). Later replies are terse and echo-free in every variant.
 // - Reply shape matters to the reader and to the poll stamps: TCP replies whole (the default) or
 //   paced byte by byte, the pty always paced at 9600 or at 2400 baud. The slow rate is crossed
 //   with echo on and verbose (the longest replies, under the query timeout) and with power-up
