@@ -55,6 +55,9 @@ public:
         /// A reply's bytes arrive one by one this far apart, the last reply_latency_ns after the
         /// write: a line paced at 9600 baud. 0: each reply arrives whole (a network interface).
         std::int64_t reply_byte_ns = 1'041'666;
+        /// Replies arrive in real time: the first byte reply_latency_ns after the write, the
+        /// others reply_byte_ns apart (a slow line), each read not before its stamp.
+        bool real_time = false;
         std::int64_t read_delay_ns = 4'000'000;
         // What happened.
         std::vector<std::string> received;  ///< tokens in order, as sent (no delimiter)
@@ -62,7 +65,8 @@ public:
         std::vector<std::int64_t> write_ns;  ///< completion time of each write
     };
 
-    ScriptedPtu(boost::asio::io_context& io, std::shared_ptr<Shared> s) : io_(io), s_(std::move(s)), busy_timer_(io) {}
+    ScriptedPtu(boost::asio::io_context& io, std::shared_ptr<Shared> s)
+        : io_(io), s_(std::move(s)), busy_timer_(io), pace_timer_(io) {}
     ~ScriptedPtu() override { close(); }
 
     [[nodiscard]] const std::string& name() const noexcept override { return name_; }
@@ -122,6 +126,7 @@ public:
         owed_.clear();
         busy_ = false;
         busy_timer_.cancel();
+        pace_timer_.cancel();
         if (reader_) {
             auto h = std::move(reader_);
             reader_ = nullptr;
@@ -225,8 +230,8 @@ private:
             return;
         }
         const auto n = static_cast<std::int64_t>(out.size());
-        for (std::int64_t i = 0; i < n; ++i)
-            push(out.substr(static_cast<std::size_t>(i), 1), done_ns - (n - 1 - i) * s_->reply_byte_ns);
+        const std::int64_t first_ns = s_->real_time ? done_ns : done_ns - (n - 1) * s_->reply_byte_ns;
+        for (std::int64_t i = 0; i < n; ++i) push(out.substr(static_cast<std::size_t>(i), 1), first_ns + i * s_->reply_byte_ns);
     }
 
     void push(const std::string& bytes, std::int64_t host_ns) {
@@ -236,6 +241,16 @@ private:
 
     void deliver() {
         if (!reader_ || chunks_.empty() || !open_) return;
+        if (const std::int64_t wait_ns = chunks_.front().host_ns - transport::monotonic_now_ns(); s_->real_time && wait_ns > 0) {
+            if (pacing_) return;
+            pacing_ = true;
+            pace_timer_.expires_after(std::chrono::nanoseconds(wait_ns));
+            pace_timer_.async_wait([this](const boost::system::error_code& ec) {
+                pacing_ = false;
+                if (!ec) deliver();
+            });
+            return;
+        }
         auto h = std::move(reader_);
         reader_ = nullptr;
         Chunk c = std::move(chunks_.front());
@@ -259,8 +274,9 @@ private:
     std::span<char> buf_;
     IoHandler reader_;
     int polls_left_ = 0;
-    boost::asio::steady_timer busy_timer_;
+    boost::asio::steady_timer busy_timer_, pace_timer_;
     bool busy_ = false;
+    bool pacing_ = false;  ///< a real-time chunk's stamp is awaited
     std::vector<std::pair<std::string, std::int64_t>> owed_;  ///< replies held while busy
 };
 

@@ -337,6 +337,53 @@ TEST_CASE("a unit too busy to answer the first command answers it twice: the sec
     CHECK(s.unit.pan_max == 27067);
 }
 
+namespace {
+/// A unit on a slow line, in real time: each byte 5 ms after the previous (2000 baud), the first
+/// 2 ms after the request; the driver told the rate. The handshake takes about 0.8 s.
+std::pair<std::shared_ptr<ScriptedPtu::Shared>, DriverOptions> slow_line() {
+    auto shared = std::make_shared<ScriptedPtu::Shared>();
+    shared->real_time = true;
+    shared->reply_latency_ns = 2'000'000;
+    shared->reply_byte_ns = 5'000'000;
+    DriverOptions o = Harness::fast_options();  // 200 ms query timeout
+    o.link_baud = 2000;
+    o.banner_quiet = 10ms;
+    return {shared, o};
+}
+}  // namespace
+
+TEST_CASE("a reply still arriving on a slow line is not timed out", "[ptu_driver]") {
+    // V's reply (58 bytes here) takes 290 ms, longer than the query timeout (at 600 baud, the
+    // slowest rate r2dlidard accepts, the real one takes 1.3 s against 1 s): while its bytes keep
+    // coming the driver waits, instead of sending V again and reading the reply twice.
+    log::Capture capture;
+    auto [shared, o] = slow_line();
+    o.poll = false;
+    Harness h(o, shared);
+    REQUIRE(h.start_ready());
+    const Status s = h.driver->status();
+    INFO("last error: " << s.last_error);
+    CHECK(s.counters.timeouts == 0);
+    CHECK(s.counters.retries == 0);
+    CHECK(h.count_received("V") == 1);
+    CHECK(s.unit.version == "Pan-Tilt Controller v3.5.2, (C)2010-2022 Teledyne FLIR");
+}
+
+TEST_CASE("on a slow line polls feed the model: their wire time is no stall", "[ptu_driver]") {
+    // "* 0\r" takes 20 ms at 2000 baud, more than max_sample_rtt here (at 600 baud a poll's
+    // reply takes 167 ms, more than the default 100 ms): only what is left of the round trip
+    // once the wire times are off it says whether the reply was held up.
+    log::Capture capture;
+    auto [shared, o] = slow_line();
+    o.max_sample_rtt = 10ms;
+    Harness h(o, shared);
+    REQUIRE(h.start_ready());
+    REQUIRE(h.run_until([&] { return h.driver->status().counters.polls >= 10; }, 5s));
+    const Status s = h.driver->status();
+    CHECK(s.counters.samples_used >= 8);
+    CHECK(s.counters.samples_rejected <= 2);
+}
+
 TEST_CASE("open failures back off and retry", "[ptu_driver]") {
     log::Capture capture;
     auto shared = std::make_shared<ScriptedPtu::Shared>();

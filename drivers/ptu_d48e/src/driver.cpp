@@ -532,18 +532,33 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
         f.first_rx_ns.reset();
         f.early.reset();
         decoder.expect(f.bytes);
-        const auto timeout = f.cmd->steps[f.cmd->next].timeout;
-        deadline_timer.expires_after(timeout);
-        deadline_timer.async_wait([self = shared_from_this(), g = gen, s = f.seq, a = f.attempt](
-                                      const boost::system::error_code& ec) {
-            if (ec || g != self->gen || !self->running) return;
-            self->guarded("timeout", [&] { self->on_timeout(s, a); });
-        });
+        arm_deadline(f.cmd->steps[f.cmd->next].timeout);
         tr->async_write(f.bytes, [self = shared_from_this(), g = gen, s = f.seq, a = f.attempt](
                                      const Error& e, std::size_t, std::int64_t host_ns) {
             if (g != self->gen || !self->running) return;
             self->guarded("write", [&] { self->on_written(s, a, e, host_ns); });
         });
+    }
+
+    void arm_deadline(Clock::duration after) {
+        deadline_timer.expires_after(after);
+        deadline_timer.async_wait([self = shared_from_this(), g = gen, s = in_flight->seq, a = in_flight->attempt](
+                                      const boost::system::error_code& ec) {
+            if (ec || g != self->gen || !self->running) return;
+            self->guarded("timeout", [&] { self->on_timeout(s, a); });
+        });
+    }
+
+    /// At the reply timeout: how much longer to wait because a reply is still arriving on a paced
+    /// line (its bytes keep coming), up to the time the longest line takes; nullopt: it is lost.
+    std::optional<Clock::duration> reply_still_arriving() const {
+        if (!in_flight->first_rx_ns || opt.link_baud == 0) return std::nullopt;
+        const std::int64_t byte_ns = byte_ns_at(opt.link_baud);
+        const Clock::duration gap = std::max<Clock::duration>(milliseconds(20), std::chrono::nanoseconds(8 * byte_ns));
+        if (Clock::now() - last_rx_time >= gap) return std::nullopt;
+        const auto longest = static_cast<std::int64_t>(ptu::Decoder::kMaxLineBytes + in_flight->bytes.size() + 2);
+        if (transport::monotonic_now_ns() > *in_flight->first_rx_ns + longest * byte_ns) return std::nullopt;
+        return gap;
     }
 
     void on_written(std::uint64_t s, int attempt, const Error& e, std::int64_t host_ns) {
@@ -565,6 +580,11 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
 
     void on_timeout(std::uint64_t s, int attempt) {
         if (!in_flight || in_flight->seq != s || in_flight->attempt != attempt) return;
+        // A slow line is no lost reply: V's ~80 bytes take 1.3 s at 600 baud.
+        if (const auto more = reply_still_arriving()) {
+            arm_deadline(*more);
+            return;
+        }
         update([](Status& x) { ++x.counters.timeouts; });
         const std::string text = strip_delimiter(in_flight->bytes);
         if (attempt == 1) {
@@ -757,7 +777,9 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
         std::lock_guard lock(mutex);
         st.positions.pan_counts = p.counts;
         st.positions.pan_host_ns = stamp.host_ns;
-        if (rtt < 0 || rtt > to_ns(opt.max_sample_rtt)) {
+        // What the wire times leave of the round trip bounds the stamp's error; the round trip
+        // itself would reject every poll on a slow line (10 bytes take 167 ms at 600 baud).
+        if (rtt < 0 || 2 * stamp.halfwidth_ns > to_ns(opt.max_sample_rtt)) {
             ++st.counters.samples_rejected;
             return;
         }

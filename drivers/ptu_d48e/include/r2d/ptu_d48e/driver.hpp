@@ -52,8 +52,9 @@ struct DriverOptions {
     std::chrono::milliseconds poll_timeout{300};
     /// Also poll TP each cycle (it halves the pan sample rate on a 9600 baud link).
     bool poll_tilt = false;
-    /// A poll whose round trip is longer than this is not used for the model (a stalled reply
-    /// arriving late would be stamped far from its true instant).
+    /// A poll whose round trip, less the wire times of request and reply, is longer than this is
+    /// not used for the model (a stalled reply arriving late would be stamped far from its true
+    /// instant).
     std::chrono::milliseconds max_sample_rtt{100};
 
     /// Link rate used to remove the wire time from the stamp interval: the request is on the
