@@ -151,7 +151,8 @@ int main(int argc, char** argv) {
 
     DriverOptions o;
     o.poll_period = std::chrono::milliseconds(poll_ms);
-    o.request_paced = false;  // r2dsim paces only the unit's output
+    o.request_paced = false;  // r2dsim paces only the unit's output, and only on the pty
+    o.reply_paced = link == "pty";
     o.model.degree = degree;
     o.model.fit_samples = static_cast<std::size_t>(fit_samples);
     PtuDriver driver(io, std::move(byte_source), o);

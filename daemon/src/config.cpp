@@ -152,10 +152,11 @@ void read_ptu(TableReader& r, PtuSection& s) {
     if (std::find(kPtuBauds.begin(), kPtuBauds.end(), s.baud) == kPtuBauds.end())
         r.fail(*node_of(r, "baud"), "baud",
                "expected one of the PTU-D48E's rates 600 1200 2400 4800 9600 19200 38400 57600 115200");
-    if (r.find("request_paced")) {
+    for (const auto& [key, out] : {std::pair{"request_paced", &s.request_paced}, std::pair{"reply_paced", &s.reply_paced}}) {
+        if (!r.find(key)) continue;
         bool paced = true;
-        r.boolean("request_paced", paced);
-        s.request_paced = paced;
+        r.boolean(key, paced);
+        *out = paced;
     }
     r.integer("poll_period_ms", s.poll_period_ms, 0, 1000);
     r.integer("query_timeout_ms", s.query_timeout_ms, 10, 60'000);
@@ -442,6 +443,7 @@ nlohmann::json to_json(const DaemonConfig& c) {
          {{"device", c.ptu.device.to_string()},
           {"baud", c.ptu.baud},
           {"request_paced", c.ptu.request_paced_effective()},
+          {"reply_paced", c.ptu.reply_paced_effective()},
           {"poll_period_ms", c.ptu.poll_period_ms},
           {"query_timeout_ms", c.ptu.query_timeout_ms},
           {"backoff_initial_ms", c.ptu.backoff_initial_ms},

@@ -68,6 +68,7 @@ ptu_d48e::DriverOptions ptu_options(const PtuSection& s) {
     ptu_d48e::DriverOptions o;
     o.link_baud = static_cast<unsigned>(s.baud);
     o.request_paced = s.request_paced_effective();
+    o.reply_paced = s.reply_paced_effective();
     o.poll_period = std::chrono::milliseconds(s.poll_period_ms);
     o.query_timeout = std::chrono::milliseconds(s.query_timeout_ms);
     o.backoff_initial = std::chrono::milliseconds(s.backoff_initial_ms);

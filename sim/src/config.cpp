@@ -271,6 +271,7 @@ void read_ptu(TableReader& r, PtuSection& p) {
     r.string("version", d.version);
     r.string("unit_status", d.unit_status);
     r.string("network_info", d.network_info);
+    r.string("acceleration_units", d.acceleration_units);
     r.number("latency_ms", d.latency_ms, 0.0, 10000.0);
     r.number("latency_jitter_ms", d.latency_jitter_ms, 0.0, 10000.0);
     r.number("encoder_quantum_counts", d.encoder_quantum_counts, 0.0, 1'000'000.0);

@@ -111,7 +111,9 @@ void DeviceLink::pty_close() {
 void DeviceLink::pty_read() {
     pty_sd_.async_read_some(asio::buffer(pty_buf_), [this](const boost::system::error_code& ec, std::size_t n) {
         if (ec == asio::error::operation_aborted || !pty_sd_.is_open()) return;
-        if (ec && !options_.hold_pty_slave && pty_unattended()) {
+        if (ec && !options_.hold_pty_slave) {
+            // EIO while nobody has the port open; the read may have failed just before a
+            // program opened it, so a read error is never final here.
             pty_unattended_read_retry();
             return;
         }
@@ -136,8 +138,10 @@ bool DeviceLink::pty_unattended() const {
 }
 
 void DeviceLink::pty_unattended_read_retry() {
-    ::tcflush(pty_sd_.native_handle(), TCIOFLUSH);
-    pty_pending_.clear();
+    if (pty_unattended()) {
+        ::tcflush(pty_sd_.native_handle(), TCIOFLUSH);
+        pty_pending_.clear();
+    }
     pty_retry_.expires_after(std::chrono::milliseconds(20));
     pty_retry_.async_wait([this](const boost::system::error_code& e) {
         if (e || !pty_sd_.is_open()) return;

@@ -156,7 +156,8 @@ private:
     void pty_read();
     /// Without a held slave: true while no program has the port open.
     [[nodiscard]] bool pty_unattended() const;
-    /// Nobody has the port open: drops what waits for a reader and polls for the next one.
+    /// After a read error without a held slave: while nobody has the port open, drops what
+    /// waits for a reader; reads again once somebody has it.
     void pty_unattended_read_retry();
     void pty_wait_writable();
     void tcp_accept();

@@ -374,7 +374,9 @@ void PtuDevice::connect(std::int64_t now_ns) {
 
 void PtuDevice::serial_attached(std::int64_t now_ns) {
     advance(now_ns);
-    send(config_.power_up_text, now_ns + to_ns(std::max(0.0, config_.power_up_text_delay_ms) * 1e-3), PtuLink::serial);
+    // Without a delay the text went out while the port was being made: nobody can have it.
+    if (config_.power_up_text_delay_ms <= 0.0) return;
+    send(config_.power_up_text, now_ns + to_ns(config_.power_up_text_delay_ms * 1e-3), PtuLink::serial);
 }
 
 void PtuDevice::disconnect(std::int64_t now_ns) {
@@ -819,7 +821,7 @@ std::string PtuDevice::respond(const Token& t, std::int64_t now_ns, std::int64_t
         }
         case Command::pa:
         case Command::ta:
-            if (query) return fmt::value_line(fmt::acceleration(ax, a.cfg.acceleration, fb));
+            if (query) return fmt::value_line(fmt::acceleration(ax, a.cfg.acceleration, fb, config_.acceleration_units));
             if (arg < 1) return fmt::error_line(fmt::illegal_argument());
             a.cfg.acceleration = arg;  // used from the next move on (not on the fly)
             return fmt::ok_line();

@@ -347,6 +347,13 @@ TEST_CASE("every enum value is accepted and named back", "[daemon][config]") {
         CHECK(parse_ok("[ptu]\nbaud = " + std::to_string(baud)).ptu.baud == baud);
 }
 
+TEST_CASE("reply_paced follows the PTU's device unless given", "[daemon][config]") {
+    CHECK(parse_ok("[ptu]\ndevice = \"/dev/ttyUSB0\"").ptu.reply_paced_effective());
+    CHECK_FALSE(parse_ok("[ptu]\ndevice = \"tcp://10.0.0.5:4000\"").ptu.reply_paced_effective());
+    CHECK(parse_ok("[ptu]\ndevice = \"tcp://10.0.0.5:4000\"\nreply_paced = true").ptu.reply_paced_effective());
+    CHECK_FALSE(parse_ok("[ptu]\nreply_paced = false").ptu.reply_paced_effective());
+}
+
 TEST_CASE("request_paced follows the PTU's device unless given", "[daemon][config]") {
     CHECK(parse_ok("[ptu]\ndevice = \"/dev/ttyUSB0\"").ptu.request_paced_effective());
     CHECK_FALSE(parse_ok("[ptu]\ndevice = \"tcp://10.0.0.5:4000\"").ptu.request_paced_effective());
@@ -613,9 +620,9 @@ alpha_deg = 1
 [log]
 level = "debug"
 )");
-    // The PTU's effective request_paced is unchanged (its device did not change).
+    // The PTU's effective request_paced and reply_paced are unchanged (its device did not change).
     CHECK(changed_keys(a, b) == std::vector<std::string>{"calibration.initial.alpha_deg", "lidar.device", "log.level"});
     CHECK(changed_keys(b, a) == changed_keys(a, b));
     const DaemonConfig c = parse_ok("[ptu]\ndevice = \"tcp://127.0.0.1:4000\"\n");
-    CHECK(changed_keys(a, c) == std::vector<std::string>{"ptu.device", "ptu.request_paced"});
+    CHECK(changed_keys(a, c) == std::vector<std::string>{"ptu.device", "ptu.reply_paced", "ptu.request_paced"});
 }

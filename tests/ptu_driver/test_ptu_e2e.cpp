@@ -56,6 +56,7 @@ TEST_CASE("e2e: configure, pan continuously, tilt to a target and back, over TCP
     const std::string endpoint = sim.ready().field(use_pty ? "ptu_pty" : "ptu_tcp");
     REQUIRE_FALSE(endpoint.empty());
     DriverOptions o = e2e_options();
+    o.reply_paced = use_pty;  // r2dsim's network interface sends each reply whole
     o.pan_acceleration = 4000;
     o.tilt_speed = 4000;
     Live live(

@@ -404,8 +404,10 @@ TEST_CASE("ptu sim: the codec's decoder reads every reply the simulator writes",
     for (const auto& r : sink.replies) CHECK(r.echoed);
 }
 
-TEST_CASE("ptu sim: the TCP banner is done within 0.6 s at 9600 baud and is for TCP only", "[sim][ptu][baud]") {
-    PtuDevice dev(PtuConfig{}, 0);
+TEST_CASE("ptu sim: the TCP banner is at once and for TCP only; the power-up text for the line", "[sim][ptu][baud]") {
+    PtuConfig cfg;
+    cfg.power_up_text_delay_ms = 1.0;
+    PtuDevice dev(cfg, 0);
     dev.connect(0);
     dev.serial_attached(0);
     std::string tcp, serial;
@@ -419,7 +421,7 @@ TEST_CASE("ptu sim: the TCP banner is done within 0.6 s at 9600 baud and is for 
     }
     CHECK(tcp == PtuConfig{}.banner);
     CHECK(serial == PtuConfig{}.power_up_text);
-    CHECK(banner_end_ns < 600'000'000);
+    CHECK(banner_end_ns == 0);  // the network interface is no 9600-baud line
     CHECK(tcp.find("PAN-TILT") != std::string::npos);
     CHECK(tcp.rfind("Initializing...\r\n") == tcp.size() - 17);
 }
@@ -535,6 +537,10 @@ TEST_CASE("ptu sim: the power-up text goes out its configured delay after the pt
     std::string serial;
     for (auto& c : dev.poll(2000 * kPtuMs)) serial += c.bytes;
     CHECK(serial == cfg.power_up_text);
+    // Without a delay it went out while the port was being made: nobody receives it.
+    PtuDevice at_once(PtuConfig{}, 0);
+    at_once.serial_attached(0);
+    CHECK(at_once.poll(2000 * kPtuMs).empty());
 }
 
 TEST_CASE("ptu sim: B sets both speeds and moves both axes; a refused B changes nothing", "[sim][ptu][motion]") {

@@ -37,7 +37,10 @@ inline std::string temp_path(const std::string& stem) {
 inline ptu_d48e::DriverOptions e2e_options() {
     ptu_d48e::DriverOptions o;
     o.request_paced = false;
-    o.poll_period = std::chrono::milliseconds(0);
+    o.reply_paced = false;  // r2dsim over TCP; a test on the pty sets it back
+    // Polls at a pace the pan model's fit window is made for: back to back over r2dsim's TCP
+    // (whole replies on loopback) would put a fit's samples a fraction of a millisecond apart.
+    o.poll_period = std::chrono::milliseconds(10);
     o.backoff_initial = std::chrono::milliseconds(100);
     o.backoff_max = std::chrono::milliseconds(500);
     return o;

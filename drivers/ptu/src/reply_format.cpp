@@ -55,8 +55,8 @@ std::string desired_speed(Axis axis, std::int64_t v, Feedback f) {
 std::string current_speed(Axis axis, std::int64_t v, Feedback f) {
     return worded("Current ", axis, " speed is ", v, " positions/sec", f);
 }
-std::string acceleration(Axis axis, std::int64_t a, Feedback f) {
-    return worded("", axis, " acceleration is ", a, " positions/sec^2", f);
+std::string acceleration(Axis axis, std::int64_t a, Feedback f, std::string_view units) {
+    return worded("", axis, " acceleration is ", a, units.empty() ? std::string() : " " + std::string(units), f);
 }
 std::string base_speed(Axis axis, std::int64_t v, Feedback f) {
     return worded("Current ", axis, " base speed is ", v, " positions/sec", f);

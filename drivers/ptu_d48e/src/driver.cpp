@@ -675,7 +675,7 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
         pending_sample.reset();
         const std::int64_t rtt = p.reply_ns - write_done_ns;
         const PollStamp stamp = poll_stamp(write_done_ns, p.reply_ns, p.request_bytes, p.reply_bytes,
-                                           opt.request_paced ? opt.link_baud : 0, opt.link_baud);
+                                           opt.request_paced ? opt.link_baud : 0, opt.reply_paced ? opt.link_baud : 0);
         std::lock_guard lock(mutex);
         st.positions.pan_counts = p.counts;
         st.positions.pan_host_ns = stamp.host_ns;

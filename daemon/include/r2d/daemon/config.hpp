@@ -89,6 +89,12 @@ struct PtuSection {
     [[nodiscard]] bool request_paced_effective() const noexcept {
         return request_paced.value_or(device.kind == DeviceAddress::Kind::serial);
     }
+    /// Whether a reply crosses a line paced at `baud` (absent: true for a serial device, false
+    /// for tcp: the network interface sends each reply whole).
+    std::optional<bool> reply_paced;
+    [[nodiscard]] bool reply_paced_effective() const noexcept {
+        return reply_paced.value_or(device.kind == DeviceAddress::Kind::serial);
+    }
 };
 
 /// `[scan]`: how the PTU pans and what the daemon does once the devices are up.

@@ -37,8 +37,10 @@ namespace r2d::ptu::reply {
 [[nodiscard]] std::string desired_speed(Axis axis, std::int64_t pos_per_s, Feedback f);
 /// PD/TD: "Current Pan speed is 450 positions/sec".
 [[nodiscard]] std::string current_speed(Axis axis, std::int64_t pos_per_s, Feedback f);
-/// PA/TA: "Pan acceleration is 2000 positions/sec^2" (units suffix unverified, §2.5).
-[[nodiscard]] std::string acceleration(Axis axis, std::int64_t pos_per_s2, Feedback f);
+/// PA/TA: "Pan acceleration is 2000 positions/sec^2" (units suffix unverified, §2.5: CARMEN's
+/// D46 client reads this wording; PTUFree's parser would fail on a digit after the number).
+[[nodiscard]] std::string acceleration(Axis axis, std::int64_t pos_per_s2, Feedback f,
+                                       std::string_view units = "positions/sec^2");
 /// PB/TB: "Current Pan base speed is 1000 positions/sec".
 [[nodiscard]] std::string base_speed(Axis axis, std::int64_t pos_per_s, Feedback f);
 /// PU/TU: "Maximum Pan speed is 12000 positions/sec".

@@ -53,6 +53,9 @@ struct DriverOptions {
     /// Whether the request also crosses the link at link_baud before the unit can read it (a
     /// real serial line: yes; r2dsim paces only what the unit sends, so its driver sets false).
     bool request_paced = true;
+    /// Whether the reply crosses the link at link_baud after the unit read its position (a
+    /// serial line: yes; the D48E's network interface sends a reply whole: false).
+    bool reply_paced = true;
 
     /// Configuration applied after every connect (nullopt: leave the unit's value). Speeds in
     /// positions/s, accelerations in positions/s^2.
