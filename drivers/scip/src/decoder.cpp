@@ -151,6 +151,7 @@ void Decoder::reset() noexcept {
     block_bytes_ = 0;
     expected_chars_ = 0;
     joined_.clear();
+    lookalike_held_ = false;
     pending_ = false;
     pending_bytes_ = 0;
 }
@@ -397,6 +398,7 @@ void Decoder::start_block(std::string_view echo, const ParsedRequest& parsed, St
     reply_.intensities.clear();
     joined_.clear();
     expected_chars_ = 0;
+    lookalike_held_ = false;
 
     const Command c = parsed.command;
     if ((c == Command::vv || c == Command::pp || c == Command::ii) && status.accepted()) {
@@ -455,36 +457,39 @@ bool Decoder::on_info_line(std::string_view line, std::size_t raw_bytes, bool ov
     // KEY:VALUE;s by position: the checksum character may itself be ';' or ':'.
     const std::size_t n = line.size();
     const std::size_t colon = line.find(':');
-    if (n < 4 || colon == 0 || colon == std::string_view::npos || colon > n - 3 || line[n - 2] != ';') {
-        ParsedRequest parsed;
-        if (is_echo_line(line, kMaxEchoBytes, parsed)) return restart_at_echo(line, raw_bytes, out);
+    const bool shaped = n >= 4 && colon != 0 && colon != std::string_view::npos && colon <= n - 3 && line[n - 2] == ';';
+    bool variant = false;
+    const bool sum_ok = shaped && info_checksum_ok(line, colon, variant);
+    if (sum_ok) {
+        InfoLine& info = reply_.info.emplace_back();
+        info.key.assign(line.substr(0, colon));
+        info.value.assign(line.substr(colon + 1, n - 2 - (colon + 1)));
+        info.checksum_variant = variant;
         block_bytes_ += raw_bytes;
-        fail_block(DecodeErrorKind::malformed_line, "info line " + preview(line) + " is not KEY:VALUE;s");
         return false;
     }
-    const std::string_view key = line.substr(0, colon);
-    const std::string_view value = line.substr(colon + 1, n - 2 - (colon + 1));
-    const char sum = line[n - 1];
-    bool variant = false;
-    if (checksum(line.substr(0, n - 2)) != sum) {
-        variant = true;
-        bool matched = checksum(line.substr(0, n - 1)) == sum;  // urg_library: ';' included
-        if (!matched && reply_.command == Command::ii && key == "SCSP") {
-            // hokuyoaist: some UTM-30LX firmware sums SCSP only up to the "<-".
-            const std::size_t arrow = line.find("<-");
-            matched = arrow != std::string_view::npos && arrow < n - 2 && checksum(line.substr(0, arrow)) == sum;
-        }
-        if (!matched) {
-            block_bytes_ += raw_bytes;
-            fail_block(DecodeErrorKind::bad_checksum, "info line " + preview(line) + " fails its checksum");
-            return false;
-        }
-    }
-    InfoLine& info = reply_.info.emplace_back();
-    info.key.assign(key);
-    info.value.assign(value);
-    info.checksum_variant = variant;
+    // Only a line that cannot be an info line may be the next block's echo.
+    ParsedRequest parsed;
+    if (is_echo_line(line, kMaxEchoBytes, parsed)) return restart_at_echo(line, raw_bytes, out);
     block_bytes_ += raw_bytes;
+    if (!shaped)
+        fail_block(DecodeErrorKind::malformed_line, "info line " + preview(line) + " is not KEY:VALUE;s");
+    else
+        fail_block(DecodeErrorKind::bad_checksum, "info line " + preview(line) + " fails its checksum");
+    return false;
+}
+
+bool Decoder::info_checksum_ok(std::string_view line, std::size_t colon, bool& variant) const noexcept {
+    const std::size_t n = line.size();
+    const char sum = line[n - 1];
+    if (checksum(line.substr(0, n - 2)) == sum) return true;
+    variant = true;
+    if (checksum(line.substr(0, n - 1)) == sum) return true;  // urg_library: ';' included
+    if (reply_.command == Command::ii && line.substr(0, colon) == "SCSP") {
+        // hokuyoaist: some UTM-30LX firmware sums SCSP only up to the "<-".
+        const std::size_t arrow = line.find("<-");
+        return arrow != std::string_view::npos && arrow < n - 2 && checksum(line.substr(0, arrow)) == sum;
+    }
     return false;
 }
 
@@ -500,40 +505,53 @@ bool Decoder::on_timestamp_line(std::string_view line, std::size_t raw_bytes, bo
         state_ = State::echo;
         return emit(out);
     }
+    // Position first: five characters with a matching checksum and a decodable value are the
+    // timestamp, whatever they look like; only another line may be the next block's echo.
+    const bool sized_ok = line.size() == 5;
+    const bool sum_ok = sized_ok && checksum(line.substr(0, 4)) == line[4];
+    const auto stamp = sum_ok ? decode(line.substr(0, 4)) : std::nullopt;
+    if (stamp) {
+        block_bytes_ += raw_bytes;
+        reply_.timestamp_ms = *stamp;
+        state_ = reply_.kind == ReplyKind::scan ? State::data : State::end;
+        return false;
+    }
     ParsedRequest parsed;
-    if (line.size() != 5 && is_echo_line(line, kMaxEchoBytes, parsed)) return restart_at_echo(line, raw_bytes, out);
+    if (is_echo_line(line, kMaxEchoBytes, parsed)) return restart_at_echo(line, raw_bytes, out);
     block_bytes_ += raw_bytes;
-    if (line.size() != 5) {
+    if (!sized_ok)
         fail_block(DecodeErrorKind::malformed_line, sized("timestamp line", line.size(), 5));
-        return false;
-    }
-    if (checksum(line.substr(0, 4)) != line[4]) {
+    else if (!sum_ok)
         fail_block(DecodeErrorKind::bad_checksum, "timestamp line " + preview(line) + " fails its checksum");
-        return false;
-    }
-    const auto stamp = decode(line.substr(0, 4));
-    if (!stamp) {
+    else
         fail_block(DecodeErrorKind::malformed_line, "timestamp line " + preview(line) + " has characters outside the encoding");
-        return false;
-    }
-    reply_.timestamp_ms = *stamp;
-    state_ = reply_.kind == ReplyKind::scan ? State::data : State::end;
     return false;
 }
 
+std::size_t Decoder::next_data_line_chars() const noexcept {
+    const std::size_t have = joined_.size();
+    if (have % kDataLineChars != 0 || have >= expected_chars_) return 0;
+    return std::min(kDataLineChars, expected_chars_ - have);
+}
+
 bool Decoder::on_data_line(std::string_view line, std::size_t raw_bytes, bool oversize, Outcome& out) {
+    if (lookalike_held_) {
+        lookalike_held_ = false;
+        // The line taken as the last data line looked like an echo, and a status line follows
+        // it where the block's empty line belongs: it was the next block's echo.
+        if (!oversize && is_status_line(line)) return reread_lookalike_as_echo(line, raw_bytes, out);
+    }
     const std::size_t n = line.size();
     const std::size_t have = joined_.size();
-    if (!oversize && n == kDataLineChars + 1 && have % kDataLineChars == 0 &&
-        have + kDataLineChars <= expected_chars_) {
-        // The common case: a full 64-character line.
-        const std::string_view payload = line.substr(0, kDataLineChars);
+    // Position first: where the block expects a data line, a line of exactly that length whose
+    // checksum matches is data, even when it looks like an echo (a block's echo is its first
+    // line, never one of its data lines).
+    const std::size_t want = next_data_line_chars();
+    const bool sized_ok = !oversize && want > 0 && n == want + 1;
+    if (sized_ok && checksum(line.substr(0, want)) == line[want]) {
+        joined_.append(line.substr(0, want));
         block_bytes_ += raw_bytes;
-        if (checksum(payload) != line[kDataLineChars]) {
-            fail_block(DecodeErrorKind::bad_checksum, "data line " + std::to_string(have / kDataLineChars + 1) + " fails its checksum");
-            return false;
-        }
-        joined_.append(payload);
+        if (joined_.size() == expected_chars_) hold_if_lookalike(line, raw_bytes);
         return false;
     }
     if (oversize) {
@@ -545,9 +563,16 @@ bool Decoder::on_data_line(std::string_view line, std::size_t raw_bytes, bool ov
         block_bytes_ += raw_bytes;
         return finish_scan(out);
     }
+    // Only a line that cannot be the expected data line may start the next block.
     ParsedRequest parsed;
     if (is_echo_line(line, kMaxEchoBytes, parsed)) return restart_at_echo(line, raw_bytes, out);
     block_bytes_ += raw_bytes;
+    if (sized_ok) {
+        fail_block(DecodeErrorKind::bad_checksum, "data line " + std::to_string(have / kDataLineChars + 1) + " fails its checksum");
+        return false;
+    }
+    // A shorter line where a full one was expected is kept, so that a block which lost a line
+    // in the middle is reported as truncated at its empty line; any line after it is malformed.
     const std::size_t payload_chars = n - 1;
     if (payload_chars == 0 || payload_chars > kDataLineChars || have % kDataLineChars != 0 ||
         have + payload_chars > expected_chars_) {
@@ -565,6 +590,28 @@ bool Decoder::on_data_line(std::string_view line, std::size_t raw_bytes, bool ov
     }
     joined_.append(payload);
     return false;
+}
+
+void Decoder::hold_if_lookalike(std::string_view line, std::size_t raw_bytes) {
+    ParsedRequest parsed;
+    if (!is_echo_line(line, kMaxEchoBytes, parsed)) return;
+    if (parsed.scan && parsed.scan->end_step < parsed.scan->start_step) return;  // no block starts from it
+    candidate_.assign(line);
+    candidate_bytes_ = raw_bytes;
+    candidate_oversize_ = false;
+    candidate_echo_ = is_echo_line(candidate_, kMaxEchoBytes, candidate_parsed_);  // views into candidate_
+    lookalike_held_ = true;
+}
+
+bool Decoder::reread_lookalike_as_echo(std::string_view status_line, std::size_t raw_bytes, Outcome& out) {
+    joined_.resize(joined_.size() - (candidate_.size() - 1));
+    block_bytes_ -= candidate_bytes_;
+    fail_block(DecodeErrorKind::truncated_block,
+               "the echo " + preview(candidate_) + " arrived before the block's empty line");
+    emit(out);
+    block_bytes_ = candidate_bytes_ + raw_bytes;
+    start_block(candidate_, candidate_parsed_, Status::of(status_line[0], status_line[1]));
+    return true;
 }
 
 bool Decoder::finish_scan(Outcome& out) {

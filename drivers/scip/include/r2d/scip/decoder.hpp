@@ -87,6 +87,13 @@ struct DecodeError {
 /// - A block starts with an echo and a valid status line. The echo of a command this codec does
 ///   not know (e.g. "RB" answered "0E") gives a status reply with Command::unknown. Garbage glued
 ///   in front of an untagged echo of a known command is reported, and the block decoded.
+/// - A line inside a block is decided by its position, not its shape: where the block expects
+///   its timestamp, an info line or a data line, a line of that form (for data: exactly the
+///   expected length, min(64, characters still due) + checksum) whose checksum matches is taken
+///   as such, even when it reads like a command echo. Only a line that cannot be the expected
+///   one is taken as the echo of the next block (the block was cut short). A block's last data
+///   line that reads like an echo is data when the empty line follows it, and the next block's
+///   echo when a status line does.
 /// - A block is delivered only once its empty line arrived. Empty lines between blocks are
 ///   ignored silently.
 /// - Info lines accept the spec checksum and the tolerated variants (see InfoLine); status,
@@ -170,6 +177,13 @@ private:
     bool on_info_line(std::string_view line, std::size_t raw_bytes, bool oversize, Outcome& out);
     bool on_timestamp_line(std::string_view line, std::size_t raw_bytes, bool oversize, Outcome& out);
     bool on_data_line(std::string_view line, std::size_t raw_bytes, bool oversize, Outcome& out);
+    [[nodiscard]] bool info_checksum_ok(std::string_view line, std::size_t colon, bool& variant) const noexcept;
+    /// Payload characters of the data line the block expects next; 0 when it expects none.
+    [[nodiscard]] std::size_t next_data_line_chars() const noexcept;
+    /// The block's last data line also reads as an echo: keep it as an echo candidate until
+    /// the next line shows which it was (the empty line: data; a status line: an echo).
+    void hold_if_lookalike(std::string_view line, std::size_t raw_bytes);
+    bool reread_lookalike_as_echo(std::string_view status_line, std::size_t raw_bytes, Outcome& out);
     bool on_end_line(std::string_view line, std::size_t raw_bytes, bool oversize, Outcome& out);
 
     void hold_candidate(std::string_view line, std::size_t raw_bytes, bool oversize);
@@ -201,6 +215,7 @@ private:
     std::size_t block_bytes_ = 0;       ///< bytes of the block being decoded, echo included
     std::size_t expected_chars_ = 0;    ///< scan block: data characters announced by the echo
     std::string joined_;                ///< scan block: data payloads joined before cutting into values
+    bool lookalike_held_ = false;       ///< the last data line is held as a possible echo (candidate_)
 
     bool pending_ = false;              ///< error_ describes damage not yet reported
     std::size_t pending_bytes_ = 0;
