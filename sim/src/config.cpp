@@ -54,6 +54,9 @@ void read_device(TableReader& r, DeviceConfig& d) {
 void read_timing(TableReader& r, Timing& t) {
     r.number("scan_period_ms", t.scan_period_ms, 1.0, 10000.0);
     r.number("clock_gain", t.clock_gain, 0.5, 2.0);
+    int reply = static_cast<int>(t.reply_timing);
+    r.choice("reply_timing", {"immediate", "scan_grid"}, reply);
+    t.reply_timing = static_cast<ReplyTiming>(reply);
     r.number("reply_delay_ms", t.reply_delay_ms, 0.0, 10000.0);
     r.number("reply_jitter_ms", t.reply_jitter_ms, 0.0, 10000.0);
     r.number("boot_delay_ms", t.boot_delay_ms, 0.0, 600000.0);

@@ -436,14 +436,29 @@ void Utm30lxDevice::receive(std::string_view bytes, std::int64_t now_ns) {
     }
 }
 
-void Utm30lxDevice::schedule_reply(std::string bytes, std::int64_t now_ns, std::int64_t not_before_ns, Shape shape) {
-    corrupt_lines(bytes, shape);
-    const double jitter = config_.timing.reply_jitter_ms * (2.0 * noise_.uniform01() - 1.0);
-    const double delay_ms = std::max(0.0, config_.timing.reply_delay_ms + jitter);
-    std::int64_t t = now_ns + ms_to_ns(delay_ms);
-    t = std::max({t, last_reply_emit_ns_, not_before_ns});
+std::int64_t Utm30lxDevice::next_reply_ns(std::int64_t now_ns, std::int64_t not_before_ns) {
+    const Timing& timing = config_.timing;
+    std::int64_t t = 0;
+    if (timing.reply_timing == ReplyTiming::scan_grid) {
+        // One reply per boundary: requests queued behind each other take successive ones.
+        t = std::max({now_ns + ms_to_ns(timing.reply_delay_ms), last_reply_emit_ns_ + 1, not_before_ns});
+        t = scan_start_ns(first_scan_after(t - 1));  // the first boundary at or after t
+    } else {
+        const double jitter = timing.reply_jitter_ms * (2.0 * noise_.uniform01() - 1.0);
+        const double delay_ms = std::max(0.0, timing.reply_delay_ms + jitter);
+        t = std::max({now_ns + ms_to_ns(delay_ms), last_reply_emit_ns_, not_before_ns});
+    }
     last_reply_emit_ns_ = t;
-    push({ChunkKind::reply, t, std::move(bytes), std::nullopt});
+    return t;
+}
+
+std::int64_t Utm30lxDevice::handled_ns(std::int64_t now_ns, std::int64_t emit_ns) const noexcept {
+    return config_.timing.reply_timing == ReplyTiming::scan_grid ? emit_ns : now_ns;
+}
+
+void Utm30lxDevice::schedule_reply_at(std::string bytes, std::int64_t emit_ns, Shape shape) {
+    corrupt_lines(bytes, shape);
+    push({ChunkKind::reply, emit_ns, std::move(bytes), std::nullopt});
 }
 
 void Utm30lxDevice::reply(std::string_view line, Status status, std::int64_t now_ns, std::int64_t not_before_ns) {
@@ -451,7 +466,7 @@ void Utm30lxDevice::reply(std::string_view line, Status status, std::int64_t now
     out += '\n';
     scip::append_status_line(out, status);
     out += '\n';
-    schedule_reply(std::move(out), now_ns, not_before_ns);
+    schedule_reply_at(std::move(out), next_reply_ns(now_ns, not_before_ns));
 }
 
 std::int64_t Utm30lxDevice::in_flight_emit_ns() const {
@@ -506,8 +521,11 @@ void Utm30lxDevice::handle_line(std::string_view line, std::int64_t now_ns) {
         case Command::vv:
         case Command::pp:
         case Command::ii:
-            schedule_reply(info_reply(line, c, now_ns), now_ns, 0, Shape::info);
+        {
+            const std::int64_t at = next_reply_ns(now_ns, 0);
+            schedule_reply_at(info_reply(line, c, handled_ns(now_ns, at)), at, Shape::info);
             return;
+        }
         case Command::bm:
             if (trouble_) reply(line, code('0', '1'), now_ns);
             else if (laser_on_) reply(line, code('0', '2'), now_ns);
@@ -592,12 +610,13 @@ void Utm30lxDevice::handle_tm(const scip::ParsedRequest& req, std::string_view l
                 reply(line, code('0', '4'), now_ns);
                 return;
             }
+            const std::int64_t at = next_reply_ns(now_ns, 0);
             std::string out(line);
             out += '\n';
             scip::append_status_line(out, code('0', '0'));
-            scip::append_timestamp_line(out, timer_ms(now_ns));
+            scip::append_timestamp_line(out, timer_ms(handled_ns(now_ns, at)));
             out += '\n';
-            schedule_reply(std::move(out), now_ns, 0, Shape::timestamped);
+            schedule_reply_at(std::move(out), at, Shape::timestamped);
             return;
         }
     }
@@ -705,8 +724,11 @@ void Utm30lxDevice::handle_scan_command(const scip::ParsedRequest& req, std::str
         stream_.cluster = *cluster;
         stream_.interval = *interval;
         stream_.count = *count;
-        stream_.next_k = first_scan_after(now_ns);
         reply(line, code('0', '0'), now_ns);
+        // The stream starts with the first scan whose step 0 comes after the request; on the
+        // scan grid, at or after the acknowledgement (the instant reply() reserved), which so
+        // comes first.
+        stream_.next_k = first_scan_after(handled_ns(now_ns, last_reply_emit_ns_ - 1));
         return;
     }
     if (!laser_on_) return reply(line, code('1', '0'), now_ns);

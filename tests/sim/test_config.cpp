@@ -42,6 +42,7 @@ TEST_CASE("the shipped room configuration loads", "[sim][config]") {
     CHECK((c.sensor_pose.orientation * Eigen::Vector3d::UnitY()).z() == Approx(1.0));
     CHECK(c.device.identity.pp.amax == 1080);
     CHECK(c.device.range.sigma_mm == 10.0);
+    CHECK(c.device.timing.reply_timing == ReplyTiming::immediate);
 }
 
 TEST_CASE("every section is read", "[sim][config]") {
@@ -70,6 +71,7 @@ amax = 1100
 scan_period_ms = 25.05
 timer_start_ms = 16777000
 timestamp_reference = "rear"
+reply_timing = "scan_grid"
 [protocol]
 tm_mode_status = "10"
 ii_time_format = "scip4"
@@ -92,6 +94,7 @@ trouble = true
     CHECK(c.device.timing.scan_period_ms == 25.05);
     CHECK(c.device.timing.timer_start_ms == 16777000);
     CHECK(c.device.timing.timestamp_reference == TimestampReference::rear);
+    CHECK(c.device.timing.reply_timing == ReplyTiming::scan_grid);
     CHECK(c.device.protocol.tm_mode_status.text() == "10");
     CHECK(c.device.protocol.ii_time_scip4);
     CHECK(c.device.protocol.cluster_floor);
@@ -108,6 +111,7 @@ TEST_CASE("configuration errors name file:line:column and the key", "[sim][confi
         {"[timing]\nscan_period_ms = \"fast\"\n", "f.toml:2:18: key 'timing.scan_period_ms': expected a number"},
         {"[range]\nsigma_mm = -1\n", "f.toml:2:12: key 'range.sigma_mm': value -1 is outside 0..10000"},
         {"[protocol]\nhs_status = \"0\"\n", "f.toml:2:13: key 'protocol.hs_status': expected a two-character status"},
+        {"[timing]\nreply_timing = \"grid\"\n", "f.toml:2:16: key 'timing.reply_timing': expected one of \"immediate\" \"scan_grid\""},
         {"[protocol]\ncluster_rule = \"round\"\n", "f.toml:2:16: key 'protocol.cluster_rule': expected one of \"ceil\" \"floor\""},
         {"[sensor]\nposition_m = [1, 2]\n", "f.toml:2:14: key 'sensor.position_m': expected an array of 3 numbers"},
         {"[sensor]\nposition_m = [9, 0, 1]\n", "f.toml:2:14: key 'sensor.position_m': the sensor is outside the room"},

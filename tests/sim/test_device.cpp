@@ -551,6 +551,117 @@ TEST_CASE("reply delay with jitter stays within 0.5 +- 0.4 ms and keeps order", 
     }
 }
 
+namespace {
+DeviceConfig grid_config(double reply_delay_ms) {
+    DeviceConfig c = exact_config();
+    c.timing.reply_timing = ReplyTiming::scan_grid;
+    c.timing.reply_delay_ms = reply_delay_ms;
+    return c;
+}
+/// Polls until the first output chunk; its emission instant.
+std::int64_t first_emit_ns(Harness& h, double within_ms) {
+    const auto chunks = h.chunks(within_ms);
+    REQUIRE(!chunks.empty());
+    return chunks.front().emit_ns;
+}
+}  // namespace
+
+TEST_CASE("scan-grid replies go out on the first scan boundary at least reply_delay_ms later", "[sim][device]") {
+    struct Row {
+        double delay_ms, arrival_ms, reply_ms;
+    };
+    const Row rows[] = {
+        {0.5, 100.0, 125.0},   // on a boundary: too late for it
+        {0.5, 99.4, 100.0},    // 0.6 ms before one: answered on it
+        {0.5, 99.6, 125.0},    // 0.4 ms before: the next one
+        {0.5, 124.5, 125.0},   // exactly reply_delay_ms before
+        {0.5, 110.0, 125.0},
+        {0.0, 100.0, 100.0},   // no least delay: a request on a boundary is answered on it
+        {0.0, 100.001, 125.0},
+        {25.0, 100.0, 125.0},  // a whole period: always the boundary after the next
+        {25.0, 100.001, 150.0},
+    };
+    for (const Row& row : rows) {
+        CAPTURE(row.delay_ms, row.arrival_ms);
+        Harness h(grid_config(row.delay_ms));
+        h.now = static_cast<std::int64_t>(row.arrival_ms * kMs);
+        h.device.receive("VV\n", h.now);
+        CHECK(first_emit_ns(h, 60) == static_cast<std::int64_t>(row.reply_ms * kMs));
+    }
+}
+
+TEST_CASE("scan-grid: a host answering each reply at once sees one reply per scan period", "[sim][device]") {
+    // The real unit's VV, PP, II came 23-25 ms apart: each request, sent as soon as the previous
+    // reply arrived, waits for the next boundary.
+    Harness h(grid_config(0.5));
+    h.now = 3 * kMs;
+    std::int64_t sent = h.now;
+    std::vector<std::int64_t> gaps;
+    for (const char* req : {"VV\n", "PP\n", "II\n", "BM\n", "VV\n"}) {
+        h.device.receive(req, sent);
+        const std::int64_t at = first_emit_ns(h, 60);
+        gaps.push_back(at - sent);
+        sent = at + 300'000;  // the host's turn-around: 0.3 ms
+        h.now = sent;
+    }
+    CHECK(gaps.front() == 22 * kMs);
+    for (std::size_t i = 1; i < gaps.size(); ++i) CHECK(gaps[i] == 25 * kMs - 300'000);
+}
+
+TEST_CASE("scan-grid: TM1 and II read the timer when they answer, and replies keep their order", "[sim][device]") {
+    Harness h(grid_config(0.5));
+    h.now = 3 * kMs;
+    h.device.receive("TM0\nTM1\nTM1\nTM2\nBM\nII\n", h.now);
+    const auto chunks = h.chunks(200);
+    REQUIRE(chunks.size() == 6);
+    for (std::size_t i = 0; i < chunks.size(); ++i) {
+        CAPTURE(i);
+        CHECK(chunks[i].emit_ns == static_cast<std::int64_t>(25 * (i + 1)) * kMs);  // one per boundary
+    }
+    const auto tm1 = [](const std::string& bytes) { return *r2d::scip::decode(split_lines(bytes)[2].substr(0, 4)); };
+    CHECK(tm1(chunks[1].bytes) == 50);  // the timer at the reply, not at the request (3 ms)
+    CHECK(tm1(chunks[2].bytes) == 75);
+    CHECK(chunks[5].bytes.find("TIME:000096;") != std::string::npos);  // 150 ms
+    CHECK(chunks[5].bytes.find("LASR:ON") != std::string::npos);
+}
+
+TEST_CASE("scan-grid: MD's acknowledgement comes first, the stream starts at it; QT after the block in flight",
+          "[sim][device]") {
+    Harness h(grid_config(0.5));
+    h.now = 103 * kMs;
+    h.device.receive("MD0000108001000\n", h.now);
+    auto chunks = h.chunks(100);  // ack at 125; scans from 125, 150, 175 sent by 203 ms
+    REQUIRE(chunks.size() == 4);
+    CHECK(chunks[0].bytes == "MD0000108001000\n00P\n\n");
+    CHECK(chunks[0].emit_ns == 125 * kMs);
+    for (std::size_t i = 1; i < chunks.size(); ++i) {
+        REQUIRE(chunks[i].scan);
+        CHECK(chunks[i].scan->step0_ns == static_cast<std::int64_t>(100 + 25 * i) * kMs);
+        CHECK(chunks[i].emit_ns == chunks[i].scan->step0_ns + 18'750'000);
+    }
+    // At 210 ms the scan of 200 ms is under way (sent at 218.75): then QT, on the boundary of 225.
+    h.now = 210 * kMs;
+    h.device.receive("QT\n", h.now);
+    chunks = h.chunks(100);
+    REQUIRE(chunks.size() == 2);
+    CHECK(chunks[0].kind == ChunkKind::scan);
+    CHECK(chunks[1].bytes == "QT\n00P\n\n");
+    CHECK(chunks[1].emit_ns == 225 * kMs);
+}
+
+TEST_CASE("immediate replies with no delay and no jitter go out at the request instant", "[sim][device]") {
+    DeviceConfig c = exact_config();
+    c.timing.reply_delay_ms = 0.0;
+    Harness h(c);
+    h.now = 7'654'321;
+    h.device.receive("VV\nPP\n", h.now);
+    const auto chunks = h.chunks(2);
+    REQUIRE(chunks.size() == 2);
+    CHECK(chunks[0].emit_ns == 7'654'321);
+    CHECK(chunks[1].emit_ns == 7'654'321);
+    CHECK(split_lines(chunks[1].bytes)[0] == "PP");
+}
+
 TEST_CASE("the boot delay ignores requests until the sensor is up", "[sim][device]") {
     DeviceConfig c = exact_config();
     c.timing.boot_delay_ms = 100;

@@ -44,11 +44,22 @@ enum class TimestampReference : std::uint8_t {
     rear,   ///< the sensor's rear, -180 deg: 3.125 ms before step 0 (urg_node's reading)
 };
 
+/// When a reply goes out (sim/README.md gives the evidence for each).
+enum class ReplyTiming : std::uint8_t {
+    immediate,  ///< reply_delay_ms +- reply_jitter_ms after the request (urg_sim's UTM model)
+    scan_grid,  ///< at the first scan-period boundary (step 0 of a scan) at least reply_delay_ms
+                ///< after the request, one reply per boundary, as the real unit answers; the
+                ///< reply's state (TM1 and II TIME values) is read at that instant
+};
+
 struct Timing {
     double scan_period_ms = 25.0;     ///< one scan per period; 25.05 is more realistic
     double clock_gain = 1.00005;      ///< sensor timer ms per true ms
-    double reply_delay_ms = 0.5;      ///< mean delay between a request and its reply
-    double reply_jitter_ms = 0.4;     ///< uniform +- around the mean
+    ReplyTiming reply_timing = ReplyTiming::immediate;
+    /// immediate: mean delay between a request and its reply; scan_grid: the least time before
+    /// the boundary that answers it (0 answers a request arriving on a boundary at once).
+    double reply_delay_ms = 0.5;
+    double reply_jitter_ms = 0.4;     ///< immediate only: uniform +- around the mean
     double boot_delay_ms = 0.0;       ///< requests before power-up + this are ignored
     std::uint32_t timer_start_ms = 0; ///< timer value at power-up (near 2^24 to test the wrap)
     TimestampReference timestamp_reference = TimestampReference::step0;
@@ -280,8 +291,12 @@ private:
     std::string info_reply(std::string_view line, scip::Command c, std::int64_t now_ns) const;
     void reply(std::string_view line, scip::Status status, std::int64_t now_ns,
                std::int64_t not_before_ns = 0);
-    void schedule_reply(std::string bytes, std::int64_t now_ns, std::int64_t not_before_ns = 0,
-                        Shape shape = Shape::plain);
+    /// The emission instant of a reply to a request received at `now_ns` (in order after every
+    /// reply before it, and not before `not_before_ns`); reserves it.
+    std::int64_t next_reply_ns(std::int64_t now_ns, std::int64_t not_before_ns);
+    /// The instant the device reads its state for a reply emitted at `emit_ns`.
+    [[nodiscard]] std::int64_t handled_ns(std::int64_t now_ns, std::int64_t emit_ns) const noexcept;
+    void schedule_reply_at(std::string bytes, std::int64_t emit_ns, Shape shape = Shape::plain);
     void push(OutputChunk chunk);
     /// Status, timestamp and info checksum faults on a block; returns {status, timestamp} hit.
     std::pair<bool, bool> corrupt_lines(std::string& bytes, Shape shape);
