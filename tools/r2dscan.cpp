@@ -1,5 +1,8 @@
 // r2dscan: stream a UTM-30LX (real, simulated or recorded) through the driver and print one line
 // per second: scan rate, sensor stamp, host time of step 0, clock offset, a few ranges, counters.
+// With --decode, decode any recorded stream of device bytes instead (r2dscan_decode.hpp).
+#include "r2dscan_decode.hpp"
+
 #include "r2d/common/log.hpp"
 #include "r2d/transport/bytelog.hpp"
 #include "r2d/transport/recorder.hpp"
@@ -29,6 +32,9 @@ struct Options {
     std::string device;
     std::string tcp;
     std::string replay;
+    std::string decode;
+    std::string format = "auto";
+    bool quiet = false;
     std::string record;
     double seconds = 0;
     bool intensity = false;
@@ -60,10 +66,18 @@ int main(int argc, char** argv) {
     auto* dev = app.add_option("--device", o.device, "serial device or pty, e.g. /dev/ttyACM0");
     auto* tcp = app.add_option("--tcp", o.tcp, "HOST:PORT of an Ethernet unit or the simulator");
     auto* rep = app.add_option("--replay", o.replay, "byte log recorded with --record")->check(CLI::ExistingFile);
-    dev->excludes(tcp)->excludes(rep);
-    tcp->excludes(dev)->excludes(rep);
-    rep->excludes(dev)->excludes(tcp);
-    app.add_option("--record", o.record, "write every byte exchanged to this byte log (docs/bytelog.md)");
+    auto* dec = app.add_option("--decode", o.decode,
+                               "decode the bytes a device sent, recorded by any program (byte log or raw capture), "
+                               "and print every reply, scan and error; no driver, nothing is written");
+    dev->excludes(tcp)->excludes(rep)->excludes(dec);
+    tcp->excludes(dev)->excludes(rep)->excludes(dec);
+    rep->excludes(dev)->excludes(tcp)->excludes(dec);
+    app.add_option("--format", o.format, "--decode input: auto (a byte log when it starts with its magic, else raw), "
+                                         "bytelog, or raw")
+        ->check(CLI::IsMember({"auto", "bytelog", "raw"}));
+    app.add_flag("--quiet", o.quiet, "--decode: print only errors and the summary");
+    auto* rec = app.add_option("--record", o.record, "write every byte exchanged to this byte log (docs/bytelog.md)");
+    dec->excludes(rec);
     app.add_option("--seconds", o.seconds, "stop after this many seconds (0: until SIGINT/SIGTERM)")
         ->check(CLI::NonNegativeNumber);
     app.add_flag("--intensity", o.intensity, "stream ME (ranges + intensities) instead of MD");
@@ -80,10 +94,23 @@ int main(int argc, char** argv) {
     auto* intensity_flag = app.get_option("--intensity");
     auto* clock_flag = app.get_option("--clock-period");
     auto* cluster_flag = app.get_option("--cluster");
-    CLI11_PARSE(app, argc, argv);
+    try {
+        app.parse(argc, argv);
+    } catch (const CLI::ParseError& e) {
+        return app.exit(e) == 0 ? 0 : 2;  // --help is 0; every usage error is 2
+    }
 
+    if (!o.decode.empty()) {
+        tools::DecodeOptions d;
+        d.path = o.decode;
+        d.format = o.format == "raw" ? tools::DecodeFormat::raw
+                   : o.format == "bytelog" ? tools::DecodeFormat::bytelog
+                                           : tools::DecodeFormat::detect;
+        d.quiet = o.quiet;
+        return tools::decode_recording(d, stdout, stderr);
+    }
     if (o.device.empty() && o.tcp.empty() && o.replay.empty()) {
-        std::fprintf(stderr, "r2dscan: one of --device, --tcp or --replay is required (see --help)\n");
+        std::fprintf(stderr, "r2dscan: one of --device, --tcp, --replay or --decode is required (see --help)\n");
         return 2;
     }
     r2d::log::Level level{};

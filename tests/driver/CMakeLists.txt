@@ -4,7 +4,7 @@
 set(_driver_test_sources test_clock_model.cpp test_driver_scripted.cpp test_transport.cpp)
 set(_driver_test_libs r2d_utm30lx r2d_transport r2d_scip r2d_calib r2d_common r2d_asio)
 if(TARGET r2dsim AND TARGET r2dscan)
-  list(APPEND _driver_test_sources test_e2e.cpp)
+  list(APPEND _driver_test_sources test_e2e.cpp test_r2dscan_decode.cpp)
   list(APPEND _driver_test_libs r2d_test_support nlohmann_json::nlohmann_json)
 endif()
 r2d_add_test(test_driver SOURCES ${_driver_test_sources} LIBS ${_driver_test_libs})

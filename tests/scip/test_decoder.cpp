@@ -6,6 +6,8 @@
 
 #include "live_heap.hpp"
 
+#include <map>
+
 using namespace r2d::scip;
 using namespace r2d::scip::test;
 
@@ -896,6 +898,35 @@ TEST_CASE("endless garbage keeps memory bounded and is still reported", "[scip][
         CHECK(fed - discarded < Decoder::kMaxDiscardBytes + Decoder::kMaxLineBytes + 2);
         CHECK(discarded > fed / 2);
     }
+}
+
+TEST_CASE("buffered_bytes counts what a stream ending now would leave cut off", "[scip][decoder]") {
+    // At every cut of a stream with replies, garbage, a damaged block and a scan: the bytes fed
+    // are the delivered replies' bytes, the errors' discarded bytes and buffered_bytes().
+    std::string bad = kMDBlock;
+    bad.replace(bad.find("BI7@2"), 5, "BI7@3");
+    const std::string me = me_full_block(2);
+    const std::map<std::string, std::size_t> reply_bytes = {
+        {"VV", kVV.size()}, {"GD0540054001", kGD.size()}, {"ME0000108001000", me.size()}, {"TM1", kTM1.size()}};
+    const std::string in = kVV + "junk\n" + kGD + bad + me + kTM1;
+    for (std::size_t cut = 0; cut <= in.size(); ++cut) {
+        CAPTURE(cut);
+        Decoder dec;
+        std::size_t accounted = 0;
+        std::string_view rest(in.data(), cut);
+        while (!rest.empty()) {
+            const auto r = dec.feed(rest);
+            rest.remove_prefix(r.consumed);
+            if (r.outcome == Decoder::Outcome::error) accounted += dec.error().discarded_bytes;
+            if (r.outcome == Decoder::Outcome::reply) accounted += reply_bytes.at(dec.reply().echo);
+        }
+        CHECK(accounted + dec.buffered_bytes() == cut);
+    }
+    Decoder dec;
+    (void)dec.feed(kGD.substr(0, 7));
+    CHECK(dec.buffered_bytes() == 7);
+    dec.reset();
+    CHECK(dec.buffered_bytes() == 0);
 }
 
 TEST_CASE("reset drops a partial block", "[scip][decoder]") {

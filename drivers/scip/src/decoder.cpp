@@ -156,6 +156,20 @@ void Decoder::reset() noexcept {
     pending_bytes_ = 0;
 }
 
+std::size_t Decoder::buffered_bytes() const noexcept {
+    std::size_t n = line_bytes_ + (pending_ ? pending_bytes_ : 0);
+    switch (state_) {
+        case State::status: n += candidate_bytes_; break;
+        case State::info:
+        case State::timestamp:
+        case State::data:
+        case State::end: n += block_bytes_; break;
+        case State::echo:
+        case State::skip: break;  // skip: the damaged block's bytes are pending_bytes_
+    }
+    return n;
+}
+
 void Decoder::clear_partial() noexcept {
     line_.clear();
     line_bytes_ = 0;

@@ -139,6 +139,10 @@ public:
     /// Drops any partial block, e.g. after a reconnect.
     void reset() noexcept;
 
+    /// Bytes consumed that belong to no reply or error yet: the block, garbage run or line in
+    /// progress. What a stream that ends now leaves cut off (stray empty lines not counted).
+    [[nodiscard]] std::size_t buffered_bytes() const noexcept;
+
     /// Feeds all of `bytes`, calling sink.on_reply(const Reply&) and
     /// sink.on_error(const DecodeError&) as they complete.
     template <class Sink>
