@@ -1,7 +1,9 @@
 // End to end: the real driver against the real simulator program (r2dsim), over a pty and over
 // TCP. (a) a clean run of 1,000 scans equals the simulator's ground truth; (b) injected faults
 // (1% corrupted checksums, garbage, hardware status, stalls, three unplug/re-plug cycles) are
-// survived and counted exactly; (c) a recorded live session replays to the same decoded scans.
+// survived and counted exactly; (c) a recorded live session replays to the same decoded scans;
+// (d) a matrix of plausible units (no reply latency or the real 25 ms reply grid, ceil or floor
+// cluster counts, pty or TCP): each reaches streaming and delivers the truth.
 #include "driver_harness.hpp"
 #include "scripted_sensor.hpp"
 
@@ -19,6 +21,9 @@
 #include <catch2/catch.hpp>
 #include <nlohmann/json.hpp>
 
+#include <algorithm>
+#include <fstream>
+#include <limits>
 #include <map>
 #include <mutex>
 #include <set>
@@ -98,8 +103,8 @@ struct SimRun {
     TempPath truth{"r2d-e2e-truth"};
     std::unique_ptr<SimProcess> sim;
 
-    SimRun(Link link, unsigned seed) {
-        std::vector<std::string> args{"--config", R2D_SOURCE_DIR "/config/sim/utm30lx-room.toml",
+    SimRun(Link link, unsigned seed, const std::string& config = R2D_SOURCE_DIR "/config/sim/utm30lx-room.toml") {
+        std::vector<std::string> args{"--config", config,
                                       "--seed", std::to_string(seed), "--control", control.str(),
                                       "--scan-truth", truth.str(), "--log-level", "warn"};
         if (link == Link::pty) {
@@ -392,7 +397,104 @@ void record_replay(Link link) {
                 static_cast<unsigned long long>(rc.clock_bursts));
 }
 
+/// One plausible unit of the driver matrix: how it answers and how it counts clusters.
+struct UnitVariant {
+    const char* name;
+    bool scan_grid;      ///< replies on the 25 ms scan grid; else at once (no latency at all)
+    bool cluster_floor;  ///< floor(steps/cluster) values per scan; else ceil
+    Link link;
+};
+
+/// The shipped room configuration with the variant's keys changed.
+std::string variant_config(const UnitVariant& v) {
+    std::ifstream in(R2D_SOURCE_DIR "/config/sim/utm30lx-room.toml");
+    std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    auto set = [&](const std::string& from, const std::string& to) {
+        const auto at = text.find(from);
+        REQUIRE(at != std::string::npos);
+        text.replace(at, from.size(), to);
+    };
+    if (v.scan_grid) {
+        set("reply_timing = \"immediate\"", "reply_timing = \"scan_grid\"");
+    } else {
+        set("reply_delay_ms = 0.5", "reply_delay_ms = 0.0");
+        set("reply_jitter_ms = 0.4", "reply_jitter_ms = 0.0");
+    }
+    if (v.cluster_floor) set("cluster_rule = \"ceil\"", "cluster_rule = \"floor\"");
+    return text;
+}
+
+/// A short stream from one unit variant: streaming reached, every scan equal to the
+/// simulator's truth (values counted by the unit's rule), step 0 placed on the host clock.
+void variant_run(const UnitVariant& v) {
+    TempPath config("r2d-e2e-unit");
+    {
+        std::ofstream out(config.str());
+        out << variant_config(v);
+    }
+    SimRun run(v.link, 21, config.str());
+    auto opts = e2e_options();
+    opts.cluster = 3;  // 1081 steps: 361 values by ceil, 360 by floor
+    opts.clock_period = std::chrono::milliseconds(60'000);
+    LiveDriver d(run.transport(v.link), opts);
+    const bool streamed = d.wait_scans(40, std::chrono::seconds(10));  // ~1 s of scans
+    d.stop();
+    const auto st = d.status();
+    const auto scans = d.scans();
+    INFO(v.name << ": state " << utm30lx::to_string(st.state) << ", last error: " << st.last_error << ", "
+                << st.counters.scans_ok << " scans, dropped checksum/malformed/truncated "
+                << st.counters.dropped_checksum << "/" << st.counters.dropped_malformed << "/"
+                << st.counters.dropped_truncated << ", timeouts " << st.counters.timeouts);
+    REQUIRE(streamed);
+    CHECK(st.counters.dropped_checksum + st.counters.dropped_malformed + st.counters.dropped_truncated == 0);
+    CHECK(st.counters.garbage_errors == 0);
+    CHECK(st.counters.timeouts == 0);
+    CHECK(st.counters.connection_losses == 0);
+
+    const auto truth = r2d::test_support::read_truth_file(run.truth.str());
+    std::map<std::uint32_t, const TruthScan*> by_stamp;
+    for (const auto& b : truth) by_stamp[stamp_of(b)] = &b;
+    // The simulator's clock starts at its own epoch: the smallest receive delay over the scans
+    // places it on the host clock (to within the shortest transport delay).
+    std::int64_t epoch_ns = std::numeric_limits<std::int64_t>::max();
+    for (const auto& s : scans) {
+        const auto it = by_stamp.find(s.raw_stamp_ms);
+        REQUIRE(it != by_stamp.end());
+        epoch_ns = std::min(epoch_ns, s.host_receive_ns - it->second->emit_ns);
+    }
+    std::vector<std::int64_t> step0_errors_ns;
+    for (const auto& s : scans) {
+        const TruthScan& b = *by_stamp.at(s.raw_stamp_ms);
+        CHECK(s.ranges_mm.size() == (v.cluster_floor ? 360u : 361u));
+        CHECK(s.ranges_mm == as_u32(b.ranges_mm));
+        CHECK(s.intensities == as_u32(b.intensities));
+        step0_errors_ns.push_back(s.host_step0_ns - (epoch_ns + b.step0_ns));
+    }
+    std::sort(step0_errors_ns.begin(), step0_errors_ns.end());
+    const std::int64_t median_error_ns = step0_errors_ns[step0_errors_ns.size() / 2];
+    std::printf("e2e matrix %s: %zu scans, step 0 on the host clock off by %+.3f ms (median), clock min RTT %.3f ms\n",
+                v.name, scans.size(), static_cast<double>(median_error_ns) / 1e6,
+                static_cast<double>(st.clock_min_rtt_ns) / 1e6);
+    // The stamp is whole milliseconds and the epoch estimate carries a transport delay, so a
+    // few milliseconds are allowed; half a 25 ms round trip is not.
+    CHECK(std::llabs(median_error_ns) <= 3'000'000);
+}
+
 }  // namespace
+
+TEST_CASE("e2e matrix: the driver streams from every plausible UTM-30LX", "[driver][e2e][matrix]") {
+    const UnitVariant v = GENERATE(values<UnitVariant>({
+        {"no latency, ceil, pty", false, false, Link::pty},
+        {"no latency, ceil, tcp", false, false, Link::tcp},
+        {"no latency, floor, pty", false, true, Link::pty},
+        {"no latency, floor, tcp", false, true, Link::tcp},
+        {"25 ms grid, ceil, pty", true, false, Link::pty},
+        {"25 ms grid, ceil, tcp", true, false, Link::tcp},
+        {"25 ms grid, floor, pty", true, true, Link::pty},
+        {"25 ms grid, floor, tcp", true, true, Link::tcp},
+    }));
+    variant_run(v);
+}
 
 TEST_CASE("e2e pty: 1000 clean scans equal the simulator's truth", "[driver][e2e][pty]") { clean_run(Link::pty); }
 TEST_CASE("e2e tcp: 1000 clean scans equal the simulator's truth", "[driver][e2e][tcp]") { clean_run(Link::tcp); }

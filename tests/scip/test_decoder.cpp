@@ -392,8 +392,21 @@ TEST_CASE("cluster count: ceil((end-start+1)/cluster) values, 00 as 01", "[scip]
         CHECK(d.replies[0].ranges_mm == ranges);
         CHECK(d.replies[0].intensities == intens);
     }
+    SECTION("the floor rule: a unit that drops the partial last cluster") {
+        // 11 steps by 3: 4 values by ceil, 3 by floor; both are accepted, as sent.
+        for (const std::size_t values : {3u, 4u}) {
+            const auto ranges = test_ranges(values, 5);
+            const Decoded d = decode_all(scan_block("MD0000001003000", Status::of('9', '9'), 3, ranges, {}, 3) +
+                                         scan_block("GE0000108003", Status::of('0', '0'), 4, test_ranges(360, 6),
+                                                    test_intensities(360, 6), 3));
+            REQUIRE(d.errors.empty());
+            REQUIRE(d.replies.size() == 2);
+            CHECK(d.replies[0].ranges_mm == ranges);
+            CHECK(d.replies[1].ranges_mm.size() == 360);  // 1081 steps by 3, floor
+        }
+    }
     SECTION("one value too few or too many is an error") {
-        const auto few = scan_block("MD0000001003000", Status::of('9', '9'), 3, test_ranges(3, 2), {}, 3);
+        const auto few = scan_block("MD0000001003000", Status::of('9', '9'), 3, test_ranges(2, 2), {}, 3);
         const auto many = scan_block("MD0000001003000", Status::of('9', '9'), 3, test_ranges(5, 2), {}, 3);
         const Decoded d = decode_all(few + many + kTM1);
         REQUIRE(d.errors.size() == 2);

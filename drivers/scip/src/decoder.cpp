@@ -150,6 +150,7 @@ void Decoder::reset() noexcept {
     candidate_echo_ = false;
     block_bytes_ = 0;
     expected_chars_ = 0;
+    floor_chars_ = 0;
     joined_.clear();
     lookalike_held_ = false;
     pending_ = false;
@@ -412,6 +413,7 @@ void Decoder::start_block(std::string_view echo, const ParsedRequest& parsed, St
     reply_.intensities.clear();
     joined_.clear();
     expected_chars_ = 0;
+    floor_chars_ = 0;
     lookalike_held_ = false;
 
     const Command c = parsed.command;
@@ -439,8 +441,9 @@ void Decoder::start_block(std::string_view echo, const ParsedRequest& parsed, St
         const std::size_t steps =
             static_cast<std::size_t>(parsed.scan->end_step) - parsed.scan->start_step + 1;
         const std::size_t cluster = std::max<std::size_t>(parsed.scan->cluster, 1);
-        const std::size_t values = (steps + cluster - 1) / cluster;
-        expected_chars_ = values * (static_cast<std::size_t>(distance_width(c)) + (has_intensity(c) ? 3 : 0));
+        const std::size_t per_value = static_cast<std::size_t>(distance_width(c)) + (has_intensity(c) ? 3 : 0);
+        expected_chars_ = (steps + cluster - 1) / cluster * per_value;
+        floor_chars_ = steps / cluster * per_value;
         joined_.reserve(expected_chars_);
         state_ = State::timestamp;
     } else {
@@ -542,10 +545,16 @@ bool Decoder::on_timestamp_line(std::string_view line, std::size_t raw_bytes, bo
     return false;
 }
 
-std::size_t Decoder::next_data_line_chars() const noexcept {
+std::size_t Decoder::expected_payload(std::size_t line_bytes) const noexcept {
     const std::size_t have = joined_.size();
-    if (have % kDataLineChars != 0 || have >= expected_chars_) return 0;
-    return std::min(kDataLineChars, expected_chars_ - have);
+    if (have % kDataLineChars != 0) return 0;
+    for (const std::size_t total : {expected_chars_, floor_chars_})
+        if (total > have && line_bytes == std::min(kDataLineChars, total - have) + 1) return line_bytes - 1;
+    return 0;
+}
+
+bool Decoder::data_complete() const noexcept {
+    return joined_.size() == expected_chars_ || joined_.size() == floor_chars_;
 }
 
 bool Decoder::on_data_line(std::string_view line, std::size_t raw_bytes, bool oversize, Outcome& out) {
@@ -560,12 +569,12 @@ bool Decoder::on_data_line(std::string_view line, std::size_t raw_bytes, bool ov
     // Position first: where the block expects a data line, a line of exactly that length whose
     // checksum matches is data, even when it looks like an echo (a block's echo is its first
     // line, never one of its data lines).
-    const std::size_t want = next_data_line_chars();
-    const bool sized_ok = !oversize && want > 0 && n == want + 1;
+    const std::size_t want = oversize ? 0 : expected_payload(n);
+    const bool sized_ok = want > 0;
     if (sized_ok && checksum(line.substr(0, want)) == line[want]) {
         joined_.append(line.substr(0, want));
         block_bytes_ += raw_bytes;
-        if (joined_.size() == expected_chars_) hold_if_lookalike(line, raw_bytes);
+        if (data_complete()) hold_if_lookalike(line, raw_bytes);
         return false;
     }
     if (oversize) {
@@ -629,7 +638,7 @@ bool Decoder::reread_lookalike_as_echo(std::string_view status_line, std::size_t
 }
 
 bool Decoder::finish_scan(Outcome& out) {
-    if (joined_.size() != expected_chars_) {
+    if (!data_complete()) {
         fail_block(DecodeErrorKind::truncated_block,
                    sized("scan data ended early", joined_.size(), expected_chars_));
         state_ = State::echo;
@@ -637,7 +646,7 @@ bool Decoder::finish_scan(Outcome& out) {
     }
     const Command c = reply_.command;
     const std::size_t per_value = static_cast<std::size_t>(distance_width(c)) + (has_intensity(c) ? 3 : 0);
-    const std::size_t values = expected_chars_ / per_value;
+    const std::size_t values = joined_.size() / per_value;
     reply_.ranges_mm.resize(values);
     bool ok = false;
     if (has_intensity(c)) {

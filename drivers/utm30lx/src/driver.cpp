@@ -48,6 +48,10 @@ std::string validate(const DriverOptions& o) {
 namespace {
 /// How often the watchdog checks the deadline: fine enough for 100+ ms timeouts, cheap.
 constexpr auto kWatchdogTick = std::chrono::milliseconds(20);
+/// TM1 pacing for a unit that answers on its scan grid (sim/README.md, reply latency): how
+/// early before the next boundary a TM1 is aimed at first, and at the least.
+constexpr double kTm1FirstLeadPeriods = 0.25;
+constexpr std::int64_t kTm1MinLeadNs = 1'000'000;
 const std::string kSensorWorksWell = "Sensor works well.";
 }  // namespace
 
@@ -60,7 +64,8 @@ struct Utm30lxDriver::Impl : transport::Connection<Utm30lxDriver::Impl, Status> 
     Impl(asio::io_context& io_, std::unique_ptr<transport::Transport> t, DriverOptions o, ScanSink s,
          StateSink ss)
         : Connection(io_, std::move(t), "utm30lx", {o.backoff_initial, o.backoff_max, o.reconnect}), io(io_),
-          opt(std::move(o)), on_scan(std::move(s)), on_state(std::move(ss)), clock(opt.clock), watchdog(io_) {
+          opt(std::move(o)), on_scan(std::move(s)), on_state(std::move(ss)), clock(opt.clock), watchdog(io_),
+          tm1_timer(io_) {
         rx.resize(64 * 1024);
     }
 
@@ -85,6 +90,13 @@ struct Utm30lxDriver::Impl : transport::Connection<Utm30lxDriver::Impl, Status> 
     bool tm1_written = false;   ///< the current TM1's write completion has run
     /// A TM1 reply that arrived before its write completion ran: (receive time, sensor value).
     std::optional<std::pair<std::int64_t, std::uint32_t>> tm1_early_reply;
+    /// A unit that answers on its scan grid gives ~one-period round trips whose midpoint is up
+    /// to half a period from the instant it read its timer. Its TM1s are then sent to arrive
+    /// shortly before a boundary (`tm1_lead_ns` before it, adapted), so that some round trips
+    /// are short and the RTT filter keeps those.
+    bool tm1_paced = false;
+    std::int64_t tm1_lead_ns = 0;
+    asio::steady_timer tm1_timer;
     std::int64_t last_clock_host_ns = 0;
     std::int64_t stream_start_host_ns = 0;
     std::shared_ptr<const calib::ScanGeometry> geometry;
@@ -100,7 +112,10 @@ struct Utm30lxDriver::Impl : transport::Connection<Utm30lxDriver::Impl, Status> 
     std::string validate_options() const { return validate(opt); }
     void on_starting() { start_watchdog(); }
     bool connected() const { return phase >= Phase::drain && phase <= Phase::pause_qt; }
-    void on_connection_ending() { deadline_armed = false; }
+    void on_connection_ending() {
+        deadline_armed = false;
+        tm1_timer.cancel();
+    }
     void on_connection_lost(const std::string&) { decoder.reset(); }
     void on_given_up(const std::string&) { watchdog.cancel(); }
 
@@ -118,6 +133,7 @@ struct Utm30lxDriver::Impl : transport::Connection<Utm30lxDriver::Impl, Status> 
         if (!begin_stop()) return;
         deadline_armed = false;
         watchdog.cancel();
+        tm1_timer.cancel();
         const bool was_connected = tr->is_open() && connected();
         phase = Phase::idle;
         if (was_connected && send_qt) {
@@ -369,8 +385,40 @@ struct Utm30lxDriver::Impl : transport::Connection<Utm30lxDriver::Impl, Status> 
 
     void on_tm1_sample(std::int64_t receive_ns, std::uint32_t value) {
         samples.push_back({tm1_send_ns, receive_ns, extender.extend(value)});
-        if (static_cast<int>(samples.size()) < opt.tm_round_trips) send("TM1\n", Phase::tm1);
-        else send("TM2\n", Phase::tm2);
+        if (static_cast<int>(samples.size()) >= opt.tm_round_trips) {
+            send("TM2\n", Phase::tm2);
+            return;
+        }
+        const std::int64_t wait_ns = tm1_pause_ns(receive_ns - tm1_send_ns);
+        if (wait_ns <= 0) {
+            send("TM1\n", Phase::tm1);
+            return;
+        }
+        // Decided from transport times only, so a replay waits the same and asks the same.
+        tm1_timer.expires_after(std::chrono::nanoseconds(wait_ns));
+        tm1_timer.async_wait([self = shared_from_this(), g = gen](const boost::system::error_code& ec) {
+            if (ec || g != self->gen || !self->running || self->phase != Phase::tm1) return;
+            self->guarded("tm1 pacing", [&] { self->send("TM1\n", Phase::tm1); });
+        });
+    }
+
+    /// How long to wait after a TM1 reply before the next TM1: 0 for a unit that answers at
+    /// once; for one that answers on its scan grid, the reply marks a boundary, and the next
+    /// TM1 is aimed `tm1_lead_ns` before the following one: halved after a round trip that made
+    /// it, doubled after one that missed it.
+    std::int64_t tm1_pause_ns(std::int64_t rtt_ns) {
+        const auto period_ns = static_cast<std::int64_t>(scan_period_ms * 1e6);
+        if (!tm1_paced) {
+            if (rtt_ns <= period_ns / 4) return 0;
+            tm1_paced = true;
+            tm1_lead_ns = static_cast<std::int64_t>(static_cast<double>(period_ns) * kTm1FirstLeadPeriods);
+            log.debug("TM1 round trip of " + std::to_string(rtt_ns / 1000) + " us: pacing TM1 to the scan grid");
+        } else if (rtt_ns < period_ns / 2) {
+            tm1_lead_ns = std::max(kTm1MinLeadNs, tm1_lead_ns / 2);
+        } else {
+            tm1_lead_ns = std::min(period_ns / 2, tm1_lead_ns * 2);
+        }
+        return period_ns - tm1_lead_ns;
     }
 
     bool configure_from_pp(const scip::Reply& r) {
@@ -411,6 +459,7 @@ struct Utm30lxDriver::Impl : transport::Connection<Utm30lxDriver::Impl, Status> 
 
     void begin_clock_burst() {
         samples.clear();
+        tm1_paced = false;
         send("TM0\n", Phase::tm0);
     }
 
@@ -496,16 +545,16 @@ struct Utm30lxDriver::Impl : transport::Connection<Utm30lxDriver::Impl, Status> 
             return;
         }
         const std::uint8_t cluster = r.scan.cluster == 0 ? 1 : r.scan.cluster;
-        const std::size_t expected =
-            r.scan.end_step >= r.scan.start_step
-                ? (static_cast<std::size_t>(r.scan.end_step - r.scan.start_step) + cluster) / cluster
-                : 0;
-        if (r.ranges_mm.size() != expected ||
-            (scip::has_intensity(r.command) && r.intensities.size() != expected)) {
+        // ceil(steps / cluster) values, or floor from a unit that drops a partial last cluster.
+        const std::size_t steps =
+            r.scan.end_step >= r.scan.start_step ? static_cast<std::size_t>(r.scan.end_step - r.scan.start_step) + 1 : 0;
+        const std::size_t n = r.ranges_mm.size();
+        if ((n != (steps + cluster - 1) / cluster && n != steps / cluster) ||
+            (scip::has_intensity(r.command) && r.intensities.size() != n)) {
             update([](Status& x) { ++x.counters.dropped_malformed; });
             throttle.log(log, r2d::log::Level::warn, "count",
-                         "scan with " + std::to_string(r.ranges_mm.size()) + " values, expected " +
-                             std::to_string(expected) + ": dropped");
+                         "scan with " + std::to_string(n) + " values for " + std::to_string(steps) + " steps by " +
+                             std::to_string(cluster) + ": dropped");
             return;
         }
         if (have_prev_stamp && stamp > prev_stamp) {

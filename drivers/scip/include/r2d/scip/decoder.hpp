@@ -46,7 +46,9 @@ struct Reply {
     /// Scan blocks: parameters from the echo. For MD/MS/ME data blocks `scan.count` is the
     /// remaining-scan count (0 on the last block and in unlimited mode).
     ScanRequest scan;
-    /// Scan blocks: one distance (mm or error code 1-5) per cluster, in step order.
+    /// Scan blocks: one distance (mm or error code 1-5) per cluster, in step order:
+    /// ceil((end-start+1)/cluster) values, or floor() of it from a unit that drops a partial
+    /// last cluster (both are accepted; which rule the UTM-30LX follows is not confirmed).
     std::vector<std::uint32_t> ranges_mm;
     /// ME/GE blocks: one intensity per cluster; empty otherwise.
     std::vector<std::uint32_t> intensities;
@@ -182,8 +184,11 @@ private:
     bool on_timestamp_line(std::string_view line, std::size_t raw_bytes, bool oversize, Outcome& out);
     bool on_data_line(std::string_view line, std::size_t raw_bytes, bool oversize, Outcome& out);
     [[nodiscard]] bool info_checksum_ok(std::string_view line, std::size_t colon, bool& variant) const noexcept;
-    /// Payload characters of the data line the block expects next; 0 when it expects none.
-    [[nodiscard]] std::size_t next_data_line_chars() const noexcept;
+    /// Payload characters of a line of `line_bytes` (checksum included) when the block expects a
+    /// data line of that length next (by either cluster rule); else 0.
+    [[nodiscard]] std::size_t expected_payload(std::size_t line_bytes) const noexcept;
+    /// The data received make a whole scan by either cluster rule.
+    [[nodiscard]] bool data_complete() const noexcept;
     /// The block's last data line also reads as an echo: keep it as an echo candidate until
     /// the next line shows which it was (the empty line: data; a status line: an echo).
     void hold_if_lookalike(std::string_view line, std::size_t raw_bytes);
@@ -217,7 +222,8 @@ private:
     ParsedRequest candidate_parsed_;
 
     std::size_t block_bytes_ = 0;       ///< bytes of the block being decoded, echo included
-    std::size_t expected_chars_ = 0;    ///< scan block: data characters announced by the echo
+    std::size_t expected_chars_ = 0;    ///< scan block: data characters announced by the echo (ceil rule)
+    std::size_t floor_chars_ = 0;       ///< the same by the floor rule (a partial last cluster dropped)
     std::string joined_;                ///< scan block: data payloads joined before cutting into values
     bool lookalike_held_ = false;       ///< the last data line is held as a possible echo (candidate_)
 

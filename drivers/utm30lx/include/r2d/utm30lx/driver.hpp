@@ -30,7 +30,9 @@ struct DriverOptions {
     std::uint8_t cluster = 1;   ///< steps merged per value (1..99)
     std::uint8_t interval = 0;  ///< scans skipped between transmitted scans (0..9)
 
-    /// TM1 round trips per clock burst.
+    /// TM1 round trips per clock burst. Against a unit that answers on its scan grid (round
+    /// trips of about a scan period), each TM1 after the first is sent to arrive shortly before
+    /// the next boundary, so that short round trips bound the offset error.
     int tm_round_trips = 10;
     /// Re-estimate the clock this often while streaming (pauses the stream: QT, TM0/TM1/TM2,
     /// restart); zero disables. Measured on the transport's host clock, so a replay re-estimates
