@@ -46,7 +46,9 @@ struct Reply {
     /// Scan blocks: parameters from the echo. For MD/MS/ME data blocks `scan.count` is the
     /// remaining-scan count (0 on the last block and in unlimited mode).
     ScanRequest scan;
-    /// Scan blocks: one distance (mm or error code 1-5) per cluster, in step order.
+    /// Scan blocks: one distance (mm or error code 1-5) per cluster, in step order:
+    /// ceil((end-start+1)/cluster) values, or floor() of it from a unit that drops a partial
+    /// last cluster (both are accepted; which rule the UTM-30LX follows is not confirmed).
     std::vector<std::uint32_t> ranges_mm;
     /// ME/GE blocks: one intensity per cluster; empty otherwise.
     std::vector<std::uint32_t> intensities;
@@ -87,6 +89,13 @@ struct DecodeError {
 /// - A block starts with an echo and a valid status line. The echo of a command this codec does
 ///   not know (e.g. "RB" answered "0E") gives a status reply with Command::unknown. Garbage glued
 ///   in front of an untagged echo of a known command is reported, and the block decoded.
+/// - A line inside a block is decided by its position, not its shape: where the block expects
+///   its timestamp, an info line or a data line, a line of that form (for data: exactly the
+///   expected length, min(64, characters still due) + checksum) whose checksum matches is taken
+///   as such, even when it reads like a command echo. Only a line that cannot be the expected
+///   one is taken as the echo of the next block (the block was cut short). A block's last data
+///   line that reads like an echo is data when the empty line follows it, and the next block's
+///   echo when a status line does.
 /// - A block is delivered only once its empty line arrived. Empty lines between blocks are
 ///   ignored silently.
 /// - Info lines accept the spec checksum and the tolerated variants (see InfoLine); status,
@@ -132,6 +141,10 @@ public:
     /// Drops any partial block, e.g. after a reconnect.
     void reset() noexcept;
 
+    /// Bytes consumed that belong to no reply or error yet: the block, garbage run or line in
+    /// progress. What a stream that ends now leaves cut off (stray empty lines not counted).
+    [[nodiscard]] std::size_t buffered_bytes() const noexcept;
+
     /// Feeds all of `bytes`, calling sink.on_reply(const Reply&) and
     /// sink.on_error(const DecodeError&) as they complete.
     template <class Sink>
@@ -170,6 +183,16 @@ private:
     bool on_info_line(std::string_view line, std::size_t raw_bytes, bool oversize, Outcome& out);
     bool on_timestamp_line(std::string_view line, std::size_t raw_bytes, bool oversize, Outcome& out);
     bool on_data_line(std::string_view line, std::size_t raw_bytes, bool oversize, Outcome& out);
+    [[nodiscard]] bool info_checksum_ok(std::string_view line, std::size_t colon, bool& variant) const noexcept;
+    /// Payload characters of a line of `line_bytes` (checksum included) when the block expects a
+    /// data line of that length next (by either cluster rule); else 0.
+    [[nodiscard]] std::size_t expected_payload(std::size_t line_bytes) const noexcept;
+    /// The data received make a whole scan by either cluster rule.
+    [[nodiscard]] bool data_complete() const noexcept;
+    /// The block's last data line also reads as an echo: keep it as an echo candidate until
+    /// the next line shows which it was (the empty line: data; a status line: an echo).
+    void hold_if_lookalike(std::string_view line, std::size_t raw_bytes);
+    bool reread_lookalike_as_echo(std::string_view status_line, std::size_t raw_bytes, Outcome& out);
     bool on_end_line(std::string_view line, std::size_t raw_bytes, bool oversize, Outcome& out);
 
     void hold_candidate(std::string_view line, std::size_t raw_bytes, bool oversize);
@@ -199,8 +222,10 @@ private:
     ParsedRequest candidate_parsed_;
 
     std::size_t block_bytes_ = 0;       ///< bytes of the block being decoded, echo included
-    std::size_t expected_chars_ = 0;    ///< scan block: data characters announced by the echo
+    std::size_t expected_chars_ = 0;    ///< scan block: data characters announced by the echo (ceil rule)
+    std::size_t floor_chars_ = 0;       ///< the same by the floor rule (a partial last cluster dropped)
     std::string joined_;                ///< scan block: data payloads joined before cutting into values
+    bool lookalike_held_ = false;       ///< the last data line is held as a possible echo (candidate_)
 
     bool pending_ = false;              ///< error_ describes damage not yet reported
     std::size_t pending_bytes_ = 0;
