@@ -3,6 +3,8 @@
 // simulator sent MRPT. It does not use the project's codec: the tests must not grade the codec
 // with itself.
 
+#include "wire_text.hpp"
+
 #include <string>
 #include <string_view>
 #include <vector>
@@ -30,8 +32,5 @@ std::vector<std::string> split_requests(std::string_view stream);
 /// before ';'). Data lines must be at most 64 characters plus the checksum. Returns one
 /// human-readable problem per defect found; empty means the stream is well formed.
 std::vector<std::string> check_reply_framing(std::string_view stream);
-
-/// A printable rendering of bytes for failure messages (LF as \n, others escaped).
-std::string printable(std::string_view bytes, std::size_t max_chars = 200);
 
 }  // namespace r2d::interop

@@ -26,6 +26,7 @@
 #include "mrpt_session.hpp"
 #include "scip_wire.hpp"
 #include "tcp_tap.hpp"
+#include "temp_dir.hpp"
 
 #include "support/scan_truth.hpp"
 #include "support/sim_process.hpp"
@@ -58,6 +59,7 @@ namespace {
 
 using r2d::interop::MrptRun;
 using r2d::interop::ObservedScan;
+using r2d::interop::TempDir;
 using r2d::test_support::TruthScan;
 
 constexpr std::size_t kWantedScans = 40;
@@ -86,25 +88,6 @@ const double kCabinetLowRad = std::atan2(0.0 - 1.0, 1.5 - 0.4);   // -42.27 deg
 const double kCabinetHighRad = std::atan2(1.6 - 1.0, 1.5 - 0.4);  // +28.61 deg
 // Step quantisation (0.25 deg) plus MRPT's ray-angle offset (up to 0.125 deg), with room to spare.
 const double kArcMarginRad = 0.5 * M_PI / 180.0;
-
-/// A unique scratch directory, removed on scope exit unless R2D_INTEROP_KEEP is set.
-struct TempDir {
-    std::filesystem::path path;
-    TempDir() {
-        std::string pattern =
-            (std::filesystem::temp_directory_path() / "r2d-interop-XXXXXX").string();
-        if (mkdtemp(pattern.data()) == nullptr) throw std::runtime_error("mkdtemp failed");
-        path = pattern;
-    }
-    ~TempDir() {
-        if (std::getenv("R2D_INTEROP_KEEP") != nullptr) {
-            std::cerr << "[interop] keeping " << path << '\n';
-            return;
-        }
-        std::error_code ignored;
-        std::filesystem::remove_all(path, ignored);
-    }
-};
 
 /// A thread that is joined when it goes out of scope, so that a failing check cannot leave it
 /// running (std::thread would call std::terminate).
