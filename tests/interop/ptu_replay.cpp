@@ -546,9 +546,9 @@ std::optional<std::string> Player::check(const Step& s) {
             std::string all;
             for (const std::string& x : s.strings) {
                 if (reply_ == x) return std::nullopt;
-                all += (all.empty() ? "" : " or ") + quoted(x);
+                all += (all.empty() ? "" : ", ") + quoted(x);
             }
-            return r + " is neither " + all;
+            return r + " is none of " + all;
         }
         case Op::expect_prefix:
             if (reply_.rfind(want, 0) == 0) return std::nullopt;
