@@ -37,6 +37,7 @@ const ValueRow kValueRows[] = {
     {"PD", "Current Pan speed is 450 positions/sec", true, {}, 450, {}, {}},
     {"TD", "Current Tilt speed is -450 positions/sec", true, {}, -450, {}, {}},
     {"PA", "Pan acceleration is 2000 positions/sec^2", true, {}, {}, 2000, {}},
+    {"PA", "Pan acceleration is 1500 positions/sec/sec", true, {}, {}, 1500, {}},
     {"TA", "Tilt acceleration is 3000", true, {}, {}, 3000, {}},
     {"PB", "Current Pan base speed is 1000 positions/sec", true, {}, 1000, {}, {}},
     {"TB", "Base Tilt speed is 500 positions/sec", true, {}, 500, {}, {}},  // TPENG older firmware

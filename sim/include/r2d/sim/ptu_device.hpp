@@ -80,8 +80,9 @@ struct PtuConfig {
     PtuTcpReplies tcp_replies = PtuTcpReplies::whole;
     PtuBannerOn banner_on = PtuBannerOn::every_connect;
     PtuSpeedDelta pd_adds_to = PtuSpeedDelta::desired;
-    /// The words after the number in a verbose PA/TA reply ("" for none).
-    std::string acceleration_units = "positions/sec^2";
+    /// The words after the number in a verbose PA/TA reply ("" for none): digit-free by
+    /// default, which every client accepts (PTUFree reads from the first to the last digit).
+    std::string acceleration_units = "positions/sec/sec";
     /// The power-up text goes out this long after the pty appears (power-up or re-plug); 0: it
     /// went out while the port was being made, so no program ever receives it.
     double power_up_text_delay_ms = 0.0;
