@@ -55,7 +55,6 @@ namespace {
 constexpr double kPi = 3.14159265358979323846;
 constexpr double kPanDegS = 20.0;
 constexpr double kTiltTargetDeg = -5.0;
-constexpr auto kPtyOpenDelay = std::chrono::milliseconds(250);
 /// The simulated unit's version text (r2dsim's default).
 constexpr const char* kVersion = "Pan-Tilt Controller v3.5.2, (C)2010-2022 Teledyne FLIR, All Rights Reserved";
 
@@ -101,18 +100,18 @@ std::vector<Variant> variants() {
          "tcp_echo = true\ntcp_replies = \"paced\"\nbaud = 2400\n", 2400, 3, TextAt::drain, 0, 48},
         {"tcp: garbage during the handshake, latency 2 +- 2 ms", Link::tcp,
          "latency_ms = 2.0\nlatency_jitter_ms = 2.0\n", 9600, 3, TextAt::drain, 0, 0, 48},
-        {"pty 9600: factory defaults (echo on, verbose), opened after the power-up text", Link::pty, "", 9600, 0, TextAt::none},
-        {"pty 9600: power-up text during the banner drain", Link::pty, "power_up_text_delay_ms = 350.0\n", 9600, 2,
+        {"pty 9600: factory defaults (echo on, verbose), no power-up text", Link::pty, "", 9600, 0, TextAt::none},
+        {"pty 9600: power-up text during the banner drain", Link::pty, "power_up_text_delay_ms = 100.0\n", 9600, 2,
          TextAt::drain},
         {"pty 2400: echo on, verbose, power-up text during the handshake (ED's reply behind it)", Link::pty,
-         "baud = 2400\npower_up_text_delay_ms = 800.0\n", 2400, 2, TextAt::handshake},
+         "baud = 2400\npower_up_text_delay_ms = 600.0\n", 2400, 2, TextAt::handshake},
         {"pty 9600: power-up text so late that ED times out first (the unit then answers both EDs)", Link::pty,
-         "power_up_text_delay_ms = 2000.0\n", 9600, 2, TextAt::handshake, 1},
+         "power_up_text_delay_ms = 1800.0\n", 9600, 2, TextAt::handshake, 1},
         {"pty 9600: echo off, terse, latency 4 +- 3 ms, PD adds to the current speed", Link::pty,
          "echo = false\nfeedback = \"terse\"\nlatency_ms = 4.0\nlatency_jitter_ms = 3.0\npd_adds_to = \"current\"\n",
          9600, 0, TextAt::none},
         {"pty 9600: unsolicited lines in the power-up text during the handshake, garbage in the drain", Link::pty,
-         "power_up_text_delay_ms = 800.0\n"
+         "power_up_text_delay_ms = 600.0\n"
          "power_up_text = [\"FLIR PAN-TILT UNIT PTU-D48E\", \"Self test passed\", \"Pan axis OK, tilt axis OK\", "
          "\"Initializing...\"]\n",
          9600, 2, TextAt::handshake, 2, 48},
@@ -319,11 +318,6 @@ TEST_CASE("matrix: the driver reaches ready and behaves against every plausible 
     SimProcess sim(R2DSIM_PATH, args);
     const std::string endpoint = sim.ready().field(v.link == Link::pty ? "ptu_pty" : "ptu_tcp");
     REQUIRE_FALSE(endpoint.empty());
-    // The pty is opened kPtyOpenDelay after r2dsim's ready line: its power-up text (default delay
-    // 0; 49 ms on the line at 9600 baud, 196 ms at 2400) is over by then, and r2dsim's first read
-    // of its unattended pty has failed and gone to its retry loop (a driver that opens the port
-    // before that read's completion runs makes r2dsim stop reading the pty for good).
-    if (v.link == Link::pty) std::this_thread::sleep_for(kPtyOpenDelay);
 
     const DriverOptions options = matrix_options(v);
     PhiSamples phi;
