@@ -34,7 +34,7 @@ endfunction()
 r2d_add_daemon_sim_test(test_r2dlidard_e2e)
 
 # r2dlidard capturing with r2dsim's PTU in the most different plausible units (TCP echo on and
-# paced with a banner; the pty at 2400 baud with power-up text during the handshake; TCP terse,
+# paced with a banner; the pty at 2400 baud with power-up text while it connects; TCP terse,
 # no banner, jittered latency).
 r2d_add_daemon_sim_test(test_r2dlidard_ptu_variants)
 

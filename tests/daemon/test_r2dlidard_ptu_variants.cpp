@@ -2,7 +2,8 @@
 // units the driver's matrix (tests/ptu_driver/test_ptu_matrix.cpp) covers, each with the daemon's
 // own configuration for that link:
 //   - TCP, echo on at connect, replies paced byte by byte, the banner on every connect;
-//   - the pty at 2400 baud, echo on and verbose, the power-up text arriving during the handshake;
+//   - the pty at 2400 baud, echo on and verbose, the power-up text arriving while the daemon
+//     connects (500 ms after the port appears: in its drain or handshake, as its start falls);
 //   - TCP, echo off and terse at connect, whole replies, no banner, a few ms of jittered latency.
 // Each must reach capture and deliver scans and a complete half sweep, with the PTU ready and no
 // timeout, device error or lost connection on the way.
@@ -39,7 +40,7 @@ TEST_CASE("r2dlidard captures with the PTU in its most different plausible varia
     const DaemonVariant v = GENERATE(values<DaemonVariant>({
         {"tcp: echo on, paced replies, banner on every connect",
          {{"tcp_echo", "true"}, {"tcp_replies", "\"paced\""}, {"banner_on", "\"every_connect\""}}},
-        {"pty 2400: echo on, verbose, power-up text during the handshake",
+        {"pty 2400: echo on, verbose, power-up text while the daemon connects",
          {{"baud", "2400"}, {"echo", "true"}, {"feedback", "\"verbose\""}, {"power_up_text_delay_ms", "500.0"}},
          true, 2400},
         {"tcp: echo off, terse, whole replies, no banner, latency 4 +- 3 ms",
