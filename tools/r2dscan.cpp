@@ -44,6 +44,8 @@ struct Options {
     double clock_period_s = 60;
     int stream_timeout_ms = 250;
     int cluster = 1;
+    /// Given on the command line: a replay's recorded value does not override it.
+    bool intensity_given = false, clock_period_given = false, cluster_given = false;
 };
 
 std::string range_text(const utm30lx::Scan& s, int step) {
@@ -58,10 +60,8 @@ std::string range_text(const utm30lx::Scan& s, int step) {
     return buf;
 }
 
-}  // namespace
-
-int main(int argc, char** argv) {
-    Options o;
+/// Reads the command line into `o`; an exit code when the program should end (help, usage).
+std::optional<int> parse_command_line(int argc, char** argv, Options& o) {
     CLI::App app{"Stream UTM-30LX scans through the r2dlidar driver and print one line per second."};
     auto* dev = app.add_option("--device", o.device, "serial device or pty, e.g. /dev/ttyACM0");
     auto* tcp = app.add_option("--tcp", o.tcp, "HOST:PORT of an Ethernet unit or the simulator");
@@ -91,14 +91,22 @@ int main(int argc, char** argv) {
     app.add_option("--stream-timeout-ms", o.stream_timeout_ms, "no data for this long is a device loss")
         ->check(CLI::Range(20, 60000));
     app.add_option("--cluster", o.cluster, "steps merged per value")->check(CLI::Range(1, 99));
-    auto* intensity_flag = app.get_option("--intensity");
-    auto* clock_flag = app.get_option("--clock-period");
-    auto* cluster_flag = app.get_option("--cluster");
     try {
         app.parse(argc, argv);
     } catch (const CLI::ParseError& e) {
         return app.exit(e) == 0 ? 0 : 2;  // --help is 0; every usage error is 2
     }
+    o.intensity_given = app.get_option("--intensity")->count() > 0;
+    o.clock_period_given = app.get_option("--clock-period")->count() > 0;
+    o.cluster_given = app.get_option("--cluster")->count() > 0;
+    return std::nullopt;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+    Options o;
+    if (const auto exit_code = parse_command_line(argc, argv, o)) return *exit_code;
 
     if (!o.decode.empty()) {
         tools::DecodeOptions d;
@@ -145,9 +153,9 @@ int main(int argc, char** argv) {
                 const std::string k = kv.substr(0, eq);
                 const std::string v = kv.substr(eq + 1);
                 try {
-                    if (k == "scan" && intensity_flag->count() == 0) o.intensity = v == "ME";
-                    else if (k == "cluster" && cluster_flag->count() == 0) o.cluster = std::stoi(v);
-                    else if (k == "clock_period_ms" && clock_flag->count() == 0) o.clock_period_s = std::stod(v) / 1000.0;
+                    if (k == "scan" && !o.intensity_given) o.intensity = v == "ME";
+                    else if (k == "cluster" && !o.cluster_given) o.cluster = std::stoi(v);
+                    else if (k == "clock_period_ms" && !o.clock_period_given) o.clock_period_s = std::stod(v) / 1000.0;
                 } catch (const std::exception&) {
                     std::fprintf(stderr, "r2dscan: --replay: ignoring the malformed recorded option \"%s\"\n", kv.c_str());
                 }

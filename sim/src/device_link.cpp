@@ -119,7 +119,6 @@ void DeviceLink::pty_read() {
         }
         if (ec) {
             logger_.warn(labelled("pty read: ") + ec.message());
-            if (!options_.retry_pty_read) return;
             pty_retry_.expires_after(std::chrono::milliseconds(50));
             pty_retry_.async_wait([this](const boost::system::error_code& e) {
                 if (!e && pty_sd_.is_open()) pty_read();

@@ -87,8 +87,6 @@ struct DeviceLinkOptions {
     std::size_t read_buffer_bytes = 4096;  ///< largest piece handed to the device per read
     /// "" or e.g. "PTU": named in log lines and error messages ("PTU pty read: ...").
     std::string device_name;
-    /// After a pty read error: try again in 50 ms (true) or stop reading the pty (false).
-    bool retry_pty_read = true;
     /// true: the server holds the pty slave open, so what the device sends while no program has
     /// the port open waits in the pty for the next one (a device with its own buffer). false: a
     /// port nobody has open delivers nothing, as a serial line does: such output is discarded,

@@ -41,7 +41,6 @@ struct PtuServer::Impl {
         o.pty_baud = B9600;
         o.read_buffer_bytes = 1024;
         o.device_name = "PTU";
-        o.retry_pty_read = false;
         // An RS-232 port delivers nothing to a program that was not there to receive it.
         o.hold_pty_slave = false;
         return o;

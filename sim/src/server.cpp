@@ -65,7 +65,6 @@ struct SimServer::Impl {
         detail::DeviceLinkOptions o = detail::link_endpoints(opt);
         o.pty_baud = B115200;
         o.read_buffer_bytes = 4096;
-        o.retry_pty_read = true;
         return o;
     }
     detail::DeviceLinkHooks link_hooks() {
