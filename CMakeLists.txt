@@ -34,6 +34,8 @@ option(R2D_WERROR "Treat warnings as errors (CI turns this on)" OFF)
 option(R2D_BUILD_TESTS "Build the test suite" ON)
 option(R2D_BUILD_INTEROP "Build the MRPT interoperability tests (needs libmrpt-hwdrivers-dev)" ON)
 option(R2D_BUILD_BENCH "Build the benchmarks" ON)
+set(R2D_SANITIZE "" CACHE STRING
+    "Sanitizers for every target, as -fsanitize= takes them: address,undefined or thread (scripts/sanitize.sh)")
 
 add_compile_options(-Wall -Wextra -Wpedantic)
 if(R2D_WERROR)
@@ -43,6 +45,20 @@ endif()
 # a false positive that would make a Release build with R2D_WERROR fail.
 if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_CXX_COMPILER_VERSION VERSION_LESS 13)
   add_compile_options(-Wno-restrict)
+endif()
+
+# Every target, libraries included: TSan misses races in code it does not instrument, and ASan's
+# container checks need both sides of a std::vector built alike. No recovery, so that a UBSan
+# report fails its test instead of scrolling past.
+if(R2D_SANITIZE)
+  string(REPLACE "," ";" _sanitizers "${R2D_SANITIZE}")
+  foreach(s IN LISTS _sanitizers)
+    if(NOT s MATCHES "^(address|undefined|thread|leak)$")
+      message(FATAL_ERROR "R2D_SANITIZE: unknown sanitizer '${s}' (address, undefined, thread, leak)")
+    endif()
+  endforeach()
+  add_compile_options(-fsanitize=${R2D_SANITIZE} -fno-omit-frame-pointer -fno-sanitize-recover=all)
+  add_link_options(-fsanitize=${R2D_SANITIZE})
 endif()
 
 find_package(Threads REQUIRED)

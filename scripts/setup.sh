@@ -11,6 +11,8 @@ packages=(
   nlohmann-json3-dev libcli11-dev libusb-1.0-0-dev
   # MRPT's independent SCIP 2.0 client, used by the interoperability tests.
   libmrpt-hwdrivers-dev
+  # clang with the sanitizer runtimes and llvm-symbolizer for their stacks (scripts/sanitize.sh).
+  clang-16 libclang-rt-16-dev llvm-16
 )
 
 missing=()

@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
 # Installs the dependencies (when missing), builds everything with warnings as errors, and runs the
-# whole test suite with ctest. This is exactly what CI runs (.ci/run).
+# whole test suite with ctest, then the in-process tests again under ASan+UBSan and TSan
+# (scripts/sanitize.sh). This is exactly what CI runs (.ci/run).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 cmake -S . -B build -G Ninja -DR2D_WERROR=ON
 cmake --build build -j2
 ctest --test-dir build --output-on-failure -j2 --timeout 600
+bash scripts/sanitize.sh

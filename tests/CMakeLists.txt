@@ -3,12 +3,36 @@
 # Catch2 v2 as packaged by Debian is header-only (no Catch2WithMain): compile its main once.
 add_library(r2d_catch_main STATIC catch_main.cpp)
 target_link_libraries(r2d_catch_main PUBLIC Catch2::Catch2)
+if(R2D_SANITIZE)
+  # Catch2's runner is not code under test, and its single header is the heaviest compile of a
+  # sanitized build: built plain, the instrumented test code still reports through it.
+  target_compile_options(r2d_catch_main PRIVATE -fno-sanitize=all)
+endif()
 
+# Each test says how it runs, as a ctest label, so that scripts/sanitize.sh can take the ones that
+# run in one process and can be trusted to a sanitizer build:
+#   inproc   one process, one thread of interest (the default)
+#   threads  one process whose threads share data (r2d_add_test(... THREADS)): also run under TSan
+#   process  runs project programs (r2dsim, r2dlidard, r2dctl, ...) as children, mostly in real
+#            time (r2d_add_test(... SPAWNS)): left to the normal build
+# The targets r2d_inproc_tests (inproc and threads) and r2d_thread_tests build one group alone.
+add_custom_target(r2d_inproc_tests)
+add_custom_target(r2d_thread_tests)
 function(r2d_add_test name)
-  cmake_parse_arguments(T "" "" "SOURCES;LIBS" ${ARGN})
+  cmake_parse_arguments(T "SPAWNS;THREADS" "" "SOURCES;LIBS" ${ARGN})
   add_executable(${name} ${T_SOURCES})
   target_link_libraries(${name} PRIVATE ${T_LIBS} r2d_catch_main)
-  catch_discover_tests(${name} PROPERTIES TIMEOUT 300)
+  if(T_SPAWNS)
+    set(label process)
+  elseif(T_THREADS)
+    set(label threads)
+    add_dependencies(r2d_inproc_tests ${name})
+    add_dependencies(r2d_thread_tests ${name})
+  else()
+    set(label inproc)
+    add_dependencies(r2d_inproc_tests ${name})
+  endif()
+  catch_discover_tests(${name} PROPERTIES TIMEOUT 300 LABELS ${label})
 endfunction()
 
 add_subdirectory(support)

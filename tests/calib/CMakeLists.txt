@@ -10,7 +10,7 @@ r2d_add_test(test_calib_alismail SOURCES test_alismail.cpp LIBS r2d_calib r2d_si
 r2d_add_test(test_calib_joint SOURCES test_joint.cpp LIBS r2d_calib r2d_sim_core)
 r2d_add_test(test_calib_pipeline SOURCES test_pipeline.cpp LIBS r2d_calib r2d_sim_core)
 # r2dcalib, the program, on a sweep file written in process.
-r2d_add_test(test_r2dcalib SOURCES test_r2dcalib.cpp LIBS r2d_calib r2d_sim_core nlohmann_json::nlohmann_json)
+r2d_add_test(test_r2dcalib SPAWNS SOURCES test_r2dcalib.cpp LIBS r2d_calib r2d_sim_core nlohmann_json::nlohmann_json)
 target_compile_definitions(test_r2dcalib PRIVATE R2DCALIB_PATH="$<TARGET_FILE:r2dcalib>")
 add_dependencies(test_r2dcalib r2dcalib)
 # The installation's JSON schema (r2d_calib_json), shared by r2dcalib and r2dlidard's state file.

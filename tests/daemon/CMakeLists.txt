@@ -12,7 +12,7 @@ foreach(mode install verify)
                    ${CMAKE_CURRENT_BINARY_DIR}/systemd_${mode} ${CMAKE_INSTALL_FULL_BINDIR})
   set_tests_properties(systemd_${mode} PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 60)
 endforeach()
-r2d_add_test(test_daemon_worker SOURCES test_worker.cpp LIBS r2d_daemon)
+r2d_add_test(test_daemon_worker THREADS SOURCES test_worker.cpp LIBS r2d_daemon)
 
 # The configuration, and the shipped files read from the source tree.
 r2d_add_test(test_daemon_config SOURCES test_daemon_config.cpp LIBS r2d_daemon_config)
@@ -21,7 +21,7 @@ target_compile_definitions(test_daemon_config PRIVATE R2D_SOURCE_DIR="${PROJECT_
 # A test that runs r2dsim and r2dlidard as programs: both built first, their paths and the source
 # tree (config/sim/rig.toml) compiled in. `name` is also the source file's name.
 function(r2d_add_daemon_sim_test name)
-  r2d_add_test(${name} SOURCES ${name}.cpp LIBS r2d_client r2d_test_support nlohmann_json::nlohmann_json)
+  r2d_add_test(${name} SPAWNS SOURCES ${name}.cpp LIBS r2d_client r2d_test_support nlohmann_json::nlohmann_json)
   add_dependencies(${name} r2dsim r2dlidard)
   target_compile_definitions(${name} PRIVATE
     R2DSIM_PATH="$<TARGET_FILE:r2dsim>"
@@ -45,11 +45,11 @@ r2d_add_test(test_daemon_capture SOURCES test_capture.cpp LIBS r2d_daemon_captur
 
 # The control server in-process on a temporary socket with a scripted backend, through the
 # client library (docs/protocol.md).
-r2d_add_test(test_daemon_control_server SOURCES test_control_server.cpp
+r2d_add_test(test_daemon_control_server THREADS SOURCES test_control_server.cpp
              LIBS r2d_daemon_control r2d_daemon r2d_client r2d_asio r2d_common)
 # docs/protocol.md as a table: every class answered with its id, every ERROR of the server and
 # the request parser with its request, field, reason and message.
-r2d_add_test(test_daemon_control_protocol SOURCES test_control_protocol.cpp
+r2d_add_test(test_daemon_control_protocol THREADS SOURCES test_control_protocol.cpp
              LIBS r2d_daemon_control r2d_daemon r2d_client r2d_asio r2d_common)
 
 # The refusals only the real daemon's backend produces (without devices, and on r2dsim's rig),
@@ -61,7 +61,7 @@ r2d_add_daemon_sim_test(test_r2dlidard_protocol)
 r2d_add_test(test_daemon_online_bias SOURCES test_online_bias.cpp LIBS r2d_daemon_sched r2d_sim_core)
 # The sweep scheduler against r2dsim's PTU over TCP (its truth file is the ground truth).
 if(TARGET r2dsim)
-  r2d_add_test(test_daemon_scheduler SOURCES test_scheduler.cpp
+  r2d_add_test(test_daemon_scheduler SPAWNS SOURCES test_scheduler.cpp
                LIBS r2d_daemon_sched r2d_ptu_d48e r2d_transport r2d_test_support nlohmann_json::nlohmann_json)
   add_dependencies(test_daemon_scheduler r2dsim)
   target_compile_definitions(test_daemon_scheduler PRIVATE R2DSIM_PATH="$<TARGET_FILE:r2dsim>")
@@ -70,17 +70,17 @@ endif()
 
 # The USB hotplug monitor (libusb): the watch list, the bookkeeping, the life cycle with and
 # without USB access (whichever the machine gives, plus the forced unavailable paths).
-r2d_add_test(test_daemon_hotplug SOURCES test_hotplug.cpp LIBS r2d_daemon_hotplug r2d_common)
+r2d_add_test(test_daemon_hotplug THREADS SOURCES test_hotplug.cpp LIBS r2d_daemon_hotplug r2d_common)
 
 # r2dctl run as a program against the in-process control server; its files are read back by the
 # independent reader of tests/support. Holds the 36 s stalled-client acceptance run.
-r2d_add_test(test_r2dctl SOURCES test_r2dctl.cpp
+r2d_add_test(test_r2dctl SPAWNS SOURCES test_r2dctl.cpp
              LIBS r2d_daemon_control r2d_daemon r2d_client r2d_asio r2d_common r2d_test_cloud_reader)
 target_compile_definitions(test_r2dctl PRIVATE R2DCTL_PATH="$<TARGET_FILE:r2dctl>")
 add_dependencies(test_r2dctl r2dctl)
 
 # r2dlidard's command line and startup errors (no devices).
-r2d_add_test(test_r2dlidard_cli SOURCES test_r2dlidard_cli.cpp LIBS r2d_test_support nlohmann_json::nlohmann_json)
+r2d_add_test(test_r2dlidard_cli SPAWNS SOURCES test_r2dlidard_cli.cpp LIBS r2d_test_support nlohmann_json::nlohmann_json)
 add_dependencies(test_r2dlidard_cli r2dlidard)
 target_compile_definitions(test_r2dlidard_cli PRIVATE
   R2DLIDARD_PATH="$<TARGET_FILE:r2dlidard>"

@@ -1,16 +1,14 @@
 # Driver and transport tests. Unit tests replay scripted byte logs through the real
-# ReplayTransport; transport tests use real ptys and sockets; the e2e tests run the real
-# simulator program (r2dsim) and the r2dscan tool.
-set(_driver_test_sources test_clock_model.cpp test_driver_scripted.cpp test_transport.cpp)
+# ReplayTransport; transport tests use real ptys and sockets; the e2e tests (test_driver_e2e) run
+# the real simulator program (r2dsim) and the r2dscan tool.
 set(_driver_test_libs r2d_utm30lx r2d_transport r2d_scip r2d_calib r2d_common r2d_asio)
+r2d_add_test(test_driver SOURCES test_clock_model.cpp test_driver_scripted.cpp test_transport.cpp
+             LIBS ${_driver_test_libs})
 if(TARGET r2dsim AND TARGET r2dscan)
-  list(APPEND _driver_test_sources test_e2e.cpp test_r2dscan_decode.cpp)
-  list(APPEND _driver_test_libs r2d_test_support nlohmann_json::nlohmann_json)
-endif()
-r2d_add_test(test_driver SOURCES ${_driver_test_sources} LIBS ${_driver_test_libs})
-if(TARGET r2dsim AND TARGET r2dscan)
-  add_dependencies(test_driver r2dsim r2dscan)
-  target_compile_definitions(test_driver PRIVATE
+  r2d_add_test(test_driver_e2e SPAWNS SOURCES test_e2e.cpp test_r2dscan_decode.cpp
+               LIBS ${_driver_test_libs} r2d_test_support nlohmann_json::nlohmann_json)
+  add_dependencies(test_driver_e2e r2dsim r2dscan)
+  target_compile_definitions(test_driver_e2e PRIVATE
     R2DSIM_PATH="$<TARGET_FILE:r2dsim>"
     R2DSCAN_PATH="$<TARGET_FILE:r2dscan>"
     R2D_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}/../..")

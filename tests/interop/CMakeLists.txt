@@ -8,7 +8,7 @@ if(NOT TARGET r2dsim)
   return()
 endif()
 
-r2d_add_test(test_interop
+r2d_add_test(test_interop SPAWNS
   SOURCES
     test_mrpt_interop.cpp
     mrpt_session.cpp
@@ -29,7 +29,7 @@ target_compile_definitions(test_interop PRIVATE
 
 # Public PTU-D48E clients' conversations (ptu_clients/*.conv) replayed against r2dsim's PTU over
 # TCP and its pty: POSIX sockets and termios only, no MRPT and no project transport code.
-r2d_add_test(test_ptu_clients
+r2d_add_test(test_ptu_clients SPAWNS
   SOURCES
     test_ptu_clients.cpp
     ptu_conversation.cpp

@@ -1,6 +1,6 @@
 # The simulator, its scene and the scan geometry of calib/ (kept here so calib needs no test
-# directory of its own yet).
-r2d_add_test(test_sim
+# directory of its own yet), in process: its servers on an io thread, a client on the test's.
+r2d_add_test(test_sim THREADS
   SOURCES
     test_scan_geometry.cpp
     test_scene.cpp
@@ -10,18 +10,24 @@ r2d_add_test(test_sim
     test_config.cpp
     test_control.cpp
     test_servers.cpp
-    test_r2dsim.cpp
     test_ptu_device.cpp
+  LIBS r2d_sim r2d_ptu r2d_calib r2d_scip r2d_common r2d_asio nlohmann_json::nlohmann_json)
+target_compile_definitions(test_sim PRIVATE R2D_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+
+# The r2dsim program itself: its command line, the UTM-30LX, the PTU and the rig over its ports.
+r2d_add_test(test_sim_r2dsim SPAWNS
+  SOURCES
+    test_r2dsim.cpp
     test_ptu_r2dsim.cpp
     test_rig_r2dsim.cpp
   LIBS r2d_sim r2d_ptu r2d_calib r2d_scip r2d_common r2d_asio r2d_test_support nlohmann_json::nlohmann_json)
-add_dependencies(test_sim r2dsim)
-target_compile_definitions(test_sim PRIVATE
+add_dependencies(test_sim_r2dsim r2dsim)
+target_compile_definitions(test_sim_r2dsim PRIVATE
   R2DSIM_PATH="$<TARGET_FILE:r2dsim>"
   R2D_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 
 # The running rig's installation changed through the control socket (rig set / rig show).
-r2d_add_test(test_sim_rig_control
+r2d_add_test(test_sim_rig_control SPAWNS
   SOURCES test_rig_control.cpp
   LIBS r2d_sim r2d_calib r2d_common r2d_asio r2d_test_support nlohmann_json::nlohmann_json)
 add_dependencies(test_sim_rig_control r2dsim)

@@ -15,7 +15,7 @@ target_link_libraries(r2d_test_support
   PUBLIC nlohmann_json::nlohmann_json Threads::Threads
   PRIVATE r2d_sim)
 
-r2d_add_test(test_support SOURCES test_support.cpp LIBS r2d_test_support)
+r2d_add_test(test_support SPAWNS SOURCES test_support.cpp LIBS r2d_test_support)
 
 # The independent PLY / PCD v0.7 reader that judges the files r2dctl record writes. Its own
 # library, without r2d_client (it must share nothing with the writer) and without r2d_sim.

@@ -1,5 +1,5 @@
 // The test-support code itself: ready-line parsing, child processes, the truth-file reader.
-// (Its use against the real r2dsim is covered by test_sim, test_driver and test_interop.)
+// (Its use against the real r2dsim is covered by test_sim_r2dsim, test_driver_e2e and test_interop.)
 #include "support/child_process.hpp"
 #include "support/control.hpp"
 #include "support/scan_truth.hpp"
