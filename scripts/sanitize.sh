@@ -2,8 +2,8 @@
 # Builds the in-process tests under sanitizers and runs them with ctest (CI runs this after the
 # normal suite, from scripts/test.sh):
 #   asan  ASan + UBSan (leaks included) over every test labelled inproc or threads, in build-asan
-#   tsan  TSan over the tests labelled threads (the worker, the hotplug thread, the control
-#         server, the simulator's servers), in build-tsan
+#   tsan  TSan over the tests labelled threads (the daemon's worker, its USB hotplug thread, the
+#         control server with clients on other threads), in build-tsan
 # The labels and the targets that build each group are defined in tests/CMakeLists.txt. Tests that
 # run project programs as children (label process) stay with the normal build: they are real time,
 # and their programs would all have to be rebuilt here.

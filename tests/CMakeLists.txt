@@ -12,7 +12,8 @@ endif()
 # Each test says how it runs, as a ctest label, so that scripts/sanitize.sh can take the ones that
 # run in one process and can be trusted to a sanitizer build:
 #   inproc   one process, one thread of interest (the default)
-#   threads  one process whose threads share data (r2d_add_test(... THREADS)): also run under TSan
+#   threads  one process whose threads share memory, not only sockets (r2d_add_test(... THREADS)):
+#            also run under TSan
 #   process  runs project programs (r2dsim, r2dlidard, r2dctl, ...) as children, mostly in real
 #            time (r2d_add_test(... SPAWNS)): left to the normal build
 # The targets r2d_inproc_tests (inproc and threads) and r2d_thread_tests build one group alone.
