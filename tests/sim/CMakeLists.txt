@@ -12,7 +12,7 @@ r2d_add_test(test_sim
     test_control.cpp
     test_servers.cpp
     test_ptu_device.cpp
-  LIBS r2d_sim r2d_ptu r2d_calib r2d_scip r2d_common r2d_asio nlohmann_json::nlohmann_json)
+  LIBS r2d_sim r2d_ptu r2d_calib r2d_scip r2d_common r2d_asio r2d_test_support nlohmann_json::nlohmann_json)
 target_compile_definitions(test_sim PRIVATE R2D_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 
 # The r2dsim program itself: its command line, the UTM-30LX, the PTU and the rig over its ports.
