@@ -595,7 +595,9 @@ std::optional<std::string> ControlServer::listen_unix_fd(int fd) {
 
 std::variant<std::uint16_t, std::string> ControlServer::listen_tcp(const std::string& address, std::uint16_t port) {
     error_code ec;
-    const auto ip = asio::ip::make_address(address, ec);
+    // The configuration permits "localhost" (control.tcp): IPv4's loopback, which every client
+    // resolving the name tries, without a resolver call.
+    const auto ip = asio::ip::make_address(address == "localhost" ? "127.0.0.1" : address, ec);
     if (ec) return "TCP listener: '" + address + "' is not an IP address";
     const asio::ip::tcp::endpoint endpoint(ip, port);
     asio::ip::tcp::acceptor acceptor(impl_->io);

@@ -12,10 +12,19 @@ foreach(mode install verify)
                    ${CMAKE_CURRENT_BINARY_DIR}/systemd_${mode} ${CMAKE_INSTALL_FULL_BINDIR})
   set_tests_properties(systemd_${mode} PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 60)
 endforeach()
+# The sandbox's exposure (`systemd-analyze security --offline=yes`, at most 1.2) with the drop-in
+# r2dlidard-generator writes for each kind of configuration, and verify on the result.
+add_test(NAME systemd_security
+         COMMAND ${CMAKE_COMMAND} -E env CMAKE=${CMAKE_COMMAND} bash ${CMAKE_CURRENT_SOURCE_DIR}/check_systemd_install.sh security
+                 ${CMAKE_BINARY_DIR} ${CMAKE_CURRENT_BINARY_DIR}/systemd_security ${CMAKE_INSTALL_FULL_BINDIR}
+                 $<TARGET_FILE:r2dlidard-generator> ${PROJECT_SOURCE_DIR})
+set_tests_properties(systemd_security PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 60)
 r2d_add_test(test_daemon_worker SOURCES test_worker.cpp LIBS r2d_daemon)
 
 # The configuration, and the shipped files read from the source tree.
 r2d_add_test(test_daemon_config SOURCES test_daemon_config.cpp LIBS r2d_daemon_config)
+# The network sandbox r2dlidard-generator derives from the configuration.
+r2d_add_test(test_daemon_sandbox SOURCES test_sandbox.cpp LIBS r2d_daemon_config)
 target_compile_definitions(test_daemon_config PRIVATE R2D_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 
 # A test that runs r2dsim and r2dlidard as programs: both built first, their paths and the source

@@ -8,6 +8,11 @@
 #     `systemd-analyze verify` on the installed units (any message is a failure: verify exits 0
 #     on unknown keys and unparsable values), and `systemd-sysusers --dry-run` on the sysusers
 #     file. Exits 77 (ctest: skipped) when systemd-analyze is not installed.
+#   check_systemd_install.sh security <build dir> <work dir> <configured bindir> <generator> <source dir>
+#     for each configuration (the robot's, the simulator's, remote devices and listeners, a host
+#     name, an unreadable file): r2dlidard-generator's drop-in beside the installed unit, its
+#     families checked, `systemd-analyze security --offline=yes` at most 1.2 and `systemd-analyze
+#     verify` silent on the unit with it. Exits 77 when systemd-analyze is not installed.
 set -u
 mode=$1 build=$2 work=$3 bindir=$4
 
@@ -60,7 +65,10 @@ if [ "$mode" = install ]; then
              CapabilityBoundingSet=; do
         has "$service" "$s"
     done
-    grep -qE '^RestrictAddressFamilies=.*AF_UNIX.*AF_INET.*AF_INET6' "$service" || fail "RestrictAddressFamilies"
+    for s in PrivateMounts=yes ProtectProc=invisible ProcSubset=pid PrivateUsers=yes IPAddressDeny=any \
+             "RestrictAddressFamilies=AF_UNIX AF_NETLINK"; do
+        has "$service" "$s"
+    done
     has "$service" "WantedBy=multi-user.target"
     lacks "$service" "@[A-Z_]+@"  # configure_file substituted everything
 
@@ -129,8 +137,75 @@ elif [ "$mode" = verify ]; then
         [ $rc -eq 0 ] || fail "systemd-sysusers --dry-run (exit $rc)"
         echo "$out" | grep -q "r2dlidard" || fail "systemd-sysusers would not create r2dlidard"
     fi
+elif [ "$mode" = security ]; then
+    generator=$5 source=$6
+    if ! command -v systemd-analyze >/dev/null 2>&1; then
+        echo "systemd-analyze not installed: skipping the exposure check"
+        exit 77
+    fi
+    bound=12  # --threshold= is in tenths: exposure 1.2
+    printf '#!/bin/sh\nexit 0\n' >"$work/r2dlidard"
+    chmod +x "$work/r2dlidard"
+    printf '127.0.0.1 localhost\n::1 localhost\n192.0.2.10 lidar.lan\n' >"$work/hosts"
+    cat >"$work/remote.toml" <<'TOML'
+[lidar]
+device = "tcp://lidar.lan:10940"
+[ptu]
+device = "tcp://[2001:db8::7]:4000"
+[control]
+tcp = "0.0.0.0:9000"
+allow_remote = true
+TOML
+    printf '[lidar]\ndevice = "tcp://192.0.2.10:10940"\n' >"$work/mixed.toml"
+    printf '[lidar]\ndevice = "tcp://lidar.example:10940"\n' >"$work/unknown-host.toml"
+    printf '[lidar]\ndevice = "udp://nowhere"\n' >"$work/bad.toml"
+
+    # check_case NAME CONFIG FAMILIES ALLOW: the drop-in's two lists, the score, verify.
+    check_case() {
+        local name=$1 cfg=$2 families=$3 allow=$4 d="$work/$1"
+        mkdir -p "$d"
+        sed "s|^ExecStart=$bindir/r2dlidard |ExecStart=$work/r2dlidard |" "$service" >"$d/r2dlidard.service"
+        cp "$socket" "$d/r2dlidard.socket"
+        if ! "$generator" --config "$cfg" --hosts "$work/hosts" "$d" "$d/early" "$d/late" 2>"$d/generator.err"; then
+            cat "$d/generator.err"
+            fail "$name: r2dlidard-generator failed"
+            return
+        fi
+        local dropin="$d/r2dlidard.service.d/50-network.conf"
+        has "$dropin" "RestrictAddressFamilies=$families"
+        has "$dropin" "IPAddressDeny=any"
+        has "$dropin" "IPAddressAllow="  # the reset, then the list if any
+        if [ -z "$allow" ]; then lacks "$dropin" '^IPAddressAllow=.'; else has "$dropin" "IPAddressAllow=$allow"; fi
+        local out rc
+        out=$(systemd-analyze security --offline=yes --threshold=$bound "$d/r2dlidard.service" 2>&1)
+        rc=$?
+        echo "$name: $(echo "$out" | grep -F 'Overall exposure level')"
+        [ $rc -eq 0 ] || { echo "$out" | grep -F '✗'; fail "$name: exposure above 1.2 (exit $rc)"; }
+        out=$(cd "$d" && systemd-analyze verify --man=no --generators=no ./r2dlidard.service ./r2dlidard.socket 2>&1)
+        rc=$?
+        [ $rc -eq 0 ] && [ -z "$out" ] || { echo "$out"; fail "$name: systemd-analyze verify (exit $rc)"; }
+    }
+    check_case robot "$source/config/r2dlidard.toml" "AF_UNIX AF_NETLINK" ""
+    check_case sim "$source/config/sim/r2dlidard-sim.toml" "AF_UNIX AF_INET" "localhost"
+    check_case mixed "$work/mixed.toml" "AF_UNIX AF_INET AF_NETLINK" "localhost 192.0.2.10"
+    check_case remote "$work/remote.toml" "AF_UNIX AF_INET AF_INET6" "any"
+    check_case unknown-host "$work/unknown-host.toml" "AF_UNIX AF_NETLINK" ""
+    grep -qF "'lidar.example' is not in /etc/hosts" "$work/unknown-host/generator.err" ||
+        fail "unknown-host: no reason on stderr"
+    check_case bad "$work/bad.toml" "AF_UNIX AF_NETLINK" ""
+    grep -qF "bad.toml:2:10: key 'lidar.device'" "$work/bad/generator.err" || fail "bad: no reason on stderr"
+
+    # The bound bites: the same unit with the network opened again and without the user
+    # namespace (the settings this check guards) must score above it.
+    mkdir -p "$work/loose"
+    cp -r "$work/mixed/." "$work/loose/"
+    printf '[Service]\nRestrictAddressFamilies=\nIPAddressDeny=\nPrivateUsers=no\nProtectProc=default\nProcSubset=all\n' \
+        >"$work/loose/r2dlidard.service.d/90-loose.conf"
+    if systemd-analyze security --offline=yes --threshold=$bound "$work/loose/r2dlidard.service" >/dev/null 2>&1; then
+        fail "a loosened unit passes the threshold: the check cannot fail"
+    fi
 else
-    echo "usage: $0 install|verify <build dir> <work dir> <bindir>"
+    echo "usage: $0 install|verify|security <build dir> <work dir> <bindir> [<generator> <source dir>]"
     exit 2
 fi
 

@@ -689,12 +689,17 @@ TEST_CASE("a frame larger than max_queued_bytes is still delivered when the queu
 }
 
 TEST_CASE("the optional TCP listener speaks the same protocol", "[control][tcp]") {
+    // "localhost" is a valid control.tcp host (the configuration's rule): it binds 127.0.0.1.
+    for (const char* host : {"127.0.0.1", "localhost"}) {
+        INFO(host);
+        ServerFixture f;
+        const auto bound = f.on_io([&] { return f.server().listen_tcp(host, 0); });
+        REQUIRE(std::holds_alternative<std::uint16_t>(bound));
+        Connection c = Connection::connect_tcp("127.0.0.1", std::get<std::uint16_t>(bound), kReadLimit);
+        CHECK(c.version()["proto_major"] == 1);
+        CHECK(c.request(r2d::client::DevicesRequest{}).cls == "DEVICES");
+    }
     ServerFixture f;
-    const auto bound = f.on_io([&] { return f.server().listen_tcp("127.0.0.1", 0); });
-    REQUIRE(std::holds_alternative<std::uint16_t>(bound));
-    Connection c = Connection::connect_tcp("127.0.0.1", std::get<std::uint16_t>(bound), kReadLimit);
-    CHECK(c.version()["proto_major"] == 1);
-    CHECK(c.request(r2d::client::DevicesRequest{}).cls == "DEVICES");
     const auto bad = f.on_io([&] { return f.server().listen_tcp("localhost-ish", 0); });
     REQUIRE(std::holds_alternative<std::string>(bad));
     CHECK(std::get<std::string>(bad).find("not an IP address") != std::string::npos);

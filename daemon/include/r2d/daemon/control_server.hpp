@@ -113,8 +113,9 @@ public:
     /// (release() would give that up). Returns an error text when the fd cannot be adopted (the
     /// fd is then closed).
     std::optional<std::string> listen_unix_fd(int fd);
-    /// Binds and listens on TCP (off by default in the daemon; 127.0.0.1 when on). Port 0 picks
-    /// one: the bound port is returned, or an error text.
+    /// Binds and listens on TCP (off by default in the daemon; 127.0.0.1 when on). `address` is
+    /// an IP address or "localhost" (127.0.0.1). Port 0 picks one: the bound port is returned, or
+    /// an error text.
     std::variant<std::uint16_t, std::string> listen_tcp(const std::string& address, std::uint16_t port);
 
     /// Pushes a frame to every client whose WATCH wants its kind (scans or sweeps). A small
