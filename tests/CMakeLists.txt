@@ -13,6 +13,7 @@ endfunction()
 
 add_subdirectory(support)
 add_subdirectory(common)
+add_subdirectory(config)
 add_subdirectory(scip)
 add_subdirectory(sim)
 add_subdirectory(driver)

@@ -15,10 +15,10 @@ namespace r2d::tools {
 
 namespace {
 
-constexpr std::array<scip::DecodeErrorKind, 5> kErrorKinds = {
+constexpr std::array<scip::DecodeErrorKind, 6> kErrorKinds = {
     scip::DecodeErrorKind::bad_checksum, scip::DecodeErrorKind::malformed_line,
     scip::DecodeErrorKind::unexpected_echo, scip::DecodeErrorKind::oversize_line,
-    scip::DecodeErrorKind::truncated_block,
+    scip::DecodeErrorKind::truncated_block, scip::DecodeErrorKind::oversize_block,
 };
 
 /// What the echo names: the command's symbol, or the echo itself for a command the codec does

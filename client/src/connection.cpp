@@ -12,6 +12,11 @@
 
 namespace r2d::client {
 
+namespace {
+/// The protocol's deepest object is a few levels; anything far deeper is not the daemon's.
+constexpr std::size_t kMaxLineDepth = 64;
+}  // namespace
+
 MessageDecoder::MessageDecoder(std::size_t max_line_bytes, std::size_t max_payload_bytes)
     : max_line_bytes_(max_line_bytes), max_payload_bytes_(max_payload_bytes) {}
 
@@ -45,7 +50,13 @@ std::optional<Message> MessageDecoder::next() {
         return std::nullopt;
     }
     const std::string_view line(reinterpret_cast<const char*>(&*begin), static_cast<std::size_t>(nl - begin));
+    // The same bound whether the line arrived whole or in pieces.
+    if (line.size() > max_line_bytes_)
+        throw ClientError(ClientError::Kind::protocol, "a line from the daemon is longer than " + std::to_string(max_line_bytes_) + " bytes");
     start_ += line.size() + 1;
+    if (json_nesting_depth(line, kMaxLineDepth) > kMaxLineDepth)
+        throw ClientError(ClientError::Kind::protocol,
+                          "the daemon sent JSON nested deeper than " + std::to_string(kMaxLineDepth) + " levels");
     Message msg;
     try {
         msg.json = nlohmann::json::parse(line);
@@ -62,7 +73,8 @@ std::optional<Message> MessageDecoder::next() {
     if (cloud.header.bytes > max_payload_bytes_)
         throw ClientError(ClientError::Kind::protocol, "CLOUD payload of " + std::to_string(cloud.header.bytes) + " bytes exceeds the limit of " +
                                                            std::to_string(max_payload_bytes_));
-    cloud.payload.reserve(cloud.header.bytes);
+    // No reserve(header.bytes): memory follows the bytes that really arrive, not what a header
+    // declares (a lying or cut-off stream would otherwise hold up to max_payload_bytes at once).
     msg.cloud = std::move(cloud);
     pending_cloud_ = std::move(msg);
     return next();
@@ -110,8 +122,12 @@ namespace {
 /// Reads the VERSION greeting, or turns the daemon's refusal (an ERROR, e.g. too many clients) into an error.
 void expect_version(Connection& c, nlohmann::json& version, const std::string& where, Connection::Timeout timeout) {
     Message first = c.read(timeout);
-    if (first.cls == "ERROR")
-        throw ClientError(ClientError::Kind::connect, where + " refused the connection: " + first.json.value("reason", std::string("?")));
+    if (first.cls == "ERROR") {
+        const auto reason = first.json.find("reason");
+        const bool readable = reason != first.json.end() && reason->is_string();
+        throw ClientError(ClientError::Kind::connect,
+                          where + " refused the connection: " + (readable ? reason->get<std::string>() : std::string("?")));
+    }
     if (first.cls != "VERSION") throw ClientError(ClientError::Kind::protocol, where + " did not start with VERSION but " + first.cls);
     version = std::move(first.json);
 }

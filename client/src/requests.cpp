@@ -221,6 +221,11 @@ std::variant<ParsedRequest, RequestError> parse_request(std::string_view line) n
         // request, a NUL and anything after it would pass as that request: not JSON, refused.
         if (const auto nul = line.find('\0'); nul != std::string_view::npos)
             return RequestError{"", "", "malformed JSON: a NUL byte at byte " + std::to_string(nul + 1), std::nullopt};
+        // A request is two levels deep at most; deep nesting would only cost recursion later.
+        constexpr std::size_t kMaxRequestDepth = 16;
+        if (json_nesting_depth(line, kMaxRequestDepth) > kMaxRequestDepth)
+            return RequestError{"", "", "malformed JSON: nested deeper than " + std::to_string(kMaxRequestDepth) + " levels",
+                                std::nullopt};
         nlohmann::json obj;
         try {
             obj = nlohmann::json::parse(line.begin(), line.end());

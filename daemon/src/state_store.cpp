@@ -1,6 +1,7 @@
 #include "r2d/daemon/state_store.hpp"
 
 #include "r2d/calib/json.hpp"
+#include "r2d/client/protocol.hpp"
 #include "r2d/common/log.hpp"
 
 #include <fcntl.h>
@@ -28,6 +29,8 @@ namespace {
 
 /// A state file this large is not one we wrote (1000 history entries take ~200 kB).
 constexpr std::size_t kMaxStateBytes = 16u << 20;
+/// What this daemon writes is a few levels deep; the bound leaves room for richer quality summaries.
+constexpr std::size_t kMaxStateDepth = 64;
 
 const log::Logger& logger() {
     static const log::Logger l("state");
@@ -401,6 +404,12 @@ StateStore::Loaded StateStore::load(std::int64_t now_unix_ns) const {
         case ReadOutcome::ok:
             if (read.text.find_first_not_of(" \t\r\n") == std::string::npos) {
                 problem = read.text.empty() ? "it is empty" : "it holds only white space";
+                break;
+            }
+            // Checked before parsing: nlohmann parses any depth, but copying the quality summary
+            // recurses once per level, and a file deep enough would crash every start.
+            if (client::json_nesting_depth(read.text, kMaxStateDepth) > kMaxStateDepth) {
+                problem = "it is nested deeper than " + std::to_string(kMaxStateDepth) + " levels";
                 break;
             }
             try {

@@ -9,6 +9,7 @@
 #include "r2d/client/requests.hpp"
 #include "support/cloud_file_reader.hpp"
 #include "support/documented_cloud_file.hpp"
+#include "support/live_heap.hpp"
 
 #include <catch2/catch.hpp>
 
@@ -237,6 +238,10 @@ TEST_CASE("CLOUD headers round-trip and bad ones are refused with a reason", "[p
     CHECK(refused([](json& x) { x["fields"][0]["count"] = 0; }));
     CHECK(refused([](json& x) { x["is_bigendian"] = true; }));
     CHECK(refused([](json& x) { x["class"] = "STATUS"; }));
+    // Refused like every other bad header, not thrown: a type error must not escape.
+    CHECK(refused([](json& x) { x["class"] = 7; }));
+    CHECK(refused([](json& x) { x["class"] = json::array({"CLOUD"}); }));
+    CHECK(refused([](json& x) { x.erase("class"); }));
     CHECK(refused([](json& x) { x["received_ns"] = "123"; }));
     CHECK(refused([](json& x) { x["received_ns"] = 1.5; }));
     CHECK(refused([](json& x) {
@@ -408,6 +413,50 @@ TEST_CASE("the stream decoder refuses what is not the protocol", "[protocol][dec
     json big = header_for(PointLayout::for_fields(FieldSet::all()), 1000).to_json();
     CHECK(fails(dump_line(big) + "\n", MessageDecoder(1 << 20, 1000)));  // payload over the limit
     CHECK_FALSE(fails("{\"class\":\"FUTURE\",\"x\":1}\n"));  // unknown classes are passed on
+    // Deep nesting is refused before nlohmann builds (and later copies) it.
+    CHECK(fails("{\"class\":\"FUTURE\",\"x\":" + std::string(100000, '[') + std::string(100000, ']') + "}\n"));
+    CHECK_FALSE(fails("{\"class\":\"FUTURE\",\"x\":" + std::string(20, '[') + std::string(20, ']') + "}\n"));
+    // A refusal's reason must be read without throwing anything but ClientError.
+    CHECK(fails("{\"class\":\"CLOUD\",\"kind\":3}\n"));
+}
+
+TEST_CASE("the stream decoder's line limit does not depend on how the bytes arrive", "[protocol][decoder]") {
+    constexpr std::size_t cap = 64;
+    const std::string head = "{\"class\":\"STATUS\",\"pad\":\"";
+    const std::string fits = head + std::string(cap - head.size() - 2, 'p') + "\"}";
+    const std::string over = head + std::string(cap - head.size() - 1, 'p') + "\"}";
+    REQUIRE(fits.size() == cap);
+    REQUIRE(over.size() == cap + 1);
+    // Outcome of a line fed in pieces of `chunk` bytes: "ok", "refused" or "none".
+    const auto outcome = [](const std::string& line, std::size_t chunk) {
+        MessageDecoder d(cap);
+        const std::string text = line + "\n";
+        try {
+            std::string got = "none";
+            for (std::size_t at = 0; at < text.size(); at += chunk) {
+                d.feed(bytes_of(text.substr(at, chunk)));
+                while (auto m = d.next()) got = m->cls == "STATUS" ? "ok" : "other";
+            }
+            return got;
+        } catch (const ClientError& e) {
+            return std::string(e.kind() == ClientError::Kind::protocol ? "refused" : "wrong kind");
+        }
+    };
+    for (std::size_t chunk : {std::size_t{1}, std::size_t{7}, cap, cap + 1, cap + 2, std::size_t{4096}}) {
+        INFO("chunk " << chunk);
+        CHECK(outcome(fits, chunk) == "ok");
+        CHECK(outcome(over, chunk) == "refused");
+    }
+}
+
+TEST_CASE("the stream decoder's memory follows the payload bytes received, not the size declared", "[protocol][decoder]") {
+    // A header declaring almost the whole 1 GiB limit, then a few bytes of its payload.
+    CloudHeader h = header_for(PointLayout::for_fields(FieldSet::all()), ((std::size_t{1} << 30) - 1) / 28);
+    MessageDecoder d;
+    const std::size_t before = r2d::test::live_heap_bytes();
+    d.feed(bytes_of(dump_line(h.to_json()) + "\n" + std::string(1000, '\x01')));
+    CHECK_FALSE(d.next().has_value());
+    CHECK(r2d::test::live_heap_bytes() - before < (std::size_t{1} << 20));
 }
 
 namespace {

@@ -121,6 +121,9 @@ TEST_CASE("every ERROR of the protocol's table, with its request, field, reason 
          {"", "", "malformed JSON: a NUL byte at byte 32"}},
         {std::string("{\"class\":\"ST\0ATUS\"}", 19), {"", "", "malformed JSON: a NUL byte at byte 13"}},
         {"\xef\xbb\xbf\xff", {"", "", "malformed JSON: ", true}},
+        // Nesting no request has: refused before it is parsed (copies of deep values recurse).
+        {R"({"class":"STATUS","x":)" + std::string(17, '[') + std::string(17, ']') + "}",
+         {"", "", "malformed JSON: nested deeper than 16 levels"}},
         {R"(17)", {"", "", "a request must be a JSON object with a \"class\""}},
         {R"(null)", {"", "", "a request must be a JSON object with a \"class\""}},
         // The id.

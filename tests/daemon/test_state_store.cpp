@@ -285,6 +285,17 @@ TEST_CASE("StateStore: every kind of corrupt file gives the defaults, a warning 
         {"another program's JSON", [] { return std::string(R"({"installation": {"alpha_rad": 0.1}})"); },
          "not an r2dlidard-state file"},
         {"a JSON array", [] { return std::string("[1, 2, 3]"); }, "not a JSON object"},
+        {"quality nested 100000 levels deep (a stack overflow when copied)",
+         [] {
+             json j = sample_json();
+             j["calibration"]["quality"] = "MARK";
+             const std::string s = j.dump();
+             const std::string marker = "\"quality\":\"MARK\"";
+             const auto at = s.find(marker);
+             return s.substr(0, at) + "\"quality\":{\"a\":" + std::string(100000, '[') + std::string(100000, ']') + "}" +
+                    s.substr(at + marker.size());
+         },
+         "nested deeper than 64 levels"},
     };
 
     for (const Case& c : cases) {
@@ -314,6 +325,20 @@ TEST_CASE("StateStore: every kind of corrupt file gives the defaults, a warning 
             CHECK(store.load(kNow).source == StateStore::Source::file);
         }
     }
+}
+
+TEST_CASE("StateStore: a quality summary nested within the bound loads", "[state]") {
+    TempDir dir;
+    const StateStore store(options_in(dir));
+    json j = sample_json();
+    json deep = json::object({{"leaf", 1}});
+    for (int i = 0; i < 40; ++i) deep = json::object({{"level", deep}});
+    j["calibration"]["quality"] = deep;
+    write_plain_file(store.path(), j.dump());
+    const StateStore::Loaded loaded = store.load(kNow);
+    INFO(loaded.message);
+    CHECK(loaded.source == StateStore::Source::file);
+    CHECK(loaded.state.quality == deep);
 }
 
 TEST_CASE("StateStore: a directory in the file's place is moved aside too", "[state]") {

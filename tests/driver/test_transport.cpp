@@ -133,6 +133,19 @@ TEST_CASE("byte log reader rejects damaged files with a clear error", "[transpor
     CHECK(r.error().find("unsupported version 2") != std::string::npos);
     write_file("R2DB");
     CHECK_FALSE(r.open(p.str()));
+    // A refused header leaves nothing to read, even when valid records follow it.
+    {
+        ByteLogRecord rec;
+        write_file(std::string("R2DBYTES\x02\x00\x00\x00", 12) + std::string("\x01\0\0\0\0\0\0\0\x00\x02\x00\x00\x00QT", 15));
+        CHECK_FALSE(r.open(p.str()));
+        CHECK(r.next(rec) == ByteLogReader::Next::error);
+        CHECK(rec.bytes.empty());
+        write_file(std::string("R2DBYTES\x01\x00\x09\x00" "abc", 15));
+        CHECK_FALSE(r.open(p.str()));
+        CHECK(r.error().find("truncated header description") != std::string::npos);
+        CHECK(r.description().empty());
+        CHECK(r.next(rec) == ByteLogReader::Next::error);
+    }
     CHECK_FALSE(r.open("/nonexistent/r2d.log"));
     CHECK(r.error().find("No such file") != std::string::npos);
 
@@ -153,6 +166,13 @@ TEST_CASE("byte log reader rejects damaged files with a clear error", "[transpor
     REQUIRE(r.open(p.str()));
     CHECK(r.next(rec) == ByteLogReader::Next::error);
     CHECK(r.error().find("truncated record") != std::string::npos);
+    // A record claiming the whole 16 MiB limit in a tiny file: memory follows the bytes present.
+    write_file(good + std::string("\x01\0\0\0\0\0\0\0\x00\x00\x00\x00\x01QT", 15));
+    REQUIRE(r.open(p.str()));
+    ByteLogRecord big;
+    CHECK(r.next(big) == ByteLogReader::Next::error);
+    CHECK(r.error().find("truncated record") != std::string::npos);
+    CHECK(big.bytes.capacity() < (std::size_t{1} << 20));
 }
 
 TEST_CASE("serial transport over a pty: raw bytes both ways, exclusive, unplug", "[transport][serial]") {

@@ -4,12 +4,13 @@
 
 #include <catch2/catch.hpp>
 
-#include "live_heap.hpp"
+#include "support/live_heap.hpp"
 
 #include <map>
 
 using namespace r2d::scip;
 using namespace r2d::scip::test;
+using namespace r2d::test;
 
 namespace {
 
@@ -910,6 +911,36 @@ TEST_CASE("endless garbage keeps memory bounded and is still reported", "[scip][
         CHECK(discarded <= fed);
         CHECK(fed - discarded < Decoder::kMaxDiscardBytes + Decoder::kMaxLineBytes + 2);
         CHECK(discarded > fed / 2);
+    }
+    SECTION("an info block that never ends") {
+        // Every line a valid KEY:VALUE;s, but no empty line: a stuck or hostile device.
+        const std::string line = "A:B;" + std::string(1, checksum("A:B")) + "\n";
+        std::string body;
+        while (body.size() < 70000) body += line;
+        const std::size_t before = live_heap_bytes();
+        std::size_t peak = before;
+        std::vector<DecodeError> errors;
+        std::string_view in;
+        const std::string head = "VV\n00P\n";
+        for (std::string_view part : {std::string_view(head), std::string_view(body)}) {
+            in = part;
+            while (!in.empty()) {
+                const auto r = dec.feed(in.substr(0, 512));
+                in.remove_prefix(r.consumed);
+                REQUIRE(r.outcome != Decoder::Outcome::reply);
+                if (r.outcome == Decoder::Outcome::error) errors.push_back(dec.error());
+                peak = std::max(peak, live_heap_bytes());
+            }
+        }
+        CHECK(peak - before < 16384);
+        REQUIRE(!errors.empty());
+        CHECK(errors[0].kind == DecodeErrorKind::oversize_block);
+        CHECK(errors[0].command == Command::vv);
+        // The block is reported when it ends; the next block decodes.
+        const Decoded after = decode_with_chunks("\n" + kGD, {1000}, &dec);
+        CHECK(after.errors.size() == 1);
+        REQUIRE(after.replies.size() == 1);
+        CHECK(after.replies[0].command == Command::gd);
     }
 }
 

@@ -17,6 +17,12 @@ target_link_libraries(r2d_test_support
 
 r2d_add_test(test_support SOURCES test_support.cpp LIBS r2d_test_support)
 
+# Live heap bytes of a test binary (replaces its global operator new; under AddressSanitizer asks
+# the sanitizer): for tests that bound a decoder's memory. An object library, so the replacement
+# is always linked in.
+add_library(r2d_test_live_heap OBJECT live_heap.cpp)
+target_include_directories(r2d_test_live_heap PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/..)
+
 # The independent PLY / PCD v0.7 reader that judges the files r2dctl record writes. Its own
 # library, without r2d_client (it must share nothing with the writer) and without r2d_sim.
 add_library(r2d_test_cloud_reader STATIC cloud_file_reader.cpp)

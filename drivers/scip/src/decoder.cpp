@@ -131,6 +131,7 @@ std::string_view to_string(DecodeErrorKind k) noexcept {
         case DecodeErrorKind::unexpected_echo: return "unexpected echo";
         case DecodeErrorKind::oversize_line: return "oversize line";
         case DecodeErrorKind::truncated_block: return "truncated block";
+        case DecodeErrorKind::oversize_block: return "oversize block";
     }
     return "?";
 }
@@ -477,6 +478,12 @@ bool Decoder::on_info_line(std::string_view line, std::size_t raw_bytes, bool ov
     const bool shaped = n >= 4 && colon != 0 && colon != std::string_view::npos && colon <= n - 3 && line[n - 2] == ';';
     bool variant = false;
     const bool sum_ok = shaped && info_checksum_ok(line, colon, variant);
+    if (sum_ok && reply_.info.size() == kMaxInfoLines) {
+        block_bytes_ += raw_bytes;
+        fail_block(DecodeErrorKind::oversize_block,
+                   "info block longer than " + std::to_string(kMaxInfoLines) + " lines");
+        return false;
+    }
     if (sum_ok) {
         InfoLine& info = reply_.info.emplace_back();
         info.key.assign(line.substr(0, colon));

@@ -1,5 +1,6 @@
 #include "r2d/transport/bytelog.hpp"
 
+#include <algorithm>
 #include <cerrno>
 #include <cstring>
 
@@ -102,21 +103,29 @@ bool ByteLogReader::open(const std::string& path) {
     description_.clear();
     file_ = std::fopen(path.c_str(), "rbe");
     if (file_ == nullptr) return fail(std::string("open: ") + std::strerror(errno));
+    if (auto problem = read_header()) {
+        // A file that is not a byte log yields no records: next() reports it is not open.
+        close();
+        return fail(std::move(*problem));
+    }
+    return true;
+}
+
+std::optional<std::string> ByteLogReader::read_header() {
     unsigned char head[12];
-    if (std::fread(head, 1, sizeof head, file_) != sizeof head)
-        return fail("not a byte log (shorter than its 12-byte header)");
-    if (std::memcmp(head, kByteLogMagic, sizeof kByteLogMagic) != 0)
-        return fail("not a byte log (bad magic, expected \"R2DBYTES\")");
+    if (std::fread(head, 1, sizeof head, file_) != sizeof head) return "not a byte log (shorter than its 12-byte header)";
+    if (std::memcmp(head, kByteLogMagic, sizeof kByteLogMagic) != 0) return "not a byte log (bad magic, expected \"R2DBYTES\")";
     const auto version = static_cast<std::uint16_t>(get_le(head + 8, 2));
     if (version != kByteLogVersion)
-        return fail("unsupported version " + std::to_string(version) + " (this build reads " +
-                    std::to_string(kByteLogVersion) + ")");
+        return "unsupported version " + std::to_string(version) + " (this build reads " + std::to_string(kByteLogVersion) + ")";
     const auto desc_len = static_cast<std::size_t>(get_le(head + 10, 2));
     description_.resize(desc_len);
-    if (desc_len > 0 && std::fread(description_.data(), 1, desc_len, file_) != desc_len)
-        return fail("truncated header description");
+    if (desc_len > 0 && std::fread(description_.data(), 1, desc_len, file_) != desc_len) {
+        description_.clear();
+        return "truncated header description";
+    }
     offset_ = sizeof head + desc_len;
-    return true;
+    return std::nullopt;
 }
 
 ByteLogReader::Next ByteLogReader::next(ByteLogRecord& out) {
@@ -144,10 +153,17 @@ ByteLogReader::Next ByteLogReader::next(ByteLogRecord& out) {
     }
     out.host_ns = static_cast<std::int64_t>(get_le(head, 8));
     out.kind = static_cast<RecordKind>(kind);
-    out.bytes.resize(length);
-    if (length > 0 && std::fread(out.bytes.data(), 1, length, file_) != length) {
-        fail("truncated record at offset " + std::to_string(offset_));
-        return Next::error;
+    // Read in pieces: memory follows the bytes in the file, not the length a damaged header claims.
+    constexpr std::size_t kPieceBytes = 64u << 10;
+    out.bytes.clear();
+    while (out.bytes.size() < length) {
+        const std::size_t at = out.bytes.size();
+        const std::size_t want = std::min<std::size_t>(kPieceBytes, length - at);
+        out.bytes.resize(at + want);
+        if (std::fread(out.bytes.data() + at, 1, want, file_) != want) {
+            fail("truncated record at offset " + std::to_string(offset_));
+            return Next::error;
+        }
     }
     offset_ += sizeof head + length;
     return Next::record;

@@ -610,7 +610,8 @@ struct Utm30lxDriver::Impl : transport::Connection<Utm30lxDriver::Impl, Status> 
                 case scip::DecodeErrorKind::malformed_line: ++x.counters.dropped_malformed; key = "malformed"; break;
                 case scip::DecodeErrorKind::truncated_block: ++x.counters.dropped_truncated; key = "truncated"; break;
                 case scip::DecodeErrorKind::unexpected_echo:
-                case scip::DecodeErrorKind::oversize_line: ++x.counters.garbage_errors; key = "garbage"; break;
+                case scip::DecodeErrorKind::oversize_line:
+                case scip::DecodeErrorKind::oversize_block: ++x.counters.garbage_errors; key = "garbage"; break;
             }
         });
         throttle.log(log, r2d::log::Level::warn, key,

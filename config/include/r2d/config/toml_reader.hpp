@@ -11,6 +11,7 @@
 #include <cmath>
 #include <cstdint>
 #include <initializer_list>
+#include <optional>
 #include <set>
 #include <stdexcept>
 #include <string>
@@ -87,12 +88,20 @@ private:
     std::set<std::string> used_;
 };
 
+/// The defence in front of toml++ 3.3 (Debian 12's), which reaches undefined behaviour on some
+/// non-ASCII characters where it checks for white space: outside comments a configuration may
+/// hold printable ASCII, tab and line ends only (other characters in strings are written as
+/// \uXXXX escapes); comments may hold any valid UTF-8 but control characters, as TOML allows.
+/// The error names FILE:LINE:COLUMN of the first offending byte.
+[[nodiscard]] std::optional<ConfigError> check_toml_bytes(std::string_view text, std::string_view source_name);
+
 /// Parses TOML `text` from `source_name` and hands the root table to `read` (which returns the
 /// configuration or throws ConfigFailure through a TableReader). Syntax errors and failures become
 /// a ConfigError with the position.
 template <class Config, class Read>
 [[nodiscard]] std::variant<Config, ConfigError> parse_toml(std::string_view text, std::string_view source_name,
                                                            Read&& read) {
+    if (auto refused = check_toml_bytes(text, source_name)) return std::move(*refused);
     try {
         const toml::table root = toml::parse(text, source_name);
         return read(root, source_name);
@@ -106,7 +115,12 @@ template <class Config, class Read>
     }
 }
 
-/// The whole content of `path`, or an error naming it ("cannot open the file", "read error").
+/// Largest configuration file read: far beyond any real one, and a bound on what a wrong path
+/// (a device, a log) costs.
+inline constexpr std::size_t kMaxConfigBytes = std::size_t{1} << 20;
+
+/// The whole content of `path`, or an error naming it ("cannot open the file", "read error",
+/// larger than kMaxConfigBytes).
 [[nodiscard]] std::variant<std::string, ConfigError> read_config_file(const std::string& path);
 
 }  // namespace r2d::config

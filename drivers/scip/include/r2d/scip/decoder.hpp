@@ -69,6 +69,7 @@ enum class DecodeErrorKind : std::uint8_t {
     oversize_line,    ///< a line longer than Decoder::kMaxLineBytes (the first line of the damage)
     truncated_block,  ///< the block ended (empty line) before its data was complete, or an echo
                       ///< arrived before its empty line (the next block is then decoded from it)
+    oversize_block,   ///< an info block (VV/PP/II) of more than Decoder::kMaxInfoLines lines
 };
 [[nodiscard]] std::string_view to_string(DecodeErrorKind k) noexcept;
 
@@ -122,6 +123,10 @@ public:
     /// every time this many bytes have been discarded, so error counters keep moving while
     /// memory stays bounded. A line without LF is cut after this many bytes.
     static constexpr std::size_t kMaxDiscardBytes = 65536;
+    /// Most lines kept for one info block. A UTM-30LX sends at most 9 (II); a block still going
+    /// past this is damage, and keeping it would let a stuck or hostile device grow the decoder
+    /// without bound. The block is then discarded up to its empty line, like any damaged block.
+    static constexpr std::size_t kMaxInfoLines = 64;
 
     enum class Outcome : std::uint8_t { need_more, reply, error };
     struct Result {

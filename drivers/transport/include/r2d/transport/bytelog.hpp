@@ -4,6 +4,7 @@
 #include <cstdint>
 #include <cstdio>
 #include <memory>
+#include <optional>
 #include <string>
 #include <string_view>
 
@@ -66,7 +67,8 @@ public:
     ByteLogReader(const ByteLogReader&) = delete;
     ByteLogReader& operator=(const ByteLogReader&) = delete;
 
-    /// Opens `path` and checks magic and version.
+    /// Opens `path` and checks magic and version. A refused file is closed again: next() then
+    /// reads nothing from it.
     bool open(const std::string& path);
     enum class Next : std::uint8_t { record, end, error };
     /// Reads the next record into `out`.
@@ -77,6 +79,8 @@ public:
 
 private:
     bool fail(std::string message);
+    /// Reads and checks the file header; the problem when it is not a byte log this build reads.
+    std::optional<std::string> read_header();
     std::FILE* file_ = nullptr;
     std::string path_;
     std::string description_;

@@ -81,7 +81,7 @@ struct Counters {
     std::uint64_t dropped_checksum = 0;      ///< blocks dropped: bad checksum
     std::uint64_t dropped_malformed = 0;     ///< blocks dropped: malformed line
     std::uint64_t dropped_truncated = 0;     ///< blocks dropped: ended before their data was complete
-    std::uint64_t garbage_errors = 0;        ///< unexpected echo / oversize line: bytes that are no block
+    std::uint64_t garbage_errors = 0;        ///< unexpected echo, oversize line or endless info block: bytes that are no block
     std::uint64_t hw_fault_blocks = 0;       ///< stream blocks with status 50-97
     std::uint64_t recovery_blocks = 0;       ///< stream blocks with status 98
     std::uint64_t other_status_blocks = 0;   ///< stream blocks with any other status than 99

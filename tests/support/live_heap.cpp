@@ -1,5 +1,5 @@
 // Replaces the global allocation functions of the test binary to track live heap bytes, so a
-// test can see whether the decoder grows while it eats garbage. Kept in its own translation
+// test can see whether a decoder grows while it eats garbage or a declared size. Kept in its own translation
 // unit so the replacements are never inlined into a new/delete pair.
 #include "live_heap.hpp"
 
@@ -8,9 +8,9 @@
 // (sanitizer/allocator_interface.h is not always installed; this is its declaration.)
 extern "C" std::size_t __sanitizer_get_current_allocated_bytes();
 
-std::size_t r2d::scip::test::live_heap_bytes() noexcept { return __sanitizer_get_current_allocated_bytes(); }
-std::size_t r2d::scip::test::allocation_count() noexcept { return 0; }
-bool r2d::scip::test::counts_allocations() noexcept { return false; }
+std::size_t r2d::test::live_heap_bytes() noexcept { return __sanitizer_get_current_allocated_bytes(); }
+std::size_t r2d::test::allocation_count() noexcept { return 0; }
+bool r2d::test::counts_allocations() noexcept { return false; }
 
 #else
 #include <malloc.h>
@@ -24,9 +24,9 @@ std::atomic<std::size_t> g_live_bytes{0};
 std::atomic<std::size_t> g_allocations{0};
 }  // namespace
 
-std::size_t r2d::scip::test::live_heap_bytes() noexcept { return g_live_bytes.load(); }
-std::size_t r2d::scip::test::allocation_count() noexcept { return g_allocations.load(); }
-bool r2d::scip::test::counts_allocations() noexcept { return true; }
+std::size_t r2d::test::live_heap_bytes() noexcept { return g_live_bytes.load(); }
+std::size_t r2d::test::allocation_count() noexcept { return g_allocations.load(); }
+bool r2d::test::counts_allocations() noexcept { return true; }
 
 void* operator new(std::size_t n) {
     void* p = std::malloc(n == 0 ? 1 : n);
