@@ -116,7 +116,7 @@ TEST_CASE("r2dscan --decode: a raw capture of r2dsim's output decodes to its rep
     }
     CHECK(lines_with(run.stdout_text, "summary: " + std::to_string(bytes.size()) +
                                           " bytes; 5 replies, 5 scans, 0 errors (bad checksum 0, malformed line 0, "
-                                          "unexpected echo 0, oversize line 0, truncated block 0); 0 bytes discarded "
+                                          "unexpected echo 0, oversize line 0, truncated block 0, oversize block 0); 0 bytes discarded "
                                           "(0 incomplete at the end)")
               .size() == 1);
 }
@@ -146,7 +146,7 @@ TEST_CASE("r2dscan --decode: garbage, a truncated block and a cut-off end are re
     const std::size_t discarded = garbage.size() + truncated.size() + cut_off.size();
     CHECK(lines_with(run.stdout_text, "summary: " + std::to_string(bytes.size()) +
                                           " bytes; 1 replies, 1 scans, 2 errors (bad checksum 0, malformed line 0, "
-                                          "unexpected echo 1, oversize line 0, truncated block 1); " +
+                                          "unexpected echo 1, oversize line 0, truncated block 1, oversize block 0); " +
                                           std::to_string(discarded) + " bytes discarded (" +
                                           std::to_string(cut_off.size()) + " incomplete at the end)")
               .size() == 1);
