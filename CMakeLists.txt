@@ -34,6 +34,9 @@ option(R2D_WERROR "Treat warnings as errors (CI turns this on)" OFF)
 option(R2D_BUILD_TESTS "Build the test suite" ON)
 option(R2D_BUILD_INTEROP "Build the MRPT interoperability tests (needs libmrpt-hwdrivers-dev)" ON)
 option(R2D_BUILD_BENCH "Build the benchmarks" ON)
+# libFuzzer targets (fuzz/, scripts/fuzz.sh): clang only, in a build directory of their own with
+# tests and benchmarks off, since every library is then built with the sanitizers and coverage.
+option(R2D_BUILD_FUZZ "Build the libFuzzer targets (clang; instruments every library)" OFF)
 
 add_compile_options(-Wall -Wextra -Wpedantic)
 if(R2D_WERROR)
@@ -43,6 +46,17 @@ endif()
 # a false positive that would make a Release build with R2D_WERROR fail.
 if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_CXX_COMPILER_VERSION VERSION_LESS 13)
   add_compile_options(-Wno-restrict)
+endif()
+
+if(R2D_BUILD_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    message(FATAL_ERROR "R2D_BUILD_FUZZ needs clang (e.g. -DCMAKE_CXX_COMPILER=clang++-16)")
+  endif()
+  # Coverage for libFuzzer and ASan/UBSan in every library the targets link; a UB report aborts
+  # so that the fuzzer keeps the input.
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=undefined
+                      -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=address,undefined)
 endif()
 
 find_package(Threads REQUIRED)
@@ -74,6 +88,9 @@ add_subdirectory(client)
 add_subdirectory(daemon)
 add_subdirectory(tools)
 add_subdirectory(systemd)
+if(R2D_BUILD_FUZZ)
+  add_subdirectory(fuzz)
+endif()
 
 if(R2D_BUILD_BENCH)
   add_subdirectory(bench)

@@ -11,6 +11,8 @@ packages=(
   nlohmann-json3-dev libcli11-dev libusb-1.0-0-dev
   # MRPT's independent SCIP 2.0 client, used by the interoperability tests.
   libmrpt-hwdrivers-dev
+  # clang with libFuzzer and the sanitizer runtimes: the fuzz targets (scripts/fuzz.sh).
+  clang-16 libclang-rt-16-dev
 )
 
 missing=()

@@ -1,0 +1,56 @@
+// The installation JSON (calib::installation_from_json): r2dcalib's --initial file, read as
+// r2dcalib reads it (nlohmann::json::parse without exceptions, an object with "installation"),
+// and the schema of the state file's installation. Properties: never an exception or a sanitizer
+// report; a refusal names its key and leaves the installation as it was; an accepted
+// installation written with installation_json reads back bit for bit. Flag 6 with four cuts:
+// the stream's [a, b) and [c, d) repeated, e.g. into deep nesting.
+#include "fuzz_util.hpp"
+
+#include "r2d/calib/json.hpp"
+
+#include <bit>
+#include <string>
+
+namespace {
+
+using r2d::calib::RigInstallation;
+
+std::string bits(const RigInstallation& r) {
+    std::string s;
+    auto add = [&s](double v) { s += std::to_string(std::bit_cast<std::uint64_t>(v)) + " "; };
+    add(r.alpha_rad);
+    add(r.gamma_rad);
+    add(r.psi_rad);
+    for (int i = 0; i < 3; ++i) add(r.t_m[i]);
+    add(r.range_offset_m);
+    add(r.latency_s);
+    for (int i = 0; i < 3; ++i) add(r.tilt_lever_arm_m[i]);
+    add(r.tilt_zero_error_rad);
+    for (int i = 0; i < 3; ++i) add(r.tilt_axis[i]);
+    return s;
+}
+
+}  // namespace
+
+extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
+    const auto in = r2d::fuzz::ChunkedInput::parse(data, size);
+    const std::string text = in.flag6 ? r2d::fuzz::amplified(in) : std::string(in.stream);
+    const nlohmann::json j = nlohmann::json::parse(text, nullptr, false);
+    if (j.is_discarded() || !j.is_object() || !j.contains("installation")) return 0;
+    RigInstallation rig;
+    rig.alpha_rad = 0.01;  // absent keys keep these
+    rig.t_m = {0.1, 0.2, 0.3};
+    const std::string before = bits(rig);
+    if (const auto e = r2d::calib::installation_from_json(j["installation"], rig)) {
+        R2D_FUZZ_CHECK(!e->empty(), "a refusal without a reason");
+        R2D_FUZZ_CHECK(bits(rig) == before, "a refused installation changed the values: " + *e);
+        return 0;
+    }
+    R2D_FUZZ_CHECK(r2d::calib::is_finite(rig), "an accepted installation is not finite");
+    const nlohmann::json written = r2d::calib::installation_json(rig);
+    RigInstallation back;
+    const auto e = r2d::calib::installation_from_json(nlohmann::json::parse(written.dump()), back);
+    R2D_FUZZ_CHECK(!e, "the written installation is refused: " + e.value_or(""));
+    R2D_FUZZ_CHECK(bits(back) == bits(rig), "the written installation reads back differently: " + written.dump());
+    return 0;
+}
