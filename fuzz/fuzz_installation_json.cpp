@@ -2,8 +2,8 @@
 // r2dcalib reads it (nlohmann::json::parse without exceptions, an object with "installation"),
 // and the schema of the state file's installation. Properties: never an exception or a sanitizer
 // report; a refusal names its key and leaves the installation as it was; an accepted
-// installation written with installation_json reads back bit for bit. Flag 6 with four cuts:
-// the stream's [a, b) and [c, d) repeated, e.g. into deep nesting.
+// installation written with installation_json reads back bit for bit. Flag 6: the JSON value at the
+// first cut nested 10^5 levels deeper.
 #include "fuzz_util.hpp"
 
 #include "r2d/calib/json.hpp"
@@ -34,7 +34,8 @@ std::string bits(const RigInstallation& r) {
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
     const auto in = r2d::fuzz::ChunkedInput::parse(data, size);
-    const std::string text = in.flag6 ? r2d::fuzz::amplified(in) : std::string(in.stream);
+    const std::string text = in.flag6 && !in.picks.empty() ? r2d::fuzz::nested_json(in.stream, in.picks.front())
+                                                           : std::string(in.stream);
     const nlohmann::json j = nlohmann::json::parse(text, nullptr, false);
     if (j.is_discarded() || !j.is_object() || !j.contains("installation")) return 0;
     RigInstallation rig;

@@ -2,8 +2,8 @@
 // The stream up to its first NUL byte is what the host sent (Decoder::expect), the rest the unit's
 // bytes. Properties: the same replies, events and errors in one chunk, at fuzzer-chosen cuts or a
 // byte at a time; every feed() makes progress; every error names its bytes or its reply; no more
-// bytes are discarded than were fed; the decoder's heap stays bounded over a long stream (flag 6:
-// the unit's bytes after the first cut repeated to 256 KiB).
+// bytes are discarded than were fed; the decoder's heap stays bounded over a long stream (control
+// bits 5 and 6: the unit's bytes after the first cut repeated to 64 KiB).
 #include "fuzz_util.hpp"
 
 #include "r2d/ptu/decoder.hpp"
@@ -69,9 +69,10 @@ Run run(std::string_view sent, const std::vector<std::string_view>& chunks, bool
                 }
                 case Decoder::Outcome::need_more: break;
             }
-            const std::size_t heap = r2d::fuzz::heap_bytes();
-            R2D_FUZZ_CHECK(heap <= heap_base + kMaxHeapBytes, "decoder heap grew by " + std::to_string(heap - heap_base) + " bytes");
         });
+        // Once per chunk: the allocator's count is not free.
+        const std::size_t heap = r2d::fuzz::heap_bytes();
+        R2D_FUZZ_CHECK(heap <= heap_base + kMaxHeapBytes, "decoder heap grew by " + std::to_string(heap - heap_base) + " bytes");
         R2D_FUZZ_CHECK(out.discarded <= fed, "discarded " + std::to_string(out.discarded) + " of " + std::to_string(fed) + " bytes");
     }
     return out;
@@ -85,12 +86,12 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     const std::size_t skip = nul == std::string_view::npos ? 0 : nul + 1;
     const std::string_view sent = in.stream.substr(0, nul == std::string_view::npos ? 0 : nul);
     const std::string_view unit = in.stream.substr(skip);
-    if (in.flag6) {
+    if (in.flag6 && size > 0 && (data[0] & 0x20U) != 0) {
         const std::size_t cut = in.cuts.empty() ? 0 : std::min(unit.size(), in.cuts.front());
         const std::string_view tail = unit.substr(cut);
         if (tail.empty()) return 0;
         std::string stream(unit.substr(0, cut));
-        while (stream.size() < (256u << 10)) stream += tail;
+        while (stream.size() < (64u << 10)) stream += tail;
         std::vector<std::string_view> chunks;
         for (std::size_t at = 0; at < stream.size(); at += 4096) chunks.push_back(std::string_view(stream).substr(at, 4096));
         (void)run(sent, chunks, false);

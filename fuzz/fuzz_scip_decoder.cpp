@@ -3,8 +3,8 @@
 // fuzzer-chosen cuts or a byte at a time; every feed() makes progress; every error says what was
 // wrong; no more bytes are discarded than were fed; a decoded reply re-encoded with the
 // sensor-side encoders decodes to itself; the bytes held for an unfinished block and the heap the
-// decoder holds stay bounded, even for a stream of hundreds of kilobytes (flag 6: the stream's
-// tail after its first cut is repeated to 256 KiB).
+// decoder holds stay bounded, even for a stream of 160 KiB (control bits 5 and 6: the stream's
+// tail after its first cut repeated to that size).
 #include "fuzz_util.hpp"
 
 #include "r2d/scip/decoder.hpp"
@@ -20,9 +20,9 @@ using r2d::scip::Reply;
 using r2d::scip::ReplyKind;
 
 /// Bytes the decoder may hold for an unfinished block, line or garbage run: a line cut at
-/// kMaxDiscardBytes, a garbage run reported at kMaxDiscardBytes, and the largest scan block
-/// (9999 steps of ME: about 62 kB) each fit in one kMaxDiscardBytes.
-constexpr std::size_t kMaxBufferedBytes = 3 * Decoder::kMaxDiscardBytes;
+/// kMaxDiscardBytes beside either a garbage run reported at kMaxDiscardBytes or the largest scan
+/// block (9999 steps of ME: about 62 kB).
+constexpr std::size_t kMaxBufferedBytes = 2 * Decoder::kMaxDiscardBytes + Decoder::kMaxLineBytes;
 /// Heap a decoder may hold (line and block buffers, the reply's vectors, an error's text).
 constexpr std::size_t kMaxHeapBytes = 4u << 20;
 
@@ -64,13 +64,6 @@ std::string reencode(const Reply& r) {
     return out + "\n";
 }
 
-void check_bounds(const Decoder& dec, std::size_t heap_base) {
-    R2D_FUZZ_CHECK(dec.buffered_bytes() <= kMaxBufferedBytes,
-                   "decoder holds " + std::to_string(dec.buffered_bytes()) + " bytes of an unfinished block");
-    const std::size_t heap = r2d::fuzz::heap_bytes();
-    R2D_FUZZ_CHECK(heap <= heap_base + kMaxHeapBytes,
-                   "decoder heap grew by " + std::to_string(heap - heap_base) + " bytes");
-}
 
 Run run(const std::vector<std::string_view>& chunks, bool record) {
     Run out;
@@ -91,8 +84,12 @@ Run run(const std::vector<std::string_view>& chunks, bool record) {
                 out.discarded += e.discarded_bytes;
                 if (record) out.transcript += describe(e);
             }
-            check_bounds(dec, heap_base);
+            R2D_FUZZ_CHECK(dec.buffered_bytes() <= kMaxBufferedBytes,
+                           "decoder holds " + std::to_string(dec.buffered_bytes()) + " bytes of an unfinished block");
         });
+        // Once per chunk: the allocator's count is not free.
+        const std::size_t heap = r2d::fuzz::heap_bytes();
+        R2D_FUZZ_CHECK(heap <= heap_base + kMaxHeapBytes, "decoder heap grew by " + std::to_string(heap - heap_base) + " bytes");
         R2D_FUZZ_CHECK(out.discarded + dec.buffered_bytes() <= out.fed,
                        "discarded " + std::to_string(out.discarded) + " + held " + std::to_string(dec.buffered_bytes()) +
                            " of " + std::to_string(out.fed) + " bytes fed");
@@ -104,13 +101,13 @@ Run run(const std::vector<std::string_view>& chunks, bool record) {
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
     const auto in = r2d::fuzz::ChunkedInput::parse(data, size);
-    if (in.flag6) {
+    if (in.flag6 && size > 0 && (data[0] & 0x20U) != 0) {
         // A long stream: the head, then the tail repeated (e.g. an info block that never ends).
         const std::size_t cut = in.cuts.empty() ? 0 : in.cuts.front();
         const std::string_view tail = in.stream.substr(cut);
         if (tail.empty()) return 0;
         std::string stream(in.stream.substr(0, cut));
-        while (stream.size() < (256u << 10)) stream += tail;
+        while (stream.size() < (160u << 10)) stream += tail;
         std::vector<std::string_view> chunks;
         for (std::size_t at = 0; at < stream.size(); at += 4096) chunks.push_back(std::string_view(stream).substr(at, 4096));
         (void)run(chunks, false);

@@ -3,7 +3,7 @@
 // state_from_json), in memory. Properties: never another exception, a crash or a sanitizer report
 // (a file the daemon cannot use must be moved aside, not crash it at every start); a refusal names
 // what is wrong; an accepted state is storable (state_to_json) and its file reads back to the same
-// file. Flag 6 with four cuts: the stream's [a, b) and [c, d) repeated, e.g. into deep nesting.
+// file. Flag 6: the JSON value at the first cut nested 10^5 levels deeper.
 #include "fuzz_util.hpp"
 
 #include "r2d/daemon/state_store.hpp"
@@ -46,7 +46,8 @@ std::optional<CalibrationState> load_text(const std::string& text) {
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
     const auto in = r2d::fuzz::ChunkedInput::parse(data, size);
-    const std::string text = in.flag6 ? r2d::fuzz::amplified(in) : std::string(in.stream);
+    const std::string text = in.flag6 && !in.picks.empty() ? r2d::fuzz::nested_json(in.stream, in.picks.front())
+                                                           : std::string(in.stream);
     const auto state = load_text(text);
     if (!state) return 0;
     // The file save() writes reads back as a state that writes the same file (the first save

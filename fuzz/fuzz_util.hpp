@@ -31,12 +31,13 @@ namespace r2d::fuzz {
 [[nodiscard]] inline std::size_t heap_bytes() noexcept { return __sanitizer_get_current_allocated_bytes(); }
 
 /// A fuzz input read as "control byte, split points, stream": the first byte's low 4 bits say how
-/// many 2-byte split points follow (their values modulo the stream's size), bit 6 and bit 7 are
-/// flags for the target, the rest of the input is the byte stream. Seeds are a stream behind a
+/// many 2-byte split points follow (their values modulo the stream's size), bits 4 to 7 are
+/// for the target (flags, a limit), the rest of the input is the byte stream. Seeds are a stream behind a
 /// zero byte, so the stream bytes stay where the test vectors put them.
 struct ChunkedInput {
     std::string_view stream;
-    std::vector<std::size_t> cuts;  ///< sorted, unique, inside (0, stream.size())
+    std::vector<std::size_t> cuts;   ///< sorted, unique, inside (0, stream.size())
+    std::vector<std::size_t> picks;  ///< the same positions unsorted, as the input gives them
     bool flag6 = false;
     bool flag7 = false;
 
@@ -53,6 +54,7 @@ struct ChunkedInput {
         in.stream = std::string_view(reinterpret_cast<const char*>(data + pos), size - pos);
         if (in.stream.size() > 1)
             for (const std::uint16_t r : raw) in.cuts.push_back(1 + r % (in.stream.size() - 1));
+        in.picks = in.cuts;
         std::sort(in.cuts.begin(), in.cuts.end());
         in.cuts.erase(std::unique(in.cuts.begin(), in.cuts.end()), in.cuts.end());
         return in;
@@ -78,21 +80,35 @@ struct ChunkedInput {
     }
 };
 
-/// A long input from a short one, for limits a few-kB input cannot reach (nesting depth, block
-/// sizes): with four cuts a < b < c < d the stream becomes head + open * n + middle + close * n +
-/// tail (open = [a, b), close = [c, d)), n as large as keeps it under `max_bytes`. Fewer cuts:
-/// the stream as it is.
-[[nodiscard]] inline std::string amplified(const ChunkedInput& in, std::size_t max_bytes = 2u << 20) {
-    if (in.cuts.size() < 4) return std::string(in.stream);
-    const std::size_t a = in.cuts[0], b = in.cuts[1], c = in.cuts[2], d = in.cuts[3];
-    const std::string_view open = in.stream.substr(a, b - a), close = in.stream.substr(c, d - c);
-    const std::size_t n = max_bytes / (open.size() + close.size());
-    std::string out(in.stream.substr(0, a));
-    out.reserve(max_bytes + in.stream.size());
-    for (std::size_t i = 0; i < n; ++i) out += open;
-    out += in.stream.substr(b, c - b);
-    for (std::size_t i = 0; i < n; ++i) out += close;
-    out += in.stream.substr(d);
+/// Deep JSON from a short input, for limits a few-kB input cannot reach: the value that starts
+/// at byte `at` of `text` (a '[' or '{') wrapped in `levels` more arrays or {"a": ...} objects.
+/// Any other byte there, or no matching bracket: the text as it is.
+[[nodiscard]] inline std::string nested_json(std::string_view text, std::size_t at, std::size_t levels = 100'000) {
+    if (at >= text.size() || (text[at] != '[' && text[at] != '{')) return std::string(text);
+    // The matching bracket, strings skipped.
+    std::size_t depth = 0, end = at;
+    bool in_string = false;
+    for (; end < text.size(); ++end) {
+        const char c = text[end];
+        if (in_string) {
+            if (c == '\\') ++end;
+            else if (c == '"') in_string = false;
+        } else if (c == '"') {
+            in_string = true;
+        } else if (c == '[' || c == '{') {
+            ++depth;
+        } else if ((c == ']' || c == '}') && --depth == 0) {
+            break;
+        }
+    }
+    if (end >= text.size()) return std::string(text);
+    const bool array = text[at] == '[';
+    std::string out(text.substr(0, at));
+    out.reserve(text.size() + levels * 6);
+    for (std::size_t i = 0; i < levels; ++i) out += array ? "[" : "{\"a\":";
+    out += text.substr(at, end + 1 - at);
+    out.append(levels, array ? ']' : '}');
+    out += text.substr(end + 1);
     return out;
 }
 
