@@ -1,9 +1,9 @@
-// r2dlidard's state file ($STATE_DIRECTORY/state.json): the text StateStore::load reads, parsed
-// as load() does (nlohmann::json::parse, whose json::exception load() turns into "corrupt", then
-// state_from_json), in memory. Properties: never another exception, a crash or a sanitizer report
-// (a file the daemon cannot use must be moved aside, not crash it at every start); a refusal names
-// what is wrong; an accepted state is storable (state_to_json) and its file reads back to the same
-// file. Flag 6: the JSON value at the first cut nested 10^5 levels deeper.
+// r2dlidard's state file ($STATE_DIRECTORY/state.json), through state_from_text: what
+// StateStore::load does with the file's text, in memory. Properties: never an exception, a crash
+// or a sanitizer report (a file the daemon cannot use must be moved aside, not crash it at every
+// start); a refusal names what is wrong; an accepted state is storable (state_to_json) and its
+// file reads back to the same file. Flag 6: the JSON value at the first cut nested 10^5 levels
+// deeper.
 #include "fuzz_util.hpp"
 
 #include "r2d/daemon/state_store.hpp"
@@ -25,16 +25,9 @@ std::string saved_text(const CalibrationState& state) {
     return std::get<json>(j).dump(2, ' ', false, json::error_handler_t::replace) + "\n";
 }
 
-/// load()'s parse: the state, or nullopt for a refusal (checked to carry a reason).
+/// load()'s reading: the state, or nullopt for a refusal (checked to carry a reason).
 std::optional<CalibrationState> load_text(const std::string& text) {
-    json j;
-    try {
-        j = json::parse(text);
-    } catch (const json::exception& e) {
-        R2D_FUZZ_CHECK(std::string_view(e.what()).size() > 0, "a parse error without a message");
-        return std::nullopt;
-    }
-    auto parsed = r2d::daemon::state_from_json(j, kHistoryLimit);
+    auto parsed = r2d::daemon::state_from_text(text, kHistoryLimit);
     if (const auto* e = std::get_if<std::string>(&parsed)) {
         R2D_FUZZ_CHECK(!e->empty(), "a refusal without a reason");
         return std::nullopt;

@@ -7,3 +7,6 @@ bash scripts/setup.sh
 cmake -S . -B build -G Ninja -DR2D_WERROR=ON
 cmake --build build -j2
 ctest --test-dir build --output-on-failure -j2 --timeout 600
+# A short fuzz run of every parser (scripts/fuzz.sh, clang-16 + libFuzzer, build-fuzz): a
+# regression guard over the seeds, which include the inputs of past findings, not a campaign.
+R2D_FUZZ_PARALLEL=2 bash scripts/fuzz.sh "${R2D_CI_FUZZ_SECONDS:-20}"

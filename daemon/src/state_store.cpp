@@ -362,6 +362,20 @@ std::string_view to_string(StateStore::Source s) noexcept {
     return "?";
 }
 
+std::variant<CalibrationState, std::string> state_from_text(std::string_view text, std::size_t history_limit) {
+    if (text.find_first_not_of(" \t\r\n") == std::string_view::npos)
+        return std::string(text.empty() ? "it is empty" : "it holds only white space");
+    // Checked before parsing: nlohmann parses any depth, but copying the quality summary
+    // recurses once per level, and a file deep enough would crash every start.
+    if (client::json_nesting_depth(text, kMaxStateDepth) > kMaxStateDepth)
+        return "it is nested deeper than " + std::to_string(kMaxStateDepth) + " levels";
+    try {
+        return state_from_json(json::parse(text), history_limit);
+    } catch (const json::exception& e) {
+        return std::string("not valid JSON: ") + e.what();
+    }
+}
+
 StateStore::StateStore(Options options) : options_(std::move(options)), path_(options_.directory / options_.file_name) {
     while (options_.defaults.alpha_history.size() > options_.alpha_history_limit) options_.defaults.alpha_history.pop_front();
 }
@@ -401,30 +415,16 @@ StateStore::Loaded StateStore::load(std::int64_t now_unix_ns) const {
         case ReadOutcome::corrupt:
             problem = read.text;
             break;
-        case ReadOutcome::ok:
-            if (read.text.find_first_not_of(" \t\r\n") == std::string::npos) {
-                problem = read.text.empty() ? "it is empty" : "it holds only white space";
-                break;
+        case ReadOutcome::ok: {
+            auto parsed = state_from_text(read.text, options_.alpha_history_limit);
+            if (auto* s = std::get_if<CalibrationState>(&parsed)) {
+                out.state = std::move(*s);
+                out.source = Source::file;
+                return out;
             }
-            // Checked before parsing: nlohmann parses any depth, but copying the quality summary
-            // recurses once per level, and a file deep enough would crash every start.
-            if (client::json_nesting_depth(read.text, kMaxStateDepth) > kMaxStateDepth) {
-                problem = "it is nested deeper than " + std::to_string(kMaxStateDepth) + " levels";
-                break;
-            }
-            try {
-                const json j = json::parse(read.text);
-                auto parsed = state_from_json(j, options_.alpha_history_limit);
-                if (auto* s = std::get_if<CalibrationState>(&parsed)) {
-                    out.state = std::move(*s);
-                    out.source = Source::file;
-                    return out;
-                }
-                problem = std::get<std::string>(parsed);
-            } catch (const json::exception& e) {
-                problem = std::string("not valid JSON: ") + e.what();
-            }
+            problem = std::get<std::string>(parsed);
             break;
+        }
     }
 
     out.source = Source::corrupt;

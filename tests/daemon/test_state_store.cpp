@@ -18,6 +18,7 @@ using r2d::calib::Param;
 using r2d::daemon::AlphaRecord;
 using r2d::daemon::CalibrationState;
 using r2d::daemon::iso8601_utc;
+using r2d::daemon::state_from_text;
 using r2d::daemon::StateStore;
 using r2d::test::list_dir;
 using r2d::test::read_file;
@@ -339,6 +340,42 @@ TEST_CASE("StateStore: a quality summary nested within the bound loads", "[state
     INFO(loaded.message);
     CHECK(loaded.source == StateStore::Source::file);
     CHECK(loaded.state.quality == deep);
+}
+
+TEST_CASE("state_from_text reads in memory what load reads from the file", "[state]") {
+    struct Case {
+        const char* name;
+        std::string text;
+        const char* problem;  ///< expected in the error; nullptr: read
+    };
+    const std::string deep = std::string(100, '[') + std::string(100, ']');
+    const std::vector<Case> cases = {
+        {"the saved file", sample_json().dump(2), nullptr},
+        {"empty", "", "it is empty"},
+        {"white space", " \n\t", "only white space"},
+        {"too deep", deep, "nested deeper than 64 levels"},
+        {"not JSON", "{\"format\":", "not valid JSON"},
+        {"wrong format", R"({"format": "other"})", "format"},
+    };
+    for (const Case& c : cases) {
+        SECTION(c.name) {
+            const auto parsed = state_from_text(c.text, 1000);
+            TempDir dir;
+            const StateStore store(options_in(dir));
+            write_plain_file(store.path(), c.text);
+            const StateStore::Loaded loaded = store.load(kNow);
+            if (c.problem == nullptr) {
+                REQUIRE(std::holds_alternative<CalibrationState>(parsed));
+                CHECK(loaded.source == StateStore::Source::file);
+                CHECK(std::get<CalibrationState>(parsed).pipeline == loaded.state.pipeline);
+            } else {
+                REQUIRE(std::holds_alternative<std::string>(parsed));
+                CHECK_THAT(std::get<std::string>(parsed), Catch::Contains(c.problem));
+                CHECK(loaded.source == StateStore::Source::corrupt);
+                CHECK_THAT(loaded.message, Catch::Contains(std::get<std::string>(parsed)));
+            }
+        }
+    }
 }
 
 TEST_CASE("StateStore: a directory in the file's place is moved aside too", "[state]") {

@@ -84,6 +84,11 @@ void append_alpha(CalibrationState& state, AlphaRecord record, std::size_t limit
 /// An α history longer than `history_limit` keeps its newest entries.
 [[nodiscard]] std::variant<CalibrationState, std::string> state_from_json(const nlohmann::json& j,
                                                                           std::size_t history_limit);
+/// The state from the file's text, as StateStore::load reads it (empty or white space, nesting
+/// deeper than the file ever needs, JSON syntax, then state_from_json), or why it is unusable.
+/// In memory, so that it is tested and fuzzed without files. Never throws for what the text holds.
+[[nodiscard]] std::variant<CalibrationState, std::string> state_from_text(std::string_view text,
+                                                                          std::size_t history_limit);
 
 /// Reads and writes the state file. Not thread-safe; one owner (the daemon's calibration side).
 class StateStore {
