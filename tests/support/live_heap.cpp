@@ -3,7 +3,17 @@
 // unit so the replacements are never inlined into a new/delete pair.
 #include "live_heap.hpp"
 
+// GCC says __SANITIZE_ADDRESS__; clang 16 says only __has_feature(address_sanitizer). Missing it,
+// the replacements below free what ASan's own nothrow operator new allocated: alloc-dealloc-mismatch.
 #if defined(__SANITIZE_ADDRESS__)
+#define R2D_LIVE_HEAP_ASAN 1
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+#define R2D_LIVE_HEAP_ASAN 1
+#endif
+#endif
+
+#if defined(R2D_LIVE_HEAP_ASAN)
 // AddressSanitizer owns the allocation functions and counts live bytes itself.
 // (sanitizer/allocator_interface.h is not always installed; this is its declaration.)
 extern "C" std::size_t __sanitizer_get_current_allocated_bytes();
