@@ -10,7 +10,7 @@ cd "$(dirname "$0")/.."
 seconds=${1:-60}
 shift || true
 
-bash scripts/setup.sh
+bash scripts/setup.sh --tests
 build=build-fuzz
 cmake -S . -B "$build" -G Ninja -DR2D_BUILD_FUZZ=ON -DCMAKE_CXX_COMPILER=clang++-16 \
   -DCMAKE_BUILD_TYPE=Release -DCMAKE_CXX_FLAGS_RELEASE="-O1 -g0" \

@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Installs everything r2dlidar needs to build, run and test, from Debian 12 packages only.
+# Installs everything r2dlidar needs to build, run and test, from Debian 12 packages only:
+#   bash scripts/setup.sh [--tests]
 # Idempotent: packages already present are left alone, so a second run costs a dpkg query.
 # Run as root on a fresh Debian 12 (bookworm) machine.
 set -euo pipefail
@@ -11,10 +12,12 @@ packages=(
   nlohmann-json3-dev libcli11-dev libusb-1.0-0-dev
   # MRPT's independent SCIP 2.0 client, used by the interoperability tests.
   libmrpt-hwdrivers-dev
-  # clang with libFuzzer, the sanitizer runtimes and llvm-symbolizer for their stacks
-  # (scripts/fuzz.sh, scripts/sanitize.sh).
-  clang-16 libclang-rt-16-dev llvm-16
 )
+# With --tests: clang with libFuzzer, the sanitizer runtimes and llvm-symbolizer for their stacks
+# (scripts/fuzz.sh, scripts/sanitize.sh; scripts/test.sh passes it). The demo does not need them.
+if [ "${1:-}" = "--tests" ]; then
+  packages+=(clang-16 libclang-rt-16-dev llvm-16)
+fi
 
 missing=()
 for p in "${packages[@]}"; do
