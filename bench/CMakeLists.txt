@@ -55,3 +55,14 @@ if(TARGET r2dsim AND TARGET r2dlidard)
     R2D_BUILD_TYPE="$<IF:$<BOOL:${CMAKE_BUILD_TYPE}>,${CMAKE_BUILD_TYPE},multi-config>")
   add_dependencies(daemon_bench r2dsim r2dlidard)
 endif()
+
+# The soak: r2dlidard on r2dsim for hours with faults on a seeded random schedule (report,
+# time series); its short CI smoke is registered with the tests (label "soak").
+if(TARGET r2dsim AND TARGET r2dlidard)
+  add_executable(soak soak.cpp)
+  target_link_libraries(soak PRIVATE r2d_client r2d_sim CLI11::CLI11 nlohmann_json::nlohmann_json)
+  target_compile_definitions(soak PRIVATE R2DSIM_PATH="$<TARGET_FILE:r2dsim>"
+    R2DLIDARD_PATH="$<TARGET_FILE:r2dlidard>" R2D_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+    R2D_BUILD_TYPE="$<IF:$<BOOL:${CMAKE_BUILD_TYPE}>,${CMAKE_BUILD_TYPE},multi-config>")
+  add_dependencies(soak r2dsim r2dlidard)
+endif()

@@ -20,6 +20,7 @@
 //     received_ns - (epoch + emit_ns) is r2dsim's timer lateness + its write + the kernel's
 //     loopback delivery + the daemon's wake-up and read: an upper bound of what is left out.
 // Figures only, never pass/fail: the machine may be shared, hence the load averages printed.
+#include "daemon_rig.hpp"
 #include "r2d/client/connection.hpp"
 #include "r2d/client/requests.hpp"
 
@@ -54,125 +55,7 @@ namespace {
 
 using namespace std::chrono_literals;
 
-std::int64_t monotonic_ns() {
-    timespec ts{};
-    ::clock_gettime(CLOCK_MONOTONIC, &ts);
-    return static_cast<std::int64_t>(ts.tv_sec) * 1'000'000'000 + ts.tv_nsec;
-}
-
-std::string read_text(const std::string& path) {
-    std::ifstream in(path);
-    std::ostringstream s;
-    s << in.rdbuf();
-    return s.str();
-}
-
-std::string load_average() {
-    std::string s = read_text("/proc/loadavg");
-    // "0.52 0.58 0.59 1/345 12345": the three averages.
-    std::istringstream in(s);
-    std::string a, b, c;
-    in >> a >> b >> c;
-    return a + " " + b + " " + c;
-}
-
-/// utime + stime of a process, seconds (fields 14 and 15 of /proc/<pid>/stat, after the
-/// parenthesised command name, which may contain spaces).
-double cpu_seconds(pid_t pid) {
-    const std::string s = read_text("/proc/" + std::to_string(pid) + "/stat");
-    const auto close = s.rfind(')');
-    if (close == std::string::npos) throw std::runtime_error("cannot read /proc/" + std::to_string(pid) + "/stat");
-    std::istringstream in(s.substr(close + 2));
-    std::string field;
-    unsigned long long utime = 0, stime = 0;
-    // After ")": state(3) ppid(4) ... utime(14) stime(15): skip 11 fields.
-    for (int i = 3; i <= 13; ++i) in >> field;
-    in >> utime >> stime;
-    return static_cast<double>(utime + stime) / static_cast<double>(::sysconf(_SC_CLK_TCK));
-}
-
-/// A "VmRSS:"-style line of /proc/<pid>/status, in MiB (-1 when absent).
-double status_mib(pid_t pid, const std::string& key) {
-    std::istringstream in(read_text("/proc/" + std::to_string(pid) + "/status"));
-    std::string line;
-    while (std::getline(in, line)) {
-        if (line.rfind(key + ":", 0) == 0) return std::strtod(line.c_str() + key.size() + 1, nullptr) / 1024.0;  // kB
-    }
-    return -1.0;
-}
-
-/// A child process: stdout on a pipe (r2dsim's ready line) or to a file, stderr to a file.
-struct Child {
-    pid_t pid = -1;
-    int stdout_fd = -1;
-
-    Child(const std::vector<std::string>& argv, bool pipe_stdout, const std::string& log_path) {
-        int fds[2] = {-1, -1};
-        if (pipe_stdout && ::pipe2(fds, O_CLOEXEC) != 0) throw std::runtime_error("pipe failed");
-        pid = ::fork();
-        if (pid < 0) throw std::runtime_error("fork failed");
-        if (pid == 0) {
-            const int log = ::open(log_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-            if (log >= 0) ::dup2(log, 2);
-            ::dup2(pipe_stdout ? fds[1] : log, 1);
-            std::vector<char*> args;
-            for (const std::string& a : argv) args.push_back(const_cast<char*>(a.c_str()));
-            args.push_back(nullptr);
-            ::execv(args[0], args.data());
-            std::perror("exec");
-            ::_exit(127);
-        }
-        if (pipe_stdout) {
-            ::close(fds[1]);
-            stdout_fd = fds[0];
-        }
-    }
-    ~Child() { stop(); }
-    Child(const Child&) = delete;
-    Child& operator=(const Child&) = delete;
-
-    /// SIGTERM, then SIGKILL after 5 s. Returns the wait status.
-    int stop() {
-        if (pid <= 0) return 0;
-        ::kill(pid, SIGTERM);
-        int status = 0;
-        for (int i = 0; i < 500; ++i) {
-            if (::waitpid(pid, &status, WNOHANG) == pid) {
-                pid = -1;
-                return status;
-            }
-            std::this_thread::sleep_for(10ms);
-        }
-        ::kill(pid, SIGKILL);
-        ::waitpid(pid, &status, 0);
-        pid = -1;
-        return status;
-    }
-
-    /// One line from the stdout pipe (blocking), without its LF; "" at end of file.
-    std::string read_line() const {
-        std::string line;
-        char c = 0;
-        while (::read(stdout_fd, &c, 1) == 1 && c != '\n') line.push_back(c);
-        return line;
-    }
-};
-
-std::string field_of(const std::string& line, const std::string& key) {
-    const auto at = line.find(key + "=");
-    if (at == std::string::npos) return {};
-    const auto end = line.find(' ', at);
-    return line.substr(at + key.size() + 1, end == std::string::npos ? std::string::npos : end - at - key.size() - 1);
-}
-
-std::string port_of(const std::string& host_port) { return host_port.substr(host_port.rfind(':') + 1); }
-
-double percentile_ms(std::vector<std::int64_t> v, double q) {
-    if (v.empty()) return std::nan("");
-    std::sort(v.begin(), v.end());
-    const auto k = static_cast<std::size_t>(std::ceil(q * static_cast<double>(v.size()))) - 1;
-    return static_cast<double>(v[std::min(k, v.size() - 1)]) * 1e-6;
-}
+using namespace r2d::bench;
 
 }  // namespace
 
@@ -238,37 +121,21 @@ int main(int argc, char** argv) {
         Child sim(sim_args, true, (dir / "r2dsim.log").string());
         const std::string ready = sim.read_line();
         if (ready.rfind("ready", 0) != 0) throw std::runtime_error("r2dsim printed no ready line (got '" + ready + "'); see its log");
-        // Whatever r2dsim prints later must not fill the pipe and block it.
-        std::thread drain([fd = sim.stdout_fd] {
-            char buf[4096];
-            while (::read(fd, buf, sizeof buf) > 0) {
-            }
-        });
-        drain.detach();
+        sim.drain_stdout();
 
         const std::string socket = (dir / "r2dlidard.sock").string();
-        std::ostringstream cfg;
-        cfg << "[lidar]\ndevice = \"tcp://127.0.0.1:" << port_of(field_of(ready, "tcp")) << "\"\nscan_command = \"me\"\n"
-            << "[ptu]\ndevice = \"tcp://127.0.0.1:" << port_of(field_of(ready, "ptu_tcp")) << "\"\n"
-            << "[scan]\npattern = \"continuous\"\nspeed_deg_s = 20.0\nstart_mode = \"capture\"\n"
-            << "[online_bias]\nenabled = " << (online_bias ? "true" : "false") << "\n"
-            << "[calibration]\nrun_at_start = \"never\"\n"
-            << "[control]\nsocket = \"" << socket << "\"\n"
-            << "[state]\ndirectory = \"" << (dir / "state").string() << "\"\n";
+        DaemonSettings settings;
+        settings.sim_ready_line = ready;
+        settings.socket = socket;
+        settings.state_directory = (dir / "state").string();
+        settings.online_bias = online_bias;
         const std::string config_path = (dir / "r2dlidard.toml").string();
-        std::ofstream(config_path) << cfg.str();
+        std::ofstream(config_path) << daemon_config_text(settings);
 
         // No NOTIFY_SOCKET: the daemon runs in the foreground as without systemd.
         ::unsetenv("NOTIFY_SOCKET");
         Child daemon({R2DLIDARD_PATH, "--config", config_path}, false, (dir / "r2dlidard.log").string());
-        std::optional<r2d::client::Connection> client;
-        for (int i = 0; i < 200 && !client; ++i) {
-            try {
-                client.emplace(r2d::client::Connection::connect_unix(socket, 2s));
-            } catch (const r2d::client::ClientError&) {
-                std::this_thread::sleep_for(50ms);
-            }
-        }
+        std::optional<r2d::client::Connection> client = connect_when_listening(socket);
         if (!client) throw std::runtime_error("cannot connect to r2dlidard at " + socket + "; see its log");
 
         r2d::client::WatchRequest watch;

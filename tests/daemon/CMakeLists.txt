@@ -89,3 +89,13 @@ target_compile_definitions(test_r2dlidard_cli PRIVATE
 # r2dlidard under faults during capture (issue 5): r2dsim's fault injection through its control
 # socket; the daemon keeps running, reports, recovers, and marks interrupted sweeps incomplete.
 r2d_add_daemon_sim_test(test_r2dlidard_faults)
+
+# The soak's CI smoke (bench/soak.cpp): ~2 min of r2dsim + r2dlidard with a fault every few
+# seconds, every kind drawn; fails when a fault is not recovered or a loss is unexplained.
+# Label "soak": `ctest -LE soak` leaves it out.
+if(TARGET soak)
+  add_test(NAME soak_smoke COMMAND soak --duration 110s --fault-interval-s 2 --min-gap-s 0.5 --max-fault-ms 2000
+           --settle-s 2 --recovery-bound-s 20 --speed-deg-s 60 --warmup-s 8 --bucket 30s --sample-s 2 --seed 13
+           --report ${CMAKE_CURRENT_BINARY_DIR}/soak-smoke.md)
+  set_tests_properties(soak_smoke PROPERTIES LABELS soak TIMEOUT 170)
+endif()
