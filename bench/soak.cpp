@@ -212,6 +212,7 @@ struct Record {
     std::vector<HalfSweep> halves;
     std::uint64_t sweep_client_dropped = 0;
     std::vector<std::pair<std::int64_t, json>> device_events;
+    std::vector<std::int64_t> tilt_changes_ns;  ///< BIAS decisions that changed α (the tilt follows it)
     std::size_t main_reconnects = 0;
     std::size_t sweep_reconnects = 0;
     std::atomic<std::int64_t> last_scan_ns{0};
@@ -277,6 +278,8 @@ void on_main_message(Record& rec, const r2d::client::Message& m) {
                               m.json.value("reason", std::string())});
     } else if (m.cls == "DEVICE") {
         rec.device_events.emplace_back(now, m.json);
+    } else if (m.cls == "BIAS" && m.json.value("changed", false)) {
+        rec.tilt_changes_ns.push_back(now);
     }
 }
 
@@ -862,6 +865,12 @@ std::uint64_t lidar_counter(const json& status, const char* name) {
     return d ? u64(*d, {"counters", name}) : 0;
 }
 
+/// Blocks the LIDAR driver refused: damaged on the way, or a repeated (frozen) stamp.
+std::uint64_t driver_refused(const json& status) {
+    return lidar_counter(status, "dropped_checksum") + lidar_counter(status, "dropped_malformed") +
+           lidar_counter(status, "dropped_truncated") + lidar_counter(status, "stuck_stamps");
+}
+
 /// Scans r2dsim's faults destroyed on their way (each is a block the daemon must refuse).
 std::uint64_t sim_destroyed(const json& sim) {
     return u64(sim, {"scans_corrupted"}) + u64(sim, {"scans_damaged_by_drop"}) + u64(sim, {"scans_truncated"}) +
@@ -879,8 +888,9 @@ std::string fmt(const char* format, double v) {
 /// the number of unexplained lines.
 std::size_t write_ledger(std::ostream& md, const json& sim, const json& st, std::size_t received, std::uint64_t main_dropped) {
     const std::uint64_t sent = u64(sim, {"scans_sent"}), ok = lidar_counter(st, "scans");
-    const std::uint64_t refused = lidar_counter(st, "dropped_checksum") + lidar_counter(st, "dropped_malformed") +
+    const std::uint64_t damaged = lidar_counter(st, "dropped_checksum") + lidar_counter(st, "dropped_malformed") +
                                   lidar_counter(st, "dropped_truncated");
+    const std::uint64_t stuck = lidar_counter(st, "stuck_stamps");
     const std::uint64_t in = u64(st, {"capture", "scans"}), published = u64(st, {"capture", "scans_published"});
     const std::uint64_t pan_misses = u64(st, {"capture", "pan_misses"});
     struct Line {
@@ -890,9 +900,10 @@ std::size_t write_ledger(std::ostream& md, const json& sim, const json& st, std:
         std::string by;
     };
     const std::vector<Line> lines{
-        {"blocks r2dsim sent (" + std::to_string(sent) + ") the LIDAR driver did not decode (" + std::to_string(ok) + ")",
-         static_cast<std::int64_t>(sent - ok), static_cast<std::int64_t>(sim_destroyed(sim)),
-         "r2dsim's corrupted + damaged by drop + truncated (the driver refused " + std::to_string(refused) + ")"},
+        {"blocks r2dsim sent (" + std::to_string(sent) + ") the LIDAR driver did not deliver (" + std::to_string(ok) + ")",
+         static_cast<std::int64_t>(sent - ok), static_cast<std::int64_t>(sim_destroyed(sim) + stuck),
+         "r2dsim's corrupted + damaged by drop + truncated (" + std::to_string(sim_destroyed(sim)) +
+             "), the driver's refusals of a repeated stamp (frozen timer, " + std::to_string(stuck) + ")"},
         {"scans decoded that the capture did not take in (" + std::to_string(in) + ")", static_cast<std::int64_t>(ok - in), 0, "—"},
         {"scans taken in that were not published (" + std::to_string(published) + ")", static_cast<std::int64_t>(in - published),
          static_cast<std::int64_t>(pan_misses), "pan misses (no pan estimate for the scan)"},
@@ -907,6 +918,15 @@ std::size_t write_ledger(std::ostream& md, const json& sim, const json& st, std:
         if (rest != 0) ++bad;
         md << "| " << l.what << " | " << l.lost << " | " << l.explained << " | " << l.by << " | " << (rest ? "**" + std::to_string(rest) + "**" : "0") << " |\n";
     }
+    // A drop that takes a block's final LF joins it to the next one: the driver refuses both as
+    // one malformed block (the stamps' gap still counts both in missed_scans).
+    const std::uint64_t destroyed = sim_destroyed(sim), by_drop = u64(sim, {"scans_damaged_by_drop"});
+    const bool counted = damaged <= destroyed && destroyed - damaged <= by_drop;
+    if (!counted) ++bad;
+    md << "\nThe driver counted " << damaged << " damaged blocks (bad checksum, malformed, truncated) of the " << destroyed
+       << " r2dsim damaged" << (damaged < destroyed ? " (" + std::to_string(destroyed - damaged) +
+                                                         " joined to a neighbour by a dropped LF and refused with it)" : "")
+       << (counted ? "" : ": **more than a drop can join, or more than were damaged**") << ".\n";
     md << "\nNot sent at all (the device's own gaps, not losses): " << u64(sim, {"scans_stalled"}) << " blocks discarded in stalls, "
        << u64(sim, {"hw_fault_blocks"}) << " hardware-fault blocks, " << u64(sim, {"unplugs"}) << " unplugs (no scans while "
        << "unplugged or re-handshaking); the driver counted " << lidar_counter(st, "missed_scans") << " missed scans (sequence gaps), "
@@ -939,7 +959,7 @@ void write_buckets(std::ostream& md, const Options& o, std::int64_t t0, const st
     const std::int64_t bucket_ns = static_cast<std::int64_t>(o.bucket_s * 1e9);
     const std::int64_t end = samples.empty() ? t0 : samples.back().ns;
     const std::size_t n = static_cast<std::size_t>(std::max<std::int64_t>(1, (end - t0 + bucket_ns - 1) / bucket_ns));
-    md << "| from (h:mm) | faults | recovered | recovery p50 / max s | sweeps complete | incomplete | scan frames | latency p50 / p99 / max ms | "
+    md << "| from (h:mm:ss) | faults | recovered | recovery p50 / max s | sweeps complete | incomplete | scan frames | latency p50 / p99 / max ms | "
           "r2dlidard RSS MiB | fds | CPU % | r2dsim RSS MiB | fds | CPU % |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n";
     std::lock_guard lock(rec.mutex);
     auto row = [&](const std::string& label, std::int64_t a, std::int64_t b) {
@@ -988,8 +1008,8 @@ void write_buckets(std::ostream& md, const Options& o, std::int64_t t0, const st
     for (std::size_t b = 0; b < n; ++b) {
         const std::int64_t a = t0 + static_cast<std::int64_t>(b) * bucket_ns;
         char label[32];
-        const auto m = static_cast<long long>((a - t0) / (60 * kSecondNs));
-        std::snprintf(label, sizeof label, "%lld:%02lld", m / 60, m % 60);
+        const auto sec = static_cast<long long>((a - t0) / kSecondNs);
+        std::snprintf(label, sizeof label, "%lld:%02lld:%02lld", sec / 3600, sec / 60 % 60, sec % 60);
         row(label, a, b + 1 == n ? std::numeric_limits<std::int64_t>::max() : a + bucket_ns);
     }
     row("**total**", t0, std::numeric_limits<std::int64_t>::max());
@@ -998,10 +1018,10 @@ void write_buckets(std::ostream& md, const Options& o, std::int64_t t0, const st
 /// Per fault kind: how many, recovered, recovery times, and what each cost.
 void write_kinds(std::ostream& md, const std::vector<Fault>& faults) {
     md << "| fault | injected | recovered | recovery p50 / max s | a device left its state | sweeps cut | blocks lost "
-          "| destroyed by r2dsim | unexplained by the check |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|\n";
+          "| refused by the driver | destroyed by r2dsim | unexplained by the check |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n";
     for (const Kind k : kAllKinds) {
         std::size_t n = 0, r = 0, left = 0, unexplained = 0;
-        std::int64_t cut = 0, lost = 0, destroyed = 0;
+        std::int64_t cut = 0, lost = 0, destroyed = 0, refused = 0;
         std::vector<std::int64_t> ns;
         for (const Fault& f : faults) {
             if (f.kind != k) continue;
@@ -1016,15 +1036,16 @@ void write_kinds(std::ostream& md, const std::vector<Fault>& faults) {
             lost += static_cast<std::int64_t>((u64(f.post_sim, {"scans_sent"}) - u64(f.pre_sim, {"scans_sent"})) -
                                               (lidar_counter(f.post_status, "scans") - lidar_counter(f.pre_status, "scans")));
             destroyed += static_cast<std::int64_t>(sim_destroyed(f.post_sim) - sim_destroyed(f.pre_sim));
+            refused += static_cast<std::int64_t>(driver_refused(f.post_status) - driver_refused(f.pre_status));
         }
         if (n == 0) {
-            md << "| " << name_of(k) << " | 0 | | | | | | | |\n";
+            md << "| " << name_of(k) << " | 0 | | | | | | | | |\n";
             continue;
         }
         const double max_s = ns.empty() ? std::nan("") : *std::max_element(ns.begin(), ns.end()) * 1e-9;
         md << "| " << name_of(k) << " | " << n << " | " << r << (r < n ? " **" + std::to_string(n - r) + " not**" : "") << " | "
            << fmt("%.2f", percentile_ms(ns, 0.5) * 1e-3) << " / " << fmt("%.2f", max_s) << " | " << left << " | " << cut << " | " << lost
-           << " | " << destroyed << " | " << (unexplained ? "**" + std::to_string(unexplained) + "**" : "0") << " |\n";
+           << " | " << refused << " | " << destroyed << " | " << (unexplained ? "**" + std::to_string(unexplained) + "**" : "0") << " |\n";
     }
     md << "\nBlocks lost and destroyed are counted between the counters just before the fault and after its recovery "
           "(±1 each for a scan in flight when they were read); the ledger below is exact.\n\n";
@@ -1044,13 +1065,36 @@ void write_series(const std::string& path, const std::vector<Sample>& samples, s
     }
 }
 
+/// Every counter that moved between the snapshots before a fault and after its recovery.
+json deltas(const Fault& f) {
+    json out = json::object();
+    auto diff = [&](const std::string& name, const json& a, const json& b) {
+        if (!a.is_object() || !b.is_object()) return;
+        for (auto it = b.begin(); it != b.end(); ++it)
+            if (it->is_number_unsigned() && a.contains(it.key()) && a.at(it.key()).is_number_unsigned() &&
+                it->get<std::uint64_t>() != a.at(it.key()).get<std::uint64_t>())
+                out[name][it.key()] = static_cast<std::int64_t>(it->get<std::uint64_t>() - a.at(it.key()).get<std::uint64_t>());
+    };
+    diff("sim", f.pre_sim, f.post_sim);
+    if (f.pre_sim.is_object() && f.post_sim.is_object() && f.pre_sim.contains("ptu") && f.post_sim.contains("ptu"))
+        diff("sim_ptu", f.pre_sim.at("ptu"), f.post_sim.at("ptu"));
+    for (const char* dev : {"lidar", "ptu"}) {
+        const json* a = device_of(f.pre_status, dev);
+        const json* b = device_of(f.post_status, dev);
+        if (a && b && a->contains("counters") && b->contains("counters")) diff(dev, a->at("counters"), b->at("counters"));
+    }
+    auto member = [](const json& j, const char* key) { return j.is_object() && j.contains(key) ? j.at(key) : json(); };
+    diff("capture", member(f.pre_status, "capture"), member(f.post_status, "capture"));
+    return out;
+}
+
 void write_faults_json(const std::string& path, const std::vector<Fault>& faults, std::int64_t t0) {
     json all = json::array();
     for (const Fault& f : faults)
         all.push_back({{"t_s", seconds_between(t0, f.start_ns)}, {"kind", name_of(f.kind)}, {"request", f.request},
                        {"duration_ms", f.duration_ms}, {"injected", f.injected}, {"recovered", f.recovered},
                        {"recovery_s", std::isnan(f.recovery_s) ? json() : json(f.recovery_s)}, {"left_state", f.left_state},
-                       {"unexplained", f.unexplained}, {"note", f.note}});
+                       {"unexplained", f.unexplained}, {"note", f.note}, {"deltas", deltas(f)}});
     std::ofstream(path) << all.dump(1) << "\n";
 }
 
@@ -1069,7 +1113,7 @@ int Soak::write_report() {
        << load_average() << ".\n\n";
     if (!fatal_.empty()) md << "**The run stopped early: " << fatal_ << "**\n\n";
     if (g_interrupted) md << "**Interrupted (SIGINT/SIGTERM) before the planned end.**\n\n";
-    md << "## Per " << fmt("%.0f", o_.bucket_s / 60.0) << " min\n\n";
+    md << "## Per " << fmt("%g", o_.bucket_s) << " s\n\n";
     write_buckets(md, o_, t0_ns_, faults_, samples_, rec_);
     md << "\nLatency: the daemon's read completing a scan's block (`received_ns`) to its CLOUD payload complete at the main "
           "client, as daemon_bench measures. CPU: utime+stime per wall second, % of one core.\n\n## Per fault kind\n\n";
@@ -1109,18 +1153,25 @@ int Soak::write_report() {
 }
 
 /// Complete and incomplete sweeps and half sweeps; every incomplete one must fall within a
-/// fault's window (from its start to a sweep period and 5 s after its recovery). Returns the
-/// count of those that do not.
+/// fault's window (from its start to a sweep period and 5 s after its recovery), or follow an
+/// online bias decision that changed α (the tilt moves to the new −α and cuts the sweep: the
+/// daemon's design). Returns the count of those that do neither.
 std::size_t Soak::write_sweeps(std::ostream& md) {
     const double period_s = 360.0 / o_.speed_deg_s;
     const std::int64_t grace_ns = static_cast<std::int64_t>((period_s + 5.0) * 1e9);
+    std::lock_guard lock(rec_.mutex);
+    std::size_t by_bias = 0;
     auto attributed = [&](std::int64_t ns) {
-        return std::any_of(faults_.begin(), faults_.end(), [&](const Fault& f) {
+        const bool fault = std::any_of(faults_.begin(), faults_.end(), [&](const Fault& f) {
             const std::int64_t until = (f.healthy_ns ? f.healthy_ns : f.end_ns) + grace_ns;
             return ns >= f.start_ns && ns <= until;
         });
+        if (fault) return true;
+        const bool bias = std::any_of(rec_.tilt_changes_ns.begin(), rec_.tilt_changes_ns.end(),
+                                      [&](std::int64_t b) { return ns >= b - kSecondNs && ns <= b + 5 * kSecondNs; });
+        if (bias) ++by_bias;
+        return bias;
     };
-    std::lock_guard lock(rec_.mutex);
     std::size_t complete = 0, incomplete = 0, stray = 0, halves_bad = 0, halves_stray = 0;
     double lost_s = 0.0;
     std::map<std::string, std::size_t> reasons;
@@ -1152,7 +1203,8 @@ std::size_t Soak::write_sweeps(std::ostream& md) {
     md << "Sweep period " << fmt("%.1f", period_s) << " s. Complete 360° sweeps: **" << complete << "** of " << fmt("%.1f", wall_s / period_s)
        << " in the wall time without faults; " << incomplete << " incomplete, spanning " << fmt("%.0f", lost_s)
        << " s, so " << fmt("%.1f", (wall_s - lost_s) / period_s) << " expected given the faults. Half sweeps marked incomplete: "
-       << halves_bad << ". Incomplete outside every fault's window: **" << stray + halves_stray << "**" << (strays.empty() ? "" : ":" + strays)
+       << halves_bad << ". Incomplete (sweeps and halves) after a BIAS decision that moved the tilt: " << by_bias
+       << " (of " << rec_.tilt_changes_ns.size() << " such decisions). Incomplete outside every fault's window: **" << stray + halves_stray << "**" << (strays.empty() ? "" : ":" + strays)
        << "\n\nReasons:";
     for (const auto& [r, n] : reasons) md << " `" << r << "` " << n << ";";
     md << "\n\n";

@@ -862,10 +862,14 @@ struct Daemon::Impl final : ControlBackend {
                          {"dropped_truncated", c.dropped_truncated},
                          {"garbage", c.garbage_errors},
                          {"hw_fault_blocks", c.hw_fault_blocks},
+                         {"recovery_blocks", c.recovery_blocks},
+                         {"other_status_blocks", c.other_status_blocks},
+                         {"stuck_stamps", c.stuck_stamps},
                          {"missed_scans", c.missed_scans},
                          {"timeouts", c.timeouts},
                          {"connection_losses", c.connection_losses},
                          {"open_failures", c.open_failures},
+                         {"handshake_failures", c.handshake_failures},
                          {"reconnects", c.reconnects},
                          {"bytes", c.bytes_received}};
         return j;

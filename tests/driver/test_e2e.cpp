@@ -86,6 +86,11 @@ public:
     bool wait_scans(std::uint64_t n, std::chrono::milliseconds limit) const {
         return wait([n](const utm30lx::Status& s) { return s.counters.scans_ok >= n; }, limit);
     }
+    /// Blocks the driver's thread for `d`, as when the process is stopped or starved of CPU:
+    /// the device goes on sending into the socket meanwhile.
+    void pause(std::chrono::milliseconds d) {
+        asio::post(io_, [d] { std::this_thread::sleep_for(d); });
+    }
 
 private:
     asio::io_context io_;
@@ -494,6 +499,28 @@ TEST_CASE("e2e matrix: the driver streams from every plausible UTM-30LX", "[driv
         {"25 ms grid, floor, tcp", true, true, Link::tcp},
     }));
     variant_run(v);
+}
+
+TEST_CASE("e2e tcp: a driver that did not run for a while is no timeout", "[driver][e2e][tcp][pause]") {
+    // While the process does not run (SIGSTOP, a loaded machine) the sensor goes on sending;
+    // when it runs again its watchdog tick may come before the read of the bytes waiting. The
+    // time not run must not count as the sensor's silence, or a healthy stream is dropped and
+    // the blocks in the socket are lost uncounted.
+    SimRun run(Link::tcp, 21);
+    utm30lx::DriverOptions o = e2e_options();
+    o.stream_timeout = std::chrono::milliseconds(250);  // the daemon's
+    LiveDriver d(run.transport(Link::tcp), o);
+    REQUIRE(d.wait_scans(40, std::chrono::seconds(20)));
+    for (int i = 0; i < 12; ++i) {
+        const auto before = d.status().counters.scans_ok;
+        d.pause(std::chrono::milliseconds(700));
+        REQUIRE(d.wait_scans(before + 40, std::chrono::seconds(10)));
+    }
+    const utm30lx::Status st = d.status();
+    INFO("last error: " << st.last_error);
+    CHECK(st.counters.timeouts == 0);
+    CHECK(st.counters.connection_losses == 0);
+    CHECK(st.counters.reconnects == 0);
 }
 
 TEST_CASE("e2e pty: 1000 clean scans equal the simulator's truth", "[driver][e2e][pty]") { clean_run(Link::pty); }

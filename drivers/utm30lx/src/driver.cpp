@@ -81,6 +81,7 @@ struct Utm30lxDriver::Impl : transport::Connection<Utm30lxDriver::Impl, Status> 
     std::uint64_t watchdog_gen = 0;
     bool deadline_armed = false;
     Clock::time_point deadline;
+    Clock::time_point last_tick;  // when on_tick last ran
     Phase phase = Phase::idle;
     int qt_attempts = 0;
     bool tm2_tried = false;
@@ -168,7 +169,10 @@ struct Utm30lxDriver::Impl : transport::Connection<Utm30lxDriver::Impl, Status> 
 
     // ---- timers -----------------------------------------------------------------------------
 
-    void start_watchdog() { arm_watchdog(++watchdog_gen); }
+    void start_watchdog() {
+        last_tick = Clock::now();
+        arm_watchdog(++watchdog_gen);
+    }
 
     void arm_watchdog(std::uint64_t g) {
         watchdog.expires_after(kWatchdogTick);
@@ -186,7 +190,14 @@ struct Utm30lxDriver::Impl : transport::Connection<Utm30lxDriver::Impl, Status> 
     }
 
     void on_tick() {
-        if (!deadline_armed || Clock::now() < deadline) return;
+        // A tick much later than its period means this process did not run (stopped, starved
+        // of CPU): the device's bytes may be waiting unread, and this tick may run before the
+        // read that would take them. The time not run is not the device's silence.
+        const Clock::time_point now = Clock::now();
+        const auto not_run = now - last_tick - kWatchdogTick;
+        last_tick = now;
+        if (deadline_armed && not_run > kWatchdogTick) deadline += not_run;
+        if (!deadline_armed || now < deadline) return;
         deadline_armed = false;
         update([](Status& x) { ++x.counters.timeouts; });
         switch (phase) {
