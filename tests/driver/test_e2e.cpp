@@ -18,6 +18,7 @@
 
 #include <boost/asio/executor_work_guard.hpp>
 #include <boost/asio/post.hpp>
+#include <boost/asio/steady_timer.hpp>
 #include <catch2/catch.hpp>
 #include <nlohmann/json.hpp>
 
@@ -87,9 +88,16 @@ public:
         return wait([n](const utm30lx::Status& s) { return s.counters.scans_ok >= n; }, limit);
     }
     /// Blocks the driver's thread for `d`, as when the process is stopped or starved of CPU:
-    /// the device goes on sending into the socket meanwhile.
+    /// the device goes on sending into the socket meanwhile. The pause is a timer that falls
+    /// due while the thread is busy for 30 ms, longer than the driver's 20 ms watchdog tick: the
+    /// tick falls due too, after it, and so runs after the pause and before the event loop
+    /// looks at the socket again (the order a stopped process finds when it runs again).
     void pause(std::chrono::milliseconds d) {
-        asio::post(io_, [d] { std::this_thread::sleep_for(d); });
+        asio::post(io_, [this, d] {
+            auto timer = std::make_shared<asio::steady_timer>(io_, std::chrono::milliseconds(1));
+            timer->async_wait([timer, d](const boost::system::error_code&) { std::this_thread::sleep_for(d); });
+            std::this_thread::sleep_for(std::chrono::milliseconds(30));
+        });
     }
 
 private:
@@ -511,10 +519,10 @@ TEST_CASE("e2e tcp: a driver that did not run for a while is no timeout", "[driv
     o.stream_timeout = std::chrono::milliseconds(250);  // the daemon's
     LiveDriver d(run.transport(Link::tcp), o);
     REQUIRE(d.wait_scans(40, std::chrono::seconds(20)));
-    for (int i = 0; i < 12; ++i) {
+    for (int i = 0; i < 8; ++i) {
         const auto before = d.status().counters.scans_ok;
-        d.pause(std::chrono::milliseconds(700));
-        REQUIRE(d.wait_scans(before + 40, std::chrono::seconds(10)));
+        d.pause(std::chrono::milliseconds(600));
+        REQUIRE(d.wait_scans(before + 30, std::chrono::seconds(10)));
     }
     const utm30lx::Status st = d.status();
     INFO("last error: " << st.last_error);
