@@ -3,8 +3,9 @@
 // schedule: the LIDAR's unplug, stall, checksum corruption, byte drops, garbage, hardware-fault
 // blocks and a frozen timer; the PTU's lost replies, garbage, stall, unplug and limit events; a
 // slow client whose bounded queue drops frames; clients that connect, subscribe and leave over
-// and over; SIGHUP (configuration reload). After each fault it waits for the daemon to be whole
-// again (LIDAR streaming, PTU ready, scan frames arriving, for 2 s in a row) and records the time.
+// and over; SIGHUP (configuration reload); the daemon stopped for a moment (SIGSTOP, as on a
+// loaded host). After each fault it waits for the daemon to be whole again (LIDAR streaming, PTU
+// ready, scan frames arriving, for --settle-s in a row) and records the time.
 // At the end it accounts for every scan (r2dsim's `stats` against the daemon's counters against
 // what the clients received), every incomplete sweep (each must overlap a fault), the slow
 // client's losses (what it missed against what the daemon says it dropped), and samples the
@@ -295,12 +296,12 @@ void on_sweep_message(Record& rec, const r2d::client::Message& m) {
 enum class Kind {
     unplug, stall, corrupt, drop, garbage, hwfault, freeze,
     ptu_lost_reply, ptu_garbage, ptu_stall, ptu_unplug, ptu_limit_event,
-    slow_client, reconnect_clients, sighup,
+    slow_client, reconnect_clients, sighup, daemon_pause,
 };
 constexpr Kind kAllKinds[] = {Kind::unplug,       Kind::stall,         Kind::corrupt,      Kind::drop,
                               Kind::garbage,      Kind::hwfault,       Kind::freeze,       Kind::ptu_lost_reply,
                               Kind::ptu_garbage,  Kind::ptu_stall,     Kind::ptu_unplug,   Kind::ptu_limit_event,
-                              Kind::slow_client,  Kind::reconnect_clients, Kind::sighup};
+                              Kind::slow_client,  Kind::reconnect_clients, Kind::sighup, Kind::daemon_pause};
 
 const char* name_of(Kind k) {
     switch (k) {
@@ -319,6 +320,7 @@ const char* name_of(Kind k) {
         case Kind::slow_client: return "slow client";
         case Kind::reconnect_clients: return "reconnecting clients";
         case Kind::sighup: return "SIGHUP";
+        case Kind::daemon_pause: return "daemon paused";
     }
     return "?";
 }
@@ -402,6 +404,10 @@ Fault draw_fault(std::mt19937_64& rng, Kind kind, int max_ms) {
             f.request = std::to_string(f.param) + " connect, WATCH, read a little, disconnect cycles";
             break;
         case Kind::sighup: f.request = "SIGHUP, the configuration unchanged"; break;
+        case Kind::daemon_pause:
+            f.duration_ms = uniform(100, 1500);
+            f.request = "SIGSTOP, SIGCONT after " + std::to_string(f.duration_ms) + " ms (a loaded or swapping host)";
+            break;
     }
     return f;
 }
@@ -641,6 +647,12 @@ void Soak::inject(Fault& f) {
             f.end_ns = monotonic_ns();
             break;
         }
+        case Kind::daemon_pause:
+            ::kill(daemon_->pid, SIGSTOP);
+            wait_until(f.start_ns + std::int64_t{f.duration_ms} * 1'000'000);
+            ::kill(daemon_->pid, SIGCONT);
+            f.end_ns = monotonic_ns();
+            break;
         default: {
             const std::string reply = sim_control(f.request);
             if (reply.rfind("ok", 0) != 0) {
