@@ -240,13 +240,14 @@ TEST_CASE("back-to-back polls on a link that answers at once stay min_poll_inter
     INFO(polls << " polls in " << elapsed_s << " s");
     CHECK(polls >= static_cast<std::uint64_t>(elapsed_s / 0.005 * 0.5));
     CHECK(static_cast<double>(polls) <= elapsed_s / 0.005 + 2);
-    // Consecutive PP writes 5 ms apart (less the few microseconds between the driver's decision
-    // to send and the write).
+    // Consecutive PP writes about 5 ms apart. The interval runs from the driver's decision to
+    // send, so a write the scheduler delayed (a loaded machine, a sanitizer build) is followed by
+    // a shorter gap; unthrottled polling would give gaps of ~50 us, far below half the interval.
     std::size_t close_pairs = 0;
     std::int64_t last_pp = 0;
     for (std::size_t i = 0; i < shared->received.size() && i < shared->write_ns.size(); ++i) {
         if (shared->received[i] != "PP") continue;
-        if (last_pp != 0 && shared->write_ns[i] - last_pp < 4'900'000) ++close_pairs;
+        if (last_pp != 0 && shared->write_ns[i] - last_pp < 2'500'000) ++close_pairs;
         last_pp = shared->write_ns[i];
     }
     CHECK(close_pairs == 0);
