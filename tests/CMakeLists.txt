@@ -16,15 +16,20 @@ endif()
 #            also run under TSan
 #   process  runs project programs (r2dsim, r2dlidard, r2dctl, ...) as children, mostly in real
 #            time (r2d_add_test(... SPAWNS)): left to the normal build
+#   numeric  the estimators' accuracy suites (r2d_add_test(... NUMERIC)): one process, but many
+#            full Monte-Carlo and LM runs, minutes each when instrumented; the estimators' code
+#            runs under the sanitizers in the quicker calib tests. Left to the normal build.
 # The targets r2d_inproc_tests (inproc and threads) and r2d_thread_tests build one group alone.
 add_custom_target(r2d_inproc_tests)
 add_custom_target(r2d_thread_tests)
 function(r2d_add_test name)
-  cmake_parse_arguments(T "SPAWNS;THREADS" "" "SOURCES;LIBS" ${ARGN})
+  cmake_parse_arguments(T "SPAWNS;THREADS;NUMERIC" "" "SOURCES;LIBS" ${ARGN})
   add_executable(${name} ${T_SOURCES})
   target_link_libraries(${name} PRIVATE ${T_LIBS} r2d_catch_main)
   if(T_SPAWNS)
     set(label process)
+  elseif(T_NUMERIC)
+    set(label numeric)
   elseif(T_THREADS)
     set(label threads)
     add_dependencies(r2d_inproc_tests ${name})
