@@ -75,6 +75,17 @@ inline double status_mib(pid_t pid, const std::string& key) {
     return -1.0;
 }
 
+/// The process's peak RSS (VmHWM) since the previous call, in MiB: reads it, then resets it
+/// through /proc/<pid>/clear_refs ("5", Linux 4.0+). The instantaneous RSS of a daemon that
+/// fills and frees a sweep's buffers follows the sweep cycle; the peak per interval does not.
+/// -1 when the peak cannot be reset (then it would be the peak since the start).
+inline double peak_rss_mib_since_last(pid_t pid) {
+    const double peak = status_mib(pid, "VmHWM");
+    std::ofstream reset("/proc/" + std::to_string(pid) + "/clear_refs");
+    reset << "5" << std::flush;
+    return reset ? peak : -1.0;
+}
+
 /// Open file descriptors of a process (entries of /proc/<pid>/fd; -1 when unreadable).
 inline int fd_count(pid_t pid) {
     DIR* d = ::opendir(("/proc/" + std::to_string(pid) + "/fd").c_str());

@@ -22,6 +22,8 @@
 #include <nlohmann/json.hpp>
 
 #include <poll.h>
+#include <sched.h>
+#include <sys/resource.h>
 #include <sys/socket.h>
 #include <sys/un.h>
 
@@ -412,10 +414,39 @@ Fault draw_fault(std::mt19937_64& rng, Kind kind, int max_ms) {
     return f;
 }
 
+/// Gives every thread of `pid` SCHED_FIFO priority 10, else nice -10; returns what it got. r2dsim
+/// stands in for two devices with processors of their own: a loaded test machine must not
+/// starve it into faults nobody injected (its late wake-ups are reported either way).
+std::string raise_priority(pid_t pid) {
+    std::vector<pid_t> tids;
+    if (DIR* d = ::opendir(("/proc/" + std::to_string(pid) + "/task").c_str())) {
+        while (const dirent* e = ::readdir(d))
+            if (e->d_name[0] != '.') tids.push_back(static_cast<pid_t>(std::atoi(e->d_name)));
+        ::closedir(d);
+    }
+    if (tids.empty()) tids.push_back(pid);
+    const sched_param fifo{10};
+    bool ok = true;
+    for (pid_t t : tids) ok = ::sched_setscheduler(t, SCHED_FIFO, &fifo) == 0 && ok;
+    if (ok) return "SCHED_FIFO 10";
+    const std::string why = std::strerror(errno);
+    ok = true;
+    for (pid_t t : tids) ok = ::setpriority(PRIO_PROCESS, static_cast<id_t>(t), -10) == 0 && ok;
+    if (ok) return "nice -10 (SCHED_FIFO: " + why + ")";
+    return "normal priority (SCHED_FIFO: " + why + "; nice -10: " + std::strerror(errno) + ")";
+}
+
+/// A time the host did not run r2dsim: its timer woke `late_ns` after it was due.
+struct HostStall {
+    std::int64_t end_ns = 0;   ///< CLOCK_MONOTONIC of the late wake-up
+    std::int64_t late_ns = 0;
+};
+
 /// One /proc sample of both processes.
 struct Sample {
     std::int64_t ns = 0;
     double daemon_rss_mib = 0, sim_rss_mib = 0;
+    double daemon_peak_mib = -1, sim_peak_mib = -1;  ///< peak RSS since the previous sample; -1: unknown
     int daemon_fds = 0, sim_fds = 0;
     double daemon_cpu_s = 0, sim_cpu_s = 0;  ///< cumulative utime+stime
     std::size_t scans_received = 0;
@@ -459,6 +490,8 @@ private:
     void run_reconnecting_clients(Fault& f);
     void await_recovery(Fault& f);
     void snapshot_at_end();
+    void collect_host_stalls();
+    void write_host(std::ostream& md) const;
     int write_report();
     std::size_t write_sweeps(std::ostream& md);
     bool write_growth(std::ostream& md, double wall_s);
@@ -486,6 +519,8 @@ private:
     std::size_t status_failures_ = 0;
     json end_sim_stats_, end_status_;
     std::string fatal_;
+    std::string sim_priority_;
+    std::vector<HostStall> host_stalls_;
     std::size_t persistent_clients_ = 3;  // the main, sweep and status connections
 };
 
@@ -498,6 +533,7 @@ void Soak::start_rig() {
     ready_ = sim_->read_line();
     if (ready_.rfind("ready", 0) != 0) throw std::runtime_error("r2dsim printed no ready line (got '" + ready_ + "')");
     sim_->drain_stdout();
+    sim_priority_ = raise_priority(sim_->pid);
 
     socket_ = (dir_ / "r2dlidard.sock").string();
     DaemonSettings s;
@@ -608,6 +644,8 @@ void Soak::sample_if_due() {
     s.ns = now;
     s.daemon_rss_mib = status_mib(daemon_->pid, "VmRSS");
     s.sim_rss_mib = status_mib(sim_->pid, "VmRSS");
+    s.daemon_peak_mib = peak_rss_mib_since_last(daemon_->pid);
+    s.sim_peak_mib = peak_rss_mib_since_last(sim_->pid);
     s.daemon_fds = fd_count(daemon_->pid);
     s.sim_fds = fd_count(sim_->pid);
     s.daemon_cpu_s = cpu_seconds(daemon_->pid);
@@ -618,6 +656,22 @@ void Soak::sample_if_due() {
     }
     s.faults = faults_.size();
     samples_.push_back(s);
+    collect_host_stalls();
+}
+
+/// r2dsim's recent late wake-ups not seen yet (it keeps the latest 64; a sample every 10 s
+/// sees them all unless the host stalled it over 60 times in between).
+void Soak::collect_host_stalls() {
+    const std::string r = sim_control("stats");
+    if (r.rfind("ok ", 0) != 0) return;
+    const json j = json::parse(r.substr(3), nullptr, false);
+    if (!j.is_object() || !j.contains("late_recent") || !j["late_recent"].is_array()) return;
+    const std::int64_t seen = host_stalls_.empty() ? 0 : host_stalls_.back().end_ns;
+    for (const json& e : j["late_recent"]) {
+        if (!e.is_array() || e.size() != 2 || !e[0].is_number_integer() || !e[1].is_number()) continue;
+        const std::int64_t at = e[0].get<std::int64_t>();
+        if (at > seen) host_stalls_.push_back({at, static_cast<std::int64_t>(e[1].get<double>() * 1e6)});
+    }
 }
 
 /// Sleeps until `until_ns`, sampling /proc on the way; returns early when interrupted or when a
@@ -972,7 +1026,7 @@ void write_buckets(std::ostream& md, const Options& o, std::int64_t t0, const st
     const std::int64_t end = samples.empty() ? t0 : samples.back().ns;
     const std::size_t n = static_cast<std::size_t>(std::max<std::int64_t>(1, (end - t0 + bucket_ns - 1) / bucket_ns));
     md << "| from (h:mm:ss) | faults | recovered | recovery p50 / max s | sweeps complete | incomplete | scan frames | latency p50 / p99 / max ms | "
-          "r2dlidard RSS MiB | fds | CPU % | r2dsim RSS MiB | fds | CPU % |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n";
+          "r2dlidard RSS median / peak MiB | fds | CPU % | r2dsim RSS median / peak MiB | fds | CPU % |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n";
     std::lock_guard lock(rec.mutex);
     auto row = [&](const std::string& label, std::int64_t a, std::int64_t b) {
         std::size_t nf = 0, nr = 0;
@@ -995,6 +1049,7 @@ void write_buckets(std::ostream& md, const Options& o, std::int64_t t0, const st
                 if (rec.latency_ns[i] >= 0) lat.push_back(rec.latency_ns[i]);
             }
         std::vector<double> drss, dfd, srss, sfd;
+        double dpeak = std::nan(""), speak = std::nan("");
         const Sample* s0 = nullptr;
         const Sample* s1 = nullptr;
         for (const Sample& s : samples) {
@@ -1005,6 +1060,8 @@ void write_buckets(std::ostream& md, const Options& o, std::int64_t t0, const st
             dfd.push_back(s.daemon_fds);
             srss.push_back(s.sim_rss_mib);
             sfd.push_back(s.sim_fds);
+            if (s.daemon_peak_mib >= 0) dpeak = std::isnan(dpeak) ? s.daemon_peak_mib : std::max(dpeak, s.daemon_peak_mib);
+            if (s.sim_peak_mib >= 0) speak = std::isnan(speak) ? s.sim_peak_mib : std::max(speak, s.sim_peak_mib);
         }
         const double span = s0 && s1 != s0 ? seconds_between(s0->ns, s1->ns) : std::nan("");
         const double dcpu = s0 ? 100.0 * (s1->daemon_cpu_s - s0->daemon_cpu_s) / span : std::nan("");
@@ -1014,7 +1071,8 @@ void write_buckets(std::ostream& md, const Options& o, std::int64_t t0, const st
         md << "| " << label << " | " << nf << " | " << nr << " | " << fmt("%.2f", percentile_ms(rec_ns, 0.5) * 1e-3) << " / "
            << fmt("%.2f", max_rec) << " | " << sc << " | " << si << " | " << frames << " | " << fmt("%.2f", percentile_ms(lat, 0.5))
            << " / " << fmt("%.2f", percentile_ms(lat, 0.99)) << " / " << fmt("%.2f", max_lat) << " | " << fmt("%.1f", median(drss))
-           << " | " << fmt("%.0f", median(dfd)) << " | " << fmt("%.2f", dcpu) << " | " << fmt("%.1f", median(srss)) << " | "
+           << " / " << fmt("%.1f", dpeak) << " | " << fmt("%.0f", median(dfd)) << " | " << fmt("%.2f", dcpu) << " | "
+           << fmt("%.1f", median(srss)) << " / " << fmt("%.1f", speak) << " | "
            << fmt("%.0f", median(sfd)) << " | " << fmt("%.2f", scpu) << " |\n";
     };
     for (std::size_t b = 0; b < n; ++b) {
@@ -1065,7 +1123,8 @@ void write_kinds(std::ostream& md, const std::vector<Fault>& faults) {
 
 void write_series(const std::string& path, const std::vector<Sample>& samples, std::int64_t t0) {
     std::ofstream csv(path);
-    csv << "t_s,daemon_rss_mib,daemon_fds,daemon_cpu_pct,sim_rss_mib,sim_fds,sim_cpu_pct,scan_frames,faults\n";
+    csv << "t_s,daemon_rss_mib,daemon_fds,daemon_cpu_pct,sim_rss_mib,sim_fds,sim_cpu_pct,scan_frames,faults,daemon_peak_rss_mib,"
+           "sim_peak_rss_mib\n";
     for (std::size_t i = 0; i < samples.size(); ++i) {
         const Sample& s = samples[i];
         const Sample& p = samples[i ? i - 1 : 0];
@@ -1073,7 +1132,7 @@ void write_series(const std::string& path, const std::vector<Sample>& samples, s
         csv << fmt("%.1f", seconds_between(t0, s.ns)) << ',' << fmt("%.2f", s.daemon_rss_mib) << ',' << s.daemon_fds << ','
             << (dt > 0 ? fmt("%.2f", 100.0 * (s.daemon_cpu_s - p.daemon_cpu_s) / dt) : "") << ',' << fmt("%.2f", s.sim_rss_mib) << ','
             << s.sim_fds << ',' << (dt > 0 ? fmt("%.2f", 100.0 * (s.sim_cpu_s - p.sim_cpu_s) / dt) : "") << ',' << s.scans_received << ','
-            << s.faults << '\n';
+            << s.faults << ',' << fmt("%.2f", s.daemon_peak_mib) << ',' << fmt("%.2f", s.sim_peak_mib) << '\n';
     }
 }
 
@@ -1122,7 +1181,7 @@ int Soak::write_report() {
        << " s on average (exponential, at least " << fmt("%.0f", o_.min_gap_s) << " s apart), recovery bound "
        << fmt("%.0f", o_.recovery_bound_s) << " s; capture at " << fmt("%.0f", o_.speed_deg_s) << " deg/s (ME scans, 40 Hz); build "
        << R2D_BUILD_TYPE << ", " << std::thread::hardware_concurrency() << " hardware threads, load average at the end "
-       << load_average() << ".\n\n";
+       << load_average() << "; r2dsim at " << sim_priority_ << ".\n\n";
     if (!fatal_.empty()) md << "**The run stopped early: " << fatal_ << "**\n\n";
     if (g_interrupted) md << "**Interrupted (SIGINT/SIGTERM) before the planned end.**\n\n";
     md << "## Per " << fmt("%g", o_.bucket_s) << " s\n\n";
@@ -1133,6 +1192,7 @@ int Soak::write_report() {
     std::size_t unexplained = 0;
     md << "## Sweeps\n\n";
     unexplained += write_sweeps(md);
+    write_host(md);
     md << "## Losses (whole run, exact: r2dsim stalled before the counters were read)\n\n";
     {
         std::lock_guard lock(rec_.mutex);
@@ -1164,21 +1224,48 @@ int Soak::write_report() {
     return failed ? 1 : 0;
 }
 
+/// When the test machine did not run r2dsim: no fault of the devices, but it cuts sweeps and
+/// times the driver out as a silent device would.
+void Soak::write_host(std::ostream& md) const {
+    std::int64_t longest = 0;
+    for (const HostStall& h : host_stalls_) longest = std::max(longest, h.late_ns);
+    md << "## Host stalls of r2dsim\n\nr2dsim ran at " << sim_priority_ << ". Its device timer woke 50 ms or more late "
+       << host_stalls_.size() << " times" << (host_stalls_.empty() ? "" : " (longest " + fmt("%.0f", longest * 1e-6) + " ms):");
+    std::size_t shown = 0;
+    for (const HostStall& h : host_stalls_) {
+        if (h.end_ns < t0_ns_) continue;
+        if (++shown > 40) {
+            md << " ...";
+            break;
+        }
+        md << " t=" << fmt("%.1f", seconds_between(t0_ns_, h.end_ns)) << " s " << fmt("%.0f", h.late_ns * 1e-6) << " ms;";
+    }
+    md << "\n\n";
+}
+
 /// Complete and incomplete sweeps and half sweeps; every incomplete one must fall within a
-/// fault's window (from its start to a sweep period and 5 s after its recovery), or follow an
-/// online bias decision that changed α (the tilt moves to the new −α and cuts the sweep: the
-/// daemon's design). Returns the count of those that do neither.
+/// fault's window (from its start to a sweep period and 5 s after its recovery), or a host stall
+/// of r2dsim's (the same grace), or follow an online bias decision that changed α (the tilt
+/// moves to the new −α and cuts the sweep: the daemon's design). Returns the count of those that
+/// do none of these.
 std::size_t Soak::write_sweeps(std::ostream& md) {
     const double period_s = 360.0 / o_.speed_deg_s;
     const std::int64_t grace_ns = static_cast<std::int64_t>((period_s + 5.0) * 1e9);
     std::lock_guard lock(rec_.mutex);
-    std::size_t by_bias = 0;
+    std::size_t by_bias = 0, by_host = 0;
     auto attributed = [&](std::int64_t ns) {
         const bool fault = std::any_of(faults_.begin(), faults_.end(), [&](const Fault& f) {
             const std::int64_t until = (f.healthy_ns ? f.healthy_ns : f.end_ns) + grace_ns;
             return ns >= f.start_ns && ns <= until;
         });
         if (fault) return true;
+        const bool host = std::any_of(host_stalls_.begin(), host_stalls_.end(), [&](const HostStall& h) {
+            return ns >= h.end_ns - h.late_ns - kSecondNs && ns <= h.end_ns + grace_ns;
+        });
+        if (host) {
+            ++by_host;
+            return true;
+        }
         const bool bias = std::any_of(rec_.tilt_changes_ns.begin(), rec_.tilt_changes_ns.end(),
                                       [&](std::int64_t b) { return ns >= b - kSecondNs && ns <= b + 5 * kSecondNs; });
         if (bias) ++by_bias;
@@ -1216,38 +1303,72 @@ std::size_t Soak::write_sweeps(std::ostream& md) {
        << " in the wall time without faults; " << incomplete << " incomplete, spanning " << fmt("%.0f", lost_s)
        << " s, so " << fmt("%.1f", (wall_s - lost_s) / period_s) << " expected given the faults. Half sweeps marked incomplete: "
        << halves_bad << ". Incomplete (sweeps and halves) after a BIAS decision that moved the tilt: " << by_bias
-       << " (of " << rec_.tilt_changes_ns.size() << " such decisions). Incomplete outside every fault's window: **" << stray + halves_stray << "**" << (strays.empty() ? "" : ":" + strays)
+       << " (of " << rec_.tilt_changes_ns.size() << " such decisions). Incomplete within a host stall of r2dsim (below) and outside every fault: "
+       << by_host << ". Incomplete outside every fault's window: **" << stray + halves_stray << "**" << (strays.empty() ? "" : ":" + strays)
        << "\n\nReasons:";
     for (const auto& [r, n] : reasons) md << " `" << r << "` " << n << ";";
     md << "\n\n";
     return stray + halves_stray;
 }
 
+/// The largest peak RSS of each `window_s` from t0 on, as samples (at the window's last
+/// sample) whose peak fields hold the window's maxima. A leak raises every window's peak; the
+/// sweep cycle and the faults do not.
+std::vector<Sample> window_peaks(const std::vector<Sample>& samples, std::int64_t t0_ns, double window_s) {
+    std::vector<Sample> out;
+    const auto window_ns = static_cast<std::int64_t>(window_s * 1e9);
+    for (const Sample& s : samples) {
+        if (s.ns <= t0_ns || s.daemon_peak_mib < 0 || s.sim_peak_mib < 0) continue;
+        const std::int64_t w = (s.ns - t0_ns - 1) / window_ns;
+        if (out.empty() || (out.back().ns - t0_ns - 1) / window_ns != w) {
+            out.push_back(s);
+            continue;
+        }
+        Sample& m = out.back();
+        m.ns = s.ns;
+        m.daemon_peak_mib = std::max(m.daemon_peak_mib, s.daemon_peak_mib);
+        m.sim_peak_mib = std::max(m.sim_peak_mib, s.sim_peak_mib);
+    }
+    return out;
+}
+
 /// RSS and open fds of both processes: the first and the last window's medians and the slope
-/// per hour; judged only on runs of an hour or more (a short run still fills its caches).
+/// per hour; judged only on runs of an hour or more (a short run still fills its caches). Memory
+/// is judged on the peak RSS of each minute; the RSS of the moment is shown, not judged.
 bool Soak::write_growth(std::ostream& md, double wall_s) {
     const double window_s = std::min(3600.0, wall_s / 4.0);
     const bool judged = wall_s >= 3600.0;
+    const std::vector<Sample> peaks = window_peaks(samples_, t0_ns_, 60.0);
+    const bool have_peaks = peaks.size() >= 4;
     struct Item {
-        const char* what;
+        std::string what;
+        const std::vector<Sample>* from;
         std::function<double(const Sample&)> get;
         double slope_bound, step_bound;
+        bool judged;
     };
-    const Item items[] = {
-        {"r2dlidard RSS MiB", [](const Sample& s) { return s.daemon_rss_mib; }, 1.0, 1.0},
-        {"r2dlidard open fds", [](const Sample& s) { return s.daemon_fds; }, 0.5, 0.5},
-        {"r2dsim RSS MiB", [](const Sample& s) { return s.sim_rss_mib; }, 1.0, 1.0},
-        {"r2dsim open fds", [](const Sample& s) { return s.sim_fds; }, 0.5, 0.5},
+    const std::vector<Item> items{
+        {"r2dlidard peak RSS per minute MiB", &peaks, [](const Sample& s) { return s.daemon_peak_mib; }, 1.0, 1.0, have_peaks},
+        {"r2dlidard RSS MiB (of the moment: follows the sweep cycle)", &samples_, [](const Sample& s) { return s.daemon_rss_mib; }, 1.0,
+         1.0, !have_peaks},
+        {"r2dlidard open fds", &samples_, [](const Sample& s) { return s.daemon_fds; }, 0.5, 0.5, true},
+        {"r2dsim peak RSS per minute MiB", &peaks, [](const Sample& s) { return s.sim_peak_mib; }, 1.0, 1.0, have_peaks},
+        {"r2dsim RSS MiB (of the moment)", &samples_, [](const Sample& s) { return s.sim_rss_mib; }, 1.0, 1.0, !have_peaks},
+        {"r2dsim open fds", &samples_, [](const Sample& s) { return s.sim_fds; }, 0.5, 0.5, true},
     };
     md << "## Growth\n\nMedians of the first and the last " << fmt("%.0f", window_s / 60.0) << " min, and the least-squares slope over the run"
-       << (judged ? "" : " (not judged: the run is shorter than an hour)") << ".\n\n| quantity | first | last | slope per hour | verdict |\n|---|---:|---:|---:|---|\n";
+       << (judged ? "" : " (not judged: the run is shorter than an hour)") << ". Memory is judged on each minute's peak RSS (VmHWM, reset "
+       << "through clear_refs after each sample)" << (have_peaks ? "" : ", **not available here: judged on the RSS of the moment**")
+       << ".\n\n| quantity | first | last | slope per hour | verdict |\n|---|---:|---:|---:|---|\n";
     bool grows = false;
     for (const Item& it : items) {
-        const Trend t = trend(samples_, t0_ns_, window_s, it.get);
+        if (it.from == &peaks && !have_peaks) continue;
+        const Trend t = trend(*it.from, t0_ns_, window_s, it.get);
         const bool g = t.per_hour > it.slope_bound && t.last - t.first > it.step_bound;
-        if (judged && g) grows = true;
+        const bool counts = judged && it.judged;
+        if (counts && g) grows = true;
         md << "| " << it.what << " | " << fmt("%.2f", t.first) << " | " << fmt("%.2f", t.last) << " | " << fmt("%+.3f", t.per_hour) << " | "
-           << (judged ? (g ? "**grows**" : "flat") : (g ? "rising (not judged)" : "flat (not judged)")) << " |\n";
+           << (counts ? (g ? "**grows**" : "flat") : (g ? "rising (not judged)" : "flat (not judged)")) << " |\n";
     }
     md << "\nsd_notify: " << notify_->count("READY=1") << " READY=1, " << notify_->count("RELOADING=1") << " RELOADING=1, "
        << notify_->pings() << " watchdog pings (WATCHDOG_USEC 4 s), longest gap between pings " << fmt("%.2f", notify_->max_watchdog_gap_s())

@@ -9,7 +9,7 @@ add_library(r2d_daemon
 target_include_directories(r2d_daemon PUBLIC include)
 target_link_libraries(r2d_daemon
   PUBLIC r2d_calib r2d_transport r2d_asio nlohmann_json::nlohmann_json Eigen3::Eigen
-  PRIVATE r2d_calib_json r2d_client r2d_common PkgConfig::SYSTEMD)
+  PRIVATE r2d_calib_json r2d_client r2d_common r2d_json_text PkgConfig::SYSTEMD)
 
 # r2dlidard's configuration (docs/config.md): its own small target so that a test or a tool that
 # only reads the configuration links neither libsystemd nor the daemon.

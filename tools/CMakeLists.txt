@@ -5,8 +5,8 @@ target_link_libraries(r2dscan PRIVATE r2d_utm30lx r2d_transport r2d_scip r2d_com
 
 # r2dcalib: offline calibration of a recorded sweep file (docs/r2dcalib.md).
 add_executable(r2dcalib r2dcalib.cpp)
-target_link_libraries(r2dcalib PRIVATE r2d_calib r2d_calib_json CLI11::CLI11)
+target_link_libraries(r2dcalib PRIVATE r2d_calib r2d_calib_json r2d_json_text CLI11::CLI11)
 
 # r2dctl: the command-line client of r2dlidard (docs/protocol.md).
 add_executable(r2dctl r2dctl.cpp)
-target_link_libraries(r2dctl PRIVATE r2d_client CLI11::CLI11)
+target_link_libraries(r2dctl PRIVATE r2d_client r2d_json_text CLI11::CLI11)

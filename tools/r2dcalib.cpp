@@ -10,6 +10,7 @@
 #include "r2d/calib/params.hpp"
 #include "r2d/calib/pipeline.hpp"
 #include "r2d/calib/sweep_file.hpp"
+#include "r2d/common/json_text.hpp"
 
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
@@ -36,6 +37,11 @@ enum Exit : int {
     kBadInitial = 5,
     kCannotWrite = 6,
 };
+
+// An installation file is a few hundred bytes, three levels deep: the bounds only refuse
+// hostile or mistaken files before they cost memory or stack.
+constexpr std::size_t kMaxInitialBytes = 1u << 20;
+constexpr std::size_t kMaxInitialDepth = 32;
 
 constexpr int kResultVersion = 1;
 
@@ -146,13 +152,13 @@ int main(int argc, char** argv) {
 
     RigInstallation initial;
     if (!initial_path.empty()) {
-        std::ifstream in(initial_path);
-        if (!in) {
-            std::fprintf(stderr, "r2dcalib: cannot open --initial %s: %s\n", initial_path.c_str(), std::strerror(errno));
+        auto read = r2d::text::read_json_file(initial_path, kMaxInitialBytes, kMaxInitialDepth);
+        if (const auto* error = std::get_if<std::string>(&read)) {
+            std::fprintf(stderr, "r2dcalib: --initial %s: %s\n", initial_path.c_str(), error->c_str());
             return kBadInitial;
         }
-        const json j = json::parse(in, nullptr, false);
-        if (j.is_discarded() || !j.is_object() || !j.contains("installation")) {
+        json& j = std::get<json>(read);
+        if (!j.is_object() || !j.contains("installation")) {
             std::fprintf(stderr, "r2dcalib: --initial %s: not JSON with an \"installation\" object\n", initial_path.c_str());
             return kBadInitial;
         }

@@ -22,6 +22,7 @@
 // number: record interrupted before anything was recorded (docs/r2dctl.md).
 #include "r2d/client/cloud_files.hpp"
 #include "r2d/client/connection.hpp"
+#include "r2d/common/json_text.hpp"
 
 #include <CLI/CLI.hpp>
 
@@ -166,13 +167,14 @@ void print_summary(const nlohmann::json& result, const nlohmann::json* truth) {
 int calibrate(const Options& o, const rc::CalibrateRequest& r, bool wait, bool summary, const std::string& truth_path) {
     std::optional<nlohmann::json> truth;
     if (!truth_path.empty()) {
-        std::ifstream in(truth_path);
-        nlohmann::json t = nlohmann::json::parse(in, nullptr, false);
-        if (!in.good() && !in.eof()) {
-            std::cerr << "r2dctl: cannot read " << truth_path << '\n';
+        // A rig-truth file is a few kB, two or three levels deep.
+        auto read = r2d::text::read_json_file(truth_path, 1u << 20, 32);
+        if (const auto* error = std::get_if<std::string>(&read)) {
+            std::cerr << "r2dctl: " << truth_path << ": " << *error << '\n';
             return Exit::usage;
         }
-        if (t.is_discarded() || !t.is_object() || !t.contains("installation")) {
+        nlohmann::json& t = std::get<nlohmann::json>(read);
+        if (!t.is_object() || !t.contains("installation")) {
             std::cerr << "r2dctl: " << truth_path << " is not an r2dsim rig-truth file\n";
             return Exit::usage;
         }

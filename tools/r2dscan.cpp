@@ -17,8 +17,10 @@
 #include <boost/asio/steady_timer.hpp>
 
 #include <cinttypes>
+#include <cmath>
 #include <csignal>
 #include <cstdio>
+#include <functional>
 #include <memory>
 #include <optional>
 #include <string>
@@ -102,68 +104,45 @@ std::optional<int> parse_command_line(int argc, char** argv, Options& o) {
     return std::nullopt;
 }
 
-}  // namespace
-
-int main(int argc, char** argv) {
-    Options o;
-    if (const auto exit_code = parse_command_line(argc, argv, o)) return *exit_code;
-
-    if (!o.decode.empty()) {
-        tools::DecodeOptions d;
-        d.path = o.decode;
-        d.format = o.format == "raw" ? tools::DecodeFormat::raw
-                   : o.format == "bytelog" ? tools::DecodeFormat::bytelog
-                                           : tools::DecodeFormat::detect;
-        d.quiet = o.quiet;
-        return tools::decode_recording(d, stdout, stderr);
+/// A replay reproduces the recorded conversation only when the driver asks the same questions
+/// at the same moments, so the options that shape the conversation travel in the log header
+/// ("driver scan=ME cluster=1 clock_period_ms=60000") and are applied unless given explicitly.
+/// An exit code when the log cannot be read.
+std::optional<int> adopt_recorded_options(Options& o) {
+    transport::ByteLogReader header;
+    if (!header.open(o.replay)) {
+        std::fprintf(stderr, "r2dscan: --replay: %s\n", header.error().c_str());
+        return 1;
     }
-    if (o.device.empty() && o.tcp.empty() && o.replay.empty()) {
-        std::fprintf(stderr, "r2dscan: one of --device, --tcp, --replay or --decode is required (see --help)\n");
-        return 2;
-    }
-    r2d::log::Level level{};
-    if (!r2d::log::parse_level(o.log_level, level)) {
-        std::fprintf(stderr, "r2dscan: --log-level: unknown level \"%s\"\n", o.log_level.c_str());
-        return 2;
-    }
-    r2d::log::set_level(level);
-
-    // A replay reproduces the recorded conversation only when the driver asks the same questions
-    // at the same moments, so the options that shape the conversation travel in the log header
-    // ("driver scan=ME cluster=1 clock_period_ms=60000") and are applied unless given explicitly.
-    if (!o.replay.empty()) {
-        transport::ByteLogReader header;
-        if (!header.open(o.replay)) {
-            std::fprintf(stderr, "r2dscan: --replay: %s\n", header.error().c_str());
-            return 1;
-        }
-        const std::string& d = header.description();
-        const auto at = d.find("driver ");
-        if (at != std::string::npos) {
-            std::string rest = d.substr(at + 7);
-            rest = rest.substr(0, rest.find(';'));
-            std::size_t pos = 0;
-            while (pos < rest.size()) {
-                auto sp = rest.find(' ', pos);
-                if (sp == std::string::npos) sp = rest.size();
-                const std::string kv = rest.substr(pos, sp - pos);
-                pos = sp + 1;
-                const auto eq = kv.find('=');
-                if (eq == std::string::npos) continue;
-                const std::string k = kv.substr(0, eq);
-                const std::string v = kv.substr(eq + 1);
-                try {
-                    if (k == "scan" && !o.intensity_given) o.intensity = v == "ME";
-                    else if (k == "cluster" && !o.cluster_given) o.cluster = std::stoi(v);
-                    else if (k == "clock_period_ms" && !o.clock_period_given) o.clock_period_s = std::stod(v) / 1000.0;
-                } catch (const std::exception&) {
-                    std::fprintf(stderr, "r2dscan: --replay: ignoring the malformed recorded option \"%s\"\n", kv.c_str());
-                }
-            }
+    const std::string& d = header.description();
+    const auto at = d.find("driver ");
+    if (at == std::string::npos) return std::nullopt;
+    std::string rest = d.substr(at + 7);
+    rest = rest.substr(0, rest.find(';'));
+    std::size_t pos = 0;
+    while (pos < rest.size()) {
+        auto sp = rest.find(' ', pos);
+        if (sp == std::string::npos) sp = rest.size();
+        const std::string kv = rest.substr(pos, sp - pos);
+        pos = sp + 1;
+        const auto eq = kv.find('=');
+        if (eq == std::string::npos) continue;
+        const std::string k = kv.substr(0, eq);
+        const std::string v = kv.substr(eq + 1);
+        try {
+            if (k == "scan" && !o.intensity_given) o.intensity = v == "ME";
+            else if (k == "cluster" && !o.cluster_given) o.cluster = std::stoi(v);
+            else if (k == "clock_period_ms" && !o.clock_period_given) o.clock_period_s = std::stod(v) / 1000.0;
+        } catch (const std::exception&) {
+            std::fprintf(stderr, "r2dscan: --replay: ignoring the malformed recorded option \"%s\"\n", kv.c_str());
         }
     }
+    return std::nullopt;
+}
 
-    asio::io_context io;
+/// The byte source the options name, wrapped in a recorder with --record; null (and
+/// `exit_code` set) when it cannot be made.
+std::unique_ptr<transport::Transport> make_transport(asio::io_context& io, const Options& o, int& exit_code) {
     std::unique_ptr<transport::Transport> tr;
     if (!o.device.empty()) {
         tr = std::make_unique<transport::SerialTransport>(io, o.device);
@@ -171,25 +150,62 @@ int main(int argc, char** argv) {
         std::string host, port;
         if (!transport::split_host_port(o.tcp, host, port)) {
             std::fprintf(stderr, "r2dscan: --tcp: \"%s\" is not HOST:PORT\n", o.tcp.c_str());
-            return 2;
+            exit_code = 2;
+            return nullptr;
         }
         tr = std::make_unique<transport::TcpTransport>(io, host, port);
     } else {
         tr = std::make_unique<transport::ReplayTransport>(
             io, o.replay, o.pacing == "fast" ? transport::ReplayPacing::fast : transport::ReplayPacing::recorded);
     }
-    if (!o.record.empty()) {
-        const std::string note = std::string("driver scan=") + (o.intensity ? "ME" : "MD") +
-                                 " cluster=" + std::to_string(o.cluster) + " clock_period_ms=" +
-                                 std::to_string(static_cast<std::int64_t>(o.clock_period_s * 1000));
-        auto rec = std::make_unique<transport::Recorder>(std::move(tr), o.record, note);
-        if (!rec->log_ok()) {
-            std::fprintf(stderr, "r2dscan: --record: %s\n", rec->log_error().c_str());
-            return 1;
-        }
-        tr = std::move(rec);
+    if (o.record.empty()) return tr;
+    const std::string note = std::string("driver scan=") + (o.intensity ? "ME" : "MD") + " cluster=" + std::to_string(o.cluster) +
+                             " clock_period_ms=" + std::to_string(static_cast<std::int64_t>(o.clock_period_s * 1000));
+    auto rec = std::make_unique<transport::Recorder>(std::move(tr), o.record, note);
+    if (!rec->log_ok()) {
+        std::fprintf(stderr, "r2dscan: --record: %s\n", rec->log_error().c_str());
+        exit_code = 1;
+        return nullptr;
     }
+    return rec;
+}
 
+/// The line printed every second.
+std::string second_line(int second, const utm30lx::Status& st, const std::optional<utm30lx::Scan>& last, std::uint64_t rate) {
+    char line[512];
+    if (!last) {
+        std::snprintf(line, sizeof line, "t=%ds %s no scans yet%s%s", second, std::string(utm30lx::to_string(st.state)).c_str(),
+                      st.last_error.empty() ? "" : ": ", st.last_error.c_str());
+        return line;
+    }
+    const auto& c = st.counters;
+    const double offset_s = static_cast<double>(st.clock_offset_ns) / 1e9;
+    const std::string drift = st.drift_ppm ? std::to_string(static_cast<int>(std::lround(*st.drift_ppm))) + "ppm" : "n/a";
+    std::snprintf(line, sizeof line,
+                  "t=%ds %s rate=%" PRIu64 "/s stamp=%" PRIu64 "ms step0=%.6fs offset=%+.6fs "
+                  "spread=%.2fms drift=%s r180=%s r540=%s r900=%s ok=%" PRIu64 " cks=%" PRIu64 " mal=%" PRIu64 " trunc=%" PRIu64
+                  " garb=%" PRIu64 " hw=%" PRIu64 " stuck=%" PRIu64 " miss=%" PRIu64 " to=%" PRIu64 " lost=%" PRIu64 " rc=%" PRIu64,
+                  second, std::string(utm30lx::to_string(st.state)).c_str(), rate, last->sensor_stamp_ms,
+                  static_cast<double>(last->host_step0_ns) / 1e9, offset_s, static_cast<double>(st.clock_spread_ns) / 1e6,
+                  drift.c_str(), range_text(*last, 180).c_str(), range_text(*last, 540).c_str(), range_text(*last, 900).c_str(),
+                  c.scans_ok, c.dropped_checksum, c.dropped_malformed, c.dropped_truncated, c.garbage_errors, c.hw_fault_blocks,
+                  c.stuck_stamps, c.missed_scans, c.timeouts, c.connection_losses, c.reconnects);
+    return line;
+}
+
+void print_summary(const utm30lx::Status& st, const std::string& reason) {
+    const auto& c = st.counters;
+    std::printf("summary: %s; scans=%" PRIu64 " checksum=%" PRIu64 " malformed=%" PRIu64 " truncated=%" PRIu64 " garbage=%" PRIu64
+                " hw_fault_blocks=%" PRIu64 " missed=%" PRIu64 " timeouts=%" PRIu64 " losses=%" PRIu64 " reconnects=%" PRIu64
+                " clock_bursts=%" PRIu64 " offset=%+.6fs spread=%.3fms\n",
+                reason.c_str(), c.scans_ok, c.dropped_checksum, c.dropped_malformed, c.dropped_truncated, c.garbage_errors,
+                c.hw_fault_blocks, c.missed_scans, c.timeouts, c.connection_losses, c.reconnects, c.clock_bursts,
+                static_cast<double>(st.clock_offset_ns) / 1e9, static_cast<double>(st.clock_spread_ns) / 1e6);
+}
+
+/// Runs the driver over `tr` until the options' end, a signal or the driver's own stop; prints a
+/// line per second and the summary; returns the exit code.
+int stream(asio::io_context& io, const Options& o, std::unique_ptr<transport::Transport> tr) {
     utm30lx::DriverOptions dopt;
     dopt.scan_command = o.intensity ? scip::Command::me : scip::Command::md;
     dopt.cluster = static_cast<std::uint8_t>(o.cluster);
@@ -230,45 +246,20 @@ int main(int argc, char** argv) {
             if (ec) return;
             ++second;
             const auto st = driver.status();
-            const auto& c = st.counters;
-            char line[512];
-            if (last) {
-                const double offset_s = static_cast<double>(st.clock_offset_ns) / 1e9;
-                std::snprintf(line, sizeof line,
-                              "t=%ds %s rate=%" PRIu64 "/s stamp=%" PRIu64 "ms step0=%.6fs offset=%+.6fs "
-                              "spread=%.2fms drift=%s r180=%s r540=%s r900=%s ok=%" PRIu64 " cks=%" PRIu64
-                              " mal=%" PRIu64 " trunc=%" PRIu64 " garb=%" PRIu64 " hw=%" PRIu64 " stuck=%" PRIu64
-                              " miss=%" PRIu64 " to=%" PRIu64 " lost=%" PRIu64 " rc=%" PRIu64,
-                              second, std::string(utm30lx::to_string(st.state)).c_str(), scans_in_period,
-                              last->sensor_stamp_ms, static_cast<double>(last->host_step0_ns) / 1e9, offset_s,
-                              static_cast<double>(st.clock_spread_ns) / 1e6,
-                              st.drift_ppm ? (std::to_string(static_cast<int>(std::lround(*st.drift_ppm))) + "ppm").c_str()
-                                           : "n/a",
-                              range_text(*last, 180).c_str(), range_text(*last, 540).c_str(),
-                              range_text(*last, 900).c_str(), c.scans_ok, c.dropped_checksum, c.dropped_malformed,
-                              c.dropped_truncated, c.garbage_errors, c.hw_fault_blocks, c.stuck_stamps,
-                              c.missed_scans, c.timeouts, c.connection_losses, c.reconnects);
-            } else {
-                std::snprintf(line, sizeof line, "t=%ds %s no scans yet%s%s", second,
-                              std::string(utm30lx::to_string(st.state)).c_str(),
-                              st.last_error.empty() ? "" : ": ", st.last_error.c_str());
-            }
-            std::printf("%s\n", line);
+            std::printf("%s\n", second_line(second, st, last, scans_in_period).c_str());
             std::fflush(stdout);
             scans_in_period = 0;
             if (!ever_streamed && second >= o.connect_timeout_s) {
                 exit_code = 1;
-                exit_reason = "no scan stream within " + std::to_string(static_cast<int>(o.connect_timeout_s)) +
-                              " s" + (st.last_error.empty() ? "" : " (last error: " + st.last_error + ")");
+                exit_reason = "no scan stream within " + std::to_string(static_cast<int>(o.connect_timeout_s)) + " s" +
+                              (st.last_error.empty() ? "" : " (last error: " + st.last_error + ")");
                 io.stop();
-                return;
-            }
-            if (o.seconds > 0 && second >= o.seconds) {
+            } else if (o.seconds > 0 && second >= o.seconds) {
                 exit_reason = "done after " + std::to_string(second) + " s";
                 io.stop();
-                return;
+            } else {
+                arm();
             }
-            arm();
         });
     };
     arm();
@@ -291,14 +282,42 @@ int main(int argc, char** argv) {
     io.restart();
     io.run_for(std::chrono::milliseconds(200));
 
-    const auto& c = st.counters;
-    std::printf("summary: %s; scans=%" PRIu64 " checksum=%" PRIu64 " malformed=%" PRIu64 " truncated=%" PRIu64
-                " garbage=%" PRIu64 " hw_fault_blocks=%" PRIu64 " missed=%" PRIu64 " timeouts=%" PRIu64
-                " losses=%" PRIu64 " reconnects=%" PRIu64 " clock_bursts=%" PRIu64 " offset=%+.6fs spread=%.3fms\n",
-                exit_reason.c_str(), c.scans_ok, c.dropped_checksum, c.dropped_malformed, c.dropped_truncated,
-                c.garbage_errors, c.hw_fault_blocks, c.missed_scans, c.timeouts, c.connection_losses, c.reconnects,
-                c.clock_bursts, static_cast<double>(st.clock_offset_ns) / 1e9,
-                static_cast<double>(st.clock_spread_ns) / 1e6);
+    print_summary(st, exit_reason);
     if (exit_code != 0) std::fprintf(stderr, "r2dscan: %s\n", exit_reason.c_str());
     return exit_code;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+    Options o;
+    if (const auto exit_code = parse_command_line(argc, argv, o)) return *exit_code;
+
+    if (!o.decode.empty()) {
+        tools::DecodeOptions d;
+        d.path = o.decode;
+        d.format = o.format == "raw" ? tools::DecodeFormat::raw
+                   : o.format == "bytelog" ? tools::DecodeFormat::bytelog
+                                           : tools::DecodeFormat::detect;
+        d.quiet = o.quiet;
+        return tools::decode_recording(d, stdout, stderr);
+    }
+    if (o.device.empty() && o.tcp.empty() && o.replay.empty()) {
+        std::fprintf(stderr, "r2dscan: one of --device, --tcp, --replay or --decode is required (see --help)\n");
+        return 2;
+    }
+    r2d::log::Level level{};
+    if (!r2d::log::parse_level(o.log_level, level)) {
+        std::fprintf(stderr, "r2dscan: --log-level: unknown level \"%s\"\n", o.log_level.c_str());
+        return 2;
+    }
+    r2d::log::set_level(level);
+    if (!o.replay.empty()) {
+        if (const auto exit_code = adopt_recorded_options(o)) return *exit_code;
+    }
+    asio::io_context io;
+    int exit_code = 0;
+    auto tr = make_transport(io, o, exit_code);
+    if (!tr) return exit_code;
+    return stream(io, o, std::move(tr));
 }

@@ -1,5 +1,7 @@
 #include "r2d/client/connection.hpp"
 
+#include "r2d/common/json_text.hpp"
+
 #include <netdb.h>
 #include <poll.h>
 #include <sys/socket.h>
@@ -54,15 +56,11 @@ std::optional<Message> MessageDecoder::next() {
     if (line.size() > max_line_bytes_)
         throw ClientError(ClientError::Kind::protocol, "a line from the daemon is longer than " + std::to_string(max_line_bytes_) + " bytes");
     start_ += line.size() + 1;
-    if (json_nesting_depth(line, kMaxLineDepth) > kMaxLineDepth)
-        throw ClientError(ClientError::Kind::protocol,
-                          "the daemon sent JSON nested deeper than " + std::to_string(kMaxLineDepth) + " levels");
+    auto parsed = text::parse_json_bounded(line, kMaxLineDepth);
+    if (auto* error = std::get_if<std::string>(&parsed))
+        throw ClientError(ClientError::Kind::protocol, "the daemon sent a line that is not JSON we accept: " + *error);
     Message msg;
-    try {
-        msg.json = nlohmann::json::parse(line);
-    } catch (const nlohmann::json::exception& e) {
-        throw ClientError(ClientError::Kind::protocol, std::string("the daemon sent a line that is not JSON: ") + e.what());
-    }
+    msg.json = std::move(std::get<nlohmann::json>(parsed));
     if (!msg.json.is_object() || !msg.json.contains("class") || !msg.json["class"].is_string())
         throw ClientError(ClientError::Kind::protocol, "the daemon sent an object without a \"class\"");
     msg.cls = msg.json["class"].get<std::string>();

@@ -1,5 +1,7 @@
 #include "r2d/client/requests.hpp"
 
+#include "r2d/common/json_text.hpp"
+
 #include <cmath>
 #include <initializer_list>
 #include <limits>
@@ -203,15 +205,6 @@ std::size_t utf8_chars(const std::string& s) {
     return n;
 }
 
-std::string strip_json_exception_prefix(const char* what) {
-    std::string s(what);
-    // nlohmann's messages start with "[json.exception.parse_error.101] ": keep the readable part.
-    if (!s.empty() && s.front() == '[') {
-        const auto close = s.find("] ");
-        if (close != std::string::npos) s.erase(0, close + 2);
-    }
-    return s;
-}
 
 }  // namespace
 
@@ -223,15 +216,9 @@ std::variant<ParsedRequest, RequestError> parse_request(std::string_view line) n
             return RequestError{"", "", "malformed JSON: a NUL byte at byte " + std::to_string(nul + 1), std::nullopt};
         // A request is two levels deep at most; deep nesting would only cost recursion later.
         constexpr std::size_t kMaxRequestDepth = 16;
-        if (json_nesting_depth(line, kMaxRequestDepth) > kMaxRequestDepth)
-            return RequestError{"", "", "malformed JSON: nested deeper than " + std::to_string(kMaxRequestDepth) + " levels",
-                                std::nullopt};
-        nlohmann::json obj;
-        try {
-            obj = nlohmann::json::parse(line.begin(), line.end());
-        } catch (const nlohmann::json::exception& e) {
-            return RequestError{"", "", "malformed JSON: " + strip_json_exception_prefix(e.what()), std::nullopt};
-        }
+        auto parsed = text::parse_json_bounded(line, kMaxRequestDepth);
+        if (auto* error = std::get_if<std::string>(&parsed)) return RequestError{"", "", "malformed JSON: " + *error, std::nullopt};
+        nlohmann::json obj = std::move(std::get<nlohmann::json>(parsed));
         if (!obj.is_object()) return RequestError{"", "", "a request must be a JSON object with a \"class\"", std::nullopt};
 
         std::optional<nlohmann::json> id;

@@ -297,7 +297,13 @@ struct Daemon::Impl final : ControlBackend {
         const bool lidar_changed = section_changed("lidar");
         const bool ptu_changed = section_changed("ptu");
         const bool control_changed = section_changed("control");
-        if (changed.empty()) logger_.info("reload: the configuration is unchanged");
+        if (changed.empty()) {
+            // Nothing to rebuild: the sweep in progress, the online estimate's state and the
+            // calibration schedule's countdown all carry on.
+            logger_.info("reload: the configuration is unchanged");
+            notifier_.ready();
+            return;
+        }
         for (const std::string& key : changed) logger_.info("reload: " + key + " changed");
         config_ = std::move(next);
         log::set_level(config_.log.level);

@@ -1,7 +1,7 @@
 #include "r2d/daemon/state_store.hpp"
 
 #include "r2d/calib/json.hpp"
-#include "r2d/client/protocol.hpp"
+#include "r2d/common/json_text.hpp"
 #include "r2d/common/log.hpp"
 
 #include <fcntl.h>
@@ -365,12 +365,13 @@ std::string_view to_string(StateStore::Source s) noexcept {
 std::variant<CalibrationState, std::string> state_from_text(std::string_view text, std::size_t history_limit) {
     if (text.find_first_not_of(" \t\r\n") == std::string_view::npos)
         return std::string(text.empty() ? "it is empty" : "it holds only white space");
-    // Checked before parsing: nlohmann parses any depth, but copying the quality summary
-    // recurses once per level, and a file deep enough would crash every start.
-    if (client::json_nesting_depth(text, kMaxStateDepth) > kMaxStateDepth)
-        return "it is nested deeper than " + std::to_string(kMaxStateDepth) + " levels";
+    // The depth is checked before parsing: copying the quality summary recurses once per
+    // level, and a file deep enough would crash every start.
+    auto parsed = text::parse_json_bounded(text, kMaxStateDepth);
+    if (auto* error = std::get_if<std::string>(&parsed))
+        return error->rfind("nested deeper", 0) == 0 ? "it is " + *error : "not valid JSON: " + *error;
     try {
-        return state_from_json(json::parse(text), history_limit);
+        return state_from_json(std::get<json>(parsed), history_limit);
     } catch (const json::exception& e) {
         return std::string("not valid JSON: ") + e.what();
     }

@@ -709,6 +709,7 @@ std::string SweepScheduler::set_options(const SchedulerOptions& options) {
         return bad;
     }
     d.user("set_options", [&] {
+        if (options == d.opt) return;  // a reload that changed nothing here must not cut the sweep
         const bool tilt_changed = options.correction != d.opt.correction || options.tilt_zero_rad != d.opt.tilt_zero_rad;
         d.opt = options;
         d.interrupt("options changed");

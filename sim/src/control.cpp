@@ -61,6 +61,11 @@ std::string stats_json(const Counters& c, const ControlContext& ctx) {
     j["scans_missing_empty_line"] = c.scans_missing_empty_line;
     j["intensity_requests_refused"] = c.intensity_requests_refused;
     j["scheduled_faults_applied"] = c.scheduled_faults_applied;
+    j["late_wakeups"] = ctx.late_wakeups;
+    j["late_max_ms"] = static_cast<double>(ctx.late_max_ns) * 1e-6;
+    auto recent = nlohmann::ordered_json::array();
+    for (const auto& [at_ns, late_ns] : ctx.late_recent) recent.push_back({at_ns, static_cast<double>(late_ns) * 1e-6});
+    j["late_recent"] = std::move(recent);
     return j.dump();
 }
 

@@ -13,6 +13,7 @@
 
 #include <termios.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cstddef>
 #include <cstdint>
@@ -25,6 +26,25 @@
 #include <vector>
 
 namespace r2d::sim::detail {
+
+/// Wake-ups of a device's timer that came late: the host did not run the simulator (a loaded
+/// or paused test machine). A real device has its own processor; its simulator's lateness is the
+/// host's fault, and a test that checks every loss needs to know when it happened.
+struct LateWakeups {
+    static constexpr std::int64_t kThresholdNs = 50'000'000;  ///< two LIDAR scan periods
+    static constexpr std::size_t kRecent = 64;
+    std::uint64_t count = 0;  ///< wake-ups later than the threshold
+    std::int64_t max_ns = 0;  ///< the latest of all of them
+    /// The most recent ones: (CLOCK_MONOTONIC ns of the wake-up, how late in ns), oldest first.
+    std::deque<std::pair<std::int64_t, std::int64_t>> recent;
+    void note(std::int64_t monotonic_ns, std::int64_t late_ns) {
+        if (late_ns < kThresholdNs) return;
+        ++count;
+        max_ns = std::max(max_ns, late_ns);
+        recent.emplace_back(monotonic_ns, late_ns);
+        if (recent.size() > kRecent) recent.pop_front();
+    }
+};
 
 /// Drives a device core on steady_clock: simulated ns = now - epoch. `Chunk` is what poll()
 /// returns; every chunk goes to `dispatch`.
@@ -54,11 +74,17 @@ public:
             timer_.cancel();
             return;
         }
-        timer_.expires_at(epoch_ + std::chrono::nanoseconds(*next));
-        timer_.async_wait([this](const boost::system::error_code& ec) {
-            if (!ec) pump();
+        const auto due = epoch_ + std::chrono::nanoseconds(*next);
+        timer_.expires_at(due);
+        timer_.async_wait([this, due](const boost::system::error_code& ec) {
+            if (ec) return;
+            const auto now = std::chrono::steady_clock::now();
+            late_.note(std::chrono::duration_cast<std::chrono::nanoseconds>(now.time_since_epoch()).count(),
+                       std::chrono::duration_cast<std::chrono::nanoseconds>(now - due).count());
+            pump();
         });
     }
+    [[nodiscard]] const LateWakeups& late_wakeups() const { return late_; }
     /// Bytes from the host, received now; `extra` goes to the device's receive() after the
     /// time (the PTU takes the link the bytes came from, so it answers on that link).
     template <class... Extra>
@@ -77,6 +103,7 @@ private:
     boost::asio::steady_timer timer_;
     std::function<void(Chunk&)> dispatch_;
     bool stopped_ = false;
+    LateWakeups late_;
 };
 
 struct DeviceLinkOptions {

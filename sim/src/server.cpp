@@ -190,6 +190,10 @@ struct SimServer::Impl {
         c.clients = link.clients();
         c.clients_total = clients_total;
         c.clients_refused = clients_refused;
+        const detail::LateWakeups& late = clock.late_wakeups();
+        c.late_wakeups = late.count;
+        c.late_max_ns = late.max_ns;
+        c.late_recent.assign(late.recent.begin(), late.recent.end());
         return c;
     }
 

@@ -209,5 +209,13 @@ TEST_CASE("r2dcalib exit codes: missing file, corrupt file, failed calibration, 
         const Run run = run_r2dcalib({"x.r2dsweep", "--initial", (dir.path / "initial.json").string()}, dir.path);
         CHECK(run.exit_code == 5);
         CHECK(run.output.find("unknown key \"alpha_deg\"") != std::string::npos);
+        // Nested beyond any installation: refused before it is parsed, as is a missing file.
+        std::ofstream(dir.path / "deep.json") << std::string(100000, '[') << std::string(100000, ']');
+        const Run deep = run_r2dcalib({"x.r2dsweep", "--initial", (dir.path / "deep.json").string()}, dir.path);
+        CHECK(deep.exit_code == 5);
+        CHECK(deep.output.find("nested deeper than 32 levels") != std::string::npos);
+        const Run missing = run_r2dcalib({"x.r2dsweep", "--initial", (dir.path / "none.json").string()}, dir.path);
+        CHECK(missing.exit_code == 5);
+        CHECK(missing.output.find("cannot open: No such file or directory") != std::string::npos);
     }
 }

@@ -9,7 +9,7 @@
 //   3. checksum bursts on the LIDAR (corrupt 0.2 for 1 s).
 //   4. PTU error replies: a spurious limit event, and a goto the unit refuses.
 //   5. a garbage state file.
-//   6. SIGHUP with a broken, then a valid changed configuration.
+//   6. SIGHUP with a broken, an unchanged, then a valid changed configuration.
 #include "r2dlidard_harness.hpp"
 
 #include <catch2/catch.hpp>
@@ -443,7 +443,7 @@ TEST_CASE("faults: a garbage state file", "[daemon][faults]") {
     (void)rig.alive_status();
 }
 
-TEST_CASE("faults: SIGHUP with a broken, then a valid changed configuration", "[daemon][faults]") {
+TEST_CASE("faults: SIGHUP with a broken, an unchanged, then a valid changed configuration", "[daemon][faults]") {
     FaultRig rig;
     const std::string config_path = (rig.dir() / "r2dlidard.toml").string();
     wait_mid_sweep(rig);
@@ -462,6 +462,16 @@ TEST_CASE("faults: SIGHUP with a broken, then a valid changed configuration", "[
     INFO(undisturbed.json.dump());
     CHECK(undisturbed.json.at("complete").get<bool>());
 
+    // The same configuration again, mid-sweep: nothing to apply, the sweep goes on.
+    rig.write_config(rig.settings());
+    rig.drain(1500ms);
+    REQUIRE(::kill(rig.daemon().pid(), SIGHUP) == 0);
+    REQUIRE(rig.notifications().wait_for("RELOADING=1", 2, 10s));
+    REQUIRE(rig.notifications().wait_for("READY=1", ready_before + 2, 10s));
+    const Message kept = rig.next(20s, [](const Message& m) { return m.cls == "SWEEP"; });
+    INFO(kept.json.dump());
+    CHECK(kept.json.at("complete").get<bool>());
+
     // A valid change (another pan speed) mid-sweep: applied; the sweep in progress is cut
     // (incomplete), the next ones are complete at the new speed.
     rig.drain(1500ms);
@@ -469,8 +479,8 @@ TEST_CASE("faults: SIGHUP with a broken, then a valid changed configuration", "[
     changed.speed_deg_s = 45.0;
     rig.write_config(changed);
     REQUIRE(::kill(rig.daemon().pid(), SIGHUP) == 0);
-    REQUIRE(rig.notifications().wait_for("RELOADING=1", 2, 10s));
-    REQUIRE(rig.notifications().wait_for("READY=1", ready_before + 2, 10s));
+    REQUIRE(rig.notifications().wait_for("RELOADING=1", 3, 10s));
+    REQUIRE(rig.notifications().wait_for("READY=1", ready_before + 3, 10s));
     const json config_new = rig.client().request(r2d::client::ConfigRequest{}).json;
     CHECK(config_new.at("config").at("scan").at("speed_deg_s").get<double>() == Approx(45.0));
     const Message cut = rig.next(20s, [](const Message& m) { return m.cls == "SWEEP"; });

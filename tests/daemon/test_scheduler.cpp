@@ -465,6 +465,11 @@ TEST_CASE("a command the unit refuses is reported and retried with the mode kept
     b.on([&](SweepScheduler& s) { CHECK(s.set_options(good).empty()); });
     REQUIRE(b.rec.wait_sweep(SweepEvent::Kind::started, 0, 10s));
     CHECK(b.live().status().pan_velocity == pan_counts_per_s(60.0));
+
+    // The same options again (a SIGHUP with the configuration unchanged) leave the sweep alone.
+    const std::size_t events = b.rec.sweep_count();
+    b.on([&](SweepScheduler& s) { CHECK(s.set_options(good).empty()); });
+    CHECK_FALSE(b.rec.wait_sweep(SweepEvent::Kind::interrupted, events, 500ms));
 }
 
 TEST_CASE("with no PTU the scheduler stays in the requested mode and waits, without failures", "[daemon][scheduler]") {

@@ -11,7 +11,13 @@ using namespace r2d::sim::test;
 
 TEST_CASE("control requests switch faults and report counters", "[sim][control]") {
     Harness h;
-    const ControlContext ctx{1, 3, 2};
+    ControlContext ctx;
+    ctx.clients = 1;
+    ctx.clients_total = 3;
+    ctx.clients_refused = 2;
+    ctx.late_wakeups = 2;
+    ctx.late_max_ns = 310'000'000;
+    ctx.late_recent = {{1'000'000'000, 60'000'000}, {2'000'000'000, 310'000'000}};
     const auto req = [&](std::string_view line) { return handle_control_request(line, h.device, h.now, ctx); };
     CHECK(req("corrupt 0.25") == "ok");
     CHECK(h.device.corrupt_rate() == 0.25);
@@ -38,6 +44,9 @@ TEST_CASE("control requests switch faults and report counters", "[sim][control]"
     CHECK(j["unplugs"] == 1);
     CHECK(j["clients"] == 1);
     CHECK(j["clients_total"] == 3);
+    CHECK(j["late_wakeups"] == 2);
+    CHECK(j["late_max_ms"] == 310.0);
+    CHECK(j["late_recent"] == nlohmann::json::parse("[[1000000000, 60.0], [2000000000, 310.0]]"));
 }
 
 TEST_CASE("bad control requests get an error, never a crash", "[sim][control]") {

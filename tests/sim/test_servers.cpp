@@ -178,3 +178,34 @@ TEST_CASE("truth file: one JSON line per scan block written, matching the bytes"
         CHECK(j["ranges_mm"][540] == std::llround(j["truth_range_m"][540].get<double>() * 1000));
     }
 }
+
+TEST_CASE("a host that does not run r2dsim shows in stats as late wake-ups, with when and how late", "[sim][server][tcp]") {
+    const auto monotonic_ns = [] {
+        return std::chrono::duration_cast<std::chrono::nanoseconds>(std::chrono::steady_clock::now().time_since_epoch()).count();
+    };
+    TempDir dir;
+    RunningSim sim(true, false, dir);
+    Fd a(tcp_connect(sim.port));
+    REQUIRE(a.fd >= 0);
+    write_all(a.fd, "MD0000108001000\n");  // streaming: a timer wake-up every scan
+    CHECK(read_until(a.fd, "\n99b\n").find("MD0000108001000\n00P\n\n") == 0);
+    const auto before = nlohmann::json::parse(control(sim.control_path, "stats").substr(3));
+    REQUIRE(before.contains("late_wakeups"));
+    REQUIRE(before["late_recent"].is_array());
+    // Block the simulator's only thread for 300 ms, as a loaded host would. (A loaded test
+    // machine may add late wake-ups of its own: the one blocked is looked for among them.)
+    const std::int64_t blocked_at = monotonic_ns();
+    boost::asio::post(sim.io, [] { std::this_thread::sleep_for(std::chrono::milliseconds(300)); });
+    std::this_thread::sleep_for(std::chrono::milliseconds(500));
+    const auto after = nlohmann::json::parse(control(sim.control_path, "stats").substr(3));
+    INFO(after.dump());
+    CHECK(after["late_wakeups"].get<std::uint64_t>() >= before["late_wakeups"].get<std::uint64_t>() + 1);
+    CHECK(after["late_max_ms"].get<double>() >= 240.0);
+    bool found = false;
+    for (const auto& e : after["late_recent"]) {
+        const std::int64_t at = e[0].get<std::int64_t>();
+        const double late_ms = e[1].get<double>();
+        if (at >= blocked_at + 240'000'000 && at <= blocked_at + 500'000'000 && late_ms >= 240.0 && late_ms <= 400.0) found = true;
+    }
+    CHECK(found);
+}

@@ -1,6 +1,7 @@
 #include "r2d/ptu_d48e/driver.hpp"
 
 #include "r2d/common/log.hpp"
+#include "r2d/common/text.hpp"
 #include "r2d/transport/connection.hpp"
 
 #include <boost/asio/steady_timer.hpp>
@@ -652,7 +653,8 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
         update([](Status& x) { ++x.counters.decode_errors; });
         throttle.log(log, r2d::log::Level::warn, "decode",
                      std::string(ptu::to_string(e.kind)) +
-                         (e.request.text.empty() ? "" : " in the reply to " + e.request.text) + ": " + e.text);
+                         (e.request.text.empty() ? "" : " in the reply to " + e.request.text) + ": " +
+                         text::escaped_preview(e.text, 64));
         // bad_value and mismatched_reply used up the in-flight command's expectation (so does an
         // oversize reply line): that command got its only reply, unusable.
         if (in_flight && !e.request.text.empty() && decoder.expected_count() == 0 &&

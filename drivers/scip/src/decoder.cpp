@@ -3,6 +3,8 @@
 #include "r2d/scip/encoding.hpp"
 #include "r2d/scip/reply_encoder.hpp"
 
+#include "r2d/common/text.hpp"
+
 #include <algorithm>
 #include <cstdio>
 #include <cstring>
@@ -70,24 +72,6 @@ std::size_t glued_echo_length(std::string_view line, ParsedRequest& parsed) noex
         return n;
     }
     return 0;
-}
-
-/// The first bytes of a line, non-printable ones escaped, for error details.
-std::string preview(std::string_view bytes) {
-    constexpr std::size_t kMax = 24;
-    std::string out = "'";
-    for (std::size_t i = 0; i < bytes.size() && i < kMax; ++i) {
-        const char c = bytes[i];
-        if (is_printable(c) && c != '\\' && c != '\'') {
-            out.push_back(c);
-        } else {
-            char buf[8];
-            std::snprintf(buf, sizeof buf, "\\x%02x", static_cast<unsigned>(static_cast<unsigned char>(c)));
-            out += buf;
-        }
-    }
-    out += bytes.size() > kMax ? "'..." : "'";
-    return out;
 }
 
 std::string sized(const char* what, std::size_t got, std::size_t want) {
@@ -330,10 +314,10 @@ bool Decoder::on_status_state(std::string_view line, std::size_t raw_bytes, bool
         reply_.command = candidate_parsed_.command;
         reply_.echo.assign(candidate_);
         if (!oversize && line.size() == 3 && is_status_char(line[0]) && is_status_char(line[1]))
-            fail_block(DecodeErrorKind::bad_checksum, "status line " + preview(line) + " fails its checksum");
+            fail_block(DecodeErrorKind::bad_checksum, "status line " + text::escaped_preview(line) + " fails its checksum");
         else
             fail_block(oversize ? DecodeErrorKind::oversize_line : DecodeErrorKind::malformed_line,
-                       "expected a status line after the echo, got " + preview(line));
+                       "expected a status line after the echo, got " + text::escaped_preview(line));
         state_ = State::skip;
         return on_skip_state(line, raw_bytes, oversize, out);
     }
@@ -353,7 +337,7 @@ void Decoder::add_garbage(std::string_view line, std::size_t raw_bytes, bool ove
         if (oversize)
             error_.detail = "line longer than " + std::to_string(kMaxLineBytes) + " bytes outside a block";
         else
-            error_.detail = "not the echo of a SCIP command: " + preview(line);
+            error_.detail = "not the echo of a SCIP command: " + text::escaped_preview(line);
     }
     pending_bytes_ += raw_bytes;
 }
@@ -378,7 +362,7 @@ bool Decoder::emit(Outcome& out) {
 
 bool Decoder::restart_at_echo(std::string_view line, std::size_t raw_bytes, Outcome& out) {
     fail_block(DecodeErrorKind::truncated_block,
-               "the echo " + preview(line) + " arrived before the block's empty line");
+               "the echo " + text::escaped_preview(line) + " arrived before the block's empty line");
     hold_candidate(line, raw_bytes, false);
     return emit(out);
 }
@@ -497,9 +481,9 @@ bool Decoder::on_info_line(std::string_view line, std::size_t raw_bytes, bool ov
     if (is_echo_line(line, kMaxEchoBytes, parsed)) return restart_at_echo(line, raw_bytes, out);
     block_bytes_ += raw_bytes;
     if (!shaped)
-        fail_block(DecodeErrorKind::malformed_line, "info line " + preview(line) + " is not KEY:VALUE;s");
+        fail_block(DecodeErrorKind::malformed_line, "info line " + text::escaped_preview(line) + " is not KEY:VALUE;s");
     else
-        fail_block(DecodeErrorKind::bad_checksum, "info line " + preview(line) + " fails its checksum");
+        fail_block(DecodeErrorKind::bad_checksum, "info line " + text::escaped_preview(line) + " fails its checksum");
     return false;
 }
 
@@ -546,9 +530,9 @@ bool Decoder::on_timestamp_line(std::string_view line, std::size_t raw_bytes, bo
     if (!sized_ok)
         fail_block(DecodeErrorKind::malformed_line, sized("timestamp line", line.size(), 5));
     else if (!sum_ok)
-        fail_block(DecodeErrorKind::bad_checksum, "timestamp line " + preview(line) + " fails its checksum");
+        fail_block(DecodeErrorKind::bad_checksum, "timestamp line " + text::escaped_preview(line) + " fails its checksum");
     else
-        fail_block(DecodeErrorKind::malformed_line, "timestamp line " + preview(line) + " has characters outside the encoding");
+        fail_block(DecodeErrorKind::malformed_line, "timestamp line " + text::escaped_preview(line) + " has characters outside the encoding");
     return false;
 }
 
@@ -637,7 +621,7 @@ bool Decoder::reread_lookalike_as_echo(std::string_view status_line, std::size_t
     joined_.resize(joined_.size() - (candidate_.size() - 1));
     block_bytes_ -= candidate_bytes_;
     fail_block(DecodeErrorKind::truncated_block,
-               "the echo " + preview(candidate_) + " arrived before the block's empty line");
+               "the echo " + text::escaped_preview(candidate_) + " arrived before the block's empty line");
     emit(out);
     block_bytes_ = candidate_bytes_ + raw_bytes;
     start_block(candidate_, candidate_parsed_, Status::of(status_line[0], status_line[1]));
@@ -684,7 +668,7 @@ bool Decoder::on_end_line(std::string_view line, std::size_t raw_bytes, bool ove
     if (oversize) {
         fail_block(DecodeErrorKind::oversize_line, "line longer than " + std::to_string(kMaxLineBytes) + " bytes where the block's empty line was expected");
     } else {
-        fail_block(DecodeErrorKind::malformed_line, "expected the block's empty line, got " + preview(line));
+        fail_block(DecodeErrorKind::malformed_line, "expected the block's empty line, got " + text::escaped_preview(line));
     }
     pending_bytes_ += raw_bytes;
     return false;

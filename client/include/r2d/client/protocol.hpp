@@ -237,10 +237,4 @@ private:
 /// Dumps JSON as one protocol line (no newline), replacing invalid UTF-8 rather than throwing.
 [[nodiscard]] std::string dump_line(const nlohmann::json& j);
 
-/// Deepest nesting of arrays and objects in JSON text, read without parsing (strings and their
-/// escapes skipped; no validation), counting stops once it passes `limit`. nlohmann parses any
-/// depth, but copying, comparing and dumping a value recurse once per level, so text nested
-/// deep enough overflows the stack later: readers of untrusted JSON check this first.
-[[nodiscard]] std::size_t json_nesting_depth(std::string_view text, std::size_t limit) noexcept;
-
 }  // namespace r2d::client

@@ -68,6 +68,8 @@ struct SchedulerOptions {
     /// A failed motion or tilt command is re-issued after this (while the PTU is ready; a
     /// reconnect re-issues at once).
     std::chrono::milliseconds retry_delay{1000};
+
+    friend bool operator==(const SchedulerOptions&, const SchedulerOptions&) = default;
 };
 /// Checks the options; returns an error text or empty.
 [[nodiscard]] std::string validate(const SchedulerOptions& options);

@@ -24,6 +24,8 @@
 #include <cstdint>
 #include <string>
 #include <string_view>
+#include <utility>
+#include <vector>
 
 namespace r2d::sim {
 
@@ -32,6 +34,11 @@ struct ControlContext {
     std::uint64_t clients = 0;        ///< host connections open now (TCP client, pty present)
     std::uint64_t clients_total = 0;  ///< TCP connections accepted so far
     std::uint64_t clients_refused = 0;///< TCP connections refused (one client at a time, unplugged)
+    /// Timer wake-ups 50 ms or more late: the host did not run r2dsim (both devices share its
+    /// thread). `late_recent`: the latest 64 as (CLOCK_MONOTONIC ns of the wake-up, ns late).
+    std::uint64_t late_wakeups = 0;
+    std::int64_t late_max_ns = 0;
+    std::vector<std::pair<std::int64_t, std::int64_t>> late_recent;
 };
 
 /// Longest control request accepted, in bytes.

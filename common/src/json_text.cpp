@@ -1,0 +1,57 @@
+#include "r2d/common/json_text.hpp"
+
+#include "r2d/common/text.hpp"
+
+#include <fcntl.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstring>
+
+namespace r2d::text {
+
+std::string without_json_exception_tag(std::string_view what) {
+    if (what.rfind("[json.exception.", 0) == 0) {
+        if (const auto close = what.find("] "); close != std::string_view::npos) what.remove_prefix(close + 2);
+    }
+    return std::string(what);
+}
+
+std::variant<nlohmann::json, std::string> read_json_file(const std::string& path, std::size_t max_bytes,
+                                                        std::size_t max_depth) {
+    const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+    if (fd < 0) return "cannot open: " + std::string(std::strerror(errno));
+    std::string bytes;
+    std::string error;
+    char chunk[65536];
+    for (;;) {
+        const ssize_t n = ::read(fd, chunk, sizeof chunk);
+        if (n < 0 && errno == EINTR) continue;
+        if (n < 0) {
+            error = "cannot read: " + std::string(std::strerror(errno));
+            break;
+        }
+        if (n == 0) break;
+        bytes.append(chunk, static_cast<std::size_t>(n));
+        if (bytes.size() > max_bytes) {
+            error = "larger than " + std::to_string(max_bytes) + " bytes";
+            break;
+        }
+    }
+    ::close(fd);
+    if (!error.empty()) return error;
+    return parse_json_bounded(bytes, max_depth);
+}
+
+std::variant<nlohmann::json, std::string> parse_json_bounded(std::string_view text, std::size_t max_depth) {
+    if (json_nesting_depth(text, max_depth) > max_depth) return "nested deeper than " + std::to_string(max_depth) + " levels";
+    try {
+        return nlohmann::json::parse(text.begin(), text.end());
+    } catch (const nlohmann::json::exception& e) {
+        return without_json_exception_tag(e.what());
+    } catch (const std::exception& e) {  // std::bad_alloc from a huge document
+        return std::string(e.what());
+    }
+}
+
+}  // namespace r2d::text
