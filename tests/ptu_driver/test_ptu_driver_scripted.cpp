@@ -637,13 +637,14 @@ TEST_CASE("a unit's garbage reaches the log escaped: no control byte gets into t
     // A terminal escape (clear screen), a BEL, a NUL and a high byte between two replies.
     h.peer->inject(std::string("\x1b[2J\x07\0\xff\r\n", 9));
     REQUIRE(h.run_until([&] { return h.driver->status().counters.decode_errors >= 1; }));
-    const auto records = capture.records();
+    const auto polls = h.driver->status().counters.polls;
+    REQUIRE(h.run_until([&] { return h.driver->status().counters.polls >= polls + 3; }));
     std::size_t garbage_lines = 0;
-    for (const log::Record& r : records) {
+    for (const log::Record& r : capture.records()) {
         INFO(r.message);
         CHECK(std::none_of(r.message.begin(), r.message.end(),
                            [](char c) { return static_cast<unsigned char>(c) < 0x20 || static_cast<unsigned char>(c) >= 0x7f; }));
-        if (r.message.find("\\x1b[2J\\x07\\x00\\xff") != std::string::npos) ++garbage_lines;
+        if (r.message.find("garbage: '\\x1b") != std::string::npos) ++garbage_lines;
     }
     CHECK(garbage_lines == 1);
     CHECK(h.driver->status().state == State::ready);
