@@ -22,7 +22,7 @@ target_include_directories(r2d_fuzz_calib PUBLIC ${src}/calib/include)
 target_link_libraries(r2d_fuzz_calib PUBLIC Eigen3::Eigen nlohmann_json::nlohmann_json PRIVATE nanoflann::nanoflann)
 add_library(r2d_fuzz_state STATIC ${src}/daemon/src/state_store.cpp ${src}/daemon/src/atomic_file.cpp)
 target_include_directories(r2d_fuzz_state PUBLIC ${src}/daemon/include)
-target_link_libraries(r2d_fuzz_state PUBLIC r2d_fuzz_calib r2d_client r2d_common r2d_transport)
+target_link_libraries(r2d_fuzz_state PUBLIC r2d_fuzz_calib r2d_client r2d_common r2d_json_text r2d_transport)
 add_library(r2d_fuzz_sim_config STATIC ${src}/sim/src/config.cpp ${src}/sim/src/scene.cpp)
 target_include_directories(r2d_fuzz_sim_config PUBLIC ${src}/sim/include)
 target_link_libraries(r2d_fuzz_sim_config PUBLIC r2d_config r2d_scip r2d_ptu r2d_fuzz_calib)
@@ -39,7 +39,7 @@ r2d_add_fuzzer(fuzz_sim_config LIBS r2d_fuzz_sim_config)
 r2d_add_fuzzer(fuzz_state_file LIBS r2d_fuzz_state)
 r2d_add_fuzzer(fuzz_sweep_file LIBS r2d_fuzz_calib)
 r2d_add_fuzzer(fuzz_bytelog LIBS r2d_transport)
-r2d_add_fuzzer(fuzz_installation_json LIBS r2d_fuzz_calib)
+r2d_add_fuzzer(fuzz_installation_json LIBS r2d_fuzz_calib r2d_json_text)
 
 # Writes the binary seeds (sweep file, state file, byte log, CLOUD stream) with the project's
 # own writers, so that they follow the formats as they change.

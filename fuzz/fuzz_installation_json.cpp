@@ -1,5 +1,5 @@
 // The installation JSON (calib::installation_from_json): r2dcalib's --initial file, read as
-// r2dcalib reads it (nlohmann::json::parse without exceptions, an object with "installation"),
+// r2dcalib reads it (text::parse_json_bounded at 32 levels, an object with "installation"),
 // and the schema of the state file's installation. Properties: never an exception or a sanitizer
 // report; a refusal names its key and leaves the installation as it was; an accepted
 // installation written with installation_json reads back bit for bit. Flag 6: the JSON value at the
@@ -7,9 +7,11 @@
 #include "fuzz_util.hpp"
 
 #include "r2d/calib/json.hpp"
+#include "r2d/common/json_text.hpp"
 
 #include <bit>
 #include <string>
+#include <variant>
 
 namespace {
 
@@ -36,8 +38,13 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     const auto in = r2d::fuzz::ChunkedInput::parse(data, size);
     const std::string text = in.flag6 && !in.picks.empty() ? r2d::fuzz::nested_json(in.stream, in.picks.front())
                                                            : std::string(in.stream);
-    const nlohmann::json j = nlohmann::json::parse(text, nullptr, false);
-    if (j.is_discarded() || !j.is_object() || !j.contains("installation")) return 0;
+    auto parsed = r2d::text::parse_json_bounded(text, 32);
+    if (const auto* error = std::get_if<r2d::text::JsonTextError>(&parsed)) {
+        R2D_FUZZ_CHECK(!error->message.empty(), "a refusal of the text without a reason");
+        return 0;
+    }
+    const nlohmann::json& j = std::get<nlohmann::json>(parsed);
+    if (!j.is_object() || !j.contains("installation")) return 0;
     RigInstallation rig;
     rig.alpha_rad = 0.01;  // absent keys keep these
     rig.t_m = {0.1, 0.2, 0.3};

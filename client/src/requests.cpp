@@ -205,7 +205,6 @@ std::size_t utf8_chars(const std::string& s) {
     return n;
 }
 
-
 }  // namespace
 
 std::variant<ParsedRequest, RequestError> parse_request(std::string_view line) noexcept {
@@ -217,7 +216,8 @@ std::variant<ParsedRequest, RequestError> parse_request(std::string_view line) n
         // A request is two levels deep at most; deep nesting would only cost recursion later.
         constexpr std::size_t kMaxRequestDepth = 16;
         auto parsed = text::parse_json_bounded(line, kMaxRequestDepth);
-        if (auto* error = std::get_if<std::string>(&parsed)) return RequestError{"", "", "malformed JSON: " + *error, std::nullopt};
+        if (auto* error = std::get_if<text::JsonTextError>(&parsed))
+            return RequestError{"", "", "malformed JSON: " + error->message, std::nullopt};
         nlohmann::json obj = std::move(std::get<nlohmann::json>(parsed));
         if (!obj.is_object()) return RequestError{"", "", "a request must be a JSON object with a \"class\"", std::nullopt};
 

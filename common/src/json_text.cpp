@@ -7,6 +7,7 @@
 
 #include <cerrno>
 #include <cstring>
+#include <optional>
 
 namespace r2d::text {
 
@@ -17,40 +18,41 @@ std::string without_json_exception_tag(std::string_view what) {
     return std::string(what);
 }
 
-std::variant<nlohmann::json, std::string> read_json_file(const std::string& path, std::size_t max_bytes,
-                                                        std::size_t max_depth) {
+std::variant<nlohmann::json, JsonTextError> read_json_file(const std::string& path, std::size_t max_bytes,
+                                                          std::size_t max_depth) {
     const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
-    if (fd < 0) return "cannot open: " + std::string(std::strerror(errno));
+    if (fd < 0) return JsonTextError{JsonTextError::Kind::cannot_read, "cannot open: " + std::string(std::strerror(errno))};
     std::string bytes;
-    std::string error;
+    std::optional<JsonTextError> error;
     char chunk[65536];
     for (;;) {
         const ssize_t n = ::read(fd, chunk, sizeof chunk);
         if (n < 0 && errno == EINTR) continue;
         if (n < 0) {
-            error = "cannot read: " + std::string(std::strerror(errno));
+            error = JsonTextError{JsonTextError::Kind::cannot_read, "cannot read: " + std::string(std::strerror(errno))};
             break;
         }
         if (n == 0) break;
         bytes.append(chunk, static_cast<std::size_t>(n));
         if (bytes.size() > max_bytes) {
-            error = "larger than " + std::to_string(max_bytes) + " bytes";
+            error = JsonTextError{JsonTextError::Kind::too_large, "larger than " + std::to_string(max_bytes) + " bytes"};
             break;
         }
     }
     ::close(fd);
-    if (!error.empty()) return error;
+    if (error) return *error;
     return parse_json_bounded(bytes, max_depth);
 }
 
-std::variant<nlohmann::json, std::string> parse_json_bounded(std::string_view text, std::size_t max_depth) {
-    if (json_nesting_depth(text, max_depth) > max_depth) return "nested deeper than " + std::to_string(max_depth) + " levels";
+std::variant<nlohmann::json, JsonTextError> parse_json_bounded(std::string_view text, std::size_t max_depth) {
+    if (json_nesting_depth(text, max_depth) > max_depth)
+        return JsonTextError{JsonTextError::Kind::too_deep, "nested deeper than " + std::to_string(max_depth) + " levels"};
     try {
         return nlohmann::json::parse(text.begin(), text.end());
     } catch (const nlohmann::json::exception& e) {
-        return without_json_exception_tag(e.what());
+        return JsonTextError{JsonTextError::Kind::malformed, without_json_exception_tag(e.what())};
     } catch (const std::exception& e) {  // std::bad_alloc from a huge document
-        return std::string(e.what());
+        return JsonTextError{JsonTextError::Kind::too_large, e.what()};
     }
 }
 

@@ -368,8 +368,8 @@ std::variant<CalibrationState, std::string> state_from_text(std::string_view tex
     // The depth is checked before parsing: copying the quality summary recurses once per
     // level, and a file deep enough would crash every start.
     auto parsed = text::parse_json_bounded(text, kMaxStateDepth);
-    if (auto* error = std::get_if<std::string>(&parsed))
-        return error->rfind("nested deeper", 0) == 0 ? "it is " + *error : "not valid JSON: " + *error;
+    if (auto* error = std::get_if<text::JsonTextError>(&parsed))
+        return (error->kind == text::JsonTextError::Kind::too_deep ? "it is " : "not valid JSON: ") + error->message;
     try {
         return state_from_json(std::get<json>(parsed), history_limit);
     } catch (const json::exception& e) {

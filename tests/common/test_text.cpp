@@ -59,24 +59,27 @@ TEST_CASE("parse_json_bounded: a value, or one sentence for every refusal, never
     const auto ok = parse_json_bounded(R"({"a":[1,2]})", 2);
     REQUIRE(std::holds_alternative<nlohmann::json>(ok));
     CHECK(std::get<nlohmann::json>(ok)["a"][1] == 2);
+    using Kind = JsonTextError::Kind;
     struct Row {
         std::string text;
         std::size_t depth;
+        Kind kind;
         std::string error_starts;
     };
     const Row rows[] = {
-        {R"({"a":[[1]]})", 2, "nested deeper than 2 levels"},
-        {std::string(100000, '[') + std::string(100000, ']'), 64, "nested deeper than 64 levels"},
-        {"{\"a\":", 8, "parse error at line 1, column 6"},
-        {"", 8, "parse error at line 1, column 1"},
-        {"{} {}", 8, "parse error at line 1, column 4"},
-        {"\"\xff\"", 8, "parse error"},
+        {R"({"a":[[1]]})", 2, Kind::too_deep, "nested deeper than 2 levels"},
+        {std::string(100000, '[') + std::string(100000, ']'), 64, Kind::too_deep, "nested deeper than 64 levels"},
+        {"{\"a\":", 8, Kind::malformed, "parse error at line 1, column 6"},
+        {"", 8, Kind::malformed, "parse error at line 1, column 1"},
+        {"{} {}", 8, Kind::malformed, "parse error at line 1, column 4"},
+        {"\"\xff\"", 8, Kind::malformed, "parse error"},
     };
     for (const Row& r : rows) {
         INFO(r.text.substr(0, 40));
         const auto got = parse_json_bounded(r.text, r.depth);
-        REQUIRE(std::holds_alternative<std::string>(got));
-        CHECK(std::get<std::string>(got).rfind(r.error_starts, 0) == 0);
+        REQUIRE(std::holds_alternative<JsonTextError>(got));
+        CHECK(std::get<JsonTextError>(got).kind == r.kind);
+        CHECK(std::get<JsonTextError>(got).message.rfind(r.error_starts, 0) == 0);
     }
 }
 
@@ -88,8 +91,8 @@ TEST_CASE("read_json_file: missing, oversize, deep and broken files are refused 
         std::ofstream(dir + "/" + name, std::ios::binary) << bytes;
         return dir + "/" + name;
     };
-    const auto error_of = [](const std::variant<nlohmann::json, std::string>& r) {
-        return std::holds_alternative<std::string>(r) ? std::get<std::string>(r) : std::string("(parsed)");
+    const auto error_of = [](const std::variant<nlohmann::json, JsonTextError>& r) {
+        return std::holds_alternative<JsonTextError>(r) ? std::get<JsonTextError>(r).message : std::string("(parsed)");
     };
     CHECK(error_of(read_json_file(dir + "/none.json", 1024, 8)) == "cannot open: No such file or directory");
     CHECK(error_of(read_json_file(write("big.json", "[" + std::string(200000, ' ') + "]"), 100000, 8)) == "larger than 100000 bytes");

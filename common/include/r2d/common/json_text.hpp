@@ -5,23 +5,30 @@
 #include <nlohmann/json.hpp>
 
 #include <cstddef>
+#include <cstdint>
 #include <string>
 #include <string_view>
 #include <variant>
 
 namespace r2d::text {
 
-/// Parses `text` as one JSON value; refuses text nested deeper than `max_depth` before parsing
-/// it. The error is a sentence without a prefix: "nested deeper than 64 levels", or nlohmann's
-/// message without its "[json.exception...] " tag ("parse error at line 1, column 3: ...").
-/// Never throws.
-[[nodiscard]] std::variant<nlohmann::json, std::string> parse_json_bounded(std::string_view text, std::size_t max_depth);
+/// Why JSON text or a JSON file was refused. `message` is a sentence without a prefix and
+/// without the path (the caller adds what it read): "cannot open: No such file or directory",
+/// "larger than 1048576 bytes", "nested deeper than 64 levels", or nlohmann's message without
+/// its "[json.exception...] " tag ("parse error at line 1, column 3: ...").
+struct JsonTextError {
+    enum class Kind : std::uint8_t { cannot_read, too_large, too_deep, malformed };
+    Kind kind = Kind::malformed;
+    std::string message;
+};
 
-/// Reads a whole JSON file of at most `max_bytes` and parses it as parse_json_bounded does. The
-/// error names no path (the caller does): "cannot open: No such file or directory", "larger than
-/// 1048576 bytes", "nested deeper than 64 levels", "parse error at ...".
-[[nodiscard]] std::variant<nlohmann::json, std::string> read_json_file(const std::string& path, std::size_t max_bytes,
-                                                                       std::size_t max_depth);
+/// Parses `text` as one JSON value; refuses text nested deeper than `max_depth` before parsing
+/// it. Never throws.
+[[nodiscard]] std::variant<nlohmann::json, JsonTextError> parse_json_bounded(std::string_view text, std::size_t max_depth);
+
+/// Reads a whole JSON file of at most `max_bytes` and parses it as parse_json_bounded does.
+[[nodiscard]] std::variant<nlohmann::json, JsonTextError> read_json_file(const std::string& path, std::size_t max_bytes,
+                                                                         std::size_t max_depth);
 
 /// nlohmann's exception text without its "[json.exception.parse_error.101] " tag.
 [[nodiscard]] std::string without_json_exception_tag(std::string_view what);
