@@ -462,6 +462,7 @@ struct Options {
     double settle_s = 3.0;
     int max_fault_ms = 0;
     double bucket_s = 3600.0;
+    double interim_s = 1800.0;  ///< an interim report this often (0: none)
     double sample_s = 10.0;
     double speed_deg_s = 20.0;
     double warmup_s = 20.0;
@@ -490,6 +491,7 @@ private:
     void run_reconnecting_clients(Fault& f);
     void await_recovery(Fault& f);
     void snapshot_at_end();
+    void write_interim_if_due();
     void collect_host_stalls();
     void write_host(std::ostream& md) const;
     int write_report();
@@ -520,6 +522,8 @@ private:
     json end_sim_stats_, end_status_;
     std::string fatal_;
     std::string sim_priority_;
+    bool interim_ = false;  // write_report() is writing an interim report
+    std::int64_t next_interim_ns_ = 0;
     std::vector<HostStall> host_stalls_;
     std::size_t persistent_clients_ = 3;  // the main, sweep and status connections
 };
@@ -873,6 +877,18 @@ void Soak::snapshot_at_end() {
     sample_if_due();
 }
 
+/// The report so far, over the final one's files, so that a run that is killed (a machine or a
+/// session that ends) leaves its figures. Its counters are read without stalling r2dsim.
+void Soak::write_interim_if_due() {
+    if (next_interim_ns_ == 0 || monotonic_ns() < next_interim_ns_) return;
+    next_interim_ns_ += static_cast<std::int64_t>(o_.interim_s * 1e9);
+    end_sim_stats_ = sim_stats();
+    end_status_ = daemon_status();
+    interim_ = true;
+    (void)write_report();
+    interim_ = false;
+}
+
 int Soak::run() {
     start_rig();
     const std::int64_t started = monotonic_ns();
@@ -891,6 +907,7 @@ int Soak::run() {
                 static_cast<unsigned long long>(o_.seed), dir_.c_str());
     std::fflush(stdout);
     const std::int64_t end_ns = t0_ns_ + static_cast<std::int64_t>(o_.duration_s * 1e9);
+    next_interim_ns_ = o_.interim_s > 0 ? t0_ns_ + static_cast<std::int64_t>(o_.interim_s * 1e9) : 0;
     std::exponential_distribution<double> gap(1.0 / o_.fault_interval_s);
     while (!g_interrupted && fatal_.empty()) {
         const double wait_s = std::max(o_.min_gap_s, gap(rng_));
@@ -914,6 +931,7 @@ int Soak::run() {
                     f.note.empty() ? "" : ("  (" + f.note + ")").c_str());
         std::fflush(stdout);
         faults_.push_back(std::move(f));
+        write_interim_if_due();
     }
     if (fatal_.empty()) snapshot_at_end();
     main_client_.reset();
@@ -1182,6 +1200,9 @@ int Soak::write_report() {
        << fmt("%.0f", o_.recovery_bound_s) << " s; capture at " << fmt("%.0f", o_.speed_deg_s) << " deg/s (ME scans, 40 Hz); build "
        << R2D_BUILD_TYPE << ", " << std::thread::hardware_concurrency() << " hardware threads, load average at the end "
        << load_average() << "; r2dsim at " << sim_priority_ << ".\n\n";
+    if (interim_)
+        md << "**Interim report: the run goes on (planned " << fmt("%.0f", o_.duration_s) << " s). r2dsim was not stalled before "
+           << "its counters were read, so a block in flight may show in the ledger as one lost.**\n\n";
     if (!fatal_.empty()) md << "**The run stopped early: " << fatal_ << "**\n\n";
     if (g_interrupted) md << "**Interrupted (SIGINT/SIGTERM) before the planned end.**\n\n";
     md << "## Per " << fmt("%g", o_.bucket_s) << " s\n\n";
@@ -1215,10 +1236,11 @@ int Soak::write_report() {
            << (f.recovered ? "yes" : "**no**") << " | " << fmt("%.2f", f.recovery_s) << " | " << (f.unexplained ? "**unexplained** " : "")
            << f.note << " |\n";
     const bool failed = !fatal_.empty() || unrecovered || unexplained || fault_unexplained || growth;
-    md << "\n## Verdict: " << (failed ? "FAIL" : "PASS") << "\n\n" << faults_.size() << " faults, " << unrecovered
+    md << "\n## Verdict" << (interim_ ? " so far" : "") << ": " << (failed ? "FAIL" : "PASS") << "\n\n" << faults_.size() << " faults, " << unrecovered
        << " not recovered, " << fault_unexplained << " with a loss their check does not explain, " << unexplained
        << " unexplained losses in the run's accounting" << (growth ? ", growth" : "") << ".\n";
     std::ofstream(o_.report) << md.str();
+    if (interim_) return failed ? 1 : 0;
     std::cout << md.str() << std::flush;
     std::printf("\nreport %s, time series %s, faults %s.faults.json\n", o_.report.c_str(), series.c_str(), base.c_str());
     return failed ? 1 : 0;
@@ -1340,6 +1362,7 @@ bool Soak::write_growth(std::ostream& md, double wall_s) {
     const bool judged = wall_s >= 3600.0;
     const std::vector<Sample> peaks = window_peaks(samples_, t0_ns_, 60.0);
     const bool have_peaks = peaks.size() >= 4;
+    const bool peaks_readable = std::any_of(samples_.begin(), samples_.end(), [](const Sample& s) { return s.daemon_peak_mib >= 0; });
     struct Item {
         std::string what;
         const std::vector<Sample>* from;
@@ -1358,7 +1381,10 @@ bool Soak::write_growth(std::ostream& md, double wall_s) {
     };
     md << "## Growth\n\nMedians of the first and the last " << fmt("%.0f", window_s / 60.0) << " min, and the least-squares slope over the run"
        << (judged ? "" : " (not judged: the run is shorter than an hour)") << ". Memory is judged on each minute's peak RSS (VmHWM, reset "
-       << "through clear_refs after each sample)" << (have_peaks ? "" : ", **not available here: judged on the RSS of the moment**")
+       << "through clear_refs after each sample)"
+       << (have_peaks        ? ""
+           : peaks_readable ? ": too few minutes here, so the RSS of the moment is judged"
+                            : ", **not readable here (clear_refs refused): the RSS of the moment is judged**")
        << ".\n\n| quantity | first | last | slope per hour | verdict |\n|---|---:|---:|---:|---|\n";
     bool grows = false;
     for (const Item& it : items) {
@@ -1385,7 +1411,7 @@ bool Soak::write_growth(std::ostream& md, double wall_s) {
 int main(int argc, char** argv) {
     CLI::App app{"r2dlidard on r2dsim for hours with faults on a seeded random schedule; a markdown report and a CSV time series"};
     Options o;
-    std::string duration = "10m", bucket = "1h", interval = "60";
+    std::string duration = "10m", bucket = "1h", interval = "60", interim = "30m";
     app.add_option("--duration", duration, "how long to run after the warm-up: 4h, 90m, 1h30m, 120s, or seconds")->capture_default_str();
     app.add_option("--seed", o.seed, "the schedule's seed (same seed, same faults in the same order)")->capture_default_str();
     app.add_option("--fault-interval-s", o.fault_interval_s, "mean time between faults, s (exponential)")->check(CLI::Range(1.0, 86400.0))->capture_default_str();
@@ -1394,6 +1420,7 @@ int main(int argc, char** argv) {
     app.add_option("--settle-s", o.settle_s, "recovered: whole again for this long in a row, s")->check(CLI::Range(0.5, 60.0))->capture_default_str();
     app.add_option("--max-fault-ms", o.max_fault_ms, "cap on every fault's duration, ms (0: none; for short smokes)")->check(CLI::Range(0, 3600000))->capture_default_str();
     app.add_option("--bucket", bucket, "the report's table row length: 1h, 10m, 30s, ...")->capture_default_str();
+    app.add_option("--interim", interim, "write the report so far this often (0: never), over the final report's files")->capture_default_str();
     app.add_option("--sample-s", o.sample_s, "/proc sampling period, s")->check(CLI::Range(0.5, 600.0))->capture_default_str();
     app.add_option("--speed-deg-s", o.speed_deg_s, "the continuous pan speed in capture")->check(CLI::Range(1.0, 75.0))->capture_default_str();
     app.add_option("--warmup-s", o.warmup_s, "streaming time before the run starts, s")->check(CLI::Range(0.0, 600.0))->capture_default_str();
@@ -1403,10 +1430,12 @@ int main(int argc, char** argv) {
     CLI11_PARSE(app, argc, argv);
     const auto d = parse_duration_s(duration);
     const auto b = parse_duration_s(bucket);
-    if (!d || !b) {
-        std::cerr << "soak: --duration and --bucket take e.g. 4h, 90m, 1h30m, 120s or seconds\n";
+    const auto i = interim == "0" ? std::optional<double>(0.0) : parse_duration_s(interim);
+    if (!d || !b || !i) {
+        std::cerr << "soak: --duration, --bucket and --interim take e.g. 4h, 90m, 1h30m, 120s or seconds\n";
         return 2;
     }
+    o.interim_s = *i;
     o.duration_s = *d;
     o.bucket_s = *b;
 
