@@ -437,6 +437,9 @@ std::string raise_priority(pid_t pid) {
 }
 
 /// A time the host did not run r2dsim: its timer woke `late_ns` after it was due.
+/// Only a stall of kHostStallCuts or more can cut a sweep (the shortest timeout on the way is the
+/// LIDAR driver's 250 ms of silence); shorter ones are listed and excuse nothing.
+constexpr std::int64_t kHostStallCuts = 200'000'000;
 struct HostStall {
     std::int64_t end_ns = 0;   ///< CLOCK_MONOTONIC of the late wake-up
     std::int64_t late_ns = 0;
@@ -1251,8 +1254,11 @@ int Soak::write_report() {
 void Soak::write_host(std::ostream& md) const {
     std::int64_t longest = 0;
     for (const HostStall& h : host_stalls_) longest = std::max(longest, h.late_ns);
+    const auto cutting = std::count_if(host_stalls_.begin(), host_stalls_.end(), [](const HostStall& h) { return h.late_ns >= kHostStallCuts; });
     md << "## Host stalls of r2dsim\n\nr2dsim ran at " << sim_priority_ << ". Its device timer woke 50 ms or more late "
-       << host_stalls_.size() << " times" << (host_stalls_.empty() ? "" : " (longest " + fmt("%.0f", longest * 1e-6) + " ms):");
+       << host_stalls_.size() << " times, " << cutting << " of them by " << kHostStallCuts / 1'000'000
+       << " ms or more (only those can cut a sweep, and only those excuse one)"
+       << (host_stalls_.empty() ? "." : "; the longest " + fmt("%.0f", longest * 1e-6) + " ms:");
     std::size_t shown = 0;
     for (const HostStall& h : host_stalls_) {
         if (h.end_ns < t0_ns_) continue;
@@ -1282,7 +1288,7 @@ std::size_t Soak::write_sweeps(std::ostream& md) {
         });
         if (fault) return true;
         const bool host = std::any_of(host_stalls_.begin(), host_stalls_.end(), [&](const HostStall& h) {
-            return ns >= h.end_ns - h.late_ns - kSecondNs && ns <= h.end_ns + grace_ns;
+            return h.late_ns >= kHostStallCuts && ns >= h.end_ns - h.late_ns - kSecondNs && ns <= h.end_ns + grace_ns;
         });
         if (host) {
             ++by_host;
