@@ -35,6 +35,7 @@
 #include <filesystem>
 #include <functional>
 #include <iostream>
+#include <limits>
 #include <map>
 #include <mutex>
 #include <numeric>
@@ -525,6 +526,7 @@ private:
     json end_sim_stats_, end_status_;
     std::string fatal_;
     std::string sim_priority_;
+    std::int64_t end_snapshot_ns_ = std::numeric_limits<std::int64_t>::max();
     bool interim_ = false;  // write_report() is writing an interim report
     std::int64_t next_interim_ns_ = 0;
     std::vector<HostStall> host_stalls_;
@@ -872,6 +874,7 @@ void Soak::await_recovery(Fault& f) {
 /// Ends the run so that every counter is final: r2dsim stops sending (a stall), the daemon and
 /// the clients read what is in flight, then both sides' counters are taken.
 void Soak::snapshot_at_end() {
+    end_snapshot_ns_ = monotonic_ns();  // the stall below cuts the sweep in progress: not a loss
     (void)sim_control("stall 4000");
     (void)sim_control("ptu stall 4000");
     wait_until(monotonic_ns() + 1500'000'000);
@@ -1305,7 +1308,7 @@ std::size_t Soak::write_sweeps(std::ostream& md) {
     std::int64_t prev = t0_ns_;
     std::string strays;
     for (const SweepEvent& e : rec_.sweeps) {
-        if (e.ns < t0_ns_) continue;
+        if (e.ns < t0_ns_ || e.ns >= end_snapshot_ns_) continue;
         if (e.complete) ++complete;
         else {
             ++incomplete;
@@ -1319,7 +1322,7 @@ std::size_t Soak::write_sweeps(std::ostream& md) {
         prev = e.ns;
     }
     for (const HalfSweep& h : rec_.halves) {
-        if (h.ns < t0_ns_ || h.complete) continue;
+        if (h.ns < t0_ns_ || h.ns >= end_snapshot_ns_ || h.complete) continue;
         ++halves_bad;
         if (!attributed(h.ns)) {
             ++halves_stray;
