@@ -9,7 +9,7 @@ packages=(
   build-essential cmake g++ pkg-config ninja-build
   libeigen3-dev libboost-dev libnlopt-cxx-dev libnlopt-dev libnanoflann-dev
   libspdlog-dev libfmt-dev catch2 libsystemd-dev libtomlplusplus-dev
-  nlohmann-json3-dev libcli11-dev libusb-1.0-0-dev
+  nlohmann-json3-dev libcli11-dev libusb-1.0-0-dev libexpected-dev
   # MRPT's independent SCIP 2.0 client, used by the interoperability tests.
   libmrpt-hwdrivers-dev
 )
