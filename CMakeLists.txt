@@ -41,6 +41,12 @@ set(R2D_SANITIZE "" CACHE STRING
 option(R2D_BUILD_FUZZ "Build the libFuzzer targets (clang; instruments every library)" OFF)
 
 add_compile_options(-Wall -Wextra -Wpedantic)
+# Debug information is about a third of the compile time: the test command (scripts/test.sh)
+# builds without it; a developer's tree keeps it.
+option(R2D_DEBUG_INFO "Compile with debug information when the build type asks for it" ON)
+if(NOT R2D_DEBUG_INFO)
+  add_compile_options(-g0)
+endif()
 if(R2D_WERROR)
   add_compile_options(-Werror)
 endif()

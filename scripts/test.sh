@@ -1,14 +1,25 @@
 #!/usr/bin/env bash
-# Installs the dependencies (when missing), builds everything with warnings as errors, and runs the
-# whole test suite with ctest, then the in-process tests again under ASan+UBSan and TSan
-# (scripts/sanitize.sh). This is exactly what CI runs (.ci/run).
+# The README's test command: installs what is missing (scripts/setup.sh), configures build/ with
+# warnings as errors and without debug information (a third of the compile time; reconfigure
+# with -DR2D_DEBUG_INFO=ON for a debugger), builds everything, runs the whole suite with ctest,
+# and prints how long each step took and the slowest compiles.
+# ctest runs 3 tests per core: the tests that compute share one slot per core, the real-time ones
+# (they wait on r2dsim and r2dlidard children) two per core (tests/CMakeLists.txt, "Scheduling").
+# CI (.ci/run) runs this, then the hardening stage (scripts/harden.sh).
+#   bash scripts/test.sh [ctest arguments…]     e.g. -R scip, -L inproc
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bash scripts/setup.sh --tests
-cmake -S . -B build -G Ninja -DR2D_WERROR=ON
-cmake --build build -j2
-ctest --test-dir build --output-on-failure -j2 --timeout 600
-bash scripts/sanitize.sh
-# A short fuzz run of every parser (scripts/fuzz.sh, clang-16 + libFuzzer, build-fuzz): a
-# regression guard over the seeds, which include the inputs of past findings, not a campaign.
-R2D_FUZZ_PARALLEL=2 bash scripts/fuzz.sh "${R2D_CI_FUZZ_SECONDS:-20}"
+bash scripts/setup.sh
+cores=$(nproc)
+now() { date +%s.%N; }
+t0=$(now)
+cmake -S . -B build -G Ninja -DR2D_WERROR=ON -DR2D_DEBUG_INFO=OFF
+t1=$(now)
+cmake --build build -j"$cores"
+t2=$(now)
+status=0
+ctest --test-dir build --output-on-failure -j$((3 * cores)) --timeout 600 \
+  --resource-spec-file "$PWD/build/tests/ctest-resources.json" "$@" || status=$?
+t3=$(now)
+bash scripts/build_figures.sh build "$t0" "$t1" "$t2" "$t3"
+exit "$status"

@@ -20,12 +20,42 @@ endif()
 #            full Monte-Carlo and LM runs, minutes each when instrumented; the estimators' code
 #            runs under the sanitizers in the quicker calib tests. Left to the normal build.
 # The targets r2d_inproc_tests (inproc and threads) and r2d_thread_tests build one group alone.
+option(R2D_UNITY_TESTS "Compile each test executable's files as unity batches" ON)
+set(R2D_UNITY_TESTS_BATCH 6 CACHE STRING "Test files per unity batch (0: one batch per executable)")
+# Scheduling (scripts/test.sh): tests that compute hold one "cpu" slot of
+# tests/ctest-resources.json (one slot per core), tests that mostly wait on real-time children hold
+# one "realtime" slot (two per core), so `ctest -j <3 x cores> --resource-spec-file …` overlaps
+# the waiting with the computing without starving either. COST starts the long ones first.
+# Without a resource file (a plain `ctest -j2`) the groups are ignored.
+cmake_host_system_information(RESULT _r2d_cores QUERY NUMBER_OF_LOGICAL_CORES)
+set(_r2d_cpu_slots "")
+set(_r2d_rt_slots "")
+math(EXPR _r2d_last_core "${_r2d_cores} - 1")
+foreach(i RANGE ${_r2d_last_core})
+  string(APPEND _r2d_cpu_slots "{\"id\": \"${i}\", \"slots\": 1},")
+  string(APPEND _r2d_rt_slots "{\"id\": \"${i}\", \"slots\": 2},")
+endforeach()
+string(REGEX REPLACE ",$" "" _r2d_cpu_slots "${_r2d_cpu_slots}")
+string(REGEX REPLACE ",$" "" _r2d_rt_slots "${_r2d_rt_slots}")
+file(WRITE ${CMAKE_CURRENT_BINARY_DIR}/ctest-resources.json
+     "{\"version\": {\"major\": 1, \"minor\": 0}, \"local\": [{\"cpu\": [${_r2d_cpu_slots}], \"realtime\": [${_r2d_rt_slots}]}]}\n")
+set(_r2d_schedule_inproc RESOURCE_GROUPS cpu:1 COST 1)
+set(_r2d_schedule_threads RESOURCE_GROUPS cpu:1 COST 1)
+set(_r2d_schedule_numeric RESOURCE_GROUPS cpu:1 COST 30)
+set(_r2d_schedule_process RESOURCE_GROUPS realtime:1 COST 60)
+
 add_custom_target(r2d_inproc_tests)
 add_custom_target(r2d_thread_tests)
 function(r2d_add_test name)
   cmake_parse_arguments(T "SPAWNS;THREADS;NUMERIC" "" "SOURCES;LIBS" ${ARGN})
   add_executable(${name} ${T_SOURCES})
   target_link_libraries(${name} PRIVATE ${T_LIBS} r2d_catch_main)
+  # A test executable's files compile as one unit (R2D_UNITY_TESTS): Catch2's header and the
+  # layer's headers are parsed and their inline code generated once per executable, not once per
+  # file. Each test file therefore keeps its helpers in a namespace named after the file.
+  if(R2D_UNITY_TESTS)
+    set_target_properties(${name} PROPERTIES UNITY_BUILD ON UNITY_BUILD_BATCH_SIZE ${R2D_UNITY_TESTS_BATCH})
+  endif()
   if(T_SPAWNS)
     set(label process)
   elseif(T_NUMERIC)
@@ -38,7 +68,7 @@ function(r2d_add_test name)
     set(label inproc)
     add_dependencies(r2d_inproc_tests ${name})
   endif()
-  catch_discover_tests(${name} PROPERTIES TIMEOUT 300 LABELS ${label})
+  catch_discover_tests(${name} PROPERTIES TIMEOUT 300 LABELS ${label} ${_r2d_schedule_${label}})
 endfunction()
 
 add_subdirectory(support)

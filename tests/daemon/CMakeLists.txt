@@ -106,5 +106,5 @@ if(TARGET soak)
   add_test(NAME soak_smoke COMMAND soak --duration 110s --fault-interval-s 2 --min-gap-s 0.5 --max-fault-ms 2000
            --settle-s 2 --recovery-bound-s 20 --speed-deg-s 60 --warmup-s 8 --bucket 30s --sample-s 2 --seed 13
            --report ${CMAKE_CURRENT_BINARY_DIR}/soak-smoke.md)
-  set_tests_properties(soak_smoke PROPERTIES LABELS soak TIMEOUT 170)
+  set_tests_properties(soak_smoke PROPERTIES LABELS soak TIMEOUT 170 RESOURCE_GROUPS realtime:2 COST 1000)
 endif()

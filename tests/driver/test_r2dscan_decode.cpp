@@ -21,7 +21,7 @@ using r2d::test_support::ExitStatus;
 
 namespace {
 
-r2d::test_support::ProgramResult run_r2dscan(const std::vector<std::string>& args) {
+r2d::test_support::ProgramResult run_r2dscan_decode(const std::vector<std::string>& args) {
     return r2d::test_support::run_program(R2DSCAN_PATH, args, std::chrono::seconds(30));
 }
 
@@ -99,7 +99,7 @@ TEST_CASE("r2dscan --decode: a raw capture of r2dsim's output decodes to its rep
     const auto blocks = r2d::test_support::read_truth_file(truth.str());
     REQUIRE(blocks.size() == 5);
 
-    const auto run = run_r2dscan({"--decode", capture.str()});
+    const auto run = run_r2dscan_decode({"--decode", capture.str()});
     INFO(run.stdout_text << run.stderr_text);
     CHECK(run.status == ExitStatus::exited(0));
     CHECK(lines_with(run.stdout_text, "reply VV status=00 VEND=\"Hokuyo Automatic Co.,Ltd.\"").size() == 1);
@@ -132,7 +132,7 @@ TEST_CASE("r2dscan --decode: garbage, a truncated block and a cut-off end are re
     TempPath file("r2d-decode-hand");
     write_file(file.str(), bytes);
 
-    const auto run = run_r2dscan({"--decode", file.str(), "--format", "raw"});
+    const auto run = run_r2dscan_decode({"--decode", file.str(), "--format", "raw"});
     INFO(run.stdout_text << run.stderr_text);
     CHECK(run.status == ExitStatus::exited(3));
     const auto errors = lines_with(run.stdout_text, " error ");
@@ -152,7 +152,7 @@ TEST_CASE("r2dscan --decode: garbage, a truncated block and a cut-off end are re
               .size() == 1);
 
     SECTION("--quiet keeps only the errors and the summary") {
-        const auto quiet = run_r2dscan({"--decode", file.str(), "--quiet"});
+        const auto quiet = run_r2dscan_decode({"--decode", file.str(), "--quiet"});
         CHECK(quiet.status == ExitStatus::exited(3));
         CHECK(lines_with(quiet.stdout_text, " reply VV").empty());
         CHECK(lines_with(quiet.stdout_text, " scan GD").empty());
@@ -160,7 +160,7 @@ TEST_CASE("r2dscan --decode: garbage, a truncated block and a cut-off end are re
         CHECK(lines_with(quiet.stdout_text, "summary: ").size() == 1);
     }
     SECTION("read as a byte log it is refused") {
-        const auto as_log = run_r2dscan({"--decode", file.str(), "--format", "bytelog"});
+        const auto as_log = run_r2dscan_decode({"--decode", file.str(), "--format", "bytelog"});
         CHECK(as_log.status == ExitStatus::exited(1));
         CHECK(as_log.stderr_text.find("not a byte log (bad magic") != std::string::npos);
     }
@@ -186,7 +186,7 @@ TEST_CASE("r2dscan --decode: a byte log decodes its device bytes connection by c
         REQUIRE(w.append(2'100'000'000, K::close, "closed by host"));
         w.close();
     }
-    const auto run = run_r2dscan({"--decode", file.str()});
+    const auto run = run_r2dscan_decode({"--decode", file.str()});
     INFO(run.stdout_text << run.stderr_text);
     CHECK(run.status == ExitStatus::exited(3));  // a block was cut off by the connection's end
     CHECK(lines_with(run.stdout_text, "@" + std::to_string(vv.size()) + " t=0.026000s reply VV status=00").size() == 1);
@@ -200,15 +200,15 @@ TEST_CASE("r2dscan --decode: a byte log decodes its device bytes connection by c
 }
 
 TEST_CASE("r2dscan --decode: usage and file errors", "[driver][tool][decode]") {
-    const auto both = run_r2dscan({"--decode", "/tmp/x", "--tcp", "127.0.0.1:1"});
+    const auto both = run_r2dscan_decode({"--decode", "/tmp/x", "--tcp", "127.0.0.1:1"});
     CHECK(both.status == ExitStatus::exited(2));
-    const auto missing = run_r2dscan({"--decode", "/nonexistent/capture.bin"});
+    const auto missing = run_r2dscan_decode({"--decode", "/nonexistent/capture.bin"});
     CHECK(missing.status == ExitStatus::exited(1));
     CHECK(missing.stderr_text.find("r2dscan: --decode: /nonexistent/capture.bin: cannot open: No such file") !=
           std::string::npos);
     TempPath empty("r2d-decode-empty");
     write_file(empty.str(), "");
-    const auto nothing = run_r2dscan({"--decode", empty.str()});
+    const auto nothing = run_r2dscan_decode({"--decode", empty.str()});
     CHECK(nothing.status == ExitStatus::exited(3));  // nothing decoded
     CHECK(nothing.stdout_text.find("summary: 0 bytes; 0 replies, 0 scans, 0 errors") != std::string::npos);
 }

@@ -33,7 +33,7 @@ namespace {
 
 using Clock = std::chrono::steady_clock;
 
-std::string quoted(std::string_view bytes, std::size_t max_chars = 400) { return "\"" + printable(bytes, max_chars) + "\""; }
+std::string in_quotes(std::string_view bytes, std::size_t max_chars = 400) { return "\"" + printable(bytes, max_chars) + "\""; }
 
 std::string errno_text() { return std::strerror(errno); }
 
@@ -157,7 +157,7 @@ public:
             std::snprintf(t, sizeof t, "%9.1f ms ", e.ms);
             out << "    " << t;
             if (e.dir == '#') out << "# " << e.bytes;
-            else out << (e.dir == '>' ? "sent     " : e.dir == 'x' ? "flushed  " : "received ") << quoted(e.bytes, 2000);
+            else out << (e.dir == '>' ? "sent     " : e.dir == 'x' ? "flushed  " : "received ") << in_quotes(e.bytes, 2000);
             if (e.reads > 1) {
                 std::snprintf(t, sizeof t, "%.1f", e.last_ms);
                 out << " (" << e.reads << " reads, the last at " << t << " ms)";
@@ -202,7 +202,7 @@ constexpr std::string_view kPyWhitespace = " \t\n\r\x0b\x0c";
 Parsed py_number(std::string_view text, bool integral, const std::string& expr) {
     const std::string s = strip(text, kPyWhitespace);
     if (std::regex_match(s, integral ? kInteger : kPyFloat)) return {std::stod(s), {}};
-    return {std::nullopt, std::string(integral ? "int(" : "float(") + quoted(text) + ") raises ValueError (" + expr + ")"};
+    return {std::nullopt, std::string(integral ? "int(" : "float(") + in_quotes(text) + ") raises ValueError (" + expr + ")"};
 }
 
 Parsed py_split(const std::string& reply, std::size_t index, ValueRule rule) {
@@ -224,7 +224,7 @@ Parsed digit_span(const std::string& r, bool integral) {
     const auto start = r[first - 1] == '-' ? first - 1 : first;
     const std::string span = r.substr(start, last - start + 1);
     if (std::regex_match(span, integral ? kInteger : kPyFloat)) return {std::stod(span), {}};
-    return {std::nullopt, std::string("boost::lexical_cast<") + (integral ? "long" : "double") + ">(" + quoted(span) +
+    return {std::nullopt, std::string("boost::lexical_cast<") + (integral ? "long" : "double") + ">(" + in_quotes(span) +
                               ") throws bad_lexical_cast (the span from the first to the last digit), uncaught in PTUFree"};
 }
 
@@ -238,12 +238,12 @@ Parsed after_first(const std::string& r, ValueRule rule) {
         try {
             return {integral ? static_cast<double>(std::stoi(s)) : std::stod(s), {}};
         } catch (const std::exception&) {
-            return {std::nullopt, std::string(integral ? "std::stoi(" : "std::stod(") + quoted(s) +
+            return {std::nullopt, std::string(integral ? "std::stoi(" : "std::stod(") + in_quotes(s) +
                                       ") throws: ROS prints 'Unable to parse' and takes 0"};
         }
     }
     if (std::regex_match(s, integral ? kInteger : kPyFloat)) return {std::stod(s), {}};
-    return {std::nullopt, std::string("boost::lexical_cast<") + (integral ? "int" : "double") + ">(" + quoted(s) +
+    return {std::nullopt, std::string("boost::lexical_cast<") + (integral ? "int" : "double") + ">(" + in_quotes(s) +
                               ") throws: ROS prints 'Unable to parse' and keeps an unset value"};
 }
 
@@ -324,7 +324,7 @@ private:
         out << " [" << transport_name(endpoint_.transport) << "] " << s.text << "\n"
             << "  " << conv_.client << " would reject this: " << why << "\n"
             << "  source: " << s.source << "\n";
-        if (have_read_) out << "  bytes of the last read: " << quoted(last_read_, 2000) << "\n";
+        if (have_read_) out << "  bytes of the last read: " << in_quotes(last_read_, 2000) << "\n";
         out << "  last exchanges:\n" << transcript_.render(12);
         return out.str();
     }
@@ -418,7 +418,7 @@ std::optional<std::string> Player::run_step(const Step& s) {
             if (link().available() == 0) return std::nullopt;
             std::this_thread::sleep_for(std::chrono::milliseconds(20));
             set_reply(read_chunk(4096));
-            return "bytes were waiting before the command: " + quoted(reply_);
+            return "bytes were waiting before the command: " + in_quotes(reply_);
         }
         case Op::value: return value(s);
         case Op::flag:
@@ -445,7 +445,7 @@ std::optional<std::string> Player::read_line(const Step& s, const std::string& e
         if (!link().wait_readable(deadline(s.wait, start))) {
             if (s.wait.kind != Wait::Kind::unlimited) break;
             set_reply(got);
-            return "the client reads without a timeout and would still be waiting: no " + quoted(eol) + " within " +
+            return "the client reads without a timeout and would still be waiting: no " + in_quotes(eol) + " within " +
                    std::to_string(options_.unlimited_cap.count()) + " ms";
         }
         got += read_chunk(1);  // one byte at a time, as the clients read a line
@@ -470,8 +470,8 @@ std::optional<std::string> Player::read_framed(const Step& s) {
     std::string got = attempt();
     std::string note;
     if (!framed(got) && conv_.retry_reconnect) {
-        note = "; first attempt received " + quoted(got) + ", then the client closed, waited " +
-               std::to_string(conv_.retry_reconnect->count()) + " ms, reconnected, flushed and sent " + quoted(last_sent_) +
+        note = "; first attempt received " + in_quotes(got) + ", then the client closed, waited " +
+               std::to_string(conv_.retry_reconnect->count()) + " ms, reconnected, flushed and sent " + in_quotes(last_sent_) +
                " again";
         transcript_.note("retry: close, wait, reconnect, flush, resend", step_);
         link_.reset();
@@ -484,7 +484,7 @@ std::optional<std::string> Player::read_framed(const Step& s) {
     }
     set_reply(got);
     if (!framed(got))
-        return "no reply that starts with " + quoted(first) + " and ends with " + quoted(last) + " within " +
+        return "no reply that starts with " + in_quotes(first) + " and ends with " + in_quotes(last) + " within " +
                std::to_string(s.wait.limit.count()) + " ms" + note;
     reply_ = got.substr(first.size(), got.size() - first.size() - last.size());
     return std::nullopt;
@@ -536,32 +536,32 @@ std::string Player::transform(const Step& s) {
 }
 
 std::optional<std::string> Player::check(const Step& s) {
-    const std::string r = "the reply " + quoted(reply_);
+    const std::string r = "the reply " + in_quotes(reply_);
     const std::string want = s.strings.empty() ? std::string() : resolve(s.strings[0]);
     switch (s.op) {
         case Op::expect_eq:
             if (reply_ == want) return std::nullopt;
-            return r + " is not " + quoted(want);
+            return r + " is not " + in_quotes(want);
         case Op::expect_one_of: {
             std::string all;
             for (const std::string& x : s.strings) {
                 if (reply_ == x) return std::nullopt;
-                all += (all.empty() ? "" : ", ") + quoted(x);
+                all += (all.empty() ? "" : ", ") + in_quotes(x);
             }
             return r + " is none of " + all;
         }
         case Op::expect_prefix:
             if (reply_.rfind(want, 0) == 0) return std::nullopt;
-            return r + " does not start with " + quoted(want);
+            return r + " does not start with " + in_quotes(want);
         case Op::expect_not_prefix:
             if (reply_.rfind(want, 0) != 0) return std::nullopt;
-            return r + " starts with " + quoted(want) + " (the client takes it for a success)";
+            return r + " starts with " + in_quotes(want) + " (the client takes it for a success)";
         case Op::expect_contains:
             if (reply_.find(want) != std::string::npos) return std::nullopt;
-            return r + " does not contain " + quoted(want);
+            return r + " does not contain " + in_quotes(want);
         case Op::expect_not_contains:
             if (reply_.find(want) == std::string::npos) return std::nullopt;
-            return r + " contains " + quoted(want);
+            return r + " contains " + in_quotes(want);
         default: {  // expect_min_len
             const auto n = static_cast<std::size_t>(number(s.count));
             if (reply_.size() >= n) return std::nullopt;
@@ -595,7 +595,7 @@ std::optional<std::string> Player::value(const Step& s) {
         }
     }
     if (ok) return std::nullopt;
-    return "the value " + number_text(v) + " read from " + quoted(reply_) + " is not " + expected;
+    return "the value " + number_text(v) + " read from " + in_quotes(reply_) + " is not " + expected;
 }
 
 }  // namespace

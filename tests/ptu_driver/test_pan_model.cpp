@@ -3,6 +3,8 @@
 #include "r2d/ptu_d48e/driver.hpp"
 #include "r2d/ptu_d48e/pan_model.hpp"
 
+#include "r2d/common/units.hpp"
+
 #include <catch2/catch.hpp>
 
 #include <cmath>
@@ -11,7 +13,7 @@
 using namespace r2d::ptu_d48e;
 
 namespace {
-constexpr double kPi = 3.14159265358979323846;
+using r2d::units::kPi;
 constexpr double kCountsPerTurn = 56000.0;
 constexpr double kRadPerCount = 2.0 * kPi / kCountsPerTurn;
 constexpr std::int64_t kT0 = 5'000'000'000'000;  // an arbitrary monotonic origin

@@ -7,6 +7,8 @@
 #include "r2d/ptu_d48e/driver.hpp"
 
 #include <boost/asio/io_context.hpp>
+#include "r2d/common/units.hpp"
+
 #include <catch2/catch.hpp>
 
 #include <algorithm>
@@ -75,7 +77,7 @@ public:
     std::vector<Axis> limits;
 };
 
-constexpr double kPi = 3.14159265358979323846;
+using r2d::units::kPi;
 
 }  // namespace
 

@@ -13,6 +13,8 @@
 #include <boost/asio/executor_work_guard.hpp>
 #include <boost/asio/io_context.hpp>
 #include <boost/asio/post.hpp>
+#include "r2d/common/units.hpp"
+
 #include <catch2/catch.hpp>
 #include <nlohmann/json.hpp>
 
@@ -31,7 +33,7 @@ using namespace std::chrono_literals;
 namespace asio = boost::asio;
 
 namespace {
-constexpr double kPi = 3.14159265358979323846;
+using r2d::units::kPi;
 using r2d::test_support::e2e_options;
 using r2d::test_support::Live;
 using r2d::test_support::read_truth;

@@ -32,6 +32,8 @@
 #include "r2d/transport/serial.hpp"
 #include "r2d/transport/tcp.hpp"
 
+#include "r2d/common/units.hpp"
+
 #include <catch2/catch.hpp>
 
 #include <cmath>
@@ -52,7 +54,7 @@ namespace asio = boost::asio;
 
 namespace {
 
-constexpr double kPi = 3.14159265358979323846;
+using r2d::units::kPi;
 constexpr double kPanDegS = 20.0;
 constexpr double kTiltTargetDeg = -5.0;
 /// The simulated unit's version text (r2dsim's default).

@@ -16,10 +16,6 @@ using r2d::test_support::SimProcess;
 
 namespace {
 
-std::uint16_t port_of(const std::string& host_port) {
-    return static_cast<std::uint16_t>(std::stoi(host_port.substr(host_port.rfind(':') + 1)));
-}
-
 std::int64_t monotonic_ns() {
     timespec ts{};
     ::clock_gettime(CLOCK_MONOTONIC, &ts);
@@ -39,7 +35,7 @@ TEST_CASE("r2dsim ptu: TCP banner, commands, pty, control requests, truth file",
     CHECK(ready.text.find(" ptu_tcp=") > ready.text.find(" control="));  // after the existing fields
 
     // TCP: the banner arrives within 0.6 s; a line with PAN-TILT, the last with Initializing...
-    Fd tcp(tcp_connect(port_of(ready.field("ptu_tcp"))));
+    Fd tcp(tcp_connect(ready.port("ptu_tcp")));
     REQUIRE(tcp.fd >= 0);
     const auto t0 = std::chrono::steady_clock::now();
     const std::string banner = read_until(tcp.fd, "Initializing...\r\n", 5000);
@@ -58,7 +54,7 @@ TEST_CASE("r2dsim ptu: TCP banner, commands, pty, control requests, truth file",
     write_all(tcp.fd, "FT PR\r");
     CHECK(read_until(tcp.fd, "23.142857\r\n") == "*\r\n\n* 23.142857\r\n");
     // One client at a time: a second connection is closed at once.
-    Fd second(tcp_connect(port_of(ready.field("ptu_tcp"))));
+    Fd second(tcp_connect(ready.port("ptu_tcp")));
     if (second.fd >= 0) CHECK(read_once(second.fd, 3000).eof);
 
     // The pty: the power-up text went out before anybody had the port open, and the unit's own
@@ -115,7 +111,7 @@ TEST_CASE("r2dsim ptu: TCP banner, commands, pty, control requests, truth file",
     CHECK(control(ctl, "ptu unplug 300") == "ok");
     CHECK(eventually([&] { return read_once(tcp.fd, 100).eof; }, 5000));  // after the bytes it had not read
     REQUIRE(eventually([&] { return exists(link); }, 5000));
-    Fd again(tcp_connect(port_of(ready.field("ptu_tcp"))));
+    Fd again(tcp_connect(ready.port("ptu_tcp")));
     REQUIRE(again.fd >= 0);
     CHECK(read_until(again.fd, "Initializing...\r\n", 5000).find("PAN-TILT") != std::string::npos);
     CHECK(nlohmann::json::parse(control(ctl, "ptu stats").substr(3))["unplugs"] == 1);

@@ -28,10 +28,6 @@ namespace {
 constexpr double kPanSpeedPositions = 3111.0;  // PS, positions/s: 20.0°/s at 23.142857"/position
 constexpr double kArcsec = std::numbers::pi / (180.0 * 3600.0);
 
-std::uint16_t port_of(const std::string& host_port) {
-    return static_cast<std::uint16_t>(std::stoi(host_port.substr(host_port.rfind(':') + 1)));
-}
-
 Eigen::Vector3d vec3(const nlohmann::json& a) { return {a.at(0).get<double>(), a.at(1).get<double>(), a.at(2).get<double>()}; }
 
 struct PtuSample {
@@ -95,7 +91,7 @@ ceiling_tilt_axis_deg = 30
     }
     SimProcess sim(R2DSIM_PATH, {"--config", config, "--tcp", "127.0.0.1:0", "--ptu-tcp", "127.0.0.1:0", "--scan-truth",
                                  scans, "--ptu-truth", ptu, "--rig-truth", rig, "--log-level", "warn"});
-    Fd unit(tcp_connect(port_of(sim.ready().field("ptu_tcp"))));
+    Fd unit(tcp_connect(sim.ready().port("ptu_tcp")));
     REQUIRE(unit.fd >= 0);
     read_until(unit.fd, "Initializing...\r\n", 5000);
     CHECK(command(unit.fd, "ED ").find('*') != std::string::npos);

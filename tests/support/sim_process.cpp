@@ -18,6 +18,13 @@ std::string ReadyLine::field(const std::string& key) const {
     return it == fields.end() ? std::string() : it->second;
 }
 
+std::uint16_t ReadyLine::port(const std::string& key) const {
+    const std::string value = field(key);
+    const auto colon = value.rfind(':');
+    if (colon == std::string::npos || colon + 1 >= value.size()) return 0;
+    return static_cast<std::uint16_t>(std::stoi(value.substr(colon + 1)));
+}
+
 ReadyLine parse_ready_line(const std::string& line) {
     std::istringstream words(line);
     std::string word;

@@ -29,6 +29,8 @@ struct ReadyLine {
 
     /// The value of KEY=VALUE, or "" when the line has no such field.
     [[nodiscard]] std::string field(const std::string& key) const;
+    /// The port of a HOST:PORT field (e.g. "ptu_tcp"), 0 when the field is missing or has none.
+    [[nodiscard]] std::uint16_t port(const std::string& key) const;
 };
 
 /// Parses a ready line (fields optional, in any order; unknown fields are kept so that the
