@@ -52,6 +52,9 @@ r2d_add_daemon_sim_test(test_r2dlidard_ptu_variants)
 r2d_add_test(test_daemon_capture SOURCES test_capture.cpp LIBS r2d_daemon_capture r2d_sim_core)
 
 
+# The protocol's objects beside docs/protocol.md: every member the document lists.
+r2d_add_test(test_daemon_protocol_objects SOURCES test_protocol_objects.cpp LIBS r2d_daemon_protocol r2d_calib_json)
+
 # The control server in-process on a temporary socket with a scripted backend, through the
 # client library (docs/protocol.md).
 r2d_add_test(test_daemon_control_server THREADS SOURCES test_control_server.cpp

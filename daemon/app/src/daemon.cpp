@@ -7,6 +7,7 @@
 #include "r2d/daemon/capture.hpp"
 #include "r2d/daemon/hotplug.hpp"
 #include "r2d/daemon/online_bias.hpp"
+#include "r2d/daemon/protocol_objects.hpp"
 #include "r2d/daemon/state_store.hpp"
 #include "r2d/daemon/sweep_scheduler.hpp"
 #include "r2d/daemon/worker.hpp"
@@ -418,7 +419,7 @@ struct Daemon::Impl final : ControlBackend {
         };
         callbacks.on_failure = [this](const std::string& what) {
             throttle_.log(logger_, log::Level::warn, "scheduler", "scheduler: " + what);
-            publish_event({{"class", "DEVICE"}, {"device", "ptu"}, {"error", what}});
+            publish_event(protocol::device_error("ptu", what));
         };
         scheduler_ = std::make_unique<SweepScheduler>(io_, *ptu_, scheduler_options(config_, installation_),
                                                       std::move(callbacks));
@@ -462,7 +463,7 @@ struct Daemon::Impl final : ControlBackend {
         if (state != utm30lx::State::streaming && scheduler_)
             scheduler_->interrupt_sweep("LIDAR " + std::string(to_string(state)));
         logger_.info("LIDAR " + std::string(to_string(state)) + (reason.empty() ? "" : ": " + reason));
-        publish_event({{"class", "DEVICE"}, {"device", "lidar"}, {"state", to_string(state)}, {"reason", reason}});
+        publish_event(protocol::device_state("lidar", to_string(state), reason));
         status_soon();
     }
 
@@ -476,7 +477,7 @@ struct Daemon::Impl final : ControlBackend {
             scheduler_->on_ptu_state(state);
         });
         logger_.info("PTU " + std::string(to_string(state)) + (reason.empty() ? "" : ": " + reason));
-        publish_event({{"class", "DEVICE"}, {"device", "ptu"}, {"state", to_string(state)}, {"reason", reason}});
+        publish_event(protocol::device_state("ptu", to_string(state), reason));
         status_soon();
     }
 
@@ -487,7 +488,7 @@ struct Daemon::Impl final : ControlBackend {
         const std::string what = std::string(axis == ptu::Axis::pan ? "pan" : "tilt") + " axis hit a limit";
         if (capture_) capture_->interrupt("PTU " + what);
         logger_.warn("PTU " + what);
-        publish_event({{"class", "DEVICE"}, {"device", "ptu"}, {"error", what}});
+        publish_event(protocol::device_error("ptu", what));
     }
 
     void on_scan(const utm30lx::Scan& scan) {
@@ -508,17 +509,13 @@ struct Daemon::Impl final : ControlBackend {
         };
         s.on_sweep_incomplete = [this](const SweepInfo& info) {
             logger_.info("sweep " + std::to_string(info.id) + " incomplete: " + info.incomplete_reason);
-            publish_event({{"class", "SWEEP"},
-                           {"sweep", info.id},
-                           {"complete", false},
-                           {"reason", info.incomplete_reason},
-                           {"scans", info.scan_count}});
+            publish_event(protocol::sweep_event(info));
         };
         return s;
     }
 
     void on_sweep(std::shared_ptr<const calib::Sweep> sweep, const SweepInfo& info) {
-        publish_event({{"class", "SWEEP"}, {"sweep", info.id}, {"complete", true}, {"scans", info.scan_count}});
+        publish_event(protocol::sweep_event(info));
         if (recorder_) record(sweep, info);
         if (mode_ == Mode::calibrate && calibration_.active && !calibration_.running) {
             collect_calibration_sweep(std::move(sweep), info);
@@ -578,19 +575,7 @@ struct Daemon::Impl final : ControlBackend {
         record.reason = d.reason.empty() ? std::string(to_string(d.verdict)) : d.reason;
         store_->append_alpha(state_, record);
         logger_.info("sweep " + std::to_string(sweep_id) + " bias: " + d.describe());
-        publish_event({{"class", "BIAS"},
-                       {"sweep", sweep_id},
-                       {"accepted", d.accepted()},
-                       {"changed", d.changed()},
-                       {"verdict", to_string(d.verdict)},
-                       {"reason", d.reason},
-                       {"alpha_deg", d.alpha_rad * kRadToDeg},
-                       {"alpha_before_deg", d.alpha_before_rad * kRadToDeg},
-                       {"measured_deg", d.alpha_measured_rad * kRadToDeg},
-                       {"measured_sigma_deg", d.alpha_measured_sigma_rad * kRadToDeg},
-                       {"threshold_deg", d.threshold_rad * kRadToDeg},
-                       {"tilt_deg", tilt_rad * kRadToDeg},
-                       {"front_minus_followed_deg", result.alpha_front_minus_followed_rad * kRadToDeg}});
+        publish_event(protocol::bias_event(sweep_id, d, tilt_rad, result.alpha_front_minus_followed_rad));
         if (d.changed()) {
             installation_.alpha_rad = d.alpha_rad;
             state_.installation.alpha_rad = d.alpha_rad;
@@ -700,18 +685,12 @@ struct Daemon::Impl final : ControlBackend {
             return;
         }
         const calib::CalibrationResult& r = outcome.result;
-        last_calibration_ = {{"pipeline", r.pipeline},
-                             {"ok", r.ok},
-                             {"seconds", r.seconds},
-                             {"params", calib::params_json(r)},
-                             {"covariance", calib::covariance_json(r)}};
+        json quality = r.ok ? calib::metrics_json(outcome.metrics) : json::object();
+        last_calibration_ = protocol::calibration_record(r, quality);
         if (!r.ok) {
-            last_calibration_["failure"] = r.failure;
             finish_calibration_failed(r.failure);
             return;
         }
-        json quality = calib::metrics_json(outcome.metrics);
-        last_calibration_["metrics"] = quality;
         // Only what the pipeline estimated changes; the tilt axis, lever arm and the rest stay.
         installation_ = r.installation;
         record_calibration(state_, r, unix_now_ns(), quality);
@@ -721,17 +700,7 @@ struct Daemon::Impl final : ControlBackend {
         save_state();
         logger_.info("calibration (" + r.pipeline + ") done in " + std::to_string(r.seconds) + " s: α " +
                      format_deg(installation_.alpha_rad) + " ± " + format_deg(sigma_of(r, calib::Param::alpha)));
-        json event = {{"class", "CALIBRATE"},
-                      {"state", "result"},
-                      {"accepted", true},
-                      {"pipeline", r.pipeline},
-                      {"seconds", r.seconds},
-                      {"alpha_deg", installation_.alpha_rad * kRadToDeg},
-                      {"parameters", last_calibration_["params"]},
-                      {"covariance", last_calibration_["covariance"]},
-                      {"installation", calib::installation_json(installation_)},
-                      {"metrics", quality}};
-        publish_event(event);
+        publish_event(protocol::calibrate_result(r, quality));
         const Mode then = calibration_.then;
         calibration_ = CalibrationRun{};
         set_mode(then, "calibration done");
@@ -739,7 +708,7 @@ struct Daemon::Impl final : ControlBackend {
 
     void finish_calibration_failed(const std::string& why) {
         logger_.error("calibration failed: " + why);
-        publish_event({{"class", "CALIBRATE"}, {"state", "failed"}, {"accepted", false}, {"reason", why}});
+        publish_event(protocol::calibrate_failed(why));
         const Mode then = calibration_.then;
         calibration_ = CalibrationRun{};
         set_mode(then, "calibration failed");
@@ -747,7 +716,7 @@ struct Daemon::Impl final : ControlBackend {
 
     void cancel_calibration(const std::string& why) {
         logger_.info("calibration cancelled: " + why);
-        publish_event({{"class", "CALIBRATE"}, {"state", "cancelled"}, {"reason", why}});
+        publish_event(protocol::calibrate_cancelled_event(why));
         calibration_ = CalibrationRun{};
         ++calibration_generation_;
     }
@@ -761,13 +730,8 @@ struct Daemon::Impl final : ControlBackend {
     }
 
     void publish_calibration(const char* stage) {
-        publish_event({{"class", "CALIBRATE"},
-                       {"state", "progress"},
-                       {"stage", stage},
-                       {"sweep", calibration_.sweeps.size()},
-                       {"of", calibration_.wanted},
-                       {"progress", calibration_progress()},
-                       {"pipeline", to_string(config_.calibration.pipeline)}});
+        publish_event(protocol::calibrate_progress(stage, calibration_.sweeps.size(), calibration_.wanted,
+                                                   calibration_progress(), to_string(config_.calibration.pipeline)));
     }
 
     void arm_schedule() {
@@ -843,127 +807,50 @@ struct Daemon::Impl final : ControlBackend {
     }
 
     json lidar_json() const {
-        // "name" is the protocol's (docs/protocol.md, DEVICES); "device" as in the DEVICE events.
-        json j = {{"name", "lidar"}, {"device", "lidar"}, {"path", config_.lidar.device.to_string()}};
-        if (!lidar_) return j;
-        const utm30lx::Status s = lidar_->status();
-        const utm30lx::Counters& c = s.counters;
-        j["state"] = to_string(s.state);
-        j["last_error"] = s.last_error;
-        j["model"] = s.identity.model;
-        j["vendor"] = s.identity.vendor;
-        j["product"] = s.identity.product;
-        j["firmware"] = s.identity.firmware;
-        j["protocol"] = s.identity.protocol;
-        j["serial"] = s.identity.serial;
-        j["sensor_status"] = s.identity.sensor_status;
-        j["scan_rate_hz"] = scan_rate_hz_;
-        j["clock"] = {{"valid", s.clock_valid},
-                      {"offset_ns", s.clock_offset_ns},
-                      {"spread_ns", s.clock_spread_ns},
-                      {"drift_ppm", s.drift_ppm ? json(*s.drift_ppm) : json(nullptr)}};
-        j["counters"] = {{"scans", c.scans_ok},
-                         {"dropped_checksum", c.dropped_checksum},
-                         {"dropped_malformed", c.dropped_malformed},
-                         {"dropped_truncated", c.dropped_truncated},
-                         {"garbage", c.garbage_errors},
-                         {"hw_fault_blocks", c.hw_fault_blocks},
-                         {"recovery_blocks", c.recovery_blocks},
-                         {"other_status_blocks", c.other_status_blocks},
-                         {"stuck_stamps", c.stuck_stamps},
-                         {"missed_scans", c.missed_scans},
-                         {"timeouts", c.timeouts},
-                         {"connection_losses", c.connection_losses},
-                         {"open_failures", c.open_failures},
-                         {"handshake_failures", c.handshake_failures},
-                         {"reconnects", c.reconnects},
-                         {"bytes", c.bytes_received}};
-        return j;
+        return protocol::lidar_device(config_.lidar.device.to_string(),
+                                      lidar_ ? std::optional(lidar_->status()) : std::nullopt, scan_rate_hz_);
     }
 
     json ptu_json() const {
-        json j = {{"name", "ptu"}, {"device", "ptu"}, {"path", config_.ptu.device.to_string()}};
-        if (!ptu_) return j;
-        const ptu_d48e::Status s = ptu_->status();
-        const ptu_d48e::Counters& c = s.counters;
-        j["state"] = to_string(s.state);
-        j["last_error"] = s.last_error;
-        j["model"] = "PTU-D48E";
-        j["firmware"] = s.unit.version;
-        if (s.unit_valid)
-            j["unit"] = {{"pan_resolution_arcsec", s.unit.pan_resolution_arcsec},
-                         {"tilt_resolution_arcsec", s.unit.tilt_resolution_arcsec},
-                         {"tilt_min", s.unit.tilt_min},
-                         {"tilt_max", s.unit.tilt_max}};
-        const auto pan = ptu_->pan_at(transport::monotonic_now_ns());
-        if (pan) j["pan"] = {{"deg", pan->angle_rad * kRadToDeg}, {"rate_deg_s", pan->rate_rad_per_s * kRadToDeg},
-                             {"sigma_deg", pan->sigma_rad * kRadToDeg}};
-        j["counters"] = {{"commands", c.commands_ok},
-                         {"device_errors", c.device_errors},
-                         {"timeouts", c.timeouts},
-                         {"retries", c.retries},
-                         {"connection_losses", c.connection_losses},
-                         {"open_failures", c.open_failures},
-                         {"reconnects", c.reconnects},
-                         {"limit_events", c.pan_limit_events + c.tilt_limit_events},
-                         {"decode_errors", c.decode_errors},
-                         {"polls", c.polls},
-                         {"bytes", c.bytes_received}};
-        return j;
+        if (!ptu_) return protocol::ptu_device(config_.ptu.device.to_string(), std::nullopt, std::nullopt);
+        return protocol::ptu_device(config_.ptu.device.to_string(), ptu_->status(),
+                                    ptu_->pan_at(transport::monotonic_now_ns()));
     }
 
     // ---- ControlBackend ---------------------------------------------------------------------
 
-    json version() override { return {{"release", kRelease}}; }
+    json version() override { return protocol::version(kRelease); }
 
     json status() override {
-        json j;
-        j["mode"] = mode_name(mode_);
-        j["devices"] = devices();
-        if (scheduler_) j["scheduler"] = scheduler_->status().describe();
+        protocol::StatusInputs in;
+        in.mode = mode_name(mode_);
+        in.devices = devices();
+        if (scheduler_) in.scheduler = scheduler_->status().describe();
         if (capture_) {
-            const CaptureCounters& c = capture_->counters();
-            j["capture"] = {{"scans", c.scans_in},
-                            {"scans_published", c.scans_published},
-                            {"pan_misses", c.pan_misses},
-                            {"rays_valid", c.rays_valid},
-                            {"sweeps_complete", c.sweeps_complete},
-                            {"sweeps_incomplete", c.sweeps_incomplete},
-                            {"missed_scans", c.missed_scans}};
-            if (auto p = capture_->progress())
-                j["sweep"] = {{"id", p->id},
-                              {"half", p->half == SweepHalf::front ? "front" : "followed"},
-                              {"scans", p->scan_count},
-                              {"travel_deg", p->pan_travel_rad * kRadToDeg}};
+            in.capture = capture_->counters();
+            in.sweep = capture_->progress();
         }
-        j["calibration"] = {{"calibrated", state_.calibrated()},
-                            {"pipeline", state_.pipeline},
-                            {"time", state_.unix_ns ? json(iso8601_utc(state_.unix_ns)) : json(nullptr)},
-                            {"version", calibration_version_},
-                            {"installation", calib::installation_json(installation_)},
-                            {"alpha_deg", installation_.alpha_rad * kRadToDeg},
-                            {"alpha_sigma_deg", online_.alpha_sigma_rad() * kRadToDeg},
-                            {"state_file", store_ ? store_->path().string() : ""},
-                            {"state_loaded", state_source_}};
+        in.calibration = {state_.calibrated(),
+                          state_.pipeline,
+                          state_.unix_ns,
+                          calibration_version_,
+                          installation_,
+                          online_.alpha_sigma_rad(),
+                          store_ ? store_->path().string() : "",
+                          state_source_};
         if (calibration_.active)
-            j["calibration"]["run"] = {{"state", calibration_.running ? "running" : "collecting"},
-                                       {"sweeps_done", calibration_.sweeps.size()},
-                                       {"sweeps_wanted", calibration_.wanted}};
-        if (last_bias_)
-            j["bias"] = {{"sweep", last_bias_sweep_},
-                         {"verdict", to_string(last_bias_->verdict)},
-                         {"reason", last_bias_->reason},
-                         {"measured_deg", last_bias_->alpha_measured_rad * kRadToDeg}};
-        const Worker::Stats w = worker_.stats();
-        j["worker"] = {{"queued", w.queued}, {"running", w.running_name}, {"done", w.done}, {"refused", w.refused}};
+            in.run = protocol::CalibrationRunStatus{calibration_.running, calibration_.sweeps.size(),
+                                                    calibration_.wanted};
+        if (last_bias_) in.bias = protocol::BiasStatus{last_bias_sweep_, *last_bias_};
+        in.worker = worker_.stats();
         const ControlServerStats cs = server_.stats();
-        j["clients"] = cs.clients;
-        if (hotplug_) j["usb_hotplug"] = hotplug_->status().describe();
-        j["frames_dropped"] = cs.frames_dropped;
-        return j;
+        in.clients = cs.clients;
+        in.frames_dropped = cs.frames_dropped;
+        if (hotplug_) in.usb_hotplug = hotplug_->status().describe();
+        return protocol::status(in);
     }
 
-    json devices() override { return json::array({lidar_json(), ptu_json()}); }
+    json devices() override { return protocol::devices(lidar_json(), ptu_json()); }
 
     json config() override { return to_json(config_); }
 
@@ -988,7 +875,7 @@ struct Daemon::Impl final : ControlBackend {
                                                                     : Mode::calibrate;
             if (auto error = set_mode(m, "request")) return BackendError{"mode", *error};
         }
-        return json{{"mode", mode_name(mode_)}, {"speed_deg_s", config_.scan.speed_deg_s}};
+        return protocol::mode_answer(mode_name(mode_), config_.scan.speed_deg_s);
     }
 
     /// A continuous pan speed above what the PTU says it can do (its PU), when it has said.
@@ -1008,7 +895,7 @@ struct Daemon::Impl final : ControlBackend {
         case client::CalibrateAction::start:
             if (auto error = set_mode(Mode::calibrate, "request", request.sweeps.value_or(0)))
                 return BackendError{"action", *error};
-            return json{{"state", "started"}, {"sweeps", calibration_.wanted}};
+            return protocol::calibrate_started(calibration_.wanted);
         case client::CalibrateAction::cancel:
             if (!calibration_.active) return BackendError{"action", "no calibration is in progress"};
             {
@@ -1016,17 +903,12 @@ struct Daemon::Impl final : ControlBackend {
                 cancel_calibration("request");
                 set_mode(then, "calibration cancelled");
             }
-            return json{{"state", "cancelled"}};
+            return protocol::calibrate_cancelled();
         case client::CalibrateAction::query:
             break;
         }
-        json j = {{"state", calibration_.active ? "running" : "idle"},
-                  {"stage", calibration_.active ? (calibration_.running ? "solving" : "sweep") : ""},
-                  {"sweep", calibration_.sweeps.size()},
-                  {"of", calibration_.wanted},
-                  {"progress", calibration_progress()}};
-        if (!last_calibration_.is_null()) j["last"] = last_calibration_;
-        return j;
+        return protocol::calibrate_query({calibration_.active, calibration_.running, calibration_.sweeps.size(),
+                                          calibration_.wanted, calibration_progress(), last_calibration_});
     }
 
     Reply ptu(const PtuRequest& request) override {
@@ -1035,7 +917,7 @@ struct Daemon::Impl final : ControlBackend {
         if (request.action == client::PtuAction::halt) {
             if (mode_ != Mode::idle) set_mode(Mode::idle, "PTU halt");
             ptu_->halt();
-            return json{{"action", "halt"}, {"mode", mode_name(mode_)}};
+            return protocol::ptu_halted(mode_name(mode_));
         }
         if (mode_ != Mode::idle)
             return BackendError{"action", std::string("the scheduler moves the PTU in mode ") + std::string(mode_name(mode_)) +
@@ -1068,7 +950,7 @@ struct Daemon::Impl final : ControlBackend {
         const auto report = [this, alive = alive_](const ptu_d48e::CommandResult& r) {
             if (!*alive || r.ok()) return;
             logger_.error("PTU request: " + r.describe());
-            publish_event({{"class", "DEVICE"}, {"device", "ptu"}, {"error", r.describe()}});
+            publish_event(protocol::device_error("ptu", r.describe()));
         };
         if (request.speed_deg_s)
             ptu_->set_speed(ptu::Axis::pan,
@@ -1077,10 +959,7 @@ struct Daemon::Impl final : ControlBackend {
                             report);
         if (request.pan_deg) ptu_->move_to_deg(ptu::Axis::pan, *request.pan_deg, false, report);
         if (request.tilt_deg) ptu_->move_to_deg(ptu::Axis::tilt, *request.tilt_deg, false, report);
-        json j = {{"action", "goto"}};
-        if (request.pan_deg) j["pan_deg"] = *request.pan_deg;
-        if (request.tilt_deg) j["tilt_deg"] = *request.tilt_deg;
-        return j;
+        return protocol::ptu_goto(request.pan_deg, request.tilt_deg);
     }
 
     void publish_event(const json& event) {

@@ -72,4 +72,34 @@ void Worker::loop() {
     }
 }
 
+bool ManualJobs::submit(std::string name, std::function<void()> job) {
+    if (refusing_ || stopped_) {
+        ++refused_;
+        return false;
+    }
+    queue_.emplace_back(std::move(name), std::move(job));
+    return true;
+}
+
+std::size_t ManualJobs::stop() {
+    stopped_ = true;
+    const std::size_t dropped = queue_.size();
+    queue_.clear();
+    return dropped;
+}
+
+JobQueue::Stats ManualJobs::stats() const { return Stats{queue_.size(), false, {}, done_, 0, refused_}; }
+
+std::size_t ManualJobs::run_all() {
+    std::size_t ran = 0;
+    while (!queue_.empty()) {
+        auto job = std::move(queue_.front().second);
+        queue_.pop_front();
+        job();
+        ++done_;
+        ++ran;
+    }
+    return ran;
+}
+
 }  // namespace r2d::daemon
