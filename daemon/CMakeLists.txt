@@ -1,6 +1,5 @@
 # r2dlidard as parts with one job each, each in its own folder and target with its own include
-# path, so that a part can include only the headers of the parts it links (docs/architecture.md
-# draws the data flow). From the bottom up:
+# path, so that a part can include only the headers of the parts it links. From the bottom up:
 #   cloud        r2d_daemon_cloud        the corrected cloud frame shared by capture and control (header only)
 #   systemd      r2d_daemon_systemd      sd_notify, socket activation, the control socket's listener
 #   state        r2d_daemon_state        atomic file replacement, the persisted calibration state
@@ -16,7 +15,7 @@
 #   hotplug      r2d_daemon_hotplug      USB hotplug (libusb)
 #   app          r2d_daemon_app          the wiring (Daemon) and r2dlidard's process shell
 include(GNUInstallDirs)
-foreach(part cloud systemd state worker config bias capture sched control protocol hotplug app)
+foreach(part cloud systemd state worker config devices bias capture sched control protocol calibration hotplug app)
   add_subdirectory(${part})
 endforeach()
 

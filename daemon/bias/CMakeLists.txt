@@ -2,4 +2,4 @@
 # (hysteresis, rate limit) and the tilt command for it. Pure logic: no I/O, no Asio, no clock.
 add_library(r2d_daemon_bias src/online_bias.cpp)
 target_include_directories(r2d_daemon_bias PUBLIC include)
-target_link_libraries(r2d_daemon_bias PUBLIC r2d_calib PRIVATE r2d_common)
+target_link_libraries(r2d_daemon_bias PUBLIC r2d_calib r2d_base PRIVATE r2d_common)

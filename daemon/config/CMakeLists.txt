@@ -12,5 +12,6 @@ target_link_libraries(r2d_daemon_config
 set(R2D_SYSTEMD_GENERATOR_DIR "lib/systemd/system-generators" CACHE STRING "Where the systemd generator is installed")
 add_executable(r2dlidard-generator src/generator_main.cpp)
 target_link_libraries(r2dlidard-generator PRIVATE r2d_daemon_config)
+set_target_properties(r2dlidard-generator PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/daemon)
 target_compile_definitions(r2dlidard-generator PRIVATE R2D_GENERATOR_CONFIG="/etc/r2dlidard/r2dlidard.toml")
 install(TARGETS r2dlidard-generator RUNTIME DESTINATION ${R2D_SYSTEMD_GENERATOR_DIR} COMPONENT daemon)

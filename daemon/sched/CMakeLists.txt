@@ -3,5 +3,5 @@
 add_library(r2d_daemon_sched src/sweep_scheduler.cpp)
 target_include_directories(r2d_daemon_sched PUBLIC include)
 target_link_libraries(r2d_daemon_sched
-  PUBLIC r2d_daemon_bias r2d_ptu_d48e r2d_calib r2d_asio
+  PUBLIC r2d_daemon_bias r2d_daemon_devices r2d_ptu_d48e r2d_calib r2d_asio
   PRIVATE r2d_common)

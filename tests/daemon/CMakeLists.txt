@@ -52,6 +52,10 @@ r2d_add_daemon_sim_test(test_r2dlidard_ptu_variants)
 r2d_add_test(test_daemon_capture SOURCES test_capture.cpp LIBS r2d_daemon_capture r2d_sim_core)
 
 
+# r2dlidard in-process on scripted devices and a manual clock: modes, calibration, online bias,
+# device faults, reload and stop, in milliseconds.
+r2d_add_test(test_daemon_inproc SOURCES test_daemon_inproc.cpp LIBS r2d_daemon_app r2d_daemon_state r2d_calib)
+
 # The protocol's objects beside docs/protocol.md: every member the document lists.
 r2d_add_test(test_daemon_protocol_objects SOURCES test_protocol_objects.cpp LIBS r2d_daemon_protocol r2d_calib_json)
 

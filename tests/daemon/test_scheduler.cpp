@@ -3,8 +3,7 @@
 // scheduler on the same io_context, and r2dsim's PTU truth file as the ground truth: the pan turns
 // at the configured speed and direction and a sweep is 360° of true pan, idle halts it, step-and-
 // scan dwells at each step for its scans and goes one way round, the tilt goes to the quantised −α
-// in tilt mode and stays in software mode, calibrate mode reports its sweeps and returns, and a PTU
-// unplug during capture is recovered (motion and sweeps resume). Pans run at 75°/s (the unit's PU
+// in tilt mode and stays in software mode, idle after capture halts the pan, and a PTU unplug during capture is recovered (motion and sweeps resume). Pans run at 75°/s (the unit's PU
 // is 77°/s) so that a sweep takes ~5 s; every wait is bounded.
 #include "support/ptu_live.hpp"
 #include "support/sim_process.hpp"
@@ -44,7 +43,6 @@ struct Recorder {
     std::vector<SweepEvent> sweeps;
     std::vector<std::pair<bool, double>> tilts;
     std::vector<std::string> failures;
-    std::vector<int> calibrations;
 
     SchedulerCallbacks callbacks() {
         SchedulerCallbacks c;
@@ -59,10 +57,6 @@ struct Recorder {
         c.on_failure = [this](const std::string& f) {
             std::lock_guard l(mutex);
             failures.push_back(f);
-        };
-        c.on_calibration_sweeps_done = [this](int n) {
-            std::lock_guard l(mutex);
-            calibrations.push_back(n);
         };
         return c;
     }
@@ -106,7 +100,11 @@ public:
               if (scheduler_) scheduler_->on_ptu_state(s);
           }) {
         // Built at once, before the PTU is ready: it must wait in the requested mode.
-        live_.on_io([&] { scheduler_ = std::make_unique<SweepScheduler>(live_.io(), live_.driver(), options, rec.callbacks()); });
+        live_.on_io([&] {
+            clock_ = std::make_unique<SteadyClock>(live_.io());
+            unit_ = std::make_unique<PtuDriverUnit>(live_.driver());
+            scheduler_ = std::make_unique<SweepScheduler>(live_.io(), *clock_, *unit_, options, rec.callbacks());
+        });
     }
     ~Bench() {
         live_.on_io([&] {
@@ -169,6 +167,8 @@ private:
 
     std::string truth_path_;
     SimProcess sim_;
+    std::unique_ptr<SteadyClock> clock_;
+    std::unique_ptr<PtuDriverUnit> unit_;
     std::unique_ptr<SweepScheduler> scheduler_;
     std::unique_ptr<boost::asio::steady_timer> scan_timer_;
     Live live_;
@@ -201,7 +201,7 @@ std::int64_t now_ns() { return transport::monotonic_now_ns(); }
 }  // namespace
 
 TEST_CASE("capture: continuous pan at the configured speed and direction, 360° sweeps of true pan, an unplug "
-          "recovered, then calibrate mode reports its sweep and returns to idle",
+          "recovered, then idle halts the pan",
           "[daemon][scheduler][e2e]") {
     SchedulerOptions o;
     o.speed_deg_s = kSpeedDegS;
@@ -256,17 +256,16 @@ TEST_CASE("capture: continuous pan at the configured speed and direction, 360° 
     CHECK(b.status().ptu_state == State::ready);
     CHECK(b.status().motion_steady);
 
-    // Calibrate: one sweep from the request on, then the callback and idle (pan halted).
-    const std::size_t before_cal = b.rec.sweep_count();
-    const std::int64_t cal_ns = now_ns();
-    b.on([](SweepScheduler& s) { s.calibrate(1, SchedulerMode::idle); });
-    CHECK(b.status().mode == SchedulerMode::calibrate);
-    const auto cal = b.rec.wait_sweep(SweepEvent::Kind::completed, before_cal, 15s);
-    REQUIRE(cal);
-    CHECK(cal->mode == SchedulerMode::calibrate);
-    CHECK(cal->start_host_ns >= cal_ns);
+    // Idle: the sweep in progress is interrupted by the mode change and the pan halted. (The
+    // daemon's calibrate mode keeps this capture motion: its calibration controller counts the
+    // capture pipeline's sweeps, tests/daemon/test_daemon_inproc.cpp.)
+    const std::size_t before_idle = b.rec.sweep_count();
+    b.on([](SweepScheduler& s) { s.set_mode(SchedulerMode::idle); });
+    CHECK(b.status().mode == SchedulerMode::idle);
+    const auto cut_by_idle = b.rec.wait_sweep(SweepEvent::Kind::interrupted, before_idle, 5s);
+    REQUIRE(cut_by_idle);
+    CHECK(cut_by_idle->reason == "mode idle");
     REQUIRE(b.wait_status([](const SchedulerStatus& s) { return s.mode == SchedulerMode::idle && s.motion_steady; }, 5s));
-    CHECK(b.rec.with([](const Recorder& r) { return r.calibrations; }) == std::vector<int>{1});
     std::this_thread::sleep_for(800ms);  // the stop ramp, then still
     const auto truth3 = b.truth();
     REQUIRE(truth3.size() > 40);
@@ -478,19 +477,18 @@ TEST_CASE("with no PTU the scheduler stays in the requested mode and waits, with
     Live live([](boost::asio::io_context& io) { return std::make_unique<transport::TcpTransport>(io, "127.0.0.1", "1"); }, d);
     Recorder rec;
     std::unique_ptr<SweepScheduler> sched;
+    SteadyClock clock(live.io());
+    PtuDriverUnit unit(live.driver());
     SchedulerOptions o;
     o.correction = BiasCorrectionMode::tilt;
     live.on_io([&] {
-        sched = std::make_unique<SweepScheduler>(live.io(), live.driver(), o, rec.callbacks());
+        sched = std::make_unique<SweepScheduler>(live.io(), clock, unit, o, rec.callbacks());
         sched->start(SchedulerMode::capture);
         sched->apply_alpha(deg(3.75));
-        sched->calibrate(2);
     });
     std::this_thread::sleep_for(1s);
     const SchedulerStatus s = sched->status();
-    CHECK(s.mode == SchedulerMode::calibrate);
-    CHECK(s.after_calibration == SchedulerMode::capture);
-    CHECK(s.calibration_sweeps_wanted == 2);
+    CHECK(s.mode == SchedulerMode::capture);
     CHECK(s.ptu_state != State::ready);
     CHECK_FALSE(s.motion_steady);
     CHECK_FALSE(s.tilt_known);
@@ -500,7 +498,7 @@ TEST_CASE("with no PTU the scheduler stays in the requested mode and waits, with
     CHECK(rec.with([](const Recorder& r) { return r.tilts.size(); }) == 0);
     CHECK(live.status().counters.open_failures >= 1);
     INFO(s.describe());
-    CHECK(s.describe().rfind("calibrate continuous (0/2 sweeps, then capture)", 0) == 0);
+    CHECK(s.describe().rfind("capture continuous, motion not yet acknowledged", 0) == 0);
     CHECK(s.describe().find(", tilt unknown") != std::string::npos);
     live.on_io([&] { sched.reset(); });
 }

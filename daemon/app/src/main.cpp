@@ -85,8 +85,8 @@ int main(int argc, char** argv) {
     std::signal(SIGPIPE, SIG_IGN);
     boost::asio::io_context io;
     daemon::Daemon d(io, std::move(config), config_path);
-    if (auto error = d.start(listen_fds)) {
-        std::fprintf(stderr, "r2dlidard: %s\n", error->c_str());
+    if (auto started = d.start(listen_fds); !started) {
+        std::fprintf(stderr, "r2dlidard: %s\n", started.error().message.c_str());
         return 1;
     }
     // SIGHUP re-arms itself; a second SIGTERM while stopping is ignored (the stop is bounded).

@@ -1,5 +1,7 @@
 #include "r2d/daemon/online_bias.hpp"
 
+#include "r2d/common/units.hpp"
+
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -7,14 +9,16 @@
 namespace r2d::daemon {
 
 namespace {
-constexpr double kPi = 3.14159265358979323846;
-constexpr double kArcsecPerRad = 180.0 * 3600.0 / kPi;
+constexpr double kArcsecPerRad = 180.0 * 3600.0 / units::kPi;
+}  // namespace
 
-std::string deg_text(double rad, int decimals = 4) {
+std::string deg_text(double rad, int decimals) {
     char buf[64];
-    std::snprintf(buf, sizeof buf, "%.*f°", decimals, rad * 180.0 / kPi);
+    std::snprintf(buf, sizeof buf, "%.*f°", decimals, units::rad_to_deg(rad));
     return buf;
 }
+
+namespace {
 
 /// The bias stage's failure as a reason that starts with its class.
 std::string failure_reason(const calib::BiasResult& r) {

@@ -385,23 +385,20 @@ void CapturePipeline::append_to_sweep(const utm30lx::Scan& scan, double tilt_rad
     s.tilt_rad.segment(first, steps).setConstant(tilt_rad);
 }
 
-void CapturePipeline::on_scan(const utm30lx::Scan& scan, const PanAt& pan_at, double tilt_rad) {
-    ++counters_.scans_in;
-    if (auto bad = validate(scan)) {
-        ++counters_.scans_rejected;
-        fault(IncompleteReason::bad_scan, *bad);
-        return;
-    }
-    const calib::ScanGeometry& g = *scan.geometry;
+/// Where value `i` of `scan` falls on the step grid that starts at `first_step`.
+static Eigen::Index grid_index(const utm30lx::Scan& scan, std::size_t i, std::int32_t first_step) {
+    return scan.start_step + static_cast<Eigen::Index>(i) * scan.cluster + (scan.cluster - 1) / 2 - first_step;
+}
 
-    // ---- faults against the previous scan ----
-    std::uint64_t missed = 0;
+void CapturePipeline::check_continuity(const utm30lx::Scan& scan) {
+    const calib::ScanGeometry& g = *scan.geometry;
     if (have_previous_) {
         if (scan.connection != previous_connection_) {
             fault(IncompleteReason::reconnect, "scan " + std::to_string(scan.seq) + " is from connection " +
                                                    std::to_string(scan.connection) + ", the sweep from " +
                                                    std::to_string(previous_connection_));
         } else {
+            std::uint64_t missed = 0;
             std::string why;
             if (scan.seq <= previous_seq_) {
                 why = "seq " + std::to_string(scan.seq) + " after " + std::to_string(previous_seq_);
@@ -436,20 +433,11 @@ void CapturePipeline::on_scan(const utm30lx::Scan& scan, const PanAt& pan_at, do
     previous_seq_ = scan.seq;
     previous_connection_ = scan.connection;
     previous_stamp_ms_ = scan.sensor_stamp_ms;
+}
 
-    if (active_ && !same_geometry(g, active_->geometry))
-        fault(IncompleteReason::geometry_changed, "scan " + std::to_string(scan.seq) + " has another scan geometry");
-    if (active_ && !(tilt_rad == active_->tilt_rad)) {
-        active_->info.tilts_rad.push_back(tilt_rad);
-        fault(IncompleteReason::tilt_changed,
-              "commanded tilt " + format_rad(tilt_rad) + ", the sweep's " + format_rad(active_->tilt_rad));
-    }
-
-    ensure_corrector(scan.geometry);
-    const Eigen::Index steps = g.step_count();
+std::optional<CapturePipeline::ScanPan> CapturePipeline::scan_pan(const utm30lx::Scan& scan, const PanAt& pan_at) {
+    const calib::ScanGeometry& g = *scan.geometry;
     const std::int32_t first_step = g.first_step();
-
-    // ---- the pan over the scan: three model evaluations spanning the whole step grid ----
     const auto step_ns = [&](std::int32_t step) {
         return scan.host_step0_ns + static_cast<std::int64_t>(step * scan.step_period_ns + 0.5);
     };
@@ -473,13 +461,13 @@ void CapturePipeline::on_scan(const utm30lx::Scan& scan, const PanAt& pan_at, do
         ++counters_.pan_misses;
         previous_pan_ok_ = false;
         fault(IncompleteReason::no_pan, pan_problem);
-        return;
+        return std::nullopt;
     }
-    const PanCurve curve = PanCurve::through(t_a, *ea, t_b, *eb, t_c, *ec);
+    ScanPan pan{PanCurve::through(t_a, *ea, t_b, *eb, t_c, *ec), *eb, t_b};
     if (options_.check_pan_interpolation) {
         const std::int64_t t_q = step_ns(first_step + (middle_step - first_step) / 2);
         if (const auto eq = pan_at(t_q)) {
-            const double error = std::abs(curve.unwrapped_rad(curve.seconds_from_middle(t_q)) - eq->unwrapped_rad);
+            const double error = std::abs(pan.curve.unwrapped_rad(pan.curve.seconds_from_middle(t_q)) - eq->unwrapped_rad);
             ++counters_.pan_interpolation_checks;
             counters_.pan_interpolation_max_error_rad = std::max(counters_.pan_interpolation_max_error_rad, error);
             if (eq->sigma_rad > 0.0)
@@ -487,20 +475,24 @@ void CapturePipeline::on_scan(const utm30lx::Scan& scan, const PanAt& pan_at, do
                     std::max(counters_.pan_interpolation_max_error_sigma, error / eq->sigma_rad);
         }
     }
-    const double centre_rad = eb->unwrapped_rad;
-    const double rate = eb->rate_rad_per_s;
+    return pan;
+}
+
+void CapturePipeline::follow_pan(const utm30lx::Scan& scan, double tilt_rad, const ScanPan& pan) {
+    const double centre_rad = pan.centre.unwrapped_rad;
+    const double rate = pan.centre.rate_rad_per_s;
     // The model restarts its unwrapping after a gap in its samples: a jump by whole turns of the
     // unwrapped angle that the wrapped one does not show.
     if (active_ && previous_pan_ok_) {
         const double d_unwrapped = centre_rad - previous_centre_rad_;
-        const double d_wrapped = ptu_d48e::wrap_pi(eb->angle_rad - previous_centre_wrapped_rad_);
+        const double d_wrapped = ptu_d48e::wrap_pi(pan.centre.angle_rad - previous_centre_wrapped_rad_);
         if (std::abs(d_unwrapped - d_wrapped) > 1.0)
             fault(IncompleteReason::no_pan, "the pan model restarted (unwrapped angle jumped by " +
                                                 format_rad(d_unwrapped - d_wrapped) + ")");
     }
     previous_pan_ok_ = true;
     previous_centre_rad_ = centre_rad;
-    previous_centre_wrapped_rad_ = eb->angle_rad;
+    previous_centre_wrapped_rad_ = pan.centre.angle_rad;
 
     // ---- motion: direction, reversal, stall ----
     const bool moving = options_.min_pan_rate_rad_per_s <= 0.0 || std::abs(rate) >= options_.min_pan_rate_rad_per_s;
@@ -513,10 +505,11 @@ void CapturePipeline::on_scan(const utm30lx::Scan& scan, const PanAt& pan_at, do
                                                       format_rad(a.last_centre_rad) + " (direction " +
                                                       std::to_string(a.info.pan_direction) + ")");
         } else if (!moving) {
-            if (!a.stall_since_ns) a.stall_since_ns = t_b;
-            else if (static_cast<double>(t_b - *a.stall_since_ns) * 1e-9 > options_.max_pan_stall_s)
-                fault(IncompleteReason::pan_stopped, "pan rate " + format_rad(rate) + "/s for " +
-                                                         std::to_string(static_cast<double>(t_b - *a.stall_since_ns) * 1e-9) + " s");
+            if (!a.stall_since_ns) a.stall_since_ns = pan.centre_ns;
+            else if (static_cast<double>(pan.centre_ns - *a.stall_since_ns) * 1e-9 > options_.max_pan_stall_s)
+                fault(IncompleteReason::pan_stopped,
+                      "pan rate " + format_rad(rate) + "/s for " +
+                          std::to_string(static_cast<double>(pan.centre_ns - *a.stall_since_ns) * 1e-9) + " s");
         } else {
             a.stall_since_ns.reset();
         }
@@ -524,29 +517,32 @@ void CapturePipeline::on_scan(const utm30lx::Scan& scan, const PanAt& pan_at, do
     if (!active_ && moving) start_sweep(scan, tilt_rad, centre_rad, rate);
 
     // ---- halves and the end of the sweep (calib::separate's rule on the centre ray) ----
-    if (active_) {
-        const double travel = std::abs(centre_rad - active_->start_centre_rad);
-        if (travel >= kFullTurnRad) {
-            finish_sweep();
-            start_sweep(scan, tilt_rad, centre_rad, rate);
-        } else if (active_->info.scan_count >= options_.max_sweep_scans) {
-            fault(IncompleteReason::too_long, std::to_string(active_->info.scan_count) + " scans for " +
-                                                  format_rad(travel) + " of pan travel (max_sweep_scans " +
-                                                  std::to_string(options_.max_sweep_scans) + ")");
-            start_sweep(scan, tilt_rad, centre_rad, rate);
-        } else if (travel >= kHalfTurnRad && active_->half == SweepHalf::front) {
-            finish_half(true, {});
-            active_->half = SweepHalf::followed;
-            if (options_.publish_half_sweeps)
-                active_->half_frame = new_half_frame(last_half_points_ + last_half_points_ / 16);
-        }
+    if (!active_) return;
+    const double travel = std::abs(centre_rad - active_->start_centre_rad);
+    if (travel >= kFullTurnRad) {
+        finish_sweep();
+        start_sweep(scan, tilt_rad, centre_rad, rate);
+    } else if (active_->info.scan_count >= options_.max_sweep_scans) {
+        fault(IncompleteReason::too_long, std::to_string(active_->info.scan_count) + " scans for " +
+                                              format_rad(travel) + " of pan travel (max_sweep_scans " +
+                                              std::to_string(options_.max_sweep_scans) + ")");
+        start_sweep(scan, tilt_rad, centre_rad, rate);
+    } else if (travel >= kHalfTurnRad && active_->half == SweepHalf::front) {
+        finish_half(true, {});
+        active_->half = SweepHalf::followed;
+        if (options_.publish_half_sweeps) active_->half_frame = new_half_frame(last_half_points_ + last_half_points_ / 16);
     }
+}
 
-    // ---- the rays on the step grid ----
+std::size_t CapturePipeline::place_rays(const utm30lx::Scan& scan, const PanCurve& curve, double tilt_rad,
+                                        std::size_t& values) {
+    const calib::ScanGeometry& g = *scan.geometry;
+    const Eigen::Index steps = g.step_count();
+    const std::int32_t first_step = g.first_step();
     const double latency_s = corrector_->installation().latency_s;
-    const double latency_ns = latency_s * 1e9;
     for (Eigen::Index k = 0; k < steps; ++k) {
-        const std::int64_t t = step_ns(first_step + static_cast<std::int32_t>(k));
+        const std::int64_t t =
+            scan.host_step0_ns + static_cast<std::int64_t>((first_step + static_cast<std::int32_t>(k)) * scan.step_period_ns + 0.5);
         time_ns_[k] = t;
         const double dt = curve.seconds_from_middle(t);
         pan_reported_rad_[k] = curve.unwrapped_rad(dt);
@@ -562,11 +558,11 @@ void CapturePipeline::on_scan(const utm30lx::Scan& scan, const PanAt& pan_at, do
     const Eigen::Index first_centre = scan.start_step - first_step + (scan.cluster - 1) / 2;
     const std::size_t placeable =
         first_centre >= steps ? 0 : static_cast<std::size_t>((steps - 1 - first_centre) / scan.cluster + 1);
-    const std::size_t values = std::min(sent, placeable);
+    values = std::min(sent, placeable);
     const bool with_intensity = !scan.intensities.empty();
     std::size_t valid = 0;
     for (std::size_t i = 0; i < values; ++i) {
-        const Eigen::Index k = scan.start_step + static_cast<Eigen::Index>(i) * scan.cluster + (scan.cluster - 1) / 2 - first_step;
+        const Eigen::Index k = grid_index(scan, i, first_step);
         const auto mm = static_cast<double>(scan.ranges_mm[i]);
         if (with_intensity) intensity_[k] = static_cast<std::uint16_t>(std::min<std::uint32_t>(scan.intensities[i], 0xffff));
         // Values below DMIN are the UTM-30LX's error codes (1..5) or unusable (SCIP reference §5.2).
@@ -578,9 +574,14 @@ void CapturePipeline::on_scan(const utm30lx::Scan& scan, const PanAt& pan_at, do
     counters_.rays_valid += valid;
     counters_.rays_invalid += sent - valid;
     corrector_->correct_scan(range_m_, pan_true_rad_, tilt_rad, points_m_);
+    return valid;
+}
 
-    // ---- the scan frame ----
+std::shared_ptr<CloudFrame> CapturePipeline::scan_frame(const utm30lx::Scan& scan, std::size_t valid,
+                                                        std::size_t values) const {
+    const std::int32_t first_step = scan.geometry->first_step();
     const std::int64_t first_ray_ns = scan.ray_host_ns(0);
+    const double latency_ns = corrector_->installation().latency_s * 1e9;
     const std::int64_t stamp_ns = first_ray_ns - static_cast<std::int64_t>(std::llround(latency_ns));
     auto frame = std::make_shared<CloudFrame>();
     frame->kind = CloudKind::scan;
@@ -595,7 +596,7 @@ void CapturePipeline::on_scan(const utm30lx::Scan& scan, const PanAt& pan_at, do
     const auto seq32 = static_cast<std::uint32_t>(scan.seq);
     std::size_t j = 0;
     for (std::size_t i = 0; i < values; ++i) {
-        const Eigen::Index k = scan.start_step + static_cast<Eigen::Index>(i) * scan.cluster + (scan.cluster - 1) / 2 - first_step;
+        const Eigen::Index k = grid_index(scan, i, first_step);
         if (!(range_m_[k] == range_m_[k])) continue;
         CloudPoint& p = frame->points[j++];
         p.x_m = static_cast<float>(points_m_(0, k));
@@ -606,18 +607,17 @@ void CapturePipeline::on_scan(const utm30lx::Scan& scan, const PanAt& pan_at, do
         p.scan = seq32;
         p.beam = static_cast<std::uint16_t>(k + first_step);
     }
-    ++counters_.scans_published;
-    if (!active_) ++counters_.scans_idle;
-    if (sinks_.on_scan_frame) sinks_.on_scan_frame(frame);
+    return frame;
+}
 
-    // ---- into the half sweep and the raw sweep ----
-    if (!active_) return;
+void CapturePipeline::add_to_sweep(const utm30lx::Scan& scan, double tilt_rad, double centre_rad,
+                                   const CloudFrame& frame) {
     Active& a = *active_;
     a.last_centre_rad = centre_rad;
     a.info.last_seq = scan.seq;
     ++a.info.scan_count;
     a.info.pan_travel_rad = std::abs(centre_rad - a.start_centre_rad);
-    a.info.end_ns = time_ns_[steps - 1];
+    a.info.end_ns = time_ns_[scan.geometry->step_count() - 1];
     a.info.calibration_version_last = applied_version_;
     if (a.half_frame) {
         CloudFrame& h = *a.half_frame;
@@ -625,21 +625,50 @@ void CapturePipeline::on_scan(const utm30lx::Scan& scan, const PanAt& pan_at, do
             h.kind = CloudKind::half_sweep;
             h.sweep_id = a.info.id;
             h.half = a.half;
-            h.stamp_ns = stamp_ns;
-            h.stamp_unix_ns = frame->stamp_unix_ns;
+            h.stamp_ns = frame.stamp_ns;
+            h.stamp_unix_ns = frame.stamp_unix_ns;
             h.first_scan = scan.seq;
             h.calibration_version = applied_version_;
         }
         h.last_scan = scan.seq;
         if (h.calibration_version != applied_version_) h.calibration_changed = true;
-        const auto offset_s = static_cast<double>(stamp_ns - h.stamp_ns) * 1e-9;
+        const auto offset_s = static_cast<double>(frame.stamp_ns - h.stamp_ns) * 1e-9;
         const std::size_t old = h.points.size();
-        h.points.insert(h.points.end(), frame->points.begin(), frame->points.end());
+        h.points.insert(h.points.end(), frame.points.begin(), frame.points.end());
         for (std::size_t i = old; i < h.points.size(); ++i)
             h.points[i].t_s = static_cast<float>(offset_s + static_cast<double>(h.points[i].t_s));
         ++a.half_scans;
     }
     if (a.sweep) append_to_sweep(scan, tilt_rad);
+}
+
+void CapturePipeline::on_scan(const utm30lx::Scan& scan, const PanAt& pan_at, double tilt_rad) {
+    ++counters_.scans_in;
+    if (auto bad = validate(scan)) {
+        ++counters_.scans_rejected;
+        fault(IncompleteReason::bad_scan, *bad);
+        return;
+    }
+    check_continuity(scan);
+    if (active_ && !same_geometry(*scan.geometry, active_->geometry))
+        fault(IncompleteReason::geometry_changed, "scan " + std::to_string(scan.seq) + " has another scan geometry");
+    if (active_ && !(tilt_rad == active_->tilt_rad)) {
+        active_->info.tilts_rad.push_back(tilt_rad);
+        fault(IncompleteReason::tilt_changed,
+              "commanded tilt " + format_rad(tilt_rad) + ", the sweep's " + format_rad(active_->tilt_rad));
+    }
+    ensure_corrector(scan.geometry);
+    // The pan over the scan: three model evaluations spanning the whole step grid.
+    const std::optional<ScanPan> pan = scan_pan(scan, pan_at);
+    if (!pan) return;
+    follow_pan(scan, tilt_rad, *pan);
+    std::size_t values = 0;
+    const std::size_t valid = place_rays(scan, pan->curve, tilt_rad, values);
+    const std::shared_ptr<CloudFrame> frame = scan_frame(scan, valid, values);
+    ++counters_.scans_published;
+    if (!active_) ++counters_.scans_idle;
+    if (sinks_.on_scan_frame) sinks_.on_scan_frame(frame);
+    if (active_) add_to_sweep(scan, tilt_rad, pan->centre.unwrapped_rad, *frame);
 }
 
 }  // namespace r2d::daemon

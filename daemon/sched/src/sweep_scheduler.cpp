@@ -1,11 +1,10 @@
 #include "r2d/daemon/sweep_scheduler.hpp"
 
 #include "r2d/common/log.hpp"
+#include "r2d/common/units.hpp"
 #include "r2d/ptu_d48e/pan_model.hpp"
-#include "r2d/transport/transport.hpp"
 
 #include <boost/asio/post.hpp>
-#include <boost/asio/steady_timer.hpp>
 
 #include <algorithm>
 #include <cmath>
@@ -21,12 +20,12 @@ using ptu_d48e::CommandResult;
 using ptu_d48e::State;
 
 namespace {
-constexpr double kPi = 3.14159265358979323846;
+using units::kPi;
 constexpr double kTwoPi = 2.0 * kPi;
 constexpr double kArcsecPerRad = 180.0 * 3600.0 / kPi;
 
-double deg(double d) { return d * kPi / 180.0; }
-double to_deg(double r) { return r * 180.0 / kPi; }
+constexpr double deg(double d) { return units::deg_to_rad(d); }
+constexpr double to_deg(double r) { return units::rad_to_deg(r); }
 
 std::string fixed(double v, int decimals) {
     char buf[64];
@@ -46,7 +45,6 @@ std::string_view to_string(SchedulerMode m) noexcept {
     switch (m) {
         case SchedulerMode::idle: return "idle";
         case SchedulerMode::capture: return "capture";
-        case SchedulerMode::calibrate: return "calibrate";
     }
     return "?";
 }
@@ -73,7 +71,6 @@ std::string validate(const SchedulerOptions& o) {
     if (!(o.step_deg > 0.0) || !(o.step_deg <= 180.0)) return "step_deg must be in (0, 180]";
     if (!std::isfinite(o.step_start_deg)) return "step_start_deg must be finite";
     if (o.scans_per_step < 1) return "scans_per_step must be >= 1";
-    if (o.calibration_sweeps < 1) return "calibration_sweeps must be >= 1";
     if (!std::isfinite(o.tilt_zero_rad)) return "tilt_zero must be finite";
     if (o.progress_period.count() <= 0) return "progress_period must be > 0";
     if (!(o.at_speed_tolerance > 0.0) || !(o.at_speed_tolerance < 1.0)) return "at_speed_tolerance must be in (0, 1)";
@@ -87,16 +84,13 @@ std::string SchedulerStatus::describe() const {
     std::string s(to_string(mode));
     if (mode != SchedulerMode::idle) {
         s += " " + std::string(to_string(motion));
-        if (mode == SchedulerMode::calibrate)
-            s += " (" + std::to_string(calibration_sweeps_done) + "/" + std::to_string(calibration_sweeps_wanted) +
-                 " sweeps, then " + std::string(to_string(after_calibration)) + ")";
         if (sweep_active)
-            s += ", sweep " + std::to_string(sweep_index) + " at " + fixed(sweep_travel_deg, 1) + "°";
+            s += ", sweep at " + fixed(sweep_travel_deg, 1) + "°";
         else
             s += motion_steady ? ", waiting for a steady pan" : ", motion not yet acknowledged";
     }
     s += ", PTU " + std::string(ptu_d48e::to_string(ptu_state));
-    s += ", tilt " + (tilt_known ? fixed(commanded_tilt_rad * 180.0 / kPi, 4) + "°" : std::string("unknown"));
+    s += ", tilt " + (tilt_known ? fixed(to_deg(commanded_tilt_rad), 4) + "°" : std::string("unknown"));
     if (tilt_moving) s += " (moving)";
     s += " (" + std::string(to_string(correction)) + ")";
     if (command_failures > 0) s += ", " + std::to_string(command_failures) + " command failures";
@@ -104,21 +98,20 @@ std::string SchedulerStatus::describe() const {
 }
 
 struct SweepScheduler::Impl : std::enable_shared_from_this<Impl> {
-    Impl(asio::io_context& io_, ptu_d48e::PtuDriver& ptu_, SchedulerOptions o, SchedulerCallbacks c)
-        : io(io_), ptu(ptu_), opt(std::move(o)), cb(std::move(c)), progress_timer(io_), retry_timer(io_),
-          tilt_retry_timer(io_) {}
+    Impl(asio::io_context& io_, Clock& clock_, PanTiltUnit& ptu_, SchedulerOptions o, SchedulerCallbacks c)
+        : io(io_), clock(clock_), ptu(ptu_), opt(std::move(o)), cb(std::move(c)), progress_timer(clock_.make_timer()),
+          retry_timer(clock_.make_timer()), tilt_retry_timer(clock_.make_timer()) {}
 
     asio::io_context& io;
-    ptu_d48e::PtuDriver& ptu;
+    Clock& clock;
+    PanTiltUnit& ptu;
     SchedulerOptions opt;
     SchedulerCallbacks cb;
     log::Logger log{"sched"};
-    asio::steady_timer progress_timer, retry_timer, tilt_retry_timer;
+    std::unique_ptr<Timer> progress_timer, retry_timer, tilt_retry_timer;
     bool running = false;
 
     SchedulerMode mode = SchedulerMode::idle;
-    SchedulerMode after_calibration = SchedulerMode::idle;
-    int calibration_wanted = 0, calibration_done = 0;
 
     State ptu_state = State::absent;
     bool ready = false;
@@ -147,7 +140,6 @@ struct SweepScheduler::Impl : std::enable_shared_from_this<Impl> {
 
     // Sweeps.
     bool sweep_active = false;
-    std::uint64_t sweep_index = 0;
     std::int64_t sweep_start_ns = 0;
     double sweep_start_pan = 0.0;
     double travel = 0.0;
@@ -164,7 +156,7 @@ struct SweepScheduler::Impl : std::enable_shared_from_this<Impl> {
 
     // ---- helpers ---------------------------------------------------------------------------------
 
-    bool moving_mode() const { return mode == SchedulerMode::capture || mode == SchedulerMode::calibrate; }
+    bool moving_mode() const { return mode == SchedulerMode::capture; }
     double direction() const { return opt.reverse ? -1.0 : 1.0; }
     std::int64_t steps_per_sweep() const {
         return std::max<std::int64_t>(1, static_cast<std::int64_t>(std::ceil(360.0 / opt.step_deg - 1e-9)));
@@ -195,7 +187,6 @@ struct SweepScheduler::Impl : std::enable_shared_from_this<Impl> {
     void publish() {
         SchedulerStatus s;
         s.mode = mode;
-        s.after_calibration = after_calibration;
         s.motion = opt.motion;
         s.correction = opt.correction;
         s.ptu_state = ptu_state;
@@ -206,12 +197,9 @@ struct SweepScheduler::Impl : std::enable_shared_from_this<Impl> {
         s.tilt_target_counts = opt.correction == BiasCorrectionMode::tilt ? tilt_target : std::nullopt;
         s.alpha_rad = alpha_rad;
         s.sweep_active = sweep_active;
-        s.sweep_index = sweep_index;
         s.sweep_travel_deg = to_deg(travel);
         s.sweeps_completed = sweeps_completed;
         s.sweeps_interrupted = sweeps_interrupted;
-        s.calibration_sweeps_done = calibration_done;
-        s.calibration_sweeps_wanted = mode == SchedulerMode::calibrate ? calibration_wanted : 0;
         s.step_index = step_index;
         s.steps_done = steps_done;
         s.command_failures = failures;
@@ -232,8 +220,6 @@ struct SweepScheduler::Impl : std::enable_shared_from_this<Impl> {
     SweepEvent event(SweepEvent::Kind k, std::int64_t host_ns) const {
         SweepEvent e;
         e.kind = k;
-        e.index = sweep_index;
-        e.mode = mode;
         e.start_host_ns = sweep_start_ns;
         e.host_ns = host_ns;
         e.start_pan_rad = sweep_start_pan;
@@ -247,7 +233,6 @@ struct SweepScheduler::Impl : std::enable_shared_from_this<Impl> {
 
     void start_sweep(std::int64_t host_ns, double start_pan_rad) {
         sweep_active = true;
-        ++sweep_index;
         sweep_start_ns = host_ns;
         sweep_start_pan = start_pan_rad;
         travel = 0.0;
@@ -261,42 +246,28 @@ struct SweepScheduler::Impl : std::enable_shared_from_this<Impl> {
         if (!sweep_active) return;
         sweep_active = false;
         ++sweeps_interrupted;
-        SweepEvent e = event(SweepEvent::Kind::interrupted, transport::monotonic_now_ns());
+        SweepEvent e = event(SweepEvent::Kind::interrupted, clock.now_ns());
         e.reason = reason;
-        log.info("sweep " + std::to_string(sweep_index) + " interrupted at " + fixed(to_deg(travel), 1) + "°: " + reason);
+        log.info("sweep interrupted at " + fixed(to_deg(travel), 1) + "°: " + reason);
         emit(std::move(e));
         travel = 0.0;
         at_speed_since_ns = 0;
     }
 
-    /// A whole sweep ended at `host_ns`. Returns false when calibrate mode has just finished
-    /// (the mode changed, the caller must not go on with the old plan).
-    bool complete_sweep(std::int64_t host_ns) {
+    /// A whole sweep ended at `host_ns`.
+    void complete_sweep(std::int64_t host_ns) {
         sweep_active = false;
         ++sweeps_completed;
         SweepEvent e = event(SweepEvent::Kind::completed, host_ns);
         e.travel_rad = std::copysign(kTwoPi, travel == 0.0 ? direction() : travel);
         emit(std::move(e));
-        if (mode != SchedulerMode::calibrate) return true;
-        ++calibration_done;
-        if (calibration_done < calibration_wanted) return true;
-        const int n = calibration_done;
-        log.info("calibration sweeps done (" + std::to_string(n) + "), back to " + std::string(to_string(after_calibration)));
-        if (cb.on_calibration_sweeps_done)
-            post_user("on_calibration_sweeps_done", [f = cb.on_calibration_sweeps_done, n] { f(n); });
-        const SchedulerMode next = after_calibration;
-        mode = next;
-        calibration_wanted = 0;
-        // Capture after calibrate with the same motion goes on without a stop.
-        if (next == SchedulerMode::idle) plan();
-        return next != SchedulerMode::idle;
     }
 
     // ---- commands ---------------------------------------------------------------------------------
 
     /// A completion for a motion command of plan `g`: failures are reported and, while the PTU
     /// stays ready, the plan is re-issued after retry_delay (a reconnect re-plans by itself).
-    ptu_d48e::PtuDriver::Completion motion_done(std::uint64_t g, std::string what, std::function<void(const CommandResult&)> on_ok) {
+    PanTiltUnit::Completion motion_done(std::uint64_t g, std::string what, std::function<void(const CommandResult&)> on_ok) {
         return [w = weak_from_this(), g, what = std::move(what), on_ok = std::move(on_ok)](const CommandResult& r) {
             auto self = w.lock();
             if (!self || !self->running) return;
@@ -316,10 +287,9 @@ struct SweepScheduler::Impl : std::enable_shared_from_this<Impl> {
     }
 
     void arm_retry(std::uint64_t g) {
-        retry_timer.expires_after(opt.retry_delay);
-        retry_timer.async_wait([w = weak_from_this(), g](const boost::system::error_code& ec) {
+        retry_timer->start(opt.retry_delay, [w = weak_from_this(), g] {
             auto self = w.lock();
-            if (ec || !self || !self->running || g != self->gen || !self->ready) return;
+            if (!self || !self->running || g != self->gen || !self->ready) return;
             self->log.info("re-issuing the motion after a failure");
             self->plan();
         });
@@ -334,7 +304,7 @@ struct SweepScheduler::Impl : std::enable_shared_from_this<Impl> {
     /// Issues the motion of the current mode from scratch (mode change, reconnect, retry).
     void plan(bool reconnect = false) {
         ++gen;
-        retry_timer.cancel();
+        retry_timer->cancel();
         motion_steady = false;
         step_phase = StepPhase::none;
         pan_fault_since_ns = 0;
@@ -389,7 +359,7 @@ struct SweepScheduler::Impl : std::enable_shared_from_this<Impl> {
                         motion_done(g, "step " + std::to_string(step_index) + " to " + fixed(target, 3) + "°",
                                     [this](const CommandResult&) {
                                         motion_steady = true;
-                                        arrived(transport::monotonic_now_ns());
+                                        arrived(clock.now_ns());
                                     }));
     }
 
@@ -403,16 +373,10 @@ struct SweepScheduler::Impl : std::enable_shared_from_this<Impl> {
 
     void step_complete() {
         ++steps_done;
-        const std::uint64_t g = gen;
         if (sweep_active) {
             ++sweep_steps;
             travel = direction() * static_cast<double>(sweep_steps) * deg(opt.step_deg);
-            if (sweep_steps >= steps_per_sweep()) {
-                if (!complete_sweep(transport::monotonic_now_ns()) || g != gen) {
-                    publish();
-                    return;  // calibration done and idle: plan() has halted
-                }
-            }
+            if (sweep_steps >= steps_per_sweep()) complete_sweep(clock.now_ns());
         }
         step_index = (step_index + 1) % steps_per_sweep();
         move_step(gen);
@@ -455,7 +419,7 @@ struct SweepScheduler::Impl : std::enable_shared_from_this<Impl> {
 
     void command_tilt(std::int64_t counts) {
         const std::uint64_t tg = ++tilt_gen;
-        tilt_retry_timer.cancel();
+        tilt_retry_timer->cancel();
         if (!tilt_moving) {
             tilt_moving = true;
             interrupt("tilt moving");
@@ -483,10 +447,9 @@ struct SweepScheduler::Impl : std::enable_shared_from_this<Impl> {
             // A lost connection re-commands on ready; otherwise try again later.
             if (ready) {
                 const std::uint64_t tg = tilt_gen;
-                tilt_retry_timer.expires_after(opt.retry_delay);
-                tilt_retry_timer.async_wait([w = weak_from_this(), tg](const boost::system::error_code& ec) {
+                tilt_retry_timer->start(opt.retry_delay, [w = weak_from_this(), tg] {
                     auto self = w.lock();
-                    if (ec || !self || !self->running || tg != self->tilt_gen || !self->ready) return;
+                    if (!self || !self->running || tg != self->tilt_gen || !self->ready) return;
                     self->keep_tilt(true);
                 });
             }
@@ -500,7 +463,7 @@ struct SweepScheduler::Impl : std::enable_shared_from_this<Impl> {
         log.info("tilt at " + std::to_string(counts) + " positions (" + fixed(to_deg(tilt_rad), 4) + "°)");
         if (cb.on_tilt) post_user("on_tilt", [f = cb.on_tilt, t = tilt_rad] { f(false, t); });
         // A dwell spoilt by the tilt move starts again now.
-        if (step_phase == StepPhase::dwelling) arrived(transport::monotonic_now_ns());
+        if (step_phase == StepPhase::dwelling) arrived(clock.now_ns());
         publish();
     }
 
@@ -525,10 +488,9 @@ struct SweepScheduler::Impl : std::enable_shared_from_this<Impl> {
     // ---- progress of a continuous sweep -------------------------------------------------------
 
     void arm_progress() {
-        progress_timer.expires_after(opt.progress_period);
-        progress_timer.async_wait([w = weak_from_this()](const boost::system::error_code& ec) {
+        progress_timer->start(opt.progress_period, [w = weak_from_this()] {
             auto self = w.lock();
-            if (ec || !self || !self->running) return;
+            if (!self || !self->running) return;
             self->user("progress", [&] { self->progress(); });
             self->arm_progress();
         });
@@ -536,7 +498,7 @@ struct SweepScheduler::Impl : std::enable_shared_from_this<Impl> {
 
     void progress() {
         if (!(moving_mode() && opt.motion == PanMotion::continuous && ready && motion_steady && !tilt_moving)) return;
-        const std::int64_t now = transport::monotonic_now_ns();
+        const std::int64_t now = clock.now_ns();
         const auto est = ptu.pan_at(now);
         const double commanded = direction() * deg(opt.speed_deg_s);
         const bool at_speed = est && std::abs(est->rate_rad_per_s - commanded) <= opt.at_speed_tolerance * std::abs(commanded);
@@ -573,10 +535,7 @@ struct SweepScheduler::Impl : std::enable_shared_from_this<Impl> {
             const std::int64_t crossing = now - static_cast<std::int64_t>(over / std::max(rate, 1e-6) * 1e9);
             const double next_start = sweep_start_pan;
             const double rest = travel - std::copysign(kTwoPi, travel);
-            if (!complete_sweep(crossing)) {
-                publish();
-                return;
-            }
+            complete_sweep(crossing);
             // Contiguous: the next sweep starts at the crossing, where this one started.
             start_sweep(crossing, next_start);
             travel = rest;
@@ -610,51 +569,25 @@ struct SweepScheduler::Impl : std::enable_shared_from_this<Impl> {
             motion_steady = false;
             step_phase = StepPhase::none;
             tilt_moving = false;
-            retry_timer.cancel();
-            tilt_retry_timer.cancel();
+            retry_timer->cancel();
+            tilt_retry_timer->cancel();
             interrupt("PTU " + std::string(ptu_d48e::to_string(s)));
         }
         publish();
     }
 
     void change_mode(SchedulerMode m) {
-        if (m == SchedulerMode::calibrate) {
-            begin_calibration(opt.calibration_sweeps, mode == SchedulerMode::calibrate ? after_calibration : mode);
-            return;
-        }
         if (m == mode) return;
-        const bool same_motion = moving_mode() && m == SchedulerMode::capture;
-        if (mode == SchedulerMode::calibrate) log.info("calibration abandoned: mode " + std::string(to_string(m)));
         mode = m;
-        calibration_wanted = 0;
-        if (!same_motion) {
-            interrupt("mode " + std::string(to_string(m)));
-            plan();
-        }
-        publish();
-    }
-
-    void begin_calibration(int sweeps, SchedulerMode then) {
-        const bool was_moving = moving_mode();
-        after_calibration = then == SchedulerMode::calibrate ? SchedulerMode::idle : then;
-        calibration_wanted = sweeps > 0 ? sweeps : opt.calibration_sweeps;
-        calibration_done = 0;
-        mode = SchedulerMode::calibrate;
-        // Calibration sweeps start from the request: a sweep in progress is not one of them.
-        interrupt("calibration requested");
-        log.info("calibrate: " + std::to_string(calibration_wanted) + " sweeps, then " + std::string(to_string(after_calibration)));
-        if (!was_moving) {
-            plan();
-        } else if (opt.motion == PanMotion::step_and_scan && step_phase == StepPhase::dwelling) {
-            arrived(transport::monotonic_now_ns());
-        }
+        interrupt("mode " + std::string(to_string(m)));
+        plan();
         publish();
     }
 };
 
-SweepScheduler::SweepScheduler(asio::io_context& io, ptu_d48e::PtuDriver& ptu, SchedulerOptions options,
+SweepScheduler::SweepScheduler(asio::io_context& io, Clock& clock, PanTiltUnit& ptu, SchedulerOptions options,
                                SchedulerCallbacks callbacks)
-    : impl_(std::make_shared<Impl>(io, ptu, std::move(options), std::move(callbacks))) {
+    : impl_(std::make_shared<Impl>(io, clock, ptu, std::move(options), std::move(callbacks))) {
     if (const std::string bad = validate(impl_->opt); !bad.empty()) {
         impl_->report_failure("invalid scheduler options (defaults used): " + bad);
         impl_->opt = SchedulerOptions{};
@@ -669,8 +602,7 @@ void SweepScheduler::start(SchedulerMode mode) {
     if (d.running) return;
     d.running = true;
     d.arm_progress();
-    d.mode = mode == SchedulerMode::calibrate ? SchedulerMode::idle : mode;
-    if (mode == SchedulerMode::calibrate) d.begin_calibration(d.opt.calibration_sweeps, SchedulerMode::idle);
+    d.mode = mode;
     d.note_ptu(d.ptu.status().state);
     if (!d.ready) d.plan();
 }
@@ -681,9 +613,9 @@ void SweepScheduler::stop() {
         d.running = false;
         ++d.gen;
         ++d.tilt_gen;
-        d.progress_timer.cancel();
-        d.retry_timer.cancel();
-        d.tilt_retry_timer.cancel();
+        d.progress_timer->cancel();
+        d.retry_timer->cancel();
+        d.tilt_retry_timer->cancel();
         d.interrupt("scheduler stopped");
         d.publish();
     });
@@ -691,14 +623,6 @@ void SweepScheduler::stop() {
 
 void SweepScheduler::set_mode(SchedulerMode mode) {
     impl_->user("set_mode", [&] { impl_->change_mode(mode); });
-}
-
-void SweepScheduler::calibrate(int sweeps, std::optional<SchedulerMode> then) {
-    auto& d = *impl_;
-    d.user("calibrate", [&] {
-        const SchedulerMode back = then.value_or(d.mode == SchedulerMode::calibrate ? d.after_calibration : d.mode);
-        d.begin_calibration(sweeps, back);
-    });
 }
 
 std::string SweepScheduler::set_options(const SchedulerOptions& options) {
@@ -766,7 +690,7 @@ void SweepScheduler::interrupt_sweep(const std::string& reason) {
         d.interrupt(reason);
         // Step-and-scan starts its next sweep at the current step's next arrival or dwell.
         if (d.opt.motion == PanMotion::step_and_scan && d.step_phase == Impl::StepPhase::dwelling)
-            d.arrived(transport::monotonic_now_ns());
+            d.arrived(d.clock.now_ns());
         d.publish();
     });
 }

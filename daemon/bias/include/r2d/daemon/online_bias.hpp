@@ -16,6 +16,9 @@
 
 namespace r2d::daemon {
 
+/// `rad` in degrees with `decimals` decimals and a degree sign ("3.7500°"): angles in the daemon's logs.
+[[nodiscard]] std::string deg_text(double rad, int decimals = 4);
+
 /// How the estimated bias is corrected.
 enum class BiasCorrectionMode : std::uint8_t {
     software,  ///< the tilt is left alone; α is applied in the projection

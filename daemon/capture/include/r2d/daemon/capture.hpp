@@ -230,6 +230,25 @@ public:
 private:
     struct Active;
     struct Pool;
+    /// The pan over one scan: the curve through the model's three answers, the middle one.
+    struct ScanPan {
+        PanCurve curve;
+        ptu_d48e::PanEstimate centre;
+        std::int64_t centre_ns = 0;
+    };
+    /// Faults against the previous scan: another connection, lost scans.
+    void check_continuity(const utm30lx::Scan& scan);
+    /// The pan over `scan`; nullopt (the sweep faulted no_pan) without a usable estimate.
+    [[nodiscard]] std::optional<ScanPan> scan_pan(const utm30lx::Scan& scan, const PanAt& pan_at);
+    /// The sweep follows the pan: a model restart, reversal or stall faults it; halves and the
+    /// 360° end; a new sweep starts when the pan moves.
+    void follow_pan(const utm30lx::Scan& scan, double tilt_rad, const ScanPan& pan);
+    /// The scan's rays on the step grid, corrected; returns the valid ones, `values` those placed.
+    std::size_t place_rays(const utm30lx::Scan& scan, const PanCurve& curve, double tilt_rad, std::size_t& values);
+    [[nodiscard]] std::shared_ptr<CloudFrame> scan_frame(const utm30lx::Scan& scan, std::size_t valid,
+                                                         std::size_t values) const;
+    /// The scan into the sweep in progress: its info, its half frame and its raw rays.
+    void add_to_sweep(const utm30lx::Scan& scan, double tilt_rad, double centre_rad, const CloudFrame& frame);
     [[nodiscard]] std::shared_ptr<CloudFrame> new_half_frame(std::size_t reserve_points);
     void fault(IncompleteReason reason, std::string detail);
     void start_sweep(const utm30lx::Scan& scan, double tilt_rad, double centre_rad, double rate_rad_per_s);

@@ -99,11 +99,22 @@ struct ControlServerStats {
     std::uint64_t bytes_sent = 0;
 };
 
-class ControlServer {
+/// What the daemon pushes to its clients: the control server in r2dlidard, a recorder in the
+/// in-process tests.
+class Publisher {
+public:
+    virtual ~Publisher() = default;
+    virtual void publish_cloud(const CloudFramePtr& frame) = 0;
+    virtual void publish_status(const nlohmann::json& status) = 0;
+    virtual void publish_event(const nlohmann::json& event) = 0;
+    [[nodiscard]] virtual ControlServerStats stats() const = 0;
+};
+
+class ControlServer final : public Publisher {
 public:
     /// `backend` must outlive the server. Nothing is accepted until listen_*().
     ControlServer(boost::asio::io_context& io, ControlBackend& backend, ControlServerOptions options = {});
-    ~ControlServer();
+    ~ControlServer() override;
     ControlServer(const ControlServer&) = delete;
     ControlServer& operator=(const ControlServer&) = delete;
 
@@ -122,17 +133,17 @@ public:
     /// payload is encoded once per distinct field selection and shared between the queues; a
     /// large one (over cloud_chunk_bytes) is encoded by each session as it writes it, from the
     /// frame the queues share. Call on the io_context's thread.
-    void publish_cloud(const CloudFramePtr& frame);
+    void publish_cloud(const CloudFramePtr& frame) override;
     /// Pushes a STATUS object (its "class" is set to STATUS) to clients watching status.
-    void publish_status(const nlohmann::json& status);
+    void publish_status(const nlohmann::json& status) override;
     /// Pushes an event (an object with a string "class": CALIBRATE, BIAS, DEVICE, ...) to clients
     /// watching events. One without a class is logged and not sent.
-    void publish_event(const nlohmann::json& event);
+    void publish_event(const nlohmann::json& event) override;
 
     /// Closes the listeners and every connection (pending writes are abandoned).
     void stop();
 
-    [[nodiscard]] ControlServerStats stats() const;
+    [[nodiscard]] ControlServerStats stats() const override;
     [[nodiscard]] std::size_t client_count() const;
     [[nodiscard]] const ControlServerOptions& options() const noexcept;
 

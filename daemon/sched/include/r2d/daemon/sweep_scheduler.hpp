@@ -1,16 +1,19 @@
-// The sweep scheduler of r2dlidard (issue 5, item 4): drives the PTU-D48E through a PtuDriver it
-// does not own, on the daemon's io_context. Modes idle (pan halted), capture (continuous 360° pan
-// or step-and-scan) and calibrate (N whole 360° sweeps in the capture motion, then a callback,
-// then back to the previous mode or the requested one). It keeps the tilt at the quantised −α in
+// The sweep scheduler of r2dlidard: drives the PTU-D48E through a PtuDriver it does not own, on
+// the daemon's io_context. Modes idle (pan halted) and capture (continuous 360° pan or
+// step-and-scan; the daemon's calibrate mode uses the capture motion, its calibration controller
+// counts the capture pipeline's sweeps). It keeps the tilt at the quantised −α in
 // "tilt" correction mode (never touches it in "software" mode), and it is the authority on sweep
 // boundaries: it reports sweeps started, completed and interrupted (PTU lost, tilt moving, pan not
-// at speed, mode change), so that the capture pipeline never publishes a sweep that spans a fault
+// at speed, mode change; unnumbered: the capture pipeline's ids are the sweeps' ids), so that the
+// capture pipeline never publishes a sweep that spans a fault
 // or a tilt move as whole. It follows the driver's state (the daemon forwards it): while the PTU is
 // absent it stays in the requested mode and waits; after a reconnect it re-issues what the driver
 // does not re-apply itself (the driver re-applies pan_continuous; tilt and step moves are the
 // scheduler's). Command failures go to a callback; it never throws and never stops.
 #pragma once
 
+#include "r2d/daemon/clock.hpp"
+#include "r2d/daemon/devices.hpp"
 #include "r2d/daemon/online_bias.hpp"
 #include "r2d/ptu_d48e/driver.hpp"
 
@@ -28,7 +31,6 @@ namespace r2d::daemon {
 enum class SchedulerMode : std::uint8_t {
     idle,       ///< pan halted (the tilt is still kept in tilt mode)
     capture,    ///< the capture motion, sweep after sweep
-    calibrate,  ///< the capture motion for N whole sweeps, then the callback
 };
 [[nodiscard]] std::string_view to_string(SchedulerMode m) noexcept;
 
@@ -50,8 +52,6 @@ struct SchedulerOptions {
     double step_deg = 0.5;
     double step_start_deg = 0.0;
     int scans_per_step = 1;
-    /// Calibrate mode's sweeps when calibrate() is not given a number.
-    int calibration_sweeps = 1;
     BiasCorrectionMode correction = BiasCorrectionMode::software;
     /// τ₀ (OnlineBiasOptions::tilt_zero_rad): the tilt command levels α + τ₀.
     double tilt_zero_rad = 0.0;
@@ -74,13 +74,11 @@ struct SchedulerOptions {
 /// Checks the options; returns an error text or empty.
 [[nodiscard]] std::string validate(const SchedulerOptions& options);
 
-/// A sweep boundary. Sweeps are numbered from 1 since construction; each ends completed or
-/// interrupted, and a new one starts when the motion is steady again.
+/// A sweep boundary of the motion. Each sweep ends completed or interrupted, and a new one starts
+/// when the motion is steady again.
 struct SweepEvent {
     enum class Kind : std::uint8_t { started, completed, interrupted };
     Kind kind = Kind::started;
-    std::uint64_t index = 0;
-    SchedulerMode mode = SchedulerMode::capture;
     std::int64_t start_host_ns = 0;  ///< CLOCK_MONOTONIC ns (transport::monotonic_now_ns)
     std::int64_t host_ns = 0;        ///< this event's instant (completed: the 360° crossing)
     double start_pan_rad = 0.0;      ///< pan at the start (continuous: the model's; step: the step)
@@ -96,9 +94,6 @@ struct SchedulerCallbacks {
     /// `moving` true: "tilt moving", the capture pipeline must interrupt and restart its sweep;
     /// false: the tilt has reached `tilt_rad` (the new commanded_tilt_rad()).
     std::function<void(bool moving, double tilt_rad)> on_tilt;
-    /// Calibrate mode's N whole sweeps are done ("calibration sweeps done"): the daemon runs the
-    /// full pipeline on them. The scheduler has already gone on to the next mode.
-    std::function<void(int sweeps)> on_calibration_sweeps_done;
     /// A command failed (CommandResult::describe(), prefixed with what it was for).
     std::function<void(const std::string& what)> on_failure;
 };
@@ -106,7 +101,6 @@ struct SchedulerCallbacks {
 /// A snapshot for STATUS, readable from any thread.
 struct SchedulerStatus {
     SchedulerMode mode = SchedulerMode::idle;
-    SchedulerMode after_calibration = SchedulerMode::idle;  ///< where calibrate mode returns to
     PanMotion motion = PanMotion::continuous;
     BiasCorrectionMode correction = BiasCorrectionMode::software;
     ptu_d48e::State ptu_state = ptu_d48e::State::absent;
@@ -117,15 +111,13 @@ struct SchedulerStatus {
     std::optional<std::int64_t> tilt_target_counts;  ///< tilt mode: the position being kept
     double alpha_rad = 0.0;          ///< the α last given to apply_alpha
     bool sweep_active = false;
-    std::uint64_t sweep_index = 0;   ///< the current (or last) sweep's number
     double sweep_travel_deg = 0.0;
     std::uint64_t sweeps_completed = 0, sweeps_interrupted = 0;
-    int calibration_sweeps_done = 0, calibration_sweeps_wanted = 0;
     std::int64_t step_index = 0;     ///< step-and-scan: the current step (0 .. steps per sweep − 1)
     std::uint64_t steps_done = 0;
     std::uint64_t command_failures = 0;
     std::string last_failure;
-    /// One line: "capture continuous 20°/s, sweep 3 at 120.5°, tilt -1167 (software)".
+    /// One line: "capture continuous, sweep at 120.5°, PTU ready, tilt -3.7500° (software)".
     [[nodiscard]] std::string describe() const;
 };
 
@@ -134,24 +126,18 @@ public:
     /// `ptu` must outlive the scheduler or be stopped first; completions that arrive after the
     /// scheduler is gone are ignored. Construct, use and destroy on the io thread (or while it
     /// is not running); status() and commanded_tilt_rad() may be called from any thread.
-    SweepScheduler(boost::asio::io_context& io, ptu_d48e::PtuDriver& ptu, SchedulerOptions options,
+    SweepScheduler(boost::asio::io_context& io, Clock& clock, PanTiltUnit& ptu, SchedulerOptions options,
                    SchedulerCallbacks callbacks = {});
     ~SweepScheduler();
     SweepScheduler(const SweepScheduler&) = delete;
     SweepScheduler& operator=(const SweepScheduler&) = delete;
 
-    /// Starts in `mode` (idle or capture; calibrate: calibrate() with the default count, then
-    /// idle). Reads the driver's current state.
+    /// Starts in `mode`. Reads the driver's current state.
     void start(SchedulerMode mode = SchedulerMode::idle);
     /// Cancels the timers; issues nothing more (the pan is left as it is).
     void stop();
 
-    /// idle or capture (calibrate: calibrate() with the default count, returning to the current
-    /// mode). Leaving calibrate mode this way abandons the calibration.
     void set_mode(SchedulerMode mode);
-    /// Calibrate mode: `sweeps` whole sweeps (0: options' calibration_sweeps) from now on in the
-    /// capture motion, then on_calibration_sweeps_done and mode `then` (default: the mode before).
-    void calibrate(int sweeps = 0, std::optional<SchedulerMode> then = std::nullopt);
     /// New options (SIGHUP reload): the motion is re-planned; an invalid set is refused (the
     /// error is returned and reported through on_failure), the old one stays.
     std::string set_options(const SchedulerOptions& options);
@@ -169,7 +155,7 @@ public:
     /// the io queue, so commands are not issued from inside the driver's own state change).
     void on_ptu_state(ptu_d48e::State state);
     /// The capture side's own fault (LIDAR lost, a checksum burst...): the current sweep is
-    /// interrupted and a new one starts; calibrate mode does not count it.
+    /// interrupted and a new one starts.
     void interrupt_sweep(const std::string& reason);
 
     /// The tilt the PTU was last commanded to and has reached (or reported, in software mode),

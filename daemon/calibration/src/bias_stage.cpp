@@ -1,0 +1,88 @@
+#include "r2d/daemon/bias_stage.hpp"
+
+#include "r2d/common/log.hpp"
+#include "r2d/daemon/protocol_objects.hpp"
+#include "r2d/daemon/state_store.hpp"
+
+#include <boost/asio/post.hpp>
+
+#include <cmath>
+#include <string>
+#include <utility>
+
+namespace r2d::daemon {
+
+namespace {
+const log::Logger& logger() {
+    static const log::Logger l("r2dlidard");
+    return l;
+}
+
+/// The α history's entry for a decision (NaN: the sweep gave no estimate).
+AlphaRecord alpha_record(const BiasDecision& d) {
+    AlphaRecord record;
+    record.unix_ns = unix_now_ns();
+    record.alpha_rad =
+        d.verdict == BiasVerdict::rejected && d.alpha_measured_rad == 0.0 ? std::nan("") : d.alpha_measured_rad;
+    record.sigma_rad = std::isnan(record.alpha_rad) ? std::nan("") : d.alpha_measured_sigma_rad;
+    record.accepted = d.accepted();
+    record.reason = d.reason.empty() ? std::string(to_string(d.verdict)) : d.reason;
+    return record;
+}
+}  // namespace
+
+BiasStage::BiasStage(boost::asio::io_context& io, JobQueue& jobs, AppliedCalibration& applied, Estimator estimator,
+                     OnlineBiasOptions options, int min_pairs, Callbacks callbacks)
+    : io_(io),
+      jobs_(jobs),
+      applied_(applied),
+      estimator_(std::move(estimator)),
+      online_(options, applied.installation().alpha_rad, applied.alpha_sigma_rad()),
+      min_pairs_(min_pairs),
+      callbacks_(std::move(callbacks)) {}
+
+BiasStage::~BiasStage() = default;
+
+void BiasStage::set_options(OnlineBiasOptions options, int min_pairs) {
+    const std::optional<TiltAxisUnit> unit = online_.tilt_unit();
+    online_ = OnlineBias(options, online_.alpha_rad(), online_.alpha_sigma_rad());
+    online_.set_tilt_unit(unit);
+    min_pairs_ = min_pairs;
+}
+
+void BiasStage::estimate(std::shared_ptr<const calib::Sweep> sweep, std::uint64_t sweep_id,
+                         const std::vector<double>& tilts_rad) {
+    if (tilts_rad.size() != 1) return;  // a complete sweep has one tilt; be safe
+    calib::BiasOptions options;
+    options.min_pairs = min_pairs_;
+    // The pair residual carries −2·δρ·sinθ·sinα: δρ is either known from the last full
+    // calibration (which estimated it, σ ≈ 0.1 mm) or fitted from the pairs' sums here.
+    options.range_offset_m = applied_.installation().range_offset_m;
+    options.fit_range_offset = !applied_.range_offset_calibrated();
+    const double tilt_rad = tilts_rad.front();
+    auto job = [this, estimator = estimator_, sweep = std::move(sweep), options, tilt_rad, sweep_id,
+                token = std::weak_ptr<int>(token_)] {
+        calib::BiasResult result = estimator(*sweep, options);
+        boost::asio::post(io_, [this, token, result = std::move(result), tilt_rad, sweep_id] {
+            if (!token.expired() && callbacks_.wanted()) decide(result, tilt_rad, sweep_id);
+        });
+    };
+    if (!jobs_.submit("bias " + std::to_string(sweep_id), std::move(job)))
+        logger().warn("sweep " + std::to_string(sweep_id) + ": no bias estimate, the worker is busy");
+}
+
+void BiasStage::decide(const calib::BiasResult& result, double tilt_rad, std::uint64_t sweep_id) {
+    const BiasDecision d = online_.update(result, tilt_rad);
+    last_ = d;
+    last_sweep_ = sweep_id;
+    applied_.append_alpha(alpha_record(d));
+    logger().info("sweep " + std::to_string(sweep_id) + " bias: " + d.describe());
+    callbacks_.publish(protocol::bias_event(sweep_id, d, tilt_rad, result.alpha_front_minus_followed_rad));
+    if (d.changed()) {
+        applied_.set_alpha(d.alpha_rad);
+        callbacks_.alpha_changed();
+    }
+    applied_.save_soon();
+}
+
+}  // namespace r2d::daemon
