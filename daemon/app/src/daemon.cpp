@@ -1,6 +1,7 @@
 #include "r2d/daemon/daemon.hpp"
 
 #include "daemon_impl.hpp"
+#include "options.hpp"
 
 #include "r2d/calib/bias.hpp"
 #include "r2d/calib/pipeline.hpp"
@@ -29,49 +30,6 @@ namespace {
 
 using nlohmann::json;
 using namespace std::chrono_literals;
-
-OnlineBiasOptions online_options(const DaemonConfig& c, const calib::RigInstallation& rig) {
-    OnlineBiasOptions o;
-    o.deadband_rad = units::deg_to_rad(c.online_bias.deadband_deg);
-    o.k_sigma = c.online_bias.k_sigma;
-    o.max_step_rad = units::deg_to_rad(c.online_bias.max_step_deg);
-    o.max_sigma_rad = units::deg_to_rad(c.online_bias.max_sigma_deg);
-    o.tilt_zero_rad = rig.tilt_zero_error_rad;
-    o.mode = c.correction.tilt_mode == TiltMode::tilt ? BiasCorrectionMode::tilt : BiasCorrectionMode::software;
-    return o;
-}
-
-ControlServerOptions server_options(const DaemonConfig& c) {
-    ControlServerOptions o;
-    o.max_request_bytes = static_cast<std::size_t>(c.control.max_request_bytes);
-    o.max_clients = static_cast<std::size_t>(c.control.max_clients);
-    o.max_queued_frames = static_cast<std::size_t>(c.control.client_queue_frames);
-    o.max_queued_bytes = static_cast<std::size_t>(c.control.client_queue_bytes);
-    return o;
-}
-
-CalibrationController::Options calibration_options(const DaemonConfig& c) {
-    const bool joint = c.calibration.pipeline == CalibrationPipeline::joint;
-    return {c.calibration.sweeps, joint ? calib::Pipeline::joint : calib::Pipeline::paper,
-            std::string(to_string(c.calibration.pipeline))};
-}
-
-StateStore::Options state_options(const DaemonConfig& c) {
-    StateStore::Options o;
-    o.directory = resolve_state_directory(c.state, std::getenv("STATE_DIRECTORY"));
-    o.alpha_history_limit = static_cast<std::size_t>(c.state.alpha_history);
-    o.defaults.installation = c.calibration.initial.to_installation();
-    return o;
-}
-
-/// The mode at start; start_mode "calibrate" is one calibration, then idle (docs/config.md).
-Mode initial_mode(const DaemonConfig& c, bool calibrated) {
-    const RunAtStart r = c.calibration.run_at_start;
-    if (c.scan.start_mode == StartMode::calibrate || r == RunAtStart::always ||
-        (r == RunAtStart::if_uncalibrated && !calibrated))
-        return Mode::calibrate;
-    return c.scan.start_mode == StartMode::idle ? Mode::idle : Mode::capture;
-}
 
 double sigma_of(const calib::CalibrationResult& r, calib::Param p) {
     for (const calib::ParamEstimate& e : r.params)

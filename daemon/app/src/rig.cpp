@@ -1,5 +1,7 @@
 #include "rig.hpp"
 
+#include "options.hpp"
+
 #include "r2d/common/units.hpp"
 #include "r2d/daemon/daemon.hpp"
 #include "r2d/daemon/protocol_objects.hpp"
@@ -12,33 +14,6 @@
 #include <utility>
 
 namespace r2d::daemon {
-
-namespace {
-
-BiasCorrectionMode correction_mode(const DaemonConfig& c) {
-    return c.correction.tilt_mode == TiltMode::tilt ? BiasCorrectionMode::tilt : BiasCorrectionMode::software;
-}
-
-CaptureOptions capture_options(const DaemonConfig& c) {
-    CaptureOptions o;
-    // Step-and-scan rests the pan during each scan: no stall test there.
-    if (c.scan.pattern == ScanPattern::step) o.min_pan_rate_rad_per_s = 0.0;
-    return o;
-}
-
-
-}  // namespace
-
-SchedulerOptions scheduler_options(const DaemonConfig& c, const calib::RigInstallation& rig) {
-    SchedulerOptions o;
-    o.motion = c.scan.pattern == ScanPattern::continuous ? PanMotion::continuous : PanMotion::step_and_scan;
-    o.speed_deg_s = c.scan.speed_deg_s;
-    o.step_deg = c.scan.step_deg;
-    o.scans_per_step = c.scan.scans_per_step;
-    o.correction = correction_mode(c);
-    o.tilt_zero_rad = rig.tilt_zero_error_rad;
-    return o;
-}
 
 Rig::Rig(boost::asio::io_context& io, Clock& clock, DeviceFactory& devices, JobQueue& jobs, const DaemonConfig& config,
          const AppliedCalibration& applied, Callbacks callbacks)

@@ -26,9 +26,6 @@
 
 namespace r2d::daemon {
 
-/// The scheduler's settings from the configuration and the installation (τ₀).
-[[nodiscard]] SchedulerOptions scheduler_options(const DaemonConfig& c, const calib::RigInstallation& rig);
-
 class Rig {
 public:
     struct Callbacks {
