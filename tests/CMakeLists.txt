@@ -15,7 +15,8 @@ endif()
 #   threads  one process whose threads share memory, not only sockets (r2d_add_test(... THREADS)):
 #            also run under TSan
 #   process  runs project programs (r2dsim, r2dlidard, r2dctl, ...) as children, mostly in real
-#            time (r2d_add_test(... SPAWNS)): left to the normal build
+#            time (r2d_add_test(... SPAWNS), with TIMING when it asserts timing): left to the
+#            normal build
 #   numeric  the estimators' accuracy suites (r2d_add_test(... NUMERIC)): one process, but many
 #            full Monte-Carlo and LM runs, minutes each when instrumented; the estimators' code
 #            runs under the sanitizers in the quicker calib tests. Left to the normal build.
@@ -43,11 +44,14 @@ set(_r2d_schedule_inproc RESOURCE_GROUPS cpu:1 COST 1)
 set(_r2d_schedule_threads RESOURCE_GROUPS cpu:1 COST 1)
 set(_r2d_schedule_numeric RESOURCE_GROUPS cpu:1 COST 30)
 set(_r2d_schedule_process RESOURCE_GROUPS realtime:1 COST 60)
+# Real-time tests that assert timing (clock model, pan model, complete sweeps at 2400 baud):
+# a core of their own as well, so at most one computing test runs beside each (TIMING).
+set(_r2d_schedule_timing RESOURCE_GROUPS "cpu:1,realtime:1" COST 60)
 
 add_custom_target(r2d_inproc_tests)
 add_custom_target(r2d_thread_tests)
 function(r2d_add_test name)
-  cmake_parse_arguments(T "SPAWNS;THREADS;NUMERIC" "" "SOURCES;LIBS" ${ARGN})
+  cmake_parse_arguments(T "SPAWNS;THREADS;NUMERIC;TIMING" "" "SOURCES;LIBS" ${ARGN})
   add_executable(${name} ${T_SOURCES})
   target_link_libraries(${name} PRIVATE ${T_LIBS} r2d_catch_main)
   # A test executable's files compile as one unit (R2D_UNITY_TESTS): Catch2's header and the
@@ -68,7 +72,11 @@ function(r2d_add_test name)
     set(label inproc)
     add_dependencies(r2d_inproc_tests ${name})
   endif()
-  catch_discover_tests(${name} PROPERTIES TIMEOUT 300 LABELS ${label} ${_r2d_schedule_${label}})
+  set(schedule ${_r2d_schedule_${label}})
+  if(T_TIMING)
+    set(schedule ${_r2d_schedule_timing})
+  endif()
+  catch_discover_tests(${name} PROPERTIES TIMEOUT 300 LABELS ${label} ${schedule})
 endfunction()
 
 add_subdirectory(support)

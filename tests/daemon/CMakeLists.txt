@@ -30,7 +30,7 @@ target_compile_definitions(test_daemon_config PRIVATE R2D_SOURCE_DIR="${PROJECT_
 # A test that runs r2dsim and r2dlidard as programs: both built first, their paths and the source
 # tree (config/sim/rig.toml) compiled in. `name` is also the source file's name.
 function(r2d_add_daemon_sim_test name)
-  r2d_add_test(${name} SPAWNS SOURCES ${name}.cpp LIBS r2d_client r2d_test_support nlohmann_json::nlohmann_json)
+  r2d_add_test(${name} SPAWNS ${ARGN} SOURCES ${name}.cpp LIBS r2d_client r2d_test_support nlohmann_json::nlohmann_json)
   add_dependencies(${name} r2dsim r2dlidard)
   target_compile_definitions(${name} PRIVATE
     R2DSIM_PATH="$<TARGET_FILE:r2dsim>"
@@ -45,7 +45,7 @@ r2d_add_daemon_sim_test(test_r2dlidard_e2e)
 # r2dlidard capturing with r2dsim's PTU in the most different plausible units (TCP echo on and
 # paced with a banner; the pty at 2400 baud with power-up text while it connects; TCP terse,
 # no banner, jittered latency).
-r2d_add_daemon_sim_test(test_r2dlidard_ptu_variants)
+r2d_add_daemon_sim_test(test_r2dlidard_ptu_variants TIMING)
 
 
 # The capture pipeline and the sweep recorder against the simulator's synthesised sweeps.
