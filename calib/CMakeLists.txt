@@ -12,12 +12,13 @@ add_library(r2d_calib
   src/sweep_file.cpp
   src/bias.cpp
   src/cloud_tools.cpp
+  src/estimator.cpp
   src/planes.cpp
   src/alismail.cpp
   src/joint.cpp
   src/pipeline.cpp)
 target_include_directories(r2d_calib PUBLIC include)
-target_link_libraries(r2d_calib PUBLIC Eigen3::Eigen PRIVATE NLopt::nlopt nanoflann::nanoflann)
+target_link_libraries(r2d_calib PUBLIC r2d_base Eigen3::Eigen PRIVATE NLopt::nlopt nanoflann::nanoflann)
 
 # The installation's JSON schema (r2dcalib's results, r2dlidard's state file): apart from
 # r2d_calib so that the estimators do not depend on nlohmann.

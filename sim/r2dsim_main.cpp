@@ -127,208 +127,267 @@ std::string replace_file(const std::string& path, const std::string& text) {
     return {};
 }
 
-}  // namespace
-
-int main(int argc, char** argv) {
-    CLI::App app{"r2dsim: simulated Hokuyo UTM-30LX (SCIP 2.0) over a pty and/or TCP"};
-    std::string config_path, pty_link, tcp_spec = "127.0.0.1:10940", control_path, truth_path,
-                                        log_level = "info";
+/// The command line: r2dsim itself and its two subcommands.
+struct CommandLine {
+    std::string config_path, pty_link, tcp_spec = "127.0.0.1:10940", control_path, truth_path, log_level = "info";
     std::optional<std::uint64_t> seed;
     bool no_tcp = false;
-    app.add_option("--config", config_path, "TOML configuration (see config/sim/utm30lx-room.toml)");
-    app.add_option("--seed", seed, "random seed (overrides the config's seed)");
-    app.add_option("--pty", pty_link, "publish a pseudo-terminal at this symlink path");
-    app.add_option("--tcp", tcp_spec, "TCP listen address HOST:PORT (port 0 picks a free one)")
-        ->capture_default_str();
-    app.add_flag("--no-tcp", no_tcp, "do not listen on TCP");
-    app.add_option("--control", control_path, "unix control socket path");
-    app.add_option("--scan-truth", truth_path, "write one JSON line of ground truth per scan block");
-    app.add_option("--log-level", log_level, "trace, debug, info, warn, error, critical, off")
-        ->capture_default_str();
-    std::string ptu_pty, ptu_tcp, ptu_truth;
-    app.add_option("--ptu-pty", ptu_pty, "run the PTU-D48E and publish its pty at this symlink path");
-    app.add_option("--ptu-tcp", ptu_tcp, "run the PTU-D48E on TCP HOST:PORT (port 0 picks a free one)");
-    app.add_option("--ptu-truth", ptu_truth, "write the PTU's exact trajectory, one JSON line per [ptu] truth_period_ms");
-    std::string rig_truth;
-    app.add_option("--rig-truth", rig_truth, "write the rig's ground truth (installation, scene, timing) as JSON");
+    std::string ptu_pty, ptu_tcp, ptu_truth, rig_truth;
     std::string ctl_socket;
     std::vector<std::string> ctl_words;
-    CLI::App* ctl = app.add_subcommand("ctl", "send one request to a running r2dsim's control socket and print the reply");
-    ctl->add_option("socket", ctl_socket, "the control socket (r2dsim --control SOCKET)")->required();
-    ctl->add_option("request", ctl_words, "the request, e.g. 'corrupt 0.01' or: corrupt 0.01")->required();
-    // Everything after SOCKET is the request, even words that look like options ("stall -1").
-    ctl->prefix_command();
     SweepRequest sweep_request;
-    CLI::App* sweep = app.add_subcommand("sweep", "synthesise one sweep in process and write it as a sweep file");
-    sweep->add_option("--out", sweep_request.out, "the sweep file to write")->required();
-    sweep->add_option("--speed-deg", sweep_request.speed_deg, "pan speed, deg/s (signed)")
-        ->capture_default_str()->check(CLI::Range(-360.0, 360.0));
-    sweep->add_option("--travel-deg", sweep_request.travel_deg, "pan travel, deg")
-        ->capture_default_str()->check(CLI::Range(1.0, 3600.0));
-    sweep->add_option("--tilt-deg", sweep_request.tilt_deg, "commanded tilt, deg")
-        ->capture_default_str()->check(CLI::Range(-90.0, 90.0));
-    sweep->add_flag("--no-quantise", sweep_request.no_quantise, "report the exact pan angle, not the encoder's");
-    sweep->fallthrough();  // --config and --seed of r2dsim itself also work after "sweep"
-    try {
-        app.parse(argc, argv);
-    } catch (const CLI::ParseError& e) {
-        const int rc = app.exit(e);
-        return rc == 0 ? 0 : 2;
-    }
-    if (*ctl) {
-        for (const std::string& extra : ctl->remaining()) ctl_words.push_back(extra);
-        std::string request;
-        for (const std::string& w : ctl_words) request += (request.empty() ? "" : " ") + w;
-        return static_cast<int>(r2d::sim::send_control_request(ctl_socket, request, std::cout, std::cerr));
-    }
+    CLI::App* ctl = nullptr;
+    CLI::App* sweep = nullptr;
+};
 
-    r2d::log::Level level{};
-    if (!r2d::log::parse_level(log_level, level)) {
-        std::cerr << "r2dsim: --log-level: unknown level '" << log_level << "'\n";
+void add_options(CLI::App& app, CommandLine& c) {
+    app.add_option("--config", c.config_path, "TOML configuration (see config/sim/utm30lx-room.toml)");
+    app.add_option("--seed", c.seed, "random seed (overrides the config's seed)");
+    app.add_option("--pty", c.pty_link, "publish a pseudo-terminal at this symlink path");
+    app.add_option("--tcp", c.tcp_spec, "TCP listen address HOST:PORT (port 0 picks a free one)")
+        ->capture_default_str();
+    app.add_flag("--no-tcp", c.no_tcp, "do not listen on TCP");
+    app.add_option("--control", c.control_path, "unix control socket path");
+    app.add_option("--scan-truth", c.truth_path, "write one JSON line of ground truth per scan block");
+    app.add_option("--log-level", c.log_level, "trace, debug, info, warn, error, critical, off")
+        ->capture_default_str();
+    app.add_option("--ptu-pty", c.ptu_pty, "run the PTU-D48E and publish its pty at this symlink path");
+    app.add_option("--ptu-tcp", c.ptu_tcp, "run the PTU-D48E on TCP HOST:PORT (port 0 picks a free one)");
+    app.add_option("--ptu-truth", c.ptu_truth, "write the PTU's exact trajectory, one JSON line per [ptu] truth_period_ms");
+    app.add_option("--rig-truth", c.rig_truth, "write the rig's ground truth (installation, scene, timing) as JSON");
+    c.ctl = app.add_subcommand("ctl", "send one request to a running r2dsim's control socket and print the reply");
+    c.ctl->add_option("socket", c.ctl_socket, "the control socket (r2dsim --control SOCKET)")->required();
+    c.ctl->add_option("request", c.ctl_words, "the request, e.g. 'corrupt 0.01' or: corrupt 0.01")->required();
+    // Everything after SOCKET is the request, even words that look like options ("stall -1").
+    c.ctl->prefix_command();
+    SweepRequest& r = c.sweep_request;
+    c.sweep = app.add_subcommand("sweep", "synthesise one sweep in process and write it as a sweep file");
+    c.sweep->add_option("--out", r.out, "the sweep file to write")->required();
+    c.sweep->add_option("--speed-deg", r.speed_deg, "pan speed, deg/s (signed)")
+        ->capture_default_str()->check(CLI::Range(-360.0, 360.0));
+    c.sweep->add_option("--travel-deg", r.travel_deg, "pan travel, deg")
+        ->capture_default_str()->check(CLI::Range(1.0, 3600.0));
+    c.sweep->add_option("--tilt-deg", r.tilt_deg, "commanded tilt, deg")
+        ->capture_default_str()->check(CLI::Range(-90.0, 90.0));
+    c.sweep->add_flag("--no-quantise", r.no_quantise, "report the exact pan angle, not the encoder's");
+    c.sweep->fallthrough();  // --config and --seed of r2dsim itself also work after "sweep"
+}
+
+int run_ctl(CommandLine& c) {
+    for (const std::string& extra : c.ctl->remaining()) c.ctl_words.push_back(extra);
+    std::string request;
+    for (const std::string& w : c.ctl_words) request += (request.empty() ? "" : " ") + w;
+    return static_cast<int>(r2d::sim::send_control_request(c.ctl_socket, request, std::cout, std::cerr));
+}
+
+int run_sweep(const r2d::sim::SimConfig& config, const SweepRequest& request) {
+    if (request.speed_deg == 0.0) {
+        std::cerr << "r2dsim sweep: --speed-deg must not be 0\n";
         return 2;
     }
-    r2d::log::set_level(level);
-    const r2d::log::Logger logger("r2dsim");
+    if (!r2d::sim::Scene(config.room, config.boxes).contains(config.rig.truth.placement.pan_origin_m)) {
+        std::cerr << "r2dsim sweep: the rig's pan axis origin (rig.pan_origin_m) is outside the room or inside a box\n";
+        return 2;
+    }
+    return write_synthetic_sweep(config, request);
+}
 
+/// What the simulator's run needs, from the command line and the configuration. The control hook
+/// reaches the running devices through it: everything runs on the one io thread.
+struct Run {
     r2d::sim::SimConfig config;
-    if (!config_path.empty()) {
-        auto loaded = r2d::sim::load_config(config_path);
-        if (auto* err = std::get_if<r2d::sim::ConfigError>(&loaded)) {
-            std::cerr << "r2dsim: config error: " << err->message << '\n';
-            return 2;
-        }
-        config = std::get<r2d::sim::SimConfig>(std::move(loaded));
-    }
-    if (seed) config.device.seed = *seed;
-    if (*sweep) {
-        if (sweep_request.speed_deg == 0.0) {
-            std::cerr << "r2dsim sweep: --speed-deg must not be 0\n";
-            return 2;
-        }
-        if (!r2d::sim::Scene(config.room, config.boxes).contains(config.rig.truth.placement.pan_origin_m)) {
-            std::cerr << "r2dsim sweep: the rig's pan axis origin (rig.pan_origin_m) is outside the room or inside a box\n";
-            return 2;
-        }
-        return write_synthetic_sweep(config, sweep_request);
-    }
-
     r2d::sim::ServerOptions options;
-    if (!no_tcp) {
+    r2d::sim::PtuServerOptions ptu_options;
+    bool ptu_enabled = false;
+    bool mounted = false;
+    std::string rig_truth;
+    r2d::sim::PtuServer* ptu_server = nullptr;
+    r2d::sim::RigPose* rig_pose = nullptr;
+};
+
+/// The UTM-30LX's transports; an exit code when the command line is unusable.
+std::optional<int> utm_options(const CommandLine& c, r2d::sim::ServerOptions& options) {
+    if (!c.no_tcp) {
         std::string host;
         std::uint16_t port = 0;
-        if (!parse_host_port(tcp_spec, host, port)) {
-            std::cerr << "r2dsim: --tcp: expected HOST:PORT, got '" << tcp_spec << "'\n";
+        if (!parse_host_port(c.tcp_spec, host, port)) {
+            std::cerr << "r2dsim: --tcp: expected HOST:PORT, got '" << c.tcp_spec << "'\n";
             return 2;
         }
         options.tcp_host = host;
         options.tcp_port = port;
     }
-    if (!pty_link.empty()) options.pty_link = pty_link;
-    if (!control_path.empty()) options.control_path = control_path;
-    if (!truth_path.empty()) options.truth_path = truth_path;
+    if (!c.pty_link.empty()) options.pty_link = c.pty_link;
+    if (!c.control_path.empty()) options.control_path = c.control_path;
+    if (!c.truth_path.empty()) options.truth_path = c.truth_path;
     if (!options.tcp_host && !options.pty_link) {
         std::cerr << "r2dsim: no transport: --no-tcp needs --pty\n";
         return 2;
     }
+    return std::nullopt;
+}
 
-    const bool ptu_enabled = config.ptu.enabled || !ptu_pty.empty() || !ptu_tcp.empty();
-    r2d::sim::PtuServerOptions ptu_options;
-    if (ptu_enabled) {
-        if (!config.ptu.seed_given) config.ptu.device.seed = r2d::sim::derived_ptu_seed(config.device.seed);
-        const std::string spec = !ptu_tcp.empty() ? ptu_tcp : (config.ptu.enabled ? config.ptu.tcp : std::string());
-        if (!spec.empty()) {
-            std::string host;
-            std::uint16_t port = 0;
-            if (!parse_host_port(spec, host, port)) {
-                std::cerr << "r2dsim: " << (ptu_tcp.empty() ? "[ptu] tcp" : "--ptu-tcp") << ": expected HOST:PORT, got '"
-                          << spec << "'\n";
-                return 2;
-            }
-            ptu_options.tcp_host = host;
-            ptu_options.tcp_port = port;
-        }
-        if (!ptu_pty.empty()) ptu_options.pty_link = ptu_pty;
-        if (!ptu_truth.empty()) ptu_options.truth_path = ptu_truth;
-        ptu_options.truth_period_ms = config.ptu.truth_period_ms;
-    } else if (!ptu_truth.empty()) {
+/// Whether the PTU runs, and its transports; an exit code when the command line is unusable.
+std::optional<int> ptu_options(const CommandLine& c, Run& run) {
+    run.ptu_enabled = run.config.ptu.enabled || !c.ptu_pty.empty() || !c.ptu_tcp.empty();
+    if (!run.ptu_enabled) {
+        if (c.ptu_truth.empty()) return std::nullopt;
         std::cerr << "r2dsim: --ptu-truth needs the PTU (--ptu-pty, --ptu-tcp or [ptu] enabled)\n";
         return 2;
     }
-    const bool mounted = r2d::sim::rig_mounted(config, ptu_enabled);
-    if (mounted && !ptu_enabled) {
+    r2d::sim::SimConfig& config = run.config;
+    if (!config.ptu.seed_given) config.ptu.device.seed = r2d::sim::derived_ptu_seed(config.device.seed);
+    const std::string spec = !c.ptu_tcp.empty() ? c.ptu_tcp : (config.ptu.enabled ? config.ptu.tcp : std::string());
+    if (!spec.empty()) {
+        std::string host;
+        std::uint16_t port = 0;
+        if (!parse_host_port(spec, host, port)) {
+            std::cerr << "r2dsim: " << (c.ptu_tcp.empty() ? "[ptu] tcp" : "--ptu-tcp") << ": expected HOST:PORT, got '"
+                      << spec << "'\n";
+            return 2;
+        }
+        run.ptu_options.tcp_host = host;
+        run.ptu_options.tcp_port = port;
+    }
+    if (!c.ptu_pty.empty()) run.ptu_options.pty_link = c.ptu_pty;
+    if (!c.ptu_truth.empty()) run.ptu_options.truth_path = c.ptu_truth;
+    run.ptu_options.truth_period_ms = config.ptu.truth_period_ms;
+    return std::nullopt;
+}
+
+/// The rig: mounted on the PTU or not, and its truth file written; an exit code on failure.
+std::optional<int> prepare_rig(Run& run) {
+    const r2d::sim::SimConfig& config = run.config;
+    run.mounted = r2d::sim::rig_mounted(config, run.ptu_enabled);
+    if (run.mounted && !run.ptu_enabled) {
         std::cerr << "r2dsim: [rig] mounted = true needs the PTU (--ptu-pty, --ptu-tcp or [ptu] enabled)\n";
         return 2;
     }
-    if (mounted && !r2d::sim::Scene(config.room, config.boxes).contains(config.rig.truth.placement.pan_origin_m)) {
+    if (run.mounted && !r2d::sim::Scene(config.room, config.boxes).contains(config.rig.truth.placement.pan_origin_m)) {
         std::cerr << "r2dsim: the rig's pan axis origin (rig.pan_origin_m) is outside the room or inside a box\n";
         return 2;
     }
-    if (!rig_truth.empty()) {
-        std::ofstream out(rig_truth, std::ios::trunc);
-        out << r2d::sim::rig_truth_json(config, mounted, ptu_enabled) << '\n';
+    if (!run.rig_truth.empty()) {
+        std::ofstream out(run.rig_truth, std::ios::trunc);
+        out << r2d::sim::rig_truth_json(config, run.mounted, run.ptu_enabled) << '\n';
         if (!out.flush()) {
-            std::cerr << "r2dsim: --rig-truth: cannot write '" << rig_truth << "'\n";
+            std::cerr << "r2dsim: --rig-truth: cannot write '" << run.rig_truth << "'\n";
             return 1;
         }
     }
-    r2d::sim::PtuServer* ptu_server = nullptr;
-    r2d::sim::RigPose* rig_pose = nullptr;
+    return std::nullopt;
+}
+
+/// The control socket's requests beyond the UTM-30LX's own: `rig ...` and the PTU's.
+void add_control_hook(Run& run) {
     // Everything here runs on the one io thread (control socket and devices share `io`), so a
     // `rig set` between two scans needs no lock; RigPose splits a scan at the change itself.
-    options.control_hook = [&](std::string_view line, std::int64_t now_ns) -> std::optional<std::string> {
+    run.options.control_hook = [&run](std::string_view line, std::int64_t now_ns) -> std::optional<std::string> {
         if (r2d::sim::is_rig_request(line)) {
             r2d::sim::RigChangeHook rewrite_truth;
-            if (!rig_truth.empty())
-                rewrite_truth = [&](const std::vector<r2d::sim::RigChange>& history) {
-                    return replace_file(rig_truth, r2d::sim::rig_truth_json(config, mounted, ptu_enabled, history) + "\n");
+            if (!run.rig_truth.empty())
+                rewrite_truth = [&run](const std::vector<r2d::sim::RigChange>& history) {
+                    return replace_file(run.rig_truth,
+                                        r2d::sim::rig_truth_json(run.config, run.mounted, run.ptu_enabled, history) + "\n");
                 };
-            return r2d::sim::handle_rig_control_request(line, rig_pose, now_ns, rewrite_truth);
+            return r2d::sim::handle_rig_control_request(line, run.rig_pose, now_ns, rewrite_truth);
         }
         if (!r2d::sim::is_ptu_request(line)) return std::nullopt;
-        if (!ptu_server) return std::string("error: the PTU is not running (--ptu-pty, --ptu-tcp or [ptu] enabled)");
-        return ptu_server->handle_control(line);
+        if (!run.ptu_server) return std::string("error: the PTU is not running (--ptu-pty, --ptu-tcp or [ptu] enabled)");
+        return run.ptu_server->handle_control(line);
     };
+}
 
-    std::signal(SIGPIPE, SIG_IGN);
+/// Both devices and their servers on one io_context until SIGINT or SIGTERM; the exit code.
+int serve(Run& run, const r2d::log::Logger& logger) {
+    const r2d::sim::SimConfig& config = run.config;
     try {
         boost::asio::io_context io;
         // Both devices power up at simulated time 0, the instant the UTM's server starts the clock.
         std::optional<r2d::sim::PtuDevice> ptu_device;
-        if (ptu_enabled) ptu_device.emplace(config.ptu.device, 0);
+        if (run.ptu_enabled) ptu_device.emplace(config.ptu.device, 0);
         std::shared_ptr<r2d::sim::PoseSource> poses;
-        if (mounted) {
+        if (run.mounted) {
             auto rig = std::make_shared<r2d::sim::RigPose>(*ptu_device, config.rig.truth);
-            rig_pose = rig.get();
+            run.rig_pose = rig.get();
             poses = std::move(rig);
         } else poses = std::make_shared<r2d::sim::StaticPose>(config.sensor_pose);
         r2d::sim::Utm30lxDevice device(config.device, r2d::sim::Scene(config.room, config.boxes), poses);
-        r2d::sim::SimServer server(io, device, options);
+        r2d::sim::SimServer server(io, device, run.options);
         std::optional<r2d::sim::PtuServer> ptu;
-        if (ptu_enabled) {
-            ptu.emplace(io, *ptu_device, ptu_options, server.epoch());
-            ptu_server = &*ptu;
+        if (run.ptu_enabled) {
+            ptu.emplace(io, *ptu_device, run.ptu_options, server.epoch());
+            run.ptu_server = &*ptu;
         }
+        const auto stop = [&] {
+            run.ptu_server = nullptr;
+            run.rig_pose = nullptr;
+            if (ptu) ptu->stop();
+            server.stop();
+        };
         boost::asio::signal_set signals(io, SIGINT, SIGTERM);
         signals.async_wait([&](const boost::system::error_code& ec, int sig) {
             if (ec) return;
             logger.info("signal " + std::to_string(sig) + ": shutting down");
-            ptu_server = nullptr;
-            rig_pose = nullptr;
-            if (ptu) ptu->stop();
-            server.stop();
+            stop();
             io.stop();
         });
         const std::string ready = server.ready_line() + (ptu ? ptu->ready_fields() : std::string());
         std::cout << ready << std::endl;
         logger.info(ready);
         io.run();
-        ptu_server = nullptr;
-        rig_pose = nullptr;
-        if (ptu) ptu->stop();
-        server.stop();
+        stop();
     } catch (const std::exception& e) {
         std::cerr << "r2dsim: " << e.what() << '\n';
         return 1;
     }
     return 0;
+}
+
+/// The configuration file (or the defaults) with --seed applied; an exit code on failure.
+std::optional<int> load(const CommandLine& c, r2d::sim::SimConfig& config) {
+    if (!c.config_path.empty()) {
+        auto loaded = r2d::sim::load_config(c.config_path);
+        if (auto* err = std::get_if<r2d::sim::ConfigError>(&loaded)) {
+            std::cerr << "r2dsim: config error: " << err->message << '\n';
+            return 2;
+        }
+        config = std::get<r2d::sim::SimConfig>(std::move(loaded));
+    }
+    if (c.seed) config.device.seed = *c.seed;
+    return std::nullopt;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+    CLI::App app{"r2dsim: simulated Hokuyo UTM-30LX (SCIP 2.0) over a pty and/or TCP"};
+    CommandLine c;
+    add_options(app, c);
+    try {
+        app.parse(argc, argv);
+    } catch (const CLI::ParseError& e) {
+        const int rc = app.exit(e);
+        return rc == 0 ? 0 : 2;
+    }
+    if (*c.ctl) return run_ctl(c);
+
+    r2d::log::Level level{};
+    if (!r2d::log::parse_level(c.log_level, level)) {
+        std::cerr << "r2dsim: --log-level: unknown level '" << c.log_level << "'\n";
+        return 2;
+    }
+    r2d::log::set_level(level);
+    const r2d::log::Logger logger("r2dsim");
+
+    Run run;
+    if (auto rc = load(c, run.config)) return *rc;
+    if (*c.sweep) return run_sweep(run.config, c.sweep_request);
+    run.rig_truth = c.rig_truth;
+    if (auto rc = utm_options(c, run.options)) return *rc;
+    if (auto rc = ptu_options(c, run)) return *rc;
+    if (auto rc = prepare_rig(run)) return *rc;
+    add_control_hook(run);
+    std::signal(SIGPIPE, SIG_IGN);
+    return serve(run, logger);
 }

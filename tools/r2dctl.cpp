@@ -270,6 +270,165 @@ private:
 /// How a recording ended.
 enum class Ending : std::uint8_t { done, interrupted, gap, broken, write_failed };
 
+/// One recording's bookkeeping: what is written, what is held back, what was lost, and why it
+/// ended.
+class Recording {
+public:
+    Recording(const RecordOptions& r, rc::CloudFileWriter& writer) : r_(r), writer_(writer) {}
+
+    /// Takes one message from the daemon; false when the recording ends with it.
+    bool take(const rc::Message& m);
+    void interrupted() { ending_ = Ending::interrupted; }
+    void broken(const rc::ClientError& e) {
+        ending_ = Ending::broken;
+        why_ = e.what();
+        broken_code_ = e.kind() == rc::ClientError::Kind::protocol ? Exit::protocol : Exit::connection;
+    }
+    /// Closes the file when it holds anything worth keeping, prints the summary; the exit code.
+    int finish(double seconds);
+
+private:
+    bool take_dropped(const rc::Message& m);
+    bool take_half(const rc::Message& m);
+    bool write(std::span<const rc::Point> pts);
+    void print_counts(bool written) const;
+    int exit_code(bool written, double seconds) const;
+    [[nodiscard]] bool by_sweeps() const { return r_.sweeps > 0; }
+
+    const RecordOptions& r_;
+    rc::CloudFileWriter& writer_;
+    std::uint64_t clouds_ = 0;          // written: scans, or half sweeps (in pairs)
+    std::uint64_t dropped_frames_ = 0;  // DROPPED reports, summed
+    std::uint64_t gap_frames_ = 0;      // of those, reported after the first cloud was written or held
+    std::uint64_t incomplete_ = 0;      // half sweeps the daemon marked incomplete, skipped
+    std::uint64_t held_discarded_ = 0;  // complete front halves thrown away (a drop, or the end, before their followed half)
+    std::vector<rc::Point> pending_;    // the front half of the sweep being recorded
+    bool have_front_ = false;
+    std::uint64_t front_sweep_ = 0;
+    Ending ending_ = Ending::done;
+    std::string why_;  // for broken and write_failed
+    int broken_code_ = Exit::connection;
+};
+
+bool Recording::write(std::span<const rc::Point> pts) {
+    if (auto e = writer_.append(pts)) {
+        ending_ = Ending::write_failed;
+        why_ = *e;
+        return false;
+    }
+    return true;
+}
+
+bool Recording::take(const rc::Message& m) {
+    if (m.cls == "DROPPED" && !take_dropped(m)) return false;
+    if (!m.cloud) return true;
+    if (by_sweeps()) return take_half(m);
+    if (!write(m.cloud->points())) return false;
+    ++clouds_;
+    return !(r_.scans > 0 && clouds_ >= r_.scans);
+}
+
+bool Recording::take_dropped(const rc::Message& m) {
+    const auto frames = m.json.value("frames", std::uint64_t{0});
+    dropped_frames_ += frames;
+    const bool in_file = clouds_ > 0 || have_front_;
+    if (in_file) gap_frames_ += frames;
+    std::cerr << "r2dctl record: the daemon dropped " << frames << " frames (r2dctl read too slowly)"
+              << (in_file ? ": the file has a gap here\n" : ", before the first recorded cloud\n");
+    if (have_front_) ++held_discarded_;  // a sweep with a dropped half is not whole
+    pending_.clear();
+    have_front_ = false;
+    if (in_file && r_.no_gaps) {
+        ending_ = Ending::gap;
+        return false;
+    }
+    return true;
+}
+
+/// Whole sweeps only: a complete front half, then the complete followed half of the same sweep.
+/// A half the daemon marked incomplete (a fault, a mode or tilt change) makes its sweep unusable:
+/// it is skipped and counted, and the next front half starts over.
+bool Recording::take_half(const rc::Message& m) {
+    const rc::CloudHeader& h = m.cloud->header;
+    if (h.half == rc::SweepHalf::front) {
+        if (have_front_) ++held_discarded_;  // its followed half never came
+        pending_.clear();
+        have_front_ = h.complete;
+        if (!h.complete) ++incomplete_;
+        if (!have_front_) return true;
+        front_sweep_ = h.sweep_id;
+        pending_ = m.cloud->points();
+        return true;
+    }
+    if (!have_front_ || h.sweep_id != front_sweep_) return true;  // the followed half of a sweep under way
+    have_front_ = false;
+    if (!h.complete) {
+        ++incomplete_;
+        pending_.clear();
+        return true;
+    }
+    if (!write(pending_) || !write(m.cloud->points())) return false;
+    pending_.clear();
+    clouds_ += 2;
+    return clouds_ < 2 * r_.sweeps;
+}
+
+int Recording::finish(double seconds) {
+    if (have_front_) ++held_discarded_;  // interrupted or broken between the halves of a sweep
+    // Something recorded is kept whatever ended the run, except a failing disk; a run that
+    // completed keeps its file even when empty (--seconds with no scan arriving).
+    bool written = false;
+    if (ending_ != Ending::write_failed && (clouds_ > 0 || ending_ == Ending::done)) {
+        if (auto e = writer_.finish()) {
+            ending_ = Ending::write_failed;
+            why_ = *e;
+        } else {
+            written = true;
+        }
+    }
+    if (ending_ == Ending::write_failed) std::cerr << "r2dctl record: " << why_ << '\n';
+    print_counts(written);
+    return exit_code(written, seconds);
+}
+
+void Recording::print_counts(bool written) const {
+    const char* unit = by_sweeps() ? " half sweeps" : " scans";
+    if (written)
+        std::cerr << "r2dctl record: " << writer_.points() << " points from " << clouds_ << unit << " written to " << r_.output << '\n';
+    else
+        std::cerr << "r2dctl record: nothing written to " << r_.output << " (" << clouds_ << unit << " recorded)\n";
+    std::cerr << "r2dctl record: " << dropped_frames_ << " frames dropped by the daemon";
+    if (gap_frames_ > 0) std::cerr << ": the file has gaps (" << gap_frames_ << " frames missing between recorded ones)\n";
+    else if (dropped_frames_ > 0) std::cerr << ", all before the first recorded cloud: no gaps\n";
+    else std::cerr << ": no gaps\n";
+    std::cerr << "r2dctl record: " << incomplete_ << " incomplete half sweeps skipped";
+    if (held_discarded_ > 0) std::cerr << ", " << held_discarded_ << " front halves discarded without their followed half";
+    std::cerr << '\n';
+}
+
+int Recording::exit_code(bool written, double seconds) const {
+    switch (ending_) {
+    case Ending::done: return Exit::ok;
+    case Ending::write_failed: return Exit::refused;
+    case Ending::interrupted: {
+        const int sig = StopSignals::signal();
+        std::cerr << "r2dctl record: interrupted by " << (sig == SIGINT ? "SIGINT" : "SIGTERM") << " after " << std::fixed << std::setprecision(1)
+                  << seconds << " s"
+                  << (written ? (by_sweeps() ? ": the file holds the whole sweeps recorded until then\n" : ": the file holds the whole scans recorded until then\n")
+                              : ": nothing recorded\n");
+        return written ? Exit::ok : 128 + sig;
+    }
+    case Ending::gap:
+        std::cerr << "r2dctl record: stopped at the first gap (--no-gaps)"
+                  << (written ? ": the file holds the gap-free part recorded before it\n" : "\n");
+        return Exit::gaps;
+    case Ending::broken:
+        std::cerr << "r2dctl record: " << why_ << (written ? ": the file holds what was recorded until then\n" : "\n");
+        return broken_code_;
+    }
+    return Exit::ok;
+}
+
 int record(const Options& o, const RecordOptions& r, rc::FieldSet fields) {
     const bool ply = r.output.size() > 4 && r.output.ends_with(".ply");
     const bool pcd = r.output.size() > 4 && r.output.ends_with(".pcd");
@@ -283,7 +442,7 @@ int record(const Options& o, const RecordOptions& r, rc::FieldSet fields) {
         std::cerr << "r2dctl record: " << *error << '\n';
         return Exit::refused;
     }
-    rc::CloudFileWriter& writer = std::get<rc::CloudFileWriter>(opened);
+    Recording recording(r, std::get<rc::CloudFileWriter>(opened));
     const StopSignals stop;
     const auto started = std::chrono::steady_clock::now();
 
@@ -295,32 +454,10 @@ int record(const Options& o, const RecordOptions& r, rc::FieldSet fields) {
     const rc::Message answer = c.request(w, timeout_of(o));
     if (answer.cls == "ERROR") return refused_by_daemon(answer);
 
-    const bool by_sweeps = r.sweeps > 0;
-    const std::uint64_t halves_wanted = 2 * r.sweeps;
-    std::uint64_t clouds = 0;           // written: scans, or half sweeps (in pairs)
-    std::uint64_t dropped_frames = 0;   // DROPPED reports, summed
-    std::uint64_t gap_frames = 0;       // of those, reported after the first cloud was written or held
-    std::uint64_t incomplete = 0;       // half sweeps the daemon marked incomplete, skipped
-    std::uint64_t held_discarded = 0;   // complete front halves thrown away (a drop, or the end, before their followed half)
-    std::vector<rc::Point> pending;     // the front half of the sweep being recorded
-    bool have_front = false;
-    std::uint64_t front_sweep = 0;
-    Ending ending = Ending::done;
-    std::string why;  // for broken and write_failed
-    int broken_code = Exit::connection;
     const auto end = started + std::chrono::duration_cast<std::chrono::steady_clock::duration>(std::chrono::duration<double>(r.seconds));
-    const auto write = [&](std::span<const rc::Point> pts) {
-        if (auto e = writer.append(pts)) {
-            ending = Ending::write_failed;
-            why = *e;
-            return false;
-        }
-        return true;
-    };
-
     for (;;) {
         if (StopSignals::signal() != 0) {
-            ending = Ending::interrupted;
+            recording.interrupted();
             break;
         }
         rc::Connection::Timeout left;
@@ -332,107 +469,13 @@ int record(const Options& o, const RecordOptions& r, rc::FieldSet fields) {
         try {
             m = c.read_for(left, stop.wake_fd());
         } catch (const rc::ClientError& e) {
-            ending = Ending::broken;
-            why = e.what();
-            broken_code = e.kind() == rc::ClientError::Kind::protocol ? Exit::protocol : Exit::connection;
+            recording.broken(e);
             break;
         }
         if (!m) continue;  // a signal (checked above) or the end of --seconds
-        if (m->cls == "DROPPED") {
-            const auto frames = m->json.value("frames", std::uint64_t{0});
-            dropped_frames += frames;
-            const bool in_file = clouds > 0 || have_front;
-            if (in_file) gap_frames += frames;
-            std::cerr << "r2dctl record: the daemon dropped " << frames << " frames (r2dctl read too slowly)"
-                      << (in_file ? ": the file has a gap here\n" : ", before the first recorded cloud\n");
-            if (have_front) ++held_discarded;  // a sweep with a dropped half is not whole
-            pending.clear();
-            have_front = false;
-            if (in_file && r.no_gaps) {
-                ending = Ending::gap;
-                break;
-            }
-        }
-        if (!m->cloud) continue;
-        if (!by_sweeps) {
-            if (!write(m->cloud->points())) break;
-            ++clouds;
-            if (r.scans > 0 && clouds >= r.scans) break;
-            continue;
-        }
-        // Whole sweeps only: a complete front half, then the complete followed half of the same
-        // sweep. A half the daemon marked incomplete (a fault, a mode or tilt change) makes its
-        // sweep unusable: it is skipped and counted, and the next front half starts over.
-        const rc::CloudHeader& h = m->cloud->header;
-        if (h.half == rc::SweepHalf::front) {
-            if (have_front) ++held_discarded;  // its followed half never came
-            pending.clear();
-            have_front = h.complete;
-            if (!h.complete) ++incomplete;
-            if (!have_front) continue;
-            front_sweep = h.sweep_id;
-            pending = m->cloud->points();
-            continue;
-        }
-        if (!have_front || h.sweep_id != front_sweep) continue;  // the followed half of a sweep under way
-        have_front = false;
-        if (!h.complete) {
-            ++incomplete;
-            pending.clear();
-            continue;
-        }
-        if (!write(pending) || !write(m->cloud->points())) break;
-        pending.clear();
-        clouds += 2;
-        if (clouds >= halves_wanted) break;
+        if (!recording.take(*m)) break;
     }
-    if (have_front) ++held_discarded;  // interrupted or broken between the halves of a sweep
-
-    const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
-    const char* unit = by_sweeps ? " half sweeps" : " scans";
-    // Something recorded is kept whatever ended the run, except a failing disk; a run that
-    // completed keeps its file even when empty (--seconds with no scan arriving).
-    bool written = false;
-    if (ending != Ending::write_failed && (clouds > 0 || ending == Ending::done)) {
-        if (auto e = writer.finish()) {
-            ending = Ending::write_failed;
-            why = *e;
-        } else {
-            written = true;
-        }
-    }
-    if (ending == Ending::write_failed) std::cerr << "r2dctl record: " << why << '\n';
-    if (written)
-        std::cerr << "r2dctl record: " << writer.points() << " points from " << clouds << unit << " written to " << r.output << '\n';
-    else
-        std::cerr << "r2dctl record: nothing written to " << r.output << " (" << clouds << unit << " recorded)\n";
-    std::cerr << "r2dctl record: " << dropped_frames << " frames dropped by the daemon";
-    if (gap_frames > 0) std::cerr << ": the file has gaps (" << gap_frames << " frames missing between recorded ones)\n";
-    else if (dropped_frames > 0) std::cerr << ", all before the first recorded cloud: no gaps\n";
-    else std::cerr << ": no gaps\n";
-    std::cerr << "r2dctl record: " << incomplete << " incomplete half sweeps skipped";
-    if (held_discarded > 0) std::cerr << ", " << held_discarded << " front halves discarded without their followed half";
-    std::cerr << '\n';
-    switch (ending) {
-    case Ending::done: return Exit::ok;
-    case Ending::write_failed: return Exit::refused;
-    case Ending::interrupted: {
-        const int sig = StopSignals::signal();
-        std::cerr << "r2dctl record: interrupted by " << (sig == SIGINT ? "SIGINT" : "SIGTERM") << " after " << std::fixed << std::setprecision(1)
-                  << seconds << " s"
-                  << (written ? (by_sweeps ? ": the file holds the whole sweeps recorded until then\n" : ": the file holds the whole scans recorded until then\n")
-                              : ": nothing recorded\n");
-        return written ? Exit::ok : 128 + sig;
-    }
-    case Ending::gap:
-        std::cerr << "r2dctl record: stopped at the first gap (--no-gaps)"
-                  << (written ? ": the file holds the gap-free part recorded before it\n" : "\n");
-        return Exit::gaps;
-    case Ending::broken:
-        std::cerr << "r2dctl record: " << why << (written ? ": the file holds what was recorded until then\n" : "\n");
-        return broken_code;
-    }
-    return Exit::ok;
+    return recording.finish(std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count());
 }
 
 /// The field set named on the command line (all when none), or std::nullopt after a message.
@@ -450,6 +493,162 @@ std::optional<rc::FieldSet> parse_fields(const std::vector<std::string>& names) 
     return set;
 }
 
+/// The subcommands, and what their options hold once parsed.
+struct Commands {
+    CLI::App* status = nullptr;
+    CLI::App* devices = nullptr;
+    CLI::App* config = nullptr;
+
+    CLI::App* watch = nullptr;
+    rc::WatchRequest watch_request;
+    std::vector<std::string> watch_fields;
+    std::uint64_t clouds = 0;
+
+    CLI::App* mode = nullptr;
+    std::string mode_name;
+    std::optional<double> speed;
+
+    CLI::App* calibrate = nullptr;
+    std::optional<int> sweeps;
+    bool wait = false, query = false, cancel = false, summary = false;
+    std::string truth_path;
+
+    CLI::App* ptu_goto = nullptr;
+    CLI::App* ptu_halt = nullptr;
+    rc::PtuRequest go{rc::PtuAction::go_to, {}, {}, {}};
+
+    CLI::App* record = nullptr;
+    RecordOptions rec;
+    std::vector<std::string> record_fields;
+};
+
+void add_watch(CLI::App& app, Commands& c) {
+    c.watch = app.add_subcommand("watch", "stream the daemon's objects as NDJSON (CLOUD headers, payloads skipped)");
+    rc::WatchRequest& w = c.watch_request;
+    c.watch->add_flag("--scans", w.scans, "a CLOUD per scan");
+    c.watch->add_flag("--sweeps", w.sweeps, "a CLOUD per half sweep");
+    c.watch->add_flag("--status", w.status, "pushed STATUS objects");
+    c.watch->add_flag("--events", w.events, "calibration, bias and device events");
+    c.watch->add_option("--fields", c.watch_fields, "point fields (x,y,z,intensity,t,scan,beam)")->delimiter(',');
+    c.watch->add_option("-n,--count", c.clouds, "stop after this many clouds (0: never)");
+}
+
+void add_mode(CLI::App& app, Commands& c) {
+    c.mode = app.add_subcommand("mode", "set the mode and/or the pan speed");
+    c.mode->add_option("mode", c.mode_name, "idle, capture or calibrate")->check(CLI::IsMember({"idle", "capture", "calibrate"}));
+    c.mode->add_option("--speed", c.speed, "continuous pan speed, deg/s");
+}
+
+void add_calibrate(CLI::App& app, Commands& c) {
+    c.calibrate = app.add_subcommand("calibrate", "start a calibration (or query or cancel one)");
+    c.calibrate->add_option("--sweeps", c.sweeps, "360 degree sweeps to record (1..100)");
+    auto* wait_flag = c.calibrate->add_flag("--wait", c.wait, "follow the progress until the result");
+    auto* query_flag = c.calibrate->add_flag("--query", c.query, "the calibration's state");
+    auto* cancel_flag = c.calibrate->add_flag("--cancel", c.cancel, "cancel the running calibration");
+    auto* summary_flag = c.calibrate->add_flag("--summary", c.summary, "with --wait: print the result as a table");
+    auto* truth_option = c.calibrate->add_option("--truth", c.truth_path,
+                                                 "with --wait: a simulator's rig truth (r2dsim --rig-truth) to print beside the result");
+    summary_flag->needs(wait_flag);
+    truth_option->needs(wait_flag);
+    query_flag->excludes(cancel_flag)->excludes(wait_flag);
+    cancel_flag->excludes(wait_flag);
+}
+
+void add_ptu(CLI::App& app, Commands& c) {
+    auto* ptu_cmd = app.add_subcommand("ptu", "move or halt the pan-tilt unit");
+    ptu_cmd->require_subcommand(1);
+    c.ptu_goto = ptu_cmd->add_subcommand("goto", "go to a pan and/or tilt angle");
+    c.ptu_goto->add_option("--pan", c.go.pan_deg, "pan, degrees");
+    c.ptu_goto->add_option("--tilt", c.go.tilt_deg, "tilt, degrees");
+    c.ptu_goto->add_option("--speed", c.go.speed_deg_s, "slew speed, deg/s");
+    c.ptu_halt = ptu_cmd->add_subcommand("halt", "stop both axes");
+}
+
+void add_record(CLI::App& app, Commands& c) {
+    c.record = app.add_subcommand("record", "record sweeps or scans to a PLY or PCD file");
+    RecordOptions& rec = c.rec;
+    auto* rec_sweeps = c.record->add_option("--sweeps", rec.sweeps, "360 degree sweeps (both halves)")->check(CLI::PositiveNumber);
+    auto* rec_scans = c.record->add_option("--scans", rec.scans, "scans")->check(CLI::PositiveNumber);
+    auto* rec_seconds = c.record->add_option("--seconds", rec.seconds, "seconds of scans")->check(CLI::PositiveNumber);
+    rec_sweeps->excludes(rec_scans)->excludes(rec_seconds);
+    rec_scans->excludes(rec_seconds);
+    c.record->add_option("-o,--output", rec.output, "FILE.ply or FILE.pcd")->required();
+    c.record->add_flag("--ascii", rec.ascii, "ASCII instead of binary");
+    c.record->add_option("--fields", c.record_fields, "point fields (default all)")->delimiter(',');
+    c.record->add_flag("--no-gaps", rec.no_gaps, "stop at the first frame the daemon drops and exit 5 (the file keeps the gap-free part)");
+}
+
+int run_watch(const Options& o, Commands& c) {
+    const auto set = parse_fields(c.watch_fields);
+    if (!set) return Exit::usage;
+    rc::WatchRequest& w = c.watch_request;
+    w.fields = *set;
+    if (!w.scans && !w.sweeps && !w.status && !w.events) {
+        std::cerr << "r2dctl watch: name at least one of --scans, --sweeps, --status, --events\n";
+        return Exit::usage;
+    }
+    return watch(o, w, c.clouds);
+}
+
+int run_mode(const Options& o, const Commands& c) {
+    rc::ModeRequest m;
+    if (!c.mode_name.empty())
+        m.mode = c.mode_name == "idle" ? rc::Mode::idle : c.mode_name == "capture" ? rc::Mode::capture : rc::Mode::calibrate;
+    m.speed_deg_s = c.speed;
+    if (!m.mode && !m.speed_deg_s) {
+        std::cerr << "r2dctl mode: give a mode, --speed or both\n";
+        return Exit::usage;
+    }
+    return simple(o, m);
+}
+
+int run_record(const Options& o, const Commands& c) {
+    if (c.rec.sweeps == 0 && c.rec.scans == 0 && c.rec.seconds <= 0) {
+        std::cerr << "r2dctl record: give --sweeps, --scans or --seconds\n";
+        return Exit::usage;
+    }
+    const auto set = parse_fields(c.record_fields);
+    if (!set) return Exit::usage;
+    return record(o, c.rec, *set);
+}
+
+/// Runs the subcommand the command line named; the exit code.
+int dispatch(const Options& o, Commands& c) {
+    if (*c.status) return simple(o, rc::StatusRequest{});
+    if (*c.devices) return simple(o, rc::DevicesRequest{});
+    if (*c.config) return simple(o, rc::ConfigRequest{});
+    if (*c.watch) return run_watch(o, c);
+    if (*c.mode) return run_mode(o, c);
+    if (*c.calibrate) {
+        rc::CalibrateRequest r;
+        r.action = c.query ? rc::CalibrateAction::query : c.cancel ? rc::CalibrateAction::cancel : rc::CalibrateAction::start;
+        r.sweeps = c.sweeps;
+        return calibrate(o, r, c.wait, c.summary, c.truth_path);
+    }
+    if (*c.ptu_goto) {
+        if (!c.go.pan_deg && !c.go.tilt_deg) {
+            std::cerr << "r2dctl ptu goto: give --pan, --tilt or both\n";
+            return Exit::usage;
+        }
+        return simple(o, c.go);
+    }
+    if (*c.ptu_halt) return simple(o, rc::PtuRequest{rc::PtuAction::halt, {}, {}, {}});
+    if (*c.record) return run_record(o, c);
+    return Exit::usage;
+}
+
+/// The exit code for a client failure.
+int exit_code_of(const rc::ClientError& e) {
+    switch (e.kind()) {
+    case rc::ClientError::Kind::connect:
+    case rc::ClientError::Kind::io:
+    case rc::ClientError::Kind::closed: return Exit::connection;
+    case rc::ClientError::Kind::timeout:
+    case rc::ClientError::Kind::protocol: return Exit::protocol;
+    }
+    return Exit::usage;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -462,134 +661,28 @@ int main(int argc, char** argv) {
     app.add_option("--timeout", o.timeout_s, "seconds to wait for an answer")->check(CLI::PositiveNumber)->capture_default_str();
     app.add_flag("--compact", o.compact, "print JSON on one line");
 
-    auto* status = app.add_subcommand("status", "the daemon's status");
-    auto* devices = app.add_subcommand("devices", "the LIDAR and the PTU: model, firmware, state, rates, errors");
-    auto* config = app.add_subcommand("config", "the effective configuration");
-
-    auto* watch_cmd = app.add_subcommand("watch", "stream the daemon's objects as NDJSON (CLOUD headers, payloads skipped)");
-    rc::WatchRequest w;
-    std::vector<std::string> fields;
-    std::uint64_t clouds = 0;
-    watch_cmd->add_flag("--scans", w.scans, "a CLOUD per scan");
-    watch_cmd->add_flag("--sweeps", w.sweeps, "a CLOUD per half sweep");
-    watch_cmd->add_flag("--status", w.status, "pushed STATUS objects");
-    watch_cmd->add_flag("--events", w.events, "calibration, bias and device events");
-    watch_cmd->add_option("--fields", fields, "point fields (x,y,z,intensity,t,scan,beam)")->delimiter(',');
-    watch_cmd->add_option("-n,--count", clouds, "stop after this many clouds (0: never)");
-
-    auto* mode_cmd = app.add_subcommand("mode", "set the mode and/or the pan speed");
-    std::string mode_name;
-    std::optional<double> speed;
-    mode_cmd->add_option("mode", mode_name, "idle, capture or calibrate")->check(CLI::IsMember({"idle", "capture", "calibrate"}));
-    mode_cmd->add_option("--speed", speed, "continuous pan speed, deg/s");
-
-    auto* calibrate_cmd = app.add_subcommand("calibrate", "start a calibration (or query or cancel one)");
-    std::optional<int> sweeps;
-    bool wait = false;
-    bool query = false;
-    bool cancel = false;
-    calibrate_cmd->add_option("--sweeps", sweeps, "360 degree sweeps to record (1..100)");
-    auto* wait_flag = calibrate_cmd->add_flag("--wait", wait, "follow the progress until the result");
-    auto* query_flag = calibrate_cmd->add_flag("--query", query, "the calibration's state");
-    auto* cancel_flag = calibrate_cmd->add_flag("--cancel", cancel, "cancel the running calibration");
-    bool summary = false;
-    std::string truth_path;
-    auto* summary_flag = calibrate_cmd->add_flag("--summary", summary, "with --wait: print the result as a table");
-    auto* truth_option = calibrate_cmd->add_option("--truth", truth_path,
-                                                   "with --wait: a simulator's rig truth (r2dsim --rig-truth) to print beside the result");
-    summary_flag->needs(wait_flag);
-    truth_option->needs(wait_flag);
-    query_flag->excludes(cancel_flag)->excludes(wait_flag);
-    cancel_flag->excludes(wait_flag);
-
-    auto* ptu_cmd = app.add_subcommand("ptu", "move or halt the pan-tilt unit");
-    ptu_cmd->require_subcommand(1);
-    auto* ptu_goto = ptu_cmd->add_subcommand("goto", "go to a pan and/or tilt angle");
-    rc::PtuRequest go;
-    go.action = rc::PtuAction::go_to;
-    ptu_goto->add_option("--pan", go.pan_deg, "pan, degrees");
-    ptu_goto->add_option("--tilt", go.tilt_deg, "tilt, degrees");
-    ptu_goto->add_option("--speed", go.speed_deg_s, "slew speed, deg/s");
-    auto* ptu_halt = ptu_cmd->add_subcommand("halt", "stop both axes");
-
-    auto* record_cmd = app.add_subcommand("record", "record sweeps or scans to a PLY or PCD file");
-    RecordOptions rec;
-    std::vector<std::string> record_fields;
-    auto* rec_sweeps = record_cmd->add_option("--sweeps", rec.sweeps, "360 degree sweeps (both halves)")->check(CLI::PositiveNumber);
-    auto* rec_scans = record_cmd->add_option("--scans", rec.scans, "scans")->check(CLI::PositiveNumber);
-    auto* rec_seconds = record_cmd->add_option("--seconds", rec.seconds, "seconds of scans")->check(CLI::PositiveNumber);
-    rec_sweeps->excludes(rec_scans)->excludes(rec_seconds);
-    rec_scans->excludes(rec_seconds);
-    record_cmd->add_option("-o,--output", rec.output, "FILE.ply or FILE.pcd")->required();
-    record_cmd->add_flag("--ascii", rec.ascii, "ASCII instead of binary");
-    record_cmd->add_option("--fields", record_fields, "point fields (default all)")->delimiter(',');
-    record_cmd->add_flag("--no-gaps", rec.no_gaps, "stop at the first frame the daemon drops and exit 5 (the file keeps the gap-free part)");
+    Commands c;
+    c.status = app.add_subcommand("status", "the daemon's status");
+    c.devices = app.add_subcommand("devices", "the LIDAR and the PTU: model, firmware, state, rates, errors");
+    c.config = app.add_subcommand("config", "the effective configuration");
+    add_watch(app, c);
+    add_mode(app, c);
+    add_calibrate(app, c);
+    add_ptu(app, c);
+    add_record(app, c);
 
     try {
         app.parse(argc, argv);
     } catch (const CLI::ParseError& e) {
         return app.exit(e) == 0 ? Exit::ok : Exit::usage;
     }
-
     try {
-        if (*status) return simple(o, rc::StatusRequest{});
-        if (*devices) return simple(o, rc::DevicesRequest{});
-        if (*config) return simple(o, rc::ConfigRequest{});
-        if (*watch_cmd) {
-            const auto set = parse_fields(fields);
-            if (!set) return Exit::usage;
-            w.fields = *set;
-            if (!w.scans && !w.sweeps && !w.status && !w.events) {
-                std::cerr << "r2dctl watch: name at least one of --scans, --sweeps, --status, --events\n";
-                return Exit::usage;
-            }
-            return watch(o, w, clouds);
-        }
-        if (*mode_cmd) {
-            rc::ModeRequest m;
-            if (!mode_name.empty()) m.mode = mode_name == "idle" ? rc::Mode::idle : mode_name == "capture" ? rc::Mode::capture : rc::Mode::calibrate;
-            m.speed_deg_s = speed;
-            if (!m.mode && !m.speed_deg_s) {
-                std::cerr << "r2dctl mode: give a mode, --speed or both\n";
-                return Exit::usage;
-            }
-            return simple(o, m);
-        }
-        if (*calibrate_cmd) {
-            rc::CalibrateRequest r;
-            r.action = query ? rc::CalibrateAction::query : cancel ? rc::CalibrateAction::cancel : rc::CalibrateAction::start;
-            r.sweeps = sweeps;
-            return calibrate(o, r, wait, summary, truth_path);
-        }
-        if (*ptu_goto) {
-            if (!go.pan_deg && !go.tilt_deg) {
-                std::cerr << "r2dctl ptu goto: give --pan, --tilt or both\n";
-                return Exit::usage;
-            }
-            return simple(o, go);
-        }
-        if (*ptu_halt) return simple(o, rc::PtuRequest{rc::PtuAction::halt, {}, {}, {}});
-        if (*record_cmd) {
-            if (rec.sweeps == 0 && rec.scans == 0 && rec.seconds <= 0) {
-                std::cerr << "r2dctl record: give --sweeps, --scans or --seconds\n";
-                return Exit::usage;
-            }
-            const auto set = parse_fields(record_fields);
-            if (!set) return Exit::usage;
-            return record(o, rec, *set);
-        }
+        return dispatch(o, c);
     } catch (const CLI::ValidationError& e) {
         std::cerr << "r2dctl: " << e.what() << '\n';
         return Exit::usage;
     } catch (const rc::ClientError& e) {
         std::cerr << "r2dctl: " << e.what() << '\n';
-        switch (e.kind()) {
-        case rc::ClientError::Kind::connect:
-        case rc::ClientError::Kind::io:
-        case rc::ClientError::Kind::closed: return Exit::connection;
-        case rc::ClientError::Kind::timeout:
-        case rc::ClientError::Kind::protocol: return Exit::protocol;
-        }
+        return exit_code_of(e);
     }
-    return Exit::usage;
 }

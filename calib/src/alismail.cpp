@@ -1,10 +1,10 @@
 #include "r2d/calib/alismail.hpp"
 
 #include "cloud_tools.hpp"
+#include "estimator.hpp"
 #include "r2d/calib/planes.hpp"
 
 #include <algorithm>
-#include <chrono>
 #include <cmath>
 #include <limits>
 #include <numbers>
@@ -25,14 +25,6 @@ struct Pair {
     double weight = 0.0;
     Eigen::Vector3d offset = Eigen::Vector3d::Zero();  // plane point − x1, frozen
 };
-
-std::string check_params(const std::vector<Param>& params) {
-    if (params.empty()) return "no parameters to estimate";
-    for (std::size_t i = 0; i < params.size(); ++i)
-        for (std::size_t j = i + 1; j < params.size(); ++j)
-            if (params[i] == params[j]) return "parameter " + std::string(name(params[i])) + " listed twice";
-    return {};
-}
 
 /// Unique nearest-neighbour pairs: each point of cloud 2 proposes its nearest cloud-1 point;
 /// each cloud-1 point keeps only its closest proposer, within the distance gate.
@@ -100,24 +92,199 @@ Eigen::MatrixXd pair_information(const std::vector<Pair>& pairs, const std::vect
     return jtj;
 }
 
+/// What the scene can determine, from the pairs with the normals of its planes: a per-point
+/// normal carries noise, which would lend a ceiling-only scene spurious information about γ and t.
+detail::Observability observability_on_planes(const Eigen::Matrix3Xd& x1, const std::vector<Pair>& pairs,
+                                              const detail::RaySet& r1, const detail::RaySet& r2,
+                                              const RigInstallation& rig, std::span<const Param> params,
+                                              CalibrationResult& result) {
+    SegmentOptions so;
+    so.min_points = std::max(200, static_cast<int>(x1.cols() / 200));
+    const std::vector<PlaneSegment> segs = segment_planes(x1, so);
+    std::vector<Eigen::Vector3d> plane_normal(static_cast<std::size_t>(x1.cols()), Eigen::Vector3d::Zero());
+    for (const PlaneSegment& s : segs)
+        for (Eigen::Index m : s.members) plane_normal[static_cast<std::size_t>(m)] = s.plane.normal;
+    std::vector<Eigen::Vector3d> pair_normals(pairs.size(), Eigen::Vector3d::Zero());
+    for (std::size_t k = 0; k < pairs.size(); ++k) pair_normals[k] = plane_normal[static_cast<std::size_t>(pairs[k].i1)];
+    Eigen::Index used = 0;
+    const Eigen::MatrixXd info = pair_information(pairs, pair_normals, r1, r2, rig, params, used);
+    result.diagnostics.emplace_back("planes_for_observability", static_cast<double>(segs.size()));
+    return detail::assess_observability(info, used, params, 0.5);
+}
+
+/// The LM problem of the parameters `active` around `base`: the weighted point-to-plane distances
+/// of the pairs, with their normals and weights frozen.
+LmFunction pair_problem(const std::vector<Pair>& pairs, const detail::RaySet& r1, const detail::RaySet& r2,
+                        const std::vector<Param>& active, const RigInstallation& base) {
+    const std::vector<int> cols = columns_of(active);
+    const auto p = static_cast<Eigen::Index>(active.size());
+    return [&pairs, &r1, &r2, active, base, cols, p](const Eigen::VectorXd& x, bool with_jacobian, LmEvaluation& out) {
+        RigInstallation trial = base;
+        unpack(trial, active, x);
+        const detail::RayChain chain(trial);
+        Eigen::Matrix<double, 3, 6> j1, j2;
+        Eigen::VectorXd row(p);
+        double cost = 0.0;
+        for (const Pair& pr : pairs) {
+            if (!with_jacobian) {
+                const Eigen::Vector3d p1 = chain.point(r1.range_m[pr.i1], r1.theta_rad[pr.i1], r1.pan_rad[pr.i1],
+                                                       r1.tilt_rad[pr.i1], r1.rate_rad_per_s[pr.i1]);
+                const Eigen::Vector3d p2 = chain.point(r2.range_m[pr.i2], r2.theta_rad[pr.i2], r2.pan_rad[pr.i2],
+                                                       r2.tilt_rad[pr.i2], r2.rate_rad_per_s[pr.i2]);
+                const double e = pr.weight * pr.normal.dot(p1 + pr.offset - p2);
+                cost += e * e;
+                continue;
+            }
+            const Eigen::Vector3d p1 = chain.point(r1.range_m[pr.i1], r1.theta_rad[pr.i1], r1.pan_rad[pr.i1],
+                                                   r1.tilt_rad[pr.i1], r1.rate_rad_per_s[pr.i1], j1);
+            const Eigen::Vector3d p2 = chain.point(r2.range_m[pr.i2], r2.theta_rad[pr.i2], r2.pan_rad[pr.i2],
+                                                   r2.tilt_rad[pr.i2], r2.rate_rad_per_s[pr.i2], j2);
+            const double e = pr.weight * pr.normal.dot(p1 + pr.offset - p2);
+            cost += e * e;
+            const Eigen::Matrix<double, 1, 6> full = pr.weight * pr.normal.transpose() * (j1 - j2);
+            for (Eigen::Index c = 0; c < p; ++c) row[c] = full[cols[static_cast<std::size_t>(c)]];
+            out.jtj.noalias() += row * row.transpose();
+            out.jtr.noalias() += row * e;
+        }
+        out.cost = cost;
+        out.residuals = static_cast<Eigen::Index>(pairs.size());
+        return std::isfinite(cost);
+    };
+}
+
+/// §5.6: stop when the rotation and the translation both change less than their tolerances — or
+/// every parameter less than sigma_tolerance·σ, where re-association only re-draws the noise.
+struct Change {
+    bool settled = true;       ///< every parameter within its absolute tolerance
+    bool within_sigma = true;  ///< every parameter within sigma_tolerance·σ
+    double worst_sigmas = 0.0;
+};
+
+Change change_of(const LmResult& lm, const Eigen::VectorXd& before, const std::vector<Param>& active,
+                 const AlismailOptions& options) {
+    const Eigen::MatrixXd cov_now = lm.covariance();
+    Change change;
+    for (Eigen::Index c = 0; c < static_cast<Eigen::Index>(active.size()); ++c) {
+        const double d = std::abs(lm.x[c] - before[c]);
+        const double sigma = std::sqrt(std::max(cov_now(c, c), 0.0));
+        double tolerance = options.translation_tolerance_m;
+        switch (active[static_cast<std::size_t>(c)]) {
+            case Param::alpha:
+            case Param::gamma: tolerance = options.rotation_tolerance_deg / kRadToDeg; break;
+            case Param::latency: tolerance = 1e-6; break;
+            default: break;
+        }
+        if (d >= tolerance) change.settled = false;
+        if (!(d < options.sigma_tolerance * sigma)) change.within_sigma = false;
+        change.worst_sigmas = std::max(change.worst_sigmas, sigma > 0 ? d / sigma : 0.0);
+    }
+    return change;
+}
+
+/// The outer iterations: associate the halves, LM on the pairs, until the parameters settle.
+class Iterations {
+public:
+    Iterations(const detail::RaySet& r1, const detail::RaySet& r2, const AlismailOptions& options,
+               CalibrationResult& result)
+        : active(options.params), observable(options.params.size(), true),
+          sensitivity(Eigen::VectorXd::Zero(static_cast<Eigen::Index>(options.params.size()))), r1_(r1), r2_(r2),
+          options_(options), result_(result) {}
+
+    /// Refines `rig`: the failure, or empty when the iterations ran their course (see `converged`).
+    std::string run(RigInstallation& rig);
+
+    std::vector<Param> active;
+    std::vector<bool> observable;  ///< per requested parameter
+    Eigen::VectorXd sensitivity;   ///< per requested parameter
+    LmResult lm;
+    std::size_t pair_count = 0;
+    bool converged = false;
+    int outer = 0;
+    double last_change_sigmas = 0.0;
+
+private:
+    const detail::RaySet& r1_;
+    const detail::RaySet& r2_;
+    const AlismailOptions& options_;
+    CalibrationResult& result_;
+};
+
+std::string Iterations::run(RigInstallation& rig) {
+    Eigen::Matrix3Xd x1, x2;
+    for (outer = 0; outer < std::max(1, options_.max_outer_iterations); ++outer) {
+        detail::project(r1_, rig, x1);
+        detail::project(r2_, rig, x2);
+        const detail::CloudIndex index1(x1);
+        const std::vector<detail::NormalEstimate> normals1 = detail::adaptive_normals(x1, index1, options_.normals_k);
+        const std::vector<Pair> pairs = associate(x1, x2, index1, normals1, options_.max_neighbor_dist_sq_m2,
+                                                  options_.residual_at_centroid);
+        pair_count = pairs.size();
+        const std::size_t min_pairs = std::max<std::size_t>(200, 20 * options_.params.size());
+        if (pairs.size() < min_pairs)
+            return "too few correspondences between the half sweeps: " + std::to_string(pairs.size()) + " (need " +
+                   std::to_string(min_pairs) + "); is the scene within max_neighbor_dist?";
+        if (outer == 0) {
+            const detail::Observability obs =
+                observability_on_planes(x1, pairs, r1_, r2_, rig, options_.params, result_);
+            observable = obs.observable;
+            sensitivity = obs.sensitivity;
+            active.clear();
+            for (std::size_t i = 0; i < options_.params.size(); ++i)
+                if (observable[i]) active.push_back(options_.params[i]);
+            if (active.empty()) break;
+        }
+        lm = levenberg_marquardt(pair_problem(pairs, r1_, r2_, active, rig), pack(rig, active), options_.lm);
+        if (lm.stop == LmStop::invalid_start) return "the residuals cannot be evaluated at the start";
+        const Eigen::VectorXd before = pack(rig, active);
+        unpack(rig, active, lm.x);
+        const Change change = change_of(lm, before, active, options_);
+        last_change_sigmas = change.worst_sigmas;
+        if (change.settled || change.within_sigma) {
+            converged = true;
+            ++outer;
+            break;
+        }
+    }
+    return {};
+}
+
+/// The estimate with its covariance over the requested parameters, and the diagnostics.
+void report(const Iterations& it, const AlismailOptions& options, Eigen::Index points_per_half,
+            CalibrationResult& result) {
+    const auto n = static_cast<Eigen::Index>(options.params.size());
+    if (!it.active.empty()) {
+        detail::fill_estimates(result, options.params, detail::spread_covariance(it.lm.covariance(), it.observable),
+                               it.observable);
+        result.diagnostics.emplace_back("rms_residual_mm", 1000.0 * std::sqrt(it.lm.residual_variance()));
+        result.diagnostics.emplace_back("inner_lm_stop", static_cast<double>(it.lm.stop));
+    } else {
+        detail::fill_estimates(result, options.params, Eigen::MatrixXd::Zero(n, n), it.observable);
+    }
+    detail::add_sensitivities(result, options.params, it.sensitivity);
+    result.diagnostics.emplace_back("pairs", static_cast<double>(it.pair_count));
+    result.diagnostics.emplace_back("points_per_half", static_cast<double>(points_per_half));
+    result.diagnostics.emplace_back("converged", it.converged ? 1.0 : 0.0);
+}
+
+/// The Alismail stage's own option checks, after the ones every estimator makes.
+std::string option_problem(const Sweep& sweep, const AlismailOptions& options) {
+    if (std::string why = detail::input_problem(sweep, options.params); !why.empty()) return why;
+    if (options.normals_k < 3) return "normals_k must be at least 3";
+    if (!(options.max_neighbor_dist_sq_m2 > 0.0)) return "max_neighbor_dist_sq_m2 must be positive";
+    return detail::range_gate_problem(options.min_range_m, options.max_range_m);
+}
+
 }  // namespace
 
 CalibrationResult alismail_calibrate(const Sweep& sweep, const RigInstallation& initial,
                                      const AlismailOptions& options) {
-    const auto start = std::chrono::steady_clock::now();
-    CalibrationResult result = make_result("alismail", initial);
+    CalibrationResult result;
+    detail::EstimatorRun run(result, "alismail", initial);
     auto fail = [&](std::string why) {
-        result.ok = false;
-        result.failure = std::move(why);
-        result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+        run.fail(std::move(why));
         return result;
     };
-    if (std::string why = detail::sweep_problem(sweep); !why.empty()) return fail(why);
-    if (std::string why = check_params(options.params); !why.empty()) return fail(why);
-    if (options.normals_k < 3) return fail("normals_k must be at least 3");
-    if (!(options.max_neighbor_dist_sq_m2 > 0.0)) return fail("max_neighbor_dist_sq_m2 must be positive");
-    if (!(options.min_range_m >= 0.0) || !(options.max_range_m > options.min_range_m))
-        return fail("range gates must satisfy 0 <= min_range_m < max_range_m");
+    if (std::string why = option_problem(sweep, options); !why.empty()) return fail(why);
 
     const SweepHalves halves = separate(sweep);
     if (halves.front.empty() || halves.followed.empty())
@@ -134,162 +301,17 @@ CalibrationResult alismail_calibrate(const Sweep& sweep, const RigInstallation& 
                     std::to_string(r2.size()) + " in the two halves (need " + std::to_string(min_points) + ")");
 
     RigInstallation rig = initial;
-    std::vector<Param> active = options.params;
-    std::vector<bool> observable(options.params.size(), true);
-    Eigen::Matrix3Xd x1, x2;
-    LmResult lm;
-    std::size_t pair_count = 0;
-    bool converged = false;
-    int outer = 0;
-    double last_change_sigmas = 0.0;
-    Eigen::VectorXd sensitivity = Eigen::VectorXd::Zero(static_cast<Eigen::Index>(options.params.size()));
-
-    for (outer = 0; outer < std::max(1, options.max_outer_iterations); ++outer) {
-        detail::project(r1, rig, x1);
-        detail::project(r2, rig, x2);
-        const detail::CloudIndex index1(x1);
-        const std::vector<detail::NormalEstimate> normals1 = detail::adaptive_normals(x1, index1, options.normals_k);
-        const std::vector<Pair> pairs = associate(x1, x2, index1, normals1, options.max_neighbor_dist_sq_m2,
-                                                  options.residual_at_centroid);
-        pair_count = pairs.size();
-        const std::size_t min_pairs = std::max<std::size_t>(200, 20 * options.params.size());
-        if (pairs.size() < min_pairs)
-            return fail("too few correspondences between the half sweeps: " + std::to_string(pairs.size()) +
-                        " (need " + std::to_string(min_pairs) + "); is the scene within max_neighbor_dist?");
-
-        if (outer == 0) {
-            // What the scene can determine, from the pairs with the normals of its planes: a
-            // per-point normal carries noise, which would lend a ceiling-only scene spurious
-            // information about γ and t.
-            SegmentOptions so;
-            so.min_points = std::max(200, static_cast<int>(x1.cols() / 200));
-            const std::vector<PlaneSegment> segs = segment_planes(x1, so);
-            std::vector<Eigen::Vector3d> plane_normal(static_cast<std::size_t>(x1.cols()), Eigen::Vector3d::Zero());
-            for (const PlaneSegment& s : segs)
-                for (Eigen::Index m : s.members) plane_normal[static_cast<std::size_t>(m)] = s.plane.normal;
-            std::vector<Eigen::Vector3d> pair_normals(pairs.size(), Eigen::Vector3d::Zero());
-            for (std::size_t k = 0; k < pairs.size(); ++k)
-                pair_normals[k] = plane_normal[static_cast<std::size_t>(pairs[k].i1)];
-            Eigen::Index used = 0;
-            const Eigen::MatrixXd info = pair_information(pairs, pair_normals, r1, r2, rig, options.params, used);
-            const detail::Observability obs =
-                detail::assess_observability(info, used, options.params, 0.5);
-            observable = obs.observable;
-            sensitivity = obs.sensitivity;
-            active.clear();
-            for (std::size_t i = 0; i < options.params.size(); ++i)
-                if (observable[i]) active.push_back(options.params[i]);
-            result.diagnostics.emplace_back("planes_for_observability", static_cast<double>(segs.size()));
-            if (active.empty()) break;
-        }
-
-        const std::vector<int> cols = columns_of(active);
-        const auto p = static_cast<Eigen::Index>(active.size());
-        const RigInstallation base = rig;
-        const LmFunction problem = [&](const Eigen::VectorXd& x, bool with_jacobian, LmEvaluation& out) {
-            RigInstallation trial = base;
-            unpack(trial, active, x);
-            const detail::RayChain chain(trial);
-            Eigen::Matrix<double, 3, 6> j1, j2;
-            Eigen::VectorXd row(p);
-            double cost = 0.0;
-            for (const Pair& pr : pairs) {
-                if (!with_jacobian) {
-                    const Eigen::Vector3d p1 = chain.point(r1.range_m[pr.i1], r1.theta_rad[pr.i1], r1.pan_rad[pr.i1],
-                                                           r1.tilt_rad[pr.i1], r1.rate_rad_per_s[pr.i1]);
-                    const Eigen::Vector3d p2 = chain.point(r2.range_m[pr.i2], r2.theta_rad[pr.i2], r2.pan_rad[pr.i2],
-                                                           r2.tilt_rad[pr.i2], r2.rate_rad_per_s[pr.i2]);
-                    const double e = pr.weight * pr.normal.dot(p1 + pr.offset - p2);
-                    cost += e * e;
-                    continue;
-                }
-                const Eigen::Vector3d p1 = chain.point(r1.range_m[pr.i1], r1.theta_rad[pr.i1], r1.pan_rad[pr.i1],
-                                                       r1.tilt_rad[pr.i1], r1.rate_rad_per_s[pr.i1], j1);
-                const Eigen::Vector3d p2 = chain.point(r2.range_m[pr.i2], r2.theta_rad[pr.i2], r2.pan_rad[pr.i2],
-                                                       r2.tilt_rad[pr.i2], r2.rate_rad_per_s[pr.i2], j2);
-                const double e = pr.weight * pr.normal.dot(p1 + pr.offset - p2);
-                cost += e * e;
-                {
-                    const Eigen::Matrix<double, 1, 6> full = pr.weight * pr.normal.transpose() * (j1 - j2);
-                    for (Eigen::Index c = 0; c < p; ++c) row[c] = full[cols[static_cast<std::size_t>(c)]];
-                    out.jtj.noalias() += row * row.transpose();
-                    out.jtr.noalias() += row * e;
-                }
-            }
-            out.cost = cost;
-            out.residuals = static_cast<Eigen::Index>(pairs.size());
-            return std::isfinite(cost);
-        };
-        lm = levenberg_marquardt(problem, pack(rig, active), options.lm);
-        if (lm.stop == LmStop::invalid_start) return fail("the residuals cannot be evaluated at the start");
-        const Eigen::VectorXd before = pack(rig, active);
-        unpack(rig, active, lm.x);
-        // §5.6: stop when the rotation and the translation both change less than their
-        // tolerances — or every parameter less than sigma_tolerance·σ, where re-association
-        // only re-draws the noise (1e-4° is 0.02σ of γ in a 6 × 5 m room at σ 10 mm).
-        const Eigen::MatrixXd cov_now = lm.covariance();
-        bool settled = true, within_sigma = true;
-        last_change_sigmas = 0.0;
-        for (Eigen::Index c = 0; c < p; ++c) {
-            const double d = std::abs(lm.x[c] - before[c]);
-            const double sigma = std::sqrt(std::max(cov_now(c, c), 0.0));
-            double tolerance = options.translation_tolerance_m;
-            switch (active[static_cast<std::size_t>(c)]) {
-                case Param::alpha:
-                case Param::gamma: tolerance = options.rotation_tolerance_deg / kRadToDeg; break;
-                case Param::latency: tolerance = 1e-6; break;
-                default: break;
-            }
-            if (d >= tolerance) settled = false;
-            if (!(d < options.sigma_tolerance * sigma)) within_sigma = false;
-            last_change_sigmas = std::max(last_change_sigmas, sigma > 0 ? d / sigma : 0.0);
-        }
-        if (settled || within_sigma) {
-            converged = true;
-            ++outer;
-            break;
-        }
-    }
-
+    Iterations it(r1, r2, options, result);
+    if (std::string why = it.run(rig); !why.empty()) return fail(why);
     result.installation = rig;
-    result.iterations = outer;
-    if (!active.empty()) {
-        const Eigen::MatrixXd cov_active = lm.covariance();
-        // Covariance over all requested parameters: unobservable rows and columns stay zero.
-        const auto n = static_cast<Eigen::Index>(options.params.size());
-        Eigen::MatrixXd cov = Eigen::MatrixXd::Zero(n, n);
-        std::vector<Eigen::Index> pos;
-        for (std::size_t i = 0; i < options.params.size(); ++i)
-            if (observable[i]) pos.push_back(static_cast<Eigen::Index>(i));
-        for (std::size_t a = 0; a < pos.size(); ++a)
-            for (std::size_t b = 0; b < pos.size(); ++b)
-                cov(pos[a], pos[b]) = cov_active(static_cast<Eigen::Index>(a), static_cast<Eigen::Index>(b));
-        detail::fill_estimates(result, options.params, cov, observable);
-        result.diagnostics.emplace_back("rms_residual_mm", 1000.0 * std::sqrt(lm.residual_variance()));
-        result.diagnostics.emplace_back("inner_lm_stop", static_cast<double>(lm.stop));
-    } else {
-        detail::fill_estimates(result, options.params, Eigen::MatrixXd::Zero(static_cast<Eigen::Index>(options.params.size()),
-                                                                            static_cast<Eigen::Index>(options.params.size())),
-                               observable);
-    }
-    for (std::size_t i = 0; i < options.params.size(); ++i)
-        result.diagnostics.emplace_back("sensitivity_" + std::string(name(options.params[i])),
-                                        sensitivity[static_cast<Eigen::Index>(i)]);
-    result.diagnostics.emplace_back("pairs", static_cast<double>(pair_count));
-    result.diagnostics.emplace_back("points_per_half", static_cast<double>(std::min(r1.size(), r2.size())));
-    result.diagnostics.emplace_back("converged", converged ? 1.0 : 0.0);
-    if (active.empty()) {
-        return fail("the scene determines none of the requested parameters (" + [&] {
-            std::string s;
-            for (Param q : options.params) s += (s.empty() ? "" : ", ") + std::string(name(q));
-            return s;
-        }() + " unobservable)");
-    }
-    if (!converged)
-        return fail("no convergence in " + std::to_string(outer) + " outer iterations (last change " +
-                    std::to_string(last_change_sigmas) + " sigma; inner stop: " + std::string(to_string(lm.stop)) + ")");
-    result.ok = true;
-    result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    result.iterations = it.outer;
+    report(it, options, std::min(r1.size(), r2.size()), result);
+    if (it.active.empty()) return fail(detail::none_observable(options.params));
+    if (!it.converged)
+        return fail("no convergence in " + std::to_string(it.outer) + " outer iterations (last change " +
+                    std::to_string(it.last_change_sigmas) + " sigma; inner stop: " + std::string(to_string(it.lm.stop)) +
+                    ")");
+    run.succeed();
     return result;
 }
 

@@ -18,6 +18,8 @@
 // model's δρ enters as Δ = δρ − base.
 #include "r2d/calib/bias.hpp"
 
+#include "r2d/common/result.hpp"
+
 #include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
 
@@ -672,71 +674,75 @@ std::string sums_singular(const BiasOptions& o) {
            "° holds too little variation of cos θ to separate them; widen the window or turn fit_range_offset off";
 }
 
-/// The estimator on `scans` (inputs already checked). Keeps the final pairs in `pairs`, and in
-/// `gate_model` (when given) the model the gate passes settled at, before δρ is fitted.
-BiasEstimate estimate_impl(const Sweep& sweep, std::span<const Eigen::Index> scans, const BiasOptions& o,
-                           const Window& w, PairModel start, bool coarse_first, Scratch& scratch,
-                           PairArrays& pairs, PairModel* gate_model = nullptr) {
-    BiasEstimate e;
-    const Layout layout{o.fit_ceiling_tilt, o.fit_range_offset};
-    // The gate passes run at the given δρ, as the paper's estimator does; δρ is fitted after
-    // them, from settled pairs. The order matters under clutter within the gate: the sums take
-    // a low panel over part of the window for a range offset of decimetres, and a gate placed
-    // with that δρ would keep the clutter and cut the ceiling. The validation's recomputes
-    // (tighter gates from the gate model) remove such clutter as they did without δρ.
-    start.drho_m = o.range_offset_m;
-    // Below this change of the angle the ceiling gate selects nearly the same pairs (a tenth of
-    // the gate at 4 m), so there is nothing to re-extract; likewise a change of δρ below a tenth
-    // of the gate.
-    const double regate_rad = 0.1 * o.ceiling_gate_m / 4.0;
-    constexpr int kMaxGatePasses = 8;
-    const auto moved = [](const PairModel& a, const PairModel& b) {
-        return std::max({std::abs(a.alpha_rad - b.alpha_rad), std::abs(a.bx - b.bx), std::abs(a.by - b.by),
-                         std::abs(a.drho_m - b.drho_m) / 4.0});
-    };
-    const auto fill_counts = [&] {
+constexpr std::string_view kClosedFormSingular =
+    "the closed-form start is singular: the pairs cannot separate α from the ceiling tilt";
+
+/// How far apart two models are, as an angle (δρ counted at a 4 m ceiling).
+double moved(const PairModel& a, const PairModel& b) {
+    return std::max({std::abs(a.alpha_rad - b.alpha_rad), std::abs(a.bx - b.bx), std::abs(a.by - b.by),
+                     std::abs(a.drho_m - b.drho_m) / 4.0});
+}
+
+/// One estimator run on a set of scans: its inputs, the pairs it keeps, the estimate it fills.
+struct BiasRun {
+    const Sweep& sweep;
+    std::span<const Eigen::Index> scans;
+    const BiasOptions& o;
+    const Window& w;
+    Scratch& scratch;
+    PairArrays& pairs;
+    BiasEstimate& e;
+    Layout layout;
+    /// Below this change of the angle the ceiling gate selects nearly the same pairs (a tenth of
+    /// the gate at 4 m), so there is nothing to re-extract; likewise a change of δρ below a tenth
+    /// of the gate.
+    double regate_rad;
+
+    /// The pairs the gate around `model` passes, from `from`.
+    void extract(std::span<const Eigen::Index> from, const PairModel& model) {
+        extract_arrays(sweep, from, model, o, w, scratch, pairs);
         e.pairs_used = static_cast<int>(pairs.size());
         e.pairs_rejected = static_cast<int>(pairs.candidates - static_cast<Eigen::Index>(pairs.size()));
-    };
-    // The closed form on the current pairs: the angle (and lean) at the pairs' δρ.
-    const auto closed_form = [&](const PairModel& at) -> std::optional<PairModel> {
+    }
+    /// The closed form on the current pairs: the angle (and lean) at the pairs' δρ.
+    [[nodiscard]] std::optional<PairModel> closed_form(const PairModel& at) const {
         std::optional<PairModel> next = closed_form_angle(pairs, layout.tilt, 0.0);
         if (!next) return next;
         next->drho_m = pairs.base_drho_m;
         next->height_m = at.height_m;
         return next;
-    };
-    // Gate and closed form until the gate's angle is settled. From a far start (a 5° bias
-    // seen from 0) the first passes run on every 4th scan: they only have to bring the gate's
-    // angle within regate_rad, and a quarter of the pairs does that.
-    PairModel model = start;
+    }
+};
+
+/// Gate and closed form until the gate's angle is settled. From a far start (a 5° bias seen from
+/// 0) the first passes run on every 4th scan: they only have to bring the gate's angle within
+/// regate_rad, and a quarter of the pairs does that.
+Result<PairModel> settle_gate(BiasRun& run, PairModel model, bool coarse_first) {
+    constexpr int kMaxGatePasses = 8;
     std::vector<Eigen::Index> coarse;
-    if (coarse_first && scans.size() >= 40) {
-        coarse.reserve(scans.size() / 4 + 1);
-        for (std::size_t i = 0; i < scans.size(); i += 4) coarse.push_back(scans[i]);
+    if (coarse_first && run.scans.size() >= 40) {
+        coarse.reserve(run.scans.size() / 4 + 1);
+        for (std::size_t i = 0; i < run.scans.size(); i += 4) coarse.push_back(run.scans[i]);
     }
     bool use_coarse = !coarse.empty();
     for (int pass = 0;; ++pass) {
-        extract_arrays(sweep, use_coarse ? std::span<const Eigen::Index>(coarse) : scans, model, o, w, scratch, pairs);
-        fill_counts();
-        if (static_cast<int>(pairs.size()) < o.min_pairs || pairs.size() < 4) {
+        run.extract(use_coarse ? std::span<const Eigen::Index>(coarse) : run.scans, model);
+        if (static_cast<int>(run.pairs.size()) < run.o.min_pairs || run.pairs.size() < 4) {
             if (use_coarse) {  // the full set decides whether there are too few
                 use_coarse = false;
                 continue;
             }
-            e.failure = too_few_pairs(pairs, o);
-            return e;
+            return fail(too_few_pairs(run.pairs, run.o));
         }
-        const std::optional<PairModel> next = closed_form(model);
+        const std::optional<PairModel> next = run.closed_form(model);
         if (!next) {
             if (use_coarse) {
                 use_coarse = false;
                 continue;
             }
-            e.failure = "the closed-form start is singular: the pairs cannot separate α from the ceiling tilt";
-            return e;
+            return fail(std::string(kClosedFormSingular));
         }
-        const bool settled = moved(*next, model) < regate_rad;
+        const bool settled = moved(*next, model) < run.regate_rad;
         model = *next;
         if (settled && use_coarse) {
             use_coarse = false;  // settled on the subsample: one full extraction at its angle
@@ -750,44 +756,46 @@ BiasEstimate estimate_impl(const Sweep& sweep, std::span<const Eigen::Index> sca
             use_coarse = false;
         }
     }
-    if (gate_model) *gate_model = model;
-    if (layout.range) {
-        // δρ and h from the sums at the settled angle, then the angle again with δρ's term in f
-        // (it moves α by ≈ Δ·sin α·cos θ / h): the LM's start.
-        const std::optional<SumFit> sums = closed_form_sums(pairs, model, true);
-        if (!sums) {
-            e.failure = sums_singular(o);
-            return e;
-        }
-        const std::optional<PairModel> angle = closed_form_angle(pairs, layout.tilt, sums->drho_m - pairs.base_drho_m);
-        if (!angle) {
-            e.failure = "the closed-form start is singular: the pairs cannot separate α from the ceiling tilt";
-            return e;
-        }
-        model = *angle;
-        model.drho_m = sums->drho_m;
-        model.height_m = sums->height_m;
-    }
-    // LM on the settled pairs; once more (re-gated at its angle and δρ) if it moved them.
+    return model;
+}
+
+/// δρ and h from the sums at the settled angle, then the angle again with δρ's term in f (it
+/// moves α by ≈ Δ·sin α·cos θ / h): the LM's start.
+Result<PairModel> range_start(const BiasRun& run, const PairModel& model) {
+    const std::optional<SumFit> sums = closed_form_sums(run.pairs, model, true);
+    if (!sums) return fail(sums_singular(run.o));
+    const std::optional<PairModel> angle =
+        closed_form_angle(run.pairs, run.layout.tilt, sums->drho_m - run.pairs.base_drho_m);
+    if (!angle) return fail(std::string(kClosedFormSingular));
+    PairModel start = *angle;
+    start.drho_m = sums->drho_m;
+    start.height_m = sums->height_m;
+    return start;
+}
+
+/// LM on the settled pairs; once more (re-gated at its angle and δρ) if it moved them. `model`
+/// moves to the solution.
+Result<LmResult> solve_pairs(BiasRun& run, PairModel& model) {
     LmResult lm;
     for (int round = 0; round < 2; ++round) {
-        lm = levenberg_marquardt(pair_problem(pairs, o.huber_m, layout, model), layout.pack(model), o.lm);
-        e.iterations += lm.iterations;
-        if (!lm.converged()) {
-            e.failure = "LM did not converge (" + std::string(to_string(lm.stop)) + ")";
-            return e;
-        }
-        const PairModel solved = layout.unpack(lm.x, model);
-        const bool settled = moved(solved, model) < regate_rad;
+        lm = levenberg_marquardt(pair_problem(run.pairs, run.o.huber_m, run.layout, model), run.layout.pack(model),
+                                 run.o.lm);
+        run.e.iterations += lm.iterations;
+        if (!lm.converged()) return fail("LM did not converge (" + std::string(to_string(lm.stop)) + ")");
+        const PairModel solved = run.layout.unpack(lm.x, model);
+        const bool settled = moved(solved, model) < run.regate_rad;
         model = solved;
         if (settled) break;
-        extract_arrays(sweep, scans, model, o, w, scratch, pairs);
-        fill_counts();
-        if (static_cast<int>(pairs.size()) < o.min_pairs) {
-            e.failure = too_few_pairs(pairs, o);
-            return e;
-        }
+        run.extract(run.scans, model);
+        if (static_cast<int>(run.pairs.size()) < run.o.min_pairs) return fail(too_few_pairs(run.pairs, run.o));
     }
+    return lm;
+}
+
+/// The estimate at `model` with its σ from the LM's covariance.
+void report_estimate(const BiasRun& run, const PairModel& model, const LmResult& lm) {
+    BiasEstimate& e = run.e;
+    const Layout& layout = run.layout;
     e.alpha_rad = model.alpha_rad;
     const Eigen::MatrixXd cov = lm.covariance();
     e.alpha_sigma_rad = std::sqrt(std::max(cov(0, 0), 0.0));
@@ -797,8 +805,7 @@ BiasEstimate estimate_impl(const Sweep& sweep, std::span<const Eigen::Index> sca
         e.ceiling_tilt_azimuth_rad = std::atan2(model.by, model.bx);
         if (e.ceiling_tilt_rad > 0.0) {
             const Eigen::Vector2d dbeta(model.bx / e.ceiling_tilt_rad, model.by / e.ceiling_tilt_rad);
-            e.ceiling_tilt_sigma_rad =
-                std::sqrt(std::max(0.0, dbeta.dot(cov.block<2, 2>(1, 1) * dbeta)));
+            e.ceiling_tilt_sigma_rad = std::sqrt(std::max(0.0, dbeta.dot(cov.block<2, 2>(1, 1) * dbeta)));
         }
     }
     e.range_offset_fitted = layout.range;
@@ -809,22 +816,56 @@ BiasEstimate estimate_impl(const Sweep& sweep, std::span<const Eigen::Index> sca
         e.ceiling_height_m = model.height_m;
         e.ceiling_height_sigma_m = std::sqrt(std::max(cov(i + 1, i + 1), 0.0));
         e.range_offset_variance_inflation = variance_inflation(lm.jtj, layout.size(), i);
-    } else if (const std::optional<SumFit> h = closed_form_sums(pairs, model, false)) {
+    } else if (const std::optional<SumFit> h = closed_form_sums(run.pairs, model, false)) {
         e.ceiling_height_m = h->height_m;
         e.ceiling_height_sigma_m = h->height_sigma_m;
     }
-    const PairRms rms = pair_rms(pairs, model);
+    const PairRms rms = pair_rms(run.pairs, model);
     e.rms_f_m = rms.f_m;
     if (layout.range) e.rms_sum_m = rms.sum_m;
-    if (!(e.alpha_variance_inflation <= o.max_variance_inflation)) {
-        e.failure = "α is unobservable together with the ceiling tilt: the scans' pan range inflates its variance " +
-                    std::to_string(e.alpha_variance_inflation) + "-fold (limit " +
-                    std::to_string(o.max_variance_inflation) + "); sweep further or turn fit_ceiling_tilt off";
+}
+
+/// What makes a reported estimate unusable: inflated variances, values that are not finite.
+std::string estimate_problem(const BiasEstimate& e, const BiasOptions& o) {
+    if (!(e.alpha_variance_inflation <= o.max_variance_inflation))
+        return "α is unobservable together with the ceiling tilt: the scans' pan range inflates its variance " +
+               std::to_string(e.alpha_variance_inflation) + "-fold (limit " + std::to_string(o.max_variance_inflation) +
+               "); sweep further or turn fit_ceiling_tilt off";
+    if (!(e.range_offset_variance_inflation <= o.max_range_offset_variance_inflation))
+        return sums_singular(o) + " (its variance is inflated " + std::to_string(e.range_offset_variance_inflation) +
+               "-fold, limit " + std::to_string(o.max_range_offset_variance_inflation) + ")";
+    return {};
+}
+
+/// The estimator on `scans` (inputs already checked). Keeps the final pairs in `pairs`, and in
+/// `gate_model` (when given) the model the gate passes settled at, before δρ is fitted.
+BiasEstimate estimate_impl(const Sweep& sweep, std::span<const Eigen::Index> scans, const BiasOptions& o,
+                           const Window& w, PairModel start, bool coarse_first, Scratch& scratch,
+                           PairArrays& pairs, PairModel* gate_model = nullptr) {
+    BiasEstimate e;
+    BiasRun run{sweep, scans, o, w, scratch, pairs, e, Layout{o.fit_ceiling_tilt, o.fit_range_offset},
+                0.1 * o.ceiling_gate_m / 4.0};
+    // The gate passes run at the given δρ, as the paper's estimator does; δρ is fitted after
+    // them, from settled pairs. The order matters under clutter within the gate: the sums take
+    // a low panel over part of the window for a range offset of decimetres, and a gate placed
+    // with that δρ would keep the clutter and cut the ceiling. The validation's recomputes
+    // (tighter gates from the gate model) remove such clutter as they did without δρ.
+    start.drho_m = o.range_offset_m;
+    Result<PairModel> model = settle_gate(run, start, coarse_first);
+    if (model && gate_model) *gate_model = *model;
+    if (model && run.layout.range) model = range_start(run, *model);
+    if (!model) {
+        e.failure = model.error().message;
         return e;
     }
-    if (!(e.range_offset_variance_inflation <= o.max_range_offset_variance_inflation)) {
-        e.failure = sums_singular(o) + " (its variance is inflated " + std::to_string(e.range_offset_variance_inflation) +
-                    "-fold, limit " + std::to_string(o.max_range_offset_variance_inflation) + ")";
+    const Result<LmResult> lm = solve_pairs(run, *model);
+    if (!lm) {
+        e.failure = lm.error().message;
+        return e;
+    }
+    report_estimate(run, *model, *lm);
+    if (std::string why = estimate_problem(e, o); !why.empty()) {
+        e.failure = std::move(why);
         return e;
     }
     e.ok = std::isfinite(e.alpha_rad) && std::isfinite(e.alpha_sigma_rad) && std::isfinite(e.range_offset_m) &&

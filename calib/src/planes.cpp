@@ -95,71 +95,96 @@ FittedPlane fit_plane(const Eigen::Ref<const Eigen::Matrix3Xd>& points_m, std::s
     return plane_from_moments(m);
 }
 
-std::vector<PlaneSegment> segment_planes(const Eigen::Ref<const Eigen::Matrix3Xd>& points_m,
-                                         const SegmentOptions& options) {
-    std::vector<PlaneSegment> out;
-    std::vector<Eigen::Index> valid;
-    valid.reserve(static_cast<std::size_t>(points_m.cols()));
-    for (Eigen::Index i = 0; i < points_m.cols(); ++i)
-        if (points_m.col(i).allFinite()) valid.push_back(i);
-    if (valid.size() < 3 || options.max_planes <= 0 || !(options.inlier_distance_m > 0.0)) return out;
+namespace {
 
-    // 1. A deterministic subsample, with normals from a k-d tree: hypotheses are (point, normal)
-    //    pairs of planar neighbourhoods, so a small wall is found as readily as the ceiling.
-    constexpr std::size_t kSample = 30000;
-    const std::size_t ns = std::min(kSample, valid.size());
-    Eigen::Matrix3Xd sample(3, static_cast<Eigen::Index>(ns));
-    for (std::size_t j = 0; j < ns; ++j) {
-        const std::size_t c = static_cast<std::size_t>((static_cast<double>(j) + 0.5) *
-                                                       static_cast<double>(valid.size()) / static_cast<double>(ns));
-        sample.col(static_cast<Eigen::Index>(j)) = points_m.col(valid[std::min(c, valid.size() - 1)]);
-    }
-    const double sample_ratio = static_cast<double>(ns) / static_cast<double>(valid.size());
-    const detail::CloudIndex index(sample);
-    const std::vector<detail::NormalEstimate> normals = detail::adaptive_normals(sample, index, 20);
+/// The planes hypothesised on a deterministic subsample of the cloud, with normals from a k-d
+/// tree: hypotheses are (point, normal) pairs of planar neighbourhoods, so a small wall is found
+/// as readily as the ceiling.
+class PlaneSearch {
+public:
+    PlaneSearch(const Eigen::Ref<const Eigen::Matrix3Xd>& points_m, const std::vector<Eigen::Index>& valid,
+                const SegmentOptions& options)
+        : ns_(std::min(kSample, valid.size())), sample_(subsample(points_m, valid, ns_)), index_(sample_),
+          normals_(detail::adaptive_normals(sample_, index_, 20)), gate_(options.inlier_distance_m),
+          normal_cos_(std::cos(25.0 * std::numbers::pi / 180.0)),
+          min_sample_points_(std::max(3.0, options.min_points * (static_cast<double>(ns_) /
+                                                                 static_cast<double>(valid.size())))),
+          taken_(ns_, 0), rng_(options.seed) {}
 
-    const double gate = options.inlier_distance_m;
-    const double normal_cos = std::cos(25.0 * std::numbers::pi / 180.0);
-    const double min_sample_points = std::max(3.0, options.min_points * sample_ratio);
-    std::vector<char> taken(ns, 0);
-    std::mt19937_64 rng(options.seed);
-    std::vector<FittedPlane> planes;
+    /// Up to `max_planes` planes, largest first, each taking its inliers out of the sample.
+    std::vector<FittedPlane> find(int max_planes);
 
-    auto count_inliers = [&](const Eigen::Vector3d& n, double d, bool use_normals, Moments* m) {
-        int count = 0;
+private:
+    static constexpr std::size_t kSample = 30000;
+
+    static Eigen::Matrix3Xd subsample(const Eigen::Ref<const Eigen::Matrix3Xd>& points_m,
+                                      const std::vector<Eigen::Index>& valid, std::size_t ns) {
+        Eigen::Matrix3Xd sample(3, static_cast<Eigen::Index>(ns));
         for (std::size_t j = 0; j < ns; ++j) {
-            if (taken[j]) continue;
+            const std::size_t c = static_cast<std::size_t>((static_cast<double>(j) + 0.5) *
+                                                           static_cast<double>(valid.size()) / static_cast<double>(ns));
+            sample.col(static_cast<Eigen::Index>(j)) = points_m.col(valid[std::min(c, valid.size() - 1)]);
+        }
+        return sample;
+    }
+
+    int count_inliers(const Eigen::Vector3d& n, double d, bool use_normals, Moments* m) const {
+        int count = 0;
+        for (std::size_t j = 0; j < ns_; ++j) {
+            if (taken_[j]) continue;
             const auto jj = static_cast<Eigen::Index>(j);
-            if (std::abs(n.dot(sample.col(jj)) - d) > gate) continue;
-            if (use_normals && std::abs(normals[j].normal.dot(n)) < normal_cos) continue;
+            if (std::abs(n.dot(sample_.col(jj)) - d) > gate_) continue;
+            if (use_normals && std::abs(normals_[j].normal.dot(n)) < normal_cos_) continue;
             ++count;
-            if (m) m->add(sample.col(jj));
+            if (m) m->add(sample_.col(jj));
         }
         return count;
-    };
+    }
 
+    /// The best of a round of hypotheses from the untaken planar points; false when too few are left.
+    bool best_hypothesis(std::vector<std::size_t>& candidates, int& best, Eigen::Vector3d& best_n, double& best_d);
+
+    std::size_t ns_;
+    Eigen::Matrix3Xd sample_;
+    detail::CloudIndex index_;
+    std::vector<detail::NormalEstimate> normals_;
+    double gate_;
+    double normal_cos_;
+    double min_sample_points_;
+    std::vector<char> taken_;
+    std::mt19937_64 rng_;
+};
+
+bool PlaneSearch::best_hypothesis(std::vector<std::size_t>& candidates, int& best, Eigen::Vector3d& best_n,
+                                  double& best_d) {
+    candidates.clear();
+    for (std::size_t j = 0; j < ns_; ++j)
+        if (!taken_[j] && normals_[j].planarity > 0.5) candidates.push_back(j);
+    if (candidates.size() < 3) return false;
+    constexpr int kHypotheses = 48;
+    for (int h = 0; h < kHypotheses; ++h) {
+        const std::size_t j = candidates[draw(rng_, candidates.size())];
+        const Eigen::Vector3d n = normals_[j].normal;
+        const double d = n.dot(sample_.col(static_cast<Eigen::Index>(j)));
+        const int c = count_inliers(n, d, true, nullptr);
+        if (c > best) {
+            best = c;
+            best_n = n;
+            best_d = d;
+        }
+    }
+    return true;
+}
+
+std::vector<FittedPlane> PlaneSearch::find(int max_planes) {
+    std::vector<FittedPlane> planes;
     std::vector<std::size_t> candidates;
-    while (static_cast<int>(planes.size()) < options.max_planes) {
-        candidates.clear();
-        for (std::size_t j = 0; j < ns; ++j)
-            if (!taken[j] && normals[j].planarity > 0.5) candidates.push_back(j);
-        if (candidates.size() < 3) break;
+    while (static_cast<int>(planes.size()) < max_planes) {
         int best = 0;
         Eigen::Vector3d best_n = Eigen::Vector3d::UnitZ();
         double best_d = 0.0;
-        constexpr int kHypotheses = 48;
-        for (int h = 0; h < kHypotheses; ++h) {
-            const std::size_t j = candidates[draw(rng, candidates.size())];
-            const Eigen::Vector3d n = normals[j].normal;
-            const double d = n.dot(sample.col(static_cast<Eigen::Index>(j)));
-            const int c = count_inliers(n, d, true, nullptr);
-            if (c > best) {
-                best = c;
-                best_n = n;
-                best_d = d;
-            }
-        }
-        if (best < min_sample_points) break;
+        if (!best_hypothesis(candidates, best, best_n, best_d)) break;
+        if (best < min_sample_points_) break;
         // Refine: refit on the inliers (TLS), recount, twice.
         FittedPlane f;
         for (int it = 0; it < 2; ++it) {
@@ -170,19 +195,24 @@ std::vector<PlaneSegment> segment_planes(const Eigen::Ref<const Eigen::Matrix3Xd
             best_n = f.normal;
             best_d = f.offset_m;
         }
-        if (f.points < min_sample_points) {
+        if (f.points < min_sample_points_) {
             // A degenerate refit: retire the hypothesis' inliers so the loop moves on.
             break;
         }
-        for (std::size_t j = 0; j < ns; ++j) {
-            if (taken[j]) continue;
-            if (std::abs(f.distance_m(sample.col(static_cast<Eigen::Index>(j)))) <= gate) taken[j] = 1;
+        for (std::size_t j = 0; j < ns_; ++j) {
+            if (taken_[j]) continue;
+            if (std::abs(f.distance_m(sample_.col(static_cast<Eigen::Index>(j)))) <= gate_) taken_[j] = 1;
         }
         planes.push_back(f);
     }
-    if (planes.empty()) return out;
+    return planes;
+}
 
-    // 2. Every valid point joins its nearest plane within the gate; refit; once more.
+/// Every valid point joins its nearest plane within the gate (none where `exclude_ambiguous` and
+/// two are within it); the planes are refitted on their points; once more. The owner per point.
+std::vector<int> assign_points(const Eigen::Ref<const Eigen::Matrix3Xd>& points_m, const std::vector<Eigen::Index>& valid,
+                               const SegmentOptions& options, std::vector<FittedPlane>& planes) {
+    const double gate = options.inlier_distance_m;
     std::vector<int> owner(static_cast<std::size_t>(points_m.cols()), -1);
     for (int pass = 0; pass < 2; ++pass) {
         std::vector<Moments> moments(planes.size());
@@ -208,6 +238,25 @@ std::vector<PlaneSegment> segment_planes(const Eigen::Ref<const Eigen::Matrix3Xd
             else planes[k].points = 0;
         }
     }
+    return owner;
+}
+
+}  // namespace
+
+std::vector<PlaneSegment> segment_planes(const Eigen::Ref<const Eigen::Matrix3Xd>& points_m,
+                                         const SegmentOptions& options) {
+    std::vector<PlaneSegment> out;
+    std::vector<Eigen::Index> valid;
+    valid.reserve(static_cast<std::size_t>(points_m.cols()));
+    for (Eigen::Index i = 0; i < points_m.cols(); ++i)
+        if (points_m.col(i).allFinite()) valid.push_back(i);
+    if (valid.size() < 3 || options.max_planes <= 0 || !(options.inlier_distance_m > 0.0)) return out;
+
+    // 1. Planes from hypotheses on a subsample; 2. every point to its plane.
+    std::vector<FittedPlane> planes = PlaneSearch(points_m, valid, options).find(options.max_planes);
+    if (planes.empty()) return out;
+    const std::vector<int> owner = assign_points(points_m, valid, options, planes);
+
     std::vector<PlaneSegment> segments(planes.size());
     for (std::size_t k = 0; k < planes.size(); ++k) segments[k].plane = planes[k];
     for (Eigen::Index i : valid) {

@@ -4,6 +4,8 @@
 // 10^12 scans costs nothing but an error). The CRC covers every byte before the trailer line.
 #include "r2d/calib/sweep_file.hpp"
 
+#include "r2d/common/result.hpp"
+
 #include <algorithm>
 #include <array>
 #include <bit>
@@ -347,166 +349,193 @@ private:
     bool eof_ = false, too_long_ = false;
 };
 
-SweepReadResult fail(SweepReadResult r, std::string message) {
-    r.sweep.reset();
-    r.error = std::move(message);
-    return r;
-}
+using Keys = std::set<std::string, std::less<>>;
 
-SweepReadResult read_sweep_unguarded(std::istream& in) {
-    SweepReadResult result;
-    Reader reader(in);
-
-    // Magic and version.
+/// Line 1: the magic and a version this reader reads.
+Result<> read_magic(Reader& reader) {
     const auto first = reader.line(64);
     if (!first || first->rfind(kSweepFileMagic, 0) != 0) {
-        if (reader.eof() && (!first || first->empty()) && reader.offset() == 0) return fail(result, "empty input: not a sweep file");
-        return fail(result, std::string("line 1: not a sweep file (no \"") + kSweepFileMagic + " <version>\" line)");
+        if (reader.eof() && (!first || first->empty()) && reader.offset() == 0) return fail("empty input: not a sweep file");
+        return fail(std::string("line 1: not a sweep file (no \"") + kSweepFileMagic + " <version>\" line)");
     }
     const std::string_view magic_line(*first);
     const std::size_t magic_len = std::string_view(kSweepFileMagic).size();
     if (magic_line.size() < magic_len + 2 || magic_line[magic_len] != ' ')
-        return fail(result, std::string("line 1: \"") + std::string(magic_line) + "\" has no version");
+        return fail(std::string("line 1: \"") + std::string(magic_line) + "\" has no version");
     const auto version = parse_int<int>(magic_line.substr(magic_len + 1));
-    if (!version) return fail(result, "line 1: version \"" + std::string(magic_line.substr(magic_len + 1)) + "\" is not a number");
+    if (!version) return fail("line 1: version \"" + std::string(magic_line.substr(magic_len + 1)) + "\" is not a number");
     if (*version != kSweepFileVersion)
-        return fail(result, "line 1: unsupported sweep file version " + std::to_string(*version) + " (this reader reads version " +
-                                std::to_string(kSweepFileVersion) + ")");
+        return fail("line 1: unsupported sweep file version " + std::to_string(*version) + " (this reader reads version " +
+                    std::to_string(kSweepFileVersion) + ")");
+    return {};
+}
 
-    // Header lines up to "data <bytes>".
-    Header h;
-    std::set<std::string, std::less<>> seen;
-    bool data_line = false;
-    for (int line_no = 2; line_no <= kSweepFileMaxHeaderLines + 1 && !data_line; ++line_no) {
+/// One header line into `h`: true when it is the "data" line that ends the header.
+Result<bool> read_header_line(std::string_view line, Header& h, Keys& seen) {
+    if (!header_text_ok(line)) return fail("control character in the header (a text-mode transfer or a damaged file?)");
+    const std::size_t space = line.find(' ');
+    const std::string_view key = line.substr(0, space);
+    const std::string_view value = space == std::string::npos ? std::string_view() : line.substr(space + 1);
+    if (key.empty()) return fail("empty key");
+    if (seen.count(key) != 0) return fail("duplicate key \"" + std::string(key) + "\"");
+    seen.insert(std::string(key));
+    if (key == "data") {
+        const auto n = parse_int<std::uint64_t>(value);
+        if (!n) return fail("data: \"" + std::string(value) + "\" is not a byte count");
+        h.data_bytes = *n;
+        return true;
+    }
+    if (key.rfind(kNotePrefix, 0) == 0) {
+        if (key.size() == kNotePrefix.size()) return fail("note key without a name");
+        h.meta.notes.emplace_back(std::string(key.substr(kNotePrefix.size())), std::string(value));
+        return false;
+    }
+    const auto handler = handlers().find(key);
+    if (handler == handlers().end())
+        return fail("unknown key \"" + std::string(key) + "\" (version " + std::to_string(kSweepFileVersion) +
+                    " defines no such key)");
+    if (key.rfind(kTruthPrefix, 0) == 0) h.truth_keys.insert(std::string(key));
+    if (auto e = handler->second(h, value)) return fail(std::string(key) + ": \"" + std::string(value) + "\" " + *e);
+    return false;
+}
+
+/// The header lines up to "data <bytes>".
+Result<> read_header_lines(Reader& reader, Header& h, Keys& seen) {
+    for (int line_no = 2; line_no <= kSweepFileMaxHeaderLines + 1; ++line_no) {
         const std::string where = "line " + std::to_string(line_no) + ": ";
         const auto line = reader.line(kSweepFileMaxHeaderLine);
         if (!line) {
             if (reader.too_long())
-                return fail(result, where + "longer than " + std::to_string(kSweepFileMaxHeaderLine) + " bytes (a damaged header?)");
-            return fail(result, where + "truncated in the header (no \"data\" line)");
+                return fail(where + "longer than " + std::to_string(kSweepFileMaxHeaderLine) + " bytes (a damaged header?)");
+            return fail(where + "truncated in the header (no \"data\" line)");
         }
-        if (!header_text_ok(*line))
-            return fail(result, where + "control character in the header (a text-mode transfer or a damaged file?)");
-        const std::size_t space = line->find(' ');
-        const std::string_view key = std::string_view(*line).substr(0, space);
-        const std::string_view value = space == std::string::npos ? std::string_view() : std::string_view(*line).substr(space + 1);
-        if (key.empty()) return fail(result, where + "empty key");
-        if (seen.count(key) != 0) return fail(result, where + "duplicate key \"" + std::string(key) + "\"");
-        seen.insert(std::string(key));
-        if (key == "data") {
-            const auto n = parse_int<std::uint64_t>(value);
-            if (!n) return fail(result, where + "data: \"" + std::string(value) + "\" is not a byte count");
-            h.data_bytes = *n;
-            data_line = true;
-            continue;
-        }
-        if (key.rfind(kNotePrefix, 0) == 0) {
-            if (key.size() == kNotePrefix.size()) return fail(result, where + "note key without a name");
-            h.meta.notes.emplace_back(std::string(key.substr(kNotePrefix.size())), std::string(value));
-            continue;
-        }
-        const auto handler = handlers().find(key);
-        if (handler == handlers().end())
-            return fail(result, where + "unknown key \"" + std::string(key) + "\" (version " +
-                                    std::to_string(kSweepFileVersion) + " defines no such key)");
-        if (key.rfind(kTruthPrefix, 0) == 0) h.truth_keys.insert(std::string(key));
-        if (auto e = handler->second(h, value)) return fail(result, where + std::string(key) + ": \"" + std::string(value) + "\" " + *e);
+        const Result<bool> data_line = read_header_line(*line, h, seen);
+        if (!data_line) return tl::unexpected(data_line.error().with_context(where));
+        if (*data_line) return {};
     }
-    if (!data_line)
-        return fail(result, "header: more than " + std::to_string(kSweepFileMaxHeaderLines) + " lines without a \"data\" line");
+    return fail("header: more than " + std::to_string(kSweepFileMaxHeaderLines) + " lines without a \"data\" line");
+}
 
-    // The header as a whole.
+/// The header checked as a whole: its geometry and the sizes of its payload.
+struct Layout {
+    ScanGeometry geometry;
+    std::uint64_t rays = 0;
+    std::uint64_t payload_bytes = 0;
+};
+
+Result<Layout> check_header(Header& h, const Keys& seen) {
     for (const std::string_view key : kRequired)
-        if (seen.count(key) == 0) return fail(result, "header: missing key \"" + std::string(key) + "\"");
+        if (seen.count(key) == 0) return fail("header: missing key \"" + std::string(key) + "\"");
     if (!h.truth_keys.empty()) {
         for (const auto& [key, handler] : handlers())
             if (key.rfind(kTruthPrefix, 0) == 0 && h.truth_keys.count(key) == 0)
-                return fail(result, "header: truth is incomplete: missing key \"" + key + "\"");
-        if (h.truth.tilt_axis.norm() == 0.0) return fail(result, "header: truth.tilt_axis is zero");
+                return fail("header: truth is incomplete: missing key \"" + key + "\"");
+        if (h.truth.tilt_axis.norm() == 0.0) return fail("header: truth.tilt_axis is zero");
         h.meta.truth = h.truth;
     }
     auto geometry = ScanGeometry::from_pp(h.pp);
-    if (auto* e = std::get_if<std::string>(&geometry)) return fail(result, "header: geometry: " + *e);
-    const ScanGeometry g = std::get<ScanGeometry>(geometry).with_scan_period_s(h.scan_period_s);
-    if (h.steps != g.step_count())
-        return fail(result, "header: steps " + std::to_string(h.steps) + " does not match amax - amin + 1 = " +
-                                std::to_string(g.step_count()));
-    const std::uint64_t rays = h.scans * static_cast<std::uint64_t>(h.steps);  // < 1e8 · 2^31: no overflow
-    if (rays > kMaxRays) return fail(result, "header: " + std::to_string(rays) + " rays exceed the format's limit");
-    const std::uint64_t expected = h.scans * kBytesPerScan + rays * kBytesPerRay;
-    if (h.data_bytes != expected)
-        return fail(result, "header: data declares " + std::to_string(h.data_bytes) + " bytes, " + std::to_string(h.scans) +
-                                " scans of " + std::to_string(h.steps) + " steps need " + std::to_string(expected));
+    if (auto* e = std::get_if<std::string>(&geometry)) return fail("header: geometry: " + *e);
+    Layout l{std::get<ScanGeometry>(geometry).with_scan_period_s(h.scan_period_s)};
+    if (h.steps != l.geometry.step_count())
+        return fail("header: steps " + std::to_string(h.steps) + " does not match amax - amin + 1 = " +
+                    std::to_string(l.geometry.step_count()));
+    l.rays = h.scans * static_cast<std::uint64_t>(h.steps);  // < 1e8 · 2^31: no overflow
+    if (l.rays > kMaxRays) return fail("header: " + std::to_string(l.rays) + " rays exceed the format's limit");
+    l.payload_bytes = h.scans * kBytesPerScan + l.rays * kBytesPerRay;
+    if (h.data_bytes != l.payload_bytes)
+        return fail("header: data declares " + std::to_string(h.data_bytes) + " bytes, " + std::to_string(h.scans) +
+                    " scans of " + std::to_string(h.steps) + " steps need " + std::to_string(l.payload_bytes));
+    return l;
+}
 
-    // The payload. Where the stream can say how much it holds and it holds enough, the arrays are
-    // read straight into the sweep (one allocation, no copy). Otherwise (a pipe, or a file too
-    // short for its header) chunk by chunk into a buffer that grows with what arrives, so a size
-    // the data does not back is found out as truncation, not allocated.
-    const std::uint64_t payload_start = reader.offset();
-    const auto truncated = [&](std::uint64_t got) {
-        std::uint64_t at = 0;
-        const char* region = "data";
-        for (const ArraySpec& a : kArrays) {
-            const std::uint64_t size = (a.per_scan ? h.scans : rays) * a.element_bytes;
-            if (got < at + size) {
-                region = a.name;
-                break;
-            }
-            at += size;
-        }
-        return fail(result, "byte " + std::to_string(payload_start + got) + ": truncated in the data (array " + region + ", " +
-                                std::to_string(got) + " of " + std::to_string(expected) + " bytes)");
-    };
-    Sweep sweep;
-    sweep.geometry = g;
-    sweep.epoch_ns = h.epoch_ns;
-    std::vector<std::uint64_t> seq;
-    std::vector<double> stamp;
-    const auto available = reader.available();
-    const bool direct = available && *available >= expected;
-    if (direct) {
-        sweep.resize(static_cast<Eigen::Index>(h.scans));
-        seq.resize(h.scans);
-        stamp.resize(h.scans);
-        std::uint64_t got = 0;
-        const auto region = [&](auto* values, std::uint64_t count) {
-            const std::uint64_t bytes = count * sizeof(*values);
-            auto* raw = reinterpret_cast<std::byte*>(values);
-            const std::uint64_t n = reader.into(raw, bytes);
-            got += n;
-            if (n < bytes) return false;
-            if constexpr (std::endian::native != std::endian::little) read_le(raw, values, count);
-            return true;
-        };
-        bool complete = region(seq.data(), h.scans) && region(stamp.data(), h.scans);
-        for (Eigen::ArrayXd* a : {&sweep.range_m, &sweep.time_s, &sweep.pan_rad, &sweep.pan_sigma_rad, &sweep.tilt_rad})
-            complete = complete && region(a->data(), rays);
-        complete = complete && region(sweep.intensity.data(), rays);
-        if (!complete) return truncated(got);
-    } else {
-        std::vector<std::byte> payload;
-        const std::uint64_t got = reader.bytes(payload, expected);
-        if (got < expected) return truncated(got);
-        sweep.resize(static_cast<Eigen::Index>(h.scans));
-        seq.resize(h.scans);
-        stamp.resize(h.scans);
-        const std::byte* p = payload.data();
-        read_le(p, seq.data(), h.scans);
-        p += 8 * h.scans;
-        read_le(p, stamp.data(), h.scans);
-        p += 8 * h.scans;
-        for (Eigen::ArrayXd* a : {&sweep.range_m, &sweep.time_s, &sweep.pan_rad, &sweep.pan_sigma_rad, &sweep.tilt_rad}) {
-            read_le(p, a->data(), rays);
-            p += 8 * rays;
-        }
-        read_le(p, sweep.intensity.data(), rays);
+/// The payload's arrays, in file order, as the sweep and its scan arrays hold them.
+struct Payload {
+    Sweep& sweep;
+    std::vector<std::uint64_t>& seq;
+    std::vector<double>& stamp;
+    void resize(std::uint64_t scans) {
+        sweep.resize(static_cast<Eigen::Index>(scans));
+        seq.resize(scans);
+        stamp.resize(scans);
     }
-    const std::uint32_t computed = reader.crc();
+    [[nodiscard]] std::array<Eigen::ArrayXd*, 5> ray_arrays() const {
+        return {&sweep.range_m, &sweep.time_s, &sweep.pan_rad, &sweep.pan_sigma_rad, &sweep.tilt_rad};
+    }
+};
 
-    // Trailer: "crc32 <8 hex digits>".
+/// Straight into the arrays (one allocation, no copy); the bytes read.
+std::uint64_t read_payload_direct(Reader& reader, const Header& h, const Layout& l, Payload& out, bool& complete) {
+    out.resize(h.scans);
+    std::uint64_t got = 0;
+    const auto region = [&](auto* values, std::uint64_t count) {
+        const std::uint64_t bytes = count * sizeof(*values);
+        auto* raw = reinterpret_cast<std::byte*>(values);
+        const std::uint64_t n = reader.into(raw, bytes);
+        got += n;
+        if (n < bytes) return false;
+        if constexpr (std::endian::native != std::endian::little) read_le(raw, values, count);
+        return true;
+    };
+    complete = region(out.seq.data(), h.scans) && region(out.stamp.data(), h.scans);
+    for (Eigen::ArrayXd* a : out.ray_arrays()) complete = complete && region(a->data(), l.rays);
+    complete = complete && region(out.sweep.intensity.data(), l.rays);
+    return got;
+}
+
+/// Chunk by chunk into a buffer that grows with what arrives, then into the arrays; the bytes read.
+std::uint64_t read_payload_buffered(Reader& reader, const Header& h, const Layout& l, Payload& out) {
+    std::vector<std::byte> payload;
+    const std::uint64_t got = reader.bytes(payload, l.payload_bytes);
+    if (got < l.payload_bytes) return got;
+    out.resize(h.scans);
+    const std::byte* p = payload.data();
+    read_le(p, out.seq.data(), h.scans);
+    p += 8 * h.scans;
+    read_le(p, out.stamp.data(), h.scans);
+    p += 8 * h.scans;
+    for (Eigen::ArrayXd* a : out.ray_arrays()) {
+        read_le(p, a->data(), l.rays);
+        p += 8 * l.rays;
+    }
+    read_le(p, out.sweep.intensity.data(), l.rays);
+    return got;
+}
+
+/// The payload. Where the stream can say how much it holds and it holds enough, the arrays are
+/// read straight into the sweep. Otherwise (a pipe, or a file too short for its header) through
+/// a buffer, so a size the data does not back is found out as truncation, not allocated.
+Result<> read_payload(Reader& reader, const Header& h, const Layout& l, Payload& out) {
+    const std::uint64_t payload_start = reader.offset();
+    const auto available = reader.available();
+    bool complete = false;
+    std::uint64_t got = 0;
+    if (available && *available >= l.payload_bytes) {
+        got = read_payload_direct(reader, h, l, out, complete);
+    } else {
+        got = read_payload_buffered(reader, h, l, out);
+        complete = got >= l.payload_bytes;
+    }
+    if (complete) return {};
+    std::uint64_t at = 0;
+    const char* region = "data";
+    for (const ArraySpec& a : kArrays) {
+        const std::uint64_t size = (a.per_scan ? h.scans : l.rays) * a.element_bytes;
+        if (got < at + size) {
+            region = a.name;
+            break;
+        }
+        at += size;
+    }
+    return fail("byte " + std::to_string(payload_start + got) + ": truncated in the data (array " + region + ", " +
+                std::to_string(got) + " of " + std::to_string(l.payload_bytes) + " bytes)");
+}
+
+/// The trailer "crc32 <8 hex digits>" against the checksum of every byte before it.
+Result<> check_trailer(Reader& reader) {
+    const std::uint32_t computed = reader.crc();
     const std::uint64_t trailer_at = reader.offset();
     const auto trailer = reader.line(32);
-    if (!trailer) return fail(result, "byte " + std::to_string(trailer_at) + ": truncated before the checksum line");
+    if (!trailer) return fail("byte " + std::to_string(trailer_at) + ": truncated before the checksum line");
     const std::string_view t(*trailer);
     std::uint32_t stored = 0;
     // Exactly 8 lowercase hex digits: one spelling per value, so a flipped case bit is damage too.
@@ -515,18 +544,50 @@ SweepReadResult read_sweep_unguarded(std::istream& in) {
     const auto r = shape ? std::from_chars(t.data() + 6, t.data() + t.size(), stored, 16)
                          : std::from_chars_result{t.data(), std::errc::invalid_argument};
     if (r.ec != std::errc() || r.ptr != t.data() + t.size())
-        return fail(result, "byte " + std::to_string(trailer_at) + ": \"" + std::string(t.substr(0, 32)) +
-                                "\" is not a \"crc32 <8 hex digits>\" line");
+        return fail("byte " + std::to_string(trailer_at) + ": \"" + std::string(t.substr(0, 32)) +
+                    "\" is not a \"crc32 <8 hex digits>\" line");
     if (stored != computed) {
         char buf[128];
         std::snprintf(buf, sizeof buf, "checksum mismatch: the file says %08x, its bytes give %08x (a damaged file)", stored,
                       computed);
-        return fail(result, buf);
+        return fail(buf);
     }
+    return {};
+}
 
+Result<> read_sweep_parts(std::istream& in, Sweep& sweep, SweepFileMeta& meta) {
+    Reader reader(in);
+    if (Result<> r = read_magic(reader); !r) return r;
+    Header h;
+    Keys seen;
+    if (Result<> r = read_header_lines(reader, h, seen); !r) return r;
+    const Result<Layout> layout = check_header(h, seen);
+    if (!layout) return tl::unexpected(layout.error());
+    sweep.geometry = layout->geometry;
+    sweep.epoch_ns = h.epoch_ns;
+    std::vector<std::uint64_t> seq;
+    std::vector<double> stamp;
+    Payload payload{sweep, seq, stamp};
+    if (Result<> r = read_payload(reader, h, *layout, payload); !r) return r;
+    if (Result<> r = check_trailer(reader); !r) return r;
     for (std::size_t i = 0; i < h.scans; ++i) sweep.scans[i] = {seq[i], stamp[i]};
-    if (auto e = sweep.check()) return fail(result, "invalid sweep: " + *e);
-    result.meta = std::move(h.meta);
+    if (auto e = sweep.check()) return fail("invalid sweep: " + *e);
+    meta = std::move(h.meta);
+    return {};
+}
+
+SweepReadResult failed_read(std::string message) {
+    SweepReadResult r;
+    r.error = std::move(message);
+    return r;
+}
+
+SweepReadResult read_sweep_unguarded(std::istream& in) {
+    Sweep sweep;
+    SweepFileMeta meta;
+    if (Result<> r = read_sweep_parts(in, sweep, meta); !r) return failed_read(std::move(r.error().message));
+    SweepReadResult result;
+    result.meta = std::move(meta);
     result.sweep = std::move(sweep);
     return result;
 }
@@ -636,11 +697,11 @@ SweepReadResult read_sweep(std::istream& in) {
     try {
         return read_sweep_unguarded(in);
     } catch (const std::bad_alloc&) {
-        return fail({}, "out of memory while reading the sweep");
+        return failed_read("out of memory while reading the sweep");
     } catch (const std::exception& e) {
-        return fail({}, std::string("reading the sweep: ") + e.what());
+        return failed_read(std::string("reading the sweep: ") + e.what());
     } catch (...) {
-        return fail({}, "reading the sweep: unknown failure of the stream");
+        return failed_read("reading the sweep: unknown failure of the stream");
     }
 }
 

@@ -233,18 +233,33 @@ void Utm30lxDevice::emit_scan(const PendingScan& p) {
         push({ChunkKind::scan, p.emit_ns, std::move(bytes), std::nullopt});
         return;
     }
+    ScanRecord rec = scan_record(p, cast_beams(p));
+    std::string bytes = p.echo;
+    bytes += '\n';
+    scip::append_status_line(bytes, p.single ? code('0', '0') : code('9', '9'));
+    scip::append_timestamp_line(bytes, rec.timestamp_ms);
+    const std::size_t data_begin = bytes.size();
+    scip::append_data_lines(bytes, rec.ranges_mm, rec.intensities, scip::distance_width(p.command));
+    const std::size_t data_end = bytes.size();
+    bytes += '\n';
+    damage_scan(bytes, data_begin, data_end, rec);
+    ++counters_.scans_sent;
+    push({ChunkKind::scan, p.emit_ns, std::move(bytes), std::move(rec)});
+}
 
-    // One beam per step, each from the pose at its own firing time.
-    const int steps = p.end - p.start + 1;
+std::vector<Measurement> Utm30lxDevice::cast_beams(const PendingScan& p) {
     std::vector<Measurement> beams;
-    beams.reserve(static_cast<std::size_t>(steps));
+    beams.reserve(static_cast<std::size_t>(p.end - p.start + 1));
     for (int i = p.start; i <= p.end; ++i) {
         const std::int64_t t = p.step0_ns + geometry_.step_time_offset_ns(i);
         const Pose pose = poses_->pose_at(t);
         const Eigen::Vector3d dir = pose.orientation * geometry_.direction(i);
         beams.push_back(measure(scene_.cast(pose.position_m, dir), config_.range, noise_));
     }
+    return beams;
+}
 
+ScanRecord Utm30lxDevice::scan_record(const PendingScan& p, const std::vector<Measurement>& beams) {
     ScanRecord rec;
     rec.seq = scan_seq_++;
     rec.command = p.command;
@@ -252,6 +267,7 @@ void Utm30lxDevice::emit_scan(const PendingScan& p) {
     rec.end_step = p.end;
     rec.cluster = p.cluster;
     rec.step0_ns = p.step0_ns;
+    const int steps = p.end - p.start + 1;
     const bool with_intensity = scip::has_intensity(p.command);
     const int c = std::max(1, p.cluster);
     const int groups = config_.protocol.cluster_floor ? steps / c : (steps + c - 1) / c;
@@ -276,21 +292,14 @@ void Utm30lxDevice::emit_scan(const PendingScan& p) {
         if (with_intensity) rec.intensities.push_back(m.intensity);
         rec.truth_range_m.push_back(m.truth_range_m);
     }
-
     std::int64_t stamp_at = p.step0_ns + std::llround(config_.timing.stamp_latency_ms * 1e6);
     if (config_.timing.timestamp_reference == TimestampReference::rear)
         stamp_at += std::llround(geometry_.rear_time_offset_s() * 1e9);
     rec.timestamp_ms = timer_ms(stamp_at);
+    return rec;
+}
 
-    std::string bytes = p.echo;
-    bytes += '\n';
-    scip::append_status_line(bytes, p.single ? code('0', '0') : code('9', '9'));
-    scip::append_timestamp_line(bytes, rec.timestamp_ms);
-    const std::size_t data_begin = bytes.size();
-    scip::append_data_lines(bytes, rec.ranges_mm, rec.intensities, scip::distance_width(p.command));
-    const std::size_t data_end = bytes.size();
-    bytes += '\n';
-
+void Utm30lxDevice::damage_scan(std::string& bytes, std::size_t data_begin, std::size_t data_end, ScanRecord& rec) {
     if (corrupt_rate_ > 0 && data_end > data_begin && noise_.uniform01() < corrupt_rate_) {
         // Alter the checksum of one data line (its last character before LF) to another
         // character of the checksum range, so exactly this line fails.
@@ -325,23 +334,23 @@ void Utm30lxDevice::emit_scan(const PendingScan& p) {
         ++counters_.scans_missing_empty_line;
         rec.missing_empty_line = true;
     }
-    if (drop_rate_ > 0) {
-        std::string kept;
-        kept.reserve(bytes.size());
-        std::uint64_t dropped = 0;
-        for (const char ch : bytes) {
-            if (noise_.uniform01() < drop_rate_) ++dropped;
-            else kept += ch;
-        }
-        if (dropped > 0) {
-            counters_.bytes_dropped += dropped;
-            ++counters_.scans_damaged_by_drop;
-            rec.damaged_by_drop = true;
-            bytes = std::move(kept);
-        }
+    if (drop_rate_ > 0) drop_bytes(bytes, rec);
+}
+
+void Utm30lxDevice::drop_bytes(std::string& bytes, ScanRecord& rec) {
+    std::string kept;
+    kept.reserve(bytes.size());
+    std::uint64_t dropped = 0;
+    for (const char ch : bytes) {
+        if (noise_.uniform01() < drop_rate_) ++dropped;
+        else kept += ch;
     }
-    ++counters_.scans_sent;
-    push({ChunkKind::scan, p.emit_ns, std::move(bytes), std::move(rec)});
+    if (dropped > 0) {
+        counters_.bytes_dropped += dropped;
+        ++counters_.scans_damaged_by_drop;
+        rec.damaged_by_drop = true;
+        bytes = std::move(kept);
+    }
 }
 
 std::pair<bool, bool> Utm30lxDevice::corrupt_lines(std::string& bytes, Shape shape) {

@@ -771,6 +771,241 @@ void PtuDevice::execute(const Token& t, std::int64_t now_ns) {
     send((t.delimiter == '\r' ? "\n" : "") + response, emit_at, t.link);
 }
 
+// ---- the command table ----------------------------------------------------------------------
+
+/// The unit's command set as a table: one handler per family of commands (the pan and tilt forms,
+/// the query and the set form), found by the parsed command. A friend of PtuDevice.
+struct PtuCommands {
+    /// One parsed command, as its handler sees it.
+    struct Call {
+        PtuDevice& d;
+        Command command;
+        Axis ax;                   ///< the command's axis (pan for axis-less commands)
+        PtuDevice::AxisState& a;   ///< that axis
+        bool query;                ///< no argument given
+        std::int64_t arg;          ///< the argument (0 in a query)
+        ptu::Feedback fb;          ///< the link's feedback mode when the command arrived
+        PtuDevice::LinkModes& link;
+        std::int64_t now_ns;
+        std::int64_t& emit_at;     ///< when the reply goes out (later for A and resets)
+    };
+    using Handler = std::string (*)(Call&);
+
+    /// The handler of `c`; null for a command the unit does not know.
+    static Handler handler(Command c);
+
+    static std::string result(const std::string& error) {
+        return error.empty() ? fmt::ok_line() : fmt::error_line(error);
+    }
+
+    static std::string position(Call& c) {
+        if (c.query) return fmt::value_line(fmt::position(c.ax, c.d.reported_position(c.ax, c.now_ns), c.fb));
+        return result(c.d.set_position(c.ax, c.arg, c.now_ns));
+    }
+    static std::string offset(Call& c) {
+        if (c.query) {
+            const double tgt = c.a.slaved_target.value_or(c.a.target);
+            return fmt::value_line(
+                fmt::target_position(c.ax, c.ax == Axis::pan ? c.d.wrap(tgt) : std::llround(tgt), c.fb));
+        }
+        const double from = c.d.config_.po_from_target ? c.a.target : c.d.sample(c.ax, c.now_ns).counts;
+        return result(c.d.move_to(c.ax, std::round(from) + static_cast<double>(c.arg), c.now_ns));
+    }
+    static std::string resolution(Call& c) {
+        return fmt::value_line(fmt::resolution(c.d.resolution_arcsec(c.ax), c.fb));
+    }
+    static std::string speed(Call& c) {
+        if (c.query)
+            return fmt::value_line(fmt::desired_speed(
+                c.ax, c.d.control_ == ptu::ControlMode::velocity ? c.a.velocity_cmd : c.a.cfg.speed, c.fb));
+        return result(c.d.set_speed(c.ax, c.arg, c.now_ns));
+    }
+    static std::string speed_delta(Call& c) {
+        const bool velocity = c.d.control_ == ptu::ControlMode::velocity;
+        const double v = c.d.sample(c.ax, c.now_ns).velocity_pos_per_s;
+        const std::int64_t current = std::llround(velocity ? v : std::abs(v));
+        if (c.query) return fmt::value_line(fmt::current_speed(c.ax, current, c.fb));
+        const std::int64_t desired = velocity ? c.a.velocity_cmd : c.a.cfg.speed;
+        return result(
+            c.d.set_speed(c.ax, (c.d.config_.pd_adds_to == PtuSpeedDelta::current ? current : desired) + c.arg, c.now_ns));
+    }
+    static std::string acceleration(Call& c) {
+        if (c.query)
+            return fmt::value_line(fmt::acceleration(c.ax, c.a.cfg.acceleration, c.fb, c.d.config_.acceleration_units));
+        if (c.arg < 1) return fmt::error_line(fmt::illegal_argument());
+        c.a.cfg.acceleration = c.arg;  // used from the next move on (not on the fly)
+        return fmt::ok_line();
+    }
+    static std::string base_speed(Call& c) {
+        if (c.query) return fmt::value_line(fmt::base_speed(c.ax, c.a.cfg.base_speed, c.fb));
+        if (c.arg > c.a.cfg.upper_speed) return fmt::error_line(fmt::max_speed_error(c.ax, c.a.cfg.upper_speed));
+        if (c.arg < 0) return fmt::error_line(fmt::min_speed_error(0));
+        c.a.cfg.base_speed = c.arg;
+        return fmt::ok_line();
+    }
+    static std::string upper_speed(Call& c) {
+        if (c.query) return fmt::value_line(fmt::upper_speed(c.ax, c.a.cfg.upper_speed, c.fb));
+        const PtuAxisConfig& factory = c.ax == Axis::pan ? c.d.config_.pan : c.d.config_.tilt;
+        const auto hw_max = static_cast<std::int64_t>(std::llround(static_cast<double>(factory.upper_speed) *
+                                                                   step_factor(factory.step_mode) /
+                                                                   step_factor(c.a.cfg.step_mode)));
+        if (c.arg > hw_max) return fmt::error_line(fmt::max_speed_error(c.ax, hw_max));
+        if (c.arg < c.a.cfg.lower_speed) return fmt::error_line(fmt::min_speed_error(c.a.cfg.lower_speed));
+        c.a.cfg.upper_speed = c.arg;
+        return fmt::ok_line();
+    }
+    static std::string lower_speed(Call& c) {
+        if (c.query) return fmt::value_line(fmt::lower_speed(c.ax, c.a.cfg.lower_speed, c.fb));
+        if (c.arg < 0) return fmt::error_line(fmt::min_speed_error(0));
+        if (c.arg > c.a.cfg.upper_speed) return fmt::error_line(fmt::max_speed_error(c.ax, c.a.cfg.upper_speed));
+        c.a.cfg.lower_speed = c.arg;
+        return fmt::ok_line();
+    }
+    static std::string min_position(Call& c) {
+        return fmt::value_line(fmt::min_position(c.ax, c.d.min_bound(c.ax), c.fb));
+    }
+    static std::string max_position(Call& c) {
+        return fmt::value_line(fmt::max_position(c.ax, c.d.max_bound(c.ax), c.fb));
+    }
+    static std::string user_min(Call& c) {
+        if (c.query) return fmt::value_line(fmt::min_position(c.ax, c.a.cfg.user_min_counts, c.fb));
+        c.a.cfg.user_min_counts = c.arg;
+        return fmt::ok_line();
+    }
+    static std::string user_max(Call& c) {
+        if (c.query) return fmt::value_line(fmt::max_position(c.ax, c.a.cfg.user_max_counts, c.fb));
+        c.a.cfg.user_max_counts = c.arg;
+        return fmt::ok_line();
+    }
+    static std::string await(Call& c) {
+        if (c.d.slaved_) {
+            for (const Axis x : {Axis::pan, Axis::tilt}) {
+                PtuDevice::AxisState& s = c.d.axis(x);
+                if (!s.slaved_target) continue;
+                s.target = *s.slaved_target;
+                s.slaved_target.reset();
+                s.velocity_cmd = 0;
+                c.d.replan(x, c.now_ns);
+            }
+        }
+        c.emit_at = c.d.motion_end_ns(c.now_ns);
+        return fmt::ok_line();
+    }
+    static std::string halt(Call& c) {
+        if (c.command != Command::ht) c.d.halt(Axis::pan, c.now_ns);
+        if (c.command != Command::hp) c.d.halt(Axis::tilt, c.now_ns);
+        return fmt::ok_line();
+    }
+    static std::string immediate(Call& c) {
+        c.d.slaved_ = false;
+        for (const Axis x : {Axis::pan, Axis::tilt}) {
+            PtuDevice::AxisState& s = c.d.axis(x);
+            if (!s.slaved_target) continue;
+            s.target = *s.slaved_target;
+            s.slaved_target.reset();
+            c.d.replan(x, c.now_ns);
+        }
+        return fmt::ok_line();
+    }
+    static std::string slaved(Call& c) {
+        c.d.slaved_ = true;
+        return fmt::ok_line();
+    }
+    static std::string reset(Call& c) {
+        const ptu::ResetTarget target = c.command == Command::rs   ? ptu::ResetTarget::both_at_once
+                                        : c.command == Command::rp ? ptu::ResetTarget::pan
+                                        : c.command == Command::rt ? ptu::ResetTarget::tilt
+                                                                   : ptu::ResetTarget::both;
+        c.emit_at = c.d.reset(target, c.now_ns);
+        return fmt::reset_line(target);
+    }
+    static std::string limits(Call& c) {
+        if (c.command == Command::l) return fmt::value_line(fmt::limit_mode(c.d.limits_));
+        c.d.limits_ = c.command == Command::le   ? ptu::LimitMode::factory
+                      : c.command == Command::ld ? ptu::LimitMode::disabled
+                                                 : ptu::LimitMode::user;
+        for (const Axis x : {Axis::pan, Axis::tilt}) c.d.set_motion(x, c.d.axis(x).history.back());
+        return fmt::ok_line();
+    }
+    static std::string control(Call& c) {
+        if (c.command == Command::c) return fmt::value_line(fmt::control_mode(c.d.control_));
+        const auto mode = c.command == Command::ci ? ptu::ControlMode::independent : ptu::ControlMode::velocity;
+        if (mode != c.d.control_) {
+            c.d.control_ = mode;
+            c.d.halt(Axis::pan, c.now_ns);
+            c.d.halt(Axis::tilt, c.now_ns);
+        }
+        return fmt::ok_line();
+    }
+    static std::string continuous(Call& c) {
+        if (c.command == Command::pc) return fmt::value_line(fmt::continuous_pan(c.d.continuous_));
+        c.d.continuous_ = c.command == Command::pce;
+        c.d.set_motion(Axis::pan, c.d.pan_.history.back());
+        return fmt::ok_line();
+    }
+    static std::string echo(Call& c) {
+        if (c.command == Command::e) return fmt::value_line(fmt::echo(c.link.echo));
+        c.link.echo = c.command == Command::ee;
+        return fmt::ok_line();
+    }
+    static std::string feedback(Call& c) {
+        if (c.command == Command::f) return fmt::value_line(fmt::feedback(c.link.feedback));
+        c.link.feedback = c.command == Command::ft ? ptu::Feedback::terse : ptu::Feedback::verbose;
+        return fmt::ok_line();
+    }
+    static std::string version(Call& c) { return fmt::value_line(c.d.config_.version); }
+    static std::string unit_status(Call& c) { return fmt::value_line(c.d.config_.unit_status); }
+    static std::string step_mode(Call& c) {
+        if (c.command == Command::wp || c.command == Command::wt)
+            return fmt::value_line(fmt::step_mode(c.ax, c.a.cfg.step_mode));
+        c.d.set_step_mode(c.ax, step_mode_of(c.command), c.now_ns);
+        return fmt::ok_line();
+    }
+    static ptu::StepMode step_mode_of(Command c) {
+        switch (c) {
+            case Command::wpf: case Command::wtf: return ptu::StepMode::full;
+            case Command::wph: case Command::wth: return ptu::StepMode::half;
+            case Command::wpq: case Command::wtq: return ptu::StepMode::quarter;
+            case Command::wpe: case Command::wte: return ptu::StepMode::eighth;
+            default: return ptu::StepMode::automatic;
+        }
+    }
+};
+
+PtuCommands::Handler PtuCommands::handler(Command command) {
+    struct Row {
+        Command command;
+        Handler handler;
+    };
+    static constexpr Row kRows[] = {
+        {Command::pp, position},      {Command::tp, position},      {Command::po, offset},
+        {Command::to, offset},        {Command::pr, resolution},    {Command::tr, resolution},
+        {Command::ps, speed},         {Command::ts, speed},         {Command::pd, speed_delta},
+        {Command::td, speed_delta},   {Command::pa, acceleration},  {Command::ta, acceleration},
+        {Command::pb, base_speed},    {Command::tb, base_speed},    {Command::pu, upper_speed},
+        {Command::tu, upper_speed},   {Command::pl, lower_speed},   {Command::tl, lower_speed},
+        {Command::pn, min_position},  {Command::tn, min_position},  {Command::px, max_position},
+        {Command::tx, max_position},  {Command::pnu, user_min},     {Command::tnu, user_min},
+        {Command::pxu, user_max},     {Command::txu, user_max},     {Command::a, await},
+        {Command::h, halt},           {Command::hp, halt},          {Command::ht, halt},
+        {Command::i, immediate},      {Command::s, slaved},         {Command::r, reset},
+        {Command::rs, reset},         {Command::rp, reset},         {Command::rt, reset},
+        {Command::l, limits},         {Command::le, limits},        {Command::ld, limits},
+        {Command::lu, limits},        {Command::c, control},        {Command::ci, control},
+        {Command::cv, control},       {Command::pc, continuous},    {Command::pce, continuous},
+        {Command::pcd, continuous},   {Command::e, echo},           {Command::ee, echo},
+        {Command::ed, echo},          {Command::f, feedback},       {Command::ft, feedback},
+        {Command::fv, feedback},      {Command::v, version},        {Command::o, unit_status},
+        {Command::wp, step_mode},     {Command::wt, step_mode},     {Command::wpf, step_mode},
+        {Command::wph, step_mode},    {Command::wpq, step_mode},    {Command::wpe, step_mode},
+        {Command::wpa, step_mode},    {Command::wtf, step_mode},    {Command::wth, step_mode},
+        {Command::wtq, step_mode},    {Command::wte, step_mode},    {Command::wta, step_mode},
+    };
+    for (const Row& r : kRows)
+        if (r.command == command) return r.handler;
+    return nullptr;
+}
+
 std::string PtuDevice::respond(const Token& t, std::int64_t now_ns, std::int64_t& emit_at) {
     const ptu::Request req = ptu::parse_request(t.text);
     LinkModes& link_modes = modes(t.link);
@@ -781,166 +1016,12 @@ std::string PtuDevice::respond(const Token& t, std::int64_t now_ns, std::int64_t
             return respond_b(u, now_ns, fb);
         return respond_extra(u, now_ns);
     }
+    const PtuCommands::Handler handler = PtuCommands::handler(req.command);
+    if (handler == nullptr) return fmt::error_line(fmt::illegal_command());
     const Axis ax = ptu::axis_of(req.command).value_or(Axis::pan);
-    AxisState& a = axis(ax);
-    const bool query = !req.argument;
-    const std::int64_t arg = req.argument.value_or(0);
-    const auto result = [](const std::string& error) {
-        return error.empty() ? fmt::ok_line() : fmt::error_line(error);
-    };
-    switch (req.command) {
-        case Command::pp:
-        case Command::tp:
-            if (query) return fmt::value_line(fmt::position(ax, reported_position(ax, now_ns), fb));
-            return result(set_position(ax, arg, now_ns));
-        case Command::po:
-        case Command::to: {
-            if (query) {
-                const double tgt = a.slaved_target.value_or(a.target);
-                return fmt::value_line(fmt::target_position(ax, ax == Axis::pan ? wrap(tgt) : std::llround(tgt), fb));
-            }
-            const double from = config_.po_from_target ? a.target : sample(ax, now_ns).counts;
-            return result(move_to(ax, std::round(from) + static_cast<double>(arg), now_ns));
-        }
-        case Command::pr:
-        case Command::tr: return fmt::value_line(fmt::resolution(resolution_arcsec(ax), fb));
-        case Command::ps:
-        case Command::ts:
-            if (query)
-                return fmt::value_line(fmt::desired_speed(
-                    ax, control_ == ptu::ControlMode::velocity ? a.velocity_cmd : a.cfg.speed, fb));
-            return result(set_speed(ax, arg, now_ns));
-        case Command::pd:
-        case Command::td:
-        {
-            const double v = sample(ax, now_ns).velocity_pos_per_s;
-            const std::int64_t current = std::llround(control_ == ptu::ControlMode::velocity ? v : std::abs(v));
-            if (query) return fmt::value_line(fmt::current_speed(ax, current, fb));
-            const std::int64_t desired = control_ == ptu::ControlMode::velocity ? a.velocity_cmd : a.cfg.speed;
-            return result(set_speed(ax, (config_.pd_adds_to == PtuSpeedDelta::current ? current : desired) + arg, now_ns));
-        }
-        case Command::pa:
-        case Command::ta:
-            if (query) return fmt::value_line(fmt::acceleration(ax, a.cfg.acceleration, fb, config_.acceleration_units));
-            if (arg < 1) return fmt::error_line(fmt::illegal_argument());
-            a.cfg.acceleration = arg;  // used from the next move on (not on the fly)
-            return fmt::ok_line();
-        case Command::pb:
-        case Command::tb:
-            if (query) return fmt::value_line(fmt::base_speed(ax, a.cfg.base_speed, fb));
-            if (arg > a.cfg.upper_speed) return fmt::error_line(fmt::max_speed_error(ax, a.cfg.upper_speed));
-            if (arg < 0) return fmt::error_line(fmt::min_speed_error(0));
-            a.cfg.base_speed = arg;
-            return fmt::ok_line();
-        case Command::pu:
-        case Command::tu: {
-            if (query) return fmt::value_line(fmt::upper_speed(ax, a.cfg.upper_speed, fb));
-            const PtuAxisConfig& factory = ax == Axis::pan ? config_.pan : config_.tilt;
-            const auto hw_max = static_cast<std::int64_t>(std::llround(
-                static_cast<double>(factory.upper_speed) * step_factor(factory.step_mode) / step_factor(a.cfg.step_mode)));
-            if (arg > hw_max) return fmt::error_line(fmt::max_speed_error(ax, hw_max));
-            if (arg < a.cfg.lower_speed) return fmt::error_line(fmt::min_speed_error(a.cfg.lower_speed));
-            a.cfg.upper_speed = arg;
-            return fmt::ok_line();
-        }
-        case Command::pl:
-        case Command::tl:
-            if (query) return fmt::value_line(fmt::lower_speed(ax, a.cfg.lower_speed, fb));
-            if (arg < 0) return fmt::error_line(fmt::min_speed_error(0));
-            if (arg > a.cfg.upper_speed) return fmt::error_line(fmt::max_speed_error(ax, a.cfg.upper_speed));
-            a.cfg.lower_speed = arg;
-            return fmt::ok_line();
-        case Command::pn:
-        case Command::tn: return fmt::value_line(fmt::min_position(ax, min_bound(ax), fb));
-        case Command::px:
-        case Command::tx: return fmt::value_line(fmt::max_position(ax, max_bound(ax), fb));
-        case Command::pnu:
-        case Command::tnu:
-            if (query) return fmt::value_line(fmt::min_position(ax, a.cfg.user_min_counts, fb));
-            a.cfg.user_min_counts = arg;
-            return fmt::ok_line();
-        case Command::pxu:
-        case Command::txu:
-            if (query) return fmt::value_line(fmt::max_position(ax, a.cfg.user_max_counts, fb));
-            a.cfg.user_max_counts = arg;
-            return fmt::ok_line();
-        case Command::a:
-            if (slaved_) {
-                for (const Axis x : {Axis::pan, Axis::tilt}) {
-                    AxisState& s = axis(x);
-                    if (!s.slaved_target) continue;
-                    s.target = *s.slaved_target;
-                    s.slaved_target.reset();
-                    s.velocity_cmd = 0;
-                    replan(x, now_ns);
-                }
-            }
-            emit_at = motion_end_ns(now_ns);
-            return fmt::ok_line();
-        case Command::h: halt(Axis::pan, now_ns); halt(Axis::tilt, now_ns); return fmt::ok_line();
-        case Command::hp: halt(Axis::pan, now_ns); return fmt::ok_line();
-        case Command::ht: halt(Axis::tilt, now_ns); return fmt::ok_line();
-        case Command::i:
-            slaved_ = false;
-            for (const Axis x : {Axis::pan, Axis::tilt}) {
-                AxisState& s = axis(x);
-                if (!s.slaved_target) continue;
-                s.target = *s.slaved_target;
-                s.slaved_target.reset();
-                replan(x, now_ns);
-            }
-            return fmt::ok_line();
-        case Command::s: slaved_ = true; return fmt::ok_line();
-        case Command::r: emit_at = reset(ptu::ResetTarget::both, now_ns); return fmt::reset_line(ptu::ResetTarget::both);
-        case Command::rs:
-            emit_at = reset(ptu::ResetTarget::both_at_once, now_ns);
-            return fmt::reset_line(ptu::ResetTarget::both_at_once);
-        case Command::rp: emit_at = reset(ptu::ResetTarget::pan, now_ns); return fmt::reset_line(ptu::ResetTarget::pan);
-        case Command::rt: emit_at = reset(ptu::ResetTarget::tilt, now_ns); return fmt::reset_line(ptu::ResetTarget::tilt);
-        case Command::l: return fmt::value_line(fmt::limit_mode(limits_));
-        case Command::le:
-        case Command::ld:
-        case Command::lu:
-            limits_ = req.command == Command::le   ? ptu::LimitMode::factory
-                      : req.command == Command::ld ? ptu::LimitMode::disabled
-                                                   : ptu::LimitMode::user;
-            for (const Axis x : {Axis::pan, Axis::tilt}) set_motion(x, axis(x).history.back());
-            return fmt::ok_line();
-        case Command::c: return fmt::value_line(fmt::control_mode(control_));
-        case Command::ci:
-        case Command::cv: {
-            const auto mode = req.command == Command::ci ? ptu::ControlMode::independent : ptu::ControlMode::velocity;
-            if (mode != control_) {
-                control_ = mode;
-                halt(Axis::pan, now_ns);
-                halt(Axis::tilt, now_ns);
-            }
-            return fmt::ok_line();
-        }
-        case Command::pc: return fmt::value_line(fmt::continuous_pan(continuous_));
-        case Command::pce:
-        case Command::pcd:
-            continuous_ = req.command == Command::pce;
-            set_motion(Axis::pan, pan_.history.back());
-            return fmt::ok_line();
-        case Command::e: return fmt::value_line(fmt::echo(link_modes.echo));
-        case Command::ee: link_modes.echo = true; return fmt::ok_line();
-        case Command::ed: link_modes.echo = false; return fmt::ok_line();
-        case Command::f: return fmt::value_line(fmt::feedback(link_modes.feedback));
-        case Command::ft: link_modes.feedback = ptu::Feedback::terse; return fmt::ok_line();
-        case Command::fv: link_modes.feedback = ptu::Feedback::verbose; return fmt::ok_line();
-        case Command::v: return fmt::value_line(config_.version);
-        case Command::o: return fmt::value_line(config_.unit_status);
-        case Command::wp:
-        case Command::wt: return fmt::value_line(fmt::step_mode(ax, a.cfg.step_mode));
-        case Command::wpf: case Command::wtf: set_step_mode(ax, ptu::StepMode::full, now_ns); return fmt::ok_line();
-        case Command::wph: case Command::wth: set_step_mode(ax, ptu::StepMode::half, now_ns); return fmt::ok_line();
-        case Command::wpq: case Command::wtq: set_step_mode(ax, ptu::StepMode::quarter, now_ns); return fmt::ok_line();
-        case Command::wpe: case Command::wte: set_step_mode(ax, ptu::StepMode::eighth, now_ns); return fmt::ok_line();
-        case Command::wpa: case Command::wta: set_step_mode(ax, ptu::StepMode::automatic, now_ns); return fmt::ok_line();
-        case Command::unknown: break;
-    }
-    return fmt::error_line(fmt::illegal_command());
+    PtuCommands::Call call{*this, req.command, ax, axis(ax), !req.argument, req.argument.value_or(0), fb,
+                           link_modes, now_ns, emit_at};
+    return handler(call);
 }
 
 std::string PtuDevice::respond_extra(std::string_view u, std::int64_t now_ns) {

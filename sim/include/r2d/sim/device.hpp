@@ -283,6 +283,13 @@ private:
     [[nodiscard]] std::int64_t next_internal_event_ns() const;
     void start_stream_scan(std::int64_t t_ns);
     void emit_scan(const PendingScan& p);
+    /// One beam per step of `p`, each from the pose at its own firing time.
+    [[nodiscard]] std::vector<Measurement> cast_beams(const PendingScan& p);
+    /// The record of `p`'s scan: each cluster's value from `beams`, the timestamp.
+    [[nodiscard]] ScanRecord scan_record(const PendingScan& p, const std::vector<Measurement>& beams);
+    /// The configured scan faults applied to `bytes` (its data lines in [data_begin, data_end)).
+    void damage_scan(std::string& bytes, std::size_t data_begin, std::size_t data_end, ScanRecord& rec);
+    void drop_bytes(std::string& bytes, ScanRecord& rec);
     void handle_line(std::string_view line, std::int64_t now_ns);
     void handle_scan_command(const scip::ParsedRequest& req, std::string_view line, std::int64_t now_ns);
     void handle_tm(const scip::ParsedRequest& req, std::string_view line, std::int64_t now_ns);

@@ -217,6 +217,8 @@ public:
                                               double accel);
 
 private:
+    friend struct PtuCommands;  // the command table (ptu_device.cpp)
+
     struct AxisState {
         PtuAxisConfig cfg;
         std::deque<Motion> history;  ///< motions by start time; back() is the current one
