@@ -8,6 +8,7 @@
 //
 //   calib_bias_bench [runs=20]
 #include "r2d/calib/bias.hpp"
+#include "r2d/common/units.hpp"
 #include "r2d/sim/reference_scenes.hpp"
 
 #include <time.h>
@@ -22,11 +23,10 @@
 int main(int argc, char** argv) {
     using namespace r2d;
     const int runs = argc > 1 ? std::max(1, std::atoi(argv[1])) : 20;
-    constexpr double kDeg = std::numbers::pi / 180.0;
 
     const sim::Scene scene = sim::reference::analysis_room(0.3, 30.0);
     sim::SweepSpec spec;
-    spec.rig.installation.alpha_rad = 3.75 * kDeg;
+    spec.rig.installation.alpha_rad = r2d::units::deg_to_rad(3.75);
     spec.rig.installation.range_offset_m = 0.012;
     spec.rig.placement.pan_origin_m = {0.0, 0.0, 1.0};
     spec.range.sigma_mm = 10.0;
@@ -62,12 +62,12 @@ int main(int argc, char** argv) {
                 ms.front(), ms.back());
     std::printf("  thread CPU: median %.2f ms   best %.2f ms\n", cpu_ms[cpu_ms.size() / 2], cpu_ms.front());
     std::printf("  ok %d  alpha %.5f deg (truth 3.75)  sigma %.5f deg  pairs front %d followed %d  recomputes %d\n",
-                result.ok ? 1 : 0, result.alpha_rad / kDeg, result.alpha_sigma_rad / kDeg, result.front.pairs_used,
+                result.ok ? 1 : 0, result.alpha_rad * r2d::units::kDegPerRad, result.alpha_sigma_rad * r2d::units::kDegPerRad, result.front.pairs_used,
                 result.followed.pairs_used, result.recomputes);
     std::printf("  LM iterations front %d followed %d\n", result.front.iterations, result.followed.iterations);
     std::printf("  ceiling tilt %.4f deg toward %.2f deg  alpha_front - alpha_followed %.5f deg  E2 %.2f mm (excess %.3f mm)\n",
-                result.front.ceiling_tilt_rad / kDeg, result.front.ceiling_tilt_azimuth_rad / kDeg,
-                result.alpha_front_minus_followed_rad / kDeg, result.e2_m * 1000.0, result.e2_excess_m * 1000.0);
+                result.front.ceiling_tilt_rad * r2d::units::kDegPerRad, result.front.ceiling_tilt_azimuth_rad * r2d::units::kDegPerRad,
+                result.alpha_front_minus_followed_rad * r2d::units::kDegPerRad, result.e2_m * 1000.0, result.e2_excess_m * 1000.0);
     std::printf("  delta rho %.3f mm (truth 12, %s)  sigma %.3f mm  ceiling height %.4f m\n",
                 result.range_offset_m * 1000.0, fit_range_offset ? "fitted" : "held at 0",
                 result.range_offset_sigma_m * 1000.0, result.front.ceiling_height_m);

@@ -17,12 +17,15 @@
 #include "r2d/calib/params.hpp"
 #include "r2d/calib/pipeline.hpp"
 #include "r2d/calib/rig_model.hpp"
+#include "r2d/common/units.hpp"
 #include "r2d/sim/rig.hpp"
 #include "r2d/sim/scene.hpp"
 
 #include <CLI/CLI.hpp>
 #include <Eigen/Cholesky>
-#include <Eigen/Dense>
+#include <Eigen/Cholesky>
+#include <Eigen/Geometry>
+#include <Eigen/LU>
 #include <nlohmann/json.hpp>
 
 #include <algorithm>
@@ -47,8 +50,7 @@ namespace {
 using namespace r2d;
 using calib::Param;
 
-constexpr double kPi = std::numbers::pi;
-constexpr double kDeg = kPi / 180.0;
+using units::kPi;
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
 /// The parameters drawn and reported (latency is not drawn: δt = 0, constant pan speed).
@@ -100,8 +102,8 @@ Draw draw_run(std::uint64_t seed, int boxes) {
     d.truth.placement.pan_zero_yaw_rad = uniform(rng, -kPi, kPi);
 
     calib::RigInstallation& rig = d.truth.installation;
-    rig.alpha_rad = uniform(rng, -5.0, 5.0) * kDeg;
-    rig.gamma_rad = uniform(rng, -1.0, 1.0) * kDeg;
+    rig.alpha_rad = uniform(rng, -5.0, 5.0) * units::kRadPerDeg;
+    rig.gamma_rad = uniform(rng, -1.0, 1.0) * units::kRadPerDeg;
     rig.t_m = {uniform(rng, -0.030, 0.030), uniform(rng, -0.030, 0.030), 0.0};
     rig.range_offset_m = uniform(rng, -0.020, 0.020);
 
@@ -133,9 +135,9 @@ std::array<WorldPlane, 6> room_planes(const sim::Room& room) {
     const auto& lo = room.min_xy_m;
     const auto& hi = room.max_xy_m;
     const Eigen::Vector3d centre((lo.x() + hi.x()) / 2, (lo.y() + hi.y()) / 2, room.height_m);
-    const double axis_rad = room.ceiling_tilt_axis_deg * kDeg;
+    const double axis_rad = room.ceiling_tilt_axis_deg * units::kRadPerDeg;
     const Eigen::Vector3d axis(std::cos(axis_rad), std::sin(axis_rad), 0.0);
-    const Eigen::Vector3d down = Eigen::AngleAxisd(room.ceiling_tilt_deg * kDeg, axis) * -Eigen::Vector3d::UnitZ();
+    const Eigen::Vector3d down = Eigen::AngleAxisd(room.ceiling_tilt_deg * units::kRadPerDeg, axis) * -Eigen::Vector3d::UnitZ();
     return {WorldPlane{Eigen::Vector3d::UnitZ(), 0.0}, WorldPlane{down, down.dot(centre)},
             WorldPlane{Eigen::Vector3d::UnitX(), lo.x()}, WorldPlane{-Eigen::Vector3d::UnitX(), -hi.x()},
             WorldPlane{Eigen::Vector3d::UnitY(), lo.y()}, WorldPlane{-Eigen::Vector3d::UnitY(), -hi.y()}};
@@ -166,7 +168,7 @@ sim::SweepSpec sweep_spec(const Draw& d, double sigma_mm, std::uint64_t seed) {
     sim::SweepSpec spec;  // 20°/s, 25 ms scans, 360° of travel: 720 scans
     spec.rig = d.truth;
     spec.range.sigma_mm = sigma_mm;
-    spec.pan_quantum_rad = calib::kPtuPanArcsecPerPosition / 3600.0 * kDeg;
+    spec.pan_quantum_rad = units::arcsec_to_rad(calib::kPtuPanArcsecPerPosition);
     spec.seed = seed;
     return spec;
 }
@@ -493,9 +495,9 @@ Summary summarise(const std::vector<RunRecord>& runs, const std::vector<DrawReco
         secs.push_back(rec.seconds);
         cpu_secs.push_back(rec.cpu_seconds);
         // The bias stage's halves count whenever they produced an estimate (the later stage may fail).
-        if (rec.alpha_front_err_rad) front.push_back(*rec.alpha_front_err_rad / kDeg);
-        if (rec.alpha_followed_err_rad) followed.push_back(*rec.alpha_followed_err_rad / kDeg);
-        if (rec.front_minus_followed_rad) diff.push_back(*rec.front_minus_followed_rad / kDeg);
+        if (rec.alpha_front_err_rad) front.push_back(*rec.alpha_front_err_rad * units::kDegPerRad);
+        if (rec.alpha_followed_err_rad) followed.push_back(*rec.alpha_followed_err_rad * units::kDegPerRad);
+        if (rec.front_minus_followed_rad) diff.push_back(*rec.front_minus_followed_rad * units::kDegPerRad);
         if (rec.drho_front_err_m) drho_front.push_back(*rec.drho_front_err_m * 1e3);
         if (rec.drho_front_z) drho_z2.push_back(*rec.drho_front_z * *rec.drho_front_z);
         if (rec.drho_front_minus_followed_m) drho_diff.push_back(*rec.drho_front_minus_followed_m * 1e3);
@@ -660,9 +662,9 @@ int main(int argc, char** argv) {
             const RunRecord* j = records[key].count("joint") ? &records[key]["joint"].back() : nullptr;
             std::fprintf(stderr, "run %d/%d σ=%s mm: room %.1f×%.1f h=%.2f β=%.2f° α=%+.3f°%s%s (%.0f s)\n", r + 1,
                          runs, key.c_str(), d.room.max_xy_m.x() * 2, d.room.max_xy_m.y() * 2,
-                         d.ceiling_above_lidar_m, d.room.ceiling_tilt_deg, d.truth.installation.alpha_rad / kDeg,
+                         d.ceiling_above_lidar_m, d.room.ceiling_tilt_deg, d.truth.installation.alpha_rad * units::kDegPerRad,
                          j ? (j->ok ? "  joint ok, α err " : "  joint FAILED: ") : "",
-                         j ? (j->ok ? fmtg(j->error_si[0] / kDeg).append("°").c_str() : j->failure.c_str()) : "",
+                         j ? (j->ok ? fmtg(j->error_si[0] * units::kDegPerRad).append("°").c_str() : j->failure.c_str()) : "",
                          std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count());
         }
     }
@@ -736,11 +738,11 @@ int main(int argc, char** argv) {
             const Summary& s = summary[key]["paper"];
             std::vector<double> pub_front, pub_diff, pub_resid, kd_front;
             for (const DrawRecord& dr : draw_records[key]) {
-                if (dr.known_drho_front_err_rad) kd_front.push_back(*dr.known_drho_front_err_rad / kDeg);
-                if (dr.published_front_err_rad) pub_front.push_back(*dr.published_front_err_rad / kDeg);
+                if (dr.known_drho_front_err_rad) kd_front.push_back(*dr.known_drho_front_err_rad * units::kDegPerRad);
+                if (dr.published_front_err_rad) pub_front.push_back(*dr.published_front_err_rad * units::kDegPerRad);
                 if (dr.published_diff_rad) {
-                    pub_diff.push_back(*dr.published_diff_rad / kDeg);
-                    pub_resid.push_back((*dr.published_diff_rad - dr.predicted_diff_rad) / kDeg);
+                    pub_diff.push_back(*dr.published_diff_rad * units::kDegPerRad);
+                    pub_resid.push_back((*dr.published_diff_rad - dr.predicted_diff_rad) * units::kDegPerRad);
                 }
             }
             const ErrorStats pf = error_stats(pub_front), pd = error_stats(pub_diff), pr = error_stats(pub_resid),
@@ -781,7 +783,7 @@ int main(int argc, char** argv) {
         for (std::size_t r = 0; r < records[s10][p].size(); ++r) {
             const RunRecord& rec = records[s10][p][r];
             if (!rec.ok) continue;
-            const double e = std::abs(rec.error_si[0]) / kDeg;
+            const double e = std::abs(rec.error_si[0]) * units::kDegPerRad;
             lo = std::isfinite(lo) ? std::min(lo, e) : e;
             hi = std::isfinite(hi) ? std::max(hi, e) : e;
         }

@@ -9,6 +9,7 @@
 #include "r2d/calib/correction.hpp"
 #include "r2d/calib/pipeline.hpp"
 #include "r2d/calib/rig_model.hpp"
+#include "r2d/common/units.hpp"
 #include "r2d/sim/reference_scenes.hpp"
 
 #include <CLI/CLI.hpp>
@@ -25,7 +26,6 @@
 namespace {
 
 using namespace r2d;
-constexpr double kDeg = std::numbers::pi / 180.0;
 
 double median_of(std::vector<double> v) {
     std::sort(v.begin(), v.end());
@@ -76,12 +76,12 @@ int main(int argc, char** argv) {
     sim::SweepSpec spec;
     spec.rig.placement.pan_origin_m = {0.0, 0.0, 1.0};
     calib::RigInstallation& truth = spec.rig.installation;
-    truth.alpha_rad = 3.0 * kDeg;
-    truth.gamma_rad = 0.5 * kDeg;
+    truth.alpha_rad = units::deg_to_rad(3.0);
+    truth.gamma_rad = units::deg_to_rad(0.5);
     truth.t_m = {0.020, -0.015, 0.0};
     truth.range_offset_m = 0.010;
     spec.range.sigma_mm = sigma_mm;
-    spec.pan_quantum_rad = calib::kPtuPanArcsecPerPosition / 3600.0 * kDeg;
+    spec.pan_quantum_rad = units::arcsec_to_rad(calib::kPtuPanArcsecPerPosition);
     const calib::Sweep sweep = sim::synthesize_sweep(scene, spec);
     Eigen::Index valid = 0;
     for (Eigen::Index k = 0; k < sweep.ray_count(); ++k) valid += sweep.valid(k) ? 1 : 0;

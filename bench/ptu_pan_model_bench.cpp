@@ -7,6 +7,7 @@
 //
 //   ptu_pan_model_bench [--link tcp|pty] [--seconds 60] [--speed-deg 20] [--poll-ms 0] [--degree 1]
 //                       [--fit-samples 12] [--delay-ms 150] [--sim PATH]
+#include "r2d/common/units.hpp"
 #include "r2d/ptu_d48e/driver.hpp"
 #include "r2d/transport/serial.hpp"
 #include "r2d/transport/tcp.hpp"
@@ -32,7 +33,6 @@ using namespace r2d::ptu_d48e;
 namespace asio = boost::asio;
 
 namespace {
-constexpr double kPi = 3.14159265358979323846;
 
 struct Eval {
     std::int64_t t_ns;
@@ -58,11 +58,11 @@ void summarise(const char* what, const std::vector<Eval>& evals, const std::vect
         const double da = wrap_pi(b.pan_rad - a.pan_rad);
         const double truth_rad = a.pan_rad + f * da;
         const double err = wrap_pi(e.angle_rad - truth_rad);
-        const double d = std::abs(err) * 180.0 / kPi;
+        const double d = units::rad_to_deg(std::abs(err));
         err_deg.push_back(d);
         sum_sq += d * d;
-        sum_signed += err * 180.0 / kPi;
-        sum_sigma += e.sigma_rad * 180.0 / kPi;
+        sum_signed += units::rad_to_deg(err);
+        sum_sigma += units::rad_to_deg(e.sigma_rad);
         if (std::abs(err) <= 2 * e.sigma_rad) ++within_2sigma;
     }
     if (err_deg.empty()) {

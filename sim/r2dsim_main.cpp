@@ -30,6 +30,7 @@
 // cannot be written, 2 on a usage or configuration error.
 #include "r2d/calib/sweep_file.hpp"
 #include "r2d/common/log.hpp"
+#include "r2d/common/units.hpp"
 #include "r2d/sim/config.hpp"
 #include "r2d/sim/control_client.hpp"
 #include "r2d/sim/ptu_control.hpp"
@@ -52,8 +53,6 @@
 
 namespace {
 
-constexpr double kDegToRad = 3.14159265358979323846 / 180.0;
-
 struct SweepRequest {
     std::string out;
     double speed_deg = 20.0;
@@ -66,11 +65,11 @@ int write_synthetic_sweep(const r2d::sim::SimConfig& config, const SweepRequest&
     r2d::sim::SweepSpec spec;
     spec.rig = config.rig.truth;
     spec.range = config.device.range;
-    spec.pan_speed_rad_per_s = request.speed_deg * kDegToRad;
-    spec.travel_rad = request.travel_deg * kDegToRad;
-    spec.tilt_rad = request.tilt_deg * kDegToRad;
+    spec.pan_speed_rad_per_s = r2d::units::deg_to_rad(request.speed_deg);
+    spec.travel_rad = r2d::units::deg_to_rad(request.travel_deg);
+    spec.tilt_rad = r2d::units::deg_to_rad(request.tilt_deg);
     spec.scan_period_s = config.device.timing.scan_period_ms / 1000.0;
-    if (!request.no_quantise) spec.pan_quantum_rad = config.ptu.device.pan.arcsec_per_position() * kDegToRad / 3600.0;
+    if (!request.no_quantise) spec.pan_quantum_rad = r2d::units::arcsec_to_rad(config.ptu.device.pan.arcsec_per_position());
     spec.seed = config.device.seed;
     const r2d::sim::Scene scene(config.room, config.boxes);
     const r2d::calib::Sweep sweep = r2d::sim::synthesize_sweep(scene, spec);

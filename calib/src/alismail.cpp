@@ -3,18 +3,16 @@
 #include "cloud_tools.hpp"
 #include "estimator.hpp"
 #include "r2d/calib/planes.hpp"
+#include "r2d/common/units.hpp"
 
 #include <algorithm>
 #include <cmath>
 #include <limits>
-#include <numbers>
 #include <string>
 
 namespace r2d::calib {
 
 namespace {
-
-constexpr double kRadToDeg = 180.0 / std::numbers::pi;
 
 /// A correspondence between a point of cloud 2 and its unique nearest neighbour of cloud 1,
 /// with the cloud-1 normal and planarity weight frozen for the inner solve.
@@ -170,7 +168,7 @@ Change change_of(const LmResult& lm, const Eigen::VectorXd& before, const std::v
         double tolerance = options.translation_tolerance_m;
         switch (active[static_cast<std::size_t>(c)]) {
             case Param::alpha:
-            case Param::gamma: tolerance = options.rotation_tolerance_deg / kRadToDeg; break;
+            case Param::gamma: tolerance = options.rotation_tolerance_deg / units::kDegPerRad; break;
             case Param::latency: tolerance = 1e-6; break;
             default: break;
         }
@@ -289,7 +287,7 @@ CalibrationResult alismail_calibrate(const Sweep& sweep, const RigInstallation& 
     const SweepHalves halves = separate(sweep);
     if (halves.front.empty() || halves.followed.empty())
         return fail("the method needs two half sweeps (a 360° pan); the sweep travels " +
-                    std::to_string(halves.travel_rad * kRadToDeg) + "°");
+                    std::to_string(units::rad_to_deg(halves.travel_rad)) + "°");
     const Eigen::ArrayXd rate = sweep.pan_rate_rad_per_s();
     const detail::RaySet r1 = detail::select_rays(sweep, halves.front, options.min_range_m, options.max_range_m,
                                                   options.max_points_per_half, rate);

@@ -19,6 +19,7 @@
 #include "r2d/calib/bias.hpp"
 
 #include "r2d/common/result.hpp"
+#include "r2d/common/units.hpp"
 
 #include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
@@ -26,7 +27,6 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
-#include <numbers>
 #include <limits>
 #include <optional>
 #include <string>
@@ -35,7 +35,7 @@
 namespace r2d::calib {
 namespace {
 
-constexpr double kPi = std::numbers::pi;
+using units::kPi;
 
 /// α, the ceiling's lean (b_x, b_y) = β·(cos φ₀, sin φ₀), the range offset δρ added to every
 /// reading and the ceiling's distance h (only the pair sums see h).
@@ -118,8 +118,8 @@ std::optional<std::string> check_options(const BiasOptions& o) {
 std::variant<Window, std::string> window_of(const ScanGeometry& g, const BiasOptions& o) {
     const double step_rad = 2.0 * kPi / g.pp().ares;
     Window w;
-    w.k_min = static_cast<std::int32_t>(std::ceil(o.min_abs_theta_deg * kPi / 180.0 / step_rad - 1e-9));
-    w.k_max = static_cast<std::int32_t>(std::floor(o.max_abs_theta_deg * kPi / 180.0 / step_rad + 1e-9));
+    w.k_min = static_cast<std::int32_t>(std::ceil(units::deg_to_rad(o.min_abs_theta_deg) / step_rad - 1e-9));
+    w.k_max = static_cast<std::int32_t>(std::floor(units::deg_to_rad(o.max_abs_theta_deg) / step_rad + 1e-9));
     w.k_max = std::min({w.k_max, g.pp().afrt - g.first_step(), g.last_step() - g.pp().afrt});
     w.k_min = std::max(w.k_min, 1);
     w.k_max = std::min(w.k_max, w.k_min + 65535);  // PairArrays::step is 16 bits (ARES is 1440)
@@ -964,7 +964,7 @@ BiasResult find_bias_angle(const Sweep& sweep, const BiasOptions& options) {
     }
     const Window& w = std::get<Window>(window);
     const SweepHalves halves = separate(sweep);
-    const double travel_deg = halves.travel_rad * 180.0 / kPi;
+    const double travel_deg = units::rad_to_deg(halves.travel_rad);
     Scratch scratch;
     // One pair buffer for both halves: the front's pairs are done with once it is estimated, and
     // the followed half's stay for E2.
@@ -975,7 +975,7 @@ BiasResult find_bias_angle(const Sweep& sweep, const BiasOptions& options) {
         return "validation failed: on scan_followed α_front adds a line error of " +
                std::to_string(r.e2_excess_m * 1000.0) + " mm (E2 " + std::to_string(r.e2_m * 1000.0) + " mm) > ε " +
                std::to_string(options.epsilon_m * 1000.0) + " mm after " + std::to_string(r.recomputes) +
-               " recomputes; α_front − α_followed = " + std::to_string(r.alpha_front_minus_followed_rad * 180.0 / kPi) +
+               " recomputes; α_front − α_followed = " + std::to_string(units::rad_to_deg(r.alpha_front_minus_followed_rad)) +
                "° (a ceiling that is not flat, or tilted with fit_ceiling_tilt off)";
     };
     for (r.recomputes = 0;; ++r.recomputes) {

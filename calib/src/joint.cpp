@@ -2,6 +2,7 @@
 
 #include "cloud_tools.hpp"
 #include "estimator.hpp"
+#include "r2d/common/units.hpp"
 
 #include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
@@ -9,14 +10,11 @@
 
 #include <algorithm>
 #include <cmath>
-#include <numbers>
 #include <string>
 
 namespace r2d::calib {
 
 namespace {
-
-constexpr double kRadToDeg = 180.0 / std::numbers::pi;
 
 /// The self-consistency cost of the global start: the two half sweeps, thinned, must describe
 /// the same surfaces, so each point of the second half should have a close neighbour in the
@@ -124,8 +122,8 @@ GlobalVariables global_variables(const std::vector<Param>& candidates, const Rig
     for (Param p : candidates) {
         double bound = 0.0;
         switch (p) {
-            case Param::alpha: bound = options.alpha_bound_deg / kRadToDeg; break;
-            case Param::gamma: bound = options.gamma_bound_deg / kRadToDeg; break;
+            case Param::alpha: bound = options.alpha_bound_deg / units::kDegPerRad; break;
+            case Param::gamma: bound = options.gamma_bound_deg / units::kDegPerRad; break;
             case Param::tx:
             case Param::ty: bound = options.t_bound_m; break;
             default: break;
@@ -442,7 +440,7 @@ Change Refinement::change_since(const Eigen::VectorXd& before) const {
         double absolute = 1e-5;
         switch (active[static_cast<std::size_t>(c)]) {
             case Param::alpha:
-            case Param::gamma: absolute = 1e-4 / kRadToDeg; break;
+            case Param::gamma: absolute = 1e-4 / units::kDegPerRad; break;
             case Param::latency: absolute = 1e-6; break;
             default: break;
         }

@@ -1,6 +1,7 @@
 #include "r2d/calib/params.hpp"
 
-#include <numbers>
+#include "r2d/common/units.hpp"
+
 #include <stdexcept>
 
 namespace r2d::calib {
@@ -38,7 +39,7 @@ std::string_view display_unit(Param p) noexcept {
 double display_scale(Param p) noexcept {
     switch (p) {
         case Param::alpha:
-        case Param::gamma: return 180.0 / std::numbers::pi;
+        case Param::gamma: return units::kDegPerRad;
         case Param::tx:
         case Param::ty:
         case Param::drho:

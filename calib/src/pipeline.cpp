@@ -1,18 +1,17 @@
 #include "r2d/calib/pipeline.hpp"
 
 #include "r2d/calib/correction.hpp"
+#include "r2d/common/units.hpp"
 
 #include <chrono>
 #include <cmath>
 #include <exception>
-#include <numbers>
 #include <string>
 
 namespace r2d::calib {
 namespace {
 
 using Clock = std::chrono::steady_clock;
-constexpr double kDeg = 180.0 / std::numbers::pi;
 /// Fewer valid rays than this cannot hold a room's planes (the segmentation alone needs a few
 /// thousand per plane); refuse before any stage runs.
 constexpr Eigen::Index kMinValidRays = 1000;
@@ -57,10 +56,10 @@ PipelineOutcome run_paper(const Sweep& sweep, const RigInstallation& initial, co
     const BiasResult bias = find_bias_angle(sweep, bias_options);
     out.bias = bias;
     const auto bias_diagnostics = [&](CalibrationResult& r) {
-        if (bias.front.ok) add(r, "alpha_front_deg", bias.front.alpha_rad * kDeg);
-        if (bias.followed.ok) add(r, "alpha_followed_deg", bias.followed.alpha_rad * kDeg);
+        if (bias.front.ok) add(r, "alpha_front_deg", units::rad_to_deg(bias.front.alpha_rad));
+        if (bias.followed.ok) add(r, "alpha_followed_deg", units::rad_to_deg(bias.followed.alpha_rad));
         if (bias.front.ok && bias.followed.ok)
-            add(r, "alpha_front_minus_followed_deg", bias.alpha_front_minus_followed_rad * kDeg);
+            add(r, "alpha_front_minus_followed_deg", units::rad_to_deg(bias.alpha_front_minus_followed_rad));
         add(r, "e2_mm", bias.e2_m * 1000.0);
         add(r, "e2_excess_mm", bias.e2_excess_m * 1000.0);
         add(r, "bias_recomputes", bias.recomputes);

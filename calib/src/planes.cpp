@@ -1,12 +1,12 @@
 #include "r2d/calib/planes.hpp"
 
 #include "cloud_tools.hpp"
+#include "r2d/common/units.hpp"
 
 #include <Eigen/Eigenvalues>
 
 #include <algorithm>
 #include <cmath>
-#include <numbers>
 #include <random>
 
 namespace r2d::calib {
@@ -66,8 +66,8 @@ FittedPlane plane_from_moments(const Moments& m) {
 
 PlaneKind classify(const FittedPlane& plane, const SegmentOptions& o) {
     const double up = std::abs(plane.normal.z());
-    const double horizontal_cos = std::cos(o.horizontal_tolerance_deg * std::numbers::pi / 180.0);
-    const double vertical_sin = std::sin(o.vertical_tolerance_deg * std::numbers::pi / 180.0);
+    const double horizontal_cos = std::cos(units::deg_to_rad(o.horizontal_tolerance_deg));
+    const double vertical_sin = std::sin(units::deg_to_rad(o.vertical_tolerance_deg));
     if (up >= horizontal_cos) {
         // The foot of the perpendicular from the rig, −offset·n... the plane's closest point to
         // the origin is offset·n; above the rig means its z is positive.
@@ -106,7 +106,7 @@ public:
                 const SegmentOptions& options)
         : ns_(std::min(kSample, valid.size())), sample_(subsample(points_m, valid, ns_)), index_(sample_),
           normals_(detail::adaptive_normals(sample_, index_, 20)), gate_(options.inlier_distance_m),
-          normal_cos_(std::cos(25.0 * std::numbers::pi / 180.0)),
+          normal_cos_(std::cos(units::deg_to_rad(25.0))),
           min_sample_points_(std::max(3.0, options.min_points * (static_cast<double>(ns_) /
                                                                  static_cast<double>(valid.size())))),
           taken_(ns_, 0), rng_(options.seed) {}

@@ -1,6 +1,7 @@
 #include "r2d/calib/rig_model.hpp"
 
-#include <numbers>
+#include "r2d/common/units.hpp"
+
 #include <stdexcept>
 #include <string>
 
@@ -117,11 +118,11 @@ void project_scan(const Eigen::Ref<const Eigen::ArrayXd>& ranges_m,
 }
 
 double ptu_positions_to_rad(std::int64_t positions, double arcsec_per_position) {
-    return static_cast<double>(positions) * arcsec_per_position * (std::numbers::pi / 648000.0);
+    return units::arcsec_to_rad(static_cast<double>(positions) * arcsec_per_position);
 }
 
 std::int64_t ptu_rad_to_positions(double angle_rad, double arcsec_per_position) {
-    return std::llround(angle_rad * (648000.0 / std::numbers::pi) / arcsec_per_position);
+    return std::llround(units::rad_to_arcsec(angle_rad) / arcsec_per_position);
 }
 
 }  // namespace r2d::calib

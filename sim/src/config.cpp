@@ -1,5 +1,6 @@
 #include "r2d/sim/config.hpp"
 
+#include "r2d/common/units.hpp"
 #include "r2d/config/toml_reader.hpp"
 
 #include <toml++/toml.h>
@@ -110,12 +111,11 @@ void read_rig(TableReader& r, RigSection& rig) {
         r.boolean("mounted", mounted);
         rig.mounted = mounted;
     }
-    constexpr double kDeg = 3.141592653589793 / 180.0;
     calib::RigInstallation& inst = rig.truth.installation;
     const auto angle = [&](std::string_view key, double& out_rad, double limit_deg) {
-        double v = out_rad / kDeg;
+        double v = out_rad / units::kRadPerDeg;
         r.number(key, v, -limit_deg, limit_deg);
-        out_rad = v * kDeg;
+        out_rad = units::deg_to_rad(v);
     };
     angle("alpha_deg", inst.alpha_rad, 45.0);
     angle("gamma_deg", inst.gamma_rad, 45.0);

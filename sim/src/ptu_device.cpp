@@ -1,5 +1,6 @@
 #include "r2d/sim/ptu_device.hpp"
 
+#include "r2d/common/units.hpp"
 #include "r2d/ptu/reply_format.hpp"
 
 #include <algorithm>
@@ -15,7 +16,6 @@ using ptu::Command;
 
 namespace {
 
-constexpr double kPi = 3.14159265358979323846;
 constexpr std::int64_t kNever = std::numeric_limits<std::int64_t>::max();
 /// Positions further than this outside a limit count as crossing it (floating-point slack
 /// for a move that ends exactly on the limit).
@@ -466,7 +466,7 @@ double PtuDevice::pan_rad_at(std::int64_t t_ns) const {
     std::size_t i = a.history.size();
     while (i-- > 1)
         if (a.history[i].t0_ns <= t_ns) break;
-    return a.history[i].at(t_ns).counts * a.arcsec[i] * kPi / (180.0 * 3600.0);
+    return units::arcsec_to_rad(a.history[i].at(t_ns).counts * a.arcsec[i]);
 }
 
 double PtuDevice::tilt_rad_at(std::int64_t t_ns) const {
@@ -474,7 +474,7 @@ double PtuDevice::tilt_rad_at(std::int64_t t_ns) const {
     std::size_t i = a.history.size();
     while (i-- > 1)
         if (a.history[i].t0_ns <= t_ns) break;
-    return a.history[i].at(t_ns).counts * a.arcsec[i] * kPi / (180.0 * 3600.0);
+    return units::arcsec_to_rad(a.history[i].at(t_ns).counts * a.arcsec[i]);
 }
 
 double PtuDevice::resolution_arcsec(Axis ax) const { return axis(ax).arcsec.back(); }

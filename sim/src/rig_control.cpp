@@ -1,6 +1,7 @@
 #include "r2d/sim/rig_control.hpp"
 
 #include "control_words.hpp"
+#include "r2d/common/units.hpp"
 #include "rig_json.hpp"
 
 #include <nlohmann/json.hpp>
@@ -9,15 +10,12 @@
 #include <charconv>
 #include <cstdio>
 #include <cmath>
-#include <numbers>
 #include <string>
 #include <system_error>
 
 namespace r2d::sim {
 
 namespace {
-
-constexpr double kRadPerDeg = std::numbers::pi / 180.0;
 
 struct Key {
     std::string_view name;
@@ -51,9 +49,9 @@ bool parse_number(std::string_view s, double& out) noexcept {
 }
 
 void apply(calib::RigInstallation& inst, std::string_view key, double v) {
-    if (key == "alpha_deg") inst.alpha_rad = v * kRadPerDeg;
-    else if (key == "gamma_deg") inst.gamma_rad = v * kRadPerDeg;
-    else if (key == "psi_deg") inst.psi_rad = v * kRadPerDeg;
+    if (key == "alpha_deg") inst.alpha_rad = units::deg_to_rad(v);
+    else if (key == "gamma_deg") inst.gamma_rad = units::deg_to_rad(v);
+    else if (key == "psi_deg") inst.psi_rad = units::deg_to_rad(v);
     else if (key == "tx_mm") inst.t_m.x() = v / 1000.0;
     else if (key == "ty_mm") inst.t_m.y() = v / 1000.0;
     else if (key == "tz_mm") inst.t_m.z() = v / 1000.0;

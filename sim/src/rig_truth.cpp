@@ -1,16 +1,13 @@
 #include "r2d/sim/rig_truth.hpp"
 
+#include "r2d/common/units.hpp"
 #include "rig_json.hpp"
 
 #include <nlohmann/json.hpp>
 
-#include <numbers>
-
 namespace r2d::sim {
 
 namespace {
-
-constexpr double kDeg = 180.0 / std::numbers::pi;
 
 nlohmann::ordered_json vec(const Eigen::Vector3d& v, double scale = 1.0) {
     return nlohmann::ordered_json::array({v.x() * scale, v.y() * scale, v.z() * scale});
@@ -50,13 +47,13 @@ nlohmann::ordered_json detail::installation_json(const calib::RigInstallation& i
     in["tilt_lever_arm_m"] = vec(inst.tilt_lever_arm_m);
     in["tilt_zero_error_rad"] = inst.tilt_zero_error_rad;
     in["tilt_axis"] = vec(inst.tilt_axis);
-    in["alpha_deg"] = inst.alpha_rad * kDeg;
-    in["gamma_deg"] = inst.gamma_rad * kDeg;
-    in["psi_deg"] = inst.psi_rad * kDeg;
+    in["alpha_deg"] = units::rad_to_deg(inst.alpha_rad);
+    in["gamma_deg"] = units::rad_to_deg(inst.gamma_rad);
+    in["psi_deg"] = units::rad_to_deg(inst.psi_rad);
     in["t_mm"] = vec(inst.t_m, 1000.0);
     in["range_offset_mm"] = inst.range_offset_m * 1000.0;
     in["latency_ms"] = inst.latency_s * 1000.0;
-    in["tilt_zero_error_deg"] = inst.tilt_zero_error_rad * kDeg;
+    in["tilt_zero_error_deg"] = units::rad_to_deg(inst.tilt_zero_error_rad);
     return in;
 }
 

@@ -1,19 +1,19 @@
 #include "r2d/sim/scene.hpp"
 
+#include "r2d/common/units.hpp"
+
 #include <algorithm>
 #include <cmath>
 #include <limits>
-#include <numbers>
 
 namespace r2d::sim {
 
 namespace {
-constexpr double kDegToRad = std::numbers::pi / 180.0;
 constexpr double kEpsilon = 1e-12;
 }  // namespace
 
 Pose Pose::from_rpy_deg(const Eigen::Vector3d& position_m, const Eigen::Vector3d& rpy_deg) {
-    const Eigen::Vector3d r = rpy_deg * kDegToRad;
+    const Eigen::Vector3d r = rpy_deg * units::kRadPerDeg;
     Pose p;
     p.position_m = position_m;
     p.orientation = Eigen::AngleAxisd(r.z(), Eigen::Vector3d::UnitZ()) *
@@ -29,10 +29,10 @@ Scene::Scene(const Room& room, std::vector<Box> boxes) : room_(room), boxes_(std
     // The ceiling is the plane z = h through the room centre, rotated about the tilt axis; its
     // normal points down into the room.
     const Eigen::Vector3d centre((lo.x() + hi.x()) / 2, (lo.y() + hi.y()) / 2, room_.height_m);
-    const double axis_rad = room_.ceiling_tilt_axis_deg * kDegToRad;
+    const double axis_rad = units::deg_to_rad(room_.ceiling_tilt_axis_deg);
     const Eigen::Vector3d axis(std::cos(axis_rad), std::sin(axis_rad), 0.0);
     const Eigen::Vector3d down =
-        Eigen::AngleAxisd(room_.ceiling_tilt_deg * kDegToRad, axis) * -Eigen::Vector3d::UnitZ();
+        Eigen::AngleAxisd(units::deg_to_rad(room_.ceiling_tilt_deg), axis) * -Eigen::Vector3d::UnitZ();
     planes_.push_back({down, down.dot(centre), SurfaceKind::ceiling, 0, room_.ceiling_reflectivity});
     planes_.push_back({Eigen::Vector3d::UnitX(), lo.x(), SurfaceKind::wall, 0, room_.wall_reflectivity});
     planes_.push_back({-Eigen::Vector3d::UnitX(), -hi.x(), SurfaceKind::wall, 1, room_.wall_reflectivity});
@@ -152,7 +152,7 @@ double Noise::gaussian() {
     while (u1 <= 0.0) u1 = uniform01();
     const double u2 = uniform01();
     const double radius = std::sqrt(-2.0 * std::log(u1));
-    const double angle = 2.0 * std::numbers::pi * u2;
+    const double angle = 2.0 * units::kPi * u2;
     spare_ = radius * std::sin(angle);
     has_spare_ = true;
     return radius * std::cos(angle);

@@ -1,5 +1,6 @@
 // calib rig model: the kinematic chain of calibration.md §2.2 against hand-computed geometry,
 // the paper's eq. 1, the identities between parameters, the gauges and the round trips.
+#include "r2d/common/units.hpp"
 #include "r2d/calib/rig_model.hpp"
 
 #include <catch2/catch.hpp>
@@ -16,7 +17,7 @@ using Eigen::Vector3d;
 
 namespace {
 
-constexpr double kPi = std::numbers::pi;
+using r2d::units::kPi;
 constexpr double kExact = 1e-12;  // m or rad: what "exact" means after a few flops on ~30 m
 double deg(double d) { return d * kPi / 180.0; }
 

@@ -1,5 +1,6 @@
 // The pan-angle model on synthetic samples: constant speed both ways, the +-180 deg wrap, the
 // count wrap, noise against the reported uncertainty, and the growth of sigma when extrapolating.
+#include "r2d/common/units.hpp"
 #include "r2d/ptu_d48e/driver.hpp"
 #include "r2d/ptu_d48e/pan_model.hpp"
 
@@ -11,7 +12,7 @@
 using namespace r2d::ptu_d48e;
 
 namespace {
-constexpr double kPi = 3.14159265358979323846;
+using r2d::units::kPi;
 constexpr double kCountsPerTurn = 56000.0;
 constexpr double kRadPerCount = 2.0 * kPi / kCountsPerTurn;
 constexpr std::int64_t kT0 = 5'000'000'000'000;  // an arbitrary monotonic origin

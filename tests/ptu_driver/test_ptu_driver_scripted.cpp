@@ -1,6 +1,7 @@
 // The PTU driver against a scripted peer: handshake from the factory defaults (echo on,
 // verbose) after a banner, limits read from the unit, polling stamps, retry once then
 // reconnect, typed `!` errors, limit events, unsolicited text, tilt moves with await.
+#include "r2d/common/units.hpp"
 #include "scripted_ptu.hpp"
 
 #include "r2d/common/log.hpp"
@@ -75,7 +76,7 @@ public:
     std::vector<Axis> limits;
 };
 
-constexpr double kPi = 3.14159265358979323846;
+using r2d::units::kPi;
 
 }  // namespace
 

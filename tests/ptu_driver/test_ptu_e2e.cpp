@@ -2,6 +2,7 @@
 // and over its pty: handshake from the factory defaults, continuous pan with phi(t) checked
 // against the truth file, a tilt move to a target and back with await while pan spins, and
 // faults (lost replies, an unplug, a limit event) recovered. Each run stays under ~20 s.
+#include "r2d/common/units.hpp"
 #include "support/ptu_live.hpp"
 #include "support/sim_process.hpp"
 
@@ -31,7 +32,7 @@ using namespace std::chrono_literals;
 namespace asio = boost::asio;
 
 namespace {
-constexpr double kPi = 3.14159265358979323846;
+using r2d::units::kPi;
 using r2d::test_support::e2e_options;
 using r2d::test_support::Live;
 using r2d::test_support::read_truth;

@@ -24,6 +24,7 @@
 //   variant per link with pd_adds_to = "current" checks that it does not depend on it.
 // Each variant takes 2.5 to 4.5 s of real time (the 2400 baud ones longest: their handshake and
 // a fit window of polls take four times as long); the matrix about 45 s.
+#include "r2d/common/units.hpp"
 #include "support/ptu_live.hpp"
 #include "support/sim_process.hpp"
 
@@ -52,7 +53,7 @@ namespace asio = boost::asio;
 
 namespace {
 
-constexpr double kPi = 3.14159265358979323846;
+using r2d::units::kPi;
 constexpr double kPanDegS = 20.0;
 constexpr double kTiltTargetDeg = -5.0;
 /// The simulated unit's version text (r2dsim's default).

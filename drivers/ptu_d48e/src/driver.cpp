@@ -2,6 +2,7 @@
 
 #include "r2d/common/log.hpp"
 #include "r2d/common/text.hpp"
+#include "r2d/common/units.hpp"
 #include "r2d/transport/connection.hpp"
 
 #include <boost/asio/steady_timer.hpp>
@@ -19,9 +20,8 @@ using Clock = std::chrono::steady_clock;
 using std::chrono::milliseconds;
 
 namespace {
-constexpr double kPi = 3.14159265358979323846;
 /// Arc-seconds in a turn.
-constexpr double kArcsecPerTurn = 1'296'000.0;
+constexpr double kArcsecPerTurn = 360.0 * units::kArcsecPerDeg;
 constexpr auto kDrainTick = milliseconds(25);
 
 std::int64_t to_ns(milliseconds d) { return std::chrono::duration_cast<std::chrono::nanoseconds>(d).count(); }
@@ -32,8 +32,8 @@ std::int64_t to_ns(milliseconds d) { return std::chrono::duration_cast<std::chro
 double rad_per_count_of(double arcsec) {
     const double per_turn = kArcsecPerTurn / arcsec;
     const double whole = std::round(per_turn);
-    if (whole > 0 && std::abs(per_turn - whole) < 1e-3) return 2.0 * kPi / whole;
-    return arcsec / 3600.0 * kPi / 180.0;
+    if (whole > 0 && std::abs(per_turn - whole) < 1e-3) return 2.0 * units::kPi / whole;
+    return units::arcsec_to_rad(arcsec);
 }
 
 std::string strip_delimiter(std::string s) {
@@ -852,7 +852,7 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
     std::optional<std::int32_t> counts_of(Axis a, double degrees) const {
         const double rpc = a == Axis::pan ? pan_rad_per_count : tilt_rad_per_count;
         if (!(rpc > 0.0)) return std::nullopt;
-        const double c = std::round(degrees * kPi / 180.0 / rpc);
+        const double c = std::round(units::deg_to_rad(degrees) / rpc);
         if (!(std::abs(c) < 2e9)) return std::nullopt;
         return static_cast<std::int32_t>(c);
     }

@@ -1,6 +1,8 @@
 #include "r2d/ptu_d48e/pan_model.hpp"
 
-#include <Eigen/Dense>
+#include "r2d/common/units.hpp"
+
+#include <Eigen/Cholesky>
 
 #include <algorithm>
 #include <cmath>
@@ -9,7 +11,7 @@
 namespace r2d::ptu_d48e {
 
 namespace {
-constexpr double kPi = 3.14159265358979323846;
+using units::kPi;
 constexpr double kTwoPi = 2.0 * kPi;
 }  // namespace
 

@@ -6,18 +6,18 @@
 
 #include "r2d/calib/rig_model.hpp"
 #include "r2d/calib/sweep.hpp"
+#include "r2d/common/units.hpp"
 #include "r2d/sim/rig.hpp"
 #include "r2d/sim/scene.hpp"
 
-#include <numbers>
 
 namespace r2d::sim::reference {
 
 using calib::RigInstallation;
 using calib::Sweep;
 
-inline double deg(double d) { return d * std::numbers::pi / 180.0; }
-inline double to_deg(double r) { return r * 180.0 / std::numbers::pi; }
+inline double deg(double d) { return units::deg_to_rad(d); }
+inline double to_deg(double r) { return units::rad_to_deg(r); }
 
 /// The estimator tests' installation: the paper's 3.75° bias, a tilted scan plane and a few
 /// centimetres of mount offset, a 15 mm range offset.

@@ -11,6 +11,7 @@
 
 #include "r2d/calib/rig_model.hpp"
 #include "r2d/calib/sweep.hpp"
+#include "r2d/common/units.hpp"
 #include "r2d/sim/ptu_device.hpp"
 #include "r2d/sim/scene.hpp"
 
@@ -88,7 +89,7 @@ private:
 struct SweepSpec {
     RigTruth rig;
     RangeModel range;                  ///< σ, 1 mm quantisation, error codes; range_offset_m is set from rig
-    double pan_speed_rad_per_s = 20.0 * 3.141592653589793 / 180.0;  ///< signed
+    double pan_speed_rad_per_s = units::deg_to_rad(20.0);  ///< signed
     double pan_start_rad = 0.0;
     double travel_rad = 2.0 * 3.141592653589793;  ///< scans are generated until this much pan travel
     double tilt_rad = 0.0;             ///< commanded tilt, held

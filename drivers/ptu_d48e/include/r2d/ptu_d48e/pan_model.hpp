@@ -4,6 +4,8 @@
 // Pure computation: no I/O, no clock, no locking (the driver serialises access).
 #pragma once
 
+#include "r2d/common/units.hpp"
+
 #include <cstddef>
 #include <cstdint>
 #include <deque>
@@ -24,7 +26,7 @@ struct PanSample {
 /// Settings of the model.
 struct PanModelOptions {
     /// Angle of one count (from PR). Default: 1/8 step, 23.142857 arc-seconds.
-    double rad_per_count = 23.142857142857142 / 3600.0 * 3.14159265358979323846 / 180.0;
+    double rad_per_count = units::arcsec_to_rad(23.142857142857142);
     /// The count the unit reports wraps modulo this many counts (65536 for a 16-bit count);
     /// 0 when it does not wrap other than by whole turns. Wraps by whole turns (+-180 deg,
     /// modulo 56000) are always handled: consecutive samples are unwrapped to the nearest
