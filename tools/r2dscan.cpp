@@ -104,6 +104,9 @@ std::optional<int> parse_command_line(int argc, char** argv, Options& o) {
     return std::nullopt;
 }
 
+/// The header note that carries the driver's options (docs/bytelog.md).
+constexpr std::string_view kDriverNote = "driver";
+
 /// A replay reproduces the recorded conversation only when the driver asks the same questions
 /// at the same moments, so the options that shape the conversation travel in the log header
 /// ("driver scan=ME cluster=1 clock_period_ms=60000") and are applied unless given explicitly.
@@ -114,27 +117,13 @@ std::optional<int> adopt_recorded_options(Options& o) {
         std::fprintf(stderr, "r2dscan: --replay: %s\n", header.error().c_str());
         return 1;
     }
-    const std::string& d = header.description();
-    const auto at = d.find("driver ");
-    if (at == std::string::npos) return std::nullopt;
-    std::string rest = d.substr(at + 7);
-    rest = rest.substr(0, rest.find(';'));
-    std::size_t pos = 0;
-    while (pos < rest.size()) {
-        auto sp = rest.find(' ', pos);
-        if (sp == std::string::npos) sp = rest.size();
-        const std::string kv = rest.substr(pos, sp - pos);
-        pos = sp + 1;
-        const auto eq = kv.find('=');
-        if (eq == std::string::npos) continue;
-        const std::string k = kv.substr(0, eq);
-        const std::string v = kv.substr(eq + 1);
+    for (const auto& [k, v] : transport::parse_byte_log_note(header.description(), kDriverNote)) {
         try {
             if (k == "scan" && !o.intensity_given) o.intensity = v == "ME";
             else if (k == "cluster" && !o.cluster_given) o.cluster = std::stoi(v);
             else if (k == "clock_period_ms" && !o.clock_period_given) o.clock_period_s = std::stod(v) / 1000.0;
         } catch (const std::exception&) {
-            std::fprintf(stderr, "r2dscan: --replay: ignoring the malformed recorded option \"%s\"\n", kv.c_str());
+            std::fprintf(stderr, "r2dscan: --replay: ignoring the malformed recorded option \"%s=%s\"\n", k.c_str(), v.c_str());
         }
     }
     return std::nullopt;
@@ -159,8 +148,10 @@ std::unique_ptr<transport::Transport> make_transport(asio::io_context& io, const
             io, o.replay, o.pacing == "fast" ? transport::ReplayPacing::fast : transport::ReplayPacing::recorded);
     }
     if (o.record.empty()) return tr;
-    const std::string note = std::string("driver scan=") + (o.intensity ? "ME" : "MD") + " cluster=" + std::to_string(o.cluster) +
-                             " clock_period_ms=" + std::to_string(static_cast<std::int64_t>(o.clock_period_s * 1000));
+    const std::string note = transport::format_byte_log_note(
+        kDriverNote, {{"scan", o.intensity ? "ME" : "MD"},
+                      {"cluster", std::to_string(o.cluster)},
+                      {"clock_period_ms", std::to_string(static_cast<std::int64_t>(o.clock_period_s * 1000))}});
     auto rec = std::make_unique<transport::Recorder>(std::move(tr), o.record, note);
     if (!rec->log_ok()) {
         std::fprintf(stderr, "r2dscan: --record: %s\n", rec->log_error().c_str());

@@ -138,14 +138,6 @@ private:
     std::array<std::uint64_t, kErrorKinds.size()> errors_{};
 };
 
-bool starts_with_bytelog_magic(const std::string& path) {
-    std::unique_ptr<std::FILE, int (*)(std::FILE*)> f(std::fopen(path.c_str(), "rb"), &std::fclose);
-    if (!f) return false;
-    char magic[sizeof transport::kByteLogMagic] = {};
-    return std::fread(magic, 1, sizeof magic, f.get()) == sizeof magic &&
-           std::memcmp(magic, transport::kByteLogMagic, sizeof magic) == 0;
-}
-
 int decode_raw(const DecodeOptions& o, Session& s, std::FILE* err) {
     std::unique_ptr<std::FILE, int (*)(std::FILE*)> f(std::fopen(o.path.c_str(), "rb"), &std::fclose);
     if (!f) {
@@ -217,7 +209,7 @@ int decode_bytelog(const DecodeOptions& o, Session& s, std::FILE* err) {
 int decode_recording(const DecodeOptions& o, std::FILE* out, std::FILE* err) {
     Session s(out, o.quiet);
     const bool bytelog =
-        o.format == DecodeFormat::bytelog || (o.format == DecodeFormat::detect && starts_with_bytelog_magic(o.path));
+        o.format == DecodeFormat::bytelog || (o.format == DecodeFormat::detect && transport::starts_with_byte_log_magic(o.path));
     const int rc = bytelog ? decode_bytelog(o, s, err) : decode_raw(o, s, err);
     std::fflush(out);
     return rc;

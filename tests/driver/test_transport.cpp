@@ -16,6 +16,7 @@
 #include <cerrno>
 #include <cstdio>
 #include <utility>
+#include <vector>
 #include <fcntl.h>
 #include <poll.h>
 #include <termios.h>
@@ -173,6 +174,43 @@ TEST_CASE("byte log reader rejects damaged files with a clear error", "[transpor
     CHECK(r.next(big) == ByteLogReader::Next::error);
     CHECK(r.error().find("truncated record") != std::string::npos);
     CHECK(big.bytes.capacity() < (std::size_t{1} << 20));
+}
+
+TEST_CASE("byte log header notes: written and read back in one place", "[transport][bytelog]") {
+    const std::vector<ByteLogOption> driver{{"scan", "ME"}, {"cluster", "1"}, {"clock_period_ms", "60000"}};
+    CHECK(format_byte_log_note("driver", driver) == "driver scan=ME cluster=1 clock_period_ms=60000");
+    struct Case {
+        std::string description;
+        std::vector<ByteLogOption> options;
+    };
+    const Case cases[] = {
+        {"r2d byte log; source tcp; clock CLOCK_MONOTONIC; driver scan=ME cluster=1 clock_period_ms=60000", driver},
+        {"r2d byte log; driver scan=MD cluster=3; later note", {{"scan", "MD"}, {"cluster", "3"}}},
+        {"r2d byte log; driver scan=MD  stray cluster=2", {{"scan", "MD"}, {"cluster", "2"}}},
+        {"r2d byte log; source tcp", {}},
+        {"", {}},
+    };
+    for (const Case& c : cases) {
+        INFO(c.description);
+        CHECK(parse_byte_log_note(c.description, "driver") == c.options);
+    }
+}
+
+TEST_CASE("byte log magic is recognised from the file", "[transport][bytelog]") {
+    const TempPath log("r2d-bytelog-magic");
+    ByteLogWriter w;
+    REQUIRE(w.open(log.str(), "note"));
+    w.close();
+    CHECK(starts_with_byte_log_magic(log.str()));
+    const TempPath raw("r2d-raw-bytes");
+    {
+        std::FILE* f = std::fopen(raw.str().c_str(), "wb");
+        REQUIRE(f != nullptr);
+        std::fputs("QT\n", f);
+        std::fclose(f);
+    }
+    CHECK_FALSE(starts_with_byte_log_magic(raw.str()));
+    CHECK_FALSE(starts_with_byte_log_magic(raw.str() + ".missing"));
 }
 
 TEST_CASE("serial transport over a pty: raw bytes both ways, exclusive, unplug", "[transport][serial]") {

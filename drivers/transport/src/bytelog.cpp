@@ -2,7 +2,9 @@
 
 #include <algorithm>
 #include <cerrno>
+#include <cstdio>
 #include <cstring>
+#include <memory>
 
 namespace r2d::transport {
 
@@ -28,6 +30,40 @@ std::string_view to_string(RecordKind k) noexcept {
         case RecordKind::close: return "close";
     }
     return "?";
+}
+
+bool starts_with_byte_log_magic(const std::string& path) {
+    std::unique_ptr<std::FILE, int (*)(std::FILE*)> f(std::fopen(path.c_str(), "rb"), &std::fclose);
+    if (!f) return false;
+    char magic[sizeof kByteLogMagic] = {};
+    return std::fread(magic, 1, sizeof magic, f.get()) == sizeof magic &&
+           std::memcmp(magic, kByteLogMagic, sizeof magic) == 0;
+}
+
+std::string format_byte_log_note(std::string_view section, const std::vector<ByteLogOption>& options) {
+    std::string note(section);
+    for (const auto& [key, value] : options) note += " " + key + "=" + value;
+    return note;
+}
+
+std::vector<ByteLogOption> parse_byte_log_note(std::string_view description, std::string_view section) {
+    std::vector<ByteLogOption> options;
+    const std::string head = std::string(section) + " ";
+    const auto at = description.find(head);
+    if (at == std::string_view::npos) return options;
+    std::string_view rest = description.substr(at + head.size());
+    rest = rest.substr(0, rest.find(';'));
+    std::size_t pos = 0;
+    while (pos < rest.size()) {
+        auto sp = rest.find(' ', pos);
+        if (sp == std::string_view::npos) sp = rest.size();
+        const std::string_view kv = rest.substr(pos, sp - pos);
+        pos = sp + 1;
+        const auto eq = kv.find('=');
+        if (eq == std::string_view::npos) continue;
+        options.emplace_back(std::string(kv.substr(0, eq)), std::string(kv.substr(eq + 1)));
+    }
+    return options;
 }
 
 ByteLogWriter::~ByteLogWriter() { close(); }
@@ -103,29 +139,31 @@ bool ByteLogReader::open(const std::string& path) {
     description_.clear();
     file_ = std::fopen(path.c_str(), "rbe");
     if (file_ == nullptr) return fail(std::string("open: ") + std::strerror(errno));
-    if (auto problem = read_header()) {
+    if (Result<> header = read_header(); !header) {
         // A file that is not a byte log yields no records: next() reports it is not open.
         close();
-        return fail(std::move(*problem));
+        return fail(std::move(header.error().message));
     }
     return true;
 }
 
-std::optional<std::string> ByteLogReader::read_header() {
+Result<> ByteLogReader::read_header() {
     unsigned char head[12];
-    if (std::fread(head, 1, sizeof head, file_) != sizeof head) return "not a byte log (shorter than its 12-byte header)";
-    if (std::memcmp(head, kByteLogMagic, sizeof kByteLogMagic) != 0) return "not a byte log (bad magic, expected \"R2DBYTES\")";
+    if (std::fread(head, 1, sizeof head, file_) != sizeof head) return r2d::fail("not a byte log (shorter than its 12-byte header)");
+    if (std::memcmp(head, kByteLogMagic, sizeof kByteLogMagic) != 0)
+        return r2d::fail("not a byte log (bad magic, expected \"R2DBYTES\")");
     const auto version = static_cast<std::uint16_t>(get_le(head + 8, 2));
     if (version != kByteLogVersion)
-        return "unsupported version " + std::to_string(version) + " (this build reads " + std::to_string(kByteLogVersion) + ")";
+        return r2d::fail("unsupported version " + std::to_string(version) + " (this build reads " +
+                         std::to_string(kByteLogVersion) + ")");
     const auto desc_len = static_cast<std::size_t>(get_le(head + 10, 2));
     description_.resize(desc_len);
     if (desc_len > 0 && std::fread(description_.data(), 1, desc_len, file_) != desc_len) {
         description_.clear();
-        return "truncated header description";
+        return r2d::fail("truncated header description");
     }
     offset_ = sizeof head + desc_len;
-    return std::nullopt;
+    return {};
 }
 
 ByteLogReader::Next ByteLogReader::next(ByteLogRecord& out) {

@@ -1,12 +1,16 @@
 // The byte log: what a Recorder writes and a ReplayTransport reads. Format in docs/bytelog.md.
 #pragma once
 
+#include "r2d/common/result.hpp"
+
 #include <cstdint>
 #include <cstdio>
 #include <memory>
 #include <optional>
 #include <string>
 #include <string_view>
+#include <utility>
+#include <vector>
 
 namespace r2d::transport {
 
@@ -31,6 +35,20 @@ inline constexpr char kByteLogMagic[8] = {'R', '2', 'D', 'B', 'Y', 'T', 'E', 'S'
 inline constexpr std::uint16_t kByteLogVersion = 1;
 /// Largest record accepted when reading; a bigger length field means a damaged file.
 inline constexpr std::uint32_t kByteLogMaxRecordBytes = 16u << 20;
+
+/// Whether the file at `path` starts with the byte log's magic (a log to read with
+/// ByteLogReader rather than raw device bytes).
+[[nodiscard]] bool starts_with_byte_log_magic(const std::string& path);
+
+/// One option of a header note: key and value.
+using ByteLogOption = std::pair<std::string, std::string>;
+/// The note a recording program appends to the header description so that a replay can apply
+/// its options again: "<section> key=value key=value" ("driver scan=ME cluster=1
+/// clock_period_ms=60000"). Keys and values must not hold spaces or ';'.
+[[nodiscard]] std::string format_byte_log_note(std::string_view section, const std::vector<ByteLogOption>& options);
+/// The options of the note `section` in a header description (none when it has no such note),
+/// in order; words without '=' are skipped.
+[[nodiscard]] std::vector<ByteLogOption> parse_byte_log_note(std::string_view description, std::string_view section);
 
 /// Appends records to a new log file. Errors are reported by return value and error(); a
 /// recording that cannot be written never disturbs the device it records.
@@ -79,8 +97,8 @@ public:
 
 private:
     bool fail(std::string message);
-    /// Reads and checks the file header; the problem when it is not a byte log this build reads.
-    std::optional<std::string> read_header();
+    /// Reads and checks the file header: the problem when it is not a byte log this build reads.
+    Result<> read_header();
     std::FILE* file_ = nullptr;
     std::string path_;
     std::string description_;
