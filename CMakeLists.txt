@@ -4,6 +4,7 @@ project(r2dlidar VERSION 0.1.0 LANGUAGES CXX)
 # Layers, each one library target (see README "Layout"):
 #   r2d_common     logging facade (spdlog)
 #   r2d_scip       SCIP 2.0 codec: standard library only
+#   r2d_scan       scan geometry and timing from PP: standard library only
 #   r2d_transport  byte sources: serial, TCP, replay, recorder (Asio)
 #   r2d_utm30lx    UTM-30LX device driver (Asio)
 #   r2d_ptu        PTU-D48E ASCII codec: standard library only

@@ -1,8 +1,7 @@
-# Geometry of the scan (beam angles, directions and firing times read from PP) and the rig's
-# forward model (the kinematic chain of calibration.md §2.2). The single source of this geometry
-# for the simulator, the driver and the calibration. Eigen only: no I/O.
+# The rig's forward model (the kinematic chain of calibration.md §2.2) on the scan geometry of
+# drivers/scan (beam angles and firing times read from PP, shared with the driver), sweeps, the
+# estimators. Eigen only: no I/O.
 add_library(r2d_calib
-  src/scan_geometry.cpp
   src/rig_model.cpp
   src/sweep.cpp
   src/levenberg_marquardt.cpp
@@ -18,7 +17,7 @@ add_library(r2d_calib
   src/joint.cpp
   src/pipeline.cpp)
 target_include_directories(r2d_calib PUBLIC include)
-target_link_libraries(r2d_calib PUBLIC r2d_base Eigen3::Eigen PRIVATE NLopt::nlopt nanoflann::nanoflann)
+target_link_libraries(r2d_calib PUBLIC r2d_base r2d_scan Eigen3::Eigen PRIVATE NLopt::nlopt nanoflann::nanoflann)
 
 # The installation's JSON schema (r2dcalib's results, r2dlidard's state file): apart from
 # r2d_calib so that the estimators do not depend on nlohmann.

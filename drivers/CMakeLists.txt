@@ -1,4 +1,5 @@
 add_subdirectory(scip)
+add_subdirectory(scan)
 add_subdirectory(transport)
 add_subdirectory(utm30lx)
 add_subdirectory(ptu)

@@ -49,7 +49,7 @@ void sweep_seeds() {
     pp.amin = 539;
     pp.amax = 541;
     calib::Sweep s;
-    s.geometry = std::get<calib::ScanGeometry>(calib::ScanGeometry::from_pp(pp)).with_scan_period_s(0.02505);
+    s.geometry = calib::ScanGeometry::from_pp(pp).value().with_scan_period_s(0.02505);
     s.epoch_ns = 1'234'567'890'123LL;
     s.resize(3);
     for (Eigen::Index scan = 0; scan < 3; ++scan) {

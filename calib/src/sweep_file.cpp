@@ -433,9 +433,9 @@ Result<Layout> check_header(Header& h, const Keys& seen) {
         if (h.truth.tilt_axis.norm() == 0.0) return fail("header: truth.tilt_axis is zero");
         h.meta.truth = h.truth;
     }
-    auto geometry = ScanGeometry::from_pp(h.pp);
-    if (auto* e = std::get_if<std::string>(&geometry)) return fail("header: geometry: " + *e);
-    Layout l{std::get<ScanGeometry>(geometry).with_scan_period_s(h.scan_period_s)};
+    const Result<ScanGeometry> geometry = ScanGeometry::from_pp(h.pp);
+    if (!geometry) return fail("header: geometry: " + geometry.error().message);
+    Layout l{geometry->with_scan_period_s(h.scan_period_s)};
     if (h.steps != l.geometry.step_count())
         return fail("header: steps " + std::to_string(h.steps) + " does not match amax - amin + 1 = " +
                     std::to_string(l.geometry.step_count()));

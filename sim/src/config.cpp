@@ -344,12 +344,12 @@ SimConfig read_root(const toml::table& root, std::string_view file) {
     top.reject_unknown();
 
     // Cross-key checks.
-    const auto geometry = calib::ScanGeometry::from_pp(cfg.device.identity.pp);
-    if (const auto* err = std::get_if<std::string>(&geometry)) {
+    if (const auto geometry = calib::ScanGeometry::from_pp(cfg.device.identity.pp); !geometry) {
+        const std::string& err = geometry.error().message;
         const toml::node* dev = root.get("device");
         TableReader r(root, "", file);
-        if (dev) r.fail(*dev, "device", *err);
-        throw ConfigFailure(std::string(file) + ": key 'device': " + *err);
+        if (dev) r.fail(*dev, "device", err);
+        throw ConfigFailure(std::string(file) + ": key 'device': " + err);
     }
     if (cfg.device.range.intensity_min > cfg.device.range.intensity_max) {
         TableReader r(root, "", file);

@@ -64,8 +64,8 @@ Utm30lxDevice::Utm30lxDevice(DeviceConfig config, Scene scene, std::shared_ptr<P
     : config_(std::move(config)),
       geometry_([&] {
           auto g = calib::ScanGeometry::from_pp(config_.identity.pp);
-          if (auto* err = std::get_if<std::string>(&g)) throw std::invalid_argument("UTM-30LX identity: " + *err);
-          return std::get<calib::ScanGeometry>(g);
+          if (!g) throw std::invalid_argument("UTM-30LX identity: " + g.error().message);
+          return *g;
       }()),
       scene_(std::move(scene)),
       poses_(std::move(poses)),
@@ -253,7 +253,7 @@ std::vector<Measurement> Utm30lxDevice::cast_beams(const PendingScan& p) {
     for (int i = p.start; i <= p.end; ++i) {
         const std::int64_t t = p.step0_ns + geometry_.step_time_offset_ns(i);
         const Pose pose = poses_->pose_at(t);
-        const Eigen::Vector3d dir = pose.orientation * geometry_.direction(i);
+        const Eigen::Vector3d dir = pose.orientation * calib::beam_direction(geometry_, i);
         beams.push_back(measure(scene_.cast(pose.position_m, dir), config_.range, noise_));
     }
     return beams;

@@ -80,7 +80,7 @@ calib::Sweep synthesize_sweep(const Scene& scene, const SweepSpec& spec) {
             const Eigen::Index k = sweep.index(s, step);
             const double t_true = t0 + geometry.step_time_offset_s(step);
             const Pose pose = rig_sensor_pose(spec.rig, pan_at(t_true), spec.tilt_rad);
-            const Measurement m = measure(scene.cast(pose.position_m, pose.orientation * geometry.direction(step)),
+            const Measurement m = measure(scene.cast(pose.position_m, pose.orientation * calib::beam_direction(geometry, step)),
                                           model, noise);
             const bool ok = m.range_mm >= model.dmin_mm && m.range_mm <= model.dmax_mm;
             sweep.range_m[k] = ok ? static_cast<double>(m.range_mm) / 1000.0 : std::numeric_limits<double>::quiet_NaN();

@@ -3,10 +3,10 @@
 // σ, that σ against the Fisher bound of the very pairs it used and against calibration.md §3.3,
 // and every bias the model predicts (ceiling tilt, δρ) computed from the same pairs. Each sweep is
 // synthesised once and shared by the sections that read it.
-#include "r2d/common/units.hpp"
 #include "calib_scenes.hpp"
 
 #include "r2d/calib/bias.hpp"
+#include "r2d/common/units.hpp"
 
 #include <catch2/catch.hpp>
 

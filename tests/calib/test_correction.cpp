@@ -154,8 +154,8 @@ TEST_CASE("correct_sweep applies the latency through the pan rate and the tilt p
         PpValues pp = ScanGeometry::utm30lx().pp();
         pp.amax = 1000;
         const auto other = ScanGeometry::from_pp(pp);
-        REQUIRE(std::holds_alternative<ScanGeometry>(other));
-        const Corrector narrow(std::get<ScanGeometry>(other), rig);
+        REQUIRE(other.has_value());
+        const Corrector narrow(*other, rig);
         Eigen::Matrix3Xd points(3, sweep.ray_count());
         CHECK_THROWS_AS(narrow.correct_sweep(sweep, points), std::invalid_argument);
     }

@@ -1,7 +1,7 @@
 // calib rig model: the kinematic chain of calibration.md §2.2 against hand-computed geometry,
 // the paper's eq. 1, the identities between parameters, the gauges and the round trips.
-#include "r2d/common/units.hpp"
 #include "r2d/calib/rig_model.hpp"
+#include "r2d/common/units.hpp"
 
 #include <catch2/catch.hpp>
 #include <unsupported/Eigen/AutoDiff>
@@ -281,15 +281,15 @@ TEST_CASE("native step frame maps onto L as documented", "[calib][rig]") {
     const ScanGeometry g = ScanGeometry::utm30lx();
     const Eigen::Matrix3d r = r2d::calib::lidar_from_sensor_rotation();
     CHECK(std::abs(r.determinant() - 1.0) < kExact);
-    CHECK(max_abs_diff(r * g.direction(540), Vector3d::UnitZ()) < kExact);  // front: up the pan axis
-    CHECK(max_abs_diff(r * g.direction(900), Vector3d::UnitX()) < kExact);  // +90°: +x_L
-    CHECK(max_abs_diff(r * g.direction(180), -Vector3d::UnitX()) < kExact);  // −90°: −x_L
+    CHECK(max_abs_diff(r * r2d::calib::beam_direction(g, 540), Vector3d::UnitZ()) < kExact);  // front: up the pan axis
+    CHECK(max_abs_diff(r * r2d::calib::beam_direction(g, 900), Vector3d::UnitX()) < kExact);  // +90°: +x_L
+    CHECK(max_abs_diff(r * r2d::calib::beam_direction(g, 180), -Vector3d::UnitX()) < kExact);  // −90°: −x_L
     // Step 0, θ = −135°: (sin(−135°), 0, cos(−135°)), below the horizon toward −x_L.
-    CHECK(max_abs_diff(r * g.direction(0), Vector3d(-std::sqrt(0.5), 0, -std::sqrt(0.5))) < kExact);
+    CHECK(max_abs_diff(r * r2d::calib::beam_direction(g, 0), Vector3d(-std::sqrt(0.5), 0, -std::sqrt(0.5))) < kExact);
     CHECK(max_abs_diff(r * Vector3d::UnitZ(), Vector3d::UnitY()) < kExact);  // sensor top: y_L
     for (int step = g.first_step(); step <= g.last_step(); step += 7) {
         const double theta = g.angle_rad(step);
-        REQUIRE(max_abs_diff(r * g.direction(step), Vector3d(std::sin(theta), 0, std::cos(theta))) <
+        REQUIRE(max_abs_diff(r * r2d::calib::beam_direction(g, step), Vector3d(std::sin(theta), 0, std::cos(theta))) <
                 kExact);
     }
 }
@@ -309,7 +309,7 @@ TEST_CASE("sensor pose fires ScanGeometry directions along the model's rays", "[
                 const double theta = g.angle_rad(step);
                 const auto ray = r2d::calib::ray_in_pan(theta, pan, tilt, rig);
                 REQUIRE(max_abs_diff(sensor.translation(), ray.origin_m) < kExact);
-                REQUIRE(max_abs_diff(sensor.linear() * g.direction(step), ray.direction) < kExact);
+                REQUIRE(max_abs_diff(sensor.linear() * r2d::calib::beam_direction(g, step), ray.direction) < kExact);
                 const Vector3d u = r2d::calib::beam_direction_in_lidar(theta, rig);
                 REQUIRE(max_abs_diff(lidar * ((2.0 + rig.range_offset_m) * u),
                                      r2d::calib::point_in_pan(2.0, theta, pan, tilt, rig)) < kExact);

@@ -26,7 +26,7 @@ ScanGeometry tiny_geometry() {
     pp.amin = 535;
     pp.amax = 545;
     auto g = ScanGeometry::from_pp(pp);
-    return std::get<ScanGeometry>(g).with_scan_period_s(0.02505);  // a motor a little slow
+    return g.value().with_scan_period_s(0.02505);  // a motor a little slow
 }
 
 Sweep tiny_sweep() {

@@ -529,7 +529,7 @@ TEST_CASE("capture: faults mark the sweep in progress incomplete, the next one i
         calib::PpValues pp = st.truth.geometry.pp();
         pp.dmax_mm = 30000;
         auto other = std::make_shared<const calib::ScanGeometry>(
-            std::get<calib::ScanGeometry>(calib::ScanGeometry::from_pp(pp)));
+            calib::ScanGeometry::from_pp(pp).value());
         auto run = run_with([&](CapturePipeline& p) {
             for (std::size_t i = 0; i < kFaultStreamScans; ++i) {
                 utm30lx::Scan scan = st.scans[i];

@@ -1,10 +1,10 @@
 // The PTU driver against a scripted peer: handshake from the factory defaults (echo on,
 // verbose) after a banner, limits read from the unit, polling stamps, retry once then
 // reconnect, typed `!` errors, limit events, unsolicited text, tilt moves with await.
-#include "r2d/common/units.hpp"
 #include "scripted_ptu.hpp"
 
 #include "r2d/common/log.hpp"
+#include "r2d/common/units.hpp"
 #include "r2d/ptu_d48e/driver.hpp"
 
 #include <boost/asio/io_context.hpp>

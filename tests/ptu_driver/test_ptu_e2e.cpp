@@ -2,11 +2,11 @@
 // and over its pty: handshake from the factory defaults, continuous pan with phi(t) checked
 // against the truth file, a tilt move to a target and back with await while pan spins, and
 // faults (lost replies, an unplug, a limit event) recovered. Each run stays under ~20 s.
-#include "r2d/common/units.hpp"
 #include "support/ptu_live.hpp"
 #include "support/sim_process.hpp"
 
 #include "r2d/common/log.hpp"
+#include "r2d/common/units.hpp"
 #include "r2d/ptu_d48e/driver.hpp"
 #include "r2d/transport/serial.hpp"
 #include "r2d/transport/tcp.hpp"

@@ -24,11 +24,11 @@
 //   variant per link with pd_adds_to = "current" checks that it does not depend on it.
 // Each variant takes 2.5 to 4.5 s of real time (the 2400 baud ones longest: their handshake and
 // a fit window of polls take four times as long); the matrix about 45 s.
-#include "r2d/common/units.hpp"
 #include "support/ptu_live.hpp"
 #include "support/sim_process.hpp"
 
 #include "r2d/common/log.hpp"
+#include "r2d/common/units.hpp"
 #include "r2d/ptu_d48e/driver.hpp"
 #include "r2d/transport/serial.hpp"
 #include "r2d/transport/tcp.hpp"

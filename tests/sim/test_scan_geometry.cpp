@@ -1,13 +1,23 @@
-// calib::ScanGeometry: angles, directions and firing times from PP.
+// scan::ScanGeometry (drivers/scan): angles and firing times from PP; calib's beam directions.
 #include "r2d/calib/scan_geometry.hpp"
+#include "r2d/scan/scan_geometry.hpp"
 
 #include <catch2/catch.hpp>
 
 #include <map>
 #include <numbers>
+#include <string>
 
-using r2d::calib::PpValues;
-using r2d::calib::ScanGeometry;
+using r2d::calib::beam_direction;
+using r2d::scan::PpValues;
+using r2d::scan::ScanGeometry;
+
+namespace {
+
+/// The error of a refused geometry; empty when it was accepted.
+std::string error_of(const r2d::Result<ScanGeometry>& r) { return r ? std::string() : r.error().message; }
+
+}  // namespace
 
 TEST_CASE("UTM-30LX beam angles and directions", "[calib][geometry]") {
     const ScanGeometry g = ScanGeometry::utm30lx();
@@ -17,13 +27,13 @@ TEST_CASE("UTM-30LX beam angles and directions", "[calib][geometry]") {
     CHECK(g.angle_rad(1080) == Approx(135.0 * std::numbers::pi / 180));
     CHECK(g.angle_rad(541) == Approx(0.25 * std::numbers::pi / 180));
     // Anticlockwise seen from above: a step after the front points left (+y).
-    const auto left = g.direction(540 + 360);
+    const auto left = beam_direction(g, 540 + 360);
     CHECK(left.x() == Approx(0).margin(1e-12));
     CHECK(left.y() == Approx(1));
     CHECK(left.z() == 0);
-    const auto ahead = g.direction(540);
+    const auto ahead = beam_direction(g, 540);
     CHECK(ahead.x() == 1);
-    CHECK(g.direction(123).norm() == Approx(1));
+    CHECK(beam_direction(g, 123).norm() == Approx(1));
 }
 
 TEST_CASE("UTM-30LX scan timing", "[calib][geometry]") {
@@ -47,25 +57,25 @@ TEST_CASE("geometry from PP text, with errors naming the key", "[calib][geometry
         return it == pp.end() ? std::string_view{} : std::string_view(it->second);
     };
     auto r = ScanGeometry::from_pp(lookup);
-    REQUIRE(std::holds_alternative<ScanGeometry>(r));
-    CHECK(std::get<ScanGeometry>(r).angle_rad(562) == 0.0);
-    CHECK(std::get<ScanGeometry>(r).step_count() == 1101);
+    REQUIRE(r.has_value());
+    CHECK(r->angle_rad(562) == 0.0);
+    CHECK(r->step_count() == 1101);
 
     pp["AFRT"] = std::string(1, 'x');
     r = ScanGeometry::from_pp(lookup);
-    REQUIRE(std::holds_alternative<std::string>(r));
-    CHECK(std::get<std::string>(r).find("AFRT") != std::string::npos);
+    REQUIRE(!r.has_value());
+    CHECK(error_of(r).find("AFRT") != std::string::npos);
     pp.erase("AFRT");
     r = ScanGeometry::from_pp(lookup);
-    CHECK(std::get<std::string>(r) == "PP has no AFRT");
+    CHECK(error_of(r) == "PP has no AFRT");
 
     PpValues bad;
     bad.amax = 1500;
-    CHECK(std::get<std::string>(ScanGeometry::from_pp(bad)).find("ARES") != std::string::npos);
+    CHECK(error_of(ScanGeometry::from_pp(bad)).find("ARES") != std::string::npos);
     bad = PpValues{};
     bad.afrt = 2000;
-    CHECK(std::get<std::string>(ScanGeometry::from_pp(bad)).find("AFRT") != std::string::npos);
+    CHECK(error_of(ScanGeometry::from_pp(bad)).find("AFRT") != std::string::npos);
     bad = PpValues{};
     bad.dmax_mm = 10;
-    CHECK(std::holds_alternative<std::string>(ScanGeometry::from_pp(bad)));
+    CHECK(!ScanGeometry::from_pp(bad).has_value());
 }

@@ -5,6 +5,7 @@
 #include "r2d/scip/decoder.hpp"
 #include "r2d/sim/server.hpp"
 
+#include <boost/asio/post.hpp>
 #include <nlohmann/json.hpp>
 
 #include <fstream>

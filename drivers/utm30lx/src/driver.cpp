@@ -100,7 +100,7 @@ struct Utm30lxDriver::Impl : transport::Connection<Utm30lxDriver::Impl, Status> 
     asio::steady_timer tm1_timer;
     std::int64_t last_clock_host_ns = 0;
     std::int64_t stream_start_host_ns = 0;
-    std::shared_ptr<const calib::ScanGeometry> geometry;
+    std::shared_ptr<const scan::ScanGeometry> geometry;
     scip::ScanRequest request;
     std::string request_bytes;
     double scan_period_ms = 25.0;
@@ -433,12 +433,12 @@ struct Utm30lxDriver::Impl : transport::Connection<Utm30lxDriver::Impl, Status> 
     }
 
     bool configure_from_pp(const scip::Reply& r) {
-        auto g = calib::ScanGeometry::from_pp([&r](std::string_view key) { return r.info_value(key); });
-        if (auto* err = std::get_if<std::string>(&g)) {
-            fail("PP reply unusable: " + *err);
+        auto g = scan::ScanGeometry::from_pp([&r](std::string_view key) { return r.info_value(key); });
+        if (!g) {
+            fail("PP reply unusable: " + g.error().message);
             return false;
         }
-        auto geo = std::make_shared<const calib::ScanGeometry>(std::get<calib::ScanGeometry>(std::move(g)));
+        auto geo = std::make_shared<const scan::ScanGeometry>(std::move(*g));
         const auto& pp = geo->pp();
         scip::ScanRequest req;
         req.command = opt.scan_command;

@@ -205,7 +205,7 @@ struct Ray {
                                                const RigInstallation& rig);
 /// Pose in P of the sensor's native frame N as the installation actually turns it, α included:
 /// α is a rotation about y_L = z_N, i.e. a turn of the native frame about its own z, so
-/// pose·ScanGeometry::direction(step) is exactly the beam of θ = angle_rad(step) and the pose's
+/// pose·beam_direction(geometry, step) is exactly the beam of θ = angle_rad(step) and the pose's
 /// translation is the optical centre. This is the pose a simulator fires ScanGeometry
 /// directions from (then the reading is distance − δρ).
 [[nodiscard]] Eigen::Isometry3d pan_from_sensor(double pan_rad, double tilt_rad,

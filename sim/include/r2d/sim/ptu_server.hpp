@@ -8,7 +8,7 @@
 
 #include <utility>  // before Asio: Boost 1.74 headers use std::exchange
 
-#include <boost/asio.hpp>
+#include <boost/asio/io_context.hpp>
 
 #include <chrono>
 #include <cstdint>

@@ -7,7 +7,7 @@
 #include "r2d/sim/control.hpp"
 #include "r2d/sim/device.hpp"
 
-#include <boost/asio.hpp>
+#include <boost/asio/io_context.hpp>
 
 #include <chrono>
 #include <cstdint>

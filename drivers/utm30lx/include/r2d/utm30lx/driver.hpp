@@ -3,7 +3,7 @@
 // streaming into a sink.
 #pragma once
 
-#include "r2d/calib/scan_geometry.hpp"
+#include "r2d/scan/scan_geometry.hpp"
 #include "r2d/scip/commands.hpp"
 #include "r2d/transport/transport.hpp"
 #include "r2d/utm30lx/clock_model.hpp"
@@ -103,7 +103,7 @@ struct Status {
     std::string device;      ///< transport name
     std::string last_error;  ///< why the last connection or attempt ended
     Identity identity;
-    std::optional<calib::PpValues> pp;
+    std::optional<scan::PpValues> pp;
     Counters counters;
     bool clock_valid = false;
     std::int64_t clock_offset_ns = 0;  ///< sensor - host, latest burst
@@ -129,7 +129,7 @@ struct Scan {
     std::uint8_t cluster = 1;             ///< >= 1
     std::vector<std::uint32_t> ranges_mm;   ///< one per cluster: mm, or an error code 1-5 (< DMIN)
     std::vector<std::uint32_t> intensities; ///< ME only, one per cluster
-    std::shared_ptr<const calib::ScanGeometry> geometry;  ///< from this connection's PP
+    std::shared_ptr<const scan::ScanGeometry> geometry;  ///< from this connection's PP
 
     /// Step at the centre of value `i`'s cluster.
     [[nodiscard]] double step_of(std::size_t i) const noexcept {
