@@ -10,14 +10,14 @@ if(TARGET r2dsim)
   add_dependencies(ptu_pan_model_bench r2dsim)
 endif()
 
-# The calibration pipelines against the truth over random installations (issue 4 item 8), and the
-# speed of the stages on one sweep (item 9). One core, figures only.
+# The calibration pipelines against the truth over random installations, and the
+# speed of the stages on one sweep. One core, figures only.
 add_executable(calib_montecarlo calib_montecarlo.cpp)
 target_link_libraries(calib_montecarlo PRIVATE r2d_calib r2d_sim_core CLI11::CLI11 nlohmann_json::nlohmann_json)
 add_executable(calib_speed_bench calib_speed_bench.cpp)
 target_link_libraries(calib_speed_bench PRIVATE r2d_calib r2d_sim_core CLI11::CLI11)
 
-# Correction throughput (issue 4 item 9: >= 20 million points/s on one core).
+# Correction throughput on one core.
 add_executable(calib_correction_bench calib_correction_bench.cpp)
 target_link_libraries(calib_correction_bench PRIVATE r2d_calib r2d_sim_core)
 
@@ -45,7 +45,7 @@ add_dependencies(record_rss_bench r2dctl)
 add_executable(example_client ${PROJECT_SOURCE_DIR}/docs/example_client.cpp)
 target_link_libraries(example_client PRIVATE r2d_client)
 
-# r2dlidard on r2dsim with one client (issue 5's benchmark line): scans/s, the daemon's CPU and
+# r2dlidard on r2dsim with one client: scans/s, the daemon's CPU and
 # RSS, latency from the daemon's read of a scan's last byte to its frame at the client.
 if(TARGET r2dsim AND TARGET r2dlidard)
   add_executable(daemon_bench daemon_bench.cpp)

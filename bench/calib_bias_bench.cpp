@@ -1,7 +1,7 @@
 // The bias stage (find_bias_angle: Algorithm 1 with the ceiling-tilt fix) on one synthetic 360°
 // sweep of the calibration.md §3.1 room (720 scans × 1081 rays, σ 10 mm, α = 3.75°, ceiling tilted
 // 0.3°), timed on one thread. Prints the median and best wall time over the runs and the estimate.
-// Figures only, no pass/fail. Target (issue 4): < 50 ms per sweep. The thread CPU time is printed
+// Figures only, no pass/fail; the target is 50 ms per sweep. The thread CPU time is printed
 // beside the wall time: on a shared machine the wall clock also counts other processes. The
 // default options (ceiling tilt and range offset fitted, δρ = 12 mm in the rig) are timed, then
 // the same with fit_range_offset off, to show what the extra unknowns cost.

@@ -1,4 +1,4 @@
-// Correction throughput on one core (issue 4 item 9: ≥ 20 million points/s): correct_scan on a
+// Correction throughput on one core (the target: ≥ 20 million points/s): correct_scan on a
 // 1081-ray scan and correct_sweep on a 360° sweep of the §3.1 room, with a busy installation
 // (latency on, so the sweep path includes the pan-rate term). Prints figures; never fails on time.
 #include "r2d/calib/correction.hpp"

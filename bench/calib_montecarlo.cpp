@@ -1,4 +1,4 @@
-// Monte Carlo of the calibration pipelines against the truth (calibration.md §6, §7; issue 4 item 8).
+// Monte Carlo of the calibration pipelines against the truth (calibration.md §6, §7).
 //
 // Every run draws a random room, a random placement of the rig in it, a random ceiling tilt, a few
 // clutter boxes and a random installation, synthesises one 360° sweep per noise level with the

@@ -1,4 +1,4 @@
-// Speed of the calibration stages on one core (issue 4 item 9): one 360° sweep (720 scans ×
+// Speed of the calibration stages on one core: one 360° sweep (720 scans ×
 // 1081 rays, ~780k rays) of the calibration.md §3.1 room, synthesised in process, then the median
 // wall time of the bias stage (find_bias_angle), the paper pipeline, the joint pipeline, and the
 // correction throughput (Corrector::correct_sweep). Figures only: the marks compare them with the

@@ -1,4 +1,4 @@
-// r2dlidard under load it is built for (issue 5, "Done when", the benchmark line): the real
+// r2dlidard under the load it is built for: the real
 // r2dsim (config/sim/rig.toml, LIDAR and PTU on TCP), the real r2dlidard on it in capture mode
 // (20°/s continuous pan, ME scans, 40 Hz), and one client on its control socket that WATCHes
 // scan frames (and, with --sweeps, half-sweep frames too; with --sweeps-connection those come on a

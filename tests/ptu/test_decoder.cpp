@@ -378,7 +378,7 @@ TEST_CASE("banner and power-up text are reported without losing sync", "[ptu][de
     CHECK(d.replies.at(0).request.command == Command::ed);
     CHECK(d.replies.at(0).echoed);
 
-    // Issue #22: unsolicited mode text at connect, then the replies.
+    // Unsolicited mode text at connect (some firmware prints it), then the replies.
     const Decoded m = decode_invariant("PR TR ", "independent (default) speed control mode\r\n* 23.142857\r\n* 11.571429\r\n");
     REQUIRE(m.outcomes.size() == 3);
     CHECK(m.events.at(0).kind == EventKind::text);

@@ -30,12 +30,12 @@ struct AlismailOptions {
     /// Residual against the plane through the normal's neighbourhood centroid, n1·(c1 − x2),
     /// instead of through the matched point, n1·(x1 − x2) (calidar; false). The matched point is
     /// picked for being close to x2, so its own noise is selected, and with range noise along
-    /// the rays that biases γ and t_y by ~1.5σ at σ 10 mm (measured); the centroid averages k
-    /// points. c1 moves with p as x1 does (the offset c1 − x1 is frozen with the normals).
+    /// the rays that biases γ and t_y by more than their σ (docs/r2dcalib.md); the centroid
+    /// averages k points. c1 moves with p as x1 does (the offset c1 − x1 is frozen with the normals).
     bool residual_at_centroid = true;
     /// Outer-loop convergence (§5.6): every change below its tolerance above, or below this
     /// fraction of the parameter's σ: the unique nearest-neighbour association then only
-    /// re-draws the noise, and can cycle at ~0.2σ without ever meeting 1e-4° (measured).
+    /// re-draws the noise, and can cycle at a fraction of σ without ever meeting 1e-4°.
     double sigma_tolerance = 0.25;
     /// Inner solve: calidar's 50 iterations; the pairs are re-drawn by the outer loop anyway, so
     /// a relative cost decrease below 1e-10 ends it.

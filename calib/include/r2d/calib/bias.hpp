@@ -73,8 +73,8 @@ struct BiasOptions {
     /// optical centre (t) under a tilted ceiling, or γ with a tilted ceiling, makes h vary with
     /// the pan by up to ≈ β·|t| + β·γ·h (≈ 0.5 mm for β 0.5°, |t| 40 mm, γ 1°), and flat clutter
     /// within the ceiling gate looks like a height that varies with θ; both can move δρ by more
-    /// than its σ, far less than α would notice. (bench/calib_montecarlo, σ 10 mm, 100 runs with
-    /// t, γ, β and clutter boxes: δρ RMS 0.36 mm, max 1.4 mm, RMS of error/σ 1.3.)
+    /// than its σ, far less than α would notice (bench/calib_montecarlo measures it;
+    /// docs/r2dcalib.md).
     double max_range_offset_variance_inflation = 1000.0;
     /// Minimum pairs for an estimate (fewer: failure "too few ceiling pairs").
     int min_pairs = 200;

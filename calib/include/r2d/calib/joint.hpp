@@ -32,8 +32,8 @@ struct JointOptions {
     double min_range_m = 0.3;
     double max_range_m = 30.0;
     double huber_m = 0.03;           ///< robust loss scale on point-to-plane distances
-    /// Rays used after uniform subsampling: half of a 360° sweep keeps σ within ~2× of the
-    /// full-sweep CRB (measured) at ~3 s on a loaded core.
+    /// Rays used after uniform subsampling: about half of a 360° sweep, a trade of σ against
+    /// time (docs/r2dcalib.md).
     int max_points = 400000;
     /// A parameter whose weak-direction share exceeds this is unobservable.
     double unobservable_share = 0.5;

@@ -94,7 +94,8 @@ enum class EventKind : std::uint8_t {
     tilt_limit,  ///< `!T` outside a reset
     banner,      ///< a text line of the TCP banner or power-up text ("PAN-TILT", "Initializing",
                  ///< "Directed Perception", "FLIR", "Pan-Tilt Controller")
-    text,        ///< any other printable line that is not a reply (e.g. issue #22's mode text)
+    text,        ///< any other printable line that is not a reply (e.g. the mode text some
+                 ///< firmware prints at connect)
 };
 [[nodiscard]] std::string_view to_string(EventKind k) noexcept;
 
