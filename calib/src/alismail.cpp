@@ -188,8 +188,9 @@ public:
           sensitivity(Eigen::VectorXd::Zero(static_cast<Eigen::Index>(options.params.size()))), r1_(r1), r2_(r2),
           options_(options), result_(result) {}
 
-    /// Refines `rig`: the failure, or empty when the iterations ran their course (see `converged`).
-    std::string run(RigInstallation& rig);
+    /// Refines `rig`; fails when the halves give too few pairs or residuals. Iterations that run
+    /// their course without settling succeed (see `converged`).
+    Result<> run(RigInstallation& rig);
 
     std::vector<Param> active;
     std::vector<bool> observable;  ///< per requested parameter
@@ -207,7 +208,7 @@ private:
     CalibrationResult& result_;
 };
 
-std::string Iterations::run(RigInstallation& rig) {
+Result<> Iterations::run(RigInstallation& rig) {
     Eigen::Matrix3Xd x1, x2;
     for (outer = 0; outer < std::max(1, options_.max_outer_iterations); ++outer) {
         detail::project(r1_, rig, x1);
@@ -219,8 +220,8 @@ std::string Iterations::run(RigInstallation& rig) {
         pair_count = pairs.size();
         const std::size_t min_pairs = std::max<std::size_t>(200, 20 * options_.params.size());
         if (pairs.size() < min_pairs)
-            return "too few correspondences between the half sweeps: " + std::to_string(pairs.size()) + " (need " +
-                   std::to_string(min_pairs) + "); is the scene within max_neighbor_dist?";
+            return fail("too few correspondences between the half sweeps: " + std::to_string(pairs.size()) +
+                        " (need " + std::to_string(min_pairs) + "); is the scene within max_neighbor_dist?");
         if (outer == 0) {
             const detail::Observability obs =
                 observability_on_planes(x1, pairs, r1_, r2_, rig, options_.params, result_);
@@ -232,7 +233,7 @@ std::string Iterations::run(RigInstallation& rig) {
             if (active.empty()) break;
         }
         lm = levenberg_marquardt(pair_problem(pairs, r1_, r2_, active, rig), pack(rig, active), options_.lm);
-        if (lm.stop == LmStop::invalid_start) return "the residuals cannot be evaluated at the start";
+        if (lm.stop == LmStop::invalid_start) return fail("the residuals cannot be evaluated at the start");
         const Eigen::VectorXd before = pack(rig, active);
         unpack(rig, active, lm.x);
         const Change change = change_of(lm, before, active, options_);
@@ -264,12 +265,12 @@ void report(const Iterations& it, const AlismailOptions& options, Eigen::Index p
     result.diagnostics.emplace_back("converged", it.converged ? 1.0 : 0.0);
 }
 
-/// The Alismail stage's own option checks, after the ones every estimator makes.
-std::string option_problem(const Sweep& sweep, const AlismailOptions& options) {
-    if (std::string why = detail::input_problem(sweep, options.params); !why.empty()) return why;
-    if (options.normals_k < 3) return "normals_k must be at least 3";
-    if (!(options.max_neighbor_dist_sq_m2 > 0.0)) return "max_neighbor_dist_sq_m2 must be positive";
-    return detail::range_gate_problem(options.min_range_m, options.max_range_m);
+/// The input checks of every estimator, then the Alismail stage's own.
+Result<> check_options(const Sweep& sweep, const AlismailOptions& options) {
+    if (Result<> ok = detail::check_input(sweep, options.params); !ok) return ok;
+    if (options.normals_k < 3) return fail("normals_k must be at least 3");
+    if (!(options.max_neighbor_dist_sq_m2 > 0.0)) return fail("max_neighbor_dist_sq_m2 must be positive");
+    return detail::check_range_gates(options.min_range_m, options.max_range_m);
 }
 
 }  // namespace
@@ -278,15 +279,15 @@ CalibrationResult alismail_calibrate(const Sweep& sweep, const RigInstallation& 
                                      const AlismailOptions& options) {
     CalibrationResult result;
     detail::EstimatorRun run(result, "alismail", initial);
-    auto fail = [&](std::string why) {
+    auto failed = [&](std::string why) {
         run.fail(std::move(why));
         return result;
     };
-    if (std::string why = option_problem(sweep, options); !why.empty()) return fail(why);
+    if (Result<> ok = check_options(sweep, options); !ok) return failed(ok.error().message);
 
     const SweepHalves halves = separate(sweep);
     if (halves.front.empty() || halves.followed.empty())
-        return fail("the method needs two half sweeps (a 360° pan); the sweep travels " +
+        return failed("the method needs two half sweeps (a 360° pan); the sweep travels " +
                     std::to_string(units::rad_to_deg(halves.travel_rad)) + "°");
     const Eigen::ArrayXd rate = sweep.pan_rate_rad_per_s();
     const detail::RaySet r1 = detail::select_rays(sweep, halves.front, options.min_range_m, options.max_range_m,
@@ -295,18 +296,18 @@ CalibrationResult alismail_calibrate(const Sweep& sweep, const RigInstallation& 
                                                   options.max_points_per_half, rate);
     const Eigen::Index min_points = std::max<Eigen::Index>(1000, 10 * options.normals_k);
     if (r1.size() < min_points || r2.size() < min_points)
-        return fail("too few valid rays within the range gates: " + std::to_string(r1.size()) + " and " +
+        return failed("too few valid rays within the range gates: " + std::to_string(r1.size()) + " and " +
                     std::to_string(r2.size()) + " in the two halves (need " + std::to_string(min_points) + ")");
 
     RigInstallation rig = initial;
     Iterations it(r1, r2, options, result);
-    if (std::string why = it.run(rig); !why.empty()) return fail(why);
+    if (Result<> ok = it.run(rig); !ok) return failed(ok.error().message);
     result.installation = rig;
     result.iterations = it.outer;
     report(it, options, std::min(r1.size(), r2.size()), result);
-    if (it.active.empty()) return fail(detail::none_observable(options.params));
+    if (it.active.empty()) return failed(detail::none_observable(options.params));
     if (!it.converged)
-        return fail("no convergence in " + std::to_string(it.outer) + " outer iterations (last change " +
+        return failed("no convergence in " + std::to_string(it.outer) + " outer iterations (last change " +
                     std::to_string(it.last_change_sigmas) + " sigma; inner stop: " + std::string(to_string(it.lm.stop)) +
                     ")");
     run.succeed();

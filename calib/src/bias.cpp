@@ -95,27 +95,27 @@ struct Window {
     std::int32_t k_max = -1;
 };
 
-std::optional<std::string> check_options(const BiasOptions& o) {
+Result<> check_options(const BiasOptions& o) {
     if (!(o.min_abs_theta_deg > 0.0) || !(o.max_abs_theta_deg >= o.min_abs_theta_deg) || !(o.max_abs_theta_deg < 90.0))
-        return "options: the angle window must satisfy 0 < min_abs_theta_deg <= max_abs_theta_deg < 90";
+        return fail("options: the angle window must satisfy 0 < min_abs_theta_deg <= max_abs_theta_deg < 90");
     if (!(o.min_range_m >= 0.0) || !(o.max_range_m > o.min_range_m))
-        return "options: the range gate must satisfy 0 <= min_range_m < max_range_m";
-    if (!(o.ceiling_gate_m > 0.0) || !std::isfinite(o.ceiling_gate_m)) return "options: ceiling_gate_m must be finite and > 0";
-    if (!(o.huber_m > 0.0) || !std::isfinite(o.huber_m)) return "options: huber_m must be finite and > 0";
-    if (!(o.epsilon_m > 0.0)) return "options: epsilon_m must be > 0";
-    if (o.max_recomputes < 0) return "options: max_recomputes must be >= 0";
-    if (o.min_pairs < 4) return "options: min_pairs must be >= 4";
-    if (!(o.max_variance_inflation >= 1.0)) return "options: max_variance_inflation must be >= 1";
+        return fail("options: the range gate must satisfy 0 <= min_range_m < max_range_m");
+    if (!(o.ceiling_gate_m > 0.0) || !std::isfinite(o.ceiling_gate_m)) return fail("options: ceiling_gate_m must be finite and > 0");
+    if (!(o.huber_m > 0.0) || !std::isfinite(o.huber_m)) return fail("options: huber_m must be finite and > 0");
+    if (!(o.epsilon_m > 0.0)) return fail("options: epsilon_m must be > 0");
+    if (o.max_recomputes < 0) return fail("options: max_recomputes must be >= 0");
+    if (o.min_pairs < 4) return fail("options: min_pairs must be >= 4");
+    if (!(o.max_variance_inflation >= 1.0)) return fail("options: max_variance_inflation must be >= 1");
     if (!(o.max_range_offset_variance_inflation >= 1.0))
-        return "options: max_range_offset_variance_inflation must be >= 1";
+        return fail("options: max_range_offset_variance_inflation must be >= 1");
     if (!std::isfinite(o.initial_alpha_rad) || std::abs(o.initial_alpha_rad) > 0.5)
-        return "options: initial_alpha_rad must be finite and within ±0.5 rad";
+        return fail("options: initial_alpha_rad must be finite and within ±0.5 rad");
     if (!std::isfinite(o.range_offset_m) || std::abs(o.range_offset_m) > 1.0)
-        return "options: range_offset_m must be finite and within ±1 m";
-    return std::nullopt;
+        return fail("options: range_offset_m must be finite and within ±1 m");
+    return {};
 }
 
-std::variant<Window, std::string> window_of(const ScanGeometry& g, const BiasOptions& o) {
+Result<Window> window_of(const ScanGeometry& g, const BiasOptions& o) {
     const double step_rad = 2.0 * kPi / g.pp().ares;
     Window w;
     w.k_min = static_cast<std::int32_t>(std::ceil(units::deg_to_rad(o.min_abs_theta_deg) / step_rad - 1e-9));
@@ -123,7 +123,7 @@ std::variant<Window, std::string> window_of(const ScanGeometry& g, const BiasOpt
     w.k_max = std::min({w.k_max, g.pp().afrt - g.first_step(), g.last_step() - g.pp().afrt});
     w.k_min = std::max(w.k_min, 1);
     w.k_max = std::min(w.k_max, w.k_min + 65535);  // PairArrays::step is 16 bits (ARES is 1440)
-    if (w.k_max < w.k_min) return std::string("options: the angle window holds no symmetric step pair of this scan geometry");
+    if (w.k_max < w.k_min) return fail("options: the angle window holds no symmetric step pair of this scan geometry");
     return w;
 }
 
@@ -825,15 +825,15 @@ void report_estimate(const BiasRun& run, const PairModel& model, const LmResult&
     if (layout.range) e.rms_sum_m = rms.sum_m;
 }
 
-/// What makes a reported estimate unusable: inflated variances, values that are not finite.
-std::string estimate_problem(const BiasEstimate& e, const BiasOptions& o) {
+/// Checks that the variances of a reported estimate are not inflated beyond the options' limits.
+Result<> check_inflation(const BiasEstimate& e, const BiasOptions& o) {
     if (!(e.alpha_variance_inflation <= o.max_variance_inflation))
-        return "α is unobservable together with the ceiling tilt: the scans' pan range inflates its variance " +
-               std::to_string(e.alpha_variance_inflation) + "-fold (limit " + std::to_string(o.max_variance_inflation) +
-               "); sweep further or turn fit_ceiling_tilt off";
+        return fail("α is unobservable together with the ceiling tilt: the scans' pan range inflates its variance " +
+                    std::to_string(e.alpha_variance_inflation) + "-fold (limit " +
+                    std::to_string(o.max_variance_inflation) + "); sweep further or turn fit_ceiling_tilt off");
     if (!(e.range_offset_variance_inflation <= o.max_range_offset_variance_inflation))
-        return sums_singular(o) + " (its variance is inflated " + std::to_string(e.range_offset_variance_inflation) +
-               "-fold, limit " + std::to_string(o.max_range_offset_variance_inflation) + ")";
+        return fail(sums_singular(o) + " (its variance is inflated " + std::to_string(e.range_offset_variance_inflation) +
+                    "-fold, limit " + std::to_string(o.max_range_offset_variance_inflation) + ")");
     return {};
 }
 
@@ -864,8 +864,8 @@ BiasEstimate estimate_impl(const Sweep& sweep, std::span<const Eigen::Index> sca
         return e;
     }
     report_estimate(run, *model, *lm);
-    if (std::string why = estimate_problem(e, o); !why.empty()) {
-        e.failure = std::move(why);
+    if (Result<> ok = check_inflation(e, o); !ok) {
+        e.failure = ok.error().message;
         return e;
     }
     e.ok = std::isfinite(e.alpha_rad) && std::isfinite(e.alpha_sigma_rad) && std::isfinite(e.range_offset_m) &&
@@ -874,13 +874,25 @@ BiasEstimate estimate_impl(const Sweep& sweep, std::span<const Eigen::Index> sca
     return e;
 }
 
-std::optional<std::string> check_scans(const Sweep& sweep, std::span<const Eigen::Index> scans) {
-    if (scans.empty()) return std::string("no scans to estimate from");
+Result<> check_scans(const Sweep& sweep, std::span<const Eigen::Index> scans) {
+    if (scans.empty()) return fail("no scans to estimate from");
     for (const Eigen::Index s : scans)
         if (s < 0 || s >= sweep.scan_count())
-            return "scan index " + std::to_string(s) + " is outside the sweep's " + std::to_string(sweep.scan_count()) +
-                   " scans";
-    return std::nullopt;
+            return fail("scan index " + std::to_string(s) + " is outside the sweep's " +
+                        std::to_string(sweep.scan_count()) + " scans");
+    return {};
+}
+
+/// The checks every entry point makes, in order: the options, the sweep, the scans (when given);
+/// then the angle window of the sweep's geometry.
+Result<Window> checked_window(const Sweep& sweep, std::optional<std::span<const Eigen::Index>> scans,
+                              const BiasOptions& o) {
+    if (Result<> ok = check_options(o); !ok) return tl::unexpected(ok.error());
+    if (sweep.scan_count() == 0) return fail("empty sweep: no scans");
+    if (auto bad = sweep.check()) return fail("invalid sweep: " + *bad);
+    if (scans)
+        if (Result<> ok = check_scans(sweep, *scans); !ok) return tl::unexpected(ok.error());
+    return window_of(sweep.geometry, o);
 }
 
 PairModel model_of(const BiasEstimate& e) {
@@ -901,12 +913,10 @@ double pair_residual_derivative(const RayPair& p, double alpha_rad) noexcept {
 std::vector<RayPair> extract_ceiling_pairs(const Sweep& sweep, std::span<const Eigen::Index> scans, double alpha_rad,
                                            const BiasOptions& options) {
     std::vector<RayPair> out;
-    if (check_options(options) || sweep.check() || check_scans(sweep, scans)) return out;
-    const auto w = window_of(sweep.geometry, options);
-    if (!std::holds_alternative<Window>(w)) return out;
+    const Result<Window> w = checked_window(sweep, scans, options);
+    if (!w) return out;
     Scratch scratch;
-    (void)extract(sweep, scans, PairModel{alpha_rad, 0.0, 0.0, options.range_offset_m, 0.0}, options,
-                  std::get<Window>(w), scratch,
+    (void)extract(sweep, scans, PairModel{alpha_rad, 0.0, 0.0, options.range_offset_m, 0.0}, options, *w, scratch,
                   [&](Eigen::Index s, double theta, double, double, double d1, double d2, double, double,
                       double pan_offset_rad, double pan_centre_rad, std::size_t) {
                       out.push_back(RayPair{s, theta, d1, d2, pan_centre_rad + pan_offset_rad});
@@ -915,54 +925,26 @@ std::vector<RayPair> extract_ceiling_pairs(const Sweep& sweep, std::span<const E
 }
 
 BiasEstimate estimate_bias(const Sweep& sweep, std::span<const Eigen::Index> scans, const BiasOptions& options) {
-    BiasEstimate e;
-    if (auto bad = check_options(options)) {
-        e.failure = *bad;
-        return e;
-    }
-    if (sweep.scan_count() == 0) {
-        e.failure = "empty sweep: no scans";
-        return e;
-    }
-    if (auto bad = sweep.check()) {
-        e.failure = "invalid sweep: " + *bad;
-        return e;
-    }
-    if (auto bad = check_scans(sweep, scans)) {
-        e.failure = *bad;
-        return e;
-    }
-    const auto w = window_of(sweep.geometry, options);
-    if (const auto* bad = std::get_if<std::string>(&w)) {
-        e.failure = *bad;
+    const Result<Window> w = checked_window(sweep, scans, options);
+    if (!w) {
+        BiasEstimate e;
+        e.failure = w.error().message;
         return e;
     }
     Scratch scratch;
     PairArrays pairs;
-    return estimate_impl(sweep, scans, options, std::get<Window>(w), PairModel{options.initial_alpha_rad, 0.0, 0.0, options.range_offset_m, 0.0},
+    return estimate_impl(sweep, scans, options, *w, PairModel{options.initial_alpha_rad, 0.0, 0.0, options.range_offset_m, 0.0},
                          true, scratch, pairs);
 }
 
 BiasResult find_bias_angle(const Sweep& sweep, const BiasOptions& options) {
     BiasResult r;
-    if (auto bad = check_options(options)) {
-        r.failure = *bad;
+    const Result<Window> window = checked_window(sweep, std::nullopt, options);
+    if (!window) {
+        r.failure = window.error().message;
         return r;
     }
-    if (sweep.scan_count() == 0) {
-        r.failure = "empty sweep: no scans";
-        return r;
-    }
-    if (auto bad = sweep.check()) {
-        r.failure = "invalid sweep: " + *bad;
-        return r;
-    }
-    const auto window = window_of(sweep.geometry, options);
-    if (const auto* bad = std::get_if<std::string>(&window)) {
-        r.failure = *bad;
-        return r;
-    }
-    const Window& w = std::get<Window>(window);
+    const Window& w = *window;
     const SweepHalves halves = separate(sweep);
     const double travel_deg = units::rad_to_deg(halves.travel_rad);
     Scratch scratch;

@@ -160,11 +160,6 @@ void project(const RaySet& rays, const RigInstallation& rig, Eigen::Matrix3Xd& p
                                     rays.rate_rad_per_s[j]);
 }
 
-std::string sweep_problem(const Sweep& sweep) {
-    if (sweep.scan_count() == 0 || sweep.ray_count() == 0) return "empty sweep: no scans";
-    if (auto bad = sweep.check()) return "invalid sweep: " + *bad;
-    return {};
-}
 
 double min_sensitivity(Param p) noexcept {
     switch (p) {

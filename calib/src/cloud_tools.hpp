@@ -96,8 +96,6 @@ struct RaySet {
 /// Projects every ray of `rays` with `rig` into the columns of `points` (resized).
 void project(const RaySet& rays, const RigInstallation& rig, Eigen::Matrix3Xd& points);
 
-/// Validates a sweep for an estimator; returns a reason or an empty string.
-[[nodiscard]] std::string sweep_problem(const Sweep& sweep);
 
 /// The observability verdict on a normal matrix of `params` (after any nuisance parameters have
 /// been eliminated): a parameter is unobservable when a near-null direction carries most of it

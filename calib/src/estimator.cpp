@@ -1,7 +1,5 @@
 #include "estimator.hpp"
 
-#include "cloud_tools.hpp"
-
 #include <utility>
 
 namespace r2d::calib::detail {
@@ -22,18 +20,19 @@ void EstimatorRun::succeed() {
     result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
 }
 
-std::string input_problem(const Sweep& sweep, std::span<const Param> params) {
-    if (std::string why = sweep_problem(sweep); !why.empty()) return why;
-    if (params.empty()) return "no parameters to estimate";
+Result<> check_input(const Sweep& sweep, std::span<const Param> params) {
+    if (sweep.scan_count() == 0 || sweep.ray_count() == 0) return fail("empty sweep: no scans");
+    if (auto bad = sweep.check()) return fail("invalid sweep: " + *bad);
+    if (params.empty()) return fail("no parameters to estimate");
     for (std::size_t i = 0; i < params.size(); ++i)
         for (std::size_t j = i + 1; j < params.size(); ++j)
-            if (params[i] == params[j]) return "parameter " + std::string(name(params[i])) + " listed twice";
+            if (params[i] == params[j]) return fail("parameter " + std::string(name(params[i])) + " listed twice");
     return {};
 }
 
-std::string range_gate_problem(double min_range_m, double max_range_m) {
+Result<> check_range_gates(double min_range_m, double max_range_m) {
     if (!(min_range_m >= 0.0) || !(max_range_m > min_range_m))
-        return "range gates must satisfy 0 <= min_range_m < max_range_m";
+        return fail("range gates must satisfy 0 <= min_range_m < max_range_m");
     return {};
 }
 

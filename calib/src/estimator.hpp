@@ -5,6 +5,7 @@
 
 #include "r2d/calib/params.hpp"
 #include "r2d/calib/sweep.hpp"
+#include "r2d/common/result.hpp"
 
 #include <Eigen/Core>
 
@@ -32,11 +33,11 @@ private:
     std::chrono::steady_clock::time_point start_;
 };
 
-/// What makes a sweep and a parameter list unusable for any estimator (no parameters, one listed
-/// twice, a sweep problem); empty when none.
-[[nodiscard]] std::string input_problem(const Sweep& sweep, std::span<const Param> params);
-/// The range gates' problem (0 <= min < max), empty when none.
-[[nodiscard]] std::string range_gate_problem(double min_range_m, double max_range_m);
+/// Checks what every estimator needs: a sweep with scans that passes Sweep::check(), and a
+/// parameter list that is not empty and names no parameter twice.
+[[nodiscard]] Result<> check_input(const Sweep& sweep, std::span<const Param> params);
+/// Checks the range gates: 0 <= min_range_m < max_range_m.
+[[nodiscard]] Result<> check_range_gates(double min_range_m, double max_range_m);
 
 /// The covariance over every requested parameter from the covariance of its observable ones
 /// (in the same order): unobservable rows and columns stay zero.

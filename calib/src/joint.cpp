@@ -311,8 +311,9 @@ public:
           sensitivity(Eigen::VectorXd::Zero(static_cast<Eigen::Index>(candidates.size()))), rays_(rays),
           candidates_(candidates), initial_(initial), options_(options), result_(result), huber_(options.huber_m) {}
 
-    /// Refines `rig`: the failure, or empty when the loop ran its course (see `converged`).
-    std::string run(RigInstallation& rig);
+    /// Refines `rig`; fails when the scene gives no planes or residuals. A loop that runs its
+    /// course without settling succeeds (see `converged`).
+    Result<> run(RigInstallation& rig);
 
     std::vector<Param> active;
     std::vector<bool> observable;  ///< per candidate
@@ -336,7 +337,7 @@ private:
     double huber_;
 };
 
-std::string Refinement::run(RigInstallation& rig) {
+Result<> Refinement::run(RigInstallation& rig) {
     Eigen::Matrix3Xd points;
     Eigen::VectorXd two_ago;  // the calibration parameters two segmentations back
     for (int outer = 0; outer < kOuter; ++outer) {
@@ -345,14 +346,14 @@ std::string Refinement::run(RigInstallation& rig) {
         so.inlier_distance_m = outer == 0 ? 0.08 : std::max(3.0 * huber_, 0.04);
         so.min_points = std::max(500, static_cast<int>(rays_.size() / 400));
         const std::vector<PlaneSegment> segs = segment_planes(points, so);
-        if (segs.empty()) return "no planes found in the scene";
+        if (segs.empty()) return fail("no planes found in the scene");
         planes = plane_unknowns(rays_, rig, segs, so.inlier_distance_m);
         if (outer == 0) {
-            if (!probe_observability(rig)) return "the residuals cannot be evaluated at the start";
+            if (!probe_observability(rig)) return fail("the residuals cannot be evaluated at the start");
             if (active.empty()) break;
         }
         const Eigen::VectorXd before = pack(rig, active);
-        if (!solve(rig)) return "the residuals cannot be evaluated at the start";
+        if (!solve(rig)) return fail("the residuals cannot be evaluated at the start");
         const Change change = change_since(before);
         result_.diagnostics.emplace_back("outer_" + std::to_string(outer) + "_change_sigmas", change.worst_sigmas);
         if (outer > 0 && change.settled) {
@@ -504,12 +505,11 @@ std::vector<FittedPlane> fitted_planes(const std::vector<PlaneUnknown>& planes, 
     return out;
 }
 
-/// The joint stage's own option checks, after the ones every estimator makes.
-std::string option_problem(const Sweep& sweep, const JointOptions& options) {
-    if (std::string why = detail::input_problem(sweep, options.params); !why.empty()) return why;
-    if (std::string why = detail::range_gate_problem(options.min_range_m, options.max_range_m); !why.empty())
-        return why;
-    if (!(options.huber_m > 0.0)) return "huber_m must be positive";
+/// The input checks of every estimator, then the joint stage's own.
+Result<> check_options(const Sweep& sweep, const JointOptions& options) {
+    if (Result<> ok = detail::check_input(sweep, options.params); !ok) return ok;
+    if (Result<> ok = detail::check_range_gates(options.min_range_m, options.max_range_m); !ok) return ok;
+    if (!(options.huber_m > 0.0)) return fail("huber_m must be positive");
     return {};
 }
 
@@ -519,18 +519,18 @@ JointResult joint_calibrate(const Sweep& sweep, const RigInstallation& initial, 
     JointResult out;
     detail::EstimatorRun run(out.result, "joint", initial);
     CalibrationResult& result = out.result;
-    auto fail = [&](std::string why) {
+    auto failed = [&](std::string why) {
         run.fail(std::move(why));
         return out;
     };
-    if (std::string why = option_problem(sweep, options); !why.empty()) return fail(why);
+    if (Result<> ok = check_options(sweep, options); !ok) return failed(ok.error().message);
 
     const Eigen::ArrayXd rate = sweep.pan_rate_rad_per_s();
     const detail::RaySet rays =
         detail::select_rays(sweep, all_scans(sweep), options.min_range_m, options.max_range_m, options.max_points, rate);
     constexpr Eigen::Index kMinRays = 2000;
     if (rays.size() < kMinRays)
-        return fail("too few valid rays within the range gates: " + std::to_string(rays.size()) + " (need " +
+        return failed("too few valid rays within the range gates: " + std::to_string(rays.size()) + " (need " +
                     std::to_string(kMinRays) + ")");
     const std::vector<Param> candidates = candidates_of(rays, options, result);
 
@@ -538,7 +538,7 @@ JointResult joint_calibrate(const Sweep& sweep, const RigInstallation& initial, 
     if (options.global_start) global_start(sweep, rate, candidates, options, rig, result);
     const RigInstallation after_global = rig;
     Refinement refinement(rays, candidates, initial, options, result);
-    if (std::string why = refinement.run(rig); !why.empty()) return fail(why);
+    if (Result<> ok = refinement.run(rig); !ok) return failed(ok.error().message);
 
     result.installation = rig;
     result.iterations = refinement.total_iterations;
@@ -550,9 +550,9 @@ JointResult joint_calibrate(const Sweep& sweep, const RigInstallation& initial, 
     for (const ParamEstimate& e : result.params)
         if (!e.observable && std::find(options.params.begin(), options.params.end(), e.param) != options.params.end())
             unobservable.push_back(e.param);
-    if (refinement.active.empty()) return fail(detail::none_observable(unobservable));
+    if (refinement.active.empty()) return failed(detail::none_observable(unobservable));
     if (!refinement.converged)
-        return fail("no convergence after re-segmenting " + std::to_string(Refinement::kOuter) +
+        return failed("no convergence after re-segmenting " + std::to_string(Refinement::kOuter) +
                     " times (last LM stop: " + std::string(to_string(refinement.lm.stop)) + ")");
     run.succeed();
     return out;

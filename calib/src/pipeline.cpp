@@ -1,6 +1,7 @@
 #include "r2d/calib/pipeline.hpp"
 
 #include "r2d/calib/correction.hpp"
+#include "r2d/common/result.hpp"
 #include "r2d/common/units.hpp"
 
 #include <chrono>
@@ -27,20 +28,20 @@ CalibrationResult failed(Pipeline p, const RigInstallation& initial, std::string
     return r;
 }
 
-std::optional<std::string> check_input(const Sweep& sweep, const RigInstallation& initial) {
-    if (auto e = sweep.check()) return "invalid sweep: " + *e;
+Result<> check_input(const Sweep& sweep, const RigInstallation& initial) {
+    if (auto e = sweep.check()) return fail("invalid sweep: " + *e);
     Eigen::Index valid = 0;
     for (Eigen::Index k = 0; k < sweep.ray_count(); ++k) valid += sweep.valid(k) ? 1 : 0;
     if (valid < kMinValidRays)
-        return "too few valid rays: " + std::to_string(valid) + " (at least " + std::to_string(kMinValidRays) + ")";
+        return fail("too few valid rays: " + std::to_string(valid) + " (at least " + std::to_string(kMinValidRays) + ")");
     const double scalars[] = {initial.alpha_rad, initial.gamma_rad, initial.psi_rad, initial.range_offset_m,
                               initial.latency_s, initial.tilt_zero_error_rad};
     for (const double v : scalars)
-        if (!std::isfinite(v)) return std::string("the initial installation has a non-finite value");
+        if (!std::isfinite(v)) return fail("the initial installation has a non-finite value");
     if (!initial.t_m.allFinite() || !initial.tilt_lever_arm_m.allFinite() || !initial.tilt_axis.allFinite() ||
         initial.tilt_axis.norm() == 0.0)
-        return std::string("the initial installation has a non-finite vector or a zero tilt axis");
-    return std::nullopt;
+        return fail("the initial installation has a non-finite vector or a zero tilt axis");
+    return {};
 }
 
 void add(CalibrationResult& r, std::string key, double value) { r.diagnostics.emplace_back(std::move(key), value); }
@@ -137,8 +138,8 @@ PipelineOutcome run_pipeline(Pipeline pipeline, const Sweep& sweep, const RigIns
                              const PipelineOptions& options) {
     const auto start = Clock::now();
     PipelineOutcome out;
-    if (auto e = check_input(sweep, initial)) {
-        out.result = failed(pipeline, initial, *e);
+    if (Result<> ok = check_input(sweep, initial); !ok) {
+        out.result = failed(pipeline, initial, ok.error().message);
         out.result.seconds = seconds_since(start);
         return out;
     }
