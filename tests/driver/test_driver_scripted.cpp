@@ -494,8 +494,8 @@ TEST_CASE("driver refuses invalid options and reports why", "[driver]") {
     CHECK(h.status().last_error.find("ME or MD") != std::string::npos);
     opts = quick_options();
     opts.interval = 12;
-    CHECK_FALSE(utm30lx::validate(opts).empty());
-    CHECK(utm30lx::validate(quick_options()).empty());
+    CHECK_FALSE(utm30lx::validate(opts).has_value());
+    CHECK(utm30lx::validate(quick_options()).has_value());
 }
 
 TEST_CASE("driver reports an unreadable replay file as a stop with the path", "[driver][replay]") {

@@ -80,22 +80,22 @@ std::string CommandResult::describe() const {
     return command;
 }
 
-std::string validate(const DriverOptions& o) {
+Result<> validate(const DriverOptions& o) {
     if (o.query_timeout.count() <= 0 || o.poll_timeout.count() <= 0 || o.await_timeout.count() <= 0 || o.reset_timeout.count() <= 0)
-        return "timeouts must be positive";
-    if (o.resync_quiet.count() < 0) return "resync quiet time must be >= 0";
-    if (o.banner_quiet.count() < 0 || o.banner_max < o.banner_quiet) return "banner drain: need 0 <= quiet <= max";
-    if (o.poll_period.count() < 0 || o.min_poll_interval.count() < 0) return "poll period and interval must be >= 0";
-    if (o.max_sample_rtt.count() <= 0) return "max sample RTT must be positive";
+        return fail("timeouts must be positive");
+    if (o.resync_quiet.count() < 0) return fail("resync quiet time must be >= 0");
+    if (o.banner_quiet.count() < 0 || o.banner_max < o.banner_quiet) return fail("banner drain: need 0 <= quiet <= max");
+    if (o.poll_period.count() < 0 || o.min_poll_interval.count() < 0) return fail("poll period and interval must be >= 0");
+    if (o.max_sample_rtt.count() <= 0) return fail("max sample RTT must be positive");
     if (o.backoff_initial.count() <= 0 || o.backoff_max < o.backoff_initial)
-        return "backoff must be positive with max >= initial";
-    if (o.pan_count_modulus < 0) return "pan count modulus must be >= 0";
-    if (o.model.degree < 1 || o.model.degree > 2) return "model degree must be 1 or 2";
-    if (o.model.fit_samples < static_cast<std::size_t>(o.model.degree) + 1) return "model needs degree+1 fit samples";
+        return fail("backoff must be positive with max >= initial");
+    if (o.pan_count_modulus < 0) return fail("pan count modulus must be >= 0");
+    if (o.model.degree < 1 || o.model.degree > 2) return fail("model degree must be 1 or 2");
+    if (o.model.fit_samples < static_cast<std::size_t>(o.model.degree) + 1) return fail("model needs degree+1 fit samples");
     for (const auto& v : {o.pan_speed, o.tilt_speed, o.pan_base_speed, o.tilt_base_speed})
-        if (v && *v < 0) return "speeds must be >= 0";
+        if (v && *v < 0) return fail("speeds must be >= 0");
     for (const auto& v : {o.pan_acceleration, o.tilt_acceleration})
-        if (v && *v < 1) return "accelerations must be >= 1";
+        if (v && *v < 1) return fail("accelerations must be >= 1");
     return {};
 }
 
@@ -223,7 +223,7 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
     // ---- lifecycle hooks (transport::Connection) -----------------------------------------------
 
     void notify_state(State s, const std::string& reason) { call_user("state", on_state, s, reason); }
-    std::string validate_options() const { return validate(opt); }
+    Result<> validate_options() const { return validate(opt); }
     void on_starting() {}
     bool connected() const { return phase == Phase::drain || phase == Phase::handshake || phase == Phase::ready; }
     void on_connection_ending() { cancel_timers(); }

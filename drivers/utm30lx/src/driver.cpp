@@ -29,19 +29,19 @@ std::string_view to_string(State s) noexcept {
     return "?";
 }
 
-std::string validate(const DriverOptions& o) {
+Result<> validate(const DriverOptions& o) {
     if (o.scan_command != scip::Command::me && o.scan_command != scip::Command::md)
-        return "scan command must be ME or MD";
-    if (o.cluster > 99) return "cluster must be 0..99";
-    if (o.interval > 9) return "interval must be 0..9";
-    if (o.start_step && o.end_step && *o.end_step < *o.start_step) return "end step is below start step";
-    if (o.tm_round_trips < 1 || o.tm_round_trips > 100) return "TM round trips must be 1..100";
+        return fail("scan command must be ME or MD");
+    if (o.cluster > 99) return fail("cluster must be 0..99");
+    if (o.interval > 9) return fail("interval must be 0..9");
+    if (o.start_step && o.end_step && *o.end_step < *o.start_step) return fail("end step is below start step");
+    if (o.tm_round_trips < 1 || o.tm_round_trips > 100) return fail("TM round trips must be 1..100");
     if (static_cast<std::size_t>(o.tm_round_trips) < o.clock.min_samples)
-        return "TM round trips must be at least the clock model's min_samples";
-    if (o.request_timeout.count() <= 0 || o.stream_timeout.count() <= 0) return "timeouts must be positive";
+        return fail("TM round trips must be at least the clock model's min_samples");
+    if (o.request_timeout.count() <= 0 || o.stream_timeout.count() <= 0) return fail("timeouts must be positive");
     if (o.backoff_initial.count() <= 0 || o.backoff_max < o.backoff_initial)
-        return "backoff must be positive with max >= initial";
-    if (o.clock_period.count() < 0) return "clock period must be >= 0";
+        return fail("backoff must be positive with max >= initial");
+    if (o.clock_period.count() < 0) return fail("clock period must be >= 0");
     return {};
 }
 
@@ -110,7 +110,7 @@ struct Utm30lxDriver::Impl : transport::Connection<Utm30lxDriver::Impl, Status> 
 
     // ---- lifecycle hooks (transport::Connection) -----------------------------------------------
 
-    std::string validate_options() const { return validate(opt); }
+    Result<> validate_options() const { return validate(opt); }
     void on_starting() { start_watchdog(); }
     bool connected() const { return phase >= Phase::drain && phase <= Phase::pause_qt; }
     void on_connection_ending() {

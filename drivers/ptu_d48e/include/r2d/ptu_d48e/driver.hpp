@@ -4,6 +4,7 @@
 // Reference: shared/reference/ptu-d48e.md §2, §4, §7, §8.
 #pragma once
 
+#include "r2d/common/result.hpp"
 #include "r2d/ptu/commands.hpp"
 #include "r2d/ptu/decoder.hpp"
 #include "r2d/ptu_d48e/pan_model.hpp"
@@ -88,8 +89,8 @@ struct DriverOptions {
     bool reconnect = true;
 };
 
-/// Checks options that do not depend on the unit; returns an error text or empty.
-[[nodiscard]] std::string validate(const DriverOptions& options);
+/// Checks the options that do not depend on the unit.
+[[nodiscard]] Result<> validate(const DriverOptions& options);
 
 /// Connection state.
 enum class State : std::uint8_t {

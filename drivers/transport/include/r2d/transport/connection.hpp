@@ -5,6 +5,7 @@
 #pragma once
 
 #include "r2d/common/log.hpp"
+#include "r2d/common/result.hpp"
 #include "r2d/transport/transport.hpp"
 
 #include <boost/asio/io_context.hpp>
@@ -54,7 +55,7 @@ struct ConnectionPolicy {
 /// `connection` and `counters.{open_failures, connection_losses, handshake_failures,
 /// reconnects}`; `decltype(StatusT::state)` has `opening`, `backoff`, `stopped`.
 /// `Derived` has a `phase` whose enum `Derived::Phase` has `opening`, `backoff`, `stopped`, and:
-///   std::string validate_options() const;            // empty when the options are usable
+///   Result<> validate_options() const;               // the options are usable
 ///   void on_starting();                              // start(), just before the first open
 ///   bool connected() const;                          // the phase is past a successful open
 ///   void on_opened(std::uint64_t generation);        // begin the device handshake
@@ -128,9 +129,9 @@ public:
     /// Validates the options and opens the transport (asynchronously).
     void start() {
         if (running) return;
-        if (const std::string e = derived().validate_options(); !e.empty()) {
+        if (const Result<> valid = derived().validate_options(); !valid) {
             derived().phase = Derived::Phase::stopped;
-            set_state(State::stopped, "invalid options: " + e);
+            set_state(State::stopped, "invalid options: " + valid.error().message);
             return;
         }
         running = true;

@@ -3,6 +3,7 @@
 // streaming into a sink.
 #pragma once
 
+#include "r2d/common/result.hpp"
 #include "r2d/scan/scan_geometry.hpp"
 #include "r2d/scip/commands.hpp"
 #include "r2d/transport/transport.hpp"
@@ -178,7 +179,7 @@ private:
     std::shared_ptr<Impl> impl_;
 };
 
-/// Checks options that do not depend on the sensor; returns an error text or empty.
-[[nodiscard]] std::string validate(const DriverOptions& options);
+/// Checks the options that do not depend on the sensor.
+[[nodiscard]] Result<> validate(const DriverOptions& options);
 
 }  // namespace r2d::utm30lx
