@@ -8,4 +8,4 @@ add_library(r2d_client
   src/connection.cpp
   src/cloud_files.cpp)
 target_include_directories(r2d_client PUBLIC include)
-target_link_libraries(r2d_client PUBLIC nlohmann_json::nlohmann_json PRIVATE r2d_json_text)
+target_link_libraries(r2d_client PUBLIC r2d_base nlohmann_json::nlohmann_json PRIVATE r2d_json_text)

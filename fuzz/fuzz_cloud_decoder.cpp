@@ -32,9 +32,9 @@ std::string describe(const rc::Message& m) {
         s += " payload " + payload_sum(m.cloud->payload);
         const nlohmann::json written = h.to_json();
         const auto back = rc::CloudHeader::from_json(written);
-        R2D_FUZZ_CHECK(std::holds_alternative<rc::CloudHeader>(back), "written header " + written.dump() + " is refused: " +
-                                                                          std::get<std::string>(back));
-        R2D_FUZZ_CHECK(std::get<rc::CloudHeader>(back).to_json() == written, "header " + written.dump() + " does not read back the same");
+        R2D_FUZZ_CHECK(back.has_value(), "written header " + written.dump() + " is refused: " +
+                                             (back ? std::string() : back.error().message));
+        R2D_FUZZ_CHECK(back->to_json() == written, "header " + written.dump() + " does not read back the same");
     }
     return s + "\n";
 }

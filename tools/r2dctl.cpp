@@ -44,6 +44,7 @@
 #include <variant>
 
 namespace rc = r2d::client;
+using r2d::Result;
 
 namespace {
 
@@ -311,9 +312,9 @@ private:
 };
 
 bool Recording::write(std::span<const rc::Point> pts) {
-    if (auto e = writer_.append(pts)) {
+    if (Result<> appended = writer_.append(pts); !appended) {
         ending_ = Ending::write_failed;
-        why_ = *e;
+        why_ = appended.error().message;
         return false;
     }
     return true;
@@ -379,9 +380,9 @@ int Recording::finish(double seconds) {
     // completed keeps its file even when empty (--seconds with no scan arriving).
     bool written = false;
     if (ending_ != Ending::write_failed && (clouds_ > 0 || ending_ == Ending::done)) {
-        if (auto e = writer_.finish()) {
+        if (Result<> finished = writer_.finish(); !finished) {
             ending_ = Ending::write_failed;
-            why_ = *e;
+            why_ = finished.error().message;
         } else {
             written = true;
         }
@@ -438,11 +439,11 @@ int record(const Options& o, const RecordOptions& r, rc::FieldSet fields) {
     }
     // Before connecting: an output that cannot be written is known before anything is recorded.
     auto opened = rc::CloudFileWriter::open(r.output, ply ? rc::CloudFileFormat::ply : rc::CloudFileFormat::pcd, !r.ascii, fields);
-    if (auto* error = std::get_if<std::string>(&opened)) {
-        std::cerr << "r2dctl record: " << *error << '\n';
+    if (!opened) {
+        std::cerr << "r2dctl record: " << opened.error().message << '\n';
         return Exit::refused;
     }
-    Recording recording(r, std::get<rc::CloudFileWriter>(opened));
+    Recording recording(r, *opened);
     const StopSignals stop;
     const auto started = std::chrono::steady_clock::now();
 

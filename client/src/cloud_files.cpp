@@ -202,11 +202,11 @@ bool write_cloud_file(std::ostream& out, CloudFileFormat format, bool binary, st
     return static_cast<bool>(out);
 }
 
-std::variant<CloudFileWriter, std::string> CloudFileWriter::open(const std::filesystem::path& path, CloudFileFormat format, bool binary,
-                                                                  FieldSet fields) {
-    if (path.filename().empty()) return "cannot write " + path.string() + ": not a file name";
+Result<CloudFileWriter> CloudFileWriter::open(const std::filesystem::path& path, CloudFileFormat format, bool binary,
+                                              FieldSet fields) {
+    if (path.filename().empty()) return fail("cannot write " + path.string() + ": not a file name");
     struct stat st{};
-    if (::stat(path.c_str(), &st) == 0 && S_ISDIR(st.st_mode)) return failure("cannot write", path, EISDIR);
+    if (::stat(path.c_str(), &st) == 0 && S_ISDIR(st.st_mode)) return fail(failure("cannot write", path, EISDIR));
     const std::filesystem::path dir = path.has_parent_path() ? path.parent_path() : std::filesystem::path(".");
     // The body needs no name: O_TMPFILE where the file system has it, else a name unlinked at once.
     int fd = ::open(dir.c_str(), O_TMPFILE | O_RDWR | O_CLOEXEC, 0600);
@@ -215,7 +215,7 @@ std::variant<CloudFileWriter, std::string> CloudFileWriter::open(const std::file
         fd = create_unique(dir, path.filename().string(), 0600, named);
         if (fd >= 0) ::unlink(named.c_str());
     }
-    if (fd < 0) return failure("cannot create a temporary file for", path, errno);
+    if (fd < 0) return fail(failure("cannot create a temporary file for", path, errno));
     CloudFileWriter w;
     w.path_ = path;
     w.format_ = format;
@@ -223,7 +223,7 @@ std::variant<CloudFileWriter, std::string> CloudFileWriter::open(const std::file
     w.fields_ = fields;
     w.body_fd_ = fd;
     w.buffer_.reserve(flush_bytes + points_per_chunk * 128);
-    return w;
+    return Result<CloudFileWriter>(std::move(w));
 }
 
 CloudFileWriter::CloudFileWriter(CloudFileWriter&& other) noexcept
@@ -260,37 +260,41 @@ void CloudFileWriter::close_body() noexcept {
     body_fd_ = -1;
 }
 
-std::optional<std::string> CloudFileWriter::flush() {
-    if (buffer_.empty()) return std::nullopt;
-    if (const int e = write_all(body_fd_, buffer_.data(), buffer_.size())) {
-        error_ = failure("cannot write the body of", path_, e);
-        close_body();
-        return error_;
-    }
-    buffer_.clear();
-    return std::nullopt;
+tl::unexpected<Error> CloudFileWriter::remember(std::string message) {
+    error_ = Error{std::move(message)};
+    return tl::unexpected(*error_);
 }
 
-std::optional<std::string> CloudFileWriter::append(std::span<const Point> points) {
-    if (error_) return error_;
-    if (finished_) return "cannot append to " + path_.string() + ": the file is finished";
+Result<> CloudFileWriter::flush() {
+    if (buffer_.empty()) return {};
+    if (const int e = write_all(body_fd_, buffer_.data(), buffer_.size())) {
+        close_body();
+        return remember(failure("cannot write the body of", path_, e));
+    }
+    buffer_.clear();
+    return {};
+}
+
+Result<> CloudFileWriter::append(std::span<const Point> points) {
+    if (error_) return tl::unexpected(*error_);
+    if (finished_) return fail("cannot append to " + path_.string() + ": the file is finished");
     const std::vector<FieldInfo> chosen = chosen_fields(fields_);
     for (std::size_t start = 0; start < points.size(); start += points_per_chunk) {
         append_body(buffer_, binary_, points.subspan(start, std::min(points_per_chunk, points.size() - start)), chosen);
         if (buffer_.size() >= flush_bytes)
-            if (auto e = flush()) return e;
+            if (Result<> flushed = flush(); !flushed) return flushed;
     }
     points_ += points.size();
-    return std::nullopt;
+    return {};
 }
 
-std::optional<std::string> CloudFileWriter::finish() {
-    if (error_) return error_;
-    if (finished_) return "cannot finish " + path_.string() + " twice";
+Result<> CloudFileWriter::finish() {
+    if (error_) return tl::unexpected(*error_);
+    if (finished_) return fail("cannot finish " + path_.string() + " twice");
     finished_ = true;
-    if (auto e = flush()) return e;
+    if (Result<> flushed = flush(); !flushed) return flushed;
     const off_t body_bytes = ::lseek(body_fd_, 0, SEEK_CUR);
-    if (body_bytes < 0) return error_ = failure("cannot measure the body of", path_, errno);
+    if (body_bytes < 0) return remember(failure("cannot measure the body of", path_, errno));
 
     const std::filesystem::path dir = path_.has_parent_path() ? path_.parent_path() : std::filesystem::path(".");
     // The finished file is unnamed too while it is written (O_TMPFILE where the file system has
@@ -303,18 +307,17 @@ std::optional<std::string> CloudFileWriter::finish() {
         fd = create_unique(dir, path_.filename().string(), 0666, temporary);
         named = fd >= 0;
     }
-    if (fd < 0) return error_ = failure("cannot create a temporary file for", path_, errno);
-    const auto fail = [&](const char* what, int e) {
+    if (fd < 0) return remember(failure("cannot create a temporary file for", path_, errno));
+    const auto abandon = [&](const char* what, int e) {
         if (fd >= 0) ::close(fd);
         if (named) ::unlink(temporary.c_str());
         close_body();
-        error_ = failure(what, path_, e);
-        return error_;
+        return remember(failure(what, path_, e));
     };
     const std::string header = header_text(format_, binary_, points_, chosen_fields(fields_));
-    if (const int e = write_all(fd, header.data(), header.size())) return fail("cannot write the header of", e);
-    if (const int e = copy_body(body_fd_, fd, static_cast<std::uint64_t>(body_bytes))) return fail("cannot copy the body of", e);
-    if (::fsync(fd) != 0) return fail("cannot sync", errno);
+    if (const int e = write_all(fd, header.data(), header.size())) return abandon("cannot write the header of", e);
+    if (const int e = copy_body(body_fd_, fd, static_cast<std::uint64_t>(body_bytes))) return abandon("cannot copy the body of", e);
+    if (::fsync(fd) != 0) return abandon("cannot sync", errno);
     if (!named) {
         // linkat() cannot replace a file: link under a temporary name, then rename over the target.
         const std::string self = "/proc/self/fd/" + std::to_string(fd);
@@ -324,22 +327,22 @@ std::optional<std::string> CloudFileWriter::finish() {
                 temporary = candidate;
                 named = true;
             } else if (errno != EEXIST) {
-                return fail("cannot link the finished file next to", errno);
+                return abandon("cannot link the finished file next to", errno);
             }
         }
-        if (!named) return fail("cannot link the finished file next to", EEXIST);
+        if (!named) return abandon("cannot link the finished file next to", EEXIST);
     }
     const int closed = ::close(fd);
     fd = -1;
-    if (closed != 0) return fail("cannot close", errno);
-    if (::rename(temporary.c_str(), path_.c_str()) != 0) return fail("cannot rename the finished file to", errno);
+    if (closed != 0) return abandon("cannot close", errno);
+    if (::rename(temporary.c_str(), path_.c_str()) != 0) return abandon("cannot rename the finished file to", errno);
     close_body();
     // The rename itself survives a power cut once the directory is synced.
     if (const int dfd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC); dfd >= 0) {
         ::fsync(dfd);
         ::close(dfd);
     }
-    return std::nullopt;
+    return {};
 }
 
 }  // namespace r2d::client

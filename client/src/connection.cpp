@@ -66,8 +66,8 @@ std::optional<Message> MessageDecoder::next() {
     msg.cls = msg.json["class"].get<std::string>();
     if (msg.cls != "CLOUD") return msg;
     auto header = CloudHeader::from_json(msg.json);
-    if (auto* error = std::get_if<std::string>(&header)) throw ClientError(ClientError::Kind::protocol, "bad CLOUD header: " + *error);
-    Cloud cloud{std::move(std::get<CloudHeader>(header)), {}};
+    if (!header) throw ClientError(ClientError::Kind::protocol, "bad CLOUD header: " + header.error().message);
+    Cloud cloud{std::move(*header), {}};
     if (cloud.header.bytes > max_payload_bytes_)
         throw ClientError(ClientError::Kind::protocol, "CLOUD payload of " + std::to_string(cloud.header.bytes) + " bytes exceeds the limit of " +
                                                            std::to_string(max_payload_bytes_));

@@ -164,28 +164,28 @@ bool get_string(const nlohmann::json& j, const char* key, std::string& out, std:
 
 }  // namespace
 
-std::variant<CloudHeader, std::string> CloudHeader::from_json(const nlohmann::json& j) {
+Result<CloudHeader> CloudHeader::from_json(const nlohmann::json& j) {
     std::string error;
     CloudHeader h;
-    if (!j.is_object()) return std::string("not a CLOUD object");
+    if (!j.is_object()) return fail("not a CLOUD object");
     const auto cls = j.find("class");
     if (cls == j.end() || !cls->is_string() || cls->get_ref<const std::string&>() != "CLOUD")
-        return std::string("not a CLOUD object");
+        return fail("not a CLOUD object");
     std::string kind_name;
     std::string half_name;
-    if (!get_string(j, "kind", kind_name, error)) return error;
+    if (!get_string(j, "kind", kind_name, error)) return fail(error);
     if (kind_name == "scan") h.kind = CloudKind::scan;
     else if (kind_name == "sweep") h.kind = CloudKind::sweep;
-    else return "unknown \"kind\" '" + kind_name + "'";
-    if (!get_string(j, "half", half_name, error)) return error;
+    else return fail("unknown \"kind\" '" + kind_name + "'");
+    if (!get_string(j, "half", half_name, error)) return fail(error);
     if (half_name == "front") h.half = SweepHalf::front;
     else if (half_name == "followed") h.half = SweepHalf::followed;
-    else return "unknown \"half\" '" + half_name + "'";
+    else return fail("unknown \"half\" '" + half_name + "'");
     const auto complete = j.find("complete");
-    if (complete == j.end() || !complete->is_boolean()) return std::string("\"complete\" must be a boolean");
+    if (complete == j.end() || !complete->is_boolean()) return fail("\"complete\" must be a boolean");
     h.complete = complete->get<bool>();
     if (const auto r = j.find("incomplete_reason"); r != j.end()) {
-        if (!r->is_string()) return std::string("\"incomplete_reason\" must be a string");
+        if (!r->is_string()) return fail("\"incomplete_reason\" must be a string");
         h.incomplete_reason = r->get<std::string>();
     }
     if (!get_unsigned(j, "sweep", h.sweep_id, error) || !get_signed(j, "stamp_ns", h.stamp_ns, error) ||
@@ -195,36 +195,36 @@ std::variant<CloudHeader, std::string> CloudHeader::from_json(const nlohmann::js
         !get_string(j, "frame", h.frame, error) || !get_unsigned(j, "point_step", h.layout.point_step, error) ||
         !get_unsigned(j, "count", h.count, error) || !get_unsigned(j, "bytes", h.bytes, error) ||
         !get_unsigned(j, "dropped", h.dropped, error, false))
-        return error;
+        return fail(error);
     if (j.contains("received_ns")) {
         std::int64_t received = 0;
-        if (!get_signed(j, "received_ns", received, error)) return error;
+        if (!get_signed(j, "received_ns", received, error)) return fail(error);
         h.received_ns = received;
     }
     if (const auto big = j.find("is_bigendian"); big != j.end() && big->is_boolean() && big->get<bool>())
-        return std::string("big-endian payloads are not part of the protocol");
+        return fail("big-endian payloads are not part of the protocol");
     const auto fields = j.find("fields");
-    if (fields == j.end() || !fields->is_array()) return std::string("\"fields\" must be an array");
+    if (fields == j.end() || !fields->is_array()) return fail("\"fields\" must be an array");
     for (const nlohmann::json& f : *fields) {
-        if (!f.is_object()) return std::string("\"fields\" entries must be objects");
+        if (!f.is_object()) return fail("\"fields\" entries must be objects");
         FieldLayout fl;
         std::uint8_t datatype = 0;
         if (!get_string(f, "name", fl.name, error) || !get_unsigned(f, "offset", fl.offset, error) ||
             !get_unsigned(f, "datatype", datatype, error) || !get_unsigned(f, "count", fl.count, error))
-            return "field: " + error;
-        if (datatype < 1 || datatype > 8) return "field '" + fl.name + "': unknown datatype " + std::to_string(datatype);
+            return fail("field: " + error);
+        if (datatype < 1 || datatype > 8) return fail("field '" + fl.name + "': unknown datatype " + std::to_string(datatype));
         fl.datatype = static_cast<Datatype>(datatype);
         const std::uint64_t end = std::uint64_t{fl.offset} + std::uint64_t{fl.count} * datatype_size(fl.datatype);
         if (fl.count == 0 || end > h.layout.point_step)
-            return "field '" + fl.name + "' does not fit in point_step " + std::to_string(h.layout.point_step);
+            return fail("field '" + fl.name + "' does not fit in point_step " + std::to_string(h.layout.point_step));
         h.layout.fields.push_back(std::move(fl));
     }
-    if (h.count > 0 && h.layout.point_step == 0) return std::string("point_step 0 with points");
+    if (h.count > 0 && h.layout.point_step == 0) return fail("point_step 0 with points");
     if (h.layout.point_step != 0 && h.count > std::numeric_limits<std::uint64_t>::max() / h.layout.point_step)
-        return std::string("count * point_step overflows");
+        return fail("count * point_step overflows");
     if (h.bytes != h.count * h.layout.point_step)
-        return "bytes " + std::to_string(h.bytes) + " != count " + std::to_string(h.count) + " * point_step " +
-               std::to_string(h.layout.point_step);
+        return fail("bytes " + std::to_string(h.bytes) + " != count " + std::to_string(h.count) + " * point_step " +
+               std::to_string(h.layout.point_step));
     return h;
 }
 

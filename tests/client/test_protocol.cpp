@@ -172,16 +172,16 @@ TEST_CASE("a scan frame's received_ns round-trips, on the wire and through the s
     CHECK(h.to_json_without_dropped()["received_ns"] == *h.received_ns);
     // Through text, as a client reads it.
     auto back = CloudHeader::from_json(json::parse(j.dump()));
-    REQUIRE(std::holds_alternative<CloudHeader>(back));
-    const CloudHeader& b = std::get<CloudHeader>(back);
+    REQUIRE(back.has_value());
+    const CloudHeader& b = *back;
     REQUIRE(b.received_ns.has_value());
     CHECK(*b.received_ns == *h.received_ns);
     CHECK(b.stamp_ns == h.stamp_ns);
     // CLOCK_MONOTONIC can be small on a freshly booted host, and nothing forbids 0.
     h.received_ns = 0;
     auto zero = CloudHeader::from_json(h.to_json());
-    REQUIRE(std::holds_alternative<CloudHeader>(zero));
-    CHECK(std::get<CloudHeader>(zero).received_ns == std::optional<std::int64_t>(0));
+    REQUIRE(zero.has_value());
+    CHECK(zero->received_ns == std::optional<std::int64_t>(0));
 }
 
 TEST_CASE("CLOUD headers round-trip and bad ones are refused with a reason", "[protocol][header]") {
@@ -195,8 +195,8 @@ TEST_CASE("CLOUD headers round-trip and bad ones are refused with a reason", "[p
     CHECK(j["fields"][6]["datatype"] == 4);
     CHECK_FALSE(h.to_json_without_dropped().contains("dropped"));
     auto back = CloudHeader::from_json(j);
-    REQUIRE(std::holds_alternative<CloudHeader>(back));
-    const CloudHeader& b = std::get<CloudHeader>(back);
+    REQUIRE(back.has_value());
+    const CloudHeader& b = *back;
     CHECK(b.kind == h.kind);
     CHECK(b.sweep_id == 12);
     CHECK(b.half == SweepHalf::followed);
@@ -219,8 +219,8 @@ TEST_CASE("CLOUD headers round-trip and bad ones are refused with a reason", "[p
         json bad = j;
         change(bad);
         auto r = CloudHeader::from_json(bad);
-        if (auto* e = std::get_if<std::string>(&r)) {
-            CHECK_FALSE(e->empty());
+        if (!r) {
+            CHECK_FALSE(r.error().message.empty());
             return true;
         }
         return false;
@@ -584,8 +584,8 @@ std::string file_bytes(const std::filesystem::path& p) {
 
 CloudFileWriter open_writer(const std::filesystem::path& p, CloudFileFormat format, bool binary, FieldSet fields) {
     auto opened = CloudFileWriter::open(p, format, binary, fields);
-    if (const auto* e = std::get_if<std::string>(&opened)) FAIL("open refused: " << *e);
-    return std::get<CloudFileWriter>(std::move(opened));
+    if (!opened) FAIL("open refused: " << opened.error().message);
+    return std::move(*opened);
 }
 
 }  // namespace
@@ -616,12 +616,12 @@ TEST_CASE("CloudFileWriter with many appends writes the bytes of write_cloud_fil
                 std::size_t at = 0;
                 for (int k = 0; at < pts.size(); ++k) {
                     const std::size_t n = std::min(pts.size() - at, k % 5 == 0 ? static_cast<std::size_t>(k % 3) : piece(rng));
-                    REQUIRE_FALSE(w.append(std::span<const Point>(pts).subspan(at, n)));
+                    REQUIRE(w.append(std::span<const Point>(pts).subspan(at, n)));
                     at += n;
                 }
                 CHECK(w.points() == pts.size());
                 CHECK_FALSE(std::filesystem::exists(target));  // nothing at the target before finish()
-                REQUIRE_FALSE(w.finish());
+                REQUIRE(w.finish());
                 std::ostringstream whole;
                 REQUIRE(write_cloud_file(whole, format, binary, pts, fields));
                 const std::string bytes = file_bytes(target);
@@ -631,13 +631,13 @@ TEST_CASE("CloudFileWriter with many appends writes the bytes of write_cloud_fil
                 if (const auto* e = std::get_if<cf::ReadError>(&read)) FAIL("the reader refused the file: " << e->message());
                 CHECK(std::get<cf::CloudFile>(read).elements.at(0).count == pts.size());
                 for (const std::string& left : dir.names()) CHECK(left[0] != '.');  // no temporaries left
-                CHECK(w.append(std::span<const Point>(pts).first(1)));  // finished: refused
-                CHECK(w.finish());
+                CHECK_FALSE(w.append(std::span<const Point>(pts).first(1)));  // finished: refused
+                CHECK_FALSE(w.finish());
             }
             // No points at all: a valid empty file, as write_cloud_file writes it.
             const auto empty = dir / (format == CloudFileFormat::ply ? "e.ply" : "e.pcd");
             CloudFileWriter w = open_writer(empty, format, binary, FieldSet::all());
-            REQUIRE_FALSE(w.finish());
+            REQUIRE(w.finish());
             std::ostringstream none;
             REQUIRE(write_cloud_file(none, format, binary, {}, FieldSet::all()));
             CHECK(file_bytes(empty) == none.str());
@@ -652,15 +652,15 @@ TEST_CASE("CloudFileWriter replaces a file only when finished, and a writer drop
     const std::vector<Point> one(3);
     {
         CloudFileWriter w = open_writer(target, CloudFileFormat::ply, true, FieldSet::all());
-        REQUIRE_FALSE(w.append(one));
+        REQUIRE(w.append(one));
     }  // destroyed without finish()
     CHECK(file_bytes(target) == "the previous recording\n");
     CHECK(dir.names() == std::vector<std::string>{"keep.ply"});
 
     CloudFileWriter w = open_writer(target, CloudFileFormat::ply, true, FieldSet::all());
-    REQUIRE_FALSE(w.append(one));
+    REQUIRE(w.append(one));
     CHECK(file_bytes(target) == "the previous recording\n");
-    REQUIRE_FALSE(w.finish());
+    REQUIRE(w.finish());
     std::ostringstream want;
     REQUIRE(write_cloud_file(want, CloudFileFormat::ply, true, one, FieldSet::all()));
     CHECK(file_bytes(target) == want.str());
@@ -676,7 +676,7 @@ TEST_CASE("CloudFileWriter errors name the path and the reason, and leave no fil
     ScratchDir dir;
     const auto refused = [](const std::filesystem::path& p) {
         auto opened = CloudFileWriter::open(p, CloudFileFormat::pcd, false, FieldSet::all());
-        return std::holds_alternative<std::string>(opened) ? std::get<std::string>(opened) : std::string();
+        return opened ? std::string() : opened.error().message;
     };
     std::string e = refused(dir / "missing" / "x.pcd");
     CHECK(e.find((dir / "missing" / "x.pcd").string()) != std::string::npos);
@@ -701,15 +701,19 @@ TEST_CASE("CloudFileWriter errors name the path and the reason, and leave no fil
     // names the path, and the finished temporary is removed.
     const auto late = dir / "late.pcd";
     CloudFileWriter w = open_writer(late, CloudFileFormat::pcd, true, FieldSet::all());
-    REQUIRE_FALSE(w.append(std::vector<Point>(10)));
+    REQUIRE(w.append(std::vector<Point>(10)));
     std::filesystem::create_directory(late);
     { std::ofstream(late / "inside") << "x"; }
     const auto failed = w.finish();
-    REQUIRE(failed);
-    CHECK(failed->find(late.string()) != std::string::npos);
-    CHECK(failed->find("rename") != std::string::npos);
+    REQUIRE_FALSE(failed);
+    CHECK(failed.error().message.find(late.string()) != std::string::npos);
+    CHECK(failed.error().message.find("rename") != std::string::npos);
     CHECK(dir.names() == std::vector<std::string>{"d.pcd", "late.pcd", "plain"});
     CHECK(std::filesystem::is_directory(late));
-    CHECK(w.finish() == failed);  // the error repeats
-    CHECK(w.append(std::vector<Point>(1)) == failed);
+    const auto again = w.finish();  // the error repeats
+    REQUIRE_FALSE(again);
+    CHECK(again.error() == failed.error());
+    const auto appended = w.append(std::vector<Point>(1));
+    REQUIRE_FALSE(appended);
+    CHECK(appended.error() == failed.error());
 }

@@ -37,8 +37,8 @@ public:
     /// Creates the body's temporary next to `path`. The error text names the path and the
     /// reason (errno's text), e.g. when the directory does not exist or is not writable, or
     /// `path` is a directory.
-    static std::variant<CloudFileWriter, std::string> open(const std::filesystem::path& path, CloudFileFormat format, bool binary,
-                                                            FieldSet fields);
+    static Result<CloudFileWriter> open(const std::filesystem::path& path, CloudFileFormat format, bool binary,
+                                        FieldSet fields);
 
     CloudFileWriter(CloudFileWriter&& other) noexcept;
     CloudFileWriter& operator=(CloudFileWriter&& other) noexcept;
@@ -47,20 +47,22 @@ public:
     /// Without finish(): discards what was written; the target is left as it was.
     ~CloudFileWriter();
 
-    /// Adds points to the body. Returns the error text when writing failed (e.g. the disk is
-    /// full); after an error the writer only accepts its destruction (finish() repeats the error).
-    std::optional<std::string> append(std::span<const Point> points);
-    /// Writes the file at the target path (see the class comment). Returns the error text, or
-    /// std::nullopt when the file is in place. Call it once.
-    std::optional<std::string> finish();
+    /// Adds points to the body. Fails when writing failed (e.g. the disk is full); after an
+    /// error the writer only accepts its destruction (finish() repeats the error).
+    Result<> append(std::span<const Point> points);
+    /// Writes the file at the target path (see the class comment); succeeds when the file is in
+    /// place. Call it once.
+    Result<> finish();
 
     [[nodiscard]] std::uint64_t points() const noexcept { return points_; }
     [[nodiscard]] const std::filesystem::path& path() const noexcept { return path_; }
 
 private:
     CloudFileWriter() = default;
-    std::optional<std::string> flush();
+    Result<> flush();
     void close_body() noexcept;
+    /// Keeps `message` as the writer's error, repeated by every later call, and returns it.
+    tl::unexpected<Error> remember(std::string message);
 
     std::filesystem::path path_;
     CloudFileFormat format_ = CloudFileFormat::ply;
@@ -69,7 +71,7 @@ private:
     int body_fd_ = -1;
     std::string buffer_;
     std::uint64_t points_ = 0;
-    std::optional<std::string> error_;  ///< the first failure, repeated by later calls
+    std::optional<Error> error_;  ///< the first failure, repeated by later calls
     bool finished_ = false;
 };
 

@@ -3,6 +3,8 @@
 // server and the blocking client both use these, so the two sides cannot drift apart.
 #pragma once
 
+#include "r2d/common/result.hpp"
+
 #include <nlohmann/json.hpp>
 
 #include <array>
@@ -136,7 +138,7 @@ struct CloudHeader {
     [[nodiscard]] nlohmann::json to_json() const;
     /// Parses and checks a CLOUD object (types, bytes == count * point_step, fields inside the
     /// point). Unknown keys are ignored (a newer minor version may add some).
-    [[nodiscard]] static std::variant<CloudHeader, std::string> from_json(const nlohmann::json& j);
+    [[nodiscard]] static Result<CloudHeader> from_json(const nlohmann::json& j);
 };
 
 [[nodiscard]] std::string_view to_string(CloudKind k) noexcept;
