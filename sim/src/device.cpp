@@ -536,12 +536,7 @@ void Utm30lxDevice::handle_line(std::string_view line, std::int64_t now_ns) {
             return;
         }
         case Command::bm:
-            if (trouble_) reply(line, code('0', '1'), now_ns);
-            else if (laser_on_) reply(line, code('0', '2'), now_ns);
-            else {
-                laser_on_ = true;
-                reply(line, code('0', '0'), now_ns);
-            }
+            handle_bm(line, now_ns);
             return;
         case Command::qt:
             stop_stream(line, now_ns);
@@ -560,22 +555,9 @@ void Utm30lxDevice::handle_line(std::string_view line, std::int64_t now_ns) {
         case Command::scip20:
             reply(line, opt.scip20_status, now_ns);
             return;
-        case Command::ss: {
-            if (!req.number) {
-                reply(line, code('0', '1'), now_ns);
-                return;
-            }
-            const std::uint32_t rate = *req.number;
-            if (std::find(std::begin(kValidBitRates), std::end(kValidBitRates), rate) == std::end(kValidBitRates)) {
-                reply(line, code('0', '2'), now_ns);
-            } else if (rate == bit_rate_) {
-                reply(line, opt.ss_already_set_status, now_ns);
-            } else {
-                bit_rate_ = rate;  // accepted, no effect on USB
-                reply(line, code('0', '0'), now_ns);
-            }
+        case Command::ss:
+            handle_ss(req, line, now_ns);
             return;
-        }
         case Command::cr:
             reply(line, req.number ? code('0', '4') : code('0', '1'), now_ns);
             return;
@@ -589,6 +571,31 @@ void Utm30lxDevice::handle_line(std::string_view line, std::int64_t now_ns) {
         default:
             handle_scan_command(req, line, now_ns);
             return;
+    }
+}
+
+void Utm30lxDevice::handle_bm(std::string_view line, std::int64_t now_ns) {
+    if (trouble_) reply(line, code('0', '1'), now_ns);
+    else if (laser_on_) reply(line, code('0', '2'), now_ns);
+    else {
+        laser_on_ = true;
+        reply(line, code('0', '0'), now_ns);
+    }
+}
+
+void Utm30lxDevice::handle_ss(const scip::ParsedRequest& req, std::string_view line, std::int64_t now_ns) {
+    if (!req.number) {
+        reply(line, code('0', '1'), now_ns);
+        return;
+    }
+    const std::uint32_t rate = *req.number;
+    if (std::find(std::begin(kValidBitRates), std::end(kValidBitRates), rate) == std::end(kValidBitRates)) {
+        reply(line, code('0', '2'), now_ns);
+    } else if (rate == bit_rate_) {
+        reply(line, config_.protocol.ss_already_set_status, now_ns);
+    } else {
+        bit_rate_ = rate;  // accepted, no effect on USB
+        reply(line, code('0', '0'), now_ns);
     }
 }
 

@@ -301,74 +301,13 @@ struct Utm30lxDriver::Impl : transport::Connection<Utm30lxDriver::Impl, Status> 
     void on_reply(const scip::Reply& r, std::int64_t host_ns) {
         switch (phase) {
             case Phase::drain:
-                if (r.command != scip::Command::qt) return;  // stream leftovers: drained
-                if (r.status.accepted()) {
-                    send("VV\n", Phase::vv);
-                } else if (!tm2_tried) {
-                    // A previous client may have left the sensor in time-adjust mode, where QT is
-                    // refused (0E or 10): leave it and try again.
-                    tm2_tried = true;
-                    log.info("QT refused (" + std::string(r.status.text()) + "), sending TM2 first");
-                    send("TM2\n", Phase::drain_tm2);
-                } else {
-                    fail(refused(r));
-                }
-                return;
-            case Phase::drain_tm2:
-                if (r.command == scip::Command::tm2) send("QT\n", Phase::drain);
-                return;
+            case Phase::drain_tm2: return on_drain_reply(r);
             case Phase::vv:
-                if (r.command != scip::Command::vv) return;
-                if (!r.status.accepted()) return fail(refused(r));
-                count_variants(r);
-                update([&](Status& x) {
-                    x.identity.vendor = r.info_value("VEND");
-                    x.identity.product = r.info_value("PROD");
-                    x.identity.firmware = r.info_value("FIRM");
-                    x.identity.protocol = r.info_value("PROT");
-                    x.identity.serial = r.info_value("SERI");
-                });
-                send("PP\n", Phase::pp);
-                return;
             case Phase::pp:
-                if (r.command != scip::Command::pp) return;
-                if (!r.status.accepted()) return fail(refused(r));
-                count_variants(r);
-                if (!configure_from_pp(r)) return;
-                send("II\n", Phase::ii);
-                return;
-            case Phase::ii: {
-                if (r.command != scip::Command::ii) return;
-                if (!r.status.accepted()) return fail(refused(r));
-                count_variants(r);
-                const std::string stat(r.info_value("STAT"));
-                if (stat != kSensorWorksWell) log.warn("II STAT is \"" + stat + "\", not \"" + kSensorWorksWell + "\"");
-                update([&](Status& x) { x.identity.sensor_status = stat; });
-                begin_clock_burst();
-                return;
-            }
+            case Phase::ii: return on_identity_reply(r);
             case Phase::tm0:
-                if (r.command != scip::Command::tm0) return;
-                // 02: already in adjust mode, which is where we want to be.
-                if (!r.status.accepted() && r.status != scip::Status::of('0', '2')) return fail(refused(r));
-                send("TM1\n", Phase::tm1);
-                return;
             case Phase::tm1:
-                if (r.command != scip::Command::tm1) return;
-                if (r.kind != scip::ReplyKind::time) return fail(refused(r));
-                if (!tm1_written) {
-                    tm1_early_reply.emplace(host_ns, r.timestamp_ms);  // completes in the write handler
-                    return;
-                }
-                on_tm1_sample(host_ns, r.timestamp_ms);
-                return;
-            case Phase::tm2:
-                if (r.command != scip::Command::tm2) return;
-                // 03: not in adjust mode; harmless here.
-                if (!r.status.accepted() && r.status != scip::Status::of('0', '3')) return fail(refused(r));
-                if (!finish_clock_burst(host_ns)) return;
-                send(request_bytes, Phase::start_stream);
-                return;
+            case Phase::tm2: return on_clock_reply(r, host_ns);
             case Phase::start_stream:
                 if (r.command != opt.scan_command) return;
                 if (r.kind == scip::ReplyKind::status && r.status.accepted()) {
@@ -391,6 +330,78 @@ struct Utm30lxDriver::Impl : transport::Connection<Utm30lxDriver::Impl, Status> 
                 return;
             default:
                 return;
+        }
+    }
+
+    /// QT (and TM2 before it when QT is refused) until the sensor is quiet.
+    void on_drain_reply(const scip::Reply& r) {
+        if (phase == Phase::drain_tm2) {
+            if (r.command == scip::Command::tm2) send("QT\n", Phase::drain);
+            return;
+        }
+        if (r.command != scip::Command::qt) return;  // stream leftovers: drained
+        if (r.status.accepted()) {
+            send("VV\n", Phase::vv);
+        } else if (!tm2_tried) {
+            // A previous client may have left the sensor in time-adjust mode, where QT is
+            // refused (0E or 10): leave it and try again.
+            tm2_tried = true;
+            log.info("QT refused (" + std::string(r.status.text()) + "), sending TM2 first");
+            send("TM2\n", Phase::drain_tm2);
+        } else {
+            fail(refused(r));
+        }
+    }
+
+    /// VV, PP, II: the sensor's identity, its scan geometry and its state.
+    void on_identity_reply(const scip::Reply& r) {
+        const scip::Command expected = phase == Phase::vv ? scip::Command::vv
+                                       : phase == Phase::pp ? scip::Command::pp
+                                                            : scip::Command::ii;
+        if (r.command != expected) return;
+        if (!r.status.accepted()) return fail(refused(r));
+        count_variants(r);
+        if (phase == Phase::vv) {
+            update([&](Status& x) {
+                x.identity.vendor = r.info_value("VEND");
+                x.identity.product = r.info_value("PROD");
+                x.identity.firmware = r.info_value("FIRM");
+                x.identity.protocol = r.info_value("PROT");
+                x.identity.serial = r.info_value("SERI");
+            });
+            send("PP\n", Phase::pp);
+        } else if (phase == Phase::pp) {
+            if (!configure_from_pp(r)) return;
+            send("II\n", Phase::ii);
+        } else {
+            const std::string stat(r.info_value("STAT"));
+            if (stat != kSensorWorksWell) log.warn("II STAT is \"" + stat + "\", not \"" + kSensorWorksWell + "\"");
+            update([&](Status& x) { x.identity.sensor_status = stat; });
+            begin_clock_burst();
+        }
+    }
+
+    /// TM0, TM1 round trips, TM2: a clock burst.
+    void on_clock_reply(const scip::Reply& r, std::int64_t host_ns) {
+        if (phase == Phase::tm0) {
+            if (r.command != scip::Command::tm0) return;
+            // 02: already in adjust mode, which is where we want to be.
+            if (!r.status.accepted() && r.status != scip::Status::of('0', '2')) return fail(refused(r));
+            send("TM1\n", Phase::tm1);
+        } else if (phase == Phase::tm1) {
+            if (r.command != scip::Command::tm1) return;
+            if (r.kind != scip::ReplyKind::time) return fail(refused(r));
+            if (!tm1_written) {
+                tm1_early_reply.emplace(host_ns, r.timestamp_ms);  // completes in the write handler
+                return;
+            }
+            on_tm1_sample(host_ns, r.timestamp_ms);
+        } else {
+            if (r.command != scip::Command::tm2) return;
+            // 03: not in adjust mode; harmless here.
+            if (!r.status.accepted() && r.status != scip::Status::of('0', '3')) return fail(refused(r));
+            if (!finish_clock_burst(host_ns)) return;
+            send(request_bytes, Phase::start_stream);
         }
     }
 

@@ -293,6 +293,8 @@ private:
     void handle_line(std::string_view line, std::int64_t now_ns);
     void handle_scan_command(const scip::ParsedRequest& req, std::string_view line, std::int64_t now_ns);
     void handle_tm(const scip::ParsedRequest& req, std::string_view line, std::int64_t now_ns);
+    void handle_bm(std::string_view line, std::int64_t now_ns);
+    void handle_ss(const scip::ParsedRequest& req, std::string_view line, std::int64_t now_ns);
     void handle_db(const scip::ParsedRequest& req, std::string_view line, std::int64_t now_ns);
     void stop_stream(std::string_view line, std::int64_t now_ns);
     std::string info_reply(std::string_view line, scip::Command c, std::int64_t now_ns) const;
