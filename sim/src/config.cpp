@@ -282,6 +282,73 @@ void read_ptu(TableReader& r, PtuSection& p) {
     r.integer("seed", d.seed, 0, std::numeric_limits<std::int64_t>::max());
 }
 
+/// [scene]: the room and its boxes.
+void read_scene(TableReader& scene, std::string_view file, SimConfig& cfg) {
+    if (const toml::table* room = scene.table("room")) {
+        TableReader r(*room, "scene.room", file);
+        read_room(r, cfg.room);
+        r.reject_unknown();
+        if ((cfg.room.max_xy_m.array() <= cfg.room.min_xy_m.array()).any())
+            r.fail(*room, "max_xy_m", "must exceed min_xy_m in x and y");
+    }
+    if (const toml::node* boxes = scene.find("box")) {
+        const toml::array* arr = boxes->as_array();
+        if (!arr || !arr->is_array_of_tables()) scene.fail(*boxes, "box", "expected [[scene.box]] tables");
+        for (std::size_t i = 0; i < arr->size(); ++i) {
+            const toml::table& bt = *arr->get(i)->as_table();
+            TableReader r(bt, "scene.box[" + std::to_string(i) + "]", file);
+            Box b;
+            r.vector<3>("min_m", b.min_m);
+            r.vector<3>("max_m", b.max_m);
+            r.number("reflectivity", b.reflectivity, 0.0, 1.0);
+            r.reject_unknown();
+            if ((b.max_m.array() <= b.min_m.array()).any()) r.fail(bt, "max_m", "must exceed min_m on every axis");
+            cfg.boxes.push_back(b);
+        }
+    }
+}
+
+/// Where the keys the cross-key checks point at were given (null: not given).
+struct CrossKeyNodes {
+    const toml::node* sensor = nullptr;
+    const toml::node* scene = nullptr;
+    const toml::node* rig = nullptr;
+};
+
+/// The checks across sections: the identity's geometry, the range's intensities, the sensor and
+/// the rig's pan axis inside the room.
+void check_cross_keys(const toml::table& root, std::string_view file, const SimConfig& cfg, const CrossKeyNodes& at) {
+    const toml::node* sensor_node = at.sensor;
+    const toml::node* scene_node = at.scene;
+    const toml::node* rig_node = at.rig;
+    if (const auto geometry = calib::ScanGeometry::from_pp(cfg.device.identity.pp); !geometry) {
+        const std::string& err = geometry.error().message;
+        const toml::node* dev = root.get("device");
+        TableReader r(root, "", file);
+        if (dev) r.fail(*dev, "device", err);
+        throw ConfigFailure(std::string(file) + ": key 'device': " + err);
+    }
+    if (cfg.device.range.intensity_min > cfg.device.range.intensity_max) {
+        TableReader r(root, "", file);
+        const toml::node* range = root.get("range");
+        if (range) r.fail(*range, "range.intensity_min", "must not exceed intensity_max");
+    }
+    const Scene scene(cfg.room, cfg.boxes);
+    if (!scene.contains(cfg.sensor_pose.position_m)) {
+        TableReader r(root, "", file);
+        const std::string what = "the sensor is outside the room or inside a box";
+        if (sensor_node) r.fail(*sensor_node, "sensor.position_m", what);
+        if (scene_node) r.fail(*scene_node, "sensor.position_m", what);
+        throw ConfigFailure(std::string(file) + ": key 'sensor.position_m': " + what);
+    }
+    if (cfg.rig.section_given && !scene.contains(cfg.rig.truth.placement.pan_origin_m)) {
+        TableReader r(root, "", file);
+        const toml::table& rig = *rig_node->as_table();
+        const toml::node* origin = rig.get("pan_origin_m");
+        r.fail(origin ? *origin : *rig_node, "rig.pan_origin_m", "the pan axis origin is outside the room or inside a box");
+    }
+}
+
 SimConfig read_root(const toml::table& root, std::string_view file) {
     SimConfig cfg;
     TableReader top(root, "", file);
@@ -316,60 +383,9 @@ SimConfig read_root(const toml::table& root, std::string_view file) {
     cfg.sensor_pose = Pose::from_rpy_deg(position, rpy_deg);
 
     const toml::node* scene_node = root.get("scene");
-    section("scene", [&](TableReader& scene) {
-        if (const toml::table* room = scene.table("room")) {
-            TableReader r(*room, "scene.room", file);
-            read_room(r, cfg.room);
-            r.reject_unknown();
-            if ((cfg.room.max_xy_m.array() <= cfg.room.min_xy_m.array()).any())
-                r.fail(*room, "max_xy_m", "must exceed min_xy_m in x and y");
-        }
-        if (const toml::node* boxes = scene.find("box")) {
-            const toml::array* arr = boxes->as_array();
-            if (!arr || !arr->is_array_of_tables()) scene.fail(*boxes, "box", "expected [[scene.box]] tables");
-            for (std::size_t i = 0; i < arr->size(); ++i) {
-                const toml::table& bt = *arr->get(i)->as_table();
-                TableReader r(bt, "scene.box[" + std::to_string(i) + "]", file);
-                Box b;
-                r.vector<3>("min_m", b.min_m);
-                r.vector<3>("max_m", b.max_m);
-                r.number("reflectivity", b.reflectivity, 0.0, 1.0);
-                r.reject_unknown();
-                if ((b.max_m.array() <= b.min_m.array()).any())
-                    r.fail(bt, "max_m", "must exceed min_m on every axis");
-                cfg.boxes.push_back(b);
-            }
-        }
-    });
+    section("scene", [&](TableReader& scene) { read_scene(scene, file, cfg); });
     top.reject_unknown();
-
-    // Cross-key checks.
-    if (const auto geometry = calib::ScanGeometry::from_pp(cfg.device.identity.pp); !geometry) {
-        const std::string& err = geometry.error().message;
-        const toml::node* dev = root.get("device");
-        TableReader r(root, "", file);
-        if (dev) r.fail(*dev, "device", err);
-        throw ConfigFailure(std::string(file) + ": key 'device': " + err);
-    }
-    if (cfg.device.range.intensity_min > cfg.device.range.intensity_max) {
-        TableReader r(root, "", file);
-        const toml::node* range = root.get("range");
-        if (range) r.fail(*range, "range.intensity_min", "must not exceed intensity_max");
-    }
-    const Scene scene(cfg.room, cfg.boxes);
-    if (!scene.contains(cfg.sensor_pose.position_m)) {
-        TableReader r(root, "", file);
-        const std::string what = "the sensor is outside the room or inside a box";
-        if (sensor_node) r.fail(*sensor_node, "sensor.position_m", what);
-        if (scene_node) r.fail(*scene_node, "sensor.position_m", what);
-        throw ConfigFailure(std::string(file) + ": key 'sensor.position_m': " + what);
-    }
-    if (cfg.rig.section_given && !scene.contains(cfg.rig.truth.placement.pan_origin_m)) {
-        TableReader r(root, "", file);
-        const toml::table& rig = *rig_node->as_table();
-        const toml::node* origin = rig.get("pan_origin_m");
-        r.fail(origin ? *origin : *rig_node, "rig.pan_origin_m", "the pan axis origin is outside the room or inside a box");
-    }
+    check_cross_keys(root, file, cfg, {sensor_node, scene_node, rig_node});
     return cfg;
 }
 
