@@ -69,6 +69,88 @@ std::string stats_json(const Counters& c, const ControlContext& ctx) {
     return j.dump();
 }
 
+namespace {
+
+using Words = std::vector<std::string_view>;
+
+/// The fault rates: corrupt, drop, corrupt_line, truncate, missing_empty_line. nullopt for
+/// another request.
+std::optional<std::string> rate_request(const Words& w, Utm30lxDevice& dev) {
+    const std::string_view cmd = w[0];
+    double rate = 0;
+    if (cmd == "corrupt" || cmd == "drop" || cmd == "truncate" || cmd == "missing_empty_line") {
+        if (w.size() != 2 || !parse_rate(w[1], rate))
+            return "error: usage: " + std::string(cmd) + " RATE (a number from 0 to 1)";
+        if (cmd == "corrupt") dev.set_corrupt_rate(rate);
+        else if (cmd == "drop") dev.set_drop_rate(rate);
+        else if (cmd == "truncate") dev.set_truncate_rate(rate);
+        else dev.set_missing_empty_line_rate(rate);
+        return "ok";
+    }
+    if (cmd == "corrupt_line") {
+        const auto kind = w.size() == 3 ? parse_line_kind(w[1]) : std::nullopt;
+        if (!kind || !parse_rate(w[2], rate))
+            return "error: usage: corrupt_line data|status|timestamp|info RATE (a number from 0 to 1)";
+        dev.set_line_corrupt_rate(*kind, rate);
+        return "ok";
+    }
+    return std::nullopt;
+}
+
+/// The faults of a given size or duration: garbage, stall, unplug, freeze, hwfault. nullopt for
+/// another request.
+std::optional<std::string> timed_request(const Words& w, Utm30lxDevice& dev, std::int64_t now_ns) {
+    const std::string_view cmd = w[0];
+    std::int64_t a = 0, b = 0;
+    if (cmd == "garbage") {
+        if (w.size() != 2 || !parse_int(w[1], 1, 65536, a)) return "error: usage: garbage N (1..65536 bytes)";
+        dev.inject_garbage(static_cast<std::size_t>(a), now_ns);
+        return "ok";
+    }
+    if (cmd == "stall" || cmd == "unplug" || cmd == "freeze") {
+        if (w.size() != 2 || !parse_int(w[1], 0, kMaxDurationMs, a))
+            return "error: usage: " + std::string(cmd) + " MS (0..3600000)";
+        if (cmd == "stall") dev.stall(a, now_ns);
+        else if (cmd == "unplug") {
+            if (!dev.plugged()) return "error: already unplugged";
+            dev.unplug(a, now_ns);
+        } else dev.freeze_timestamp(a, now_ns);
+        return "ok";
+    }
+    if (cmd == "hwfault") {
+        if (w.size() != 3 || !parse_int(w[1], 21, 97, a) || !parse_int(w[2], 0, kMaxDurationMs, b))
+            return "error: usage: hwfault CODE MS (CODE 21..97, MS 0..3600000)";
+        dev.hw_fault(static_cast<int>(a), b, now_ns);
+        return "ok";
+    }
+    return std::nullopt;
+}
+
+/// The switches and the state: intensity_quirk, trouble, clear, stats. nullopt for another
+/// request.
+std::optional<std::string> state_request(const Words& w, Utm30lxDevice& dev, std::int64_t now_ns,
+                                         const ControlContext& ctx) {
+    const std::string_view cmd = w[0];
+    if (cmd == "stats") {
+        if (w.size() != 1) return "error: usage: stats";
+        return "ok " + stats_json(dev.counters(), ctx);
+    }
+    if (cmd == "clear") {
+        if (w.size() != 1) return "error: usage: clear";
+        dev.clear_faults(now_ns);
+        return "ok";
+    }
+    if (cmd == "intensity_quirk" || cmd == "trouble") {
+        if (w.size() != 2 || (w[1] != "on" && w[1] != "off")) return "error: usage: " + std::string(cmd) + " on|off";
+        if (cmd == "trouble") dev.set_trouble(w[1] == "on");
+        else dev.set_intensity_quirk(w[1] == "on");
+        return "ok";
+    }
+    return std::nullopt;
+}
+
+}  // namespace
+
 std::string handle_control_request(std::string_view line, Utm30lxDevice& dev, std::int64_t now_ns,
                                    const ControlContext& ctx) {
     try {
@@ -76,72 +158,10 @@ std::string handle_control_request(std::string_view line, Utm30lxDevice& dev, st
         if (line.size() > kMaxControlLineBytes) return "error: request too long";
         const auto w = split_words(line);
         if (w.empty()) return "error: empty request";
-        const std::string_view cmd = w[0];
-        const auto want_args = [&](std::size_t n) { return w.size() == n + 1; };
-        std::int64_t a = 0, b = 0;
-        double rate = 0;
-        if (cmd == "stats") {
-            if (!want_args(0)) return "error: usage: stats";
-            return "ok " + stats_json(dev.counters(), ctx);
-        }
-        if (cmd == "clear") {
-            if (!want_args(0)) return "error: usage: clear";
-            dev.clear_faults(now_ns);
-            return "ok";
-        }
-        if (cmd == "corrupt" || cmd == "drop") {
-            if (!want_args(1) || !parse_rate(w[1], rate))
-                return "error: usage: " + std::string(cmd) + " RATE (a number from 0 to 1)";
-            if (cmd == "corrupt") dev.set_corrupt_rate(rate);
-            else dev.set_drop_rate(rate);
-            return "ok";
-        }
-        if (cmd == "corrupt_line") {
-            const auto kind = want_args(2) ? parse_line_kind(w[1]) : std::nullopt;
-            if (!kind || !parse_rate(w[2], rate))
-                return "error: usage: corrupt_line data|status|timestamp|info RATE (a number from 0 to 1)";
-            dev.set_line_corrupt_rate(*kind, rate);
-            return "ok";
-        }
-        if (cmd == "truncate" || cmd == "missing_empty_line") {
-            if (!want_args(1) || !parse_rate(w[1], rate))
-                return "error: usage: " + std::string(cmd) + " RATE (a number from 0 to 1)";
-            if (cmd == "truncate") dev.set_truncate_rate(rate);
-            else dev.set_missing_empty_line_rate(rate);
-            return "ok";
-        }
-        if (cmd == "intensity_quirk") {
-            if (!want_args(1) || (w[1] != "on" && w[1] != "off")) return "error: usage: intensity_quirk on|off";
-            dev.set_intensity_quirk(w[1] == "on");
-            return "ok";
-        }
-        if (cmd == "garbage") {
-            if (!want_args(1) || !parse_int(w[1], 1, 65536, a)) return "error: usage: garbage N (1..65536 bytes)";
-            dev.inject_garbage(static_cast<std::size_t>(a), now_ns);
-            return "ok";
-        }
-        if (cmd == "stall" || cmd == "unplug" || cmd == "freeze") {
-            if (!want_args(1) || !parse_int(w[1], 0, kMaxDurationMs, a))
-                return "error: usage: " + std::string(cmd) + " MS (0..3600000)";
-            if (cmd == "stall") dev.stall(a, now_ns);
-            else if (cmd == "unplug") {
-                if (!dev.plugged()) return "error: already unplugged";
-                dev.unplug(a, now_ns);
-            } else dev.freeze_timestamp(a, now_ns);
-            return "ok";
-        }
-        if (cmd == "hwfault") {
-            if (!want_args(2) || !parse_int(w[1], 21, 97, a) || !parse_int(w[2], 0, kMaxDurationMs, b))
-                return "error: usage: hwfault CODE MS (CODE 21..97, MS 0..3600000)";
-            dev.hw_fault(static_cast<int>(a), b, now_ns);
-            return "ok";
-        }
-        if (cmd == "trouble") {
-            if (!want_args(1) || (w[1] != "on" && w[1] != "off")) return "error: usage: trouble on|off";
-            dev.set_trouble(w[1] == "on");
-            return "ok";
-        }
-        std::string shown(cmd.substr(0, 32));
+        if (auto reply = state_request(w, dev, now_ns, ctx)) return *reply;
+        if (auto reply = rate_request(w, dev)) return *reply;
+        if (auto reply = timed_request(w, dev, now_ns)) return *reply;
+        std::string shown(w[0].substr(0, 32));
         for (char& ch : shown)
             if (static_cast<unsigned char>(ch) < 0x20 || static_cast<unsigned char>(ch) > 0x7E) ch = '?';
         return "error: unknown request '" + shown +
