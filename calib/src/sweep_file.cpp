@@ -592,6 +592,92 @@ SweepReadResult read_sweep_unguarded(std::istream& in) {
     return result;
 }
 
+/// Appends "key value\n" header lines.
+struct HeaderLines {
+    std::string text;
+    void put(std::string_view key, const std::string& value) { text.append(key).append(" ").append(value).append("\n"); }
+};
+
+/// The truth.* lines of the installation `t`; throws std::invalid_argument for one not finite.
+void put_truth(HeaderLines& h, const RigInstallation& t) {
+    const auto vec = [](const Eigen::Vector3d& v) {
+        return format_double(v.x()) + " " + format_double(v.y()) + " " + format_double(v.z());
+    };
+    const double scalars[] = {t.alpha_rad, t.gamma_rad, t.psi_rad, t.range_offset_m, t.latency_s, t.tilt_zero_error_rad};
+    if (!std::all_of(std::begin(scalars), std::end(scalars), [](double v) { return std::isfinite(v); }) ||
+        !t.t_m.allFinite() || !t.tilt_lever_arm_m.allFinite() || !t.tilt_axis.allFinite() || t.tilt_axis.norm() == 0.0)
+        throw std::invalid_argument("write_sweep: the truth installation has a non-finite value or a zero tilt axis");
+    h.put("truth.alpha_rad", format_double(t.alpha_rad));
+    h.put("truth.gamma_rad", format_double(t.gamma_rad));
+    h.put("truth.psi_rad", format_double(t.psi_rad));
+    h.put("truth.t_m", vec(t.t_m));
+    h.put("truth.range_offset_m", format_double(t.range_offset_m));
+    h.put("truth.latency_s", format_double(t.latency_s));
+    h.put("truth.tilt_lever_arm_m", vec(t.tilt_lever_arm_m));
+    h.put("truth.tilt_zero_error_rad", format_double(t.tilt_zero_error_rad));
+    h.put("truth.tilt_axis", vec(t.tilt_axis));
+}
+
+/// The header of `sweep`, from the magic line to the "data" line; throws std::invalid_argument
+/// for meta that cannot be written.
+std::string header_of(const Sweep& sweep, const SweepFileMeta& meta) {
+    HeaderLines h{std::string(kSweepFileMagic) + " " + std::to_string(kSweepFileVersion) + "\n"};
+    if (!meta.source.empty()) h.put("source", meta.source);
+    if (!meta.created_utc.empty()) h.put("created_utc", meta.created_utc);
+    if (!meta.device.empty()) h.put("device", meta.device);
+    const PpValues& pp = sweep.geometry.pp();
+    h.put("dmin_mm", std::to_string(pp.dmin_mm));
+    h.put("dmax_mm", std::to_string(pp.dmax_mm));
+    h.put("ares", std::to_string(pp.ares));
+    h.put("amin", std::to_string(pp.amin));
+    h.put("amax", std::to_string(pp.amax));
+    h.put("afrt", std::to_string(pp.afrt));
+    h.put("scan_rpm", std::to_string(pp.scan_rpm));
+    h.put("scan_period_s", format_double(sweep.geometry.scan_period_s()));
+    h.put("epoch_ns", std::to_string(sweep.epoch_ns));
+    h.put("scans", std::to_string(sweep.scan_count()));
+    h.put("steps", std::to_string(sweep.steps_per_scan()));
+    if (meta.truth) put_truth(h, *meta.truth);
+    std::set<std::string> note_keys;
+    for (const auto& [key, value] : meta.notes) {
+        if (key.empty() || key.find(' ') != std::string::npos || !header_text_ok(key) || !header_text_ok(value))
+            throw std::invalid_argument("write_sweep: note \"" + key + "\": keys need a name without spaces, values no newline");
+        if (!note_keys.insert(key).second) throw std::invalid_argument("write_sweep: note \"" + key + "\" given twice");
+        h.put(std::string(kNotePrefix) + key, value);
+    }
+    const auto scans = static_cast<std::uint64_t>(sweep.scan_count());
+    const auto rays = static_cast<std::uint64_t>(sweep.ray_count());
+    h.put("data", std::to_string(scans * kBytesPerScan + rays * kBytesPerRay));
+    return std::move(h.text);
+}
+
+/// Writes the payload's arrays in file order, one block each; the CRC continued over them.
+std::uint32_t write_payload(std::ostream& out, const Sweep& sweep, std::uint32_t crc) {
+    const auto rays = static_cast<std::uint64_t>(sweep.ray_count());
+    std::vector<std::byte> block;
+    const auto emit = [&] {
+        crc = sweep_file_crc32(block, crc);
+        out.write(reinterpret_cast<const char*>(block.data()), static_cast<std::streamsize>(block.size()));
+        block.clear();
+    };
+    std::vector<std::uint64_t> seq;
+    std::vector<double> stamp;
+    for (const SweepScan& s : sweep.scans) {
+        seq.push_back(s.seq);
+        stamp.push_back(s.stamp_s);
+    }
+    append_le(block, seq.data(), seq.size());
+    append_le(block, stamp.data(), stamp.size());
+    emit();
+    for (const Eigen::ArrayXd* a : {&sweep.range_m, &sweep.time_s, &sweep.pan_rad, &sweep.pan_sigma_rad, &sweep.tilt_rad}) {
+        append_le(block, a->data(), rays);
+        emit();
+    }
+    append_le(block, sweep.intensity.data(), rays);
+    emit();
+    return crc;
+}
+
 }  // namespace
 
 std::uint32_t sweep_file_crc32(std::span<const std::byte> bytes, std::uint32_t crc) noexcept {
@@ -614,80 +700,11 @@ void write_sweep(std::ostream& out, const Sweep& sweep, const SweepFileMeta& met
     if (auto e = sweep.check()) throw std::invalid_argument("write_sweep: " + *e);
     for (const auto* text : {&meta.source, &meta.created_utc, &meta.device})
         if (!header_text_ok(*text)) throw std::invalid_argument("write_sweep: meta text has a newline or control character");
-    std::string header = std::string(kSweepFileMagic) + " " + std::to_string(kSweepFileVersion) + "\n";
-    const auto put = [&](std::string_view key, const std::string& value) {
-        header.append(key).append(" ").append(value).append("\n");
-    };
-    if (!meta.source.empty()) put("source", meta.source);
-    if (!meta.created_utc.empty()) put("created_utc", meta.created_utc);
-    if (!meta.device.empty()) put("device", meta.device);
-    const PpValues& pp = sweep.geometry.pp();
-    put("dmin_mm", std::to_string(pp.dmin_mm));
-    put("dmax_mm", std::to_string(pp.dmax_mm));
-    put("ares", std::to_string(pp.ares));
-    put("amin", std::to_string(pp.amin));
-    put("amax", std::to_string(pp.amax));
-    put("afrt", std::to_string(pp.afrt));
-    put("scan_rpm", std::to_string(pp.scan_rpm));
-    put("scan_period_s", format_double(sweep.geometry.scan_period_s()));
-    put("epoch_ns", std::to_string(sweep.epoch_ns));
-    put("scans", std::to_string(sweep.scan_count()));
-    put("steps", std::to_string(sweep.steps_per_scan()));
-    if (meta.truth) {
-        const RigInstallation& t = *meta.truth;
-        const auto vec = [](const Eigen::Vector3d& v) {
-            return format_double(v.x()) + " " + format_double(v.y()) + " " + format_double(v.z());
-        };
-        const double scalars[] = {t.alpha_rad, t.gamma_rad, t.psi_rad, t.range_offset_m, t.latency_s, t.tilt_zero_error_rad};
-        if (!std::all_of(std::begin(scalars), std::end(scalars), [](double v) { return std::isfinite(v); }) ||
-            !t.t_m.allFinite() || !t.tilt_lever_arm_m.allFinite() || !t.tilt_axis.allFinite() || t.tilt_axis.norm() == 0.0)
-            throw std::invalid_argument("write_sweep: the truth installation has a non-finite value or a zero tilt axis");
-        put("truth.alpha_rad", format_double(t.alpha_rad));
-        put("truth.gamma_rad", format_double(t.gamma_rad));
-        put("truth.psi_rad", format_double(t.psi_rad));
-        put("truth.t_m", vec(t.t_m));
-        put("truth.range_offset_m", format_double(t.range_offset_m));
-        put("truth.latency_s", format_double(t.latency_s));
-        put("truth.tilt_lever_arm_m", vec(t.tilt_lever_arm_m));
-        put("truth.tilt_zero_error_rad", format_double(t.tilt_zero_error_rad));
-        put("truth.tilt_axis", vec(t.tilt_axis));
-    }
-    std::set<std::string> note_keys;
-    for (const auto& [key, value] : meta.notes) {
-        if (key.empty() || key.find(' ') != std::string::npos || !header_text_ok(key) || !header_text_ok(value))
-            throw std::invalid_argument("write_sweep: note \"" + key + "\": keys need a name without spaces, values no newline");
-        if (!note_keys.insert(key).second) throw std::invalid_argument("write_sweep: note \"" + key + "\" given twice");
-        put(std::string(kNotePrefix) + key, value);
-    }
-    const auto scans = static_cast<std::uint64_t>(sweep.scan_count());
-    const auto rays = static_cast<std::uint64_t>(sweep.ray_count());
-    put("data", std::to_string(scans * kBytesPerScan + rays * kBytesPerRay));
-
-    std::uint32_t crc = sweep_file_crc32(std::as_bytes(std::span(header.data(), header.size())));
+    const std::string header = header_of(sweep, meta);
+    const std::uint32_t crc = sweep_file_crc32(std::as_bytes(std::span(header.data(), header.size())));
     out.write(header.data(), static_cast<std::streamsize>(header.size()));
-    std::vector<std::byte> block;
-    const auto emit = [&] {
-        crc = sweep_file_crc32(block, crc);
-        out.write(reinterpret_cast<const char*>(block.data()), static_cast<std::streamsize>(block.size()));
-        block.clear();
-    };
-    std::vector<std::uint64_t> seq;
-    std::vector<double> stamp;
-    for (const SweepScan& s : sweep.scans) {
-        seq.push_back(s.seq);
-        stamp.push_back(s.stamp_s);
-    }
-    append_le(block, seq.data(), seq.size());
-    append_le(block, stamp.data(), stamp.size());
-    emit();
-    for (const Eigen::ArrayXd* a : {&sweep.range_m, &sweep.time_s, &sweep.pan_rad, &sweep.pan_sigma_rad, &sweep.tilt_rad}) {
-        append_le(block, a->data(), rays);
-        emit();
-    }
-    append_le(block, sweep.intensity.data(), rays);
-    emit();
     char trailer[32];
-    const int len = std::snprintf(trailer, sizeof trailer, "crc32 %08x\n", crc);
+    const int len = std::snprintf(trailer, sizeof trailer, "crc32 %08x\n", write_payload(out, sweep, crc));
     out.write(trailer, len);
     out.flush();
     if (!out) throw std::runtime_error("write_sweep: the stream failed");
