@@ -194,21 +194,25 @@ void print_summary(const utm30lx::Status& st, const std::string& reason) {
                 static_cast<double>(st.clock_offset_ns) / 1e9, static_cast<double>(st.clock_spread_ns) / 1e6);
 }
 
-/// Runs the driver over `tr` until the options' end, a signal or the driver's own stop; prints a
-/// line per second and the summary; returns the exit code.
-int stream(asio::io_context& io, const Options& o, std::unique_ptr<transport::Transport> tr) {
+/// The driver's options from the command line.
+utm30lx::DriverOptions driver_options(const Options& o) {
     utm30lx::DriverOptions dopt;
     dopt.scan_command = o.intensity ? scip::Command::me : scip::Command::md;
     dopt.cluster = static_cast<std::uint8_t>(o.cluster);
     dopt.clock_period = std::chrono::milliseconds(static_cast<std::int64_t>(o.clock_period_s * 1000));
     dopt.stream_timeout = std::chrono::milliseconds(o.stream_timeout_ms);
     if (!o.replay.empty()) dopt.reconnect = false;  // a replay ends; nothing to reconnect to
+    return dopt;
+}
 
+/// Runs the driver over `tr` until the options' end, a signal or the driver's own stop; prints a
+/// line per second and the summary; returns the exit code.
+int stream(asio::io_context& io, const Options& o, std::unique_ptr<transport::Transport> tr) {
     std::optional<utm30lx::Scan> last;
     std::uint64_t scans_in_period = 0;
     bool ever_streamed = false;
     utm30lx::Utm30lxDriver driver(
-        io, std::move(tr), dopt,
+        io, std::move(tr), driver_options(o),
         [&](const utm30lx::Scan& s) {
             last = s;
             ++scans_in_period;
