@@ -18,13 +18,15 @@
 // model's δρ enters as Δ = δρ − base.
 #include "r2d/calib/bias.hpp"
 
+#include "r2d/common/result.hpp"
+#include "r2d/common/units.hpp"
+
 #include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
 
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
-#include <numbers>
 #include <limits>
 #include <optional>
 #include <string>
@@ -33,7 +35,7 @@
 namespace r2d::calib {
 namespace {
 
-constexpr double kPi = std::numbers::pi;
+using units::kPi;
 
 /// α, the ceiling's lean (b_x, b_y) = β·(cos φ₀, sin φ₀), the range offset δρ added to every
 /// reading and the ceiling's distance h (only the pair sums see h).
@@ -93,35 +95,35 @@ struct Window {
     std::int32_t k_max = -1;
 };
 
-std::optional<std::string> check_options(const BiasOptions& o) {
+Result<> check_options(const BiasOptions& o) {
     if (!(o.min_abs_theta_deg > 0.0) || !(o.max_abs_theta_deg >= o.min_abs_theta_deg) || !(o.max_abs_theta_deg < 90.0))
-        return "options: the angle window must satisfy 0 < min_abs_theta_deg <= max_abs_theta_deg < 90";
+        return fail("options: the angle window must satisfy 0 < min_abs_theta_deg <= max_abs_theta_deg < 90");
     if (!(o.min_range_m >= 0.0) || !(o.max_range_m > o.min_range_m))
-        return "options: the range gate must satisfy 0 <= min_range_m < max_range_m";
-    if (!(o.ceiling_gate_m > 0.0) || !std::isfinite(o.ceiling_gate_m)) return "options: ceiling_gate_m must be finite and > 0";
-    if (!(o.huber_m > 0.0) || !std::isfinite(o.huber_m)) return "options: huber_m must be finite and > 0";
-    if (!(o.epsilon_m > 0.0)) return "options: epsilon_m must be > 0";
-    if (o.max_recomputes < 0) return "options: max_recomputes must be >= 0";
-    if (o.min_pairs < 4) return "options: min_pairs must be >= 4";
-    if (!(o.max_variance_inflation >= 1.0)) return "options: max_variance_inflation must be >= 1";
+        return fail("options: the range gate must satisfy 0 <= min_range_m < max_range_m");
+    if (!(o.ceiling_gate_m > 0.0) || !std::isfinite(o.ceiling_gate_m)) return fail("options: ceiling_gate_m must be finite and > 0");
+    if (!(o.huber_m > 0.0) || !std::isfinite(o.huber_m)) return fail("options: huber_m must be finite and > 0");
+    if (!(o.epsilon_m > 0.0)) return fail("options: epsilon_m must be > 0");
+    if (o.max_recomputes < 0) return fail("options: max_recomputes must be >= 0");
+    if (o.min_pairs < 4) return fail("options: min_pairs must be >= 4");
+    if (!(o.max_variance_inflation >= 1.0)) return fail("options: max_variance_inflation must be >= 1");
     if (!(o.max_range_offset_variance_inflation >= 1.0))
-        return "options: max_range_offset_variance_inflation must be >= 1";
+        return fail("options: max_range_offset_variance_inflation must be >= 1");
     if (!std::isfinite(o.initial_alpha_rad) || std::abs(o.initial_alpha_rad) > 0.5)
-        return "options: initial_alpha_rad must be finite and within ±0.5 rad";
+        return fail("options: initial_alpha_rad must be finite and within ±0.5 rad");
     if (!std::isfinite(o.range_offset_m) || std::abs(o.range_offset_m) > 1.0)
-        return "options: range_offset_m must be finite and within ±1 m";
-    return std::nullopt;
+        return fail("options: range_offset_m must be finite and within ±1 m");
+    return {};
 }
 
-std::variant<Window, std::string> window_of(const ScanGeometry& g, const BiasOptions& o) {
+Result<Window> window_of(const ScanGeometry& g, const BiasOptions& o) {
     const double step_rad = 2.0 * kPi / g.pp().ares;
     Window w;
-    w.k_min = static_cast<std::int32_t>(std::ceil(o.min_abs_theta_deg * kPi / 180.0 / step_rad - 1e-9));
-    w.k_max = static_cast<std::int32_t>(std::floor(o.max_abs_theta_deg * kPi / 180.0 / step_rad + 1e-9));
+    w.k_min = static_cast<std::int32_t>(std::ceil(units::deg_to_rad(o.min_abs_theta_deg) / step_rad - 1e-9));
+    w.k_max = static_cast<std::int32_t>(std::floor(units::deg_to_rad(o.max_abs_theta_deg) / step_rad + 1e-9));
     w.k_max = std::min({w.k_max, g.pp().afrt - g.first_step(), g.last_step() - g.pp().afrt});
     w.k_min = std::max(w.k_min, 1);
     w.k_max = std::min(w.k_max, w.k_min + 65535);  // PairArrays::step is 16 bits (ARES is 1440)
-    if (w.k_max < w.k_min) return std::string("options: the angle window holds no symmetric step pair of this scan geometry");
+    if (w.k_max < w.k_min) return fail("options: the angle window holds no symmetric step pair of this scan geometry");
     return w;
 }
 
@@ -672,71 +674,75 @@ std::string sums_singular(const BiasOptions& o) {
            "° holds too little variation of cos θ to separate them; widen the window or turn fit_range_offset off";
 }
 
-/// The estimator on `scans` (inputs already checked). Keeps the final pairs in `pairs`, and in
-/// `gate_model` (when given) the model the gate passes settled at, before δρ is fitted.
-BiasEstimate estimate_impl(const Sweep& sweep, std::span<const Eigen::Index> scans, const BiasOptions& o,
-                           const Window& w, PairModel start, bool coarse_first, Scratch& scratch,
-                           PairArrays& pairs, PairModel* gate_model = nullptr) {
-    BiasEstimate e;
-    const Layout layout{o.fit_ceiling_tilt, o.fit_range_offset};
-    // The gate passes run at the given δρ, as the paper's estimator does; δρ is fitted after
-    // them, from settled pairs. The order matters under clutter within the gate: the sums take
-    // a low panel over part of the window for a range offset of decimetres, and a gate placed
-    // with that δρ would keep the clutter and cut the ceiling. The validation's recomputes
-    // (tighter gates from the gate model) remove such clutter as they did without δρ.
-    start.drho_m = o.range_offset_m;
-    // Below this change of the angle the ceiling gate selects nearly the same pairs (a tenth of
-    // the gate at 4 m), so there is nothing to re-extract; likewise a change of δρ below a tenth
-    // of the gate.
-    const double regate_rad = 0.1 * o.ceiling_gate_m / 4.0;
-    constexpr int kMaxGatePasses = 8;
-    const auto moved = [](const PairModel& a, const PairModel& b) {
-        return std::max({std::abs(a.alpha_rad - b.alpha_rad), std::abs(a.bx - b.bx), std::abs(a.by - b.by),
-                         std::abs(a.drho_m - b.drho_m) / 4.0});
-    };
-    const auto fill_counts = [&] {
+constexpr std::string_view kClosedFormSingular =
+    "the closed-form start is singular: the pairs cannot separate α from the ceiling tilt";
+
+/// How far apart two models are, as an angle (δρ counted at a 4 m ceiling).
+double moved(const PairModel& a, const PairModel& b) {
+    return std::max({std::abs(a.alpha_rad - b.alpha_rad), std::abs(a.bx - b.bx), std::abs(a.by - b.by),
+                     std::abs(a.drho_m - b.drho_m) / 4.0});
+}
+
+/// One estimator run on a set of scans: its inputs, the pairs it keeps, the estimate it fills.
+struct BiasRun {
+    const Sweep& sweep;
+    std::span<const Eigen::Index> scans;
+    const BiasOptions& o;
+    const Window& w;
+    Scratch& scratch;
+    PairArrays& pairs;
+    BiasEstimate& e;
+    Layout layout;
+    /// Below this change of the angle the ceiling gate selects nearly the same pairs (a tenth of
+    /// the gate at 4 m), so there is nothing to re-extract; likewise a change of δρ below a tenth
+    /// of the gate.
+    double regate_rad;
+
+    /// The pairs the gate around `model` passes, from `from`.
+    void extract(std::span<const Eigen::Index> from, const PairModel& model) {
+        extract_arrays(sweep, from, model, o, w, scratch, pairs);
         e.pairs_used = static_cast<int>(pairs.size());
         e.pairs_rejected = static_cast<int>(pairs.candidates - static_cast<Eigen::Index>(pairs.size()));
-    };
-    // The closed form on the current pairs: the angle (and lean) at the pairs' δρ.
-    const auto closed_form = [&](const PairModel& at) -> std::optional<PairModel> {
+    }
+    /// The closed form on the current pairs: the angle (and lean) at the pairs' δρ.
+    [[nodiscard]] std::optional<PairModel> closed_form(const PairModel& at) const {
         std::optional<PairModel> next = closed_form_angle(pairs, layout.tilt, 0.0);
         if (!next) return next;
         next->drho_m = pairs.base_drho_m;
         next->height_m = at.height_m;
         return next;
-    };
-    // Gate and closed form until the gate's angle is settled. From a far start (a 5° bias
-    // seen from 0) the first passes run on every 4th scan: they only have to bring the gate's
-    // angle within regate_rad, and a quarter of the pairs does that.
-    PairModel model = start;
+    }
+};
+
+/// Gate and closed form until the gate's angle is settled. From a far start (a 5° bias seen from
+/// 0) the first passes run on every 4th scan: they only have to bring the gate's angle within
+/// regate_rad, and a quarter of the pairs does that.
+Result<PairModel> settle_gate(BiasRun& run, PairModel model, bool coarse_first) {
+    constexpr int kMaxGatePasses = 8;
     std::vector<Eigen::Index> coarse;
-    if (coarse_first && scans.size() >= 40) {
-        coarse.reserve(scans.size() / 4 + 1);
-        for (std::size_t i = 0; i < scans.size(); i += 4) coarse.push_back(scans[i]);
+    if (coarse_first && run.scans.size() >= 40) {
+        coarse.reserve(run.scans.size() / 4 + 1);
+        for (std::size_t i = 0; i < run.scans.size(); i += 4) coarse.push_back(run.scans[i]);
     }
     bool use_coarse = !coarse.empty();
     for (int pass = 0;; ++pass) {
-        extract_arrays(sweep, use_coarse ? std::span<const Eigen::Index>(coarse) : scans, model, o, w, scratch, pairs);
-        fill_counts();
-        if (static_cast<int>(pairs.size()) < o.min_pairs || pairs.size() < 4) {
+        run.extract(use_coarse ? std::span<const Eigen::Index>(coarse) : run.scans, model);
+        if (static_cast<int>(run.pairs.size()) < run.o.min_pairs || run.pairs.size() < 4) {
             if (use_coarse) {  // the full set decides whether there are too few
                 use_coarse = false;
                 continue;
             }
-            e.failure = too_few_pairs(pairs, o);
-            return e;
+            return fail(too_few_pairs(run.pairs, run.o));
         }
-        const std::optional<PairModel> next = closed_form(model);
+        const std::optional<PairModel> next = run.closed_form(model);
         if (!next) {
             if (use_coarse) {
                 use_coarse = false;
                 continue;
             }
-            e.failure = "the closed-form start is singular: the pairs cannot separate α from the ceiling tilt";
-            return e;
+            return fail(std::string(kClosedFormSingular));
         }
-        const bool settled = moved(*next, model) < regate_rad;
+        const bool settled = moved(*next, model) < run.regate_rad;
         model = *next;
         if (settled && use_coarse) {
             use_coarse = false;  // settled on the subsample: one full extraction at its angle
@@ -750,44 +756,46 @@ BiasEstimate estimate_impl(const Sweep& sweep, std::span<const Eigen::Index> sca
             use_coarse = false;
         }
     }
-    if (gate_model) *gate_model = model;
-    if (layout.range) {
-        // δρ and h from the sums at the settled angle, then the angle again with δρ's term in f
-        // (it moves α by ≈ Δ·sin α·cos θ / h): the LM's start.
-        const std::optional<SumFit> sums = closed_form_sums(pairs, model, true);
-        if (!sums) {
-            e.failure = sums_singular(o);
-            return e;
-        }
-        const std::optional<PairModel> angle = closed_form_angle(pairs, layout.tilt, sums->drho_m - pairs.base_drho_m);
-        if (!angle) {
-            e.failure = "the closed-form start is singular: the pairs cannot separate α from the ceiling tilt";
-            return e;
-        }
-        model = *angle;
-        model.drho_m = sums->drho_m;
-        model.height_m = sums->height_m;
-    }
-    // LM on the settled pairs; once more (re-gated at its angle and δρ) if it moved them.
+    return model;
+}
+
+/// δρ and h from the sums at the settled angle, then the angle again with δρ's term in f (it
+/// moves α by ≈ Δ·sin α·cos θ / h): the LM's start.
+Result<PairModel> range_start(const BiasRun& run, const PairModel& model) {
+    const std::optional<SumFit> sums = closed_form_sums(run.pairs, model, true);
+    if (!sums) return fail(sums_singular(run.o));
+    const std::optional<PairModel> angle =
+        closed_form_angle(run.pairs, run.layout.tilt, sums->drho_m - run.pairs.base_drho_m);
+    if (!angle) return fail(std::string(kClosedFormSingular));
+    PairModel start = *angle;
+    start.drho_m = sums->drho_m;
+    start.height_m = sums->height_m;
+    return start;
+}
+
+/// LM on the settled pairs; once more (re-gated at its angle and δρ) if it moved them. `model`
+/// moves to the solution.
+Result<LmResult> solve_pairs(BiasRun& run, PairModel& model) {
     LmResult lm;
     for (int round = 0; round < 2; ++round) {
-        lm = levenberg_marquardt(pair_problem(pairs, o.huber_m, layout, model), layout.pack(model), o.lm);
-        e.iterations += lm.iterations;
-        if (!lm.converged()) {
-            e.failure = "LM did not converge (" + std::string(to_string(lm.stop)) + ")";
-            return e;
-        }
-        const PairModel solved = layout.unpack(lm.x, model);
-        const bool settled = moved(solved, model) < regate_rad;
+        lm = levenberg_marquardt(pair_problem(run.pairs, run.o.huber_m, run.layout, model), run.layout.pack(model),
+                                 run.o.lm);
+        run.e.iterations += lm.iterations;
+        if (!lm.converged()) return fail("LM did not converge (" + std::string(to_string(lm.stop)) + ")");
+        const PairModel solved = run.layout.unpack(lm.x, model);
+        const bool settled = moved(solved, model) < run.regate_rad;
         model = solved;
         if (settled) break;
-        extract_arrays(sweep, scans, model, o, w, scratch, pairs);
-        fill_counts();
-        if (static_cast<int>(pairs.size()) < o.min_pairs) {
-            e.failure = too_few_pairs(pairs, o);
-            return e;
-        }
+        run.extract(run.scans, model);
+        if (static_cast<int>(run.pairs.size()) < run.o.min_pairs) return fail(too_few_pairs(run.pairs, run.o));
     }
+    return lm;
+}
+
+/// The estimate at `model` with its σ from the LM's covariance.
+void report_estimate(const BiasRun& run, const PairModel& model, const LmResult& lm) {
+    BiasEstimate& e = run.e;
+    const Layout& layout = run.layout;
     e.alpha_rad = model.alpha_rad;
     const Eigen::MatrixXd cov = lm.covariance();
     e.alpha_sigma_rad = std::sqrt(std::max(cov(0, 0), 0.0));
@@ -797,8 +805,7 @@ BiasEstimate estimate_impl(const Sweep& sweep, std::span<const Eigen::Index> sca
         e.ceiling_tilt_azimuth_rad = std::atan2(model.by, model.bx);
         if (e.ceiling_tilt_rad > 0.0) {
             const Eigen::Vector2d dbeta(model.bx / e.ceiling_tilt_rad, model.by / e.ceiling_tilt_rad);
-            e.ceiling_tilt_sigma_rad =
-                std::sqrt(std::max(0.0, dbeta.dot(cov.block<2, 2>(1, 1) * dbeta)));
+            e.ceiling_tilt_sigma_rad = std::sqrt(std::max(0.0, dbeta.dot(cov.block<2, 2>(1, 1) * dbeta)));
         }
     }
     e.range_offset_fitted = layout.range;
@@ -809,22 +816,56 @@ BiasEstimate estimate_impl(const Sweep& sweep, std::span<const Eigen::Index> sca
         e.ceiling_height_m = model.height_m;
         e.ceiling_height_sigma_m = std::sqrt(std::max(cov(i + 1, i + 1), 0.0));
         e.range_offset_variance_inflation = variance_inflation(lm.jtj, layout.size(), i);
-    } else if (const std::optional<SumFit> h = closed_form_sums(pairs, model, false)) {
+    } else if (const std::optional<SumFit> h = closed_form_sums(run.pairs, model, false)) {
         e.ceiling_height_m = h->height_m;
         e.ceiling_height_sigma_m = h->height_sigma_m;
     }
-    const PairRms rms = pair_rms(pairs, model);
+    const PairRms rms = pair_rms(run.pairs, model);
     e.rms_f_m = rms.f_m;
     if (layout.range) e.rms_sum_m = rms.sum_m;
-    if (!(e.alpha_variance_inflation <= o.max_variance_inflation)) {
-        e.failure = "α is unobservable together with the ceiling tilt: the scans' pan range inflates its variance " +
+}
+
+/// Checks that the variances of a reported estimate are not inflated beyond the options' limits.
+Result<> check_inflation(const BiasEstimate& e, const BiasOptions& o) {
+    if (!(e.alpha_variance_inflation <= o.max_variance_inflation))
+        return fail("α is unobservable together with the ceiling tilt: the scans' pan range inflates its variance " +
                     std::to_string(e.alpha_variance_inflation) + "-fold (limit " +
-                    std::to_string(o.max_variance_inflation) + "); sweep further or turn fit_ceiling_tilt off";
+                    std::to_string(o.max_variance_inflation) + "); sweep further or turn fit_ceiling_tilt off");
+    if (!(e.range_offset_variance_inflation <= o.max_range_offset_variance_inflation))
+        return fail(sums_singular(o) + " (its variance is inflated " + std::to_string(e.range_offset_variance_inflation) +
+                    "-fold, limit " + std::to_string(o.max_range_offset_variance_inflation) + ")");
+    return {};
+}
+
+/// The estimator on `scans` (inputs already checked). Keeps the final pairs in `pairs`, and in
+/// `gate_model` (when given) the model the gate passes settled at, before δρ is fitted.
+BiasEstimate estimate_impl(const Sweep& sweep, std::span<const Eigen::Index> scans, const BiasOptions& o,
+                           const Window& w, PairModel start, bool coarse_first, Scratch& scratch,
+                           PairArrays& pairs, PairModel* gate_model = nullptr) {
+    BiasEstimate e;
+    BiasRun run{sweep, scans, o, w, scratch, pairs, e, Layout{o.fit_ceiling_tilt, o.fit_range_offset},
+                0.1 * o.ceiling_gate_m / 4.0};
+    // The gate passes run at the given δρ, as the paper's estimator does; δρ is fitted after
+    // them, from settled pairs. The order matters under clutter within the gate: the sums take
+    // a low panel over part of the window for a range offset of decimetres, and a gate placed
+    // with that δρ would keep the clutter and cut the ceiling. The validation's recomputes
+    // (tighter gates from the gate model) remove such clutter as they did without δρ.
+    start.drho_m = o.range_offset_m;
+    Result<PairModel> model = settle_gate(run, start, coarse_first);
+    if (model && gate_model) *gate_model = *model;
+    if (model && run.layout.range) model = range_start(run, *model);
+    if (!model) {
+        e.failure = model.error().message;
         return e;
     }
-    if (!(e.range_offset_variance_inflation <= o.max_range_offset_variance_inflation)) {
-        e.failure = sums_singular(o) + " (its variance is inflated " + std::to_string(e.range_offset_variance_inflation) +
-                    "-fold, limit " + std::to_string(o.max_range_offset_variance_inflation) + ")";
+    const Result<LmResult> lm = solve_pairs(run, *model);
+    if (!lm) {
+        e.failure = lm.error().message;
+        return e;
+    }
+    report_estimate(run, *model, *lm);
+    if (Result<> ok = check_inflation(e, o); !ok) {
+        e.failure = ok.error().message;
         return e;
     }
     e.ok = std::isfinite(e.alpha_rad) && std::isfinite(e.alpha_sigma_rad) && std::isfinite(e.range_offset_m) &&
@@ -833,13 +874,25 @@ BiasEstimate estimate_impl(const Sweep& sweep, std::span<const Eigen::Index> sca
     return e;
 }
 
-std::optional<std::string> check_scans(const Sweep& sweep, std::span<const Eigen::Index> scans) {
-    if (scans.empty()) return std::string("no scans to estimate from");
+Result<> check_scans(const Sweep& sweep, std::span<const Eigen::Index> scans) {
+    if (scans.empty()) return fail("no scans to estimate from");
     for (const Eigen::Index s : scans)
         if (s < 0 || s >= sweep.scan_count())
-            return "scan index " + std::to_string(s) + " is outside the sweep's " + std::to_string(sweep.scan_count()) +
-                   " scans";
-    return std::nullopt;
+            return fail("scan index " + std::to_string(s) + " is outside the sweep's " +
+                        std::to_string(sweep.scan_count()) + " scans");
+    return {};
+}
+
+/// The checks every entry point makes, in order: the options, the sweep, the scans (when given);
+/// then the angle window of the sweep's geometry.
+Result<Window> checked_window(const Sweep& sweep, std::optional<std::span<const Eigen::Index>> scans,
+                              const BiasOptions& o) {
+    if (Result<> ok = check_options(o); !ok) return tl::unexpected(ok.error());
+    if (sweep.scan_count() == 0) return fail("empty sweep: no scans");
+    if (auto bad = sweep.check()) return fail("invalid sweep: " + *bad);
+    if (scans)
+        if (Result<> ok = check_scans(sweep, *scans); !ok) return tl::unexpected(ok.error());
+    return window_of(sweep.geometry, o);
 }
 
 PairModel model_of(const BiasEstimate& e) {
@@ -860,12 +913,10 @@ double pair_residual_derivative(const RayPair& p, double alpha_rad) noexcept {
 std::vector<RayPair> extract_ceiling_pairs(const Sweep& sweep, std::span<const Eigen::Index> scans, double alpha_rad,
                                            const BiasOptions& options) {
     std::vector<RayPair> out;
-    if (check_options(options) || sweep.check() || check_scans(sweep, scans)) return out;
-    const auto w = window_of(sweep.geometry, options);
-    if (!std::holds_alternative<Window>(w)) return out;
+    const Result<Window> w = checked_window(sweep, scans, options);
+    if (!w) return out;
     Scratch scratch;
-    (void)extract(sweep, scans, PairModel{alpha_rad, 0.0, 0.0, options.range_offset_m, 0.0}, options,
-                  std::get<Window>(w), scratch,
+    (void)extract(sweep, scans, PairModel{alpha_rad, 0.0, 0.0, options.range_offset_m, 0.0}, options, *w, scratch,
                   [&](Eigen::Index s, double theta, double, double, double d1, double d2, double, double,
                       double pan_offset_rad, double pan_centre_rad, std::size_t) {
                       out.push_back(RayPair{s, theta, d1, d2, pan_centre_rad + pan_offset_rad});
@@ -874,56 +925,28 @@ std::vector<RayPair> extract_ceiling_pairs(const Sweep& sweep, std::span<const E
 }
 
 BiasEstimate estimate_bias(const Sweep& sweep, std::span<const Eigen::Index> scans, const BiasOptions& options) {
-    BiasEstimate e;
-    if (auto bad = check_options(options)) {
-        e.failure = *bad;
-        return e;
-    }
-    if (sweep.scan_count() == 0) {
-        e.failure = "empty sweep: no scans";
-        return e;
-    }
-    if (auto bad = sweep.check()) {
-        e.failure = "invalid sweep: " + *bad;
-        return e;
-    }
-    if (auto bad = check_scans(sweep, scans)) {
-        e.failure = *bad;
-        return e;
-    }
-    const auto w = window_of(sweep.geometry, options);
-    if (const auto* bad = std::get_if<std::string>(&w)) {
-        e.failure = *bad;
+    const Result<Window> w = checked_window(sweep, scans, options);
+    if (!w) {
+        BiasEstimate e;
+        e.failure = w.error().message;
         return e;
     }
     Scratch scratch;
     PairArrays pairs;
-    return estimate_impl(sweep, scans, options, std::get<Window>(w), PairModel{options.initial_alpha_rad, 0.0, 0.0, options.range_offset_m, 0.0},
+    return estimate_impl(sweep, scans, options, *w, PairModel{options.initial_alpha_rad, 0.0, 0.0, options.range_offset_m, 0.0},
                          true, scratch, pairs);
 }
 
 BiasResult find_bias_angle(const Sweep& sweep, const BiasOptions& options) {
     BiasResult r;
-    if (auto bad = check_options(options)) {
-        r.failure = *bad;
+    const Result<Window> window = checked_window(sweep, std::nullopt, options);
+    if (!window) {
+        r.failure = window.error().message;
         return r;
     }
-    if (sweep.scan_count() == 0) {
-        r.failure = "empty sweep: no scans";
-        return r;
-    }
-    if (auto bad = sweep.check()) {
-        r.failure = "invalid sweep: " + *bad;
-        return r;
-    }
-    const auto window = window_of(sweep.geometry, options);
-    if (const auto* bad = std::get_if<std::string>(&window)) {
-        r.failure = *bad;
-        return r;
-    }
-    const Window& w = std::get<Window>(window);
+    const Window& w = *window;
     const SweepHalves halves = separate(sweep);
-    const double travel_deg = halves.travel_rad * 180.0 / kPi;
+    const double travel_deg = units::rad_to_deg(halves.travel_rad);
     Scratch scratch;
     // One pair buffer for both halves: the front's pairs are done with once it is estimated, and
     // the followed half's stay for E2.
@@ -934,7 +957,7 @@ BiasResult find_bias_angle(const Sweep& sweep, const BiasOptions& options) {
         return "validation failed: on scan_followed α_front adds a line error of " +
                std::to_string(r.e2_excess_m * 1000.0) + " mm (E2 " + std::to_string(r.e2_m * 1000.0) + " mm) > ε " +
                std::to_string(options.epsilon_m * 1000.0) + " mm after " + std::to_string(r.recomputes) +
-               " recomputes; α_front − α_followed = " + std::to_string(r.alpha_front_minus_followed_rad * 180.0 / kPi) +
+               " recomputes; α_front − α_followed = " + std::to_string(units::rad_to_deg(r.alpha_front_minus_followed_rad)) +
                "° (a ceiling that is not flat, or tilted with fit_ceiling_tilt off)";
     };
     for (r.recomputes = 0;; ++r.recomputes) {

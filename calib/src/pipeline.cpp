@@ -1,18 +1,18 @@
 #include "r2d/calib/pipeline.hpp"
 
 #include "r2d/calib/correction.hpp"
+#include "r2d/common/result.hpp"
+#include "r2d/common/units.hpp"
 
 #include <chrono>
 #include <cmath>
 #include <exception>
-#include <numbers>
 #include <string>
 
 namespace r2d::calib {
 namespace {
 
 using Clock = std::chrono::steady_clock;
-constexpr double kDeg = 180.0 / std::numbers::pi;
 /// Fewer valid rays than this cannot hold a room's planes (the segmentation alone needs a few
 /// thousand per plane); refuse before any stage runs.
 constexpr Eigen::Index kMinValidRays = 1000;
@@ -28,20 +28,20 @@ CalibrationResult failed(Pipeline p, const RigInstallation& initial, std::string
     return r;
 }
 
-std::optional<std::string> check_input(const Sweep& sweep, const RigInstallation& initial) {
-    if (auto e = sweep.check()) return "invalid sweep: " + *e;
+Result<> check_input(const Sweep& sweep, const RigInstallation& initial) {
+    if (auto e = sweep.check()) return fail("invalid sweep: " + *e);
     Eigen::Index valid = 0;
     for (Eigen::Index k = 0; k < sweep.ray_count(); ++k) valid += sweep.valid(k) ? 1 : 0;
     if (valid < kMinValidRays)
-        return "too few valid rays: " + std::to_string(valid) + " (at least " + std::to_string(kMinValidRays) + ")";
+        return fail("too few valid rays: " + std::to_string(valid) + " (at least " + std::to_string(kMinValidRays) + ")");
     const double scalars[] = {initial.alpha_rad, initial.gamma_rad, initial.psi_rad, initial.range_offset_m,
                               initial.latency_s, initial.tilt_zero_error_rad};
     for (const double v : scalars)
-        if (!std::isfinite(v)) return std::string("the initial installation has a non-finite value");
+        if (!std::isfinite(v)) return fail("the initial installation has a non-finite value");
     if (!initial.t_m.allFinite() || !initial.tilt_lever_arm_m.allFinite() || !initial.tilt_axis.allFinite() ||
         initial.tilt_axis.norm() == 0.0)
-        return std::string("the initial installation has a non-finite vector or a zero tilt axis");
-    return std::nullopt;
+        return fail("the initial installation has a non-finite vector or a zero tilt axis");
+    return {};
 }
 
 void add(CalibrationResult& r, std::string key, double value) { r.diagnostics.emplace_back(std::move(key), value); }
@@ -57,10 +57,10 @@ PipelineOutcome run_paper(const Sweep& sweep, const RigInstallation& initial, co
     const BiasResult bias = find_bias_angle(sweep, bias_options);
     out.bias = bias;
     const auto bias_diagnostics = [&](CalibrationResult& r) {
-        if (bias.front.ok) add(r, "alpha_front_deg", bias.front.alpha_rad * kDeg);
-        if (bias.followed.ok) add(r, "alpha_followed_deg", bias.followed.alpha_rad * kDeg);
+        if (bias.front.ok) add(r, "alpha_front_deg", units::rad_to_deg(bias.front.alpha_rad));
+        if (bias.followed.ok) add(r, "alpha_followed_deg", units::rad_to_deg(bias.followed.alpha_rad));
         if (bias.front.ok && bias.followed.ok)
-            add(r, "alpha_front_minus_followed_deg", bias.alpha_front_minus_followed_rad * kDeg);
+            add(r, "alpha_front_minus_followed_deg", units::rad_to_deg(bias.alpha_front_minus_followed_rad));
         add(r, "e2_mm", bias.e2_m * 1000.0);
         add(r, "e2_excess_mm", bias.e2_excess_m * 1000.0);
         add(r, "bias_recomputes", bias.recomputes);
@@ -138,8 +138,8 @@ PipelineOutcome run_pipeline(Pipeline pipeline, const Sweep& sweep, const RigIns
                              const PipelineOptions& options) {
     const auto start = Clock::now();
     PipelineOutcome out;
-    if (auto e = check_input(sweep, initial)) {
-        out.result = failed(pipeline, initial, *e);
+    if (Result<> ok = check_input(sweep, initial); !ok) {
+        out.result = failed(pipeline, initial, ok.error().message);
         out.result.seconds = seconds_since(start);
         return out;
     }

@@ -6,6 +6,7 @@
 #include "calib_scenes.hpp"
 
 #include "r2d/calib/bias.hpp"
+#include "r2d/common/units.hpp"
 
 #include <catch2/catch.hpp>
 
@@ -21,7 +22,7 @@ using calib::test::to_deg;
 
 namespace {
 
-constexpr double kPi = std::numbers::pi;
+using r2d::units::kPi;
 
 RigInstallation with_alpha(double alpha_deg) {
     RigInstallation rig;

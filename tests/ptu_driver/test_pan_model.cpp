@@ -1,5 +1,6 @@
 // The pan-angle model on synthetic samples: constant speed both ways, the +-180 deg wrap, the
 // count wrap, noise against the reported uncertainty, and the growth of sigma when extrapolating.
+#include "r2d/common/units.hpp"
 #include "r2d/ptu_d48e/driver.hpp"
 #include "r2d/ptu_d48e/pan_model.hpp"
 

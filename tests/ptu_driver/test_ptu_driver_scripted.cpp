@@ -4,6 +4,7 @@
 #include "scripted_ptu.hpp"
 
 #include "r2d/common/log.hpp"
+#include "r2d/common/units.hpp"
 #include "r2d/ptu_d48e/driver.hpp"
 
 #include <boost/asio/io_context.hpp>

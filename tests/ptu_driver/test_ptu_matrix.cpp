@@ -28,6 +28,7 @@
 #include "support/sim_process.hpp"
 
 #include "r2d/common/log.hpp"
+#include "r2d/common/units.hpp"
 #include "r2d/ptu_d48e/driver.hpp"
 #include "r2d/transport/serial.hpp"
 #include "r2d/transport/tcp.hpp"

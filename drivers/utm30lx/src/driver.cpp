@@ -29,19 +29,19 @@ std::string_view to_string(State s) noexcept {
     return "?";
 }
 
-std::string validate(const DriverOptions& o) {
+Result<> validate(const DriverOptions& o) {
     if (o.scan_command != scip::Command::me && o.scan_command != scip::Command::md)
-        return "scan command must be ME or MD";
-    if (o.cluster > 99) return "cluster must be 0..99";
-    if (o.interval > 9) return "interval must be 0..9";
-    if (o.start_step && o.end_step && *o.end_step < *o.start_step) return "end step is below start step";
-    if (o.tm_round_trips < 1 || o.tm_round_trips > 100) return "TM round trips must be 1..100";
+        return fail("scan command must be ME or MD");
+    if (o.cluster > 99) return fail("cluster must be 0..99");
+    if (o.interval > 9) return fail("interval must be 0..9");
+    if (o.start_step && o.end_step && *o.end_step < *o.start_step) return fail("end step is below start step");
+    if (o.tm_round_trips < 1 || o.tm_round_trips > 100) return fail("TM round trips must be 1..100");
     if (static_cast<std::size_t>(o.tm_round_trips) < o.clock.min_samples)
-        return "TM round trips must be at least the clock model's min_samples";
-    if (o.request_timeout.count() <= 0 || o.stream_timeout.count() <= 0) return "timeouts must be positive";
+        return fail("TM round trips must be at least the clock model's min_samples");
+    if (o.request_timeout.count() <= 0 || o.stream_timeout.count() <= 0) return fail("timeouts must be positive");
     if (o.backoff_initial.count() <= 0 || o.backoff_max < o.backoff_initial)
-        return "backoff must be positive with max >= initial";
-    if (o.clock_period.count() < 0) return "clock period must be >= 0";
+        return fail("backoff must be positive with max >= initial");
+    if (o.clock_period.count() < 0) return fail("clock period must be >= 0");
     return {};
 }
 
@@ -100,7 +100,7 @@ struct Utm30lxDriver::Impl : transport::Connection<Utm30lxDriver::Impl, Status> 
     asio::steady_timer tm1_timer;
     std::int64_t last_clock_host_ns = 0;
     std::int64_t stream_start_host_ns = 0;
-    std::shared_ptr<const calib::ScanGeometry> geometry;
+    std::shared_ptr<const scan::ScanGeometry> geometry;
     scip::ScanRequest request;
     std::string request_bytes;
     double scan_period_ms = 25.0;
@@ -110,7 +110,7 @@ struct Utm30lxDriver::Impl : transport::Connection<Utm30lxDriver::Impl, Status> 
 
     // ---- lifecycle hooks (transport::Connection) -----------------------------------------------
 
-    std::string validate_options() const { return validate(opt); }
+    Result<> validate_options() const { return validate(opt); }
     void on_starting() { start_watchdog(); }
     bool connected() const { return phase >= Phase::drain && phase <= Phase::pause_qt; }
     void on_connection_ending() {
@@ -301,74 +301,13 @@ struct Utm30lxDriver::Impl : transport::Connection<Utm30lxDriver::Impl, Status> 
     void on_reply(const scip::Reply& r, std::int64_t host_ns) {
         switch (phase) {
             case Phase::drain:
-                if (r.command != scip::Command::qt) return;  // stream leftovers: drained
-                if (r.status.accepted()) {
-                    send("VV\n", Phase::vv);
-                } else if (!tm2_tried) {
-                    // A previous client may have left the sensor in time-adjust mode, where QT is
-                    // refused (0E or 10): leave it and try again.
-                    tm2_tried = true;
-                    log.info("QT refused (" + std::string(r.status.text()) + "), sending TM2 first");
-                    send("TM2\n", Phase::drain_tm2);
-                } else {
-                    fail(refused(r));
-                }
-                return;
-            case Phase::drain_tm2:
-                if (r.command == scip::Command::tm2) send("QT\n", Phase::drain);
-                return;
+            case Phase::drain_tm2: return on_drain_reply(r);
             case Phase::vv:
-                if (r.command != scip::Command::vv) return;
-                if (!r.status.accepted()) return fail(refused(r));
-                count_variants(r);
-                update([&](Status& x) {
-                    x.identity.vendor = r.info_value("VEND");
-                    x.identity.product = r.info_value("PROD");
-                    x.identity.firmware = r.info_value("FIRM");
-                    x.identity.protocol = r.info_value("PROT");
-                    x.identity.serial = r.info_value("SERI");
-                });
-                send("PP\n", Phase::pp);
-                return;
             case Phase::pp:
-                if (r.command != scip::Command::pp) return;
-                if (!r.status.accepted()) return fail(refused(r));
-                count_variants(r);
-                if (!configure_from_pp(r)) return;
-                send("II\n", Phase::ii);
-                return;
-            case Phase::ii: {
-                if (r.command != scip::Command::ii) return;
-                if (!r.status.accepted()) return fail(refused(r));
-                count_variants(r);
-                const std::string stat(r.info_value("STAT"));
-                if (stat != kSensorWorksWell) log.warn("II STAT is \"" + stat + "\", not \"" + kSensorWorksWell + "\"");
-                update([&](Status& x) { x.identity.sensor_status = stat; });
-                begin_clock_burst();
-                return;
-            }
+            case Phase::ii: return on_identity_reply(r);
             case Phase::tm0:
-                if (r.command != scip::Command::tm0) return;
-                // 02: already in adjust mode, which is where we want to be.
-                if (!r.status.accepted() && r.status != scip::Status::of('0', '2')) return fail(refused(r));
-                send("TM1\n", Phase::tm1);
-                return;
             case Phase::tm1:
-                if (r.command != scip::Command::tm1) return;
-                if (r.kind != scip::ReplyKind::time) return fail(refused(r));
-                if (!tm1_written) {
-                    tm1_early_reply.emplace(host_ns, r.timestamp_ms);  // completes in the write handler
-                    return;
-                }
-                on_tm1_sample(host_ns, r.timestamp_ms);
-                return;
-            case Phase::tm2:
-                if (r.command != scip::Command::tm2) return;
-                // 03: not in adjust mode; harmless here.
-                if (!r.status.accepted() && r.status != scip::Status::of('0', '3')) return fail(refused(r));
-                if (!finish_clock_burst(host_ns)) return;
-                send(request_bytes, Phase::start_stream);
-                return;
+            case Phase::tm2: return on_clock_reply(r, host_ns);
             case Phase::start_stream:
                 if (r.command != opt.scan_command) return;
                 if (r.kind == scip::ReplyKind::status && r.status.accepted()) {
@@ -391,6 +330,78 @@ struct Utm30lxDriver::Impl : transport::Connection<Utm30lxDriver::Impl, Status> 
                 return;
             default:
                 return;
+        }
+    }
+
+    /// QT (and TM2 before it when QT is refused) until the sensor is quiet.
+    void on_drain_reply(const scip::Reply& r) {
+        if (phase == Phase::drain_tm2) {
+            if (r.command == scip::Command::tm2) send("QT\n", Phase::drain);
+            return;
+        }
+        if (r.command != scip::Command::qt) return;  // stream leftovers: drained
+        if (r.status.accepted()) {
+            send("VV\n", Phase::vv);
+        } else if (!tm2_tried) {
+            // A previous client may have left the sensor in time-adjust mode, where QT is
+            // refused (0E or 10): leave it and try again.
+            tm2_tried = true;
+            log.info("QT refused (" + std::string(r.status.text()) + "), sending TM2 first");
+            send("TM2\n", Phase::drain_tm2);
+        } else {
+            fail(refused(r));
+        }
+    }
+
+    /// VV, PP, II: the sensor's identity, its scan geometry and its state.
+    void on_identity_reply(const scip::Reply& r) {
+        const scip::Command expected = phase == Phase::vv ? scip::Command::vv
+                                       : phase == Phase::pp ? scip::Command::pp
+                                                            : scip::Command::ii;
+        if (r.command != expected) return;
+        if (!r.status.accepted()) return fail(refused(r));
+        count_variants(r);
+        if (phase == Phase::vv) {
+            update([&](Status& x) {
+                x.identity.vendor = r.info_value("VEND");
+                x.identity.product = r.info_value("PROD");
+                x.identity.firmware = r.info_value("FIRM");
+                x.identity.protocol = r.info_value("PROT");
+                x.identity.serial = r.info_value("SERI");
+            });
+            send("PP\n", Phase::pp);
+        } else if (phase == Phase::pp) {
+            if (!configure_from_pp(r)) return;
+            send("II\n", Phase::ii);
+        } else {
+            const std::string stat(r.info_value("STAT"));
+            if (stat != kSensorWorksWell) log.warn("II STAT is \"" + stat + "\", not \"" + kSensorWorksWell + "\"");
+            update([&](Status& x) { x.identity.sensor_status = stat; });
+            begin_clock_burst();
+        }
+    }
+
+    /// TM0, TM1 round trips, TM2: a clock burst.
+    void on_clock_reply(const scip::Reply& r, std::int64_t host_ns) {
+        if (phase == Phase::tm0) {
+            if (r.command != scip::Command::tm0) return;
+            // 02: already in adjust mode, which is where we want to be.
+            if (!r.status.accepted() && r.status != scip::Status::of('0', '2')) return fail(refused(r));
+            send("TM1\n", Phase::tm1);
+        } else if (phase == Phase::tm1) {
+            if (r.command != scip::Command::tm1) return;
+            if (r.kind != scip::ReplyKind::time) return fail(refused(r));
+            if (!tm1_written) {
+                tm1_early_reply.emplace(host_ns, r.timestamp_ms);  // completes in the write handler
+                return;
+            }
+            on_tm1_sample(host_ns, r.timestamp_ms);
+        } else {
+            if (r.command != scip::Command::tm2) return;
+            // 03: not in adjust mode; harmless here.
+            if (!r.status.accepted() && r.status != scip::Status::of('0', '3')) return fail(refused(r));
+            if (!finish_clock_burst(host_ns)) return;
+            send(request_bytes, Phase::start_stream);
         }
     }
 
@@ -433,12 +444,12 @@ struct Utm30lxDriver::Impl : transport::Connection<Utm30lxDriver::Impl, Status> 
     }
 
     bool configure_from_pp(const scip::Reply& r) {
-        auto g = calib::ScanGeometry::from_pp([&r](std::string_view key) { return r.info_value(key); });
-        if (auto* err = std::get_if<std::string>(&g)) {
-            fail("PP reply unusable: " + *err);
+        auto g = scan::ScanGeometry::from_pp([&r](std::string_view key) { return r.info_value(key); });
+        if (!g) {
+            fail("PP reply unusable: " + g.error().message);
             return false;
         }
-        auto geo = std::make_shared<const calib::ScanGeometry>(std::get<calib::ScanGeometry>(std::move(g)));
+        auto geo = std::make_shared<const scan::ScanGeometry>(std::move(*g));
         const auto& pp = geo->pp();
         scip::ScanRequest req;
         req.command = opt.scan_command;
