@@ -1,6 +1,5 @@
-# The simulator, its scene and the scan geometry of calib/ (kept here so calib needs no test
-# directory of its own yet), in process. Its servers run on an io thread and its clients on the
-# test's, but they share only sockets (r2dsim itself has one thread): not a TSan case.
+# The simulator, its scene and the scan geometry (drivers/scan), in process. Its servers run on
+# an io thread and its clients on the test's, but they share only sockets (r2dsim itself has one thread): not a TSan case.
 r2d_add_test(test_sim
   SOURCES
     test_scan_geometry.cpp
