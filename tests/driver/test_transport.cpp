@@ -23,6 +23,8 @@
 #include <unistd.h>
 
 using namespace r2d::transport;
+// r2d::Error (the project's Result error) is in scope too where a unity batch adds "using namespace r2d".
+using TransportError = r2d::transport::Error;
 using r2d::test::TempPath;
 namespace asio = boost::asio;
 
@@ -219,8 +221,8 @@ TEST_CASE("serial transport over a pty: raw bytes both ways, exclusive, unplug",
     SerialTransport t(io, pty.slave);
     CHECK(t.name() == "serial " + pty.slave);
     bool opened = false;
-    Error open_err;
-    t.async_open([&](const Error& e) { open_err = e; opened = true; });
+    TransportError open_err;
+    t.async_open([&](const TransportError& e) { open_err = e; opened = true; });
     CHECK_FALSE(opened);  // never inline
     REQUIRE(run_until(io, opened));
     REQUIRE_FALSE(open_err);
@@ -229,7 +231,7 @@ TEST_CASE("serial transport over a pty: raw bytes both ways, exclusive, unplug",
     // Raw mode: CR, NUL and bytes above 0x7f pass untouched in both directions.
     const std::string probe("QT\r\n\0\x7f\xfe\n", 9);
     bool wrote = false;
-    t.async_write(probe, [&](const Error& e, std::size_t n, std::int64_t ns) {
+    t.async_write(probe, [&](const TransportError& e, std::size_t n, std::int64_t ns) {
         CHECK_FALSE(e);
         CHECK(n == probe.size());
         CHECK(ns > 0);
@@ -245,7 +247,7 @@ TEST_CASE("serial transport over a pty: raw bytes both ways, exclusive, unplug",
     std::array<char, 64> buf{};
     while (got.size() < probe.size()) {
         bool done = false;
-        t.async_read_some(buf, [&](const Error& e, std::size_t n, std::int64_t) {
+        t.async_read_some(buf, [&](const TransportError& e, std::size_t n, std::int64_t) {
             REQUIRE_FALSE(e);
             got.append(buf.data(), n);
             done = true;
@@ -259,8 +261,8 @@ TEST_CASE("serial transport over a pty: raw bytes both ways, exclusive, unplug",
     if (::geteuid() != 0) {
         SerialTransport second(io, pty.slave);
         bool second_done = false;
-        Error second_err;
-        second.async_open([&](const Error& e) { second_err = e; second_done = true; });
+        TransportError second_err;
+        second.async_open([&](const TransportError& e) { second_err = e; second_done = true; });
         REQUIRE(run_until(io, second_done));
         CHECK(second_err.code == std::errc::device_or_resource_busy);
         CHECK(second_err.message == "serial " + pty.slave + ": open: Device or resource busy");
@@ -270,8 +272,8 @@ TEST_CASE("serial transport over a pty: raw bytes both ways, exclusive, unplug",
 
     // Unplug: the master closes; the pending read reports device loss.
     bool lost = false;
-    Error lost_err;
-    t.async_read_some(buf, [&](const Error& e, std::size_t, std::int64_t) { lost_err = e; lost = true; });
+    TransportError lost_err;
+    t.async_read_some(buf, [&](const TransportError& e, std::size_t, std::int64_t) { lost_err = e; lost = true; });
     pty.close_master();
     REQUIRE(run_until(io, lost));
     CHECK(lost_err);
@@ -285,8 +287,8 @@ TEST_CASE("serial transport names the path in open errors", "[transport][serial]
     asio::io_context io;
     SerialTransport t(io, "/dev/nonexistent-r2d-tty");
     bool done = false;
-    Error err;
-    t.async_open([&](const Error& e) { err = e; done = true; });
+    TransportError err;
+    t.async_open([&](const TransportError& e) { err = e; done = true; });
     REQUIRE(run_until(io, done));
     CHECK(err.code == std::errc::no_such_file_or_directory);
     CHECK(err.message == "serial /dev/nonexistent-r2d-tty: open: No such file or directory");
@@ -296,7 +298,7 @@ TEST_CASE("serial transport names the path in open errors", "[transport][serial]
     { std::FILE* f = std::fopen(p.str().c_str(), "w"); REQUIRE(f); std::fclose(f); }
     SerialTransport file(io, p.str());
     done = false;
-    file.async_open([&](const Error& e) { err = e; done = true; });
+    file.async_open([&](const TransportError& e) { err = e; done = true; });
     REQUIRE(run_until(io, done));
     CHECK(err);
     CHECK(err.message.find(p.str()) != std::string::npos);
@@ -311,8 +313,8 @@ TEST_CASE("serial transport opens at every rate a PTU-D48E host port may run at"
     asio::io_context io;
     SerialTransport t(io, pty.slave, SerialOptions{baud, true});
     bool opened = false;
-    Error err;
-    t.async_open([&](const Error& e) { err = e; opened = true; });
+    TransportError err;
+    t.async_open([&](const TransportError& e) { err = e; opened = true; });
     REQUIRE(run_until(io, opened));
     CHECK_FALSE(err);
     CHECK(t.is_open());
@@ -329,12 +331,12 @@ TEST_CASE("serial transport aborts pending operations on close", "[transport][se
     asio::io_context io;
     SerialTransport t(io, pty.slave);
     bool opened = false;
-    t.async_open([&](const Error&) { opened = true; });
+    t.async_open([&](const TransportError&) { opened = true; });
     REQUIRE(run_until(io, opened));
     std::array<char, 16> buf{};
     bool done = false;
-    Error err;
-    t.async_read_some(buf, [&](const Error& e, std::size_t, std::int64_t) { err = e; done = true; });
+    TransportError err;
+    t.async_read_some(buf, [&](const TransportError& e, std::size_t, std::int64_t) { err = e; done = true; });
     t.close();
     REQUIRE(run_until(io, done));
     CHECK(is_aborted(err.code));
@@ -368,8 +370,8 @@ TEST_CASE("tcp transport: connect, exchange, peer close, refused", "[transport][
     TcpTransport t(io, "127.0.0.1", port);
     CHECK(t.name() == "tcp 127.0.0.1:" + port);
     bool opened = false;
-    Error err;
-    t.async_open([&](const Error& e) { err = e; opened = true; });
+    TransportError err;
+    t.async_open([&](const TransportError& e) { err = e; opened = true; });
     REQUIRE(run_until(io, opened));
     REQUIRE_FALSE(err);
     REQUIRE(run_until(io, accepted));
@@ -377,8 +379,8 @@ TEST_CASE("tcp transport: connect, exchange, peer close, refused", "[transport][
 
     // Two queued writes arrive whole and in order.
     int writes = 0;
-    t.async_write("VV\n", [&](const Error& e, std::size_t, std::int64_t) { CHECK_FALSE(e); ++writes; });
-    t.async_write("PP\n", [&](const Error& e, std::size_t, std::int64_t) { CHECK_FALSE(e); ++writes; });
+    t.async_write("VV\n", [&](const TransportError& e, std::size_t, std::int64_t) { CHECK_FALSE(e); ++writes; });
+    t.async_write("PP\n", [&](const TransportError& e, std::size_t, std::int64_t) { CHECK_FALSE(e); ++writes; });
     const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(5);
     io.restart();
     while (writes < 2 && std::chrono::steady_clock::now() < until) io.run_for(std::chrono::milliseconds(5));
@@ -392,7 +394,7 @@ TEST_CASE("tcp transport: connect, exchange, peer close, refused", "[transport][
     std::string got;
     while (got.size() < 8) {
         bool done = false;
-        t.async_read_some(buf, [&](const Error& e, std::size_t n, std::int64_t) {
+        t.async_read_some(buf, [&](const TransportError& e, std::size_t n, std::int64_t) {
             REQUIRE_FALSE(e);
             got.append(buf.data(), n);
             done = true;
@@ -402,7 +404,7 @@ TEST_CASE("tcp transport: connect, exchange, peer close, refused", "[transport][
     CHECK(got == "QT\n00P\n\n");
 
     bool eof = false;
-    t.async_read_some(buf, [&](const Error& e, std::size_t, std::int64_t) {
+    t.async_read_some(buf, [&](const TransportError& e, std::size_t, std::int64_t) {
         CHECK(e.code == eof_error());
         CHECK(is_device_loss(e.code));
         CHECK(e.message.find("tcp 127.0.0.1:" + port) != std::string::npos);
@@ -416,7 +418,7 @@ TEST_CASE("tcp transport: connect, exchange, peer close, refused", "[transport][
     acceptor.close();
     TcpTransport refused(io, "127.0.0.1", port);
     bool done = false;
-    refused.async_open([&](const Error& e) { err = e; done = true; });
+    refused.async_open([&](const TransportError& e) { err = e; done = true; });
     REQUIRE(run_until(io, done));
     CHECK(err);
     CHECK(err.message.find("tcp 127.0.0.1:" + port + ": connect") != std::string::npos);
@@ -439,15 +441,15 @@ TEST_CASE("replay holds back replies until the request is written", "[transport]
     asio::io_context io;
     ReplayTransport t(io, p.str());
     bool opened = false;
-    t.async_open([&](const Error& e) { CHECK_FALSE(e); opened = true; });
+    t.async_open([&](const TransportError& e) { CHECK_FALSE(e); opened = true; });
     REQUIRE(run_until(io, opened));
     std::array<char, 4> small{};
     std::string got;
     std::int64_t last_ns = 0;
     auto read_once = [&](bool expect) {
         bool done = false;
-        Error err;
-        t.async_read_some(small, [&](const Error& e, std::size_t n, std::int64_t ns) {
+        TransportError err;
+        t.async_read_some(small, [&](const TransportError& e, std::size_t n, std::int64_t ns) {
             err = e;
             got.append(small.data(), n);
             last_ns = ns;
@@ -465,14 +467,14 @@ TEST_CASE("replay holds back replies until the request is written", "[transport]
     // Next comes a tx record: nothing until the host writes.
     got.clear();
     bool gated_done = false;
-    t.async_read_some(small, [&](const Error& e, std::size_t n, std::int64_t) {
+    t.async_read_some(small, [&](const TransportError& e, std::size_t n, std::int64_t) {
         CHECK_FALSE(e);
         got.append(small.data(), n);
         gated_done = true;
     });
     CHECK_FALSE(run_until(io, gated_done, std::chrono::milliseconds(100)));
     bool wrote = false;
-    t.async_write("QX\n", [&](const Error& e, std::size_t n, std::int64_t ns) {
+    t.async_write("QX\n", [&](const TransportError& e, std::size_t n, std::int64_t ns) {
         CHECK_FALSE(e);
         CHECK(n == 3);
         CHECK(ns == 300);
@@ -487,13 +489,13 @@ TEST_CASE("replay holds back replies until the request is written", "[transport]
     CHECK(got == "QT\n00P\n\n");
     CHECK(t.now_ns() == 400);
     // The close record is end of stream.
-    const Error e = read_once(true);
+    const TransportError e = read_once(true);
     CHECK(e.code == eof_error());
     CHECK(t.reopenable());
     t.close();
     // Second segment.
     opened = false;
-    t.async_open([&](const Error& e2) { CHECK_FALSE(e2); opened = true; });
+    t.async_open([&](const TransportError& e2) { CHECK_FALSE(e2); opened = true; });
     REQUIRE(run_until(io, opened));
     got.clear();
     while (got.size() < 6) CHECK_FALSE(read_once(true));
@@ -503,8 +505,8 @@ TEST_CASE("replay holds back replies until the request is written", "[transport]
     CHECK_FALSE(t.reopenable());
     t.close();
     opened = false;
-    Error last;
-    t.async_open([&](const Error& e3) { last = e3; opened = true; });
+    TransportError last;
+    t.async_open([&](const TransportError& e3) { last = e3; opened = true; });
     REQUIRE(run_until(io, opened));
     CHECK(last);
     CHECK(last.message.find("end of replay") != std::string::npos);
@@ -522,13 +524,13 @@ TEST_CASE("paced replay keeps the recorded gaps", "[transport][replay]") {
     asio::io_context io;
     ReplayTransport t(io, p.str(), ReplayPacing::recorded);
     bool opened = false;
-    t.async_open([&](const Error&) { opened = true; });
+    t.async_open([&](const TransportError&) { opened = true; });
     REQUIRE(run_until(io, opened));
     std::array<char, 8> buf{};
     std::vector<std::int64_t> real;
     for (int i = 0; i < 2; ++i) {
         bool done = false;
-        t.async_read_some(buf, [&](const Error& e, std::size_t, std::int64_t) {
+        t.async_read_some(buf, [&](const TransportError& e, std::size_t, std::int64_t) {
             CHECK_FALSE(e);
             real.push_back(monotonic_now_ns());
             done = true;
@@ -555,15 +557,15 @@ TEST_CASE("recorder logs opens, both directions and the end of stream", "[transp
         Recorder rec(std::make_unique<ReplayTransport>(io, src.str()), out.str());
         REQUIRE(rec.log_ok());
         bool step = false;
-        rec.async_open([&](const Error&) { step = true; });
+        rec.async_open([&](const TransportError&) { step = true; });
         REQUIRE(run_until(io, step));
         step = false;
-        rec.async_write("VV\n", [&](const Error&, std::size_t, std::int64_t) { step = true; });
+        rec.async_write("VV\n", [&](const TransportError&, std::size_t, std::int64_t) { step = true; });
         REQUIRE(run_until(io, step));
         std::array<char, 64> buf{};
         for (int i = 0; i < 2; ++i) {
             step = false;
-            rec.async_read_some(buf, [&](const Error&, std::size_t, std::int64_t) { step = true; });
+            rec.async_read_some(buf, [&](const TransportError&, std::size_t, std::int64_t) { step = true; });
             REQUIRE(run_until(io, step));
         }
         rec.close();
@@ -591,8 +593,8 @@ TEST_CASE("recorder logs opens, both directions and the end of stream", "[transp
     CHECK_FALSE(bad.log_ok());
     CHECK(bad.log_error().find("/nonexistent/dir/out.r2dlog") != std::string::npos);
     bool opened = false;
-    Error e;
-    bad.async_open([&](const Error& err) { e = err; opened = true; });
+    TransportError e;
+    bad.async_open([&](const TransportError& err) { e = err; opened = true; });
     REQUIRE(run_until(io, opened));
     CHECK_FALSE(e);
 }
