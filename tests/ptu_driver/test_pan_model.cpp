@@ -4,8 +4,6 @@
 #include "r2d/ptu_d48e/driver.hpp"
 #include "r2d/ptu_d48e/pan_model.hpp"
 
-#include "r2d/common/units.hpp"
-
 #include <catch2/catch.hpp>
 
 #include <cmath>

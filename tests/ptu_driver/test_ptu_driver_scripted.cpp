@@ -8,8 +8,6 @@
 #include "r2d/ptu_d48e/driver.hpp"
 
 #include <boost/asio/io_context.hpp>
-#include "r2d/common/units.hpp"
-
 #include <catch2/catch.hpp>
 
 #include <algorithm>

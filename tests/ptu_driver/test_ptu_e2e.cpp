@@ -14,8 +14,6 @@
 #include <boost/asio/executor_work_guard.hpp>
 #include <boost/asio/io_context.hpp>
 #include <boost/asio/post.hpp>
-#include "r2d/common/units.hpp"
-
 #include <catch2/catch.hpp>
 #include <nlohmann/json.hpp>
 

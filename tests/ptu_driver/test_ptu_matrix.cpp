@@ -33,8 +33,6 @@
 #include "r2d/transport/serial.hpp"
 #include "r2d/transport/tcp.hpp"
 
-#include "r2d/common/units.hpp"
-
 #include <catch2/catch.hpp>
 
 #include <cmath>
