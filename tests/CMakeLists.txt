@@ -1,5 +1,6 @@
-# One test executable per layer, so a codec test never links Asio and a calibration test never
-# opens a socket. Each is registered with ctest through catch_discover_tests.
+# Test executables by layer and by how they run (the labels below), so a codec test never links
+# Asio and a calibration test never opens a socket. Every case is registered with ctest through
+# catch_discover_tests.
 # Catch2 v2 as packaged by Debian is header-only (no Catch2WithMain): compile its main once.
 add_library(r2d_catch_main STATIC catch_main.cpp)
 target_link_libraries(r2d_catch_main PUBLIC Catch2::Catch2)
