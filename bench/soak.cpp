@@ -22,8 +22,6 @@
 #include <nlohmann/json.hpp>
 
 #include <poll.h>
-#include <sched.h>
-#include <sys/resource.h>
 #include <sys/socket.h>
 #include <sys/un.h>
 
@@ -415,26 +413,17 @@ Fault draw_fault(std::mt19937_64& rng, Kind kind, int max_ms) {
     return f;
 }
 
-/// Gives every thread of `pid` SCHED_FIFO priority 10, else nice -10; returns what it got. r2dsim
-/// stands in for two devices with processors of their own: a loaded test machine must not
-/// starve it into faults nobody injected (its late wake-ups are reported either way).
-std::string raise_priority(pid_t pid) {
-    std::vector<pid_t> tids;
-    if (DIR* d = ::opendir(("/proc/" + std::to_string(pid) + "/task").c_str())) {
-        while (const dirent* e = ::readdir(d))
-            if (e->d_name[0] != '.') tids.push_back(static_cast<pid_t>(std::atoi(e->d_name)));
-        ::closedir(d);
-    }
-    if (tids.empty()) tids.push_back(pid);
-    const sched_param fifo{10};
-    bool ok = true;
-    for (pid_t t : tids) ok = ::sched_setscheduler(t, SCHED_FIFO, &fifo) == 0 && ok;
-    if (ok) return "SCHED_FIFO 10";
-    const std::string why = std::strerror(errno);
-    ok = true;
-    for (pid_t t : tids) ok = ::setpriority(PRIO_PROCESS, static_cast<id_t>(t), -10) == 0 && ok;
-    if (ok) return "nice -10 (SCHED_FIFO: " + why + ")";
-    return "normal priority (SCHED_FIFO: " + why + "; nice -10: " + std::strerror(errno) + ")";
+/// The ready line's `priority` field in words: r2dsim runs at `--realtime 10` since it stands for
+/// two devices with processors of their own, so that a loaded test machine does not starve it
+/// into faults nobody injected (its late wake-ups are reported either way).
+std::string priority_words(const std::string& ready_line) {
+    const std::string key = " priority=";
+    const auto at = ready_line.find(key);
+    if (at == std::string::npos) return "an unreported priority";
+    const std::string value = ready_line.substr(at + key.size(), ready_line.find(' ', at + key.size()) - at - key.size());
+    if (value.rfind("fifo:", 0) == 0) return "SCHED_FIFO " + value.substr(5);
+    if (value.rfind("nice:", 0) == 0) return "nice " + value.substr(5) + " (SCHED_FIFO refused)";
+    return "normal priority (SCHED_FIFO and nice -10 refused)";
 }
 
 /// A time the host did not run r2dsim: its timer woke `late_ns` after it was due.
@@ -537,12 +526,13 @@ void Soak::start_rig() {
     control_path_ = (dir_ / "sim.ctl").string();
     sim_ = std::make_unique<Child>(
         std::vector<std::string>{R2DSIM_PATH, "--config", R2D_SOURCE_DIR "/config/sim/rig.toml", "--tcp", "127.0.0.1:0",
-                                 "--ptu-tcp", "127.0.0.1:0", "--control", control_path_, "--log-level", "warn"},
+                                 "--ptu-tcp", "127.0.0.1:0", "--control", control_path_, "--log-level", "warn",
+                                 "--realtime", "10"},
         true, (dir_ / "r2dsim.log").string());
     ready_ = sim_->read_line();
     if (ready_.rfind("ready", 0) != 0) throw std::runtime_error("r2dsim printed no ready line (got '" + ready_ + "')");
     sim_->drain_stdout();
-    sim_priority_ = raise_priority(sim_->pid);
+    sim_priority_ = priority_words(ready_);
 
     socket_ = (dir_ / "r2dlidard.sock").string();
     DaemonSettings s;

@@ -42,6 +42,9 @@
 #include <CLI/CLI.hpp>
 #include <boost/asio.hpp>
 
+#include <sched.h>
+#include <sys/resource.h>
+
 #include <cerrno>
 #include <charconv>
 #include <csignal>
@@ -132,6 +135,7 @@ struct CommandLine {
     std::optional<std::uint64_t> seed;
     bool no_tcp = false;
     std::string ptu_pty, ptu_tcp, ptu_truth, rig_truth;
+    int realtime_priority = 0;
     std::string ctl_socket;
     std::vector<std::string> ctl_words;
     SweepRequest sweep_request;
@@ -153,6 +157,9 @@ void add_options(CLI::App& app, CommandLine& c) {
     app.add_option("--ptu-pty", c.ptu_pty, "run the PTU-D48E and publish its pty at this symlink path");
     app.add_option("--ptu-tcp", c.ptu_tcp, "run the PTU-D48E on TCP HOST:PORT (port 0 picks a free one)");
     app.add_option("--ptu-truth", c.ptu_truth, "write the PTU's exact trajectory, one JSON line per [ptu] truth_period_ms");
+    app.add_option("--realtime", c.realtime_priority,
+                   "run at SCHED_FIFO priority N (1-99), else at nice -10; 0: normal priority")
+        ->check(CLI::Range(0, 99));
     app.add_option("--rig-truth", c.rig_truth, "write the rig's ground truth (installation, scene, timing) as JSON");
     c.ctl = app.add_subcommand("ctl", "send one request to a running r2dsim's control socket and print the reply");
     c.ctl->add_option("socket", c.ctl_socket, "the control socket (r2dsim --control SOCKET)")->required();
@@ -297,8 +304,26 @@ void add_control_hook(Run& run) {
     };
 }
 
+/// Raises r2dsim's scheduling priority (before any thread starts, so that every thread inherits
+/// it): the two devices it stands for have processors of their own, and a loaded host must not
+/// starve it into faults nobody injected. SCHED_FIFO needs CAP_SYS_NICE or an RLIMIT_RTPRIO; nice
+/// -10 is the fallback. Returns what it got, as the ready line's `priority` field.
+std::string raise_priority(int fifo_priority, const r2d::log::Logger& logger) {
+    if (fifo_priority <= 0) return "normal";
+    const sched_param fifo{fifo_priority};
+    if (::sched_setscheduler(0, SCHED_FIFO, &fifo) == 0) return "fifo:" + std::to_string(fifo_priority);
+    const std::string why = std::strerror(errno);
+    if (::setpriority(PRIO_PROCESS, 0, -10) == 0) {
+        logger.warn("--realtime: SCHED_FIFO refused (" + why + "), running at nice -10");
+        return "nice:-10";
+    }
+    logger.warn("--realtime: SCHED_FIFO refused (" + why + "), nice -10 too (" + std::strerror(errno) +
+                "): running at normal priority");
+    return "normal";
+}
+
 /// Both devices and their servers on one io_context until SIGINT or SIGTERM; the exit code.
-int serve(Run& run, const r2d::log::Logger& logger) {
+int serve(Run& run, const std::string& priority, const r2d::log::Logger& logger) {
     const r2d::sim::SimConfig& config = run.config;
     try {
         boost::asio::io_context io;
@@ -331,7 +356,8 @@ int serve(Run& run, const r2d::log::Logger& logger) {
             stop();
             io.stop();
         });
-        const std::string ready = server.ready_line() + (ptu ? ptu->ready_fields() : std::string());
+        const std::string ready =
+            server.ready_line() + (ptu ? ptu->ready_fields() : std::string()) + " priority=" + priority;
         std::cout << ready << std::endl;
         logger.info(ready);
         io.run();
@@ -388,5 +414,5 @@ int main(int argc, char** argv) {
     if (auto rc = prepare_rig(run)) return *rc;
     add_control_hook(run);
     std::signal(SIGPIPE, SIG_IGN);
-    return serve(run, logger);
+    return serve(run, raise_priority(c.realtime_priority, logger), logger);
 }

@@ -114,7 +114,7 @@ public:
         calib::PpValues pp;
         pp.amin = 360;
         pp.amax = 720;
-        geometry_ = std::make_shared<const calib::ScanGeometry>(std::get<calib::ScanGeometry>(calib::ScanGeometry::from_pp(pp)));
+        geometry_ = std::make_shared<const calib::ScanGeometry>(calib::ScanGeometry::from_pp(pp).value());
     }
 
     void start() override { open_after(50ms); }

@@ -14,6 +14,7 @@
 #include <chrono>
 #include <cmath>
 #include <functional>
+#include <vector>
 #include <limits>
 #include <memory>
 
@@ -243,15 +244,22 @@ TEST_CASE("back-to-back polls on a link that answers at once stay min_poll_inter
     CHECK(static_cast<double>(polls) <= elapsed_s / 0.005 + 2);
     // Consecutive PP writes about 5 ms apart. The interval runs from the driver's decision to
     // send, so a write the scheduler delayed (a loaded machine, a sanitizer build) is followed by
-    // a shorter gap; unthrottled polling would give gaps of ~50 us, far below half the interval.
-    std::size_t close_pairs = 0;
+    // a shorter gap, and a few gaps may be short for that reason alone. Unthrottled polling, or
+    // polls sent in bursts, would make half the gaps or more ~50 us: the lower quartile of the
+    // gaps tells the two apart however loaded the machine.
+    std::vector<std::int64_t> gaps_ns;
     std::int64_t last_pp = 0;
     for (std::size_t i = 0; i < shared->received.size() && i < shared->write_ns.size(); ++i) {
         if (shared->received[i] != "PP") continue;
-        if (last_pp != 0 && shared->write_ns[i] - last_pp < 2'500'000) ++close_pairs;
+        if (last_pp != 0) gaps_ns.push_back(shared->write_ns[i] - last_pp);
         last_pp = shared->write_ns[i];
     }
-    CHECK(close_pairs == 0);
+    REQUIRE(gaps_ns.size() >= 10);
+    std::sort(gaps_ns.begin(), gaps_ns.end());
+    const std::int64_t lower_quartile_ns = gaps_ns[gaps_ns.size() / 4];
+    INFO("gaps: shortest " << gaps_ns.front() << " ns, lower quartile " << lower_quartile_ns << " ns, median "
+                           << gaps_ns[gaps_ns.size() / 2] << " ns");
+    CHECK(lower_quartile_ns >= 2'500'000);
 }
 
 TEST_CASE("on a paced line the next command waits for the reply's line end to clear", "[ptu_driver]") {

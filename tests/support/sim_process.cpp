@@ -62,9 +62,23 @@ ReadyLine parse_ready_line(const std::string& line) {
     return ready;
 }
 
+namespace {
+
+/// `args` with `--realtime 10` in front, unless they set it. In front, because a subcommand's
+/// words come last.
+std::vector<std::string> with_realtime_priority(const std::vector<std::string>& args) {
+    for (const std::string& a : args)
+        if (a == "--realtime" || a.rfind("--realtime=", 0) == 0) return args;
+    std::vector<std::string> out{"--realtime", "10"};
+    out.insert(out.end(), args.begin(), args.end());
+    return out;
+}
+
+}  // namespace
+
 SimProcess::SimProcess(const std::string& exe_path, const std::vector<std::string>& args,
                        std::chrono::milliseconds ready_timeout)
-    : child_(exe_path, args, Capture::stdout_only) {
+    : child_(exe_path, with_realtime_priority(args), Capture::stdout_only) {
     std::cerr << "[sim_process] started pid " << child_.pid() << ": " << child_.command_line() << '\n';
     try {
         wait_for_ready_line(ready_timeout);

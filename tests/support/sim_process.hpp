@@ -37,7 +37,10 @@ struct ReadyLine {
 /// contract can grow). Throws std::runtime_error naming the line when it is malformed.
 ReadyLine parse_ready_line(const std::string& line);
 
-/// A running r2dsim. Its stderr is the test's own, so its log shows in the test output; its
+/// A running r2dsim, at `--realtime 10` unless `args` name a priority themselves: it stands in
+/// for devices with processors of their own, which a test machine loaded by the tests running
+/// beside it must not starve (SCHED_FIFO as root, nice -10 or normal priority otherwise; the
+/// ready line's `priority` says which). Its stderr is the test's own, so its log shows in the test output; its
 /// stdout after the ready line is copied to the test's stderr prefixed "[r2dsim stdout] ".
 class SimProcess {
 public:
