@@ -65,7 +65,8 @@ TEST_CASE("r2dsim: ready line, control socket, truth file, clean exit on SIGTERM
     CHECK(p.stdout_before_ready().empty());
     const std::string& ready = p.ready().text;
     std::smatch m;
-    const std::regex re("ready tcp=127\\.0\\.0\\.1:([0-9]+) pty=" + link + " control=" + sock);
+    const std::regex re("ready tcp=127\\.0\\.0\\.1:([0-9]+) pty=" + link + " control=" + sock +
+                        " priority=(fifo:10|nice:-10|normal)");
     REQUIRE(std::regex_match(ready, m, re));
     const auto port = static_cast<std::uint16_t>(std::stoi(m[1]));
     CHECK(p.ready().tcp_port == port);

@@ -7,6 +7,7 @@
 
 #include <cerrno>
 #include <cstring>
+#include <filesystem>
 #include <iostream>
 #include <sstream>
 #include <stdexcept>
@@ -64,9 +65,10 @@ ReadyLine parse_ready_line(const std::string& line) {
 
 namespace {
 
-/// `args` with `--realtime 10` in front, unless they set it. In front, because a subcommand's
-/// words come last.
-std::vector<std::string> with_realtime_priority(const std::vector<std::string>& args) {
+/// For r2dsim, `args` with `--realtime 10` in front unless they set it (in front, because a
+/// subcommand's words come last). Other programs (the tests of SimProcess itself) get theirs as given.
+std::vector<std::string> with_realtime_priority(const std::string& exe_path, const std::vector<std::string>& args) {
+    if (std::filesystem::path(exe_path).filename() != "r2dsim") return args;
     for (const std::string& a : args)
         if (a == "--realtime" || a.rfind("--realtime=", 0) == 0) return args;
     std::vector<std::string> out{"--realtime", "10"};
@@ -78,7 +80,7 @@ std::vector<std::string> with_realtime_priority(const std::vector<std::string>& 
 
 SimProcess::SimProcess(const std::string& exe_path, const std::vector<std::string>& args,
                        std::chrono::milliseconds ready_timeout)
-    : child_(exe_path, with_realtime_priority(args), Capture::stdout_only) {
+    : child_(exe_path, with_realtime_priority(exe_path, args), Capture::stdout_only) {
     std::cerr << "[sim_process] started pid " << child_.pid() << ": " << child_.command_line() << '\n';
     try {
         wait_for_ready_line(ready_timeout);

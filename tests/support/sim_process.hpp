@@ -37,7 +37,8 @@ struct ReadyLine {
 /// contract can grow). Throws std::runtime_error naming the line when it is malformed.
 ReadyLine parse_ready_line(const std::string& line);
 
-/// A running r2dsim, at `--realtime 10` unless `args` name a priority themselves: it stands in
+/// A running r2dsim, at `--realtime 10` unless `args` name a priority themselves (a program not
+/// named r2dsim gets its arguments as given): it stands in
 /// for devices with processors of their own, which a test machine loaded by the tests running
 /// beside it must not starve (SCHED_FIFO as root, nice -10 or normal priority otherwise; the
 /// ready line's `priority` says which). Its stderr is the test's own, so its log shows in the test output; its
