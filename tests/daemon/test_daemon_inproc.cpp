@@ -11,6 +11,8 @@
 
 #include <catch2/catch.hpp>
 
+#include <algorithm>
+
 #include <fstream>
 #include <variant>
 
@@ -165,6 +167,17 @@ TEST_CASE("in-process: capture pans at the configured speed and publishes comple
     CHECK(s["bias"]["sweep"] == bias.back()["sweep"]);
     CHECK(s["devices"][0]["state"] == "streaming");
     CHECK(s["devices"][1]["state"] == "ready");
+    // The state file's α history names the same sweeps.
+    bool stopped = false;
+    b.daemon->stop([&] { stopped = true; });
+    b.run(100ms);
+    REQUIRE(stopped);
+    StateStore::Options o;
+    o.directory = b.state_dir.path();
+    const auto loaded = StateStore(o).load();
+    REQUIRE(loaded.state.alpha_history.size() >= bias.size());
+    for (std::size_t i = 0; i < bias.size(); ++i)
+        CHECK(loaded.state.alpha_history[i].sweep_id == bias[i]["sweep"].get<std::uint64_t>());
 }
 
 TEST_CASE("in-process: every mode and every transition between them", "[daemon][inproc]") {
@@ -267,6 +280,13 @@ TEST_CASE("in-process: a calibration collects its sweeps, solves on the job queu
     CHECK(progress.back()["progress"].get<double>() == Approx(2.0 / 3.0));
     const json result = b.publisher.of("CALIBRATE", "result").front();
     CHECK(result["alpha_deg"].get<double>() == Approx(kTrueAlphaDeg));
+    // The two sweeps solved are named by the ids their SWEEP events carried.
+    REQUIRE(result["sweep_ids"].size() == 2);
+    std::vector<std::uint64_t> complete_ids;
+    for (const json& e : b.sweeps(true)) complete_ids.push_back(e["sweep"].get<std::uint64_t>());
+    for (const json& id : result["sweep_ids"])
+        CHECK(std::find(complete_ids.begin(), complete_ids.end(), id.get<std::uint64_t>()) != complete_ids.end());
+    CHECK(progress[2]["sweep_ids"] == result["sweep_ids"]);
     CHECK(b.mode_now() == "capture");
     const json s = b.status();
     CHECK(s["calibration"]["calibrated"] == true);

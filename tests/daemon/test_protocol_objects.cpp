@@ -126,10 +126,10 @@ std::vector<Row> rows() {
         {"PTU goto", protocol::ptu_goto(90.0, -3.75), "", {"action", "pan_deg", "tilt_deg"}, {}},
         {"PTU goto, pan only", protocol::ptu_goto(90.0, std::nullopt), "", {"action", "pan_deg"}, {"tilt_deg"}},
         {"PTU halt", protocol::ptu_halted("idle"), "", {"action", "mode"}, {}},
-        {"CALIBRATE progress event", protocol::calibrate_progress("sweep", 1, 2, 0.25, "joint"), "CALIBRATE",
-         {"state", "stage", "sweep", "of", "progress", "pipeline"}, {}},
-        {"CALIBRATE result event", protocol::calibrate_result(result(true), metrics), "CALIBRATE",
-         {"state", "accepted", "pipeline", "seconds", "alpha_deg", "parameters", "covariance", "installation",
+        {"CALIBRATE progress event", protocol::calibrate_progress("sweep", {7}, 2, 0.25, "joint"), "CALIBRATE",
+         {"state", "stage", "sweep", "of", "sweep_ids", "progress", "pipeline"}, {}},
+        {"CALIBRATE result event", protocol::calibrate_result(result(true), metrics, {7, 8}), "CALIBRATE",
+         {"state", "accepted", "sweep_ids", "pipeline", "seconds", "alpha_deg", "parameters", "covariance", "installation",
           "metrics"},
          {}},
         {"CALIBRATE failed event", protocol::calibrate_failed("too few valid rays"), "CALIBRATE",
@@ -199,7 +199,8 @@ TEST_CASE("values go on the wire in the document's units and words", "[protocol]
     CHECK(ptu.contains("pan"));
     CHECK(ptu["model"] == "PTU-D48E");
 
-    const json result = protocol::calibrate_result(::result(true), json::object());
+    const json result = protocol::calibrate_result(::result(true), json::object(), {7, 8});
+    CHECK(result["sweep_ids"] == json::array({7, 8}));
     CHECK(result["accepted"] == true);
     CHECK(result["alpha_deg"].get<double>() == Approx(3.75));
     for (const calib::Param p : calib::kAllParams) {

@@ -12,6 +12,7 @@
 #include <catch2/catch.hpp>
 #include <nlohmann/json.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <vector>
@@ -132,4 +133,8 @@ TEST_CASE("r2dlidard on the simulated rig: calibrate, capture, follow a knocked 
     const json& history = state.at("alpha_history");
     CHECK(history.size() >= 4);
     CHECK(history.back().at("accepted") == true);
+    // Its entries name their sweeps by the ids the BIAS events carried.
+    REQUIRE_FALSE(bias.empty());
+    CHECK(std::any_of(history.begin(), history.end(),
+                      [&](const json& h) { return h.value("sweep", 0) == bias.back().at("sweep"); }));
 }

@@ -51,6 +51,7 @@ CalibrationState sample_state() {
     for (int i = 0; i < 5; ++i) {
         AlphaRecord a;
         a.unix_ns = kNow - (5 - i) * 18'000'000'000LL;
+        a.sweep_id = 40 + static_cast<std::uint64_t>(i);
         a.alpha_rad = (3.75 + 0.001 * i) * kDeg;
         a.sigma_rad = 0.002 * kDeg;
         a.accepted = i != 2;
@@ -87,6 +88,7 @@ void check_same(const CalibrationState& a, const CalibrationState& b) {
         const AlphaRecord& x = a.alpha_history[i];
         const AlphaRecord& y = b.alpha_history[i];
         CHECK(x.unix_ns == y.unix_ns);
+        CHECK(x.sweep_id == y.sweep_id);
         CHECK((x.alpha_rad == y.alpha_rad || (std::isnan(x.alpha_rad) && std::isnan(y.alpha_rad))));
         CHECK((x.sigma_rad == y.sigma_rad || (std::isnan(x.sigma_rad) && std::isnan(y.sigma_rad))));
         CHECK(x.accepted == y.accepted);
@@ -279,6 +281,10 @@ TEST_CASE("StateStore: every kind of corrupt file gives the defaults, a warning 
          spoiled([](json& j) { j["alpha_history"][0]["alpha_rad"] = nullptr; }), "alpha_history[0]: accepted without a value"},
         {"a history entry of the wrong type",
          spoiled([](json& j) { j["alpha_history"][3]["accepted"] = "yes"; }), "alpha_history[3].accepted is not true or false"},
+        {"a history entry's sweep not an integer",
+         spoiled([](json& j) { j["alpha_history"][1]["sweep"] = 4.5; }), "alpha_history[1].sweep is not an integer"},
+        {"a negative sweep id",
+         spoiled([](json& j) { j["alpha_history"][1]["sweep"] = -3; }), "alpha_history[1].sweep is negative"},
         {"quality not an object",
          spoiled([](json& j) { j["calibration"]["quality"] = json::array(); }), "calibration.quality is not an object"},
         {"a future version", spoiled([](json& j) { j["version"] = 2; }), "version 2 is newer than this daemon reads (1)"},
@@ -340,6 +346,19 @@ TEST_CASE("StateStore: a quality summary nested within the bound loads", "[state
     INFO(loaded.message);
     CHECK(loaded.source == StateStore::Source::file);
     CHECK(loaded.state.quality == deep);
+}
+
+TEST_CASE("StateStore: a history written before sweep ids were kept loads with id 0", "[state]") {
+    json j = sample_json();
+    for (json& entry : j["alpha_history"]) entry.erase("sweep");
+    TempDir dir;
+    const StateStore store(options_in(dir));
+    write_plain_file(store.path(), j.dump(2));
+    const StateStore::Loaded loaded = store.load(kNow);
+    INFO(loaded.message);
+    REQUIRE(loaded.source == StateStore::Source::file);
+    REQUIRE(loaded.state.alpha_history.size() == sample_state().alpha_history.size());
+    for (const AlphaRecord& a : loaded.state.alpha_history) CHECK(a.sweep_id == 0);
 }
 
 TEST_CASE("state_from_text reads in memory what load reads from the file", "[state]") {

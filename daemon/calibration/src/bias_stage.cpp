@@ -18,10 +18,11 @@ const log::Logger& logger() {
     return l;
 }
 
-/// The α history's entry for a decision (NaN: the sweep gave no estimate).
-AlphaRecord alpha_record(const BiasDecision& d) {
+/// The α history's entry for sweep `sweep_id`'s decision (NaN: the sweep gave no estimate).
+AlphaRecord alpha_record(const BiasDecision& d, std::uint64_t sweep_id) {
     AlphaRecord record;
     record.unix_ns = unix_now_ns();
+    record.sweep_id = sweep_id;
     record.alpha_rad =
         d.verdict == BiasVerdict::rejected && d.alpha_measured_rad == 0.0 ? std::nan("") : d.alpha_measured_rad;
     record.sigma_rad = std::isnan(record.alpha_rad) ? std::nan("") : d.alpha_measured_sigma_rad;
@@ -75,7 +76,7 @@ void BiasStage::decide(const calib::BiasResult& result, double tilt_rad, std::ui
     const BiasDecision d = online_.update(result, tilt_rad);
     last_ = d;
     last_sweep_ = sweep_id;
-    applied_.append_alpha(alpha_record(d));
+    applied_.append_alpha(alpha_record(d, sweep_id));
     logger().info("sweep " + std::to_string(sweep_id) + " bias: " + d.describe());
     callbacks_.publish(protocol::bias_event(sweep_id, d, tilt_rad, result.alpha_front_minus_followed_rad));
     if (d.changed()) {

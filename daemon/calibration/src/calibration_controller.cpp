@@ -75,7 +75,7 @@ void CalibrationController::on_sweep(std::shared_ptr<const calib::Sweep> sweep, 
 }
 
 void CalibrationController::publish_progress(std::string_view stage) {
-    callbacks_.publish(protocol::calibrate_progress(stage, run_->sweeps.size(), run_->wanted, progress(),
+    callbacks_.publish(protocol::calibrate_progress(stage, run_->sweep_ids, run_->wanted, progress(),
                                                     options_.pipeline_name));
 }
 
@@ -110,7 +110,7 @@ void CalibrationController::finish(const calib::PipelineOutcome& outcome) {
         return;
     }
     callbacks_.adopt(outcome, metrics);
-    callbacks_.publish(protocol::calibrate_result(r, metrics));
+    callbacks_.publish(protocol::calibrate_result(r, metrics, run_->sweep_ids));
     const Mode then = run_->then;
     run_.reset();
     callbacks_.ended(then, Ending::done);

@@ -174,10 +174,11 @@ json ptu_goto(std::optional<double> pan_deg, std::optional<double> tilt_deg) {
     return j;
 }
 
-json calibrate_progress(std::string_view stage, std::size_t sweeps_done, int sweeps_wanted, double progress,
-                        std::string_view pipeline) {
-    return {{"class", "CALIBRATE"}, {"state", "progress"}, {"stage", stage},       {"sweep", sweeps_done},
-            {"of", sweeps_wanted},  {"progress", progress}, {"pipeline", pipeline}};
+json calibrate_progress(std::string_view stage, const std::vector<std::uint64_t>& sweep_ids, int sweeps_wanted,
+                        double progress, std::string_view pipeline) {
+    return {{"class", "CALIBRATE"},   {"state", "progress"},     {"stage", stage},
+            {"sweep", sweep_ids.size()}, {"of", sweeps_wanted},  {"sweep_ids", sweep_ids},
+            {"progress", progress},   {"pipeline", pipeline}};
 }
 
 json calibration_record(const calib::CalibrationResult& r, const json& metrics) {
@@ -193,10 +194,11 @@ json calibration_record(const calib::CalibrationResult& r, const json& metrics) 
     return j;
 }
 
-json calibrate_result(const calib::CalibrationResult& r, const json& metrics) {
+json calibrate_result(const calib::CalibrationResult& r, const json& metrics, const std::vector<std::uint64_t>& sweep_ids) {
     return {{"class", "CALIBRATE"},
             {"state", "result"},
             {"accepted", true},
+            {"sweep_ids", sweep_ids},
             {"pipeline", r.pipeline},
             {"seconds", r.seconds},
             {"alpha_deg", rad_to_deg(r.installation.alpha_rad)},

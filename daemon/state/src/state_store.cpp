@@ -149,10 +149,15 @@ void read_covariance(const json& j, const std::string& where, CalibrationState& 
 
 AlphaRecord read_alpha(const json& j, const std::string& where) {
     if (!j.is_object()) bad(where + " is not an object");
-    only_keys(j, where, {"time", "unix_ns", "alpha_rad", "sigma_rad", "accepted", "reason"});
+    only_keys(j, where, {"time", "unix_ns", "sweep", "alpha_rad", "sigma_rad", "accepted", "reason"});
     optional_time(j, where);
     AlphaRecord a;
     a.unix_ns = int64_member(j, where, "unix_ns");
+    if (j.contains("sweep")) {
+        const std::int64_t id = int64_member(j, where, "sweep");
+        if (id < 0) bad(where + ".sweep is negative");
+        a.sweep_id = static_cast<std::uint64_t>(id);
+    }
     a.alpha_rad = number_member(j, where, "alpha_rad", true);
     a.sigma_rad = number_member(j, where, "sigma_rad", true);
     a.accepted = bool_member(j, where, "accepted");
@@ -284,6 +289,7 @@ std::variant<json, std::string> state_to_json(const CalibrationState& s, std::in
             return "an accepted alpha estimate at " + iso8601_utc(a.unix_ns) + " has no finite value";
         history.push_back({{"time", iso8601_utc(a.unix_ns)},
                            {"unix_ns", a.unix_ns},
+                           {"sweep", a.sweep_id},
                            {"alpha_rad", number_or_null(a.alpha_rad)},
                            {"sigma_rad", number_or_null(a.sigma_rad)},
                            {"accepted", a.accepted},

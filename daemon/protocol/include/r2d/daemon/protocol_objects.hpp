@@ -21,6 +21,7 @@
 #include <optional>
 #include <string>
 #include <string_view>
+#include <vector>
 
 namespace r2d::daemon::protocol {
 
@@ -110,14 +111,17 @@ struct CalibrateQuery {
 
 // ---- events -------------------------------------------------------------------------------------
 
-/// CALIBRATE progress: `stage` "sweep" while sweeps are recorded, "solving" while the pipeline runs.
-[[nodiscard]] json calibrate_progress(std::string_view stage, std::size_t sweeps_done, int sweeps_wanted,
-                                      double progress, std::string_view pipeline);
+/// CALIBRATE progress: `stage` "sweep" while sweeps are recorded, "solving" while the pipeline
+/// runs; `sweep_ids`, the sweeps collected so far (their ids as in SWEEP, BIAS and CLOUD).
+[[nodiscard]] json calibrate_progress(std::string_view stage, const std::vector<std::uint64_t>& sweep_ids,
+                                      int sweeps_wanted, double progress, std::string_view pipeline);
 /// What a finished run reports as CALIBRATE query's "last": pipeline, ok, seconds, params,
 /// covariance, and "failure" (failed) or "metrics" (succeeded, `metrics` = calib::metrics_json).
 [[nodiscard]] json calibration_record(const calib::CalibrationResult& result, const json& metrics);
-/// CALIBRATE result (an accepted run; `metrics` = calib::metrics_json of its outcome).
-[[nodiscard]] json calibrate_result(const calib::CalibrationResult& result, const json& metrics);
+/// CALIBRATE result (an accepted run on the sweeps `sweep_ids`; `metrics` = calib::metrics_json
+/// of its outcome).
+[[nodiscard]] json calibrate_result(const calib::CalibrationResult& result, const json& metrics,
+                                    const std::vector<std::uint64_t>& sweep_ids);
 [[nodiscard]] json calibrate_failed(std::string_view reason);
 [[nodiscard]] json calibrate_cancelled_event(std::string_view reason);
 
