@@ -4,6 +4,18 @@
 # Catch2 v2 as packaged by Debian is header-only (no Catch2WithMain): compile its main once.
 add_library(r2d_catch_main STATIC catch_main.cpp)
 target_link_libraries(r2d_catch_main PUBLIC Catch2::Catch2)
+
+# The test executables' own code (assertions, fakes, scripted sessions, Catch2's runner) is
+# compiled at -Og: the code under test is the libraries', built with the build type's flags, and
+# -Og halves the compile time of -O2 while keeping the tests quick to run. A sanitizer build keeps
+# its own flags.
+option(R2D_TEST_CODE_OG "Compile the test executables' own files at -Og" ON)
+function(r2d_test_code_flags target)
+  if(R2D_TEST_CODE_OG AND NOT R2D_SANITIZE)
+    target_compile_options(${target} PRIVATE -Og)
+  endif()
+endfunction()
+r2d_test_code_flags(r2d_catch_main)
 if(R2D_SANITIZE)
   # Catch2's runner is not code under test, and its single header is the heaviest compile of a
   # sanitized build: built plain, the instrumented test code still reports through it.
@@ -55,6 +67,7 @@ function(r2d_add_test name)
   cmake_parse_arguments(T "SPAWNS;THREADS;NUMERIC;TIMING" "" "SOURCES;LIBS" ${ARGN})
   add_executable(${name} ${T_SOURCES})
   target_link_libraries(${name} PRIVATE ${T_LIBS} r2d_catch_main)
+  r2d_test_code_flags(${name})
   # A test executable's files compile as one unit (R2D_UNITY_TESTS): Catch2's header and the
   # layer's headers are parsed and their inline code generated once per executable, not once per
   # file. Each test file therefore keeps its helpers in a namespace named after the file.

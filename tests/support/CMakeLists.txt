@@ -15,6 +15,8 @@ target_link_libraries(r2d_test_support
   PUBLIC nlohmann_json::nlohmann_json Threads::Threads
   PRIVATE r2d_sim)
 
+r2d_test_code_flags(r2d_test_support)
+
 r2d_add_test(test_support SPAWNS SOURCES test_support.cpp LIBS r2d_test_support)
 
 # Live heap bytes of a test binary (replaces its global operator new; under AddressSanitizer asks
