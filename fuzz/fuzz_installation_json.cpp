@@ -45,20 +45,19 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     }
     const nlohmann::json& j = std::get<nlohmann::json>(parsed);
     if (!j.is_object() || !j.contains("installation")) return 0;
-    RigInstallation rig;
-    rig.alpha_rad = 0.01;  // absent keys keep these
-    rig.t_m = {0.1, 0.2, 0.3};
-    const std::string before = bits(rig);
-    if (const auto e = r2d::calib::installation_from_json(j["installation"], rig)) {
-        R2D_FUZZ_CHECK(!e->empty(), "a refusal without a reason");
-        R2D_FUZZ_CHECK(bits(rig) == before, "a refused installation changed the values: " + *e);
+    RigInstallation defaults;
+    defaults.alpha_rad = 0.01;  // absent keys take these
+    defaults.t_m = {0.1, 0.2, 0.3};
+    const auto read = r2d::calib::installation_from_json(j["installation"], defaults);
+    if (!read) {
+        R2D_FUZZ_CHECK(!read.error().message.empty(), "a refusal without a reason");
         return 0;
     }
+    const RigInstallation& rig = *read;
     R2D_FUZZ_CHECK(r2d::calib::is_finite(rig), "an accepted installation is not finite");
     const nlohmann::json written = r2d::calib::installation_json(rig);
-    RigInstallation back;
-    const auto e = r2d::calib::installation_from_json(nlohmann::json::parse(written.dump()), back);
-    R2D_FUZZ_CHECK(!e, "the written installation is refused: " + e.value_or(""));
-    R2D_FUZZ_CHECK(bits(back) == bits(rig), "the written installation reads back differently: " + written.dump());
+    const auto back = r2d::calib::installation_from_json(nlohmann::json::parse(written.dump()));
+    R2D_FUZZ_CHECK(back.has_value(), "the written installation is refused: " + (back ? std::string() : back.error().message));
+    R2D_FUZZ_CHECK(bits(*back) == bits(rig), "the written installation reads back differently: " + written.dump());
     return 0;
 }

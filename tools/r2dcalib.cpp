@@ -162,10 +162,12 @@ int main(int argc, char** argv) {
             std::fprintf(stderr, "r2dcalib: --initial %s: not JSON with an \"installation\" object\n", initial_path.c_str());
             return kBadInitial;
         }
-        if (auto e = installation_from_json(j["installation"], initial)) {
-            std::fprintf(stderr, "r2dcalib: --initial %s: %s\n", initial_path.c_str(), e->c_str());
+        auto read_initial = installation_from_json(j["installation"], initial);
+        if (!read_initial) {
+            std::fprintf(stderr, "r2dcalib: --initial %s: %s\n", initial_path.c_str(), read_initial.error().message.c_str());
             return kBadInitial;
         }
+        initial = *read_initial;
     }
 
     std::ifstream file(sweep_path, std::ios::binary);

@@ -889,7 +889,7 @@ Result<Window> checked_window(const Sweep& sweep, std::optional<std::span<const 
                               const BiasOptions& o) {
     if (Result<> ok = check_options(o); !ok) return tl::unexpected(ok.error());
     if (sweep.scan_count() == 0) return fail("empty sweep: no scans");
-    if (auto bad = sweep.check()) return fail("invalid sweep: " + *bad);
+    if (auto checked = sweep.check(); !checked) return fail("invalid sweep: " + checked.error().message);
     if (scans)
         if (Result<> ok = check_scans(sweep, *scans); !ok) return tl::unexpected(ok.error());
     return window_of(sweep.geometry, o);

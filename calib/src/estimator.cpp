@@ -22,7 +22,7 @@ void EstimatorRun::succeed() {
 
 Result<> check_input(const Sweep& sweep, std::span<const Param> params) {
     if (sweep.scan_count() == 0 || sweep.ray_count() == 0) return fail("empty sweep: no scans");
-    if (auto bad = sweep.check()) return fail("invalid sweep: " + *bad);
+    if (auto checked = sweep.check(); !checked) return fail("invalid sweep: " + checked.error().message);
     if (params.empty()) return fail("no parameters to estimate");
     for (std::size_t i = 0; i < params.size(); ++i)
         for (std::size_t j = i + 1; j < params.size(); ++j)

@@ -22,10 +22,9 @@ json installation_json(const RigInstallation& r) {
             {"tilt_axis", vec3_json(r.tilt_axis)}};
 }
 
-std::optional<std::string> installation_from_json(const json& j, RigInstallation& rig) {
-    if (!j.is_object()) return std::string("\"installation\" is not an object");
-    // Into a copy, so that a failure halfway leaves the caller's installation as it was.
-    RigInstallation r = rig;
+Result<RigInstallation> installation_from_json(const json& j, const RigInstallation& defaults) {
+    if (!j.is_object()) return r2d::fail("\"installation\" is not an object");
+    RigInstallation r = defaults;
     for (const auto& [key, value] : j.items()) {
         const auto number = [&](double& out) -> std::optional<std::string> {
             if (!value.is_number() || !std::isfinite(value.get<double>())) return key + " is not a finite number";
@@ -52,11 +51,10 @@ std::optional<std::string> installation_from_json(const json& j, RigInstallation
         else if (key == "tilt_zero_error_rad") e = number(r.tilt_zero_error_rad);
         else if (key == "tilt_axis") e = vector(r.tilt_axis);
         else e = "unknown key \"" + key + "\"";
-        if (e) return e;
+        if (e) return r2d::fail(*e);
     }
-    if (r.tilt_axis.norm() == 0.0) return std::string("tilt_axis is zero");
-    rig = r;
-    return std::nullopt;
+    if (r.tilt_axis.norm() == 0.0) return r2d::fail("tilt_axis is zero");
+    return r;
 }
 
 bool is_finite(const RigInstallation& r) noexcept {

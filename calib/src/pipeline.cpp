@@ -29,7 +29,7 @@ CalibrationResult failed(Pipeline p, const RigInstallation& initial, std::string
 }
 
 Result<> check_input(const Sweep& sweep, const RigInstallation& initial) {
-    if (auto e = sweep.check()) return fail("invalid sweep: " + *e);
+    if (auto checked = sweep.check(); !checked) return fail("invalid sweep: " + checked.error().message);
     Eigen::Index valid = 0;
     for (Eigen::Index k = 0; k < sweep.ray_count(); ++k) valid += sweep.valid(k) ? 1 : 0;
     if (valid < kMinValidRays)

@@ -38,7 +38,12 @@ void Sweep::append(const Sweep& other) {
     grow(tilt_rad, other.tilt_rad);
 }
 
-std::optional<std::string> Sweep::check() const {
+Result<> Sweep::check() const {
+    if (auto violation = first_violation()) return r2d::fail(std::move(*violation));
+    return {};
+}
+
+std::optional<std::string> Sweep::first_violation() const {
     const Eigen::Index n = ray_count();
     const auto size_ok = [&](Eigen::Index size, const char* name) -> std::optional<std::string> {
         if (size != n)

@@ -571,7 +571,7 @@ Result<> read_sweep_parts(std::istream& in, Sweep& sweep, SweepFileMeta& meta) {
     if (Result<> r = read_payload(reader, h, *layout, payload); !r) return r;
     if (Result<> r = check_trailer(reader); !r) return r;
     for (std::size_t i = 0; i < h.scans; ++i) sweep.scans[i] = {seq[i], stamp[i]};
-    if (auto e = sweep.check()) return fail("invalid sweep: " + *e);
+    if (auto checked = sweep.check(); !checked) return fail("invalid sweep: " + checked.error().message);
     meta = std::move(h.meta);
     return {};
 }
@@ -697,7 +697,7 @@ std::uint32_t sweep_file_crc32(std::span<const std::byte> bytes, std::uint32_t c
 }
 
 void write_sweep(std::ostream& out, const Sweep& sweep, const SweepFileMeta& meta) {
-    if (auto e = sweep.check()) throw std::invalid_argument("write_sweep: " + *e);
+    if (auto checked = sweep.check(); !checked) throw std::invalid_argument("write_sweep: " + checked.error().message);
     for (const auto* text : {&meta.source, &meta.created_utc, &meta.device})
         if (!header_text_ok(*text)) throw std::invalid_argument("write_sweep: meta text has a newline or control character");
     const std::string header = header_of(sweep, meta);

@@ -501,7 +501,7 @@ TEST_CASE("scan_followed that disagrees with scan_front: validation fails after 
     spec.travel_rad = kPi;
     Sweep spliced = head(ceiling_only_5deg(), 360);
     spliced.append(sim::synthesize_sweep(test::ceiling_only_room(), spec));
-    REQUIRE(spliced.check() == std::nullopt);
+    REQUIRE(spliced.check());
     const BiasResult r = find_bias_angle(spliced);
     CHECK_FALSE(r.ok);
     CHECK_THAT(r.failure, Catch::Contains("validation failed"));

@@ -112,7 +112,7 @@ TEST_CASE("correct_sweep applies the latency through the pan rate and the tilt p
     spec.travel_rad = deg(40.0);  // 80 scans: enough to see every path
     spec.tilt_rad = deg(4.0);
     Sweep sweep = r2d::sim::synthesize_sweep(test::analysis_room(), spec);
-    REQUIRE(sweep.check() == std::nullopt);
+    REQUIRE(sweep.check());
     // A tilt that changes between scans (held within each), and a few invalid rays.
     for (Eigen::Index s = 40; s < sweep.scan_count(); ++s)
         sweep.tilt_rad.segment(s * sweep.steps_per_scan(), sweep.steps_per_scan()).setConstant(deg(-3.0));

@@ -43,22 +43,22 @@ TEST_CASE("installation JSON: every field, exact round trip through text", "[cal
     CHECK(j.size() == 9);
     CHECK(j["t_m"] == json::array({0.004, -0.003, 0.05}));
     CHECK(j["tilt_axis"] == json::array({0.0, -1.0, 0.0}));
-    RigInstallation back;
-    REQUIRE_FALSE(installation_from_json(json::parse(j.dump()), back));
-    CHECK(same(back, r));
+    const auto back = installation_from_json(json::parse(j.dump()));
+    REQUIRE(back);
+    CHECK(same(*back, r));
     CHECK(r2d::calib::is_finite(r));
 }
 
-TEST_CASE("installation JSON: absent keys keep the caller's values", "[calib_json]") {
-    RigInstallation r = sample();
-    REQUIRE_FALSE(installation_from_json(json{{"alpha_rad", 0.5}}, r));
-    CHECK(r.alpha_rad == 0.5);
+TEST_CASE("installation JSON: absent keys take the caller's defaults", "[calib_json]") {
+    const auto r = installation_from_json(json{{"alpha_rad", 0.5}}, sample());
+    REQUIRE(r);
+    CHECK(r->alpha_rad == 0.5);
     RigInstallation expected = sample();
     expected.alpha_rad = 0.5;
-    CHECK(same(r, expected));
+    CHECK(same(*r, expected));
 }
 
-TEST_CASE("installation JSON: bad input is an error naming the key, and changes nothing", "[calib_json]") {
+TEST_CASE("installation JSON: bad input is an error naming the key", "[calib_json]") {
     const double nan = std::numeric_limits<double>::quiet_NaN();
     struct Case {
         json j;
@@ -76,11 +76,9 @@ TEST_CASE("installation JSON: bad input is an error naming the key, and changes 
     };
     for (const Case& c : cases) {
         INFO(c.j.dump());
-        RigInstallation r = sample();
-        const auto e = installation_from_json(c.j, r);
-        REQUIRE(e);
-        CHECK(*e == c.error);
-        CHECK(same(r, sample()));  // a failure halfway does not leave a half-updated installation
+        const auto r = installation_from_json(c.j, sample());
+        REQUIRE_FALSE(r);
+        CHECK(r.error().message == c.error);
     }
 }
 

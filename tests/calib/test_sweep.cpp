@@ -16,6 +16,12 @@ using r2d::calib::test::deg;
 
 namespace {
 
+/// What Sweep::check() refuses, or "passes" when it does not.
+std::string violation_of(const Sweep& sweep) {
+    const auto checked = sweep.check();
+    return checked ? std::string("passes") : checked.error().message;
+}
+
 // Distance of a pan-frame point (rig at (0,0,h)) to the nearest surface of the §3.1 room.
 double distance_to_room_m(const Eigen::Vector3d& p_pan, double h) {
     const Eigen::Vector3d p = p_pan + Eigen::Vector3d(0, 0, h);
@@ -28,7 +34,7 @@ double distance_to_room_m(const Eigen::Vector3d& p_pan, double h) {
 
 TEST_CASE("a synthetic 360 degree sweep has the shape the estimators expect") {
     const Sweep sweep = test::sweep_of(test::analysis_room(), busy_installation(), 10.0);
-    REQUIRE(sweep.check() == std::nullopt);
+    REQUIRE(sweep.check());
     CHECK(sweep.scan_count() == 720);
     CHECK(sweep.ray_count() == 720 * 1081);
     const SweepHalves halves = separate(sweep);
@@ -74,27 +80,27 @@ TEST_CASE("noiseless rays projected with the true installation lie on the room's
 
 TEST_CASE("sweep checks name the violation") {
     Sweep sweep = test::sweep_of(test::analysis_room(), RigInstallation{}, 10.0, 1, 1.0, 10.0);
-    REQUIRE(sweep.check() == std::nullopt);
+    REQUIRE(sweep.check());
     SECTION("a range that is neither NaN nor positive") {
         sweep.range_m[5] = -1.0;
-        CHECK_THAT(*sweep.check(), Catch::Contains("range_m of ray 5"));
+        CHECK_THAT(violation_of(sweep), Catch::Contains("range_m of ray 5"));
     }
     SECTION("a non-finite time") {
         sweep.time_s[1081 + 3] = std::numeric_limits<double>::infinity();
-        CHECK_THAT(*sweep.check(), Catch::Contains("time_s of ray 1084 (scan 1, step 3)"));
+        CHECK_THAT(violation_of(sweep), Catch::Contains("time_s of ray 1084 (scan 1, step 3)"));
     }
     SECTION("a pan that reverses") {
         const Eigen::Index k = sweep.index(4, 540);
         sweep.pan_rad[k] = sweep.pan_rad[sweep.index(2, 540)];
-        CHECK_THAT(*sweep.check(), Catch::Contains("reverses"));
+        CHECK_THAT(violation_of(sweep), Catch::Contains("reverses"));
     }
     SECTION("arrays of the wrong size") {
         sweep.tilt_rad.conservativeResize(10);
-        CHECK_THAT(*sweep.check(), Catch::Contains("tilt_rad: 10 values"));
+        CHECK_THAT(violation_of(sweep), Catch::Contains("tilt_rad: 10 values"));
     }
     SECTION("a negative pan sigma") {
         sweep.pan_sigma_rad[0] = -1e-6;
-        CHECK_THAT(*sweep.check(), Catch::Contains("pan_sigma_rad of ray 0"));
+        CHECK_THAT(violation_of(sweep), Catch::Contains("pan_sigma_rad of ray 0"));
     }
 }
 

@@ -183,7 +183,7 @@ private:
 
 TEST_CASE("sweep file round trip: arrays, geometry and epoch bit-exact, meta and truth intact") {
     const Sweep sweep = tiny_sweep();
-    REQUIRE(sweep.check() == std::nullopt);
+    REQUIRE(sweep.check());
     const SweepFileMeta meta = busy_meta();
     const std::string file = encode(sweep, meta);
     CHECK(file.rfind("R2DSWEEP 1\n", 0) == 0);

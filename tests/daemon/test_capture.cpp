@@ -181,7 +181,7 @@ struct Collector {
 
 // The pipeline's sweep against the synthesised scans [first, first + count): the same rays.
 void check_sweep_equals_truth(const calib::Sweep& got, const Stream& st, std::size_t first, std::size_t count) {
-    REQUIRE(!got.check());
+    REQUIRE(got.check());
     REQUIRE(static_cast<std::size_t>(got.scan_count()) == count);
     const calib::Sweep& t = st.truth;
     const Eigen::Index steps = t.steps_per_scan();
@@ -737,7 +737,7 @@ TEST_CASE("capture: clustered scans (odd cluster) without intensities (MD)") {
     CHECK(c.max_room_distance_m <= kQuantisationM + kFloatM);
     REQUIRE(c.sweeps.size() == 1);
     const calib::Sweep& sweep = *c.sweeps[0].first;
-    CHECK(!sweep.check());
+    CHECK(sweep.check());
     bool layout = true;
     for (std::int32_t step = 0; step <= 1080; ++step) {
         const double r = sweep.range_m[sweep.index(3, step)];

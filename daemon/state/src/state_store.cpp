@@ -112,9 +112,9 @@ calib::RigInstallation read_installation(const json& j, const std::string& where
     // Every key is written on save, so a missing one means the file is not what we wrote.
     for (std::string_view k : kInstallationKeys)
         if (!j.contains(k)) bad(where + ": missing \"" + std::string(k) + "\"");
-    calib::RigInstallation rig;
-    if (auto e = calib::installation_from_json(j, rig)) bad(where + ": " + *e);
-    return rig;
+    auto rig = calib::installation_from_json(j);
+    if (!rig) bad(where + ": " + rig.error().message);
+    return *rig;
 }
 
 void read_covariance(const json& j, const std::string& where, CalibrationState& s) {

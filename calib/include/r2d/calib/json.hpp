@@ -8,6 +8,7 @@
 #include "r2d/calib/metrics.hpp"
 #include "r2d/calib/params.hpp"
 #include "r2d/calib/rig_model.hpp"
+#include "r2d/common/result.hpp"
 
 #include <nlohmann/json.hpp>
 
@@ -23,10 +24,10 @@ namespace r2d::calib {
 /// which installation_from_json rejects: check with is_finite(rig) before persisting.
 [[nodiscard]] nlohmann::json installation_json(const RigInstallation& rig);
 
-/// Reads an "installation" object into `rig`. Absent keys keep the values `rig` already has;
-/// unknown keys, wrong types, non-finite numbers and a zero tilt axis are errors. Returns the
-/// error (naming the key) and leaves `rig` unchanged on failure; std::nullopt on success.
-[[nodiscard]] std::optional<std::string> installation_from_json(const nlohmann::json& j, RigInstallation& rig);
+/// Reads an "installation" object. Absent keys take their values from `defaults`; unknown keys,
+/// wrong types, non-finite numbers and a zero tilt axis are errors naming the key.
+[[nodiscard]] Result<RigInstallation> installation_from_json(const nlohmann::json& j,
+                                                             const RigInstallation& defaults = {});
 
 /// True when every number of `rig` is finite.
 [[nodiscard]] bool is_finite(const RigInstallation& rig) noexcept;

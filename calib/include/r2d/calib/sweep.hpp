@@ -5,6 +5,7 @@
 #pragma once
 
 #include "r2d/calib/scan_geometry.hpp"
+#include "r2d/common/result.hpp"
 
 #include <Eigen/Core>
 
@@ -63,9 +64,12 @@ struct Sweep {
 
     /// Checks the invariants every estimator relies on: array sizes match the grid, scan stamps
     /// and ray times are finite, the centre rays' pan is monotonic scan to scan (either direction), sigmas
-    /// are finite and >= 0, ranges are NaN or finite and > 0. Returns the first violation, naming
-    /// the array and the ray, or nullopt.
-    [[nodiscard]] std::optional<std::string> check() const;
+    /// are finite and >= 0, ranges are NaN or finite and > 0. The error is the first violation,
+    /// naming the array and the ray.
+    [[nodiscard]] Result<> check() const;
+
+private:
+    [[nodiscard]] std::optional<std::string> first_violation() const;
 };
 
 /// The two halves of a sweep (the paper's Algorithm 1, "Separate"): scan_front holds the scans whose
