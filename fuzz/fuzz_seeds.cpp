@@ -100,9 +100,9 @@ void state_seeds() {
     a.accepted = false;
     a.reason = "no ceiling";
     s.alpha_history.push_back(a);
-    const auto j = std::get<nlohmann::json>(daemon::state_to_json(s, s.unix_ns + 2'000'000'000));
+    const auto j = daemon::state_to_json(s, s.unix_ns + 2'000'000'000).value();
     put("fuzz_state_file", "state", j.dump(2) + "\n");
-    put("fuzz_state_file", "fresh", std::get<nlohmann::json>(daemon::state_to_json(daemon::CalibrationState{}, 1)).dump() + "\n");
+    put("fuzz_state_file", "fresh", daemon::state_to_json(daemon::CalibrationState{}, 1).value().dump() + "\n");
     put("fuzz_installation_json", "initial", nlohmann::json{{"installation", calib::installation_json(s.installation)}}.dump(2));
     put("fuzz_installation_json", "partial", R"({"installation": {"alpha_rad": 0.1, "t_m": [0, 0, 0.05]}})");
 }

@@ -21,18 +21,18 @@ constexpr std::int64_t kSavedNs = 1'797'424'496'123'456'789;
 /// What save() writes for `state`.
 std::string saved_text(const CalibrationState& state) {
     auto j = r2d::daemon::state_to_json(state, kSavedNs);
-    R2D_FUZZ_CHECK(std::holds_alternative<json>(j), "an accepted state cannot be stored: " + std::get<std::string>(j));
-    return std::get<json>(j).dump(2, ' ', false, json::error_handler_t::replace) + "\n";
+    R2D_FUZZ_CHECK(j.has_value(), "an accepted state cannot be stored: " + (j ? std::string() : j.error().message));
+    return j->dump(2, ' ', false, json::error_handler_t::replace) + "\n";
 }
 
 /// load()'s reading: the state, or nullopt for a refusal (checked to carry a reason).
 std::optional<CalibrationState> load_text(const std::string& text) {
     auto parsed = r2d::daemon::state_from_text(text, kHistoryLimit);
-    if (const auto* e = std::get_if<std::string>(&parsed)) {
-        R2D_FUZZ_CHECK(!e->empty(), "a refusal without a reason");
+    if (!parsed) {
+        R2D_FUZZ_CHECK(!parsed.error().message.empty(), "a refusal without a reason");
         return std::nullopt;
     }
-    return std::move(std::get<CalibrationState>(parsed));
+    return std::move(*parsed);
 }
 
 }  // namespace

@@ -107,8 +107,8 @@ StateStore::Options options_in(const TempDir& dir) {
 /// The saved JSON of sample_state(), for tests that spoil one part of it.
 json sample_json() {
     auto j = r2d::daemon::state_to_json(sample_state(), kNow);
-    REQUIRE(std::holds_alternative<json>(j));
-    return std::get<json>(j);
+    REQUIRE(j);
+    return *j;
 }
 
 }  // namespace
@@ -384,14 +384,14 @@ TEST_CASE("state_from_text reads in memory what load reads from the file", "[sta
             write_plain_file(store.path(), c.text);
             const StateStore::Loaded loaded = store.load(kNow);
             if (c.problem == nullptr) {
-                REQUIRE(std::holds_alternative<CalibrationState>(parsed));
+                REQUIRE(parsed);
                 CHECK(loaded.source == StateStore::Source::file);
-                CHECK(std::get<CalibrationState>(parsed).pipeline == loaded.state.pipeline);
+                CHECK(parsed->pipeline == loaded.state.pipeline);
             } else {
-                REQUIRE(std::holds_alternative<std::string>(parsed));
-                CHECK_THAT(std::get<std::string>(parsed), Catch::Contains(c.problem));
+                REQUIRE_FALSE(parsed);
+                CHECK_THAT(parsed.error().message, Catch::Contains(c.problem));
                 CHECK(loaded.source == StateStore::Source::corrupt);
-                CHECK_THAT(loaded.message, Catch::Contains(std::get<std::string>(parsed)));
+                CHECK_THAT(loaded.message, Catch::Contains(parsed.error().message));
             }
         }
     }

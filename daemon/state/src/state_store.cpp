@@ -265,15 +265,15 @@ std::int64_t unix_now_ns() {
         .count();
 }
 
-std::variant<json, std::string> state_to_json(const CalibrationState& s, std::int64_t saved_unix_ns) {
-    if (!calib::is_finite(s.installation)) return std::string("the installation holds a non-finite value");
-    if (s.installation.tilt_axis.norm() == 0.0) return std::string("the installation's tilt_axis is zero");
+Result<json> state_to_json(const CalibrationState& s, std::int64_t saved_unix_ns) {
+    if (!calib::is_finite(s.installation)) return r2d::fail("the installation holds a non-finite value");
+    if (s.installation.tilt_axis.norm() == 0.0) return r2d::fail("the installation's tilt_axis is zero");
     const auto n = static_cast<Eigen::Index>(s.covariance_params.size());
     if (s.covariance.rows() != n || s.covariance.cols() != n)
-        return "the covariance is " + std::to_string(s.covariance.rows()) + "x" + std::to_string(s.covariance.cols()) +
-               " but names " + std::to_string(n) + " parameters";
-    if (!s.covariance.allFinite()) return std::string("the covariance holds a non-finite value");
-    if (!s.quality.is_object()) return std::string("the quality summary is not a JSON object");
+        return r2d::fail("the covariance is " + std::to_string(s.covariance.rows()) + "x" + std::to_string(s.covariance.cols()) +
+               " but names " + std::to_string(n) + " parameters");
+    if (!s.covariance.allFinite()) return r2d::fail("the covariance holds a non-finite value");
+    if (!s.quality.is_object()) return r2d::fail("the quality summary is not a JSON object");
 
     json names = json::array();
     for (calib::Param p : s.covariance_params) names.push_back(std::string(calib::name(p)));
@@ -286,7 +286,7 @@ std::variant<json, std::string> state_to_json(const CalibrationState& s, std::in
     json history = json::array();
     for (const AlphaRecord& a : s.alpha_history) {
         if (a.accepted && !(std::isfinite(a.alpha_rad) && std::isfinite(a.sigma_rad)))
-            return "an accepted alpha estimate at " + iso8601_utc(a.unix_ns) + " has no finite value";
+            return r2d::fail("an accepted alpha estimate at " + iso8601_utc(a.unix_ns) + " has no finite value");
         history.push_back({{"time", iso8601_utc(a.unix_ns)},
                            {"unix_ns", a.unix_ns},
                            {"sweep", a.sweep_id},
@@ -308,18 +308,18 @@ std::variant<json, std::string> state_to_json(const CalibrationState& s, std::in
                 {"alpha_history", std::move(history)}};
 }
 
-std::variant<CalibrationState, std::string> state_from_json(const json& j, std::size_t history_limit) {
+Result<CalibrationState> state_from_json(const json& j, std::size_t history_limit) {
     try {
-        if (!j.is_object()) return std::string("not a JSON object");
+        if (!j.is_object()) return r2d::fail("not a JSON object");
         const auto format = j.find("format");
         if (format == j.end() || !format->is_string() || format->get<std::string>() != kStateFormat)
-            return "not an " + std::string(kStateFormat) + " file (\"format\" is missing or different)";
+            return r2d::fail("not an " + std::string(kStateFormat) + " file (\"format\" is missing or different)");
         const auto version = j.find("version");
-        if (version == j.end() || !version->is_number_integer()) return std::string("\"version\" is missing or not an integer");
+        if (version == j.end() || !version->is_number_integer()) return r2d::fail("\"version\" is missing or not an integer");
         const std::int64_t v = version->get<std::int64_t>();
         if (v > kStateVersion)
-            return "version " + std::to_string(v) + " is newer than this daemon reads (" + std::to_string(kStateVersion) + ")";
-        if (v != kStateVersion) return "version " + std::to_string(v) + " is not supported";
+            return r2d::fail("version " + std::to_string(v) + " is newer than this daemon reads (" + std::to_string(kStateVersion) + ")");
+        if (v != kStateVersion) return r2d::fail("version " + std::to_string(v) + " is not supported");
 
         only_keys(j, "state", {"format", "version", "saved", "calibration", "alpha_history"});
         if (const auto saved = j.find("saved"); saved != j.end()) {
@@ -350,9 +350,9 @@ std::variant<CalibrationState, std::string> state_from_json(const json& j, std::
         }
         return s;
     } catch (const Bad& b) {
-        return b.what;
+        return r2d::fail(b.what);
     } catch (const std::exception& e) {  // a nlohmann type error we did not foresee: still no crash
-        return std::string("unexpected content: ") + e.what();
+        return r2d::fail(std::string("unexpected content: ") + e.what());
     }
 }
 
@@ -368,18 +368,18 @@ std::string_view to_string(StateStore::Source s) noexcept {
     return "?";
 }
 
-std::variant<CalibrationState, std::string> state_from_text(std::string_view text, std::size_t history_limit) {
+Result<CalibrationState> state_from_text(std::string_view text, std::size_t history_limit) {
     if (text.find_first_not_of(" \t\r\n") == std::string_view::npos)
-        return std::string(text.empty() ? "it is empty" : "it holds only white space");
+        return r2d::fail(std::string(text.empty() ? "it is empty" : "it holds only white space"));
     // The depth is checked before parsing: copying the quality summary recurses once per
     // level, and a file deep enough would crash every start.
     auto parsed = text::parse_json_bounded(text, kMaxStateDepth);
     if (auto* error = std::get_if<text::JsonTextError>(&parsed))
-        return (error->kind == text::JsonTextError::Kind::too_deep ? "it is " : "not valid JSON: ") + error->message;
+        return r2d::fail((error->kind == text::JsonTextError::Kind::too_deep ? "it is " : "not valid JSON: ") + error->message);
     try {
         return state_from_json(std::get<json>(parsed), history_limit);
     } catch (const json::exception& e) {
-        return std::string("not valid JSON: ") + e.what();
+        return r2d::fail(std::string("not valid JSON: ") + e.what());
     }
 }
 
@@ -424,12 +424,12 @@ StateStore::Loaded StateStore::load(std::int64_t now_unix_ns) const {
             break;
         case ReadOutcome::ok: {
             auto parsed = state_from_text(read.text, options_.alpha_history_limit);
-            if (auto* s = std::get_if<CalibrationState>(&parsed)) {
-                out.state = std::move(*s);
+            if (parsed) {
+                out.state = std::move(*parsed);
                 out.source = Source::file;
                 return out;
             }
-            problem = std::get<std::string>(parsed);
+            problem = parsed.error().message;
             break;
         }
     }
@@ -451,10 +451,10 @@ std::optional<FileError> StateStore::save(const CalibrationState& state, std::in
         s = &trimmed;
     }
     auto j = state_to_json(*s, now_unix_ns);
-    if (auto* e = std::get_if<std::string>(&j))
-        return FileError{std::make_error_code(std::errc::invalid_argument), path_.string() + ": not saved: " + *e};
+    if (!j)
+        return FileError{std::make_error_code(std::errc::invalid_argument), path_.string() + ": not saved: " + j.error().message};
     // replace: a reason string with invalid UTF-8 must not make dump() throw.
-    const std::string text = std::get<json>(j).dump(2, ' ', false, json::error_handler_t::replace) + "\n";
+    const std::string text = j->dump(2, ' ', false, json::error_handler_t::replace) + "\n";
     return write_file_atomically(path_, text, 0644);
 }
 

@@ -18,9 +18,11 @@
 
 #include "r2d/calib/params.hpp"
 #include "r2d/calib/rig_model.hpp"
+#include "r2d/common/result.hpp"
 #include "r2d/daemon/atomic_file.hpp"
 
 #include <Eigen/Core>
+
 #include <nlohmann/json.hpp>
 
 #include <cstddef>
@@ -30,7 +32,6 @@
 #include <optional>
 #include <string>
 #include <string_view>
-#include <variant>
 #include <vector>
 
 namespace r2d::daemon {
@@ -80,18 +81,15 @@ void append_alpha(CalibrationState& state, AlphaRecord record, std::size_t limit
 /// The state as the file's JSON, or why it cannot be stored faithfully (a non-finite number
 /// where one is required, a covariance whose shape does not match its names). Invalid UTF-8 in
 /// strings is replaced when dumped; numbers inside `quality` are passed through as they are.
-[[nodiscard]] std::variant<nlohmann::json, std::string> state_to_json(const CalibrationState& state,
-                                                                      std::int64_t saved_unix_ns);
+[[nodiscard]] Result<nlohmann::json> state_to_json(const CalibrationState& state, std::int64_t saved_unix_ns);
 /// The state from the file's JSON, or what is wrong with it (naming the key). Strict: the
 /// format, the version, the types, finiteness and shapes are checked, unknown keys are errors.
 /// An α history longer than `history_limit` keeps its newest entries.
-[[nodiscard]] std::variant<CalibrationState, std::string> state_from_json(const nlohmann::json& j,
-                                                                          std::size_t history_limit);
+[[nodiscard]] Result<CalibrationState> state_from_json(const nlohmann::json& j, std::size_t history_limit);
 /// The state from the file's text, as StateStore::load reads it (empty or white space, nesting
 /// deeper than the file ever needs, JSON syntax, then state_from_json), or why it is unusable.
 /// In memory, so that it is tested and fuzzed without files. Never throws for what the text holds.
-[[nodiscard]] std::variant<CalibrationState, std::string> state_from_text(std::string_view text,
-                                                                          std::size_t history_limit);
+[[nodiscard]] Result<CalibrationState> state_from_text(std::string_view text, std::size_t history_limit);
 
 /// Reads and writes the state file. Not thread-safe; one owner (the daemon's calibration side).
 class StateStore {
