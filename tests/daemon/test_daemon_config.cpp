@@ -357,8 +357,8 @@ TEST_CASE("request_paced follows the PTU's device unless given", "[daemon][confi
 TEST_CASE("device strings", "[daemon][config]") {
     const auto ok = [](std::string_view text) {
         auto r = parse_device_address(text);
-        if (const auto* e = std::get_if<std::string>(&r)) FAIL(std::string(text) << ": " << *e);
-        return std::get<DeviceAddress>(r);
+        if (!r) FAIL(std::string(text) << ": " << r.error().message);
+        return *r;
     };
     CHECK(ok("/dev/ttyACM0").path == "/dev/ttyACM0");
     CHECK_FALSE(ok("/dev/ttyACM0").is_tcp());
@@ -393,8 +393,8 @@ TEST_CASE("device strings", "[daemon][config]") {
     for (const auto& [text, what] : bad) {
         INFO(text);
         const auto r = parse_device_address(text);
-        REQUIRE(std::holds_alternative<std::string>(r));
-        CHECK(std::get<std::string>(r) == what);
+        REQUIRE_FALSE(r);
+        CHECK(r.error().message == what);
     }
 }
 

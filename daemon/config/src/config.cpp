@@ -60,32 +60,32 @@ struct HostPort {
     std::string host;
     std::uint16_t port = 0;
 };
-std::variant<HostPort, std::string> split_host_port(std::string_view text, int min_port) {
+Result<HostPort> split_host_port(std::string_view text, int min_port) {
     std::string host;
     std::string_view port_text;
     if (!text.empty() && text.front() == '[') {
         const auto close = text.find(']');
-        if (close == std::string_view::npos) return std::string("an IPv6 address lacks its closing ']'");
+        if (close == std::string_view::npos) return r2d::fail("an IPv6 address lacks its closing ']'");
         host = std::string(text.substr(1, close - 1));
-        if (!is_ipv6(host)) return "'" + host + "' is not an IPv6 address";
-        if (close + 1 >= text.size() || text[close + 1] != ':') return std::string("no port: expected [ADDRESS]:PORT");
+        if (!is_ipv6(host)) return r2d::fail("'" + host + "' is not an IPv6 address");
+        if (close + 1 >= text.size() || text[close + 1] != ':') return r2d::fail("no port: expected [ADDRESS]:PORT");
         port_text = text.substr(close + 2);
     } else {
         const auto colon = text.rfind(':');
-        if (colon == std::string_view::npos) return std::string("no port: expected HOST:PORT");
+        if (colon == std::string_view::npos) return r2d::fail("no port: expected HOST:PORT");
         host = std::string(text.substr(0, colon));
-        if (host.find(':') != std::string::npos) return std::string("an IPv6 address must be in brackets, e.g. [::1]:PORT");
-        if (host.empty()) return std::string("no host: expected HOST:PORT");
+        if (host.find(':') != std::string::npos) return r2d::fail("an IPv6 address must be in brackets, e.g. [::1]:PORT");
+        if (host.empty()) return r2d::fail("no host: expected HOST:PORT");
         port_text = text.substr(colon + 1);
     }
-    if (port_text.empty()) return std::string("no port: expected HOST:PORT");
+    if (port_text.empty()) return r2d::fail("no port: expected HOST:PORT");
     long port = 0;
     for (const char c : port_text) {
-        if (c < '0' || c > '9' || port > 65535) return "port '" + std::string(port_text) + "' is not a number 1..65535";
+        if (c < '0' || c > '9' || port > 65535) return r2d::fail("port '" + std::string(port_text) + "' is not a number 1..65535");
         port = port * 10 + (c - '0');
     }
     if (port < min_port || port > 65535)
-        return "port " + std::string(port_text) + " is outside " + std::to_string(min_port) + "..65535";
+        return r2d::fail("port " + std::string(port_text) + " is outside " + std::to_string(min_port) + "..65535");
     return HostPort{host, static_cast<std::uint16_t>(port)};
 }
 
@@ -103,8 +103,8 @@ void read_device(TableReader& r, std::string_view key, DeviceAddress& out) {
     std::string text;
     r.string(key, text);
     auto parsed = parse_device_address(text);
-    if (auto* err = std::get_if<std::string>(&parsed)) r.fail(*n, key, *err);
-    out = std::get<DeviceAddress>(parsed);
+    if (!parsed) r.fail(*n, key, parsed.error().message);
+    out = *parsed;
 }
 
 /// initial <= max for a reconnect backoff, failing at whichever key the file gave.
@@ -271,8 +271,8 @@ void read_control(TableReader& r, ControlSection& s) {
             s.tcp.reset();
         } else {
             auto parsed = parse_listen_address(text);
-            if (auto* err = std::get_if<std::string>(&parsed)) r.fail(*n, "tcp", *err);
-            s.tcp = std::get<ListenAddress>(parsed);
+            if (!parsed) r.fail(*n, "tcp", parsed.error().message);
+            s.tcp = *parsed;
             if (!s.tcp->is_loopback() && !s.allow_remote)
                 r.fail(*n, "tcp",
                        "'" + s.tcp->host + "' is not a loopback address: anyone who reaches it steers the PTU; " +
@@ -339,30 +339,30 @@ std::string DeviceAddress::to_string() const {
     return std::string(kTcpScheme) + host_port_string(host, port);
 }
 
-std::variant<DeviceAddress, std::string> parse_device_address(std::string_view text) {
+Result<DeviceAddress> parse_device_address(std::string_view text) {
     constexpr const char* expected = "expected a serial device path (/dev/...) or tcp://HOST:PORT";
-    if (text.empty()) return std::string("empty: ") + expected;
+    if (text.empty()) return r2d::fail(std::string("empty: ") + expected);
     if (text.substr(0, kTcpScheme.size()) == kTcpScheme) {
         const std::string_view rest = text.substr(kTcpScheme.size());
-        if (rest.find('/') != std::string_view::npos) return std::string("tcp://HOST:PORT takes no path");
+        if (rest.find('/') != std::string_view::npos) return r2d::fail("tcp://HOST:PORT takes no path");
         auto hp = split_host_port(rest, 1);
-        if (auto* err = std::get_if<std::string>(&hp)) return "tcp://HOST:PORT: " + *err;
-        HostPort& h = std::get<HostPort>(hp);
+        if (!hp) return r2d::fail("tcp://HOST:PORT: " + hp.error().message);
+        const HostPort& h = *hp;
         if (!is_ipv4(h.host) && !is_ipv6(h.host) && !is_host_name(h.host))
-            return "tcp://HOST:PORT: '" + h.host + "' is not a host name or an IP address";
+            return r2d::fail("tcp://HOST:PORT: '" + h.host + "' is not a host name or an IP address");
         return DeviceAddress::tcp(h.host, h.port);
     }
-    if (text.find("://") != std::string_view::npos) return std::string("unknown scheme: ") + expected;
-    if (text.front() != '/') return std::string("a serial device must be an absolute path: ") + expected;
+    if (text.find("://") != std::string_view::npos) return r2d::fail(std::string("unknown scheme: ") + expected);
+    if (text.front() != '/') return r2d::fail(std::string("a serial device must be an absolute path: ") + expected);
     return DeviceAddress::serial(std::string(text));
 }
 
-std::variant<ListenAddress, std::string> parse_listen_address(std::string_view text) {
+Result<ListenAddress> parse_listen_address(std::string_view text) {
     auto hp = split_host_port(text, 0);
-    if (auto* err = std::get_if<std::string>(&hp)) return *err;
-    HostPort& h = std::get<HostPort>(hp);
+    if (!hp) return tl::unexpected(hp.error());
+    const HostPort& h = *hp;
     if (h.host != "localhost" && !is_ipv4(h.host) && !is_ipv6(h.host))
-        return "'" + h.host + "' is not an IP address (or localhost)";
+        return r2d::fail("'" + h.host + "' is not an IP address (or localhost)");
     return ListenAddress{h.host, h.port};
 }
 

@@ -10,6 +10,7 @@
 
 #include "r2d/calib/rig_model.hpp"
 #include "r2d/common/log.hpp"
+#include "r2d/common/result.hpp"
 #include "r2d/config/error.hpp"
 
 #include <nlohmann/json.hpp>
@@ -44,7 +45,7 @@ struct DeviceAddress {
 };
 
 /// Parses a device string; on failure, what is wrong (without the key or position).
-[[nodiscard]] std::variant<DeviceAddress, std::string> parse_device_address(std::string_view text);
+[[nodiscard]] Result<DeviceAddress> parse_device_address(std::string_view text);
 
 enum class ScanCommand : std::uint8_t { me, md };          ///< "me": distance + intensity; "md": distance only
 enum class ScanPattern : std::uint8_t { continuous, step };
@@ -159,7 +160,7 @@ struct ListenAddress {
 
 /// Parses a listen address "HOST:PORT" (port 0 allowed); whether it is loopback is the caller's
 /// check. On failure, what is wrong (without the key or position).
-[[nodiscard]] std::variant<ListenAddress, std::string> parse_listen_address(std::string_view text);
+[[nodiscard]] Result<ListenAddress> parse_listen_address(std::string_view text);
 
 /// `[control]`: the control socket and its clients.
 struct ControlSection {
