@@ -97,8 +97,8 @@ Result run(std::size_t clients, bool lossless, double seconds, std::size_t point
     auto server = std::make_unique<r2d::daemon::ControlServer>(io, backend, options);
     std::vector<r2d::daemon::ListenFd> none;
     auto opened = r2d::daemon::open_unix_listener(none, "control", path, 0600);
-    if (auto* e = std::get_if<std::string>(&opened)) throw std::runtime_error(*e);
-    auto listener = std::move(std::get<r2d::daemon::UnixListener>(opened));
+    if (!opened) throw std::runtime_error(opened.error().message);
+    auto listener = std::move(*opened);
     if (auto e = server->listen_unix_fd(::fcntl(listener.fd(), F_DUPFD_CLOEXEC, 3))) throw std::runtime_error(*e);
     std::thread io_thread([&] { io.run(); });
 

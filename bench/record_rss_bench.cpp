@@ -80,11 +80,11 @@ int main(int argc, char** argv) {
     auto server = std::make_unique<r2d::daemon::ControlServer>(io, backend);
     std::vector<r2d::daemon::ListenFd> none;
     auto opened = r2d::daemon::open_unix_listener(none, "control", socket_path, 0600);
-    if (auto* e = std::get_if<std::string>(&opened)) {
-        std::fprintf(stderr, "%s\n", e->c_str());
+    if (!opened) {
+        std::fprintf(stderr, "%s\n", opened.error().message.c_str());
         return 1;
     }
-    auto listener = std::move(std::get<r2d::daemon::UnixListener>(opened));
+    auto listener = std::move(*opened);
     if (auto e = server->listen_unix_fd(::fcntl(listener.fd(), F_DUPFD_CLOEXEC, 3))) {
         std::fprintf(stderr, "%s\n", e->c_str());
         return 1;

@@ -2,4 +2,4 @@
 # fallback for the control socket.
 add_library(r2d_daemon_systemd src/notify.cpp)
 target_include_directories(r2d_daemon_systemd PUBLIC include)
-target_link_libraries(r2d_daemon_systemd PRIVATE r2d_common PkgConfig::SYSTEMD)
+target_link_libraries(r2d_daemon_systemd PUBLIC r2d_base PRIVATE r2d_common PkgConfig::SYSTEMD)

@@ -117,8 +117,8 @@ public:
         server_ = std::make_unique<daemon::ControlServer>(io_, backend, options);
         std::vector<daemon::ListenFd> none;
         auto opened = daemon::open_unix_listener(none, "control", socket_path_, 0600);
-        if (auto* error = std::get_if<std::string>(&opened)) throw std::runtime_error(*error);
-        listener_ = std::move(std::get<daemon::UnixListener>(opened));
+        if (!opened) throw std::runtime_error(opened.error().message);
+        listener_ = std::move(*opened);
         // The listener keeps its fd (and unlinks the node at the end); the server gets a duplicate.
         if (auto error = server_->listen_unix_fd(::fcntl(listener_.fd(), F_DUPFD_CLOEXEC, 3))) throw std::runtime_error(*error);
         thread_ = std::thread([this] { io_.run(); });

@@ -186,8 +186,8 @@ TEST_CASE("socket activation: the fds at 3 and 4 are found by name and adopted",
     ScopedEnv names("LISTEN_FDNAMES", "control:stream");
 
     auto taken = take_listen_fds();
-    REQUIRE(std::holds_alternative<std::vector<ListenFd>>(taken));
-    auto& activated = std::get<std::vector<ListenFd>>(taken);
+    REQUIRE(taken);
+    auto& activated = (*taken);
     REQUIRE(activated.size() == 2);
     CHECK(activated[0].fd == 3);
     CHECK(activated[0].name == "control");
@@ -201,8 +201,8 @@ TEST_CASE("socket activation: the fds at 3 and 4 are found by name and adopted",
 
     {
         auto opened = open_unix_listener(activated, "control", dir / "fallback.sock");
-        REQUIRE(std::holds_alternative<UnixListener>(opened));
-        const UnixListener& l = std::get<UnixListener>(opened);
+        REQUIRE(opened);
+        const UnixListener& l = (*opened);
         CHECK(l.inherited());
         CHECK(l.fd() == 3);
         CHECK(l.path() == control_path);
@@ -221,21 +221,21 @@ TEST_CASE("socket activation: LISTEN_PID of another process means not activated,
     ScopedEnv pid("LISTEN_PID", std::to_string(::getpid() + 1));
     ScopedEnv names("LISTEN_FDNAMES", "control");
     auto taken = take_listen_fds();
-    REQUIRE(std::holds_alternative<std::vector<ListenFd>>(taken));
-    auto& activated = std::get<std::vector<ListenFd>>(taken);
+    REQUIRE(taken);
+    auto& activated = (*taken);
     CHECK(activated.empty());
 
     auto opened = open_unix_listener(activated, "control", dir / "r2dlidard.sock");
-    REQUIRE(std::holds_alternative<UnixListener>(opened));
-    CHECK_FALSE(std::get<UnixListener>(opened).inherited());
+    REQUIRE(opened);
+    CHECK_FALSE((*opened).inherited());
 }
 
 TEST_CASE("socket activation: malformed LISTEN_FDS is an error message", "[notify][activation]") {
     ScopedEnv fds("LISTEN_FDS", "many");
     ScopedEnv pid("LISTEN_PID", std::to_string(::getpid()));
     auto taken = take_listen_fds();
-    REQUIRE(std::holds_alternative<std::string>(taken));
-    CHECK_THAT(std::get<std::string>(taken), Catch::Contains("LISTEN_FDS"));
+    REQUIRE_FALSE(taken);
+    CHECK_THAT(taken.error().message, Catch::Contains("LISTEN_FDS"));
 }
 
 TEST_CASE("socket activation: a passed fd of the wrong kind is refused", "[notify][activation]") {
@@ -247,10 +247,10 @@ TEST_CASE("socket activation: a passed fd of the wrong kind is refused", "[notif
     ScopedEnv pid("LISTEN_PID", std::to_string(::getpid()));
     ScopedEnv names("LISTEN_FDNAMES", "control");
     auto taken = take_listen_fds();
-    REQUIRE(std::holds_alternative<std::vector<ListenFd>>(taken));
-    auto opened = open_unix_listener(std::get<std::vector<ListenFd>>(taken), "control", dir / "fallback.sock");
-    REQUIRE(std::holds_alternative<std::string>(opened));
-    CHECK_THAT(std::get<std::string>(opened), Catch::Contains("not a listening unix stream socket"));
+    REQUIRE(taken);
+    auto opened = open_unix_listener((*taken), "control", dir / "fallback.sock");
+    REQUIRE_FALSE(opened);
+    CHECK_THAT(opened.error().message, Catch::Contains("not a listening unix stream socket"));
     CHECK_FALSE(fd_is_open(3));  // closed, not leaked
 }
 
@@ -260,8 +260,8 @@ TEST_CASE("the bind fallback: mode, accepting, and unlinking its own node on des
     std::vector<ListenFd> none;
     {
         auto opened = open_unix_listener(none, "control", path, 0660);
-        REQUIRE(std::holds_alternative<UnixListener>(opened));
-        const UnixListener& l = std::get<UnixListener>(opened);
+        REQUIRE(opened);
+        const UnixListener& l = (*opened);
         CHECK_FALSE(l.inherited());
         CHECK(l.path() == path.string());
         struct stat st {};
@@ -275,7 +275,7 @@ TEST_CASE("the bind fallback: mode, accepting, and unlinking its own node on des
 
     SECTION("a stricter mode") {
         auto opened = open_unix_listener(none, "control", path, 0600);
-        REQUIRE(std::holds_alternative<UnixListener>(opened));
+        REQUIRE(opened);
         struct stat st {};
         REQUIRE(::stat(path.c_str(), &st) == 0);
         CHECK((st.st_mode & 0777) == 0600);
@@ -284,8 +284,8 @@ TEST_CASE("the bind fallback: mode, accepting, and unlinking its own node on des
         int fd = -1;
         {
             auto opened = open_unix_listener(none, "control", path);
-            REQUIRE(std::holds_alternative<UnixListener>(opened));
-            fd = std::get<UnixListener>(opened).release();
+            REQUIRE(opened);
+            fd = (*opened).release();
         }
         CHECK(fd_is_open(fd));
         CHECK(std::filesystem::exists(path));
@@ -304,36 +304,36 @@ TEST_CASE("the bind fallback: a stale node is replaced, a live one is an error, 
         ::close(old);  // the node stays, nobody accepts
         REQUIRE(std::filesystem::exists(path));
         auto opened = open_unix_listener(none, "control", path);
-        REQUIRE(std::holds_alternative<UnixListener>(opened));
+        REQUIRE(opened);
         CHECK(can_connect(path.string()));
     }
     SECTION("live: another instance listens") {
         const int live = bound_socket(path.string(), SOCK_STREAM);
         REQUIRE(live >= 0);
         auto opened = open_unix_listener(none, "control", path);
-        REQUIRE(std::holds_alternative<std::string>(opened));
-        CHECK_THAT(std::get<std::string>(opened), Catch::Contains("another process is listening"));
-        CHECK_THAT(std::get<std::string>(opened), Catch::Contains(path.string()));
+        REQUIRE_FALSE(opened);
+        CHECK_THAT(opened.error().message, Catch::Contains("another process is listening"));
+        CHECK_THAT(opened.error().message, Catch::Contains(path.string()));
         CHECK(can_connect(path.string()));  // untouched
         ::close(live);
     }
     SECTION("a regular file") {
         r2d::test::write_plain_file(path, "not a socket");
         auto opened = open_unix_listener(none, "control", path);
-        REQUIRE(std::holds_alternative<std::string>(opened));
-        CHECK_THAT(std::get<std::string>(opened), Catch::Contains("is not a socket; not removing it"));
+        REQUIRE_FALSE(opened);
+        CHECK_THAT(opened.error().message, Catch::Contains("is not a socket; not removing it"));
         CHECK(r2d::test::read_file(path) == "not a socket");
     }
     SECTION("a path too long for sun_path") {
         const auto long_path = dir / std::string(120, 'x');
         auto opened = open_unix_listener(none, "control", long_path);
-        REQUIRE(std::holds_alternative<std::string>(opened));
-        CHECK_THAT(std::get<std::string>(opened), Catch::Contains("path too long"));
+        REQUIRE_FALSE(opened);
+        CHECK_THAT(opened.error().message, Catch::Contains("path too long"));
     }
     SECTION("a directory that does not exist") {
         auto opened = open_unix_listener(none, "control", dir / "missing" / "r2dlidard.sock");
-        REQUIRE(std::holds_alternative<std::string>(opened));
-        CHECK_THAT(std::get<std::string>(opened), Catch::Contains("bind: No such file or directory"));
+        REQUIRE_FALSE(opened);
+        CHECK_THAT(opened.error().message, Catch::Contains("bind: No such file or directory"));
     }
 }
 
@@ -342,12 +342,12 @@ TEST_CASE("the bind fallback does not unlink a node that replaced its own", "[no
     const auto path = dir / "r2dlidard.sock";
     std::vector<ListenFd> none;
     auto opened = open_unix_listener(none, "control", path);
-    REQUIRE(std::holds_alternative<UnixListener>(opened));
+    REQUIRE(opened);
     // Someone removed ours and bound a new socket at the same path.
     std::filesystem::remove(path);
     const int other = bound_socket(path.string(), SOCK_STREAM);
     REQUIRE(other >= 0);
-    opened = std::string("destroyed");
+    opened = r2d::fail("destroyed");
     CHECK(std::filesystem::exists(path));
     CHECK(can_connect(path.string()));
     ::close(other);

@@ -43,8 +43,8 @@ double sigma_of(const calib::CalibrationResult& r, calib::Param p) {
 Result<UnixListener> open_control(ControlServer& server, const DaemonConfig& c, std::vector<ListenFd>& activated,
                                   const log::Logger& logger) {
     auto opened = open_unix_listener(activated, "control", c.control.socket, static_cast<mode_t>(c.control.socket_mode));
-    if (auto* error = std::get_if<std::string>(&opened)) return fail("control socket: " + *error);
-    UnixListener listener = std::get<UnixListener>(std::move(opened));
+    if (!opened) return fail("control socket: " + opened.error().message);
+    UnixListener listener = std::move(*opened);
     const int fd = ::fcntl(listener.fd(), F_DUPFD_CLOEXEC, 3);
     if (fd < 0) return fail("control socket: dup: " + std::string(std::strerror(errno)));
     if (auto error = server.listen_unix_fd(fd)) return fail("control socket: " + *error);

@@ -75,11 +75,11 @@ int main(int argc, char** argv) {
         std::cout << daemon::to_json(config).dump(2) << "\n";
         return 0;
     }
-    if (auto* error = std::get_if<std::string>(&activated)) {
-        std::fprintf(stderr, "r2dlidard: socket activation: %s\n", error->c_str());
+    if (!activated) {
+        std::fprintf(stderr, "r2dlidard: socket activation: %s\n", activated.error().message.c_str());
         return 1;
     }
-    auto& listen_fds = std::get<std::vector<daemon::ListenFd>>(activated);
+    auto& listen_fds = *activated;
 
     // A client that disconnects while we write must not kill the daemon.
     std::signal(SIGPIPE, SIG_IGN);

@@ -75,11 +75,11 @@ std::filesystem::path service_directory(const char* variable, const std::filesys
 
 // ---- socket activation ---------------------------------------------------------------------
 
-std::variant<std::vector<ListenFd>, std::string> take_listen_fds() {
+Result<std::vector<ListenFd>> take_listen_fds() {
     char** names = nullptr;
     // unset_environment = 1: the variables describe this process only.
     const int n = sd_listen_fds_with_names(1, &names);
-    if (n < 0) return std::string("socket activation: LISTEN_FDS/LISTEN_PID/LISTEN_FDNAMES are malformed: ") + std::strerror(-n);
+    if (n < 0) return r2d::fail(std::string("socket activation: LISTEN_FDS/LISTEN_PID/LISTEN_FDNAMES are malformed: ") + std::strerror(-n));
     std::vector<ListenFd> fds;
     fds.reserve(static_cast<std::size_t>(n));
     for (int i = 0; i < n; ++i) {
@@ -150,8 +150,8 @@ std::string bound_path(int fd) {
 
 }  // namespace
 
-std::variant<UnixListener, std::string> open_unix_listener(std::vector<ListenFd>& activated, std::string_view name,
-                                                           const std::filesystem::path& fallback_path, mode_t mode) {
+Result<UnixListener> open_unix_listener(std::vector<ListenFd>& activated, std::string_view name,
+                                        const std::filesystem::path& fallback_path, mode_t mode) {
     for (auto it = activated.begin(); it != activated.end(); ++it) {
         if (it->name != name) continue;
         const int fd = it->fd;
@@ -161,8 +161,8 @@ std::variant<UnixListener, std::string> open_unix_listener(std::vector<ListenFd>
         l.inherited_ = true;
         if (sd_is_socket_unix(fd, SOCK_STREAM, 1, nullptr, 0) <= 0) {
             // l closes it: an fd we cannot use should not linger.
-            return "socket activation: the fd named \"" + std::string(name) + "\" (fd " + std::to_string(fd) +
-                   ") is not a listening unix stream socket (check ListenStream= in the .socket unit)";
+            return r2d::fail("socket activation: the fd named \"" + std::string(name) + "\" (fd " + std::to_string(fd) +
+                   ") is not a listening unix stream socket (check ListenStream= in the .socket unit)");
         }
         l.path_ = bound_path(fd);
         return l;
@@ -172,47 +172,47 @@ std::variant<UnixListener, std::string> open_unix_listener(std::vector<ListenFd>
     const std::string where = "control socket " + path + ": ";
     sockaddr_un addr{};
     addr.sun_family = AF_UNIX;
-    if (path.empty()) return std::string("control socket: no path to bind");
+    if (path.empty()) return r2d::fail("control socket: no path to bind");
     if (path.size() >= sizeof(addr.sun_path))
-        return where + "path too long for a unix socket (at most " + std::to_string(sizeof(addr.sun_path) - 1) + " bytes)";
+        return r2d::fail(where + "path too long for a unix socket (at most " + std::to_string(sizeof(addr.sun_path) - 1) + " bytes)");
     std::memcpy(addr.sun_path, path.data(), path.size());
     const auto* sa = reinterpret_cast<const sockaddr*>(&addr);
     const socklen_t sa_len = static_cast<socklen_t>(offsetof(sockaddr_un, sun_path) + path.size() + 1);
 
     struct stat st {};
     if (::lstat(path.c_str(), &st) == 0) {
-        if (!S_ISSOCK(st.st_mode)) return where + "exists and is not a socket; not removing it";
+        if (!S_ISSOCK(st.st_mode)) return r2d::fail(where + "exists and is not a socket; not removing it");
         // A node left by a process that died refuses connections; a live listener accepts (or
         // has a full backlog: EAGAIN on a non-blocking connect, which must not block us).
         const int probe = ::socket(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC | SOCK_NONBLOCK, 0);
-        if (probe < 0) return where + "socket: " + errno_text(errno);
+        if (probe < 0) return r2d::fail(where + "socket: " + errno_text(errno));
         const int r = ::connect(probe, sa, sa_len);
         const int err = errno;
         ::close(probe);
         if (r == 0 || err == EAGAIN || err == EINPROGRESS)
-            return where + "another process is listening on it (is r2dlidard already running?)";
-        if (err != ECONNREFUSED) return where + "exists and cannot be probed: " + errno_text(err);
-        if (::unlink(path.c_str()) != 0 && errno != ENOENT) return where + "cannot remove the stale socket: " + errno_text(errno);
+            return r2d::fail(where + "another process is listening on it (is r2dlidard already running?)");
+        if (err != ECONNREFUSED) return r2d::fail(where + "exists and cannot be probed: " + errno_text(err));
+        if (::unlink(path.c_str()) != 0 && errno != ENOENT) return r2d::fail(where + "cannot remove the stale socket: " + errno_text(errno));
     } else if (errno != ENOENT) {
-        return where + "stat: " + errno_text(errno);
+        return r2d::fail(where + "stat: " + errno_text(errno));
     }
 
     UnixListener l;
     l.fd_ = ::socket(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0);
-    if (l.fd_ < 0) return where + "socket: " + errno_text(errno);
+    if (l.fd_ < 0) return r2d::fail(where + "socket: " + errno_text(errno));
     // bind() creates the node as 0777 & ~umask: with this umask it never exists with wider
     // permissions than `mode`, not even for an instant.
     const mode_t old_umask = ::umask(static_cast<mode_t>(~mode & 0777));
     const int b = ::bind(l.fd_, sa, sa_len);
     const int bind_errno = errno;
     ::umask(old_umask);
-    if (b != 0) return where + "bind: " + errno_text(bind_errno);
+    if (b != 0) return r2d::fail(where + "bind: " + errno_text(bind_errno));
     l.path_ = path;
-    if (::stat(path.c_str(), &st) != 0) return where + "stat after bind: " + errno_text(errno);
+    if (::stat(path.c_str(), &st) != 0) return r2d::fail(where + "stat after bind: " + errno_text(errno));
     l.device_ = st.st_dev;
     l.inode_ = st.st_ino;
-    if (::chmod(path.c_str(), mode) != 0) return where + "chmod: " + errno_text(errno);
-    if (::listen(l.fd_, 16) != 0) return where + "listen: " + errno_text(errno);
+    if (::chmod(path.c_str(), mode) != 0) return r2d::fail(where + "chmod: " + errno_text(errno));
+    if (::listen(l.fd_, 16) != 0) return r2d::fail(where + "listen: " + errno_text(errno));
     return l;
 }
 

@@ -3,6 +3,8 @@
 // binary behaves the same in the foreground, in tests and under systemd (ecosystem.md §1.1, §1.2).
 #pragma once
 
+#include "r2d/common/result.hpp"
+
 #include <sys/types.h>
 
 #include <chrono>
@@ -10,7 +12,6 @@
 #include <optional>
 #include <string>
 #include <string_view>
-#include <variant>
 #include <vector>
 
 namespace r2d::daemon {
@@ -63,7 +64,7 @@ struct ListenFd {
 /// environment so that child processes do not believe they were activated. Empty when the
 /// process was not socket-activated ($LISTEN_PID names another process, or nothing is set); an
 /// error message when the variables are malformed. Call once, early, before other fds are opened.
-[[nodiscard]] std::variant<std::vector<ListenFd>, std::string> take_listen_fds();
+[[nodiscard]] Result<std::vector<ListenFd>> take_listen_fds();
 
 /// A listening unix stream socket, either inherited from systemd or bound here. Owns the fd.
 /// A socket it bound itself is unlinked on destruction (if the path still names it); an
@@ -87,8 +88,8 @@ public:
     int release() noexcept;
 
 private:
-    friend std::variant<UnixListener, std::string> open_unix_listener(std::vector<ListenFd>&, std::string_view,
-                                                                      const std::filesystem::path&, mode_t);
+    friend Result<UnixListener> open_unix_listener(std::vector<ListenFd>&, std::string_view,
+                                                   const std::filesystem::path&, mode_t);
     int fd_ = -1;
     bool inherited_ = false;
     std::string path_;
@@ -103,9 +104,7 @@ private:
 /// process still accepts on is an error ("in use"), and anything that is not a socket is never
 /// removed. Sets the umask briefly while binding, so call it before starting threads that create
 /// files. Returns the listener or an error naming the path.
-[[nodiscard]] std::variant<UnixListener, std::string> open_unix_listener(std::vector<ListenFd>& activated,
-                                                                         std::string_view name,
-                                                                         const std::filesystem::path& fallback_path,
-                                                                         mode_t mode = 0660);
+[[nodiscard]] Result<UnixListener> open_unix_listener(std::vector<ListenFd>& activated, std::string_view name,
+                                                      const std::filesystem::path& fallback_path, mode_t mode = 0660);
 
 }  // namespace r2d::daemon
