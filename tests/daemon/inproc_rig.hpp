@@ -6,6 +6,8 @@
 // spawned, no socket is opened.
 #pragma once
 
+#include "daemon_test_util.hpp"
+
 #include "r2d/calib/pipeline.hpp"
 #include "r2d/common/units.hpp"
 #include "r2d/daemon/daemon.hpp"
@@ -391,25 +393,5 @@ public:
     std::uint64_t scan_frames = 0, half_sweeps = 0;
 };
 
-/// A temporary directory, removed with its contents.
-class TempDir {
-public:
-    TempDir() {
-        static std::atomic<int> counter{0};
-        path_ = std::filesystem::temp_directory_path() /
-                ("r2d-inproc-" + std::to_string(::getpid()) + "-" + std::to_string(counter++));
-        std::filesystem::create_directories(path_);
-    }
-    ~TempDir() {
-        std::error_code ec;
-        std::filesystem::remove_all(path_, ec);
-    }
-    TempDir(const TempDir&) = delete;
-    TempDir& operator=(const TempDir&) = delete;
-    [[nodiscard]] const std::filesystem::path& path() const noexcept { return path_; }
-
-private:
-    std::filesystem::path path_;
-};
 
 }  // namespace r2d::test

@@ -517,6 +517,31 @@ TEST_CASE("in-process: SIGHUP reload, unchanged, broken and changed", "[daemon][
     }
 }
 
+TEST_CASE("in-process: a garbage state file is set aside, the defaults used, then a valid state saved",
+          "[daemon][inproc]") {
+    const std::string garbage = "{\"version\": 1, \"installation\": [garbage\x01\x02";
+    Bench b([&](DaemonConfig& c) { test::write_plain_file(std::filesystem::path(c.state.directory) / "state.json", garbage); });
+    b.bias_result = bias_of(0.5, 0.005);
+    b.start();
+    const json s = b.status();
+    INFO(s["calibration"].dump());
+    CHECK(s["calibration"]["calibrated"] == false);
+    CHECK(s["calibration"]["state_loaded"] == "corrupt");
+    // Set aside, not lost: state.json.corrupt-* holds the garbage.
+    std::optional<std::filesystem::path> aside;
+    for (const auto& e : std::filesystem::directory_iterator(b.state_dir.path()))
+        if (e.path().filename().string().rfind("state.json.corrupt-", 0) == 0) aside = e.path();
+    REQUIRE(aside);
+    CHECK(test::read_file(*aside) == garbage);
+    // A BIAS decision saves a valid state.
+    REQUIRE(b.run_until([&] { return b.count("BIAS") >= 1; }));
+    b.run(100ms);
+    const json saved = json::parse(test::read_file(b.state_dir.path() / "state.json"), nullptr, false);
+    INFO(saved.dump());
+    REQUIRE(saved.is_object());
+    CHECK_FALSE(saved.value("alpha_history", json::array()).empty());
+}
+
 TEST_CASE("in-process: stop halts the pan, saves the state and publishes nothing after", "[daemon][inproc]") {
     Bench b;
     b.start();

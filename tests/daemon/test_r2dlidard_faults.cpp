@@ -8,8 +8,9 @@
 //   2. PTU stall 1500 ms mid-sweep.
 //   3. checksum bursts on the LIDAR (corrupt 0.2 for 1 s).
 //   4. PTU error replies: a spurious limit event, and a goto the unit refuses.
-//   5. a garbage state file.
-//   6. SIGHUP with a broken, an unchanged, then a valid changed configuration.
+//   5. SIGHUP with a broken, an unchanged, then a valid changed configuration.
+// A garbage state file, which needs no devices nor real time, is tested in process
+// (test_daemon_inproc).
 #include "r2dlidard_harness.hpp"
 
 #include <catch2/catch.hpp>
@@ -409,37 +410,6 @@ TEST_CASE("faults: PTU error replies", "[daemon][faults]") {
     capture.mode = r2d::client::Mode::capture;
     REQUIRE(rig.client().request(capture).cls == "MODE");
     (void)rig.complete_sweep();
-    (void)rig.alive_status();
-}
-
-TEST_CASE("faults: a garbage state file", "[daemon][faults]") {
-    const std::string garbage = "{\"version\": 1, \"installation\": [garbage\x01\x02";
-    FaultRig rig([&](FaultRig& r) {
-        std::filesystem::create_directories(r.settings().state_directory);
-        r2d::test::write_plain_file(std::filesystem::path(r.settings().state_directory) / "state.json", garbage);
-    });
-    const json status = rig.alive_status();
-    INFO(status.at("calibration").dump());
-    CHECK(status.at("calibration").at("calibrated") == false);
-    CHECK(status.at("calibration").at("state_loaded") == "corrupt");
-    // Set aside, not lost: state.json.corrupt-* holds the garbage.
-    std::optional<std::filesystem::path> aside;
-    for (const auto& e : std::filesystem::directory_iterator(rig.settings().state_directory))
-        if (e.path().filename().string().rfind("state.json.corrupt-", 0) == 0) aside = e.path();
-    REQUIRE(aside);
-    CHECK(r2d::test::read_file(*aside) == garbage);
-    // A BIAS decision saves a valid state.
-    (void)rig.next(60s, [](const Message& m) { return m.cls == "BIAS"; });
-    const std::filesystem::path state_path = std::filesystem::path(rig.settings().state_directory) / "state.json";
-    json saved;
-    for (int i = 0; i < 50 && saved.is_null(); ++i) {
-        rig.drain(100ms);
-        if (std::filesystem::exists(state_path)) saved = json::parse(r2d::test::read_file(state_path), nullptr, false);
-        if (saved.is_discarded()) saved = json();
-    }
-    INFO(saved.dump());
-    REQUIRE(saved.is_object());
-    CHECK_FALSE(saved.value("alpha_history", json::array()).empty());
     (void)rig.alive_status();
 }
 
