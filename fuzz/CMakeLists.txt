@@ -15,11 +15,11 @@ endfunction()
 # which the targets do not need and which would double the build.
 set(src ${PROJECT_SOURCE_DIR})
 add_library(r2d_fuzz_calib STATIC
-  ${src}/calib/src/scan_geometry.cpp ${src}/calib/src/rig_model.cpp ${src}/calib/src/sweep.cpp
+  ${src}/calib/src/rig_model.cpp ${src}/calib/src/sweep.cpp
   ${src}/calib/src/sweep_file.cpp ${src}/calib/src/params.cpp ${src}/calib/src/json.cpp
   ${src}/calib/src/planes.cpp ${src}/calib/src/cloud_tools.cpp ${src}/calib/src/levenberg_marquardt.cpp)
 target_include_directories(r2d_fuzz_calib PUBLIC ${src}/calib/include)
-target_link_libraries(r2d_fuzz_calib PUBLIC Eigen3::Eigen nlohmann_json::nlohmann_json PRIVATE nanoflann::nanoflann)
+target_link_libraries(r2d_fuzz_calib PUBLIC r2d_scan r2d_base Eigen3::Eigen nlohmann_json::nlohmann_json PRIVATE nanoflann::nanoflann)
 add_library(r2d_fuzz_state STATIC ${src}/daemon/state/src/state_store.cpp ${src}/daemon/state/src/atomic_file.cpp)
 target_include_directories(r2d_fuzz_state PUBLIC ${src}/daemon/state/include)
 target_link_libraries(r2d_fuzz_state PUBLIC r2d_fuzz_calib r2d_client r2d_common r2d_json_text r2d_transport)

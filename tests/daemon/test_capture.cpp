@@ -415,7 +415,7 @@ void check_interrupted(const FaultRun& run, IncompleteReason reason, std::uint64
     CHECK(info.id == 2);
     CHECK(info.complete);
     CHECK(info.first_seq == restart_scan);
-    CHECK(!sweep->check());
+    CHECK(sweep->check());
     CHECK(run.pipeline->counters().sweeps_incomplete == 1);
     CHECK(run.pipeline->counters().sweeps_incomplete_by_reason[static_cast<std::size_t>(reason)] == 1);
     CHECK(run.pipeline->counters().sweeps_complete == 1);
@@ -458,7 +458,7 @@ TEST_CASE("capture: faults mark the sweep in progress incomplete, the next one i
         CHECK(run->c.incomplete.empty());
         CHECK(run->c.sweeps[0].second.missed_scans == 2);
         CHECK(run->c.sweeps[0].second.scan_count == kScansPerSweep - 2);
-        CHECK(!run->c.sweeps[0].first->check());
+        CHECK(run->c.sweeps[0].first->check());
     }
     SECTION("a new driver connection") {
         auto run = run_with([&](CapturePipeline& p) {

@@ -42,13 +42,13 @@ inline constexpr int kStateVersion = 1;
 /// One online α estimate (after a 360° sweep), accepted or not.
 struct AlphaRecord {
     std::int64_t unix_ns = 0;
-    /// The sweep's id, as in its CLOUD headers and SWEEP/BIAS events (ids restart with the
-    /// daemon, so `unix_ns` places it); 0 in files written before ids were kept.
-    std::uint64_t sweep_id = 0;
     double alpha_rad = 0.0;  ///< NaN when the sweep gave no estimate (then not accepted); stored as null
     double sigma_rad = 0.0;  ///< 1σ; NaN like alpha_rad
     bool accepted = false;
     std::string reason;      ///< why accepted or rejected, for a human ("no ceiling", …)
+    /// The sweep's id, as in its CLOUD headers and SWEEP/BIAS events (ids restart with the
+    /// daemon, so `unix_ns` places it); 0 in files written before ids were kept.
+    std::uint64_t sweep_id = 0;
 };
 
 /// Everything the daemon persists about its calibration.
