@@ -7,8 +7,8 @@ target_link_libraries(r2d_catch_main PUBLIC Catch2::Catch2)
 
 # The test executables' own code (assertions, fakes, scripted sessions, Catch2's runner) is
 # compiled at -Og: the code under test is the libraries', built with the build type's flags, and
-# -Og halves the compile time of -O2 while keeping the tests quick to run. A sanitizer build keeps
-# its own flags.
+# the tests' own code needs no more than -Og, which compiles much faster than -O2 and still runs
+# quickly. A sanitizer build keeps its own flags.
 option(R2D_TEST_CODE_OG "Compile the test executables' own files at -Og" ON)
 function(r2d_test_code_flags target)
   if(R2D_TEST_CODE_OG AND NOT R2D_SANITIZE)
