@@ -417,10 +417,8 @@ Fault draw_fault(std::mt19937_64& rng, Kind kind, int max_ms) {
 /// two devices with processors of their own, so that a loaded test machine does not starve it
 /// into faults nobody injected (its late wake-ups are reported either way).
 std::string priority_words(const std::string& ready_line) {
-    const std::string key = " priority=";
-    const auto at = ready_line.find(key);
-    if (at == std::string::npos) return "an unreported priority";
-    const std::string value = ready_line.substr(at + key.size(), ready_line.find(' ', at + key.size()) - at - key.size());
+    const std::string value = field_of(ready_line, "priority");
+    if (value.empty()) return "an unreported priority";
     if (value.rfind("fifo:", 0) == 0) return "SCHED_FIFO " + value.substr(5);
     if (value.rfind("nice:", 0) == 0) return "nice " + value.substr(5) + " (SCHED_FIFO refused)";
     return "normal priority (SCHED_FIFO and nice -10 refused)";

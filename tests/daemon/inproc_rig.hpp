@@ -16,11 +16,8 @@
 #include <boost/asio/post.hpp>
 #include <nlohmann/json.hpp>
 
-#include <unistd.h>
-
 #include <algorithm>
 #include <utility>
-#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <filesystem>

@@ -11,9 +11,6 @@
 
 namespace r2d::daemon {
 
-namespace {
-}  // namespace
-
 nlohmann::json Daemon::Impl::devices() {
     const LidarSource* lidar = rig_->lidar();
     const PanTiltUnit* ptu = rig_->ptu();

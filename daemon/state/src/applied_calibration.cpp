@@ -19,7 +19,6 @@ const log::Logger& logger() {
     return l;
 }
 
-
 StateStore make_store(const StateStore::Options& o) {
     std::error_code ec;
     std::filesystem::create_directories(o.directory, ec);  // systemd's StateDirectory= does it for the service
