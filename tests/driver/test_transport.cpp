@@ -15,6 +15,7 @@
 
 #include <cerrno>
 #include <cstdio>
+#include <thread>
 #include <utility>
 #include <vector>
 #include <fcntl.h>
@@ -229,15 +230,22 @@ TEST_CASE("serial transport over a pty: raw bytes both ways, exclusive, unplug",
     REQUIRE(t.is_open());
 
     // Raw mode: CR, NUL and bytes above 0x7f pass untouched in both directions.
+    // The write's time is when it was handed to the tty, not when its completion ran after the
+    // io thread's stall (the sleep).
     const std::string probe("QT\r\n\0\x7f\xfe\n", 9);
     bool wrote = false;
+    std::int64_t write_ns = 0;
     t.async_write(probe, [&](const TransportError& e, std::size_t n, std::int64_t ns) {
         CHECK_FALSE(e);
         CHECK(n == probe.size());
-        CHECK(ns > 0);
+        write_ns = ns;
         wrote = true;
     });
+    const std::int64_t issued_ns = monotonic_now_ns();
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
     REQUIRE(run_until(io, wrote));
+    CHECK(write_ns > 0);
+    CHECK(write_ns <= issued_ns);
     std::string at_master;
     for (int i = 0; i < 10 && at_master.size() < probe.size(); ++i) at_master += pty.read_some();
     CHECK(at_master == probe);
@@ -377,14 +385,31 @@ TEST_CASE("tcp transport: connect, exchange, peer close, refused", "[transport][
     REQUIRE(run_until(io, accepted));
     CHECK(t.is_open());
 
-    // Two queued writes arrive whole and in order.
+    // Two queued writes arrive whole and in order. Each one's time is when it was handed to the
+    // system, not when its completion ran: the first was, before the io thread stalled (the
+    // sleep); the second waits for the first's completion and starts after the stall.
     int writes = 0;
-    t.async_write("VV\n", [&](const TransportError& e, std::size_t, std::int64_t) { CHECK_FALSE(e); ++writes; });
-    t.async_write("PP\n", [&](const TransportError& e, std::size_t, std::int64_t) { CHECK_FALSE(e); ++writes; });
+    std::int64_t first_ns = 0, second_ns = 0;
+    t.async_write("VV\n", [&](const TransportError& e, std::size_t, std::int64_t ns) {
+        CHECK_FALSE(e);
+        first_ns = ns;
+        ++writes;
+    });
+    t.async_write("PP\n", [&](const TransportError& e, std::size_t, std::int64_t ns) {
+        CHECK_FALSE(e);
+        second_ns = ns;
+        ++writes;
+    });
+    const std::int64_t issued_ns = monotonic_now_ns();
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    const std::int64_t stall_end_ns = monotonic_now_ns();
     const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(5);
     io.restart();
     while (writes < 2 && std::chrono::steady_clock::now() < until) io.run_for(std::chrono::milliseconds(5));
     REQUIRE(writes == 2);
+    CHECK(first_ns > 0);
+    CHECK(first_ns <= issued_ns);
+    CHECK(second_ns >= stall_end_ns);
     std::string at_peer(6, '\0');
     asio::read(peer, asio::buffer(at_peer));
     CHECK(at_peer == "VV\nPP\n");

@@ -109,7 +109,7 @@ TEST_CASE("noise: the reported sigma matches the actual error", "[ptu_model]") {
         const auto truth_t = stamp + static_cast<std::int64_t>(jitter(rng));
         model.add({stamp, static_cast<std::int64_t>(std::floor(m.at(truth_t) / kRadPerCount + 0.5)), 3'000'000});
     }
-    double sum_sq_err = 0, sum_sq_sigma = 0;
+    double sum_sq_err = 0, sum_sq_sigma = 0, sum_sq_rate_err = 0, sum_sq_rate_sigma = 0;
     int n = 0;
     for (std::int64_t t = kT0 + 200'000'000; t < kT0 + 5'800'000'000; t += 1'000'000, ++n) {
         const auto e = model.at(t);
@@ -117,13 +117,22 @@ TEST_CASE("noise: the reported sigma matches the actual error", "[ptu_model]") {
         const double err = angle_error(e->angle_rad, m.at(t));
         sum_sq_err += err * err;
         sum_sq_sigma += e->sigma_rad * e->sigma_rad;
+        const double rate_err = e->rate_rad_per_s - m.rate_rad_per_s;
+        sum_sq_rate_err += rate_err * rate_err;
+        sum_sq_rate_sigma += e->rate_sigma_rad_per_s * e->rate_sigma_rad_per_s;
     }
     const double rms_err = std::sqrt(sum_sq_err / n), rms_sigma = std::sqrt(sum_sq_sigma / n);
-    INFO("rms error " << deg(rms_err) << " deg, rms sigma " << deg(rms_sigma) << " deg");
+    const double rms_rate_err = std::sqrt(sum_sq_rate_err / n), rms_rate_sigma = std::sqrt(sum_sq_rate_sigma / n);
+    INFO("rms error " << deg(rms_err) << " deg, rms sigma " << deg(rms_sigma) << " deg; rate: rms error "
+                      << deg(rms_rate_err) << " deg/s, rms sigma " << deg(rms_rate_sigma) << " deg/s");
     // Consistent: neither over-confident nor wildly pessimistic (the systematic stamp term makes
     // sigma larger than the error of zero-mean jitter).
     CHECK(rms_sigma >= 0.8 * rms_err);
     CHECK(rms_sigma <= 6.0 * rms_err + 1e-6);
+    // The speed has no systematic term: its sigma is the fit's alone, and the jitter is the
+    // only error, so the two agree closely (about 370 independent windows in the average).
+    CHECK(rms_rate_sigma >= 0.8 * rms_rate_err);
+    CHECK(rms_rate_sigma <= 1.5 * rms_rate_err);
 }
 
 TEST_CASE("a speed change shows in the residual-based sigma", "[ptu_model]") {

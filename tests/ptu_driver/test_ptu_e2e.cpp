@@ -35,6 +35,7 @@ namespace {
 using r2d::units::kPi;
 using r2d::test_support::e2e_options;
 using r2d::test_support::Live;
+using r2d::test_support::rate_tolerance_rad_per_s;
 using r2d::test_support::read_truth;
 using r2d::test_support::temp_path;
 using r2d::test_support::truth_at;
@@ -107,9 +108,8 @@ TEST_CASE("e2e: configure, pan continuously, tilt to a target and back, over TCP
         const double err = wrap_pi(e.angle_rad - truth_at(truth, t));
         sum_sq += err * err;
         rate_sum += e.rate_rad_per_s;
-        // One fit spans ~0.13 s of host-stamped samples: a millisecond of scheduling delay on a
-        // loaded host moves its rate by a few per cent; a wrong model (units, wrap) by far more.
-        CHECK(e.rate_rad_per_s * 180 / kPi == Approx(20.0).epsilon(0.06));
+        INFO("rate " << e.rate_rad_per_s * 180 / kPi << " +- " << e.rate_sigma_rad_per_s * 180 / kPi << " deg/s");
+        CHECK(std::abs(e.rate_rad_per_s - 20.0 * kPi / 180) <= rate_tolerance_rad_per_s(e, 20.0 * kPi / 180));
     }
     // Averaged over the second, the jitter cancels.
     CHECK(rate_sum / static_cast<double>(evals.size()) * 180 / kPi == Approx(20.0).epsilon(0.01));

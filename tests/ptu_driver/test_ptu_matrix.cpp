@@ -214,15 +214,24 @@ PhiSamples sample_phi(const Live& live, std::chrono::milliseconds span) {
 void check_phi(const PhiSamples& p, const std::vector<r2d::test_support::TruthLine>& truth, const char* name,
                double elapsed_s) {
     REQUIRE(p.evals.size() > 40);
-    double sum_sq = 0.0, sum = 0.0, rate_sum = 0.0, worst_deg = 0.0, worst_rate_deg_s = kPanDegS;
+    const double commanded_rad_s = kPanDegS * kPi / 180;
+    double sum_sq = 0.0, sum = 0.0, rate_sum = 0.0, worst_deg = 0.0;
+    // The speed furthest out relative to its tolerance (r2d::test_support::rate_tolerance_rad_per_s).
+    PanEstimate worst_rate;
+    worst_rate.rate_rad_per_s = commanded_rad_s;
+    double worst_rate_share = 0.0;
     for (const auto& [t, e] : p.evals) {
         const double err = wrap_pi(e.angle_rad - r2d::test_support::truth_at(truth, t));
         sum_sq += err * err;
         sum += err;
         rate_sum += e.rate_rad_per_s;
         worst_deg = std::max(worst_deg, std::abs(err) * 180 / kPi);
-        const double rate_deg_s = e.rate_rad_per_s * 180 / kPi;
-        if (std::abs(rate_deg_s - kPanDegS) > std::abs(worst_rate_deg_s - kPanDegS)) worst_rate_deg_s = rate_deg_s;
+        const double share = std::abs(e.rate_rad_per_s - commanded_rad_s) /
+                             r2d::test_support::rate_tolerance_rad_per_s(e, commanded_rad_s);
+        if (share > worst_rate_share) {
+            worst_rate_share = share;
+            worst_rate = e;
+        }
     }
     const double rms_deg = std::sqrt(sum_sq / static_cast<double>(p.evals.size())) * 180 / kPi;
     const double mean_rate_deg_s = rate_sum / static_cast<double>(p.evals.size()) * 180 / kPi;
@@ -230,9 +239,10 @@ void check_phi(const PhiSamples& p, const std::vector<r2d::test_support::TruthLi
     std::printf("matrix: %-100s %.1f s, phi RMS %.4f deg, mean %+.4f deg, worst %.4f deg, mean rate %.3f deg/s\n", name,
                 elapsed_s, rms_deg, mean_deg, worst_deg, mean_rate_deg_s);
     INFO("phi(t) RMS error " << rms_deg << " deg, worst " << worst_deg << " deg over " << p.evals.size() << " instants");
-    // As in the e2e test: one fit spans a few polls of host-stamped samples, so scheduling delay
-    // moves its rate by a few per cent; a wrong model (units, wrap) by far more.
-    CHECK(worst_rate_deg_s == Approx(kPanDegS).epsilon(0.06));
+    INFO("the speed furthest out: " << worst_rate.rate_rad_per_s * 180 / kPi << " +- "
+                                    << worst_rate.rate_sigma_rad_per_s * 180 / kPi << " deg/s, "
+                                    << worst_rate_share << " of its tolerance");
+    CHECK(worst_rate_share <= 1.0);
     CHECK(mean_rate_deg_s == Approx(kPanDegS).epsilon(0.01));
     CHECK(rms_deg < 0.05);
 }

@@ -153,4 +153,12 @@ inline double truth_at(const std::vector<TruthLine>& truth, std::int64_t t) {
     return a.pan_rad + f * ptu_d48e::wrap_pi(b.pan_rad - a.pan_rad);
 }
 
+/// How far the model's speed may be from the commanded one. 6 %: a fit spans a few polls, so
+/// a millisecond of stamp jitter moves its speed by a few per cent, and a wrong model (units,
+/// wrap) by far more. When the model's own sigma says its samples were noisier than that (a
+/// loaded host stamps late; the halfwidths grow), five of those sigmas.
+inline double rate_tolerance_rad_per_s(const ptu_d48e::PanEstimate& e, double commanded_rad_per_s) {
+    return std::max(0.06 * std::abs(commanded_rad_per_s), 5.0 * e.rate_sigma_rad_per_s);
+}
+
 }  // namespace r2d::test_support

@@ -113,16 +113,16 @@ bool arrived_paced(std::optional<std::int64_t> first_ns, std::int64_t done_ns, s
 }
 }  // namespace
 
-PollStamp poll_stamp(std::int64_t write_done_ns, std::int64_t reply_done_ns, std::size_t request_bytes,
+PollStamp poll_stamp(std::int64_t write_start_ns, std::int64_t reply_done_ns, std::size_t request_bytes,
                      std::size_t reply_bytes, unsigned request_baud, unsigned reply_baud,
                      std::optional<std::int64_t> reply_first_ns) noexcept {
-    std::int64_t lo = write_done_ns, hi = reply_done_ns;
+    std::int64_t lo = write_start_ns, hi = reply_done_ns;
     lo += static_cast<std::int64_t>(request_bytes) * byte_ns_at(request_baud);
     // A reply sent whole was made just before it arrived: no wire time to remove.
     if (arrived_paced(reply_first_ns, reply_done_ns, reply_bytes, reply_baud))
         hi -= static_cast<std::int64_t>(reply_bytes) * byte_ns_at(reply_baud);
-    // The link was a little faster than assumed, or the write completion ran late: the bounds
-    // crossed. Their midpoint is still the best estimate; there is no interval left.
+    // The link was a little faster than assumed: the bounds crossed. Their midpoint is still the
+    // best estimate; there is no interval left.
     if (hi < lo) {
         const std::int64_t mid = lo + (hi - lo) / 2;
         return {mid, 0};
@@ -155,11 +155,9 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
         std::string bytes;
         std::uint64_t seq = 0;
         int attempt = 1;
-        std::optional<std::int64_t> write_done_ns;
+        std::optional<std::int64_t> write_start_ns;
         /// When the first byte after the request's write arrived (the response's start).
         std::optional<std::int64_t> first_rx_ns;
-        /// A poll reply that arrived before the write completion ran: (reply ns, counts, bytes).
-        std::optional<std::tuple<std::int64_t, std::int64_t, std::size_t>> early;
     };
     struct Waiter {
         Axis axis;
@@ -529,9 +527,8 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
 
     void transmit() {
         InFlight& f = *in_flight;
-        f.write_done_ns.reset();
+        f.write_start_ns.reset();
         f.first_rx_ns.reset();
-        f.early.reset();
         decoder.expect(f.bytes);
         arm_deadline(f.cmd->steps[f.cmd->next].timeout);
         tr->async_write(f.bytes, [self = shared_from_this(), g = gen, s = f.seq, a = f.attempt](
@@ -571,7 +568,7 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
             if (pending_sample && pending_sample->seq == s) finish_sample(host_ns);
             return;
         }
-        in_flight->write_done_ns = host_ns;
+        in_flight->write_start_ns = host_ns;
     }
 
     void pop_front_of(const std::shared_ptr<Cmd>& cmd) {
@@ -766,15 +763,15 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
             return;
         }
         pending_sample = PendingSample{f.seq, reply_ns, counts, f.bytes.size(), reply_bytes, f.first_rx_ns};
-        if (f.write_done_ns) finish_sample(*f.write_done_ns);
+        if (f.write_start_ns) finish_sample(*f.write_start_ns);
         // else: the write completion has not run yet; it finishes the sample.
     }
 
-    void finish_sample(std::int64_t write_done_ns) {
+    void finish_sample(std::int64_t write_start_ns) {
         const PendingSample p = *pending_sample;
         pending_sample.reset();
-        const std::int64_t rtt = p.reply_ns - write_done_ns;
-        const PollStamp stamp = poll_stamp(write_done_ns, p.reply_ns, p.request_bytes, p.reply_bytes,
+        const std::int64_t rtt = p.reply_ns - write_start_ns;
+        const PollStamp stamp = poll_stamp(write_start_ns, p.reply_ns, p.request_bytes, p.reply_bytes,
                                            opt.request_paced ? opt.link_baud : 0, opt.link_baud, p.first_rx_ns);
         std::lock_guard lock(mutex);
         st.positions.pan_counts = p.counts;

@@ -142,6 +142,7 @@ std::optional<PanEstimate> PanModel::at(std::int64_t host_ns) const {
     e.unwrapped_rad = y0 + coef(0);
     e.angle_rad = wrap_pi(e.unwrapped_rad);
     e.rate_rad_per_s = coef(1);
+    e.rate_sigma_rad_per_s = std::sqrt(std::max(cov(1, 1), 0.0));
     const double systematic = e.rate_rad_per_s * mean_stamp_sigma_s;
     e.sigma_rad = std::sqrt(std::max(cov(0, 0), 0.0) + systematic * systematic);
     e.extrapolation_ns = host_ns > newest ? host_ns - newest : (host_ns < oldest ? host_ns - oldest : 0);

@@ -72,18 +72,21 @@ private:
         auto bytes = std::make_shared<std::string>(std::move(pending_.front().bytes));
         Transport::IoHandler handler = std::move(pending_.front().handler);
         pending_.pop_front();
+        // The write's time is taken before the bytes go to the kernel (the Transport contract):
+        // a completion that runs late must not make a round trip look shorter than it was.
+        const std::int64_t start_ns = monotonic_now_ns();
         // The user handler travels inside the asio handler, so whatever keeps it alive (the
         // driver that owns the transport) keeps this queue alive until the completion runs.
         boost::asio::async_write(
             stream, boost::asio::buffer(*bytes),
-            [this, &stream, &name, bytes, gen = generation_, handler = std::move(handler)](
+            [this, &stream, &name, bytes, start_ns, gen = generation_, handler = std::move(handler)](
                 const boost::system::error_code& ec, std::size_t n) {
                 if (gen == generation_) {
                     in_flight_ = false;
                     if (!ec && !pending_.empty()) start(stream, name);
                 }
-                if (ec) handler(make_error(name, "write", ec), n, monotonic_now_ns());
-                else handler(Error{}, n, monotonic_now_ns());
+                if (ec) handler(make_error(name, "write", ec), n, start_ns);
+                else handler(Error{}, n, start_ns);
             });
     }
 

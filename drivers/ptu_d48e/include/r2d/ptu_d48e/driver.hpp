@@ -238,8 +238,9 @@ private:
     std::shared_ptr<Impl> impl_;
 };
 
-/// Stamp of a poll: the interval in which the unit read its position, from the completion of
-/// the request's write and the completion of the read that ended the reply, with the wire
+/// Stamp of a poll: the interval in which the unit read its position, from the start of the
+/// request's write (the transport's write time) and the completion of the read that ended the
+/// reply, with the wire
 /// times of request and reply removed at `baud` (0: not removed). The stamp is the midpoint,
 /// the halfwidth half the interval. Why the midpoint: the unit reads the position somewhere
 /// between the arrival of the delimiter and the start of its reply, with no way to tell where;
@@ -253,7 +254,7 @@ struct PollStamp {
 /// response whose `reply_bytes` all arrived in less than half the time `reply_baud` needs to
 /// carry them was not paced at that rate (e.g. a network interface that sends each reply in one
 /// segment): its wire time is not removed. Unknown: the reply is taken as paced.
-[[nodiscard]] PollStamp poll_stamp(std::int64_t write_done_ns, std::int64_t reply_done_ns,
+[[nodiscard]] PollStamp poll_stamp(std::int64_t write_start_ns, std::int64_t reply_done_ns,
                                    std::size_t request_bytes, std::size_t reply_bytes, unsigned request_baud,
                                    unsigned reply_baud, std::optional<std::int64_t> reply_first_ns = std::nullopt) noexcept;
 

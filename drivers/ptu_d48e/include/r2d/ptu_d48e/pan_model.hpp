@@ -52,6 +52,9 @@ struct PanEstimate {
     double unwrapped_rad = 0.0;  ///< continuous across wraps since the model (re)started
     double sigma_rad = 0.0;      ///< 1-sigma uncertainty of angle_rad
     double rate_rad_per_s = 0.0; ///< signed angular speed at that instant
+    /// 1-sigma uncertainty of rate_rad_per_s, from the same fit (the stamps' common offset
+    /// moves the angle, not the speed, so it is not in here).
+    double rate_sigma_rad_per_s = 0.0;
     /// > 0: that far past the newest sample; < 0: before the oldest; 0 inside the history.
     std::int64_t extrapolation_ns = 0;
     std::size_t samples_used = 0;

@@ -46,8 +46,12 @@ struct Error {
 class Transport {
 public:
     using OpenHandler = std::function<void(const Error&)>;
-    /// `host_ns`: when the operation completed, in monotonic_now_ns() units (a replay passes the
-    /// recorded time, a recorder logs exactly this value).
+    /// `host_ns`, in monotonic_now_ns() units (a replay passes the recorded time, a recorder logs
+    /// exactly this value): for a read, when it completed; for a write, when the transport handed
+    /// the bytes to the system, before they could be on the wire. A write's completion can run
+    /// long after the bytes left (a starved process), and every user of a write's time bounds a
+    /// round trip from below with it: a late stamp would make the round trip look short and its
+    /// midpoint late.
     using IoHandler = std::function<void(const Error&, std::size_t bytes, std::int64_t host_ns)>;
 
     virtual ~Transport() = default;
