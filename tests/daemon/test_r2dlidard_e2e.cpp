@@ -91,7 +91,8 @@ TEST_CASE("r2dlidard on the simulated rig: calibrate, capture, follow a knocked 
     capture.mode = r2d::client::Mode::capture;
     REQUIRE(client.request(capture).cls == "MODE");
     std::vector<json> bias;
-    for (int sweeps = 0; sweeps < 2; ++sweeps)
+    constexpr std::size_t kSweepsBeforeKnock = 2;
+    for (std::size_t sweeps = 0; sweeps < kSweepsBeforeKnock; ++sweeps)
         (void)wait_for(client, 120s, [](const r2d::client::Message& m) { return m.cls == "BIAS"; }, keep_bias(bias));
     for (const json& b : bias) {
         INFO(b.dump());
@@ -131,7 +132,9 @@ TEST_CASE("r2dlidard on the simulated rig: calibrate, capture, follow a knocked 
     CHECK(calibration.at("covariance").at("params").size() >= 5);
     CHECK(calibration.at("quality").contains("ceiling"));
     const json& history = state.at("alpha_history");
-    CHECK(history.size() >= 4);
+    // One entry per BIAS decision: the ones before the knock and the ones after it (one when
+    // the knock fell between two sweeps, two when the sweep in progress was mixed).
+    CHECK(history.size() >= kSweepsBeforeKnock + bias.size());
     CHECK(history.back().at("accepted") == true);
     // Its entries name their sweeps by the ids the BIAS events carried.
     REQUIRE_FALSE(bias.empty());

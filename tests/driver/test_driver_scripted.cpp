@@ -405,6 +405,11 @@ TEST_CASE("driver extends stamps across the 24-bit wrap", "[driver][replay][cloc
 }
 
 TEST_CASE("driver re-estimates the clock periodically, pausing the stream", "[driver][replay][clock]") {
+    // Each TM1 reply of the re-estimation arrives this long after its request: quickly, or
+    // beyond the clock model's max_rtt_ns (100 ms), when the burst is rejected and the first
+    // estimate kept.
+    const auto [tm1_reply_after_ns, accepted] =
+        GENERATE(table<std::int64_t, bool>({{1'000'000, true}, {150'000'000, false}}));
     TempPath log("r2d-drv-reest");
     std::int64_t offset2 = kOffsetNs + 2'000'000;  // the sensor clock moved 2 ms ahead meanwhile
     {
@@ -425,7 +430,7 @@ TEST_CASE("driver re-estimates the clock periodically, pausing the stream", "[dr
         s.rx("TM0\n00P\n\n");
         for (int i = 0; i < 5; ++i) {
             s.tx("TM1\n", 200'000);
-            s.rx(r2d::test::tm1_reply(Script::sensor_ms_at(s.t_ns + 500'000, offset2)), 1'000'000);
+            s.rx(r2d::test::tm1_reply(Script::sensor_ms_at(s.t_ns + tm1_reply_after_ns / 2, offset2)), tm1_reply_after_ns);
         }
         s.tx("TM2\n");
         s.rx("TM2\n00P\n\n");
@@ -441,11 +446,13 @@ TEST_CASE("driver re-estimates the clock periodically, pausing the stream", "[dr
     const auto st = h.status();
     CHECK(h.transport<ReplayTransport>().stats().write_mismatches == 0);
     CHECK(h.transport<ReplayTransport>().stats().unexpected_writes == 0);
-    CHECK(st.counters.clock_bursts == 2);
+    CHECK(st.counters.clock_bursts == (accepted ? 2u : 1u));
+    CHECK(st.counters.clock_bursts_rejected == (accepted ? 0u : 1u));
     CHECK(st.counters.scans_ok == 46);  // 40, one in flight before the QT reply, 5 after the restart
     CHECK(st.counters.missed_scans == 0);  // the pause is not a gap
-    CHECK(st.clock_offset_ns >= offset2 - 1'000'000);
-    CHECK(st.clock_offset_ns <= offset2);
+    const std::int64_t expected_offset_ns = accepted ? offset2 : kOffsetNs;
+    CHECK(st.clock_offset_ns >= expected_offset_ns - 1'000'000);
+    CHECK(st.clock_offset_ns <= expected_offset_ns);
 }
 
 TEST_CASE("recorder output replays to the same decoded scans", "[driver][replay][recorder]") {

@@ -494,6 +494,7 @@ struct Utm30lxDriver::Impl : transport::Connection<Utm30lxDriver::Impl, Status> 
                 return false;
             }
             log.warn("clock burst rejected (round trips too slow); keeping the previous estimate");
+            update([](Status& x) { ++x.counters.clock_bursts_rejected; });
         } else {
             log.debug("clock offset " + std::to_string(est->offset_ns) + " ns, spread " +
                       std::to_string(est->spread_ns) + " ns, min RTT " + std::to_string(est->min_rtt_ns) +

@@ -94,6 +94,9 @@ struct Counters {
     std::uint64_t handshake_failures = 0;    ///< opened, but the handshake did not reach streaming
     std::uint64_t reconnects = 0;            ///< times streaming resumed after a loss or failure
     std::uint64_t clock_bursts = 0;          ///< successful clock estimates
+    /// Re-estimations whose round trips were too slow to trust (a loaded host, a congested
+    /// link): the previous estimate was kept.
+    std::uint64_t clock_bursts_rejected = 0;
     std::uint64_t info_checksum_variants = 0;///< VV/PP/II lines with a tolerated checksum variant
     std::uint64_t bytes_received = 0;
 };
