@@ -194,7 +194,6 @@ void ReplayTransport::async_write(std::string bytes, IoHandler handler) {
 void ReplayTransport::close() noexcept {
     ++generation_;
     pace_wait_armed_ = false;
-    boost::system::error_code ignored;
     pace_timer_.cancel();
     open_ = false;
     if (read_handler_) {
