@@ -188,9 +188,10 @@ void print_summary(const utm30lx::Status& st, const std::string& reason) {
     const auto& c = st.counters;
     std::printf("summary: %s; scans=%" PRIu64 " checksum=%" PRIu64 " malformed=%" PRIu64 " truncated=%" PRIu64 " garbage=%" PRIu64
                 " hw_fault_blocks=%" PRIu64 " missed=%" PRIu64 " timeouts=%" PRIu64 " losses=%" PRIu64 " reconnects=%" PRIu64
-                " clock_bursts=%" PRIu64 " offset=%+.6fs spread=%.3fms\n",
+                " clock_bursts=%" PRIu64 " clock_rejected=%" PRIu64 " offset=%+.6fs spread=%.3fms\n",
                 reason.c_str(), c.scans_ok, c.dropped_checksum, c.dropped_malformed, c.dropped_truncated, c.garbage_errors,
                 c.hw_fault_blocks, c.missed_scans, c.timeouts, c.connection_losses, c.reconnects, c.clock_bursts,
+                c.clock_bursts_rejected,
                 static_cast<double>(st.clock_offset_ns) / 1e9, static_cast<double>(st.clock_spread_ns) / 1e6);
 }
 

@@ -555,6 +555,8 @@ TEST_CASE("e2e r2dscan streams the simulator and exits 0 after --seconds", "[dri
     CHECK(out.find("t=2s streaming") != std::string::npos);
     CHECK(out.find("r540=") != std::string::npos);
     CHECK(out.find("summary: done after 2 s") != std::string::npos);
+    // The clock's line: the handshake's burst accepted, none rejected on a quiet 2 s run.
+    CHECK(out.find(" clock_bursts=1 clock_rejected=0 ") != std::string::npos);
 }
 
 TEST_CASE("e2e r2dscan fails clearly when the device does not exist", "[driver][e2e][tool]") {

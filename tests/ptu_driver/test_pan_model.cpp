@@ -130,7 +130,8 @@ TEST_CASE("noise: the reported sigma matches the actual error", "[ptu_model]") {
     CHECK(rms_sigma >= 0.8 * rms_err);
     CHECK(rms_sigma <= 6.0 * rms_err + 1e-6);
     // The speed has no systematic term: its sigma is the fit's alone, and the jitter is the
-    // only error, so the two agree closely (about 370 independent windows in the average).
+    // only error, so the two agree (about 30 independent 12-sample windows in the average, from
+    // a fixed seed; the chi-square scaling only ever widens sigma).
     CHECK(rms_rate_sigma >= 0.8 * rms_rate_err);
     CHECK(rms_rate_sigma <= 1.5 * rms_rate_err);
 }

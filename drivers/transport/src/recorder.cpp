@@ -67,7 +67,8 @@ void Recorder::async_read_some(std::span<char> buffer, IoHandler handler) {
 }
 
 void Recorder::async_write(std::string bytes, IoHandler handler) {
-    // The bytes are logged on completion with the completion time, as a replay consumes them.
+    // The bytes are logged on completion, with the time the transport hands over (the write's
+    // start), as a replay consumes them.
     auto copy = std::make_shared<std::string>(bytes);
     inner_->async_write(std::move(bytes), [this, copy, handler = std::move(handler)](
                                               const Error& e, std::size_t n, std::int64_t host_ns) {

@@ -240,9 +240,8 @@ private:
 
 /// Stamp of a poll: the interval in which the unit read its position, from the start of the
 /// request's write (the transport's write time) and the completion of the read that ended the
-/// reply, with the wire
-/// times of request and reply removed at `baud` (0: not removed). The stamp is the midpoint,
-/// the halfwidth half the interval. Why the midpoint: the unit reads the position somewhere
+/// reply, with the wire times of request and reply removed at `baud` (0: not removed). The
+/// stamp is the midpoint, the halfwidth half the interval. Why the midpoint: the unit reads the position somewhere
 /// between the arrival of the delimiter and the start of its reply, with no way to tell where;
 /// the midpoint is unbiased for a symmetric split, and the halfwidth bounds the error.
 struct PollStamp {
