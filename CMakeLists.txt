@@ -119,6 +119,37 @@ if(R2D_BUILD_BENCH)
   add_subdirectory(bench)
 endif()
 
+# A library's or program's files compile as unity batches (the test executables set their own,
+# tests/CMakeLists.txt): the headers a layer's files share, Eigen's decompositions, nlohmann's
+# parser and Asio's reactor, are parsed and their inline code generated once per batch, not once
+# per file, which roughly halves such a library's compile. Each file therefore keeps its private
+# names distinct from its neighbours'. A single-file target is left alone.
+option(R2D_UNITY "Compile each multi-file library and program as unity batches" ON)
+set(R2D_UNITY_BATCH 8 CACHE STRING "Files per unity batch of a library or program")
+function(r2d_unity_targets dir)
+  get_property(targets DIRECTORY ${dir} PROPERTY BUILDSYSTEM_TARGETS)
+  foreach(t IN LISTS targets)
+    get_target_property(type ${t} TYPE)
+    get_target_property(unity ${t} UNITY_BUILD)
+    if(NOT type MATCHES "^(STATIC_LIBRARY|OBJECT_LIBRARY|EXECUTABLE)$" OR unity)
+      continue()
+    endif()
+    get_target_property(sources ${t} SOURCES)
+    list(FILTER sources INCLUDE REGEX "\\.cpp$")
+    list(LENGTH sources n)
+    if(n GREATER 1)
+      set_target_properties(${t} PROPERTIES UNITY_BUILD ON UNITY_BUILD_BATCH_SIZE ${R2D_UNITY_BATCH})
+    endif()
+  endforeach()
+  get_property(subdirs DIRECTORY ${dir} PROPERTY SUBDIRECTORIES)
+  foreach(d IN LISTS subdirs)
+    r2d_unity_targets(${d})
+  endforeach()
+endfunction()
+if(R2D_UNITY)
+  r2d_unity_targets(${PROJECT_SOURCE_DIR})
+endif()
+
 if(R2D_BUILD_TESTS)
   enable_testing()
   find_package(Catch2 2 REQUIRED)

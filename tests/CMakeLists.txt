@@ -16,6 +16,15 @@ function(r2d_test_code_flags target)
   endif()
 endfunction()
 r2d_test_code_flags(r2d_catch_main)
+
+# One precompiled header (pch.hpp: Catch2, nlohmann, the standard library) built once and reused by
+# every test executable, whose files then skip most of their parsing. Only headers every test can
+# find without extra include paths or definitions: GCC refuses a precompiled header whose build
+# defined a macro the user does not (and -Werror makes that an error, not a slow build).
+add_library(r2d_test_pch STATIC pch.cpp)
+target_link_libraries(r2d_test_pch PRIVATE Catch2::Catch2 nlohmann_json::nlohmann_json)
+target_precompile_headers(r2d_test_pch PRIVATE pch.hpp)
+r2d_test_code_flags(r2d_test_pch)
 if(R2D_SANITIZE)
   # Catch2's runner is not code under test, and its single header is the heaviest compile of a
   # sanitized build: built plain, the instrumented test code still reports through it.
@@ -68,6 +77,7 @@ function(r2d_add_test name)
   add_executable(${name} ${T_SOURCES})
   target_link_libraries(${name} PRIVATE ${T_LIBS} r2d_catch_main)
   r2d_test_code_flags(${name})
+  target_precompile_headers(${name} REUSE_FROM r2d_test_pch)
   # A test executable's files compile as one unit (R2D_UNITY_TESTS): Catch2's header and the
   # layer's headers are parsed and their inline code generated once per executable, not once per
   # file. Each test file therefore keeps its helpers in a namespace named after the file.

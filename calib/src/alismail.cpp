@@ -152,16 +152,16 @@ LmFunction pair_problem(const std::vector<Pair>& pairs, const detail::RaySet& r1
 
 /// §5.6: stop when the rotation and the translation both change less than their tolerances — or
 /// every parameter less than sigma_tolerance·σ, where re-association only re-draws the noise.
-struct Change {
+struct RoundChange {
     bool settled = true;       ///< every parameter within its absolute tolerance
     bool within_sigma = true;  ///< every parameter within sigma_tolerance·σ
     double worst_sigmas = 0.0;
 };
 
-Change change_of(const LmResult& lm, const Eigen::VectorXd& before, const std::vector<Param>& active,
+RoundChange change_of(const LmResult& lm, const Eigen::VectorXd& before, const std::vector<Param>& active,
                  const AlismailOptions& options) {
     const Eigen::MatrixXd cov_now = lm.covariance();
-    Change change;
+    RoundChange change;
     for (Eigen::Index c = 0; c < static_cast<Eigen::Index>(active.size()); ++c) {
         const double d = std::abs(lm.x[c] - before[c]);
         const double sigma = std::sqrt(std::max(cov_now(c, c), 0.0));
@@ -236,7 +236,7 @@ Result<> Iterations::run(RigInstallation& rig) {
         if (lm.stop == LmStop::invalid_start) return fail("the residuals cannot be evaluated at the start");
         const Eigen::VectorXd before = pack(rig, active);
         unpack(rig, active, lm.x);
-        const Change change = change_of(lm, before, active, options_);
+        const RoundChange change = change_of(lm, before, active, options_);
         last_change_sigmas = change.worst_sigmas;
         if (change.settled || change.within_sigma) {
             converged = true;

@@ -408,7 +408,7 @@ std::optional<SumFit> closed_form_sums(const PairArrays& p, const PairModel& m, 
 
 /// Which unknowns the LM carries, in this order: α; (b_x, b_y) with the tilt; (δρ, h) with the
 /// range offset. "Full" indices 0..4 name α, b_x, b_y, δρ, h whatever is carried.
-struct Layout {
+struct Unknowns {
     bool tilt = false;
     bool range = false;
     [[nodiscard]] Eigen::Index size() const noexcept { return 1 + (tilt ? 2 : 0) + (range ? 2 : 0); }
@@ -593,7 +593,7 @@ PairSums accumulate_as(const PairArrays& p, const PairModel& m, double huber_m, 
 /// range offset, (g − 2h)·√weight). The cost is the robust objective Σ 2·ρ(u) (u² inside the
 /// scale), its gradient Σ ψ(u)·∂u exactly, and JᵀWJ the IRLS curvature with w = min(1, k/|u|).
 /// `fixed` supplies what x does not carry (δρ when it is known).
-LmFunction pair_problem(const PairArrays& p, double huber_m, Layout layout, PairModel fixed) {
+LmFunction pair_problem(const PairArrays& p, double huber_m, Unknowns layout, PairModel fixed) {
     return [&p, huber_m, layout, fixed](const Eigen::VectorXd& x, bool with_jacobian, LmEvaluation& out) {
         const PairModel m = layout.unpack(x, fixed);
         const bool series = std::abs(m.bx) + std::abs(m.by) <= 0.1;
@@ -692,7 +692,7 @@ struct BiasRun {
     Scratch& scratch;
     PairArrays& pairs;
     BiasEstimate& e;
-    Layout layout;
+    Unknowns layout;
     /// Below this change of the angle the ceiling gate selects nearly the same pairs (a tenth of
     /// the gate at 4 m), so there is nothing to re-extract; likewise a change of δρ below a tenth
     /// of the gate.
@@ -795,7 +795,7 @@ Result<LmResult> solve_pairs(BiasRun& run, PairModel& model) {
 /// The estimate at `model` with its σ from the LM's covariance.
 void report_estimate(const BiasRun& run, const PairModel& model, const LmResult& lm) {
     BiasEstimate& e = run.e;
-    const Layout& layout = run.layout;
+    const Unknowns& layout = run.layout;
     e.alpha_rad = model.alpha_rad;
     const Eigen::MatrixXd cov = lm.covariance();
     e.alpha_sigma_rad = std::sqrt(std::max(cov(0, 0), 0.0));
@@ -843,7 +843,7 @@ BiasEstimate estimate_impl(const Sweep& sweep, std::span<const Eigen::Index> sca
                            const Window& w, PairModel start, bool coarse_first, Scratch& scratch,
                            PairArrays& pairs, PairModel* gate_model = nullptr) {
     BiasEstimate e;
-    BiasRun run{sweep, scans, o, w, scratch, pairs, e, Layout{o.fit_ceiling_tilt, o.fit_range_offset},
+    BiasRun run{sweep, scans, o, w, scratch, pairs, e, Unknowns{o.fit_ceiling_tilt, o.fit_range_offset},
                 0.1 * o.ceiling_gate_m / 4.0};
     // The gate passes run at the given δρ, as the paper's estimator does; δρ is fitted after
     // them, from settled pairs. The order matters under clutter within the gate: the sums take

@@ -293,7 +293,7 @@ LmFunction plane_problem(const detail::RaySet& rays, const std::vector<PlaneUnkn
 }
 
 /// How far one segmentation's LM moved the parameters.
-struct Change {
+struct SegmentationChange {
     bool settled = false;       ///< by less than a tenth of σ or the absolute tolerances
     double worst_sigmas = 0.0;  ///< the largest move, in σ
     Eigen::MatrixXd covariance;
@@ -326,8 +326,8 @@ public:
 private:
     bool probe_observability(RigInstallation& rig);
     bool solve(RigInstallation& rig);
-    [[nodiscard]] Change change_since(const Eigen::VectorXd& before) const;
-    [[nodiscard]] bool back_to(const Eigen::VectorXd& two_ago, const Change& change) const;
+    [[nodiscard]] SegmentationChange change_since(const Eigen::VectorXd& before) const;
+    [[nodiscard]] bool back_to(const Eigen::VectorXd& two_ago, const SegmentationChange& change) const;
 
     const detail::RaySet& rays_;
     const std::vector<Param>& candidates_;
@@ -354,7 +354,7 @@ Result<> Refinement::run(RigInstallation& rig) {
         }
         const Eigen::VectorXd before = pack(rig, active);
         if (!solve(rig)) return fail("the residuals cannot be evaluated at the start");
-        const Change change = change_since(before);
+        const SegmentationChange change = change_since(before);
         result_.diagnostics.emplace_back("outer_" + std::to_string(outer) + "_change_sigmas", change.worst_sigmas);
         if (outer > 0 && change.settled) {
             converged = true;
@@ -430,9 +430,9 @@ bool Refinement::solve(RigInstallation& rig) {
 
 /// Converged when re-segmenting no longer moves any parameter by more than a tenth of its σ (or
 /// by less than the absolute tolerances of §5.6).
-Change Refinement::change_since(const Eigen::VectorXd& before) const {
+SegmentationChange Refinement::change_since(const Eigen::VectorXd& before) const {
     const auto pc = static_cast<Eigen::Index>(active.size());
-    Change change;
+    SegmentationChange change;
     change.covariance = pinv_spd(schur_calibration(lm.jtj, pc)) * lm.residual_variance();
     change.settled = lm.converged();
     for (Eigen::Index c = 0; c < pc; ++c) {
@@ -452,7 +452,7 @@ Change Refinement::change_since(const Eigen::VectorXd& before) const {
 }
 
 /// Whether the solution is back within a tenth of σ of `two_ago`, having moved less than σ/2.
-bool Refinement::back_to(const Eigen::VectorXd& two_ago, const Change& change) const {
+bool Refinement::back_to(const Eigen::VectorXd& two_ago, const SegmentationChange& change) const {
     if (!(change.worst_sigmas < 0.5)) return false;
     for (Eigen::Index c = 0; c < static_cast<Eigen::Index>(active.size()); ++c) {
         const double sigma = std::sqrt(std::max(change.covariance(c, c), 0.0));

@@ -417,13 +417,13 @@ Result<> read_header_lines(Reader& reader, Header& h, Keys& seen) {
 }
 
 /// The header checked as a whole: its geometry and the sizes of its payload.
-struct Layout {
+struct HeaderLayout {
     ScanGeometry geometry;
     std::uint64_t rays = 0;
     std::uint64_t payload_bytes = 0;
 };
 
-Result<Layout> check_header(Header& h, const Keys& seen) {
+Result<HeaderLayout> check_header(Header& h, const Keys& seen) {
     for (const std::string_view key : kRequired)
         if (seen.count(key) == 0) return fail("header: missing key \"" + std::string(key) + "\"");
     if (!h.truth_keys.empty()) {
@@ -435,7 +435,7 @@ Result<Layout> check_header(Header& h, const Keys& seen) {
     }
     const Result<ScanGeometry> geometry = ScanGeometry::from_pp(h.pp);
     if (!geometry) return fail("header: geometry: " + geometry.error().message);
-    Layout l{geometry->with_scan_period_s(h.scan_period_s)};
+    HeaderLayout l{geometry->with_scan_period_s(h.scan_period_s)};
     if (h.steps != l.geometry.step_count())
         return fail("header: steps " + std::to_string(h.steps) + " does not match amax - amin + 1 = " +
                     std::to_string(l.geometry.step_count()));
@@ -464,7 +464,7 @@ struct Payload {
 };
 
 /// Straight into the arrays (one allocation, no copy); the bytes read.
-std::uint64_t read_payload_direct(Reader& reader, const Header& h, const Layout& l, Payload& out, bool& complete) {
+std::uint64_t read_payload_direct(Reader& reader, const Header& h, const HeaderLayout& l, Payload& out, bool& complete) {
     out.resize(h.scans);
     std::uint64_t got = 0;
     const auto region = [&](auto* values, std::uint64_t count) {
@@ -483,7 +483,7 @@ std::uint64_t read_payload_direct(Reader& reader, const Header& h, const Layout&
 }
 
 /// Chunk by chunk into a buffer that grows with what arrives, then into the arrays; the bytes read.
-std::uint64_t read_payload_buffered(Reader& reader, const Header& h, const Layout& l, Payload& out) {
+std::uint64_t read_payload_buffered(Reader& reader, const Header& h, const HeaderLayout& l, Payload& out) {
     std::vector<std::byte> payload;
     const std::uint64_t got = reader.bytes(payload, l.payload_bytes);
     if (got < l.payload_bytes) return got;
@@ -504,7 +504,7 @@ std::uint64_t read_payload_buffered(Reader& reader, const Header& h, const Layou
 /// The payload. Where the stream can say how much it holds and it holds enough, the arrays are
 /// read straight into the sweep. Otherwise (a pipe, or a file too short for its header) through
 /// a buffer, so a size the data does not back is found out as truncation, not allocated.
-Result<> read_payload(Reader& reader, const Header& h, const Layout& l, Payload& out) {
+Result<> read_payload(Reader& reader, const Header& h, const HeaderLayout& l, Payload& out) {
     const std::uint64_t payload_start = reader.offset();
     const auto available = reader.available();
     bool complete = false;
@@ -561,7 +561,7 @@ Result<> read_sweep_parts(std::istream& in, Sweep& sweep, SweepFileMeta& meta) {
     Header h;
     Keys seen;
     if (Result<> r = read_header_lines(reader, h, seen); !r) return r;
-    const Result<Layout> layout = check_header(h, seen);
+    const Result<HeaderLayout> layout = check_header(h, seen);
     if (!layout) return tl::unexpected(layout.error());
     sweep.geometry = layout->geometry;
     sweep.epoch_ns = h.epoch_ns;

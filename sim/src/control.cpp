@@ -16,7 +16,7 @@ namespace {
 using detail::parse_int;
 using detail::split_words;
 
-bool parse_rate(std::string_view s, double& out) {
+bool parse_probability(std::string_view s, double& out) {
     // from_chars for double is in libstdc++ 11+.
     double v = 0;
     const auto [end, ec] = std::from_chars(s.data(), s.data() + s.size(), v);
@@ -79,7 +79,7 @@ std::optional<std::string> rate_request(const Words& w, Utm30lxDevice& dev) {
     const std::string_view cmd = w[0];
     double rate = 0;
     if (cmd == "corrupt" || cmd == "drop" || cmd == "truncate" || cmd == "missing_empty_line") {
-        if (w.size() != 2 || !parse_rate(w[1], rate))
+        if (w.size() != 2 || !parse_probability(w[1], rate))
             return "error: usage: " + std::string(cmd) + " RATE (a number from 0 to 1)";
         if (cmd == "corrupt") dev.set_corrupt_rate(rate);
         else if (cmd == "drop") dev.set_drop_rate(rate);
@@ -89,7 +89,7 @@ std::optional<std::string> rate_request(const Words& w, Utm30lxDevice& dev) {
     }
     if (cmd == "corrupt_line") {
         const auto kind = w.size() == 3 ? parse_line_kind(w[1]) : std::nullopt;
-        if (!kind || !parse_rate(w[2], rate))
+        if (!kind || !parse_probability(w[2], rate))
             return "error: usage: corrupt_line data|status|timestamp|info RATE (a number from 0 to 1)";
         dev.set_line_corrupt_rate(*kind, rate);
         return "ok";

@@ -1,5 +1,7 @@
 #include "r2d/sim/device.hpp"
 
+#include "sim_time.hpp"
+
 #include "r2d/scip/encoding.hpp"
 #include "r2d/scip/reply_encoder.hpp"
 
@@ -12,13 +14,12 @@
 
 namespace r2d::sim {
 
-using scip::Command;
+using ScipCommand = scip::Command;
 using scip::Status;
 
 namespace {
 
 constexpr std::int64_t kNsPerMs = 1'000'000;
-constexpr std::int64_t kNever = std::numeric_limits<std::int64_t>::max();
 constexpr std::uint32_t kValidBitRates[] = {19200, 38400, 57600, 115200, 250000, 500000, 750000};
 
 Status code(char hi, char lo) { return Status::of(hi, lo); }
@@ -54,7 +55,7 @@ void shift_checksum(std::string& bytes, std::size_t pos, Noise& noise) {
 
 }  // namespace
 
-std::string command_name(Command c) {
+std::string command_name(ScipCommand c) {
     const std::string_view s = scip::symbol(c);
     return s.empty() ? std::string("unknown") : std::string(s);
 }
@@ -140,7 +141,7 @@ std::int64_t Utm30lxDevice::first_scan_after(std::int64_t t_ns) const {
 // Event processing
 
 std::int64_t Utm30lxDevice::next_schedule_ns() const {
-    if (schedule_next_ >= schedule_.size()) return kNever;
+    if (schedule_next_ >= schedule_.size()) return kNeverNs;
     return schedule_origin_ns_ + schedule_[schedule_next_].at_ms * kNsPerMs;
 }
 
@@ -205,7 +206,7 @@ int Utm30lxDevice::hw_status_for_block(std::int64_t t_ns) {
     if (hw_code_ != 0 && t_ns >= hw_until_ns_) {
         hw_code_ = hw_then_code_;
         hw_then_code_ = 0;
-        hw_until_ns_ = kNever;
+        hw_until_ns_ = kNeverNs;
         if (hw_code_ == 0) hw_recovery_pending_ = true;
     }
     if (hw_code_ != 0) return hw_code_;
@@ -407,7 +408,7 @@ std::vector<OutputChunk> Utm30lxDevice::poll(std::int64_t now_ns) {
 std::optional<std::int64_t> Utm30lxDevice::next_event_ns() const {
     std::int64_t t = next_internal_event_ns();
     if (!out_.empty()) t = std::min(t, out_.begin()->first);
-    if (t == kNever) return std::nullopt;
+    if (t == kNeverNs) return std::nullopt;
     return t;
 }
 
@@ -502,8 +503,8 @@ void Utm30lxDevice::handle_line(std::string_view line, std::int64_t now_ns) {
             return;
         }
     }
-    const Command c = req.command;
-    if (c == Command::unknown) {
+    const ScipCommand c = req.command;
+    if (c == ScipCommand::unknown) {
         // "TMx" with an unknown control code is a TM request with a bad parameter.
         if (req.body.size() == 3 && req.body.substr(0, 2) == "TM")
             reply(line, code('0', '1'), now_ns);
@@ -511,7 +512,7 @@ void Utm30lxDevice::handle_line(std::string_view line, std::int64_t now_ns) {
             reply(line, code('0', 'E'), now_ns);
         return;
     }
-    if (c == Command::tm0 || c == Command::tm1 || c == Command::tm2) {
+    if (c == ScipCommand::tm0 || c == ScipCommand::tm1 || c == ScipCommand::tm2) {
         handle_tm(req, line, now_ns);
         return;
     }
@@ -521,51 +522,51 @@ void Utm30lxDevice::handle_line(std::string_view line, std::int64_t now_ns) {
     }
     const ProtocolOptions& opt = config_.protocol;
     const std::size_t want = scip::body_length(c);
-    if (req.body.size() != want && !(c == Command::rt && !opt.rt_supported) &&
-        !(c == Command::db && !opt.db_supported)) {
+    if (req.body.size() != want && !(c == ScipCommand::rt && !opt.rt_supported) &&
+        !(c == ScipCommand::db && !opt.db_supported)) {
         reply(line, length_status(req.body.size(), want), now_ns);
         return;
     }
     switch (c) {
-        case Command::vv:
-        case Command::pp:
-        case Command::ii:
+        case ScipCommand::vv:
+        case ScipCommand::pp:
+        case ScipCommand::ii:
         {
             const std::int64_t at = next_reply_ns(now_ns, 0);
             schedule_reply_at(info_reply(line, c, handled_ns(now_ns, at)), at, Shape::info);
             return;
         }
-        case Command::bm:
+        case ScipCommand::bm:
             handle_bm(line, now_ns);
             return;
-        case Command::qt:
+        case ScipCommand::qt:
             stop_stream(line, now_ns);
             return;
-        case Command::rt:
+        case ScipCommand::rt:
             if (!opt.rt_supported) {
                 reply(line, opt.unsupported_status, now_ns);
                 return;
             }
             [[fallthrough]];
-        case Command::rs:
+        case ScipCommand::rs:
             stop_stream(line, now_ns);
             reset_timer(now_ns, 0);
             bit_rate_ = opt.initial_bit_rate;
             return;
-        case Command::scip20:
+        case ScipCommand::scip20:
             reply(line, opt.scip20_status, now_ns);
             return;
-        case Command::ss:
+        case ScipCommand::ss:
             handle_ss(req, line, now_ns);
             return;
-        case Command::cr:
+        case ScipCommand::cr:
             reply(line, req.number ? code('0', '4') : code('0', '1'), now_ns);
             return;
-        case Command::hs:
+        case ScipCommand::hs:
             if (req.body[2] != '0' && req.body[2] != '1') reply(line, code('0', '1'), now_ns);
             else reply(line, opt.hs_status, now_ns);
             return;
-        case Command::db:
+        case ScipCommand::db:
             handle_db(req, line, now_ns);
             return;
         default:
@@ -605,7 +606,7 @@ void Utm30lxDevice::handle_tm(const scip::ParsedRequest& req, std::string_view l
         return;
     }
     switch (req.command) {
-        case Command::tm0:
+        case ScipCommand::tm0:
             if (tm_mode_) {
                 reply(line, code('0', '2'), now_ns);
                 return;
@@ -613,7 +614,7 @@ void Utm30lxDevice::handle_tm(const scip::ParsedRequest& req, std::string_view l
             tm_mode_ = true;
             stop_stream(line, now_ns);  // adjust mode: laser off, no stream
             return;
-        case Command::tm2:
+        case ScipCommand::tm2:
             if (!tm_mode_) {
                 reply(line, code('0', '3'), now_ns);
                 return;
@@ -650,7 +651,7 @@ void Utm30lxDevice::handle_db(const scip::ParsedRequest& req, std::string_view l
     constexpr int kMalfunction = 21;
     constexpr int kFailure = 50;
     constexpr std::int64_t kMalfunctionNs = 1000 * kNsPerMs;
-    const bool failed = hw_code_ == kFailure && hw_until_ns_ == kNever;
+    const bool failed = hw_code_ == kFailure && hw_until_ns_ == kNeverNs;
     switch (*req.number) {
         case 2:
         case 5:
@@ -659,7 +660,7 @@ void Utm30lxDevice::handle_db(const scip::ParsedRequest& req, std::string_view l
                 return;
             }
             hw_code_ = kFailure;
-            hw_until_ns_ = kNever;
+            hw_until_ns_ = kNeverNs;
             hw_then_code_ = 0;
             break;
         case 3:
@@ -689,10 +690,10 @@ void Utm30lxDevice::handle_db(const scip::ParsedRequest& req, std::string_view l
 }
 
 void Utm30lxDevice::handle_scan_command(const scip::ParsedRequest& req, std::string_view line, std::int64_t now_ns) {
-    const Command c = req.command;
+    const ScipCommand c = req.command;
     const ProtocolOptions& opt = config_.protocol;
-    if (((c == Command::ms || c == Command::gs) && !opt.two_char_supported) ||
-        (c == Command::ge && !opt.ge_supported)) {
+    if (((c == ScipCommand::ms || c == ScipCommand::gs) && !opt.two_char_supported) ||
+        (c == ScipCommand::ge && !opt.ge_supported)) {
         reply(line, opt.unsupported_status, now_ns);
         return;
     }
@@ -763,18 +764,18 @@ void Utm30lxDevice::handle_scan_command(const scip::ParsedRequest& req, std::str
     pending_.push_back(std::move(p));
 }
 
-std::string Utm30lxDevice::info_reply(std::string_view line, Command c, std::int64_t now_ns) const {
+std::string Utm30lxDevice::info_reply(std::string_view line, ScipCommand c, std::int64_t now_ns) const {
     const Identity& id = config_.identity;
     std::string out(line);
     out += '\n';
     scip::append_status_line(out, code('0', '0'));
-    if (c == Command::vv) {
+    if (c == ScipCommand::vv) {
         scip::append_info_line(out, "VEND", id.vendor);
         scip::append_info_line(out, "PROD", id.product);
         scip::append_info_line(out, "FIRM", id.firmware);
         scip::append_info_line(out, "PROT", id.protocol);
         scip::append_info_line(out, "SERI", id.serial);
-    } else if (c == Command::pp) {
+    } else if (c == ScipCommand::pp) {
         const calib::PpValues& pp = id.pp;
         scip::append_info_line(out, "MODL", id.model);
         scip::append_info_line(out, "DMIN", std::to_string(pp.dmin_mm));

@@ -14,7 +14,7 @@ namespace {
 using detail::parse_int;
 
 // std::stod, not control.cpp's from_chars: it also takes "+0.5" and hex, as PTU requests always have.
-bool parse_rate(std::string_view s, double& v) {
+bool parse_number(std::string_view s, double& v) {
     try {
         std::size_t used = 0;
         const std::string text(s);
@@ -63,7 +63,7 @@ std::string handle_ptu_control_request(std::string_view line, PtuDevice& device,
         }
         if (verb == "lost_reply" && needs(1)) {
             double rate = 0.0;
-            if (!parse_rate(w[2], rate) || rate < 0.0 || rate > 1.0)
+            if (!parse_number(w[2], rate) || rate < 0.0 || rate > 1.0)
                 return "error: ptu lost_reply: expected a rate 0..1, got '" + std::string(w[2]) + "'";
             device.set_lost_reply_rate(rate);
             return "ok";

@@ -1,5 +1,7 @@
 #include "r2d/sim/ptu_device.hpp"
 
+#include "sim_time.hpp"
+
 #include "r2d/common/units.hpp"
 #include "r2d/ptu/reply_format.hpp"
 
@@ -16,7 +18,6 @@ using ptu::Command;
 
 namespace {
 
-constexpr std::int64_t kNever = std::numeric_limits<std::int64_t>::max();
 /// Positions further than this outside a limit count as crossing it (floating-point slack
 /// for a move that ends exactly on the limit).
 constexpr double kLimitSlackCounts = 1e-6;
@@ -302,7 +303,7 @@ std::vector<PtuChunk> PtuDevice::poll(std::int64_t now_ns) {
 }
 
 std::optional<std::int64_t> PtuDevice::next_event_ns() const {
-    std::int64_t best = kNever;
+    std::int64_t best = kNeverNs;
     for (const TxLane* l : {&tx_serial_, &tx_tcp_})
         if (!l->bytes.empty()) best = std::min(best, l->bytes.front().done_ns);
     if (!pending_.empty()) best = std::min(best, std::max(pending_.front().exec_ns, busy_until_ns_));
@@ -310,13 +311,13 @@ std::optional<std::int64_t> PtuDevice::next_event_ns() const {
         if (a->limit_hit_ns) best = std::min(best, *a->limit_hit_ns);
     if (unplugged_) best = std::min(best, replug_ns_);
     if (!events_out_.empty()) best = std::min(best, events_out_.front().emit_ns);
-    if (best == kNever) return std::nullopt;
+    if (best == kNeverNs) return std::nullopt;
     return best;
 }
 
 void PtuDevice::advance(std::int64_t now_ns) {
     while (true) {
-        std::int64_t best = kNever;
+        std::int64_t best = kNeverNs;
         int which = -1;
         if (!pending_.empty()) {
             best = std::max(pending_.front().exec_ns, busy_until_ns_);
@@ -564,7 +565,7 @@ void PtuDevice::halt(Axis ax, std::int64_t now_ns) {
     AxisState& a = axis(ax);
     const PtuAxisSample s = sample(ax, now_ns);
     Motion m = plan_velocity(now_ns, s.counts, s.velocity_pos_per_s, 0.0, static_cast<double>(a.cfg.acceleration));
-    a.target = m.at(kNever / 2).counts;
+    a.target = m.at(kNeverNs / 2).counts;
     a.velocity_cmd = 0;
     a.slaved_target.reset();
     set_motion(ax, std::move(m));

@@ -13,7 +13,7 @@
 namespace r2d::daemon {
 
 namespace {
-const log::Logger& logger() {
+const log::Logger& bias_stage_log() {
     static const log::Logger l("r2dlidard");
     return l;
 }
@@ -69,7 +69,7 @@ void BiasStage::estimate(std::shared_ptr<const calib::Sweep> sweep, std::uint64_
         });
     };
     if (!jobs_.submit("bias " + std::to_string(sweep_id), std::move(job)))
-        logger().warn("sweep " + std::to_string(sweep_id) + ": no bias estimate, the worker is busy");
+        bias_stage_log().warn("sweep " + std::to_string(sweep_id) + ": no bias estimate, the worker is busy");
 }
 
 void BiasStage::decide(const calib::BiasResult& result, double tilt_rad, std::uint64_t sweep_id) {
@@ -77,7 +77,7 @@ void BiasStage::decide(const calib::BiasResult& result, double tilt_rad, std::ui
     last_ = d;
     last_sweep_ = sweep_id;
     applied_.append_alpha(alpha_record(d, sweep_id));
-    logger().info("sweep " + std::to_string(sweep_id) + " bias: " + d.describe());
+    bias_stage_log().info("sweep " + std::to_string(sweep_id) + " bias: " + d.describe());
     callbacks_.publish(protocol::bias_event(sweep_id, d, tilt_rad, result.alpha_front_minus_followed_rad));
     if (d.changed()) {
         applied_.set_alpha(d.alpha_rad);

@@ -11,7 +11,7 @@
 namespace r2d::daemon {
 
 namespace {
-const log::Logger& logger() {
+const log::Logger& controller_log() {
     static const log::Logger l("r2dlidard");
     return l;
 }
@@ -42,7 +42,7 @@ Result<int> CalibrationController::start(int sweeps, Mode then, std::string_view
     run_ = std::make_shared<Run>();
     run_->wanted = sweeps > 0 ? sweeps : options_.sweeps;
     run_->then = then == Mode::calibrate ? Mode::capture : then;
-    logger().info("calibration: collecting " + std::to_string(run_->wanted) + " sweep(s) (" + std::string(why) + ")");
+    controller_log().info("calibration: collecting " + std::to_string(run_->wanted) + " sweep(s) (" + std::string(why) + ")");
     publish_progress("sweep");
     return run_->wanted;
 }
@@ -50,7 +50,7 @@ Result<int> CalibrationController::start(int sweeps, Mode then, std::string_view
 Result<Mode> CalibrationController::cancel(std::string_view why) {
     if (!run_) return r2d::fail("no calibration is in progress");
     const Mode then = run_->then;
-    logger().info("calibration cancelled: " + std::string(why));
+    controller_log().info("calibration cancelled: " + std::string(why));
     callbacks_.publish(protocol::calibrate_cancelled_event(why));
     run_.reset();
     return then;
@@ -68,7 +68,7 @@ void CalibrationController::on_sweep(std::shared_ptr<const calib::Sweep> sweep, 
     if (!collecting()) return;
     run_->sweeps.push_back(std::move(sweep));
     run_->sweep_ids.push_back(sweep_id);
-    logger().info("calibration: sweep " + std::to_string(sweep_id) + " collected (" +
+    controller_log().info("calibration: sweep " + std::to_string(sweep_id) + " collected (" +
                   std::to_string(run_->sweeps.size()) + "/" + std::to_string(run_->wanted) + ")");
     publish_progress("sweep");
     if (static_cast<int>(run_->sweeps.size()) >= run_->wanted) solve();
@@ -89,7 +89,7 @@ void CalibrationController::solve() {
         auto outcome = std::make_shared<calib::PipelineOutcome>(solver(pipeline, join_sweeps(sweeps), initial));
         boost::asio::post(io_, [this, outcome, run] {
             if (run.expired()) {
-                logger().info("calibration: the result of a cancelled run is discarded");
+                controller_log().info("calibration: the result of a cancelled run is discarded");
                 return;
             }
             finish(*outcome);
@@ -117,7 +117,7 @@ void CalibrationController::finish(const calib::PipelineOutcome& outcome) {
 }
 
 void CalibrationController::end_failed(const std::string& why) {
-    logger().error("calibration failed: " + why);
+    controller_log().error("calibration failed: " + why);
     callbacks_.publish(protocol::calibrate_failed(why));
     const Mode then = run_->then;
     run_.reset();

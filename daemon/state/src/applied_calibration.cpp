@@ -14,7 +14,7 @@ namespace r2d::daemon {
 
 namespace {
 
-const log::Logger& logger() {
+const log::Logger& applied_log() {
     static const log::Logger l("r2dlidard");
     return l;
 }
@@ -22,7 +22,7 @@ const log::Logger& logger() {
 StateStore make_store(const StateStore::Options& o) {
     std::error_code ec;
     std::filesystem::create_directories(o.directory, ec);  // systemd's StateDirectory= does it for the service
-    if (ec) logger().warn("state directory " + o.directory.string() + ": " + ec.message());
+    if (ec) applied_log().warn("state directory " + o.directory.string() + ": " + ec.message());
     return StateStore(o);
 }
 
@@ -34,7 +34,7 @@ AppliedCalibration::AppliedCalibration(boost::asio::io_context& io, JobQueue& jo
     state_ = std::move(loaded.state);
     source_ = std::string(to_string(loaded.source));
     version_ = 1;
-    logger().info("state " + store_.path().string() + ": " + source_ +
+    applied_log().info("state " + store_.path().string() + ": " + source_ +
                   (state_.calibrated() ? ", calibrated by " + state_.pipeline + " at " + iso8601_utc(state_.unix_ns)
                                        : ", not calibrated") +
                   ", α " + deg_text(state_.installation.alpha_rad));
@@ -76,11 +76,11 @@ void AppliedCalibration::save_soon() {
         auto error = store.save(copy);
         if (!error) return;
         boost::asio::post(io_, [token, message = error->message] {
-            if (!token.expired()) logger().error("saving the state: " + message);
+            if (!token.expired()) applied_log().error("saving the state: " + message);
         });
     };
     if (!jobs_.submit("save state", std::move(job)))
-        logger().warn("the worker is busy: the state is saved at the next change or at stop");
+        applied_log().warn("the worker is busy: the state is saved at the next change or at stop");
 }
 
 Result<> AppliedCalibration::save_now() const {

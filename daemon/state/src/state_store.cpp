@@ -32,7 +32,7 @@ constexpr std::size_t kMaxStateBytes = 16u << 20;
 /// What this daemon writes is a few levels deep; the bound leaves room for richer quality summaries.
 constexpr std::size_t kMaxStateDepth = 64;
 
-const log::Logger& logger() {
+const log::Logger& state_log() {
     static const log::Logger l("state");
     return l;
 }
@@ -397,7 +397,7 @@ StateStore::Loaded StateStore::load(std::int64_t now_unix_ns) const {
             const std::string name = it->path().filename().string();
             if (name.rfind(prefix, 0) != 0) continue;
             std::error_code rm;
-            if (std::filesystem::remove(it->path(), rm)) logger().info("removed " + it->path().string() + ", left by an interrupted save");
+            if (std::filesystem::remove(it->path(), rm)) state_log().info("removed " + it->path().string() + ", left by an interrupted save");
         }
     }
 
@@ -409,14 +409,14 @@ StateStore::Loaded StateStore::load(std::int64_t now_unix_ns) const {
         case ReadOutcome::missing:
             out.source = Source::missing;
             out.message = "no state file at " + path_.string() + ": starting from the default calibration";
-            logger().info(out.message);
+            state_log().info(out.message);
             return out;
         case ReadOutcome::unreadable: {
             out.source = Source::unreadable;
             const std::string kept = move_aside(path_, "unreadable", now_unix_ns, out.moved_aside);
             out.message = "cannot read the state file " + path_.string() + " (" + read.text +
                           "): starting from the default calibration; " + kept;
-            logger().warn(out.message);
+            state_log().warn(out.message);
             return out;
         }
         case ReadOutcome::corrupt:
@@ -438,7 +438,7 @@ StateStore::Loaded StateStore::load(std::int64_t now_unix_ns) const {
     const std::string kept = move_aside(path_, "corrupt", now_unix_ns, out.moved_aside);
     out.message = "the state file " + path_.string() + " is unusable (" + problem +
                   "): starting from the default calibration; " + kept;
-    logger().warn(out.message);
+    state_log().warn(out.message);
     return out;
 }
 

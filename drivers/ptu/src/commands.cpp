@@ -1,5 +1,7 @@
 #include "r2d/ptu/commands.hpp"
 
+#include "ascii.hpp"
+
 #include <charconv>
 #include <limits>
 
@@ -80,8 +82,6 @@ const CommandInfo* info_of(Command c) noexcept {
     return i < std::size(kCommands) ? &kCommands[i] : nullptr;
 }
 
-constexpr char upper(char c) noexcept { return (c >= 'a' && c <= 'z') ? static_cast<char>(c - 'a' + 'A') : c; }
-constexpr bool is_letter(char c) noexcept { return (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z'); }
 
 bool valid_axis(Axis a) noexcept { return a == Axis::pan || a == Axis::tilt; }
 
@@ -333,8 +333,8 @@ Encoded encode_raw(std::string_view mnemonic, std::optional<std::int32_t> argume
     if (mnemonic.empty() || mnemonic.size() > 8) return EncodeError::bad_mnemonic;
     std::string out;
     for (const char c : mnemonic) {
-        if (!is_letter(c)) return EncodeError::bad_mnemonic;
-        out.push_back(upper(c));
+        if (!ascii::is_alpha(c)) return EncodeError::bad_mnemonic;
+        out.push_back(ascii::upper(c));
     }
     if (argument) out += std::to_string(*argument);
     return finish(std::move(out), d);
@@ -345,7 +345,7 @@ Request parse_request(std::string_view token) {
     r.text.assign(token);
     std::string up;
     up.reserve(token.size());
-    for (const char c : token) up.push_back(upper(c));
+    for (const char c : token) up.push_back(ascii::upper(c));
 
     // Longest mnemonic whose remainder is acceptable: "PCE" over "PC"+"E", "PNU5" as PNU 5.
     const CommandInfo* best = nullptr;

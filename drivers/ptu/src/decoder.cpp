@@ -1,5 +1,7 @@
 #include "r2d/ptu/decoder.hpp"
 
+#include "ascii.hpp"
+
 #include <charconv>
 
 namespace r2d::ptu {
@@ -10,10 +12,10 @@ namespace {
 // four, and endless garbage must not grow the vector.
 constexpr std::size_t kMaxResetHits = 16;
 
-constexpr char upper(char c) noexcept { return (c >= 'a' && c <= 'z') ? static_cast<char>(c - 'a' + 'A') : c; }
-constexpr bool is_alpha(char c) noexcept { return (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z'); }
-constexpr bool is_digit(char c) noexcept { return c >= '0' && c <= '9'; }
-constexpr bool is_alnum(char c) noexcept { return is_alpha(c) || is_digit(c); }
+using ascii::is_alnum;
+using ascii::is_alpha;
+using ascii::is_digit;
+using ascii::upper;
 /// Printable ASCII other than space: a byte that can start a token.
 constexpr bool is_graphic(char c) noexcept {
     const auto u = static_cast<unsigned char>(c);

@@ -5,7 +5,7 @@
 namespace r2d::transport {
 
 namespace {
-const r2d::log::Logger& logger() {
+const r2d::log::Logger& recorder_log() {
     static const r2d::log::Logger l("recorder");
     return l;
 }
@@ -17,7 +17,7 @@ Recorder::Recorder(std::unique_ptr<Transport> inner, const std::string& log_path
     if (!note.empty()) description += "; " + note;
     if (!writer_.open(log_path, description)) {
         log_error_ = writer_.error();
-        logger().error(log_error_);
+        recorder_log().error(log_error_);
     }
 }
 
@@ -30,7 +30,7 @@ void Recorder::append(RecordKind kind, std::string_view bytes) {
     if (!writer_.is_open() || !log_error_.empty()) return;
     if (!writer_.append(inner_->now_ns(), kind, bytes)) {
         log_error_ = writer_.error();
-        logger().error(log_error_ + " (recording stopped, the device keeps running)");
+        recorder_log().error(log_error_ + " (recording stopped, the device keeps running)");
     }
 }
 
@@ -54,7 +54,7 @@ void Recorder::async_read_some(std::span<char> buffer, IoHandler handler) {
         if (n > 0 && writer_.is_open() && log_error_.empty()) {
             if (!writer_.append(host_ns, RecordKind::rx, std::string_view(buffer.data(), n))) {
                 log_error_ = writer_.error();
-                logger().error(log_error_ + " (recording stopped, the device keeps running)");
+                recorder_log().error(log_error_ + " (recording stopped, the device keeps running)");
             }
         }
         if (e && !is_aborted(e.code) && segment_open_) {
@@ -75,7 +75,7 @@ void Recorder::async_write(std::string bytes, IoHandler handler) {
         if (!e && writer_.is_open() && log_error_.empty()) {
             if (!writer_.append(host_ns, RecordKind::tx, *copy)) {
                 log_error_ = writer_.error();
-                logger().error(log_error_ + " (recording stopped, the device keeps running)");
+                recorder_log().error(log_error_ + " (recording stopped, the device keeps running)");
             }
         }
         handler(e, n, host_ns);

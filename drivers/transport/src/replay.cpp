@@ -11,7 +11,7 @@ namespace r2d::transport {
 namespace asio = boost::asio;
 
 namespace {
-const r2d::log::Logger& logger() {
+const r2d::log::Logger& replay_log() {
     static const r2d::log::Logger l("replay");
     return l;
 }
@@ -34,7 +34,7 @@ bool ReplayTransport::load_next() {
             return false;
         case ByteLogReader::Next::error:
             // A damaged tail ends the replay where the damage starts; the bytes before it are good.
-            logger().error(reader_.error());
+            replay_log().error(reader_.error());
             lookahead_.reset();
             return false;
     }
@@ -115,7 +115,7 @@ void ReplayTransport::try_deliver() {
     if (!segment_ended_) {
         if (!lookahead_) {
             segment_ended_ = true;
-            if (!reader_.error().empty()) logger().warn(name_ + ": replay ends early: " + reader_.error());
+            if (!reader_.error().empty()) replay_log().warn(name_ + ": replay ends early: " + reader_.error());
         } else if (lookahead_->kind == RecordKind::tx) {
             return;  // the host's next request has not been written yet: wait for async_write
         } else if (lookahead_->kind == RecordKind::open) {
@@ -173,7 +173,7 @@ void ReplayTransport::async_write(std::string bytes, IoHandler handler) {
     if (!segment_ended_ && lookahead_ && lookahead_->kind == RecordKind::tx) {
         if (lookahead_->bytes != bytes) {
             ++stats_.write_mismatches;
-            logger().debug(name_ + ": write differs from the recording");
+            replay_log().debug(name_ + ": write differs from the recording");
         }
         now_ns_ = lookahead_->host_ns;
         load_next();
@@ -184,7 +184,7 @@ void ReplayTransport::async_write(std::string bytes, IoHandler handler) {
         }
     } else {
         ++stats_.unexpected_writes;
-        logger().debug(name_ + ": write with no matching record in the recording");
+        replay_log().debug(name_ + ": write with no matching record in the recording");
     }
     const std::size_t n = bytes.size();
     asio::post(io_, [handler = std::move(handler), n, t = now_ns_]() { handler(Error{}, n, t); });

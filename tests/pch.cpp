@@ -1,0 +1,1 @@
+// The donor of the tests' precompiled header (pch.hpp).
