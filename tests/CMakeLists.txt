@@ -45,29 +45,35 @@ endif()
 # The targets r2d_inproc_tests (inproc and threads) and r2d_thread_tests build one group alone.
 option(R2D_UNITY_TESTS "Compile each test executable's files as unity batches" ON)
 set(R2D_UNITY_TESTS_BATCH 6 CACHE STRING "Test files per unity batch (0: one batch per executable)")
-# Scheduling (scripts/test.sh): tests that compute hold one "cpu" slot of
-# tests/ctest-resources.json (one slot per core), tests that mostly wait on real-time children hold
-# one "realtime" slot (two per core), so `ctest -j <3 x cores> --resource-spec-file …` overlaps
-# the waiting with the computing without starving either. COST starts the long ones first.
-# Without a resource file (a plain `ctest -j2`) the groups are ignored.
+# Scheduling (scripts/test.sh), with tests/ctest-resources.json: each core is a "cpu" resource of
+# two slots, and there are R2D_REALTIME_TESTS_PER_CORE "realtime" slots per core.
+#   - a test that computes takes a whole core (cpu:2);
+#   - a real-time test that asserts timing (clock model, pan model, complete sweeps at 2400 baud;
+#     TIMING) takes half a core and a realtime slot: a core then runs one computing test or up
+#     to two timing tests, which mostly sleep, but never a timing test beside a computing one;
+#   - the other real-time tests (they wait on r2dsim and r2dlidard children) take a realtime
+#     slot only.
+# So `ctest -j <(2 + realtime per core) x cores> --resource-spec-file …` overlaps the waiting with
+# the computing without starving either: the whole suite keeps the cores about a third busy.
+# COST starts the long ones first. Without a resource file (a plain `ctest -j2`) the groups are
+# ignored.
+set(R2D_REALTIME_TESTS_PER_CORE 3 CACHE STRING "Real-time tests run at once per core (ctest resource slots)")
 cmake_host_system_information(RESULT _r2d_cores QUERY NUMBER_OF_LOGICAL_CORES)
 set(_r2d_cpu_slots "")
 set(_r2d_rt_slots "")
 math(EXPR _r2d_last_core "${_r2d_cores} - 1")
 foreach(i RANGE ${_r2d_last_core})
-  string(APPEND _r2d_cpu_slots "{\"id\": \"${i}\", \"slots\": 1},")
-  string(APPEND _r2d_rt_slots "{\"id\": \"${i}\", \"slots\": 2},")
+  string(APPEND _r2d_cpu_slots "{\"id\": \"${i}\", \"slots\": 2},")
+  string(APPEND _r2d_rt_slots "{\"id\": \"${i}\", \"slots\": ${R2D_REALTIME_TESTS_PER_CORE}},")
 endforeach()
 string(REGEX REPLACE ",$" "" _r2d_cpu_slots "${_r2d_cpu_slots}")
 string(REGEX REPLACE ",$" "" _r2d_rt_slots "${_r2d_rt_slots}")
 file(WRITE ${CMAKE_CURRENT_BINARY_DIR}/ctest-resources.json
      "{\"version\": {\"major\": 1, \"minor\": 0}, \"local\": [{\"cpu\": [${_r2d_cpu_slots}], \"realtime\": [${_r2d_rt_slots}]}]}\n")
-set(_r2d_schedule_inproc RESOURCE_GROUPS cpu:1 COST 1)
-set(_r2d_schedule_threads RESOURCE_GROUPS cpu:1 COST 1)
-set(_r2d_schedule_numeric RESOURCE_GROUPS cpu:1 COST 30)
+set(_r2d_schedule_inproc RESOURCE_GROUPS cpu:2 COST 1)
+set(_r2d_schedule_threads RESOURCE_GROUPS cpu:2 COST 1)
+set(_r2d_schedule_numeric RESOURCE_GROUPS cpu:2 COST 30)
 set(_r2d_schedule_process RESOURCE_GROUPS realtime:1 COST 60)
-# Real-time tests that assert timing (clock model, pan model, complete sweeps at 2400 baud):
-# a core of their own as well, so at most one computing test runs beside each (TIMING).
 set(_r2d_schedule_timing RESOURCE_GROUPS "cpu:1,realtime:1" COST 60)
 
 add_custom_target(r2d_inproc_tests)

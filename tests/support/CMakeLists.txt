@@ -13,9 +13,10 @@ add_library(r2d_test_support STATIC
 target_include_directories(r2d_test_support PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/..)
 target_link_libraries(r2d_test_support
   PUBLIC nlohmann_json::nlohmann_json Threads::Threads
-  PRIVATE r2d_sim)
+  PRIVATE r2d_sim r2d_text)
 
 r2d_test_code_flags(r2d_test_support)
+target_precompile_headers(r2d_test_support REUSE_FROM r2d_test_pch)
 
 r2d_add_test(test_support SPAWNS SOURCES test_support.cpp LIBS r2d_test_support)
 
