@@ -5,7 +5,7 @@ target_link_libraries(scip_decode_bench PRIVATE r2d_scip)
 # phi(t) of the PTU driver against r2dsim's PTU truth (needs the simulator program).
 if(TARGET r2dsim)
   add_executable(ptu_pan_model_bench ptu_pan_model_bench.cpp)
-  target_link_libraries(ptu_pan_model_bench PRIVATE r2d_ptu_d48e r2d_transport nlohmann_json::nlohmann_json)
+  target_link_libraries(ptu_pan_model_bench PRIVATE r2d_ptu_d48e r2d_transport r2d_text nlohmann_json::nlohmann_json)
   target_compile_definitions(ptu_pan_model_bench PRIVATE R2DSIM_PATH="$<TARGET_FILE:r2dsim>")
   add_dependencies(ptu_pan_model_bench r2dsim)
 endif()

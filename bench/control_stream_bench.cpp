@@ -99,7 +99,8 @@ Result run(std::size_t clients, bool lossless, double seconds, std::size_t point
     auto opened = r2d::daemon::open_unix_listener(none, "control", path, 0600);
     if (!opened) throw std::runtime_error(opened.error().message);
     auto listener = std::move(*opened);
-    if (auto e = server->listen_unix_fd(::fcntl(listener.fd(), F_DUPFD_CLOEXEC, 3))) throw std::runtime_error(*e);
+    if (auto adopted = server->listen_unix_fd(::fcntl(listener.fd(), F_DUPFD_CLOEXEC, 3)); !adopted)
+        throw std::runtime_error(adopted.error().message);
     std::thread io_thread([&] { io.run(); });
 
     // Few distinct sweep frames: each is 11 MB.

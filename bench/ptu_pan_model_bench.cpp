@@ -7,6 +7,7 @@
 //
 //   ptu_pan_model_bench [--link tcp|pty] [--seconds 60] [--speed-deg 20] [--poll-ms 0] [--degree 1]
 //                       [--fit-samples 12] [--delay-ms 150] [--sim PATH]
+#include "r2d/common/text.hpp"
 #include "r2d/common/units.hpp"
 #include "r2d/ptu_d48e/driver.hpp"
 #include "r2d/transport/serial.hpp"
@@ -144,9 +145,9 @@ int main(int argc, char** argv) {
     if (use_pty) {
         byte_source = std::make_unique<transport::SerialTransport>(io, endpoint, transport::SerialOptions{9600, true});
     } else {
-        std::string host, port;
-        if (!transport::split_host_port(endpoint, host, port)) return 1;
-        byte_source = std::make_unique<transport::TcpTransport>(io, host, port);
+        const auto hp = r2d::text::parse_host_port(endpoint);
+        if (!hp) return 1;
+        byte_source = std::make_unique<transport::TcpTransport>(io, hp->host, std::to_string(hp->port));
     }
 
     DriverOptions o;

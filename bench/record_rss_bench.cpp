@@ -85,8 +85,8 @@ int main(int argc, char** argv) {
         return 1;
     }
     auto listener = std::move(*opened);
-    if (auto e = server->listen_unix_fd(::fcntl(listener.fd(), F_DUPFD_CLOEXEC, 3))) {
-        std::fprintf(stderr, "%s\n", e->c_str());
+    if (auto adopted = server->listen_unix_fd(::fcntl(listener.fd(), F_DUPFD_CLOEXEC, 3)); !adopted) {
+        std::fprintf(stderr, "%s\n", adopted.error().message.c_str());
         return 1;
     }
     std::thread io_thread([&] { io.run(); });

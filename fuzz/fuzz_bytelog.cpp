@@ -45,7 +45,7 @@ struct Log {
 Log read_log(const MemFile& file) {
     Log log;
     ByteLogReader reader;
-    log.opened = reader.open(file.path);
+    log.opened = reader.open(file.path).has_value();
     ByteLogRecord r;
     if (!log.opened) {
         R2D_FUZZ_CHECK(!reader.error().empty(), "open refused without an error");

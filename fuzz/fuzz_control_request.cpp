@@ -44,19 +44,18 @@ std::string frame(std::size_t max_line, const std::vector<std::string_view>& chu
 
 void check_request(const std::string& line) {
     const auto parsed = rc::parse_request(line);
-    if (const auto* e = std::get_if<rc::RequestError>(&parsed)) {
-        R2D_FUZZ_CHECK(!e->reason.empty(), "a refusal without a reason for " + r2d::fuzz::escaped(line));
-        (void)rc::dump_line(rc::error_json(*e));
+    if (!parsed) {
+        R2D_FUZZ_CHECK(!parsed.error().reason.empty(), "a refusal without a reason for " + r2d::fuzz::escaped(line));
+        (void)rc::dump_line(rc::error_json(parsed.error()));
         return;
     }
-    const auto& ok = std::get<rc::ParsedRequest>(parsed);
+    const auto& ok = *parsed;
     R2D_FUZZ_CHECK(!rc::request_class(ok.request).empty(), "an accepted request without a class");
     const nlohmann::json j = rc::to_json(ok.request, ok.id);
     const std::string text = rc::dump_line(j);
     const auto again = rc::parse_request(text);
-    const auto* back = std::get_if<rc::ParsedRequest>(&again);
-    R2D_FUZZ_CHECK(back != nullptr, "serialised request " + text + " is refused: " +
-                                        (back ? std::string() : std::get<rc::RequestError>(again).reason));
+    const rc::ParsedRequest* back = again ? &*again : nullptr;
+    R2D_FUZZ_CHECK(back != nullptr, "serialised request " + text + " is refused: " + (back ? std::string() : again.error().reason));
     R2D_FUZZ_CHECK(rc::to_json(back->request, back->id) == j, "request " + text + " does not read back the same");
 }
 

@@ -39,11 +39,11 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     const std::string text = in.flag6 && !in.picks.empty() ? r2d::fuzz::nested_json(in.stream, in.picks.front())
                                                            : std::string(in.stream);
     auto parsed = r2d::text::parse_json_bounded(text, 32);
-    if (const auto* error = std::get_if<r2d::text::JsonTextError>(&parsed)) {
-        R2D_FUZZ_CHECK(!error->message.empty(), "a refusal of the text without a reason");
+    if (!parsed) {
+        R2D_FUZZ_CHECK(!parsed.error().message.empty(), "a refusal of the text without a reason");
         return 0;
     }
-    const nlohmann::json& j = std::get<nlohmann::json>(parsed);
+    const nlohmann::json& j = *parsed;
     if (!j.is_object() || !j.contains("installation")) return 0;
     RigInstallation defaults;
     defaults.alpha_rad = 0.01;  // absent keys take these

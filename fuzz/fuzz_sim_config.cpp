@@ -11,11 +11,12 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     const std::string_view text(reinterpret_cast<const char*>(data), size);
     const auto parsed = r2d::sim::parse_config(text, "fuzz.toml");
     const auto again = r2d::sim::parse_config(text, "fuzz.toml");
-    R2D_FUZZ_CHECK(parsed.index() == again.index(), "the same text accepted once and refused once");
-    if (const auto* e = std::get_if<r2d::sim::ConfigError>(&parsed)) {
-        R2D_FUZZ_CHECK(e->message.rfind("fuzz.toml:", 0) == 0 && e->message.size() > 10,
-                       "an error that does not name the file: " + r2d::fuzz::escaped(e->message));
-        R2D_FUZZ_CHECK(std::get<r2d::sim::ConfigError>(again).message == e->message, "the same text, two errors");
+    R2D_FUZZ_CHECK(parsed.has_value() == again.has_value(), "the same text accepted once and refused once");
+    if (!parsed) {
+        const std::string& message = parsed.error().message;
+        R2D_FUZZ_CHECK(message.rfind("fuzz.toml:", 0) == 0 && message.size() > 10,
+                       "an error that does not name the file: " + r2d::fuzz::escaped(message));
+        R2D_FUZZ_CHECK(again.error().message == message, "the same text, two errors");
     }
     return 0;
 }

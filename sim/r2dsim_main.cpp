@@ -373,11 +373,11 @@ int serve(Run& run, const std::string& priority, const r2d::log::Logger& logger)
 std::optional<int> load(const CommandLine& c, r2d::sim::SimConfig& config) {
     if (!c.config_path.empty()) {
         auto loaded = r2d::sim::load_config(c.config_path);
-        if (auto* err = std::get_if<r2d::sim::ConfigError>(&loaded)) {
-            std::cerr << "r2dsim: config error: " << err->message << '\n';
+        if (!loaded) {
+            std::cerr << "r2dsim: config error: " << loaded.error().message << '\n';
             return 2;
         }
-        config = std::get<r2d::sim::SimConfig>(std::move(loaded));
+        config = std::move(*loaded);
     }
     if (c.seed) config.device.seed = *c.seed;
     return std::nullopt;

@@ -153,11 +153,11 @@ int main(int argc, char** argv) {
     RigInstallation initial;
     if (!initial_path.empty()) {
         auto read = r2d::text::read_json_file(initial_path, kMaxInitialBytes, kMaxInitialDepth);
-        if (const auto* error = std::get_if<r2d::text::JsonTextError>(&read)) {
-            std::fprintf(stderr, "r2dcalib: --initial %s: %s\n", initial_path.c_str(), error->message.c_str());
+        if (!read) {
+            std::fprintf(stderr, "r2dcalib: --initial %s: %s\n", initial_path.c_str(), read.error().message.c_str());
             return kBadInitial;
         }
-        json& j = std::get<json>(read);
+        json& j = *read;
         if (!j.is_object() || !j.contains("installation")) {
             std::fprintf(stderr, "r2dcalib: --initial %s: not JSON with an \"installation\" object\n", initial_path.c_str());
             return kBadInitial;

@@ -170,11 +170,11 @@ int calibrate(const Options& o, const rc::CalibrateRequest& r, bool wait, bool s
     if (!truth_path.empty()) {
         // A rig-truth file is a few kB, two or three levels deep.
         auto read = r2d::text::read_json_file(truth_path, 1u << 20, 32);
-        if (const auto* error = std::get_if<r2d::text::JsonTextError>(&read)) {
-            std::cerr << "r2dctl: " << truth_path << ": " << error->message << '\n';
+        if (!read) {
+            std::cerr << "r2dctl: " << truth_path << ": " << read.error().message << '\n';
             return Exit::usage;
         }
-        nlohmann::json& t = std::get<nlohmann::json>(read);
+        nlohmann::json& t = *read;
         if (!t.is_object() || !t.contains("installation")) {
             std::cerr << "r2dctl: " << truth_path << " is not an r2dsim rig-truth file\n";
             return Exit::usage;

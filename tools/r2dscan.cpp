@@ -4,6 +4,7 @@
 #include "r2dscan_decode.hpp"
 
 #include "r2d/common/log.hpp"
+#include "r2d/common/text.hpp"
 #include "r2d/transport/bytelog.hpp"
 #include "r2d/transport/recorder.hpp"
 #include "r2d/transport/replay.hpp"
@@ -113,8 +114,8 @@ constexpr std::string_view kDriverNote = "driver";
 /// An exit code when the log cannot be read.
 std::optional<int> adopt_recorded_options(Options& o) {
     transport::ByteLogReader header;
-    if (!header.open(o.replay)) {
-        std::fprintf(stderr, "r2dscan: --replay: %s\n", header.error().c_str());
+    if (auto opened = header.open(o.replay); !opened) {
+        std::fprintf(stderr, "r2dscan: --replay: %s\n", opened.error().message.c_str());
         return 1;
     }
     for (const auto& [k, v] : transport::parse_byte_log_note(header.description(), kDriverNote)) {
@@ -136,13 +137,14 @@ std::unique_ptr<transport::Transport> make_transport(asio::io_context& io, const
     if (!o.device.empty()) {
         tr = std::make_unique<transport::SerialTransport>(io, o.device);
     } else if (!o.tcp.empty()) {
-        std::string host, port;
-        if (!transport::split_host_port(o.tcp, host, port)) {
-            std::fprintf(stderr, "r2dscan: --tcp: \"%s\" is not HOST:PORT\n", o.tcp.c_str());
+        const auto endpoint = text::parse_host_port(o.tcp);
+        if (!endpoint) {
+            std::fprintf(stderr, "r2dscan: --tcp: \"%s\" is not HOST:PORT: %s\n", o.tcp.c_str(),
+                         endpoint.error().message.c_str());
             exit_code = 2;
             return nullptr;
         }
-        tr = std::make_unique<transport::TcpTransport>(io, host, port);
+        tr = std::make_unique<transport::TcpTransport>(io, endpoint->host, std::to_string(endpoint->port));
     } else {
         tr = std::make_unique<transport::ReplayTransport>(
             io, o.replay, o.pacing == "fast" ? transport::ReplayPacing::fast : transport::ReplayPacing::recorded);

@@ -162,8 +162,8 @@ int decode_raw(const DecodeOptions& o, Session& s, std::FILE* err) {
 
 int decode_bytelog(const DecodeOptions& o, Session& s, std::FILE* err) {
     transport::ByteLogReader reader;
-    if (!reader.open(o.path)) {
-        std::fprintf(err, "r2dscan: --decode: %s\n", reader.error().c_str());
+    if (auto opened = reader.open(o.path); !opened) {
+        std::fprintf(err, "r2dscan: --decode: %s\n", opened.error().message.c_str());
         return decode_unreadable;
     }
     std::uint64_t connections = 0;

@@ -57,10 +57,10 @@ std::optional<Message> MessageDecoder::next() {
         throw ClientError(ClientError::Kind::protocol, "a line from the daemon is longer than " + std::to_string(max_line_bytes_) + " bytes");
     start_ += line.size() + 1;
     auto parsed = text::parse_json_bounded(line, kMaxLineDepth);
-    if (auto* error = std::get_if<text::JsonTextError>(&parsed))
-        throw ClientError(ClientError::Kind::protocol, "the daemon sent a line that is not JSON we accept: " + error->message);
+    if (!parsed)
+        throw ClientError(ClientError::Kind::protocol, "the daemon sent a line that is not JSON we accept: " + parsed.error().message);
     Message msg;
-    msg.json = std::move(std::get<nlohmann::json>(parsed));
+    msg.json = std::move(*parsed);
     if (!msg.json.is_object() || !msg.json.contains("class") || !msg.json["class"].is_string())
         throw ClientError(ClientError::Kind::protocol, "the daemon sent an object without a \"class\"");
     msg.cls = msg.json["class"].get<std::string>();

@@ -49,6 +49,8 @@ constexpr std::size_t kMaxIdChars = 64;
 constexpr double kMaxSpeedDegS = 100.0;
 constexpr int kMaxCalibrationSweeps = 100;
 
+tl::unexpected<RequestError> refused(RequestError e) { return tl::unexpected(std::move(e)); }
+
 /// Thrown inside the parser only; parse_request turns it into a RequestError.
 struct Refusal {
     std::string field;
@@ -207,29 +209,28 @@ std::size_t utf8_chars(const std::string& s) {
 
 }  // namespace
 
-std::variant<ParsedRequest, RequestError> parse_request(std::string_view line) noexcept {
+Expected<ParsedRequest, RequestError> parse_request(std::string_view line) noexcept {
     try {
         // nlohmann's lexer takes a NUL byte for the end of its input, so a line with a valid
         // request, a NUL and anything after it would pass as that request: not JSON, refused.
         if (const auto nul = line.find('\0'); nul != std::string_view::npos)
-            return RequestError{"", "", "malformed JSON: a NUL byte at byte " + std::to_string(nul + 1), std::nullopt};
+            return refused(RequestError{"", "", "malformed JSON: a NUL byte at byte " + std::to_string(nul + 1), std::nullopt});
         // A request is two levels deep at most; deep nesting would only cost recursion later.
         constexpr std::size_t kMaxRequestDepth = 16;
         auto parsed = text::parse_json_bounded(line, kMaxRequestDepth);
-        if (auto* error = std::get_if<text::JsonTextError>(&parsed))
-            return RequestError{"", "", "malformed JSON: " + error->message, std::nullopt};
-        nlohmann::json obj = std::move(std::get<nlohmann::json>(parsed));
-        if (!obj.is_object()) return RequestError{"", "", "a request must be a JSON object with a \"class\"", std::nullopt};
+        if (!parsed) return refused(RequestError{"", "", "malformed JSON: " + parsed.error().message, std::nullopt});
+        nlohmann::json obj = std::move(*parsed);
+        if (!obj.is_object()) return refused(RequestError{"", "", "a request must be a JSON object with a \"class\"", std::nullopt});
 
         std::optional<nlohmann::json> id;
         if (const auto it = obj.find("id"); it != obj.end()) {
             const bool ok = it->is_number_integer() || (it->is_string() && utf8_chars(it->get_ref<const std::string&>()) <= kMaxIdChars);
-            if (!ok) return RequestError{"", "id", "must be an integer or a string of at most 64 characters", std::nullopt};
+            if (!ok) return refused(RequestError{"", "id", "must be an integer or a string of at most 64 characters", std::nullopt});
             id = *it;
         }
         const auto cls_it = obj.find("class");
-        if (cls_it == obj.end()) return RequestError{"", "class", "missing", id};
-        if (!cls_it->is_string()) return RequestError{"", "class", "must be a string", id};
+        if (cls_it == obj.end()) return refused(RequestError{"", "class", "missing", id});
+        if (!cls_it->is_string()) return refused(RequestError{"", "class", "must be a string", id});
         const std::string cls = cls_it->get<std::string>();
 
         try {
@@ -255,15 +256,15 @@ std::variant<ParsedRequest, RequestError> parse_request(std::string_view line) n
             } else if (cls == "PTU") {
                 request = parse_ptu(obj);
             } else {
-                return RequestError{"", "class",
-                                    "unknown class (known: VERSION, DEVICES, STATUS, CONFIG, WATCH, MODE, CALIBRATE, PTU)", id};
+                return refused(RequestError{"", "class",
+                                            "unknown class (known: VERSION, DEVICES, STATUS, CONFIG, WATCH, MODE, CALIBRATE, PTU)", id});
             }
             return ParsedRequest{std::move(request), std::move(id)};
         } catch (const Refusal& r) {
-            return RequestError{cls, r.field, r.reason, id};
+            return refused(RequestError{cls, r.field, r.reason, id});
         }
     } catch (const std::exception& e) {
-        return RequestError{"", "", std::string("cannot parse the request: ") + e.what(), std::nullopt};
+        return refused(RequestError{"", "", std::string("cannot parse the request: ") + e.what(), std::nullopt});
     }
 }
 

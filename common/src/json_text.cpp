@@ -8,8 +8,17 @@
 #include <cerrno>
 #include <cstring>
 #include <optional>
+#include <utility>
 
 namespace r2d::text {
+
+namespace {
+
+tl::unexpected<JsonTextError> refusal(JsonTextError::Kind kind, std::string message) {
+    return tl::unexpected(JsonTextError{kind, std::move(message)});
+}
+
+}  // namespace
 
 std::string without_json_exception_tag(std::string_view what) {
     if (what.rfind("[json.exception.", 0) == 0) {
@@ -18,10 +27,10 @@ std::string without_json_exception_tag(std::string_view what) {
     return std::string(what);
 }
 
-std::variant<nlohmann::json, JsonTextError> read_json_file(const std::string& path, std::size_t max_bytes,
-                                                          std::size_t max_depth) {
+Expected<nlohmann::json, JsonTextError> read_json_file(const std::string& path, std::size_t max_bytes,
+                                                     std::size_t max_depth) {
     const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
-    if (fd < 0) return JsonTextError{JsonTextError::Kind::cannot_read, "cannot open: " + std::string(std::strerror(errno))};
+    if (fd < 0) return refusal(JsonTextError::Kind::cannot_read, "cannot open: " + std::string(std::strerror(errno)));
     std::string bytes;
     std::optional<JsonTextError> error;
     char chunk[65536];
@@ -40,19 +49,19 @@ std::variant<nlohmann::json, JsonTextError> read_json_file(const std::string& pa
         }
     }
     ::close(fd);
-    if (error) return *error;
+    if (error) return tl::unexpected(std::move(*error));
     return parse_json_bounded(bytes, max_depth);
 }
 
-std::variant<nlohmann::json, JsonTextError> parse_json_bounded(std::string_view text, std::size_t max_depth) {
+Expected<nlohmann::json, JsonTextError> parse_json_bounded(std::string_view text, std::size_t max_depth) {
     if (json_nesting_depth(text, max_depth) > max_depth)
-        return JsonTextError{JsonTextError::Kind::too_deep, "nested deeper than " + std::to_string(max_depth) + " levels"};
+        return refusal(JsonTextError::Kind::too_deep, "nested deeper than " + std::to_string(max_depth) + " levels");
     try {
         return nlohmann::json::parse(text.begin(), text.end());
     } catch (const nlohmann::json::exception& e) {
-        return JsonTextError{JsonTextError::Kind::malformed, without_json_exception_tag(e.what())};
+        return refusal(JsonTextError::Kind::malformed, without_json_exception_tag(e.what()));
     } catch (const std::exception& e) {  // std::bad_alloc from a huge document
-        return JsonTextError{JsonTextError::Kind::too_large, e.what()};
+        return refusal(JsonTextError::Kind::too_large, e.what());
     }
 }
 

@@ -1,5 +1,7 @@
 #include "r2d/common/text.hpp"
 
+#include <arpa/inet.h>
+
 #include <algorithm>
 #include <cstdio>
 
@@ -40,6 +42,50 @@ std::size_t json_nesting_depth(std::string_view text, std::size_t limit) noexcep
         }
     }
     return deepest;
+}
+
+bool is_ipv4(const std::string& s) noexcept {
+    in_addr a{};
+    return inet_pton(AF_INET, s.c_str(), &a) == 1;
+}
+
+bool is_ipv6(const std::string& s) noexcept {
+    in6_addr a{};
+    return inet_pton(AF_INET6, s.c_str(), &a) == 1;
+}
+
+Result<HostPort> parse_host_port(std::string_view text, int min_port) {
+    std::string host;
+    std::string_view port_text;
+    if (!text.empty() && text.front() == '[') {
+        const auto close = text.find(']');
+        if (close == std::string_view::npos) return r2d::fail("an IPv6 address lacks its closing ']'");
+        host = std::string(text.substr(1, close - 1));
+        if (!is_ipv6(host)) return r2d::fail("'" + host + "' is not an IPv6 address");
+        if (close + 1 >= text.size() || text[close + 1] != ':') return r2d::fail("no port: expected [ADDRESS]:PORT");
+        port_text = text.substr(close + 2);
+    } else {
+        const auto colon = text.rfind(':');
+        if (colon == std::string_view::npos) return r2d::fail("no port: expected HOST:PORT");
+        host = std::string(text.substr(0, colon));
+        if (host.find(':') != std::string::npos) return r2d::fail("an IPv6 address must be in brackets, e.g. [::1]:PORT");
+        if (host.empty()) return r2d::fail("no host: expected HOST:PORT");
+        port_text = text.substr(colon + 1);
+    }
+    if (port_text.empty()) return r2d::fail("no port: expected HOST:PORT");
+    long port = 0;
+    for (const char c : port_text) {
+        if (c < '0' || c > '9' || port > 65535) return r2d::fail("port '" + std::string(port_text) + "' is not a number 1..65535");
+        port = port * 10 + (c - '0');
+    }
+    if (port < min_port || port > 65535)
+        return r2d::fail("port " + std::string(port_text) + " is outside " + std::to_string(min_port) + "..65535");
+    return HostPort{host, static_cast<std::uint16_t>(port)};
+}
+
+std::string host_port_string(const std::string& host, std::uint16_t port) {
+    const bool v6 = host.find(':') != std::string::npos;
+    return (v6 ? "[" + host + "]" : host) + ":" + std::to_string(port);
 }
 
 }  // namespace r2d::text

@@ -128,16 +128,16 @@ Region step(Cursor& c, Region region) {
 
 }  // namespace
 
-std::optional<ConfigError> check_toml_bytes(std::string_view text, std::string_view source_name) {
+Result<> check_toml_bytes(std::string_view text, std::string_view source_name) {
     Cursor c{text};
     Region region = Region::code;
     while (!c.done()) {
         if (std::string problem = problem_at(c, region); !problem.empty())
-            return ConfigError{std::string(source_name) + ':' + std::to_string(c.line) + ':' + std::to_string(c.column) + ": " +
-                               problem};
+            return r2d::fail(std::string(source_name) + ':' + std::to_string(c.line) + ':' + std::to_string(c.column) + ": " +
+                             problem);
         region = step(c, region);
     }
-    return std::nullopt;
+    return {};
 }
 
 }  // namespace r2d::config

@@ -95,17 +95,17 @@ void TableReader::reject_unknown() const {
     }
 }
 
-std::variant<std::string, ConfigError> read_config_file(const std::string& path) {
+Result<std::string> read_config_file(const std::string& path) {
     std::ifstream in(path, std::ios::binary);
-    if (!in) return ConfigError{path + ": cannot open the file"};
+    if (!in) return r2d::fail(path + ": cannot open the file");
     std::string text;
     char piece[16384];
     while (in.read(piece, sizeof piece) || in.gcount() > 0) {
         text.append(piece, static_cast<std::size_t>(in.gcount()));
         if (text.size() > kMaxConfigBytes)
-            return ConfigError{path + ": larger than " + std::to_string(kMaxConfigBytes >> 20) + " MiB: not a configuration"};
+            return r2d::fail(path + ": larger than " + std::to_string(kMaxConfigBytes >> 20) + " MiB: not a configuration");
     }
-    if (in.bad()) return ConfigError{path + ": read error"};
+    if (in.bad()) return r2d::fail(path + ": read error");
     return text;
 }
 

@@ -4,7 +4,8 @@
 add_library(r2d_daemon_config src/config.cpp src/sandbox.cpp)
 target_include_directories(r2d_daemon_config PUBLIC include)
 target_link_libraries(r2d_daemon_config
-  PUBLIC r2d_config r2d_calib r2d_common nlohmann_json::nlohmann_json Eigen3::Eigen)
+  PUBLIC r2d_config r2d_calib r2d_common nlohmann_json::nlohmann_json Eigen3::Eigen
+  PRIVATE r2d_text)
 
 # r2dlidard-generator: the systemd generator writing r2dlidard.service.d/50-network.conf from the
 # configuration ExecStart= reads (systemd/r2dlidard.service.in: %E/r2dlidard/r2dlidard.toml, %E

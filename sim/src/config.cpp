@@ -391,14 +391,12 @@ SimConfig read_root(const toml::table& root, std::string_view file) {
 
 }  // namespace
 
-std::variant<SimConfig, ConfigError> parse_config(std::string_view text, std::string_view source_name) {
+Result<SimConfig> parse_config(std::string_view text, std::string_view source_name) {
     return config::parse_toml<SimConfig>(text, source_name, read_root);
 }
 
-std::variant<SimConfig, ConfigError> load_config(const std::string& path) {
-    auto text = config::read_config_file(path);
-    if (auto* err = std::get_if<ConfigError>(&text)) return *err;
-    return parse_config(std::get<std::string>(text), path);
+Result<SimConfig> load_config(const std::string& path) {
+    return config::read_config_file(path).and_then([&](const std::string& text) { return parse_config(text, path); });
 }
 
 }  // namespace r2d::sim

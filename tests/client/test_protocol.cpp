@@ -327,28 +327,28 @@ TEST_CASE("every request type round-trips through to_json and parse_request", "[
         const std::string line = dump_line(to_json(r, json("req-1")));
         INFO(line);
         auto parsed = parse_request(line);
-        REQUIRE(std::holds_alternative<ParsedRequest>(parsed));
-        const ParsedRequest& pr = std::get<ParsedRequest>(parsed);
+        REQUIRE(parsed);
+        const ParsedRequest& pr = *parsed;
         CHECK(pr.id == json("req-1"));
         CHECK(request_class(pr.request) == request_class(r));
         CHECK(dump_line(to_json(pr.request)) == dump_line(to_json(r)));
     }
-    const auto watch = std::get<WatchRequest>(std::get<ParsedRequest>(parse_request(dump_line(to_json(w)))).request);
+    const auto watch = std::get<WatchRequest>(parse_request(dump_line(to_json(w))).value().request);
     CHECK(watch.fields == w.fields);
     CHECK(watch.fields.names() == std::vector<std::string>{"x", "y", "z", "beam"});
 }
 
 TEST_CASE("error objects name the request, the field and the reason", "[protocol][requests]") {
     auto r = parse_request(R"({"class":"PTU","action":"goto","pan_deg":200,"id":5})");
-    REQUIRE(std::holds_alternative<RequestError>(r));
-    const json e = error_json(std::get<RequestError>(r));
+    REQUIRE_FALSE(r);
+    const json e = error_json(r.error());
     CHECK(e["class"] == "ERROR");
     CHECK(e["request"] == "PTU");
     CHECK(e["field"] == "pan_deg");
     CHECK(e["reason"] == "must be a number in [-180, 180]");
     CHECK(e["message"] == "PTU: \"pan_deg\" must be a number in [-180, 180]");
     CHECK(e["id"] == 5);
-    const json line_error = error_json(std::get<RequestError>(parse_request("{oops")));
+    const json line_error = error_json(parse_request("{oops").error());
     CHECK_FALSE(line_error.contains("field"));
     CHECK_FALSE(line_error.contains("request"));
     CHECK(line_error["reason"].get<std::string>().rfind("malformed JSON", 0) == 0);

@@ -6,6 +6,7 @@
 
 #include <unistd.h>
 
+#include <cstdint>
 #include <cstdio>
 #include <fstream>
 #include <string>
@@ -57,8 +58,8 @@ TEST_CASE("json_nesting_depth counts brackets outside strings and stops past the
 
 TEST_CASE("parse_json_bounded: a value, or one sentence for every refusal, never a throw", "[common][text]") {
     const auto ok = parse_json_bounded(R"({"a":[1,2]})", 2);
-    REQUIRE(std::holds_alternative<nlohmann::json>(ok));
-    CHECK(std::get<nlohmann::json>(ok)["a"][1] == 2);
+    REQUIRE(ok);
+    CHECK((*ok)["a"][1] == 2);
     using Kind = JsonTextError::Kind;
     struct Row {
         std::string text;
@@ -77,9 +78,9 @@ TEST_CASE("parse_json_bounded: a value, or one sentence for every refusal, never
     for (const Row& r : rows) {
         INFO(r.text.substr(0, 40));
         const auto got = parse_json_bounded(r.text, r.depth);
-        REQUIRE(std::holds_alternative<JsonTextError>(got));
-        CHECK(std::get<JsonTextError>(got).kind == r.kind);
-        CHECK(std::get<JsonTextError>(got).message.rfind(r.error_starts, 0) == 0);
+        REQUIRE_FALSE(got);
+        CHECK(got.error().kind == r.kind);
+        CHECK(got.error().message.rfind(r.error_starts, 0) == 0);
     }
 }
 
@@ -91,8 +92,8 @@ TEST_CASE("read_json_file: missing, oversize, deep and broken files are refused 
         std::ofstream(dir + "/" + name, std::ios::binary) << bytes;
         return dir + "/" + name;
     };
-    const auto error_of = [](const std::variant<nlohmann::json, JsonTextError>& r) {
-        return std::holds_alternative<JsonTextError>(r) ? std::get<JsonTextError>(r).message : std::string("(parsed)");
+    const auto error_of = [](const r2d::Expected<nlohmann::json, JsonTextError>& r) {
+        return r ? std::string("(parsed)") : r.error().message;
     };
     CHECK(error_of(read_json_file(dir + "/none.json", 1024, 8)) == "cannot open: No such file or directory");
     CHECK(error_of(read_json_file(write("big.json", "[" + std::string(200000, ' ') + "]"), 100000, 8)) == "larger than 100000 bytes");
@@ -101,8 +102,55 @@ TEST_CASE("read_json_file: missing, oversize, deep and broken files are refused 
     CHECK(error_of(read_json_file(write("broken.json", "{\"a\" 1}"), 1024, 8)).rfind("parse error", 0) == 0);
     CHECK(error_of(read_json_file(dir, 1024, 8)).rfind("cannot read", 0) == 0);  // a directory opens but cannot be read
     const auto good = read_json_file(write("good.json", R"({"installation":{"latency_ms":1.5}})"), 1024, 8);
-    REQUIRE(std::holds_alternative<nlohmann::json>(good));
-    CHECK(std::get<nlohmann::json>(good)["installation"]["latency_ms"] == 1.5);
+    REQUIRE(good);
+    CHECK((*good)["installation"]["latency_ms"] == 1.5);
     for (const char* f : {"big.json", "deep.json", "broken.json", "good.json"}) std::remove((dir + "/" + f).c_str());
     ::rmdir(dir.c_str());
+}
+
+TEST_CASE("parse_host_port: endpoints as people write them, and what is wrong with the others", "[common][text]") {
+    struct Good {
+        const char* text;
+        int min_port;
+        const char* host;
+        std::uint16_t port;
+    };
+    for (const Good& g : {Good{"127.0.0.1:10940", 1, "127.0.0.1", 10940}, Good{"[::1]:80", 1, "::1", 80},
+                          Good{"localhost:1", 1, "localhost", 1}, Good{"ptu.local:4000", 1, "ptu.local", 4000},
+                          Good{"0.0.0.0:0", 0, "0.0.0.0", 0}, Good{"[fe80::1]:65535", 1, "fe80::1", 65535}}) {
+        CAPTURE(g.text);
+        const auto hp = parse_host_port(g.text, g.min_port);
+        REQUIRE(hp);
+        CHECK(hp->host == g.host);
+        CHECK(hp->port == g.port);
+        CHECK(host_port_string(hp->host, hp->port) == g.text);
+    }
+    struct Bad {
+        const char* text;
+        int min_port;
+        const char* error;
+    };
+    for (const Bad& b : {Bad{"localhost", 1, "no port: expected HOST:PORT"},
+                         Bad{":80", 1, "no host: expected HOST:PORT"},
+                         Bad{"host:", 1, "no port: expected HOST:PORT"},
+                         Bad{"host:0", 1, "port 0 is outside 1..65535"},
+                         Bad{"host:65536", 1, "port 65536 is outside 1..65535"},
+                         Bad{"host:99999999999999999999", 1, "port '99999999999999999999' is not a number 1..65535"},
+                         Bad{"host:8x", 1, "port '8x' is not a number 1..65535"},
+                         Bad{"host:-1", 0, "port '-1' is not a number 1..65535"},
+                         Bad{"::1:80", 1, "an IPv6 address must be in brackets, e.g. [::1]:PORT"},
+                         Bad{"[::1:80", 1, "an IPv6 address lacks its closing ']'"},
+                         Bad{"[::1]80", 1, "no port: expected [ADDRESS]:PORT"},
+                         Bad{"[::1]", 1, "no port: expected [ADDRESS]:PORT"},
+                         Bad{"[10.0.0.1]:80", 1, "'10.0.0.1' is not an IPv6 address"},
+                         Bad{"", 1, "no port: expected HOST:PORT"}}) {
+        CAPTURE(b.text);
+        const auto hp = parse_host_port(b.text, b.min_port);
+        REQUIRE_FALSE(hp);
+        CHECK(hp.error().message == b.error);
+    }
+    CHECK(is_ipv4("10.1.2.3"));
+    CHECK_FALSE(is_ipv4("10.1.2"));
+    CHECK(is_ipv6("::ffff:10.1.2.3"));
+    CHECK_FALSE(is_ipv6("10.1.2.3"));
 }

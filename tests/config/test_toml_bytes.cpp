@@ -19,8 +19,7 @@ struct Empty {};
 /// What parse_toml makes of `text` with a reader that accepts any table.
 std::string parse_outcome(std::string_view text) {
     auto r = r2d::config::parse_toml<Empty>(text, "t.toml", [](const toml::table&, std::string_view) { return Empty{}; });
-    if (auto* e = std::get_if<r2d::config::ConfigError>(&r)) return e->message;
-    return "ok";
+    return r ? "ok" : r.error().message;
 }
 
 }  // namespace
@@ -60,18 +59,18 @@ TEST_CASE("the TOML byte check: ASCII outside comments, valid UTF-8 inside them"
     };
     for (const Case& c : cases) {
         DYNAMIC_SECTION(c.name) {
-            const auto refused = check_toml_bytes(c.text, "t.toml");
+            const auto checked = check_toml_bytes(c.text, "t.toml");
             const std::string outcome = parse_outcome(c.text);
             if (c.error.empty()) {
-                CHECK_FALSE(refused);
+                CHECK(checked);
                 CHECK(outcome.rfind("t.toml:", 0) != 0);  // not refused by the check (may be a TOML error)
             } else if (c.error.back() == ' ') {
                 // Left to toml++: a syntax error with its position.
-                CHECK_FALSE(refused);
+                CHECK(checked);
                 CHECK(outcome.rfind(c.error, 0) == 0);
             } else {
-                REQUIRE(refused);
-                CHECK(refused->message == c.error);
+                REQUIRE_FALSE(checked);
+                CHECK(checked.error().message == c.error);
                 CHECK(outcome == c.error);  // parse_toml refuses it before toml++ sees it
             }
         }
@@ -84,10 +83,9 @@ TEST_CASE("every shipped configuration passes the byte check", "[config][bytes]"
         if (entry.path().extension() != ".toml") continue;
         ++files;
         auto text = r2d::config::read_config_file(entry.path().string());
-        REQUIRE(std::holds_alternative<std::string>(text));
-        const auto refused = check_toml_bytes(std::get<std::string>(text), entry.path().string());
-        CHECK_FALSE(refused);
-        if (refused) FAIL(refused->message);
+        REQUIRE(text);
+        const auto checked = check_toml_bytes(*text, entry.path().string());
+        if (!checked) FAIL(checked.error().message);
     }
     CHECK(files >= 4);
 }
@@ -99,18 +97,18 @@ TEST_CASE("read_config_file refuses what is too large to be a configuration", "[
         out << std::string(r2d::config::kMaxConfigBytes, '#');
     }
     auto fits = r2d::config::read_config_file(path);
-    REQUIRE(std::holds_alternative<std::string>(fits));
-    CHECK(std::get<std::string>(fits).size() == r2d::config::kMaxConfigBytes);
+    REQUIRE(fits);
+    CHECK(fits->size() == r2d::config::kMaxConfigBytes);
     {
         std::ofstream out(path, std::ios::binary | std::ios::app);
         out << '#';
     }
     auto big = r2d::config::read_config_file(path);
-    REQUIRE(std::holds_alternative<r2d::config::ConfigError>(big));
-    CHECK(std::get<r2d::config::ConfigError>(big).message == path + ": larger than 1 MiB: not a configuration");
+    REQUIRE_FALSE(big);
+    CHECK(big.error().message == path + ": larger than 1 MiB: not a configuration");
     std::filesystem::remove(path);
     // A device is no file: reading stops at the bound instead of filling memory.
     auto zero = r2d::config::read_config_file("/dev/zero");
-    REQUIRE(std::holds_alternative<r2d::config::ConfigError>(zero));
-    CHECK(std::get<r2d::config::ConfigError>(zero).message == "/dev/zero: larger than 1 MiB: not a configuration");
+    REQUIRE_FALSE(zero);
+    CHECK(zero.error().message == "/dev/zero: larger than 1 MiB: not a configuration");
 }

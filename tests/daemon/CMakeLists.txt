@@ -78,7 +78,7 @@ r2d_add_test(test_daemon_online_bias SOURCES test_online_bias.cpp LIBS r2d_daemo
 # The sweep scheduler against r2dsim's PTU over TCP (its truth file is the ground truth).
 if(TARGET r2dsim)
   r2d_add_test(test_daemon_scheduler SPAWNS SOURCES test_scheduler.cpp
-               LIBS r2d_daemon_sched r2d_ptu_d48e r2d_transport r2d_test_support nlohmann_json::nlohmann_json)
+               LIBS r2d_daemon_sched r2d_ptu_d48e r2d_transport r2d_test_support r2d_text nlohmann_json::nlohmann_json)
   add_dependencies(test_daemon_scheduler r2dsim)
   target_compile_definitions(test_daemon_scheduler PRIVATE R2DSIM_PATH="$<TARGET_FILE:r2dsim>")
 endif()

@@ -50,7 +50,7 @@ struct FakeBackend : daemon::ControlBackend {
     daemon::Reply mode(const client::ModeRequest& r) override {
         modes.push_back(r);
         // The device's own limit, tighter than the protocol's (0, 100].
-        if (r.speed_deg_s && *r.speed_deg_s > 50.0) return daemon::BackendError{"speed_deg_s", "above the PTU's 50 deg/s"};
+        if (r.speed_deg_s && *r.speed_deg_s > 50.0) return daemon::refuse("speed_deg_s", "above the PTU's 50 deg/s");
         nlohmann::json j;
         if (r.mode) j["mode"] = client::to_string(*r.mode);
         if (r.speed_deg_s) j["speed_deg_s"] = *r.speed_deg_s;
@@ -60,11 +60,11 @@ struct FakeBackend : daemon::ControlBackend {
         calibrations.push_back(r);
         switch (r.action) {
         case client::CalibrateAction::start:
-            if (calibrating) return daemon::BackendError{"action", "a calibration is already running"};
+            if (calibrating) return daemon::refuse("action", "a calibration is already running");
             calibrating = true;
             return nlohmann::json{{"state", "started"}, {"sweeps", r.sweeps.value_or(1)}};
         case client::CalibrateAction::cancel:
-            if (!calibrating) return daemon::BackendError{"action", "no calibration is running"};
+            if (!calibrating) return daemon::refuse("action", "no calibration is running");
             calibrating = false;
             return nlohmann::json{{"state", "cancelled"}};
         case client::CalibrateAction::query: return nlohmann::json{{"state", calibrating ? "running" : "idle"}};
@@ -74,7 +74,7 @@ struct FakeBackend : daemon::ControlBackend {
     daemon::Reply ptu(const client::PtuRequest& r) override {
         ptu_requests.push_back(r);
         if (r.tilt_deg && (*r.tilt_deg < -47.0 || *r.tilt_deg > 31.0))
-            return daemon::BackendError{"tilt_deg", "outside the PTU's tilt range [-47, 31]"};
+            return daemon::refuse("tilt_deg", "outside the PTU's tilt range [-47, 31]");
         nlohmann::json j = {{"action", client::to_string(r.action)}};
         if (r.pan_deg) j["pan_deg"] = *r.pan_deg;
         if (r.tilt_deg) j["tilt_deg"] = *r.tilt_deg;
@@ -120,7 +120,8 @@ public:
         if (!opened) throw std::runtime_error(opened.error().message);
         listener_ = std::move(*opened);
         // The listener keeps its fd (and unlinks the node at the end); the server gets a duplicate.
-        if (auto error = server_->listen_unix_fd(::fcntl(listener_.fd(), F_DUPFD_CLOEXEC, 3))) throw std::runtime_error(*error);
+        if (auto adopted = server_->listen_unix_fd(::fcntl(listener_.fd(), F_DUPFD_CLOEXEC, 3)); !adopted)
+            throw std::runtime_error(adopted.error().message);
         thread_ = std::thread([this] { io_.run(); });
     }
     ServerFixture(const ServerFixture&) = delete;

@@ -694,15 +694,15 @@ TEST_CASE("the optional TCP listener speaks the same protocol", "[control][tcp]"
         INFO(host);
         ServerFixture f;
         const auto bound = f.on_io([&] { return f.server().listen_tcp(host, 0); });
-        REQUIRE(std::holds_alternative<std::uint16_t>(bound));
-        Connection c = Connection::connect_tcp("127.0.0.1", std::get<std::uint16_t>(bound), kReadLimit);
+        REQUIRE(bound);
+        Connection c = Connection::connect_tcp("127.0.0.1", *bound, kReadLimit);
         CHECK(c.version()["proto_major"] == 1);
         CHECK(c.request(r2d::client::DevicesRequest{}).cls == "DEVICES");
     }
     ServerFixture f;
     const auto bad = f.on_io([&] { return f.server().listen_tcp("localhost-ish", 0); });
-    REQUIRE(std::holds_alternative<std::string>(bad));
-    CHECK(std::get<std::string>(bad).find("not an IP address") != std::string::npos);
+    REQUIRE_FALSE(bad);
+    CHECK(bad.error().message.find("not an IP address") != std::string::npos);
 }
 
 TEST_CASE("random and truncated lines never stop the server, and every connection is released", "[control][fuzz]") {

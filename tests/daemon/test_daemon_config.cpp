@@ -14,15 +14,13 @@ using r2d::config::ConfigError;
 
 namespace {
 
-using Result = std::variant<DaemonConfig, ConfigError>;
-
-const DaemonConfig& config_of(const Result& r) {
-    if (const auto* e = std::get_if<ConfigError>(&r)) FAIL(e->message);
-    return std::get<DaemonConfig>(r);
+const DaemonConfig& config_of(const r2d::Result<DaemonConfig>& r) {
+    if (!r) FAIL(r.error().message);
+    return *r;
 }
-std::string error_of(const Result& r) {
-    REQUIRE(std::holds_alternative<ConfigError>(r));
-    return std::get<ConfigError>(r).message;
+std::string error_of(const r2d::Result<DaemonConfig>& r) {
+    REQUIRE_FALSE(r);
+    return r.error().message;
 }
 DaemonConfig parse_ok(std::string_view text) { return config_of(parse_daemon_config(text, "f.toml")); }
 

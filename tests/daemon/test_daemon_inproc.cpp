@@ -100,9 +100,9 @@ struct Bench {
         const std::size_t before = sweeps(true).size();
         return run_until([&] { return sweeps(true).size() >= before + how_many; }, limit);
     }
-    json request(const std::variant<json, BackendError>& reply) const {
-        if (const auto* e = std::get_if<BackendError>(&reply)) return {{"error_field", e->field}, {"error", e->reason}};
-        return std::get<json>(reply);
+    json request(const daemon::Reply& reply) const {
+        if (!reply) return {{"error_field", reply.error().field}, {"error", reply.error().reason}};
+        return *reply;
     }
     json mode(client::Mode m) { return request(daemon->backend().mode(ModeRequest{m, std::nullopt})); }
     json speed(double deg_s) { return request(daemon->backend().mode(ModeRequest{std::nullopt, deg_s})); }

@@ -323,13 +323,13 @@ TEST_CASE("tilt quantisation at the PTU-D48E's tilt resolutions and limits") {
 TEST_CASE("bad options are refused by every update") {
     OnlineBiasOptions o;
     o.max_step_rad = 0.0;
-    CHECK_FALSE(validate(o).empty());
+    CHECK(validate(o).error().message == "max_step must be > 0");
     OnlineBias ob(o, deg(1.0), 0.0);
     const BiasDecision d = ob.update(good(deg(2.0), deg(0.001)), 0.0);
     CHECK(d.verdict == BiasVerdict::rejected);
     CHECK(d.reason.rfind("bad options: ", 0) == 0);
     CHECK(ob.alpha_rad() == deg(1.0));
-    CHECK(validate(OnlineBiasOptions{}).empty());
+    CHECK(validate(OnlineBiasOptions{}));
 }
 
 TEST_CASE("the real bias stage on sweeps taken at a commanded tilt recovers the installation's alpha") {

@@ -24,8 +24,8 @@ const char* const kHosts =
 
 DaemonConfig parse(const std::string& text) {
     auto r = parse_daemon_config(text, "f.toml");
-    if (const auto* e = std::get_if<r2d::config::ConfigError>(&r)) FAIL(e->message);
-    return std::get<DaemonConfig>(r);
+    if (!r) FAIL(r.error().message);
+    return *r;
 }
 
 struct Row {
@@ -97,8 +97,8 @@ TEST_CASE("a refused host name says why and what to do", "[daemon][sandbox]") {
 
 TEST_CASE("an unreadable configuration gives the unit's strict defaults", "[daemon][sandbox]") {
     auto bad = parse_daemon_config("[lidar]\ndevice = \"udp://x:1\"\n", "/etc/r2dlidard/r2dlidard.toml");
-    REQUIRE(std::holds_alternative<r2d::config::ConfigError>(bad));
-    const NetworkSandbox s = fallback_network_sandbox(std::get<r2d::config::ConfigError>(bad).message);
+    REQUIRE_FALSE(bad);
+    const NetworkSandbox s = fallback_network_sandbox(bad.error().message);
     CHECK(s.families() == "AF_UNIX AF_NETLINK");
     CHECK(s.allow.empty());
     REQUIRE(s.problems.size() == 1);

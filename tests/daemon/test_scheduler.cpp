@@ -8,6 +8,7 @@
 #include "support/ptu_live.hpp"
 #include "support/sim_process.hpp"
 
+#include "r2d/common/text.hpp"
 #include "r2d/daemon/sweep_scheduler.hpp"
 #include "r2d/transport/tcp.hpp"
 
@@ -151,9 +152,9 @@ public:
 private:
     static Live::Maker maker(const std::string& endpoint) {
         return [endpoint](boost::asio::io_context& io) -> std::unique_ptr<transport::Transport> {
-            std::string host, port;
-            if (!transport::split_host_port(endpoint, host, port)) throw std::runtime_error("bad endpoint " + endpoint);
-            return std::make_unique<transport::TcpTransport>(io, host, port);
+            const auto hp = text::parse_host_port(endpoint);
+            if (!hp) throw std::runtime_error("bad endpoint " + endpoint + ": " + hp.error().message);
+            return std::make_unique<transport::TcpTransport>(io, hp->host, std::to_string(hp->port));
         };
     }
     void tick() {
@@ -456,18 +457,19 @@ TEST_CASE("a command the unit refuses is reported and retried with the mode kept
     // A bad reload is refused and the running options stay; a good one recovers at once.
     SchedulerOptions bad = o;
     bad.scans_per_step = 0;
-    std::string refused;
+    r2d::Result<> refused;
     b.on([&](SweepScheduler& s) { refused = s.set_options(bad); });
-    CHECK(refused == "scans_per_step must be >= 1");
+    REQUIRE_FALSE(refused);
+    CHECK(refused.error().message == "scans_per_step must be >= 1");
     SchedulerOptions good = o;
     good.speed_deg_s = 60.0;
-    b.on([&](SweepScheduler& s) { CHECK(s.set_options(good).empty()); });
+    b.on([&](SweepScheduler& s) { CHECK(s.set_options(good)); });
     REQUIRE(b.rec.wait_sweep(SweepEvent::Kind::started, 0, 10s));
     CHECK(b.live().status().pan_velocity == pan_counts_per_s(60.0));
 
     // The same options again (a SIGHUP with the configuration unchanged) leave the sweep alone.
     const std::size_t events = b.rec.sweep_count();
-    b.on([&](SweepScheduler& s) { CHECK(s.set_options(good).empty()); });
+    b.on([&](SweepScheduler& s) { CHECK(s.set_options(good)); });
     CHECK_FALSE(b.rec.wait_sweep(SweepEvent::Kind::interrupted, events, 500ms));
 }
 

@@ -138,7 +138,7 @@ inline std::string me_block(std::string_view request_echo, std::uint32_t sensor_
 class Script {
 public:
     explicit Script(const std::string& path) {
-        if (!w_.open(path, "scripted test sensor")) throw std::runtime_error(w_.error());
+        if (auto opened = w_.open(path, "scripted test sensor"); !opened) throw std::runtime_error(opened.error().message);
     }
     std::int64_t t_ns = 1'000'000'000'000;  ///< host clock of the script
 

@@ -350,23 +350,6 @@ TEST_CASE("serial transport aborts pending operations on close", "[transport][se
     CHECK(is_aborted(err.code));
 }
 
-TEST_CASE("host:port parsing", "[transport][tcp]") {
-    std::string h, p;
-    CHECK(split_host_port("127.0.0.1:10940", h, p));
-    CHECK(h == "127.0.0.1");
-    CHECK(p == "10940");
-    CHECK(split_host_port("[::1]:80", h, p));
-    CHECK(h == "::1");
-    CHECK(split_host_port("localhost:1", h, p));
-    CHECK_FALSE(split_host_port("localhost", h, p));
-    CHECK_FALSE(split_host_port(":80", h, p));
-    CHECK_FALSE(split_host_port("host:", h, p));
-    CHECK_FALSE(split_host_port("host:0", h, p));
-    CHECK_FALSE(split_host_port("host:65536", h, p));
-    CHECK_FALSE(split_host_port("host:8x", h, p));
-    CHECK_FALSE(split_host_port("::1:80", h, p));
-}
-
 TEST_CASE("tcp transport: connect, exchange, peer close, refused", "[transport][tcp]") {
     asio::io_context io;
     asio::ip::tcp::acceptor acceptor(io, {asio::ip::make_address("127.0.0.1"), 0});

@@ -6,6 +6,7 @@
 #include "support/sim_process.hpp"
 
 #include "r2d/common/log.hpp"
+#include "r2d/common/text.hpp"
 #include "r2d/common/units.hpp"
 #include "r2d/ptu_d48e/driver.hpp"
 #include "r2d/transport/serial.hpp"
@@ -63,9 +64,9 @@ TEST_CASE("e2e: configure, pan continuously, tilt to a target and back, over TCP
     Live live(
         [&](asio::io_context& io) -> std::unique_ptr<transport::Transport> {
             if (use_pty) return std::make_unique<transport::SerialTransport>(io, endpoint, transport::SerialOptions{9600, true});
-            std::string host, port;
-            REQUIRE(transport::split_host_port(endpoint, host, port));
-            return std::make_unique<transport::TcpTransport>(io, host, port);
+            const auto hp = text::parse_host_port(endpoint);
+            REQUIRE(hp);
+            return std::make_unique<transport::TcpTransport>(io, hp->host, std::to_string(hp->port));
         },
         o);
     REQUIRE(live.wait([](const Status& s) { return s.state == State::ready; }, 10s));
@@ -122,8 +123,10 @@ TEST_CASE("e2e: lost replies, an unplug, garbage, a stall and a limit event are 
     log::Capture capture;
     SimProcess sim(R2DSIM_PATH, {"--no-tcp", "--pty", temp_path("utm-pty"), "--ptu-tcp", "127.0.0.1:0", "--control",
                                  temp_path("ctl"), "--log-level", "warn"});
-    std::string host, port;
-    REQUIRE(transport::split_host_port(sim.ready().field("ptu_tcp"), host, port));
+    const auto hp = text::parse_host_port(sim.ready().field("ptu_tcp"));
+    REQUIRE(hp);
+    const std::string host = hp->host;
+    const std::string port = std::to_string(hp->port);
     DriverOptions o = e2e_options();
     o.poll_period = 20ms;
     Live live([&](asio::io_context& io) { return std::make_unique<transport::TcpTransport>(io, host, port); }, o);

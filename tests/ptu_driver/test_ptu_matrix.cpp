@@ -28,6 +28,7 @@
 #include "support/sim_process.hpp"
 
 #include "r2d/common/log.hpp"
+#include "r2d/common/text.hpp"
 #include "r2d/common/units.hpp"
 #include "r2d/ptu_d48e/driver.hpp"
 #include "r2d/transport/serial.hpp"
@@ -180,9 +181,9 @@ void check_unit(const Status& s) {
 
 std::unique_ptr<transport::Transport> make_transport(asio::io_context& io, const Variant& v, const std::string& endpoint) {
     if (v.link == Link::pty) return std::make_unique<transport::SerialTransport>(io, endpoint, transport::SerialOptions{v.baud, true});
-    std::string host, port;
-    if (!transport::split_host_port(endpoint, host, port)) throw std::runtime_error("bad endpoint " + endpoint);
-    return std::make_unique<transport::TcpTransport>(io, host, port);
+    const auto hp = text::parse_host_port(endpoint);
+    if (!hp) throw std::runtime_error("bad endpoint " + endpoint + ": " + hp.error().message);
+    return std::make_unique<transport::TcpTransport>(io, hp->host, std::to_string(hp->port));
 }
 
 DriverOptions matrix_options(const Variant& v) {

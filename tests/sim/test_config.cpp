@@ -8,13 +8,13 @@
 using namespace r2d::sim;
 
 namespace {
-const ConfigError& error_of(const std::variant<SimConfig, ConfigError>& r) {
-    REQUIRE(std::holds_alternative<ConfigError>(r));
-    return std::get<ConfigError>(r);
+const ConfigError& error_of(const r2d::Result<SimConfig>& r) {
+    REQUIRE_FALSE(r);
+    return r.error();
 }
-const SimConfig& config_of(const std::variant<SimConfig, ConfigError>& r) {
-    if (const auto* e = std::get_if<ConfigError>(&r)) FAIL(e->message);
-    return std::get<SimConfig>(r);
+const SimConfig& config_of(const r2d::Result<SimConfig>& r) {
+    if (!r) FAIL(r.error().message);
+    return *r;
 }
 /// One bad configuration "f.toml" and the start of the error it must give.
 struct ErrorRow {

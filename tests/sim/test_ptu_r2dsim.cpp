@@ -155,22 +155,22 @@ TEST_CASE("r2dsim ptu: off by default; ptu requests then get an error", "[sim][p
 
 TEST_CASE("ptu config: the [ptu] section, documented in config/sim/rig.toml", "[sim][ptu][config]") {
     auto loaded = r2d::sim::load_config(std::string(R2D_SOURCE_DIR) + "/config/sim/rig.toml");
-    if (auto* e = std::get_if<r2d::sim::ConfigError>(&loaded)) FAIL(e->message);
-    const auto& cfg = std::get<r2d::sim::SimConfig>(loaded);
+    if (!loaded) FAIL(loaded.error().message);
+    const auto& cfg = *loaded;
     CHECK(cfg.ptu.enabled);
     CHECK(cfg.ptu.tcp == "127.0.0.1:4000");
     CHECK(cfg.ptu.device.baud == 9600.0);
     CHECK(cfg.ptu.device.banner.find("PAN-TILT") != std::string::npos);
 
     auto bad = r2d::sim::parse_config("[ptu]\nwrap = \"sideways\"\n", "x.toml");
-    REQUIRE(std::holds_alternative<r2d::sim::ConfigError>(bad));
-    CHECK(std::get<r2d::sim::ConfigError>(bad).message.find("x.toml:2:8: key 'ptu.wrap'") == 0);
+    REQUIRE_FALSE(bad);
+    CHECK(bad.error().message.find("x.toml:2:8: key 'ptu.wrap'") == 0);
     auto unknown = r2d::sim::parse_config("[ptu]\npan_sped = 3\n", "x.toml");
-    REQUIRE(std::holds_alternative<r2d::sim::ConfigError>(unknown));
-    CHECK(std::get<r2d::sim::ConfigError>(unknown).message.find("unknown key") != std::string::npos);
+    REQUIRE_FALSE(unknown);
+    CHECK(unknown.error().message.find("unknown key") != std::string::npos);
     auto ok = r2d::sim::parse_config("seed = 7\n[ptu]\npan_step_mode = \"half\"\nbanner = [\"A PAN-TILT\", \"Initializing...\"]\n", "x.toml");
-    REQUIRE(std::holds_alternative<r2d::sim::SimConfig>(ok));
-    const auto& c = std::get<r2d::sim::SimConfig>(ok);
+    REQUIRE(ok);
+    const auto& c = *ok;
     CHECK(c.ptu.device.pan.step_mode == r2d::ptu::StepMode::half);
     CHECK(c.ptu.device.banner == "A PAN-TILT\r\nInitializing...\r\n");
     CHECK_FALSE(c.ptu.seed_given);

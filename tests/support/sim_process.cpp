@@ -2,6 +2,8 @@
 
 #include "support/control.hpp"
 
+#include "r2d/common/text.hpp"
+
 #include <poll.h>
 #include <unistd.h>
 
@@ -43,17 +45,13 @@ ReadyLine parse_ready_line(const std::string& line) {
         const std::string value = word.substr(eq + 1);
         ready.fields[key] = value;
         if (key == "tcp") {
-            const auto colon = value.rfind(':');
-            const std::string digits = colon == std::string::npos ? std::string() : value.substr(colon + 1);
-            int port = 0;
-            if (!digits.empty() && digits.size() <= 5 && digits.find_first_not_of("0123456789") == std::string::npos)
-                port = std::stoi(digits);
-            if (colon == 0 || port <= 0 || port > 65535) {
-                throw std::runtime_error("r2dsim ready line: tcp field is not HOST:PORT (port 1..65535): '" +
-                                         line + "'");
+            const auto endpoint = text::parse_host_port(value);
+            if (!endpoint) {
+                throw std::runtime_error("r2dsim ready line: tcp field is not HOST:PORT (port 1..65535): '" + line +
+                                         "': " + endpoint.error().message);
             }
-            ready.tcp_host = value.substr(0, colon);
-            ready.tcp_port = static_cast<std::uint16_t>(port);
+            ready.tcp_host = endpoint->host;
+            ready.tcp_port = endpoint->port;
         } else if (key == "pty") {
             ready.pty_path = value;
         } else if (key == "control") {

@@ -47,13 +47,12 @@ Result<UnixListener> open_control(ControlServer& server, const DaemonConfig& c, 
     UnixListener listener = std::move(*opened);
     const int fd = ::fcntl(listener.fd(), F_DUPFD_CLOEXEC, 3);
     if (fd < 0) return fail("control socket: dup: " + std::string(std::strerror(errno)));
-    if (auto error = server.listen_unix_fd(fd)) return fail("control socket: " + *error);
+    if (auto adopted = server.listen_unix_fd(fd); !adopted) return fail("control socket: " + adopted.error().message);
     logger.info("control socket " + listener.path() + (listener.inherited() ? " (from systemd)" : ""));
     if (c.control.tcp) {
         auto bound = server.listen_tcp(c.control.tcp->host, c.control.tcp->port);
-        if (auto* error = std::get_if<std::string>(&bound)) return fail("control TCP listener: " + *error);
-        logger.info("control TCP listener on " + c.control.tcp->host + ":" +
-                    std::to_string(std::get<std::uint16_t>(bound)));
+        if (!bound) return fail("control TCP listener: " + bound.error().message);
+        logger.info("control TCP listener on " + c.control.tcp->host + ":" + std::to_string(*bound));
     }
     return Result<UnixListener>(std::move(listener));
 }
@@ -211,12 +210,12 @@ void Daemon::Impl::reload() {
     }
     notifier_.reloading();
     auto loaded = load_daemon_config(config_path_);
-    if (auto* error = std::get_if<config::ConfigError>(&loaded)) {
-        logger_.error("reload refused, the running configuration stays: " + error->message);
+    if (!loaded) {
+        logger_.error("reload refused, the running configuration stays: " + loaded.error().message);
         notifier_.ready();
         return;
     }
-    DaemonConfig next = std::get<DaemonConfig>(std::move(loaded));
+    DaemonConfig next = std::move(*loaded);
     const std::vector<std::string> changed = changed_keys(config_, next);
     if (changed.empty()) {
         // Nothing to rebuild: the sweep in progress, the online estimate's state and the

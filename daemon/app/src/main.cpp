@@ -65,11 +65,11 @@ int main(int argc, char** argv) {
     }
 
     auto loaded = daemon::load_daemon_config(config_path);
-    if (auto* error = std::get_if<config::ConfigError>(&loaded)) {
-        std::fprintf(stderr, "r2dlidard: %s\n", error->message.c_str());
+    if (!loaded) {
+        std::fprintf(stderr, "r2dlidard: %s\n", loaded.error().message.c_str());
         return kExitConfig;
     }
-    daemon::DaemonConfig config = std::get<daemon::DaemonConfig>(std::move(loaded));
+    daemon::DaemonConfig config = std::move(*loaded);
     if (!log_level.empty()) config.log.level = cli_level;
     if (check_config) {
         std::cout << daemon::to_json(config).dump(2) << "\n";

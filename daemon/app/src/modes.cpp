@@ -11,14 +11,14 @@ namespace r2d::daemon {
 
 namespace {
 
-/// The error when `deg` is outside the axis's limits [min, max] counts at `arcsec` per count.
-std::optional<std::string> outside(double deg, std::int64_t min_counts, std::int64_t max_counts, double arcsec) {
+/// Fails when `deg` is outside the axis's limits [min, max] counts at `arcsec` per count.
+Result<> within_limits(double deg, std::int64_t min_counts, std::int64_t max_counts, double arcsec) {
     const double min_deg = units::arcsec_to_deg(static_cast<double>(min_counts) * arcsec);
     const double max_deg = units::arcsec_to_deg(static_cast<double>(max_counts) * arcsec);
-    if (deg >= min_deg && deg <= max_deg) return std::nullopt;
+    if (deg >= min_deg && deg <= max_deg) return {};
     char b[96];
     std::snprintf(b, sizeof b, "outside the PTU's limits [%.3f, %.3f]°", min_deg, max_deg);
-    return std::string(b);
+    return r2d::fail(b);
 }
 
 }  // namespace
@@ -55,10 +55,10 @@ void Modes::switch_to(Mode mode, std::string_view why) {
 Reply Modes::mode_request(const ModeRequest& request) {
     // Refused before anything changes: a MODE that names both is done whole or not at all.
     if (request.mode && *request.mode == Mode::calibrate && calibration_.active())
-        return BackendError{"mode", std::string(kCalibrationInProgress)};
+        return refuse("mode", std::string(kCalibrationInProgress));
     if (request.speed_deg_s) {
-        if (auto error = pan_speed_refusal(*request.speed_deg_s)) return BackendError{"speed_deg_s", *error};
-        if (auto error = rig_.set_speed(*request.speed_deg_s)) return BackendError{"speed_deg_s", *error};
+        if (auto allowed = pan_speed_allowed(*request.speed_deg_s); !allowed) return refuse("speed_deg_s", allowed.error().message);
+        if (auto set = rig_.set_speed(*request.speed_deg_s); !set) return refuse("speed_deg_s", set.error().message);
         config_.scan.speed_deg_s = *request.speed_deg_s;
         rig_.restart_sweep();
     }
@@ -66,7 +66,7 @@ Reply Modes::mode_request(const ModeRequest& request) {
         if (*request.mode != Mode::calibrate)
             enter(*request.mode, "request");
         else if (auto started = calibrate(0, mode_, "request"); !started)
-            return BackendError{"mode", started.error().message};
+            return refuse("mode", started.error().message);
     }
     return protocol::mode_answer(to_string(mode_), config_.scan.speed_deg_s);
 }
@@ -75,12 +75,12 @@ Reply Modes::calibrate_request(const CalibrateRequest& request) {
     switch (request.action) {
     case client::CalibrateAction::start: {
         auto started = calibrate(request.sweeps.value_or(0), mode_, "request");
-        if (!started) return BackendError{"action", started.error().message};
+        if (!started) return refuse("action", started.error().message);
         return protocol::calibrate_started(*started);
     }
     case client::CalibrateAction::cancel: {
         auto then = calibration_.cancel("request");
-        if (!then) return BackendError{"action", then.error().message};
+        if (!then) return refuse("action", then.error().message);
         enter(*then, "calibration cancelled");
         return protocol::calibrate_cancelled();
     }
@@ -91,52 +91,52 @@ Reply Modes::calibrate_request(const CalibrateRequest& request) {
                                       calibration_.sweeps_wanted(), calibration_.progress(), calibration_.last()});
 }
 
-/// A continuous pan speed above what the PTU says it can do (its PU), when it has said.
-std::optional<std::string> Modes::pan_speed_refusal(double speed_deg_s) const {
+/// Fails for a continuous pan speed above what the PTU says it can do (its PU), when it has said.
+Result<> Modes::pan_speed_allowed(double speed_deg_s) const {
     const PanTiltUnit* ptu = rig_.ptu();
-    if (!ptu) return std::nullopt;
+    if (!ptu) return {};
     const ptu_d48e::Status s = ptu->status();
-    if (!s.unit_valid || s.unit.pan_speed_max <= 0 || s.unit.pan_resolution_arcsec <= 0.0) return std::nullopt;
+    if (!s.unit_valid || s.unit.pan_speed_max <= 0 || s.unit.pan_resolution_arcsec <= 0.0) return {};
     const double max_deg_s = units::arcsec_to_deg(static_cast<double>(s.unit.pan_speed_max) * s.unit.pan_resolution_arcsec);
-    if (speed_deg_s <= max_deg_s) return std::nullopt;
+    if (speed_deg_s <= max_deg_s) return {};
     char b[96];
     std::snprintf(b, sizeof b, "above the PTU's maximum pan speed %.3f deg/s", max_deg_s);
-    return std::string(b);
+    return r2d::fail(b);
 }
 
 /// A goto the daemon refuses before sending: a speed without the unit's resolution, targets
 /// beyond the unit's own limits (docs/protocol.md). What the unit still refuses (its `!`
 /// replies, e.g. a speed above its PU) comes back as a DEVICE error event, since the answer to
 /// the request has gone by then.
-std::optional<BackendError> Modes::ptu_goto_refusal(const PtuRequest& request) const {
+Expected<void, BackendError> Modes::ptu_goto_allowed(const PtuRequest& request) const {
     const ptu_d48e::Status s = rig_.ptu()->status();
     // The speed is sent in positions/s: it needs the unit's resolution (known once ready).
     if (request.speed_deg_s && !(s.unit_valid && s.unit.pan_resolution_arcsec > 0.0))
-        return BackendError{"speed_deg_s", "the PTU's pan resolution is not known yet"};
-    if (!s.unit_valid) return std::nullopt;
+        return refuse("speed_deg_s", "the PTU's pan resolution is not known yet");
+    if (!s.unit_valid) return {};
     const ptu_d48e::UnitInfo& u = s.unit;
     if (request.pan_deg)
-        if (auto e = outside(*request.pan_deg, u.pan_min, u.pan_max, u.pan_resolution_arcsec))
-            return BackendError{"pan_deg", *e};
+        if (auto within = within_limits(*request.pan_deg, u.pan_min, u.pan_max, u.pan_resolution_arcsec); !within)
+            return refuse("pan_deg", within.error().message);
     if (request.tilt_deg)
-        if (auto e = outside(*request.tilt_deg, u.tilt_min, u.tilt_max, u.tilt_resolution_arcsec))
-            return BackendError{"tilt_deg", *e};
-    return std::nullopt;
+        if (auto within = within_limits(*request.tilt_deg, u.tilt_min, u.tilt_max, u.tilt_resolution_arcsec); !within)
+            return refuse("tilt_deg", within.error().message);
+    return {};
 }
 
 Reply Modes::ptu_request(const PtuRequest& request) {
     PanTiltUnit* ptu = rig_.ptu();
     if (!ptu || ptu->status().state != ptu_d48e::State::ready)
-        return BackendError{"", "the PTU is not ready (" + std::string(ptu ? to_string(ptu->status().state) : "none") + ")"};
+        return refuse("", "the PTU is not ready (" + std::string(ptu ? to_string(ptu->status().state) : "none") + ")");
     if (request.action == client::PtuAction::halt) {
         if (mode_ != Mode::idle) enter(Mode::idle, "PTU halt");
         ptu->halt({});
         return protocol::ptu_halted(to_string(mode_));
     }
     if (mode_ != Mode::idle)
-        return BackendError{"action", std::string("the scheduler moves the PTU in mode ") +
-                                          std::string(to_string(mode_)) + ": set MODE idle first"};
-    if (auto refusal = ptu_goto_refusal(request)) return *refusal;
+        return refuse("action", std::string("the scheduler moves the PTU in mode ") + std::string(to_string(mode_)) +
+                                    ": set MODE idle first");
+    if (auto allowed = ptu_goto_allowed(request); !allowed) return tl::unexpected(std::move(allowed.error()));
     const auto report = [this, token = std::weak_ptr<int>(token_)](const ptu_d48e::CommandResult& r) {
         if (token.expired() || r.ok()) return;
         logger_.error("PTU request: " + r.describe());

@@ -48,8 +48,8 @@ public:
 
 private:
     void switch_to(Mode mode, std::string_view why);
-    [[nodiscard]] std::optional<std::string> pan_speed_refusal(double speed_deg_s) const;
-    [[nodiscard]] std::optional<BackendError> ptu_goto_refusal(const PtuRequest& request) const;
+    [[nodiscard]] Result<> pan_speed_allowed(double speed_deg_s) const;
+    [[nodiscard]] Expected<void, BackendError> ptu_goto_allowed(const PtuRequest& request) const;
 
     DaemonConfig& config_;
     Rig& rig_;

@@ -53,21 +53,19 @@ void Rig::reconfigure(bool lidar, bool ptu, bool motion_changed) {
         logger_.info("reload: [ptu] changed, reopening the PTU");
         make_ptu();
     } else if (scheduler_) {
-        const std::string error = scheduler_->set_options(scheduler_options(config_, applied_.installation()));
-        if (!error.empty()) logger_.error("reload: scan settings refused: " + error);
+        const auto set = scheduler_->set_options(scheduler_options(config_, applied_.installation()));
+        if (!set) logger_.error("reload: scan settings refused: " + set.error().message);
         // As MODE speed_deg_s does: the sweep in progress must not span the pan's change of
         // speed (the pan model lags while the pan accelerates).
         else if (capture_ && motion_changed) capture_->restart();
     }
 }
 
-std::optional<std::string> Rig::set_speed(double speed_deg_s) {
-    if (!scheduler_) return std::nullopt;
+Result<> Rig::set_speed(double speed_deg_s) {
+    if (!scheduler_) return {};
     DaemonConfig next = config_;
     next.scan.speed_deg_s = speed_deg_s;
-    const std::string error = scheduler_->set_options(scheduler_options(next, applied_.installation()));
-    if (!error.empty()) return error;
-    return std::nullopt;
+    return scheduler_->set_options(scheduler_options(next, applied_.installation()));
 }
 
 void Rig::set_motion(bool capturing) {

@@ -56,7 +56,7 @@ public:
     /// takes the new settings (`motion_changed`: the sweep in progress restarts).
     void reconfigure(bool lidar, bool ptu, bool motion_changed);
     /// The scheduler's settings with a new continuous pan speed; the error when refused.
-    [[nodiscard]] std::optional<std::string> set_speed(double speed_deg_s);
+    [[nodiscard]] Result<> set_speed(double speed_deg_s);
     /// Moves the pan for `capturing` (the daemon's capture and calibrate modes) or halts it.
     void set_motion(bool capturing);
     /// The sweep in progress starts again at the next scan (a mode change).

@@ -68,12 +68,12 @@ std::optional<TiltCommand> quantise_tilt(double alpha_rad, const TiltAxisUnit& u
     return c;
 }
 
-std::string validate(const OnlineBiasOptions& o) {
-    if (!(o.deadband_rad >= 0.0) || !std::isfinite(o.deadband_rad)) return "deadband must be >= 0";
-    if (!(o.k_sigma >= 0.0) || !std::isfinite(o.k_sigma)) return "k_sigma must be >= 0";
-    if (!(o.max_step_rad > 0.0) || !std::isfinite(o.max_step_rad)) return "max_step must be > 0";
-    if (!(o.max_sigma_rad > 0.0) || !std::isfinite(o.max_sigma_rad)) return "max_sigma must be > 0";
-    if (!std::isfinite(o.tilt_zero_rad)) return "tilt_zero must be finite";
+Result<> validate(const OnlineBiasOptions& o) {
+    if (!(o.deadband_rad >= 0.0) || !std::isfinite(o.deadband_rad)) return r2d::fail("deadband must be >= 0");
+    if (!(o.k_sigma >= 0.0) || !std::isfinite(o.k_sigma)) return r2d::fail("k_sigma must be >= 0");
+    if (!(o.max_step_rad > 0.0) || !std::isfinite(o.max_step_rad)) return r2d::fail("max_step must be > 0");
+    if (!(o.max_sigma_rad > 0.0) || !std::isfinite(o.max_sigma_rad)) return r2d::fail("max_sigma must be > 0");
+    if (!std::isfinite(o.tilt_zero_rad)) return r2d::fail("tilt_zero must be finite");
     return {};
 }
 
@@ -123,7 +123,7 @@ BiasDecision OnlineBias::update(const calib::BiasResult& result, double commande
         d.tilt = tilt_command();
         return d;
     };
-    if (const std::string bad = validate(options_); !bad.empty()) return finish(BiasVerdict::rejected, "bad options: " + bad);
+    if (const auto valid = validate(options_); !valid) return finish(BiasVerdict::rejected, "bad options: " + valid.error().message);
     if (!result.ok) return finish(BiasVerdict::rejected, failure_reason(result));
     if (!std::isfinite(result.alpha_rad) || !std::isfinite(result.alpha_sigma_rad) || result.alpha_sigma_rad < 0.0)
         return finish(BiasVerdict::rejected, "bias stage gave a non-finite α or σ");

@@ -187,31 +187,31 @@ void CapturePipeline::interrupt(const std::string& reason) { fault(IncompleteRea
 
 void CapturePipeline::restart() { fault(IncompleteReason::restarted, "restarted"); }
 
-std::optional<std::string> CapturePipeline::validate(const utm30lx::Scan& scan) const {
-    if (!scan.geometry) return "scan " + std::to_string(scan.seq) + " has no geometry";
+Result<> CapturePipeline::validate(const utm30lx::Scan& scan) const {
+    if (!scan.geometry) return r2d::fail("scan " + std::to_string(scan.seq) + " has no geometry");
     const calib::ScanGeometry& g = *scan.geometry;
     if (scan.cluster == 0 || scan.cluster % 2 == 0)
         // An even cluster's centre falls between two steps, which the per-step grid of the
         // correction and of calib::Sweep cannot represent without a half-step angle error.
-        return "scan " + std::to_string(scan.seq) + ": cluster " + std::to_string(scan.cluster) +
-               " is not supported (the capture needs an odd cluster, normally 1)";
+        return r2d::fail("scan " + std::to_string(scan.seq) + ": cluster " + std::to_string(scan.cluster) +
+                         " is not supported (the capture needs an odd cluster, normally 1)");
     if (scan.start_step > scan.end_step || scan.start_step < g.first_step() || scan.end_step > g.last_step())
-        return "scan " + std::to_string(scan.seq) + ": steps " + std::to_string(scan.start_step) + ".." +
-               std::to_string(scan.end_step) + " outside the geometry's " + std::to_string(g.first_step()) + ".." +
-               std::to_string(g.last_step());
+        return r2d::fail("scan " + std::to_string(scan.seq) + ": steps " + std::to_string(scan.start_step) + ".." +
+                         std::to_string(scan.end_step) + " outside the geometry's " + std::to_string(g.first_step()) + ".." +
+                         std::to_string(g.last_step()));
     const std::size_t expected =
         (static_cast<std::size_t>(scan.end_step - scan.start_step) + scan.cluster) / scan.cluster;
     if (scan.ranges_mm.size() != expected)
-        return "scan " + std::to_string(scan.seq) + ": " + std::to_string(scan.ranges_mm.size()) + " ranges for " +
-               std::to_string(expected) + " clusters";
+        return r2d::fail("scan " + std::to_string(scan.seq) + ": " + std::to_string(scan.ranges_mm.size()) + " ranges for " +
+                         std::to_string(expected) + " clusters");
     if (!scan.intensities.empty() && scan.intensities.size() != scan.ranges_mm.size())
-        return "scan " + std::to_string(scan.seq) + ": " + std::to_string(scan.intensities.size()) +
-               " intensities for " + std::to_string(scan.ranges_mm.size()) + " ranges";
+        return r2d::fail("scan " + std::to_string(scan.seq) + ": " + std::to_string(scan.intensities.size()) +
+                         " intensities for " + std::to_string(scan.ranges_mm.size()) + " ranges");
     if (!(scan.step_period_ns > 0.0) || !std::isfinite(scan.step_period_ns) ||
         scan.step_period_ns * g.pp().ares > 1e10)
-        return "scan " + std::to_string(scan.seq) + ": step period " + std::to_string(scan.step_period_ns) +
-               " ns is not plausible";
-    return std::nullopt;
+        return r2d::fail("scan " + std::to_string(scan.seq) + ": step period " + std::to_string(scan.step_period_ns) +
+                         " ns is not plausible");
+    return {};
 }
 
 void CapturePipeline::ensure_corrector(const std::shared_ptr<const calib::ScanGeometry>& geometry) {
@@ -412,14 +412,14 @@ void CapturePipeline::check_continuity(const utm30lx::Scan& scan) {
                     missed = std::numeric_limits<std::uint64_t>::max();
                 } else {
                     const double periods =
-                        static_cast<double>(scan.sensor_stamp_ms - previous_stamp_ms_) / period_ms;
+                         static_cast<double>(scan.sensor_stamp_ms - previous_stamp_ms_) / period_ms;
                     const auto by_stamp = static_cast<std::uint64_t>(std::max(0.0, std::round(periods) - 1.0));
                     if (by_stamp > missed) {
-                        missed = by_stamp;
-                        why = "sensor stamp " + std::to_string(scan.sensor_stamp_ms) + " ms after " +
+                         missed = by_stamp;
+                         why = "sensor stamp " + std::to_string(scan.sensor_stamp_ms) + " ms after " +
                               std::to_string(previous_stamp_ms_) + " ms (" + std::to_string(missed) + " missing)";
                     } else if (missed > 0) {
-                        why = "seq " + std::to_string(scan.seq) + " after " + std::to_string(previous_seq_) + " (" +
+                         why = "seq " + std::to_string(scan.seq) + " after " + std::to_string(previous_seq_) + " (" +
                               std::to_string(missed) + " missing)";
                     }
                 }
@@ -644,9 +644,9 @@ void CapturePipeline::add_to_sweep(const utm30lx::Scan& scan, double tilt_rad, d
 
 void CapturePipeline::on_scan(const utm30lx::Scan& scan, const PanAt& pan_at, double tilt_rad) {
     ++counters_.scans_in;
-    if (auto bad = validate(scan)) {
+    if (auto valid = validate(scan); !valid) {
         ++counters_.scans_rejected;
-        fault(IncompleteReason::bad_scan, *bad);
+        fault(IncompleteReason::bad_scan, valid.error().message);
         return;
     }
     check_continuity(scan);

@@ -1,5 +1,6 @@
 #include "r2d/daemon/config.hpp"
 
+#include "r2d/common/text.hpp"
 #include "r2d/config/toml_reader.hpp"
 
 #include <arpa/inet.h>
@@ -26,15 +27,6 @@ constexpr std::string_view kTcpScheme = "tcp://";
 constexpr std::array<int, 9> kPtuBauds{600, 1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200};
 constexpr std::string_view kDefaultStateDirectory = "/var/lib/r2dlidard";
 
-bool is_ipv4(const std::string& s) {
-    in_addr a{};
-    return inet_pton(AF_INET, s.c_str(), &a) == 1;
-}
-bool is_ipv6(const std::string& s) {
-    in6_addr a{};
-    return inet_pton(AF_INET6, s.c_str(), &a) == 1;
-}
-
 /// RFC 1123 host names: dot-separated labels of letters, digits and '-', no label empty or
 /// starting or ending with '-'.
 bool is_host_name(std::string_view s) {
@@ -53,45 +45,6 @@ bool is_host_name(std::string_view s) {
         prev = c;
     }
     return label > 0 && prev != '-';
-}
-
-/// "HOST:PORT" or "[V6]:PORT" split and checked; `min_port` is 1 for devices, 0 for listeners.
-struct HostPort {
-    std::string host;
-    std::uint16_t port = 0;
-};
-Result<HostPort> split_host_port(std::string_view text, int min_port) {
-    std::string host;
-    std::string_view port_text;
-    if (!text.empty() && text.front() == '[') {
-        const auto close = text.find(']');
-        if (close == std::string_view::npos) return r2d::fail("an IPv6 address lacks its closing ']'");
-        host = std::string(text.substr(1, close - 1));
-        if (!is_ipv6(host)) return r2d::fail("'" + host + "' is not an IPv6 address");
-        if (close + 1 >= text.size() || text[close + 1] != ':') return r2d::fail("no port: expected [ADDRESS]:PORT");
-        port_text = text.substr(close + 2);
-    } else {
-        const auto colon = text.rfind(':');
-        if (colon == std::string_view::npos) return r2d::fail("no port: expected HOST:PORT");
-        host = std::string(text.substr(0, colon));
-        if (host.find(':') != std::string::npos) return r2d::fail("an IPv6 address must be in brackets, e.g. [::1]:PORT");
-        if (host.empty()) return r2d::fail("no host: expected HOST:PORT");
-        port_text = text.substr(colon + 1);
-    }
-    if (port_text.empty()) return r2d::fail("no port: expected HOST:PORT");
-    long port = 0;
-    for (const char c : port_text) {
-        if (c < '0' || c > '9' || port > 65535) return r2d::fail("port '" + std::string(port_text) + "' is not a number 1..65535");
-        port = port * 10 + (c - '0');
-    }
-    if (port < min_port || port > 65535)
-        return r2d::fail("port " + std::string(port_text) + " is outside " + std::to_string(min_port) + "..65535");
-    return HostPort{host, static_cast<std::uint16_t>(port)};
-}
-
-std::string host_port_string(const std::string& host, std::uint16_t port) {
-    const bool v6 = host.find(':') != std::string::npos;
-    return (v6 ? "[" + host + "]" : host) + ":" + std::to_string(port);
 }
 
 /// The node of `key` in the reader's table (nullptr when absent); does not mark it as read.
@@ -336,7 +289,7 @@ std::string mode_string(unsigned mode) {
 
 std::string DeviceAddress::to_string() const {
     if (kind == Kind::serial) return path;
-    return std::string(kTcpScheme) + host_port_string(host, port);
+    return std::string(kTcpScheme) + text::host_port_string(host, port);
 }
 
 Result<DeviceAddress> parse_device_address(std::string_view text) {
@@ -345,10 +298,10 @@ Result<DeviceAddress> parse_device_address(std::string_view text) {
     if (text.substr(0, kTcpScheme.size()) == kTcpScheme) {
         const std::string_view rest = text.substr(kTcpScheme.size());
         if (rest.find('/') != std::string_view::npos) return r2d::fail("tcp://HOST:PORT takes no path");
-        auto hp = split_host_port(rest, 1);
+        auto hp = text::parse_host_port(rest, 1);
         if (!hp) return r2d::fail("tcp://HOST:PORT: " + hp.error().message);
-        const HostPort& h = *hp;
-        if (!is_ipv4(h.host) && !is_ipv6(h.host) && !is_host_name(h.host))
+        const text::HostPort& h = *hp;
+        if (!text::is_ipv4(h.host) && !text::is_ipv6(h.host) && !is_host_name(h.host))
             return r2d::fail("tcp://HOST:PORT: '" + h.host + "' is not a host name or an IP address");
         return DeviceAddress::tcp(h.host, h.port);
     }
@@ -358,15 +311,15 @@ Result<DeviceAddress> parse_device_address(std::string_view text) {
 }
 
 Result<ListenAddress> parse_listen_address(std::string_view text) {
-    auto hp = split_host_port(text, 0);
+    auto hp = text::parse_host_port(text, 0);
     if (!hp) return tl::unexpected(hp.error());
-    const HostPort& h = *hp;
-    if (h.host != "localhost" && !is_ipv4(h.host) && !is_ipv6(h.host))
+    const text::HostPort& h = *hp;
+    if (h.host != "localhost" && !text::is_ipv4(h.host) && !text::is_ipv6(h.host))
         return r2d::fail("'" + h.host + "' is not an IP address (or localhost)");
     return ListenAddress{h.host, h.port};
 }
 
-std::string ListenAddress::to_string() const { return host_port_string(host, port); }
+std::string ListenAddress::to_string() const { return text::host_port_string(host, port); }
 
 bool ListenAddress::is_loopback() const noexcept {
     if (host == "localhost") return true;
@@ -413,15 +366,12 @@ calib::RigInstallation InitialInstallation::to_installation() const {
     return rig;
 }
 
-std::variant<DaemonConfig, config::ConfigError> parse_daemon_config(std::string_view text,
-                                                                   std::string_view source_name) {
+Result<DaemonConfig> parse_daemon_config(std::string_view text, std::string_view source_name) {
     return config::parse_toml<DaemonConfig>(text, source_name, read_root);
 }
 
-std::variant<DaemonConfig, config::ConfigError> load_daemon_config(const std::string& path) {
-    auto text = config::read_config_file(path);
-    if (auto* err = std::get_if<config::ConfigError>(&text)) return *err;
-    return parse_daemon_config(std::get<std::string>(text), path);
+Result<DaemonConfig> load_daemon_config(const std::string& path) {
+    return config::read_config_file(path).and_then([&](const std::string& text) { return parse_daemon_config(text, path); });
 }
 
 nlohmann::json to_json(const DaemonConfig& c) {

@@ -74,13 +74,13 @@ int main(int argc, char** argv) {
 
     daemon::NetworkSandbox sandbox;
     auto loaded = daemon::load_daemon_config(config_path);
-    if (const auto* error = std::get_if<config::ConfigError>(&loaded)) {
-        sandbox = daemon::fallback_network_sandbox(error->message);
+    if (!loaded) {
+        sandbox = daemon::fallback_network_sandbox(loaded.error().message);
     } else {
         // An unreadable /etc/hosts is an empty one: every host name is then refused, with its reason.
         std::ifstream hosts(hosts_path);
         const std::string hosts_text{std::istreambuf_iterator<char>(hosts), std::istreambuf_iterator<char>()};
-        sandbox = daemon::network_sandbox(std::get<daemon::DaemonConfig>(loaded), daemon::HostsFile::parse(hosts_text));
+        sandbox = daemon::network_sandbox(*loaded, daemon::HostsFile::parse(hosts_text));
     }
     for (const std::string& p : sandbox.problems) std::fprintf(stderr, "r2dlidard-generator: %s\n", p.c_str());
     const std::string text = daemon::render_network_dropin(sandbox, config_path);

@@ -400,11 +400,11 @@ private:
         if (line.text.find_first_not_of(" \t\r") == std::string::npos) return;  // blank lines are ignored
         ++server->stats.requests;
         auto parsed = client::parse_request(line.text);
-        if (auto* error = std::get_if<client::RequestError>(&parsed)) {
-            reply(client::error_json(*error));
+        if (!parsed) {
+            reply(client::error_json(parsed.error()));
             return;
         }
-        auto& request = std::get<client::ParsedRequest>(parsed);
+        auto& request = *parsed;
         const std::string cls(client::request_class(request.request));
         nlohmann::json answer;
         try {
@@ -418,9 +418,9 @@ private:
     }
 
     nlohmann::json answer_of(const Reply& r, const std::string& cls) {
-        if (const auto* error = std::get_if<BackendError>(&r)) return client::error_json({cls, error->field, error->reason, std::nullopt});
+        if (!r) return client::error_json({cls, r.error().field, r.error().reason, std::nullopt});
         nlohmann::json j = {{"class", cls}};
-        merge_object(j, std::get<nlohmann::json>(r));
+        merge_object(j, *r);
         return j;
     }
 
@@ -580,32 +580,32 @@ ControlServer::ControlServer(asio::io_context& io, ControlBackend& backend, Cont
 
 ControlServer::~ControlServer() { stop(); }
 
-std::optional<std::string> ControlServer::listen_unix_fd(int fd) {
+Result<> ControlServer::listen_unix_fd(int fd) {
     error_code ec;
     impl_->unix_acceptor.emplace(impl_->io);
     impl_->unix_acceptor->assign(asio::local::stream_protocol(), fd, ec);
     if (ec) {
         impl_->unix_acceptor.reset();
         ::close(fd);
-        return "cannot adopt the control socket (fd " + std::to_string(fd) + "): " + ec.message();
+        return r2d::fail("cannot adopt the control socket (fd " + std::to_string(fd) + "): " + ec.message());
     }
     impl_->accept(*impl_->unix_acceptor);
-    return std::nullopt;
+    return {};
 }
 
-std::variant<std::uint16_t, std::string> ControlServer::listen_tcp(const std::string& address, std::uint16_t port) {
+Result<std::uint16_t> ControlServer::listen_tcp(const std::string& address, std::uint16_t port) {
     error_code ec;
     // The configuration permits "localhost" (control.tcp): IPv4's loopback, which every client
     // resolving the name tries, without a resolver call.
     const auto ip = asio::ip::make_address(address == "localhost" ? "127.0.0.1" : address, ec);
-    if (ec) return "TCP listener: '" + address + "' is not an IP address";
+    if (ec) return r2d::fail("TCP listener: '" + address + "' is not an IP address");
     const asio::ip::tcp::endpoint endpoint(ip, port);
     asio::ip::tcp::acceptor acceptor(impl_->io);
     const std::string where = address + ":" + std::to_string(port);
-    if (acceptor.open(endpoint.protocol(), ec); ec) return "TCP listener " + where + ": open: " + ec.message();
-    if (acceptor.set_option(asio::socket_base::reuse_address(true), ec); ec) return "TCP listener " + where + ": " + ec.message();
-    if (acceptor.bind(endpoint, ec); ec) return "TCP listener " + where + ": bind: " + ec.message();
-    if (acceptor.listen(asio::socket_base::max_listen_connections, ec); ec) return "TCP listener " + where + ": listen: " + ec.message();
+    if (acceptor.open(endpoint.protocol(), ec); ec) return r2d::fail("TCP listener " + where + ": open: " + ec.message());
+    if (acceptor.set_option(asio::socket_base::reuse_address(true), ec); ec) return r2d::fail("TCP listener " + where + ": " + ec.message());
+    if (acceptor.bind(endpoint, ec); ec) return r2d::fail("TCP listener " + where + ": bind: " + ec.message());
+    if (acceptor.listen(asio::socket_base::max_listen_connections, ec); ec) return r2d::fail("TCP listener " + where + ": listen: " + ec.message());
     const std::uint16_t bound = acceptor.local_endpoint(ec).port();
     impl_->tcp_acceptor.emplace(std::move(acceptor));
     impl_->accept(*impl_->tcp_acceptor);

@@ -66,17 +66,17 @@ std::string_view to_string(SweepEvent::Kind k) noexcept {
     return "?";
 }
 
-std::string validate(const SchedulerOptions& o) {
-    if (!(o.speed_deg_s > 0.0) || !std::isfinite(o.speed_deg_s)) return "speed_deg_s must be > 0";
-    if (!(o.step_deg > 0.0) || !(o.step_deg <= 180.0)) return "step_deg must be in (0, 180]";
-    if (!std::isfinite(o.step_start_deg)) return "step_start_deg must be finite";
-    if (o.scans_per_step < 1) return "scans_per_step must be >= 1";
-    if (!std::isfinite(o.tilt_zero_rad)) return "tilt_zero must be finite";
-    if (o.progress_period.count() <= 0) return "progress_period must be > 0";
-    if (!(o.at_speed_tolerance > 0.0) || !(o.at_speed_tolerance < 1.0)) return "at_speed_tolerance must be in (0, 1)";
-    if (o.pan_fault_limit.count() <= 0) return "pan_fault_limit must be > 0";
-    if (o.pan_settle.count() < 0) return "pan_settle must be >= 0";
-    if (o.retry_delay.count() <= 0) return "retry_delay must be > 0";
+Result<> validate(const SchedulerOptions& o) {
+    if (!(o.speed_deg_s > 0.0) || !std::isfinite(o.speed_deg_s)) return r2d::fail("speed_deg_s must be > 0");
+    if (!(o.step_deg > 0.0) || !(o.step_deg <= 180.0)) return r2d::fail("step_deg must be in (0, 180]");
+    if (!std::isfinite(o.step_start_deg)) return r2d::fail("step_start_deg must be finite");
+    if (o.scans_per_step < 1) return r2d::fail("scans_per_step must be >= 1");
+    if (!std::isfinite(o.tilt_zero_rad)) return r2d::fail("tilt_zero must be finite");
+    if (o.progress_period.count() <= 0) return r2d::fail("progress_period must be > 0");
+    if (!(o.at_speed_tolerance > 0.0) || !(o.at_speed_tolerance < 1.0)) return r2d::fail("at_speed_tolerance must be in (0, 1)");
+    if (o.pan_fault_limit.count() <= 0) return r2d::fail("pan_fault_limit must be > 0");
+    if (o.pan_settle.count() < 0) return r2d::fail("pan_settle must be >= 0");
+    if (o.retry_delay.count() <= 0) return r2d::fail("retry_delay must be > 0");
     return {};
 }
 
@@ -588,8 +588,8 @@ struct SweepScheduler::Impl : std::enable_shared_from_this<Impl> {
 SweepScheduler::SweepScheduler(asio::io_context& io, Clock& clock, PanTiltUnit& ptu, SchedulerOptions options,
                                SchedulerCallbacks callbacks)
     : impl_(std::make_shared<Impl>(io, clock, ptu, std::move(options), std::move(callbacks))) {
-    if (const std::string bad = validate(impl_->opt); !bad.empty()) {
-        impl_->report_failure("invalid scheduler options (defaults used): " + bad);
+    if (const auto valid = validate(impl_->opt); !valid) {
+        impl_->report_failure("invalid scheduler options (defaults used): " + valid.error().message);
         impl_->opt = SchedulerOptions{};
     }
     impl_->publish();
@@ -625,12 +625,12 @@ void SweepScheduler::set_mode(SchedulerMode mode) {
     impl_->user("set_mode", [&] { impl_->change_mode(mode); });
 }
 
-std::string SweepScheduler::set_options(const SchedulerOptions& options) {
+Result<> SweepScheduler::set_options(const SchedulerOptions& options) {
     auto& d = *impl_;
-    if (std::string bad = validate(options); !bad.empty()) {
-        d.report_failure("scheduler options refused: " + bad);
+    if (auto valid = validate(options); !valid) {
+        d.report_failure("scheduler options refused: " + valid.error().message);
         d.publish();
-        return bad;
+        return valid;
     }
     d.user("set_options", [&] {
         if (options == d.opt) return;  // a reload that changed nothing here must not cut the sweep

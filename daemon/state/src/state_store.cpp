@@ -374,10 +374,12 @@ Result<CalibrationState> state_from_text(std::string_view text, std::size_t hist
     // The depth is checked before parsing: copying the quality summary recurses once per
     // level, and a file deep enough would crash every start.
     auto parsed = text::parse_json_bounded(text, kMaxStateDepth);
-    if (auto* error = std::get_if<text::JsonTextError>(&parsed))
-        return r2d::fail((error->kind == text::JsonTextError::Kind::too_deep ? "it is " : "not valid JSON: ") + error->message);
+    if (!parsed) {
+        const text::JsonTextError& error = parsed.error();
+        return r2d::fail((error.kind == text::JsonTextError::Kind::too_deep ? "it is " : "not valid JSON: ") + error.message);
+    }
     try {
-        return state_from_json(std::get<json>(parsed), history_limit);
+        return state_from_json(*parsed, history_limit);
     } catch (const json::exception& e) {
         return r2d::fail(std::string("not valid JSON: ") + e.what());
     }

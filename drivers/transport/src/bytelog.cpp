@@ -68,12 +68,12 @@ std::vector<ByteLogOption> parse_byte_log_note(std::string_view description, std
 
 ByteLogWriter::~ByteLogWriter() { close(); }
 
-bool ByteLogWriter::fail(std::string_view operation) {
+tl::unexpected<r2d::Error> ByteLogWriter::fail(std::string_view operation) {
     error_ = "bytelog " + path_ + ": " + std::string(operation) + ": " + std::strerror(errno);
-    return false;
+    return r2d::fail(error_);
 }
 
-bool ByteLogWriter::open(const std::string& path, std::string_view description) {
+Result<> ByteLogWriter::open(const std::string& path, std::string_view description) {
     close();
     path_ = path;
     error_.clear();
@@ -86,16 +86,16 @@ bool ByteLogWriter::open(const std::string& path, std::string_view description) 
     put_le(header, description.size(), 2);
     header.append(description);
     if (std::fwrite(header.data(), 1, header.size(), file_) != header.size()) {
-        fail("write header");
+        auto failed = fail("write header");
         std::fclose(file_);
         file_ = nullptr;
-        return false;
+        return failed;
     }
-    return true;
+    return {};
 }
 
-bool ByteLogWriter::append(std::int64_t host_ns, RecordKind kind, std::string_view bytes) {
-    if (file_ == nullptr) return false;
+Result<> ByteLogWriter::append(std::int64_t host_ns, RecordKind kind, std::string_view bytes) {
+    if (file_ == nullptr) return r2d::fail("bytelog " + path_ + ": not open");
     std::string head;
     head.reserve(13);
     put_le(head, static_cast<std::uint64_t>(host_ns), 8);
@@ -105,13 +105,13 @@ bool ByteLogWriter::append(std::int64_t host_ns, RecordKind kind, std::string_vi
         std::fwrite(bytes.data(), 1, bytes.size(), file_) != bytes.size())
         return fail("write");
     ++records_;
-    return true;
+    return {};
 }
 
-bool ByteLogWriter::flush() {
-    if (file_ == nullptr) return false;
+Result<> ByteLogWriter::flush() {
+    if (file_ == nullptr) return r2d::fail("bytelog " + path_ + ": not open");
     if (std::fflush(file_) != 0) return fail("flush");
-    return true;
+    return {};
 }
 
 void ByteLogWriter::close() {
@@ -127,12 +127,12 @@ void ByteLogReader::close() {
     file_ = nullptr;
 }
 
-bool ByteLogReader::fail(std::string message) {
+tl::unexpected<r2d::Error> ByteLogReader::fail(std::string message) {
     error_ = "bytelog " + path_ + ": " + message;
-    return false;
+    return r2d::fail(error_);
 }
 
-bool ByteLogReader::open(const std::string& path) {
+Result<> ByteLogReader::open(const std::string& path) {
     close();
     path_ = path;
     error_.clear();
@@ -144,7 +144,7 @@ bool ByteLogReader::open(const std::string& path) {
         close();
         return fail(std::move(header.error().message));
     }
-    return true;
+    return {};
 }
 
 Result<> ByteLogReader::read_header() {

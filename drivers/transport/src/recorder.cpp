@@ -15,8 +15,8 @@ Recorder::Recorder(std::unique_ptr<Transport> inner, const std::string& log_path
     : inner_(std::move(inner)) {
     std::string description = "r2d byte log; source " + inner_->name() + "; clock CLOCK_MONOTONIC";
     if (!note.empty()) description += "; " + note;
-    if (!writer_.open(log_path, description)) {
-        log_error_ = writer_.error();
+    if (auto opened = writer_.open(log_path, description); !opened) {
+        log_error_ = opened.error().message;
         recorder_log().error(log_error_);
     }
 }
@@ -28,14 +28,15 @@ Recorder::~Recorder() {
 
 void Recorder::append(RecordKind kind, std::string_view bytes) {
     if (!writer_.is_open() || !log_error_.empty()) return;
-    if (!writer_.append(inner_->now_ns(), kind, bytes)) {
-        log_error_ = writer_.error();
+    if (auto appended = writer_.append(inner_->now_ns(), kind, bytes); !appended) {
+        log_error_ = appended.error().message;
         recorder_log().error(log_error_ + " (recording stopped, the device keeps running)");
     }
 }
 
 void Recorder::flush() {
-    if (writer_.is_open() && log_error_.empty() && !writer_.flush()) log_error_ = writer_.error();
+    if (!writer_.is_open() || !log_error_.empty()) return;
+    if (auto flushed = writer_.flush(); !flushed) log_error_ = flushed.error().message;
 }
 
 void Recorder::async_open(OpenHandler handler) {
@@ -52,8 +53,8 @@ void Recorder::async_read_some(std::span<char> buffer, IoHandler handler) {
     inner_->async_read_some(buffer, [this, buffer, handler = std::move(handler)](
                                         const Error& e, std::size_t n, std::int64_t host_ns) {
         if (n > 0 && writer_.is_open() && log_error_.empty()) {
-            if (!writer_.append(host_ns, RecordKind::rx, std::string_view(buffer.data(), n))) {
-                log_error_ = writer_.error();
+            if (auto appended = writer_.append(host_ns, RecordKind::rx, std::string_view(buffer.data(), n)); !appended) {
+                log_error_ = appended.error().message;
                 recorder_log().error(log_error_ + " (recording stopped, the device keeps running)");
             }
         }
@@ -73,8 +74,8 @@ void Recorder::async_write(std::string bytes, IoHandler handler) {
     inner_->async_write(std::move(bytes), [this, copy, handler = std::move(handler)](
                                               const Error& e, std::size_t n, std::int64_t host_ns) {
         if (!e && writer_.is_open() && log_error_.empty()) {
-            if (!writer_.append(host_ns, RecordKind::tx, *copy)) {
-                log_error_ = writer_.error();
+            if (auto appended = writer_.append(host_ns, RecordKind::tx, *copy); !appended) {
+                log_error_ = appended.error().message;
                 recorder_log().error(log_error_ + " (recording stopped, the device keeps running)");
             }
         }

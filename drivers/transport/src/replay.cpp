@@ -51,7 +51,7 @@ void ReplayTransport::async_open(OpenHandler handler) {
     }
     bool first_segment = false;
     if (!reader_open_) {
-        if (finished_ || !reader_.open(path_)) {
+        if (finished_ || !reader_.open(path_).has_value()) {
             finished_ = true;
             Error e;
             e.code = std::make_error_code(std::errc::invalid_argument);

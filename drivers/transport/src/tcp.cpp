@@ -9,34 +9,6 @@ namespace r2d::transport {
 namespace asio = boost::asio;
 using asio::ip::tcp;
 
-bool split_host_port(std::string_view text, std::string& host, std::string& port) {
-    std::string_view h;
-    std::string_view p;
-    if (!text.empty() && text.front() == '[') {
-        const auto close = text.find(']');
-        if (close == std::string_view::npos || close + 1 >= text.size() || text[close + 1] != ':')
-            return false;
-        h = text.substr(1, close - 1);
-        p = text.substr(close + 2);
-    } else {
-        const auto colon = text.rfind(':');
-        if (colon == std::string_view::npos) return false;
-        h = text.substr(0, colon);
-        p = text.substr(colon + 1);
-        if (h.find(':') != std::string_view::npos) return false;  // bare IPv6 needs brackets
-    }
-    if (h.empty() || p.empty() || p.size() > 5) return false;
-    unsigned value = 0;
-    for (const char c : p) {
-        if (c < '0' || c > '9') return false;
-        value = value * 10 + static_cast<unsigned>(c - '0');
-    }
-    if (value == 0 || value > 65535) return false;
-    host.assign(h);
-    port.assign(p);
-    return true;
-}
-
 TcpTransport::TcpTransport(asio::io_context& io, std::string host, std::string port,
                            TcpOptions options)
     : io_(io),

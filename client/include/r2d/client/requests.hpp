@@ -5,6 +5,7 @@
 #pragma once
 
 #include "r2d/client/protocol.hpp"
+#include "r2d/common/result.hpp"
 
 #include <nlohmann/json.hpp>
 
@@ -78,7 +79,7 @@ struct RequestError {
 
 /// Parses and validates one request line: JSON syntax, an object, a known "class", no unknown
 /// keys, every value of the right type and in range. Never throws.
-[[nodiscard]] std::variant<ParsedRequest, RequestError> parse_request(std::string_view line) noexcept;
+[[nodiscard]] Expected<ParsedRequest, RequestError> parse_request(std::string_view line) noexcept;
 
 /// The request as a JSON object, ready for dump_line (which parse_request accepts back).
 [[nodiscard]] nlohmann::json to_json(const Request& r, const std::optional<nlohmann::json>& id = std::nullopt);

@@ -2,13 +2,14 @@
 // protocol lines needs (see text::json_nesting_depth).
 #pragma once
 
+#include "r2d/common/result.hpp"
+
 #include <nlohmann/json.hpp>
 
 #include <cstddef>
 #include <cstdint>
 #include <string>
 #include <string_view>
-#include <variant>
 
 namespace r2d::text {
 
@@ -24,11 +25,11 @@ struct JsonTextError {
 
 /// Parses `text` as one JSON value; refuses text nested deeper than `max_depth` before parsing
 /// it. Never throws.
-[[nodiscard]] std::variant<nlohmann::json, JsonTextError> parse_json_bounded(std::string_view text, std::size_t max_depth);
+[[nodiscard]] Expected<nlohmann::json, JsonTextError> parse_json_bounded(std::string_view text, std::size_t max_depth);
 
 /// Reads a whole JSON file of at most `max_bytes` and parses it as parse_json_bounded does.
-[[nodiscard]] std::variant<nlohmann::json, JsonTextError> read_json_file(const std::string& path, std::size_t max_bytes,
-                                                                         std::size_t max_depth);
+[[nodiscard]] Expected<nlohmann::json, JsonTextError> read_json_file(const std::string& path, std::size_t max_bytes,
+                                                                    std::size_t max_depth);
 
 /// nlohmann's exception text without its "[json.exception.parse_error.101] " tag.
 [[nodiscard]] std::string without_json_exception_tag(std::string_view what);

@@ -26,6 +26,11 @@ struct Error {
 template <class T = void>
 using Result = tl::expected<T, Error>;
 
+/// A value or an error of a layer's own type, for callers that branch on what failed (a JSON
+/// refusal's kind, a configuration error's file:line:column): the same shape as Result.
+template <class T, class E>
+using Expected = tl::expected<T, E>;
+
 /// `return r2d::fail("cannot open " + path);` in a function returning any Result<T>.
 [[nodiscard]] inline tl::unexpected<Error> fail(std::string message) {
     return tl::unexpected<Error>(Error{std::move(message)});

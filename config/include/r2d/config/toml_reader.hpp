@@ -93,25 +93,24 @@ private:
 /// hold printable ASCII, tab and line ends only (other characters in strings are written as
 /// \uXXXX escapes); comments may hold any valid UTF-8 but control characters, as TOML allows.
 /// The error names FILE:LINE:COLUMN of the first offending byte.
-[[nodiscard]] std::optional<ConfigError> check_toml_bytes(std::string_view text, std::string_view source_name);
+[[nodiscard]] Result<> check_toml_bytes(std::string_view text, std::string_view source_name);
 
 /// Parses TOML `text` from `source_name` and hands the root table to `read` (which returns the
 /// configuration or throws ConfigFailure through a TableReader). Syntax errors and failures become
 /// a ConfigError with the position.
 template <class Config, class Read>
-[[nodiscard]] std::variant<Config, ConfigError> parse_toml(std::string_view text, std::string_view source_name,
-                                                           Read&& read) {
-    if (auto refused = check_toml_bytes(text, source_name)) return std::move(*refused);
+[[nodiscard]] Result<Config> parse_toml(std::string_view text, std::string_view source_name, Read&& read) {
+    if (auto checked = check_toml_bytes(text, source_name); !checked) return tl::unexpected(std::move(checked.error()));
     try {
         const toml::table root = toml::parse(text, source_name);
         return read(root, source_name);
     } catch (const toml::parse_error& e) {
-        return ConfigError{std::string(source_name) + ':' + std::to_string(e.source().begin.line) + ':' +
-                           std::to_string(e.source().begin.column) + ": " + std::string(e.description())};
+        return r2d::fail(std::string(source_name) + ':' + std::to_string(e.source().begin.line) + ':' +
+                         std::to_string(e.source().begin.column) + ": " + std::string(e.description()));
     } catch (const ConfigFailure& e) {
-        return ConfigError{e.what()};
+        return r2d::fail(e.what());
     } catch (const std::exception& e) {
-        return ConfigError{std::string(source_name) + ": " + e.what()};
+        return r2d::fail(std::string(source_name) + ": " + e.what());
     }
 }
 
@@ -121,6 +120,6 @@ inline constexpr std::size_t kMaxConfigBytes = std::size_t{1} << 20;
 
 /// The whole content of `path`, or an error naming it ("cannot open the file", "read error",
 /// larger than kMaxConfigBytes).
-[[nodiscard]] std::variant<std::string, ConfigError> read_config_file(const std::string& path);
+[[nodiscard]] Result<std::string> read_config_file(const std::string& path);
 
 }  // namespace r2d::config

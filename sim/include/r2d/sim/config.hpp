@@ -59,9 +59,9 @@ struct SimConfig {
 using ConfigError = config::ConfigError;
 
 /// Parses TOML text; `source_name` names it in errors (usually the file path).
-[[nodiscard]] std::variant<SimConfig, ConfigError> parse_config(std::string_view toml_text,
+[[nodiscard]] Result<SimConfig> parse_config(std::string_view toml_text,
                                                                 std::string_view source_name);
 /// Reads and parses a file; a missing or unreadable file is an error naming the path.
-[[nodiscard]] std::variant<SimConfig, ConfigError> load_config(const std::string& path);
+[[nodiscard]] Result<SimConfig> load_config(const std::string& path);
 
 }  // namespace r2d::sim

@@ -9,6 +9,7 @@
 #pragma once
 
 #include "r2d/calib/bias.hpp"
+#include "r2d/common/result.hpp"
 
 #include <cstdint>
 #include <optional>
@@ -74,8 +75,8 @@ struct OnlineBiasOptions {
     double tilt_zero_rad = 0.0;
     BiasCorrectionMode mode = BiasCorrectionMode::software;
 };
-/// Checks the options; returns an error text or empty.
-[[nodiscard]] std::string validate(const OnlineBiasOptions& options);
+/// Checks the options: the first one out of range, in words.
+[[nodiscard]] Result<> validate(const OnlineBiasOptions& options);
 
 /// What happened to one sweep's estimate.
 enum class BiasVerdict : std::uint8_t {

@@ -17,6 +17,7 @@
 #include "r2d/calib/rig_model.hpp"
 #include "r2d/calib/scan_geometry.hpp"
 #include "r2d/calib/sweep.hpp"
+#include "r2d/common/result.hpp"
 #include "r2d/daemon/cloud.hpp"
 #include "r2d/ptu_d48e/pan_model.hpp"
 #include "r2d/utm30lx/driver.hpp"
@@ -256,7 +257,7 @@ private:
     void finish_sweep();
     void ensure_corrector(const std::shared_ptr<const calib::ScanGeometry>& geometry);
     void append_to_sweep(const utm30lx::Scan& scan, double tilt_rad);
-    [[nodiscard]] std::optional<std::string> validate(const utm30lx::Scan& scan) const;
+    [[nodiscard]] Result<> validate(const utm30lx::Scan& scan) const;
 
     CaptureOptions options_;
     Sinks sinks_;

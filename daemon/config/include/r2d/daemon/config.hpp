@@ -206,10 +206,10 @@ struct DaemonConfig {
 };
 
 /// Parses TOML text; `source_name` names it in errors (usually the file path).
-[[nodiscard]] std::variant<DaemonConfig, config::ConfigError> parse_daemon_config(std::string_view text,
+[[nodiscard]] Result<DaemonConfig> parse_daemon_config(std::string_view text,
                                                                                  std::string_view source_name);
 /// Reads and parses a file; a missing or unreadable file is an error naming the path.
-[[nodiscard]] std::variant<DaemonConfig, config::ConfigError> load_daemon_config(const std::string& path);
+[[nodiscard]] Result<DaemonConfig> load_daemon_config(const std::string& path);
 
 /// The effective configuration as JSON: the file's sections and keys (request_paced resolved,
 /// control.tcp "" when off, socket_mode as an octal string, the log level by name).

@@ -8,6 +8,7 @@
 
 #include "r2d/client/protocol.hpp"
 #include "r2d/client/requests.hpp"
+#include "r2d/common/result.hpp"
 #include "r2d/daemon/cloud.hpp"
 
 #include <nlohmann/json.hpp>
@@ -37,7 +38,12 @@ struct BackendError {
 
 /// The daemon's answer to a command: the reply's members (the server adds "class" and "id"),
 /// or a refusal.
-using Reply = std::variant<nlohmann::json, BackendError>;
+using Reply = Expected<nlohmann::json, BackendError>;
+
+/// `return refuse("speed_deg_s", "above …");` in a function returning Reply.
+[[nodiscard]] inline tl::unexpected<BackendError> refuse(std::string field, std::string reason) {
+    return tl::unexpected(BackendError{std::move(field), std::move(reason)});
+}
 
 /// What the server asks of the daemon. Called on the io_context's thread, one call at a time;
 /// calls must not block (start long work, answer at once, report progress with
@@ -121,13 +127,12 @@ public:
     /// Accepts on an already-listening unix stream socket (from notify.hpp's open_unix_listener,
     /// possibly systemd's). Takes ownership of the fd. Pass fcntl(listener.fd(), F_DUPFD_CLOEXEC, 3)
     /// and keep the UnixListener, so that a node bound by the daemon is still unlinked at exit
-    /// (release() would give that up). Returns an error text when the fd cannot be adopted (the
-    /// fd is then closed).
-    std::optional<std::string> listen_unix_fd(int fd);
+    /// (release() would give that up). Fails when the fd cannot be adopted (the fd is then
+    /// closed).
+    Result<> listen_unix_fd(int fd);
     /// Binds and listens on TCP (off by default in the daemon; 127.0.0.1 when on). `address` is
-    /// an IP address or "localhost" (127.0.0.1). Port 0 picks one: the bound port is returned, or
-    /// an error text.
-    std::variant<std::uint16_t, std::string> listen_tcp(const std::string& address, std::uint16_t port);
+    /// an IP address or "localhost" (127.0.0.1). Port 0 picks one: the bound port is returned.
+    Result<std::uint16_t> listen_tcp(const std::string& address, std::uint16_t port);
 
     /// Pushes a frame to every client whose WATCH wants its kind (scans or sweeps). A small
     /// payload is encoded once per distinct field selection and shared between the queues; a

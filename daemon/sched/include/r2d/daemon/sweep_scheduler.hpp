@@ -12,6 +12,7 @@
 // scheduler's). Command failures go to a callback; it never throws and never stops.
 #pragma once
 
+#include "r2d/common/result.hpp"
 #include "r2d/daemon/clock.hpp"
 #include "r2d/daemon/devices.hpp"
 #include "r2d/daemon/online_bias.hpp"
@@ -71,8 +72,8 @@ struct SchedulerOptions {
 
     friend bool operator==(const SchedulerOptions&, const SchedulerOptions&) = default;
 };
-/// Checks the options; returns an error text or empty.
-[[nodiscard]] std::string validate(const SchedulerOptions& options);
+/// Checks the options: the first one out of range, in words.
+[[nodiscard]] Result<> validate(const SchedulerOptions& options);
 
 /// A sweep boundary of the motion. Each sweep ends completed or interrupted, and a new one starts
 /// when the motion is steady again.
@@ -140,7 +141,7 @@ public:
     void set_mode(SchedulerMode mode);
     /// New options (SIGHUP reload): the motion is re-planned; an invalid set is refused (the
     /// error is returned and reported through on_failure), the old one stays.
-    std::string set_options(const SchedulerOptions& options);
+    Result<> set_options(const SchedulerOptions& options);
 
     /// The α in use. Tilt mode: command the tilt to the quantised −(α + τ₀) (await; "tilt moving"
     /// until it is there; again after every reconnect). Software mode: remembered only; the tilt

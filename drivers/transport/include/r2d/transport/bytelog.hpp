@@ -50,8 +50,8 @@ using ByteLogOption = std::pair<std::string, std::string>;
 /// in order; words without '=' are skipped.
 [[nodiscard]] std::vector<ByteLogOption> parse_byte_log_note(std::string_view description, std::string_view section);
 
-/// Appends records to a new log file. Errors are reported by return value and error(); a
-/// recording that cannot be written never disturbs the device it records.
+/// Appends records to a new log file. Errors are returned and kept in error(); a recording that
+/// cannot be written never disturbs the device it records.
 class ByteLogWriter {
 public:
     ByteLogWriter() = default;
@@ -60,17 +60,18 @@ public:
     ByteLogWriter& operator=(const ByteLogWriter&) = delete;
 
     /// Creates (truncates) `path` and writes the header with `description` (at most 65535 bytes).
-    bool open(const std::string& path, std::string_view description);
-    bool append(std::int64_t host_ns, RecordKind kind, std::string_view bytes);
-    bool flush();
+    Result<> open(const std::string& path, std::string_view description);
+    Result<> append(std::int64_t host_ns, RecordKind kind, std::string_view bytes);
+    Result<> flush();
     void close();
     [[nodiscard]] bool is_open() const noexcept { return file_ != nullptr; }
-    /// Why the last operation failed ("bytelog out.r2dlog: write: No space left on device").
+    /// Why the last operation failed ("bytelog out.r2dlog: write: No space left on device"),
+    /// also after close().
     [[nodiscard]] const std::string& error() const noexcept { return error_; }
     [[nodiscard]] std::uint64_t records_written() const noexcept { return records_; }
 
 private:
-    bool fail(std::string_view operation);
+    tl::unexpected<r2d::Error> fail(std::string_view operation);
     std::FILE* file_ = nullptr;
     std::string path_;
     std::string error_;
@@ -87,7 +88,7 @@ public:
 
     /// Opens `path` and checks magic and version. A refused file is closed again: next() then
     /// reads nothing from it.
-    bool open(const std::string& path);
+    Result<> open(const std::string& path);
     enum class Next : std::uint8_t { record, end, error };
     /// Reads the next record into `out`.
     Next next(ByteLogRecord& out);
@@ -96,7 +97,7 @@ public:
     void close();
 
 private:
-    bool fail(std::string message);
+    tl::unexpected<r2d::Error> fail(std::string message);
     /// Reads and checks the file header: the problem when it is not a byte log this build reads.
     Result<> read_header();
     std::FILE* file_ = nullptr;

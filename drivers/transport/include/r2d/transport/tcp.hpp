@@ -22,9 +22,6 @@ struct TcpOptions {
     std::chrono::milliseconds connect_timeout{2000};
 };
 
-/// Splits "host:port" (IPv6 as "[::1]:10940"); false when malformed.
-[[nodiscard]] bool split_host_port(std::string_view text, std::string& host, std::string& port);
-
 /// A TCP client with a connect timeout and TCP_NODELAY (commands are a few bytes each).
 class TcpTransport final : public Transport {
 public:
