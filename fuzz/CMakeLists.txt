@@ -28,7 +28,7 @@ target_include_directories(r2d_fuzz_sim_config PUBLIC ${src}/sim/include)
 target_link_libraries(r2d_fuzz_sim_config PUBLIC r2d_config r2d_scip r2d_ptu r2d_fuzz_calib)
 add_library(r2d_fuzz_daemon_config STATIC ${src}/daemon/config/src/config.cpp)
 target_include_directories(r2d_fuzz_daemon_config PUBLIC ${src}/daemon/config/include)
-target_link_libraries(r2d_fuzz_daemon_config PUBLIC r2d_config r2d_fuzz_calib r2d_common)
+target_link_libraries(r2d_fuzz_daemon_config PUBLIC r2d_config r2d_fuzz_calib r2d_common PRIVATE r2d_text)
 
 r2d_add_fuzzer(fuzz_scip_decoder LIBS r2d_scip)
 r2d_add_fuzzer(fuzz_ptu_decoder LIBS r2d_ptu)
