@@ -13,9 +13,9 @@ endif()
 # The calibration pipelines against the truth over random installations, and the
 # speed of the stages on one sweep. One core, figures only.
 add_executable(calib_montecarlo calib_montecarlo.cpp)
-target_link_libraries(calib_montecarlo PRIVATE r2d_calib r2d_sim_core CLI11::CLI11 nlohmann_json::nlohmann_json)
+target_link_libraries(calib_montecarlo PRIVATE r2d_calib r2d_sim_core r2d_cli nlohmann_json::nlohmann_json)
 add_executable(calib_speed_bench calib_speed_bench.cpp)
-target_link_libraries(calib_speed_bench PRIVATE r2d_calib r2d_sim_core CLI11::CLI11)
+target_link_libraries(calib_speed_bench PRIVATE r2d_calib r2d_sim_core r2d_cli)
 
 # Correction throughput on one core.
 add_executable(calib_correction_bench calib_correction_bench.cpp)
@@ -36,10 +36,10 @@ target_link_libraries(capture_bench PRIVATE r2d_daemon_capture r2d_sim_core)
 # The control server's cloud stream to 1, 8 and 32 clients (frames/s, MB/s), and the protocol's
 # example client (docs/example_client.cpp), built here so that it keeps compiling.
 add_executable(control_stream_bench control_stream_bench.cpp)
-target_link_libraries(control_stream_bench PRIVATE r2d_daemon_control r2d_daemon r2d_client r2d_asio CLI11::CLI11)
+target_link_libraries(control_stream_bench PRIVATE r2d_daemon_control r2d_daemon r2d_client r2d_asio r2d_cli)
 # Peak RSS of r2dctl record --seconds S at 40 Hz x 1081 points (--r2dctl compares builds).
 add_executable(record_rss_bench record_rss_bench.cpp)
-target_link_libraries(record_rss_bench PRIVATE r2d_daemon_control r2d_daemon r2d_client r2d_asio CLI11::CLI11)
+target_link_libraries(record_rss_bench PRIVATE r2d_daemon_control r2d_daemon r2d_client r2d_asio r2d_cli)
 target_compile_definitions(record_rss_bench PRIVATE R2DCTL_PATH="$<TARGET_FILE:r2dctl>")
 add_dependencies(record_rss_bench r2dctl)
 add_executable(example_client ${PROJECT_SOURCE_DIR}/docs/example_client.cpp)
@@ -49,7 +49,7 @@ target_link_libraries(example_client PRIVATE r2d_client)
 # RSS, latency from the daemon's read of a scan's last byte to its frame at the client.
 if(TARGET r2dsim AND TARGET r2dlidard)
   add_executable(daemon_bench daemon_bench.cpp)
-  target_link_libraries(daemon_bench PRIVATE r2d_client CLI11::CLI11 nlohmann_json::nlohmann_json)
+  target_link_libraries(daemon_bench PRIVATE r2d_client r2d_cli nlohmann_json::nlohmann_json)
   target_compile_definitions(daemon_bench PRIVATE R2DSIM_PATH="$<TARGET_FILE:r2dsim>"
     R2DLIDARD_PATH="$<TARGET_FILE:r2dlidard>" R2D_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
     R2D_BUILD_TYPE="$<IF:$<BOOL:${CMAKE_BUILD_TYPE}>,${CMAKE_BUILD_TYPE},multi-config>")
@@ -60,7 +60,7 @@ endif()
 # time series); its short CI smoke is registered with the tests (label "soak").
 if(TARGET r2dsim AND TARGET r2dlidard)
   add_executable(soak soak.cpp)
-  target_link_libraries(soak PRIVATE r2d_client r2d_sim CLI11::CLI11 nlohmann_json::nlohmann_json)
+  target_link_libraries(soak PRIVATE r2d_client r2d_sim r2d_cli nlohmann_json::nlohmann_json)
   target_compile_definitions(soak PRIVATE R2DSIM_PATH="$<TARGET_FILE:r2dsim>"
     R2DLIDARD_PATH="$<TARGET_FILE:r2dlidard>" R2D_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
     R2D_BUILD_TYPE="$<IF:$<BOOL:${CMAKE_BUILD_TYPE}>,${CMAKE_BUILD_TYPE},multi-config>")

@@ -21,7 +21,7 @@
 #include "r2d/sim/rig.hpp"
 #include "r2d/sim/scene.hpp"
 
-#include <CLI/CLI.hpp>
+#include "r2d/common/cli.hpp"
 #include <Eigen/Cholesky>
 #include <Eigen/Cholesky>
 #include <Eigen/Geometry>
@@ -580,25 +580,25 @@ std::string pad(const std::string& s, std::size_t w) {
 }  // namespace
 
 int main(int argc, char** argv) {
-    CLI::App app{"Monte Carlo of the calibration pipelines against the truth (calibration.md §7)"};
+    r2d::cli::App app{"Monte Carlo of the calibration pipelines against the truth (calibration.md §7)"};
     int runs = 100;
     std::uint64_t seed = 20181105;  // fixed default: the same draws every time
     std::vector<double> sigmas{10.0, 30.0};
     std::string pipelines_text = "uncalibrated,alismail_only,paper,joint";
     int boxes = 2;
     std::string json_path;
-    app.add_option("--runs", runs, "random installations")->check(CLI::PositiveNumber);
+    app.add_option("--runs", runs, "random installations")->check(r2d::cli::positive());
     int first_run = 0;
     app.add_option("--first", first_run, "index of the first run (to repeat one run of a longer draw)")
-        ->check(CLI::NonNegativeNumber);
+        ->check(r2d::cli::non_negative());
     app.add_option("--seed", seed, "seed of the draw (run i uses seed·1000003 + i)");
     app.add_option("--sigma", sigmas, "range noise σ in mm (repeatable; default 10 and 30)");
     app.add_option("--pipelines", pipelines_text,
                    "comma-separated: uncalibrated, paper, joint, alismail_only (γ, t_x, t_y with α at 0), "
                    "alismail_4dof (α, γ, t_x, t_y)");
-    app.add_option("--boxes", boxes, "clutter boxes per room")->check(CLI::NonNegativeNumber);
+    app.add_option("--boxes", boxes, "clutter boxes per room")->check(r2d::cli::non_negative());
     app.add_option("--json", json_path, "write the summary as JSON");
-    CLI11_PARSE(app, argc, argv);
+    if (const auto exit_code = app.parse(argc, argv)) return *exit_code;
 
     std::vector<std::string> pipelines;
     {

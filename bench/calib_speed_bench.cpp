@@ -12,7 +12,7 @@
 #include "r2d/common/units.hpp"
 #include "r2d/sim/reference_scenes.hpp"
 
-#include <CLI/CLI.hpp>
+#include "r2d/common/cli.hpp"
 
 #include <algorithm>
 #include <chrono>
@@ -62,14 +62,14 @@ Timing time_median(int reps, const std::function<void()>& f) {
 }  // namespace
 
 int main(int argc, char** argv) {
-    CLI::App app{"Speed of the calibration stages on one 360° sweep, one core"};
+    r2d::cli::App app{"Speed of the calibration stages on one 360° sweep, one core"};
     int reps = 7;
     int pipeline_reps = 3;
     double sigma_mm = 10.0;
-    app.add_option("--reps", reps, "timed repetitions of the bias stage and the correction")->check(CLI::PositiveNumber);
-    app.add_option("--pipeline-reps", pipeline_reps, "timed repetitions of each pipeline")->check(CLI::PositiveNumber);
+    app.add_option("--reps", reps, "timed repetitions of the bias stage and the correction")->check(r2d::cli::positive());
+    app.add_option("--pipeline-reps", pipeline_reps, "timed repetitions of each pipeline")->check(r2d::cli::positive());
     app.add_option("--sigma", sigma_mm, "range noise, mm");
-    CLI11_PARSE(app, argc, argv);
+    if (const auto exit_code = app.parse(argc, argv)) return *exit_code;
 
     // calibration.md §3.1: 6 × 5 m, ceiling 2 m above the LIDAR, floor 1 m below; a 0.2° tilt.
     const sim::Scene scene = sim::reference::analysis_room(0.2, 30.0);

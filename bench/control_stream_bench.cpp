@@ -23,7 +23,7 @@
 #include <boost/asio/io_context.hpp>
 #include <boost/asio/post.hpp>
 
-#include <CLI/CLI.hpp>
+#include "r2d/common/cli.hpp"
 
 #include <fcntl.h>
 #include <unistd.h>
@@ -207,18 +207,18 @@ Result run(std::size_t clients, bool lossless, double seconds, std::size_t point
 }  // namespace
 
 int main(int argc, char** argv) {
-    CLI::App app("control stream throughput: scan frames, then half-sweep frames, to 1, 8 and 32 clients");
+    r2d::cli::App app("control stream throughput: scan frames, then half-sweep frames, to 1, 8 and 32 clients");
     double seconds = 3.0;
     std::vector<std::size_t> client_counts = {1, 8, 32};
     std::size_t points = 1081;
     std::size_t sweep_points = 400'000;
     std::vector<std::string> kinds = {"scans", "sweeps"};
-    app.add_option("--seconds", seconds, "publishing time per run")->check(CLI::PositiveNumber);
+    app.add_option("--seconds", seconds, "publishing time per run")->check(r2d::cli::positive());
     app.add_option("--clients", client_counts, "client counts")->delimiter(',');
-    app.add_option("--points", points, "points per scan frame")->check(CLI::PositiveNumber);
-    app.add_option("--sweep-points", sweep_points, "points per half-sweep frame")->check(CLI::PositiveNumber);
-    app.add_option("--kinds", kinds, "frame kinds to run: scans, sweeps")->delimiter(',')->check(CLI::IsMember({"scans", "sweeps"}));
-    CLI11_PARSE(app, argc, argv);
+    app.add_option("--points", points, "points per scan frame")->check(r2d::cli::positive());
+    app.add_option("--sweep-points", sweep_points, "points per half-sweep frame")->check(r2d::cli::positive());
+    app.add_option("--kinds", kinds, "frame kinds to run: scans, sweeps")->delimiter(',')->check(r2d::cli::one_of({"scans", "sweeps"}));
+    if (const auto exit_code = app.parse(argc, argv)) return *exit_code;
 
     for (const std::string& kind_name : kinds) {
         const bool sweeps = kind_name == "sweeps";

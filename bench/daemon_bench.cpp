@@ -24,7 +24,7 @@
 #include "r2d/client/connection.hpp"
 #include "r2d/client/requests.hpp"
 
-#include <CLI/CLI.hpp>
+#include "r2d/common/cli.hpp"
 #include <nlohmann/json.hpp>
 
 #include <fcntl.h>
@@ -60,7 +60,7 @@ using namespace r2d::bench;
 }  // namespace
 
 int main(int argc, char** argv) {
-    CLI::App app{"r2dlidard on r2dsim with one client: scans/s, daemon CPU and RSS, scan latency"};
+    r2d::cli::App app{"r2dlidard on r2dsim with one client: scans/s, daemon CPU and RSS, scan latency"};
     double seconds = 60.0;
     double warmup_s = 10.0;
     bool sweeps = false;
@@ -68,8 +68,8 @@ int main(int argc, char** argv) {
     bool online_bias = true;
     std::string keep_dir;
     bool sim_truth = false;
-    app.add_option("--seconds", seconds, "measurement window after the warm-up, s")->check(CLI::Range(1.0, 3600.0));
-    app.add_option("--warmup", warmup_s, "capture time before the window opens, s")->check(CLI::Range(0.0, 600.0));
+    app.add_option("--seconds", seconds, "measurement window after the warm-up, s")->check(r2d::cli::range(1.0, 3600.0));
+    app.add_option("--warmup", warmup_s, "capture time before the window opens, s")->check(r2d::cli::range(0.0, 600.0));
     app.add_flag("--sweeps", sweeps, "also WATCH half-sweep frames");
     app.add_flag("--sweeps-connection", sweeps_connection,
                  "WATCH half-sweep frames on a second connection, read by its own thread (implies --sweeps)");
@@ -77,7 +77,7 @@ int main(int argc, char** argv) {
     app.add_flag("--sim-truth", sim_truth,
                  "r2dsim writes its scan and PTU truth; bound the delivery before the daemon's read with it");
     app.add_option("--keep", keep_dir, "work in this directory and keep its logs (default: a temporary one, removed)");
-    CLI11_PARSE(app, argc, argv);
+    if (const auto exit_code = app.parse(argc, argv)) return *exit_code;
     if (sweeps_connection) sweeps = true;
 
     namespace fs = std::filesystem;

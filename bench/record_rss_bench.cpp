@@ -13,7 +13,7 @@
 #include <boost/asio/io_context.hpp>
 #include <boost/asio/post.hpp>
 
-#include <CLI/CLI.hpp>
+#include "r2d/common/cli.hpp"
 
 #include <fcntl.h>
 #include <sys/resource.h>
@@ -59,16 +59,16 @@ r2d::daemon::CloudFramePtr scan_frame(std::uint64_t seq) {
 }  // namespace
 
 int main(int argc, char** argv) {
-    CLI::App app("peak RSS of r2dctl record at 40 Hz x 1081 points");
+    r2d::cli::App app("peak RSS of r2dctl record at 40 Hz x 1081 points");
     std::string r2dctl = R2DCTL_PATH;
     double seconds = 60.0;
     bool ascii = false;
     std::string format = "ply";
     app.add_option("--r2dctl", r2dctl, "the r2dctl binary to measure")->capture_default_str();
-    app.add_option("--seconds", seconds, "recording length")->check(CLI::PositiveNumber)->capture_default_str();
+    app.add_option("--seconds", seconds, "recording length")->check(r2d::cli::positive())->capture_default_str();
     app.add_flag("--ascii", ascii, "record ASCII");
-    app.add_option("--format", format, "ply or pcd")->check(CLI::IsMember({"ply", "pcd"}));
-    CLI11_PARSE(app, argc, argv);
+    app.add_option("--format", format, "ply or pcd")->check(r2d::cli::one_of({"ply", "pcd"}));
+    if (const auto exit_code = app.parse(argc, argv)) return *exit_code;
 
     const auto dir = std::filesystem::temp_directory_path() / ("r2d-record-bench-" + std::to_string(::getpid()));
     std::filesystem::create_directories(dir);

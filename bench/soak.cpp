@@ -18,7 +18,7 @@
 #include "r2d/client/requests.hpp"
 #include "r2d/sim/control_client.hpp"
 
-#include <CLI/CLI.hpp>
+#include "r2d/common/cli.hpp"
 #include <nlohmann/json.hpp>
 
 #include <poll.h>
@@ -1406,25 +1406,25 @@ bool Soak::write_growth(std::ostream& md, double wall_s) {
 }  // namespace
 
 int main(int argc, char** argv) {
-    CLI::App app{"r2dlidard on r2dsim for hours with faults on a seeded random schedule; a markdown report and a CSV time series"};
+    r2d::cli::App app{"r2dlidard on r2dsim for hours with faults on a seeded random schedule; a markdown report and a CSV time series"};
     Options o;
     std::string duration = "10m", bucket = "1h", interval = "60", interim = "30m";
     app.add_option("--duration", duration, "how long to run after the warm-up: 4h, 90m, 1h30m, 120s, or seconds")->capture_default_str();
     app.add_option("--seed", o.seed, "the schedule's seed (same seed, same faults in the same order)")->capture_default_str();
-    app.add_option("--fault-interval-s", o.fault_interval_s, "mean time between faults, s (exponential)")->check(CLI::Range(1.0, 86400.0))->capture_default_str();
-    app.add_option("--min-gap-s", o.min_gap_s, "at least this long between a recovery and the next fault, s")->check(CLI::Range(0.0, 3600.0))->capture_default_str();
-    app.add_option("--recovery-bound-s", o.recovery_bound_s, "a fault not recovered within this is a failure, s")->check(CLI::Range(1.0, 3600.0))->capture_default_str();
-    app.add_option("--settle-s", o.settle_s, "recovered: whole again for this long in a row, s")->check(CLI::Range(0.5, 60.0))->capture_default_str();
-    app.add_option("--max-fault-ms", o.max_fault_ms, "cap on every fault's duration, ms (0: none; for short smokes)")->check(CLI::Range(0, 3600000))->capture_default_str();
+    app.add_option("--fault-interval-s", o.fault_interval_s, "mean time between faults, s (exponential)")->check(r2d::cli::range(1.0, 86400.0))->capture_default_str();
+    app.add_option("--min-gap-s", o.min_gap_s, "at least this long between a recovery and the next fault, s")->check(r2d::cli::range(0.0, 3600.0))->capture_default_str();
+    app.add_option("--recovery-bound-s", o.recovery_bound_s, "a fault not recovered within this is a failure, s")->check(r2d::cli::range(1.0, 3600.0))->capture_default_str();
+    app.add_option("--settle-s", o.settle_s, "recovered: whole again for this long in a row, s")->check(r2d::cli::range(0.5, 60.0))->capture_default_str();
+    app.add_option("--max-fault-ms", o.max_fault_ms, "cap on every fault's duration, ms (0: none; for short smokes)")->check(r2d::cli::range(0, 3600000))->capture_default_str();
     app.add_option("--bucket", bucket, "the report's table row length: 1h, 10m, 30s, ...")->capture_default_str();
     app.add_option("--interim", interim, "write the report so far this often (0: never), over the final report's files")->capture_default_str();
-    app.add_option("--sample-s", o.sample_s, "/proc sampling period, s")->check(CLI::Range(0.5, 600.0))->capture_default_str();
-    app.add_option("--speed-deg-s", o.speed_deg_s, "the continuous pan speed in capture")->check(CLI::Range(1.0, 75.0))->capture_default_str();
-    app.add_option("--warmup-s", o.warmup_s, "streaming time before the run starts, s")->check(CLI::Range(0.0, 600.0))->capture_default_str();
+    app.add_option("--sample-s", o.sample_s, "/proc sampling period, s")->check(r2d::cli::range(0.5, 600.0))->capture_default_str();
+    app.add_option("--speed-deg-s", o.speed_deg_s, "the continuous pan speed in capture")->check(r2d::cli::range(1.0, 75.0))->capture_default_str();
+    app.add_option("--warmup-s", o.warmup_s, "streaming time before the run starts, s")->check(r2d::cli::range(0.0, 600.0))->capture_default_str();
     app.add_option("--report", o.report, "the markdown report; the CSV and the faults' JSON go beside it")->capture_default_str();
     app.add_option("--series", o.series, "the CSV time series (default: the report's name with .csv)");
     app.add_option("--keep", o.keep_dir, "work in this directory and keep the logs (default: a temporary one, removed)");
-    CLI11_PARSE(app, argc, argv);
+    if (const auto exit_code = app.parse(argc, argv)) return *exit_code;
     const auto d = parse_duration_s(duration);
     const auto b = parse_duration_s(bucket);
     const auto i = interim == "0" ? std::optional<double>(0.0) : parse_duration_s(interim);

@@ -25,4 +25,4 @@ target_link_libraries(r2d_sim
   PRIVATE r2d_common nlohmann_json::nlohmann_json)
 
 add_executable(r2dsim r2dsim_main.cpp)
-target_link_libraries(r2dsim PRIVATE r2d_sim r2d_common CLI11::CLI11)
+target_link_libraries(r2dsim PRIVATE r2d_sim r2d_common r2d_cli)

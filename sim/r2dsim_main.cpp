@@ -39,7 +39,7 @@
 #include "r2d/sim/rig_truth.hpp"
 #include "r2d/sim/server.hpp"
 
-#include <CLI/CLI.hpp>
+#include "r2d/common/cli.hpp"
 #include <boost/asio.hpp>
 
 #include <sched.h>
@@ -139,11 +139,11 @@ struct CommandLine {
     std::string ctl_socket;
     std::vector<std::string> ctl_words;
     SweepRequest sweep_request;
-    CLI::App* ctl = nullptr;
-    CLI::App* sweep = nullptr;
+    r2d::cli::App* ctl = nullptr;
+    r2d::cli::App* sweep = nullptr;
 };
 
-void add_options(CLI::App& app, CommandLine& c) {
+void add_options(r2d::cli::App& app, CommandLine& c) {
     app.add_option("--config", c.config_path, "TOML configuration (see config/sim/utm30lx-room.toml)");
     app.add_option("--seed", c.seed, "random seed (overrides the config's seed)");
     app.add_option("--pty", c.pty_link, "publish a pseudo-terminal at this symlink path");
@@ -159,7 +159,7 @@ void add_options(CLI::App& app, CommandLine& c) {
     app.add_option("--ptu-truth", c.ptu_truth, "write the PTU's exact trajectory, one JSON line per [ptu] truth_period_ms");
     app.add_option("--realtime", c.realtime_priority,
                    "run at SCHED_FIFO priority N (1-99), else at nice -10; 0: normal priority")
-        ->check(CLI::Range(0, 99));
+        ->check(r2d::cli::range(0, 99));
     app.add_option("--rig-truth", c.rig_truth, "write the rig's ground truth (installation, scene, timing) as JSON");
     c.ctl = app.add_subcommand("ctl", "send one request to a running r2dsim's control socket and print the reply");
     c.ctl->add_option("socket", c.ctl_socket, "the control socket (r2dsim --control SOCKET)")->required();
@@ -170,11 +170,11 @@ void add_options(CLI::App& app, CommandLine& c) {
     c.sweep = app.add_subcommand("sweep", "synthesise one sweep in process and write it as a sweep file");
     c.sweep->add_option("--out", r.out, "the sweep file to write")->required();
     c.sweep->add_option("--speed-deg", r.speed_deg, "pan speed, deg/s (signed)")
-        ->capture_default_str()->check(CLI::Range(-360.0, 360.0));
+        ->capture_default_str()->check(r2d::cli::range(-360.0, 360.0));
     c.sweep->add_option("--travel-deg", r.travel_deg, "pan travel, deg")
-        ->capture_default_str()->check(CLI::Range(1.0, 3600.0));
+        ->capture_default_str()->check(r2d::cli::range(1.0, 3600.0));
     c.sweep->add_option("--tilt-deg", r.tilt_deg, "commanded tilt, deg")
-        ->capture_default_str()->check(CLI::Range(-90.0, 90.0));
+        ->capture_default_str()->check(r2d::cli::range(-90.0, 90.0));
     c.sweep->add_flag("--no-quantise", r.no_quantise, "report the exact pan angle, not the encoder's");
     c.sweep->fallthrough();  // --config and --seed of r2dsim itself also work after "sweep"
 }
@@ -386,15 +386,10 @@ std::optional<int> load(const CommandLine& c, r2d::sim::SimConfig& config) {
 }  // namespace
 
 int main(int argc, char** argv) {
-    CLI::App app{"r2dsim: simulated Hokuyo UTM-30LX (SCIP 2.0) over a pty and/or TCP"};
+    r2d::cli::App app{"r2dsim: simulated Hokuyo UTM-30LX (SCIP 2.0) over a pty and/or TCP"};
     CommandLine c;
     add_options(app, c);
-    try {
-        app.parse(argc, argv);
-    } catch (const CLI::ParseError& e) {
-        const int rc = app.exit(e);
-        return rc == 0 ? 0 : 2;
-    }
+    if (const auto exit_code = app.parse(argc, argv)) return *exit_code == 0 ? 0 : 2;
     if (*c.ctl) return run_ctl(c);
 
     r2d::log::Level level{};

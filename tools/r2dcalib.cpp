@@ -12,7 +12,7 @@
 #include "r2d/calib/sweep_file.hpp"
 #include "r2d/common/json_text.hpp"
 
-#include <CLI/CLI.hpp>
+#include "r2d/common/cli.hpp"
 #include <nlohmann/json.hpp>
 
 #include <cerrno>
@@ -134,20 +134,15 @@ void print_result(std::FILE* human, const std::string& path, const Sweep& sweep,
 
 int main(int argc, char** argv) {
     std::string sweep_path, pipeline_name = "paper", json_path, initial_path;
-    CLI::App app{"Calibrate the rig from a recorded sweep file (docs/r2dcalib.md)."};
+    r2d::cli::App app{"Calibrate the rig from a recorded sweep file (docs/r2dcalib.md)."};
     app.add_option("sweep", sweep_path, "the sweep file (docs/sweep-file.md)")->required();
     app.add_option("--pipeline", pipeline_name, "uncalibrated | paper | joint")
-        ->check(CLI::IsMember({"uncalibrated", "paper", "joint"}))
+        ->check(r2d::cli::one_of({"uncalibrated", "paper", "joint"}))
         ->capture_default_str();
     app.add_option("--json", json_path, "write the result as JSON to this file ('-' for stdout)");
     app.add_option("--initial", initial_path,
                    "initial installation: a JSON file with an \"installation\" object (e.g. an earlier result)");
-    try {
-        app.parse(argc, argv);
-    } catch (const CLI::ParseError& e) {
-        const int code = app.exit(e);
-        return code == 0 ? kOk : kUsage;
-    }
+    if (const auto exit_code = app.parse(argc, argv)) return *exit_code == 0 ? kOk : kUsage;
     const Pipeline pipeline = *pipeline_from_name(pipeline_name);
 
     RigInstallation initial;

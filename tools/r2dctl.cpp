@@ -22,9 +22,9 @@
 // number: record interrupted before anything was recorded (docs/r2dctl.md).
 #include "r2d/client/cloud_files.hpp"
 #include "r2d/client/connection.hpp"
+#include "r2d/common/cli.hpp"
 #include "r2d/common/json_text.hpp"
-
-#include <CLI/CLI.hpp>
+#include "r2d/common/text.hpp"
 
 #include <fcntl.h>
 #include <signal.h>
@@ -53,6 +53,7 @@ enum Exit : int { ok = 0, refused = 1, usage = 2, connection = 3, protocol = 4, 
 struct Options {
     std::string socket_path{rc::default_socket_path};
     std::string tcp;
+    std::optional<r2d::text::HostPort> tcp_endpoint;  ///< --tcp, parsed
     double timeout_s = 5.0;
     bool compact = false;
 };
@@ -62,17 +63,8 @@ struct Options {
 }
 
 rc::Connection connect(const Options& o) {
-    if (o.tcp.empty()) return rc::Connection::connect_unix(o.socket_path, timeout_of(o));
-    const auto colon = o.tcp.rfind(':');
-    if (colon == std::string::npos || colon + 1 == o.tcp.size()) throw CLI::ValidationError("--tcp", "expects HOST:PORT");
-    int port = 0;
-    try {
-        port = std::stoi(o.tcp.substr(colon + 1));
-    } catch (const std::exception&) {
-        port = -1;
-    }
-    if (port <= 0 || port > 65535) throw CLI::ValidationError("--tcp", "the port must be 1..65535");
-    return rc::Connection::connect_tcp(o.tcp.substr(0, colon), static_cast<std::uint16_t>(port), timeout_of(o));
+    if (!o.tcp_endpoint) return rc::Connection::connect_unix(o.socket_path, timeout_of(o));
+    return rc::Connection::connect_tcp(o.tcp_endpoint->host, o.tcp_endpoint->port, timeout_of(o));
 }
 
 /// Writes one line to stdout; false when stdout is gone (a closed pipe: `r2dctl watch | head`).
@@ -496,34 +488,34 @@ std::optional<rc::FieldSet> parse_fields(const std::vector<std::string>& names) 
 
 /// The subcommands, and what their options hold once parsed.
 struct Commands {
-    CLI::App* status = nullptr;
-    CLI::App* devices = nullptr;
-    CLI::App* config = nullptr;
+    r2d::cli::App* status = nullptr;
+    r2d::cli::App* devices = nullptr;
+    r2d::cli::App* config = nullptr;
 
-    CLI::App* watch = nullptr;
+    r2d::cli::App* watch = nullptr;
     rc::WatchRequest watch_request;
     std::vector<std::string> watch_fields;
     std::uint64_t clouds = 0;
 
-    CLI::App* mode = nullptr;
+    r2d::cli::App* mode = nullptr;
     std::string mode_name;
     std::optional<double> speed;
 
-    CLI::App* calibrate = nullptr;
+    r2d::cli::App* calibrate = nullptr;
     std::optional<int> sweeps;
     bool wait = false, query = false, cancel = false, summary = false;
     std::string truth_path;
 
-    CLI::App* ptu_goto = nullptr;
-    CLI::App* ptu_halt = nullptr;
+    r2d::cli::App* ptu_goto = nullptr;
+    r2d::cli::App* ptu_halt = nullptr;
     rc::PtuRequest go{rc::PtuAction::go_to, {}, {}, {}};
 
-    CLI::App* record = nullptr;
+    r2d::cli::App* record = nullptr;
     RecordOptions rec;
     std::vector<std::string> record_fields;
 };
 
-void add_watch(CLI::App& app, Commands& c) {
+void add_watch(r2d::cli::App& app, Commands& c) {
     c.watch = app.add_subcommand("watch", "stream the daemon's objects as NDJSON (CLOUD headers, payloads skipped)");
     rc::WatchRequest& w = c.watch_request;
     c.watch->add_flag("--scans", w.scans, "a CLOUD per scan");
@@ -534,13 +526,13 @@ void add_watch(CLI::App& app, Commands& c) {
     c.watch->add_option("-n,--count", c.clouds, "stop after this many clouds (0: never)");
 }
 
-void add_mode(CLI::App& app, Commands& c) {
+void add_mode(r2d::cli::App& app, Commands& c) {
     c.mode = app.add_subcommand("mode", "set the mode and/or the pan speed");
-    c.mode->add_option("mode", c.mode_name, "idle, capture or calibrate")->check(CLI::IsMember({"idle", "capture", "calibrate"}));
+    c.mode->add_option("mode", c.mode_name, "idle, capture or calibrate")->check(r2d::cli::one_of({"idle", "capture", "calibrate"}));
     c.mode->add_option("--speed", c.speed, "continuous pan speed, deg/s");
 }
 
-void add_calibrate(CLI::App& app, Commands& c) {
+void add_calibrate(r2d::cli::App& app, Commands& c) {
     c.calibrate = app.add_subcommand("calibrate", "start a calibration (or query or cancel one)");
     c.calibrate->add_option("--sweeps", c.sweeps, "360 degree sweeps to record (1..100)");
     auto* wait_flag = c.calibrate->add_flag("--wait", c.wait, "follow the progress until the result");
@@ -555,7 +547,7 @@ void add_calibrate(CLI::App& app, Commands& c) {
     cancel_flag->excludes(wait_flag);
 }
 
-void add_ptu(CLI::App& app, Commands& c) {
+void add_ptu(r2d::cli::App& app, Commands& c) {
     auto* ptu_cmd = app.add_subcommand("ptu", "move or halt the pan-tilt unit");
     ptu_cmd->require_subcommand(1);
     c.ptu_goto = ptu_cmd->add_subcommand("goto", "go to a pan and/or tilt angle");
@@ -565,12 +557,12 @@ void add_ptu(CLI::App& app, Commands& c) {
     c.ptu_halt = ptu_cmd->add_subcommand("halt", "stop both axes");
 }
 
-void add_record(CLI::App& app, Commands& c) {
+void add_record(r2d::cli::App& app, Commands& c) {
     c.record = app.add_subcommand("record", "record sweeps or scans to a PLY or PCD file");
     RecordOptions& rec = c.rec;
-    auto* rec_sweeps = c.record->add_option("--sweeps", rec.sweeps, "360 degree sweeps (both halves)")->check(CLI::PositiveNumber);
-    auto* rec_scans = c.record->add_option("--scans", rec.scans, "scans")->check(CLI::PositiveNumber);
-    auto* rec_seconds = c.record->add_option("--seconds", rec.seconds, "seconds of scans")->check(CLI::PositiveNumber);
+    auto* rec_sweeps = c.record->add_option("--sweeps", rec.sweeps, "360 degree sweeps (both halves)")->check(r2d::cli::positive());
+    auto* rec_scans = c.record->add_option("--scans", rec.scans, "scans")->check(r2d::cli::positive());
+    auto* rec_seconds = c.record->add_option("--seconds", rec.seconds, "seconds of scans")->check(r2d::cli::positive());
     rec_sweeps->excludes(rec_scans)->excludes(rec_seconds);
     rec_scans->excludes(rec_seconds);
     c.record->add_option("-o,--output", rec.output, "FILE.ply or FILE.pcd")->required();
@@ -654,12 +646,12 @@ int exit_code_of(const rc::ClientError& e) {
 
 int main(int argc, char** argv) {
     std::signal(SIGPIPE, SIG_IGN);  // a closed stdout is an error return, not a death
-    CLI::App app("r2dctl: control r2dlidard and read its stream (docs/protocol.md)");
+    r2d::cli::App app("r2dctl: control r2dlidard and read its stream (docs/protocol.md)");
     app.require_subcommand(1);
     Options o;
     app.add_option("--socket", o.socket_path, "the daemon's unix socket")->capture_default_str();
     app.add_option("--tcp", o.tcp, "connect over TCP instead (HOST:PORT)");
-    app.add_option("--timeout", o.timeout_s, "seconds to wait for an answer")->check(CLI::PositiveNumber)->capture_default_str();
+    app.add_option("--timeout", o.timeout_s, "seconds to wait for an answer")->check(r2d::cli::positive())->capture_default_str();
     app.add_flag("--compact", o.compact, "print JSON on one line");
 
     Commands c;
@@ -672,16 +664,17 @@ int main(int argc, char** argv) {
     add_ptu(app, c);
     add_record(app, c);
 
-    try {
-        app.parse(argc, argv);
-    } catch (const CLI::ParseError& e) {
-        return app.exit(e) == 0 ? Exit::ok : Exit::usage;
+    if (const auto exit_code = app.parse(argc, argv)) return *exit_code == 0 ? Exit::ok : Exit::usage;
+    if (!o.tcp.empty()) {
+        auto endpoint = r2d::text::parse_host_port(o.tcp);
+        if (!endpoint) {
+            std::cerr << "r2dctl: --tcp: " << endpoint.error().message << '\n';
+            return Exit::usage;
+        }
+        o.tcp_endpoint = *endpoint;
     }
     try {
         return dispatch(o, c);
-    } catch (const CLI::ValidationError& e) {
-        std::cerr << "r2dctl: " << e.what() << '\n';
-        return Exit::usage;
     } catch (const rc::ClientError& e) {
         std::cerr << "r2dctl: " << e.what() << '\n';
         return exit_code_of(e);

@@ -12,7 +12,7 @@
 #include "r2d/transport/tcp.hpp"
 #include "r2d/utm30lx/driver.hpp"
 
-#include <CLI/CLI.hpp>
+#include "r2d/common/cli.hpp"
 #include <boost/asio/io_context.hpp>
 #include <boost/asio/signal_set.hpp>
 #include <boost/asio/steady_timer.hpp>
@@ -65,10 +65,10 @@ std::string range_text(const utm30lx::Scan& s, int step) {
 
 /// Reads the command line into `o`; an exit code when the program should end (help, usage).
 std::optional<int> parse_command_line(int argc, char** argv, Options& o) {
-    CLI::App app{"Stream UTM-30LX scans through the r2dlidar driver and print one line per second."};
+    r2d::cli::App app{"Stream UTM-30LX scans through the r2dlidar driver and print one line per second."};
     auto* dev = app.add_option("--device", o.device, "serial device or pty, e.g. /dev/ttyACM0");
     auto* tcp = app.add_option("--tcp", o.tcp, "HOST:PORT of an Ethernet unit or the simulator");
-    auto* rep = app.add_option("--replay", o.replay, "byte log recorded with --record")->check(CLI::ExistingFile);
+    auto* rep = app.add_option("--replay", o.replay, "byte log recorded with --record")->check(r2d::cli::existing_file());
     auto* dec = app.add_option("--decode", o.decode,
                                "decode the bytes a device sent, recorded by any program (byte log or raw capture), "
                                "and print every reply, scan and error; no driver, nothing is written");
@@ -77,31 +77,27 @@ std::optional<int> parse_command_line(int argc, char** argv, Options& o) {
     rep->excludes(dev)->excludes(tcp)->excludes(dec);
     app.add_option("--format", o.format, "--decode input: auto (a byte log when it starts with its magic, else raw), "
                                          "bytelog, or raw")
-        ->check(CLI::IsMember({"auto", "bytelog", "raw"}));
+        ->check(r2d::cli::one_of({"auto", "bytelog", "raw"}));
     app.add_flag("--quiet", o.quiet, "--decode: print only errors and the summary");
     auto* rec = app.add_option("--record", o.record, "write every byte exchanged to this byte log (docs/bytelog.md)");
     dec->excludes(rec);
     app.add_option("--seconds", o.seconds, "stop after this many seconds (0: until SIGINT/SIGTERM)")
-        ->check(CLI::NonNegativeNumber);
-    app.add_flag("--intensity", o.intensity, "stream ME (ranges + intensities) instead of MD");
+        ->check(r2d::cli::non_negative());
+    auto* intensity = app.add_flag("--intensity", o.intensity, "stream ME (ranges + intensities) instead of MD");
     app.add_option("--log-level", o.log_level, "trace, debug, info, warn, error, critical, off");
-    app.add_option("--pacing", o.pacing, "replay speed: recorded or fast")->check(CLI::IsMember({"recorded", "fast"}));
+    app.add_option("--pacing", o.pacing, "replay speed: recorded or fast")->check(r2d::cli::one_of({"recorded", "fast"}));
     app.add_option("--connect-timeout", o.connect_timeout_s,
                    "fail when no scan stream is established within this many seconds")
-        ->check(CLI::PositiveNumber);
-    app.add_option("--clock-period", o.clock_period_s, "clock re-estimation period in s (0: never)")
-        ->check(CLI::NonNegativeNumber);
+        ->check(r2d::cli::positive());
+    auto* clock_period = app.add_option("--clock-period", o.clock_period_s, "clock re-estimation period in s (0: never)")
+        ->check(r2d::cli::non_negative());
     app.add_option("--stream-timeout-ms", o.stream_timeout_ms, "no data for this long is a device loss")
-        ->check(CLI::Range(20, 60000));
-    app.add_option("--cluster", o.cluster, "steps merged per value")->check(CLI::Range(1, 99));
-    try {
-        app.parse(argc, argv);
-    } catch (const CLI::ParseError& e) {
-        return app.exit(e) == 0 ? 0 : 2;  // --help is 0; every usage error is 2
-    }
-    o.intensity_given = app.get_option("--intensity")->count() > 0;
-    o.clock_period_given = app.get_option("--clock-period")->count() > 0;
-    o.cluster_given = app.get_option("--cluster")->count() > 0;
+        ->check(r2d::cli::range(20, 60000));
+    auto* cluster = app.add_option("--cluster", o.cluster, "steps merged per value")->check(r2d::cli::range(1, 99));
+    if (const auto exit_code = app.parse(argc, argv)) return *exit_code == 0 ? 0 : 2;  // --help is 0; every usage error is 2
+    o.intensity_given = intensity->count() > 0;
+    o.clock_period_given = clock_period->count() > 0;
+    o.cluster_given = cluster->count() > 0;
     return std::nullopt;
 }
 

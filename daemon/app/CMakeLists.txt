@@ -10,7 +10,7 @@ target_link_libraries(r2d_daemon_app
   PRIVATE r2d_daemon_protocol r2d_daemon_state r2d_daemon_capture r2d_daemon_sched r2d_daemon_bias
           r2d_daemon_hotplug r2d_calib_json r2d_common)
 add_executable(r2dlidard src/main.cpp)
-target_link_libraries(r2dlidard PRIVATE r2d_daemon_app r2d_common CLI11::CLI11)
+target_link_libraries(r2dlidard PRIVATE r2d_daemon_app r2d_common r2d_cli)
 # build/daemon/r2dlidard, where the scripts and the README run it.
 set_target_properties(r2dlidard PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/daemon)
 install(TARGETS r2dlidard RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR} COMPONENT daemon)

@@ -172,7 +172,10 @@ TEST_CASE("e2e: lost replies, an unplug, garbage, a stall and a limit event are 
 
     // A spurious limit event.
     REQUIRE(sim.control("ptu limit_event P").rfind("ok", 0) == 0);
-    REQUIRE(live.wait([](const Status& s) { return s.counters.pan_limit_events == 1; }, 5s));
+    // The driver counts the event in its status, then calls the limit sink on its io thread:
+    // wait for both, then check that it was one event.
+    REQUIRE(live.wait([&](const Status& s) { return s.counters.pan_limit_events >= 1 && live.limit_events >= 1; }, 5s));
+    CHECK(live.status().counters.pan_limit_events == 1);
     CHECK(live.limit_events == 1);
     const auto cmd = live.run([](PtuDriver& d, PtuDriver::Completion c) { d.move_to(Axis::tilt, 1000, true, c); });
     CHECK(cmd.ok());

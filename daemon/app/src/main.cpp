@@ -9,7 +9,7 @@
 #include "r2d/daemon/daemon.hpp"
 #include "r2d/daemon/notify.hpp"
 
-#include <CLI/CLI.hpp>
+#include "r2d/common/cli.hpp"
 #include <boost/asio/io_context.hpp>
 #include <boost/asio/signal_set.hpp>
 
@@ -39,7 +39,7 @@ int main(int argc, char** argv) {
     // sweep. An operator's MALLOC_MMAP_THRESHOLD_ wins.
     if (std::getenv("MALLOC_MMAP_THRESHOLD_") == nullptr) ::mallopt(M_MMAP_THRESHOLD, 1 << 20);
 
-    CLI::App app{"r2dlidard: calibrated 3D scanning with a UTM-30LX on a PTU-D48E"};
+    r2d::cli::App app{"r2dlidard: calibrated 3D scanning with a UTM-30LX on a PTU-D48E"};
     std::string config_path = "/etc/r2dlidard/r2dlidard.toml";
     std::string log_level;
     bool check_config = false;
@@ -49,11 +49,7 @@ int main(int argc, char** argv) {
                  "read the configuration, print the effective one as JSON and exit (0: valid, 78: not)");
     app.add_option("--log-level", log_level, "trace, debug, info, warn, error, critical, off (overrides [log] level)");
     app.add_flag("--version", version, "print the release and exit");
-    try {
-        app.parse(argc, argv);
-    } catch (const CLI::ParseError& e) {
-        return app.exit(e) == 0 ? 0 : 2;  // --help: 0; any usage error: 2 (CLI11's own codes vary)
-    }
+    if (const auto exit_code = app.parse(argc, argv)) return *exit_code == 0 ? 0 : 2;  // --help: 0; any usage error: 2 (CLI11's own codes vary)
     if (version) {
         std::printf("r2dlidard %s\n", daemon::kRelease);
         return 0;
