@@ -1,10 +1,19 @@
 # Benchmarks print figures; they never pass or fail on time.
+#
+# A bench whose figures are accuracy or another process's costs (the daemon's CPU, RSS and
+# latency, r2dctl's RSS, the soak's ledger) compiles its own code at -Og, as the tests do: the
+# code it measures is the libraries' or the programs', built with the build type's flags. A bench
+# that times code in its own process keeps the build type's flags.
+function(r2d_bench_own_code_og target)
+  target_compile_options(${target} PRIVATE -Og)
+endfunction()
 add_executable(scip_decode_bench scip_decode_bench.cpp)
 target_link_libraries(scip_decode_bench PRIVATE r2d_scip)
 
 # phi(t) of the PTU driver against r2dsim's PTU truth (needs the simulator program).
 if(TARGET r2dsim)
   add_executable(ptu_pan_model_bench ptu_pan_model_bench.cpp)
+  r2d_bench_own_code_og(ptu_pan_model_bench)
   target_link_libraries(ptu_pan_model_bench PRIVATE r2d_ptu_d48e r2d_transport r2d_text nlohmann_json::nlohmann_json)
   target_compile_definitions(ptu_pan_model_bench PRIVATE R2DSIM_PATH="$<TARGET_FILE:r2dsim>")
   add_dependencies(ptu_pan_model_bench r2dsim)
@@ -13,6 +22,7 @@ endif()
 # The calibration pipelines against the truth over random installations, and the
 # speed of the stages on one sweep. One core, figures only.
 add_executable(calib_montecarlo calib_montecarlo.cpp)
+r2d_bench_own_code_og(calib_montecarlo)
 target_link_libraries(calib_montecarlo PRIVATE r2d_calib r2d_sim_core r2d_cli nlohmann_json::nlohmann_json)
 add_executable(calib_speed_bench calib_speed_bench.cpp)
 target_link_libraries(calib_speed_bench PRIVATE r2d_calib r2d_sim_core r2d_cli)
@@ -39,16 +49,19 @@ add_executable(control_stream_bench control_stream_bench.cpp)
 target_link_libraries(control_stream_bench PRIVATE r2d_daemon_control r2d_daemon r2d_client r2d_asio r2d_cli)
 # Peak RSS of r2dctl record --seconds S at 40 Hz x 1081 points (--r2dctl compares builds).
 add_executable(record_rss_bench record_rss_bench.cpp)
+r2d_bench_own_code_og(record_rss_bench)
 target_link_libraries(record_rss_bench PRIVATE r2d_daemon_control r2d_daemon r2d_client r2d_asio r2d_cli)
 target_compile_definitions(record_rss_bench PRIVATE R2DCTL_PATH="$<TARGET_FILE:r2dctl>")
 add_dependencies(record_rss_bench r2dctl)
 add_executable(example_client ${PROJECT_SOURCE_DIR}/docs/example_client.cpp)
+r2d_bench_own_code_og(example_client)
 target_link_libraries(example_client PRIVATE r2d_client)
 
 # r2dlidard on r2dsim with one client: scans/s, the daemon's CPU and
 # RSS, latency from the daemon's read of a scan's last byte to its frame at the client.
 if(TARGET r2dsim AND TARGET r2dlidard)
   add_executable(daemon_bench daemon_bench.cpp)
+  r2d_bench_own_code_og(daemon_bench)
   target_link_libraries(daemon_bench PRIVATE r2d_client r2d_cli nlohmann_json::nlohmann_json)
   target_compile_definitions(daemon_bench PRIVATE R2DSIM_PATH="$<TARGET_FILE:r2dsim>"
     R2DLIDARD_PATH="$<TARGET_FILE:r2dlidard>" R2D_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
@@ -60,6 +73,7 @@ endif()
 # time series); its short CI smoke is registered with the tests (label "soak").
 if(TARGET r2dsim AND TARGET r2dlidard)
   add_executable(soak soak.cpp)
+  r2d_bench_own_code_og(soak)
   target_link_libraries(soak PRIVATE r2d_client r2d_sim r2d_cli nlohmann_json::nlohmann_json)
   target_compile_definitions(soak PRIVATE R2DSIM_PATH="$<TARGET_FILE:r2dsim>"
     R2DLIDARD_PATH="$<TARGET_FILE:r2dlidard>" R2D_SOURCE_DIR="${PROJECT_SOURCE_DIR}"

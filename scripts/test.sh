@@ -3,9 +3,10 @@
 # warnings as errors and without debug information (a third of the compile time; reconfigure
 # with -DR2D_DEBUG_INFO=ON for a debugger), builds everything, runs the whole suite with ctest,
 # and prints how long each step took and the slowest compiles.
-# ctest runs up to 5 tests per core: a test that computes takes a core, a real-time one (waiting on
-# r2dsim and r2dlidard children) one of three slots per core, a real-time one that asserts timing
-# half a core as well (tests/CMakeLists.txt, "Scheduling").
+# ctest runs up to 6 tests per core: a test that computes takes a core, a real-time one (waiting on
+# r2dsim and r2dlidard children) one of four slots per core, a real-time one that asserts timing
+# half a core as well; the executables with the longest cases start first (tests/CMakeLists.txt,
+# "Scheduling").
 # CI (.ci/run) runs this, then the hardening stage (scripts/harden.sh).
 #   bash scripts/test.sh [ctest arguments…]     e.g. -R scip, -L inproc
 set -euo pipefail
@@ -19,7 +20,7 @@ t1=$(now)
 cmake --build build -j"$cores"
 t2=$(now)
 status=0
-ctest --test-dir build --output-on-failure -j$((5 * cores)) --timeout 600 \
+ctest --test-dir build --output-on-failure -j$((6 * cores)) --timeout 600 \
   --resource-spec-file "$PWD/build/tests/ctest-resources.json" "$@" || status=$?
 t3=$(now)
 bash scripts/build_figures.sh build "$t0" "$t1" "$t2" "$t3"

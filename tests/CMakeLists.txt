@@ -54,10 +54,13 @@ set(R2D_UNITY_TESTS_BATCH 6 CACHE STRING "Test files per unity batch (0: one bat
 #   - the other real-time tests (they wait on r2dsim and r2dlidard children) take a realtime
 #     slot only.
 # So `ctest -j <(2 + realtime per core) x cores> --resource-spec-file …` overlaps the waiting with
-# the computing without starving either: the whole suite keeps the cores about a third busy.
-# COST starts the long ones first. Without a resource file (a plain `ctest -j2`) the groups are
-# ignored.
-set(R2D_REALTIME_TESTS_PER_CORE 3 CACHE STRING "Real-time tests run at once per core (ctest resource slots)")
+# the computing without starving either: the whole suite keeps the cores about half busy.
+# ctest starts the highest COST first; a clean clone has no timings of earlier runs, and an
+# explicit COST wins over them anyway. Each label has a default COST, and an executable holding
+# cases that run half a minute or more says how long its slowest takes on a quiet 2-core machine
+# (r2d_add_test(... SLOWEST_S n)), so that those start beside the soak and not at the end.
+# Without a resource file (a plain `ctest -j2`) the groups are ignored.
+set(R2D_REALTIME_TESTS_PER_CORE 4 CACHE STRING "Real-time tests run at once per core (ctest resource slots)")
 cmake_host_system_information(RESULT _r2d_cores QUERY NUMBER_OF_LOGICAL_CORES)
 set(_r2d_cpu_slots "")
 set(_r2d_rt_slots "")
@@ -70,16 +73,20 @@ string(REGEX REPLACE ",$" "" _r2d_cpu_slots "${_r2d_cpu_slots}")
 string(REGEX REPLACE ",$" "" _r2d_rt_slots "${_r2d_rt_slots}")
 file(WRITE ${CMAKE_CURRENT_BINARY_DIR}/ctest-resources.json
      "{\"version\": {\"major\": 1, \"minor\": 0}, \"local\": [{\"cpu\": [${_r2d_cpu_slots}], \"realtime\": [${_r2d_rt_slots}]}]}\n")
-set(_r2d_schedule_inproc RESOURCE_GROUPS cpu:2 COST 1)
-set(_r2d_schedule_threads RESOURCE_GROUPS cpu:2 COST 1)
-set(_r2d_schedule_numeric RESOURCE_GROUPS cpu:2 COST 30)
-set(_r2d_schedule_process RESOURCE_GROUPS realtime:1 COST 60)
-set(_r2d_schedule_timing RESOURCE_GROUPS "cpu:1,realtime:1" COST 60)
+set(_r2d_schedule_inproc RESOURCE_GROUPS cpu:2)
+set(_r2d_schedule_threads RESOURCE_GROUPS cpu:2)
+set(_r2d_schedule_numeric RESOURCE_GROUPS cpu:2)
+set(_r2d_schedule_process RESOURCE_GROUPS realtime:1)
+set(_r2d_schedule_timing RESOURCE_GROUPS "cpu:1,realtime:1")
+set(_r2d_cost_inproc 1)
+set(_r2d_cost_threads 1)
+set(_r2d_cost_numeric 20)
+set(_r2d_cost_process 10)
 
 add_custom_target(r2d_inproc_tests)
 add_custom_target(r2d_thread_tests)
 function(r2d_add_test name)
-  cmake_parse_arguments(T "SPAWNS;THREADS;NUMERIC;TIMING" "" "SOURCES;LIBS" ${ARGN})
+  cmake_parse_arguments(T "SPAWNS;THREADS;NUMERIC;TIMING" "SLOWEST_S" "SOURCES;LIBS" ${ARGN})
   add_executable(${name} ${T_SOURCES})
   target_link_libraries(${name} PRIVATE ${T_LIBS} r2d_catch_main)
   r2d_test_code_flags(${name})
@@ -106,7 +113,11 @@ function(r2d_add_test name)
   if(T_TIMING)
     set(schedule ${_r2d_schedule_timing})
   endif()
-  catch_discover_tests(${name} PROPERTIES TIMEOUT 300 LABELS ${label} ${schedule})
+  set(cost ${_r2d_cost_${label}})
+  if(T_SLOWEST_S)
+    set(cost ${T_SLOWEST_S})
+  endif()
+  catch_discover_tests(${name} PROPERTIES TIMEOUT 300 LABELS ${label} ${schedule} COST ${cost})
 endfunction()
 
 add_subdirectory(support)

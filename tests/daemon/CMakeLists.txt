@@ -40,7 +40,7 @@ endfunction()
 
 # r2dlidard end to end on r2dsim's rig, with a client on the control socket and a NOTIFY_SOCKET
 # the test owns.
-r2d_add_daemon_sim_test(test_r2dlidard_e2e)
+r2d_add_daemon_sim_test(test_r2dlidard_e2e SLOWEST_S 62)
 
 # r2dlidard capturing with r2dsim's PTU in the most different plausible units (TCP echo on and
 # paced with a banner; the pty at 2400 baud with power-up text while it connects; TCP terse,
@@ -90,7 +90,7 @@ r2d_add_test(test_daemon_hotplug THREADS SOURCES test_hotplug.cpp LIBS r2d_daemo
 
 # r2dctl run as a program against the in-process control server; its files are read back by the
 # independent reader of tests/support. Holds the 36 s stalled-client acceptance run.
-r2d_add_test(test_r2dctl SPAWNS SOURCES test_r2dctl.cpp
+r2d_add_test(test_r2dctl SPAWNS SLOWEST_S 36 SOURCES test_r2dctl.cpp
              LIBS r2d_daemon_control r2d_daemon r2d_client r2d_asio r2d_common r2d_test_cloud_reader)
 target_compile_definitions(test_r2dctl PRIVATE R2DCTL_PATH="$<TARGET_FILE:r2dctl>")
 add_dependencies(test_r2dctl r2dctl)
@@ -104,7 +104,7 @@ target_compile_definitions(test_r2dlidard_cli PRIVATE
 
 # r2dlidard under faults during capture (issue 5): r2dsim's fault injection through its control
 # socket; the daemon keeps running, reports, recovers, and marks interrupted sweeps incomplete.
-r2d_add_daemon_sim_test(test_r2dlidard_faults)
+r2d_add_daemon_sim_test(test_r2dlidard_faults SLOWEST_S 30)
 
 # The soak's CI smoke (bench/soak.cpp): ~2 min of r2dsim + r2dlidard with a fault every few
 # seconds, every kind drawn; fails when a fault is not recovered or a loss is unexplained.

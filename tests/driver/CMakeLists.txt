@@ -5,7 +5,7 @@ set(_driver_test_libs r2d_utm30lx r2d_transport r2d_scip r2d_calib r2d_common r2
 r2d_add_test(test_driver SOURCES test_clock_model.cpp test_driver_scripted.cpp test_transport.cpp
              LIBS ${_driver_test_libs})
 if(TARGET r2dsim AND TARGET r2dscan)
-  r2d_add_test(test_driver_e2e SPAWNS TIMING SOURCES test_e2e.cpp test_r2dscan_decode.cpp
+  r2d_add_test(test_driver_e2e SPAWNS TIMING SLOWEST_S 42 SOURCES test_e2e.cpp test_r2dscan_decode.cpp
                LIBS ${_driver_test_libs} r2d_test_support nlohmann_json::nlohmann_json)
   add_dependencies(test_driver_e2e r2dsim r2dscan)
   target_compile_definitions(test_driver_e2e PRIVATE
