@@ -85,9 +85,14 @@ set(_r2d_cost_process 10)
 
 add_custom_target(r2d_inproc_tests)
 add_custom_target(r2d_thread_tests)
+# Everything the whole suite runs: the test executables, which depend on the programs they start,
+# and the programs the non-Catch tests run. scripts/test.sh builds this, not the benchmarks that
+# no test runs; `cmake --build build` builds those too, and CI builds them right after.
+add_custom_target(r2d_tests)
 function(r2d_add_test name)
   cmake_parse_arguments(T "SPAWNS;THREADS;NUMERIC;TIMING" "SLOWEST_S" "SOURCES;LIBS" ${ARGN})
   add_executable(${name} ${T_SOURCES})
+  add_dependencies(r2d_tests ${name})
   target_link_libraries(${name} PRIVATE ${T_LIBS} r2d_catch_main)
   r2d_test_code_flags(${name})
   target_precompile_headers(${name} REUSE_FROM r2d_test_pch)

@@ -19,6 +19,7 @@ add_test(NAME systemd_security
                  ${CMAKE_BINARY_DIR} ${CMAKE_CURRENT_BINARY_DIR}/systemd_security ${CMAKE_INSTALL_FULL_BINDIR}
                  $<TARGET_FILE:r2dlidard-generator> ${PROJECT_SOURCE_DIR})
 set_tests_properties(systemd_security PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 60)
+add_dependencies(r2d_tests r2dlidard-generator)
 r2d_add_test(test_daemon_worker THREADS SOURCES test_worker.cpp LIBS r2d_daemon)
 
 # The configuration, and the shipped files read from the source tree.
@@ -114,4 +115,5 @@ if(TARGET soak)
            --settle-s 2 --recovery-bound-s 20 --speed-deg-s 60 --warmup-s 8 --bucket 30s --sample-s 2 --seed 13
            --report ${CMAKE_CURRENT_BINARY_DIR}/soak-smoke.md)
   set_tests_properties(soak_smoke PROPERTIES LABELS soak TIMEOUT 170 RESOURCE_GROUPS realtime:2 COST 1000)
+  add_dependencies(r2d_tests soak)
 endif()
