@@ -28,16 +28,16 @@ RigInstallation paper_start() {
     return rig;
 }
 
-const Sweep& room_sweep() {
+const Sweep& alismail_room_sweep() {
     static const Sweep s = test::sweep_of(test::analysis_room(), realistic_installation(), 10.0, 11);
     return s;
 }
-const Sweep& ceiling_only_sweep() {
+const Sweep& alismail_ceiling_only_sweep() {
     static const Sweep s = test::sweep_of(test::ceiling_only_room(), realistic_installation(), 10.0, 12,
                                           test::kCeilingOnlyRigHeightM);
     return s;
 }
-const Sweep& ceiling_floor_sweep() {
+const Sweep& alismail_ceiling_floor_sweep() {
     static const Sweep s = test::sweep_of(test::ceiling_and_floor_room(), realistic_installation(), 10.0, 13);
     return s;
 }
@@ -51,7 +51,7 @@ double error_in_sigmas(const CalibrationResult& r, Param p, const RigInstallatio
 
 TEST_CASE("Alismail recovers gamma and t in the analysis room within 5 sigma of its own sigma") {
     const RigInstallation truth = realistic_installation();
-    const CalibrationResult r = alismail_calibrate(room_sweep(), paper_start());
+    const CalibrationResult r = alismail_calibrate(alismail_room_sweep(), paper_start());
     INFO(r.failure);
     REQUIRE(r.ok);
     CHECK(r.pipeline == "alismail");
@@ -80,7 +80,7 @@ TEST_CASE("Alismail recovers gamma and t in the analysis room within 5 sigma of 
         o.params = {Param::alpha, Param::gamma, Param::tx, Param::ty};
         RigInstallation start = paper_start();
         start.alpha_rad += deg(0.5);
-        const CalibrationResult r4 = alismail_calibrate(room_sweep(), start, o);
+        const CalibrationResult r4 = alismail_calibrate(alismail_room_sweep(), start, o);
         INFO(r4.failure);
         REQUIRE(r4.ok);
         for (Param p : o.params) {
@@ -93,7 +93,7 @@ TEST_CASE("Alismail recovers gamma and t in the analysis room within 5 sigma of 
 }
 
 TEST_CASE("Alismail reports gamma and t unobservable in a ceiling-only and a ceiling+floor scene") {
-    for (const Sweep* s : {&ceiling_only_sweep(), &ceiling_floor_sweep()}) {
+    for (const Sweep* s : {&alismail_ceiling_only_sweep(), &alismail_ceiling_floor_sweep()}) {
         const CalibrationResult r = alismail_calibrate(*s, paper_start());
         INFO(r.failure);
         CHECK_FALSE(r.ok);
@@ -108,7 +108,7 @@ TEST_CASE("Alismail reports gamma and t unobservable in a ceiling-only and a cei
     SECTION("with alpha free as well, alpha is still solved from the ceiling's two halves") {
         AlismailOptions o;
         o.params = {Param::alpha, Param::gamma, Param::tx, Param::ty};
-        const CalibrationResult r = alismail_calibrate(ceiling_floor_sweep(), paper_start(), o);
+        const CalibrationResult r = alismail_calibrate(alismail_ceiling_floor_sweep(), paper_start(), o);
         INFO(r.failure);
         CHECK(r.ok);
         CHECK(r.estimate(Param::alpha).observable);
@@ -125,14 +125,14 @@ TEST_CASE("Alismail fails with a reason on bad sweeps") {
         CHECK(r.failure.find("empty") != std::string::npos);
     }
     SECTION("all NaN ranges") {
-        Sweep s = room_sweep();
+        Sweep s = alismail_room_sweep();
         s.range_m.setConstant(std::numeric_limits<double>::quiet_NaN());
         const CalibrationResult r = alismail_calibrate(s, paper_start());
         CHECK_FALSE(r.ok);
         CHECK(r.failure.find("too few") != std::string::npos);
     }
     SECTION("too few rays: all but a handful out of range") {
-        Sweep s = room_sweep();
+        Sweep s = alismail_room_sweep();
         for (Eigen::Index k = 0; k < s.ray_count(); ++k)
             if (k % 2000 != 0) s.range_m[k] = std::numeric_limits<double>::quiet_NaN();
         const CalibrationResult r = alismail_calibrate(s, paper_start());
@@ -140,7 +140,7 @@ TEST_CASE("Alismail fails with a reason on bad sweeps") {
         CHECK(r.failure.find("too few") != std::string::npos);
     }
     SECTION("a sweep failing check()") {
-        Sweep s = room_sweep();
+        Sweep s = alismail_room_sweep();
         s.pan_rad[1234] = std::numeric_limits<double>::quiet_NaN();
         s.time_s[1234] = std::numeric_limits<double>::infinity();
         const CalibrationResult r = alismail_calibrate(s, paper_start());
@@ -156,7 +156,7 @@ TEST_CASE("Alismail fails with a reason on bad sweeps") {
     SECTION("no parameters") {
         AlismailOptions o;
         o.params.clear();
-        const CalibrationResult r = alismail_calibrate(room_sweep(), paper_start(), o);
+        const CalibrationResult r = alismail_calibrate(alismail_room_sweep(), paper_start(), o);
         CHECK_FALSE(r.ok);
         CHECK_FALSE(r.failure.empty());
     }

@@ -14,13 +14,14 @@
 using namespace r2d::calib;
 using r2d::calib::test::deg;
 
+using r2d::calib::test::kNaN;
+
 namespace {
 
-constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 // Rounding of a 30 m chain in double precision is ~1e-14 m; a real term dropped is ≥ 1e-6 m.
 constexpr double kExactM = 1e-12;
 
-RigInstallation busy_installation() {
+RigInstallation correction_installation() {
     RigInstallation rig;
     rig.alpha_rad = deg(3.75);
     rig.gamma_rad = deg(-0.6);
@@ -42,7 +43,7 @@ double worst_difference_m(const Eigen::Matrix3Xd& a, const Eigen::Matrix3Xd& b) 
 
 TEST_CASE("correct_scan equals point_in_pan ray by ray for a busy installation") {
     const ScanGeometry geometry = ScanGeometry::utm30lx();
-    const RigInstallation rig = busy_installation();
+    const RigInstallation rig = correction_installation();
     const Corrector corrector(geometry, rig);
     const Eigen::Index n = geometry.step_count();
 
@@ -75,7 +76,7 @@ TEST_CASE("correct_scan equals point_in_pan ray by ray for a busy installation")
 
 TEST_CASE("correct_scan gives NaN columns for readings without a return and rejects wrong sizes") {
     const ScanGeometry geometry = ScanGeometry::utm30lx();
-    const Corrector corrector(geometry, busy_installation());
+    const Corrector corrector(geometry, correction_installation());
     const Eigen::Index n = geometry.step_count();
     Eigen::ArrayXd ranges = Eigen::ArrayXd::Constant(n, 2.0), pans = Eigen::ArrayXd::Zero(n);
     ranges[0] = kNaN;
@@ -105,7 +106,7 @@ TEST_CASE("correct_scan gives NaN columns for readings without a return and reje
 }
 
 TEST_CASE("correct_sweep applies the latency through the pan rate and the tilt per scan") {
-    RigInstallation rig = busy_installation();
+    RigInstallation rig = correction_installation();
     r2d::sim::SweepSpec spec;
     spec.rig.installation = rig;
     spec.range.sigma_mm = 10.0;

@@ -18,16 +18,16 @@ using r2d::calib::test::realistic_installation;
 
 namespace {
 
-const Sweep& room_sweep() {
+const Sweep& joint_room_sweep() {
     static const Sweep s = test::sweep_of(test::analysis_room(), realistic_installation(), 10.0, 21);
     return s;
 }
-const Sweep& ceiling_only_sweep() {
+const Sweep& joint_ceiling_only_sweep() {
     static const Sweep s = test::sweep_of(test::ceiling_only_room(), realistic_installation(), 10.0, 22,
                                           test::kCeilingOnlyRigHeightM);
     return s;
 }
-const Sweep& ceiling_floor_sweep() {
+const Sweep& joint_ceiling_floor_sweep() {
     static const Sweep s = test::sweep_of(test::ceiling_and_floor_room(), realistic_installation(), 10.0, 23);
     return s;
 }
@@ -69,11 +69,11 @@ void check_recovered(const JointResult& jr, const Sweep& sweep) {
 }  // namespace
 
 TEST_CASE("joint recovers alpha, gamma, t and drho in the analysis room from the zero start") {
-    const JointResult jr = joint_calibrate(room_sweep(), RigInstallation{});
+    const JointResult jr = joint_calibrate(joint_room_sweep(), RigInstallation{});
     INFO(jr.result.failure);
     REQUIRE(jr.result.ok);
     CHECK(jr.result.pipeline == "joint");
-    check_recovered(jr, room_sweep());
+    check_recovered(jr, joint_room_sweep());
     // Constant pan speed: δt only shifts the pan zero, so it is reported, not solved.
     CHECK_FALSE(jr.result.estimate(Param::latency).observable);
     CHECK_FALSE(jr.result.estimate(Param::latency).estimated);
@@ -89,10 +89,10 @@ TEST_CASE("joint converges from 5 degrees and 50 mm of initial error") {
     start.gamma_rad += deg(1.0);
     start.t_m += Eigen::Vector3d(0.05, -0.05, 0.0);
     start.range_offset_m = 0.0;
-    const JointResult jr = joint_calibrate(room_sweep(), start);
+    const JointResult jr = joint_calibrate(joint_room_sweep(), start);
     INFO(jr.result.failure);
     REQUIRE(jr.result.ok);
-    check_recovered(jr, room_sweep());
+    check_recovered(jr, joint_room_sweep());
 }
 
 TEST_CASE("joint on half a pan: no global start (it needs both halves), LM from a close start") {
@@ -116,7 +116,7 @@ TEST_CASE("joint on half a pan: no global start (it needs both halves), LM from 
 }
 
 TEST_CASE("joint reports gamma and t unobservable where the scene cannot determine them") {
-    for (const Sweep* s : {&ceiling_only_sweep(), &ceiling_floor_sweep()}) {
+    for (const Sweep* s : {&joint_ceiling_only_sweep(), &joint_ceiling_floor_sweep()}) {
         RigInstallation start;  // zero: the priors the result must keep
         const JointResult jr = joint_calibrate(*s, start);
         const CalibrationResult& r = jr.result;
@@ -142,14 +142,14 @@ TEST_CASE("joint fails with a reason on bad sweeps") {
         CHECK(jr.result.failure.find("empty") != std::string::npos);
     }
     SECTION("all NaN") {
-        Sweep s = room_sweep();
+        Sweep s = joint_room_sweep();
         s.range_m.setConstant(std::numeric_limits<double>::quiet_NaN());
         const JointResult jr = joint_calibrate(s, RigInstallation{});
         CHECK_FALSE(jr.result.ok);
         CHECK(jr.result.failure.find("too few") != std::string::npos);
     }
     SECTION("too few rays") {
-        Sweep s = room_sweep();
+        Sweep s = joint_room_sweep();
         for (Eigen::Index k = 0; k < s.ray_count(); ++k)
             if (k % 1000 != 0) s.range_m[k] = std::numeric_limits<double>::quiet_NaN();
         const JointResult jr = joint_calibrate(s, RigInstallation{});
@@ -157,7 +157,7 @@ TEST_CASE("joint fails with a reason on bad sweeps") {
         CHECK(jr.result.failure.find("too few") != std::string::npos);
     }
     SECTION("a sweep failing check()") {
-        Sweep s = room_sweep();
+        Sweep s = joint_room_sweep();
         s.range_m[77] = -1.0;
         const JointResult jr = joint_calibrate(s, RigInstallation{});
         CHECK_FALSE(jr.result.ok);

@@ -1,6 +1,7 @@
 // Quality metrics on synthetic planes with known Gaussian noise: every statistic is checked
 // against its expectation for the noise, with a tolerance of a few standard errors of that
 // statistic for the sample size (derived below each check), not tuned.
+#include "calib_scenes.hpp"
 #include "r2d/calib/metrics.hpp"
 
 #include <catch2/catch.hpp>
@@ -15,10 +16,11 @@
 
 using namespace r2d::calib;
 
+using r2d::calib::test::kNaN;
+
 namespace {
 
 constexpr double kSigmaM = 0.010;
-constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
 /// A plane patch with Gaussian deviations along its normal: a square grid of `spacing_m` over
 /// ±half_m in two in-plane directions of our own choosing (turned by 17° against any axis, so the

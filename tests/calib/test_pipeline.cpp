@@ -14,10 +14,11 @@ using namespace r2d::calib;
 using r2d::calib::test::deg;
 using r2d::calib::test::to_deg;
 
+using r2d::calib::test::kNaN;
+
 namespace {
 
-constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
-constexpr double kSigmaMm = 10.0;
+constexpr double kPipelineSigmaMm = 10.0;
 
 RigInstallation truth() {
     RigInstallation rig;
@@ -27,8 +28,8 @@ RigInstallation truth() {
     return rig;
 }
 
-const Sweep& room_sweep() {
-    static const Sweep sweep = test::sweep_of(test::analysis_room(), truth(), kSigmaMm, 3);
+const Sweep& pipeline_room_sweep() {
+    static const Sweep sweep = test::sweep_of(test::analysis_room(), truth(), kPipelineSigmaMm, 3);
     return sweep;
 }
 
@@ -40,7 +41,7 @@ struct NoiseFloor {
     double within_fraction = 0.0;
 };
 NoiseFloor ceiling_noise_floor(const Sweep& sweep, const RigInstallation& rig) {
-    const double sigma_m = kSigmaMm * 1e-3;
+    const double sigma_m = kPipelineSigmaMm * 1e-3;
     double sum_cos = 0.0, sum_within = 0.0;
     int n = 0;
     for (Eigen::Index s = 0; s < sweep.scan_count(); ++s)
@@ -81,9 +82,9 @@ TEST_CASE("pipeline names") {
 
 TEST_CASE("bad input is a failed result with a reason, for every pipeline") {
     Sweep empty;
-    Sweep no_returns = test::sweep_of(test::analysis_room(), truth(), kSigmaMm, 4, 1.0, 20.0);
+    Sweep no_returns = test::sweep_of(test::analysis_room(), truth(), kPipelineSigmaMm, 4, 1.0, 20.0);
     no_returns.range_m.setConstant(kNaN);
-    Sweep bad_time = test::sweep_of(test::analysis_room(), truth(), kSigmaMm, 4, 1.0, 20.0);
+    Sweep bad_time = test::sweep_of(test::analysis_room(), truth(), kPipelineSigmaMm, 4, 1.0, 20.0);
     bad_time.time_s[100] = kNaN;
     Sweep wrong_size = bad_time;
     wrong_size.time_s[100] = 0.0;
@@ -102,7 +103,7 @@ TEST_CASE("bad input is a failed result with a reason, for every pipeline") {
         {"no returns", &no_returns, {}, "too few valid rays: 0"},
         {"NaN ray time", &bad_time, {}, "invalid sweep: time_s of ray 100"},
         {"arrays of the wrong size", &wrong_size, {}, "invalid sweep: pan_rad"},
-        {"NaN initial", &room_sweep(), nan_initial, "initial installation"},
+        {"NaN initial", &pipeline_room_sweep(), nan_initial, "initial installation"},
     };
     for (const Case& c : cases)
         for (const Pipeline p : {Pipeline::uncalibrated, Pipeline::paper, Pipeline::joint}) {
@@ -117,7 +118,7 @@ TEST_CASE("bad input is a failed result with a reason, for every pipeline") {
 }
 
 TEST_CASE("uncalibrated: the initial installation as is, and its metrics tell a wrong one from the truth") {
-    const PipelineOutcome zero = run_pipeline(Pipeline::uncalibrated, room_sweep(), RigInstallation{});
+    const PipelineOutcome zero = run_pipeline(Pipeline::uncalibrated, pipeline_room_sweep(), RigInstallation{});
     REQUIRE(zero.result.ok);
     CHECK(zero.result.installation.alpha_rad == 0.0);
     for (const ParamEstimate& e : zero.result.params) CHECK_FALSE(e.estimated);
@@ -126,11 +127,11 @@ TEST_CASE("uncalibrated: the initial installation as is, and its metrics tell a 
     // Corrected with the truth, the ceiling is at the noise floor (5% covers the plane fit and
     // the 1 mm quantisation), and so is the share inside ±15 mm (its binomial standard error is
     // < 0.1%; 1% covers the same).
-    const PipelineOutcome exact = run_pipeline(Pipeline::uncalibrated, room_sweep(), truth());
+    const PipelineOutcome exact = run_pipeline(Pipeline::uncalibrated, pipeline_room_sweep(), truth());
     REQUIRE(exact.result.ok);
     REQUIRE(exact.metrics.has_ceiling);
     const DeviationStats& at_truth = exact.metrics.ceiling.stats;
-    const NoiseFloor floor = ceiling_noise_floor(room_sweep(), truth());
+    const NoiseFloor floor = ceiling_noise_floor(pipeline_room_sweep(), truth());
     CHECK(at_truth.mean_abs_m == Approx(floor.mean_abs_m).epsilon(0.05));
     CHECK(at_truth.within_fraction == Approx(floor.within_fraction).margin(0.01));
 
@@ -138,13 +139,13 @@ TEST_CASE("uncalibrated: the initial installation as is, and its metrics tell a 
     // 6 cm gate keeps only the nearer part of it, but what is kept is still far off the floor:
     // many times the standard error of a mean |dev| (σ·0.6/√n, < 0.1 mm here).
     const DeviationStats& wrong = zero.metrics.ceiling.stats;
-    const double se_m = 0.6 * kSigmaMm * 1e-3 / std::sqrt(static_cast<double>(wrong.points));
+    const double se_m = 0.6 * kPipelineSigmaMm * 1e-3 / std::sqrt(static_cast<double>(wrong.points));
     CHECK(wrong.mean_abs_m > at_truth.mean_abs_m + 20.0 * se_m);
     CHECK(wrong.thickness_m > at_truth.thickness_m + 0.01);
 }
 
 TEST_CASE("paper: α from the bias stage, γ and t from Alismail, within their sigmas; front/followed diagnostics") {
-    const PipelineOutcome out = run_pipeline(Pipeline::paper, room_sweep(), RigInstallation{});
+    const PipelineOutcome out = run_pipeline(Pipeline::paper, pipeline_room_sweep(), RigInstallation{});
     INFO(out.result.failure);
     REQUIRE(out.result.ok);
     CHECK(out.result.pipeline == "paper");
@@ -172,7 +173,7 @@ TEST_CASE("paper: α from the bias stage, γ and t from Alismail, within their s
 }
 
 TEST_CASE("joint: every observable parameter within its sigma, and the ceiling at the noise floor") {
-    const PipelineOutcome out = run_pipeline(Pipeline::joint, room_sweep(), RigInstallation{});
+    const PipelineOutcome out = run_pipeline(Pipeline::joint, pipeline_room_sweep(), RigInstallation{});
     INFO(out.result.failure);
     REQUIRE(out.result.ok);
     CHECK(out.result.pipeline == "joint");
@@ -181,14 +182,14 @@ TEST_CASE("joint: every observable parameter within its sigma, and the ceiling a
     REQUIRE(out.metrics.has_ceiling);
     // The corrected ceiling's mean |deviation| from its own fitted plane is at the noise floor
     // within 5% (the issue's target), and so is the share within ±15 mm.
-    const NoiseFloor floor = ceiling_noise_floor(room_sweep(), truth());
+    const NoiseFloor floor = ceiling_noise_floor(pipeline_room_sweep(), truth());
     CHECK(out.metrics.ceiling.stats.mean_abs_m == Approx(floor.mean_abs_m).epsilon(0.05));
     CHECK(out.metrics.ceiling.stats.within_fraction == Approx(floor.within_fraction).margin(0.01));
 }
 
 TEST_CASE("a ceiling-only scene: the paper pipeline does not invent γ and t") {
     const Sweep sweep =
-        test::sweep_of(test::ceiling_only_room(), truth(), kSigmaMm, 5, test::kCeilingOnlyRigHeightM);
+        test::sweep_of(test::ceiling_only_room(), truth(), kPipelineSigmaMm, 5, test::kCeilingOnlyRigHeightM);
     const PipelineOutcome out = run_pipeline(Pipeline::paper, sweep, RigInstallation{});
     INFO(out.result.failure);
     if (out.result.ok)

@@ -20,10 +20,10 @@ using r2d::calib::test::realistic_installation;
 
 namespace {
 
-constexpr double kSigmaMm = 10.0;
+constexpr double kPlanesSigmaMm = 10.0;
 
-const Sweep& room_sweep() {
-    static const Sweep s = test::sweep_of(test::analysis_room(), realistic_installation(), kSigmaMm, 7);
+const Sweep& planes_room_sweep() {
+    static const Sweep s = test::sweep_of(test::analysis_room(), realistic_installation(), kPlanesSigmaMm, 7);
     return s;
 }
 
@@ -119,7 +119,7 @@ TEST_CASE("segment_planes finds a box's six faces from a noisy point set") {
 }
 
 TEST_CASE("segment_planes splits the analysis room's sweep into ceiling, floor and four walls") {
-    const Sweep& sweep = room_sweep();
+    const Sweep& sweep = planes_room_sweep();
     const Eigen::Matrix3Xd pts = project_all(sweep, realistic_installation());
     const auto segs = segment_planes(pts);
     REQUIRE(segs.size() == 6);
@@ -138,7 +138,7 @@ TEST_CASE("segment_planes splits the analysis room's sweep into ceiling, floor a
     CHECK(static_cast<double>(assigned) > 0.99 * static_cast<double>(pts.cols()));
 
     // Offsets in the pan frame (rig at height 1): ceiling z = 2, floor z = −1, walls x = ±3, y = ±2.5.
-    const double sigma_m = kSigmaMm * 1e-3;
+    const double sigma_m = kPlanesSigmaMm * 1e-3;
     int walls = 0;
     for (const PlaneSegment& s : segs) {
         const FittedPlane& f = s.plane;

@@ -19,7 +19,6 @@ namespace {
 
 using r2d::units::kPi;
 constexpr double kExact = 1e-12;  // m or rad: what "exact" means after a few flops on ~30 m
-double deg(double d) { return d * kPi / 180.0; }
 
 // The paper's eq. 1, written out independently of the library: the ideal rotating 2D LIDAR,
 // p = R_z(φ)·ρ·(sin θ, 0, cos θ).
@@ -33,14 +32,14 @@ double max_abs_diff(const Vector3d& a, const Vector3d& b) { return (a - b).cwise
 // A deliberately non-trivial installation, every parameter set.
 RigInstallation busy_rig() {
     RigInstallation rig;
-    rig.alpha_rad = deg(1.7);
-    rig.gamma_rad = deg(-0.6);
-    rig.psi_rad = deg(0.4);
+    rig.alpha_rad = r2d::units::deg_to_rad(1.7);
+    rig.gamma_rad = r2d::units::deg_to_rad(-0.6);
+    rig.psi_rad = r2d::units::deg_to_rad(0.4);
     rig.t_m = {0.021, -0.013, 0.034};
     rig.range_offset_m = 0.012;
     rig.latency_s = 0.0031;
     rig.tilt_lever_arm_m = {0.004, -0.002, 0.055};
-    rig.tilt_zero_error_rad = deg(0.3);
+    rig.tilt_zero_error_rad = r2d::units::deg_to_rad(0.3);
     rig.tilt_axis = Vector3d(0.01, 1.0, -0.02);  // a slightly misaligned tilt axis
     return rig;
 }
@@ -53,7 +52,7 @@ std::vector<Reading> readings() {
     for (double range : {0.1, 1.0, 2.5, 29.9})
         for (double theta : {-135.0, -90.0, -30.0, -0.25, 0.0, 12.5, 60.0, 90.0, 135.0})
             for (double pan : {0.0, 37.0, 90.0, 180.0, -123.0, 359.5})
-                out.push_back({range, deg(theta), deg(pan)});
+                out.push_back({range, r2d::units::deg_to_rad(theta), r2d::units::deg_to_rad(pan)});
     return out;
 }
 
@@ -75,7 +74,7 @@ TEST_CASE("all parameters zero is the paper's eq. 1", "[calib][rig]") {
 TEST_CASE("hand-computed point of the ideal rig", "[calib][rig]") {
     // By hand: ρ = 2 m, θ = 30°, φ = 90°. In L: 2·(sin 30°, 0, cos 30°) = (1, 0, √3).
     // R_z(90°) takes (x, y, z) to (−y, x, z): (0, 1, √3) = (0, 1, 1.7320508075688772).
-    const Vector3d p = r2d::calib::point_in_pan(2.0, deg(30), deg(90), 0.0, RigInstallation{});
+    const Vector3d p = r2d::calib::point_in_pan(2.0, r2d::units::deg_to_rad(30), r2d::units::deg_to_rad(90), 0.0, RigInstallation{});
     CHECK(std::abs(p.x() - 0.0) < kExact);
     CHECK(std::abs(p.y() - 1.0) < kExact);
     CHECK(std::abs(p.z() - std::sqrt(3.0)) < kExact);
@@ -98,13 +97,13 @@ TEST_CASE("gamma tilts the scan plane about x_L", "[calib][rig]") {
     RigInstallation rig;
     rig.gamma_rad = 0.2;
     // The beam along x_L (θ = 90°) lies on the rotation axis: unmoved.
-    const Vector3d along_x = r2d::calib::point_in_pan(1.0, deg(90), 0.0, 0.0, rig);
+    const Vector3d along_x = r2d::calib::point_in_pan(1.0, r2d::units::deg_to_rad(90), 0.0, 0.0, rig);
     CHECK(max_abs_diff(along_x, Vector3d(1, 0, 0)) < kExact);
     // The centreline (θ = 0): R_x(0.2)·(0, 0, 1) = (0, −sin 0.2, cos 0.2).
     const Vector3d up = r2d::calib::point_in_pan(1.0, 0.0, 0.0, 0.0, rig);
     CHECK(max_abs_diff(up, Vector3d(0, -std::sin(0.2), std::cos(0.2))) < kExact);
     // θ = 45°, ρ = √2: (1, 0, 1) → (1, −sin 0.2, cos 0.2); then pan 90°: (sin 0.2, 1, cos 0.2).
-    const Vector3d p = r2d::calib::point_in_pan(std::sqrt(2.0), deg(45), deg(90), 0.0, rig);
+    const Vector3d p = r2d::calib::point_in_pan(std::sqrt(2.0), r2d::units::deg_to_rad(45), r2d::units::deg_to_rad(90), 0.0, rig);
     CHECK(max_abs_diff(p, Vector3d(std::sin(0.2), 1, std::cos(0.2))) < kExact);
 }
 
@@ -112,9 +111,9 @@ TEST_CASE("the mount applies psi about z_L first, then gamma about x_M (§2.2 or
     // By hand, γ = ψ = 90°, θ = 90° (u = x_L), ρ = 1: R_z(90°)·x = y, then R_x(90°)·y = z, so the
     // point is (0, 0, 1). The other order would give R_z(90°)·R_x(90°)·x = y = (0, 1, 0).
     RigInstallation rig;
-    rig.gamma_rad = deg(90);
-    rig.psi_rad = deg(90);
-    CHECK(max_abs_diff(r2d::calib::point_in_pan(1.0, deg(90), 0.0, 0.0, rig), Vector3d(0, 0, 1)) <
+    rig.gamma_rad = r2d::units::deg_to_rad(90);
+    rig.psi_rad = r2d::units::deg_to_rad(90);
+    CHECK(max_abs_diff(r2d::calib::point_in_pan(1.0, r2d::units::deg_to_rad(90), 0.0, 0.0, rig), Vector3d(0, 0, 1)) <
           kExact);
 }
 
@@ -127,7 +126,7 @@ TEST_CASE("t offsets the optical centre and pans with it", "[calib][rig]") {
         REQUIRE(max_abs_diff(r2d::calib::point_in_pan(r.range_m, r.theta_rad, r.pan_rad, 0.0, rig),
                              eq1(r.range_m, r.theta_rad, r.pan_rad) + shift) < kExact);
     }
-    const Vector3d p = r2d::calib::point_in_pan(1.0, 0.0, deg(90), 0.0, rig);
+    const Vector3d p = r2d::calib::point_in_pan(1.0, 0.0, r2d::units::deg_to_rad(90), 0.0, rig);
     CHECK(max_abs_diff(p, Vector3d(-0.01, 0.02, 1.0)) < kExact);
 }
 
@@ -145,18 +144,18 @@ TEST_CASE("tilt about the tilt axis with a lever arm", "[calib][rig]") {
     rig.tilt_lever_arm_m = {0.0, 0.0, 0.05};  // mount origin 5 cm above the tilt axis
     // By hand, τ = 90° about +y, θ = 0, ρ = 1, φ = 0: p_M = (0, 0, 1); p_M + ℓ = (0, 0, 1.05);
     // R_y(90°) takes z to x: (1.05, 0, 0); minus ℓ: (1.05, 0, −0.05).
-    const Vector3d p = r2d::calib::point_in_pan(1.0, 0.0, 0.0, deg(90), rig);
+    const Vector3d p = r2d::calib::point_in_pan(1.0, 0.0, 0.0, r2d::units::deg_to_rad(90), rig);
     CHECK(max_abs_diff(p, Vector3d(1.05, 0, -0.05)) < kExact);
     // The optical centre swings on the lever arm: R_y(90°)·(0, 0, 0.05) − ℓ = (0.05, 0, −0.05).
-    const auto ray = r2d::calib::ray_in_pan(0.0, 0.0, deg(90), rig);
+    const auto ray = r2d::calib::ray_in_pan(0.0, 0.0, r2d::units::deg_to_rad(90), rig);
     CHECK(max_abs_diff(ray.origin_m, Vector3d(0.05, 0, -0.05)) < kExact);
     CHECK(max_abs_diff(ray.direction, Vector3d(1, 0, 0)) < kExact);
     // The same at pan 90°: everything turns with the head, (x, y) → (−y, x).
-    CHECK(max_abs_diff(r2d::calib::point_in_pan(1.0, 0.0, deg(90), deg(90), rig),
+    CHECK(max_abs_diff(r2d::calib::point_in_pan(1.0, 0.0, r2d::units::deg_to_rad(90), r2d::units::deg_to_rad(90), rig),
                        Vector3d(0, 1.05, -0.05)) < kExact);
     // A small tilt, general reading, against the chain written out with Eigen's own rotations.
     rig.t_m = {0.02, -0.01, 0.03};
-    const double tau = deg(7), theta = deg(-40), pan = deg(200), range = 3.0;
+    const double tau = r2d::units::deg_to_rad(7), theta = r2d::units::deg_to_rad(-40), pan = r2d::units::deg_to_rad(200), range = 3.0;
     const Vector3d p_m = 3.0 * Vector3d(std::sin(theta), 0, std::cos(theta)) + rig.t_m;
     const Vector3d p_h =
         Eigen::AngleAxisd(tau, Vector3d::UnitY()) * (p_m + rig.tilt_lever_arm_m) - rig.tilt_lever_arm_m;
@@ -168,11 +167,11 @@ TEST_CASE("a tilt-zero error about y_L is indistinguishable from alpha", "[calib
     // Tilt axis ±y (parallel to y_L), γ = ψ = 0: the tilt-zero error τ₀ rotates the fan within
     // its plane exactly like α, and moves the optical centre to R_y(τ₀)·(t + ℓ) − ℓ.
     RigInstallation with_error;
-    with_error.alpha_rad = deg(0.8);
+    with_error.alpha_rad = r2d::units::deg_to_rad(0.8);
     with_error.t_m = {0.02, 0.01, 0.03};
     with_error.range_offset_m = 0.004;
     with_error.tilt_lever_arm_m = {0.0, 0.0, 0.05};
-    with_error.tilt_zero_error_rad = deg(0.5);
+    with_error.tilt_zero_error_rad = r2d::units::deg_to_rad(0.5);
     for (double axis_sign : {1.0, -1.0}) {
         with_error.tilt_axis = Vector3d(0, axis_sign, 0);
         RigInstallation as_alpha = with_error;
@@ -201,8 +200,8 @@ TEST_CASE("a tilt-zero error about y_L is indistinguishable from alpha", "[calib
                 kExact);
     // ...and the commanded tilt compensates the bias: τ = −α puts the centreline on the pan axis.
     RigInstallation biased;
-    biased.alpha_rad = deg(2);
-    CHECK(max_abs_diff(r2d::calib::ray_in_pan(0.0, 0.3, -deg(2), biased).direction,
+    biased.alpha_rad = r2d::units::deg_to_rad(2);
+    CHECK(max_abs_diff(r2d::calib::ray_in_pan(0.0, 0.3, -r2d::units::deg_to_rad(2), biased).direction,
                        Vector3d::UnitZ()) < kExact);
     // The identity is exact only with γ = 0: an out-of-plane tilt makes the two differ (to
     // second order, ~ρ·γ·τ₀), which is what makes this test able to fail.
@@ -215,16 +214,16 @@ TEST_CASE("a tilt-zero error about y_L is indistinguishable from alpha", "[calib
     tilted_alpha.alpha_rad = tilted.alpha_rad + 0.05;
     tilted_alpha.t_m = Eigen::AngleAxisd(0.05, Vector3d::UnitY()) * (tilted.t_m + tilted.tilt_lever_arm_m) -
                        tilted.tilt_lever_arm_m;
-    CHECK(max_abs_diff(r2d::calib::point_in_pan(10.0, deg(60), 0.0, 0.0, tilted),
-                       r2d::calib::point_in_pan(10.0, deg(60), 0.0, 0.0, tilted_alpha)) > 1e-3);
+    CHECK(max_abs_diff(r2d::calib::point_in_pan(10.0, r2d::units::deg_to_rad(60), 0.0, 0.0, tilted),
+                       r2d::calib::point_in_pan(10.0, r2d::units::deg_to_rad(60), 0.0, 0.0, tilted_alpha)) > 1e-3);
 }
 
 TEST_CASE("a tilt axis along x_L acts like gamma", "[calib][rig]") {
     RigInstallation rig;
-    rig.alpha_rad = deg(1.1);
-    rig.gamma_rad = deg(0.3);
+    rig.alpha_rad = r2d::units::deg_to_rad(1.1);
+    rig.gamma_rad = r2d::units::deg_to_rad(0.3);
     rig.tilt_axis = Vector3d::UnitX();
-    rig.tilt_zero_error_rad = deg(0.7);
+    rig.tilt_zero_error_rad = r2d::units::deg_to_rad(0.7);
     RigInstallation as_gamma = rig;
     as_gamma.tilt_zero_error_rad = 0;
     as_gamma.gamma_rad = rig.gamma_rad + rig.tilt_zero_error_rad;
@@ -236,8 +235,8 @@ TEST_CASE("a tilt axis along x_L acts like gamma", "[calib][rig]") {
 
 TEST_CASE("gauges: psi with the pan zero, t_z along the pan axis", "[calib][rig]") {
     RigInstallation rig;
-    rig.alpha_rad = deg(0.9);
-    rig.psi_rad = deg(3);
+    rig.alpha_rad = r2d::units::deg_to_rad(0.9);
+    rig.psi_rad = r2d::units::deg_to_rad(3);
     rig.t_m = {0.02, 0.01, 0.04};
     rig.range_offset_m = 0.01;
     // (ψ, t, φ) ≡ (0, R_z(−ψ)·t, φ + ψ) when γ = 0 and the tilt is at its zero.
@@ -261,7 +260,7 @@ TEST_CASE("gauges: psi with the pan zero, t_z along the pan axis", "[calib][rig]
 
 TEST_CASE("round trip: point to range along the ray and back", "[calib][rig]") {
     const RigInstallation rig = busy_rig();
-    const double tilt = deg(-4);
+    const double tilt = r2d::units::deg_to_rad(-4);
     for (const Reading& r : readings()) {
         const auto ray = r2d::calib::ray_in_pan(r.theta_rad, r.pan_rad, tilt, rig);
         REQUIRE(std::abs(ray.direction.norm() - 1.0) < kExact);
@@ -298,7 +297,7 @@ TEST_CASE("sensor pose fires ScanGeometry directions along the model's rays", "[
     const ScanGeometry g = ScanGeometry::utm30lx();
     const RigInstallation rig = busy_rig();
     for (double pan : {0.0, 1.0, -2.5})
-        for (double tilt : {0.0, deg(10)}) {
+        for (double tilt : {0.0, r2d::units::deg_to_rad(10)}) {
             const Eigen::Isometry3d sensor = r2d::calib::pan_from_sensor(pan, tilt, rig);
             const Eigen::Isometry3d lidar = r2d::calib::pan_from_lidar(pan, tilt, rig);
             REQUIRE(std::abs(sensor.linear().determinant() - 1.0) < kExact);
@@ -334,24 +333,24 @@ TEST_CASE("project_scan matches the chain point by point", "[calib][rig]") {
     for (Eigen::Index j = 0; j < n; ++j) {
         ranges[j] = 0.5 + 0.02 * static_cast<double>(j % 300);
         thetas[j] = g.angle_rad(static_cast<double>(j));
-        pans[j] = 0.3 + deg(20) * g.step_time_offset_s(static_cast<double>(j));  // 20°/s skew
-        tilts[j] = deg(5) + 1e-4 * static_cast<double>(j);
+        pans[j] = 0.3 + r2d::units::deg_to_rad(20) * g.step_time_offset_s(static_cast<double>(j));  // 20°/s skew
+        tilts[j] = r2d::units::deg_to_rad(5) + 1e-4 * static_cast<double>(j);
     }
     Eigen::Matrix3Xd points(3, n);
-    r2d::calib::project_scan(ranges, thetas, pans, deg(5), rig, points);
+    r2d::calib::project_scan(ranges, thetas, pans, r2d::units::deg_to_rad(5), rig, points);
     for (Eigen::Index j = 0; j < n; ++j)
         REQUIRE(max_abs_diff(points.col(j), r2d::calib::point_in_pan(ranges[j], thetas[j], pans[j],
-                                                                     deg(5), rig)) < kExact);
+                                                                     r2d::units::deg_to_rad(5), rig)) < kExact);
     r2d::calib::project_scan(ranges, thetas, pans, tilts, rig, points);
     for (Eigen::Index j = 0; j < n; ++j)
         REQUIRE(max_abs_diff(points.col(j), r2d::calib::point_in_pan(ranges[j], thetas[j], pans[j],
                                                                      tilts[j], rig)) < kExact);
     // Into a block of a larger matrix, no copy.
     Eigen::Matrix3Xd big = Eigen::Matrix3Xd::Zero(3, n + 10);
-    r2d::calib::project_scan(ranges, thetas, pans, deg(5), rig, big.middleCols(5, n));
+    r2d::calib::project_scan(ranges, thetas, pans, r2d::units::deg_to_rad(5), rig, big.middleCols(5, n));
     for (Eigen::Index j = 0; j < n; ++j)
         REQUIRE(max_abs_diff(big.col(5 + j), r2d::calib::point_in_pan(ranges[j], thetas[j], pans[j],
-                                                                      deg(5), rig)) < kExact);
+                                                                      r2d::units::deg_to_rad(5), rig)) < kExact);
     CHECK(big.col(4).isZero());
     CHECK(big.col(n + 5).isZero());
     Eigen::Matrix3Xd short_out(3, n - 1);
@@ -368,12 +367,12 @@ TEST_CASE("PTU positions and radians", "[calib][rig][ptu]") {
     CHECK(std::abs(r2d::calib::ptu_positions_to_rad(56000, kPtuPanArcsecPerPosition) - 2 * kPi) <
           1e-7);
     CHECK(std::abs(r2d::calib::ptu_positions_to_rad(1, kPtuPanArcsecPerPosition) -
-                   deg(23.142857 / 3600)) < 1e-15);
+                   r2d::units::deg_to_rad(23.142857 / 3600)) < 1e-15);
     // Tilt limit −27999 ≈ −90° (PANTHYR), 9333 ≈ +30°.
-    CHECK(std::abs(r2d::calib::ptu_positions_to_rad(-27999, kPtuTiltArcsecPerPosition) - deg(-90)) <
-          deg(0.01));
-    CHECK(std::abs(r2d::calib::ptu_positions_to_rad(9333, kPtuTiltArcsecPerPosition) - deg(30)) <
-          deg(0.01));
+    CHECK(std::abs(r2d::calib::ptu_positions_to_rad(-27999, kPtuTiltArcsecPerPosition) - r2d::units::deg_to_rad(-90)) <
+          r2d::units::deg_to_rad(0.01));
+    CHECK(std::abs(r2d::calib::ptu_positions_to_rad(9333, kPtuTiltArcsecPerPosition) - r2d::units::deg_to_rad(30)) <
+          r2d::units::deg_to_rad(0.01));
     const double step = r2d::calib::ptu_positions_to_rad(1, kPtuPanArcsecPerPosition);
     CHECK(r2d::calib::ptu_rad_to_positions(0.4 * step, kPtuPanArcsecPerPosition) == 0);
     CHECK(r2d::calib::ptu_rad_to_positions(0.6 * step, kPtuPanArcsecPerPosition) == 1);
@@ -411,7 +410,7 @@ TEST_CASE("the chain differentiates with AutoDiffScalar", "[calib][rig]") {
         return rig;
     };
     const RigInstallation rig = busy_rig();
-    const double range = 4.0, theta = deg(35), pan = deg(120), tilt = deg(8);
+    const double range = 4.0, theta = r2d::units::deg_to_rad(35), pan = r2d::units::deg_to_rad(120), tilt = r2d::units::deg_to_rad(8);
     const auto ad = r2d::calib::point_in_pan<Ad>(Ad(range), Ad(theta), Ad(pan), Ad(tilt), seeded(rig));
     for (int k = 0; k < 11; ++k) {
         const double h = 1e-6;

@@ -16,9 +16,10 @@
 using namespace r2d::calib;
 using r2d::calib::test::deg;
 
+using r2d::calib::test::kNaN;
+
 namespace {
 
-constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
 // An 11-step geometry (steps 535..545) so a whole file is ~1 kB and every byte can be attacked.
 ScanGeometry tiny_geometry() {

@@ -1,7 +1,15 @@
-# r2dlidard's device-free foundations: the systemd side, atomic files, the state file.
-r2d_add_test(test_daemon_notify SOURCES test_notify.cpp LIBS r2d_daemon)
-r2d_add_test(test_daemon_atomic_file SOURCES test_atomic_file.cpp LIBS r2d_daemon)
-r2d_add_test(test_daemon_state SOURCES test_state_store.cpp LIBS r2d_daemon r2d_calib_json r2d_common)
+# The daemon's parts in process, one executable: the systemd side, atomic files, the state file,
+# the configuration and the shipped files read from the source tree, the network sandbox
+# r2dlidard-generator derives from it, the capture pipeline and the sweep recorder against the
+# simulator's synthesised sweeps, the protocol's objects beside docs/protocol.md (every member
+# the document lists), and the online bias controller (pure decisions, plus the real bias stage
+# on synthetic sweeps).
+r2d_add_test(test_daemon
+  SOURCES test_notify.cpp test_atomic_file.cpp test_state_store.cpp test_daemon_config.cpp test_sandbox.cpp
+          test_capture.cpp test_protocol_objects.cpp test_online_bias.cpp
+  LIBS r2d_daemon r2d_calib_json r2d_common r2d_daemon_config r2d_daemon_capture r2d_daemon_protocol
+       r2d_daemon_sched r2d_sim_core)
+target_compile_definitions(test_daemon PRIVATE R2D_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 
 # `cmake --install` of the systemd component into a temporary prefix: the files land, with the
 # settings the daemon relies on; then systemd-analyze verify (skipped where it is not installed).
@@ -20,18 +28,26 @@ add_test(NAME systemd_security
                  $<TARGET_FILE:r2dlidard-generator> ${PROJECT_SOURCE_DIR})
 set_tests_properties(systemd_security PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 60)
 add_dependencies(r2d_tests r2dlidard-generator)
-r2d_add_test(test_daemon_worker THREADS SOURCES test_worker.cpp LIBS r2d_daemon)
 
-# The configuration, and the shipped files read from the source tree.
-r2d_add_test(test_daemon_config SOURCES test_daemon_config.cpp LIBS r2d_daemon_config)
-# The network sandbox r2dlidard-generator derives from the configuration.
-r2d_add_test(test_daemon_sandbox SOURCES test_sandbox.cpp LIBS r2d_daemon_config)
-target_compile_definitions(test_daemon_config PRIVATE R2D_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+# The parts that share data across threads (TSan runs these): the worker; the control server
+# in-process on a temporary socket with a scripted backend, through the client library; the
+# protocol as a table (every class answered with its id, every ERROR of the server and the
+# request parser with its request, field, reason and message); the USB hotplug monitor (libusb:
+# the watch list, the bookkeeping, the life cycle with and without USB access, whichever the
+# machine gives, plus the forced unavailable paths).
+r2d_add_test(test_daemon_threads THREADS
+  SOURCES test_worker.cpp test_control_server.cpp test_control_protocol.cpp test_hotplug.cpp
+  LIBS r2d_daemon r2d_daemon_control r2d_daemon_hotplug r2d_client r2d_asio r2d_common)
 
-# A test that runs r2dsim and r2dlidard as programs: both built first, their paths and the source
-# tree (config/sim/rig.toml) compiled in. `name` is also the source file's name.
+# Tests that run r2dsim and r2dlidard as programs: both built first, their paths and the source
+# tree (config/sim/rig.toml) compiled in. Without SOURCES, `name` is also the source file's name.
 function(r2d_add_daemon_sim_test name)
-  r2d_add_test(${name} SPAWNS ${ARGN} SOURCES ${name}.cpp LIBS r2d_client r2d_test_support nlohmann_json::nlohmann_json)
+  cmake_parse_arguments(D "" "" "SOURCES" ${ARGN})
+  if(NOT D_SOURCES)
+    set(D_SOURCES ${name}.cpp)
+  endif()
+  r2d_add_test(${name} SPAWNS ${D_UNPARSED_ARGUMENTS} SOURCES ${D_SOURCES}
+               LIBS r2d_client r2d_test_support nlohmann_json::nlohmann_json)
   add_dependencies(${name} r2dsim r2dlidard)
   target_compile_definitions(${name} PRIVATE
     R2DSIM_PATH="$<TARGET_FILE:r2dsim>"
@@ -39,43 +55,24 @@ function(r2d_add_daemon_sim_test name)
     R2D_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 endfunction()
 
-# r2dlidard end to end on r2dsim's rig, with a client on the control socket and a NOTIFY_SOCKET
-# the test owns.
-r2d_add_daemon_sim_test(test_r2dlidard_e2e SLOWEST_S 62)
+# r2dlidard, the program: end to end on r2dsim's rig, with a client on the control socket and a
+# NOTIFY_SOCKET the test owns; the refusals only the real daemon's backend produces (without
+# devices, and on r2dsim's rig) and a fuzz against the real process (alive, answering, no
+# connection or fd leaked); faults during capture through r2dsim's control socket (the daemon
+# keeps running, reports, recovers, and marks interrupted sweeps incomplete); its command line
+# and startup errors.
+r2d_add_daemon_sim_test(test_r2dlidard SLOWEST_S 62
+  SOURCES test_r2dlidard_e2e.cpp test_r2dlidard_protocol.cpp test_r2dlidard_faults.cpp test_r2dlidard_cli.cpp)
 
 # r2dlidard capturing with r2dsim's PTU in the most different plausible units (TCP echo on and
 # paced with a banner; the pty at 2400 baud with power-up text while it connects; TCP terse,
 # no banner, jittered latency).
 r2d_add_daemon_sim_test(test_r2dlidard_ptu_variants TIMING)
 
-
-# The capture pipeline and the sweep recorder against the simulator's synthesised sweeps.
-r2d_add_test(test_daemon_capture SOURCES test_capture.cpp LIBS r2d_daemon_capture r2d_sim_core)
-
-
 # r2dlidard in-process on scripted devices and a manual clock: modes, calibration, online bias,
 # device faults, reload and stop, in milliseconds.
 r2d_add_test(test_daemon_inproc SOURCES test_daemon_inproc.cpp LIBS r2d_daemon_app r2d_daemon_state r2d_calib)
 
-# The protocol's objects beside docs/protocol.md: every member the document lists.
-r2d_add_test(test_daemon_protocol_objects SOURCES test_protocol_objects.cpp LIBS r2d_daemon_protocol r2d_calib_json)
-
-# The control server in-process on a temporary socket with a scripted backend, through the
-# client library (docs/protocol.md).
-r2d_add_test(test_daemon_control_server THREADS SOURCES test_control_server.cpp
-             LIBS r2d_daemon_control r2d_daemon r2d_client r2d_asio r2d_common)
-# docs/protocol.md as a table: every class answered with its id, every ERROR of the server and
-# the request parser with its request, field, reason and message.
-r2d_add_test(test_daemon_control_protocol THREADS SOURCES test_control_protocol.cpp
-             LIBS r2d_daemon_control r2d_daemon r2d_client r2d_asio r2d_common)
-
-# The refusals only the real daemon's backend produces (without devices, and on r2dsim's rig),
-# and a fuzz against the real r2dlidard process: alive, answering, no connection or fd leaked.
-r2d_add_daemon_sim_test(test_r2dlidard_protocol)
-
-
-# The online bias controller: pure decisions, plus the real bias stage on synthetic sweeps.
-r2d_add_test(test_daemon_online_bias SOURCES test_online_bias.cpp LIBS r2d_daemon_sched r2d_sim_core)
 # The sweep scheduler against r2dsim's PTU over TCP (its truth file is the ground truth).
 if(TARGET r2dsim)
   r2d_add_test(test_daemon_scheduler SPAWNS SOURCES test_scheduler.cpp
@@ -84,28 +81,12 @@ if(TARGET r2dsim)
   target_compile_definitions(test_daemon_scheduler PRIVATE R2DSIM_PATH="$<TARGET_FILE:r2dsim>")
 endif()
 
-
-# The USB hotplug monitor (libusb): the watch list, the bookkeeping, the life cycle with and
-# without USB access (whichever the machine gives, plus the forced unavailable paths).
-r2d_add_test(test_daemon_hotplug THREADS SOURCES test_hotplug.cpp LIBS r2d_daemon_hotplug r2d_common)
-
 # r2dctl run as a program against the in-process control server; its files are read back by the
 # independent reader of tests/support. Holds the 36 s stalled-client acceptance run.
 r2d_add_test(test_r2dctl SPAWNS SLOWEST_S 36 SOURCES test_r2dctl.cpp
              LIBS r2d_daemon_control r2d_daemon r2d_client r2d_asio r2d_common r2d_test_cloud_reader)
 target_compile_definitions(test_r2dctl PRIVATE R2DCTL_PATH="$<TARGET_FILE:r2dctl>")
 add_dependencies(test_r2dctl r2dctl)
-
-# r2dlidard's command line and startup errors (no devices).
-r2d_add_test(test_r2dlidard_cli SPAWNS SOURCES test_r2dlidard_cli.cpp LIBS r2d_test_support nlohmann_json::nlohmann_json)
-add_dependencies(test_r2dlidard_cli r2dlidard)
-target_compile_definitions(test_r2dlidard_cli PRIVATE
-  R2DLIDARD_PATH="$<TARGET_FILE:r2dlidard>"
-  R2D_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-
-# r2dlidard under faults during capture (issue 5): r2dsim's fault injection through its control
-# socket; the daemon keeps running, reports, recovers, and marks interrupted sweeps incomplete.
-r2d_add_daemon_sim_test(test_r2dlidard_faults SLOWEST_S 30)
 
 # The soak's CI smoke (bench/soak.cpp): ~2 min of r2dsim + r2dlidard with a fault every few
 # seconds, every kind drawn; fails when a fault is not recovered or a loss is unexplained.

@@ -24,7 +24,7 @@ std::string error_of(const r2d::Result<DaemonConfig>& r) {
 }
 DaemonConfig parse_ok(std::string_view text) { return config_of(parse_daemon_config(text, "f.toml")); }
 
-std::string read_file(const std::string& path) {
+std::string read_shipped_file(const std::string& path) {
     std::ifstream in(path);
     REQUIRE(in);
     std::ostringstream ss;
@@ -34,7 +34,7 @@ std::string read_file(const std::string& path) {
 
 /// The value of `Key=` in a systemd unit file (the first such line).
 std::string unit_setting(const std::string& path, const std::string& key) {
-    std::istringstream in(read_file(path));
+    std::istringstream in(read_shipped_file(path));
     std::string line;
     while (std::getline(in, line))
         if (line.rfind(key + "=", 0) == 0) return line.substr(key.size() + 1);
@@ -113,7 +113,7 @@ TEST_CASE("the robot's shipped configuration spells out exactly the defaults", "
 
     // Every key of the schema appears in it (commented out where the key is optional without a
     // default value): the JSON's keys are the schema's.
-    const std::string text = read_file(path);
+    const std::string text = read_shipped_file(path);
     const nlohmann::json j = to_json(DaemonConfig{});
     const auto check_keys = [&](const nlohmann::json& table, const std::string& prefix, auto&& self) -> void {
         for (const auto& [key, value] : table.items()) {
@@ -137,7 +137,7 @@ TEST_CASE("the robot's shipped configuration spells out exactly the defaults", "
 }
 
 TEST_CASE("docs/config.md documents every key", "[daemon][config]") {
-    const std::string doc = read_file(R2D_SOURCE_DIR "/docs/config.md");
+    const std::string doc = read_shipped_file(R2D_SOURCE_DIR "/docs/config.md");
     const auto check_keys = [&](const nlohmann::json& table, const std::string& prefix, auto&& self) -> void {
         for (const auto& [key, value] : table.items()) {
             if (value.is_object()) {
