@@ -45,8 +45,8 @@ endif()
 # The targets r2d_inproc_tests (inproc and threads) and r2d_thread_tests build one group alone.
 option(R2D_UNITY_TESTS "Compile each test executable's files as unity batches" ON)
 set(R2D_UNITY_TESTS_BATCH 6 CACHE STRING "Test files per unity batch (0: one batch per executable)")
-# Scheduling (scripts/test.sh), with tests/ctest-resources.json: each core is a "cpu" resource of
-# two slots, and there are R2D_REALTIME_TESTS_PER_CORE "realtime" slots per core.
+# Scheduling (scripts/test.sh), with tests/ctest-resources.json: "cpu" has two slots per core, and
+# "realtime" R2D_REALTIME_TESTS_PER_CORE slots per core.
 #   - a test that computes takes a whole core (cpu:2);
 #   - a real-time test that asserts timing (clock model, pan model, complete sweeps at 2400 baud;
 #     TIMING) takes half a core and a realtime slot: a core then runs one computing test or up
@@ -62,17 +62,13 @@ set(R2D_UNITY_TESTS_BATCH 6 CACHE STRING "Test files per unity batch (0: one bat
 # Without a resource file (a plain `ctest -j2`) the groups are ignored.
 set(R2D_REALTIME_TESTS_PER_CORE 4 CACHE STRING "Real-time tests run at once per core (ctest resource slots)")
 cmake_host_system_information(RESULT _r2d_cores QUERY NUMBER_OF_LOGICAL_CORES)
-set(_r2d_cpu_slots "")
-set(_r2d_rt_slots "")
-math(EXPR _r2d_last_core "${_r2d_cores} - 1")
-foreach(i RANGE ${_r2d_last_core})
-  string(APPEND _r2d_cpu_slots "{\"id\": \"${i}\", \"slots\": 2},")
-  string(APPEND _r2d_rt_slots "{\"id\": \"${i}\", \"slots\": ${R2D_REALTIME_TESTS_PER_CORE}},")
-endforeach()
-string(REGEX REPLACE ",$" "" _r2d_cpu_slots "${_r2d_cpu_slots}")
-string(REGEX REPLACE ",$" "" _r2d_rt_slots "${_r2d_rt_slots}")
+# One pool of each, not one resource per core: with a "cpu" of two slots per core, timing tests
+# holding one slot on each core left no core with the two a computing test needs, and the
+# computing tests waited until the end.
+math(EXPR _r2d_cpu_slots "2 * ${_r2d_cores}")
+math(EXPR _r2d_rt_slots "${R2D_REALTIME_TESTS_PER_CORE} * ${_r2d_cores}")
 file(WRITE ${CMAKE_CURRENT_BINARY_DIR}/ctest-resources.json
-     "{\"version\": {\"major\": 1, \"minor\": 0}, \"local\": [{\"cpu\": [${_r2d_cpu_slots}], \"realtime\": [${_r2d_rt_slots}]}]}\n")
+     "{\"version\": {\"major\": 1, \"minor\": 0}, \"local\": [{\"cpu\": [{\"id\": \"0\", \"slots\": ${_r2d_cpu_slots}}], \"realtime\": [{\"id\": \"0\", \"slots\": ${_r2d_rt_slots}}]}]}\n")
 set(_r2d_schedule_inproc RESOURCE_GROUPS cpu:2)
 set(_r2d_schedule_threads RESOURCE_GROUPS cpu:2)
 set(_r2d_schedule_numeric RESOURCE_GROUPS cpu:2)
