@@ -118,7 +118,9 @@ function(r2d_add_test name)
   if(T_SLOWEST_S)
     set(cost ${T_SLOWEST_S})
   endif()
-  catch_discover_tests(${name} PROPERTIES TIMEOUT 300 LABELS ${label} ${schedule} COST ${cost})
+  # A case's name must not hold ';': CMake splits the discovered name there, and the truncated
+  # filter matches no case. --warn NoTests makes such a run fail instead of passing with nothing run.
+  catch_discover_tests(${name} EXTRA_ARGS --warn NoTests PROPERTIES TIMEOUT 300 LABELS ${label} ${schedule} COST ${cost})
 endfunction()
 
 add_subdirectory(support)

@@ -144,7 +144,7 @@ TEST_CASE("uncalibrated: the initial installation as is, and its metrics tell a 
     CHECK(wrong.thickness_m > at_truth.thickness_m + 0.01);
 }
 
-TEST_CASE("paper: α from the bias stage, γ and t from Alismail, within their sigmas; front/followed diagnostics") {
+TEST_CASE("paper: α from the bias stage, γ and t from Alismail, within their sigmas, front/followed diagnostics") {
     const PipelineOutcome out = run_pipeline(Pipeline::paper, pipeline_room_sweep(), RigInstallation{});
     INFO(out.result.failure);
     REQUIRE(out.result.ok);

@@ -102,7 +102,7 @@ TEST_CASE("cli: edge values of the checks are accepted", "[common][cli]") {
     }
 }
 
-TEST_CASE("cli: --help exits 0; a subcommand is seen and keeps words that look like options", "[common][cli]") {
+TEST_CASE("cli: --help exits 0, a subcommand is seen and keeps words that look like options", "[common][cli]") {
     Bound help;
     const auto help_code = parse({"--help"}, help);
     REQUIRE(help_code);

@@ -43,7 +43,7 @@ TEST_CASE("throttle logs the first occurrence, then one per interval with a supp
     CHECK(recs[2].message == "bad checksum (+39 suppressed)");
 }
 
-TEST_CASE("nested captures both see messages; a destroyed capture stops capturing", "[log]") {
+TEST_CASE("nested captures both see messages, a destroyed capture stops capturing", "[log]") {
     r2d::log::Capture outer;
     r2d::log::Logger logger("x");
     {

@@ -14,7 +14,7 @@
 
 using namespace r2d::text;
 
-TEST_CASE("escaped_preview: printable ASCII as is, every other byte as \\xNN, cut with ...", "[common][text]") {
+TEST_CASE("escaped_preview: printable ASCII as is, every other byte as a hex escape, cut with an ellipsis", "[common][text]") {
     struct Row {
         std::string in;
         std::size_t max;

@@ -986,7 +986,7 @@ TEST_CASE("the queue's byte bound counts what a waiting half sweep holds (28 byt
     CHECK(status.json["client"]["dropped_frames"] == 3);
 }
 
-TEST_CASE("scan frames and pushed events pass waiting half sweeps; answers and what follows them keep their place",
+TEST_CASE("scan frames and pushed events pass waiting half sweeps, answers and what follows them keep their place",
           "[control][large][order]") {
     ServerFixture f;
     Connection c = f.connect();

@@ -426,7 +426,7 @@ TEST_CASE("in-process: the online bias decisions after each sweep in capture mod
     }
 }
 
-TEST_CASE("in-process: each device fault in the middle of a sweep ends it incomplete; capture recovers",
+TEST_CASE("in-process: each device fault in the middle of a sweep ends it incomplete, capture recovers",
           "[daemon][inproc]") {
     Bench b;
     b.start();

@@ -144,7 +144,7 @@ TEST_CASE("the default watch list: the UTM-30LX and the common USB-serial adapte
     CHECK(distinct.size() == matches.size());
 }
 
-TEST_CASE("a configured watch list replaces the defaults; the first entry wins", "[daemon][hotplug]") {
+TEST_CASE("a configured watch list replaces the defaults, the first entry wins", "[daemon][hotplug]") {
     const std::vector<UsbMatch> custom = {
         {{0x0403, 0x6001}, UsbRole::lidar, "a LIDAR behind an FTDI"},
         {{0x0403, 0x6001}, UsbRole::serial_adapter, "shadowed"},

@@ -625,7 +625,7 @@ TEST_CASE("scan-grid: TM1 and II read the timer when they answer, and replies ke
     CHECK(chunks[5].bytes.find("LASR:ON") != std::string::npos);
 }
 
-TEST_CASE("scan-grid: MD's acknowledgement comes first, the stream starts at it; QT after the block in flight",
+TEST_CASE("scan-grid: MD's acknowledgement comes first, the stream starts at it, QT after the block in flight",
           "[sim][device]") {
     Harness h(grid_config(0.5));
     h.now = 103 * kMs;

@@ -24,7 +24,7 @@ PtuHarness quiet(bool terse, PtuConfig cfg = fast_ptu_config()) {
 
 }  // namespace
 
-TEST_CASE("ptu sim: factory defaults are echo on and verbose; delimiters decide the leading LF", "[sim][ptu]") {
+TEST_CASE("ptu sim: factory defaults are echo on and verbose, delimiters decide the leading LF", "[sim][ptu]") {
     PtuHarness h;
     CHECK(h.send("PP ") == "PP * Current Pan position is 0\r\n");
     CHECK(h.send("pp\r") == "pp\r\n* Current Pan position is 0\r\n");
@@ -166,7 +166,7 @@ TEST_CASE("ptu sim: limits refuse targets with the exact texts and nothing moves
     CHECK(h.send("PP30000 ") == "*\r\n");
 }
 
-TEST_CASE("ptu sim: a trapezoidal move ends at the computed time; PP mid-move is intermediate", "[sim][ptu][motion]") {
+TEST_CASE("ptu sim: a trapezoidal move ends at the computed time, PP mid-move is intermediate", "[sim][ptu][motion]") {
     PtuHarness h = quiet(true);
     // 5000 counts at 1000 pos/s, 2000 pos/s^2: 0.5 s ramps, end at 5000/1000 + 1000/2000 = 5.5 s.
     const std::int64_t t0 = h.now;
@@ -211,7 +211,7 @@ TEST_CASE("ptu sim: A answers when motion ends and holds later commands", "[sim]
     CHECK(h.send("I ") == "*\r\n");
 }
 
-TEST_CASE("ptu sim: halt decelerates; reset homes and replies with the limit pieces", "[sim][ptu][motion]") {
+TEST_CASE("ptu sim: halt decelerates, reset homes and replies with the limit pieces", "[sim][ptu][motion]") {
     PtuHarness h = quiet(true);
     h.send("PP20000 ", 2000);  // cruising at 1000 pos/s
     const double before = h.device.pan_counts_at(h.now);
@@ -225,7 +225,7 @@ TEST_CASE("ptu sim: halt decelerates; reset homes and replies with the limit pie
     CHECK(h.send("RP ", 10) == "!P!P*\r\n");
 }
 
-TEST_CASE("ptu sim: CV makes PS a signed velocity; without PCE the pan stops at its limit with !P",
+TEST_CASE("ptu sim: CV makes PS a signed velocity, without PCE the pan stops at its limit with !P",
           "[sim][ptu][velocity]") {
     PtuHarness h = quiet(true);
     CHECK(h.send("CV PS-2000 ", 1500) == "*\r\n*\r\n");
@@ -404,7 +404,7 @@ TEST_CASE("ptu sim: the codec's decoder reads every reply the simulator writes",
     for (const auto& r : sink.replies) CHECK(r.echoed);
 }
 
-TEST_CASE("ptu sim: the TCP banner is at once and for TCP only; the power-up text for the line", "[sim][ptu][baud]") {
+TEST_CASE("ptu sim: the TCP banner is at once and for TCP only, the power-up text for the line", "[sim][ptu][baud]") {
     PtuConfig cfg;
     cfg.power_up_text_delay_ms = 1.0;
     PtuDevice dev(cfg, 0);
@@ -466,7 +466,7 @@ TEST_CASE("ptu sim: the network interface starts echo off and verbose, the seria
     CHECK(bytes_for(k.chunks(50), PtuLink::tcp) == "PP\r\n* 0\r\n");
 }
 
-TEST_CASE("ptu sim: TCP replies go out whole when made; paced they trickle a byte at a time", "[sim][ptu][baud]") {
+TEST_CASE("ptu sim: TCP replies go out whole when made, paced they trickle a byte at a time", "[sim][ptu][baud]") {
     const std::string reply = "* Current Pan position is 0\r\n";
     {
         PtuDevice dev(PtuConfig{}, 0);  // 9600 baud on the line
@@ -543,7 +543,7 @@ TEST_CASE("ptu sim: the power-up text goes out its configured delay after the pt
     CHECK(at_once.poll(2000 * kPtuMs).empty());
 }
 
-TEST_CASE("ptu sim: B sets both speeds and moves both axes; a refused B changes nothing", "[sim][ptu][motion]") {
+TEST_CASE("ptu sim: B sets both speeds and moves both axes, a refused B changes nothing", "[sim][ptu][motion]") {
     PtuHarness h = quiet(true);
     CHECK(h.send("B ") == "* 0,0,1000,1000\r\n");
     CHECK(h.send("B2000,-1000,2000,3000 ") == "*\r\n");

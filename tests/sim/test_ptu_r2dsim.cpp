@@ -144,7 +144,7 @@ TEST_CASE("r2dsim ptu: TCP banner, commands, pty, control requests, truth file",
     CHECK(t["pan_rad"].get<double>() == Approx(200 * 23.142857 / 3600 * M_PI / 180));
 }
 
-TEST_CASE("r2dsim ptu: off by default; ptu requests then get an error", "[sim][ptu][r2dsim]") {
+TEST_CASE("r2dsim ptu: off by default, ptu requests then get an error", "[sim][ptu][r2dsim]") {
     TempDir dir;
     const std::string ctl = dir.file("ctl");
     SimProcess sim(R2DSIM_PATH, {"--tcp", "127.0.0.1:0", "--control", ctl, "--log-level", "warn"});

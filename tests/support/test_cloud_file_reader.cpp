@@ -338,7 +338,7 @@ TEST_CASE("the PCD spec's example header, and PCD with COUNT > 1, padding fields
     }
 }
 
-TEST_CASE("an ASCII body's last line may lack its newline; a file is read from disk", "[cloud_file]") {
+TEST_CASE("an ASCII body's last line may lack its newline, a file is read from disk", "[cloud_file]") {
     const std::string ply = "ply\nformat ascii 1.0\nelement v 2\nproperty uchar a\nend_header\n1\n2";
     CHECK(expect_read(cf::read_ply(ply)).element("v").column("a").unsigned_integer(1) == 2);
     const auto missing = cf::read_cloud_file_at("/nonexistent/cloud.ply");
