@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
 # The README's test command: installs what is missing (scripts/setup.sh), configures build/ with
 # warnings as errors and without debug information (a third of the compile time; reconfigure
-# with -DR2D_DEBUG_INFO=ON for a debugger), builds what the suite runs (the target r2d_tests: the
-# test executables and the programs they start; not the benchmarks no test runs, which
-# `cmake --build build` adds), runs the whole suite with ctest, and prints how long each step took
-# and the slowest compiles.
+# with -DR2D_DEBUG_INFO=ON for a debugger), builds everything (the benchmarks too, so that every
+# program keeps compiling warning-free), runs the whole suite with ctest, and prints how long each
+# step took and the slowest compiles. For a quicker loop, `cmake --build build --target r2d_tests`
+# builds only what the suite runs.
 # ctest runs up to 6 tests per core: a test that computes takes a core, a real-time one (waiting on
 # r2dsim and r2dlidard children) one of four slots per core, a real-time one that asserts timing
 # half a core as well; the executables with the longest cases start first (tests/CMakeLists.txt,
@@ -19,7 +19,7 @@ now() { date +%s.%N; }
 t0=$(now)
 cmake -S . -B build -G Ninja -DR2D_WERROR=ON -DR2D_DEBUG_INFO=OFF
 t1=$(now)
-cmake --build build -j"$cores" --target r2d_tests
+cmake --build build -j"$cores"
 t2=$(now)
 status=0
 ctest --test-dir build --output-on-failure -j$((6 * cores)) --timeout 600 \

@@ -82,8 +82,8 @@ set(_r2d_cost_process 10)
 add_custom_target(r2d_inproc_tests)
 add_custom_target(r2d_thread_tests)
 # Everything the whole suite runs: the test executables, which depend on the programs they start,
-# and the programs the non-Catch tests run. scripts/test.sh builds this, not the benchmarks that
-# no test runs; `cmake --build build` builds those too, and CI builds them right after.
+# and the programs the non-Catch tests run: a quicker build while working on a change than the
+# whole tree, which scripts/test.sh builds (the benchmarks no test runs too).
 add_custom_target(r2d_tests)
 function(r2d_add_test name)
   cmake_parse_arguments(T "SPAWNS;THREADS;NUMERIC;TIMING" "SLOWEST_S" "SOURCES;LIBS" ${ARGN})
