@@ -1,6 +1,5 @@
 #!/usr/bin/env bash
-# CI's hardening stage, after the test command (.ci/run): the soak's smoke (two minutes of r2dsim
-# + r2dlidard with a fault every few seconds, ctest label soak, in build/), the in-process tests under ASan+UBSan
+# CI's hardening stage, after the test command (.ci/run): the in-process tests under ASan+UBSan
 # and TSan (scripts/sanitize.sh, build-asan and build-tsan) and a short fuzz run of every parser
 # over its seeds, which include the inputs of past findings (scripts/fuzz.sh, build-fuzz): a
 # regression guard, not a campaign. Installs clang-16 and the sanitizer runtimes (setup.sh --tests).
@@ -8,14 +7,9 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh --tests
-ts=$(date +%s)
-# The test command has configured and built build/ already; alone, this configures it the same way.
-[[ -f build/CMakeCache.txt ]] || cmake -S . -B build -G Ninja -DR2D_WERROR=ON -DR2D_DEBUG_INFO=OFF
-cmake --build build -j"$(nproc)" --target soak
-ctest --test-dir build --output-on-failure -L soak
 t0=$(date +%s)
 bash scripts/sanitize.sh
 t1=$(date +%s)
 R2D_FUZZ_PARALLEL=2 bash scripts/fuzz.sh "${R2D_CI_FUZZ_SECONDS:-20}"
 t2=$(date +%s)
-echo "hardening: soak smoke $((t0 - ts)) s, sanitizers $((t1 - t0)) s, fuzz smoke $((t2 - t1)) s"
+echo "hardening: sanitizers $((t1 - t0)) s, fuzz smoke $((t2 - t1)) s"

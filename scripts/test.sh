@@ -9,10 +9,8 @@
 # r2dsim and r2dlidard children) one of four slots per core, a real-time one that asserts timing
 # half a core as well; the executables with the longest cases start first (tests/CMakeLists.txt,
 # "Scheduling").
-# The soak's two-minute smoke (label soak) is left out: it is a hardening check, and CI's
-# hardening stage (scripts/harden.sh) runs it. Arguments replace that default selection.
-# CI (.ci/run) runs this, then the hardening stage.
-#   bash scripts/test.sh [ctest arguments…]     e.g. -R scip, -L inproc, -L soak
+# CI (.ci/run) runs this, then the hardening stage (scripts/harden.sh).
+#   bash scripts/test.sh [ctest arguments…]     e.g. -R scip, -L inproc
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
@@ -23,7 +21,6 @@ cmake -S . -B build -G Ninja -DR2D_WERROR=ON -DR2D_DEBUG_INFO=OFF
 t1=$(now)
 cmake --build build -j"$cores"
 t2=$(now)
-[[ $# -gt 0 ]] || set -- -LE soak
 status=0
 ctest --test-dir build --output-on-failure -j$((6 * cores)) --timeout 600 \
   --resource-spec-file "$PWD/build/tests/ctest-resources.json" "$@" || status=$?

@@ -58,7 +58,7 @@ set(R2D_UNITY_TESTS_BATCH 6 CACHE STRING "Test files per unity batch (0: one bat
 # ctest starts the highest COST first; a clean clone has no timings of earlier runs, and an
 # explicit COST wins over them anyway. Each label has a default COST, and an executable holding
 # cases that run half a minute or more says how long its slowest takes on a quiet 2-core machine
-# (r2d_add_test(... SLOWEST_S n)), so that those start first and not at the end.
+# (r2d_add_test(... SLOWEST_S n)), so that those start beside the soak and not at the end.
 # Without a resource file (a plain `ctest -j2`) the groups are ignored.
 set(R2D_REALTIME_TESTS_PER_CORE 4 CACHE STRING "Real-time tests run at once per core (ctest resource slots)")
 cmake_host_system_information(RESULT _r2d_cores QUERY NUMBER_OF_LOGICAL_CORES)
