@@ -40,9 +40,15 @@ int main(int argc, char** argv) {
         clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
         return static_cast<double>(ts.tv_sec) * 1e3 + static_cast<double>(ts.tv_nsec) * 1e-6;
     };
-    for (const bool fit_range_offset : {true, false}) {
+    struct Variant {
+        bool fit_range_offset;
+        bool detect_change;
+    };
+    for (const Variant variant : {Variant{true, true}, Variant{false, true}, Variant{false, false}}) {
+    const bool fit_range_offset = variant.fit_range_offset;
     calib::BiasOptions options;
     options.fit_range_offset = fit_range_offset;
+    options.detect_change = variant.detect_change;
     std::vector<double> ms, cpu_ms;
     calib::BiasResult result;
     for (int i = 0; i < runs; ++i) {
@@ -55,9 +61,9 @@ int main(int argc, char** argv) {
     }
     std::sort(ms.begin(), ms.end());
     std::sort(cpu_ms.begin(), cpu_ms.end());
-    std::printf("find_bias_angle on one 360 deg sweep (%lld scans, %lld rays), %d runs, fit_range_offset %s\n",
+    std::printf("find_bias_angle on one 360 deg sweep (%lld scans, %lld rays), %d runs, fit_range_offset %s, change test %s\n",
                 static_cast<long long>(sweep.scan_count()), static_cast<long long>(sweep.ray_count()), runs,
-                fit_range_offset ? "on (default)" : "off");
+                fit_range_offset ? "on (default)" : "off", variant.detect_change ? "on (default)" : "off");
     std::printf("  wall: median %.2f ms   best %.2f ms   worst %.2f ms   (target < 50 ms)\n", ms[ms.size() / 2],
                 ms.front(), ms.back());
     std::printf("  thread CPU: median %.2f ms   best %.2f ms\n", cpu_ms[cpu_ms.size() / 2], cpu_ms.front());

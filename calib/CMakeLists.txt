@@ -10,6 +10,7 @@ add_library(r2d_calib
   src/metrics.cpp
   src/sweep_file.cpp
   src/bias.cpp
+  src/bias_change.cpp
   src/cloud_tools.cpp
   src/estimator.cpp
   src/planes.cpp

@@ -17,6 +17,7 @@
 // window where 2h does not. The pairs are extracted at the current δρ (their "base"), and the
 // model's δρ enters as Δ = δρ − base.
 #include "r2d/calib/bias.hpp"
+#include "r2d/calib/bias_change.hpp"
 
 #include "r2d/common/result.hpp"
 #include "r2d/common/units.hpp"
@@ -27,6 +28,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <cstdio>
 #include <limits>
 #include <optional>
 #include <string>
@@ -937,7 +939,35 @@ BiasEstimate estimate_bias(const Sweep& sweep, std::span<const Eigen::Index> sca
                          true, scratch, pairs);
 }
 
-BiasResult find_bias_angle(const Sweep& sweep, const BiasOptions& options) {
+namespace {
+/// A sweep during which α changed is not one sweep's estimate of anything: fail it, saying where.
+/// A change also explains a failed validation better than the validation does, so it is tested
+/// whenever scan_front gave an estimate.
+void reject_mixed_sweep(const Sweep& sweep, const BiasOptions& options, BiasResult& r) {
+    if (!r.front.ok) return;
+    // At the gates a validated estimate settled on: clutter that the recomputes gated out would
+    // look like α changing over the scans that see it. Gates tightened around an α that failed
+    // validation settled on nothing, and would cut the scans on the other side of a change.
+    BiasOptions settled = options;
+    for (int i = 0; r.ok && i < r.recomputes; ++i) {
+        settled.ceiling_gate_m *= 0.5;
+        settled.huber_m *= 0.5;
+    }
+    r.change = test_bias_change(sweep, r.front.alpha_rad, r.front.range_offset_m, settled, options.change);
+    if (!r.change.detected) return;
+    const BiasChange& c = r.change;
+    char text[256];
+    std::snprintf(text, sizeof text,
+                  "mixed sweep: α changed by %+.4f° ± %.4f° (t = %.1f > %.1f) at pan %.1f° (scan %lld, %.0f%% into "
+                  "the sweep)",
+                  units::rad_to_deg(c.step_rad), units::rad_to_deg(c.step_sigma_rad), c.max_t,
+                  options.change.t_threshold, units::rad_to_deg(c.change_pan_rad),
+                  static_cast<long long>(c.change_scan), 100.0 * c.change_fraction);
+    r.failure = r.ok ? std::string(text) : std::string(text) + "; " + r.failure;
+    r.ok = false;
+}
+
+BiasResult estimate_and_validate(const Sweep& sweep, const BiasOptions& options) {
     BiasResult r;
     const Result<Window> window = checked_window(sweep, std::nullopt, options);
     if (!window) {
@@ -1012,6 +1042,13 @@ BiasResult find_bias_angle(const Sweep& sweep, const BiasOptions& options) {
     r.alpha_sigma_rad = r.front.alpha_sigma_rad;
     r.range_offset_m = r.front.range_offset_m;
     r.range_offset_sigma_m = r.front.range_offset_sigma_m;
+    return r;
+}
+}  // namespace
+
+BiasResult find_bias_angle(const Sweep& sweep, const BiasOptions& options) {
+    BiasResult r = estimate_and_validate(sweep, options);
+    if (options.detect_change) reject_mixed_sweep(sweep, options, r);
     return r;
 }
 

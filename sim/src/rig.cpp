@@ -73,13 +73,23 @@ calib::Sweep synthesize_sweep(const Scene& scene, const SweepSpec& spec) {
     const double latency = spec.rig.installation.latency_s;
     const auto pan_at = [&](double t_s) { return spec.pan_start_rad + speed * (t_s - spec.start_time_s); };
     const std::int32_t first = geometry.first_step();
+    // The truth a beam fired at t_s goes through: the latest change at or before it.
+    std::vector<RigTruth> truths{spec.rig};
+    for (const RigChange& change : spec.installation_changes) truths.push_back({change.installation, spec.rig.placement});
+    const auto truth_at = [&](double t_s) -> const RigTruth& {
+        std::size_t i = 0;
+        while (i < spec.installation_changes.size() &&
+               static_cast<double>(spec.installation_changes[i].from_ns) <= t_s * 1e9)
+            ++i;
+        return truths[i];
+    };
     for (Eigen::Index s = 0; s < scans; ++s) {
         const double t0 = spec.start_time_s + static_cast<double>(s) * spec.scan_period_s;
         sweep.scans[static_cast<std::size_t>(s)] = calib::SweepScan{static_cast<std::uint64_t>(s), t0 + latency};
         for (std::int32_t step = first; step <= geometry.last_step(); ++step) {
             const Eigen::Index k = sweep.index(s, step);
             const double t_true = t0 + geometry.step_time_offset_s(step);
-            const Pose pose = rig_sensor_pose(spec.rig, pan_at(t_true), spec.tilt_rad);
+            const Pose pose = rig_sensor_pose(truth_at(t_true), pan_at(t_true), spec.tilt_rad);
             const Measurement m = measure(scene.cast(pose.position_m, pose.orientation * calib::beam_direction(geometry, step)),
                                           model, noise);
             const bool ok = m.range_mm >= model.dmin_mm && m.range_mm <= model.dmax_mm;

@@ -132,23 +132,6 @@ double predicted_shift_rad(const std::vector<RayPair>& pairs, double alpha_rad, 
     return num / den;
 }
 
-/// The first `n` scans of a sweep.
-Sweep head(const Sweep& sweep, Eigen::Index n) {
-    Sweep out;
-    out.geometry = sweep.geometry;
-    out.epoch_ns = sweep.epoch_ns;
-    out.resize(n);
-    const Eigen::Index rays = n * sweep.steps_per_scan();
-    for (Eigen::Index s = 0; s < n; ++s) out.scans[static_cast<std::size_t>(s)] = sweep.scans[static_cast<std::size_t>(s)];
-    out.range_m = sweep.range_m.head(rays);
-    out.intensity = sweep.intensity.head(rays);
-    out.time_s = sweep.time_s.head(rays);
-    out.pan_rad = sweep.pan_rad.head(rays);
-    out.pan_sigma_rad = sweep.pan_sigma_rad.head(rays);
-    out.tilt_rad = sweep.tilt_rad.head(rays);
-    return out;
-}
-
 // Range noise of the sweeps: σ plus the 1 mm quantisation (uniform: 1/√12 mm).
 double noise_m(double sigma_mm) { return std::sqrt(sigma_mm * sigma_mm + 1.0 / 12.0) / 1000.0; }
 
@@ -499,7 +482,7 @@ TEST_CASE("scan_followed that disagrees with scan_front: validation fails after 
     spec.pan_start_rad = kPi;
     spec.start_time_s = 360 * 0.025;
     spec.travel_rad = kPi;
-    Sweep spliced = head(ceiling_only_5deg(), 360);
+    Sweep spliced = test::head(ceiling_only_5deg(), 360);
     spliced.append(sim::synthesize_sweep(test::ceiling_only_room(), spec));
     REQUIRE(spliced.check());
     const BiasResult r = find_bias_angle(spliced);

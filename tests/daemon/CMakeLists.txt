@@ -6,7 +6,7 @@
 # on synthetic sweeps).
 r2d_add_test(test_daemon
   SOURCES test_notify.cpp test_atomic_file.cpp test_state_store.cpp test_daemon_config.cpp test_sandbox.cpp
-          test_capture.cpp test_protocol_objects.cpp test_online_bias.cpp
+          test_capture.cpp test_protocol_objects.cpp test_online_bias.cpp test_bias_filter.cpp
   LIBS r2d_daemon r2d_calib_json r2d_common r2d_daemon_config r2d_daemon_capture r2d_daemon_protocol
        r2d_daemon_sched r2d_sim_core)
 target_compile_definitions(test_daemon PRIVATE R2D_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

@@ -77,8 +77,13 @@ TEST_CASE("the defaults suit the robot", "[daemon][config]") {
     CHECK(c.scan.start_mode == StartMode::capture);
     CHECK(c.correction.tilt_mode == TiltMode::tilt);
     CHECK(c.online_bias.enabled);
-    CHECK(c.online_bias.deadband_deg == 0.01);
+    CHECK(c.online_bias.deadband_deg == 0.0);
     CHECK(c.online_bias.k_sigma == 3.0);
+    CHECK(c.online_bias.drift_deg_per_hour == 0.01);
+    CHECK(c.online_bias.cusum_slack == 0.5);
+    CHECK(c.online_bias.cusum_threshold == 8.0);
+    CHECK(c.online_bias.apply_k_sigma == 1.0);
+    CHECK(c.online_bias.mixed_sweep_t == 5.0);
     CHECK(c.online_bias.max_step_deg == 2.0);
     CHECK(c.online_bias.max_sigma_deg == 0.05);
     CHECK(c.online_bias.min_pairs == 200);
@@ -204,9 +209,14 @@ tilt_mode = "software"
 enabled = false
 deadband_deg = 0.02
 k_sigma = 2.5
+drift_deg_per_hour = 0.05
+cusum_slack = 0.25
+cusum_threshold = 12
+apply_k_sigma = 2
 max_step_deg = 0.5
 max_sigma_deg = 0.1
 min_pairs = 50
+mixed_sweep_t = 6
 [calibration]
 pipeline = "paper"
 sweeps = 3
@@ -274,6 +284,11 @@ level = "debug"
     CHECK_FALSE(c.online_bias.enabled);
     CHECK(c.online_bias.deadband_deg == 0.02);
     CHECK(c.online_bias.k_sigma == 2.5);
+    CHECK(c.online_bias.drift_deg_per_hour == 0.05);
+    CHECK(c.online_bias.cusum_slack == 0.25);
+    CHECK(c.online_bias.cusum_threshold == 12.0);
+    CHECK(c.online_bias.apply_k_sigma == 2.0);
+    CHECK(c.online_bias.mixed_sweep_t == 6.0);
     CHECK(c.online_bias.max_step_deg == 0.5);
     CHECK(c.online_bias.max_sigma_deg == 0.1);
     CHECK(c.online_bias.min_pairs == 50);
@@ -505,7 +520,8 @@ TEST_CASE("cross-field checks", "[daemon][config]") {
         {"[scan]\npattern = \"continuous\"\nstep_deg = 0.33\n",
          "f.toml:3:12: key 'scan.step_deg': 180 / step_deg must be a whole number (each step's opposite, +180 deg, is a "
          "step too), e.g. 0.25, 0.5, 1"},
-        {"[online_bias]\nmax_step_deg = 0.01\n", "f.toml:2:16: key 'online_bias.max_step_deg': must exceed deadband_deg (0.01)"},
+        {"[online_bias]\ndeadband_deg = 0.01\nmax_step_deg = 0.01\n",
+         "f.toml:3:16: key 'online_bias.max_step_deg': must exceed deadband_deg (0.01)"},
         {"[online_bias]\ndeadband_deg = 0.5\nmax_step_deg = 0.5\n",
          "f.toml:3:16: key 'online_bias.max_step_deg': must exceed deadband_deg (0.5)"},
         {"[online_bias]\nmax_step_deg = 0.5\ndeadband_deg = 0.5\n",

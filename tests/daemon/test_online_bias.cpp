@@ -1,8 +1,8 @@
 // The online bias controller (daemon/online_bias.hpp): the sign of the tilt compensation through
-// the forward model, hysteresis that noise alone cannot cross (with sequences long enough that a
-// wrong deadband or a wrong k would move), a step that converges within two sweeps, rejections
-// with their reasons, the rate limit, tilt quantisation at the PTU-D48E's resolutions and limits,
-// and the real bias stage on synthetic sweeps taken at a commanded tilt.
+// the forward model, the α in use converging under noise without churning (against a controller
+// that churns), a knock held on its first whole sweep and applied on the second (a mixed sweep
+// never), rejections with their reasons, the rate limit, tilt quantisation at the PTU-D48E's
+// resolutions and limits, and the real bias stage on synthetic sweeps taken at a commanded tilt.
 #include "r2d/daemon/online_bias.hpp"
 
 #include "r2d/calib/bias.hpp"
@@ -82,51 +82,52 @@ TEST_CASE("the tilt enters with the sign of rig_model.hpp: alpha_measured = alph
     CHECK(std::abs(effective_alpha_from_model(rig, cmd->tilt_rad)) <= arcsec(kTiltEighthArcsec) / 2.0 + 1e-12);
 }
 
-TEST_CASE("noise alone never moves the applied alpha, and a wrong deadband or k would") {
+namespace {
+constexpr std::int64_t kSweepNs = 18'000'000'000;  // 360° at 20°/s
+}  // namespace
+
+TEST_CASE("noise alone: the alpha in use converges on the truth and changes only past the filter's sigma") {
     struct Case {
         const char* name;
-        double sigma_min_deg, sigma_max_deg;  // each sweep's σ, uniform in this range
-        double sigma_current_deg;             // σ of the α in use (the calibration's)
-        OnlineBiasOptions wrong;              // a mis-set controller that this sequence must move
+        double sigma_deg;  // each sweep's σ
     };
-    OnlineBiasOptions deadband_too_small;
-    deadband_too_small.deadband_rad = deg(0.001);
-    OnlineBiasOptions k_too_small;
-    k_too_small.k_sigma = 1.5;
-    // Half sweeps (σ 0.0005°..0.0015°, test_bias's figures at 10 mm): the deadband holds, at ≥ 6.7σ.
-    // Noisy sweeps (σ 0.004°..0.008°): the σ term holds, at ≥ 3·√(σ² + σ_c²)/σ ≥ 5.4σ.
-    const auto c = GENERATE_COPY(Case{"half sweeps, deadband-limited", 0.0005, 0.0015, 0.0005, deadband_too_small},
-                                 Case{"noisy sweeps, sigma-limited", 0.004, 0.008, 0.012, k_too_small});
+    const auto c = GENERATE(Case{"10 mm range noise", 0.0015}, Case{"30 mm range noise", 0.0045});
     INFO(c.name);
-    const double alpha0 = deg(3.75);
-    OnlineBias right({}, alpha0, deg(c.sigma_current_deg));
-    OnlineBias wrong(c.wrong, alpha0, deg(c.sigma_current_deg));
+    const double truth = deg(3.75);
+    const double sigma = deg(c.sigma_deg);
+    // A calibration 2σ off, with an honest σ; the filter must pull the α in use onto the truth.
+    OnlineBias right({}, truth + 2.0 * sigma, sigma);
+    OnlineBiasOptions churning;
+    churning.apply_k_sigma = 0.0;
+    OnlineBias wrong(churning, truth + 2.0 * sigma, sigma);
     std::mt19937_64 rng(20261216);
-    std::uniform_real_distribution<double> sigma_of(deg(c.sigma_min_deg), deg(c.sigma_max_deg));
     std::normal_distribution<double> z(0.0, 1.0);
-    constexpr int kSweeps = 50000;  // ten days of 18 s sweeps at 20°/s
-    int right_moves = 0, wrong_moves = 0, within = 0;
-    double expected_right_moves = 0.0;  // Σ P(|N(0,σᵢ)| > thresholdᵢ) under the right rule
-    for (int i = 0; i < kSweeps; ++i) {
-        const double sigma = sigma_of(rng);
-        const double measured = alpha0 + sigma * z(rng);
-        const double thr = std::max(right.options().deadband_rad,
-                                    right.options().k_sigma * std::hypot(sigma, right.alpha_sigma_rad()));
-        expected_right_moves += std::erfc(thr / sigma / std::sqrt(2.0));
-        const BiasDecision d = right.update(good(measured, sigma), 0.0);
+    constexpr int kSweeps = 2000;
+    int right_moves = 0, wrong_moves = 0, not_fused = 0;
+    double sum_sq = 0.0;
+    for (int i = 1; i <= kSweeps; ++i) {
+        const double measured = truth + sigma * z(rng);
+        const BiasDecision d = right.update(good(measured, sigma), 0.0, i * kSweepNs, static_cast<std::uint64_t>(i));
         right_moves += d.changed() ? 1 : 0;
-        within += d.verdict == BiasVerdict::within_deadband ? 1 : 0;
-        wrong_moves += wrong.update(good(measured, sigma), 0.0).changed() ? 1 : 0;
+        not_fused += d.verdict == BiasVerdict::held || d.verdict == BiasVerdict::rejected ? 1 : 0;
+        if (d.changed()) {
+            // The α in use moves onto the filter's, and only when they differed by more than its σ.
+            CHECK(d.alpha_rad == d.filter.alpha_rad);
+            CHECK(std::abs(d.alpha_rad - d.alpha_before_rad) > d.filter.alpha_sigma_rad);
+        }
+        wrong_moves += wrong.update(good(measured, sigma), 0.0, i * kSweepNs, static_cast<std::uint64_t>(i)).changed() ? 1 : 0;
+        if (i > 10) sum_sq += std::pow(right.alpha_rad() - truth, 2);
     }
-    INFO("expected moves under the right rule " << expected_right_moves << ", the wrong one moved " << wrong_moves);
-    REQUIRE(expected_right_moves < 0.01);  // the premise: "never" is what the rule should give
-    CHECK(right_moves == 0);
-    CHECK(within == kSweeps);
-    CHECK(right.alpha_rad() == alpha0);
-    CHECK(wrong_moves >= 20);  // the sequence has the power to catch a wrong hysteresis
+    const double rms = std::sqrt(sum_sq / (kSweeps - 10));
+    INFO("RMS(alpha - truth) " << rms / sigma << " sigma, moves " << right_moves << " (churning: " << wrong_moves << ")");
+    CHECK(rms < 0.4 * sigma);
+    CHECK_FALSE(right.filter_state().last_change);
+    CHECK(not_fused < 20);        // 0.27 % of sweeps lie beyond 3σ
+    CHECK(right_moves < 200);     // the correction does not churn with every sweep ...
+    CHECK(wrong_moves > 1900);    // ... as it would with apply_k_sigma 0
 }
 
-TEST_CASE("a +1 degree mount knock converges within two sweeps and then holds") {
+TEST_CASE("a 1 degree mount knock is held on the first whole sweep, applied on the second, and then holds") {
     struct Case {
         const char* name;
         double step_deg;
@@ -134,9 +135,9 @@ TEST_CASE("a +1 degree mount knock converges within two sweeps and then holds") 
         BiasCorrectionMode mode;
     };
     const auto c = GENERATE(Case{"+1°, mixed sweep rejected, software", 1.0, true, BiasCorrectionMode::software},
-                            Case{"+1°, mixed sweep accepted half-way, software", 1.0, false, BiasCorrectionMode::software},
+                            Case{"+1°, a mixed sweep that slipped through, software", 1.0, false, BiasCorrectionMode::software},
                             Case{"-1°, mixed sweep rejected, tilt", -1.0, true, BiasCorrectionMode::tilt},
-                            Case{"+1°, mixed sweep accepted half-way, tilt", 1.0, false, BiasCorrectionMode::tilt});
+                            Case{"+1°, a mixed sweep that slipped through, tilt", 1.0, false, BiasCorrectionMode::tilt});
     INFO(c.name);
     OnlineBiasOptions o;
     o.mode = c.mode;
@@ -147,35 +148,52 @@ TEST_CASE("a +1 degree mount knock converges within two sweeps and then holds") 
     ob.set_tilt_unit(kD48eEighth);
     std::mt19937_64 rng(7);
     std::normal_distribution<double> z(0.0, 1.0);
+    std::uint64_t sweep_id = 0;
     // What the bias stage sees on a sweep at the tilt the controller commands (tilt mode) or at 0.
     const auto sweep = [&](double true_alpha_rad) {
         rig.alpha_rad = true_alpha_rad;
         const double tau = ob.tilt_command() ? ob.tilt_command()->tilt_rad : 0.0;
-        return std::pair{good(effective_alpha_from_model(rig, tau) + sigma * z(rng), sigma), tau};
+        ++sweep_id;
+        return ob.update(good(effective_alpha_from_model(rig, tau) + sigma * z(rng), sigma), tau,
+                         static_cast<std::int64_t>(sweep_id) * kSweepNs, sweep_id);
     };
-    for (int i = 0; i < 5; ++i) {
-        auto [r, tau] = sweep(deg(3.75));
-        CHECK_FALSE(ob.update(r, tau).changed());
-    }
+    for (int i = 0; i < 5; ++i) CHECK(sweep(deg(3.75)).accepted());
+    const double settled_before = ob.alpha_rad();
     const double after = deg(3.75 + c.step_deg);
-    // Sweep 1: the knock happened during it.
+    // The sweep during which it happened: rejected as mixed, or (had the change test missed it)
+    // half-way, which the filter holds and never applies.
+    ++sweep_id;
     if (c.mixed_sweep_rejected) {
-        const BiasDecision d = ob.update(failed("validation failed: on scan_followed α_front adds ..."), 0.0);
+        const BiasDecision d = ob.update(failed("mixed sweep: α changed by +1.0000° ± 0.0030° (t = 300.0 > 5.0) at pan 90.0°"),
+                                         0.0, static_cast<std::int64_t>(sweep_id) * kSweepNs, sweep_id);
         CHECK(d.verdict == BiasVerdict::rejected);
-        CHECK_FALSE(d.changed());
+        CHECK(d.reason.rfind("mixed sweep: ", 0) == 0);
     } else {
         const double tau = ob.tilt_command() ? ob.tilt_command()->tilt_rad : 0.0;
         calib::RigInstallation half = rig;
         half.alpha_rad = deg(3.75 + c.step_deg / 2.0);
-        CHECK(ob.update(good(effective_alpha_from_model(half, tau), sigma), tau).changed());
+        const BiasDecision d = ob.update(good(effective_alpha_from_model(half, tau), sigma), tau,
+                                         static_cast<std::int64_t>(sweep_id) * kSweepNs, sweep_id);
+        CHECK(d.verdict == BiasVerdict::held);
     }
-    // Sweep 2: converged.
+    CHECK(ob.alpha_rad() == settled_before);
+    // The first whole sweep after: held as a candidate (a lone outlier would look the same).
     {
-        auto [r, tau] = sweep(after);
-        const BiasDecision d = ob.update(r, tau);
+        const BiasDecision d = sweep(after);
+        INFO(d.describe());
+        CHECK(d.verdict == BiasVerdict::held);
+        CHECK(d.reason.rfind("held: ", 0) == 0);
+        CHECK(ob.alpha_rad() == settled_before);
+    }
+    // The second confirms it: applied.
+    {
+        const BiasDecision d = sweep(after);
         INFO(d.describe());
         CHECK(d.verdict == BiasVerdict::applied);
-        CHECK(std::abs(ob.alpha_rad() - after) < 5.0 * sigma);
+        CHECK(d.reason.rfind("change confirmed: ", 0) == 0);
+        CHECK(std::abs(ob.alpha_rad() - after) < 3.0 * sigma);
+        REQUIRE(d.filter.last_change);
+        CHECK(d.filter.last_change->sweep == sweep_id);
         if (c.mode == BiasCorrectionMode::tilt) {
             REQUIRE(d.tilt);
             CHECK(d.tilt->counts == tilt_command_counts(ob.alpha_rad(), kTiltEighthArcsec));
@@ -183,15 +201,15 @@ TEST_CASE("a +1 degree mount knock converges within two sweeps and then holds") 
             CHECK_FALSE(d.tilt);
         }
     }
-    // Then it holds, at the new tilt too.
-    const double settled = ob.alpha_rad();
+    // Then it holds, at the new tilt too, and its σ falls: over 22 sweeps 1/√22 ≈ 0.21 of a
+    // sweep's σ were α constant, more with the drift rate still uncertain.
     for (int i = 0; i < 20; ++i) {
-        auto [r, tau] = sweep(after);
-        const BiasDecision d = ob.update(r, tau);
+        const BiasDecision d = sweep(after);
         INFO(d.describe());
-        CHECK(d.verdict == BiasVerdict::within_deadband);
+        CHECK((d.verdict == BiasVerdict::within_deadband || d.verdict == BiasVerdict::applied));
+        CHECK(std::abs(ob.alpha_rad() - after) < 3.0 * sigma);
     }
-    CHECK(ob.alpha_rad() == settled);
+    CHECK(ob.alpha_sigma_rad() < sigma / 2.5);
 }
 
 TEST_CASE("a rejected sweep keeps alpha and says why") {
@@ -205,39 +223,47 @@ TEST_CASE("a rejected sweep keeps alpha and says why") {
         Case{failed("scan_front: too few ceiling pairs: 12 of 40000 candidate pairs in the window passed the ceiling gate"), 0.0,
              "no ceiling: "},
         Case{failed("validation failed: on scan_followed α_front adds a line error of 7 mm"), 0.0, "validation failed: "},
+        Case{failed("mixed sweep: α changed by +0.0500° ± 0.0040° (t = 12.5 > 5.0) at pan 90.0°"), 0.0, "mixed sweep: "},
         Case{failed("scan_followed (validation): too few ceiling pairs: 3 of 100"), 0.0, "no ceiling: "},
         Case{failed("scan_followed is empty: the sweep covers only 90° of pan"), 0.0, "validation failed: "},
         Case{failed("LM did not converge (max_iterations)"), 0.0, "bias stage failed: "},
         Case{failed(""), 0.0, "bias stage failed: "},
         Case{good(deg(3.0), deg(0.06)), 0.0, "σ too large: "},
+        Case{good(deg(3.0), 0.0), 0.0, "bias stage gave a non-finite α or a σ that is not positive"},
         Case{nan_alpha, 0.0, "bias stage gave a non-finite"},
         Case{good(deg(3.0), deg(0.001)), std::numeric_limits<double>::infinity(), "the sweep's commanded tilt"});
     OnlineBias ob({}, deg(3.75), deg(0.001));
-    const BiasDecision d = ob.update(c.result, c.tilt_rad);
+    const BiasDecision d = ob.update(c.result, c.tilt_rad, kSweepNs, 1);
     INFO(d.describe());
     CHECK(d.verdict == BiasVerdict::rejected);
     CHECK_FALSE(d.accepted());
     CHECK(d.reason.rfind(c.reason_prefix, 0) == 0);
+    CHECK_FALSE(d.filter_step);
     CHECK(d.alpha_rad == deg(3.75));
     CHECK(ob.alpha_rad() == deg(3.75));
     CHECK(ob.alpha_sigma_rad() == deg(0.001));
+    CHECK(ob.filter_state().sweeps_fused == 0);
 }
 
-TEST_CASE("the rate limit moves at most max_step per sweep, toward the measurement") {
+TEST_CASE("the rate limit moves at most max_step per sweep toward the filter, once the change is confirmed") {
     struct Case {
         double from_deg, to_deg;
-        int sweeps_to_converge;
+        int sweeps_to_converge;  // the first is held, the second confirms, then max_step per sweep
     };
-    const auto c = GENERATE(Case{3.75, 8.75, 3}, Case{3.75, -1.0, 3}, Case{0.0, 3.75, 2}, Case{3.75, 5.74, 1});
+    const auto c = GENERATE(Case{3.75, 8.75, 4}, Case{3.75, -1.0, 4}, Case{0.0, 3.75, 3}, Case{3.75, 5.74, 2});
     INFO(c.from_deg << "° -> " << c.to_deg << "°");
     OnlineBias ob({}, deg(c.from_deg), deg(0.001));
     const double max_step = ob.options().max_step_rad;
     int sweeps = 0;
     while (std::abs(ob.alpha_rad() - deg(c.to_deg)) > 1e-12 && sweeps < 10) {
         const double before = ob.alpha_rad();
-        const BiasDecision d = ob.update(good(deg(c.to_deg), deg(0.001)), 0.0);
         ++sweeps;
+        const BiasDecision d = ob.update(good(deg(c.to_deg), deg(0.001)), 0.0, sweeps * kSweepNs, static_cast<std::uint64_t>(sweeps));
         INFO(d.describe());
+        if (sweeps == 1) {
+            CHECK(d.verdict == BiasVerdict::held);
+            continue;
+        }
         CHECK(std::abs(d.alpha_rad - before) <= max_step + 1e-15);
         CHECK((d.alpha_rad - before) * (deg(c.to_deg) - before) > 0.0);
         if (std::abs(deg(c.to_deg) - before) > max_step) {
@@ -246,10 +272,10 @@ TEST_CASE("the rate limit moves at most max_step per sweep, toward the measureme
             CHECK(d.reason.find("2.0000° of ") != std::string::npos);
         } else {
             CHECK(d.verdict == BiasVerdict::applied);
-            CHECK(d.reason.empty());
         }
     }
     CHECK(sweeps == c.sweeps_to_converge);
+    CHECK(ob.filter_state().alpha_rad == Approx(deg(c.to_deg)).margin(1e-12));
 }
 
 TEST_CASE("tilt quantisation at the PTU-D48E's tilt resolutions and limits") {
@@ -306,7 +332,7 @@ TEST_CASE("tilt quantisation at the PTU-D48E's tilt resolutions and limits") {
         OnlineBias sw(o, deg(3.75), 0.0);
         sw.set_tilt_unit(kD48eEighth);
         CHECK_FALSE(sw.tilt_command());
-        CHECK_FALSE(sw.update(good(deg(3.0), deg(0.001)), 0.0).tilt);
+        CHECK_FALSE(sw.update(good(deg(3.0), deg(0.001)), 0.0, kSweepNs, 1).tilt);
         o.mode = BiasCorrectionMode::tilt;
         OnlineBias tm(o, deg(3.75), 0.0);
         CHECK_FALSE(tm.tilt_command());
@@ -325,7 +351,7 @@ TEST_CASE("bad options are refused by every update") {
     o.max_step_rad = 0.0;
     CHECK(validate(o).error().message == "max_step must be > 0");
     OnlineBias ob(o, deg(1.0), 0.0);
-    const BiasDecision d = ob.update(good(deg(2.0), deg(0.001)), 0.0);
+    const BiasDecision d = ob.update(good(deg(2.0), deg(0.001)), 0.0, kSweepNs, 1);
     CHECK(d.verdict == BiasVerdict::rejected);
     CHECK(d.reason.rfind("bad options: ", 0) == 0);
     CHECK(ob.alpha_rad() == deg(1.0));
@@ -359,9 +385,9 @@ TEST_CASE("the real bias stage on sweeps taken at a commanded tilt recovers the 
     const calib::BiasResult r = calib::find_bias_angle(sweep, bias_options);
     INFO(r.failure);
     REQUIRE(r.ok);
-    OnlineBias ob(o, deg(3.70), deg(0.01));  // a previous estimate, within max_step
+    OnlineBias ob(o, deg(3.70), deg(0.03));  // a previous estimate, within its σ of the truth
     ob.set_tilt_unit(kD48eEighth);
-    const BiasDecision d = ob.update(r, tilt_rad);
+    const BiasDecision d = ob.update(r, tilt_rad, kSweepNs, 1);
     INFO(d.describe());
     CHECK(std::abs(d.alpha_measured_rad - rig.alpha_rad) < 5.0 * r.alpha_sigma_rad);
     CHECK(d.alpha_measured_sigma_rad == r.alpha_sigma_rad);

@@ -91,7 +91,7 @@ Result<> Daemon::Impl::start(std::vector<ListenFd>& activated) {
     applied_.emplace(io_, *env_.jobs, state_options(config_));
     calibration_.emplace(io_, *env_.jobs, env_.solver, calibration_options(config_), calibration_callbacks());
     bias_.emplace(io_, *env_.jobs, *applied_, env_.bias, online_options(config_, applied_->installation()),
-                  config_.online_bias.min_pairs, bias_callbacks());
+                  bias_stage_options(config_), bias_callbacks());
     rig_.emplace(io_, *env_.clock, *env_.devices, *env_.jobs, config_, *applied_, rig_callbacks());
     modes_.emplace(config_, *rig_, *calibration_, Modes::Callbacks{[this](const json& e) { publish_event(e); },
                                                                     [this] { status_soon(); }});
@@ -236,7 +236,7 @@ void Daemon::Impl::reload() {
         logger_.warn("reload: [control] changes take effect at the next start (the socket stays open)");
     rig_->reconfigure(section_changed("lidar"), section_changed("ptu"),
                       section_changed("scan") || section_changed("correction"));
-    bias_->set_options(online_options(config_, applied_->installation()), config_.online_bias.min_pairs);
+    bias_->set_options(online_options(config_, applied_->installation()), bias_stage_options(config_));
     if (rig_->ptu()) bias_->set_tilt_unit(rig_->tilt_unit());
     calibration_->set_options(calibration_options(config_));
     rig_->make_recorder();

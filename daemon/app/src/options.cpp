@@ -31,12 +31,24 @@ SchedulerOptions scheduler_options(const DaemonConfig& c, const calib::RigInstal
 
 OnlineBiasOptions online_options(const DaemonConfig& c, const calib::RigInstallation& rig) {
     OnlineBiasOptions o;
-    o.deadband_rad = units::deg_to_rad(c.online_bias.deadband_deg);
-    o.k_sigma = c.online_bias.k_sigma;
+    const OnlineBiasSection& b = c.online_bias;
+    o.filter.gate_sigma = b.k_sigma;
+    o.filter.drift_deg_per_hour = b.drift_deg_per_hour;
+    o.filter.cusum_slack = b.cusum_slack;
+    o.filter.cusum_threshold = b.cusum_threshold;
+    o.deadband_rad = units::deg_to_rad(b.deadband_deg);
+    o.apply_k_sigma = b.apply_k_sigma;
     o.max_step_rad = units::deg_to_rad(c.online_bias.max_step_deg);
     o.max_sigma_rad = units::deg_to_rad(c.online_bias.max_sigma_deg);
     o.tilt_zero_rad = rig.tilt_zero_error_rad;
     o.mode = correction_mode(c);
+    return o;
+}
+
+calib::BiasOptions bias_stage_options(const DaemonConfig& c) {
+    calib::BiasOptions o;
+    o.min_pairs = c.online_bias.min_pairs;
+    o.change.t_threshold = c.online_bias.mixed_sweep_t;
     return o;
 }
 

@@ -16,6 +16,8 @@ namespace r2d::daemon {
 [[nodiscard]] BiasCorrectionMode correction_mode(const DaemonConfig& c);
 /// `rig`: the installation in use (τ₀).
 [[nodiscard]] OnlineBiasOptions online_options(const DaemonConfig& c, const calib::RigInstallation& rig);
+/// The online bias stage's estimator options ([online_bias] min_pairs, mixed_sweep_t).
+[[nodiscard]] calib::BiasOptions bias_stage_options(const DaemonConfig& c);
 [[nodiscard]] SchedulerOptions scheduler_options(const DaemonConfig& c, const calib::RigInstallation& rig);
 [[nodiscard]] CaptureOptions capture_options(const DaemonConfig& c);
 [[nodiscard]] ControlServerOptions server_options(const DaemonConfig& c);

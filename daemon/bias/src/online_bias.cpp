@@ -24,7 +24,7 @@ namespace {
 std::string failure_reason(const calib::BiasResult& r) {
     const std::string& f = r.failure.empty() ? std::string("the bias stage failed without a reason") : r.failure;
     if (f.find("too few ceiling pairs") != std::string::npos) return "no ceiling: " + f;
-    if (f.rfind("validation failed", 0) == 0) return f;
+    if (f.rfind("validation failed", 0) == 0 || f.rfind("mixed sweep", 0) == 0) return f;
     if (f.rfind("scan_followed", 0) == 0) return "validation failed: " + f;
     return "bias stage failed: " + f;
 }
@@ -43,6 +43,7 @@ std::string_view to_string(BiasVerdict v) noexcept {
         case BiasVerdict::applied: return "applied";
         case BiasVerdict::rate_limited: return "rate_limited";
         case BiasVerdict::within_deadband: return "within_deadband";
+        case BiasVerdict::held: return "held";
         case BiasVerdict::rejected: return "rejected";
     }
     return "?";
@@ -69,8 +70,14 @@ std::optional<TiltCommand> quantise_tilt(double alpha_rad, const TiltAxisUnit& u
 }
 
 Result<> validate(const OnlineBiasOptions& o) {
-    if (!(o.deadband_rad >= 0.0) || !std::isfinite(o.deadband_rad)) return r2d::fail("deadband must be >= 0");
-    if (!(o.k_sigma >= 0.0) || !std::isfinite(o.k_sigma)) return r2d::fail("k_sigma must be >= 0");
+    const auto finite_at_least = [](double v, double min) { return std::isfinite(v) && v >= min; };
+    if (!finite_at_least(o.deadband_rad, 0.0)) return r2d::fail("deadband must be >= 0");
+    if (!finite_at_least(o.apply_k_sigma, 0.0)) return r2d::fail("apply_k_sigma must be >= 0");
+    if (!finite_at_least(o.filter.gate_sigma, 0.0) || o.filter.gate_sigma == 0.0) return r2d::fail("k_sigma must be > 0");
+    if (!finite_at_least(o.filter.drift_deg_per_hour, 0.0)) return r2d::fail("drift must be >= 0");
+    if (!finite_at_least(o.filter.cusum_slack, 0.0)) return r2d::fail("cusum_slack must be >= 0");
+    if (!finite_at_least(o.filter.cusum_threshold, 0.0) || o.filter.cusum_threshold == 0.0)
+        return r2d::fail("cusum_threshold must be > 0");
     if (!(o.max_step_rad > 0.0) || !std::isfinite(o.max_step_rad)) return r2d::fail("max_step must be > 0");
     if (!(o.max_sigma_rad > 0.0) || !std::isfinite(o.max_sigma_rad)) return r2d::fail("max_sigma must be > 0");
     if (!std::isfinite(o.tilt_zero_rad)) return r2d::fail("tilt_zero must be finite");
@@ -81,20 +88,30 @@ std::string BiasDecision::describe() const {
     std::string s = std::string(to_string(verdict)) + ": α " + deg_text(alpha_before_rad) + " -> " + deg_text(alpha_rad);
     if (verdict != BiasVerdict::rejected || alpha_measured_sigma_rad > 0.0)
         s += ", measured " + deg_text(alpha_measured_rad) + " ± " + deg_text(alpha_measured_sigma_rad);
+    if (filter.initialised)
+        s += ", filter " + deg_text(filter.alpha_rad) + " ± " + deg_text(filter.alpha_sigma_rad) + " over " +
+             std::to_string(filter.sweeps_fused) + " sweeps";
     if (tilt) s += ", tilt " + std::to_string(tilt->counts) + " positions (residual " + deg_text(tilt->residual_rad) + ")";
     if (!reason.empty()) s += " (" + reason + ")";
     return s;
 }
 
 OnlineBias::OnlineBias(OnlineBiasOptions options, double alpha_rad, double alpha_sigma_rad)
-    : options_(options), alpha_rad_(0.0), alpha_sigma_rad_(0.0) {
+    : options_(options), filter_(options.filter) {
     reset(alpha_rad, alpha_sigma_rad);
 }
 
-void OnlineBias::reset(double alpha_rad, double alpha_sigma_rad) {
+void OnlineBias::reset(double alpha_rad, double alpha_sigma_rad, std::optional<BiasChangeRecord> change) {
     alpha_rad_ = std::isfinite(alpha_rad) ? alpha_rad : 0.0;
-    alpha_sigma_rad_ = std::isfinite(alpha_sigma_rad) && alpha_sigma_rad >= 0.0 ? alpha_sigma_rad : 0.0;
+    filter_.reset(alpha_rad_, alpha_sigma_rad, change);
 }
+
+void OnlineBias::set_options(const OnlineBiasOptions& options) {
+    options_ = options;
+    filter_.set_options(options.filter);
+}
+
+double OnlineBias::alpha_sigma_rad() const noexcept { return filter_.alpha_sigma_rad(); }
 
 double OnlineBias::alpha_from_effective(double alpha_effective_rad, double commanded_tilt_rad) const noexcept {
     // rig_model.hpp: the beam is u = R_y(α)·n(θ) in L, then the tilt stage turns M about its
@@ -113,20 +130,22 @@ std::optional<TiltCommand> OnlineBias::tilt_command() const noexcept {
     return quantise_tilt(alpha_rad_ + options_.tilt_zero_rad, *tilt_unit_);
 }
 
-BiasDecision OnlineBias::update(const calib::BiasResult& result, double commanded_tilt_rad) {
+BiasDecision OnlineBias::update(const calib::BiasResult& result, double commanded_tilt_rad, std::int64_t stamp_ns,
+                                std::uint64_t sweep_id) {
     BiasDecision d;
     d.alpha_before_rad = alpha_rad_;
     d.alpha_rad = alpha_rad_;
     const auto finish = [&](BiasVerdict v, std::string reason) {
         d.verdict = v;
         d.reason = std::move(reason);
+        d.filter = filter_.state();
         d.tilt = tilt_command();
         return d;
     };
     if (const auto valid = validate(options_); !valid) return finish(BiasVerdict::rejected, "bad options: " + valid.error().message);
     if (!result.ok) return finish(BiasVerdict::rejected, failure_reason(result));
-    if (!std::isfinite(result.alpha_rad) || !std::isfinite(result.alpha_sigma_rad) || result.alpha_sigma_rad < 0.0)
-        return finish(BiasVerdict::rejected, "bias stage gave a non-finite α or σ");
+    if (!std::isfinite(result.alpha_rad) || !std::isfinite(result.alpha_sigma_rad) || !(result.alpha_sigma_rad > 0.0))
+        return finish(BiasVerdict::rejected, "bias stage gave a non-finite α or a σ that is not positive");
     if (!std::isfinite(commanded_tilt_rad)) return finish(BiasVerdict::rejected, "the sweep's commanded tilt is not finite");
 
     const double sigma_new = result.alpha_sigma_rad;
@@ -135,24 +154,55 @@ BiasDecision OnlineBias::update(const calib::BiasResult& result, double commande
     if (sigma_new > options_.max_sigma_rad)
         return finish(BiasVerdict::rejected, "σ too large: " + deg_text(sigma_new) + " > " + deg_text(options_.max_sigma_rad));
 
-    const double difference = d.alpha_measured_rad - alpha_rad_;
-    d.threshold_rad = std::max(options_.deadband_rad, options_.k_sigma * std::hypot(sigma_new, alpha_sigma_rad_));
-    if (std::abs(difference) < d.threshold_rad)
-        return finish(BiasVerdict::within_deadband, "within the deadband: |" + deg_text(difference) + "| < " +
-                                                        deg_text(d.threshold_rad));
+    const BiasFilterUpdate step = filter_.update({d.alpha_measured_rad, sigma_new, stamp_ns, sweep_id});
+    d.filter_step = step;
+    d.threshold_rad = step.gate_rad;
+    follow_filter(d, step);
+    d.filter = filter_.state();
+    d.tilt = tilt_command();
+    return d;
+}
 
-    // A step bigger than the threshold is taken at once (a knocked mount converges on the next
-    // good sweep), bounded by max_step.
-    alpha_sigma_rad_ = sigma_new;
+namespace {
+std::string change_text(const BiasFilterState& f) {
+    if (!f.last_change) return {};
+    const BiasChangeRecord& c = *f.last_change;
+    return std::string(c.kind == BiasChangeKind::cusum ? "change (cusum)" : "change confirmed") + ": the filter's α " +
+           deg_text(c.from_rad) + " -> " + deg_text(c.to_rad);
+}
+}  // namespace
+
+void OnlineBias::follow_filter(BiasDecision& d, const BiasFilterUpdate& step) {
+    if (step.step == BiasFilterStep::held) {
+        d.verdict = BiasVerdict::held;
+        d.reason = "held: " + deg_text(d.alpha_measured_rad - step.predicted_rad) + " from the filter's " +
+                   deg_text(step.predicted_rad) + " is beyond its gate " + deg_text(step.gate_rad) +
+                   "; a change if the next sweep agrees";
+        return;
+    }
+    const double target = filter_.alpha_rad();
+    const double difference = target - alpha_rad_;
+    const bool restarted = step.step != BiasFilterStep::fused;
+    const double hold = std::max(options_.deadband_rad, options_.apply_k_sigma * filter_.alpha_sigma_rad());
+    if (!restarted && std::abs(difference) <= hold) {
+        d.verdict = BiasVerdict::within_deadband;
+        d.reason = "within the filter's σ: |" + deg_text(difference) + "| <= " + deg_text(hold);
+        return;
+    }
+    std::string why = step.step == BiasFilterStep::changed       ? change_text(filter_.state())
+                      : step.step == BiasFilterStep::initialised ? "first estimate"
+                                                                 : std::string();
     if (std::abs(difference) > options_.max_step_rad) {
         alpha_rad_ += std::copysign(options_.max_step_rad, difference);
-        d.alpha_rad = alpha_rad_;
-        return finish(BiasVerdict::rate_limited,
-                      "rate-limited: applied " + deg_text(alpha_rad_ - d.alpha_before_rad) + " of " + deg_text(difference));
+        d.verdict = BiasVerdict::rate_limited;
+        d.reason = "rate-limited: applied " + deg_text(alpha_rad_ - d.alpha_before_rad) + " of " + deg_text(difference) +
+                   (why.empty() ? "" : "; " + why);
+    } else {
+        alpha_rad_ = target;
+        d.verdict = BiasVerdict::applied;
+        d.reason = std::move(why);
     }
-    alpha_rad_ = d.alpha_measured_rad;
     d.alpha_rad = alpha_rad_;
-    return finish(BiasVerdict::applied, {});
 }
 
 }  // namespace r2d::daemon

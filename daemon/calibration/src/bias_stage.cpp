@@ -33,47 +33,48 @@ AlphaRecord alpha_record(const BiasDecision& d, std::uint64_t sweep_id) {
 }  // namespace
 
 BiasStage::BiasStage(boost::asio::io_context& io, JobQueue& jobs, AppliedCalibration& applied, Estimator estimator,
-                     OnlineBiasOptions options, int min_pairs, Callbacks callbacks)
+                     OnlineBiasOptions options, calib::BiasOptions stage, Callbacks callbacks)
     : io_(io),
       jobs_(jobs),
       applied_(applied),
       estimator_(std::move(estimator)),
       online_(options, applied.installation().alpha_rad, applied.alpha_sigma_rad()),
-      min_pairs_(min_pairs),
+      stage_(std::move(stage)),
       callbacks_(std::move(callbacks)) {}
 
 BiasStage::~BiasStage() = default;
 
-void BiasStage::set_options(OnlineBiasOptions options, int min_pairs) {
-    const std::optional<TiltAxisUnit> unit = online_.tilt_unit();
-    online_ = OnlineBias(options, online_.alpha_rad(), online_.alpha_sigma_rad());
-    online_.set_tilt_unit(unit);
-    min_pairs_ = min_pairs;
+void BiasStage::set_options(const OnlineBiasOptions& options, const calib::BiasOptions& stage) {
+    online_.set_options(options);
+    stage_ = stage;
 }
 
 void BiasStage::estimate(std::shared_ptr<const calib::Sweep> sweep, std::uint64_t sweep_id,
                          const std::vector<double>& tilts_rad) {
     if (tilts_rad.size() != 1) return;  // a complete sweep has one tilt; be safe
-    calib::BiasOptions options;
-    options.min_pairs = min_pairs_;
+    calib::BiasOptions options = stage_;
     // The pair residual carries −2·δρ·sinθ·sinα: δρ is either known from the last full
     // calibration (which estimated it, σ ≈ 0.1 mm) or fitted from the pairs' sums here.
     options.range_offset_m = applied_.installation().range_offset_m;
     options.fit_range_offset = !applied_.range_offset_calibrated();
     const double tilt_rad = tilts_rad.front();
-    auto job = [this, estimator = estimator_, sweep = std::move(sweep), options, tilt_rad, sweep_id,
+    // The filter's clock: the sweep's last scan, on the host's monotonic clock.
+    const std::int64_t stamp_ns =
+        sweep->scans.empty() ? sweep->epoch_ns : sweep->epoch_ns + std::llround(sweep->scans.back().stamp_s * 1e9);
+    auto job = [this, estimator = estimator_, sweep = std::move(sweep), options, tilt_rad, stamp_ns, sweep_id,
                 token = std::weak_ptr<int>(token_)] {
         calib::BiasResult result = estimator(*sweep, options);
-        boost::asio::post(io_, [this, token, result = std::move(result), tilt_rad, sweep_id] {
-            if (!token.expired() && callbacks_.wanted()) decide(result, tilt_rad, sweep_id);
+        boost::asio::post(io_, [this, token, result = std::move(result), tilt_rad, stamp_ns, sweep_id] {
+            if (!token.expired() && callbacks_.wanted()) decide(result, tilt_rad, stamp_ns, sweep_id);
         });
     };
     if (!jobs_.submit("bias " + std::to_string(sweep_id), std::move(job)))
         bias_stage_log().warn("sweep " + std::to_string(sweep_id) + ": no bias estimate, the worker is busy");
 }
 
-void BiasStage::decide(const calib::BiasResult& result, double tilt_rad, std::uint64_t sweep_id) {
-    const BiasDecision d = online_.update(result, tilt_rad);
+void BiasStage::decide(const calib::BiasResult& result, double tilt_rad, std::int64_t stamp_ns,
+                       std::uint64_t sweep_id) {
+    const BiasDecision d = online_.update(result, tilt_rad, stamp_ns, sweep_id);
     last_ = d;
     last_sweep_ = sweep_id;
     applied_.append_alpha(alpha_record(d, sweep_id));

@@ -136,11 +136,16 @@ void read_scan(TableReader& r, ScanSection& s) {
 
 void read_online_bias(TableReader& r, OnlineBiasSection& s) {
     r.boolean("enabled", s.enabled);
+    r.number("k_sigma", s.k_sigma, 1.0, 10.0);
+    r.number("drift_deg_per_hour", s.drift_deg_per_hour, 0.0, 10.0);
+    r.number("cusum_slack", s.cusum_slack, 0.0, 5.0);
+    r.number("cusum_threshold", s.cusum_threshold, 2.0, 100.0);
+    r.number("apply_k_sigma", s.apply_k_sigma, 0.0, 10.0);
     r.number("deadband_deg", s.deadband_deg, 0.0, 1.0);
-    r.number("k_sigma", s.k_sigma, 0.0, 10.0);
     r.number("max_step_deg", s.max_step_deg, 0.001, 10.0);
     r.number("max_sigma_deg", s.max_sigma_deg, 0.0001, 1.0);
     r.integer("min_pairs", s.min_pairs, 1, 10'000'000);
+    r.number("mixed_sweep_t", s.mixed_sweep_t, 2.0, 100.0);
     // deadband_deg <= 1 < the default max_step_deg, so a conflict always involves max_step_deg.
     if (s.max_step_deg <= s.deadband_deg) {
         std::ostringstream os;

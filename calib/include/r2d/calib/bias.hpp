@@ -21,6 +21,37 @@
 
 namespace r2d::calib {
 
+/// The test that α stayed one value through the sweep (bias_change.hpp).
+struct BiasChangeOptions {
+    /// |t| above this is a change. The largest of ~700 correlated |t| over a clean sweep exceeds
+    /// 5 with a probability of the order of 10⁻⁴.
+    double t_threshold = 5.0;
+    /// A change point leaves at least this many usable scans on each side: a step in the last few
+    /// scans moves α by a few per cent of itself, and the next sweep carries it.
+    int min_scans_each_side = 20;
+    /// A scan with fewer ceiling pairs gives no α_j.
+    int min_pairs_per_scan = 10;
+};
+
+struct BiasChange {
+    bool evaluated = false;       ///< enough usable scans on both sides of some change point
+    std::string failure;          ///< why not evaluated
+    bool detected = false;        ///< max_t > the threshold
+    double max_t = 0.0;           ///< the largest |t_k| (after the scatter scaling)
+    Eigen::Index change_scan = -1;  ///< the sweep's scan index where the most likely step starts
+    double change_pan_rad = 0.0;  ///< the pan there
+    double change_fraction = 0.0; ///< the share of the usable scans before it
+    double step_rad = 0.0;        ///< α after minus α before at the most likely change point
+    double step_sigma_rad = 0.0;
+    int scans_used = 0;
+    int pairs_used = 0;
+    /// The noise-normalised pair residual's scale within scans (≈ the range noise σ), metres.
+    double within_scan_sigma_m = 0.0;
+    /// Between-scan χ²/dof after the best step (≈ 1 under the model; the t's are divided by
+    /// √max(1, this)).
+    double between_scan_chi2 = 0.0;
+};
+
 struct BiasOptions {
     /// ExtractRay's angle window: pairs with min <= |θ| <= max (the paper's analysis: 5°..60°).
     double min_abs_theta_deg = 5.0;
@@ -91,6 +122,11 @@ struct BiasOptions {
     /// The gradient test stops when the remaining Newton step, scaled, is below 1e-6·√cost, i.e.
     /// below 1e-6·√N·σ_α (N pairs; 0.0003σ_α at 70k pairs): far below the noise, two iterations.
     LmOptions lm = default_lm_options();
+    /// After validation, find_bias_angle tests every scan for a change of α during the sweep
+    /// (test_bias_change) and fails a sweep with one ("mixed sweep: …"): its front and followed
+    /// halves may agree while neither is the α before or after.
+    bool detect_change = true;
+    BiasChangeOptions change;
 
     [[nodiscard]] static LmOptions default_lm_options() {
         LmOptions lm;
@@ -157,6 +193,8 @@ struct BiasResult {
     /// What α_front adds to the line error on scan_followed: √(E2² − E_own²), the validated value.
     double e2_excess_m = 0.0;
     int recomputes = 0;
+    /// The change test (detect_change), on every scan at the front's α and δρ.
+    BiasChange change;
 };
 
 /// One symmetric pair: the rays at nominal −θ (d1) and +θ (d2) of one scan (steps AFRT − k and

@@ -100,6 +100,11 @@ struct SweepSpec {
     double pan_quantum_rad = 0.0;
     double pan_sigma_rad = 0.0;
     std::uint64_t seed = 1;
+    /// Changes of the installation during the sweep (a knock, a drift), oldest first, in true
+    /// firing time on the sweep's clock (start_time_s's): a beam fired at or after a change's
+    /// from_ns goes through its installation, earlier beams through rig.installation. The
+    /// reported times keep rig.installation's latency.
+    std::vector<RigChange> installation_changes;
 };
 
 /// Casts every ray of every scan at its true time (step i at t0 + i·T/ARES) from the true pose,

@@ -1,14 +1,16 @@
-// The online bias controller of r2dlidard (issue 5, item 5): after every complete 360° sweep the
-// daemon runs calib::find_bias_angle on a worker and hands the result here together with the tilt
-// the PTU was commanded to during that sweep. This decides whether the α in use changes: noise
-// alone must never move it (hysteresis on the two estimates' σ), a real step (a knocked mount)
-// moves it at once, bounded per sweep (rate limit), and a rejected sweep keeps the previous α and
-// says why. In "tilt" correction mode it also gives the PTU tilt command that brings the biased
-// centreline back onto the pan axis, quantised to the unit's tilt resolution. Pure logic: no I/O,
-// no Asio, no clock.
+// The online bias controller of r2dlidard: after every complete 360° sweep the daemon runs
+// calib::find_bias_angle on a worker and hands the result here together with the tilt the PTU was
+// commanded to during that sweep and the sweep's time. Each usable sweep's α goes into the α
+// filter (bias_filter.hpp: fusion, drift, change detection); the α in use follows the filter's
+// when they differ by more than the filter's own σ (so that noise does not churn the correction),
+// at most max_step per sweep (a safety net), and a rejected sweep (no ceiling, failed validation,
+// a mixed sweep, σ too large) changes nothing and says why. In "tilt" correction mode it also gives
+// the PTU tilt command that brings the biased centreline back onto the pan axis, quantised to the
+// unit's tilt resolution. Pure logic: no I/O, no Asio, no clock.
 #pragma once
 
 #include "r2d/calib/bias.hpp"
+#include "r2d/daemon/bias_filter.hpp"
 #include "r2d/common/result.hpp"
 
 #include <cstdint>
@@ -55,17 +57,14 @@ struct TiltCommand {
 [[nodiscard]] std::optional<TiltCommand> quantise_tilt(double alpha_rad, const TiltAxisUnit& unit) noexcept;
 
 struct OnlineBiasOptions {
-    /// No change smaller than this is ever made, whatever the σ (0.01°).
-    double deadband_rad = 0.01 * 3.14159265358979323846 / 180.0;
-    /// Hysteresis: a measurement moves α only when it differs from the current α by more than
-    /// k_sigma·√(σ_new² + σ_current²) (and the deadband). With both σ honest that is the
-    /// standard deviation of the difference of two estimates of one α, so where this term
-    /// dominates (σ above deadband/(k·√2) ≈ 0.0024°) noise alone moves α with probability
-    /// 2·(1 − Φ(k)) per sweep, 0.27% at k = 3, less when the α in use is closer to the truth
-    /// than its σ says. Below that the deadband holds: a half sweep at 10 mm range noise has
-    /// σ ≈ 0.0015°, and 0.01° is then ≥ 4.7σ of the difference (≈ 3·10⁻⁶ per sweep).
-    double k_sigma = 3.0;
-    /// At most this change per accepted sweep (2°): a wild measurement cannot throw the PTU far.
+    /// The filter: its innovation gate (k_sigma), drift and CUSUM.
+    BiasFilterOptions filter;
+    /// The α in use moves to the filter's when they differ by more than
+    /// max(deadband, apply_k_sigma·σ_filter): a correction that changes with every sweep's noise
+    /// would restamp every cloud for nothing.
+    double deadband_rad = 0.0;
+    double apply_k_sigma = 1.0;
+    /// At most this change of the α in use per sweep (2°): a wild measurement cannot throw the PTU far.
     double max_step_rad = 2.0 * 3.14159265358979323846 / 180.0;
     /// Estimates with a larger σ are rejected (0.05°): too few or too noisy ceiling pairs.
     double max_sigma_rad = 0.05 * 3.14159265358979323846 / 180.0;
@@ -80,23 +79,29 @@ struct OnlineBiasOptions {
 
 /// What happened to one sweep's estimate.
 enum class BiasVerdict : std::uint8_t {
-    applied,          ///< accepted, α moved to the measurement
-    rate_limited,     ///< accepted, α moved by max_step toward it
-    within_deadband,  ///< accepted as consistent with the current α, which is kept
-    rejected,         ///< not usable (stage failed, σ too large, bad input); α kept
+    applied,          ///< used (fused, or a change detected), and the α in use moved to the filter's
+    rate_limited,     ///< used, and the α in use moved by max_step toward the filter's
+    within_deadband,  ///< fused, and the filter's α stays within its σ (or the deadband) of the α in use, which is kept
+    held,             ///< beyond the filter's gate: held as a change candidate until the next sweep says
+    rejected,         ///< not usable (stage failed, a mixed sweep, σ too large, bad input); α kept
 };
 [[nodiscard]] std::string_view to_string(BiasVerdict v) noexcept;
 
 struct BiasDecision {
     BiasVerdict verdict = BiasVerdict::rejected;
-    /// Empty for `applied`; otherwise why α did not (fully) move: "no ceiling: …", "validation
-    /// failed: …", "σ too large: …", "within the deadband: …", "rate-limited: applied X° of Y°".
+    /// Empty for a plain `applied`; otherwise why: "no ceiling: …", "validation failed: …",
+    /// "mixed sweep: …", "σ too large: …", "within …", "held: …", "change confirmed: …",
+    /// "change (cusum): …", "rate-limited: applied X° of Y°".
     std::string reason;
     double alpha_measured_rad = 0.0;   ///< α_eff − τ_commanded − τ₀ (0 when rejected early)
     double alpha_measured_sigma_rad = 0.0;
     double alpha_before_rad = 0.0;     ///< the α in use before this sweep
-    double alpha_rad = 0.0;            ///< the α to apply now
-    double threshold_rad = 0.0;        ///< max(deadband, k·√(σ_new² + σ_current²)) (0 if rejected early)
+    double alpha_rad = 0.0;            ///< the α in use now
+    /// The filter's gate in α: k_sigma·√(σ_filter² + σ_new²) around its prediction (0 if rejected early).
+    double threshold_rad = 0.0;
+    /// What the filter did (nullopt when rejected before it) and its state after.
+    std::optional<BiasFilterUpdate> filter_step;
+    BiasFilterState filter;
     /// Tilt mode with a known tilt unit: the tilt to command for alpha_rad (+ τ₀).
     std::optional<TiltCommand> tilt;
 
@@ -110,34 +115,45 @@ struct BiasDecision {
 class OnlineBias {
 public:
     /// `alpha_rad`, `alpha_sigma_rad`: the α in use at start (the last full calibration's, or 0
-    /// with σ 0 when there is none: the first good sweep then sets it, unless within the deadband).
+    /// with σ 0 when there is none: the first good sweep then sets it).
     explicit OnlineBias(OnlineBiasOptions options = {}, double alpha_rad = 0.0, double alpha_sigma_rad = 0.0);
 
-    /// One sweep's bias stage, run on a sweep taken at commanded tilt `commanded_tilt_rad` (the
-    /// one the capture pipeline stamped its rays with; a sweep during which the tilt moved must
-    /// not be passed). Updates the current α and returns the decision. Never throws.
-    BiasDecision update(const calib::BiasResult& result, double commanded_tilt_rad);
+    /// One sweep's bias stage, run on sweep `sweep_id` taken at commanded tilt
+    /// `commanded_tilt_rad` (the one the capture pipeline stamped its rays with; a sweep during
+    /// which the tilt moved must not be passed) and ending at `stamp_ns` (monotonic). Updates the
+    /// filter and the α in use and returns the decision. Never throws.
+    BiasDecision update(const calib::BiasResult& result, double commanded_tilt_rad, std::int64_t stamp_ns,
+                        std::uint64_t sweep_id);
 
     /// α from the sweep's effective bias: α_measured = α_eff − τ − τ₀ (see the .cpp for why).
     [[nodiscard]] double alpha_from_effective(double alpha_effective_rad, double commanded_tilt_rad) const noexcept;
 
-    /// After a full calibration (or a restart from the state file): α and its σ, as given.
-    void reset(double alpha_rad, double alpha_sigma_rad);
+    /// After a full calibration (or a restart from the state file): α and its σ, as given; the
+    /// filter restarts there.
+    void reset(double alpha_rad, double alpha_sigma_rad, std::optional<BiasChangeRecord> change = std::nullopt);
+    /// New options (a reload): the filter's state and the α in use carry on.
+    void set_options(const OnlineBiasOptions& options);
     /// The tilt unit as the PTU reported it (on every connect); nullopt: unknown (no tilt commands).
     void set_tilt_unit(std::optional<TiltAxisUnit> unit) { tilt_unit_ = unit; }
     void set_mode(BiasCorrectionMode mode) { options_.mode = mode; }
 
+    /// The α in use.
     [[nodiscard]] double alpha_rad() const noexcept { return alpha_rad_; }
-    [[nodiscard]] double alpha_sigma_rad() const noexcept { return alpha_sigma_rad_; }
+    /// Its σ: the filter's, or the σ given at reset before any sweep.
+    [[nodiscard]] double alpha_sigma_rad() const noexcept;
+    [[nodiscard]] BiasFilterState filter_state() const { return filter_.state(); }
     /// The tilt command for the current α (tilt mode and a known unit), else nullopt.
     [[nodiscard]] std::optional<TiltCommand> tilt_command() const noexcept;
     [[nodiscard]] const OnlineBiasOptions& options() const noexcept { return options_; }
     [[nodiscard]] const std::optional<TiltAxisUnit>& tilt_unit() const noexcept { return tilt_unit_; }
 
 private:
+    /// Moves the α in use toward the filter's after a used measurement; sets verdict and reason.
+    void follow_filter(BiasDecision& d, const BiasFilterUpdate& step);
+
     OnlineBiasOptions options_;
-    double alpha_rad_;
-    double alpha_sigma_rad_;
+    BiasFilter filter_;
+    double alpha_rad_ = 0.0;
     std::optional<TiltAxisUnit> tilt_unit_;
 };
 

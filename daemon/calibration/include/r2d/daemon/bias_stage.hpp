@@ -35,20 +35,24 @@ public:
         std::function<void()> alpha_changed;
     };
 
-    /// `min_pairs`: BiasOptions::min_pairs ([online_bias] min_pairs).
+    /// `stage`: the estimator's options ([online_bias] min_pairs, mixed_sweep_t); the range
+    /// offset is set per sweep from the installation in use.
     BiasStage(boost::asio::io_context& io, JobQueue& jobs, AppliedCalibration& applied, Estimator estimator,
-              OnlineBiasOptions options, int min_pairs, Callbacks callbacks);
+              OnlineBiasOptions options, calib::BiasOptions stage, Callbacks callbacks);
     ~BiasStage();
     BiasStage(const BiasStage&) = delete;
     BiasStage& operator=(const BiasStage&) = delete;
 
     /// A reload: new options, the α and σ in use carry on.
-    void set_options(OnlineBiasOptions options, int min_pairs);
+    void set_options(const OnlineBiasOptions& options, const calib::BiasOptions& stage);
     /// Estimates α on complete sweep `sweep_id` (taken at the commanded tilts `tilts_rad`: one).
     void estimate(std::shared_ptr<const calib::Sweep> sweep, std::uint64_t sweep_id,
                   const std::vector<double>& tilts_rad);
-    /// After a full calibration: α and its σ, as it gave them.
-    void reset(double alpha_rad, double alpha_sigma_rad) { online_.reset(alpha_rad, alpha_sigma_rad); }
+    /// After a full calibration (sweep `sweep_id`'s): α and its σ, as it gave them; the filter restarts there.
+    void reset(double alpha_rad, double alpha_sigma_rad, std::uint64_t sweep_id = 0) {
+        online_.reset(alpha_rad, alpha_sigma_rad,
+                      BiasChangeRecord{BiasChangeKind::calibration, sweep_id, online_.filter_state().alpha_rad, alpha_rad});
+    }
     void set_tilt_unit(std::optional<TiltAxisUnit> unit) { online_.set_tilt_unit(unit); }
 
     [[nodiscard]] const OnlineBias& online() const noexcept { return online_; }
@@ -57,14 +61,14 @@ public:
     [[nodiscard]] std::uint64_t last_sweep() const noexcept { return last_sweep_; }
 
 private:
-    void decide(const calib::BiasResult& result, double tilt_rad, std::uint64_t sweep_id);
+    void decide(const calib::BiasResult& result, double tilt_rad, std::int64_t stamp_ns, std::uint64_t sweep_id);
 
     boost::asio::io_context& io_;
     JobQueue& jobs_;
     AppliedCalibration& applied_;
     Estimator estimator_;
     OnlineBias online_;
-    int min_pairs_;
+    calib::BiasOptions stage_;
     Callbacks callbacks_;
     std::optional<BiasDecision> last_;
     std::uint64_t last_sweep_ = 0;

@@ -112,11 +112,16 @@ struct CorrectionSection {
 /// `[online_bias]`: α re-estimated after every 360° sweep (scan_front), validated on scan_followed.
 struct OnlineBiasSection {
     bool enabled = true;
-    double deadband_deg = 0.01;   ///< hysteresis: an accepted α closer than this to the applied one changes nothing
-    double k_sigma = 3.0;         ///< changes smaller than k_sigma·σ are noise
-    double max_step_deg = 2.0;    ///< rate limit: the applied α moves at most this far per sweep
-    double max_sigma_deg = 0.05;  ///< estimates with a larger σ are rejected
-    int min_pairs = 200;          ///< fewer front/followed pairs on the ceiling: rejected
+    double k_sigma = 3.0;             ///< the filter's gate: a sweep farther than this many σ of the innovation is held
+    double drift_deg_per_hour = 0.01; ///< how much the drift rate may change within an hour
+    double cusum_slack = 0.5;         ///< CUSUM slack on the normalised innovation
+    double cusum_threshold = 8.0;     ///< CUSUM threshold: a lasting shift smaller than the gate
+    double apply_k_sigma = 1.0;       ///< the α in use follows the filter's when they differ by more than this many of its σ
+    double deadband_deg = 0.0;        ///< and by more than this
+    double max_step_deg = 2.0;        ///< rate limit: the applied α moves at most this far per sweep
+    double max_sigma_deg = 0.05;      ///< estimates with a larger σ are rejected
+    int min_pairs = 200;              ///< fewer front/followed pairs on the ceiling: rejected
+    double mixed_sweep_t = 5.0;       ///< a change of α within a sweep at |t| above this rejects it as mixed
 };
 
 /// `[calibration.initial]`: the installation used until a calibration has been recorded (the
