@@ -35,6 +35,11 @@ target_link_libraries(calib_correction_bench PRIVATE r2d_calib r2d_sim_core)
 add_executable(calib_bias_bench calib_bias_bench.cpp)
 target_link_libraries(calib_bias_bench PRIVATE r2d_calib r2d_sim_core)
 
+# The online α loop (the bias stage and daemon::OnlineBias) over thousands of simulated sweeps
+# with knocks and a drift: accuracy, detection, mixed sweeps, CPU per sweep.
+add_executable(online_bias_longrun online_bias_longrun.cpp)
+target_link_libraries(online_bias_longrun PRIVATE r2d_daemon_bias r2d_calib r2d_sim_core r2d_cli nlohmann_json::nlohmann_json)
+
 # Runtime of the Alismail and joint calibration stages on one synthetic 360° sweep.
 add_executable(calib_stage_bench calib_stage_bench.cpp)
 target_link_libraries(calib_stage_bench PRIVATE r2d_calib r2d_sim_core)
