@@ -961,7 +961,7 @@ void reject_mixed_sweep(const Sweep& sweep, const BiasOptions& options, BiasResu
                   "mixed sweep: α changed by %+.4f° ± %.4f° (t = %.1f > %.1f) at pan %.1f° (scan %lld, %.0f%% into "
                   "the sweep)",
                   units::rad_to_deg(c.step_rad), units::rad_to_deg(c.step_sigma_rad), c.max_t,
-                  options.change.t_threshold, units::rad_to_deg(c.change_pan_rad),
+                  options.change.t_threshold, std::fmod(units::rad_to_deg(c.change_pan_rad) + 360.0 * 64.0, 360.0),
                   static_cast<long long>(c.change_scan), 100.0 * c.change_fraction);
     r.failure = r.ok ? std::string(text) : std::string(text) + "; " + r.failure;
     r.ok = false;

@@ -61,7 +61,7 @@ endfunction()
 # connection or fd leaked); faults during capture through r2dsim's control socket (the daemon
 # keeps running, reports, recovers, and marks interrupted sweeps incomplete); its command line
 # and startup errors.
-r2d_add_daemon_sim_test(test_r2dlidard SLOWEST_S 62
+r2d_add_daemon_sim_test(test_r2dlidard SLOWEST_S 70
   SOURCES test_r2dlidard_e2e.cpp test_r2dlidard_protocol.cpp test_r2dlidard_faults.cpp test_r2dlidard_cli.cpp)
 
 # r2dlidard capturing with r2dsim's PTU in the most different plausible units (TCP echo on and

@@ -385,6 +385,45 @@ TEST_CASE("in-process: the online bias decisions after each sweep in capture mod
         CHECK(e["changed"] == false);
         CHECK(b.status()["calibration"]["version"].get<int>() == version);
     }
+    SECTION("a knock is held on its first sweep and applied on the next; STATUS and the state file show the filter") {
+        b.bias_result = bias_of(1.0, 0.005);
+        REQUIRE(b.run_until([&] { return b.count("BIAS") >= 1; }));
+        b.bias_result = bias_of(1.2, 0.005);
+        REQUIRE(b.run_until([&] { return b.count("BIAS") >= 2; }));
+        json e = b.publisher.of("BIAS").back();
+        CHECK(e["verdict"] == "held");
+        CHECK(e["step"] == "held");
+        CHECK(e["alpha_deg"].get<double>() == Approx(1.0));
+        CHECK(e["innovation_sigma"].get<double>() > 3.0);
+        REQUIRE(b.run_until([&] { return b.count("BIAS") >= 3; }));
+        e = b.publisher.of("BIAS").back();
+        INFO(e.dump());
+        CHECK(e["verdict"] == "applied");
+        CHECK(e["reason"].get<std::string>().rfind("change confirmed: ", 0) == 0);
+        CHECK(e["alpha_deg"].get<double>() == Approx(1.2));
+        CHECK(e["filter"]["last_change"]["kind"] == "confirmed");
+        CHECK(e["filter"]["last_change"]["sweep"] == e["sweep"]);
+        const json filter = b.status()["bias_filter"];
+        CHECK(filter["sweeps_fused"] == 2);
+        CHECK(filter["alpha_deg"].get<double>() == Approx(1.2));
+        CHECK(filter["sigma_deg"].get<double>() == Approx(0.005 / std::sqrt(2.0)).epsilon(0.01));
+        b.run(100ms);
+        const json saved = json::parse(test::read_file(b.state_dir.path() / "state.json"), nullptr, false);
+        INFO(saved.dump());
+        REQUIRE(saved.contains("online_alpha"));
+        CHECK(saved["online_alpha"]["last_change"]["kind"] == "confirmed");
+        CHECK(saved["online_alpha"]["alpha_rad"].get<double>() == Approx(units::deg_to_rad(1.2)));
+    }
+    SECTION("a mixed sweep is rejected with its own reason, and the filter is left as it was") {
+        b.bias_result = calib::BiasResult{};
+        b.bias_result.failure = "mixed sweep: α changed by +0.0500° ± 0.0040° (t = 12.5 > 5.0) at pan 90.0°";
+        REQUIRE(b.run_until([&] { return b.count("BIAS") >= 1; }));
+        const json e = b.publisher.of("BIAS").back();
+        CHECK(e["verdict"] == "rejected");
+        CHECK(e["reason"].get<std::string>().rfind("mixed sweep: ", 0) == 0);
+        CHECK_FALSE(e.contains("step"));
+        CHECK(b.status()["bias_filter"]["sweeps_fused"] == 0);
+    }
     SECTION("a large step is rate-limited") {
         b.bias_result = bias_of(5.0, 0.005);
         REQUIRE(b.run_until([&] { return b.count("BIAS") >= 1; }));
@@ -423,6 +462,31 @@ TEST_CASE("in-process: the online bias decisions after each sweep in capture mod
         CHECK(t.publisher.of("BIAS").back()["verdict"] == "applied");
         const double alpha_deg = t.publisher.of("BIAS").back()["alpha_deg"].get<double>();
         CHECK(t.devices.ptu().tilt_counts() == std::lround(-alpha_deg * 3600.0 / test::FakePtu::kTiltArcsec));
+    }
+    SECTION("tilt mode: α moving within a tilt position keeps the tilt, a larger change moves it") {
+        Bench t([](DaemonConfig& c) { c.correction.tilt_mode = TiltMode::tilt; });
+        const double position_deg = test::FakePtu::kTiltArcsec / 3600.0;
+        // The bias stage sees α plus the tilt the sweep was taken at.
+        const auto seen_at_tilt = [&](double alpha_deg, double sigma_deg) {
+            return bias_of(alpha_deg + static_cast<double>(t.devices.ptu().tilt_counts()) * position_deg, sigma_deg);
+        };
+        t.bias_result = bias_of(1.0, 0.005);  // at tilt 0 (the fake PTU exists once started)
+        t.start();
+        REQUIRE(t.run_until([&] { return t.count("BIAS") >= 1; }));
+        t.run(500ms);
+        const auto first = t.devices.ptu().tilt_counts();
+        CHECK(first == std::lround(-1.0 / position_deg));
+        t.bias_result = seen_at_tilt(1.0 + 0.6 * position_deg, 0.0001);
+        REQUIRE(t.run_until([&] { return t.count("BIAS") >= 2; }));
+        t.run(500ms);
+        INFO(t.publisher.of("BIAS").back().dump());
+        CHECK(t.publisher.of("BIAS").back()["changed"] == true);
+        CHECK(t.devices.ptu().tilt_counts() == first);
+        t.bias_result = seen_at_tilt(1.0 + 2.5 * position_deg, 0.0001);
+        REQUIRE(t.run_until([&] { return t.count("BIAS") >= 4; }));  // held, then confirmed
+        t.run(500ms);
+        CHECK(t.publisher.of("BIAS").back()["verdict"] == "applied");
+        CHECK(t.devices.ptu().tilt_counts() == std::lround(-(1.0 + 2.5 * position_deg) / position_deg));
     }
 }
 
@@ -540,6 +604,35 @@ TEST_CASE("in-process: a garbage state file is set aside, the defaults used, the
     INFO(saved.dump());
     REQUIRE(saved.is_object());
     CHECK_FALSE(saved.value("alpha_history", json::array()).empty());
+}
+
+TEST_CASE("in-process: a restart resumes the online alpha filter from the state file", "[daemon][inproc]") {
+    test::TempDir kept;
+    std::uint64_t fused = 0;
+    double sigma_deg = 0.0;
+    {
+        Bench b([&](DaemonConfig& c) { c.state.directory = kept.path().string(); });
+        b.bias_result = bias_of(1.0, 0.005);
+        b.start();
+        REQUIRE(b.run_until([&] { return b.count("BIAS") >= 4; }));
+        const json filter = b.status()["bias_filter"];
+        fused = filter["sweeps_fused"].get<std::uint64_t>();
+        sigma_deg = filter["sigma_deg"].get<double>();
+        bool stopped = false;
+        b.daemon->stop([&] { stopped = true; });
+        b.run(100ms);
+        REQUIRE(stopped);
+    }
+    CHECK(fused >= 4);
+    Bench again([&](DaemonConfig& c) { c.state.directory = kept.path().string(); });
+    again.start();
+    const json filter = again.status()["bias_filter"];
+    INFO(filter.dump());
+    CHECK(filter["initialised"] == true);
+    CHECK(filter["sweeps_fused"] == fused);
+    CHECK(filter["sigma_deg"].get<double>() == Approx(sigma_deg).epsilon(1e-9));
+    CHECK(filter["alpha_deg"].get<double>() == Approx(1.0));
+    CHECK(again.status()["calibration"]["alpha_deg"].get<double>() == Approx(1.0));
 }
 
 TEST_CASE("in-process: stop halts the pan, saves the state and publishes nothing after", "[daemon][inproc]") {

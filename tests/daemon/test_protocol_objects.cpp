@@ -70,6 +70,13 @@ BiasDecision decision() {
     d.alpha_measured_rad = 3.5 * kDeg;
     d.alpha_measured_sigma_rad = 0.01 * kDeg;
     d.threshold_rad = 0.05 * kDeg;
+    d.filter_step = BiasFilterUpdate{BiasFilterStep::changed, 3.0 * kDeg, 50.0, 0.03 * kDeg};
+    d.filter.initialised = true;
+    d.filter.alpha_rad = 3.5 * kDeg;
+    d.filter.alpha_sigma_rad = 0.007 * kDeg;
+    d.filter.rate_rad_per_s = 0.01 * kDeg / 3600.0;
+    d.filter.sweeps_fused = 2;
+    d.filter.last_change = BiasChangeRecord{BiasChangeKind::confirmed, 5, 3.0 * kDeg, 3.5 * kDeg};
     return d;
 }
 
@@ -94,6 +101,7 @@ protocol::StatusInputs status_inputs() {
     in.calibration.installation.alpha_rad = 3.751 * kDeg;
     in.run = protocol::CalibrationRunStatus{false, 1, 2};
     in.bias = protocol::BiasStatus{5, decision()};
+    in.bias_filter = decision().filter;
     in.clients = 2;
     in.frames_dropped = 12;
     return in;
@@ -112,7 +120,7 @@ std::vector<Row> rows() {
          {"name", "device", "state", "model"}, {"unit"}},
         {"STATUS", protocol::status(status_inputs()), "",
          {"mode", "devices", "calibration", "clients", "frames_dropped", "scheduler", "capture", "sweep", "bias",
-          "worker"},
+          "bias_filter", "worker"},
          {"client", "server", "usb_hotplug"}},
         {"VERSION", protocol::version("0.1.0"), "", {"release"}, {}},
         {"MODE", protocol::mode_answer("capture", 20.0), "", {"mode", "speed_deg_s"}, {}},
@@ -138,8 +146,15 @@ std::vector<Row> rows() {
          {}},
         {"BIAS event", protocol::bias_event(5, decision(), -3.0 * kDeg, 0.02 * kDeg), "BIAS",
          {"sweep", "accepted", "changed", "verdict", "reason", "alpha_deg", "alpha_before_deg", "measured_deg",
-          "measured_sigma_deg", "threshold_deg", "tilt_deg", "front_minus_followed_deg"},
+          "measured_sigma_deg", "threshold_deg", "tilt_deg", "front_minus_followed_deg", "filter", "step",
+          "predicted_deg", "innovation_sigma"},
          {}},
+        {"BIAS filter", protocol::bias_filter(decision().filter), "",
+         {"initialised", "alpha_deg", "sigma_deg", "rate_deg_per_hour", "rate_sigma_deg_per_hour", "sweeps_fused",
+          "innovation_rms", "cusum_up", "cusum_down", "candidate_held", "last_change"},
+         {}},
+        {"BIAS filter, no change yet", protocol::bias_filter(BiasFilterState{}), "", {"initialised", "alpha_deg"},
+         {"last_change"}},
         {"DEVICE state event", protocol::device_state("lidar", "backoff", "timeout"), "DEVICE",
          {"device", "state", "reason"}, {"error"}},
         {"DEVICE error event", protocol::device_error("ptu", "pan axis hit a limit"), "DEVICE", {"device", "error"},
@@ -182,6 +197,15 @@ TEST_CASE("values go on the wire in the document's units and words", "[protocol]
     CHECK(bias["measured_deg"].get<double>() == Approx(3.5));
     CHECK(bias["tilt_deg"].get<double>() == Approx(-3.0));
     CHECK(bias["front_minus_followed_deg"].get<double>() == Approx(0.02));
+    CHECK(bias["step"] == "changed");
+    CHECK(bias["innovation_sigma"].get<double>() == Approx(50.0));
+    CHECK(bias["predicted_deg"].get<double>() == Approx(3.0));
+    CHECK(bias["filter"]["sigma_deg"].get<double>() == Approx(0.007));
+    CHECK(bias["filter"]["rate_deg_per_hour"].get<double>() == Approx(0.01));
+    CHECK(bias["filter"]["last_change"]["kind"] == "confirmed");
+    CHECK(bias["filter"]["last_change"]["sweep"] == 5);
+    CHECK(bias["filter"]["last_change"]["from_deg"].get<double>() == Approx(3.0));
+    CHECK(bias["filter"]["last_change"]["to_deg"].get<double>() == Approx(3.5));
 
     const json status = protocol::status(status_inputs());
     CHECK(status["calibration"]["calibrated"] == true);

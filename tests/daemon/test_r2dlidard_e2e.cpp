@@ -3,9 +3,10 @@
 // real r2dlidard on it, and a client on its control socket, with a NOTIFY_SOCKET the test owns.
 //   1. READY=1 once the socket is up, STATUS= lines, WATCHDOG=1 from the event loop.
 //   2. CALIBRATE: one 360° sweep, the joint pipeline; α within 0.01° of the truth.
-//   3. capture: the online bias holds still under noise alone (no change on the first sweeps).
-//   4. +1° on the simulated mount (r2dsim's control socket): the online α follows within two
-//      sweeps, to within 0.01° of the new truth.
+//   3. capture while the simulated mount drifts (0.2°/h, r2dsim's control socket): the online α
+//      follows the truth within 0.01°, and no change is detected.
+//   4. +1° on the mount in the middle of a sweep: that sweep is rejected as mixed, the change is
+//      applied within two whole sweeps, and the online α stays within 0.01° of the truth.
 //   5. SIGTERM: STOPPING=1 and exit 0.
 #include "r2dlidard_harness.hpp"
 
@@ -15,6 +16,7 @@
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
+#include <thread>
 #include <vector>
 
 using namespace std::chrono_literals;
@@ -26,12 +28,58 @@ using r2d::test::wait_for;
 
 namespace {
 
-/// Every BIAS event seen goes to `bias`.
-std::function<void(const r2d::client::Message&)> keep_bias(std::vector<json>& bias) {
-    return [&bias](const r2d::client::Message& m) {
-        if (m.cls == "BIAS") bias.push_back(m.json);
-    };
-}
+/// The simulated mount's α drifting at kRateDegPerHour from its start (r2dsim's control socket,
+/// every 250 ms: steps of 0.00001°, far below the noise), plus the knocks given.
+class MountDrift {
+public:
+    static constexpr double kRateDegPerHour = 0.2;
+
+    MountDrift(const r2d::test_support::SimProcess& sim, double alpha_deg)
+        : sim_(sim), base_deg_(alpha_deg), start_(std::chrono::steady_clock::now()) {}
+
+    [[nodiscard]] double truth_deg() const {
+        const double hours = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count() / 3600.0;
+        return base_deg_ + kRateDegPerHour * hours;
+    }
+    void knock(double deg) {
+        base_deg_ += deg;
+        step();
+    }
+    /// Drifts until the next BIAS event, which goes to `bias` and is returned.
+    json drift_until_bias(r2d::client::Connection& client, std::vector<json>& bias, std::chrono::milliseconds timeout) {
+        const auto end = std::chrono::steady_clock::now() + timeout;
+        while (std::chrono::steady_clock::now() < end) {
+            step();
+            if (const auto m = client.read_for(250ms); m && m->cls == "BIAS") {
+                bias.push_back(m->json);
+                return m->json;
+            }
+        }
+        FAIL("no BIAS within " << timeout.count() << " ms");
+        return {};
+    }
+    /// Drifts until the sweep in progress has panned between 120° and 240°.
+    void drift_until_mid_sweep(r2d::client::Connection& client, std::chrono::milliseconds timeout) {
+        const auto end = std::chrono::steady_clock::now() + timeout;
+        while (std::chrono::steady_clock::now() < end) {
+            step();
+            const r2d::client::Message status = client.request(r2d::client::StatusRequest{}, 10s);
+            const double travel = status.json.contains("sweep") ? status.json["sweep"].value("travel_deg", 0.0) : 0.0;
+            if (travel >= 120.0 && travel <= 240.0) return;
+            std::this_thread::sleep_for(100ms);
+        }
+        FAIL("no sweep reached mid-way within " << timeout.count() << " ms");
+    }
+
+private:
+    void step() {
+        REQUIRE(sim_.control("rig set alpha_deg " + std::to_string(truth_deg())).rfind("ok", 0) == 0);
+    }
+
+    const r2d::test_support::SimProcess& sim_;
+    double base_deg_;
+    std::chrono::steady_clock::time_point start_;
+};
 
 }  // namespace
 
@@ -86,35 +134,41 @@ TEST_CASE("r2dlidard on the simulated rig: calibrate, capture, follow a knocked 
     CHECK(std::abs(alpha_deg - alpha_truth_deg) < 0.01);
     CHECK(alpha_sigma_deg < 0.005);
 
-    // 3. Capture: the online bias must hold still under noise alone.
+    // 3. Capture while the simulated mount drifts slowly: the online α follows the truth, and
+    //    noise and drift alone detect no change.
     r2d::client::ModeRequest capture;
     capture.mode = r2d::client::Mode::capture;
     REQUIRE(client.request(capture).cls == "MODE");
+    MountDrift mount(sim, alpha_truth_deg);
     std::vector<json> bias;
-    constexpr std::size_t kSweepsBeforeKnock = 2;
-    for (std::size_t sweeps = 0; sweeps < kSweepsBeforeKnock; ++sweeps)
-        (void)wait_for(client, 120s, [](const r2d::client::Message& m) { return m.cls == "BIAS"; }, keep_bias(bias));
+    constexpr std::size_t kSweepsBeforeKnock = 1;
+    while (bias.size() < kSweepsBeforeKnock) (void)mount.drift_until_bias(client, bias, 120s);
     for (const json& b : bias) {
         INFO(b.dump());
-        CHECK(b.at("verdict") != "applied");
-        CHECK(b.at("verdict") != "rate_limited");
-        CHECK(std::abs(b.at("alpha_deg").get<double>() - alpha_deg) < 1e-9);
+        CHECK(b.at("filter").at("last_change").at("kind") == "calibration");
+        CHECK(std::abs(b.at("alpha_deg").get<double>() - mount.truth_deg()) < 0.01);
     }
 
-    // 4. The mount is knocked by +1°: within two sweeps the online α follows.
-    const double knocked_deg = alpha_truth_deg + 1.0;
-    REQUIRE(sim.control("rig set alpha_deg " + std::to_string(knocked_deg)).rfind("ok", 0) == 0);
-    bias.clear();
-    double online_deg = alpha_deg;
-    for (int sweeps = 0; sweeps < 3 && std::abs(online_deg - knocked_deg) > 0.01; ++sweeps) {
-        const auto b = wait_for(client, 120s, [](const r2d::client::Message& m) { return m.cls == "BIAS"; }, keep_bias(bias));
-        online_deg = b.json.at("alpha_deg").get<double>();
-    }
-    INFO("BIAS after the knock: " << json(bias).dump());
-    // The sweep in which the knock happened may be mixed (rejected by the validation); the next
-    // whole sweep must bring α there: at most two BIAS decisions after the sweep in progress.
-    CHECK(std::abs(online_deg - knocked_deg) < 0.01);
-    CHECK(bias.size() <= 3);
+    // 4. The mount is knocked by +1° in the middle of a sweep: that sweep is rejected as mixed
+    //    (never applied part-way), the next one is held, the one after applies the change; then
+    //    the online α stays within 0.01° of the drifting truth.
+    mount.drift_until_mid_sweep(client, 60s);
+    mount.knock(1.0);
+    const std::size_t before_knock = bias.size();
+    while (bias.size() < before_knock + 3 && std::abs(bias.back().at("alpha_deg").get<double>() - mount.truth_deg()) > 0.01)
+        (void)mount.drift_until_bias(client, bias, 120s);
+    const std::vector<json> after(bias.begin() + static_cast<std::ptrdiff_t>(before_knock), bias.end());
+    INFO("BIAS after the knock: " << json(after).dump());
+    REQUIRE_FALSE(after.empty());
+    CHECK(after.front().at("verdict") == "rejected");
+    CHECK(after.front().at("reason").get<std::string>().rfind("mixed sweep: ", 0) == 0);
+    for (const json& b : after)
+        if (b.at("changed") == true) CHECK(std::abs(b.at("alpha_deg").get<double>() - mount.truth_deg()) < 0.01);
+    CHECK(after.size() <= 3);
+    (void)mount.drift_until_bias(client, bias, 120s);
+    CHECK(bias.back().at("filter").at("last_change").at("kind") == "confirmed");
+    const double online_deg = bias.back().at("alpha_deg").get<double>();
+    CHECK(std::abs(online_deg - mount.truth_deg()) < 0.01);
 
     // 5. A clean stop.
     const auto stopped = daemon->stop(10s);
@@ -132,9 +186,8 @@ TEST_CASE("r2dlidard on the simulated rig: calibrate, capture, follow a knocked 
     CHECK(calibration.at("covariance").at("params").size() >= 5);
     CHECK(calibration.at("quality").contains("ceiling"));
     const json& history = state.at("alpha_history");
-    // One entry per BIAS decision: the ones before the knock and the ones after it (one when
-    // the knock fell between two sweeps, two when the sweep in progress was mixed).
-    CHECK(history.size() >= kSweepsBeforeKnock + bias.size());
+    // One entry per BIAS decision, the mixed sweep's and the held one's included.
+    CHECK(history.size() >= bias.size());
     CHECK(history.back().at("accepted") == true);
     // Its entries name their sweeps by the ids the BIAS events carried.
     REQUIRE_FALSE(bias.empty());

@@ -18,6 +18,7 @@ using r2d::calib::Param;
 using r2d::daemon::AlphaRecord;
 using r2d::daemon::CalibrationState;
 using r2d::daemon::iso8601_utc;
+using r2d::daemon::OnlineAlphaState;
 using r2d::daemon::state_from_text;
 using r2d::daemon::StateStore;
 using r2d::test::list_dir;
@@ -65,6 +66,18 @@ CalibrationState sample_state() {
     none.accepted = false;
     none.reason = "no ceiling";
     s.alpha_history.push_back(none);
+    OnlineAlphaState online;
+    online.unix_ns = kNow - 2;
+    online.alpha_rad = 3.7512 * kDeg;
+    online.sigma_rad = 0.0004 * kDeg;
+    online.rate_rad_per_s = 0.01 * kDeg / 3600.0;
+    online.sweeps_fused = 57;
+    online.last_change_kind = "confirmed";
+    online.last_change_sweep = 40;
+    online.last_change_unix_ns = kNow - 1000;
+    online.last_change_from_rad = 3.7 * kDeg;
+    online.last_change_to_rad = 3.75 * kDeg;
+    s.online_alpha = online;
     return s;
 }
 
@@ -93,6 +106,21 @@ void check_same(const CalibrationState& a, const CalibrationState& b) {
         CHECK((x.sigma_rad == y.sigma_rad || (std::isnan(x.sigma_rad) && std::isnan(y.sigma_rad))));
         CHECK(x.accepted == y.accepted);
         CHECK(x.reason == y.reason);
+    }
+    REQUIRE(a.online_alpha.has_value() == b.online_alpha.has_value());
+    if (a.online_alpha) {
+        const OnlineAlphaState& x = *a.online_alpha;
+        const OnlineAlphaState& y = *b.online_alpha;
+        CHECK(x.unix_ns == y.unix_ns);
+        CHECK(x.alpha_rad == y.alpha_rad);
+        CHECK(x.sigma_rad == y.sigma_rad);
+        CHECK(x.rate_rad_per_s == y.rate_rad_per_s);
+        CHECK(x.sweeps_fused == y.sweeps_fused);
+        CHECK(x.last_change_kind == y.last_change_kind);
+        CHECK(x.last_change_sweep == y.last_change_sweep);
+        CHECK(x.last_change_unix_ns == y.last_change_unix_ns);
+        CHECK(x.last_change_from_rad == y.last_change_from_rad);
+        CHECK(x.last_change_to_rad == y.last_change_to_rad);
     }
 }
 
@@ -136,6 +164,8 @@ TEST_CASE("StateStore: save then load gives back every value", "[state]") {
     // One installation schema: the same object r2dcalib writes.
     CHECK(j["calibration"]["installation"] == r2d::calib::installation_json(saved.installation));
     CHECK(j["alpha_history"].back()["alpha_rad"].is_null());
+    CHECK(j["online_alpha"]["last_change"]["kind"] == "confirmed");
+    CHECK(j["online_alpha"]["sweeps_fused"] == 57);
 
     r2d::log::Capture capture;
     const StateStore::Loaded loaded = store.load(kNow);
@@ -285,6 +315,15 @@ TEST_CASE("StateStore: every kind of corrupt file gives the defaults, a warning 
          spoiled([](json& j) { j["alpha_history"][1]["sweep"] = 4.5; }), "alpha_history[1].sweep is not an integer"},
         {"a negative sweep id",
          spoiled([](json& j) { j["alpha_history"][1]["sweep"] = -3; }), "alpha_history[1].sweep is negative"},
+        {"an online alpha with a sigma of 0",
+         spoiled([](json& j) { j["online_alpha"]["sigma_rad"] = 0.0; }), "online_alpha.sigma_rad is not positive"},
+        {"an online alpha's change of an unknown kind",
+         spoiled([](json& j) { j["online_alpha"]["last_change"]["kind"] = "guess"; }),
+         "online_alpha.last_change.kind is not confirmed, cusum or calibration"},
+        {"an online alpha with an unknown key",
+         spoiled([](json& j) { j["online_alpha"]["gain"] = 0.5; }), "unknown key \"gain\""},
+        {"an online alpha without its sweeps",
+         spoiled([](json& j) { j["online_alpha"].erase("sweeps_fused"); }), "missing \"sweeps_fused\""},
         {"quality not an object",
          spoiled([](json& j) { j["calibration"]["quality"] = json::array(); }), "calibration.quality is not an object"},
         {"a future version", spoiled([](json& j) { j["version"] = 2; }), "version 2 is newer than this daemon reads (1)"},

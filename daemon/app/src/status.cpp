@@ -39,6 +39,7 @@ nlohmann::json Daemon::Impl::status() {
         in.run = protocol::CalibrationRunStatus{calibration_->solving(), calibration_->sweeps_done(),
                                                 calibration_->sweeps_wanted()};
     if (bias_->last()) in.bias = protocol::BiasStatus{bias_->last_sweep(), *bias_->last()};
+    if (config_.online_bias.enabled) in.bias_filter = bias_->online().filter_state();
     in.worker = env_.jobs->stats();
     const ControlServerStats cs = env_.publisher->stats();
     in.clients = cs.clients;

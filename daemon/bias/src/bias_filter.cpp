@@ -69,6 +69,14 @@ void BiasFilter::reset(double alpha_rad, double alpha_sigma_rad, std::optional<B
     last_change_ = change;
 }
 
+void BiasFilter::restore(double alpha_rad, double alpha_sigma_rad, double rate_rad_per_s, std::uint64_t sweeps_fused,
+                         std::optional<BiasChangeRecord> last_change) {
+    reset(alpha_rad, alpha_sigma_rad, std::move(last_change));
+    if (!initialised_) return;
+    rate_ = std::isfinite(rate_rad_per_s) ? rate_rad_per_s : 0.0;
+    fused_ = sweeps_fused;
+}
+
 void BiasFilter::clear_detection() {
     cusum_up_ = cusum_down_ = 0.0;
     up_window_ = down_window_ = Window{};

@@ -106,6 +106,12 @@ void OnlineBias::reset(double alpha_rad, double alpha_sigma_rad, std::optional<B
     filter_.reset(alpha_rad_, alpha_sigma_rad, change);
 }
 
+void OnlineBias::restore(double alpha_rad, const BiasFilterState& filter) {
+    alpha_rad_ = std::isfinite(alpha_rad) ? alpha_rad : 0.0;
+    filter_.restore(filter.alpha_rad, filter.alpha_sigma_rad, filter.rate_rad_per_s, filter.sweeps_fused,
+                    filter.last_change);
+}
+
 void OnlineBias::set_options(const OnlineBiasOptions& options) {
     options_ = options;
     filter_.set_options(options.filter);

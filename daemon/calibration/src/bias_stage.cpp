@@ -30,6 +30,29 @@ AlphaRecord alpha_record(const BiasDecision& d, std::uint64_t sweep_id) {
     record.reason = d.reason.empty() ? std::string(to_string(d.verdict)) : d.reason;
     return record;
 }
+std::optional<BiasChangeKind> change_kind(std::string_view text) {
+    for (const BiasChangeKind k : {BiasChangeKind::confirmed, BiasChangeKind::cusum, BiasChangeKind::calibration})
+        if (to_string(k) == text) return k;
+    return std::nullopt;
+}
+
+/// The filter as the state file keeps it; the last change's time is the stage's to know.
+OnlineAlphaState saved_filter(const BiasFilterState& f, std::int64_t last_change_unix_ns) {
+    OnlineAlphaState o;
+    o.unix_ns = unix_now_ns();
+    o.alpha_rad = f.alpha_rad;
+    o.sigma_rad = f.alpha_sigma_rad;
+    o.rate_rad_per_s = f.rate_rad_per_s;
+    o.sweeps_fused = f.sweeps_fused;
+    if (const auto& c = f.last_change) {
+        o.last_change_kind = std::string(to_string(c->kind));
+        o.last_change_sweep = c->sweep;
+        o.last_change_unix_ns = last_change_unix_ns;
+        o.last_change_from_rad = c->from_rad;
+        o.last_change_to_rad = c->to_rad;
+    }
+    return o;
+}
 }  // namespace
 
 BiasStage::BiasStage(boost::asio::io_context& io, JobQueue& jobs, AppliedCalibration& applied, Estimator estimator,
@@ -40,7 +63,38 @@ BiasStage::BiasStage(boost::asio::io_context& io, JobQueue& jobs, AppliedCalibra
       estimator_(std::move(estimator)),
       online_(options, applied.installation().alpha_rad, applied.alpha_sigma_rad()),
       stage_(std::move(stage)),
-      callbacks_(std::move(callbacks)) {}
+      callbacks_(std::move(callbacks)) {
+    resume_saved_filter();
+}
+
+void BiasStage::resume_saved_filter() {
+    const std::optional<OnlineAlphaState>& saved = applied_.state().online_alpha;
+    if (!saved) return;
+    BiasFilterState f;
+    f.alpha_rad = saved->alpha_rad;
+    f.alpha_sigma_rad = saved->sigma_rad;
+    f.rate_rad_per_s = saved->rate_rad_per_s;
+    f.sweeps_fused = saved->sweeps_fused;
+    if (const auto kind = change_kind(saved->last_change_kind))
+        f.last_change = BiasChangeRecord{*kind, saved->last_change_sweep, saved->last_change_from_rad,
+                                         saved->last_change_to_rad};
+    last_change_unix_ns_ = saved->last_change_unix_ns;
+    online_.restore(applied_.installation().alpha_rad, f);
+    bias_stage_log().info("online α filter resumed from the state file: " + deg_text(f.alpha_rad) + " ± " +
+                          deg_text(f.alpha_sigma_rad) + " over " + std::to_string(f.sweeps_fused) + " sweeps");
+}
+
+void BiasStage::reset(double alpha_rad, double alpha_sigma_rad, std::uint64_t sweep_id) {
+    online_.reset(alpha_rad, alpha_sigma_rad,
+                  BiasChangeRecord{BiasChangeKind::calibration, sweep_id, online_.filter_state().alpha_rad, alpha_rad});
+    last_change_unix_ns_ = unix_now_ns();
+    persist_filter();
+}
+
+void BiasStage::persist_filter() {
+    const BiasFilterState f = online_.filter_state();
+    applied_.set_online_alpha(f.initialised ? std::optional(saved_filter(f, last_change_unix_ns_)) : std::nullopt);
+}
 
 BiasStage::~BiasStage() = default;
 
@@ -75,6 +129,10 @@ void BiasStage::estimate(std::shared_ptr<const calib::Sweep> sweep, std::uint64_
 void BiasStage::decide(const calib::BiasResult& result, double tilt_rad, std::int64_t stamp_ns,
                        std::uint64_t sweep_id) {
     const BiasDecision d = online_.update(result, tilt_rad, stamp_ns, sweep_id);
+    if (d.filter.last_change && d.filter.last_change->sweep == sweep_id && d.filter_step &&
+        d.filter_step->step == BiasFilterStep::changed)
+        last_change_unix_ns_ = unix_now_ns();
+    persist_filter();
     last_ = d;
     last_sweep_ = sweep_id;
     applied_.append_alpha(alpha_record(d, sweep_id));

@@ -139,6 +139,7 @@ json status(const StatusInputs& in) {
                      {"verdict", to_string(in.bias->decision.verdict)},
                      {"reason", in.bias->decision.reason},
                      {"measured_deg", rad_to_deg(in.bias->decision.alpha_measured_rad)}};
+    if (in.bias_filter) j["bias_filter"] = bias_filter(*in.bias_filter);
     const JobQueue::Stats& w = in.worker;
     j["worker"] = {{"queued", w.queued}, {"running", w.running_name}, {"done", w.done}, {"refused", w.refused}};
     j["clients"] = in.clients;
@@ -216,8 +217,28 @@ json calibrate_cancelled_event(std::string_view reason) {
     return {{"class", "CALIBRATE"}, {"state", "cancelled"}, {"reason", reason}};
 }
 
+json bias_filter(const BiasFilterState& f) {
+    constexpr double kSecondsPerHour = 3600.0;
+    json j = {{"initialised", f.initialised},
+              {"alpha_deg", rad_to_deg(f.alpha_rad)},
+              {"sigma_deg", rad_to_deg(f.alpha_sigma_rad)},
+              {"rate_deg_per_hour", rad_to_deg(f.rate_rad_per_s) * kSecondsPerHour},
+              {"rate_sigma_deg_per_hour", rad_to_deg(f.rate_sigma_rad_per_s) * kSecondsPerHour},
+              {"sweeps_fused", f.sweeps_fused},
+              {"innovation_rms", f.innovation_rms},
+              {"cusum_up", f.cusum_up},
+              {"cusum_down", f.cusum_down},
+              {"candidate_held", f.candidate_held}};
+    if (const auto& c = f.last_change)
+        j["last_change"] = {{"kind", to_string(c->kind)},
+                            {"sweep", c->sweep},
+                            {"from_deg", rad_to_deg(c->from_rad)},
+                            {"to_deg", rad_to_deg(c->to_rad)}};
+    return j;
+}
+
 json bias_event(std::uint64_t sweep_id, const BiasDecision& d, double tilt_rad, double front_minus_followed_rad) {
-    return {{"class", "BIAS"},
+    json j = {{"class", "BIAS"},
             {"sweep", sweep_id},
             {"accepted", d.accepted()},
             {"changed", d.changed()},
@@ -229,7 +250,14 @@ json bias_event(std::uint64_t sweep_id, const BiasDecision& d, double tilt_rad, 
             {"measured_sigma_deg", rad_to_deg(d.alpha_measured_sigma_rad)},
             {"threshold_deg", rad_to_deg(d.threshold_rad)},
             {"tilt_deg", rad_to_deg(tilt_rad)},
-            {"front_minus_followed_deg", rad_to_deg(front_minus_followed_rad)}};
+            {"front_minus_followed_deg", rad_to_deg(front_minus_followed_rad)},
+            {"filter", bias_filter(d.filter)}};
+    if (const auto& step = d.filter_step) {
+        j["step"] = to_string(step->step);
+        j["predicted_deg"] = rad_to_deg(step->predicted_rad);
+        j["innovation_sigma"] = step->innovation_sigma;
+    }
+    return j;
 }
 
 json device_state(std::string_view device, std::string_view state, std::string_view reason) {

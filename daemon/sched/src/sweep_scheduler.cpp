@@ -8,6 +8,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
 #include <cstdio>
 #include <mutex>
 
@@ -413,6 +414,10 @@ struct SweepScheduler::Impl : std::enable_shared_from_this<Impl> {
                      "° is outside the tilt limits; commanding " + std::to_string(want->counts) + ", residual " +
                      fixed(to_deg(want->residual_rad), 4) + "° left to software");
         if (!force && tilt_target == want->counts && (tilt_moving || tilt_reached == want->counts)) return;
+        // The online α follows its filter in steps of its σ, far below a tilt position: the tilt
+        // stays while the wanted position is the reached one's neighbour, since software corrects
+        // the residual exactly and a tilt move ends the sweep in progress.
+        if (!force && !tilt_moving && tilt_reached && !want->clamped && std::llabs(want->counts - *tilt_reached) <= 1) return;
         tilt_target = want->counts;
         command_tilt(want->counts);
     }

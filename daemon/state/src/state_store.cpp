@@ -167,7 +167,56 @@ AlphaRecord read_alpha(const json& j, const std::string& where) {
     return a;
 }
 
+OnlineAlphaState read_online_alpha(const json& j) {
+    const std::string where = "online_alpha";
+    if (!j.is_object()) bad(where + " is not an object");
+    only_keys(j, where, {"time", "unix_ns", "alpha_rad", "sigma_rad", "rate_rad_per_s", "sweeps_fused", "last_change"});
+    optional_time(j, where);
+    OnlineAlphaState o;
+    o.unix_ns = int64_member(j, where, "unix_ns");
+    o.alpha_rad = number_member(j, where, "alpha_rad", false);
+    o.sigma_rad = number_member(j, where, "sigma_rad", false);
+    if (!(o.sigma_rad > 0.0)) bad(where + ".sigma_rad is not positive");
+    o.rate_rad_per_s = number_member(j, where, "rate_rad_per_s", false);
+    const std::int64_t fused = int64_member(j, where, "sweeps_fused");
+    if (fused < 0) bad(where + ".sweeps_fused is negative");
+    o.sweeps_fused = static_cast<std::uint64_t>(fused);
+    if (const auto change = j.find("last_change"); change != j.end()) {
+        const std::string at = where + ".last_change";
+        if (!change->is_object()) bad(at + " is not an object");
+        only_keys(*change, at, {"kind", "sweep", "time", "unix_ns", "from_rad", "to_rad"});
+        optional_time(*change, at);
+        o.last_change_kind = string_member(*change, at, "kind");
+        if (o.last_change_kind != "confirmed" && o.last_change_kind != "cusum" && o.last_change_kind != "calibration")
+            bad(at + ".kind is not confirmed, cusum or calibration");
+        const std::int64_t sweep = int64_member(*change, at, "sweep");
+        if (sweep < 0) bad(at + ".sweep is negative");
+        o.last_change_sweep = static_cast<std::uint64_t>(sweep);
+        o.last_change_unix_ns = int64_member(*change, at, "unix_ns");
+        o.last_change_from_rad = number_member(*change, at, "from_rad", false);
+        o.last_change_to_rad = number_member(*change, at, "to_rad", false);
+    }
+    return o;
+}
+
 json number_or_null(double x) { return std::isfinite(x) ? json(x) : json(nullptr); }
+
+Result<json> online_alpha_json(const OnlineAlphaState& o) {
+    if (!std::isfinite(o.alpha_rad) || !(o.sigma_rad > 0.0) || !std::isfinite(o.sigma_rad) ||
+        !std::isfinite(o.rate_rad_per_s) || !std::isfinite(o.last_change_from_rad) || !std::isfinite(o.last_change_to_rad))
+        return r2d::fail("the online α filter's state has a non-finite value or a σ that is not positive");
+    json j = {{"time", iso8601_utc(o.unix_ns)},  {"unix_ns", o.unix_ns},
+              {"alpha_rad", o.alpha_rad},         {"sigma_rad", o.sigma_rad},
+              {"rate_rad_per_s", o.rate_rad_per_s}, {"sweeps_fused", o.sweeps_fused}};
+    if (!o.last_change_kind.empty())
+        j["last_change"] = {{"kind", o.last_change_kind},
+                            {"sweep", o.last_change_sweep},
+                            {"time", iso8601_utc(o.last_change_unix_ns)},
+                            {"unix_ns", o.last_change_unix_ns},
+                            {"from_rad", o.last_change_from_rad},
+                            {"to_rad", o.last_change_to_rad}};
+    return j;
+}
 
 struct ReadOutcome {
     enum { ok, missing, unreadable, corrupt } kind = ok;
@@ -295,7 +344,7 @@ Result<json> state_to_json(const CalibrationState& s, std::int64_t saved_unix_ns
                            {"accepted", a.accepted},
                            {"reason", a.reason}});
     }
-    return json{{"format", kStateFormat},
+    json out{{"format", kStateFormat},
                 {"version", kStateVersion},
                 {"saved", {{"time", iso8601_utc(saved_unix_ns)}, {"unix_ns", saved_unix_ns}}},
                 {"calibration",
@@ -306,6 +355,12 @@ Result<json> state_to_json(const CalibrationState& s, std::int64_t saved_unix_ns
                   {"covariance", {{"params", std::move(names)}, {"matrix", std::move(matrix)}}},
                   {"quality", s.quality}}},
                 {"alpha_history", std::move(history)}};
+    if (s.online_alpha) {
+        Result<json> online = online_alpha_json(*s.online_alpha);
+        if (!online) return r2d::fail(online.error().message);
+        out["online_alpha"] = std::move(*online);
+    }
+    return out;
 }
 
 Result<CalibrationState> state_from_json(const json& j, std::size_t history_limit) {
@@ -321,7 +376,7 @@ Result<CalibrationState> state_from_json(const json& j, std::size_t history_limi
             return r2d::fail("version " + std::to_string(v) + " is newer than this daemon reads (" + std::to_string(kStateVersion) + ")");
         if (v != kStateVersion) return r2d::fail("version " + std::to_string(v) + " is not supported");
 
-        only_keys(j, "state", {"format", "version", "saved", "calibration", "alpha_history"});
+        only_keys(j, "state", {"format", "version", "saved", "calibration", "alpha_history", "online_alpha"});
         if (const auto saved = j.find("saved"); saved != j.end()) {
             if (!saved->is_object()) bad("state.saved is not an object");
             only_keys(*saved, "saved", {"time", "unix_ns"});
@@ -348,6 +403,7 @@ Result<CalibrationState> state_from_json(const json& j, std::size_t history_limi
             AlphaRecord a = read_alpha(history[i], "alpha_history[" + std::to_string(i) + "]");
             if (i >= first) s.alpha_history.push_back(std::move(a));
         }
+        if (const auto online = j.find("online_alpha"); online != j.end()) s.online_alpha = read_online_alpha(*online);
         return s;
     } catch (const Bad& b) {
         return r2d::fail(b.what);

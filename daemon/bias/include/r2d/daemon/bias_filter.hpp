@@ -92,6 +92,10 @@ public:
 
     /// Starts from a known α (a full calibration, the state file): σ > 0, else uninitialised.
     void reset(double alpha_rad, double alpha_sigma_rad, std::optional<BiasChangeRecord> change = std::nullopt);
+    /// Resumes a saved filter: α, its σ (> 0), the drift rate, the sweeps fused and the last
+    /// change; the rate's σ restarts from its prior and no candidate is held.
+    void restore(double alpha_rad, double alpha_sigma_rad, double rate_rad_per_s, std::uint64_t sweeps_fused,
+                 std::optional<BiasChangeRecord> last_change);
     /// Fuses, holds or detects. `m.sigma_rad` must be positive and finite (the caller rejects
     /// others); a stamp before the last one is taken as the last one.
     BiasFilterUpdate update(const BiasMeasurement& m);

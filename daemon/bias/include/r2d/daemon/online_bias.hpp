@@ -131,6 +131,8 @@ public:
     /// After a full calibration (or a restart from the state file): α and its σ, as given; the
     /// filter restarts there.
     void reset(double alpha_rad, double alpha_sigma_rad, std::optional<BiasChangeRecord> change = std::nullopt);
+    /// A restart from the state file: the α in use and the filter as saved.
+    void restore(double alpha_rad, const BiasFilterState& filter);
     /// New options (a reload): the filter's state and the α in use carry on.
     void set_options(const OnlineBiasOptions& options);
     /// The tilt unit as the PTU reported it (on every connect); nullopt: unknown (no tilt commands).

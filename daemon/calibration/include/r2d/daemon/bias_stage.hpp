@@ -48,11 +48,9 @@ public:
     /// Estimates α on complete sweep `sweep_id` (taken at the commanded tilts `tilts_rad`: one).
     void estimate(std::shared_ptr<const calib::Sweep> sweep, std::uint64_t sweep_id,
                   const std::vector<double>& tilts_rad);
-    /// After a full calibration (sweep `sweep_id`'s): α and its σ, as it gave them; the filter restarts there.
-    void reset(double alpha_rad, double alpha_sigma_rad, std::uint64_t sweep_id = 0) {
-        online_.reset(alpha_rad, alpha_sigma_rad,
-                      BiasChangeRecord{BiasChangeKind::calibration, sweep_id, online_.filter_state().alpha_rad, alpha_rad});
-    }
+    /// After a full calibration (on sweep `sweep_id`): α and its σ, as it gave them; the filter
+    /// restarts there.
+    void reset(double alpha_rad, double alpha_sigma_rad, std::uint64_t sweep_id = 0);
     void set_tilt_unit(std::optional<TiltAxisUnit> unit) { online_.set_tilt_unit(unit); }
 
     [[nodiscard]] const OnlineBias& online() const noexcept { return online_; }
@@ -62,6 +60,10 @@ public:
 
 private:
     void decide(const calib::BiasResult& result, double tilt_rad, std::int64_t stamp_ns, std::uint64_t sweep_id);
+    /// The state file's filter, when it holds one (at construction).
+    void resume_saved_filter();
+    /// The filter into the state (saved with the next save).
+    void persist_filter();
 
     boost::asio::io_context& io_;
     JobQueue& jobs_;
@@ -72,6 +74,7 @@ private:
     Callbacks callbacks_;
     std::optional<BiasDecision> last_;
     std::uint64_t last_sweep_ = 0;
+    std::int64_t last_change_unix_ns_ = 0;
     /// A result is decided on the io thread only while this object exists.
     std::shared_ptr<int> token_ = std::make_shared<int>(0);
 };

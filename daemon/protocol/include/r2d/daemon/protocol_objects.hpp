@@ -73,6 +73,7 @@ struct StatusInputs {
     CalibrationStatus calibration;
     std::optional<CalibrationRunStatus> run;
     std::optional<BiasStatus> bias;
+    std::optional<BiasFilterState> bias_filter;    ///< with the online bias enabled
     JobQueue::Stats worker;
     std::size_t clients = 0;
     std::uint64_t frames_dropped = 0;
@@ -124,6 +125,9 @@ struct CalibrateQuery {
                                     const std::vector<std::uint64_t>& sweep_ids);
 [[nodiscard]] json calibrate_failed(std::string_view reason);
 [[nodiscard]] json calibrate_cancelled_event(std::string_view reason);
+
+/// The online α filter's state: STATUS "bias_filter" and the BIAS event's "filter".
+[[nodiscard]] json bias_filter(const BiasFilterState& filter);
 
 /// BIAS: the online decision on sweep `sweep_id`, taken at commanded tilt `tilt_rad`.
 [[nodiscard]] json bias_event(std::uint64_t sweep_id, const BiasDecision& decision, double tilt_rad,

@@ -16,6 +16,7 @@
 #include <cstdint>
 #include <filesystem>
 #include <memory>
+#include <optional>
 #include <string>
 
 namespace r2d::daemon {
@@ -46,6 +47,8 @@ public:
     void set_alpha(double alpha_rad);
     /// One online estimate for the bounded α history (saved with the next save).
     void append_alpha(AlphaRecord record);
+    /// The online α filter's state (saved with the next save); nullopt forgets it.
+    void set_online_alpha(std::optional<OnlineAlphaState> online) { state_.online_alpha = std::move(online); }
 
     /// Saves a copy on the job queue; a busy queue saves at the next change or at stop.
     void save_soon();

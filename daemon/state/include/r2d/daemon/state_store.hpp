@@ -12,7 +12,10 @@
 //                    "covariance": {"params": ["alpha", "tx"], "matrix": [[…], […]]},
 //                    "quality": {…passed through…}},
 //    "alpha_history": [{"time": "…Z", "unix_ns": …, "alpha_rad": …, "sigma_rad": …,
-//                       "accepted": true, "reason": "…"}, …]}      (oldest first)
+//                       "accepted": true, "reason": "…"}, …],      (oldest first)
+//    "online_alpha": {"time": "…Z", "unix_ns": …, "alpha_rad": …, "sigma_rad": …, "rate_rad_per_s": …,
+//                     "sweeps_fused": 12, "last_change": {"kind": "confirmed", "sweep": 40,
+//                     "time": "…Z", "unix_ns": …, "from_rad": …, "to_rad": …}}}   (optional)
 // "unix_ns" is authoritative; "time" is the same instant in UTC for people reading the file.
 #pragma once
 
@@ -51,6 +54,23 @@ struct AlphaRecord {
     std::uint64_t sweep_id = 0;
 };
 
+/// The online α filter (daemon/bias_filter.hpp) as saved, so that a restart resumes it instead of
+/// starting over from the calibration's σ.
+struct OnlineAlphaState {
+    std::int64_t unix_ns = 0;        ///< when this state was reached
+    double alpha_rad = 0.0;          ///< the filter's α (the α in use is the installation's)
+    double sigma_rad = 0.0;          ///< > 0
+    double rate_rad_per_s = 0.0;     ///< the drift rate
+    std::uint64_t sweeps_fused = 0;  ///< since the filter's last restart
+    /// The last change: kind "confirmed", "cusum" or "calibration" ("" none), the sweep that
+    /// completed it, when, and the filter's α before and after.
+    std::string last_change_kind;
+    std::uint64_t last_change_sweep = 0;
+    std::int64_t last_change_unix_ns = 0;
+    double last_change_from_rad = 0.0;
+    double last_change_to_rad = 0.0;
+};
+
 /// Everything the daemon persists about its calibration.
 struct CalibrationState {
     calib::RigInstallation installation;        ///< the installation currently applied
@@ -60,6 +80,7 @@ struct CalibrationState {
     std::string pipeline;                       ///< which pipeline established it; "": defaults
     nlohmann::json quality = nlohmann::json::object();  ///< quality-metrics summary, as given
     std::deque<AlphaRecord> alpha_history;      ///< oldest first, bounded by the store's limit
+    std::optional<OnlineAlphaState> online_alpha;  ///< absent until the filter has run
 
     /// True once a calibration has been recorded (the installation is not just the defaults).
     [[nodiscard]] bool calibrated() const noexcept { return unix_ns != 0 || !pipeline.empty(); }
