@@ -23,13 +23,14 @@
 int main(int argc, char** argv) {
     using namespace r2d;
     const int runs = argc > 1 ? std::max(1, std::atoi(argv[1])) : 20;
+    const double sigma_mm = argc > 2 ? std::max(0.0, std::atof(argv[2])) : 10.0;
 
     const sim::Scene scene = sim::reference::analysis_room(0.3, 30.0);
     sim::SweepSpec spec;
     spec.rig.installation.alpha_rad = r2d::units::deg_to_rad(3.75);
     spec.rig.installation.range_offset_m = 0.012;
     spec.rig.placement.pan_origin_m = {0.0, 0.0, 1.0};
-    spec.range.sigma_mm = 10.0;
+    spec.range.sigma_mm = sigma_mm;
     spec.seed = 7;
     const calib::Sweep sweep = sim::synthesize_sweep(scene, spec);
 
