@@ -268,6 +268,22 @@ public:
         velocity_counts_.reset();
         ok(std::move(done));
     }
+    /// A reset homes the axis: still at 0 after 200 ms.
+    void reset(ptu::ResetTarget target, Completion done) override {
+        drop_pending(ptu_d48e::CommandErrorKind::stopped);  // a reset ends a tilt move under way
+        ++resets_;
+        last_reset_ = target;
+        if (target != ptu::ResetTarget::tilt) {
+            set_rate(0.0);
+            velocity_counts_.reset();
+            angle_ref_rad_ = 0.0;
+        }
+        if (target != ptu::ResetTarget::pan) tilt_counts_ = 0;
+        pending_ = std::move(done);
+        tilt_timer_->start(200ms, [this] {
+            if (auto d = std::exchange(pending_, nullptr)) ok(std::move(d));
+        });
+    }
     void raw(const std::string& request, std::chrono::milliseconds, Completion done) override {
         ptu_d48e::CommandResult r;
         r.command = request;
@@ -284,6 +300,8 @@ public:
     /// A `!P` or `!T`: the axis hit a limit.
     void limit(ptu::Axis axis) { on_limit_(axis); }
     [[nodiscard]] std::int32_t tilt_counts() const noexcept { return tilt_counts_; }
+    [[nodiscard]] int resets() const noexcept { return resets_; }
+    [[nodiscard]] std::optional<ptu::ResetTarget> last_reset() const noexcept { return last_reset_; }
     [[nodiscard]] double rate_rad_s() const noexcept { return rate_rad_s_; }
 
 private:
@@ -326,6 +344,8 @@ private:
     StateSink on_state_;
     LimitSink on_limit_;
     std::unique_ptr<daemon::Timer> open_timer_, tilt_timer_;
+    int resets_ = 0;
+    std::optional<ptu::ResetTarget> last_reset_;
     ptu_d48e::State state_ = ptu_d48e::State::absent;
     std::uint64_t connection_ = 0;
     std::uint64_t commands_ = 0;

@@ -517,11 +517,25 @@ TEST_CASE("in-process: each device fault in the middle of a sweep ends it incomp
         b.devices.ptu().unplug("PP: no reply within 1000 ms, twice", 500ms);
         expected = "PTU backoff";
     }
-    SECTION("PTU pan limit") {
+    SECTION("PTU pan limit: the pan is reset and the capture's pan resumed, each reported") {
         b.devices.ptu().limit(ptu::Axis::pan);
         expected = "PTU pan axis hit a limit";
         b.run(50ms);
-        CHECK(b.publisher.of("DEVICE").back() == json{{"class", "DEVICE"}, {"device", "ptu"}, {"error", "pan axis hit a limit"}});
+        const std::vector<json> hit = b.publisher.of("DEVICE");
+        REQUIRE(hit.size() >= 2);
+        CHECK(hit[hit.size() - 2] == json{{"class", "DEVICE"}, {"device", "ptu"}, {"error", "pan axis hit a limit"}});
+        CHECK(hit.back() == json{{"class", "DEVICE"},
+                                 {"device", "ptu"},
+                                 {"error", "pan axis hit a limit: resetting it, then resuming capture continuous"}});
+        CHECK(b.devices.ptu().resets() == 1);
+        CHECK(b.devices.ptu().last_reset() == ptu::ResetTarget::pan);
+        b.run(300ms);
+        CHECK(b.publisher.of("DEVICE").back() == json{{"class", "DEVICE"},
+                                                      {"device", "ptu"},
+                                                      {"state", "ready"},
+                                                      {"reason", "limit recovery: the pan axis is reset, capture continuous resumed"}});
+        CHECK(b.devices.ptu().rate_rad_s() == Approx(units::deg_to_rad(kSpeedDegS)));
+        CHECK(b.status()["scheduler"].get<std::string>().find("capture") != std::string::npos);
     }
     b.run(200ms);
     const auto cut = b.sweeps(false);
@@ -604,6 +618,26 @@ TEST_CASE("in-process: a garbage state file is set aside, the defaults used, the
     INFO(saved.dump());
     REQUIRE(saved.is_object());
     CHECK_FALSE(saved.value("alpha_history", json::array()).empty());
+}
+
+TEST_CASE("in-process: a tilt limit hit in tilt mode: the tilt is reset, then commanded to -alpha again",
+          "[daemon][inproc]") {
+    Bench b([](DaemonConfig& c) { c.correction.tilt_mode = TiltMode::tilt; });
+    b.bias_result = bias_of(1.0, 0.005);
+    b.start();
+    REQUIRE(b.run_until([&] { return b.count("BIAS") >= 1; }));
+    b.run(500ms);
+    const auto levelled = b.devices.ptu().tilt_counts();
+    REQUIRE(levelled == std::lround(-1.0 * 3600.0 / test::FakePtu::kTiltArcsec));
+    b.devices.ptu().limit(ptu::Axis::tilt);
+    b.run(50ms);
+    CHECK(b.devices.ptu().last_reset() == ptu::ResetTarget::tilt);
+    CHECK(b.devices.ptu().tilt_counts() == 0);  // homed
+    b.run(500ms);
+    CHECK(b.publisher.of("DEVICE").back()["reason"] == "limit recovery: the tilt axis is reset, capture continuous resumed");
+    CHECK(b.devices.ptu().tilt_counts() == levelled);
+    // A whole sweep follows at the levelled tilt.
+    REQUIRE(b.sweep_completes());
 }
 
 TEST_CASE("in-process: a restart resumes the online alpha filter from the state file", "[daemon][inproc]") {

@@ -7,7 +7,7 @@
 //   1. LIDAR unplug 1500 ms mid-sweep.
 //   2. PTU stall 1500 ms mid-sweep.
 //   3. checksum bursts on the LIDAR (corrupt 0.2 for 1 s).
-//   4. PTU error replies: a spurious limit event, and a goto the unit refuses.
+//   4. PTU error replies: a spurious limit event (the pan reset and resumed), and a goto the unit refuses.
 //   5. SIGHUP with a broken, an unchanged, then a valid changed configuration.
 // A garbage state file, which needs no devices nor real time, is tested in process
 // (test_daemon_inproc).
@@ -369,7 +369,15 @@ TEST_CASE("faults: PTU error replies", "[daemon][faults]") {
     INFO(ptu_after_limit.dump());
     CHECK(ptu_after_limit.at("state") == "ready");
     CHECK(counter(ptu_after_limit, "limit_events") == counter(FaultRig::device(before, "ptu"), "limit_events") + 1);
+    // The scheduler homes the pan (R P: the reset's own !P is no limit event) and pans again.
+    const json recovered = rig.event_since(from, 60s, [](const json& e) {
+        return e.at("class") == "DEVICE" && e.value("device", "") == "ptu" && e.value("state", "") == "ready" &&
+               e.value("reason", "").rfind("limit recovery: ", 0) == 0;
+    });
+    CHECK(recovered.at("reason") == "limit recovery: the pan axis is reset, capture continuous resumed");
     (void)rig.complete_sweep();
+    CHECK(counter(FaultRig::device(rig.alive_status(), "ptu"), "limit_events") ==
+          counter(FaultRig::device(before, "ptu"), "limit_events") + 1);
 
     // In idle mode: a goto beyond the unit's own limits is an ERROR naming the field
     // (docs/protocol.md), and a speed above the unit's PU gets its `!` reply, which comes back

@@ -138,6 +138,10 @@ void Rig::make_scheduler() {
         throttle_.log(logger_, log::Level::warn, "scheduler", "scheduler: " + what);
         callbacks_.publish(protocol::device_error("ptu", what));
     };
+    callbacks.on_recovered = [this](const std::string& what) {
+        logger_.info("scheduler: " + what);
+        callbacks_.publish(protocol::device_state("ptu", "ready", what));
+    };
     scheduler_ = std::make_unique<SweepScheduler>(io_, clock_, *ptu_, scheduler_options(config_, applied_.installation()),
                                                   std::move(callbacks));
     scheduler_->start(SchedulerMode::idle);
@@ -193,13 +197,15 @@ void Rig::on_ptu_state(ptu_d48e::State state, const std::string& reason) {
 }
 
 /// A `!P` / `!T` outside a reset: the unit says the axis hit a limit and its position may be
-/// lost until a reset, so the sweep in progress cannot be trusted whole; the next one starts
-/// afresh (the pan model re-learns the position from the next polls).
+/// lost until a reset, so the sweep in progress cannot be trusted whole; the scheduler resets the
+/// axis and resumes the motion, and the next sweep starts afresh (the pan model re-learns the
+/// position from the next polls).
 void Rig::on_ptu_limit(ptu::Axis axis) {
     const std::string what = std::string(axis == ptu::Axis::pan ? "pan" : "tilt") + " axis hit a limit";
     if (capture_) capture_->interrupt("PTU " + what);
     logger_.warn("PTU " + what);
     callbacks_.publish(protocol::device_error("ptu", what));
+    if (scheduler_) scheduler_->on_limit(axis);
 }
 
 void Rig::on_scan(const utm30lx::Scan& scan) {

@@ -151,6 +151,7 @@ struct SweepScheduler::Impl : std::enable_shared_from_this<Impl> {
 
     std::uint64_t failures = 0;
     std::string last_failure;
+    std::uint64_t limit_hits = 0, limit_recoveries = 0;
 
     mutable std::mutex mutex;
     SchedulerStatus snap;
@@ -204,6 +205,8 @@ struct SweepScheduler::Impl : std::enable_shared_from_this<Impl> {
         s.step_index = step_index;
         s.steps_done = steps_done;
         s.command_failures = failures;
+        s.limit_hits = limit_hits;
+        s.limit_recoveries = limit_recoveries;
         s.last_failure = last_failure;
         std::lock_guard lock(mutex);
         snap = std::move(s);
@@ -490,6 +493,57 @@ struct SweepScheduler::Impl : std::enable_shared_from_this<Impl> {
         });
     }
 
+    // ---- limit hits ------------------------------------------------------------------------------
+
+    static std::string axis_name(Axis axis) { return axis == Axis::pan ? "pan" : "tilt"; }
+    std::string motion_text() const {
+        return std::string(to_string(mode)) + (moving_mode() ? " " + std::string(to_string(opt.motion)) : "");
+    }
+
+    /// A `!P` / `!T`: the axis stopped at a limit and its position may be lost. The sweep is cut,
+    /// the axis homed (reset), then the mode's motion issued again from scratch; both reported.
+    void limit_hit(Axis axis) {
+        interrupt(axis_name(axis) + " axis hit a limit");
+        if (!ready) return;  // the reconnect re-plans
+        ++gen;
+        retry_timer->cancel();
+        motion_steady = false;
+        ++limit_hits;
+        report_failure(axis_name(axis) + " axis hit a limit: resetting it, then resuming " + motion_text());
+        const std::uint64_t g = gen;
+        ptu.reset(axis == Axis::pan ? ptu::ResetTarget::pan : ptu::ResetTarget::tilt,
+                  [w = weak_from_this(), g, axis](const CommandResult& r) {
+                      auto self = w.lock();
+                      if (!self || !self->running || g != self->gen) return;  // re-planned meanwhile
+                      self->limit_reset_done(axis, r);
+                  });
+        publish();
+    }
+
+    void limit_reset_done(Axis axis, const CommandResult& r) {
+        if (!r.ok()) {
+            if (r.error == CommandErrorKind::disconnected || r.error == CommandErrorKind::stopped) return;
+            report_failure("limit recovery: reset of the " + axis_name(axis) + " axis: " + r.describe());
+            arm_retry(gen);
+            publish();
+            return;
+        }
+        if (axis == Axis::tilt) {  // homed: the tilt is where the reset left it, to be commanded or read again
+            tilt_reached.reset();
+            tilt_known = false;
+            tilt_moving = false;
+        }
+        ++limit_recoveries;
+        const std::string what = "limit recovery: the " + axis_name(axis) + " axis is reset, " + motion_text() + " resumed";
+        log.info(what);
+        if (cb.on_recovered) post_user("on_recovered", [f = cb.on_recovered, what] { f(what); });
+        plan();
+        if (axis == Axis::tilt) {
+            if (opt.correction == BiasCorrectionMode::tilt) keep_tilt(true);
+            else query_tilt();
+        }
+    }
+
     // ---- progress of a continuous sweep -------------------------------------------------------
 
     void arm_progress() {
@@ -686,6 +740,15 @@ void SweepScheduler::on_ptu_state(ptu_d48e::State state) {
         auto self = w.lock();
         if (!self || !self->running) return;
         self->user("on_ptu_state", [&] { self->note_ptu(state); });
+    });
+}
+
+void SweepScheduler::on_limit(ptu::Axis axis) {
+    // Deferred like on_ptu_state: the limit sink is called from inside the driver.
+    asio::post(impl_->io, [w = std::weak_ptr<Impl>(impl_), axis] {
+        auto self = w.lock();
+        if (!self || !self->running) return;
+        self->user("on_limit", [&] { self->limit_hit(axis); });
     });
 }
 

@@ -55,6 +55,8 @@ public:
     virtual void set_speed(ptu::Axis axis, std::int32_t pos_per_s, Completion done) = 0;
     virtual void pan_continuous(double deg_per_s, Completion done) = 0;
     virtual void halt(Completion done) = 0;
+    /// Homes the axis (R P, R T, R): after a limit hit its position is not to be trusted.
+    virtual void reset(ptu::ResetTarget target, Completion done) = 0;
     virtual void raw(const std::string& request, std::chrono::milliseconds timeout, Completion done) = 0;
 };
 
@@ -80,6 +82,7 @@ public:
     }
     void pan_continuous(double deg_per_s, Completion done) override { driver_.pan_continuous(deg_per_s, std::move(done)); }
     void halt(Completion done) override { driver_.halt(std::move(done)); }
+    void reset(ptu::ResetTarget target, Completion done) override { driver_.reset(target, std::move(done)); }
     void raw(const std::string& request, std::chrono::milliseconds timeout, Completion done) override {
         driver_.raw(request, timeout, std::move(done));
     }

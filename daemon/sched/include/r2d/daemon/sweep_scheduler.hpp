@@ -95,8 +95,11 @@ struct SchedulerCallbacks {
     /// `moving` true: "tilt moving", the capture pipeline must interrupt and restart its sweep;
     /// false: the tilt has reached `tilt_rad` (the new commanded_tilt_rad()).
     std::function<void(bool moving, double tilt_rad)> on_tilt;
-    /// A command failed (CommandResult::describe(), prefixed with what it was for).
+    /// A command failed (CommandResult::describe(), prefixed with what it was for), or an axis
+    /// hit a limit and is being recovered.
     std::function<void(const std::string& what)> on_failure;
+    /// A limit recovery finished: the axis is reset and the mode's motion resumed.
+    std::function<void(const std::string& what)> on_recovered;
 };
 
 /// A snapshot for STATUS, readable from any thread.
@@ -118,6 +121,8 @@ struct SchedulerStatus {
     std::uint64_t steps_done = 0;
     std::uint64_t command_failures = 0;
     std::string last_failure;
+    std::uint64_t limit_hits = 0;        ///< `!P` / `!T` while ready
+    std::uint64_t limit_recoveries = 0;  ///< of which the axis was reset and the motion resumed
     /// One line: "capture continuous, sweep at 120.5°, PTU ready, tilt -3.7500° (software)".
     [[nodiscard]] std::string describe() const;
 };
@@ -155,6 +160,9 @@ public:
     /// The driver's state changes, forwarded by the daemon (from its StateSink: handled through
     /// the io queue, so commands are not issued from inside the driver's own state change).
     void on_ptu_state(ptu_d48e::State state);
+    /// A `!P` / `!T` from the unit (its LimitSink, forwarded by the daemon): the sweep is cut, the
+    /// axis reset (its position may be lost) and the mode's motion resumed, each reported.
+    void on_limit(ptu::Axis axis);
     /// The capture side's own fault (LIDAR lost, a checksum burst...): the current sweep is
     /// interrupted and a new one starts.
     void interrupt_sweep(const std::string& reason);
