@@ -63,8 +63,11 @@ struct RunOptions {
 
 /// One sweep's outcome.
 struct SweepRecord {
+    double truth_start_rad = 0.0;     ///< α at the sweep's start
     double truth_end_rad = 0.0;       ///< α at the sweep's end
     bool mixed = false;               ///< a knock inside it
+    double knock_rad = 0.0;           ///< the knock at its start or inside it
+    double knock_fraction = 0.0;
     bool has_knock = false;           ///< a knock at its start or inside it
     daemon::BiasVerdict verdict = daemon::BiasVerdict::rejected;
     std::string reason;
@@ -163,6 +166,11 @@ std::vector<SweepRecord> run(const RunOptions& o, const std::vector<Knock>& knoc
         SweepRecord r;
         r.mixed = mid != nullptr;
         r.has_knock = knock != knocks.end();
+        if (r.has_knock) {
+            r.knock_rad = knock->size_rad;
+            r.knock_fraction = knock->fraction;
+        }
+        r.truth_start_rad = truth.at(i * kSweepS);
         r.truth_end_rad = truth.at((i + 1) * kSweepS - 1e-6);  // its last instant: a knock at the next start is not in it
         const double c0 = thread_cpu_ms();
         const calib::BiasResult result = calib::find_bias_angle(sweep, stage);
@@ -201,7 +209,9 @@ struct Figures {
     int big_knocks = 0;
     double delay_median = 0.0, delay_p95 = 0.0, delay_max = 0.0;
     int mixed = 0, mixed_rejected_as_mixed = 0, mixed_rejected_other = 0, mixed_held = 0, mixed_fused = 0;
-    double mixed_fused_max_error_sigma = 0.0;
+    double mixed_fused_max_error_sigma = 0.0;  ///< from the nearer of the α before and after
+    int mixed_part_way = 0;                     ///< fused and more than 3σ from both
+    std::vector<std::string> mixed_lines;  ///< each mixed sweep: knock, where, what became of it
     int longest_off_run = 0;
     int whole_rejected = 0;
     double cpu_median_ms = 0.0, cpu_p95_ms = 0.0, cpu_max_ms = 0.0;
@@ -286,14 +296,23 @@ void change_and_mixed_figures(const std::vector<SweepRecord>& recs, const std::v
         }
         if (!r.mixed) continue;
         ++f.mixed;
+        char line[320];
+        std::snprintf(line, sizeof line, "sweep %zu: knock %+.4f° (%.1fσ) %.0f%% into it: %s%s%s", i,
+                      rad_to_deg(r.knock_rad), std::abs(r.knock_rad) / sigma, 100.0 * r.knock_fraction,
+                      std::string(daemon::to_string(r.verdict)).c_str(), r.reason.empty() ? "" : ", ",
+                      r.reason.substr(0, 120).c_str());
+        f.mixed_lines.emplace_back(line);
         if (r.verdict == daemon::BiasVerdict::rejected) {
             (r.reason.rfind("mixed sweep", 0) == 0 ? f.mixed_rejected_as_mixed : f.mixed_rejected_other) += 1;
         } else if (r.verdict == daemon::BiasVerdict::held) {
             ++f.mixed_held;
         } else {
+            // Fused: harmless when it measured the α before or after (the change test cannot see
+            // a step much below its noise), a part-way value when it is far from both.
             ++f.mixed_fused;
-            f.mixed_fused_max_error_sigma =
-                std::max(f.mixed_fused_max_error_sigma, std::abs(r.measured_rad - r.truth_end_rad) / sigma);
+            const double nearest = std::min(std::abs(r.measured_rad - r.truth_start_rad), std::abs(r.measured_rad - r.truth_end_rad));
+            f.mixed_fused_max_error_sigma = std::max(f.mixed_fused_max_error_sigma, nearest / sigma);
+            f.mixed_part_way += nearest > 3.0 * sigma ? 1 : 0;
         }
     }
     const std::vector<bool> transient = transient_mask(recs.size(), knocks);
@@ -344,8 +363,10 @@ nlohmann::json to_json(const Figures& f) {
               {"rejected_as_mixed", f.mixed_rejected_as_mixed},
               {"rejected_otherwise", f.mixed_rejected_other},
               {"held", f.mixed_held},
-              {"applied", f.mixed_fused},
-              {"applied_max_error_sigma", f.mixed_fused_max_error_sigma}}},
+              {"fused", f.mixed_fused},
+              {"fused_max_error_sigma_from_before_or_after", f.mixed_fused_max_error_sigma},
+              {"applied_part_way", f.mixed_part_way},
+              {"each", f.mixed_lines}}},
             {"longest_run_beyond_3_sigma_outside_transients", f.longest_off_run},
             {"whole_sweeps_rejected", f.whole_rejected},
             {"cpu_ms_per_sweep", {{"median", f.cpu_median_ms}, {"p95", f.cpu_p95_ms}, {"max", f.cpu_max_ms}}}};
@@ -362,9 +383,11 @@ void print(const Figures& f) {
                 f.false_changes);
     std::printf("  knocks >= 5σ: %d; complete sweeps until within 3σ: median %.0f, p95 %.0f, max %.0f\n", f.big_knocks,
                 f.delay_median, f.delay_p95, f.delay_max);
-    std::printf("  mixed sweeps %d: rejected as mixed %d, rejected otherwise %d, held %d, applied %d (max error %.1fσ)\n",
+    std::printf("  mixed sweeps %d: rejected as mixed %d, rejected otherwise %d, held %d, fused %d (%.1fσ at most from the\n"
+                "    nearer of the α before and after), applied part-way (> 3σ from both) %d\n",
                 f.mixed, f.mixed_rejected_as_mixed, f.mixed_rejected_other, f.mixed_held, f.mixed_fused,
-                f.mixed_fused_max_error_sigma);
+                f.mixed_fused_max_error_sigma, f.mixed_part_way);
+    for (const std::string& line : f.mixed_lines) std::printf("    %s\n", line.c_str());
     std::printf("  longest run |α − truth| > 3σ outside knock transients: %d sweeps\n", f.longest_off_run);
     std::printf("  whole sweeps rejected                     %d\n", f.whole_rejected);
     std::printf("  CPU per sweep (bias stage + controller)   median %.1f ms, p95 %.1f ms, max %.1f ms\n", f.cpu_median_ms,
