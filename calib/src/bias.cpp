@@ -19,6 +19,8 @@
 #include "r2d/calib/bias.hpp"
 #include "r2d/calib/bias_change.hpp"
 
+#include "bias_pairs.hpp"
+
 #include "r2d/common/result.hpp"
 #include "r2d/common/units.hpp"
 
@@ -926,6 +928,21 @@ std::vector<RayPair> extract_ceiling_pairs(const Sweep& sweep, std::span<const E
     return out;
 }
 
+bool detail::visit_ceiling_pairs(const Sweep& sweep, double alpha_rad, double range_offset_m, const BiasOptions& options,
+                                 const std::function<void(const PairTerms&)>& visit) {
+    const Result<Window> w = window_of(sweep.geometry, options);
+    if (!w) return false;
+    const std::vector<Eigen::Index> scans = all_scans(sweep);
+    Scratch scratch;
+    (void)extract(sweep, scans, PairModel{alpha_rad, 0.0, 0.0, range_offset_m, 0.0}, options, *w, scratch,
+                  [&](Eigen::Index s, double, double cos_theta, double sin_theta, double d1, double d2, double c1,
+                      double c2, double pan_offset_rad, double pan_centre_rad, std::size_t) {
+                      visit(detail::PairTerms{s, (d1 - d2) * cos_theta, (d1 + d2) * sin_theta, 1.0 / (c1 * c1 + c2 * c2),
+                                              pan_centre_rad + pan_offset_rad});
+                  });
+    return true;
+}
+
 BiasEstimate estimate_bias(const Sweep& sweep, std::span<const Eigen::Index> scans, const BiasOptions& options) {
     const Result<Window> w = checked_window(sweep, scans, options);
     if (!w) {
@@ -953,7 +970,7 @@ void reject_mixed_sweep(const Sweep& sweep, const BiasOptions& options, BiasResu
         settled.ceiling_gate_m *= 0.5;
         settled.huber_m *= 0.5;
     }
-    r.change = test_bias_change(sweep, r.front.alpha_rad, r.front.range_offset_m, settled, options.change);
+    r.change = detail::test_bias_change_checked(sweep, r.front.alpha_rad, r.front.range_offset_m, settled, options.change);
     if (!r.change.detected) return;
     const BiasChange& c = r.change;
     char text[256];

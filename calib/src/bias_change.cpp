@@ -1,5 +1,7 @@
 #include "r2d/calib/bias_change.hpp"
 
+#include "bias_pairs.hpp"
+
 #include <Eigen/Cholesky>
 
 #include <algorithm>
@@ -22,43 +24,22 @@ struct ScanAlpha {
     int pairs = 0;
 };
 
-/// One pair in the form that makes a scan's α closed-form (bias.cpp's algebra): with
-/// A = (d1 − d2)·cos θ and B = (d1 + d2)·sin θ, f(a) = A·cos a + B·sin a; w normalises its noise,
-/// 1/(cos²(θ−α) + cos²(θ+α)) at the reference α (it varies by a part in 10⁴ over the spread).
-struct PairTerms {
-    double a = 0.0;
-    double b = 0.0;
-    double w = 0.0;
-};
-
-PairTerms pair_terms(const RayPair& p, double alpha_rad) {
-    const double c1 = std::cos(p.theta_rad - alpha_rad);
-    const double c2 = std::cos(p.theta_rad + alpha_rad);
-    return {(p.d1_m - p.d2_m) * std::cos(p.theta_rad), (p.d1_m + p.d2_m) * std::sin(p.theta_rad),
-            1.0 / (c1 * c1 + c2 * c2)};
-}
-
 /// Huber-robust least squares of one scan's pairs, as the estimator weighs them (huber_m on the
 /// noise-normalised residual). Σ w·f(a)² is the quadratic form of (cos a, sin a) in
 /// M = Σ w·[A², AB; AB, B²], smallest at 2a = atan2(−2·M_AB, M_BB − M_AA); a few reweightings.
-ScanAlpha scan_alpha(std::span<const RayPair> pairs, double alpha_rad, double huber_m) {
+ScanAlpha scan_alpha(const std::vector<detail::PairTerms>& terms, double alpha_rad, double huber_m) {
     ScanAlpha s;
-    s.scan = pairs.front().scan;
-    s.pairs = static_cast<int>(pairs.size());
+    s.scan = terms.front().scan;
+    s.pairs = static_cast<int>(terms.size());
     double pan_sum = 0.0;
-    thread_local std::vector<PairTerms> terms;
-    terms.clear();
-    for (const RayPair& p : pairs) {
-        pan_sum += p.pan_rad;
-        terms.push_back(pair_terms(p, alpha_rad));
-    }
-    s.pan_rad = pan_sum / static_cast<double>(pairs.size());
+    for (const detail::PairTerms& t : terms) pan_sum += t.pan_rad;
+    s.pan_rad = pan_sum / static_cast<double>(terms.size());
     double a = alpha_rad;
     double m_aa = 0.0, m_ab = 0.0, m_bb = 0.0;
     for (int pass = 0; pass < 3; ++pass) {
         const double c = std::cos(a), sn = std::sin(a);
         m_aa = m_ab = m_bb = 0.0;
-        for (const PairTerms& t : terms) {
+        for (const detail::PairTerms& t : terms) {
             double w = t.w;
             const double normalised = std::abs(t.a * c + t.b * sn) * std::sqrt(t.w);
             if (normalised > huber_m) w *= huber_m / normalised;
@@ -75,18 +56,23 @@ ScanAlpha scan_alpha(std::span<const RayPair> pairs, double alpha_rad, double hu
     return s;
 }
 
-std::vector<ScanAlpha> scan_alphas(const std::vector<RayPair>& pairs, double alpha_rad, int min_pairs, double huber_m) {
-    std::vector<ScanAlpha> out;
-    for (std::size_t first = 0; first < pairs.size();) {
-        std::size_t last = first;
-        while (last < pairs.size() && pairs[last].scan == pairs[first].scan) ++last;
-        if (static_cast<int>(last - first) >= min_pairs) {
-            ScanAlpha s = scan_alpha(std::span(pairs).subspan(first, last - first), alpha_rad, huber_m);
+/// Each scan's own α from the sweep's ceiling pairs, streamed scan by scan; false without a window.
+bool scan_alphas(const Sweep& sweep, double alpha_rad, double range_offset_m, const BiasOptions& o, int min_pairs,
+                 std::vector<ScanAlpha>& out) {
+    std::vector<detail::PairTerms> scan;
+    const auto finish_scan = [&] {
+        if (static_cast<int>(scan.size()) >= min_pairs) {
+            ScanAlpha s = scan_alpha(scan, alpha_rad, o.huber_m);
             if (s.information > 0.0 && std::isfinite(s.alpha_rad)) out.push_back(s);
         }
-        first = last;
-    }
-    return out;
+        scan.clear();
+    };
+    const bool ok = detail::visit_ceiling_pairs(sweep, alpha_rad, range_offset_m, o, [&](const detail::PairTerms& t) {
+        if (!scan.empty() && t.scan != scan.front().scan) finish_scan();
+        scan.push_back(t);
+    });
+    finish_scan();
+    return ok;
 }
 
 /// The step scan: every change point's t from suffix sums of the weighted regressors.
@@ -144,17 +130,15 @@ StepScan scan_steps(const std::vector<ScanAlpha>& scans, double sigma2, bool lea
 
 }  // namespace
 
-BiasChange test_bias_change(const Sweep& sweep, double alpha_rad, double range_offset_m, const BiasOptions& options,
-                            const BiasChangeOptions& change) {
+BiasChange detail::test_bias_change_checked(const Sweep& sweep, double alpha_rad, double range_offset_m,
+                                            const BiasOptions& options, const BiasChangeOptions& change) {
     BiasChange c;
-    BiasOptions o = options;
-    o.range_offset_m = range_offset_m;
-    const std::vector<Eigen::Index> scans = all_scans(sweep);
-    std::vector<RayPair> pairs = extract_ceiling_pairs(sweep, scans, alpha_rad, o);
-    // Extraction goes scan by scan in the order given, so the pairs come grouped by scan.
-    const auto by_scan = [](const RayPair& a, const RayPair& b) { return a.scan < b.scan; };
-    if (!std::is_sorted(pairs.begin(), pairs.end(), by_scan)) std::stable_sort(pairs.begin(), pairs.end(), by_scan);
-    const std::vector<ScanAlpha> per_scan = scan_alphas(pairs, alpha_rad, change.min_pairs_per_scan, o.huber_m);
+    const BiasOptions& o = options;
+    std::vector<ScanAlpha> per_scan;
+    if (!scan_alphas(sweep, alpha_rad, range_offset_m, o, change.min_pairs_per_scan, per_scan)) {
+        c.failure = "the change test has no angle window: the options or the scan geometry are invalid";
+        return c;
+    }
     c.scans_used = static_cast<int>(per_scan.size());
     const int lean_terms = o.fit_ceiling_tilt ? 3 : 1;
     if (c.scans_used < 2 * change.min_scans_each_side || c.scans_used <= lean_terms + 1) {
@@ -191,6 +175,16 @@ BiasChange test_bias_change(const Sweep& sweep, double alpha_rad, double range_o
     c.step_sigma_rad = steps.step_sigma * scale;
     c.detected = c.max_t > change.t_threshold;
     return c;
+}
+
+BiasChange test_bias_change(const Sweep& sweep, double alpha_rad, double range_offset_m, const BiasOptions& options,
+                            const BiasChangeOptions& change) {
+    if (const auto checked = sweep.check(); !checked) {
+        BiasChange c;
+        c.failure = "invalid sweep: " + checked.error().message;
+        return c;
+    }
+    return detail::test_bias_change_checked(sweep, alpha_rad, range_offset_m, options, change);
 }
 
 }  // namespace r2d::calib
