@@ -224,6 +224,9 @@ TEST_CASE("a rejected sweep keeps alpha and says why") {
              "no ceiling: "},
         Case{failed("validation failed: on scan_followed α_front adds a line error of 7 mm"), 0.0, "validation failed: "},
         Case{failed("mixed sweep: α changed by +0.0500° ± 0.0040° (t = 12.5 > 5.0) at pan 90.0°"), 0.0, "mixed sweep: "},
+        Case{failed("mixed sweep: α changed by -0.5578° ± 0.0081° (t = 69.1 > 5.0) at pan 196.2°; scan_followed "
+                    "(validation): too few ceiling pairs: 3 of 100"),
+             0.0, "mixed sweep: "},
         Case{failed("scan_followed (validation): too few ceiling pairs: 3 of 100"), 0.0, "no ceiling: "},
         Case{failed("scan_followed is empty: the sweep covers only 90° of pan"), 0.0, "validation failed: "},
         Case{failed("LM did not converge (max_iterations)"), 0.0, "bias stage failed: "},

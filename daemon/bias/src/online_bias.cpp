@@ -23,8 +23,10 @@ namespace {
 /// The bias stage's failure as a reason that starts with its class.
 std::string failure_reason(const calib::BiasResult& r) {
     const std::string& f = r.failure.empty() ? std::string("the bias stage failed without a reason") : r.failure;
+    // A change of α explains whatever else failed on the sweep: it comes first.
+    if (f.rfind("mixed sweep", 0) == 0) return f;
     if (f.find("too few ceiling pairs") != std::string::npos) return "no ceiling: " + f;
-    if (f.rfind("validation failed", 0) == 0 || f.rfind("mixed sweep", 0) == 0) return f;
+    if (f.rfind("validation failed", 0) == 0) return f;
     if (f.rfind("scan_followed", 0) == 0) return "validation failed: " + f;
     return "bias stage failed: " + f;
 }
