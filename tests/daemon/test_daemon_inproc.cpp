@@ -535,7 +535,7 @@ TEST_CASE("in-process: each device fault in the middle of a sweep ends it incomp
                                                       {"state", "ready"},
                                                       {"reason", "limit recovery: the pan axis is reset, capture continuous resumed"}});
         CHECK(b.devices.ptu().rate_rad_s() == Approx(units::deg_to_rad(kSpeedDegS)));
-        CHECK(b.status()["scheduler"].get<std::string>().find("capture") != std::string::npos);
+        CHECK(b.status()["scheduler"].get<std::string>().find("1 limit hits (1 recovered)") != std::string::npos);
     }
     b.run(200ms);
     const auto cut = b.sweeps(false);

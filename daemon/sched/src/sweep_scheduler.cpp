@@ -95,6 +95,8 @@ std::string SchedulerStatus::describe() const {
     if (tilt_moving) s += " (moving)";
     s += " (" + std::string(to_string(correction)) + ")";
     if (command_failures > 0) s += ", " + std::to_string(command_failures) + " command failures";
+    if (limit_hits > 0)
+        s += ", " + std::to_string(limit_hits) + " limit hits (" + std::to_string(limit_recoveries) + " recovered)";
     return s;
 }
 
