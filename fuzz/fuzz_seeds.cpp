@@ -100,6 +100,18 @@ void state_seeds() {
     a.accepted = false;
     a.reason = "no ceiling";
     s.alpha_history.push_back(a);
+    daemon::OnlineAlphaState online;  // the filter, with a change
+    online.unix_ns = s.unix_ns + 1'500'000'000;
+    online.alpha_rad = 0.0656;
+    online.sigma_rad = 8e-6;
+    online.rate_rad_per_s = 4.8e-8;
+    online.sweeps_fused = 12;
+    online.last_change_kind = "confirmed";
+    online.last_change_sweep = 40;
+    online.last_change_unix_ns = s.unix_ns + 1'200'000'000;
+    online.last_change_from_rad = 0.0650;
+    online.last_change_to_rad = 0.0656;
+    s.online_alpha = online;
     const auto j = daemon::state_to_json(s, s.unix_ns + 2'000'000'000).value();
     put("fuzz_state_file", "state", j.dump(2) + "\n");
     put("fuzz_state_file", "fresh", daemon::state_to_json(daemon::CalibrationState{}, 1).value().dump() + "\n");
