@@ -292,6 +292,10 @@ TEST_CASE("in-process: a calibration collects its sweeps, solves on the job queu
     CHECK(s["calibration"]["calibrated"] == true);
     CHECK(s["calibration"]["alpha_deg"].get<double>() == Approx(kTrueAlphaDeg));
     CHECK(s["calibration"]["version"].get<int>() == 2);
+    // The online α filter restarts at the calibration's α, naming its last sweep.
+    CHECK(s["bias_filter"]["alpha_deg"].get<double>() == Approx(kTrueAlphaDeg));
+    CHECK(s["bias_filter"]["last_change"]["kind"] == "calibration");
+    CHECK(s["bias_filter"]["last_change"]["sweep"] == result["sweep_ids"].back());
     const json query = b.calibrate(client::CalibrateAction::query);
     CHECK(query["state"] == "idle");
     CHECK(query["last"]["ok"] == true);
@@ -704,7 +708,7 @@ TEST_CASE("the calibration controller alone: one run at a time, a late result di
     CalibrationController::Callbacks cb;
     cb.installation = [] { return calib::RigInstallation{}; };
     cb.publish = [&](const json& e) { events.push_back(e); };
-    cb.adopt = [&](const calib::PipelineOutcome&, const json&) { ++adopted; };
+    cb.adopt = [&](const calib::PipelineOutcome&, const json&, const std::vector<std::uint64_t>&) { ++adopted; };
     cb.ended = [&](Mode then, CalibrationController::Ending e) { ended.emplace_back(then, e); };
     const auto solver = [](calib::Pipeline, const calib::Sweep&, const calib::RigInstallation& initial) {
         calib::PipelineOutcome o;

@@ -115,10 +115,12 @@ CalibrationController::Callbacks Daemon::Impl::calibration_callbacks() {
     CalibrationController::Callbacks c;
     c.installation = [this] { return applied_->installation(); };
     c.publish = [this](const json& e) { publish_event(e); };
-    c.adopt = [this](const calib::PipelineOutcome& outcome, const json& metrics) {
+    c.adopt = [this](const calib::PipelineOutcome& outcome, const json& metrics,
+                     const std::vector<std::uint64_t>& sweep_ids) {
         const calib::CalibrationResult& r = outcome.result;
         applied_->adopt(r, metrics, unix_now_ns());
-        bias_->reset(applied_->installation().alpha_rad, sigma_of(r, calib::Param::alpha));
+        bias_->reset(applied_->installation().alpha_rad, sigma_of(r, calib::Param::alpha),
+                     sweep_ids.empty() ? 0 : sweep_ids.back());
         rig_->apply_installation();
         applied_->save_soon();
         logger_.info("calibration (" + r.pipeline + ") done in " + std::to_string(r.seconds) + " s: α " +

@@ -109,7 +109,7 @@ void CalibrationController::finish(const calib::PipelineOutcome& outcome) {
         end_failed(r.failure);
         return;
     }
-    callbacks_.adopt(outcome, metrics);
+    callbacks_.adopt(outcome, metrics, run_->sweep_ids);
     callbacks_.publish(protocol::calibrate_result(r, metrics, run_->sweep_ids));
     const Mode then = run_->then;
     run_.reset();

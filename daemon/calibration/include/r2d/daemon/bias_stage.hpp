@@ -48,8 +48,8 @@ public:
     /// Estimates α on complete sweep `sweep_id` (taken at the commanded tilts `tilts_rad`: one).
     void estimate(std::shared_ptr<const calib::Sweep> sweep, std::uint64_t sweep_id,
                   const std::vector<double>& tilts_rad);
-    /// After a full calibration (on sweep `sweep_id`): α and its σ, as it gave them; the filter
-    /// restarts there.
+    /// After a full calibration (solved on sweeps up to `sweep_id`): α and its σ, as it gave
+    /// them; the filter restarts there.
     void reset(double alpha_rad, double alpha_sigma_rad, std::uint64_t sweep_id = 0);
     void set_tilt_unit(std::optional<TiltAxisUnit> unit) { online_.set_tilt_unit(unit); }
 

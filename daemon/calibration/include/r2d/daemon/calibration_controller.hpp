@@ -52,8 +52,11 @@ public:
         std::function<calib::RigInstallation()> installation;
         /// A CALIBRATE event.
         std::function<void(const nlohmann::json&)> publish;
-        /// An accepted result (`metrics`: calib::metrics_json of the outcome), before its event.
-        std::function<void(const calib::PipelineOutcome&, const nlohmann::json& metrics)> adopt;
+        /// An accepted result (`metrics`: calib::metrics_json of the outcome) solved on the sweeps
+        /// `sweep_ids`, before its event.
+        std::function<void(const calib::PipelineOutcome&, const nlohmann::json& metrics,
+                           const std::vector<std::uint64_t>& sweep_ids)>
+            adopt;
         /// The run finished (done or failed, not cancelled): the daemon goes to `then`.
         std::function<void(Mode then, Ending ending)> ended;
     };
