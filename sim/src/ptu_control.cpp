@@ -36,6 +36,7 @@ std::string ptu_stats_json(const PtuCounters& c, std::uint64_t clients) {
     nlohmann::ordered_json j;
     j["commands"] = c.commands;
     j["replies_lost"] = c.replies_lost;
+    j["replies_late"] = c.replies_late;
     j["garbage_bytes"] = c.garbage_bytes;
     j["stalls"] = c.stalls;
     j["unplugs"] = c.unplugs;
@@ -53,7 +54,7 @@ std::string handle_ptu_control_request(std::string_view line, PtuDevice& device,
         const auto w = detail::split_words(line);
         if (w.empty() || w[0] != "ptu") return "error: not a ptu request";
         if (w.size() < 2)
-            return "error: expected 'ptu lost_reply|garbage|stall|unplug|limit_event|clear|stats ...'";
+            return "error: expected 'ptu lost_reply|late_reply|garbage|stall|unplug|limit_event|clear|stats ...'";
         const std::string_view verb = w[1];
         const auto needs = [&](std::size_t n) { return w.size() == 2 + n; };
         if (verb == "stats" && needs(0)) return "ok " + ptu_stats_json(device.counters(), clients);
@@ -66,6 +67,15 @@ std::string handle_ptu_control_request(std::string_view line, PtuDevice& device,
             if (!parse_number(w[2], rate) || rate < 0.0 || rate > 1.0)
                 return "error: ptu lost_reply: expected a rate 0..1, got '" + std::string(w[2]) + "'";
             device.set_lost_reply_rate(rate);
+            return "ok";
+        }
+        if (verb == "late_reply" && needs(2)) {
+            std::int64_t n = 0, ms = 0;
+            if (!parse_int(w[2], 1, 1000, n))
+                return "error: ptu late_reply: expected a reply count 1..1000, got '" + std::string(w[2]) + "'";
+            if (!parse_int(w[3], 1, 60'000, ms))
+                return "error: ptu late_reply: expected milliseconds 1..60000, got '" + std::string(w[3]) + "'";
+            device.delay_replies(static_cast<std::uint32_t>(n), ms);
             return "ok";
         }
         if (verb == "garbage" && needs(1)) {

@@ -392,6 +392,11 @@ void PtuDevice::disconnect(std::int64_t now_ns) {
 
 void PtuDevice::set_lost_reply_rate(double fraction) { lost_rate_ = std::clamp(fraction, 0.0, 1.0); }
 
+void PtuDevice::delay_replies(std::uint32_t count, std::int64_t delay_ms) {
+    late_left_ = count;
+    late_delay_ns_ = std::max<std::int64_t>(delay_ms, 0) * 1'000'000;
+}
+
 void PtuDevice::inject_garbage(std::size_t n, std::int64_t now_ns) {
     advance(now_ns);
     std::string bytes;
@@ -450,6 +455,7 @@ void PtuDevice::limit_event(Axis ax, std::int64_t now_ns) {
 void PtuDevice::clear_faults(std::int64_t now_ns) {
     advance(now_ns);
     lost_rate_ = 0.0;
+    late_left_ = 0;
     stall_until_ns_ = std::min(stall_until_ns_, now_ns);
 }
 
@@ -763,6 +769,11 @@ void PtuDevice::execute(const Token& t, std::int64_t now_ns) {
     const bool echo_before = modes(t.link).echo;
     std::int64_t emit_at = now_ns;
     const std::string response = respond(t, now_ns, emit_at);
+    if (late_left_ > 0) {
+        --late_left_;
+        ++counters_.replies_late;
+        emit_at += late_delay_ns_;
+    }
     busy_until_ns_ = std::max(busy_until_ns_, emit_at);
     if (lost_rate_ > 0.0 && uniform01() < lost_rate_) {
         ++counters_.replies_lost;

@@ -320,6 +320,18 @@ TEST_CASE("ptu sim: faults and their counters", "[sim][ptu][faults]") {
     CHECK(h.send("PP ") == "* 0\r\n");
     CHECK(h.device.counters().commands == base + 2);
 
+    // Late replies come in order: the second command's answer waits behind the first's.
+    h.device.delay_replies(1, 500);
+    CHECK(h.send("PP ", 100) == "");
+    CHECK(h.send("TP ", 100) == "");
+    CHECK(h.run(400) == "* 0\r\n* 0\r\n");
+    CHECK(h.device.counters().replies_late == 1);
+    CHECK(h.device.late_replies_pending() == 0);
+    CHECK(h.send("PP ") == "* 0\r\n");
+    h.device.delay_replies(3, 100);
+    h.device.clear_faults(h.now);
+    CHECK(h.send("PP ") == "* 0\r\n");
+
     h.device.inject_garbage(40, h.now);
     const std::string g = h.run(5);
     REQUIRE(g.size() == 42);

@@ -92,6 +92,9 @@ TEST_CASE("r2dsim ptu: TCP banner, commands, pty, control requests, truth file",
     CHECK(control(ctl, "ptu clear") == "ok");
     CHECK(control(ctl, "ptu stall 200") == "ok");
     CHECK(control(ctl, "ptu lost_reply 2").rfind("error: ", 0) == 0);
+    CHECK(control(ctl, "ptu late_reply 0 100").rfind("error: ptu late_reply: expected a reply count", 0) == 0);
+    CHECK(control(ctl, "ptu late_reply 2 0").rfind("error: ptu late_reply: expected milliseconds", 0) == 0);
+    CHECK(control(ctl, "ptu late_reply 2").rfind("error: ", 0) == 0);
     CHECK(control(ctl, "ptu limit_event X").rfind("error: ", 0) == 0);
     CHECK(control(ctl, "ptu bogus").rfind("error: ", 0) == 0);
     const std::string stats = control(ctl, "ptu stats");

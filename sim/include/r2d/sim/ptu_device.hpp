@@ -108,6 +108,7 @@ struct PtuConfig {
 struct PtuCounters {
     std::uint64_t commands = 0;        ///< tokens executed (including refused ones)
     std::uint64_t replies_lost = 0;    ///< responses (echo and reply) never sent
+    std::uint64_t replies_late = 0;    ///< replies sent late by the late_reply fault
     std::uint64_t garbage_bytes = 0;   ///< injected bytes, closing CR LF included
     std::uint64_t stalls = 0;
     std::uint64_t unplugs = 0;
@@ -164,6 +165,10 @@ public:
 
     // Faults.
     void set_lost_reply_rate(double fraction);
+    /// The next `count` replies go out `delay_ms` late (the echo does not). The unit answers in
+    /// order, so the commands behind a late reply are answered after it: a host that has given
+    /// up on a command meets its reply later, where the next command's belongs.
+    void delay_replies(std::uint32_t count, std::int64_t delay_ms);
     void inject_garbage(std::size_t bytes, std::int64_t now_ns);
     void stall(std::int64_t duration_ms, std::int64_t now_ns);
     void unplug(std::int64_t duration_ms, std::int64_t now_ns);
@@ -195,6 +200,7 @@ public:
     [[nodiscard]] bool continuous_pan() const noexcept { return continuous_; }
     [[nodiscard]] ptu::ControlMode control_mode() const noexcept { return control_; }
     [[nodiscard]] double lost_reply_rate() const noexcept { return lost_rate_; }
+    [[nodiscard]] std::uint32_t late_replies_pending() const noexcept { return late_left_; }
 
     /// One phase of a motion: from `t_s` (s after the motion's start) the axis is at `p`,
     /// moving at `v` with constant acceleration `a`. The last phase has a == 0 and lasts forever.
@@ -313,6 +319,8 @@ private:
     bool banner_sent_ = false;
 
     double lost_rate_ = 0.0;
+    std::uint32_t late_left_ = 0;     ///< replies still to delay
+    std::int64_t late_delay_ns_ = 0;
     std::int64_t stall_until_ns_ = 0;
     bool unplugged_ = false;
     std::int64_t replug_ns_ = 0;
