@@ -68,7 +68,6 @@ struct SweepRecord {
     bool mixed = false;               ///< a knock inside it
     double knock_rad = 0.0;           ///< the knock at its start or inside it
     double knock_fraction = 0.0;
-    bool has_knock = false;           ///< a knock at its start or inside it
     daemon::BiasVerdict verdict = daemon::BiasVerdict::rejected;
     std::string reason;
     std::optional<daemon::BiasFilterStep> step;
@@ -158,15 +157,13 @@ std::vector<SweepRecord> run(const RunOptions& o, const std::vector<Knock>& knoc
     stage.range_offset_m = sim::reference::realistic_installation().range_offset_m;  // calibrated
     stage.fit_range_offset = false;
     std::vector<SweepRecord> records;
-    std::uint64_t changes_seen = 0;
     for (int i = 0; i < o.sweeps; ++i) {
         const auto knock = std::find_if(knocks.begin(), knocks.end(), [&](const Knock& k) { return k.sweep == i; });
         const Knock* mid = knock != knocks.end() && knock->fraction > 0.0 ? &*knock : nullptr;
         const calib::Sweep sweep = sweep_for(i, truth, o, mid, room);
         SweepRecord r;
         r.mixed = mid != nullptr;
-        r.has_knock = knock != knocks.end();
-        if (r.has_knock) {
+        if (knock != knocks.end()) {
             r.knock_rad = knock->size_rad;
             r.knock_fraction = knock->fraction;
         }
@@ -184,9 +181,7 @@ std::vector<SweepRecord> run(const RunOptions& o, const std::vector<Knock>& knoc
         r.measured_sigma_rad = d.alpha_measured_sigma_rad;
         r.applied_rad = online.alpha_rad();
         r.filter_rad = d.filter.alpha_rad;
-        const std::uint64_t change_sweep = d.filter.last_change ? d.filter.last_change->sweep : 0;
-        r.change_detected = change_sweep == static_cast<std::uint64_t>(i + 1) && change_sweep != changes_seen;
-        if (r.change_detected) changes_seen = change_sweep;
+        r.change_detected = r.step == daemon::BiasFilterStep::changed;
         if (std::getenv("R2D_LONGRUN_TRACE"))
             std::fprintf(stderr, "%5.0f mm sweep %4d truth %.5f measured %.5f ± %.5f applied %.5f filter %.5f %s %s\n",
                          o.sigma_mm, i, rad_to_deg(r.truth_end_rad), rad_to_deg(r.measured_rad),

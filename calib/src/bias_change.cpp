@@ -6,7 +6,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <numeric>
 #include <string>
 #include <vector>
 
@@ -133,7 +132,7 @@ StepScan scan_steps(const std::vector<ScanAlpha>& scans, double sigma2, bool lea
 BiasChange detail::test_bias_change_checked(const Sweep& sweep, double alpha_rad, double range_offset_m,
                                             const BiasOptions& options, const BiasChangeOptions& change) {
     BiasChange c;
-    const BiasOptions& o = options;
+    const BiasOptions& o = options;  // the estimator's gates and lean model
     std::vector<ScanAlpha> per_scan;
     if (!scan_alphas(sweep, alpha_rad, range_offset_m, o, change.min_pairs_per_scan, per_scan)) {
         c.failure = "the change test has no angle window: the options or the scan geometry are invalid";

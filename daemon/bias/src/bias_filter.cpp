@@ -61,8 +61,7 @@ void BiasFilter::reset(double alpha_rad, double alpha_sigma_rad, std::optional<B
     p_aa_ = initialised_ ? alpha_sigma_rad * alpha_sigma_rad : 0.0;
     p_ar_ = 0.0;
     p_rr_ = std::pow(drift_rate_prior_rad_per_s(), 2);
-    stamp_ns_ = 0;
-    stamp_known_ = false;
+    stamp_ns_.reset();
     fused_ = 0;
     nu2_mean_ = 1.0;
     clear_detection();
@@ -84,12 +83,8 @@ void BiasFilter::clear_detection() {
 }
 
 void BiasFilter::predict_to(std::int64_t stamp_ns) {
-    if (!stamp_known_) {
-        stamp_ns_ = stamp_ns;
-        stamp_known_ = true;
-        return;
-    }
-    const double dt = seconds_between(stamp_ns_, stamp_ns);
+    const double dt = stamp_ns_ ? seconds_between(*stamp_ns_, stamp_ns) : 0.0;
+    if (!stamp_ns_ || dt > 0.0) stamp_ns_ = stamp_ns;
     if (dt <= 0.0) return;
     // The rate's random walk: its variance grows by q per second, so by drift² in an hour.
     const double q = std::pow(drift_rate_prior_rad_per_s(), 2) / kSecondsPerHour;
@@ -97,7 +92,6 @@ void BiasFilter::predict_to(std::int64_t stamp_ns) {
     p_aa_ += 2.0 * dt * p_ar_ + dt * dt * p_rr_ + q * dt * dt * dt / 3.0;
     p_ar_ += dt * p_rr_ + q * dt * dt / 2.0;
     p_rr_ += q * dt;
-    stamp_ns_ = stamp_ns;
 }
 
 void BiasFilter::fuse(const BiasMeasurement& m, double nu) {
@@ -145,7 +139,6 @@ BiasFilterUpdate BiasFilter::update(const BiasMeasurement& m) {
     if (!initialised_) {
         reset(m.alpha_rad, m.sigma_rad, last_change_);
         stamp_ns_ = m.stamp_ns;
-        stamp_known_ = true;
         fused_ = 1;
         u.step = BiasFilterStep::initialised;
         u.predicted_rad = m.alpha_rad;
@@ -161,7 +154,7 @@ BiasFilterUpdate BiasFilter::update(const BiasMeasurement& m) {
     if (beyond && confirms_candidate(m, u.innovation_sigma)) {
         const double w_c = 1.0 / (candidate_->sigma_rad * candidate_->sigma_rad);
         const double w = 1.0 / (m.sigma_rad * m.sigma_rad);
-        const double carried = candidate_->alpha_rad + rate_ * seconds_between(candidate_->stamp_ns, m.stamp_ns);
+        const double carried = candidate_at(m.stamp_ns);
         restart((w_c * carried + w * m.alpha_rad) / (w_c + w), 1.0 / (w_c + w), 2, BiasChangeKind::confirmed, m.sweep);
         u.step = BiasFilterStep::changed;
     } else if (alarm != 0) {
@@ -181,10 +174,13 @@ BiasFilterUpdate BiasFilter::update(const BiasMeasurement& m) {
     return u;
 }
 
+double BiasFilter::candidate_at(std::int64_t stamp_ns) const {
+    return candidate_->alpha_rad + rate_ * seconds_between(candidate_->stamp_ns, stamp_ns);
+}
+
 bool BiasFilter::confirms_candidate(const BiasMeasurement& m, double nu) const {
     if (!candidate_ || (nu > 0.0) != (candidate_nu_ > 0.0)) return false;
-    const double carried = candidate_->alpha_rad + rate_ * seconds_between(candidate_->stamp_ns, m.stamp_ns);
-    return std::abs(m.alpha_rad - carried) <= options_.gate_sigma * std::hypot(m.sigma_rad, candidate_->sigma_rad);
+    return std::abs(m.alpha_rad - candidate_at(m.stamp_ns)) <= options_.gate_sigma * std::hypot(m.sigma_rad, candidate_->sigma_rad);
 }
 
 BiasFilterState BiasFilter::state() const {

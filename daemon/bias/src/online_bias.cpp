@@ -143,12 +143,15 @@ BiasDecision OnlineBias::update(const calib::BiasResult& result, double commande
     BiasDecision d;
     d.alpha_before_rad = alpha_rad_;
     d.alpha_rad = alpha_rad_;
-    const auto finish = [&](BiasVerdict v, std::string reason) {
-        d.verdict = v;
-        d.reason = std::move(reason);
+    const auto snapshot = [&] {
         d.filter = filter_.state();
         d.tilt = tilt_command();
         return d;
+    };
+    const auto finish = [&](BiasVerdict v, std::string reason) {
+        d.verdict = v;
+        d.reason = std::move(reason);
+        return snapshot();
     };
     if (const auto valid = validate(options_); !valid) return finish(BiasVerdict::rejected, "bad options: " + valid.error().message);
     if (!result.ok) return finish(BiasVerdict::rejected, failure_reason(result));
@@ -166,9 +169,7 @@ BiasDecision OnlineBias::update(const calib::BiasResult& result, double commande
     d.filter_step = step;
     d.threshold_rad = step.gate_rad;
     follow_filter(d, step);
-    d.filter = filter_.state();
-    d.tilt = tilt_command();
-    return d;
+    return snapshot();
 }
 
 namespace {

@@ -129,9 +129,7 @@ void BiasStage::estimate(std::shared_ptr<const calib::Sweep> sweep, std::uint64_
 void BiasStage::decide(const calib::BiasResult& result, double tilt_rad, std::int64_t stamp_ns,
                        std::uint64_t sweep_id) {
     const BiasDecision d = online_.update(result, tilt_rad, stamp_ns, sweep_id);
-    if (d.filter.last_change && d.filter.last_change->sweep == sweep_id && d.filter_step &&
-        d.filter_step->step == BiasFilterStep::changed)
-        last_change_unix_ns_ = unix_now_ns();
+    if (d.filter_step && d.filter_step->step == BiasFilterStep::changed) last_change_unix_ns_ = unix_now_ns();
     persist_filter();
     last_ = d;
     last_sweep_ = sweep_id;

@@ -124,14 +124,15 @@ private:
     /// Updates both CUSUM sides with ν: +1 or −1 when that side crossed its threshold, else 0.
     int track_cusum(const BiasMeasurement& m, double nu);
     [[nodiscard]] bool confirms_candidate(const BiasMeasurement& m, double nu) const;
+    /// The held candidate's α carried along the drift to `stamp_ns`.
+    [[nodiscard]] double candidate_at(std::int64_t stamp_ns) const;
 
     BiasFilterOptions options_;
     bool initialised_ = false;
     double alpha_ = 0.0;
     double rate_ = 0.0;
     double p_aa_ = 0.0, p_ar_ = 0.0, p_rr_ = 0.0;  ///< covariance of (α, α̇)
-    std::int64_t stamp_ns_ = 0;
-    bool stamp_known_ = false;
+    std::optional<std::int64_t> stamp_ns_;  ///< the state's time; unset until a measurement gives one
     std::uint64_t fused_ = 0;
     double nu2_mean_ = 1.0;
     double cusum_up_ = 0.0, cusum_down_ = 0.0;
