@@ -586,3 +586,47 @@ TEST_CASE("chunking invariance on a long mixed session", "[ptu][decoder]") {
         CHECK(decode(sent, stream, n).outcomes == d.outcomes);
     }
 }
+
+TEST_CASE("a late reply matched to the marker behind it is read again as its own command's", "[ptu][decoder]") {
+    // The host gave up on PP and sent V to find where the replies stand: PP's late answer
+    // arrives first and is matched to V; read again as PP's it gives the count.
+    Decoder dec;
+    dec.expect("V ");
+    REQUIRE(dec.feed("* Current Pan position is -2500\r\n").outcome == Decoder::Outcome::reply);
+    CHECK(dec.reply().request.command == Command::v);
+    CHECK(dec.expected_count() == 0);
+    REQUIRE(dec.retype_last_reply("PP ") == Decoder::Outcome::reply);
+    CHECK(dec.reply().request.command == Command::pp);
+    CHECK(dec.reply().solicited);
+    CHECK(dec.reply().position_counts == -2500);
+    CHECK(dec.expected_count() == 0);
+
+    SECTION("an error outcome keeps the reply's text: PR's answer taken for V's marker PR") {
+        Decoder d2;
+        d2.expect("PR ");
+        REQUIRE(d2.feed("* Pan-Tilt Controller v3.5.2, (C)2010-2022 Teledyne FLIR\r\n").outcome == Decoder::Outcome::error);
+        REQUIRE(d2.retype_last_reply("V ") == Decoder::Outcome::reply);
+        CHECK(d2.reply().request.command == Command::v);
+        CHECK(d2.reply().text == "Pan-Tilt Controller v3.5.2, (C)2010-2022 Teledyne FLIR");
+    }
+    SECTION("read as a query it cannot answer, it is that query's bad value; expectations behind are kept") {
+        dec.expect("TP ");
+        REQUIRE(dec.retype_last_reply("PR ") == Decoder::Outcome::error);
+        CHECK(dec.error().kind == DecodeErrorKind::bad_value);
+        CHECK(dec.error().request.command == Command::pr);
+        CHECK(dec.expected_count() == 1);
+        REQUIRE(dec.feed("* 7\r\n").outcome == Decoder::Outcome::reply);
+        CHECK(dec.reply().request.command == Command::tp);
+    }
+    SECTION("a late '*' read as ED's teaches the echo mode") {
+        Decoder d3;
+        d3.expect("V ");
+        REQUIRE(d3.feed("*\r\n").outcome == Decoder::Outcome::reply);
+        REQUIRE(d3.retype_last_reply("ED ") == Decoder::Outcome::reply);
+        CHECK(d3.echo_mode() == EchoMode::off);
+    }
+    SECTION("no delimited command: nothing is read") {
+        CHECK(dec.retype_last_reply("PP") == Decoder::Outcome::need_more);
+        CHECK(dec.expected_count() == 0);
+    }
+}

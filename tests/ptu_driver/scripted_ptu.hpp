@@ -46,6 +46,10 @@ public:
         std::map<std::string, std::string> errors;        ///< token -> `! text`
         std::map<std::string, std::string> overrides;     ///< token -> raw reply bytes
         std::string after_next_reply;                     ///< bytes sent right after the next reply
+        /// The next `late_replies` replies go out `late_by` late, as with r2dsim's late_reply
+        /// fault: the unit answers in order, so the replies behind a late one wait for it.
+        int late_replies = 0;
+        std::chrono::milliseconds late_by{0};
         int refuse_opens = 0;
         /// For this long after each open the unit answers nothing (still powering up); then it
         /// sends everything it owes, in order.
@@ -66,7 +70,7 @@ public:
     };
 
     ScriptedPtu(boost::asio::io_context& io, std::shared_ptr<Shared> s)
-        : io_(io), s_(std::move(s)), busy_timer_(io), pace_timer_(io) {}
+        : io_(io), s_(std::move(s)), busy_timer_(io), pace_timer_(io), late_timer_(io) {}
     ~ScriptedPtu() override { close(); }
 
     [[nodiscard]] const std::string& name() const noexcept override { return name_; }
@@ -82,16 +86,7 @@ public:
             s_->echo = true;  // a new connection of this peer starts from the factory defaults
             s_->verbose = true;
             if (!s_->banner.empty()) push(s_->banner, transport::monotonic_now_ns());
-            if (s_->busy_after_open.count() > 0) {
-                busy_ = true;
-                busy_timer_.expires_after(s_->busy_after_open);
-                busy_timer_.async_wait([this](const boost::system::error_code& ec) {
-                    if (ec) return;
-                    busy_ = false;
-                    for (auto& [bytes, ns] : owed_) push(bytes, transport::monotonic_now_ns());
-                    owed_.clear();
-                });
-            }
+            if (s_->busy_after_open.count() > 0) hold_replies(s_->busy_after_open);
             h(transport::Error{});
         });
     }
@@ -127,6 +122,8 @@ public:
         busy_ = false;
         busy_timer_.cancel();
         pace_timer_.cancel();
+        late_timer_.cancel();
+        late_.clear();
         if (reader_) {
             auto h = std::move(reader_);
             reader_ = nullptr;
@@ -221,6 +218,17 @@ private:
         out += s_->after_next_reply;
         s_->after_next_reply.clear();
         const std::int64_t done_ns = write_ns + s_->reply_latency_ns;
+        if (s_->late_replies > 0 || !late_.empty()) {
+            const std::int64_t now = transport::monotonic_now_ns();
+            std::int64_t release_ns = std::max(now, late_.empty() ? now : late_.back().host_ns);
+            if (s_->late_replies > 0) {
+                --s_->late_replies;
+                release_ns += std::chrono::duration_cast<std::chrono::nanoseconds>(s_->late_by).count();
+            }
+            late_.push_back({out, release_ns});
+            release_late();
+            return;
+        }
         if (busy_) {
             owed_.emplace_back(out, done_ns);
             return;
@@ -232,6 +240,34 @@ private:
         const auto n = static_cast<std::int64_t>(out.size());
         const std::int64_t first_ns = s_->real_time ? done_ns : done_ns - (n - 1) * s_->reply_byte_ns;
         for (std::int64_t i = 0; i < n; ++i) push(out.substr(static_cast<std::size_t>(i), 1), first_ns + i * s_->reply_byte_ns);
+    }
+
+    /// Sends the late replies whose time has come, in order, and waits for the next.
+    void release_late() {
+        if (late_timer_armed_) return;
+        while (!late_.empty() && late_.front().host_ns <= transport::monotonic_now_ns()) {
+            push(late_.front().bytes, transport::monotonic_now_ns());
+            late_.pop_front();
+        }
+        if (late_.empty()) return;
+        late_timer_armed_ = true;
+        late_timer_.expires_after(std::chrono::nanoseconds(late_.front().host_ns - transport::monotonic_now_ns()));
+        late_timer_.async_wait([this](const boost::system::error_code& ec) {
+            late_timer_armed_ = false;
+            if (!ec) release_late();
+        });
+    }
+
+    /// For `d` the unit answers nothing; then it sends everything it owes, in order.
+    void hold_replies(std::chrono::milliseconds d) {
+        busy_ = true;
+        busy_timer_.expires_after(d);
+        busy_timer_.async_wait([this](const boost::system::error_code& ec) {
+            if (ec) return;
+            busy_ = false;
+            for (auto& [bytes, ns] : owed_) push(bytes, transport::monotonic_now_ns());
+            owed_.clear();
+        });
     }
 
     void push(const std::string& bytes, std::int64_t host_ns) {
@@ -274,7 +310,9 @@ private:
     std::span<char> buf_;
     IoHandler reader_;
     int polls_left_ = 0;
-    boost::asio::steady_timer busy_timer_, pace_timer_;
+    boost::asio::steady_timer busy_timer_, pace_timer_, late_timer_;
+    std::deque<Chunk> late_;  ///< late replies, each with the time it goes out
+    bool late_timer_armed_ = false;
     bool busy_ = false;
     bool pacing_ = false;  ///< a real-time chunk's stamp is awaited
     std::vector<std::pair<std::string, std::int64_t>> owed_;  ///< replies held while busy

@@ -348,6 +348,136 @@ TEST_CASE("a unit too busy to answer the first command answers it twice: the sec
 }
 
 namespace {
+/// A ready driver without polling (the test's commands are the only traffic), replies whole.
+struct QuietLink {
+    std::shared_ptr<ScriptedPtu::Shared> shared = std::make_shared<ScriptedPtu::Shared>();
+    Harness h{options(), with_whole_replies(shared)};
+    std::vector<CommandResult> results;
+    static DriverOptions options() {
+        DriverOptions o = Harness::fast_options();
+        o.poll = false;
+        return o;
+    }
+    static std::shared_ptr<ScriptedPtu::Shared> with_whole_replies(std::shared_ptr<ScriptedPtu::Shared> s) {
+        s->reply_byte_ns = 0;
+        return s;
+    }
+    PtuDriver::Completion keep() {
+        return [this](const CommandResult& r) { results.push_back(r); };
+    }
+};
+}  // namespace
+
+TEST_CASE("a reply that comes after its timeout is its own command's, never the next command's", "[ptu_driver][resync]") {
+    // The unit is 250 ms late with the next two replies (the query timeout is 200 ms): the first
+    // command's reply comes after its timeout, and the reply to what the driver sends next comes
+    // 250 ms after that. Sent again at the timeout and taken with its first reply, the command's
+    // second reply would land where the next command's belongs.
+    log::Capture capture;
+    QuietLink q;
+    REQUIRE(q.h.start_ready());
+    const auto markers_before = q.h.count_received("V");
+    const auto px_before = q.h.count_received("PX");  // the handshake read the limits
+    q.shared->late_replies = 2;
+    q.shared->late_by = 250ms;
+    SECTION("a value query") {
+        q.h.driver->raw("PX", 200ms, q.keep());
+        q.h.driver->raw("TX", 200ms, q.keep());
+        REQUIRE(q.h.run_until([&] { return q.results.size() == 2; }));
+        CHECK(q.results[0].ok());
+        CHECK(q.results[0].value == 27067);
+        CHECK(q.results[1].ok());
+        CHECK(q.results[1].value == 9333);
+        CHECK(q.h.count_received("PX") == px_before + 1);
+    }
+    SECTION("a move") {
+        q.h.driver->move_to(Axis::tilt, -1000, false, q.keep());
+        q.h.driver->raw("TN", 200ms, q.keep());
+        REQUIRE(q.h.run_until([&] { return q.results.size() == 2; }));
+        CHECK(q.results[0].ok());
+        CHECK(q.results[0].command == "TP-1000");
+        CHECK(q.results[1].ok());
+        CHECK(q.results[1].value == -27999);
+        CHECK(q.h.count_received("TP-1000") == 1);  // its late "*" was its answer: not sent again
+    }
+    const Status s = q.h.driver->status();
+    CHECK(s.counters.timeouts == 1);
+    CHECK(s.counters.resyncs == 1);
+    CHECK(s.counters.late_replies == 1);
+    CHECK(s.counters.retries == 0);
+    CHECK(s.counters.unsolicited_lines == 1);  // the banner's "* Firmware" line only
+    CHECK(s.counters.decode_errors == 0);
+    CHECK(s.counters.connection_losses == 0);
+    CHECK(q.h.count_received("V") == markers_before + 1);
+}
+
+TEST_CASE("a late poll's count is kept as a reading but never feeds the pan model", "[ptu_driver][resync]") {
+    log::Capture capture;
+    auto shared = std::make_shared<ScriptedPtu::Shared>();
+    shared->reply_byte_ns = 0;
+    // 20 deg/s from the start: every count differs, so a reply credited to the wrong poll shows.
+    shared->pan_counts = [](std::int64_t host_ns) { return static_cast<std::int64_t>(host_ns / 1'000'000) * 3; };
+    Harness h(Harness::fast_options(), shared);
+    REQUIRE(h.start_ready());
+    REQUIRE(h.run_until([&] { return h.driver->status().counters.polls >= 5; }));
+    const Status before = h.driver->status();
+    shared->late_replies = 1;
+    shared->late_by = 250ms;
+    REQUIRE(h.run_until([&] { return h.driver->status().counters.resyncs == 1 && h.driver->status().counters.polls >= before.counters.polls + 10; }));
+    const Status s = h.driver->status();
+    CHECK(s.counters.late_replies == 1);
+    CHECK(s.counters.retries == 0);
+    CHECK(s.counters.samples_rejected == before.counters.samples_rejected + 1);
+    CHECK(s.counters.connection_losses == 0);
+    CHECK(s.counters.decode_errors == 0);
+}
+
+TEST_CASE("a lost reply: the marker's answer alone comes, and the command is sent once more", "[ptu_driver][resync]") {
+    log::Capture capture;
+    QuietLink q;
+    REQUIRE(q.h.start_ready());
+    const auto px_before = q.h.count_received("PX");
+    q.shared->drop_replies["PX"] = 1;
+    q.h.driver->raw("PX", 200ms, q.keep());
+    REQUIRE(q.h.run_until([&] { return q.results.size() == 1; }));
+    CHECK(q.results[0].value == 27067);
+    const Status s = q.h.driver->status();
+    CHECK(s.counters.resyncs == 1);
+    CHECK(s.counters.late_replies == 0);
+    CHECK(s.counters.retries == 1);
+    CHECK(q.h.count_received("PX") == px_before + 2);
+}
+
+TEST_CASE("V itself late: the marker is PR, and V's late text is still V's answer", "[ptu_driver][resync]") {
+    log::Capture capture;
+    QuietLink q;
+    REQUIRE(q.h.start_ready());
+    q.shared->late_replies = 1;
+    q.shared->late_by = 250ms;
+    q.h.driver->raw("V", 200ms, q.keep());
+    q.h.driver->raw("PN", 200ms, q.keep());
+    REQUIRE(q.h.run_until([&] { return q.results.size() == 2; }));
+    CHECK(q.results[0].ok());
+    CHECK(q.results[0].text.find("Pan-Tilt Controller") == 0);
+    CHECK(q.results[1].value == -27067);
+    CHECK(q.h.driver->status().counters.late_replies == 1);
+    CHECK(q.h.count_received("PR") == 2);  // the handshake's and the marker
+}
+
+TEST_CASE("no answer to the marker either: the connection is re-established and the command fails", "[ptu_driver][resync]") {
+    log::Capture capture;
+    QuietLink q;
+    REQUIRE(q.h.start_ready());
+    q.shared->drop_replies["PX"] = 1;
+    q.shared->drop_replies["V"] = 1;
+    q.h.driver->raw("PX", 200ms, q.keep());
+    REQUIRE(q.h.run_until([&] { return q.results.size() == 1; }));
+    CHECK(q.results[0].error == CommandErrorKind::timeout);
+    REQUIRE(q.h.run_until([&] { return q.h.driver->status().counters.reconnects == 1; }));
+    CHECK(q.h.driver->status().counters.timeouts == 2);
+}
+
+namespace {
 /// A unit on a slow line, in real time: each byte 5 ms after the previous (2000 baud), the first
 /// 2 ms after the request; the driver told the rate. The handshake takes about 0.8 s.
 std::pair<std::shared_ptr<ScriptedPtu::Shared>, DriverOptions> slow_line() {

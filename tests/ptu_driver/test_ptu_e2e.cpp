@@ -23,6 +23,7 @@
 #include <filesystem>
 #include <fstream>
 #include <future>
+#include <stdexcept>
 #include <thread>
 #include <unistd.h>
 
@@ -40,6 +41,23 @@ using r2d::test_support::rate_tolerance_rad_per_s;
 using r2d::test_support::read_truth;
 using r2d::test_support::temp_path;
 using r2d::test_support::truth_at;
+
+/// r2dsim with its PTU on TCP and a control socket, for the fault tests.
+struct FaultySim {
+    SimProcess sim{R2DSIM_PATH, {"--no-tcp", "--pty", temp_path("utm-pty"), "--ptu-tcp", "127.0.0.1:0", "--control",
+                                 temp_path("ctl"), "--log-level", "warn"}};
+    std::string host, port;
+    FaultySim() {
+        const auto hp = text::parse_host_port(sim.ready().field("ptu_tcp"));
+        if (!hp) throw std::runtime_error("r2dsim gave no PTU TCP endpoint");
+        host = hp->host;
+        port = std::to_string(hp->port);
+    }
+    [[nodiscard]] Live::Maker tcp() const {
+        return [h = host, p = port](asio::io_context& io) { return std::make_unique<transport::TcpTransport>(io, h, p); };
+    }
+    std::string control(const std::string& request) { return sim.control(request); }
+};
 }  // namespace
 
 TEST_CASE("e2e: configure, pan continuously, tilt to a target and back, over TCP and pty", "[ptu_driver][e2e]") {
@@ -121,15 +139,10 @@ TEST_CASE("e2e: configure, pan continuously, tilt to a target and back, over TCP
 
 TEST_CASE("e2e: lost replies, an unplug, garbage, a stall and a limit event are recovered and counted", "[ptu_driver][e2e]") {
     log::Capture capture;
-    SimProcess sim(R2DSIM_PATH, {"--no-tcp", "--pty", temp_path("utm-pty"), "--ptu-tcp", "127.0.0.1:0", "--control",
-                                 temp_path("ctl"), "--log-level", "warn"});
-    const auto hp = text::parse_host_port(sim.ready().field("ptu_tcp"));
-    REQUIRE(hp);
-    const std::string host = hp->host;
-    const std::string port = std::to_string(hp->port);
+    FaultySim sim;
     DriverOptions o = e2e_options();
     o.poll_period = 20ms;
-    Live live([&](asio::io_context& io) { return std::make_unique<transport::TcpTransport>(io, host, port); }, o);
+    Live live(sim.tcp(), o);
     REQUIRE(live.wait([](const Status& s) { return s.state == State::ready; }, 10s));
     REQUIRE(live.wait([](const Status& s) { return s.counters.polls >= 10; }, 5s));
 
@@ -179,4 +192,53 @@ TEST_CASE("e2e: lost replies, an unplug, garbage, a stall and a limit event are 
     CHECK(live.limit_events == 1);
     const auto cmd = live.run([](PtuDriver& d, PtuDriver::Completion c) { d.move_to(Axis::tilt, 1000, true, c); });
     CHECK(cmd.ok());
+}
+
+TEST_CASE("e2e: replies r2dsim sends late are their own commands' answers: a value query, a move, a poll", "[ptu_driver][e2e][resync]") {
+    // r2dsim's late_reply fault holds the next replies back (and, since the unit answers in
+    // order, every reply behind them): the command times out, and its reply comes later.
+    log::Capture capture;
+    FaultySim sim;
+    const Live::Maker tcp = sim.tcp();
+    DriverOptions o = e2e_options();
+    o.query_timeout = 300ms;
+    o.poll_timeout = 300ms;
+    {
+        // Commands only: the two late replies are the command's and the marker's.
+        DriverOptions quiet = o;
+        quiet.poll = false;
+        Live live(tcp, quiet);
+        REQUIRE(live.wait([](const Status& s) { return s.state == State::ready; }, 10s));
+        REQUIRE(sim.control("ptu late_reply 2 400").rfind("ok", 0) == 0);
+        const auto px = live.run([](PtuDriver& d, PtuDriver::Completion c) { d.raw("PX", 300ms, c); });
+        const auto tx = live.run([](PtuDriver& d, PtuDriver::Completion c) { d.raw("TX", 300ms, c); });
+        CHECK(px.ok());
+        CHECK(px.value == live.status().unit.pan_max);
+        CHECK(tx.value == live.status().unit.tilt_max);
+        REQUIRE(sim.control("ptu late_reply 2 400").rfind("ok", 0) == 0);
+        const auto move = live.run([](PtuDriver& d, PtuDriver::Completion c) { d.move_to(Axis::tilt, -500, false, c); });
+        const auto tp = live.run([](PtuDriver& d, PtuDriver::Completion c) { d.raw("TN", 300ms, c); });
+        CHECK(move.ok());
+        CHECK(tp.value == live.status().unit.tilt_min);
+        const Status s = live.status();
+        CHECK(s.counters.timeouts == 2);
+        CHECK(s.counters.resyncs == 2);
+        CHECK(s.counters.late_replies == 2);
+        CHECK(s.counters.retries == 0);
+        CHECK(s.counters.decode_errors == 0);
+        CHECK(s.counters.connection_losses == 0);
+    }
+    {
+        // Polling back to back: a late poll is a reading, never a sample of phi(t).
+        Live live(tcp, o);
+        REQUIRE(live.wait([](const Status& s) { return s.state == State::ready && s.counters.polls >= 20; }, 10s));
+        const Status before = live.status();
+        REQUIRE(sim.control("ptu late_reply 1 400").rfind("ok", 0) == 0);
+        REQUIRE(live.wait([&](const Status& s) { return s.counters.resyncs == 1 && s.counters.polls >= before.counters.polls + 20; }, 10s));
+        const Status s = live.status();
+        CHECK(s.counters.late_replies == 1);
+        CHECK(s.counters.samples_rejected >= before.counters.samples_rejected + 1);
+        CHECK(s.counters.connection_losses == 0);
+        CHECK(s.counters.decode_errors == 0);
+    }
 }

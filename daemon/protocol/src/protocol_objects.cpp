@@ -36,6 +36,8 @@ json ptu_counters(const ptu_d48e::Counters& c) {
             {"device_errors", c.device_errors},
             {"timeouts", c.timeouts},
             {"retries", c.retries},
+            {"resyncs", c.resyncs},
+            {"late_replies", c.late_replies},
             {"connection_losses", c.connection_losses},
             {"open_failures", c.open_failures},
             {"reconnects", c.reconnects},

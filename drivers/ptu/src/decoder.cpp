@@ -2,6 +2,7 @@
 
 #include "ascii.hpp"
 
+#include <algorithm>
 #include <charconv>
 
 namespace r2d::ptu {
@@ -286,6 +287,25 @@ void Decoder::clear_expected() noexcept {
     hits_.clear();
     // An echo being matched has nothing left to match: what was read of it is plain text.
     if (state_ == State::echo) state_ = State::text_line;
+}
+
+Decoder::Outcome Decoder::retype_last_reply(std::string_view sent) {
+    const std::size_t queued = expected_.size();
+    expect(sent);
+    if (expected_.size() != queued + 1) {
+        expected_.resize(queued);
+        return Outcome::need_more;
+    }
+    // deliver_reply() answers the front expectation: move the new one there.
+    std::rotate(expected_.begin(), expected_.end() - 1, expected_.end());
+    const ReplyKind kind = reply_.kind;
+    const std::string text = reply_.text;
+    const bool echoed = reply_.echoed;
+    hits_.assign(reply_.limit_hits.begin(), reply_.limit_hits.end());
+    Outcome out = Outcome::need_more;
+    deliver_reply(kind, text, out);
+    reply_.echoed = echoed;
+    return out;
 }
 
 void Decoder::reset() noexcept {

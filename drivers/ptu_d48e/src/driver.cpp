@@ -7,6 +7,8 @@
 
 #include <boost/asio/steady_timer.hpp>
 
+#include <algorithm>
+#include <cctype>
 #include <cmath>
 #include <deque>
 #include <mutex>
@@ -83,7 +85,6 @@ std::string CommandResult::describe() const {
 Result<> validate(const DriverOptions& o) {
     if (o.query_timeout.count() <= 0 || o.poll_timeout.count() <= 0 || o.await_timeout.count() <= 0 || o.reset_timeout.count() <= 0)
         return fail("timeouts must be positive");
-    if (o.resync_quiet.count() < 0) return fail("resync quiet time must be >= 0");
     if (o.banner_quiet.count() < 0 || o.banner_max < o.banner_quiet) return fail("banner drain: need 0 <= quiet <= max");
     if (o.poll_period.count() < 0 || o.min_poll_interval.count() < 0) return fail("poll period and interval must be >= 0");
     if (o.max_sample_rtt.count() <= 0) return fail("max sample RTT must be positive");
@@ -131,7 +132,8 @@ PollStamp poll_stamp(std::int64_t write_start_ns, std::int64_t reply_done_ns, st
 }
 
 struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
-    enum class Origin : std::uint8_t { user, handshake, poll };
+    /// resync: the marker query sent after a reply timeout (see Resync).
+    enum class Origin : std::uint8_t { user, handshake, poll, resync };
     enum class Phase : std::uint8_t { idle, opening, drain, handshake, ready, backoff, stopped };
 
     struct Step {
@@ -158,6 +160,18 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
         std::optional<std::int64_t> write_start_ns;
         /// When the first byte after the request's write arrived (the response's start).
         std::optional<std::int64_t> first_rx_ns;
+        /// Its reply came after its timeout: the instant the unit answered is unknown.
+        bool late = false;
+    };
+    /// After a reply timeout the driver sends a marker query and reads up to its answer before
+    /// anything else: the unit answers in order, so a reply before the marker's is the late
+    /// answer to the command that timed out, and none can come after it. The marker is V, whose
+    /// text no other reply resembles; when V itself timed out, PR.
+    struct Resync {
+        InFlight timed_out;
+        bool marker_is_version = true;
+        bool timed_out_is_reset = false;  ///< its late reply may bring !P/!T pieces
+        bool answered = false;            ///< the late reply came
     };
     struct Waiter {
         Axis axis;
@@ -189,8 +203,7 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
     asio::steady_timer hold_timer;
     std::optional<Clock::time_point> hold_armed_at;
     Clock::time_point line_clear_at{}, last_poll_sent{};
-    /// A retried command was answered; the other attempt's reply may still come.
-    bool awaiting_duplicate = false;
+    std::optional<Resync> resync;
     std::uint64_t seq = 0;      ///< command sends
     Phase phase = Phase::idle;
     Clock::time_point open_time, last_rx_time, ready_time;
@@ -246,6 +259,7 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
     }
 
     void fail_all(CommandErrorKind kind, const std::string& why) {
+        fail_resync(kind, why);
         if (in_flight) {
             auto cmd = in_flight->cmd;
             const std::string text = strip_delimiter(in_flight->bytes);
@@ -285,7 +299,7 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
     /// Opened: reset the per-connection state and drain the banner before the handshake.
     void on_opened(std::uint64_t g) {
         decoder.reset();
-        awaiting_duplicate = false;
+        resync.reset();
         decoder.set_echo_mode(ptu::EchoMode::unknown);
         update([](Status& x) {
             ++x.connection;
@@ -300,6 +314,7 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
 
     void on_connection_lost(const std::string& reason) {
         decoder.reset();
+        fail_resync(CommandErrorKind::disconnected, reason);
         // The command in flight is lost with the connection; queued user commands wait for the
         // next one. A wait for a tilt target goes on (its own deadline still applies).
         if (in_flight) {
@@ -446,17 +461,10 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
     // ---- sending ------------------------------------------------------------------------------
 
     void pump() {
-        if (in_flight || !running) return;
+        if (in_flight || resync || !running) return;
         if (Clock::now() < line_clear_at) {
             arm_hold(line_clear_at);
             return;
-        }
-        if (awaiting_duplicate) {
-            if (const auto quiet_at = last_rx_time + opt.resync_quiet; Clock::now() < quiet_at) {
-                arm_hold(quiet_at);
-                return;
-            }
-            awaiting_duplicate = false;
         }
         if (phase == Phase::handshake) {
             if (handshake_queue.empty()) {
@@ -585,12 +593,15 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
         }
         update([](Status& x) { ++x.counters.timeouts; });
         const std::string text = strip_delimiter(in_flight->bytes);
+        if (in_flight->cmd->origin == Origin::resync) {
+            const std::string what = strip_delimiter(resync->timed_out.bytes);
+            in_flight.reset();
+            fail_resync(CommandErrorKind::timeout, "no reply, nor to the " + text + " sent after it");
+            lose("no reply to " + what + ", nor to the " + text + " sent after it");
+            return;
+        }
         if (attempt == 1) {
-            update([](Status& x) { ++x.counters.retries; });
-            throttle.log(log, r2d::log::Level::warn, "timeout", "no reply to " + text + ", sending it again");
-            decoder.clear_expected();
-            in_flight->attempt = 2;
-            transmit();
+            begin_resync();
             return;
         }
         auto cmd = in_flight->cmd;
@@ -598,6 +609,96 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
         pop_front_of(cmd);
         if (cmd->origin == Origin::user) complete(cmd, failure(CommandErrorKind::timeout, text, "no reply, twice"));
         lose("no reply to " + text + " (twice)");
+    }
+
+    // ---- resynchronisation after a timeout -----------------------------------------------------
+
+    void begin_resync() {
+        Resync rs;
+        rs.timed_out = std::move(*in_flight);
+        in_flight.reset();
+        const ptu::Command c = ptu::parse_request(strip_delimiter(rs.timed_out.bytes)).command;
+        rs.marker_is_version = c != ptu::Command::v;
+        rs.timed_out_is_reset = c == ptu::Command::r || c == ptu::Command::rp || c == ptu::Command::rt || c == ptu::Command::rs;
+        const bool version = rs.marker_is_version;
+        // A unit late with one reply may be late with the next: the marker's wait covers both.
+        const milliseconds wait = opt.query_timeout + rs.timed_out.cmd->steps[rs.timed_out.cmd->next].timeout;
+        throttle.log(log, r2d::log::Level::warn, "timeout",
+                     "no reply to " + strip_delimiter(rs.timed_out.bytes) + ": asking " + (version ? "V" : "PR") +
+                         " to find where the replies stand");
+        resync = std::move(rs);
+        decoder.clear_expected();
+        auto marker = std::make_shared<Cmd>();
+        marker->origin = Origin::resync;
+        marker->steps.push_back({[version] { return version ? ptu::query_version() : ptu::query_resolution(Axis::pan); },
+                                 wait, {}});
+        send(marker);
+    }
+
+    bool in_resync() const { return resync && in_flight && in_flight->cmd->origin == Origin::resync; }
+
+    /// Whether `text` (a reply's, or a line's) is the marker's answer rather than the late one.
+    bool answers_marker(std::string_view text) const {
+        static constexpr std::string_view kVersionWord = "controller";  // every known V text has it
+        const auto it = std::search(text.begin(), text.end(), kVersionWord.begin(), kVersionWord.end(),
+                                    [](char a, char b) { return std::tolower(static_cast<unsigned char>(a)) == b; });
+        return (it != text.end()) == resync->marker_is_version;
+    }
+
+    /// A reply while the marker is out (also one the decoder could not type as the marker's: the
+    /// decoder keeps its text, and it is read again as the late command's).
+    void on_resync_reply(std::string_view text, std::int64_t host_ns) {
+        if (answers_marker(text)) {
+            end_resync(host_ns);
+            return;
+        }
+        decoder.expect(in_flight->bytes);  // this reply used up the marker's expectation
+        if (resync->answered) {
+            update([](Status& x) { ++x.counters.unsolicited_lines; });
+            throttle.log(log, r2d::log::Level::info, "unsolicited", "a second reply before the marker's: " + std::string(text));
+            return;
+        }
+        resync->answered = true;
+        update([](Status& x) { ++x.counters.late_replies; });
+        InFlight f = resync->timed_out;
+        f.late = true;
+        const auto outcome = decoder.retype_last_reply(f.bytes);
+        if (outcome == ptu::Decoder::Outcome::reply) answer(std::move(f), decoder.reply(), host_ns);
+        else if (outcome == ptu::Decoder::Outcome::error) reply_unusable(f, decoder.error());
+    }
+
+    void end_resync(std::int64_t host_ns) {
+        InFlight marker = std::move(*in_flight);
+        finish_in_flight();
+        hold_line_after(marker, host_ns, marker.bytes.size() + 2);
+        Resync rs = std::move(*resync);
+        resync.reset();
+        update([](Status& x) { ++x.counters.resyncs; });
+        if (rs.answered) {
+            pump();
+            return;
+        }
+        // Lost on the way there or back: the replies are in step, send it again.
+        update([](Status& x) { ++x.counters.retries; });
+        InFlight again;
+        again.cmd = rs.timed_out.cmd;
+        again.bytes = std::move(rs.timed_out.bytes);
+        again.seq = ++seq;
+        again.attempt = 2;
+        in_flight = std::move(again);
+        transmit();
+    }
+
+    /// The connection or the driver ends during a resynchronisation: the command that timed out
+    /// fails unless its late reply came.
+    void fail_resync(CommandErrorKind kind, const std::string& why) {
+        if (!resync) return;
+        Resync rs = std::move(*resync);
+        resync.reset();
+        if (in_flight && in_flight->cmd->origin == Origin::resync) in_flight.reset();
+        if (rs.answered) return;
+        pop_front_of(rs.timed_out.cmd);
+        complete(rs.timed_out.cmd, failure(kind, strip_delimiter(rs.timed_out.bytes), why));
     }
 
     // ---- reading ------------------------------------------------------------------------------
@@ -623,6 +724,7 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
     }
 
     void on_event(const ptu::Event& e) {
+        if (in_resync() && absorbed_by_resync(e)) return;
         switch (e.kind) {
             case ptu::EventKind::pan_limit:
             case ptu::EventKind::tilt_limit: {
@@ -646,7 +748,19 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
         }
     }
 
+    /// While the marker is out, a late reset's !P/!T pieces are part of its reply. (A text line
+    /// is never taken for the marker's answer: the banner of a unit that restarted has V's text.)
+    bool absorbed_by_resync(const ptu::Event& e) const {
+        const bool limit = e.kind == ptu::EventKind::pan_limit || e.kind == ptu::EventKind::tilt_limit;
+        return limit && resync->timed_out_is_reset && !resync->answered;
+    }
+
     void on_decode_error(const ptu::DecodeError& e) {
+        if (in_resync() && !e.request.text.empty()) {
+            // Not the marker's answer, or the late reply read as the marker's: which, its text says.
+            on_resync_reply(e.text, transport::monotonic_now_ns());
+            return;
+        }
         update([](Status& x) { ++x.counters.decode_errors; });
         throttle.log(log, r2d::log::Level::warn, "decode",
                      std::string(ptu::to_string(e.kind)) +
@@ -656,13 +770,15 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
         // oversize reply line): that command got its only reply, unusable.
         if (in_flight && !e.request.text.empty() && decoder.expected_count() == 0 &&
             e.request.text == strip_delimiter(in_flight->bytes)) {
-            const std::string text = e.request.text;
-            auto cmd = in_flight->cmd;
-            if (in_flight->attempt > 1) awaiting_duplicate = true;
+            InFlight f = std::move(*in_flight);
             finish_in_flight();
-            CommandResult r = failure(CommandErrorKind::bad_reply, text, std::string(ptu::to_string(e.kind)) + ": " + e.text);
-            step_failed(cmd, r);
+            reply_unusable(f, e);
         }
+    }
+
+    void reply_unusable(const InFlight& f, const ptu::DecodeError& e) {
+        if (f.late) update([](Status& x) { ++x.counters.decode_errors; });
+        step_failed(f.cmd, failure(CommandErrorKind::bad_reply, e.request.text, std::string(ptu::to_string(e.kind)) + ": " + e.text));
     }
 
     void finish_in_flight() {
@@ -680,15 +796,14 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
     std::optional<PendingSample> pending_sample;
 
     void on_reply(const ptu::Reply& r, std::int64_t host_ns) {
+        if (in_resync() && r.solicited) {
+            on_resync_reply(r.text, host_ns);
+            return;
+        }
         if (!r.solicited || !in_flight) {
             update([](Status& x) { ++x.counters.unsolicited_lines; });
             throttle.log(log, r2d::log::Level::info, "unsolicited",
                          "reply nothing was waiting for: " + std::string(r.kind == ptu::ReplyKind::error ? "! " : "* ") + r.text);
-            if (awaiting_duplicate) {
-                // The retried command's other reply: the link is in step again.
-                awaiting_duplicate = false;
-                pump();
-            }
             return;
         }
         // A connection that has answered for `good_connection` earns the next loss a fresh,
@@ -696,15 +811,24 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
         if (phase == Phase::ready && Clock::now() - ready_time >= opt.good_connection) backoff.reset();
         InFlight f = std::move(*in_flight);
         finish_in_flight();
-        if (f.attempt > 1) awaiting_duplicate = true;
+        answer(std::move(f), r, host_ns);
+    }
+
+    /// On a paced line the LF behind a reply's CR is still on the wire when the decoder completes
+    /// the reply, and the unit can answer the next command only once it is out: that reply would
+    /// start up to a byte late, widening a poll's stamp interval by a byte. The next send waits
+    /// for the line to clear.
+    void hold_line_after(const InFlight& f, std::int64_t host_ns, std::size_t reply_bytes) {
+        if (!f.late && arrived_paced(f.first_rx_ns, host_ns, reply_bytes, opt.link_baud))
+            line_clear_at = Clock::now() + std::chrono::nanoseconds(byte_ns_at(opt.link_baud) * 9 / 8);
+    }
+
+    /// `r` answers `f`: the command's outcome, its position sample, its next step.
+    void answer(InFlight f, const ptu::Reply& r, std::int64_t host_ns) {
         // The bytes on the wire up to the reply's CR, where the decoder completes it ("*\r",
         // "* <text>\r", after the echo if there was one).
         const std::size_t reply_bytes = (r.text.empty() ? 2 : r.text.size() + 3) + (r.echoed ? f.bytes.size() : 0);
-        // On a paced line the LF behind that CR is still on the wire, and the unit can answer the
-        // next command only once it is out: that reply would start up to a byte late, widening a
-        // poll's stamp interval by a byte. The next send waits for the line to clear.
-        if (arrived_paced(f.first_rx_ns, host_ns, reply_bytes, opt.link_baud))
-            line_clear_at = Clock::now() + std::chrono::nanoseconds(byte_ns_at(opt.link_baud) * 9 / 8);
+        hold_line_after(f, host_ns, reply_bytes);
         auto cmd = f.cmd;
         CommandResult res;
         res.command = strip_delimiter(f.bytes);
@@ -757,8 +881,8 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
             call_user("completion", w.done, ok);
         }
         if (a == Axis::tilt) return;
-        if (f.attempt > 1) {
-            // After a timeout the reply may belong to the first attempt: its instant is unknown.
+        if (f.late) {
+            // It came after its timeout: when the unit read the position is unknown.
             update([](Status& x) { ++x.counters.samples_rejected; });
             return;
         }

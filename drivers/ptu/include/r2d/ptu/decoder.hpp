@@ -162,6 +162,13 @@ public:
     void expect(std::string_view sent);
     /// Forgets the expectations, e.g. after a reply timeout.
     void clear_expected() noexcept;
+    /// Reads the last reply again as the answer to `sent` (one command with its delimiter, as
+    /// given to expect), for a reply that turned out to answer an earlier command than the one it
+    /// was matched to: a late reply to a command that had timed out. Works after an error outcome
+    /// too (the reply's kind and text are kept). Returns Outcome::reply or Outcome::error, with
+    /// reply() or error() set as feed() would have set them; need_more if `sent` holds no
+    /// delimited command.
+    Outcome retype_last_reply(std::string_view sent);
     /// Number of commands still waiting for their reply.
     [[nodiscard]] std::size_t expected_count() const noexcept { return expected_.size(); }
 

@@ -1,5 +1,6 @@
 // The PTU-D48E driver: a thin Asio adapter over a Transport and the PTU codec (r2d_ptu). One
-// command in flight, per-command timeouts, retry once then reconnect with backoff, position
+// command in flight, per-command timeouts, a marker query after a timeout so that a late reply is
+// never taken for a later command's, retry once then reconnect with backoff, position
 // polling with host stamps feeding the pan-angle model phi(t).
 // Reference: shared/reference/ptu-d48e.md §2, §4, §7, §8.
 #pragma once
@@ -35,11 +36,13 @@ struct DriverOptions {
     std::chrono::milliseconds query_timeout{1000};
     std::chrono::milliseconds await_timeout{40'000};
     std::chrono::milliseconds reset_timeout{20'000};
-    /// After the reply to a command sent twice (its first reply timed out), the next command
-    /// waits until the link has been quiet this long, or the other attempt's reply came: a
-    /// unit that was only slow (busy powering up, say) answers both, and the second answer
-    /// must not be taken for the next command's.
-    std::chrono::milliseconds resync_quiet{100};
+    // After a reply timeout the driver asks V (PR if V timed out) and reads up to its answer
+    // before sending anything else, for query_timeout plus the command's own timeout (a unit
+    // late with one reply may be late with the next): the unit answers in order, so a reply
+    // before the marker's is the late answer to the command that timed out (taken as its
+    // answer, its instant unknown), and none can come later to be taken for another command's.
+    // No reply before the marker's: the command is sent once more. No reply to the marker, or
+    // to that second sending: the connection is re-established.
 
     /// Position polling (PP) while ready. Zero polls back to back (as fast as the link allows).
     bool poll = true;
@@ -117,8 +120,10 @@ struct UnitInfo {
 struct Counters {
     std::uint64_t commands_ok = 0;          ///< commands answered `*` / `* value`
     std::uint64_t device_errors = 0;        ///< `!` replies
-    std::uint64_t timeouts = 0;             ///< reply timeouts (each attempt)
+    std::uint64_t timeouts = 0;             ///< reply timeouts (each attempt, and the markers')
     std::uint64_t retries = 0;              ///< commands sent a second time after a timeout
+    std::uint64_t resyncs = 0;              ///< timeouts after which the marker's answer came
+    std::uint64_t late_replies = 0;         ///< replies that came after their command's timeout
     std::uint64_t connection_losses = 0;    ///< ready connections lost (timeout, EOF, EIO, ...)
     std::uint64_t open_failures = 0;
     std::uint64_t handshake_failures = 0;   ///< opened but never ready
@@ -130,7 +135,7 @@ struct Counters {
     std::uint64_t decode_errors = 0;        ///< garbage, oversize lines, bad or mismatched values
     std::uint64_t polls = 0;                ///< position polls answered
     std::uint64_t samples_used = 0;         ///< pan samples given to the model
-    std::uint64_t samples_rejected = 0;     ///< pan samples not used (late, retried, out of order)
+    std::uint64_t samples_rejected = 0;     ///< pan samples not used (late, slow, out of order)
     std::uint64_t model_restarts = 0;       ///< gaps that restarted the model
     std::uint64_t bytes_received = 0;
 };
