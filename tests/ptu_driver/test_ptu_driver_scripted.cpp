@@ -652,6 +652,13 @@ TEST_CASE("tilt move with await: A when pan is still, polling while pan spins", 
     CHECK(moved->ok());
     CHECK(h.count_received("TP-2000") == 1);
     CHECK(h.count_received("A") == 1);
+    // A blocked the link: no reading during the move, at rest at the target from A's reply on
+    // (the peer stamps a reply reply_latency_ns after its request: look a little later).
+    const std::int64_t after_a_ns = transport::monotonic_now_ns() + 100'000'000;
+    const auto tilt_after_a = h.driver->tilt_at(after_a_ns);
+    REQUIRE(tilt_after_a);
+    CHECK(tilt_after_a->still);
+    CHECK(tilt_after_a->angle_rad == Approx(-2000 * units::arcsec_to_rad(11.571429)).epsilon(1e-6));
 
     std::optional<CommandResult> spun;
     h.driver->pan_continuous(20.0, [&](const CommandResult& r) { spun = r; });
@@ -662,12 +669,24 @@ TEST_CASE("tilt move with await: A when pan is still, polling while pan spins", 
     CHECK(h.driver->status().pan_velocity == 3111);
 
     moved.reset();
+    const std::int64_t move_ns = transport::monotonic_now_ns();
     h.driver->move_to_deg(Axis::tilt, 10.0, true, [&](const CommandResult& r) { moved = r; });
     REQUIRE(h.run_until([&] { return moved.has_value(); }));
     CHECK(moved->ok());
     CHECK(moved->value == 3111);  // 10 deg at 11.571429"/count
     CHECK(h.count_received("A") == 1);  // no A while pan spins
     CHECK(h.count_received("TP") >= 2);
+    // Between the command and the reading at the target the tilt was moving (or not known).
+    int moving_instants = 0;
+    for (std::int64_t t = move_ns; t < transport::monotonic_now_ns(); t += 1'000'000) {
+        const auto e = h.driver->tilt_at(t);
+        if (!e || !e->still) ++moving_instants;
+    }
+    CHECK(moving_instants >= 5);
+    const auto at_target = h.driver->tilt_at(transport::monotonic_now_ns() + 100'000'000);
+    REQUIRE(at_target);
+    CHECK(at_target->still);
+    CHECK(at_target->angle_rad == Approx(units::deg_to_rad(10.0)).margin(units::arcsec_to_rad(11.571429)));
 
     std::optional<CommandResult> halted;
     h.driver->halt([&](const CommandResult& r) { halted = r; });

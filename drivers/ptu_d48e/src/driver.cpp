@@ -218,6 +218,7 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
     std::optional<std::int32_t> desired_pan_velocity;
 
     PanModel model;  ///< guarded by the mutex, like st
+    TiltModel tilt_model;  ///< guarded by the mutex, like st
 
     template <class F, class... A>
     void call_user(const char* what, const F& f, A&&... a) noexcept {
@@ -300,6 +301,7 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
     void on_opened(std::uint64_t g) {
         decoder.reset();
         resync.reset();
+        forget_tilt();
         decoder.set_echo_mode(ptu::EchoMode::unknown);
         update([](Status& x) {
             ++x.connection;
@@ -314,6 +316,7 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
 
     void on_connection_lost(const std::string& reason) {
         decoder.reset();
+        forget_tilt();
         fail_resync(CommandErrorKind::disconnected, reason);
         // The command in flight is lost with the connection; queued user commands wait for the
         // next one. A wait for a tilt target goes on (its own deadline still applies).
@@ -364,6 +367,10 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
                 const double arcsec = *r.resolution_arcsec_per_position;
                 if (a == Axis::pan) pan_rad_per_count = rad_per_count_of(arcsec);
                 else tilt_rad_per_count = rad_per_count_of(arcsec);
+                if (a == Axis::tilt) {
+                    std::lock_guard lock(mutex);
+                    tilt_model.set_rad_per_count(tilt_rad_per_count);
+                }
                 update([&](Status& x) {
                     (a == Axis::pan ? x.unit.pan_resolution_arcsec : x.unit.tilt_resolution_arcsec) = arcsec;
                 });
@@ -453,9 +460,42 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
             call_user("completion", w.done, failure(CommandErrorKind::timeout, w.command, "axis not at its target in time"));
         }
         if (opt.poll) poll_due_pan = true;
-        if (opt.poll_tilt || (waiter && waiter->axis == Axis::tilt)) poll_due_tilt = true;
+        if (opt.poll_tilt || (waiter && waiter->axis == Axis::tilt) || tilt_moving()) poll_due_tilt = true;
         if (waiter && waiter->axis == Axis::pan) poll_due_pan = true;
         pump();
+    }
+
+    /// The tilt's position is not known any more (a new connection, a limit hit).
+    void forget_tilt() {
+        std::lock_guard lock(mutex);
+        tilt_model.reset();
+    }
+
+    bool tilt_moving() const {
+        std::lock_guard lock(mutex);
+        return tilt_model.moving();
+    }
+
+    /// Every command that can move the tilt goes through here when sent, and through
+    /// note_tilt_answered when answered: the tilt model knows when the tilt may be moving.
+    void note_tilt_sent(const std::string& bytes) {
+        using ptu::Command;
+        const ptu::Request r = ptu::parse_request(strip_delimiter(bytes));
+        std::optional<std::optional<std::int64_t>> target;  // outer: moves the tilt; inner: where to
+        if (r.command == Command::tp && r.argument) target = std::optional<std::int64_t>(*r.argument);
+        else if ((r.command == Command::to && r.argument) || r.command == Command::r || r.command == Command::rt ||
+                 r.command == Command::rs || r.command == Command::h || r.command == Command::ht)
+            target = std::optional<std::int64_t>();
+        if (!target) return;
+        std::lock_guard lock(mutex);
+        tilt_model.commanded(transport::monotonic_now_ns(), *target);
+    }
+
+    void note_tilt_answered(const ptu::Request& r, std::int64_t host_ns) {
+        using ptu::Command;
+        if (r.command != Command::a && r.command != Command::r && r.command != Command::rt && r.command != Command::rs) return;
+        std::lock_guard lock(mutex);
+        tilt_model.ended(host_ns);
     }
 
     // ---- sending ------------------------------------------------------------------------------
@@ -529,6 +569,7 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
         f.cmd = cmd;
         f.bytes = std::get<std::string>(std::move(enc));
         f.seq = ++seq;
+        note_tilt_sent(f.bytes);
         in_flight = std::move(f);
         transmit();
     }
@@ -730,6 +771,7 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
             case ptu::EventKind::tilt_limit: {
                 const Axis a = e.kind == ptu::EventKind::pan_limit ? Axis::pan : Axis::tilt;
                 update([a](Status& x) { ++(a == Axis::pan ? x.counters.pan_limit_events : x.counters.tilt_limit_events); });
+                if (a == Axis::tilt) forget_tilt();
                 throttle.log(log, r2d::log::Level::warn, a == Axis::pan ? "limitP" : "limitT",
                              std::string(a == Axis::pan ? "pan" : "tilt") +
                                  " axis hit a limit (!" + (a == Axis::pan ? "P" : "T") +
@@ -849,6 +891,7 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
             return;
         }
         update([](Status& x) { ++x.counters.commands_ok; });
+        note_tilt_answered(r.request, host_ns);
         if (r.position_counts) res.value = r.position_counts;
         else if (r.speed_pos_per_s) res.value = r.speed_pos_per_s;
         else if (r.acceleration_pos_per_s2) res.value = r.acceleration_pos_per_s2;
@@ -870,6 +913,7 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
                 x.positions.tilt_counts = counts;
                 x.positions.tilt_host_ns = reply_ns;
             });
+            add_tilt_sample(counts, f, reply_ns, reply_bytes);
         }
         if (waiter && waiter->axis == a && counts == waiter->target) {
             Waiter w = std::move(*waiter);
@@ -889,6 +933,17 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
         pending_sample = PendingSample{f.seq, reply_ns, counts, f.bytes.size(), reply_bytes, f.first_rx_ns};
         if (f.write_start_ns) finish_sample(*f.write_start_ns);
         // else: the write completion has not run yet; it finishes the sample.
+    }
+
+    /// A TP reading for the tilt model, stamped as a pan poll is; one whose instant is unknown
+    /// (late, or its write time not yet known) is left out.
+    void add_tilt_sample(std::int64_t counts, const InFlight& f, std::int64_t reply_ns, std::size_t reply_bytes) {
+        if (f.late || !f.write_start_ns) return;
+        const PollStamp stamp = poll_stamp(*f.write_start_ns, reply_ns, f.bytes.size(), reply_bytes,
+                                           opt.request_paced ? opt.link_baud : 0, opt.link_baud, f.first_rx_ns);
+        if (2 * stamp.halfwidth_ns > to_ns(opt.max_sample_rtt)) return;
+        std::lock_guard lock(mutex);
+        tilt_model.add(stamp.host_ns, counts, stamp.halfwidth_ns);
     }
 
     void finish_sample(std::int64_t write_start_ns) {
@@ -1042,6 +1097,11 @@ Status PtuDriver::status() const { return impl_->snapshot(); }
 std::optional<PanEstimate> PtuDriver::pan_at(std::int64_t host_ns) const {
     std::lock_guard lock(impl_->mutex);
     return impl_->model.at(host_ns);
+}
+
+std::optional<TiltEstimate> PtuDriver::tilt_at(std::int64_t host_ns) const {
+    std::lock_guard lock(impl_->mutex);
+    return impl_->tilt_model.at(host_ns);
 }
 
 transport::Transport& PtuDriver::transport() noexcept { return *impl_->tr; }

@@ -9,6 +9,7 @@
 #include "r2d/ptu/commands.hpp"
 #include "r2d/ptu/decoder.hpp"
 #include "r2d/ptu_d48e/pan_model.hpp"
+#include "r2d/ptu_d48e/tilt_model.hpp"
 #include "r2d/transport/transport.hpp"
 
 #include <boost/asio/io_context.hpp>
@@ -211,6 +212,10 @@ public:
     /// Pan angle at host time `host_ns` (CLOCK_MONOTONIC ns): nullopt before enough samples or
     /// too far outside them.
     [[nodiscard]] std::optional<PanEstimate> pan_at(std::int64_t host_ns) const;
+    /// Tilt angle at host time `host_ns`, from the TP readings and the moves sent (tilt_model.hpp;
+    /// the driver reads TP while a tilt move has not been seen to end): nullopt while it is not
+    /// known, e.g. during a move awaited with A (the link is blocked), or before any reading.
+    [[nodiscard]] std::optional<TiltEstimate> tilt_at(std::int64_t host_ns) const;
 
     // Commands. Each is queued and sent when the link is free and the unit ready; the
     // completion (optional) gets the outcome. Commands queued during a reconnect wait for it.
