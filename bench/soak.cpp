@@ -971,6 +971,7 @@ std::size_t write_ledger(std::ostream& md, const json& sim, const json& st, std:
     const std::uint64_t stuck = lidar_counter(st, "stuck_stamps");
     const std::uint64_t in = u64(st, {"capture", "scans"}), published = u64(st, {"capture", "scans_published"});
     const std::uint64_t pan_misses = u64(st, {"capture", "pan_misses"});
+    const std::uint64_t tilt_unknown = u64(st, {"capture", "scans_tilt_unknown"});
     struct Line {
         std::string what;
         std::int64_t lost;
@@ -984,7 +985,9 @@ std::size_t write_ledger(std::ostream& md, const json& sim, const json& st, std:
              "), the driver's refusals of a repeated stamp (frozen timer, " + std::to_string(stuck) + ")"},
         {"scans decoded that the capture did not take in (" + std::to_string(in) + ")", static_cast<std::int64_t>(ok - in), 0, "—"},
         {"scans taken in that were not published (" + std::to_string(published) + ")", static_cast<std::int64_t>(in - published),
-         static_cast<std::int64_t>(pan_misses), "pan misses (no pan estimate for the scan)"},
+         static_cast<std::int64_t>(pan_misses + tilt_unknown),
+         "pan misses (no pan estimate for the scan: " + std::to_string(pan_misses) +
+             "), scans taken while the tilt moved with no reading to place them (" + std::to_string(tilt_unknown) + ")"},
         {"scans published that the main client neither received (" + std::to_string(received) + ") nor was told were dropped",
          static_cast<std::int64_t>(published) - static_cast<std::int64_t>(received) - static_cast<std::int64_t>(main_dropped),
          0, "its CLOUD headers' `dropped` (" + std::to_string(main_dropped) + ")"},

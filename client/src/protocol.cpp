@@ -1,5 +1,6 @@
 #include "r2d/client/protocol.hpp"
 
+#include <cmath>
 #include <algorithm>
 #include <limits>
 
@@ -83,6 +84,7 @@ const FieldLayout* PointLayout::find(std::string_view name) const noexcept {
 
 std::string_view to_string(CloudKind k) noexcept { return k == CloudKind::scan ? "scan" : "sweep"; }
 std::string_view to_string(SweepHalf h) noexcept { return h == SweepHalf::front ? "front" : "followed"; }
+std::string_view to_string(TiltSource s) noexcept { return s == TiltSource::commanded ? "commanded" : "measured"; }
 
 nlohmann::json CloudHeader::to_json_without_dropped() const {
     nlohmann::json fields_json = nlohmann::json::array();
@@ -110,6 +112,10 @@ nlohmann::json CloudHeader::to_json_without_dropped() const {
     };
     if (!complete) j["incomplete_reason"] = incomplete_reason;
     if (received_ns) j["received_ns"] = *received_ns;
+    if (tilt_deg) {
+        j["tilt_deg"] = *tilt_deg;
+        j["tilt_source"] = to_string(tilt_source);
+    }
     return j;
 }
 
@@ -162,6 +168,22 @@ bool get_string(const nlohmann::json& j, const char* key, std::string& out, std:
     return true;
 }
 
+/// `tilt_deg` and `tilt_source` (protocol 1.4): both or neither.
+Result<> parse_tilt(const nlohmann::json& j, CloudHeader& h) {
+    const auto deg = j.find("tilt_deg");
+    const auto source = j.find("tilt_source");
+    if (deg == j.end() && source == j.end()) return {};
+    if (deg == j.end() || !deg->is_number() || !std::isfinite(deg->get<double>()))
+        return fail("\"tilt_deg\" must be a finite number beside \"tilt_source\"");
+    if (source == j.end() || !source->is_string()) return fail("\"tilt_source\" must be a string beside \"tilt_deg\"");
+    const auto name = source->get<std::string>();
+    if (name == "commanded") h.tilt_source = TiltSource::commanded;
+    else if (name == "measured") h.tilt_source = TiltSource::measured;
+    else return fail("unknown \"tilt_source\" '" + name + "'");
+    h.tilt_deg = deg->get<double>();
+    return {};
+}
+
 }  // namespace
 
 Result<CloudHeader> CloudHeader::from_json(const nlohmann::json& j) {
@@ -201,6 +223,7 @@ Result<CloudHeader> CloudHeader::from_json(const nlohmann::json& j) {
         if (!get_signed(j, "received_ns", received, error)) return fail(error);
         h.received_ns = received;
     }
+    if (auto tilt = parse_tilt(j, h); !tilt) return fail(tilt.error().message);
     if (const auto big = j.find("is_bigendian"); big != j.end() && big->is_boolean() && big->get<bool>())
         return fail("big-endian payloads are not part of the protocol");
     const auto fields = j.find("fields");

@@ -184,6 +184,35 @@ TEST_CASE("a scan frame's received_ns round-trips, on the wire and through the s
     CHECK(zero->received_ns == std::optional<std::int64_t>(0));
 }
 
+TEST_CASE("a frame's tilt and its source round-trip, an older daemon's frame has none, bad ones are refused",
+          "[protocol][header]") {
+    CloudHeader h = header_for(PointLayout::for_fields(FieldSet::all()), 1081);
+    CHECK_FALSE(h.to_json().contains("tilt_deg"));  // as from a 1.3 daemon
+    auto none = CloudHeader::from_json(h.to_json());
+    REQUIRE(none.has_value());
+    CHECK_FALSE(none->tilt_deg.has_value());
+    h.tilt_deg = -3.7512;
+    h.tilt_source = TiltSource::measured;
+    const json j = h.to_json();
+    CHECK(j["tilt_deg"] == -3.7512);
+    CHECK(j["tilt_source"] == "measured");
+    auto back = CloudHeader::from_json(json::parse(j.dump()));
+    REQUIRE(back.has_value());
+    CHECK(back->tilt_deg == std::optional<double>(-3.7512));
+    CHECK(back->tilt_source == TiltSource::measured);
+    for (const auto& change : std::vector<std::function<void(json&)>>{
+             [](json& x) { x.erase("tilt_source"); }, [](json& x) { x.erase("tilt_deg"); },
+             [](json& x) { x["tilt_deg"] = "-3.75"; }, [](json& x) { x["tilt_source"] = "guessed"; },
+             [](json& x) { x["tilt_source"] = 1; }}) {
+        json bad = j;
+        change(bad);
+        auto r = CloudHeader::from_json(bad);
+        CAPTURE(bad.dump());
+        REQUIRE_FALSE(r.has_value());
+        CHECK(r.error().message.find("tilt_") != std::string::npos);
+    }
+}
+
 TEST_CASE("CLOUD headers round-trip and bad ones are refused with a reason", "[protocol][header]") {
     const CloudHeader h = header_for(PointLayout::for_fields(FieldSet::all()), 1081);
     const json j = h.to_json();

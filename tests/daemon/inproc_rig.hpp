@@ -240,6 +240,21 @@ public:
         e.degree = 1;
         return e;
     }
+    /// Its tilt moves linearly from where it was to the target over the 100 ms of a move.
+    [[nodiscard]] std::optional<ptu_d48e::TiltEstimate> tilt_at(std::int64_t host_ns) const override {
+        if (state_ != ptu_d48e::State::ready) return std::nullopt;
+        const double rad_per_count = units::arcsec_to_rad(kTiltArcsec);
+        ptu_d48e::TiltEstimate e;
+        e.sigma_rad = 0.29 * rad_per_count;
+        e.still = host_ns < tilt_move_start_ns_ || host_ns >= tilt_move_end_ns_;
+        double counts = static_cast<double>(host_ns < tilt_move_start_ns_ ? tilt_from_counts_ : tilt_counts_);
+        if (!e.still) {
+            const double f = static_cast<double>(host_ns - tilt_move_start_ns_) / static_cast<double>(tilt_move_end_ns_ - tilt_move_start_ns_);
+            counts = tilt_from_counts_ + f * (tilt_counts_ - tilt_from_counts_);
+        }
+        e.angle_rad = counts * rad_per_count;
+        return e;
+    }
 
     void move_to(ptu::Axis axis, std::int32_t counts, bool, Completion done) override {
         if (axis == ptu::Axis::pan) {
@@ -247,7 +262,10 @@ public:
             angle_ref_rad_ = units::arcsec_to_rad(counts * kPanArcsec);
             return ok(std::move(done));
         }
+        tilt_from_counts_ = tilt_counts_;
         tilt_counts_ = counts;
+        tilt_move_start_ns_ = clock_.now_ns();
+        tilt_move_end_ns_ = tilt_move_start_ns_ + 100'000'000;
         pending_ = std::move(done);
         tilt_timer_->start(100ms, [this] {
             if (auto d = std::exchange(pending_, nullptr)) ok(std::move(d));
@@ -278,7 +296,12 @@ public:
             velocity_counts_.reset();
             angle_ref_rad_ = 0.0;
         }
-        if (target != ptu::ResetTarget::pan) tilt_counts_ = 0;
+        if (target != ptu::ResetTarget::pan) {
+            tilt_from_counts_ = tilt_counts_;
+            tilt_counts_ = 0;
+            tilt_move_start_ns_ = clock_.now_ns();
+            tilt_move_end_ns_ = tilt_move_start_ns_ + 200'000'000;
+        }
         pending_ = std::move(done);
         tilt_timer_->start(200ms, [this] {
             if (auto d = std::exchange(pending_, nullptr)) ok(std::move(d));
@@ -354,6 +377,8 @@ private:
     double rate_rad_s_ = 0.0;
     std::optional<std::int32_t> velocity_counts_;
     std::int32_t tilt_counts_ = 0;
+    std::int32_t tilt_from_counts_ = 0;  ///< where the last tilt move started
+    std::int64_t tilt_move_start_ns_ = 0, tilt_move_end_ns_ = 0;
     Completion pending_;
 };
 
@@ -390,8 +415,12 @@ private:
 class RecordingPublisher final : public daemon::Publisher {
 public:
     void publish_cloud(const daemon::CloudFramePtr& frame) override {
-        if (frame->kind == daemon::CloudKind::scan) ++scan_frames;
-        else ++half_sweeps;
+        if (frame->kind == daemon::CloudKind::scan) {
+            ++scan_frames;
+            scans.push_back({frame->first_scan, frame->sweep_id, frame->tilt_rad, frame->tilt_source});
+        } else {
+            ++half_sweeps;
+        }
     }
     void publish_status(const json& status) override { statuses.push_back(status); }
     void publish_event(const json& event) override { events.push_back(event); }
@@ -405,8 +434,15 @@ public:
         return out;
     }
 
+    /// What a scan frame said about itself.
+    struct ScanFrame {
+        std::uint64_t scan, sweep_id;
+        double tilt_rad;
+        daemon::TiltSource tilt_source;
+    };
     std::vector<json> events;
     std::vector<json> statuses;
+    std::vector<ScanFrame> scans;
     std::uint64_t scan_frames = 0, half_sweeps = 0;
 };
 

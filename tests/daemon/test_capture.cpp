@@ -144,6 +144,8 @@ struct FrameMeta {
     bool calibration_changed;
     std::uint64_t calibration_version;
     std::int64_t received_ns;
+    double tilt_rad;
+    daemon::TiltSource tilt_source;
 };
 
 struct Collector {
@@ -157,7 +159,7 @@ struct Collector {
 
     static FrameMeta meta(const daemon::CloudFrame& f) {
         return {f.kind, f.sweep_id, f.half, f.complete, f.incomplete_reason, f.first_scan, f.last_scan,
-                f.points.size(), f.calibration_changed, f.calibration_version, f.received_ns};
+                f.points.size(), f.calibration_changed, f.calibration_version, f.received_ns, f.tilt_rad, f.tilt_source};
     }
     CapturePipeline::Sinks sinks() {
         CapturePipeline::Sinks s;
@@ -524,6 +526,39 @@ TEST_CASE("capture: faults mark the sweep in progress incomplete, the next one i
         check_interrupted(*run, IncompleteReason::tilt_changed, kFault);
         CHECK(run->c.incomplete[0].tilts_rad == std::vector<double>{st.tilt_rad, st.tilt_rad + deg(0.1)});
         CHECK(run->c.sweeps[0].second.tilts_rad == std::vector<double>{st.tilt_rad + deg(0.1)});
+    }
+    SECTION("the tilt moves: its scans are published with the PTU model's tilt and in no sweep") {
+        // Ten scans while the tilt moves by 0.1°, then at rest at the new tilt.
+        constexpr std::size_t kMoving = 10;
+        auto tilt_of = [&](std::size_t i) -> daemon::ScanTilt {
+            if (i < kFault) return st.tilt_rad;
+            if (i >= kFault + kMoving) return st.tilt_rad + deg(0.1);
+            return daemon::ScanTilt::measured(st.tilt_rad + deg(0.01) * static_cast<double>(i - kFault), false);
+        };
+        auto run = run_with([&](CapturePipeline& p) {
+            for (std::size_t i = 0; i < kFaultStreamScans; ++i) p.on_scan(st.scans[i], pan, tilt_of(i));
+        });
+        check_interrupted(*run, IncompleteReason::tilt_changed, kFault + kMoving);
+        CHECK(run->pipeline->counters().scans_tilt_moving == kMoving);
+        for (const FrameMeta& f : run->c.scans) {
+            if (f.first_scan < kFault || f.first_scan >= kFault + kMoving) {
+                CHECK(f.tilt_source == daemon::TiltSource::commanded);
+                continue;
+            }
+            CHECK(f.sweep_id == 0);  // no sweep holds them
+            CHECK(f.tilt_source == daemon::TiltSource::measured);
+            CHECK(f.tilt_rad == tilt_of(f.first_scan).tilt_rad);
+        }
+        for (const FrameMeta& h : run->c.halves) CHECK(h.tilt_rad == (h.sweep_id == 1 ? st.tilt_rad : st.tilt_rad + deg(0.1)));
+    }
+    SECTION("the tilt moves with nothing to place it: those scans are dropped and counted") {
+        auto run = run_with([&](CapturePipeline& p) {
+            for (std::size_t i = 0; i < kFaultStreamScans; ++i)
+                p.on_scan(st.scans[i], pan, i >= kFault && i < kFault + 4 ? daemon::ScanTilt::unknown() : daemon::ScanTilt(st.tilt_rad));
+        });
+        check_interrupted(*run, IncompleteReason::tilt_changed, kFault + 4);
+        CHECK(run->pipeline->counters().scans_tilt_unknown == 4);
+        CHECK(run->pipeline->counters().scans_published == kFaultStreamScans - 4);
     }
     SECTION("the scan geometry changes") {
         calib::PpValues pp = st.truth.geometry.pp();
@@ -990,5 +1025,44 @@ TEST_CASE("recorder: errors are messages, never exceptions") {
         CHECK(!r.path);
         CHECK(r.error.find("pan_rad") != std::string::npos);
         CHECK(recorder.files().empty());
+    }
+}
+
+TEST_CASE("capture: a scan's tilt is the scheduler's at rest and the PTU model's while it moves") {
+    using daemon::choose_scan_tilt;
+    using daemon::CommandedTilt;
+    using ptu_d48e::TiltEstimate;
+    const double count = units::arcsec_to_rad(11.571429);
+    const CommandedTilt at_rest{-300 * count, true, false};
+    const CommandedTilt moving{-300 * count, true, true};
+    struct Row {
+        const char* what;
+        CommandedTilt commanded;
+        std::optional<TiltEstimate> model;
+        double tilt_rad;
+        daemon::TiltSource source;
+        bool at_rest, known;
+    };
+    const Row rows[] = {
+        {"no model: the commanded tilt", at_rest, std::nullopt, -300 * count, daemon::TiltSource::commanded, true, true},
+        {"the model agrees at rest", at_rest, TiltEstimate{-300.2 * count, 0.3 * count, true}, -300 * count,
+         daemon::TiltSource::commanded, true, true},
+        {"the model places it elsewhere at rest (moved by a goto)", at_rest, TiltEstimate{-250 * count, 0.3 * count, true},
+         -250 * count, daemon::TiltSource::measured, true, true},
+        {"the scheduler's move: the model's value", moving, TiltEstimate{-280 * count, 5 * count, false}, -280 * count,
+         daemon::TiltSource::measured, false, true},
+        {"the model says it moves though the scheduler does not", at_rest, TiltEstimate{-290 * count, 5 * count, false},
+         -290 * count, daemon::TiltSource::measured, false, true},
+        {"moving with no model: unknown", moving, std::nullopt, 0.0, daemon::TiltSource::measured, false, false},
+        {"a tilt never reported, the model at rest", CommandedTilt{0.0, false, false}, TiltEstimate{12 * count, 0.3 * count, true},
+         12 * count, daemon::TiltSource::measured, true, true},
+    };
+    for (const Row& r : rows) {
+        INFO(r.what);
+        const daemon::ScanTilt t = choose_scan_tilt(r.commanded, r.model, count);
+        CHECK(t.known == r.known);
+        CHECK(t.at_rest == r.at_rest);
+        CHECK(t.source == r.source);
+        if (r.known) CHECK(t.tilt_rad == Approx(r.tilt_rad).margin(1e-12));
     }
 }

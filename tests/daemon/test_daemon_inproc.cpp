@@ -644,6 +644,42 @@ TEST_CASE("in-process: a tilt limit hit in tilt mode: the tilt is reset, then co
     REQUIRE(b.sweep_completes());
 }
 
+TEST_CASE("in-process: scans taken while the tilt moves carry the PTU model's tilt and belong to no sweep",
+          "[daemon][inproc]") {
+    Bench b([](DaemonConfig& c) { c.correction.tilt_mode = TiltMode::tilt; });
+    b.bias_result = bias_of(1.0, 0.005);
+    b.start();
+    REQUIRE(b.run_until([&] { return b.count("BIAS") >= 1; }));
+    REQUIRE(b.publisher.of("BIAS").back()["verdict"] == "applied");
+    REQUIRE(b.sweep_completes());
+    const double position_rad = units::arcsec_to_rad(test::FakePtu::kTiltArcsec);
+    const double target_rad = static_cast<double>(b.devices.ptu().tilt_counts()) * position_rad;
+    REQUIRE(target_rad < -0.9 * units::deg_to_rad(1.0));
+    // The fake's moves take 100 ms: a few 25 ms scans fall inside each (the first levels the
+    // tilt at 0 at start, the last goes to the target).
+    const auto& frames = b.publisher.scans;
+    std::size_t last_move_begin = frames.size(), last_move_end = frames.size(), moving = 0;
+    for (std::size_t i = 0; i < frames.size(); ++i) {
+        if (frames[i].tilt_source != TiltSource::measured) continue;
+        ++moving;
+        CHECK(frames[i].sweep_id == 0);
+        if (i == 0 || frames[i - 1].tilt_source != TiltSource::measured) last_move_begin = i;
+        last_move_end = i + 1;
+    }
+    REQUIRE(last_move_end < frames.size());
+    CHECK(last_move_end - last_move_begin >= 2);
+    CHECK(last_move_end - last_move_begin <= 5);
+    for (std::size_t i = last_move_begin; i < last_move_end; ++i) {
+        CHECK(frames[i].tilt_rad < -0.5 * position_rad);  // between the old tilt (0) and the target
+        CHECK(frames[i].tilt_rad > target_rad + 0.5 * position_rad);
+    }
+    for (std::size_t i = last_move_end; i < frames.size(); ++i) {
+        CHECK(frames[i].tilt_source == TiltSource::commanded);
+        CHECK(frames[i].tilt_rad == Approx(target_rad).margin(1e-9));
+    }
+    CHECK(b.status()["capture"]["scans_tilt_moving"].get<std::uint64_t>() == moving);
+}
+
 TEST_CASE("in-process: a restart resumes the online alpha filter from the state file", "[daemon][inproc]") {
     test::TempDir kept;
     std::uint64_t fused = 0;

@@ -110,11 +110,19 @@ TEST_CASE("tilt model: A's reply ends a move at its target, a reset's at the nex
         CHECK(after->still);
         CHECK(after->angle_rad == 0.0);
     }
-    SECTION("a halt: at rest once two readings agree") {
+    SECTION("a halt at rest changes nothing") {
+        TiltModel m = tilt_model_at_rest(120);
+        m.halted(10 * kTiltMs);
+        CHECK_FALSE(m.moving());
+        const auto after = m.at(500 * kTiltMs);
+        REQUIRE(after);
+        CHECK(after->still);
+    }
+    SECTION("a halt during a move: at rest once two readings agree") {
         TiltModel m = tilt_model_at_rest(0);
         m.commanded(10 * kTiltMs, 2000);
         m.add(40 * kTiltMs, 300);
-        m.commanded(50 * kTiltMs, std::nullopt);
+        m.halted(50 * kTiltMs);
         m.add(70 * kTiltMs, 420);
         CHECK(m.moving());
         m.add(100 * kTiltMs, 420);

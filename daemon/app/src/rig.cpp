@@ -211,8 +211,17 @@ void Rig::on_ptu_limit(ptu::Axis axis) {
 void Rig::on_scan(const utm30lx::Scan& scan) {
     if (!callbacks_.capturing() || !capture_) return;
     if (scheduler_) scheduler_->on_scan(scan.ray_host_ns(0));
-    const double tilt_rad = scheduler_ ? scheduler_->commanded_tilt_rad() : 0.0;
-    capture_->on_scan(scan, pan_at_, tilt_rad);
+    capture_->on_scan(scan, pan_at_, scan_tilt(scan));
+}
+
+ScanTilt Rig::scan_tilt(const utm30lx::Scan& scan) const {
+    if (!scheduler_) return ScanTilt{};
+    const SchedulerStatus s = scheduler_->status();
+    const CommandedTilt commanded{s.commanded_tilt_rad, s.tilt_known, s.tilt_moving};
+    const auto unit = tilt_unit();
+    if (!ptu_ || !unit || scan.ranges_mm.empty()) return choose_scan_tilt(commanded, std::nullopt, 0.0);
+    const std::int64_t middle_ns = scan.ray_host_ns(scan.ranges_mm.size() / 2);
+    return choose_scan_tilt(commanded, ptu_->tilt_at(middle_ns), units::arcsec_to_rad(unit->resolution_arcsec));
 }
 
 // ---- capture outputs ----------------------------------------------------------------------------

@@ -84,6 +84,8 @@ private:
     void make_hotplug();
     CapturePipeline::Sinks capture_sinks();
     void on_scan(const utm30lx::Scan& scan);
+    /// The tilt the scan is placed with: the scheduler's and the PTU's tilt model's word.
+    [[nodiscard]] ScanTilt scan_tilt(const utm30lx::Scan& scan) const;
     void on_lidar_state(utm30lx::State state, const std::string& reason);
     void on_ptu_state(ptu_d48e::State state, const std::string& reason);
     void on_ptu_limit(ptu::Axis axis);

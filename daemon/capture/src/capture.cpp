@@ -122,12 +122,24 @@ double PanCurve::sigma_rad(double t_s) const noexcept {
     return sb_ + w * (sc_ - sb_);
 }
 
+ScanTilt choose_scan_tilt(const CommandedTilt& commanded, const std::optional<ptu_d48e::TiltEstimate>& model,
+                          double tilt_rad_per_count) {
+    if (commanded.moving || (model && !model->still)) {
+        if (!model) return ScanTilt::unknown();
+        return ScanTilt::measured(model->angle_rad, false);
+    }
+    if (model && (!commanded.known || std::abs(model->angle_rad - commanded.tilt_rad) >= 0.5 * tilt_rad_per_count))
+        return ScanTilt::measured(model->angle_rad, true);
+    return ScanTilt(commanded.tilt_rad);
+}
+
 // ---- CapturePipeline -------------------------------------------------------------------------
 
 struct CapturePipeline::Active {
     SweepInfo info;
     calib::ScanGeometry geometry = calib::ScanGeometry::utm30lx();
     double tilt_rad = 0.0;
+    TiltSource tilt_source = TiltSource::commanded;
     double start_centre_rad = 0.0;
     double last_centre_rad = 0.0;
     std::optional<std::int64_t> stall_since_ns;
@@ -302,13 +314,16 @@ void CapturePipeline::finish_sweep() {
     }
 }
 
-void CapturePipeline::start_sweep(const utm30lx::Scan& scan, double tilt_rad, double centre_rad,
+void CapturePipeline::start_sweep(const utm30lx::Scan& scan, const ScanTilt& tilt, double centre_rad,
                                   double rate_rad_per_s) {
+    if (!tilt.at_rest) return;
+    const double tilt_rad = tilt.tilt_rad;
     active_ = std::make_unique<Active>();
     Active& a = *active_;
     const calib::ScanGeometry& g = *scan.geometry;
     a.geometry = g;
     a.tilt_rad = tilt_rad;
+    a.tilt_source = tilt.source;
     a.start_centre_rad = a.last_centre_rad = centre_rad;
     a.info.id = next_sweep_id_++;
     a.info.first_seq = a.info.last_seq = scan.seq;
@@ -478,7 +493,7 @@ std::optional<CapturePipeline::ScanPan> CapturePipeline::scan_pan(const utm30lx:
     return pan;
 }
 
-void CapturePipeline::follow_pan(const utm30lx::Scan& scan, double tilt_rad, const ScanPan& pan) {
+void CapturePipeline::follow_pan(const utm30lx::Scan& scan, const ScanTilt& tilt, const ScanPan& pan) {
     const double centre_rad = pan.centre.unwrapped_rad;
     const double rate = pan.centre.rate_rad_per_s;
     // The model restarts its unwrapping after a gap in its samples: a jump by whole turns of the
@@ -514,19 +529,19 @@ void CapturePipeline::follow_pan(const utm30lx::Scan& scan, double tilt_rad, con
             a.stall_since_ns.reset();
         }
     }
-    if (!active_ && moving) start_sweep(scan, tilt_rad, centre_rad, rate);
+    if (!active_ && moving) start_sweep(scan, tilt, centre_rad, rate);
 
     // ---- halves and the end of the sweep (calib::separate's rule on the centre ray) ----
     if (!active_) return;
     const double travel = std::abs(centre_rad - active_->start_centre_rad);
     if (travel >= kFullTurnRad) {
         finish_sweep();
-        start_sweep(scan, tilt_rad, centre_rad, rate);
+        start_sweep(scan, tilt, centre_rad, rate);
     } else if (active_->info.scan_count >= options_.max_sweep_scans) {
         fault(IncompleteReason::too_long, std::to_string(active_->info.scan_count) + " scans for " +
                                               format_rad(travel) + " of pan travel (max_sweep_scans " +
                                               std::to_string(options_.max_sweep_scans) + ")");
-        start_sweep(scan, tilt_rad, centre_rad, rate);
+        start_sweep(scan, tilt, centre_rad, rate);
     } else if (travel >= kHalfTurnRad && active_->half == SweepHalf::front) {
         finish_half(true, {});
         active_->half = SweepHalf::followed;
@@ -577,8 +592,8 @@ std::size_t CapturePipeline::place_rays(const utm30lx::Scan& scan, const PanCurv
     return valid;
 }
 
-std::shared_ptr<CloudFrame> CapturePipeline::scan_frame(const utm30lx::Scan& scan, std::size_t valid,
-                                                        std::size_t values) const {
+std::shared_ptr<CloudFrame> CapturePipeline::scan_frame(const utm30lx::Scan& scan, const ScanTilt& tilt,
+                                                        std::size_t valid, std::size_t values) const {
     const std::int32_t first_step = scan.geometry->first_step();
     const std::int64_t first_ray_ns = scan.ray_host_ns(0);
     const double latency_ns = corrector_->installation().latency_s * 1e9;
@@ -592,6 +607,8 @@ std::shared_ptr<CloudFrame> CapturePipeline::scan_frame(const utm30lx::Scan& sca
     frame->received_ns = scan.host_receive_ns;
     frame->first_scan = frame->last_scan = scan.seq;
     frame->calibration_version = applied_version_;
+    frame->tilt_rad = tilt.tilt_rad;
+    frame->tilt_source = tilt.source;
     frame->points.resize(valid);
     const auto seq32 = static_cast<std::uint32_t>(scan.seq);
     std::size_t j = 0;
@@ -629,6 +646,8 @@ void CapturePipeline::add_to_sweep(const utm30lx::Scan& scan, double tilt_rad, d
             h.stamp_unix_ns = frame.stamp_unix_ns;
             h.first_scan = scan.seq;
             h.calibration_version = applied_version_;
+            h.tilt_rad = a.tilt_rad;
+            h.tilt_source = a.tilt_source;
         }
         h.last_scan = scan.seq;
         if (h.calibration_version != applied_version_) h.calibration_changed = true;
@@ -642,7 +661,7 @@ void CapturePipeline::add_to_sweep(const utm30lx::Scan& scan, double tilt_rad, d
     if (a.sweep) append_to_sweep(scan, tilt_rad);
 }
 
-void CapturePipeline::on_scan(const utm30lx::Scan& scan, const PanAt& pan_at, double tilt_rad) {
+void CapturePipeline::on_scan(const utm30lx::Scan& scan, const PanAt& pan_at, const ScanTilt& tilt) {
     ++counters_.scans_in;
     if (auto valid = validate(scan); !valid) {
         ++counters_.scans_rejected;
@@ -652,23 +671,37 @@ void CapturePipeline::on_scan(const utm30lx::Scan& scan, const PanAt& pan_at, do
     check_continuity(scan);
     if (active_ && !same_geometry(*scan.geometry, active_->geometry))
         fault(IncompleteReason::geometry_changed, "scan " + std::to_string(scan.seq) + " has another scan geometry");
-    if (active_ && !(tilt_rad == active_->tilt_rad)) {
-        active_->info.tilts_rad.push_back(tilt_rad);
-        fault(IncompleteReason::tilt_changed,
-              "commanded tilt " + format_rad(tilt_rad) + ", the sweep's " + format_rad(active_->tilt_rad));
+    check_tilt(tilt);
+    if (!tilt.known) {
+        ++counters_.scans_tilt_unknown;
+        return;
     }
     ensure_corrector(scan.geometry);
     // The pan over the scan: three model evaluations spanning the whole step grid.
     const std::optional<ScanPan> pan = scan_pan(scan, pan_at);
     if (!pan) return;
-    follow_pan(scan, tilt_rad, *pan);
+    follow_pan(scan, tilt, *pan);
     std::size_t values = 0;
-    const std::size_t valid = place_rays(scan, pan->curve, tilt_rad, values);
-    const std::shared_ptr<CloudFrame> frame = scan_frame(scan, valid, values);
+    const std::size_t valid = place_rays(scan, pan->curve, tilt.tilt_rad, values);
+    const std::shared_ptr<CloudFrame> frame = scan_frame(scan, tilt, valid, values);
     ++counters_.scans_published;
     if (!active_) ++counters_.scans_idle;
+    if (!tilt.at_rest) ++counters_.scans_tilt_moving;
     if (sinks_.on_scan_frame) sinks_.on_scan_frame(frame);
-    if (active_) add_to_sweep(scan, tilt_rad, pan->centre.unwrapped_rad, *frame);
+    if (active_) add_to_sweep(scan, tilt.tilt_rad, pan->centre.unwrapped_rad, *frame);
+}
+
+void CapturePipeline::check_tilt(const ScanTilt& tilt) {
+    if (!active_) return;
+    if (!tilt.known) {
+        fault(IncompleteReason::tilt_changed, "the tilt moves and no reading places it");
+        return;
+    }
+    if (tilt.at_rest && tilt.tilt_rad == active_->tilt_rad) return;
+    active_->info.tilts_rad.push_back(tilt.tilt_rad);
+    fault(IncompleteReason::tilt_changed, std::string(tilt.at_rest ? "tilt " : "the tilt moves: ") +
+                                              format_rad(tilt.tilt_rad) + " at the scan, the sweep's " +
+                                              format_rad(active_->tilt_rad));
 }
 
 }  // namespace r2d::daemon

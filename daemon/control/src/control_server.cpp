@@ -1,6 +1,7 @@
 #include "r2d/daemon/control_server.hpp"
 
 #include "r2d/common/log.hpp"
+#include "r2d/common/units.hpp"
 
 #include <boost/asio/io_context.hpp>
 #include <boost/asio/ip/tcp.hpp>
@@ -38,6 +39,8 @@ client::CloudHeader cloud_header(const CloudFrame& frame, const client::PointLay
     h.first_scan = frame.first_scan;
     h.last_scan = frame.last_scan;
     h.calibration_version = frame.calibration_version;
+    h.tilt_deg = units::rad_to_deg(frame.tilt_rad);
+    h.tilt_source = frame.tilt_source == TiltSource::commanded ? client::TiltSource::commanded : client::TiltSource::measured;
     h.layout = layout;
     h.count = frame.points.size();
     h.bytes = h.count * layout.point_step;

@@ -54,7 +54,9 @@ json capture_counters(const CaptureCounters& c) {
             {"rays_valid", c.rays_valid},
             {"sweeps_complete", c.sweeps_complete},
             {"sweeps_incomplete", c.sweeps_incomplete},
-            {"missed_scans", c.missed_scans}};
+            {"missed_scans", c.missed_scans},
+            {"scans_tilt_moving", c.scans_tilt_moving},
+            {"scans_tilt_unknown", c.scans_tilt_unknown}};
 }
 
 json calibration_status(const CalibrationStatus& c) {

@@ -481,14 +481,15 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
     void note_tilt_sent(const std::string& bytes) {
         using ptu::Command;
         const ptu::Request r = ptu::parse_request(strip_delimiter(bytes));
+        const std::int64_t now_ns = transport::monotonic_now_ns();
         std::optional<std::optional<std::int64_t>> target;  // outer: moves the tilt; inner: where to
         if (r.command == Command::tp && r.argument) target = std::optional<std::int64_t>(*r.argument);
         else if ((r.command == Command::to && r.argument) || r.command == Command::r || r.command == Command::rt ||
-                 r.command == Command::rs || r.command == Command::h || r.command == Command::ht)
+                 r.command == Command::rs)
             target = std::optional<std::int64_t>();
-        if (!target) return;
         std::lock_guard lock(mutex);
-        tilt_model.commanded(transport::monotonic_now_ns(), *target);
+        if (r.command == Command::h || r.command == Command::ht) tilt_model.halted(now_ns);
+        else if (target) tilt_model.commanded(now_ns, *target);
     }
 
     void note_tilt_answered(const ptu::Request& r, std::int64_t host_ns) {

@@ -48,6 +48,10 @@ void TiltModel::commanded(std::int64_t host_ns, std::optional<std::int64_t> targ
     move_ns_ = host_ns;
 }
 
+void TiltModel::halted(std::int64_t host_ns) {
+    if (pending_) commanded(host_ns, std::nullopt);
+}
+
 void TiltModel::ended(std::int64_t host_ns) {
     if (!pending_) return;
     if (!target_) {

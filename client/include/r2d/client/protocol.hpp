@@ -24,7 +24,7 @@ namespace r2d::client {
 /// Protocol version: minor grows when a class or a field is added, major when one changes or
 /// goes away (docs/protocol.md, "Change log").
 inline constexpr int proto_major = 1;
-inline constexpr int proto_minor = 3;
+inline constexpr int proto_minor = 4;
 
 inline constexpr std::string_view default_socket_path = "/run/r2dlidard.sock";
 /// Requests longer than this (without the newline) are refused with an ERROR.
@@ -111,6 +111,10 @@ enum class CloudKind : std::uint8_t { scan, sweep };
 /// The half of a 360° sweep (scan_front: the first 180° of pan travel; scan_followed: the next).
 enum class SweepHalf : std::uint8_t { front, followed };
 
+/// Where a CLOUD frame's tilt came from: the position the PTU was commanded to and reached, or
+/// the PTU's tilt model at the scan (while it moved, or where something else moved it).
+enum class TiltSource : std::uint8_t { commanded, measured };
+
 /// A CLOUD header line, which exactly `bytes` payload bytes follow.
 struct CloudHeader {
     CloudKind kind = CloudKind::scan;
@@ -127,6 +131,10 @@ struct CloudHeader {
     std::uint64_t first_scan = 0;
     std::uint64_t last_scan = 0;
     std::uint64_t calibration_version = 0;
+    /// The tilt the points were placed with, degrees (what the PTU reads; a half sweep has one),
+    /// and where it came from. Since protocol 1.4: absent from an older daemon's frames.
+    std::optional<double> tilt_deg;
+    TiltSource tilt_source = TiltSource::commanded;
     std::string frame{cloud_frame_id};
     PointLayout layout;
     std::uint64_t count = 0;   ///< points (PointCloud2 width; height is 1)
@@ -143,6 +151,7 @@ struct CloudHeader {
 
 [[nodiscard]] std::string_view to_string(CloudKind k) noexcept;
 [[nodiscard]] std::string_view to_string(SweepHalf h) noexcept;
+[[nodiscard]] std::string_view to_string(TiltSource s) noexcept;
 
 namespace detail {
 template <class T>

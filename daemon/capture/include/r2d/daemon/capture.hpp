@@ -20,6 +20,7 @@
 #include "r2d/common/result.hpp"
 #include "r2d/daemon/cloud.hpp"
 #include "r2d/ptu_d48e/pan_model.hpp"
+#include "r2d/ptu_d48e/tilt_model.hpp"
 #include "r2d/utm30lx/driver.hpp"
 
 #include <Eigen/Core>
@@ -40,6 +41,48 @@ namespace r2d::daemon {
 /// The PTU driver's pan_at: the pan model's answer at a host time (CLOCK_MONOTONIC ns).
 using PanAt = std::function<std::optional<ptu_d48e::PanEstimate>(std::int64_t host_ns)>;
 
+/// The tilt a scan is placed with (radians, what the PTU reads; the installation's τ₀ is applied
+/// in the correction), and where it came from. A sweep starts only on a tilt at rest and holds
+/// one tilt: a scan whose tilt moves or differs ends it.
+struct ScanTilt {
+    double tilt_rad = 0.0;
+    TiltSource source = TiltSource::commanded;
+    bool at_rest = true;   ///< false while the tilt moves (the scan is published, in no sweep)
+    bool known = true;     ///< false: the tilt moves and no reading places it (no frame)
+
+    /// A tilt at rest where the PTU was commanded (the common case).
+    ScanTilt(double commanded_rad = 0.0) : tilt_rad(commanded_rad) {}  // NOLINT: implicit on purpose
+    /// The PTU's tilt model at the scan's instant.
+    static ScanTilt measured(double rad, bool at_rest) {
+        ScanTilt t(rad);
+        t.source = TiltSource::measured;
+        t.at_rest = at_rest;
+        return t;
+    }
+    /// Moving, with no reading near the scan.
+    static ScanTilt unknown() {
+        ScanTilt t;
+        t.source = TiltSource::measured;
+        t.at_rest = false;
+        t.known = false;
+        return t;
+    }
+};
+
+/// What the scheduler says about the tilt, for choose_scan_tilt.
+struct CommandedTilt {
+    double tilt_rad = 0.0;
+    bool known = false;   ///< the PTU reached (or reported) tilt_rad
+    bool moving = false;  ///< the scheduler's own tilt move is under way
+};
+
+/// The tilt of a scan: while either the scheduler's move or the PTU's tilt model says the tilt
+/// moves, the model's value at the scan (or unknown); at rest, the commanded tilt, unless the
+/// model places the tilt elsewhere by half a count or more (moved by someone else, e.g. a PTU
+/// goto in software mode), when the model's value is used.
+[[nodiscard]] ScanTilt choose_scan_tilt(const CommandedTilt& commanded, const std::optional<ptu_d48e::TiltEstimate>& model,
+                                        double tilt_rad_per_count);
+
 /// Why a sweep (and the half in progress) did not complete.
 enum class IncompleteReason : std::uint8_t {
     lost_scans,        ///< a seq gap or sensor-stamp jump of more than max_missed_scans scans
@@ -47,7 +90,7 @@ enum class IncompleteReason : std::uint8_t {
     no_pan,            ///< pan_at had no answer, its sigma exceeded max_pan_sigma_rad, or the model restarted
     pan_stopped,       ///< |pan rate| below min_pan_rate_rad_per_s for longer than max_pan_stall_s
     pan_reversed,      ///< the centre ray's pan moved against the sweep's direction
-    tilt_changed,      ///< the commanded tilt differs from the sweep's
+    tilt_changed,      ///< the scan's tilt differs from the sweep's, or moves
     geometry_changed,  ///< the scan geometry (PP values, scan period) differs from the sweep's
     bad_scan,          ///< a malformed scan (sizes, steps outside the geometry, even cluster)
     interrupted,       ///< CapturePipeline::interrupt() (device state or mode change)
@@ -131,6 +174,8 @@ struct CaptureCounters {
     std::uint64_t scans_rejected = 0;     ///< malformed scans (no frame)
     std::uint64_t pan_misses = 0;         ///< scans without a usable pan estimate (no frame)
     std::uint64_t scans_idle = 0;         ///< scans published while no sweep ran (pan stopped)
+    std::uint64_t scans_tilt_moving = 0;  ///< scans published with a moving tilt (in no sweep)
+    std::uint64_t scans_tilt_unknown = 0; ///< scans dropped: the tilt moved and nothing placed it
     std::uint64_t rays_valid = 0;         ///< points published in scan frames
     std::uint64_t rays_invalid = 0;       ///< values dropped: error codes, < DMIN, > DMAX
     std::uint64_t missed_scans = 0;       ///< scans lost (seq / stamp gaps), any size
@@ -204,9 +249,8 @@ public:
     CapturePipeline(const CapturePipeline&) = delete;
     CapturePipeline& operator=(const CapturePipeline&) = delete;
 
-    /// One scan from the UTM-30LX driver, the PTU driver's pan_at and the commanded tilt at the
-    /// scan (radians, what the PTU was told; the installation's τ₀ is applied in the correction).
-    void on_scan(const utm30lx::Scan& scan, const PanAt& pan_at, double tilt_rad);
+    /// One scan from the UTM-30LX driver, the PTU driver's pan_at and the tilt at the scan.
+    void on_scan(const utm30lx::Scan& scan, const PanAt& pan_at, const ScanTilt& tilt);
 
     /// The installation to correct with, from the next scan on; frames carry `calibration_version`.
     /// The sweep assembly does not depend on it (the raw rays are the same).
@@ -243,16 +287,19 @@ private:
     [[nodiscard]] std::optional<ScanPan> scan_pan(const utm30lx::Scan& scan, const PanAt& pan_at);
     /// The sweep follows the pan: a model restart, reversal or stall faults it; halves and the
     /// 360° end; a new sweep starts when the pan moves.
-    void follow_pan(const utm30lx::Scan& scan, double tilt_rad, const ScanPan& pan);
+    void follow_pan(const utm30lx::Scan& scan, const ScanTilt& tilt, const ScanPan& pan);
     /// The scan's rays on the step grid, corrected; returns the valid ones, `values` those placed.
     std::size_t place_rays(const utm30lx::Scan& scan, const PanCurve& curve, double tilt_rad, std::size_t& values);
-    [[nodiscard]] std::shared_ptr<CloudFrame> scan_frame(const utm30lx::Scan& scan, std::size_t valid,
-                                                         std::size_t values) const;
+    [[nodiscard]] std::shared_ptr<CloudFrame> scan_frame(const utm30lx::Scan& scan, const ScanTilt& tilt,
+                                                         std::size_t valid, std::size_t values) const;
+    /// A tilt that moves or differs from the sweep's ends it.
+    void check_tilt(const ScanTilt& tilt);
     /// The scan into the sweep in progress: its info, its half frame and its raw rays.
     void add_to_sweep(const utm30lx::Scan& scan, double tilt_rad, double centre_rad, const CloudFrame& frame);
     [[nodiscard]] std::shared_ptr<CloudFrame> new_half_frame(std::size_t reserve_points);
     void fault(IncompleteReason reason, std::string detail);
-    void start_sweep(const utm30lx::Scan& scan, double tilt_rad, double centre_rad, double rate_rad_per_s);
+    /// No sweep starts on a moving tilt.
+    void start_sweep(const utm30lx::Scan& scan, const ScanTilt& tilt, double centre_rad, double rate_rad_per_s);
     void finish_half(bool complete, const std::string& reason);
     void finish_sweep();
     void ensure_corrector(const std::shared_ptr<const calib::ScanGeometry>& geometry);

@@ -35,6 +35,12 @@ enum class SweepHalf : std::uint8_t {
     followed,  ///< scan_followed: the second 180°
 };
 
+/// Where a frame's tilt came from.
+enum class TiltSource : std::uint8_t {
+    commanded,  ///< the position the PTU was commanded to and reached
+    measured,   ///< the PTU's tilt model at the scan (while it moved, or where it was moved to)
+};
+
 struct CloudFrame {
     CloudKind kind = CloudKind::scan;
     std::uint64_t sweep_id = 0;        ///< the sweep the scan or half belongs to (from 1; 0: none)
@@ -53,6 +59,9 @@ struct CloudFrame {
     std::uint64_t calibration_version = 0;  ///< increases whenever the applied correction changes
     /// Half sweep: the correction changed within it; calibration_version is its first scan's.
     bool calibration_changed = false;
+    /// The tilt the points were placed with (a half sweep has one), radians, and its source.
+    double tilt_rad = 0.0;
+    TiltSource tilt_source = TiltSource::commanded;
     std::vector<CloudPoint> points;    ///< rays without a valid return are left out
 };
 

@@ -49,6 +49,8 @@ public:
     [[nodiscard]] virtual ptu_d48e::Status status() const = 0;
     /// The pan angle at host time `host_ns`; nullopt without a model.
     [[nodiscard]] virtual std::optional<ptu_d48e::PanEstimate> pan_at(std::int64_t host_ns) const = 0;
+    /// The tilt at host time `host_ns` (ptu_d48e/tilt_model.hpp); nullopt when not known.
+    [[nodiscard]] virtual std::optional<ptu_d48e::TiltEstimate> tilt_at(std::int64_t host_ns) const = 0;
 
     virtual void move_to(ptu::Axis axis, std::int32_t counts, bool await, Completion done) = 0;
     virtual void move_to_deg(ptu::Axis axis, double degrees, bool await, Completion done) = 0;
@@ -70,6 +72,9 @@ public:
     [[nodiscard]] ptu_d48e::Status status() const override { return driver_.status(); }
     [[nodiscard]] std::optional<ptu_d48e::PanEstimate> pan_at(std::int64_t host_ns) const override {
         return driver_.pan_at(host_ns);
+    }
+    [[nodiscard]] std::optional<ptu_d48e::TiltEstimate> tilt_at(std::int64_t host_ns) const override {
+        return driver_.tilt_at(host_ns);
     }
     void move_to(ptu::Axis axis, std::int32_t counts, bool await, Completion done) override {
         driver_.move_to(axis, counts, await, std::move(done));

@@ -46,6 +46,9 @@ public:
     /// relative move). The tilt may move from that instant until a reading shows the target, or,
     /// with no known target, until two readings in a row agree.
     void commanded(std::int64_t host_ns, std::optional<std::int64_t> target_counts);
+    /// A halt sent at host_ns: a move in progress stops short of its target (where, the readings
+    /// will say); a tilt at rest stays where it is.
+    void halted(std::int64_t host_ns);
     /// The unit said at host_ns that the motion has ended (its A or reset reply): at rest from
     /// then on, at the target if it is known, else at the next reading.
     void ended(std::int64_t host_ns);
