@@ -60,6 +60,28 @@ struct FaultySim {
 };
 }  // namespace
 
+namespace {
+/// tau(t) against r2dsim's truth during a tilt move: within its sigma (four of them, and a count
+/// for the truth file's own interpolation), and it saw the tilt move.
+void check_tilt_model(const std::vector<std::pair<std::int64_t, TiltEstimate>>& tilts,
+                      const std::vector<r2d::test_support::TruthLine>& truth) {
+    REQUIRE(tilts.size() > 50);
+    const double count_rad = units::arcsec_to_rad(11.571429);
+    std::size_t moving = 0, outside = 0;
+    double worst_sigmas = 0.0;
+    for (const auto& [t, e] : tilts) {
+        if (!e.still) ++moving;
+        const double err = std::abs(e.angle_rad - r2d::test_support::truth_tilt_at(truth, t));
+        const double sigmas = err / (e.sigma_rad + count_rad);
+        worst_sigmas = std::max(worst_sigmas, sigmas);
+        if (sigmas > 4.0) ++outside;
+    }
+    INFO(tilts.size() << " instants, " << moving << " moving, worst " << worst_sigmas << " sigma");
+    CHECK(moving > 20);
+    CHECK(outside == 0);
+}
+}  // namespace
+
 TEST_CASE("e2e: configure, pan continuously, tilt to a target and back, over TCP and pty", "[ptu_driver][e2e]") {
     const bool use_pty = GENERATE(false, true);
     INFO((use_pty ? "pty" : "tcp"));
@@ -95,8 +117,17 @@ TEST_CASE("e2e: configure, pan continuously, tilt to a target and back, over TCP
     const auto spin = live.run([](PtuDriver& d, PtuDriver::Completion c) { d.pan_continuous(20.0, c); });
     REQUIRE(spin.ok());
     std::this_thread::sleep_for(2500ms);  // past the ramp
-    // Tilt to a target and back while pan spins (await by polling).
-    const auto there = live.run([](PtuDriver& d, PtuDriver::Completion c) { d.move_to_deg(Axis::tilt, -20.0, true, c); });
+    // Tilt to a target and back while pan spins (await by polling), tau(t) sampled 30 ms in the
+    // past meanwhile.
+    std::vector<std::pair<std::int64_t, TiltEstimate>> tilts;
+    auto moving = std::async(std::launch::async, [&] {
+        return live.run([](PtuDriver& d, PtuDriver::Completion c) { d.move_to_deg(Axis::tilt, -20.0, true, c); });
+    });
+    while (moving.wait_for(5ms) != std::future_status::ready) {
+        const std::int64_t t = transport::monotonic_now_ns() - 30'000'000;
+        if (auto e = live.tilt_at(t)) tilts.emplace_back(t, *e);
+    }
+    const auto there = moving.get();
     INFO(there.describe());
     CHECK(there.ok());
     CHECK(live.status().positions.tilt_counts == there.value);
@@ -120,6 +151,7 @@ TEST_CASE("e2e: configure, pan continuously, tilt to a target and back, over TCP
     sim.stop();
     const auto truth = read_truth(truth_path);
     std::filesystem::remove(truth_path);
+    check_tilt_model(tilts, truth);
     REQUIRE(evals.size() > 50);
     double sum_sq = 0;
     double rate_sum = 0;

@@ -97,6 +97,7 @@ public:
         done.get_future().wait();
     }
     [[nodiscard]] std::optional<ptu_d48e::PanEstimate> pan_at(std::int64_t t) const { return driver_.pan_at(t); }
+    [[nodiscard]] std::optional<ptu_d48e::TiltEstimate> tilt_at(std::int64_t t) const { return driver_.tilt_at(t); }
     [[nodiscard]] boost::asio::io_context& io() noexcept { return io_; }
     /// Use on the io thread only.
     [[nodiscard]] ptu_d48e::PtuDriver& driver() noexcept { return driver_; }
@@ -151,6 +152,17 @@ inline double truth_at(const std::vector<TruthLine>& truth, std::int64_t t) {
     const auto& a = *(it - 1);
     const double f = static_cast<double>(t - a.host_ns) / static_cast<double>(b.host_ns - a.host_ns);
     return a.pan_rad + f * ptu_d48e::wrap_pi(b.pan_rad - a.pan_rad);
+}
+
+/// The true tilt at host time `t`, interpolated (requires `t` inside the file).
+inline double truth_tilt_at(const std::vector<TruthLine>& truth, std::int64_t t) {
+    auto it = std::lower_bound(truth.begin(), truth.end(), t, [](const TruthLine& a, std::int64_t x) { return a.host_ns < x; });
+    REQUIRE(it != truth.begin());
+    REQUIRE(it != truth.end());
+    const auto& b = *it;
+    const auto& a = *(it - 1);
+    const double f = static_cast<double>(t - a.host_ns) / static_cast<double>(b.host_ns - a.host_ns);
+    return a.tilt_rad + f * (b.tilt_rad - a.tilt_rad);
 }
 
 /// How far the model's speed may be from the commanded one. 6 %: a fit spans a few polls, so
