@@ -143,26 +143,32 @@ inline std::vector<TruthLine> read_truth(const std::string& path) {
     return out;
 }
 
-/// The true pan angle at host time `t`, interpolated (requires `t` inside the file).
-inline double truth_at(const std::vector<TruthLine>& truth, std::int64_t t) {
+/// The truth lines around host time `t` and where `t` falls between them (requires `t` inside
+/// the file).
+struct TruthBracket {
+    const TruthLine& a;
+    const TruthLine& b;
+    double f;
+};
+inline TruthBracket truth_bracket(const std::vector<TruthLine>& truth, std::int64_t t) {
     auto it = std::lower_bound(truth.begin(), truth.end(), t, [](const TruthLine& a, std::int64_t x) { return a.host_ns < x; });
     REQUIRE(it != truth.begin());
     REQUIRE(it != truth.end());
     const auto& b = *it;
     const auto& a = *(it - 1);
-    const double f = static_cast<double>(t - a.host_ns) / static_cast<double>(b.host_ns - a.host_ns);
-    return a.pan_rad + f * ptu_d48e::wrap_pi(b.pan_rad - a.pan_rad);
+    return {a, b, static_cast<double>(t - a.host_ns) / static_cast<double>(b.host_ns - a.host_ns)};
 }
 
-/// The true tilt at host time `t`, interpolated (requires `t` inside the file).
+/// The true pan angle at host time `t`, interpolated.
+inline double truth_at(const std::vector<TruthLine>& truth, std::int64_t t) {
+    const TruthBracket k = truth_bracket(truth, t);
+    return k.a.pan_rad + k.f * ptu_d48e::wrap_pi(k.b.pan_rad - k.a.pan_rad);
+}
+
+/// The true tilt at host time `t`, interpolated.
 inline double truth_tilt_at(const std::vector<TruthLine>& truth, std::int64_t t) {
-    auto it = std::lower_bound(truth.begin(), truth.end(), t, [](const TruthLine& a, std::int64_t x) { return a.host_ns < x; });
-    REQUIRE(it != truth.begin());
-    REQUIRE(it != truth.end());
-    const auto& b = *it;
-    const auto& a = *(it - 1);
-    const double f = static_cast<double>(t - a.host_ns) / static_cast<double>(b.host_ns - a.host_ns);
-    return a.tilt_rad + f * (b.tilt_rad - a.tilt_rad);
+    const TruthBracket k = truth_bracket(truth, t);
+    return k.a.tilt_rad + k.f * (k.b.tilt_rad - k.a.tilt_rad);
 }
 
 /// How far the model's speed may be from the commanded one. 6 %: a fit spans a few polls, so
