@@ -3,7 +3,8 @@
 // bytes. Properties: the same replies, events and errors in one chunk, at fuzzer-chosen cuts or a
 // byte at a time; every feed() makes progress; every error names its bytes or its reply; no more
 // bytes are discarded than were fed; the decoder's heap stays bounded over a long stream (control
-// bits 5 and 6: the unit's bytes after the first cut repeated to 64 KiB).
+// bits 5 and 6: the unit's bytes after the first cut repeated to 64 KiB); every reply read again
+// as its own command's (Decoder::retype_last_reply) is that command's reply or error.
 #include "fuzz_util.hpp"
 
 #include "r2d/ptu/decoder.hpp"
@@ -50,9 +51,20 @@ Run run(std::string_view sent, const std::vector<std::string_view>& chunks, bool
         fed += in.size();
         r2d::fuzz::feed_checked(dec, in, [&](Decoder::Outcome outcome) {
             switch (outcome) {
-                case Decoder::Outcome::reply:
+                case Decoder::Outcome::reply: {
                     if (record) out.transcript += describe(dec.reply());
+                    // Read again as the answer to the command it was matched to (the driver does
+                    // this with an earlier command's after a timeout): same kind of outcome as
+                    // a reply to that command, and the expectations behind it untouched.
+                    const std::size_t queued = dec.expected_count();
+                    const std::string again = dec.reply().request.text.empty() ? std::string() : dec.reply().request.text + " ";
+                    if (again.empty()) break;
+                    const Decoder::Outcome o = dec.retype_last_reply(again);
+                    R2D_FUZZ_CHECK(o == Decoder::Outcome::reply || o == Decoder::Outcome::error, "retype gave need_more for " + again);
+                    R2D_FUZZ_CHECK(dec.expected_count() == queued, "retype changed the expectations");
+                    if (record) out.transcript += o == Decoder::Outcome::reply ? "T " + describe(dec.reply()) : "T error\n";
                     break;
+                }
                 case Decoder::Outcome::event:
                     if (record)
                         out.transcript += "V " + std::to_string(static_cast<int>(dec.event().kind)) + " " + dec.event().text + "\n";
