@@ -44,6 +44,12 @@ target_link_libraries(online_bias_longrun PRIVATE r2d_daemon_bias r2d_calib r2d_
 add_executable(calib_stage_bench calib_stage_bench.cpp)
 target_link_libraries(calib_stage_bench PRIVATE r2d_calib r2d_sim_core)
 
+# The timing offset δt the joint stage recovers from two-speed sweeps, against simulated stamp
+# latencies: recovered value, error, σ and the consistency of σ.
+add_executable(calib_latency_bench calib_latency_bench.cpp)
+r2d_bench_own_code_og(calib_latency_bench)
+target_link_libraries(calib_latency_bench PRIVATE r2d_calib r2d_sim_core)
+
 # The daemon's capture pipeline: µs per 1081-ray scan (p50, p99, max).
 add_executable(capture_bench capture_bench.cpp)
 target_link_libraries(capture_bench PRIVATE r2d_daemon_capture r2d_sim_core)

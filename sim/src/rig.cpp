@@ -4,6 +4,7 @@
 #include <cmath>
 #include <iterator>
 #include <limits>
+#include <stdexcept>
 
 namespace r2d::sim {
 
@@ -57,21 +58,67 @@ const calib::RigInstallation& RigPose::installation_at(std::int64_t t_ns) const 
     return it == history_.begin() ? history_.front().installation : std::prev(it)->installation;
 }
 
+std::vector<PanSegment> pan_segments(const SweepSpec& spec) {
+    if (spec.pan_profile.empty()) return {{spec.pan_speed_rad_per_s, spec.travel_rad}};
+    const double sign = spec.pan_profile.front().speed_rad_per_s;
+    for (const PanSegment& s : spec.pan_profile)
+        if (!std::isfinite(s.speed_rad_per_s) || s.speed_rad_per_s == 0.0 || s.speed_rad_per_s * sign <= 0.0 ||
+            !(s.travel_rad > 0.0) || !std::isfinite(s.travel_rad))
+            throw std::invalid_argument("SweepSpec::pan_profile: every segment needs a non-zero speed of one sign "
+                                        "and a finite travel > 0");
+    return spec.pan_profile;
+}
+
+namespace {
+
+/// The pan angle over time of a piecewise-constant speed profile: each segment starts where and
+/// when the previous one ends; before the first and after the last, their speeds carry on.
+class SweepPanProfile {
+public:
+    SweepPanProfile(const std::vector<PanSegment>& segments, double start_rad, double start_time_s, double period_s) {
+        double t = start_time_s, pan = start_rad;
+        for (const PanSegment& s : segments) {
+            knots_.push_back({t, pan, s.speed_rad_per_s});
+            if (s.speed_rad_per_s == 0.0) continue;
+            t += s.travel_rad / std::abs(s.speed_rad_per_s);
+            pan += std::copysign(s.travel_rad, s.speed_rad_per_s);
+            periods_ += s.travel_rad / (std::abs(s.speed_rad_per_s) * period_s);
+        }
+    }
+    /// Scans until the whole travel is covered (one for a pan at rest).
+    [[nodiscard]] Eigen::Index scans() const {
+        return periods_ == 0.0 ? 1 : static_cast<Eigen::Index>(std::ceil(periods_));
+    }
+    [[nodiscard]] double angle_rad(double t_s) const {
+        std::size_t i = 0;
+        while (i + 1 < knots_.size() && knots_[i + 1].t_s <= t_s) ++i;
+        const Knot& k = knots_[i];
+        return k.pan_rad + k.speed_rad_per_s * (t_s - k.t_s);
+    }
+
+private:
+    struct Knot {
+        double t_s, pan_rad, speed_rad_per_s;
+    };
+    std::vector<Knot> knots_;
+    double periods_ = 0.0;  // the profile's duration in scan periods
+};
+
+}  // namespace
+
 calib::Sweep synthesize_sweep(const Scene& scene, const SweepSpec& spec) {
     calib::Sweep sweep;
     const calib::ScanGeometry geometry = calib::ScanGeometry::utm30lx().with_scan_period_s(spec.scan_period_s);
     sweep.geometry = geometry;
-    const double speed = spec.pan_speed_rad_per_s;
-    const Eigen::Index scans =
-        speed == 0.0 ? 1
-                     : static_cast<Eigen::Index>(std::ceil(spec.travel_rad / (std::abs(speed) * spec.scan_period_s)));
+    const SweepPanProfile profile(pan_segments(spec), spec.pan_start_rad, spec.start_time_s, spec.scan_period_s);
+    const Eigen::Index scans = profile.scans();
     sweep.resize(scans);
     RangeModel model = spec.range;
     model.range_offset_m = spec.rig.installation.range_offset_m;
     Noise noise(spec.seed);
     Noise pan_noise(spec.seed ^ 0x70616e6e6f697365ull);
     const double latency = spec.rig.installation.latency_s;
-    const auto pan_at = [&](double t_s) { return spec.pan_start_rad + speed * (t_s - spec.start_time_s); };
+    const auto pan_at = [&](double t_s) { return profile.angle_rad(t_s); };
     const std::int32_t first = geometry.first_step();
     // The truth a beam fired at t_s goes through: the latest change at or before it.
     std::vector<RigTruth> truths{spec.rig};

@@ -2,7 +2,8 @@
 // with a realistic installation, from the zero start and from 5° / 50 mm off, within 5σ of its
 // own σ, σ near the Cramér–Rao bound of calibration.md §3.3; δt reported as the gauge it is under
 // a constant pan speed; γ and t reported unobservable in the degenerate rooms; bad sweeps fail
-// with a reason.
+// with a reason. δt recovered with an honest σ from a sweep at two pan speeds, and kept at its
+// prior (reported as a gauge) at one.
 #include "calib_scenes.hpp"
 
 #include "r2d/calib/joint.hpp"
@@ -133,6 +134,97 @@ TEST_CASE("joint reports gamma and t unobservable where the scene cannot determi
             CHECK(r.estimate(p).value == 0.0);  // the prior, not invented
         }
     }
+}
+
+namespace {
+
+// Half the pan at 20°/s, half at 60°/s (the daemon's calibration pattern): a latency δt turns the
+// two halves' points by δt·ω each about the pan axis, by different angles, so δt is observable.
+constexpr double kSlowDegS = 20.0, kFastDegS = 60.0;
+// The target of the timing estimate (a stamp latency of 0–5 ms recovered within this).
+constexpr double kLatencyTargetS = 0.1e-3;
+
+Sweep two_speed_room_sweep(double latency_s, std::uint64_t seed) {
+    RigInstallation truth = realistic_installation();
+    truth.latency_s = latency_s;
+    return test::sweep_at_speeds(test::analysis_room(), truth, 10.0, seed, {kSlowDegS, kFastDegS});
+}
+
+/// δt of `latency_s` from the zero start: within 4σ, σ meeting the target, the geometry intact.
+void check_latency_recovered(double latency_s, std::uint64_t seed) {
+    const double latency_ms = latency_s * 1000.0;
+    const Sweep sweep = two_speed_room_sweep(latency_s, seed);
+    const JointResult jr = joint_calibrate(sweep, RigInstallation{});
+    const CalibrationResult& r = jr.result;
+    INFO(r.failure);
+    REQUIRE(r.ok);
+    CHECK_FALSE(r.diagnostic("latency_gauge"));
+    const ParamEstimate& e = r.estimate(Param::latency);
+    INFO("latency truth " << latency_ms << " ms, estimate " << e.value * 1000.0 << " ms, sigma " << e.sigma * 1000.0
+                          << " ms");
+    REQUIRE(e.estimated);
+    CHECK(e.observable);
+    REQUIRE(e.sigma > 0.0);
+    // Within the stage's own σ (4σ: a 1-in-15000 miss for an honest σ)...
+    CHECK(std::abs(e.value - latency_s) < 4.0 * e.sigma);
+    // ...and that σ, at this noise and these speeds, meets the target at 2σ.
+    CHECK(2.0 * e.sigma < kLatencyTargetS);
+    // The geometry is still recovered with δt among the unknowns.
+    RigInstallation truth = realistic_installation();
+    truth.latency_s = latency_s;
+    for (Param p : {Param::alpha, Param::gamma, Param::tx, Param::ty, Param::drho}) {
+        const ParamEstimate& g = r.estimate(p);
+        INFO(name(p) << ": error " << (g.value - get(truth, p)) * display_scale(p) << " sigma " << g.sigma * display_scale(p));
+        CHECK(std::abs(g.value - get(truth, p)) < 5.0 * g.sigma);
+    }
+}
+
+}  // namespace
+
+TEST_CASE("joint recovers a 1 ms timing offset from a sweep at two pan speeds") { check_latency_recovered(0.001, 31); }
+
+TEST_CASE("joint recovers a 5 ms timing offset from a sweep at two pan speeds") { check_latency_recovered(0.005, 33); }
+
+TEST_CASE("joint at one constant speed reports the timing offset as a gauge and keeps the prior") {
+    RigInstallation truth = realistic_installation();
+    truth.latency_s = 0.003;
+    const Sweep sweep = test::sweep_at_speeds(test::analysis_room(), truth, 10.0, 32, {kSlowDegS, kSlowDegS});
+    RigInstallation start;
+    start.latency_s = 0.001;  // a prior the stage must keep, not move
+    const JointResult jr = joint_calibrate(sweep, start);
+    const CalibrationResult& r = jr.result;
+    INFO(r.failure);
+    REQUIRE(r.ok);
+    CHECK(r.diagnostic("latency_gauge").value_or(0.0) == 1.0);
+    CHECK_FALSE(r.estimate(Param::latency).estimated);
+    CHECK_FALSE(r.estimate(Param::latency).observable);
+    CHECK(r.installation.latency_s == 0.001);
+}
+
+TEST_CASE("joint's timing sigma is honest: the error over seeds scatters as the sigma says") {
+    // Five sweeps with few rays each (a cheap, noisy estimate): the normalised errors z = error/σ
+    // of an honest σ have an RMS near 1; with five of them, RMS² is χ²₅/5, within [0.082, 3.35]
+    // at 99%, so a σ off by a factor 3.5 either way fails.
+    JointOptions options;
+    options.max_points = 40000;
+    options.global_start = false;  // from the true geometry: the LM alone
+    double sum_z2 = 0.0;
+    constexpr int kSeeds = 5;
+    for (int i = 0; i < kSeeds; ++i) {
+        const Sweep sweep = two_speed_room_sweep(0.002, 40 + static_cast<std::uint64_t>(i));
+        const JointResult jr = joint_calibrate(sweep, realistic_installation(), options);
+        INFO(jr.result.failure);
+        REQUIRE(jr.result.ok);
+        const ParamEstimate& e = jr.result.estimate(Param::latency);
+        REQUIRE(e.sigma > 0.0);
+        const double z = (e.value - 0.002) / e.sigma;
+        INFO("seed " << 40 + i << ": error " << (e.value - 0.002) * 1000.0 << " ms, sigma " << e.sigma * 1000.0 << " ms");
+        sum_z2 += z * z;
+    }
+    const double rms_z = std::sqrt(sum_z2 / kSeeds);
+    INFO("RMS of error/sigma over " << kSeeds << " seeds: " << rms_z);
+    CHECK(rms_z > std::sqrt(0.082));
+    CHECK(rms_z < std::sqrt(3.35));
 }
 
 TEST_CASE("joint fails with a reason on bad sweeps") {

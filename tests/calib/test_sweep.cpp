@@ -9,6 +9,7 @@
 
 #include <cmath>
 #include <limits>
+#include <stdexcept>
 
 using namespace r2d::calib;
 using r2d::calib::test::busy_installation;
@@ -48,6 +49,40 @@ TEST_CASE("a synthetic 360 degree sweep has the shape the estimators expect") {
     Eigen::Index valid = 0;
     for (Eigen::Index k = 0; k < sweep.ray_count(); ++k) valid += sweep.valid(k) ? 1 : 0;
     CHECK(valid == sweep.ray_count());
+}
+
+TEST_CASE("a synthetic sweep at two pan speeds: each stretch at its speed, one way, the rays on the room") {
+    const RigInstallation rig = busy_installation();  // δt 4 ms
+    const Sweep sweep = test::sweep_at_speeds(test::analysis_room(), rig, 0.0, 1, {20.0, 60.0});
+    REQUIRE(sweep.check());
+    // 180° at 20°/s is 9 s (360 scans), 180° at 60°/s 3 s (120 scans).
+    CHECK(sweep.scan_count() == 480);
+    const Eigen::ArrayXd rate = sweep.pan_rate_rad_per_s();
+    const Eigen::Index steps = sweep.steps_per_scan();
+    CHECK(rate[10 * steps] == Approx(deg(20.0)).epsilon(1e-9));
+    CHECK(rate[350 * steps] == Approx(deg(20.0)).epsilon(1e-9));
+    CHECK(rate[370 * steps] == Approx(deg(60.0)).epsilon(1e-9));
+    CHECK(rate[479 * steps] == Approx(deg(60.0)).epsilon(1e-9));
+    // Noiseless: every ray, its pan taken back by δt at its own scan's rate, lies on a surface
+    // (the scans at the change of speed excepted: their rate is the mean of the two).
+    double worst_m = 0.0;
+    for (Eigen::Index s = 0; s < sweep.scan_count(); s += 3) {
+        if (s >= 359 && s <= 361) continue;
+        for (std::int32_t step = sweep.geometry.first_step(); step <= sweep.geometry.last_step(); step += 5) {
+            const Eigen::Index k = sweep.index(s, step);
+            const double pan_true = sweep.pan_rad[k] - rig.latency_s * rate[k];
+            const Eigen::Vector3d p =
+                point_in_pan(sweep.range_m[k], sweep.theta_rad(step), pan_true, sweep.tilt_rad[k], rig);
+            worst_m = std::max(worst_m, distance_to_room_m(p, 1.0));
+        }
+    }
+    CHECK(worst_m <= 0.0005 + 1e-9);
+    // A profile that reverses, or stands still, is refused.
+    r2d::sim::SweepSpec spec;
+    spec.pan_profile = {{deg(20.0), deg(90.0)}, {deg(-20.0), deg(90.0)}};
+    CHECK_THROWS_AS(r2d::sim::pan_segments(spec), std::invalid_argument);
+    spec.pan_profile = {{0.0, deg(90.0)}};
+    CHECK_THROWS_AS(r2d::sim::pan_segments(spec), std::invalid_argument);
 }
 
 TEST_CASE("noiseless rays projected with the true installation lie on the room's surfaces") {

@@ -10,6 +10,8 @@
 #include "r2d/sim/rig.hpp"
 #include "r2d/sim/scene.hpp"
 
+#include <vector>
+
 
 namespace r2d::sim::reference {
 
@@ -86,6 +88,21 @@ inline Sweep sweep_of(const Scene& scene, const RigInstallation& installation, d
     spec.range.sigma_mm = sigma_mm;
     spec.travel_rad = deg(travel_deg);
     spec.seed = seed;
+    return synthesize_sweep(scene, spec);
+}
+
+/// A sweep of `scene` whose pan turns `travel_deg` at each of `speeds_deg_s` in turn (e.g. 180°
+/// at 20°/s, then 180° at 40°/s): with two speeds δt is observable, with one it is a gauge.
+/// Otherwise as sweep_of.
+inline Sweep sweep_at_speeds(const Scene& scene, const RigInstallation& installation, double sigma_mm,
+                             std::uint64_t seed, const std::vector<double>& speeds_deg_s, double travel_deg = 180.0,
+                             double rig_height_m = 1.0) {
+    SweepSpec spec;
+    spec.rig.installation = installation;
+    spec.rig.placement.pan_origin_m = {0.0, 0.0, rig_height_m};
+    spec.range.sigma_mm = sigma_mm;
+    spec.seed = seed;
+    for (double speed : speeds_deg_s) spec.pan_profile.push_back({deg(speed), deg(travel_deg)});
     return synthesize_sweep(scene, spec);
 }
 

@@ -85,13 +85,26 @@ private:
 /// Pose of the sensor frame N in the world for pan φ and commanded tilt τ.
 [[nodiscard]] Pose rig_sensor_pose(const RigTruth& truth, double pan_rad, double tilt_rad);
 
-/// An in-process 360° sweep: constant pan speed, per-ray timing, the sensor's range model.
+/// One stretch of a pan profile: the pan turns at `speed_rad_per_s` (signed) for `travel_rad` (> 0)
+/// of pan travel.
+struct PanSegment {
+    double speed_rad_per_s = 0.0;
+    double travel_rad = 0.0;
+};
+
+/// An in-process sweep (360° by default): constant pan speed or a profile of speeds, per-ray
+/// timing, the sensor's range model.
 struct SweepSpec {
     RigTruth rig;
     RangeModel range;                  ///< σ, 1 mm quantisation, error codes; range_offset_m is set from rig
     double pan_speed_rad_per_s = units::deg_to_rad(20.0);  ///< signed
     double pan_start_rad = 0.0;
     double travel_rad = 2.0 * 3.141592653589793;  ///< scans are generated until this much pan travel
+    /// Non-empty: the pan follows these segments in order instead (pan_speed_rad_per_s and
+    /// travel_rad are then unused), its speed changing at once from one to the next. Under one
+    /// constant speed δt is a gauge of the pan zero; two speeds make it observable. All speeds
+    /// must have one sign and be non-zero: a sweep pans one way.
+    std::vector<PanSegment> pan_profile;
     double tilt_rad = 0.0;             ///< commanded tilt, held
     double scan_period_s = 0.025;
     double start_time_s = 0.0;         ///< true firing time of the first scan's step 0
@@ -106,6 +119,10 @@ struct SweepSpec {
     /// reported times keep rig.installation's latency.
     std::vector<RigChange> installation_changes;
 };
+
+/// The pan profile `spec` describes (its pan_profile, else one segment of pan_speed_rad_per_s
+/// over travel_rad). Throws std::invalid_argument for a profile that does not pan one way.
+[[nodiscard]] std::vector<PanSegment> pan_segments(const SweepSpec& spec);
 
 /// Casts every ray of every scan at its true time (step i at t0 + i·T/ARES) from the true pose,
 /// and records what a host would know: range (distance − δρ, noisy, quantised, NaN for error
