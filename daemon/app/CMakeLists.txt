@@ -1,8 +1,9 @@
 # r2dlidard: the wiring of the parts (daemon.cpp, status.cpp), the rig they drive (rig.cpp: the
 # devices, scheduler, capture, recorder, hotplug), the modes and the requests that steer them
-# (modes.cpp), what the configuration means for each part (options.cpp); main.cpp is the process
-# shell.
-add_library(r2d_daemon_app src/daemon.cpp src/status.cpp src/options.cpp src/rig.cpp src/modes.cpp)
+# (modes.cpp; the calibration's pan speeds: calibration_pans.cpp), what the configuration means
+# for each part (options.cpp); main.cpp is the process shell.
+add_library(r2d_daemon_app src/daemon.cpp src/status.cpp src/options.cpp src/rig.cpp src/modes.cpp
+  src/calibration_pans.cpp)
 target_include_directories(r2d_daemon_app PUBLIC include)
 target_link_libraries(r2d_daemon_app
   PUBLIC r2d_daemon_config r2d_daemon_control r2d_daemon_systemd r2d_daemon_devices r2d_daemon_worker

@@ -196,8 +196,9 @@ private:
 
 /// A PTU-D48E (⅛ step: 23.142857″ pan, 11.571429″ tilt per position, PU 14000 positions/s =
 /// 90°/s) that is ready 50 ms after it opens. Its pan turns exactly as commanded from the instant
-/// of the command, and its model answers for any instant while it is ready; a tilt move takes
-/// 100 ms. The test unplugs it or makes it report a limit.
+/// of the command (or, after set_pan_acceleration, ramps to a new velocity at that acceleration),
+/// and its model answers for any instant while it is ready; a tilt move takes 100 ms. The test
+/// unplugs it or makes it report a limit.
 class FakePtu final : public daemon::PanTiltUnit {
 public:
     static constexpr double kPanArcsec = 23.142857;
@@ -235,7 +236,7 @@ public:
         ptu_d48e::PanEstimate e;
         e.unwrapped_rad = unwrapped_at(host_ns);
         e.angle_rad = ptu_d48e::wrap_pi(e.unwrapped_rad);
-        e.rate_rad_per_s = rate_rad_s_;
+        e.rate_rad_per_s = rate_at(host_ns);
         e.sigma_rad = 1e-4;
         e.degree = 1;
         return e;
@@ -243,7 +244,7 @@ public:
 
     void move_to(ptu::Axis axis, std::int32_t counts, bool, Completion done) override {
         if (axis == ptu::Axis::pan) {
-            set_rate(0.0);
+            set_rate(0.0, true);
             angle_ref_rad_ = units::arcsec_to_rad(counts * kPanArcsec);
             return ok(std::move(done));
         }
@@ -274,7 +275,7 @@ public:
         ++resets_;
         last_reset_ = target;
         if (target != ptu::ResetTarget::tilt) {
-            set_rate(0.0);
+            set_rate(0.0, true);
             velocity_counts_.reset();
             angle_ref_rad_ = 0.0;
         }
@@ -302,21 +303,38 @@ public:
     [[nodiscard]] std::int32_t tilt_counts() const noexcept { return tilt_counts_; }
     [[nodiscard]] int resets() const noexcept { return resets_; }
     [[nodiscard]] std::optional<ptu::ResetTarget> last_reset() const noexcept { return last_reset_; }
+    /// The commanded pan rate (reached after the ramp, when there is an acceleration).
     [[nodiscard]] double rate_rad_s() const noexcept { return rate_rad_s_; }
+    /// From now on the pan ramps to a new velocity at this acceleration (0: at once).
+    void set_pan_acceleration(double deg_s2) { accel_rad_s2_ = units::deg_to_rad(deg_s2); }
 
 private:
     double unwrapped_at(std::int64_t t_ns) const {
-        return angle_ref_rad_ + rate_rad_s_ * static_cast<double>(t_ns - t_ref_ns_) * 1e-9;
+        // A ramp from rate0_ at the acceleration until the commanded rate, then that rate.
+        const double dt = static_cast<double>(t_ns - t_ref_ns_) * 1e-9;
+        const double ramp = std::min(dt, ramp_s_);
+        const double a = ramp_s_ > 0.0 ? (rate_rad_s_ - rate0_rad_s_) / ramp_s_ : 0.0;
+        return angle_ref_rad_ + rate0_rad_s_ * ramp + 0.5 * a * ramp * ramp + rate_rad_s_ * (dt - ramp);
     }
-    void set_rate(double rate) {
-        angle_ref_rad_ = unwrapped_at(clock_.now_ns());
-        t_ref_ns_ = clock_.now_ns();
+    double rate_at(std::int64_t t_ns) const {
+        const double dt = static_cast<double>(t_ns - t_ref_ns_) * 1e-9;
+        if (!(ramp_s_ > 0.0) || dt >= ramp_s_) return rate_rad_s_;
+        return rate0_rad_s_ + (rate_rad_s_ - rate0_rad_s_) * std::max(dt, 0.0) / ramp_s_;
+    }
+    /// `at_once`: a position move, a reset or a reconnect stops the pan without a ramp.
+    void set_rate(double rate, bool at_once = false) {
+        const std::int64_t now = clock_.now_ns();
+        const double from = at_once ? rate : rate_at(now);
+        angle_ref_rad_ = unwrapped_at(now);
+        t_ref_ns_ = now;
+        rate0_rad_s_ = from;
         rate_rad_s_ = rate;
+        ramp_s_ = accel_rad_s2_ > 0.0 ? std::abs(rate - from) / accel_rad_s2_ : 0.0;
     }
     void open_after(std::chrono::nanoseconds after) {
         open_timer_->start(after, [this] {
             ++connection_;
-            set_rate(0.0);  // a unit that reconnects is still; the scheduler commands it again
+            set_rate(0.0, true);  // a unit that reconnects is still; the scheduler commands it again
             velocity_counts_.reset();
             set_state(ptu_d48e::State::ready, "");
         });
@@ -352,6 +370,9 @@ private:
     double angle_ref_rad_ = 0.0;
     std::int64_t t_ref_ns_ = 0;
     double rate_rad_s_ = 0.0;
+    double rate0_rad_s_ = 0.0;   ///< the rate at t_ref_ns_, where the ramp starts
+    double ramp_s_ = 0.0;
+    double accel_rad_s2_ = 0.0;
     std::optional<std::int32_t> velocity_counts_;
     std::int32_t tilt_counts_ = 0;
     Completion pending_;
@@ -390,8 +411,13 @@ private:
 class RecordingPublisher final : public daemon::Publisher {
 public:
     void publish_cloud(const daemon::CloudFramePtr& frame) override {
-        if (frame->kind == daemon::CloudKind::scan) ++scan_frames;
-        else ++half_sweeps;
+        if (frame->kind == daemon::CloudKind::scan) {
+            ++scan_frames;
+            last_scan_stamp_ns = frame->stamp_ns;
+            last_scan_received_ns = frame->received_ns;
+        } else {
+            ++half_sweeps;
+        }
     }
     void publish_status(const json& status) override { statuses.push_back(status); }
     void publish_event(const json& event) override { events.push_back(event); }
@@ -408,6 +434,8 @@ public:
     std::vector<json> events;
     std::vector<json> statuses;
     std::uint64_t scan_frames = 0, half_sweeps = 0;
+    /// The last scan frame's stamp (its first ray's time less the latency applied) and receipt.
+    std::int64_t last_scan_stamp_ns = 0, last_scan_received_ns = 0;
 };
 
 

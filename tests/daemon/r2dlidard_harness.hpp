@@ -114,6 +114,8 @@ struct DaemonSettings {
     std::string start_mode = "idle";
     std::string pipeline = "joint";
     int calibration_sweeps = 1;
+    /// calibration.pan_speeds_deg_s as TOML: "[]" keeps every sweep at speed_deg_s.
+    std::string calibration_pan_speeds = "[]";
     std::string run_at_start = "never";
     std::string tilt_mode;  ///< "" : the default
 };
@@ -126,7 +128,7 @@ inline std::string daemon_config_text(const DaemonSettings& s) {
     if (s.ptu_baud != 0) cfg << "baud = " << s.ptu_baud << "\n";
     cfg << "[scan]\nspeed_deg_s = " << std::to_string(s.speed_deg_s) << "\nstart_mode = \"" << s.start_mode << "\"\n"
         << "[calibration]\npipeline = \"" << s.pipeline << "\"\nsweeps = " << s.calibration_sweeps
-        << "\nrun_at_start = \"" << s.run_at_start << "\"\n";
+        << "\npan_speeds_deg_s = " << s.calibration_pan_speeds << "\nrun_at_start = \"" << s.run_at_start << "\"\n";
     if (!s.tilt_mode.empty()) cfg << "[correction]\ntilt_mode = \"" << s.tilt_mode << "\"\n";
     cfg << "[control]\nsocket = \"" << s.socket << "\"\n"
         << "[state]\ndirectory = \"" << s.state_directory << "\"\n";

@@ -88,7 +88,8 @@ TEST_CASE("the defaults suit the robot", "[daemon][config]") {
     CHECK(c.online_bias.max_sigma_deg == 0.05);
     CHECK(c.online_bias.min_pairs == 200);
     CHECK(c.calibration.pipeline == CalibrationPipeline::joint);
-    CHECK(c.calibration.sweeps == 1);
+    CHECK(c.calibration.sweeps == 2);
+    CHECK(c.calibration.pan_speeds_deg_s == std::vector<double>{20.0, 60.0});
     CHECK(c.calibration.schedule_h == 0.0);
     CHECK(c.calibration.run_at_start == RunAtStart::if_uncalibrated);
     CHECK(c.control.socket == "/run/r2dlidard.sock");
@@ -220,6 +221,7 @@ mixed_sweep_t = 6
 [calibration]
 pipeline = "paper"
 sweeps = 3
+pan_speeds_deg_s = [15, 30.5, 45]
 schedule_h = 12.5
 run_at_start = "always"
 [calibration.initial]
@@ -294,6 +296,7 @@ level = "debug"
     CHECK(c.online_bias.min_pairs == 50);
     CHECK(c.calibration.pipeline == CalibrationPipeline::paper);
     CHECK(c.calibration.sweeps == 3);
+    CHECK(c.calibration.pan_speeds_deg_s == std::vector<double>{15.0, 30.5, 45.0});
     CHECK(c.calibration.schedule_h == 12.5);
     CHECK(c.calibration.run_at_start == RunAtStart::always);
     const InitialInstallation& i = c.calibration.initial;
@@ -438,6 +441,14 @@ TEST_CASE("bad values name the file, line, column and key", "[daemon][config]") 
         {"[scan]\nspeed_deg_s = inf\n", "f.toml:2:15: key 'scan.speed_deg_s': value inf is outside 0.1..120"},
         {"[scan]\nscans_per_step = 0\n", "f.toml:2:18: key 'scan.scans_per_step': value 0 is outside 1..100"},
         {"[calibration]\nsweeps = 11\n", "f.toml:2:10: key 'calibration.sweeps': value 11 is outside 1..10"},
+        {"[calibration]\npan_speeds_deg_s = [20, 0]\n",
+         "f.toml:2:25: key 'calibration.pan_speeds_deg_s': value 0 is outside 0.1..120"},
+        {"[calibration]\npan_speeds_deg_s = [20, \"fast\"]\n",
+         "f.toml:2:25: key 'calibration.pan_speeds_deg_s': expected an array of numbers"},
+        {"[calibration]\npan_speeds_deg_s = 20\n",
+         "f.toml:2:20: key 'calibration.pan_speeds_deg_s': expected an array of numbers"},
+        {"[calibration]\npan_speeds_deg_s = [1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11]\n",
+         "f.toml:2:20: key 'calibration.pan_speeds_deg_s': at most 10 values"},
         {"[calibration]\nschedule_h = -2\n", "f.toml:2:14: key 'calibration.schedule_h': value -2 is outside 0..8760"},
         {"[calibration.initial]\nalpha_deg = 50\n",
          "f.toml:2:13: key 'calibration.initial.alpha_deg': value 50 is outside -45..45"},

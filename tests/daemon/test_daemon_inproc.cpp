@@ -29,12 +29,27 @@ namespace {
 constexpr double kSpeedDegS = 90.0;
 constexpr double kTrueAlphaDeg = 3.75;
 
+/// Marks δt estimated at `latency_s` (σ 0.05 ms) in `r`, as the joint pipeline reports it.
+void estimate_latency(calib::CalibrationResult& r, double latency_s) {
+    r.installation.latency_s = latency_s;
+    for (calib::ParamEstimate& e : r.params)
+        if (e.param == calib::Param::latency) {
+            e.value = latency_s;
+            e.sigma = 0.05e-3;
+            e.estimated = true;
+            e.observable = true;
+        }
+}
+
 /// The daemon on the fakes. Jobs run after every 25 ms of manual time unless `hold_jobs`.
 struct Bench {
     explicit Bench(std::function<void(DaemonConfig&)> configure = {}) {
         config.state.directory = state_dir.path().string();
         config.scan.speed_deg_s = kSpeedDegS;
         config.calibration.run_at_start = RunAtStart::never;
+        // One sweep at the capture speed per calibration unless a test asks for the speed pattern.
+        config.calibration.sweeps = 1;
+        config.calibration.pan_speeds_deg_s.clear();
         config.correction.tilt_mode = TiltMode::software;
         config.log.level = log::Level::warn;
         if (configure) configure(config);
@@ -47,11 +62,13 @@ struct Bench {
         env.solver = [this](calib::Pipeline, const calib::Sweep& sweep, const calib::RigInstallation& initial) {
             ++solves;
             solved_scans = static_cast<std::size_t>(sweep.scan_count());
+            solved_rates_rad_s = sweep.pan_rate_rad_per_s();
             calib::PipelineOutcome o;
             o.result = calib::make_result("joint", initial);
             o.result.ok = solver_ok;
             o.result.failure = solver_ok ? "" : "too few valid rays";
             o.result.installation.alpha_rad = units::deg_to_rad(kTrueAlphaDeg);
+            if (solver_latency_s) estimate_latency(o.result, *solver_latency_s);
             return o;
         };
         env.bias = [this](const calib::Sweep&, const calib::BiasOptions&) {
@@ -126,6 +143,9 @@ struct Bench {
     DaemonConfig config;
     bool hold_jobs = false;
     bool solver_ok = true;
+    /// The δt the solver says it estimated (as the joint pipeline does when the pan speed varies).
+    std::optional<double> solver_latency_s;
+    Eigen::ArrayXd solved_rates_rad_s;  ///< per ray, of the last sweep solved
     int solves = 0, bias_runs = 0;
     std::size_t solved_scans = 0;
     calib::BiasResult bias_result;
@@ -368,6 +388,97 @@ TEST_CASE("in-process: a calibration at start, then the configured mode", "[daem
     CHECK(b.mode_now() == "calibrate");
     REQUIRE(b.run_until([&] { return b.count("CALIBRATE", "result") == 1; }));
     CHECK(b.mode_now() == "capture");
+}
+
+TEST_CASE("in-process: a calibration pans its sweeps at two speeds and applies the timing offset it recovers",
+          "[daemon][inproc]") {
+    // Capture at 90°/s; the calibration's sweeps at 60°/s, then 30°/s; then capture at 90°/s again.
+    Bench b([](DaemonConfig& c) {
+        c.calibration.sweeps = 2;
+        c.calibration.pan_speeds_deg_s = {60.0, 30.0};
+    });
+    b.solver_latency_s = 0.003;
+    b.start();
+    // A real pan takes a while to change speed, and the pan model lags meanwhile.
+    b.devices.ptu().set_pan_acceleration(60.0);
+    REQUIRE(b.sweep_completes());
+    // Before: the stamps are the first rays' times (the fake's first ray is 18.75 ms before receipt).
+    const auto applied_latency_ns = [&] {
+        return b.publisher.last_scan_received_ns - 18'750'000 - b.publisher.last_scan_stamp_ns;
+    };
+    CHECK(std::abs(applied_latency_ns()) < 1000);
+    b.calibrate(client::CalibrateAction::start);
+    std::vector<double> rates_deg_s;
+    REQUIRE(b.run_until(
+        [&] {
+            rates_deg_s.push_back(units::rad_to_deg(b.devices.ptu().rate_rad_s()));
+            return b.count("CALIBRATE", "result") == 1;
+        },
+        60s));
+    CHECK(b.solves == 1);
+    // The pan went 90 → 60 → 30 → 90.
+    const auto panned_at = [&](double deg_s) {
+        return std::any_of(rates_deg_s.begin(), rates_deg_s.end(), [&](double r) { return std::abs(r - deg_s) < 1e-9; });
+    };
+    CHECK(panned_at(60.0));
+    CHECK(panned_at(30.0));
+    CHECK(b.devices.ptu().rate_rad_s() == Approx(units::deg_to_rad(kSpeedDegS)));
+    // The joined sweep holds both speeds and no scan of a change between them: each sweep
+    // started once the pan was steady (the scans at the joint between the two see across it).
+    REQUIRE(b.solved_rates_rad_s.size() > 0);
+    std::size_t slow = 0, fast = 0, other = 0;
+    for (Eigen::Index k = 0; k < b.solved_rates_rad_s.size(); k += 361) {
+        const double r = units::rad_to_deg(b.solved_rates_rad_s[k]);
+        if (std::abs(r - 60.0) < 0.6) ++fast;
+        else if (std::abs(r - 30.0) < 0.3) ++slow;
+        else ++other;
+    }
+    CHECK(fast == Approx(240).margin(3));  // 360° at 60°/s: 6 s of 25 ms scans
+    CHECK(slow == Approx(480).margin(3));
+    CHECK(other <= 2);
+    // A sweep cut at each change of speed, not counted.
+    bool restarted = false;
+    for (const json& e : b.sweeps(false)) restarted |= e["reason"].get<std::string>().find("restarted") != std::string::npos;
+    CHECK(restarted);
+    // The result carries δt with its σ; the daemon applies it to the clouds and keeps it.
+    const json result = b.publisher.of("CALIBRATE", "result").front();
+    CHECK(result["parameters"]["latency"]["estimated"] == true);
+    CHECK(result["parameters"]["latency"]["value"].get<double>() == Approx(3.0));
+    CHECK(result["parameters"]["latency"]["sigma"].get<double>() == Approx(0.05));
+    CHECK(b.status()["calibration"]["installation"]["latency_s"].get<double>() == Approx(0.003));
+    const std::uint64_t frames = b.publisher.scan_frames;
+    b.run(200ms);
+    REQUIRE(b.publisher.scan_frames > frames);
+    CHECK(applied_latency_ns() == Approx(3'000'000).margin(1000));
+    b.run(50ms);
+    StateStore::Options o;
+    o.directory = b.state_dir.path();
+    CHECK(StateStore(o).load().state.installation.latency_s == Approx(0.003));
+}
+
+TEST_CASE("in-process: a MODE speed during a calibration's sweeps waits for their end", "[daemon][inproc]") {
+    Bench b([](DaemonConfig& c) {
+        c.calibration.sweeps = 2;
+        c.calibration.pan_speeds_deg_s = {60.0, 30.0};
+    });
+    b.start();
+    b.run(300ms);
+    b.calibrate(client::CalibrateAction::start);
+    b.run(1s);
+    CHECK(b.devices.ptu().rate_rad_s() == Approx(units::deg_to_rad(60.0)));
+    CHECK(b.speed(45.0) == json{{"mode", "calibrate"}, {"speed_deg_s", 45.0}});
+    b.run(100ms);
+    CHECK(b.devices.ptu().rate_rad_s() == Approx(units::deg_to_rad(60.0)));
+    REQUIRE(b.run_until([&] { return b.count("CALIBRATE", "result") == 1; }, 60s));
+    b.run(100ms);
+    CHECK(b.devices.ptu().rate_rad_s() == Approx(units::deg_to_rad(45.0)));
+    // Cancelled while the pattern drives the pan: back to the capture speed at once.
+    b.calibrate(client::CalibrateAction::start);
+    b.run(1s);
+    CHECK(b.devices.ptu().rate_rad_s() == Approx(units::deg_to_rad(60.0)));
+    b.calibrate(client::CalibrateAction::cancel);
+    b.run(100ms);
+    CHECK(b.devices.ptu().rate_rad_s() == Approx(units::deg_to_rad(45.0)));
 }
 
 TEST_CASE("in-process: the online bias decisions after each sweep in capture mode", "[daemon][inproc]") {

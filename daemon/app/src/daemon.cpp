@@ -37,6 +37,16 @@ double sigma_of(const calib::CalibrationResult& r, calib::Param p) {
     return 0.0;
 }
 
+/// δt as the result gives it: estimated with its σ, or held at its prior (a gauge under one speed).
+std::string latency_text(const calib::CalibrationResult& r) {
+    const calib::ParamEstimate& e = r.estimate(calib::Param::latency);
+    char b[96];
+    if (e.estimated)
+        std::snprintf(b, sizeof b, "%.4f ± %.4f ms", e.value * 1000.0, e.sigma * 1000.0);
+    else
+        std::snprintf(b, sizeof b, "%.4f ms (held: not observable)", r.installation.latency_s * 1000.0);
+    return b;
+}
 
 /// What the control socket is: the listener stays here (a node we bound is unlinked at exit, and
 /// only if it is still ours), the server gets a duplicate.
@@ -93,8 +103,8 @@ Result<> Daemon::Impl::start(std::vector<ListenFd>& activated) {
     bias_.emplace(io_, *env_.jobs, *applied_, env_.bias, online_options(config_, applied_->installation()),
                   bias_stage_options(config_), bias_callbacks());
     rig_.emplace(io_, *env_.clock, *env_.devices, *env_.jobs, config_, *applied_, rig_callbacks());
-    modes_.emplace(config_, *rig_, *calibration_, Modes::Callbacks{[this](const json& e) { publish_event(e); },
-                                                                    [this] { status_soon(); }});
+    modes_.emplace(config_, *rig_, *calibration_, *env_.clock,
+                   Modes::Callbacks{[this](const json& e) { publish_event(e); }, [this] { status_soon(); }});
     phase_ = Phase::running;
     rig_->start(env_.usb_hotplug);
     const Mode first = initial_mode(config_, applied_->state().calibrated());
@@ -125,7 +135,7 @@ CalibrationController::Callbacks Daemon::Impl::calibration_callbacks() {
         applied_->save_soon();
         logger_.info("calibration (" + r.pipeline + ") done in " + std::to_string(r.seconds) + " s: α " +
                      deg_text(applied_->installation().alpha_rad) + " ± " +
-                     deg_text(sigma_of(r, calib::Param::alpha)));
+                     deg_text(sigma_of(r, calib::Param::alpha)) + ", δt " + latency_text(r));
     };
     c.ended = [this](Mode then, CalibrationController::Ending ending) {
         modes_->enter(then, ending == CalibrationController::Ending::done ? "calibration done" : "calibration failed");
@@ -145,7 +155,7 @@ Rig::Callbacks Daemon::Impl::rig_callbacks() {
     c.status_changed = [this] { status_soon(); };
     c.capturing = [this] { return phase_ == Phase::running; };
     c.sweep = [this](std::shared_ptr<const calib::Sweep> sweep, const SweepInfo& info) {
-        if (calibration_->collecting()) return calibration_->on_sweep(std::move(sweep), info.id);
+        if (calibration_->collecting()) return modes_->calibration_sweep(std::move(sweep), info.id);
         if (modes_->mode() == Mode::capture && config_.online_bias.enabled)
             bias_->estimate(std::move(sweep), info.id, info.tilts_rad);
     };

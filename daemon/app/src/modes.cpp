@@ -23,8 +23,8 @@ Result<> within_limits(double deg, std::int64_t min_counts, std::int64_t max_cou
 
 }  // namespace
 
-Modes::Modes(DaemonConfig& config, Rig& rig, CalibrationController& calibration, Callbacks callbacks)
-    : config_(config), rig_(rig), calibration_(calibration), callbacks_(std::move(callbacks)) {}
+Modes::Modes(DaemonConfig& config, Rig& rig, CalibrationController& calibration, Clock& clock, Callbacks callbacks)
+    : config_(config), rig_(rig), calibration_(calibration), pans_(config, rig, clock), callbacks_(std::move(callbacks)) {}
 
 void Modes::enter(Mode mode, std::string_view why) {
     if (mode_ == Mode::calibrate && calibration_.active())
@@ -34,8 +34,19 @@ void Modes::enter(Mode mode, std::string_view why) {
 
 Result<int> Modes::calibrate(int sweeps, Mode then, std::string_view why) {
     auto started = calibration_.start(sweeps, then, why);
-    if (started) switch_to(Mode::calibrate, why);
+    if (!started) return started;
+    switch_to(Mode::calibrate, why);
+    pans_.begin([this](double speed_deg_s) { return static_cast<bool>(pan_speed_allowed(speed_deg_s)); });
     return started;
+}
+
+void Modes::calibration_sweep(std::shared_ptr<const calib::Sweep> sweep, std::uint64_t sweep_id) {
+    if (!pans_.collecting()) {
+        logger_.info("calibration: sweep " + std::to_string(sweep_id) + " not counted (the pan is changing speed)");
+        return;
+    }
+    calibration_.on_sweep(std::move(sweep), sweep_id);
+    pans_.collected(calibration_.sweeps_done(), calibration_.collecting());
 }
 
 void Modes::scheduled_calibration() {
@@ -45,6 +56,7 @@ void Modes::scheduled_calibration() {
 void Modes::switch_to(Mode mode, std::string_view why) {
     const Mode before = mode_;
     mode_ = mode;
+    if (mode != Mode::calibrate) pans_.end();
     rig_.set_motion(mode != Mode::idle);
     // A sweep from before the change must not count for the calibration (nor for the bias).
     if (before != mode || mode == Mode::calibrate) rig_.restart_sweep();
@@ -58,9 +70,12 @@ Reply Modes::mode_request(const ModeRequest& request) {
         return refuse("mode", std::string(kCalibrationInProgress));
     if (request.speed_deg_s) {
         if (auto allowed = pan_speed_allowed(*request.speed_deg_s); !allowed) return refuse("speed_deg_s", allowed.error().message);
-        if (auto set = rig_.set_speed(*request.speed_deg_s); !set) return refuse("speed_deg_s", set.error().message);
+        // While a calibration's sweeps set the pan speed, the new capture speed waits for its end.
+        if (!pans_.active()) {
+            if (auto set = rig_.set_speed(*request.speed_deg_s); !set) return refuse("speed_deg_s", set.error().message);
+            rig_.restart_sweep();
+        }
         config_.scan.speed_deg_s = *request.speed_deg_s;
-        rig_.restart_sweep();
     }
     if (request.mode) {
         if (*request.mode != Mode::calibrate)

@@ -10,6 +10,7 @@
 #include "r2d/daemon/config.hpp"
 #include "r2d/daemon/control_server.hpp"
 
+#include "calibration_pans.hpp"
 #include "rig.hpp"
 
 #include <nlohmann/json.hpp>
@@ -29,8 +30,9 @@ public:
         std::function<void()> status_changed;
     };
 
-    /// `config` is the daemon's: MODE's pan speed is kept in it.
-    Modes(DaemonConfig& config, Rig& rig, CalibrationController& calibration, Callbacks callbacks);
+    /// `config` is the daemon's: MODE's pan speed is kept in it. `clock` times the calibration's
+    /// changes of pan speed.
+    Modes(DaemonConfig& config, Rig& rig, CalibrationController& calibration, Clock& clock, Callbacks callbacks);
 
     [[nodiscard]] Mode mode() const noexcept { return mode_; }
 
@@ -40,6 +42,9 @@ public:
     Result<int> calibrate(int sweeps, Mode then, std::string_view why);
     /// The calibration schedule's turn: a run from capture, back to capture.
     void scheduled_calibration();
+    /// A complete sweep while the calibration collects: counted unless the pan is changing to the
+    /// next sweep's speed ([calibration] pan_speeds_deg_s).
+    void calibration_sweep(std::shared_ptr<const calib::Sweep> sweep, std::uint64_t sweep_id);
 
     // The requests (ControlBackend's).
     Reply mode_request(const ModeRequest& request);
@@ -54,6 +59,7 @@ private:
     DaemonConfig& config_;
     Rig& rig_;
     CalibrationController& calibration_;
+    CalibrationPans pans_;
     Callbacks callbacks_;
     log::Logger logger_{"r2dlidard"};
     Mode mode_ = Mode::idle;

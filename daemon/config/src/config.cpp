@@ -14,6 +14,7 @@
 #include <cstdio>
 #include <cstring>
 #include <numbers>
+#include <optional>
 #include <sstream>
 
 namespace r2d::daemon {
@@ -184,9 +185,34 @@ void read_initial(TableReader& r, InitialInstallation& s) {
     for (double& c : s.tilt_axis) c /= norm;
 }
 
+/// An array of at most `max_count` numbers, each within min..max (an error names the element).
+void read_number_list(TableReader& r, std::string_view key, std::vector<double>& out, double min, double max,
+                      std::size_t max_count) {
+    const toml::node* n = r.find(key);
+    if (!n) return;
+    const toml::array* a = n->as_array();
+    if (!a) r.fail(*n, key, "expected an array of numbers");
+    if (a->size() > max_count) r.fail(*n, key, "at most " + std::to_string(max_count) + " values");
+    std::vector<double> values;
+    for (const toml::node& e : *a) {
+        std::optional<double> v;
+        if (e.is_floating_point()) v = e.as_floating_point()->get();
+        else if (e.is_integer()) v = static_cast<double>(e.as_integer()->get());
+        if (!v) r.fail(e, key, "expected an array of numbers");
+        if (!std::isfinite(*v) || *v < min || *v > max) {
+            std::ostringstream os;
+            os << "value " << *v << " is outside " << min << ".." << max;
+            r.fail(e, key, os.str());
+        }
+        values.push_back(*v);
+    }
+    out = std::move(values);
+}
+
 void read_calibration(TableReader& r, std::string_view file, CalibrationSection& s) {
     read_enum(r, "pipeline", {"joint", "paper"}, s.pipeline);
     r.integer("sweeps", s.sweeps, 1, 10);
+    read_number_list(r, "pan_speeds_deg_s", s.pan_speeds_deg_s, 0.1, 120.0, 10);
     r.number("schedule_h", s.schedule_h, 0.0, 8760.0);
     read_enum(r, "run_at_start", {"never", "if_uncalibrated", "always"}, s.run_at_start);
     if (const toml::table* t = r.table("initial")) {
@@ -421,6 +447,7 @@ nlohmann::json to_json(const DaemonConfig& c) {
         {"calibration",
          {{"pipeline", to_string(c.calibration.pipeline)},
           {"sweeps", c.calibration.sweeps},
+          {"pan_speeds_deg_s", c.calibration.pan_speeds_deg_s},
           {"schedule_h", c.calibration.schedule_h},
           {"run_at_start", to_string(c.calibration.run_at_start)},
           {"initial",

@@ -146,7 +146,11 @@ struct InitialInstallation {
 /// `[calibration]`: the full calibration.
 struct CalibrationSection {
     CalibrationPipeline pipeline = CalibrationPipeline::joint;
-    int sweeps = 1;                 ///< 360° sweeps collected per full calibration
+    int sweeps = 2;                 ///< 360° sweeps collected per full calibration
+    /// The pan speed of each sweep of a calibration in turn (sweep k at entry k mod n), °/s: two
+    /// speeds make the timing offset δt observable (under one it is a gauge of the pan zero and
+    /// keeps its prior). Empty: every sweep at scan.speed_deg_s. Continuous pan only.
+    std::vector<double> pan_speeds_deg_s{20.0, 60.0};
     double schedule_h = 0.0;        ///< 0: only on request; else every this many hours
     /// Whether a calibration runs before start_mode is entered (ignored when start_mode is
     /// "calibrate", which calibrates once anyway).
