@@ -1,12 +1,14 @@
 #!/usr/bin/env bash
 # The main job on the simulator: r2dlidard calibrating and capturing with the simulated rig.
 #   1. r2dsim runs config/sim/rig.toml's rig in real time: a UTM-30LX with the paper's 3.75° bias,
-#      a few millimetres of mount offset and an 8 mm range offset, mounted on a PTU-D48E, both on
-#      TCP, every ray cast from the pose at its own instant; it writes the rig's truth.
+#      a few millimetres of mount offset, an 8 mm range offset and (here) scans stamped 2 ms late,
+#      mounted on a PTU-D48E, both on TCP, every ray cast from the pose at its own instant; it
+#      writes the rig's truth.
 #   2. r2dlidard connects to both devices (the same daemon as on the robot, with a configuration
 #      that points it at the simulator).
-#   3. r2dctl asks for a calibration: one 360° sweep at 20°/s, then the joint pipeline; the
-#      recovered parameters are printed beside the simulator's truth.
+#   3. r2dctl asks for a calibration: two 360° sweeps, at 20 and at 60°/s ([calibration]
+#      pan_speeds_deg_s: two speeds make the timing offset observable), then the joint pipeline;
+#      the recovered parameters are printed beside the simulator's truth.
 #   4. Capture: the online bias stage re-estimates α after every sweep (tilt mode: the PTU's tilt
 #      is set to −α); one whole sweep's corrected cloud is written as a binary PLY file.
 # Installs missing dependencies first (scripts/setup.sh, idempotent). About two minutes.
@@ -123,7 +125,10 @@ if [ "$job" = stream ]; then
 fi
 
 # ---- the daemon on the simulated rig ------------------------------------------------------------
-start_sim --config "$root/config/sim/rig.toml" --tcp 127.0.0.1:0 --ptu-tcp 127.0.0.1:0 \
+# The rig with its scans stamped late, for the calibration to find.
+sed -e 's/^stamp_latency_ms = 0.0 /stamp_latency_ms = 2.0 /' "$root/config/sim/rig.toml" > "$work/rig.toml"
+grep -q '^stamp_latency_ms = 2.0 ' "$work/rig.toml" || fail "config/sim/rig.toml has no stamp_latency_ms = 0.0 line"
+start_sim --config "$work/rig.toml" --tcp 127.0.0.1:0 --ptu-tcp 127.0.0.1:0 \
   --rig-truth "$work/rig-truth.json" --log-level warn
 lidar="$(field tcp)"
 ptu="$(field ptu_tcp)"
@@ -149,10 +154,10 @@ for _ in $(seq 100); do
   sleep 0.1
 done
 "${ctl[@]}" --timeout 1 status > /dev/null 2>&1 || fail "r2dlidard's control socket did not answer within 10 s"
-echo "demo: r2dlidard is up (control socket $socket); calibrating: one 360° sweep at ${speed}°/s, then the joint pipeline"
+echo "demo: r2dlidard is up (control socket $socket); calibrating: two 360° sweeps, at 20 and 60°/s, then the joint pipeline"
 
 echo
-"${ctl[@]}" calibrate --sweeps 1 --wait --truth "$work/rig-truth.json" || fail "the calibration failed"
+"${ctl[@]}" calibrate --sweeps 2 --wait --truth "$work/rig-truth.json" || fail "the calibration failed"
 
 echo
 echo "demo: capture; recording one whole 360° sweep (both halves) of corrected points"
