@@ -568,3 +568,48 @@ TEST_CASE("e2e r2dscan fails clearly when the device does not exist", "[driver][
     CHECK(out.find("r2dscan: no scan stream within 1 s") != std::string::npos);
     CHECK(out.find("/dev/nonexistent-r2d: open: No such file or directory") != std::string::npos);
 }
+
+TEST_CASE("e2e rig: step 0 of every scan on the host clock against r2dsim's own clock", "[driver][e2e][timing]") {
+    // The rig's r2dsim writes its PTU truth too: each line's host_ns - sim_ns is the simulator's
+    // epoch on CLOCK_MONOTONIC exactly, so each block's true step 0 is known on the host clock.
+    TempPath scan_truth("r2d-e2e-scan-truth"), ptu_truth("r2d-e2e-ptu-truth");
+    SimProcess sim(R2DSIM_PATH, {"--config", R2D_SOURCE_DIR "/config/sim/rig.toml", "--tcp", "127.0.0.1:0", "--ptu-tcp",
+                                 "127.0.0.1:0", "--scan-truth", scan_truth.str(), "--ptu-truth", ptu_truth.str(),
+                                 "--log-level", "warn"});
+    const std::string port = std::to_string(sim.ready().tcp_port);
+    LiveDriver d([&](asio::io_context& io) { return std::make_unique<transport::TcpTransport>(io, "127.0.0.1", port); },
+                 e2e_options());
+    REQUIRE(d.wait_scans(200, std::chrono::seconds(20)));
+    d.stop();
+    sim.stop();
+    std::int64_t epoch_ns = 0;
+    {
+        std::ifstream in(ptu_truth.str());
+        std::string line;
+        REQUIRE(std::getline(in, line));
+        const auto j = nlohmann::json::parse(line);
+        epoch_ns = j.at("host_ns").get<std::int64_t>() - j.at("sim_ns").get<std::int64_t>();
+    }
+    std::map<std::uint32_t, const TruthScan*> by_stamp;
+    const auto truth = r2d::test_support::read_truth_file(scan_truth.str());
+    for (const auto& b : truth) by_stamp[stamp_of(b)] = &b;
+    std::vector<std::int64_t> errors_ns;
+    for (const auto& s : d.scans()) {
+        const auto it = by_stamp.find(s.raw_stamp_ms);
+        if (it == by_stamp.end()) continue;
+        errors_ns.push_back(s.host_step0_ns - (epoch_ns + it->second->step0_ns));
+    }
+    REQUIRE(errors_ns.size() >= 150);
+    std::sort(errors_ns.begin(), errors_ns.end());
+    const double median_ms = static_cast<double>(errors_ns[errors_ns.size() / 2]) / 1e6;
+    const double p05_ms = static_cast<double>(errors_ns[errors_ns.size() / 20]) / 1e6;
+    const double p95_ms = static_cast<double>(errors_ns[errors_ns.size() * 19 / 20]) / 1e6;
+    std::printf("e2e rig: %zu scans, host step 0 minus true step 0: median %+.3f ms, 5%% %+.3f ms, 95%% %+.3f ms\n",
+                errors_ns.size(), median_ms, p05_ms, p95_ms);
+    // The stamps are whole milliseconds, and so is TM1's timer: the clock model's offset is known
+    // to about half a millisecond, and r2dsim's scans fall on one phase of its millisecond, so
+    // the error does not average out. A stamp taken to mark the rear (3.1 ms), or a lost
+    // correction of the transfer, is far outside.
+    CHECK(std::abs(median_ms) <= 1.5);
+    CHECK(p95_ms - p05_ms <= 1.0);
+}

@@ -8,5 +8,6 @@ if(TARGET r2dsim)
   r2d_add_test(test_ptu_driver_e2e SPAWNS TIMING SLOWEST_S 40 SOURCES test_ptu_e2e.cpp test_ptu_matrix.cpp
                LIBS ${_ptu_driver_libs} r2d_test_support r2d_text nlohmann_json::nlohmann_json)
   add_dependencies(test_ptu_driver_e2e r2dsim)
-  target_compile_definitions(test_ptu_driver_e2e PRIVATE R2DSIM_PATH="$<TARGET_FILE:r2dsim>")
+  target_compile_definitions(test_ptu_driver_e2e PRIVATE R2DSIM_PATH="$<TARGET_FILE:r2dsim>"
+                                                      R2D_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 endif()

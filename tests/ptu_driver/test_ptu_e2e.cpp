@@ -274,3 +274,59 @@ TEST_CASE("e2e: replies r2dsim sends late are their own commands' answers: a val
         CHECK(s.counters.decode_errors == 0);
     }
 }
+
+TEST_CASE("e2e rig: phi(t) on the host clock against r2dsim's truth at the daemon's poll period", "[ptu_driver][e2e][timing]") {
+    // The pan model is the PTU half of the LIDAR-to-PTU timing the calibration estimates: it must
+    // not add an offset of its own, at either of the calibration's speeds.
+    const std::string truth_path = temp_path("ptu-truth");
+    SimProcess sim(R2DSIM_PATH, {"--config", R2D_SOURCE_DIR "/config/sim/rig.toml", "--tcp", "127.0.0.1:0", "--ptu-tcp",
+                                 "127.0.0.1:0", "--ptu-truth", truth_path, "--log-level", "warn"});
+    const auto hp = text::parse_host_port(sim.ready().field("ptu_tcp"));
+    REQUIRE(hp);
+    DriverOptions o = e2e_options();
+    o.poll_period = 20ms;  // the daemon's
+    o.pan_acceleration = 20000;
+    Live live([&](asio::io_context& io) { return std::make_unique<transport::TcpTransport>(io, hp->host, std::to_string(hp->port)); }, o);
+    REQUIRE(live.wait([](const Status& s) { return s.state == State::ready; }, 10s));
+    struct Eval {
+        double speed;
+        std::int64_t lag_ns;
+        std::int64_t t;
+        PanEstimate e;
+    };
+    std::vector<Eval> evals;
+    for (const double speed : {20.0, 60.0}) {
+        REQUIRE(live.run([speed](PtuDriver& d, PtuDriver::Completion c) { d.pan_continuous(speed, c); }).ok());
+        std::this_thread::sleep_for(1500ms);
+        const std::int64_t start = transport::monotonic_now_ns();
+        while (transport::monotonic_now_ns() < start + 2'000'000'000) {
+            for (const std::int64_t lag : {10'000'000LL, 40'000'000LL}) {
+                const std::int64_t t = transport::monotonic_now_ns() - lag;
+                if (auto e = live.pan_at(t)) evals.push_back({speed, lag, t, *e});
+            }
+            std::this_thread::sleep_for(7ms);
+        }
+    }
+    sim.stop();
+    const auto truth = read_truth(truth_path);
+    std::filesystem::remove(truth_path);
+    for (const double speed : {20.0, 60.0})
+        for (const std::int64_t lag : {10'000'000LL, 40'000'000LL}) {
+            double sum_ms = 0;
+            std::size_t n = 0;
+            for (const Eval& v : evals) {
+                if (v.speed != speed || v.lag_ns != lag) continue;
+                const double err = wrap_pi(v.e.angle_rad - truth_at(truth, v.t));
+                sum_ms += err / v.e.rate_rad_per_s * 1e3;
+                ++n;
+            }
+            REQUIRE(n > 50);
+            const double bias_ms = sum_ms / static_cast<double>(n);
+            std::printf("e2e rig: pan %g deg/s, asked %lld ms back: phi(t) ahead of the truth by %+.3f ms (mean of %zu)\n",
+                        speed, static_cast<long long>(lag / 1'000'000), bias_ms, n);
+            // The polls' stamps are midpoints of their round trips, wire times removed: what is
+            // left is the host's scheduling, symmetric on average. A tenth of a millisecond is
+            // the calibration's timing target.
+            CHECK(std::abs(bias_ms) <= 0.1);
+        }
+}
