@@ -188,7 +188,11 @@ void Rig::on_ptu_state(ptu_d48e::State state, const std::string& reason) {
     // driver's own state change.
     boost::asio::post(io_, [this, token = std::weak_ptr<int>(token_), state] {
         if (token.expired() || !scheduler_ || !ptu_) return;
-        if (state == ptu_d48e::State::ready) callbacks_.ptu_ready(tilt_unit());
+        if (state == ptu_d48e::State::ready) {
+            const auto unit = tilt_unit();
+            tilt_rad_per_count_ = unit ? units::arcsec_to_rad(unit->resolution_arcsec) : 0.0;
+            callbacks_.ptu_ready(unit);
+        }
         scheduler_->on_ptu_state(state);
     });
     logger_.info("PTU " + std::string(to_string(state)) + (reason.empty() ? "" : ": " + reason));
@@ -216,12 +220,11 @@ void Rig::on_scan(const utm30lx::Scan& scan) {
 
 ScanTilt Rig::scan_tilt(const utm30lx::Scan& scan) const {
     if (!scheduler_) return ScanTilt{};
-    const SchedulerStatus s = scheduler_->status();
-    const CommandedTilt commanded{s.commanded_tilt_rad, s.tilt_known, s.tilt_moving};
-    const auto unit = tilt_unit();
-    if (!ptu_ || !unit || scan.ranges_mm.empty()) return choose_scan_tilt(commanded, std::nullopt, 0.0);
+    const SweepScheduler::TiltNow s = scheduler_->tilt_now();
+    const CommandedTilt commanded{s.commanded_rad, s.known, s.moving};
+    if (!ptu_ || !(tilt_rad_per_count_ > 0.0) || scan.ranges_mm.empty()) return choose_scan_tilt(commanded, std::nullopt, 0.0);
     const std::int64_t middle_ns = scan.ray_host_ns(scan.ranges_mm.size() / 2);
-    return choose_scan_tilt(commanded, ptu_->tilt_at(middle_ns), units::arcsec_to_rad(unit->resolution_arcsec));
+    return choose_scan_tilt(commanded, ptu_->tilt_at(middle_ns), tilt_rad_per_count_);
 }
 
 // ---- capture outputs ----------------------------------------------------------------------------

@@ -110,6 +110,8 @@ private:
     std::shared_ptr<SweepRecorder> recorder_;
     std::unique_ptr<HotplugMonitor> hotplug_;
     bool capturing_motion_ = false;
+    /// The PTU's tilt position in radians, from its TR when it last became ready (0 before).
+    double tilt_rad_per_count_ = 0.0;
     /// Posted work and job results reach this object only while it exists.
     std::shared_ptr<int> token_ = std::make_shared<int>(0);
 };

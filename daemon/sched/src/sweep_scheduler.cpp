@@ -765,9 +765,9 @@ void SweepScheduler::interrupt_sweep(const std::string& reason) {
     });
 }
 
-double SweepScheduler::commanded_tilt_rad() const {
+SweepScheduler::TiltNow SweepScheduler::tilt_now() const {
     std::lock_guard lock(impl_->mutex);
-    return impl_->snap.commanded_tilt_rad;
+    return {impl_->snap.commanded_tilt_rad, impl_->snap.tilt_known, impl_->snap.tilt_moving};
 }
 
 SchedulerStatus SweepScheduler::status() const {

@@ -129,6 +129,12 @@ std::string_view symbol(Command c) noexcept {
     return info ? info->symbol : std::string_view{};
 }
 
+bool is_reset(Command c) noexcept {
+    return c == Command::r || c == Command::rp || c == Command::rt || c == Command::rs;
+}
+
+bool resets_tilt(Command c) noexcept { return is_reset(c) && c != Command::rp; }
+
 std::optional<Axis> axis_of(Command c) noexcept {
     const CommandInfo* info = info_of(c);
     return info ? info->axis : std::nullopt;

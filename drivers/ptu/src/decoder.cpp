@@ -115,10 +115,6 @@ std::optional<Axis> axis_word(std::string_view t) noexcept {
     return std::nullopt;
 }
 
-bool is_reset(Command c) noexcept {
-    return c == Command::r || c == Command::rp || c == Command::rt || c == Command::rs;
-}
-
 bool looks_like_banner(std::string_view line) noexcept {
     return contains_ci(line, "PAN-TILT") || contains_ci(line, "Initializing") ||
            contains_ci(line, "Directed Perception") || contains_ci(line, "FLIR");

@@ -484,8 +484,7 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
         const std::int64_t now_ns = transport::monotonic_now_ns();
         std::optional<std::optional<std::int64_t>> target;  // outer: moves the tilt; inner: where to
         if (r.command == Command::tp && r.argument) target = std::optional<std::int64_t>(*r.argument);
-        else if ((r.command == Command::to && r.argument) || r.command == Command::r || r.command == Command::rt ||
-                 r.command == Command::rs)
+        else if ((r.command == Command::to && r.argument) || ptu::resets_tilt(r.command))
             target = std::optional<std::int64_t>();
         std::lock_guard lock(mutex);
         if (r.command == Command::h || r.command == Command::ht) tilt_model.halted(now_ns);
@@ -494,7 +493,7 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
 
     void note_tilt_answered(const ptu::Request& r, std::int64_t host_ns) {
         using ptu::Command;
-        if (r.command != Command::a && r.command != Command::r && r.command != Command::rt && r.command != Command::rs) return;
+        if (r.command != Command::a && !ptu::resets_tilt(r.command)) return;
         std::lock_guard lock(mutex);
         tilt_model.ended(host_ns);
     }
@@ -661,7 +660,7 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
         in_flight.reset();
         const ptu::Command c = ptu::parse_request(strip_delimiter(rs.timed_out.bytes)).command;
         rs.marker_is_version = c != ptu::Command::v;
-        rs.timed_out_is_reset = c == ptu::Command::r || c == ptu::Command::rp || c == ptu::Command::rt || c == ptu::Command::rs;
+        rs.timed_out_is_reset = ptu::is_reset(c);
         const bool version = rs.marker_is_version;
         // A unit late with one reply may be late with the next: the marker's wait covers both.
         const milliseconds wait = opt.query_timeout + rs.timed_out.cmd->steps[rs.timed_out.cmd->next].timeout;
@@ -820,6 +819,7 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
     }
 
     void reply_unusable(const InFlight& f, const ptu::DecodeError& e) {
+        // A late reply's error comes from reading it again (on_resync_reply), past the count above.
         if (f.late) update([](Status& x) { ++x.counters.decode_errors; });
         step_failed(f.cmd, failure(CommandErrorKind::bad_reply, e.request.text, std::string(ptu::to_string(e.kind)) + ": " + e.text));
     }
@@ -936,13 +936,22 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
         // else: the write completion has not run yet; it finishes the sample.
     }
 
+    /// A position poll's stamp on this link (the wire times at its rates removed).
+    PollStamp stamp_of_poll(std::int64_t write_start_ns, std::int64_t reply_ns, std::size_t request_bytes,
+                            std::size_t reply_bytes, std::optional<std::int64_t> first_rx_ns) const {
+        return poll_stamp(write_start_ns, reply_ns, request_bytes, reply_bytes, opt.request_paced ? opt.link_baud : 0,
+                          opt.link_baud, first_rx_ns);
+    }
+    /// What the wire times leave of the round trip bounds the stamp's error; the round trip
+    /// itself would reject every poll on a slow line (10 bytes take 167 ms at 600 baud).
+    bool too_uncertain(const PollStamp& stamp) const { return 2 * stamp.halfwidth_ns > to_ns(opt.max_sample_rtt); }
+
     /// A TP reading for the tilt model, stamped as a pan poll is; one whose instant is unknown
     /// (late, or its write time not yet known) is left out.
     void add_tilt_sample(std::int64_t counts, const InFlight& f, std::int64_t reply_ns, std::size_t reply_bytes) {
         if (f.late || !f.write_start_ns) return;
-        const PollStamp stamp = poll_stamp(*f.write_start_ns, reply_ns, f.bytes.size(), reply_bytes,
-                                           opt.request_paced ? opt.link_baud : 0, opt.link_baud, f.first_rx_ns);
-        if (2 * stamp.halfwidth_ns > to_ns(opt.max_sample_rtt)) return;
+        const PollStamp stamp = stamp_of_poll(*f.write_start_ns, reply_ns, f.bytes.size(), reply_bytes, f.first_rx_ns);
+        if (too_uncertain(stamp)) return;
         std::lock_guard lock(mutex);
         tilt_model.add(stamp.host_ns, counts, stamp.halfwidth_ns);
     }
@@ -951,14 +960,11 @@ struct PtuDriver::Impl : transport::Connection<PtuDriver::Impl, Status> {
         const PendingSample p = *pending_sample;
         pending_sample.reset();
         const std::int64_t rtt = p.reply_ns - write_start_ns;
-        const PollStamp stamp = poll_stamp(write_start_ns, p.reply_ns, p.request_bytes, p.reply_bytes,
-                                           opt.request_paced ? opt.link_baud : 0, opt.link_baud, p.first_rx_ns);
+        const PollStamp stamp = stamp_of_poll(write_start_ns, p.reply_ns, p.request_bytes, p.reply_bytes, p.first_rx_ns);
         std::lock_guard lock(mutex);
         st.positions.pan_counts = p.counts;
         st.positions.pan_host_ns = stamp.host_ns;
-        // What the wire times leave of the round trip bounds the stamp's error; the round trip
-        // itself would reject every poll on a slow line (10 bytes take 167 ms at 600 baud).
-        if (rtt < 0 || 2 * stamp.halfwidth_ns > to_ns(opt.max_sample_rtt)) {
+        if (rtt < 0 || too_uncertain(stamp)) {
             ++st.counters.samples_rejected;
             return;
         }

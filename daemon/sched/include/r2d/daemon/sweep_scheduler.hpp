@@ -93,7 +93,7 @@ struct SweepEvent {
 struct SchedulerCallbacks {
     std::function<void(const SweepEvent&)> on_sweep;
     /// `moving` true: "tilt moving", the capture pipeline must interrupt and restart its sweep;
-    /// false: the tilt has reached `tilt_rad` (the new commanded_tilt_rad()).
+    /// false: the tilt has reached `tilt_rad` (the new tilt_now().commanded_rad).
     std::function<void(bool moving, double tilt_rad)> on_tilt;
     /// A command failed (CommandResult::describe(), prefixed with what it was for), or an axis
     /// hit a limit and is being recovered.
@@ -131,7 +131,7 @@ class SweepScheduler {
 public:
     /// `ptu` must outlive the scheduler or be stopped first; completions that arrive after the
     /// scheduler is gone are ignored. Construct, use and destroy on the io thread (or while it
-    /// is not running); status() and commanded_tilt_rad() may be called from any thread.
+    /// is not running); status() and tilt_now() may be called from any thread.
     SweepScheduler(boost::asio::io_context& io, Clock& clock, PanTiltUnit& ptu, SchedulerOptions options,
                    SchedulerCallbacks callbacks = {});
     ~SweepScheduler();
@@ -167,9 +167,13 @@ public:
     /// interrupted and a new one starts.
     void interrupt_sweep(const std::string& reason);
 
-    /// The tilt the PTU was last commanded to and has reached (or reported, in software mode),
-    /// radians: what the capture pipeline stamps its rays with. 0 until known.
-    [[nodiscard]] double commanded_tilt_rad() const;
+    /// What the scheduler knows of the tilt, for every scan (status() without its strings).
+    struct TiltNow {
+        double commanded_rad = 0.0;  ///< last commanded and reached (or reported, in software mode); 0 until known
+        bool known = false;
+        bool moving = false;         ///< its own tilt move is under way
+    };
+    [[nodiscard]] TiltNow tilt_now() const;
     [[nodiscard]] SchedulerStatus status() const;
 
     struct Impl;

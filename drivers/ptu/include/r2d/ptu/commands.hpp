@@ -52,6 +52,10 @@ enum class Command : std::uint8_t {
 [[nodiscard]] std::string_view symbol(Command c) noexcept;
 /// The axis a command belongs to; nullopt for axis-less commands (A, H, R, RS, L, E, ...).
 [[nodiscard]] std::optional<Axis> axis_of(Command c) noexcept;
+/// R, RP, RT, RS: a reset, whose reply may carry !P/!T pieces.
+[[nodiscard]] bool is_reset(Command c) noexcept;
+/// The resets that move the tilt: R, RT, RS.
+[[nodiscard]] bool resets_tilt(Command c) noexcept;
 /// True when the command has a form with a signed integer argument (PP<p>, PS<s>, PNU<p>...).
 [[nodiscard]] bool takes_argument(Command c) noexcept;
 /// True when the command without argument is a query answered `* <value>` (PP, PO, PR, L, E,
