@@ -71,7 +71,7 @@ int write_synthetic_sweep(const r2d::sim::SimConfig& config, const SweepRequest&
     spec.pan_speed_rad_per_s = r2d::units::deg_to_rad(request.speed_deg);
     spec.travel_rad = r2d::units::deg_to_rad(request.travel_deg);
     spec.tilt_rad = r2d::units::deg_to_rad(request.tilt_deg);
-    spec.scan_period_s = config.device.timing.scan_period_ms / 1000.0;
+    spec.scan_period_s = r2d::sim::true_scan_period_ms(config.device.timing) / 1000.0;
     if (!request.no_quantise) spec.pan_quantum_rad = r2d::units::arcsec_to_rad(config.ptu.device.pan.arcsec_per_position());
     spec.seed = config.device.seed;
     const r2d::sim::Scene scene(config.room, config.boxes);

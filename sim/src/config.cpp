@@ -52,9 +52,28 @@ void read_device(TableReader& r, DeviceConfig& d) {
     r.string("ii_trouble_stat", id.ii_trouble_stat);
 }
 
+/// A key whose value is one of `names`, stored as the enum of the same order.
+template <class Enum>
+void read_enum(TableReader& r, std::string_view key, std::initializer_list<std::string_view> names, Enum& out) {
+    int v = static_cast<int>(out);
+    r.choice(key, names, v);
+    out = static_cast<Enum>(v);
+}
+
+/// A fraction of a millisecond, 0 <= value < 1 (number() checks a closed range only).
+void read_ms_phase(TableReader& r, std::string_view key, double& out) {
+    const toml::node* n = r.find(key);
+    double v = out;
+    r.number(key, v, 0.0, 1.0);
+    if (n && v >= 1.0) r.fail(*n, key, "value 1 is outside 0..1: a phase within the millisecond must be below 1");
+    out = v;
+}
+
 void read_timing(TableReader& r, Timing& t) {
     r.number("scan_period_ms", t.scan_period_ms, 1.0, 10000.0);
     r.number("clock_gain", t.clock_gain, 0.5, 2.0);
+    read_enum(r, "scan_clock", {"true", "timer"}, t.scan_clock);
+    read_ms_phase(r, "scan_timer_phase_ms", t.scan_timer_phase_ms);
     int reply = static_cast<int>(t.reply_timing);
     r.choice("reply_timing", {"immediate", "scan_grid"}, reply);
     t.reply_timing = static_cast<ReplyTiming>(reply);
@@ -217,14 +236,6 @@ void read_ptu_axis(TableReader& r, std::string_view axis, PtuAxisConfig& a) {
     r.integer(x + "_base_speed", a.base_speed, 0, kBig);
     r.integer(x + "_reset_speed", a.reset_speed, 1, kBig);
     r.integer(x + "_reset_seek", a.reset_seek_counts, -kBig, kBig);
-}
-
-/// A key whose value is one of `names`, stored as the enum of the same order.
-template <class Enum>
-void read_enum(TableReader& r, std::string_view key, std::initializer_list<std::string_view> names, Enum& out) {
-    int v = static_cast<int>(out);
-    r.choice(key, names, v);
-    out = static_cast<Enum>(v);
 }
 
 void read_ptu(TableReader& r, PtuSection& p) {

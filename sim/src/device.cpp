@@ -74,7 +74,7 @@ Utm30lxDevice::Utm30lxDevice(DeviceConfig config, Scene scene, std::shared_ptr<P
     config_.range.dmin_mm = static_cast<std::uint32_t>(config_.identity.pp.dmin_mm);
     config_.range.dmax_mm = static_cast<std::uint32_t>(config_.identity.pp.dmax_mm);
     if (config_.timing.scan_period_ms > 0)
-        geometry_ = geometry_.with_scan_period_s(config_.timing.scan_period_ms / 1000.0);
+        geometry_ = geometry_.with_scan_period_s(true_scan_period_ms(config_.timing) / 1000.0);
     scan_period_ns_ = geometry_.scan_period_s() * 1e9;
     sweep_ns_ = geometry_.step_time_offset_ns(geometry_.last_step());
     corrupt_rate_ = config_.faults.corrupt_rate;
@@ -107,6 +107,11 @@ void Utm30lxDevice::power_up(std::int64_t t_ns) {
     last_reply_emit_ns_ = t_ns;
     last_received_ns_ = t_ns;
     reset_timer(t_ns, config_.timing.timer_start_ms);
+    crystal_origin_ns_ = t_ns;  // the oscillator starts again with the power
+    if (config_.timing.scan_clock == ScanClock::timer) {
+        first_scan_timer_ms_ = first_phase_locked_scan_ms();
+        scan_origin_ns_ = scan_start_ns(0);
+    }
 }
 
 void Utm30lxDevice::reset_timer(std::int64_t t_ns, std::uint32_t value_ms) {
@@ -116,8 +121,7 @@ void Utm30lxDevice::reset_timer(std::int64_t t_ns, std::uint32_t value_ms) {
 
 std::uint32_t Utm30lxDevice::timer_ms(std::int64_t t_ns) const {
     if (t_ns >= freeze_from_ns_ && t_ns < freeze_until_ns_) return frozen_ms_;
-    const double elapsed_ms =
-        static_cast<double>(t_ns - timer_base_ns_) * config_.timing.clock_gain / 1e6;
+    const double elapsed_ms = timer_elapsed_ms(timer_base_ns_, t_ns);
     const auto ticks = static_cast<std::int64_t>(std::floor(elapsed_ms));
     constexpr auto kMod = static_cast<std::int64_t>(scip::kTimestampModulus);
     std::int64_t v = (static_cast<std::int64_t>(timer_base_ms_) + ticks) % kMod;
@@ -125,7 +129,31 @@ std::uint32_t Utm30lxDevice::timer_ms(std::int64_t t_ns) const {
     return static_cast<std::uint32_t>(v);
 }
 
+double Utm30lxDevice::timer_elapsed_ms(std::int64_t from_ns, std::int64_t t_ns) const noexcept {
+    return static_cast<double>(t_ns - from_ns) * config_.timing.clock_gain / 1e6;
+}
+
+std::int64_t Utm30lxDevice::crystal_instant_ns(double elapsed_ms) const {
+    const double guess_ns = std::ceil(elapsed_ms * 1e6 / config_.timing.clock_gain);
+    auto t = crystal_origin_ns_ + static_cast<std::int64_t>(guess_ns);
+    // Settled on the timer's own arithmetic, so that a phase of 0 never reads the millisecond
+    // before (the guess's rounding can miss by a nanosecond).
+    while (timer_elapsed_ms(crystal_origin_ns_, t) < elapsed_ms) ++t;
+    while (timer_elapsed_ms(crystal_origin_ns_, t - 1) >= elapsed_ms) --t;
+    return t;
+}
+
+double Utm30lxDevice::first_phase_locked_scan_ms() const {
+    const double phase_ms = config_.timing.scan_timer_phase_ms;
+    const double ready_ms = timer_elapsed_ms(crystal_origin_ns_, ready_ns_);
+    double first_ms = std::max(0.0, std::ceil(ready_ms - phase_ms)) + phase_ms;
+    if (crystal_instant_ns(first_ms) < ready_ns_) first_ms += 1.0;
+    return first_ms;
+}
+
 std::int64_t Utm30lxDevice::scan_start_ns(std::int64_t k) const {
+    if (config_.timing.scan_clock == ScanClock::timer)
+        return crystal_instant_ns(first_scan_timer_ms_ + static_cast<double>(k) * config_.timing.scan_period_ms);
     return scan_origin_ns_ + std::llround(static_cast<double>(k) * scan_period_ns_);
 }
 

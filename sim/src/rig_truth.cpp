@@ -96,6 +96,8 @@ std::string rig_truth_json(const SimConfig& config, bool mounted, bool ptu_enabl
     const Timing& t = config.device.timing;
     j["timing"] = {{"scan_period_ms", t.scan_period_ms},
                    {"clock_gain", t.clock_gain},
+                   {"scan_clock", t.scan_clock == ScanClock::timer ? "timer" : "true"},
+                   {"scan_timer_phase_ms", t.scan_timer_phase_ms},
                    {"timer_start_ms", t.timer_start_ms},
                    {"stamp_latency_ms", t.stamp_latency_ms},
                    {"timestamp_reference", t.timestamp_reference == TimestampReference::step0 ? "step0" : "rear"}};

@@ -1,7 +1,9 @@
 // The TOML configuration: the shipped room file, every section, and errors with positions.
 #include "r2d/sim/config.hpp"
+#include "r2d/sim/rig_truth.hpp"
 
 #include <catch2/catch.hpp>
+#include <nlohmann/json.hpp>
 
 #include <numbers>
 
@@ -43,6 +45,8 @@ TEST_CASE("the shipped room configuration loads", "[sim][config]") {
     CHECK(c.device.identity.pp.amax == 1080);
     CHECK(c.device.range.sigma_mm == 10.0);
     CHECK(c.device.timing.reply_timing == ReplyTiming::immediate);
+    CHECK(c.device.timing.scan_clock == ScanClock::true_time);
+    CHECK(c.device.timing.scan_timer_phase_ms == 0.5);
 }
 
 TEST_CASE("every section is read", "[sim][config]") {
@@ -72,6 +76,8 @@ scan_period_ms = 25.05
 timer_start_ms = 16777000
 timestamp_reference = "rear"
 reply_timing = "scan_grid"
+scan_clock = "timer"
+scan_timer_phase_ms = 0.25
 [protocol]
 tm_mode_status = "10"
 ii_time_format = "scip4"
@@ -95,6 +101,8 @@ trouble = true
     CHECK(c.device.timing.timer_start_ms == 16777000);
     CHECK(c.device.timing.timestamp_reference == TimestampReference::rear);
     CHECK(c.device.timing.reply_timing == ReplyTiming::scan_grid);
+    CHECK(c.device.timing.scan_clock == ScanClock::timer);
+    CHECK(c.device.timing.scan_timer_phase_ms == 0.25);
     CHECK(c.device.protocol.tm_mode_status.text() == "10");
     CHECK(c.device.protocol.ii_time_scip4);
     CHECK(c.device.protocol.cluster_floor);
@@ -102,6 +110,15 @@ trouble = true
     CHECK(c.device.faults.corrupt_rate == 0.01);
     CHECK(c.device.faults.trouble);
     CHECK((c.sensor_pose.orientation * Eigen::Vector3d::UnitX()).y() == Approx(1.0));
+}
+
+TEST_CASE("the rig truth names the scan clock and its phase", "[sim][config]") {
+    const auto r = parse_config("[timing]\nscan_clock = \"timer\"\nscan_timer_phase_ms = 0.75\n", "f.toml");
+    const auto timing = nlohmann::json::parse(rig_truth_json(config_of(r), false, false)).at("timing");
+    CHECK(timing.at("scan_clock") == "timer");
+    CHECK(timing.at("scan_timer_phase_ms") == 0.75);
+    const auto by_default = nlohmann::json::parse(rig_truth_json(SimConfig{}, false, false)).at("timing");
+    CHECK(by_default.at("scan_clock") == "true");
 }
 
 TEST_CASE("configuration errors name file:line:column and the key", "[sim][config]") {
@@ -112,6 +129,10 @@ TEST_CASE("configuration errors name file:line:column and the key", "[sim][confi
         {"[range]\nsigma_mm = -1\n", "f.toml:2:12: key 'range.sigma_mm': value -1 is outside 0..10000"},
         {"[protocol]\nhs_status = \"0\"\n", "f.toml:2:13: key 'protocol.hs_status': expected a two-character status"},
         {"[timing]\nreply_timing = \"grid\"\n", "f.toml:2:16: key 'timing.reply_timing': expected one of \"immediate\" \"scan_grid\""},
+        {"[timing]\nscan_clock = \"moon\"\n", "f.toml:2:14: key 'timing.scan_clock': expected one of \"true\" \"timer\""},
+        {"[timing]\nscan_timer_phase_ms = 1.0\n", "f.toml:2:23: key 'timing.scan_timer_phase_ms': value 1 is outside 0..1: a phase within the millisecond must be below 1"},
+        {"[timing]\nscan_timer_phase_ms = -0.1\n", "f.toml:2:23: key 'timing.scan_timer_phase_ms': value -0.1 is outside 0..1"},
+        {"[timing]\nscan_timer_phase_ms = \"half\"\n", "f.toml:2:23: key 'timing.scan_timer_phase_ms': expected a number"},
         {"[protocol]\ncluster_rule = \"round\"\n", "f.toml:2:16: key 'protocol.cluster_rule': expected one of \"ceil\" \"floor\""},
         {"[sensor]\nposition_m = [1, 2]\n", "f.toml:2:14: key 'sensor.position_m': expected an array of 3 numbers"},
         {"[sensor]\nposition_m = [9, 0, 1]\n", "f.toml:2:14: key 'sensor.position_m': the sensor is outside the room"},

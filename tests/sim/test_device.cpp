@@ -6,6 +6,7 @@
 
 #include <catch2/catch.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <numbers>
 
@@ -522,6 +523,93 @@ TEST_CASE("the timestamp can mark the sensor rear, 3.125 ms before step 0", "[si
     // step 0 at 25 ms: the rear is at 21.875 ms.
     CHECK(chunks[1].scan->timestamp_ms == 1021);
     CHECK(h.device.geometry().rear_time_offset_s() == Approx(-3.125e-3));
+}
+
+namespace {
+/// The default clock gain (a fast crystal), on the scan clock `clock`.
+DeviceConfig scan_clock_config(ScanClock clock, double phase_ms = 0.5) {
+    DeviceConfig c = exact_config();
+    c.timing.clock_gain = Timing{}.clock_gain;
+    c.timing.scan_clock = clock;
+    c.timing.scan_timer_phase_ms = phase_ms;
+    return c;
+}
+/// The records of the next `scans` blocks of a two-step MD stream started now.
+std::vector<ScanRecord> stream_records(Harness& h, std::size_t scans) {
+    h.device.receive("MD0000000100000\n", h.now);
+    std::vector<ScanRecord> records;
+    while (records.size() < scans) {
+        const auto next = h.device.next_event_ns();
+        REQUIRE(next);
+        h.now = std::max(h.now, *next);
+        for (auto& chunk : h.device.poll(h.now))
+            if (chunk.scan) records.push_back(std::move(*chunk.scan));
+    }
+    records.resize(scans);
+    return records;
+}
+/// Successive raw stamp differences, ms (mod 2^24).
+std::vector<std::uint32_t> stamp_steps_ms(const std::vector<ScanRecord>& records) {
+    std::vector<std::uint32_t> steps;
+    for (std::size_t i = 1; i < records.size(); ++i)
+        steps.push_back((records[i].timestamp_ms - records[i - 1].timestamp_ms) % r2d::scip::kTimestampModulus);
+    return steps;
+}
+}  // namespace
+
+TEST_CASE("on the true clock (the default), a fast timer's stamps step 25 ms and now and then 26", "[sim][device]") {
+    REQUIRE(Timing{}.scan_clock == ScanClock::true_time);
+    Harness h(scan_clock_config(Timing{}.scan_clock));
+    const auto steps = stamp_steps_ms(stream_records(h, 2000));
+    const auto count = [&](std::uint32_t ms) { return std::count(steps.begin(), steps.end(), ms); };
+    CHECK(count(26) >= 1);  // 50 s at 50 ppm: the timer gains 2.5 ms
+    CHECK(count(25) + count(26) == static_cast<std::ptrdiff_t>(steps.size()));
+}
+
+TEST_CASE("on the timer's crystal, stamps step exactly 25 ms with step 0 at the configured phase", "[sim][device]") {
+    for (const double phase_ms : {0.5, 0.0, 0.25, 0.999}) {
+        CAPTURE(phase_ms);
+        const DeviceConfig c = scan_clock_config(ScanClock::timer, phase_ms);
+        Harness h(c);
+        const auto records = stream_records(h, 2000);
+        const auto steps = stamp_steps_ms(records);
+        CHECK(std::all_of(steps.begin(), steps.end(), [](std::uint32_t ms) { return ms == 25; }));
+        const double true_period_ns = 25e6 / c.timing.clock_gain;
+        for (std::size_t i = 0; i < records.size(); ++i) {
+            // Powered up at 0 with the timer at 0, never reset: the timer formula read at step 0.
+            const double timer_at_step0_ms = static_cast<double>(records[i].step0_ns) * c.timing.clock_gain / 1e6;
+            const double whole_ms = std::floor(timer_at_step0_ms);
+            CHECK(records[i].timestamp_ms == static_cast<std::uint32_t>(whole_ms));
+            CHECK(timer_at_step0_ms - whole_ms == Approx(phase_ms).margin(2e-6));
+            if (i == 0) continue;
+            CHECK(std::abs(static_cast<double>(records[i].step0_ns - records[i - 1].step0_ns) - true_period_ns) <= 1.0);
+        }
+    }
+}
+
+TEST_CASE("on the timer's crystal, RS resets the timer's value but the motor's grid stays", "[sim][device]") {
+    Harness h(scan_clock_config(ScanClock::timer));
+    const std::int64_t scan_1000_ns = h.device.scan_start_ns(1000);
+    h.now = 1234 * kMs + 300'000;  // a reset in the middle of a millisecond
+    CHECK(h.send("RS\n") == "RS\n00P\n\n");
+    CHECK(h.device.scan_start_ns(1000) == scan_1000_ns);
+    const auto steps = stamp_steps_ms(stream_records(h, 200));
+    CHECK(std::all_of(steps.begin(), steps.end(), [](std::uint32_t ms) { return ms == 25; }));
+}
+
+TEST_CASE("on the timer's crystal, scan-grid replies and the stream's first scan are on that grid", "[sim][device]") {
+    DeviceConfig c = scan_clock_config(ScanClock::timer);
+    c.timing.reply_timing = ReplyTiming::scan_grid;
+    Harness h(c);
+    h.now = 40'000 * kMs;  // the timer has gained 2 ms: the true clock's grid is 1.5 ms later
+    h.device.receive("MD0000000100001\n", h.now);
+    const auto chunks = h.chunks(60);
+    REQUIRE(chunks.size() == 2);
+    std::int64_t k = 0;
+    while (h.device.scan_start_ns(k) < 40'000 * kMs + 500'000) ++k;  // reply_delay_ms 0.5
+    CHECK(chunks[0].emit_ns == h.device.scan_start_ns(k));
+    CHECK(chunks[1].scan->step0_ns == h.device.scan_start_ns(k));
+    CHECK(std::abs(static_cast<double>(chunks[1].scan->step0_ns) - (1601 * 25 + 0.5) * 1e6 / c.timing.clock_gain) <= 1.0);
 }
 
 TEST_CASE("one scan every scan period, 25.05 ms when configured", "[sim][device]") {

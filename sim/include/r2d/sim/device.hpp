@@ -52,9 +52,19 @@ enum class ReplyTiming : std::uint8_t {
                 ///< reply's state (TM1 and II TIME values) is read at that instant
 };
 
+/// Which clock paces the motor, and so the scan grid (sim/README.md: neither is documented).
+enum class ScanClock : std::uint8_t {
+    true_time,  ///< scan_period_ms of true time, from power-up + boot delay
+    timer,      ///< scan_period_ms of timer time (the timer's crystal drives the motor), step 0
+                ///< at scan_timer_phase_ms within a timer millisecond, so stamps step evenly
+};
+
 struct Timing {
     double scan_period_ms = 25.0;     ///< one scan per period; 25.05 is more realistic
     double clock_gain = 1.00005;      ///< sensor timer ms per true ms
+    ScanClock scan_clock = ScanClock::true_time;
+    /// timer only: the fraction of the timer's millisecond at which step 0 fires, 0 <= phase < 1.
+    double scan_timer_phase_ms = 0.5;
     ReplyTiming reply_timing = ReplyTiming::immediate;
     /// immediate: mean delay between a request and its reply; scan_grid: the least time before
     /// the boundary that answers it (0 answers a request arriving on a boundary at once).
@@ -67,6 +77,11 @@ struct Timing {
     /// true firing of step 0 is stamp − δt). Negative values stamp early.
     double stamp_latency_ms = 0.0;
 };
+
+/// The scan period in true milliseconds: on the timer's crystal, scan_period_ms of timer time.
+[[nodiscard]] inline double true_scan_period_ms(const Timing& t) noexcept {
+    return t.scan_clock == ScanClock::timer ? t.scan_period_ms / t.clock_gain : t.scan_period_ms;
+}
 
 /// Behaviours where the real sensor is unsure (reference §10.1).
 struct ProtocolOptions {
@@ -247,7 +262,7 @@ public:
     [[nodiscard]] bool in_adjust_mode() const noexcept { return tm_mode_; }
     /// The 24-bit sensor timer at `t_ns` (ms, wraps at 2^24).
     [[nodiscard]] std::uint32_t timer_ms(std::int64_t t_ns) const;
-    /// Firing time of step 0 of scan k since power-up.
+    /// Firing time of step 0 of scan k since power-up, on the grid of `[timing] scan_clock`.
     [[nodiscard]] std::int64_t scan_start_ns(std::int64_t k) const;
     [[nodiscard]] const calib::ScanGeometry& geometry() const noexcept { return geometry_; }
     [[nodiscard]] const DeviceConfig& config() const noexcept { return config_; }
@@ -317,6 +332,12 @@ private:
     void do_hw_fault(int code, std::int64_t duration_ms, std::int64_t now_ns);
     void do_freeze(std::int64_t duration_ms, std::int64_t now_ns);
     [[nodiscard]] std::int64_t first_scan_after(std::int64_t t_ns) const;
+    /// Timer milliseconds (unwrapped, fractional) the crystal counts from `from_ns` to `t_ns`.
+    [[nodiscard]] double timer_elapsed_ms(std::int64_t from_ns, std::int64_t t_ns) const noexcept;
+    /// The first whole nanosecond at which the crystal has counted `elapsed_ms` since power-up.
+    [[nodiscard]] std::int64_t crystal_instant_ns(double elapsed_ms) const;
+    /// The timer clock's scan 0: the first instant at or after `ready_ns_` at the scan phase.
+    [[nodiscard]] double first_phase_locked_scan_ms() const;
     [[nodiscard]] std::int64_t in_flight_emit_ns() const;
     [[nodiscard]] bool stalled_at(std::int64_t t_ns) const noexcept {
         return t_ns >= stall_from_ns_ && t_ns < stall_until_ns_;
@@ -335,7 +356,10 @@ private:
     // Device state.
     std::int64_t ready_ns_ = 0;       ///< requests before this are ignored (booting)
     std::int64_t scan_origin_ns_ = 0; ///< step 0 of scan 0
-    double scan_period_ns_ = 25e6;
+    double scan_period_ns_ = 25e6;    ///< in true time
+    /// The last power-up: the timer's crystal counts from here, whatever TM/RS do to its value.
+    std::int64_t crystal_origin_ns_ = 0;
+    double first_scan_timer_ms_ = 0;  ///< timer clock only: crystal ms from crystal_origin_ns_ to scan 0
     std::int64_t sweep_ns_ = 0;       ///< step 0 -> AMAX firing time (18.75 ms)
     std::int64_t timer_base_ns_ = 0;
     std::uint32_t timer_base_ms_ = 0;
