@@ -37,6 +37,7 @@ std::vector<utm30lx::Scan> scans_of(const calib::Sweep& sweep) {
         const double stamp_s = sweep.scans[static_cast<std::size_t>(s)].stamp_s;
         scan.sensor_stamp_ms = 1000 + static_cast<std::uint64_t>(std::llround(stamp_s * 1000.0));
         scan.host_step0_ns = kBaseNs + std::llround(stamp_s * 1e9);
+        scan.timing_settled = true;
         scan.step_period_ns = sweep.geometry.step_period_s() * 1e9;
         scan.start_step = 0;
         scan.end_step = 1080;

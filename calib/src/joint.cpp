@@ -92,10 +92,16 @@ Eigen::MatrixXd pinv_spd(const Eigen::MatrixXd& a) {
 }
 
 /// The parameters to estimate: δt is a gauge under a constant pan speed (it only shifts the pan
-/// zero), so it is dropped, and reported, when the rays' pan rates do not vary.
-std::vector<Param> candidates_of(const detail::RaySet& rays, const JointOptions& options, CalibrationResult& result) {
+/// zero), so it is dropped, and reported, when the rays' pan rates do not vary; and it is held
+/// when the scan times are not settled (Sweep::scan_times_settled).
+std::vector<Param> candidates_of(const detail::RaySet& rays, bool scan_times_settled, const JointOptions& options,
+                                 CalibrationResult& result) {
     std::vector<Param> candidates;
     for (Param p : options.params) {
+        if (p == Param::latency && !scan_times_settled) {
+            result.diagnostics.emplace_back("latency_unsettled_times", 1.0);
+            continue;
+        }
         if (p == Param::latency) {
             const double lo = rays.rate_rad_per_s.minCoeff(), hi = rays.rate_rad_per_s.maxCoeff();
             const double scale = std::max(std::abs(lo), std::abs(hi));
@@ -532,7 +538,7 @@ JointResult joint_calibrate(const Sweep& sweep, const RigInstallation& initial, 
     if (rays.size() < kMinRays)
         return failed("too few valid rays within the range gates: " + std::to_string(rays.size()) + " (need " +
                     std::to_string(kMinRays) + ")");
-    const std::vector<Param> candidates = candidates_of(rays, options, result);
+    const std::vector<Param> candidates = candidates_of(rays, sweep.scan_times_settled, options, result);
 
     RigInstallation rig = initial;
     if (options.global_start) global_start(sweep, rate, candidates, options, rig, result);

@@ -26,6 +26,7 @@ void Sweep::append(const Sweep& other) {
     const Eigen::Index old = ray_count();
     const Eigen::Index add = other.ray_count();
     scans.insert(scans.end(), other.scans.begin(), other.scans.end());
+    scan_times_settled = scan_times_settled && other.scan_times_settled;
     const auto grow = [&](auto& mine, const auto& theirs) {
         mine.conservativeResize(old + add);
         mine.segment(old, add) = theirs;

@@ -150,6 +150,7 @@ struct Header {
     std::int64_t epoch_ns = 0;
     std::uint64_t scans = 0;
     std::int64_t steps = 0;
+    bool scan_times_settled = true;
     std::uint64_t data_bytes = 0;
     SweepFileMeta meta;
     RigInstallation truth;
@@ -235,6 +236,11 @@ const std::map<std::string, Handler, std::less<>>& handlers() {
             const auto n = parse_int<std::int64_t>(v);
             if (!n || *n <= 0) return "is not a positive integer";
             h.steps = *n;
+            return std::nullopt;
+        };
+        t["scan_times_settled"] = [](Header& h, std::string_view v) -> std::optional<std::string> {
+            if (v != "true" && v != "false") return "is neither true nor false";
+            h.scan_times_settled = v == "true";
             return std::nullopt;
         };
         t["truth.alpha_rad"] = truth_scalar(&RigInstallation::alpha_rad);
@@ -565,6 +571,7 @@ Result<> read_sweep_parts(std::istream& in, Sweep& sweep, SweepFileMeta& meta) {
     if (!layout) return tl::unexpected(layout.error());
     sweep.geometry = layout->geometry;
     sweep.epoch_ns = h.epoch_ns;
+    sweep.scan_times_settled = h.scan_times_settled;
     std::vector<std::uint64_t> seq;
     std::vector<double> stamp;
     Payload payload{sweep, seq, stamp};
@@ -637,6 +644,7 @@ std::string header_of(const Sweep& sweep, const SweepFileMeta& meta) {
     h.put("epoch_ns", std::to_string(sweep.epoch_ns));
     h.put("scans", std::to_string(sweep.scan_count()));
     h.put("steps", std::to_string(sweep.steps_per_scan()));
+    if (!sweep.scan_times_settled) h.put("scan_times_settled", "false");
     if (meta.truth) put_truth(h, *meta.truth);
     std::set<std::string> note_keys;
     for (const auto& [key, value] : meta.notes) {

@@ -201,6 +201,33 @@ TEST_CASE("joint at one constant speed reports the timing offset as a gauge and 
     CHECK(r.installation.latency_s == 0.001);
 }
 
+TEST_CASE("joint holds the timing offset of a sweep whose scan times had not settled, and says why") {
+    RigInstallation truth = realistic_installation();
+    truth.latency_s = 0.003;
+    Sweep sweep = test::sweep_at_speeds(test::analysis_room(), truth, 10.0, 34, {kSlowDegS, kFastDegS});
+    RigInstallation start;
+    start.latency_s = 0.001;
+    SECTION("settled: estimated") {
+        const CalibrationResult r = joint_calibrate(sweep, start).result;
+        REQUIRE(r.ok);
+        CHECK(r.estimate(Param::latency).estimated);
+        CHECK_FALSE(r.diagnostic("latency_unsettled_times"));
+    }
+    SECTION("one half not settled: held at the prior, the geometry still solved") {
+        Sweep settled_half = sweep;
+        sweep.scan_times_settled = false;
+        settled_half.append(sweep);  // a join is settled only when both parts are
+        REQUIRE_FALSE(settled_half.scan_times_settled);
+        const CalibrationResult r = joint_calibrate(sweep, start).result;
+        INFO(r.failure);
+        REQUIRE(r.ok);
+        CHECK(r.diagnostic("latency_unsettled_times").value_or(0.0) == 1.0);
+        CHECK_FALSE(r.estimate(Param::latency).estimated);
+        CHECK(r.installation.latency_s == 0.001);
+        CHECK(r.estimate(Param::alpha).estimated);
+    }
+}
+
 TEST_CASE("joint's timing sigma is honest: the error over seeds scatters as the sigma says") {
     // Five sweeps with few rays each (a cheap, noisy estimate): the normalised errors z = error/σ
     // of an honest σ have an RMS near 1; with five of them, RMS² is χ²₅/5, within [0.082, 3.35]

@@ -249,6 +249,19 @@ TEST_CASE("sweep file round trip: arrays, geometry and epoch bit-exact, meta and
     }
 }
 
+TEST_CASE("sweep file: scan times that had not settled are written and read back, settled ones leave no key") {
+    Sweep sweep = tiny_sweep();
+    CHECK(encode(sweep, {}).find("scan_times_settled") == std::string::npos);
+    REQUIRE(decode(encode(sweep, {})).sweep->scan_times_settled);
+    sweep.scan_times_settled = false;
+    const std::string file = encode(sweep, {});
+    CHECK(file.find("\nscan_times_settled false\n") != std::string::npos);
+    const SweepReadResult r = decode(file);
+    INFO(r.error);
+    REQUIRE(r.sweep);
+    CHECK_FALSE(r.sweep->scan_times_settled);
+}
+
 TEST_CASE("a synthetic 360 degree sweep with its truth round-trips bit-exactly") {
     RigInstallation truth;
     truth.alpha_rad = deg(2.5);
@@ -341,6 +354,8 @@ TEST_CASE("header damage: magic, version, keys and values, each with its own mes
         {"ares fraction", join(with_line(good, "ares", "ares 1440.5")), "is not a 32-bit integer"},
         {"ares zero", join(with_line(good, "ares", "ares 0")), "geometry: ARES must be positive"},
         {"afrt outside", join(with_line(good, "afrt", "afrt 600")), "geometry: AFRT must lie in AMIN..AMAX"},
+        {"settled not a bool", join([&] { auto p = good; p.header.push_back("scan_times_settled maybe"); return p; }()),
+         "scan_times_settled: \"maybe\" is neither true nor false"},
         {"period NaN", join(with_line(good, "scan_period_s", "scan_period_s nan")), "scan_period_s: \"nan\" is not a finite number > 0"},
         {"period negative", join(with_line(good, "scan_period_s", "scan_period_s -0.025")), "is not a finite number > 0"},
         {"epoch text", join(with_line(good, "epoch_ns", "epoch_ns now")), "epoch_ns: \"now\" is not a 64-bit integer"},

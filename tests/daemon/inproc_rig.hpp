@@ -169,6 +169,7 @@ private:
         scan.sensor_stamp_raw_ms = static_cast<std::uint32_t>(scan.sensor_stamp_ms & 0xffffff);
         scan.host_receive_ns = clock_.now_ns();
         scan.host_step0_ns = clock_.now_ns() - 25'000'000;
+        scan.timing_settled = true;  // exact times: the fake has no whole-millisecond stamps
         scan.step_period_ns = geometry_->step_period_s() * 1e9;
         scan.start_step = static_cast<std::uint16_t>(geometry_->first_step());
         scan.end_step = static_cast<std::uint16_t>(geometry_->last_step());

@@ -64,6 +64,7 @@ std::vector<utm30lx::Scan> scans_of(const calib::Sweep& sweep, std::uint64_t con
         scan.sensor_stamp_ms = 1000 + static_cast<std::uint64_t>(std::llround(stamp_s * 1000.0));
         scan.sensor_stamp_raw_ms = static_cast<std::uint32_t>(scan.sensor_stamp_ms & 0xffffff);
         scan.host_step0_ns = kBaseNs + std::llround(stamp_s * 1e9);
+        scan.timing_settled = true;
         scan.host_receive_ns = scan.host_step0_ns + 20'000'000;
         scan.step_period_ns = sweep.geometry.step_period_s() * 1e9;
         scan.start_step = static_cast<std::uint16_t>(sweep.geometry.first_step());
@@ -354,6 +355,22 @@ TEST_CASE("capture: a sweep longer than the pan rate at its start predicted (the
                          st.tilt_rad);
     REQUIRE(c.sweeps.size() == 1);
     check_sweep_equals_truth(*c.sweeps[0].first, st, 0, kScansPerSweep);
+}
+
+TEST_CASE("capture: a sweep with one scan whose time had not settled says so, the next sweep does not") {
+    const Stream& st = forward_stream();
+    const auto pan = truth_pan(st);
+    Collector c;
+    CapturePipeline pipeline(CaptureOptions{}, c.sinks());
+    pipeline.set_installation(st.installation, 1);
+    for (std::size_t i = 0; i <= 2 * kScansPerSweep; ++i) {
+        utm30lx::Scan scan = st.scans[i];
+        scan.timing_settled = i != 100;  // the driver's clock model still settling at scan 100
+        pipeline.on_scan(scan, pan, st.tilt_rad);
+    }
+    REQUIRE(c.sweeps.size() == 2);
+    CHECK_FALSE(c.sweeps[0].first->scan_times_settled);
+    CHECK(c.sweeps[1].first->scan_times_settled);
 }
 
 TEST_CASE("capture: the other pan direction") {

@@ -23,12 +23,13 @@ struct ScanRecord {
     std::int64_t host_receive_ns = 0;
     std::vector<std::uint32_t> ranges_mm;
     std::vector<std::uint32_t> intensities;
+    bool timing_settled = false;
     bool operator==(const ScanRecord&) const = default;
 };
 
 inline ScanRecord record_of(const utm30lx::Scan& s) {
     return {s.connection, s.sensor_stamp_raw_ms, s.sensor_stamp_ms, s.host_step0_ns, s.host_receive_ns,
-            s.ranges_mm, s.intensities};
+            s.ranges_mm, s.intensities, s.timing_settled};
 }
 
 class DriverHarness {

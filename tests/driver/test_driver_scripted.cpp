@@ -30,6 +30,7 @@ constexpr std::size_t kSteps = 1081;
 DriverOptions quick_options() {
     DriverOptions o;
     o.tm_round_trips = 5;
+    o.tm_round_trips_grid = 5;
     o.clock_period = std::chrono::milliseconds(0);
     o.backoff_initial = std::chrono::milliseconds(10);
     o.backoff_max = std::chrono::milliseconds(40);

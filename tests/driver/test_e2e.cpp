@@ -28,6 +28,7 @@
 #include <map>
 #include <mutex>
 #include <set>
+#include <sstream>
 #include <thread>
 
 using namespace r2d;
@@ -569,17 +570,28 @@ TEST_CASE("e2e r2dscan fails clearly when the device does not exist", "[driver][
     CHECK(out.find("/dev/nonexistent-r2d: open: No such file or directory") != std::string::npos);
 }
 
-TEST_CASE("e2e rig: step 0 of every scan on the host clock against r2dsim's own clock", "[driver][e2e][timing]") {
-    // The rig's r2dsim writes its PTU truth too: each line's host_ns - sim_ns is the simulator's
-    // epoch on CLOCK_MONOTONIC exactly, so each block's true step 0 is known on the host clock.
+namespace {
+
+struct Step0Error {
+    double since_first_s = 0.0;  ///< true step 0, s after the first scan's
+    double error_ms = 0.0;       ///< host step 0 minus true step 0
+    bool settled = false;
+};
+
+/// Runs the driver against r2dsim's rig (config `config_path`) for `scans` scans and returns each
+/// scan's step 0 on the host clock against the truth. The rig's r2dsim writes its PTU truth too:
+/// each line's host_ns - sim_ns is the simulator's epoch on CLOCK_MONOTONIC exactly, so each
+/// block's true step 0 is known on the host clock.
+std::vector<Step0Error> step0_errors(const std::string& config_path, std::size_t scans) {
     TempPath scan_truth("r2d-e2e-scan-truth"), ptu_truth("r2d-e2e-ptu-truth");
-    SimProcess sim(R2DSIM_PATH, {"--config", R2D_SOURCE_DIR "/config/sim/rig.toml", "--tcp", "127.0.0.1:0", "--ptu-tcp",
-                                 "127.0.0.1:0", "--scan-truth", scan_truth.str(), "--ptu-truth", ptu_truth.str(),
-                                 "--log-level", "warn"});
+    SimProcess sim(R2DSIM_PATH, {"--config", config_path, "--tcp", "127.0.0.1:0", "--ptu-tcp", "127.0.0.1:0",
+                                 "--scan-truth", scan_truth.str(), "--ptu-truth", ptu_truth.str(), "--log-level", "warn"});
     const std::string port = std::to_string(sim.ready().tcp_port);
+    auto options = e2e_options();
+    options.clock_period = std::chrono::milliseconds(60'000);  // the daemon's: 2 s at first, then longer
     LiveDriver d([&](asio::io_context& io) { return std::make_unique<transport::TcpTransport>(io, "127.0.0.1", port); },
-                 e2e_options());
-    REQUIRE(d.wait_scans(200, std::chrono::seconds(20)));
+                 options);
+    REQUIRE(d.wait_scans(scans, std::chrono::seconds(static_cast<long>(scans / 40 + 30))));
     d.stop();
     sim.stop();
     std::int64_t epoch_ns = 0;
@@ -593,23 +605,88 @@ TEST_CASE("e2e rig: step 0 of every scan on the host clock against r2dsim's own 
     std::map<std::uint32_t, const TruthScan*> by_stamp;
     const auto truth = r2d::test_support::read_truth_file(scan_truth.str());
     for (const auto& b : truth) by_stamp[stamp_of(b)] = &b;
-    std::vector<std::int64_t> errors_ns;
+    std::vector<Step0Error> out;
+    std::int64_t first_ns = 0;
     for (const auto& s : d.scans()) {
         const auto it = by_stamp.find(s.raw_stamp_ms);
         if (it == by_stamp.end()) continue;
-        errors_ns.push_back(s.host_step0_ns - (epoch_ns + it->second->step0_ns));
+        const std::int64_t truth_ns = epoch_ns + it->second->step0_ns;
+        if (out.empty()) first_ns = truth_ns;
+        out.push_back({static_cast<double>(truth_ns - first_ns) * 1e-9,
+                       static_cast<double>(s.host_step0_ns - truth_ns) * 1e-6, s.timing_settled});
     }
-    REQUIRE(errors_ns.size() >= 150);
-    std::sort(errors_ns.begin(), errors_ns.end());
-    const double median_ms = static_cast<double>(errors_ns[errors_ns.size() / 2]) / 1e6;
-    const double p05_ms = static_cast<double>(errors_ns[errors_ns.size() / 20]) / 1e6;
-    const double p95_ms = static_cast<double>(errors_ns[errors_ns.size() * 19 / 20]) / 1e6;
-    std::printf("e2e rig: %zu scans, host step 0 minus true step 0: median %+.3f ms, 5%% %+.3f ms, 95%% %+.3f ms\n",
-                errors_ns.size(), median_ms, p05_ms, p95_ms);
-    // The stamps are whole milliseconds, and so is TM1's timer: the clock model's offset is known
-    // to about half a millisecond, and r2dsim's scans fall on one phase of its millisecond, so
-    // the error does not average out. A stamp taken to mark the rear (3.1 ms), or a lost
-    // correction of the transfer, is far outside.
-    CHECK(std::abs(median_ms) <= 1.5);
-    CHECK(p95_ms - p05_ms <= 1.0);
+    REQUIRE(out.size() >= scans * 3 / 4);
+    return out;
+}
+
+struct Spread {
+    double p05_ms = 0.0, median_ms = 0.0, p95_ms = 0.0;
+};
+Spread spread_of(std::vector<double> v) {
+    REQUIRE(!v.empty());
+    std::sort(v.begin(), v.end());
+    return {v[v.size() / 20], v[v.size() / 2], v[v.size() * 19 / 20]};
+}
+
+}  // namespace
+
+TEST_CASE("e2e rig: step 0 on the host clock against r2dsim's own clock, the motor on true time", "[driver][e2e][timing]") {
+    // r2dsim's default: the scans are periodic in true time and the timer gains 50 ppm, so the
+    // scans' phase slides through the timer's millisecond and the whole-millisecond stamps step
+    // by 26 ms every 20 s. A scan's time mapped stamp by stamp would carry that sawtooth; through
+    // the stamps' line it is exact once the phase has crossed two boundaries (at about 40 s
+    // here: the first pins the scans next to it, the second the line's slope).
+    const auto errors = step0_errors(R2D_SOURCE_DIR "/config/sim/rig.toml", 2000);
+    // Settled for good from the second crossing; the first settles the scans right after it
+    // for a moment.
+    std::vector<double> settled, unsettled;
+    double first_settled_s = -1.0;
+    for (const auto& e : errors) {
+        (e.settled ? settled : unsettled).push_back(e.error_ms);
+        if (!e.settled) first_settled_s = -1.0;
+        else if (first_settled_s < 0) first_settled_s = e.since_first_s;
+    }
+    REQUIRE(first_settled_s >= 0);
+    REQUIRE(!settled.empty());
+    const Spread a = spread_of(settled), b = spread_of(unsettled);
+    std::printf("e2e rig (motor on true time): settled after %.1f s; before: median %+.3f ms, 5%% %+.3f, 95%% %+.3f; "
+                "after (%zu scans): median %+.3f ms, 5%% %+.3f, 95%% %+.3f\n",
+                first_settled_s, b.median_ms, b.p05_ms, b.p95_ms, settled.size(), a.median_ms, a.p05_ms, a.p95_ms);
+    CHECK(first_settled_s <= 45.0);
+    // Settled: a constant (the round trips' asymmetry) and a wander well under the tenth of a
+    // millisecond that a timing-offset calibration needs. A stamp taken to mark the rear
+    // (3.1 ms), or a lost correction of the transfer, is far outside.
+    CHECK(std::abs(a.median_ms) <= 0.4);
+    CHECK(a.p95_ms - a.p05_ms <= 0.1);
+    // Before: the stamp's millisecond, not more.
+    CHECK(b.p05_ms >= -1.2);
+    CHECK(b.p95_ms <= 1.2);
+}
+
+TEST_CASE("e2e rig: step 0 against r2dsim's own clock, the motor on the timer's crystal", "[driver][e2e][timing]") {
+    // Stamps exactly 25 ms apart for ever: where in its millisecond step 0 falls is not in them,
+    // so the scans never settle; their times are off by a constant within the millisecond.
+    TempPath config("r2d-e2e-rig-timer");
+    {
+        std::ifstream in(R2D_SOURCE_DIR "/config/sim/rig.toml");
+        std::stringstream text;
+        text << in.rdbuf();
+        std::string toml = text.str();
+        const std::string section = "[timing]\n";
+        const auto at = toml.find(section);
+        REQUIRE(at != std::string::npos);
+        toml.insert(at + section.size(), "scan_clock = \"timer\"\nscan_timer_phase_ms = 0.8\n");
+        std::ofstream(config.str()) << toml;
+    }
+    const auto errors = step0_errors(config.str(), 480);
+    std::vector<double> after_5s;
+    for (const auto& e : errors) {
+        CHECK_FALSE(e.settled);
+        if (e.since_first_s >= 5.0) after_5s.push_back(e.error_ms);  // the drift known by then
+    }
+    const Spread a = spread_of(after_5s);
+    std::printf("e2e rig (motor on the timer): never settled; after 5 s: median %+.3f ms, 5%% %+.3f, 95%% %+.3f\n",
+                a.median_ms, a.p05_ms, a.p95_ms);
+    CHECK(std::abs(a.median_ms) <= 1.0);
+    CHECK(a.p95_ms - a.p05_ms <= 0.15);
 }

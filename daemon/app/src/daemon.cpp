@@ -43,6 +43,8 @@ std::string latency_text(const calib::CalibrationResult& r) {
     char b[96];
     if (e.estimated)
         std::snprintf(b, sizeof b, "%.4f ± %.4f ms", e.value * 1000.0, e.sigma * 1000.0);
+    else if (r.diagnostic("latency_unsettled_times"))
+        std::snprintf(b, sizeof b, "%.4f ms (held: the LIDAR's scan times had not settled)", r.installation.latency_s * 1000.0);
     else
         std::snprintf(b, sizeof b, "%.4f ms (held: not observable)", r.installation.latency_s * 1000.0);
     return b;

@@ -391,6 +391,7 @@ void CapturePipeline::append_to_sweep(const utm30lx::Scan& scan, double tilt_rad
         a.sweep_capacity_scans = capacity;
     }
     s.scans.push_back(calib::SweepScan{scan.seq, static_cast<double>(scan.host_step0_ns - s.epoch_ns) * 1e-9});
+    s.scan_times_settled = s.scan_times_settled && scan.timing_settled;
     const Eigen::Index first = index * steps;
     s.range_m.segment(first, steps) = range_m_;
     s.intensity.segment(first, steps) = intensity_;

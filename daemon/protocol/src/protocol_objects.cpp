@@ -91,7 +91,10 @@ json lidar_device(const std::string& path, const std::optional<utm30lx::Status>&
     j["clock"] = {{"valid", s.clock_valid},
                   {"offset_ns", s.clock_offset_ns},
                   {"spread_ns", s.clock_spread_ns},
-                  {"drift_ppm", s.drift_ppm ? json(*s.drift_ppm) : json(nullptr)}};
+                  {"drift_ppm", s.drift_ppm ? json(*s.drift_ppm) : json(nullptr)},
+                  {"drift_sigma_ppm", s.drift_sigma_ppm ? json(*s.drift_sigma_ppm) : json(nullptr)},
+                  {"stamp_width_ms", s.stamp_width_ms},
+                  {"timing_settled", s.timing_settled}};
     j["counters"] = lidar_counters(s.counters);
     return j;
 }

@@ -41,7 +41,12 @@ Result<> validate(const DriverOptions& o) {
     if (o.request_timeout.count() <= 0 || o.stream_timeout.count() <= 0) return fail("timeouts must be positive");
     if (o.backoff_initial.count() <= 0 || o.backoff_max < o.backoff_initial)
         return fail("backoff must be positive with max >= initial");
+    if (o.tm_round_trips_grid < 1 || o.tm_round_trips_grid > 100) return fail("TM round trips on the scan grid must be 1..100");
+    if (static_cast<std::size_t>(o.tm_round_trips_grid) < o.clock.min_samples)
+        return fail("TM round trips on the scan grid must be at least the clock model's min_samples");
     if (o.clock_period.count() < 0) return fail("clock period must be >= 0");
+    if (o.clock_period_first.count() < 0) return fail("first clock period must be >= 0");
+    if (!(o.settled_drift_sigma_ppm > 0.0)) return fail("settled drift sigma must be positive");
     return {};
 }
 
@@ -52,6 +57,10 @@ constexpr auto kWatchdogTick = std::chrono::milliseconds(20);
 /// early before the next boundary a TM1 is aimed at first, and at the least.
 constexpr double kTm1FirstLeadPeriods = 0.25;
 constexpr std::int64_t kTm1MinLeadNs = 1'000'000;
+/// Between the TM1s of a unit that answers at once: the round trips then sample the timer's
+/// millisecond at spread phases (0.37 ms shares no small multiple with 1 ms), which pins the
+/// offset below the truncation (ClockModel).
+constexpr std::int64_t kTm1SpreadNs = 370'000;
 const std::string kSensorWorksWell = "Sensor works well.";
 }  // namespace
 
@@ -76,6 +85,11 @@ struct Utm30lxDriver::Impl : transport::Connection<Utm30lxDriver::Impl, Status> 
     scip::Decoder decoder;
     std::vector<char> rx;
     ClockModel clock;
+    /// The scans' untruncated stamps (clock_model.hpp), the scans counted by their stamps; the
+    /// count goes on across the stream's clock pauses.
+    ScanTimeline timeline;
+    std::optional<std::uint64_t> timeline_stamp;
+    std::int64_t timeline_scan = 0;
     scip::TimestampExtender extender;
     asio::steady_timer watchdog;
     std::uint64_t watchdog_gen = 0;
@@ -99,6 +113,8 @@ struct Utm30lxDriver::Impl : transport::Connection<Utm30lxDriver::Impl, Status> 
     std::int64_t tm1_lead_ns = 0;
     asio::steady_timer tm1_timer;
     std::int64_t last_clock_host_ns = 0;
+    std::size_t clock_bursts = 0;  ///< on this connection
+    std::int64_t first_clock_host_ns = 0;  ///< when this connection's first burst ended
     std::int64_t stream_start_host_ns = 0;
     std::shared_ptr<const scan::ScanGeometry> geometry;
     scip::ScanRequest request;
@@ -153,6 +169,10 @@ struct Utm30lxDriver::Impl : transport::Connection<Utm30lxDriver::Impl, Status> 
         decoder.reset();
         extender.reset();
         clock.reset();
+        timeline.reset();
+        timeline_stamp.reset();
+        timeline_scan = 0;
+        clock_bursts = 0;
         geometry.reset();
         qt_attempts = 0;
         tm2_tried = false;
@@ -160,6 +180,9 @@ struct Utm30lxDriver::Impl : transport::Connection<Utm30lxDriver::Impl, Status> 
             ++x.connection;
             x.clock_valid = false;
             x.drift_ppm.reset();
+            x.drift_sigma_ppm.reset();
+            x.stamp_width_ms = 1.0;
+            x.timing_settled = false;
         });
         set_state(State::identifying, {});
         start_read(g);
@@ -407,11 +430,11 @@ struct Utm30lxDriver::Impl : transport::Connection<Utm30lxDriver::Impl, Status> 
 
     void on_tm1_sample(std::int64_t receive_ns, std::uint32_t value) {
         samples.push_back({tm1_send_ns, receive_ns, extender.extend(value)});
-        if (static_cast<int>(samples.size()) >= opt.tm_round_trips) {
+        const std::int64_t wait_ns = tm1_pause_ns(receive_ns - tm1_send_ns);
+        if (static_cast<int>(samples.size()) >= (tm1_paced ? opt.tm_round_trips_grid : opt.tm_round_trips)) {
             send("TM2\n", Phase::tm2);
             return;
         }
-        const std::int64_t wait_ns = tm1_pause_ns(receive_ns - tm1_send_ns);
         if (wait_ns <= 0) {
             send("TM1\n", Phase::tm1);
             return;
@@ -424,14 +447,15 @@ struct Utm30lxDriver::Impl : transport::Connection<Utm30lxDriver::Impl, Status> 
         });
     }
 
-    /// How long to wait after a TM1 reply before the next TM1: 0 for a unit that answers at
-    /// once; for one that answers on its scan grid, the reply marks a boundary, and the next
+    /// How long to wait after a TM1 reply before the next TM1: for a unit that answers at once,
+    /// what is left of kTm1SpreadNs; for one that answers on its scan grid, the reply marks a
+    /// boundary, and the next
     /// TM1 is aimed `tm1_lead_ns` before the following one: halved after a round trip that made
     /// it, doubled after one that missed it.
     std::int64_t tm1_pause_ns(std::int64_t rtt_ns) {
         const auto period_ns = static_cast<std::int64_t>(scan_period_ms * 1e6);
         if (!tm1_paced) {
-            if (rtt_ns <= period_ns / 4) return 0;
+            if (rtt_ns <= period_ns / 4) return std::max<std::int64_t>(0, kTm1SpreadNs - rtt_ns);
             tm1_paced = true;
             tm1_lead_ns = static_cast<std::int64_t>(static_cast<double>(period_ns) * kTm1FirstLeadPeriods);
             log.debug("TM1 round trip of " + std::to_string(rtt_ns / 1000) + " us: pacing TM1 to the scan grid");
@@ -506,10 +530,19 @@ struct Utm30lxDriver::Impl : transport::Connection<Utm30lxDriver::Impl, Status> 
                 x.clock_spread_ns = est->spread_ns;
                 x.clock_min_rtt_ns = est->min_rtt_ns;
                 x.drift_ppm = clock.drift_ppm();
+                x.drift_sigma_ppm = clock.drift_sigma_ppm();
             });
         }
+        if (clock_bursts++ == 0) first_clock_host_ns = host_ns;
         last_clock_host_ns = host_ns;
         return true;
+    }
+
+    /// The host time from one clock burst to the next (DriverOptions::clock_period_first).
+    std::int64_t next_clock_burst_ns() const {
+        const auto ns = [](std::chrono::milliseconds d) { return std::chrono::duration_cast<std::chrono::nanoseconds>(d).count(); };
+        const std::int64_t since_first_ns = last_clock_host_ns - first_clock_host_ns;
+        return std::min(ns(opt.clock_period), std::max(ns(opt.clock_period_first), since_first_ns / 10));
     }
 
     void begin_streaming(std::int64_t host_ns) {
@@ -550,13 +583,24 @@ struct Utm30lxDriver::Impl : transport::Connection<Utm30lxDriver::Impl, Status> 
             if (host_ns - stream_start_host_ns >=
                 std::chrono::duration_cast<std::chrono::nanoseconds>(opt.good_stream).count())
                 backoff.reset();
-            if (opt.clock_period.count() > 0 &&
-                host_ns - last_clock_host_ns >=
-                    std::chrono::duration_cast<std::chrono::nanoseconds>(opt.clock_period).count()) {
+            if (opt.clock_period.count() > 0 && host_ns - last_clock_host_ns >= next_clock_burst_ns()) {
                 log.debug("pausing the stream to re-estimate the clock");
                 send("QT\n", Phase::pause_qt);
             }
         }
+    }
+
+    /// Step 0 of the scan stamped `stamp` on the host clock, through the stamps' line.
+    std::int64_t place_step0(std::uint64_t stamp) {
+        const double period_ms = scan_period_ms * (1 + request.interval);
+        if (timeline_stamp && stamp > *timeline_stamp && period_ms > 0.0) {
+            timeline_scan += std::max<std::int64_t>(1, std::llround(static_cast<double>(stamp - *timeline_stamp) / period_ms));
+        } else if (timeline_stamp) {
+            timeline.reset();
+            timeline_scan = 0;
+        }
+        timeline_stamp = stamp;
+        return clock.sensor_ns_to_host_ns(timeline.place_ns(timeline_scan, stamp));
     }
 
     void on_scan_block(const scip::Reply& r, std::int64_t host_ns) {
@@ -588,14 +632,19 @@ struct Utm30lxDriver::Impl : transport::Connection<Utm30lxDriver::Impl, Status> 
         have_prev_stamp = true;
         prev_stamp = stamp;
 
-        std::int64_t step0 = clock.sensor_to_host_ns(stamp);
+        std::int64_t step0 = place_step0(stamp);
         if (opt.stamp_at_rear) step0 -= geometry->step_time_offset_ns(geometry->pp().afrt - geometry->pp().ares / 2.0);
+        const auto drift_sigma = clock.drift_sigma_ppm();
+        const bool settled = timeline.pinned() && drift_sigma && *drift_sigma <= opt.settled_drift_sigma_ppm;
         std::uint64_t seq = 0;
         std::uint64_t connection = 0;
         update([&](Status& x) {
             seq = x.counters.scans_ok++;
             connection = x.connection;
+            x.timing_settled = settled;
+            x.stamp_width_ms = timeline.width_ms();
         });
+        scan.timing_settled = settled;
         scan.seq = seq;
         scan.connection = connection;
         scan.command = r.command;

@@ -40,6 +40,11 @@ struct Sweep {
     Eigen::ArrayXd pan_rad;
     Eigen::ArrayXd pan_sigma_rad;
     Eigen::ArrayXd tilt_rad;
+    /// Whether every scan's time holds to well under a millisecond: the source's clock model
+    /// had settled (a UTM-30LX's whole-millisecond stamps are pinned, its timer's drift known).
+    /// Times that are not can be off by a varying fraction of a millisecond, which a timing
+    /// offset δt estimated across pan speeds would take in several times over: estimators hold δt.
+    bool scan_times_settled = true;
 
     [[nodiscard]] Eigen::Index steps_per_scan() const noexcept { return geometry.step_count(); }
     [[nodiscard]] Eigen::Index scan_count() const noexcept { return static_cast<Eigen::Index>(scans.size()); }

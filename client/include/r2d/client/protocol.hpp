@@ -24,7 +24,7 @@ namespace r2d::client {
 /// Protocol version: minor grows when a class or a field is added, major when one changes or
 /// goes away (docs/protocol.md, "Change log").
 inline constexpr int proto_major = 1;
-inline constexpr int proto_minor = 4;
+inline constexpr int proto_minor = 5;
 
 inline constexpr std::string_view default_socket_path = "/run/r2dlidard.sock";
 /// Requests longer than this (without the newline) are refused with an ERROR.

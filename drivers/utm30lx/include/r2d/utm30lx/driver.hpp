@@ -31,14 +31,26 @@ struct DriverOptions {
     std::uint8_t cluster = 1;   ///< steps merged per value (1..99)
     std::uint8_t interval = 0;  ///< scans skipped between transmitted scans (0..9)
 
-    /// TM1 round trips per clock burst. Against a unit that answers on its scan grid (round
-    /// trips of about a scan period), each TM1 after the first is sent to arrive shortly before
-    /// the next boundary, so that short round trips bound the offset error.
-    int tm_round_trips = 10;
+    /// TM1 round trips per clock burst against a unit that answers at once (round trips well
+    /// under a scan period): a burst then lasts some 40 ms and its offset is known to a few tens
+    /// of microseconds.
+    int tm_round_trips = 40;
+    /// TM1 round trips per burst against a unit that answers on its scan grid (round trips of
+    /// about a scan period): each TM1 after the first is sent to arrive shortly before the next
+    /// boundary, so that short round trips bound the offset error; each costs a scan period.
+    int tm_round_trips_grid = 10;
     /// Re-estimate the clock this often while streaming (pauses the stream: QT, TM0/TM1/TM2,
-    /// restart); zero disables. Measured on the transport's host clock, so a replay re-estimates
-    /// exactly where the recording did.
+    /// restart, about one scan); zero disables. Measured on the transport's host clock, so a
+    /// replay re-estimates exactly where the recording did.
     std::chrono::milliseconds clock_period{60'000};
+    /// The first re-estimations of a connection come sooner: a tenth of the time since its first
+    /// burst, but at least this and at most clock_period. The timer's drift is then known to a
+    /// few ppm within half a minute instead of not at all for the first clock_period.
+    std::chrono::milliseconds clock_period_first{2'000};
+    /// A scan's time is `timing_settled` once the drift's σ is at most this and the stamps' line
+    /// is pinned (ScanTimeline): its host time then holds to well under a millisecond, as a
+    /// timing-offset calibration needs.
+    double settled_drift_sigma_ppm = 3.0;
     ClockModelOptions clock;
     /// The scan timestamp marks step 0 (spec p.12, default) or the sensor's rear, -180 deg
     /// (urg_node's reading, reference §6.2).
@@ -114,6 +126,11 @@ struct Status {
     std::int64_t clock_spread_ns = 0;  ///< max - min over the latest burst's kept round trips
     std::int64_t clock_min_rtt_ns = 0;
     std::optional<double> drift_ppm;   ///< sensor clock gain - 1, once the history is long enough
+    std::optional<double> drift_sigma_ppm;  ///< the drift's standard error, once known
+    /// Where in its millisecond the latest scan's step 0 fell is known to this (ms): 1 until the
+    /// scans' phase has crossed a millisecond boundary (ScanTimeline), a few µs after.
+    double stamp_width_ms = 1.0;
+    bool timing_settled = false;       ///< the latest scan's Scan::timing_settled
     std::uint64_t connection = 0;      ///< number of the current connection (1 = first)
 };
 
@@ -127,6 +144,10 @@ struct Scan {
     std::uint64_t sensor_stamp_ms = 0;    ///< extended across wraps (per connection)
     std::int64_t host_receive_ns = 0;     ///< when the read completing the block returned
     std::int64_t host_step0_ns = 0;       ///< host time of step 0, from the clock model
+    /// host_step0_ns holds to well under a millisecond (DriverOptions::settled_drift_sigma_ppm):
+    /// the timer's drift is known and the stamps' line is pinned. Until then it can be off by
+    /// up to a millisecond, varying from scan to scan.
+    bool timing_settled = false;
     double step_period_ns = 0;            ///< time between adjacent steps
     std::uint16_t start_step = 0;
     std::uint16_t end_step = 0;
