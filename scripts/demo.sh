@@ -154,19 +154,7 @@ for _ in $(seq 100); do
   sleep 0.1
 done
 "${ctl[@]}" --timeout 1 status > /dev/null 2>&1 || fail "r2dlidard's control socket did not answer within 10 s"
-echo "demo: r2dlidard is up (control socket $socket)"
-# The timing offset needs scan times good to well under a millisecond: the UTM-30LX's stamps are
-# whole milliseconds, and the driver pins them once the scans' phase has crossed two millisecond
-# boundaries (about 40 s on r2dsim). A calibration started sooner holds the timing offset.
-echo "demo: waiting for the LIDAR's scan times to settle (DEVICES lidar clock.timing_settled)"
-settled=0
-for _ in $(seq 900); do
-  if "${ctl[@]}" --timeout 1 devices --compact 2>/dev/null | grep -q '"timing_settled":true'; then settled=1; break; fi
-  kill -0 "${pids[0]}" 2>/dev/null || fail "r2dlidard ended"
-  sleep 0.1
-done
-[ "$settled" = 1 ] || fail "the LIDAR's scan times did not settle within 90 s"
-echo "demo: settled; calibrating: two 360° sweeps, at 20 and 60°/s, then the joint pipeline"
+echo "demo: r2dlidard is up (control socket $socket); calibrating: two 360° sweeps, at 20 and 60°/s, then the joint pipeline"
 
 echo
 "${ctl[@]}" calibrate --sweeps 2 --wait --truth "$work/rig-truth.json" || fail "the calibration failed"
