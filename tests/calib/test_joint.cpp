@@ -213,11 +213,11 @@ TEST_CASE("joint holds the timing offset of a sweep whose scan times had not set
         CHECK(r.estimate(Param::latency).estimated);
         CHECK_FALSE(r.diagnostic("latency_unsettled_times"));
     }
-    SECTION("one half not settled: held at the prior, the geometry still solved") {
-        Sweep settled_half = sweep;
+    SECTION("not settled (nor a join with it): held at the prior, the geometry still solved") {
+        Sweep joined = sweep;
         sweep.scan_times_settled = false;
-        settled_half.append(sweep);  // a join is settled only when both parts are
-        REQUIRE_FALSE(settled_half.scan_times_settled);
+        joined.append(sweep);  // a join is settled only when both parts are
+        REQUIRE_FALSE(joined.scan_times_settled);
         const CalibrationResult r = joint_calibrate(sweep, start).result;
         INFO(r.failure);
         REQUIRE(r.ok);

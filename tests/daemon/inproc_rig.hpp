@@ -139,6 +139,8 @@ public:
     }
     /// The next `n` scans are lost on the way (their seq and stamps go by).
     void lose_scans(int n) { lose_ = n; }
+    /// What the scans say of their times (utm30lx::Scan::timing_settled); exact times: settled.
+    void set_timing_settled(bool settled) { timing_settled_ = settled; }
 
 private:
     void open_after(std::chrono::nanoseconds after) {
@@ -169,7 +171,7 @@ private:
         scan.sensor_stamp_raw_ms = static_cast<std::uint32_t>(scan.sensor_stamp_ms & 0xffffff);
         scan.host_receive_ns = clock_.now_ns();
         scan.host_step0_ns = clock_.now_ns() - 25'000'000;
-        scan.timing_settled = true;  // exact times: the fake has no whole-millisecond stamps
+        scan.timing_settled = timing_settled_;
         scan.step_period_ns = geometry_->step_period_s() * 1e9;
         scan.start_step = static_cast<std::uint16_t>(geometry_->first_step());
         scan.end_step = static_cast<std::uint16_t>(geometry_->last_step());
@@ -193,6 +195,7 @@ private:
     std::uint64_t seq_ = 0;
     std::uint64_t stamp_ticks_ = 0;
     int lose_ = 0;
+    bool timing_settled_ = true;
 };
 
 /// A PTU-D48E (⅛ step: 23.142857″ pan, 11.571429″ tilt per position, PU 14000 positions/s =

@@ -90,6 +90,7 @@ TEST_CASE("the defaults suit the robot", "[daemon][config]") {
     CHECK(c.calibration.pipeline == CalibrationPipeline::joint);
     CHECK(c.calibration.sweeps == 2);
     CHECK(c.calibration.pan_speeds_deg_s == std::vector<double>{20.0, 60.0});
+    CHECK(c.calibration.timing_settle_wait_s == 120.0);
     CHECK(c.calibration.schedule_h == 0.0);
     CHECK(c.calibration.run_at_start == RunAtStart::if_uncalibrated);
     CHECK(c.control.socket == "/run/r2dlidard.sock");
@@ -222,6 +223,7 @@ mixed_sweep_t = 6
 pipeline = "paper"
 sweeps = 3
 pan_speeds_deg_s = [15, 30.5, 45]
+timing_settle_wait_s = 30
 schedule_h = 12.5
 run_at_start = "always"
 [calibration.initial]
@@ -297,6 +299,7 @@ level = "debug"
     CHECK(c.calibration.pipeline == CalibrationPipeline::paper);
     CHECK(c.calibration.sweeps == 3);
     CHECK(c.calibration.pan_speeds_deg_s == std::vector<double>{15.0, 30.5, 45.0});
+    CHECK(c.calibration.timing_settle_wait_s == 30.0);
     CHECK(c.calibration.schedule_h == 12.5);
     CHECK(c.calibration.run_at_start == RunAtStart::always);
     const InitialInstallation& i = c.calibration.initial;
@@ -441,6 +444,8 @@ TEST_CASE("bad values name the file, line, column and key", "[daemon][config]") 
         {"[scan]\nspeed_deg_s = inf\n", "f.toml:2:15: key 'scan.speed_deg_s': value inf is outside 0.1..120"},
         {"[scan]\nscans_per_step = 0\n", "f.toml:2:18: key 'scan.scans_per_step': value 0 is outside 1..100"},
         {"[calibration]\nsweeps = 11\n", "f.toml:2:10: key 'calibration.sweeps': value 11 is outside 1..10"},
+        {"[calibration]\ntiming_settle_wait_s = -1\n",
+         "f.toml:2:24: key 'calibration.timing_settle_wait_s': value -1 is outside 0..3600"},
         {"[calibration]\npan_speeds_deg_s = [20, 0]\n",
          "f.toml:2:25: key 'calibration.pan_speeds_deg_s': value 0 is outside 0.1..120"},
         {"[calibration]\npan_speeds_deg_s = [20, \"fast\"]\n",

@@ -63,6 +63,7 @@ struct Bench {
             ++solves;
             solved_scans = static_cast<std::size_t>(sweep.scan_count());
             solved_rates_rad_s = sweep.pan_rate_rad_per_s();
+            solved_times_settled = sweep.scan_times_settled;
             calib::PipelineOutcome o;
             o.result = calib::make_result("joint", initial);
             o.result.ok = solver_ok;
@@ -146,6 +147,7 @@ struct Bench {
     /// The δt the solver says it estimated (as the joint pipeline does when the pan speed varies).
     std::optional<double> solver_latency_s;
     Eigen::ArrayXd solved_rates_rad_s;  ///< per ray, of the last sweep solved
+    bool solved_times_settled = false;  ///< of the last sweep solved
     int solves = 0, bias_runs = 0;
     std::size_t solved_scans = 0;
     calib::BiasResult bias_result;
@@ -454,6 +456,46 @@ TEST_CASE("in-process: a calibration pans its sweeps at two speeds and applies t
     StateStore::Options o;
     o.directory = b.state_dir.path();
     CHECK(StateStore(o).load().state.installation.latency_s == Approx(0.003));
+}
+
+TEST_CASE("in-process: a calibration that would estimate the timing offset waits a while for settled scan times",
+          "[daemon][inproc]") {
+    Bench b([](DaemonConfig& c) {
+        c.calibration.sweeps = 2;
+        c.calibration.pan_speeds_deg_s = {60.0, 30.0};
+        c.calibration.timing_settle_wait_s = 40.0;
+    });
+    b.start();
+    REQUIRE(b.sweep_completes());
+    b.devices.lidar().set_timing_settled(false);
+    SECTION("the times settle within the wait: only settled sweeps count") {
+        b.calibrate(client::CalibrateAction::start);
+        b.run(25s);  // two sweeps' worth at 60°/s, none counted
+        CHECK(b.count("CALIBRATE", "result") == 0);
+        CHECK(b.solves == 0);
+        b.devices.lidar().set_timing_settled(true);
+        REQUIRE(b.run_until([&] { return b.count("CALIBRATE", "result") == 1; }, 60s));
+        CHECK(b.solves == 1);
+        CHECK(b.solved_times_settled);
+    }
+    SECTION("they do not: after the wait the sweeps count, unsettled (the pipeline then holds δt)") {
+        b.calibrate(client::CalibrateAction::start);
+        b.run(35s);
+        CHECK(b.solves == 0);
+        REQUIRE(b.run_until([&] { return b.count("CALIBRATE", "result") == 1; }, 60s));
+        CHECK(b.solves == 1);
+        CHECK_FALSE(b.solved_times_settled);
+    }
+}
+
+TEST_CASE("in-process: a calibration at one pan speed does not wait for settled scan times", "[daemon][inproc]") {
+    Bench b([](DaemonConfig& c) { c.calibration.pan_speeds_deg_s = {}; });
+    b.start();
+    REQUIRE(b.sweep_completes());
+    b.devices.lidar().set_timing_settled(false);
+    b.calibrate(client::CalibrateAction::start, 1);
+    REQUIRE(b.run_until([&] { return b.count("CALIBRATE", "result") == 1; }, 10s));
+    CHECK_FALSE(b.solved_times_settled);
 }
 
 TEST_CASE("in-process: a MODE speed during a calibration's sweeps waits for their end", "[daemon][inproc]") {

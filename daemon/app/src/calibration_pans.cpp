@@ -1,5 +1,6 @@
 #include "calibration_pans.hpp"
 
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <string>
@@ -23,13 +24,14 @@ std::string speed_text(double deg_s) {
 }  // namespace
 
 CalibrationPans::CalibrationPans(const DaemonConfig& config, Rig& rig, Clock& clock)
-    : config_(config), rig_(rig), settle_timer_(clock.make_timer()) {}
+    : config_(config), rig_(rig), clock_(clock), settle_timer_(clock.make_timer()) {}
 
 CalibrationPans::~CalibrationPans() { settle_timer_->cancel(); }
 
 void CalibrationPans::begin(const std::function<bool(double)>& allowed) {
     end();
     speeds_deg_s_.clear();
+    begun_ns_ = clock_.now_ns();
     // Step-and-scan rests the pan during each scan: there is no speed to vary.
     if (config_.scan.pattern != ScanPattern::continuous) return;
     for (const double v : config_.calibration.pan_speeds_deg_s) {
@@ -49,6 +51,15 @@ void CalibrationPans::collected(std::size_t collected, bool more) {
         return;
     }
     go_to(speeds_deg_s_[collected % speeds_deg_s_.size()]);
+}
+
+bool CalibrationPans::waits_for_settled_times() const {
+    if (!active_ || config_.calibration.pipeline != CalibrationPipeline::joint) return false;
+    const auto other_speed = std::find_if(speeds_deg_s_.begin(), speeds_deg_s_.end(),
+                                          [&](double v) { return v != speeds_deg_s_.front(); });
+    if (other_speed == speeds_deg_s_.end()) return false;  // δt a gauge: nothing to wait for
+    const double waited_s = static_cast<double>(clock_.now_ns() - begun_ns_) * 1e-9;
+    return waited_s < config_.calibration.timing_settle_wait_s;
 }
 
 void CalibrationPans::end() {

@@ -4,7 +4,8 @@
 // speeds no sweep may be collected until the pan is steady at the new one (the pan model lags
 // while the pan accelerates): the sweeps that complete meanwhile are skipped, and once the
 // scheduler runs a steady sweep at the new speed the capture's sweep restarts there. When the
-// run's sweeps are in, the pan returns to [scan] speed_deg_s. Used on the io thread only.
+// run's sweeps are in, the pan returns to [scan] speed_deg_s. A run that would estimate δt also
+// waits, for a while, for sweeps whose scan times have settled. Used on the io thread only.
 #pragma once
 
 #include "rig.hpp"
@@ -40,6 +41,10 @@ public:
     void end();
     /// Whether the pattern drives the pan now (a MODE speed then waits for the run's end).
     [[nodiscard]] bool active() const noexcept { return active_; }
+    /// Whether a sweep whose scan times have not settled (calib::Sweep::scan_times_settled) is
+    /// skipped: the run would estimate δt (the joint pipeline, two speeds in its turn) and has
+    /// waited less than [calibration] timing_settle_wait_s for the times to settle.
+    [[nodiscard]] bool waits_for_settled_times() const;
 
 private:
     void go_to(double speed_deg_s);
@@ -48,10 +53,12 @@ private:
 
     const DaemonConfig& config_;
     Rig& rig_;
+    Clock& clock_;
     std::unique_ptr<Timer> settle_timer_;
     log::Logger logger_{"r2dlidard"};
     std::vector<double> speeds_deg_s_;    ///< this run's turn
     std::optional<double> pan_deg_s_;     ///< the scheduler's pan speed while a run drives it
+    std::int64_t begun_ns_ = 0;           ///< when the run began
     bool active_ = false;
     bool settling_ = false;
 };

@@ -45,6 +45,11 @@ void Modes::calibration_sweep(std::shared_ptr<const calib::Sweep> sweep, std::ui
         logger_.info("calibration: sweep " + std::to_string(sweep_id) + " not counted (the pan is changing speed)");
         return;
     }
+    if (!sweep->scan_times_settled && pans_.waits_for_settled_times()) {
+        logger_.info("calibration: sweep " + std::to_string(sweep_id) +
+                     " not counted (the LIDAR's scan times have not settled: δt would be held)");
+        return;
+    }
     calibration_.on_sweep(std::move(sweep), sweep_id);
     pans_.collected(calibration_.sweeps_done(), calibration_.collecting());
 }

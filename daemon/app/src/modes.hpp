@@ -43,7 +43,8 @@ public:
     /// The calibration schedule's turn: a run from capture, back to capture.
     void scheduled_calibration();
     /// A complete sweep while the calibration collects: counted unless the pan is changing to the
-    /// next sweep's speed ([calibration] pan_speeds_deg_s).
+    /// next sweep's speed ([calibration] pan_speeds_deg_s), or its scan times have not settled
+    /// while the run waits for them (CalibrationPans::waits_for_settled_times).
     void calibration_sweep(std::shared_ptr<const calib::Sweep> sweep, std::uint64_t sweep_id);
 
     // The requests (ControlBackend's).

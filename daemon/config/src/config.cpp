@@ -213,6 +213,7 @@ void read_calibration(TableReader& r, std::string_view file, CalibrationSection&
     read_enum(r, "pipeline", {"joint", "paper"}, s.pipeline);
     r.integer("sweeps", s.sweeps, 1, 10);
     read_number_list(r, "pan_speeds_deg_s", s.pan_speeds_deg_s, 0.1, 120.0, 10);
+    r.number("timing_settle_wait_s", s.timing_settle_wait_s, 0.0, 3600.0);
     r.number("schedule_h", s.schedule_h, 0.0, 8760.0);
     read_enum(r, "run_at_start", {"never", "if_uncalibrated", "always"}, s.run_at_start);
     if (const toml::table* t = r.table("initial")) {
@@ -439,15 +440,21 @@ nlohmann::json to_json(const DaemonConfig& c) {
         {"correction", {{"tilt_mode", to_string(c.correction.tilt_mode)}}},
         {"online_bias",
          {{"enabled", c.online_bias.enabled},
-          {"deadband_deg", c.online_bias.deadband_deg},
           {"k_sigma", c.online_bias.k_sigma},
+          {"drift_deg_per_hour", c.online_bias.drift_deg_per_hour},
+          {"cusum_slack", c.online_bias.cusum_slack},
+          {"cusum_threshold", c.online_bias.cusum_threshold},
+          {"apply_k_sigma", c.online_bias.apply_k_sigma},
+          {"deadband_deg", c.online_bias.deadband_deg},
           {"max_step_deg", c.online_bias.max_step_deg},
           {"max_sigma_deg", c.online_bias.max_sigma_deg},
-          {"min_pairs", c.online_bias.min_pairs}}},
+          {"min_pairs", c.online_bias.min_pairs},
+          {"mixed_sweep_t", c.online_bias.mixed_sweep_t}}},
         {"calibration",
          {{"pipeline", to_string(c.calibration.pipeline)},
           {"sweeps", c.calibration.sweeps},
           {"pan_speeds_deg_s", c.calibration.pan_speeds_deg_s},
+          {"timing_settle_wait_s", c.calibration.timing_settle_wait_s},
           {"schedule_h", c.calibration.schedule_h},
           {"run_at_start", to_string(c.calibration.run_at_start)},
           {"initial",

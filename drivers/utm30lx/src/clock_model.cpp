@@ -179,9 +179,11 @@ bool ScanTimeline::allows(const Line& line, const Point& p) const noexcept {
 namespace {
 
 /// Ternary search over [left, right] for the maximum of a concave f (for a minimum, pass −f).
+/// 60 rounds shrink the slopes' band of 0.1 ms per scan to 3e-12: a few nanoseconds over the
+/// window's 2,400 scans.
 template <class F>
 double argmax_concave(F f, double left, double right) {
-    for (int k = 0; k < 100; ++k) {
+    for (int k = 0; k < 60; ++k) {
         const double a = left + (right - left) / 3.0, c = right - (right - left) / 3.0;
         if (f(a) < f(c))
             left = a;
@@ -194,7 +196,7 @@ double argmax_concave(F f, double left, double right) {
 /// Bisection for the edge of {b : f(b) >= 0} between `inside` (f >= 0) and `outside` (f < 0).
 template <class F>
 double feasible_edge(F f, double inside, double outside) {
-    for (int k = 0; k < 100; ++k) {
+    for (int k = 0; k < 45; ++k) {  // as fine as argmax_concave's 60 rounds
         const double mid = 0.5 * (inside + outside);
         (f(mid) >= 0.0 ? inside : outside) = mid;
     }

@@ -151,6 +151,10 @@ struct CalibrationSection {
     /// speeds make the timing offset δt observable (under one it is a gauge of the pan zero and
     /// keeps its prior). Empty: every sweep at scan.speed_deg_s. Continuous pan only.
     std::vector<double> pan_speeds_deg_s{20.0, 60.0};
+    /// While the LIDAR's scan times have not settled (utm30lx::Scan::timing_settled), a sweep
+    /// does not count for a calibration that would estimate δt, for up to this long after the
+    /// calibration started, s; then it counts and δt keeps its prior. 0: never wait.
+    double timing_settle_wait_s = 120.0;
     double schedule_h = 0.0;        ///< 0: only on request; else every this many hours
     /// Whether a calibration runs before start_mode is entered (ignored when start_mode is
     /// "calibrate", which calibrates once anyway).

@@ -127,8 +127,9 @@ struct Status {
     std::int64_t clock_min_rtt_ns = 0;
     std::optional<double> drift_ppm;   ///< sensor clock gain - 1, once the history is long enough
     std::optional<double> drift_sigma_ppm;  ///< the drift's standard error, once known
-    /// Where in its millisecond the latest scan's step 0 fell is known to this (ms): 1 until the
-    /// scans' phase has crossed a millisecond boundary (ScanTimeline), a few µs after.
+    /// Where in its millisecond the latest scan's step 0 fell is known to this (ms,
+    /// ScanTimeline::width_ms): about 1 until the scans' phase has crossed two millisecond
+    /// boundaries, a few µs after.
     double stamp_width_ms = 1.0;
     bool timing_settled = false;       ///< the latest scan's Scan::timing_settled
     std::uint64_t connection = 0;      ///< number of the current connection (1 = first)
